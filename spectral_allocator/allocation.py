@@ -4,7 +4,7 @@ Pipeline (:func:`allocate`):
 
 1. Split the graph into connected components; share the robots among them (a
    robot with a start position belongs to its start's component; otherwise in
-   proportion to component workload). A component no robot can reach is reported
+   proportion to component workload, by D'Hondt apportionment). A component no robot can reach is reported
    in the quality report, never silently dropped.
 2. Per component: spectral embedding (normalized Laplacian, k smallest
    eigenvectors, rows normalized; :mod:`spectral_allocator.spectral`) and
@@ -267,18 +267,12 @@ def _share_robots(component, count, weights, start_nodes, k):
         for r, node in enumerate(start_nodes):
             shares.setdefault(int(component[node]), []).append(r)
     else:
-        # Largest remainder (Hamilton) apportionment by workload, capped by size.
-        quota = comp_weight / max(comp_weight.sum(), 1e-12) * k
-        seats = np.minimum(np.floor(quota).astype(int), comp_size)
-        remainder = quota - seats
-        for comp in np.argsort(-remainder, kind="stable"):
-            if seats.sum() >= k:
-                break
-            if seats[comp] < comp_size[comp]:
-                seats[comp] += 1
-        while seats.sum() < k:  # only when many tiny components: fill by size
-            room = np.flatnonzero(seats < comp_size)
-            seats[room[np.argmax(comp_weight[room])]] += 1
+        # D'Hondt (Jefferson) apportionment by workload, capped by component size:
+        # proportional, and it does not strand robots in slivers of a broken map.
+        seats = np.zeros(count, dtype=int)
+        for _ in range(k):
+            quotient = np.where(seats < comp_size, comp_weight / (seats + 1), -np.inf)
+            seats[int(np.argmax(quotient))] += 1
         next_robot = 0
         for comp in np.argsort(-comp_weight, kind="stable"):
             if seats[comp]:

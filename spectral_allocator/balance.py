@@ -13,10 +13,10 @@ enforce both, whatever the clustering was:
     computes how much workload must cross each region border with a small linear
     program (minimum total transfer that brings every region to its target,
     ``scipy.optimize.linprog``), then moves, for each border, the nodes of the
-    giving region closest to the receiving one (graph distance). Nodes closest to
-    the receiver stay attached to it, so the receiver stays connected; a giver that
-    splits is mended by :func:`repair_connectivity`. Rounds repeat until every
-    region is within ``tolerance`` of its target.
+    giving region closest to the receiving one and farthest from the giver's
+    anchor (see :func:`_move_towards`), which keeps both regions connected;
+    :func:`repair_connectivity` after each round is the safety net. Rounds repeat
+    until every region is within ``tolerance`` of its target.
 
 All functions work on internal node indices and a symmetric sparse adjacency;
 ``labels[i]`` is the region of node i, ``-1`` for nodes outside the problem.
@@ -127,11 +127,17 @@ def _border_pairs(adjacency, labels) -> np.ndarray:
     return pairs
 
 
-def _transfer_plan(pairs: np.ndarray, excess: np.ndarray) -> list[tuple[int, int, float]]:
-    """Minimum total transfer along borders that zeroes every region's excess."""
+def _transfer_plan(pairs: np.ndarray, excess: np.ndarray, blocked=frozenset()) -> list[tuple[int, int, float]]:
+    """Minimum total transfer along borders that zeroes every region's excess.
+
+    ``blocked`` holds (giver, receiver) arcs that may not carry a transfer.
+    """
     if pairs.size == 0:
         return []
     arcs = np.vstack([pairs, pairs[:, ::-1]])
+    arcs = np.array([arc for arc in arcs.tolist() if tuple(arc) not in blocked], dtype=np.int64)
+    if arcs.size == 0:
+        return []
     k = excess.size
     # Flow conservation: outflow - inflow = excess for every region.
     incidence = np.zeros((k, arcs.shape[0]))
@@ -147,11 +153,16 @@ def _transfer_plan(pairs: np.ndarray, excess: np.ndarray) -> list[tuple[int, int
     return plan
 
 
-def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, protected) -> int:
-    """Move about ``amount`` of workload from ``giver`` to ``receiver``.
+def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor) -> int:
+    """Move about ``amount`` of workload from ``giver`` to ``receiver``; returns nodes moved.
 
-    The nodes moved are those of the giver closest (by path length inside the giver)
-    to the border with the receiver. Returns the number of nodes moved.
+    Inside the giver, let ``d_r`` be the path length to the border with the receiver
+    and ``d_g`` the path length to the giver's anchor (its robot's start, or else
+    its node farthest from that border). Nodes are moved in increasing order of
+    ``d_r - d_g``. Along a shortest path towards the border this difference never
+    increases and along one towards the anchor it never decreases, so the moved
+    nodes stay attached to the receiver and the rest of the giver stays attached to
+    its anchor: both regions remain connected.
     """
     members = np.flatnonzero(labels == giver)
     if members.size <= 1:
@@ -161,19 +172,58 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, prot
     sources = np.flatnonzero(touches)
     if sources.size == 0:
         return 0
-    distance = csgraph.dijkstra(sub, directed=False, indices=sources, min_only=True)
-    order = np.argsort(distance, kind="stable")
-    order = order[np.isfinite(distance[order])]
-    order = order[~protected[members[order]]]
+    to_border = csgraph.dijkstra(sub, directed=False, indices=sources, min_only=True)
+    if anchor is None:
+        reachable = np.isfinite(to_border)
+        local_anchor = int(np.argmax(np.where(reachable, to_border, -1.0)))
+    else:
+        local_anchor = int(np.searchsorted(members, anchor))
+    to_anchor = csgraph.dijkstra(sub, directed=False, indices=local_anchor)
+    # Rounded so that float noise does not reorder nodes whose potentials are equal.
+    potential = np.round(to_border - to_anchor, 9)
+    order = np.lexsort((to_border, potential))
+    order = order[np.isfinite(potential[order])]
+    order = order[order != local_anchor]
     if order.size == 0:
         return 0
-    cumulative = np.cumsum(node_weights[members[order]])
-    # Take whole nodes up to the amount; take one more when that lands closer.
+    weights = node_weights[members]
+    cumulative = np.cumsum(weights[order])
+
+    def lost_nodes(count):
+        """Nodes the giver loses when the first ``count`` move: those, plus every
+        piece of the rest that no longer reaches the anchor. Large tie classes of
+        the potential (two reference nodes close together) make such pieces."""
+        keep = np.ones(members.size, dtype=bool)
+        keep[order[:count]] = False
+        rest = np.flatnonzero(keep)
+        _, piece = csgraph.connected_components(sub[rest][:, rest], directed=False)
+        anchor_piece = piece[np.searchsorted(rest, local_anchor)]
+        keep[rest[piece != anchor_piece]] = False
+        return np.flatnonzero(~keep)
+
+    count = _closest_prefix(cumulative, amount)
+    lost = lost_nodes(count)
+    if lost.size > count:
+        # Search the prefix whose total loss is closest to the amount.
+        low, high = 0, count
+        while low < high:
+            middle = (low + high + 1) // 2
+            if weights[lost_nodes(middle)].sum() <= amount:
+                low = middle
+            else:
+                high = middle - 1
+        candidates = [lost_nodes(low)] + ([lost_nodes(low + 1)] if low + 1 <= order.size else [])
+        lost = min(candidates, key=lambda nodes: abs(weights[nodes].sum() - amount))
+    labels[members[lost]] = receiver
+    return int(lost.size)
+
+
+def _closest_prefix(cumulative, amount) -> int:
+    """Length of the prefix whose cumulative weight is closest to ``amount``."""
     count = int(np.searchsorted(cumulative, amount, side="right"))
-    if count < order.size and (cumulative[count] - amount) < (amount - (cumulative[count - 1] if count else 0)):
+    below = cumulative[count - 1] if count else 0.0
+    if count < cumulative.size and (cumulative[count] - amount) < (amount - below):
         count += 1
-    count = min(count, members.size - 1)
-    labels[members[order[:count]]] = receiver
     return count
 
 
@@ -189,10 +239,10 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     k = targets.size
     labels = repair_connectivity(adjacency, labels, node_weights, k, anchors=anchors,
                                  targets=targets)
-    protected = np.zeros(labels.size, dtype=bool)
-    if anchors is not None:
-        protected[[a for a in anchors if a is not None]] = True
     best, best_error = labels.copy(), np.inf
+    # Borders across which a transfer moved nothing (the giver's side is a neck it
+    # cannot lose without losing its anchor); the plan routes around them.
+    blocked: set[tuple[int, int]] = set()
     for _ in range(max_rounds):
         weights = region_weights(labels, node_weights, k)
         error = np.max(np.abs(weights - targets) / targets)
@@ -200,14 +250,19 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
             best, best_error = labels.copy(), error
         if error <= tolerance:
             break
-        plan = _transfer_plan(_border_pairs(adjacency, labels), weights - targets)
+        pairs = _border_pairs(adjacency, labels)
+        plan = _transfer_plan(pairs, weights - targets, blocked)
         if not plan:
             break
         moved = 0
         for giver, receiver, amount in plan:
-            moved += _move_towards(adjacency, labels, node_weights, giver, receiver, amount, protected)
+            anchor = anchors[giver] if anchors is not None else None
+            count = _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor)
+            if count == 0:
+                blocked.add((giver, receiver))
+            moved += count
         labels = repair_connectivity(adjacency, labels, node_weights, k, anchors=anchors,
                                      targets=targets)
-        if moved == 0:
-            break
+        if moved:
+            blocked.clear()  # the borders have moved: try every arc again
     return best
