@@ -159,8 +159,8 @@ def make_robots(count_or_robots, capacities=None, starts=None) -> tuple[Robot, .
             raise ValueError(f"robots: {count_or_robots} must be >= 1")
         names = [f"robot{i + 1}" for i in range(count_or_robots)]
         k = count_or_robots
-        capacities = list(capacities) if capacities else [1.0] * k
-        starts = list(starts) if starts else [None] * k
+        capacities = list(capacities) if capacities is not None else [1.0] * k
+        starts = list(starts) if starts is not None else [None] * k
         if len(capacities) != k:
             raise ValueError(f"capacities: {len(capacities)} values for {k} robots")
         if len(starts) != k:

@@ -127,7 +127,8 @@ def _border_pairs(adjacency, labels) -> np.ndarray:
     return pairs
 
 
-def _transfer_plan(pairs: np.ndarray, excess: np.ndarray, blocked=frozenset()) -> list[tuple[int, int, float]]:
+def _transfer_plan(pairs: np.ndarray, excess: np.ndarray,
+                   blocked=frozenset()) -> list[tuple[int, int, float]]:
     """Minimum total transfer along borders that zeroes every region's excess.
 
     ``blocked`` holds (giver, receiver) arcs that may not carry a transfer.
@@ -168,7 +169,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     if members.size <= 1:
         return 0
     sub = adjacency[members][:, members]
-    touches = np.asarray((adjacency[members] @ (labels == receiver).astype(np.float64))).ravel() > 0
+    touches = np.asarray(adjacency[members] @ (labels == receiver).astype(np.float64)).ravel() > 0
     sources = np.flatnonzero(touches)
     if sources.size == 0:
         return 0

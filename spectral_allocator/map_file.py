@@ -140,8 +140,8 @@ def thresholds_from_map_file(path) -> OccupancyThresholds:
 
 def save_map_file(occupancy: OccupancyMap, yaml_path, *, image_name: str | None = None) -> Path:
     """Write ``occupancy`` as a map_server YAML + PGM pair (trinary, 0.65/0.196)."""
-    from PIL import Image
     import yaml
+    from PIL import Image
 
     yaml_path = Path(yaml_path)
     image_name = image_name or yaml_path.with_suffix(".pgm").name

@@ -68,13 +68,17 @@ def normalized_laplacian(affinity: sp.csr_matrix) -> tuple[sp.csr_matrix, np.nda
     return sp.csr_matrix(laplacian), sqrt_degree
 
 
-def deterministic_sign_flip(vectors: np.ndarray) -> np.ndarray:
+def deterministic_sign_flip(vectors: np.ndarray, *, rtol: float = 1e-3) -> np.ndarray:
     """Flip each column so that its entry of largest magnitude is positive.
 
     Eigenvectors are defined up to sign; fixing it makes the embedding, and hence
-    k-means with a given seed, reproducible across solvers and runs.
+    k-means with a given seed, reproducible across solvers and runs. Symmetric
+    maps have near-ties (``v(x) = -v(mirror of x)``), so among the entries within
+    ``rtol`` of the largest magnitude the one with the lowest index decides.
     """
-    rows = np.argmax(np.abs(vectors), axis=0)
+    magnitude = np.abs(vectors)
+    near_max = magnitude >= (1.0 - rtol) * magnitude.max(axis=0, keepdims=True)
+    rows = np.argmax(near_max, axis=0)  # first True per column
     signs = np.sign(vectors[rows, np.arange(vectors.shape[1])])
     signs[signs == 0] = 1.0
     return vectors * signs

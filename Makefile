@@ -1,0 +1,39 @@
+# Developer and CI entry points. Everything runs from the project's virtual
+# environment in .venv; the requirements are pinned in setup.py only.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+RUFF   := $(VENV)/bin/ruff
+# Written after a successful install; (re)install when the packaging files change.
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv test lint demo clean distclean
+
+venv: $(STAMP)
+
+$(STAMP): setup.py setup.cfg pyproject.toml package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -e '.[bench,test]'
+	touch $@
+
+lint: venv
+	$(RUFF) check .
+
+# Lint and tests both run, so one run reports every failure; either failing fails.
+test: venv
+	@status=0; \
+	echo "+ $(RUFF) check ."; $(RUFF) check . || status=1; \
+	echo "+ $(PY) -m pytest -q"; $(PY) -m pytest -q || status=1; \
+	exit $$status
+
+demo: venv
+	$(PY) -m spectral_allocator.partition spectral_allocator/maps/office.yaml --robots 4 --out out/demo
+
+clean:
+	rm -rf build install log out .pytest_cache .ruff_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+# Also removes the virtual environment (recreating it takes several minutes).
+distclean: clean
+	rm -rf $(VENV)

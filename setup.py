@@ -1,0 +1,139 @@
+"""Build script of the ``spectral_allocator`` ament_python package.
+
+One ament package (``package.xml``) ships two Python packages: ``spectral_allocator``
+and ``ppo_explorer``. Both names are registered in the ament resource index so that
+``ros2 run spectral_allocator coordinator`` and ``ros2 run ppo_explorer agent`` both
+resolve: ``ros2 run PKG EXE`` looks for ``<prefix of PKG>/lib/PKG/EXE``.
+
+Console scripts normally all land in ``install_scripts`` (``lib/spectral_allocator``,
+see setup.cfg). The ``install_scripts`` and ``develop`` commands below put each script
+into ``lib/<top-level package of its entry point>`` instead, but only when the target
+is that ament layout; a pip/wheel install into a virtual environment keeps every
+script in ``bin/``.
+
+The runtime and test requirements are pinned here and nowhere else.
+"""
+
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from setuptools import find_packages, setup
+from setuptools.command.develop import develop as _develop
+from setuptools.command.install_scripts import install_scripts as _install_scripts
+
+HERE = Path(__file__).resolve().parent
+AMENT_PACKAGE = "spectral_allocator"
+PYTHON_PACKAGES = ("spectral_allocator", "ppo_explorer")
+
+CONSOLE_SCRIPTS = [
+    "coordinator = spectral_allocator.coordinator:main",
+    "agent = ppo_explorer.agent:main",
+    "world = ppo_explorer.world:main",
+]
+
+INSTALL_REQUIRES = [
+    "ros-jazzy-rclpy[fastrtps]==7.1.6",
+    "ros-jazzy-common-interfaces==5.3.6",
+    "numpy",
+    "scipy",
+    "networkx",
+    # Pinned: the CPU build of this release is what the machines here provide.
+    "torch==2.13.0",
+    "pyamg",
+    "matplotlib",
+    "tqdm",
+    "pyyaml",
+    "pillow",
+]
+BENCH_REQUIRES = ["scikit-learn", "pymetis"]
+TEST_REQUIRES = [
+    "pytest",
+    "hypothesis",
+    "ruff",
+    "colcon-core",
+    "colcon-ros",
+    "colcon-python-setup-py",
+    "ros-jazzy-ament-package",
+    # The tests run the benchmarks' smoke mode.
+    *BENCH_REQUIRES,
+]
+
+
+def _script_package(name):
+    """Top-level Python package of console script ``name`` (its ``lib/`` folder)."""
+    for spec in CONSOLE_SCRIPTS:
+        script, target = (part.strip() for part in spec.split("=", 1))
+        if script == name:
+            return target.split(":", 1)[0].split(".", 1)[0]
+    return AMENT_PACKAGE
+
+
+def _script_dir(default_dir, script_name):
+    """Where ``script_name`` goes when setuptools would write it to ``default_dir``.
+
+    Only ``<prefix>/lib/spectral_allocator`` (the ament layout from setup.cfg) is
+    rewritten, to ``<prefix>/lib/<package of the script>``; any other folder, such as a
+    virtual environment's ``bin/`` or a wheel's scripts folder, is kept.
+    """
+    head, tail = os.path.split(os.path.normpath(default_dir))
+    if tail != AMENT_PACKAGE or os.path.basename(head) != "lib":
+        return default_dir
+    return os.path.join(head, _script_package(script_name))
+
+
+class install_scripts(_install_scripts):
+    """``install_scripts`` that puts each console script into its package's ``lib/``."""
+
+    def write_script(self, script_name, contents, mode="t", *ignored):
+        default_dir = self.install_dir
+        self.install_dir = _script_dir(default_dir, script_name)
+        try:
+            super().write_script(script_name, contents, mode, *ignored)
+        finally:
+            self.install_dir = default_dir
+
+
+class develop(_develop):
+    """``develop`` (``colcon build --symlink-install``) with the same script layout."""
+
+    def write_script(self, script_name, contents, mode="t", blockers=()):
+        default_dir = self.script_dir
+        self.script_dir = _script_dir(default_dir, script_name)
+        try:
+            super().write_script(script_name, contents, mode, blockers)
+        finally:
+            self.script_dir = default_dir
+
+
+def _version():
+    return ET.parse(HERE / "package.xml").getroot().findtext("version").strip()
+
+
+setup(
+    name=AMENT_PACKAGE,
+    version=_version(),
+    # Here, not in setup.cfg: from there setuptools makes it a SpecifierSet, which
+    # colcon's setup.py introspection cannot read back.
+    python_requires=">=3.11",
+    packages=find_packages(include=[f"{pkg}{sub}" for pkg in PYTHON_PACKAGES for sub in ("", ".*")]),
+    # Globs that match nothing (no policies trained yet) are fine.
+    package_data={
+        "spectral_allocator": ["maps/*.yaml", "maps/*.yml", "maps/*.pgm", "maps/*.png"],
+        "ppo_explorer": ["policies/*.pt"],
+    },
+    data_files=[
+        (
+            "share/ament_index/resource_index/packages",
+            [f"resource/{pkg}" for pkg in PYTHON_PACKAGES],
+        ),
+        # ppo_explorer gets the same manifest so that its share/ folder exists. The ament
+        # package's own entry comes last: colcon-ros looks the manifest up in a dict keyed
+        # by source file and otherwise warns that package.xml is not installed.
+        *((f"share/{pkg}", ["package.xml"]) for pkg in reversed(PYTHON_PACKAGES)),
+    ],
+    install_requires=INSTALL_REQUIRES,
+    extras_require={"bench": BENCH_REQUIRES, "test": TEST_REQUIRES},
+    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+    cmdclass={"install_scripts": install_scripts, "develop": develop},
+)

@@ -1,0 +1,385 @@
+"""The ``coordinator`` node: allocates the map to the robot team, one region each.
+
+Subscribes (``MAP_QOS``, latched):
+
+* ``map`` (nav_msgs/OccupancyGrid): an occupancy grid, e.g. from map_server;
+* ``map_graph`` (std_msgs/String): a JSON node-link map graph
+  (``docs/MAP_GRAPH_SCHEMA.md``).
+
+Publishes (latched, so late joiners get the current state):
+
+* ``allocation`` (std_msgs/String, ``ALLOCATION_QOS``): the JSON allocation document
+  (:meth:`~spectral_allocator.allocation.Allocation.to_document`) with the map's
+  ``map_id`` and an ``epoch`` that increases with every map received;
+* ``allocation_markers`` (visualization_msgs/MarkerArray, ``MARKER_QOS``): the regions.
+
+A map is converted and allocated on a worker thread, so the executor keeps serving
+callbacks (parameters, new maps) while a big map is partitioned. The newest map
+wins: a result for a map that has since been superseded is dropped. A map that
+cannot be converted or allocated is logged with the reason; the last good
+allocation stays published.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import queue
+import re
+import sys
+import threading
+import traceback
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
+from dataclasses import dataclass
+
+import rclpy
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from spectral_allocator.allocation import Robot, allocate
+from spectral_allocator.graph import (
+    DEFAULT_MAX_NODES,
+    UNKNOWN_AS_CHOICES,
+    OccupancyThresholds,
+    graph_from_json,
+)
+from spectral_allocator.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
+from spectral_allocator.ros_conversions import (
+    allocation_msg,
+    graph_from_occupancy_msg,
+    region_markers,
+)
+
+#: (name, default, description) of every parameter; the ``--help`` text is made
+#: from this table too.
+PARAMETERS = (
+    ("robots", ["robot1", "robot2", "robot3"], "robot names (their namespaces), unique"),
+    ("capacities", Parameter.Type.DOUBLE_ARRAY,
+     "relative work rate per robot, > 0; [] means 1.0 each"),
+    ("starts", Parameter.Type.DOUBLE_ARRAY,
+     "start positions as flattened x, y pairs in metres in the map frame; [] means none"),
+    ("start_in_region", False, "each region must contain its robot's start (needs starts)"),
+    ("cell_size", 0.0, "graph cell side in metres (a multiple of the map resolution); "
+                       "0 means the map resolution"),
+    ("connectivity", 8, "grid neighbourhood, 4 or 8"),
+    ("occupied_thresh", 65, "cells with occupancy >= this are walls (0..100)"),
+    ("free_thresh", 25, "cells with 0 <= occupancy <= this are free (< occupied_thresh)"),
+    ("unknown_as", "occupied", "how unknown and in-between cells count: occupied or free"),
+    ("seed", 0, "seed of the eigensolver and k-means: same seed, same allocation"),
+    ("max_nodes", DEFAULT_MAX_NODES, "maps with more graph nodes are refused"),
+    ("balance_tolerance", 0.03, "allowed relative deviation of a region's workload "
+                                "from its target, in (0, 1)"),
+)
+
+#: Topic names are read once at start-up (read-only parameters).
+TOPIC_PARAMETERS = (
+    ("map_topic", "map", "nav_msgs/OccupancyGrid to allocate"),
+    ("map_graph_topic", "map_graph", "std_msgs/String JSON map graph to allocate"),
+    ("allocation_topic", "allocation", "std_msgs/String JSON allocation (published, latched)"),
+    ("markers_topic", "allocation_markers", "visualization_msgs/MarkerArray (published, latched)"),
+)
+
+#: What a robot name must look like: a ROS name token, since it is the robot's namespace.
+ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+_ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
+
+#: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
+_EMPTY_DEFAULT = {"capacities": [], "starts": []}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """A validated snapshot of the allocation parameters, handed to the worker."""
+
+    robots: tuple[Robot, ...]
+    start_in_region: bool
+    cell_size: float | None
+    connectivity: int
+    thresholds: OccupancyThresholds
+    seed: int
+    max_nodes: int
+    tolerance: float
+
+
+def settings_from_values(values: dict) -> Settings:
+    """Check parameter values (name -> value) and build :class:`Settings`.
+
+    Raises ``ValueError`` naming the parameter and the value.
+    """
+    names = list(values["robots"])
+    if not names:
+        raise ValueError("robots: the team is empty")
+    for name in names:
+        # A robot's name is its namespace, and agents find their region by it.
+        if not ROBOT_NAME.fullmatch(name):
+            raise ValueError(f"robots: {name!r} is not a ROS name token "
+                             "(letters, digits and _, not starting with a digit)")
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise ValueError(f"robots: duplicate names {duplicates}")
+    capacities = [float(c) for c in values["capacities"]] or [1.0] * len(names)
+    if len(capacities) != len(names):
+        raise ValueError(f"capacities: {len(capacities)} values for {len(names)} robots "
+                         f"{names}; give one per robot or [] for all 1.0")
+    for name, capacity in zip(names, capacities):
+        if not (math.isfinite(capacity) and capacity > 0):
+            raise ValueError(f"capacities: {capacity} of {name} must be finite and > 0")
+    flat = [float(c) for c in values["starts"]]
+    if flat and len(flat) != 2 * len(names):
+        raise ValueError(f"starts: {len(flat)} numbers for {len(names)} robots; give x, y per "
+                         f"robot ({2 * len(names)} numbers) or [] for none")
+    if not all(math.isfinite(c) for c in flat):
+        raise ValueError(f"starts: {flat} must all be finite")
+    starts = [(flat[2 * i], flat[2 * i + 1]) for i in range(len(names))] if flat else [None] * len(names)
+    if values["start_in_region"] and not flat:
+        raise ValueError("start_in_region: true needs starts for every robot")
+    cell_size = float(values["cell_size"])
+    if not (math.isfinite(cell_size) and cell_size >= 0):
+        raise ValueError(f"cell_size: {cell_size} must be finite and >= 0 (0: map resolution)")
+    if values["connectivity"] not in (4, 8):
+        raise ValueError(f"connectivity: {values['connectivity']} must be 4 or 8")
+    occupied, free = values["occupied_thresh"], values["free_thresh"]
+    if not 0 <= free < occupied <= 100:
+        raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
+                         f"occupied_thresh ({occupied}) <= 100")
+    if values["unknown_as"] not in UNKNOWN_AS_CHOICES:
+        raise ValueError(f"unknown_as: {values['unknown_as']!r} is not one of {UNKNOWN_AS_CHOICES}")
+    thresholds = OccupancyThresholds(occupied=occupied, free=free, unknown_as=values["unknown_as"])
+    if values["seed"] < 0:
+        raise ValueError(f"seed: {values['seed']} must be >= 0")
+    if values["max_nodes"] < 1:
+        raise ValueError(f"max_nodes: {values['max_nodes']} must be >= 1")
+    tolerance = float(values["balance_tolerance"])
+    if not 0 < tolerance < 1:
+        raise ValueError(f"balance_tolerance: {tolerance} must be in (0, 1)")
+    return Settings(
+        robots=tuple(Robot(n, c, s) for n, c, s in zip(names, capacities, starts)),
+        start_in_region=bool(values["start_in_region"]),
+        cell_size=cell_size or None,
+        connectivity=int(values["connectivity"]),
+        thresholds=thresholds,
+        seed=int(values["seed"]),
+        max_nodes=int(values["max_nodes"]),
+        tolerance=tolerance,
+    )
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One map to allocate: ``epoch`` numbers the maps in the order they arrived."""
+
+    epoch: int
+    topic: str
+    msg: OccupancyGrid | String
+    settings: Settings
+
+
+class Coordinator(Node):
+    """Allocates each new map to the robot team; see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("coordinator", **kwargs)
+        for name, default, description in PARAMETERS:
+            declared = self.declare_parameter(name, default,
+                                              ParameterDescriptor(description=description))
+            if declared.type_ == Parameter.Type.NOT_SET:
+                self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
+                                               _EMPTY_DEFAULT[name])])
+        for name, default, description in TOPIC_PARAMETERS:
+            self.declare_parameter(name, default,
+                                   ParameterDescriptor(description=description, read_only=True))
+        # Bad start-up values fail here, with the same message a later set would get.
+        self._settings = settings_from_values(self._parameter_values())
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        #: The last published allocation document (None before the first one).
+        self.last_allocation: dict | None = None
+        self._lock = threading.Lock()  # guards _newest_epoch, _last_map and _queued
+        self._newest_epoch = 0
+        self._last_map: tuple[str, OccupancyGrid | String] | None = None
+        self._queued: Future | None = None
+        # One worker: maps are allocated one at a time, in arrival order.
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="allocate")
+        # Finished jobs come back to the executor thread through this queue + guard.
+        self._finished: queue.SimpleQueue[tuple[_Job, Future]] = queue.SimpleQueue()
+        self._finished_guard = self.create_guard_condition(self._publish_finished)
+
+        topic = self.get_parameter
+        self._allocation_pub = self.create_publisher(
+            String, topic("allocation_topic").value, ALLOCATION_QOS)
+        self._marker_pub = self.create_publisher(
+            MarkerArray, topic("markers_topic").value, MARKER_QOS)
+        self.create_subscription(OccupancyGrid, topic("map_topic").value, self._on_map, MAP_QOS)
+        self.create_subscription(String, topic("map_graph_topic").value, self._on_map, MAP_QOS)
+        self.get_logger().info(
+            f"allocating maps on '{topic('map_topic').value}' and "
+            f"'{topic('map_graph_topic').value}' to {[r.name for r in self._settings.robots]}")
+
+    # ------------------------------------------------------------------ parameters
+
+    def _parameter_values(self, overrides=()) -> dict:
+        values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        values.update({p.name: p.value for p in overrides if p.name in values})
+        return values
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        # Check the whole configuration as it would be: robots and capacities may
+        # change together in one atomic set, or one at a time.
+        try:
+            settings_from_values(self._parameter_values(parameters))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, parameters: list[Parameter]) -> None:
+        with self._lock:
+            self._settings = settings_from_values(self._parameter_values())
+            last_map = self._last_map
+        if last_map is not None and any(p.name in _ALLOCATION_PARAMETERS for p in parameters):
+            self.get_logger().info(
+                f"parameters {[p.name for p in parameters]} changed: re-allocating the last map")
+            self._submit(*last_map)
+
+    # ------------------------------------------------------------------ maps
+
+    def _on_map(self, msg: OccupancyGrid | String) -> None:
+        topic = "map" if isinstance(msg, OccupancyGrid) else "map_graph"
+        self._submit(topic, msg)
+
+    def _submit(self, topic: str, msg: OccupancyGrid | String) -> None:
+        with self._lock:
+            self._newest_epoch += 1
+            job = _Job(self._newest_epoch, topic, msg, self._settings)
+            self._last_map = (topic, msg)
+            if self._queued is not None:
+                # Superseded before it started: skip it (a running job cannot be
+                # cancelled; its result is dropped when it lands).
+                self._queued.cancel()
+            future = self._pool.submit(self._compute, job)
+            self._queued = future
+        future.add_done_callback(lambda done: self._on_job_done(job, done))
+
+    def _compute(self, job: _Job):
+        """Worker thread: message -> graph -> allocation -> messages (no ROS calls)."""
+        if job.epoch != self._newest_epoch:
+            return None  # superseded while queued
+        settings = job.settings
+        if job.topic == "map":
+            graph = graph_from_occupancy_msg(
+                job.msg, cell_size=settings.cell_size, connectivity=settings.connectivity,
+                thresholds=settings.thresholds, max_nodes=settings.max_nodes)
+        else:
+            graph = graph_from_json(job.msg.data, max_nodes=settings.max_nodes)
+        allocation = allocate(graph, settings.robots, seed=settings.seed,
+                              start_in_region=settings.start_in_region,
+                              tolerance=settings.tolerance)
+        document = allocation.to_document(graph.map_id(), job.epoch)
+        # Stamp 0: RViz draws the markers with the latest transform of their frame,
+        # whatever its fixed frame, instead of looking up the map's load time.
+        markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
+        return document, allocation_msg(document), markers
+
+    def _on_job_done(self, job: _Job, future: Future) -> None:
+        """Worker thread (or the submitting thread, for a cancelled job)."""
+        self._finished.put((job, future))
+        self._finished_guard.trigger()
+
+    def _publish_finished(self) -> None:
+        """Executor thread: publish the newest finished allocation, log failures."""
+        while True:
+            try:
+                job, future = self._finished.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                result = future.result()
+            except CancelledError:
+                continue
+            except ValueError as error:
+                self._log_refused(job, str(error))
+                continue
+            except Exception:  # a bug must not take the coordinator down
+                self._log_refused(job, "internal error\n" + traceback.format_exc())
+                continue
+            if result is None or job.epoch != self._newest_epoch:
+                self.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
+                                       f"{self._newest_epoch}: result dropped")
+                continue
+            document, message, markers = result
+            self._allocation_pub.publish(message)
+            self._marker_pub.publish(markers)
+            self.last_allocation = document
+            quality = document["quality"]
+            self.get_logger().info(
+                f"allocation epoch {job.epoch} for map {document['map_id']} ({job.topic}): "
+                f"{sum(quality['region_nodes'])} nodes, regions {quality['region_nodes']}, "
+                f"max deviation {100 * quality['max_deviation']:.2f} %, "
+                f"connected {quality['connected']}")
+
+    def _log_refused(self, job: _Job, reason: str) -> None:
+        kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
+                if self.last_allocation else "no allocation published yet")
+        self.get_logger().error(f"map epoch {job.epoch} on '{job.topic}' refused: {reason}; {kept}")
+
+    def destroy_node(self):
+        # Let a running allocation finish before the guard condition goes away.
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        return super().destroy_node()
+
+
+HELP = """\
+ROS 2 node that partitions the map into one connected, balanced region per robot.
+
+topics (relative names; remap with --ros-args -r NAME:=NEW):
+  map                 nav_msgs/OccupancyGrid   subscribed, latched (map_server QoS)
+  map_graph           std_msgs/String          subscribed, latched: JSON map graph
+  allocation          std_msgs/String          published, latched: JSON allocation
+                                               (map_id, epoch, regions, quality)
+  allocation_markers  visualization_msgs/MarkerArray  published, latched: regions for RViz
+
+Each map is allocated on a worker thread; the newest map wins. A bad map is logged
+and the last good allocation stays published. Changing an allocation parameter
+re-allocates the last map."""
+
+
+def _help_parser() -> argparse.ArgumentParser:
+    lines = ["parameters (--ros-args -p NAME:=VALUE):"]
+    for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
+        default = _EMPTY_DEFAULT.get(name, default)
+        lines.append(f"  {name} (default {default!r}): {description}")
+    return argparse.ArgumentParser(prog="coordinator", description=HELP,
+                                   epilog="\n".join(lines),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def main(args=None):
+    """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
+    argv = sys.argv if args is None else list(args)
+    # --help must work without touching DDS, so argparse runs before rclpy.init.
+    _help_parser().parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = Coordinator()
+        except ValueError as error:  # invalid parameter values
+            raise SystemExit(f"coordinator: {error}") from None
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""QoS profiles of every topic in the project, shared by publishers and subscribers.
+
+Both sides of a topic import the same constant, so a publisher and its subscribers
+cannot drift apart (``test/test_qos.py`` checks every pair with
+``rclpy.qos.qos_check_compatible``).
+
+Latched topics (``TRANSIENT_LOCAL``) hold state that a node joining late must see:
+the map, the allocation and its markers. A ``TRANSIENT_LOCAL`` subscriber does not
+match a ``VOLATILE`` publisher, so a map source that publishes its map volatile
+(some SLAM nodes do) must be bridged or reconfigured; rclpy then logs an
+incompatible-QoS warning on the subscriber's side.
+
+Streams (``VOLATILE``) carry events where only the new ones matter.
+
+Liveliness is set to ``AUTOMATIC`` (what the middleware uses by default anyway) rather
+than left as "system default", so that the compatibility of two of these profiles
+is decidable: ``qos_check_compatible`` reports OK instead of a warning.
+"""
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+#: ``map`` (nav_msgs/OccupancyGrid) and ``map_graph`` (std_msgs/String, JSON): the
+#: map_server convention. Depth 1: only the newest map matters, and a latched map is
+#: re-delivered to subscribers that start after the map server.
+MAP_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+#: ``allocation`` (std_msgs/String, JSON): latched so that an agent started (or
+#: restarted) after the coordinator published still gets its region. Depth 1: a newer
+#: allocation replaces the older one.
+ALLOCATION_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+#: ``allocation_markers`` (visualization_msgs/MarkerArray): latched so RViz opened
+#: after the allocation still draws the regions. RViz's default subscription
+#: (reliable, volatile) matches it.
+MARKER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+#: Robot poses published by the ``world`` simulator (next issue). Real pose streams
+#: are usually best effort; the simulator runs in-process with the tests, where
+#: dropped samples would make runs non-deterministic, so poses are reliable.
+POSE_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+#: Agent status (progress, current goal; next issue): a reliable volatile stream,
+#: only live values matter.
+STATUS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+#: Victim reports (next issue): at-least-once delivery. Reliable with a deep queue so
+#: that a burst of reports is not overwritten before the receiver reads it;
+#: receivers de-duplicate by report id.
+REPORT_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    liveliness=LivelinessPolicy.AUTOMATIC,
+)
+
+__all__ = ["ALLOCATION_QOS", "MAP_QOS", "MARKER_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

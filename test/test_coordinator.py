@@ -1,0 +1,283 @@
+"""The coordinator and agent nodes, in-process, with real message flow over DDS.
+
+A probe node publishes maps (``MAP_QOS``) the way map_server does and listens to
+``allocation`` (``ALLOCATION_QOS``), ``allocation_markers`` and ``/rosout``.
+"""
+
+import json
+import subprocess
+import sys
+import threading
+
+import networkx as nx
+import numpy as np
+import pytest
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import Log
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from scipy.sparse import csgraph
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+import spectral_allocator.coordinator as coordinator_module
+from ppo_explorer.agent import ExplorerAgent
+from spectral_allocator.coordinator import Coordinator
+from spectral_allocator.graph import graph_from_document, graph_from_occupancy
+from spectral_allocator.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
+from spectral_allocator.ros_conversions import (
+    allocation_msg,
+    occupancy_msg_from_grid,
+    parse_allocation_msg,
+)
+
+RESOLUTION = 0.1
+LOG_ERROR, LOG_WARN = 40, 30
+
+
+def building(width=40, height=30, door_row=12):
+    """Three rooms side by side, doors in the inner walls, an unknown (-1) patch."""
+    grid = np.zeros((height, width), dtype=np.int8)
+    grid[[0, -1], :] = 100
+    grid[:, [0, -1]] = 100
+    for wall in (width // 3, 2 * width // 3):
+        grid[:, wall] = 100
+        grid[door_row:door_row + 3, wall] = 0
+    grid[3:6, 3:6] = -1
+    return grid
+
+
+class System:
+    """Coordinator + probe spinning in one executor."""
+
+    def __init__(self, ros, *nodes, **coordinator_kwargs):
+        self.ros = ros
+        self.coordinator = ros.node(Coordinator, **coordinator_kwargs)
+        self.probe = ros.node(Node, "probe")
+        self.map_pub = self.probe.create_publisher(OccupancyGrid, "map", MAP_QOS)
+        self.graph_pub = self.probe.create_publisher(String, "map_graph", MAP_QOS)
+        self.allocations = ros.collect(self.probe, String, "allocation", ALLOCATION_QOS)
+        self.markers = ros.collect(self.probe, MarkerArray, "allocation_markers", MARKER_QOS)
+        self.logs = ros.collect(self.probe, Log, "/rosout", QoSProfile(depth=1000))
+        self.executor = ros.spin(self.coordinator, self.probe, *nodes)
+
+    def publish_map(self, grid):
+        """Publish an occupancy grid; returns once the coordinator has taken it."""
+        return self._publish(self.map_pub, occupancy_msg_from_grid(grid, RESOLUTION, frame_id="map"))
+
+    def _publish(self, publisher, msg):
+        # MAP_QOS keeps one map: wait until the coordinator took this one before the next.
+        before = self.coordinator._newest_epoch
+        publisher.publish(msg)
+        assert self.ros.wait_for(lambda: self.coordinator._newest_epoch > before), \
+            "the coordinator did not receive the map"
+        return self.coordinator._newest_epoch
+
+    def next_allocation(self, count):
+        """Wait for the ``count``-th allocation message and return it parsed."""
+        assert self.ros.wait_for(lambda: len(self.allocations) >= count), \
+            f"no allocation #{count}; logs: {self.log_lines()}"
+        return parse_allocation_msg(self.allocations[count - 1])
+
+    def log_lines(self, level=None, name="coordinator"):
+        return [log.msg for log in self.logs
+                if log.name == name and (level is None or log.level == level)]
+
+
+def check_allocation(document, graph, robots):
+    """Every node in exactly one region; regions connected and within 3 % of target."""
+    regions = document["regions"]
+    assert list(regions) == robots
+    assigned = [node for nodes in regions.values() for node in nodes]
+    assert sorted(assigned) == sorted(graph.node_ids), "a node is unassigned or assigned twice"
+    target = graph.num_nodes / len(robots)
+    for name, nodes in regions.items():
+        index = [graph.index_of(node) for node in nodes]
+        count, _ = csgraph.connected_components(graph.adjacency[index][:, index], directed=False)
+        assert count == 1, f"region of {name} is in {count} pieces"
+        assert abs(len(nodes) - target) <= 0.03 * target, f"region of {name}: {len(nodes)} vs {target}"
+
+
+def test_map_is_allocated_and_latched_for_late_joiners(ros):
+    system = System(ros)
+    grid = building()
+    epoch = system.publish_map(grid)
+    document = system.next_allocation(1)
+
+    graph = graph_from_occupancy(grid, resolution=RESOLUTION)
+    assert document["epoch"] == epoch == 1
+    assert document["map_id"] == graph.map_id()
+    check_allocation(document, graph, ["robot1", "robot2", "robot3"])
+    assert system.coordinator.last_allocation == document
+
+    assert ros.wait_for(lambda: system.markers), "no markers"
+    markers = system.markers[-1].markers
+    assert markers[0].action == Marker.DELETEALL
+    assert [m.ns for m in markers[1:]] == ["regions/robot1", "regions/robot2", "regions/robot3"]
+
+    # Created after the allocation was published, still served: the topic is latched.
+    late = ros.add_to_spin(ros.node(Node, "late_joiner"))
+    late_allocations = ros.collect(late, String, "allocation", ALLOCATION_QOS)
+    late_markers = ros.collect(late, MarkerArray, "allocation_markers", MARKER_QOS)
+    assert ros.wait_for(lambda: late_allocations and late_markers), "late joiner got nothing"
+    assert parse_allocation_msg(late_allocations[0]) == document
+
+
+def test_bad_map_is_logged_and_last_allocation_stands(ros):
+    system = System(ros)
+    first = system.next_allocation(1) if system.publish_map(building()) else None
+
+    bad = occupancy_msg_from_grid(building(), RESOLUTION, frame_id="map")
+    bad.data = bad.data[:-7]  # data length no longer width * height
+    bad_epoch = system._publish(system.map_pub, bad)
+    assert ros.wait_for(lambda: system.log_lines(LOG_ERROR)), "the refusal was not logged"
+    error = system.log_lines(LOG_ERROR)[0]
+    assert f"map epoch {bad_epoch}" in error and "data: 1193 values" in error
+    assert "keeping allocation epoch 1" in error
+    assert system.coordinator.last_allocation == first
+    assert len(system.allocations) == 1
+
+    # More robots than nodes: refused by the allocator, logged, node still up.
+    tiny = np.full((4, 4), 100, dtype=np.int8)
+    tiny[1, 1:3] = 0
+    system.publish_map(tiny)
+    assert ros.wait_for(lambda: len(system.log_lines(LOG_ERROR)) >= 2)
+    assert "robots: 3 robots for a graph of 2 nodes" in system.log_lines(LOG_ERROR)[1]
+
+    # The node survived: a good map is still allocated, with a newer epoch.
+    second_grid = building(door_row=4)
+    epoch = system.publish_map(second_grid)
+    second = system.next_allocation(2)
+    assert second["epoch"] == epoch > first["epoch"]
+    assert second["map_id"] != first["map_id"]
+    check_allocation(second, graph_from_occupancy(second_grid, resolution=RESOLUTION),
+                     ["robot1", "robot2", "robot3"])
+
+
+def test_json_map_graph_is_allocated(ros):
+    system = System(ros, parameter_overrides=[Parameter("robots", value=["a", "b"])])
+    lattice = nx.grid_2d_graph(8, 6)
+    document = {
+        "schema": "spectral_allocator/map_graph", "version": 1, "frame_id": "map",
+        "nodes": [{"id": f"r{i}c{j}", "x": float(j), "y": float(i)} for i, j in lattice.nodes],
+        "edges": [[f"r{a[0]}c{a[1]}", f"r{b[0]}c{b[1]}"] for a, b in lattice.edges],
+    }
+    system._publish(system.graph_pub, String(data=json.dumps(document)))
+    allocation = system.next_allocation(1)
+    check_allocation(allocation, graph_from_document(document), ["a", "b"])
+    assert all(isinstance(node, str) for node in allocation["regions"]["a"])
+
+
+def test_newest_map_wins_and_the_executor_keeps_running(ros, monkeypatch):
+    """The worker is held inside the first allocation while two more maps arrive."""
+    release, started = threading.Event(), threading.Event()
+    allocate = coordinator_module.allocate
+
+    def held_allocate(graph, *args, **kwargs):
+        if not started.is_set():
+            started.set()
+            assert release.wait(20), "never released"
+        return allocate(graph, *args, **kwargs)
+
+    monkeypatch.setattr(coordinator_module, "allocate", held_allocate)
+    system = System(ros)
+    system.publish_map(building(door_row=4))  # epoch 1: running, held
+    assert ros.wait_for(started.is_set)
+    system.publish_map(building(door_row=8))  # epoch 2: queued, then superseded
+    newest = building(door_row=12)
+    # Maps keep being received while the worker is busy: the executor is free.
+    assert system.publish_map(newest) == 3
+    release.set()
+
+    document = system.next_allocation(1)
+    assert document["epoch"] == 3
+    assert document["map_id"] == graph_from_occupancy(newest, resolution=RESOLUTION).map_id()
+    assert ros.wait_for(lambda: system.log_lines(name="coordinator") and any(
+        "map epoch 1 superseded" in line for line in system.log_lines()))
+    assert len(system.allocations) == 1
+
+
+def test_parameter_validation(ros):
+    system = System(ros)
+    coordinator = system.coordinator
+
+    def refused(*parameters):
+        results = coordinator.set_parameters_atomically(list(parameters))
+        assert not results.successful
+        return results.reason
+
+    assert "capacities: 2 values for 3 robots" in refused(Parameter("capacities", value=[1.0, 2.0]))
+    assert "capacities: 0.0 of robot2" in refused(Parameter("capacities", value=[1.0, 0.0, 1.0]))
+    assert "robots: duplicate names ['robot1']" in refused(
+        Parameter("robots", value=["robot1", "robot1", "robot3"]))
+    assert "robots: '2robot'" in refused(Parameter("robots", value=["2robot"]))
+    assert "connectivity: 6 must be 4 or 8" in refused(Parameter("connectivity", value=6))
+    assert "free_thresh (70) < occupied_thresh (65)" in refused(Parameter("free_thresh", value=70))
+    assert "unknown_as: 'maybe'" in refused(Parameter("unknown_as", value="maybe"))
+    assert "starts: 3 numbers for 3 robots" in refused(Parameter("starts", value=[1.0, 2.0, 3.0]))
+    assert "start_in_region: true needs starts" in refused(Parameter("start_in_region", value=True))
+    assert "balance_tolerance" in refused(Parameter("balance_tolerance", value=0.0))
+    # Topics are read once: changing one at run time is refused by rclpy.
+    assert not coordinator.set_parameters([Parameter("map_topic", value="other")])[0].successful
+    assert coordinator.get_parameter("capacities").value == []
+
+    # Robots and capacities changed together are accepted, and the last map is
+    # re-allocated to the new team.
+    grid = building()
+    system.publish_map(grid)
+    system.next_allocation(1)
+    assert coordinator.set_parameters_atomically([
+        Parameter("robots", value=["scout", "digger"]),
+        Parameter("capacities", value=[1.0, 1.0]),
+    ]).successful
+    document = system.next_allocation(2)
+    assert document["epoch"] == 2
+    check_allocation(document, graph_from_occupancy(grid, resolution=RESOLUTION), ["scout", "digger"])
+
+
+def test_bad_start_up_parameters_fail_with_a_clear_message(ros):
+    with pytest.raises(ValueError, match="capacities: 1 values for 3 robots"):
+        ros.node(Coordinator, parameter_overrides=[Parameter("capacities", value=[2.0])])
+
+
+def test_agent_follows_newest_allocation(ros):
+    agent = ros.node(ExplorerAgent, namespace="robot2")
+    stranger = ros.node(ExplorerAgent, namespace="robot9")
+    system = System(ros, agent, stranger)
+    assert agent.robot_id == "robot2"
+
+    system.publish_map(building())
+    document = system.next_allocation(1)
+    assert ros.wait_for(lambda: agent.epoch == 1), "agent got no allocation"
+    assert agent.region == document["regions"]["robot2"]
+    assert agent.map_id == document["map_id"]
+    assert ros.wait_for(lambda: stranger.epoch == 1)
+    assert stranger.region == []
+    assert ros.wait_for(lambda: any("robot9: not in allocation epoch 1" in line
+                                    for line in system.log_lines(LOG_WARN, "robot9.explorer_agent")))
+
+    # A hand-published allocation from the past is ignored, a newer one is taken.
+    hand = system.probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
+    regions = document["regions"]
+    swapped = {**regions, "robot1": regions["robot2"], "robot2": regions["robot1"]}
+    old = dict(document, epoch=0, regions=swapped)
+    hand.publish(allocation_msg(old))
+    assert ros.wait_for(lambda: any("ignoring allocation epoch 0" in line
+                                    for line in system.log_lines(LOG_WARN, "robot2.explorer_agent")))
+    assert agent.epoch == 1 and agent.region == document["regions"]["robot2"]
+    newer = dict(old, epoch=5)
+    hand.publish(allocation_msg(newer))
+    assert ros.wait_for(lambda: agent.epoch == 5)
+    assert agent.region == regions["robot1"]
+
+
+@pytest.mark.parametrize("module", ["spectral_allocator.coordinator", "ppo_explorer.agent"])
+def test_help_exits_without_ros(module):
+    result = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "allocation" in result.stdout and "parameters" in result.stdout
+    if module.endswith("coordinator"):
+        for word in ("map_graph", "allocation_markers", "capacities", "balance_tolerance"):
+            assert word in result.stdout
