@@ -173,10 +173,13 @@ def settings_from_values(values: dict) -> Settings:
 
 @dataclass(frozen=True)
 class _Job:
-    """One map to allocate: ``epoch`` numbers the maps in the order they arrived."""
+    """One map to allocate: ``epoch`` numbers the maps in the order they arrived.
+
+    ``source`` is ``"map"`` (an OccupancyGrid) or ``"map_graph"`` (JSON text).
+    """
 
     epoch: int
-    topic: str
+    source: str
     msg: OccupancyGrid | String
     settings: Settings
 
@@ -251,14 +254,13 @@ class Coordinator(Node):
     # ------------------------------------------------------------------ maps
 
     def _on_map(self, msg: OccupancyGrid | String) -> None:
-        topic = "map" if isinstance(msg, OccupancyGrid) else "map_graph"
-        self._submit(topic, msg)
+        self._submit("map" if isinstance(msg, OccupancyGrid) else "map_graph", msg)
 
-    def _submit(self, topic: str, msg: OccupancyGrid | String) -> None:
+    def _submit(self, source: str, msg: OccupancyGrid | String) -> None:
         with self._lock:
             self._newest_epoch += 1
-            job = _Job(self._newest_epoch, topic, msg, self._settings)
-            self._last_map = (topic, msg)
+            job = _Job(self._newest_epoch, source, msg, self._settings)
+            self._last_map = (source, msg)
             if self._queued is not None:
                 # Superseded before it started: skip it (a running job cannot be
                 # cancelled; its result is dropped when it lands).
@@ -272,7 +274,7 @@ class Coordinator(Node):
         if job.epoch != self._newest_epoch:
             return None  # superseded while queued
         settings = job.settings
-        if job.topic == "map":
+        if job.source == "map":
             graph = graph_from_occupancy_msg(
                 job.msg, cell_size=settings.cell_size, connectivity=settings.connectivity,
                 thresholds=settings.thresholds, max_nodes=settings.max_nodes)
@@ -319,7 +321,7 @@ class Coordinator(Node):
             self.last_allocation = document
             quality = document["quality"]
             self.get_logger().info(
-                f"allocation epoch {job.epoch} for map {document['map_id']} ({job.topic}): "
+                f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
                 f"{sum(quality['region_nodes'])} nodes, regions {quality['region_nodes']}, "
                 f"max deviation {100 * quality['max_deviation']:.2f} %, "
                 f"connected {quality['connected']}")
@@ -327,7 +329,7 @@ class Coordinator(Node):
     def _log_refused(self, job: _Job, reason: str) -> None:
         kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
                 if self.last_allocation else "no allocation published yet")
-        self.get_logger().error(f"map epoch {job.epoch} on '{job.topic}' refused: {reason}; {kept}")
+        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {reason}; {kept}")
 
     def destroy_node(self):
         # Let a running allocation finish before the guard condition goes away.

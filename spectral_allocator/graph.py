@@ -128,7 +128,10 @@ class MapGraph:
         """A content hash: equal graphs have equal ids, so stale allocations show."""
         digest = hashlib.sha256()
         u, v, w = self.edge_list()
-        for array in (self.positions, u, v, w, self.node_weights):
+        # Rounded to micrometres: the same map read from a file or from a message
+        # (float32 resolution, quaternion yaw) differs only in the last bits.
+        positions, w = np.round(self.positions, 6), np.round(w, 6)
+        for array in (positions, u, v, w, self.node_weights):
             digest.update(np.ascontiguousarray(array).tobytes())
         digest.update(repr(self.node_ids[:1000]).encode())
         return digest.hexdigest()[:16]

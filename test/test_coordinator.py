@@ -126,7 +126,8 @@ def test_map_is_allocated_and_latched_for_late_joiners(ros):
 
 def test_bad_map_is_logged_and_last_allocation_stands(ros):
     system = System(ros)
-    first = system.next_allocation(1) if system.publish_map(building()) else None
+    system.publish_map(building())
+    first = system.next_allocation(1)
 
     bad = occupancy_msg_from_grid(building(), RESOLUTION, frame_id="map")
     bad.data = bad.data[:-7]  # data length no longer width * height
@@ -193,8 +194,7 @@ def test_newest_map_wins_and_the_executor_keeps_running(ros, monkeypatch):
     document = system.next_allocation(1)
     assert document["epoch"] == 3
     assert document["map_id"] == graph_from_occupancy(newest, resolution=RESOLUTION).map_id()
-    assert ros.wait_for(lambda: system.log_lines(name="coordinator") and any(
-        "map epoch 1 superseded" in line for line in system.log_lines()))
+    assert ros.wait_for(lambda: any("map epoch 1 superseded" in line for line in system.log_lines()))
     assert len(system.allocations) == 1
 
 
