@@ -44,9 +44,9 @@ from scipy.sparse.linalg import eigsh, lobpcg
 
 SOLVERS = ("auto", "arpack", "lobpcg", "multilevel")
 
-#: Above this many nodes ``auto`` switches from ``arpack`` to ``multilevel``;
+#: Above this many nodes (where coarsening starts) ``auto`` uses ``multilevel``;
 #: chosen from the benchmark in docs/BENCHMARKS.md.
-AUTO_MULTILEVEL_ABOVE = 20_000
+AUTO_MULTILEVEL_ABOVE = 6_000
 
 #: Size the multilevel solver coarsens down to.
 DEFAULT_COARSE_NODES = 6_000

@@ -1,0 +1,199 @@
+"""Benchmark the allocator against its peers, side by side, on the same graphs.
+
+    python -m spectral_allocator.bench [--quick] [--k 8] [--out DIR]
+
+Methods (all given the same graph and k):
+
+* ``ours`` — :func:`spectral_allocator.allocation.allocate` (``auto`` solver);
+* ``ours-arpack`` / ``ours-lobpcg`` / ``ours-multilevel`` — the same with one
+  eigensolver forced (what decides ``AUTO_MULTILEVEL_ABOVE``; arpack and lobpcg
+  are skipped above 2e5 nodes, where they take minutes);
+* ``sklearn-amg`` — ``sklearn.cluster.SpectralClustering(affinity='precomputed',
+  eigen_solver='amg')``;
+* ``metis`` — ``pymetis.part_graph(k, contiguous=True)``.
+
+Graphs: square 4-connected grids of 1e4, 1e5 and 1e6 nodes and building floor
+plans (``ppo_explorer.generators.building_graph``, plus the shipped office map).
+
+Columns: wall seconds, imbalance (largest region workload / its target),
+maximum pieces per region, cut edges, peak memory (MiB above the process's
+resident size before the call). Each run happens in a forked child whose peak
+resident size (``VmHWM``) is reset first, so native allocations count too.
+Needs the ``bench`` extra (scikit-learn, pymetis).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import platform
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from spectral_allocator.allocation import allocate, make_robots, quality_report
+from spectral_allocator.graph import MapGraph, graph_from_occupancy
+
+SLOW_SOLVER_LIMIT = 200_000
+
+
+def grid_graph(side: int) -> MapGraph:
+    return graph_from_occupancy(np.zeros((side, side), dtype=np.int8), resolution=0.1,
+                                connectivity=4)
+
+
+def _office(cell_size):
+    from spectral_allocator.partition import default_map_path, load_graph
+
+    return load_graph(default_map_path(), cell_size=cell_size)
+
+
+def benchmark_graphs(quick: bool):
+    """(name, builder) pairs; builders run lazily so only one big graph lives at a time."""
+    if quick:
+        return [("grid 50x50", lambda: grid_graph(50)),
+                ("office 0.4 m", lambda: _office(0.4))]
+    from ppo_explorer.generators import building_graph
+
+    return [
+        ("grid 100x100", lambda: grid_graph(100)),
+        ("grid 316x316", lambda: grid_graph(316)),
+        ("grid 1000x1000", lambda: grid_graph(1000)),
+        ("office 0.2 m", lambda: _office(None)),
+        ("building ~20k", lambda: building_graph(20_000, seed=1)),
+        ("building ~200k", lambda: building_graph(200_000, seed=2)),
+    ]
+
+
+def _labels_ours(graph, k, seed, solver):
+    return allocate(graph, k, seed=seed, solver=solver).labels
+
+
+def _labels_sklearn(graph, k, seed):
+    from sklearn.cluster import SpectralClustering
+
+    from spectral_allocator.spectral import affinity_matrix
+
+    model = SpectralClustering(n_clusters=k, affinity="precomputed", eigen_solver="amg",
+                               random_state=seed, assign_labels="kmeans")
+    return model.fit_predict(affinity_matrix(graph.adjacency)).astype(np.int64)
+
+
+def _labels_metis(graph, k, seed):
+    import pymetis
+
+    adjacency = graph.adjacency
+    options = pymetis.Options(seed=seed)
+    _, parts = pymetis.part_graph(k, xadj=adjacency.indptr, adjncy=adjacency.indices,
+                                  contiguous=True, options=options)
+    return np.asarray(parts, dtype=np.int64)
+
+
+METHODS = {
+    "ours": lambda g, k, s: _labels_ours(g, k, s, "auto"),
+    "ours-arpack": lambda g, k, s: _labels_ours(g, k, s, "arpack"),
+    "ours-lobpcg": lambda g, k, s: _labels_ours(g, k, s, "lobpcg"),
+    "ours-multilevel": lambda g, k, s: _labels_ours(g, k, s, "multilevel"),
+    "sklearn-amg": _labels_sklearn,
+    "metis": _labels_metis,
+}
+
+
+def _status_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def _child(method, graph, k, seed, queue):
+    try:
+        Path("/proc/self/clear_refs").write_text("5")  # reset VmHWM to the current RSS
+        baseline = _status_kib("VmRSS")
+        started = time.perf_counter()
+        labels = METHODS[method](graph, k, seed)
+        seconds = time.perf_counter() - started
+        peak_mib = (_status_kib("VmHWM") - baseline) / 1024
+        queue.put(("ok", labels, seconds, peak_mib))
+    except Exception as error:  # reported as a row, not a crash of the whole run
+        queue.put(("error", f"{type(error).__name__}: {error}", 0.0, 0.0))
+
+
+def run_one(method, graph, k, seed):
+    """Run one method in a forked child: (labels or error text, seconds, peak MiB)."""
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    process = context.Process(target=_child, args=(method, graph, k, seed, queue))
+    process.start()
+    status, payload, seconds, peak = queue.get()
+    process.join()
+    return status, payload, seconds, peak
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.bench",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small graphs only (smoke test)")
+    parser.add_argument("--k", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--out", default="out/bench_allocator")
+    args = parser.parse_args(argv)
+
+    rows = []
+    graphs = benchmark_graphs(args.quick)
+    progress = tqdm(total=len(graphs) * len(args.methods), desc="allocator bench", unit="run")
+    for name, build in graphs:
+        graph = build()
+        robots = make_robots(args.k)
+        for method in args.methods:
+            progress.set_postfix_str(f"{name}: {method}")
+            if method in ("ours-arpack", "ours-lobpcg") and graph.num_nodes > SLOW_SOLVER_LIMIT:
+                rows.append((name, graph.num_nodes, method, None, "skipped (> 2e5 nodes)", 0, 0))
+                progress.update()
+                continue
+            status, payload, seconds, peak = run_one(method, graph, args.k, args.seed)
+            if status == "ok":
+                quality = quality_report(graph, payload, robots)
+                rows.append((name, graph.num_nodes, method, quality, None, seconds, peak))
+            else:
+                rows.append((name, graph.num_nodes, method, None, payload, seconds, peak))
+            progress.update()
+        del graph
+    progress.close()
+
+    table = format_table(rows, args.k)
+    header = (f"Allocator benchmark, k = {args.k}, seed {args.seed}, {date.today().isoformat()}, "
+              f"{platform.processor() or platform.machine()}, "
+              f"{multiprocessing.cpu_count()} CPUs, Python {platform.python_version()}\n"
+              f"command: python -m spectral_allocator.bench {' '.join(argv or [])}".rstrip())
+    print(header)
+    print(table)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "allocator_bench.md").write_text(header + "\n\n" + table + "\n")
+    print(f"wrote {out / 'allocator_bench.md'}")
+    return 0
+
+
+def format_table(rows, k) -> str:
+    lines = ["| graph | nodes | method | seconds | imbalance | max pieces | cut edges | "
+             "cut / METIS | peak MiB |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    metis_cut = {name: quality.cut_edges for name, _, method, quality, _, _, _ in rows
+                 if method == "metis" and quality is not None}
+    for name, nodes, method, quality, error, seconds, peak in rows:
+        if quality is None:
+            lines.append(f"| {name} | {nodes} | {method} | {error} | | | | | |")
+            continue
+        ratio = quality.cut_edges / metis_cut[name] if metis_cut.get(name) else float("nan")
+        lines.append(f"| {name} | {nodes} | {method} | {seconds:.2f} | {quality.imbalance:.3f} | "
+                     f"{max(quality.pieces)} | {quality.cut_edges} | {ratio:.2f} | {peak:.0f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
