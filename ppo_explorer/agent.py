@@ -15,13 +15,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
+from spectral_allocator.node_runner import spin_node
 from spectral_allocator.qos import ALLOCATION_QOS
 from spectral_allocator.ros_conversions import parse_allocation_msg
 
@@ -110,17 +109,7 @@ def main(args=None):
     argparse.ArgumentParser(prog="agent", description=HELP,
                             formatter_class=argparse.RawDescriptionHelpFormatter
                             ).parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = ExplorerAgent()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(ExplorerAgent, argv, name="agent")
 
 
 if __name__ == "__main__":

@@ -32,10 +32,8 @@ import traceback
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
-import rclpy
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
@@ -49,6 +47,7 @@ from spectral_allocator.graph import (
     OccupancyThresholds,
     graph_from_json,
 )
+from spectral_allocator.node_runner import spin_node
 from spectral_allocator.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
 from spectral_allocator.ros_conversions import (
     allocation_msg,
@@ -367,20 +366,7 @@ def main(args=None):
     argv = sys.argv if args is None else list(args)
     # --help must work without touching DDS, so argparse runs before rclpy.init.
     _help_parser().parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    node = None
-    try:
-        try:
-            node = Coordinator()
-        except ValueError as error:  # invalid parameter values
-            raise SystemExit(f"coordinator: {error}") from None
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(Coordinator, argv, name="coordinator")
 
 
 if __name__ == "__main__":

@@ -434,17 +434,23 @@ def graph_from_json(
     refused. Edges may also be ``[source, target]`` or ``[source, target, weight]``
     lists. A missing edge weight is the Euclidean distance.
     """
+    return graph_from_document(parse_json_text(text, "map graph", max_chars=max_chars),
+                               max_nodes=max_nodes)
+
+
+def parse_json_text(text, what: str, *, max_chars: int = DEFAULT_MAX_JSON_CHARS):
+    """``json.loads`` for untrusted input: size checked first, every failure a
+    ``ValueError`` that starts with ``what``."""
     if not isinstance(text, (str, bytes)):
-        raise ValueError(f"map graph: expected JSON text, got {type(text).__name__}")
+        raise ValueError(f"{what}: expected JSON text, got {type(text).__name__}")
     if len(text) > max_chars:
-        raise ValueError(f"map graph: {len(text)} characters exceed the limit {max_chars}")
+        raise ValueError(f"{what}: {len(text)} characters exceed the limit {max_chars}")
     try:
-        document = json.loads(text)
+        return json.loads(text)
     except RecursionError:
-        raise ValueError("map graph: JSON nested too deeply") from None
+        raise ValueError(f"{what}: JSON nested too deeply") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ValueError(f"map graph: not valid JSON ({error})") from None
-    return graph_from_document(document, max_nodes=max_nodes)
+        raise ValueError(f"{what}: not valid JSON ({error})") from None
 
 
 def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapGraph:

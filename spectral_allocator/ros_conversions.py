@@ -30,6 +30,7 @@ from spectral_allocator.graph import (
     MapGraph,
     OccupancyThresholds,
     graph_from_occupancy,
+    parse_json_text,
 )
 
 #: Occupancy grids with more cells than this are refused before any array is made.
@@ -225,14 +226,7 @@ def parse_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) 
     text = msg.data if isinstance(msg, String) else msg
     if not isinstance(text, str):
         raise ValueError(f"allocation: expected JSON text, got {type(text).__name__}")
-    if len(text) > max_chars:
-        raise ValueError(f"allocation: {len(text)} characters exceed the limit {max_chars}")
-    try:
-        document = json.loads(text)
-    except RecursionError:
-        raise ValueError("allocation: JSON nested too deeply") from None
-    except json.JSONDecodeError as error:
-        raise ValueError(f"allocation: not valid JSON ({error})") from None
+    document = parse_json_text(text, "allocation", max_chars=max_chars)
     if not isinstance(document, dict):
         raise ValueError(f"allocation: top level must be an object, got {type(document).__name__}")
 
