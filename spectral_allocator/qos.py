@@ -25,69 +25,45 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
+
+def _reliable(durability: DurabilityPolicy, *, depth: int) -> QoSProfile:
+    """Reliable, keep-last ``depth``, automatic liveliness: every profile here.
+
+    Liveliness is spelled out (Fast DDS's default anyway) so that
+    ``qos_check_compatible`` reports our own pairs as OK rather than a warning.
+    """
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=durability,
+                      history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      liveliness=LivelinessPolicy.AUTOMATIC)
+
+
 #: ``map`` (nav_msgs/OccupancyGrid) and ``map_graph`` (std_msgs/String, JSON): the
 #: map_server convention. Depth 1: only the newest map matters, and a latched map is
 #: re-delivered to subscribers that start after the map server.
-MAP_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+MAP_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
 #: ``allocation`` (std_msgs/String, JSON): latched so that an agent started (or
 #: restarted) after the coordinator published still gets its region. Depth 1: a newer
 #: allocation replaces the older one.
-ALLOCATION_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+ALLOCATION_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
 #: ``allocation_markers`` (visualization_msgs/MarkerArray): latched so RViz opened
 #: after the allocation still draws the regions. RViz's default subscription
 #: (reliable, volatile) matches it.
-MARKER_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+MARKER_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
 #: Robot poses published by the ``world`` simulator (next issue). Real pose streams
 #: are usually best effort; the simulator runs in-process with the tests, where
 #: dropped samples would make runs non-deterministic, so poses are reliable.
-POSE_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+POSE_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
 #: Agent status (progress, current goal; next issue): a reliable volatile stream,
 #: only live values matter.
-STATUS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+STATUS_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
 #: Victim reports (next issue): at-least-once delivery. Reliable with a deep queue so
 #: that a burst of reports is not overwritten before the receiver reads it;
 #: receivers de-duplicate by report id.
-REPORT_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    liveliness=LivelinessPolicy.AUTOMATIC,
-)
+REPORT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=100)
 
 __all__ = ["ALLOCATION_QOS", "MAP_QOS", "MARKER_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]
