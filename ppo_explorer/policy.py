@@ -593,3 +593,30 @@ def _check_signature(path: Path, module: Any) -> None:
         raise PolicyError(f"{path}: forward returned {desc}, expected a 0-d int64 index")
     if int(out) != 1:
         raise PolicyError(f"{path}: forward chose masked candidate {int(out)} (only candidate 1 is valid)")
+
+
+#: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
+DEFAULT_POLICY_NAME = "explorer.pt"
+
+
+def default_policy_path() -> Path:
+    """Path of the policy shipped with the package (it may not exist in a fresh checkout
+    before ``python -m ppo_explorer.train`` has written it)."""
+    return Path(__file__).resolve().parent / "policies" / DEFAULT_POLICY_NAME
+
+
+class PolicyExplorer:
+    """A loaded policy as an engine policy: ``explorer(engine, robot) -> candidate index``.
+
+    Plugs into :func:`ppo_explorer.baselines.run_mission` like the baselines. It runs the
+    deterministic (arg-max) policy on the engine's features.
+    """
+
+    def __init__(self, policy: LoadedPolicy) -> None:
+        self.policy = policy
+
+    def __call__(self, engine_: engine.ExplorationEngine, robot: int) -> int:
+        cand, mask = engine_.candidate_features(robot)
+        if int(mask.sum()) == 1:  # one choice: skip the forward
+            return int(np.argmax(mask))
+        return self.policy.choose(cand, mask, engine_.global_features(robot))

@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from ppo_explorer.generators import building_graph
+from spectral_allocator.graph import graph_from_occupancy
+from spectral_allocator.reallocation import reallocate_remaining
+
+
+def _grid(rows=20, cols=30):
+    return graph_from_occupancy(np.zeros((rows, cols)), resolution=1.0, connectivity=4)
+
+
+def test_every_unexplored_node_gets_a_working_robot():
+    graph = _grid()
+    rng = np.random.default_rng(3)
+    unexplored = rng.random(graph.num_nodes) < 0.4
+    labels = reallocate_remaining(graph, unexplored, [0, 100, 599], [True, False, True])
+    assert np.all(labels[~unexplored] == -1)
+    assert set(np.unique(labels[unexplored])) <= {0, 2}
+    assert np.all(labels[unexplored] >= 0)
+
+
+def test_regions_are_balanced_and_matched_to_nearby_robots():
+    graph = _grid()
+    unexplored = np.ones(graph.num_nodes, dtype=bool)
+    unexplored[:300] = False  # the bottom half is done; robots 0 and 1 wait on its edge
+    left_robot, right_robot = 10 * 30 + 0, 10 * 30 + 29
+    labels = reallocate_remaining(graph, unexplored, [right_robot, left_robot], [True, True])
+    counts = np.bincount(labels[unexplored], minlength=2)
+    assert abs(counts[0] - counts[1]) <= 0.06 * counts.sum()
+    xs = graph.positions[:, 0]
+    # robot 0 waits on the right, so it gets the right half of the remainder
+    assert xs[unexplored & (labels == 0)].mean() > xs[unexplored & (labels == 1)].mean()
+
+
+def test_capacities_size_regions():
+    graph = _grid()
+    unexplored = np.ones(graph.num_nodes, dtype=bool)
+    labels = reallocate_remaining(graph, unexplored, [0, 599], [True, True], capacities=[1.0, 3.0])
+    counts = np.bincount(labels, minlength=2)
+    assert counts[1] / counts.sum() == pytest.approx(0.75, abs=0.03)
+
+
+def test_small_remainder_goes_to_the_nearest_robot():
+    graph = _grid()
+    unexplored = np.zeros(graph.num_nodes, dtype=bool)
+    unexplored[[1, 598]] = True
+    labels = reallocate_remaining(graph, unexplored, [0, 599], [True, True])
+    assert labels[1] == 0 and labels[598] == 1
+
+
+def test_scattered_pockets_of_a_building_all_get_owners():
+    graph = building_graph(600, seed=4)
+    rng = np.random.default_rng(0)
+    unexplored = rng.random(graph.num_nodes) < 0.15
+    nodes = rng.choice(graph.num_nodes, size=4, replace=False)
+    labels = reallocate_remaining(graph, unexplored, nodes, [True] * 4, seed=1)
+    assert np.all(labels[unexplored] >= 0)
+    assert np.array_equal(labels, reallocate_remaining(graph, unexplored, nodes, [True] * 4, seed=1))
+
+
+def test_bad_inputs_are_named():
+    graph = _grid()
+    with pytest.raises(ValueError, match="unexplored"):
+        reallocate_remaining(graph, np.ones(3, dtype=bool), [0], [True])
+    with pytest.raises(ValueError, match="no robot is working"):
+        reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [0], [False])
+    with pytest.raises(ValueError, match="robot_nodes"):
+        reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [10_000], [True])
+    with pytest.raises(ValueError, match="capacities"):
+        reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [0], [True], capacities=[0.0])
