@@ -1,0 +1,173 @@
+"""Run one mission in the engine: ``python -m ppo_explorer.evaluate MAP --robots K ...``.
+
+Prints the makespan, the lower bound and their ratio, each victim's discovery time and
+each robot's path length; ``--json`` prints one JSON object instead::
+
+    {"map": ..., "nodes": n, "robots_count": k, "mode": "SG", "method": "ppo",
+     "makespan_s": 412.3, "lower_bound_s": 356.0, "ratio_to_lower_bound": 1.158,
+     "complete": true, "decisions": 812, "wall_s": 0.41,
+     "victims": [{"node": "12,40", "x": ..., "y": ..., "found_at_s": 88.1, "robot": "robot2"}],
+     "robots": [{"name": "robot1", "start_node": ..., "path_length_m": 401.2}],
+     "policy": {"path": ..., "sha256": ...}}
+
+``found_at_s`` is null for a victim that was not found. ``MAP`` is a map_server YAML
+(its occupancy grid is down-sampled to ``--cell-size``) or a JSON graph; a map whose
+free space falls apart is reduced to its largest connected piece (said on stderr),
+since nodes out of reach make every makespan infinite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
+from ppo_explorer.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.generators import largest_component, random_starts, random_victims
+from ppo_explorer.instances import region_labels
+from ppo_explorer.lower_bound import lower_bound
+from ppo_explorer.policy import PolicyError, PolicyExplorer, default_policy_path, load_policy
+from spectral_allocator.graph import DEFAULT_MAX_NODES
+from spectral_allocator.partition import load_graph, parse_start
+
+METHODS = ("ppo", "greedy", "coordinated", "random")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.evaluate",
+                                     description="Run one exploration mission in the engine.")
+    parser.add_argument("map", help="map_server YAML or JSON graph")
+    parser.add_argument("--robots", type=int, required=True, help="team size K")
+    parser.add_argument("--mode", type=str.upper, choices=("OG", "SG"), default="SG",
+                        help="OG: whole graph shared; SG: one spectral region per robot")
+    parser.add_argument("--method", choices=METHODS, default="ppo")
+    parser.add_argument("--policy", type=Path, default=None,
+                        help="exported policy (.pt or .pt2); default: the shipped one")
+    parser.add_argument("--policy-sha256", default=None, help="refuse a policy with another SHA-256")
+    parser.add_argument("--cell-size", type=float, default=None, help="graph cell size (m) for map files")
+    parser.add_argument("--victims", type=int, default=5, help="victims hidden on random nodes")
+    parser.add_argument("--sensor-radius", type=float, default=0.0,
+                        help="victims are found within this distance (m) of an explored node")
+    parser.add_argument("--starts", type=parse_start, nargs="+", default=None,
+                        help="start positions x,y (m), one per robot; default random nodes")
+    parser.add_argument("--speed", type=float, default=1.0, help="robot speed (m/s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-nodes", type=int, default=DEFAULT_MAX_NODES)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def choose_policy(method: str, policy_path: Path | None, sha256: str | None, seed: int):
+    """The engine policy for ``method`` and a description of the policy file (ppo only)."""
+    if method == "greedy":
+        return greedy, None
+    if method == "coordinated":
+        return CoordinatedGreedy(), None
+    if method == "random":
+        return RandomWalk(seed), None
+    loaded = load_policy(policy_path or default_policy_path(), expected_sha256=sha256)
+    return PolicyExplorer(loaded), {"path": str(loaded.path), "sha256": loaded.sha256}
+
+
+def evaluate(args: argparse.Namespace) -> dict:
+    """Run the mission described by parsed ``args``; raises ValueError / PolicyError."""
+    if args.robots < 1:
+        raise ValueError(f"--robots: {args.robots} must be >= 1")
+    if not args.speed > 0:
+        raise ValueError(f"--speed: {args.speed} must be > 0")
+    if args.mode == "SG" and args.method == "coordinated":
+        raise ValueError("--method coordinated: coordinated greedy shares the whole graph; use --mode OG")
+    graph = load_graph(args.map, cell_size=args.cell_size, max_nodes=args.max_nodes)
+    count, _ = graph.components()
+    if count > 1:
+        kept = largest_component(graph)
+        print(f"note: {args.map}: {count} connected pieces; keeping the largest "
+              f"({kept.num_nodes} of {graph.num_nodes} nodes)", file=sys.stderr)
+        graph = kept
+    k = args.robots
+    if k > graph.num_nodes:
+        raise ValueError(f"--robots: {k} robots on a graph of {graph.num_nodes} nodes")
+    if args.starts is not None:
+        if len(args.starts) != k:
+            raise ValueError(f"--starts: {len(args.starts)} positions for {k} robots")
+        starts = np.array([graph.nearest_node(xy) for xy in args.starts], dtype=np.int64)
+    else:
+        starts = random_starts(graph, k, args.seed)
+    victims = random_victims(graph, args.victims, args.seed + 1)
+    labels = region_labels(graph, starts, args.seed) if args.mode == "SG" else None
+    policy, policy_info = choose_policy(args.method, args.policy, args.policy_sha256, args.seed)
+    engine = ExplorationEngine(graph, starts, args.speed, victims=victims,
+                               sensor_radius=args.sensor_radius, mode=args.mode, labels=labels,
+                               candidate_k=DEFAULT_CANDIDATE_K, seed=args.seed)
+    began = time.perf_counter()
+    result = run_mission(engine, policy)
+    wall = time.perf_counter() - began
+    bound = lower_bound(graph, starts, np.full(k, args.speed))
+    names = [f"robot{r + 1}" for r in range(k)]
+    ids = graph.node_ids
+    return {
+        "map": str(args.map), "nodes": graph.num_nodes, "robots_count": k, "mode": args.mode,
+        "method": args.method, "seed": args.seed,
+        "makespan_s": _finite_or_none(result.makespan_s), "lower_bound_s": bound,
+        "ratio_to_lower_bound": _finite_or_none(result.makespan_s / bound) if bound > 0 else None,
+        "complete": result.complete, "decisions": result.decisions, "wall_s": wall,
+        "victims": [{"node": _json_id(ids[v]), "x": float(graph.positions[v, 0]),
+                     "y": float(graph.positions[v, 1]),
+                     "found_at_s": _finite_or_none(result.victim_found_at_s[i]),
+                     "robot": names[result.victim_found_by[i]] if result.victim_found_by[i] >= 0 else None}
+                    for i, v in enumerate(victims.tolist())],
+        "robots": [{"name": names[r], "start_node": _json_id(ids[int(starts[r])]),
+                    "path_length_m": float(result.path_length_m[r])} for r in range(k)],
+        "policy": policy_info,
+    }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def _json_id(node_id):
+    return node_id if isinstance(node_id, (int, str)) else str(node_id)
+
+
+def format_report(report: dict) -> str:
+    ratio = report["ratio_to_lower_bound"]
+    lines = [
+        f"map {report['map']}: {report['nodes']} nodes, {report['robots_count']} robots, "
+        f"{report['mode']}, method {report['method']}"
+        + (f" ({report['policy']['path']})" if report["policy"] else ""),
+        f"makespan      {report['makespan_s']:.1f} s" if report["makespan_s"] is not None
+        else "makespan      incomplete",
+        f"lower bound   {report['lower_bound_s']:.1f} s",
+        f"ratio         {ratio:.3f}" if ratio is not None else "ratio         -",
+        f"decisions     {report['decisions']} in {report['wall_s']:.2f} s",
+        "victims:",
+    ]
+    for v in report["victims"]:
+        found = f"found at {v['found_at_s']:.1f} s by {v['robot']}" if v["found_at_s"] is not None \
+            else "not found"
+        lines.append(f"  {v['node']!s:>12} ({v['x']:.1f}, {v['y']:.1f}) m  {found}")
+    lines.append("robots:")
+    for r in report["robots"]:
+        lines.append(f"  {r['name']:<8} path {r['path_length_m']:.1f} m")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        report = evaluate(args)
+    except (ValueError, PolicyError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(report) if args.json else format_report(report))
+    return 0 if report["complete"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
