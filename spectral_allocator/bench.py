@@ -36,6 +36,7 @@ from tqdm import tqdm
 
 from spectral_allocator.allocation import allocate, make_robots, quality_report
 from spectral_allocator.graph import MapGraph, graph_from_occupancy
+from spectral_allocator.peers import metis_labels, sklearn_labels
 
 SLOW_SOLVER_LIMIT = 200_000
 
@@ -72,33 +73,13 @@ def _labels_ours(graph, k, seed, solver):
     return allocate(graph, k, seed=seed, solver=solver).labels
 
 
-def _labels_sklearn(graph, k, seed):
-    from sklearn.cluster import SpectralClustering
-
-    from spectral_allocator.spectral import affinity_matrix
-
-    model = SpectralClustering(n_clusters=k, affinity="precomputed", eigen_solver="amg",
-                               random_state=seed, assign_labels="kmeans")
-    return model.fit_predict(affinity_matrix(graph.adjacency)).astype(np.int64)
-
-
-def _labels_metis(graph, k, seed):
-    import pymetis
-
-    adjacency = graph.adjacency
-    options = pymetis.Options(seed=seed)
-    _, parts = pymetis.part_graph(k, xadj=adjacency.indptr, adjncy=adjacency.indices,
-                                  contiguous=True, options=options)
-    return np.asarray(parts, dtype=np.int64)
-
-
 METHODS = {
     "ours": lambda g, k, s: _labels_ours(g, k, s, "auto"),
     "ours-arpack": lambda g, k, s: _labels_ours(g, k, s, "arpack"),
     "ours-lobpcg": lambda g, k, s: _labels_ours(g, k, s, "lobpcg"),
     "ours-multilevel": lambda g, k, s: _labels_ours(g, k, s, "multilevel"),
-    "sklearn-amg": _labels_sklearn,
-    "metis": _labels_metis,
+    "sklearn-amg": sklearn_labels,
+    "metis": metis_labels,
 }
 
 

@@ -1,0 +1,642 @@
+"""Team exploration benchmark: the paper's Table I, then peers and the lower bound.
+
+    python -m ppo_explorer.bench table1  [--quick] [--policy FILE] [--out DIR]
+    python -m ppo_explorer.bench compare [--quick] [--policy FILE] [--out DIR]
+                                         [--families F ...] [--methods M ...]
+
+``table1`` reruns the paper's Table I as the paper ran it: paper-style random connected
+graphs (:func:`~ppo_explorer.generators.random_graph`) of 10 to 50 nodes, 3 robots, 5
+trials each, the PPO policy on the whole graph ("OG with DRL") and in the spectrally
+decomposed graph ("SG with DRL"). Multi-search time is reported as mean +- sample std
+(ddof = 1) in two units: simulated makespan (seconds of robot time at 1 m/s; the
+generator's edges average 2 m, the paper's graphs have no stated geometry) and wall-clock
+compute time (partition + every decision of the mission, on this machine).
+
+``compare`` runs every method of :data:`METHODS` on the same instances (graph, starts,
+victims, seeds) of four families (:data:`FAMILIES`) over a grid of sizes and team sizes
+(:data:`FULL_GRID`), and reports makespan and its ratio to
+:func:`~ppo_explorer.lower_bound.lower_bound`, the time to find all victims and the mean
+time to find one, total path length (and its ratio to the minimum spanning tree the
+bound's work term uses), balance (longest robot path / mean robot path) and decisions per
+second.
+
+Every instance uses seeds from ``HELDOUT_SEED0`` on (the held-out range of the training
+instances), starts uniform over the graph (:func:`~ppo_explorer.generators.random_starts`,
+seed + 1), robots at 1 m/s and ``max(1, round(0.02 n))`` victims on nodes (seed + 2,
+found when their node is explored). SG methods get start-aware regions
+(:func:`~spectral_allocator.allocation.allocate` with the starts); METIS and scikit-learn
+regions get the same start-aware matching (:func:`spectral_allocator.peers.match_to_starts`).
+Results are deterministic for a policy file: the PPO policy is run arg-max and the random
+walk is seeded per instance.
+
+Writes to ``--out`` (default ``out/bench``): ``table1.md``, ``table1_rows.csv`` and
+``.json``, ``table1.png``; ``compare.md``, ``compare_rows.csv`` and ``.json``,
+``compare_makespan.png`` and ``compare_ratio.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import platform
+import subprocess
+import time
+import warnings
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
+from ppo_explorer.engine import ExplorationEngine, GraphTables, MissionResult
+from ppo_explorer.generators import (
+    building_graph,
+    obstacle_grid_graph,
+    random_geometric_graph,
+    random_graph,
+    random_starts,
+    random_victims,
+)
+from ppo_explorer.lower_bound import lower_bound_terms
+from ppo_explorer.offline_planner import follow_routes, tsp_routes
+from spectral_allocator.allocation import Robot, allocate
+from spectral_allocator.graph import MapGraph
+from spectral_allocator.reallocation import reallocate_remaining
+
+#: First seed of the benchmark instances: the held-out range of ppo_explorer.instances.
+HELDOUT_SEED0 = 20_000_000
+SPEED_M_S = 1.0
+VICTIM_DENSITY = 0.02
+
+FAMILIES = {
+    "random": random_graph,
+    "geometric": random_geometric_graph,
+    "grid": obstacle_grid_graph,
+    "building": building_graph,
+}
+FAMILY_TITLES = {"random": "paper-style random graphs", "geometric": "random geometric graphs",
+                 "grid": "grids with obstacles", "building": "building floor plans"}
+
+#: The paper's Table I (seconds, its hardware): nodes -> (OG with DRL, SG with DRL), mean and std.
+PAPER_TABLE1 = {10: ((0.132, 0.018), (0.087, 0.011)), 20: ((1.925, 0.045), (0.436, 0.066)),
+                30: ((2.718, 0.072), (0.785, 0.121)), 40: ((3.511, 0.099), (1.134, 0.176)),
+                50: ((4.304, 0.126), (1.483, 0.231))}
+
+#: The full ``compare`` grid: (sizes, team sizes, seeds per cell). Sized so that the whole
+#: run takes under 30 minutes on the 2-core development machine (docs/BENCHMARKS.md).
+FULL_GRID = (((50, 200, 1000), (2, 3, 4, 8), 3),
+             ((3000,), (4,), 1),
+             ((10_000,), (4, 8), 1))
+QUICK_GRID = (((50,), (2, 3), 1),
+              ((200,), (2,), 1))
+
+
+# --------------------------------------------------------------------------- instances
+
+@dataclass
+class Instance:
+    """One mission set-up, shared by every method; partitions are computed once, lazily."""
+
+    family: str
+    n_target: int
+    k: int
+    seed: int
+    graph: MapGraph
+    tables: GraphTables
+    starts: np.ndarray
+    victims: np.ndarray
+    reach_s: float
+    work_s: float
+    partitions: dict = field(default_factory=dict)
+
+    @property
+    def lower_bound_s(self) -> float:
+        return max(self.reach_s, self.work_s)
+
+    def partition(self, kind: str) -> tuple[np.ndarray, float]:
+        """Region labels of ``kind`` ("spectral", "metis", "sklearn") and the seconds they took."""
+        if kind not in self.partitions:
+            begin = time.perf_counter()
+            labels = _partition(kind, self.graph, self.starts, self.seed)
+            self.partitions[kind] = (labels, time.perf_counter() - begin)
+        return self.partitions[kind]
+
+
+def make_instance(family: str, n: int, k: int, seed: int) -> Instance:
+    graph = FAMILIES[family](n, seed)
+    starts = random_starts(graph, k, seed + 1)
+    victims = random_victims(graph, max(1, round(VICTIM_DENSITY * graph.num_nodes)), seed + 2)
+    terms = lower_bound_terms(graph, starts, SPEED_M_S)
+    return Instance(family, n, k, seed, graph, GraphTables(graph), starts, victims,
+                    terms.reach_s, terms.work_s)
+
+
+def _partition(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
+    if kind == "spectral":
+        robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
+        return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
+    from spectral_allocator.peers import match_to_starts, metis_labels, sklearn_labels
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # LOBPCG tolerance notes from scikit-learn
+        labels = (metis_labels if kind == "metis" else sklearn_labels)(graph, starts.size, seed)
+    return match_to_starts(graph, labels, starts)
+
+
+# --------------------------------------------------------------------------- methods
+
+@dataclass(frozen=True)
+class Method:
+    """How one benchmark column runs: a mode, a partition kind (SG) and a policy."""
+
+    name: str
+    mode: str                 # "OG", "SG" or "offline"
+    partition: str | None     # "spectral", "metis", "sklearn"
+    policy: str               # "ppo", "greedy", "coordinated", "random", "tsp"
+    reallocate: bool = False
+    description: str = ""
+
+
+METHODS = {m.name: m for m in (
+    Method("SG+PPO+realloc", "SG", "spectral", "ppo", True,
+           "our regions, PPO, the remainder re-partitioned whenever a robot finishes"),
+    Method("SG+PPO", "SG", "spectral", "ppo", False, "the paper's SG with DRL: our regions, PPO"),
+    Method("OG+PPO", "OG", None, "ppo", False, "the paper's OG with DRL: whole graph, PPO"),
+    Method("METIS+PPO", "SG", "metis", "ppo", False, "METIS regions (contiguous), PPO"),
+    Method("sklearn+PPO", "SG", "sklearn", "ppo", False, "scikit-learn spectral clustering regions, PPO"),
+    Method("SG+greedy", "SG", "spectral", "greedy", False, "our regions, nearest unexplored"),
+    Method("METIS+greedy", "SG", "metis", "greedy", False, "METIS regions, nearest unexplored"),
+    Method("OG+greedy", "OG", None, "greedy", False, "whole graph, nearest unexplored"),
+    Method("OG+coord-greedy", "OG", None, "coordinated", False,
+           "whole graph, cost-utility assignment (Burgard et al. 2005)"),
+    Method("OG+random-walk", "OG", None, "random", False, "whole graph, uniformly random candidate"),
+    Method("TSP offline", "offline", "spectral", "tsp", False,
+           "our regions, Christofides + 2-opt route per region, followed exactly (offline)"),
+)}
+TABLE1_METHODS = ("OG+PPO", "SG+PPO")
+#: Online methods: what the targets' "ahead of every online baseline" compares against.
+ONLINE = tuple(name for name, m in METHODS.items() if m.mode != "offline")
+
+
+@dataclass
+class Row:
+    """One mission's measurements (times in s of robot time unless named ``*_wall_s``)."""
+
+    family: str
+    n: int
+    n_target: int
+    k: int
+    seed: int
+    method: str
+    complete: bool
+    makespan_s: float
+    lower_bound_s: float
+    ratio_to_bound: float
+    all_victims_s: float
+    mean_victim_s: float
+    victims: int
+    victims_found: int
+    path_total_m: float
+    path_to_mst: float
+    balance: float
+    decisions: int
+    reallocations: int
+    partition_wall_s: float
+    mission_wall_s: float
+    compute_wall_s: float
+    decisions_per_s: float
+
+
+def _policy_callable(method: Method, inst: Instance, ppo) -> Callable:
+    if method.policy == "ppo":
+        if ppo is None:
+            raise ValueError(f"{method.name}: needs a policy (--policy FILE)")
+        return ppo
+    if method.policy == "greedy":
+        return greedy
+    if method.policy == "coordinated":
+        return CoordinatedGreedy()
+    if method.policy == "random":
+        return RandomWalk(seed=inst.seed + 3)
+    raise ValueError(f"{method.name}: unknown policy {method.policy!r}")
+
+
+def run_method(method: Method, inst: Instance, ppo=None) -> Row:
+    """Run ``method`` on ``inst`` and measure it."""
+    labels, partition_s = inst.partition(method.partition) if method.partition else (None, 0.0)
+    calls = [0]
+    begin = time.perf_counter()
+    if method.mode == "offline":
+        routes = tsp_routes(inst.graph, labels, inst.starts, seed=inst.seed)
+        result = follow_routes(inst.graph, inst.starts, SPEED_M_S, routes, victims=inst.victims,
+                               tables=inst.tables)
+    else:
+        on_idle = None
+        if method.reallocate:
+            def on_idle(engine, robot, reason):
+                if reason != "done":
+                    return
+                calls[0] += 1
+                nodes = [engine.robot_node(r) for r in range(engine.num_robots)]
+                working = [status != "failed" for status in engine.robot_status]
+                engine.reassign(reallocate_remaining(engine.graph, ~engine.explored, nodes, working,
+                                                     seed=inst.seed))
+        engine = ExplorationEngine(inst.graph, inst.starts, SPEED_M_S, victims=inst.victims,
+                                   mode=method.mode, labels=labels if method.mode == "SG" else None,
+                                   seed=inst.seed, on_idle=on_idle, tables=inst.tables)
+        result = run_mission(engine, _policy_callable(method, inst, ppo), reset=False)
+    mission_s = time.perf_counter() - begin
+    return _row(method.name, inst, result, partition_s, mission_s, calls[0])
+
+
+def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, mission_s: float,
+         reallocations: int) -> Row:
+    found = result.victim_found_at_s
+    paths = result.path_length_m
+    bound = inst.lower_bound_s
+    mst_m = inst.work_s * SPEED_M_S * inst.k
+    return Row(
+        family=inst.family, n=inst.graph.num_nodes, n_target=inst.n_target, k=inst.k, seed=inst.seed,
+        method=name, complete=bool(result.complete), makespan_s=float(result.makespan_s),
+        lower_bound_s=bound, ratio_to_bound=float(result.makespan_s) / bound if bound > 0 else math.nan,
+        all_victims_s=float(found.max()) if found.size else math.nan,
+        mean_victim_s=float(found.mean()) if found.size else math.nan,
+        victims=int(found.size), victims_found=int(np.count_nonzero(np.isfinite(found))),
+        path_total_m=float(paths.sum()), path_to_mst=float(paths.sum()) / mst_m if mst_m > 0 else math.nan,
+        balance=float(paths.max() / paths.mean()) if paths.mean() > 0 else math.nan,
+        decisions=int(result.decisions), reallocations=reallocations,
+        partition_wall_s=partition_s, mission_wall_s=mission_s, compute_wall_s=partition_s + mission_s,
+        decisions_per_s=result.decisions / mission_s if mission_s > 0 else math.nan,
+    )
+
+
+# --------------------------------------------------------------------------- helpers
+
+def load_ppo(path: str | Path):
+    """The engine policy of an exported file, and a description (path, SHA-256)."""
+    import torch
+
+    from ppo_explorer.policy import PolicyExplorer, load_policy
+
+    torch.set_num_threads(1)  # one decision is tiny; threads only add overhead
+    loaded = load_policy(path)
+    return PolicyExplorer(loaded), {"path": str(path), "sha256": loaded.sha256}
+
+
+def machine() -> str:
+    cores = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or "?"
+    model = platform.processor() or platform.machine()
+    try:
+        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
+            if line.startswith("Model name:"):
+                model = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return f"{model}, {cores} cores (nproc), Python {platform.python_version()}"
+
+
+def write_rows(rows: list[Row], stem: Path) -> None:
+    records = [asdict(r) for r in rows]
+    stem.with_suffix(".json").write_text(json.dumps(records, indent=1, allow_nan=True) + "\n")
+    with stem.with_suffix(".csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(records[0]) if records else [])
+        writer.writeheader()
+        writer.writerows(records)
+
+
+def _header(command: str, policy_info: dict, extra: str = "") -> str:
+    now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    policy = f"policy `{policy_info['path']}` (SHA-256 `{policy_info['sha256']}`)" if policy_info else ""
+    return "\n".join(x for x in (f"command: `{command}`", f"date: {now}", f"machine: {machine()}",
+                                 policy, extra) if x)
+
+
+def _mean_std(values) -> tuple[float, float]:
+    values = np.asarray(values, dtype=float)
+    return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else 0.0
+
+
+def _fmt(value: float, digits: int = 3) -> str:
+    if value is None or not np.isfinite(value):
+        return "—" if value is None or np.isnan(value) else "inf"
+    return f"{value:.{digits}f}"
+
+
+# --------------------------------------------------------------------------- table1
+
+def table1(args) -> int:
+    sizes, trials = ((10, 20), 2) if args.quick else ((10, 20, 30, 40, 50), 5)
+    ppo, info = load_ppo(args.policy)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with tqdm(total=len(sizes) * trials * len(TABLE1_METHODS), desc="table1", unit="mission") as bar:
+        for n in sizes:
+            for trial in range(trials):
+                inst = make_instance("random", n, 3, HELDOUT_SEED0 + trial)
+                for name in TABLE1_METHODS:
+                    bar.set_postfix_str(f"n={n} trial {trial} {name}")
+                    rows.append(run_method(METHODS[name], inst, ppo))
+                    bar.update()
+    write_rows(rows, out / "table1_rows")
+    command = "python -m ppo_explorer.bench table1" + (" --quick" if args.quick else "") \
+        + f" --policy {args.policy}"
+    text = _header(command, info, f"{trials} trials per size, k = 3, paper-style random graphs, 1 m/s, "
+                   "mean +- sample std") + "\n\n" + format_table1(rows, sizes)
+    (out / "table1.md").write_text(text + "\n")
+    plot_table1(rows, sizes, out / "table1.png")
+    print(text)
+    print(f"wrote {out / 'table1.md'}, {out / 'table1_rows.csv'}, {out / 'table1.png'}")
+    return 0
+
+
+def format_table1(rows: list[Row], sizes) -> str:
+    by = defaultdict(list)
+    for r in rows:
+        by[r.n_target, r.method].append(r)
+    lines = ["| nodes | OG+PPO makespan (s) | SG+PPO makespan (s) | SG / OG | lower bound (s) | "
+             "OG+PPO compute (s) | SG+PPO compute (s) | paper OG (s) | paper SG (s) | paper SG / OG |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for n in sizes:
+        og, sg = by[n, "OG+PPO"], by[n, "SG+PPO"]
+        og_m, og_s = _mean_std([r.makespan_s for r in og])
+        sg_m, sg_s = _mean_std([r.makespan_s for r in sg])
+        lb_m, lb_s = _mean_std([r.lower_bound_s for r in og])
+        ogc = _mean_std([r.compute_wall_s for r in og])
+        sgc = _mean_std([r.compute_wall_s for r in sg])
+        paper = PAPER_TABLE1.get(n)
+        paper_cells = (f"{paper[0][0]:.3f} ± {paper[0][1]:.3f} | {paper[1][0]:.3f} ± {paper[1][1]:.3f} | "
+                       f"{paper[1][0] / paper[0][0]:.3f}") if paper else "— | — | —"
+        lines.append(f"| {n} | {og_m:.2f} ± {og_s:.2f} | {sg_m:.2f} ± {sg_s:.2f} | {sg_m / og_m:.3f} | "
+                     f"{lb_m:.2f} ± {lb_s:.2f} | {ogc[0]:.4f} ± {ogc[1]:.4f} | {sgc[0]:.4f} ± {sgc[1]:.4f} | "
+                     f"{paper_cells} |")
+    return "\n".join(lines)
+
+
+def plot_table1(rows: list[Row], sizes, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    for name, colour in zip(TABLE1_METHODS, ("tab:red", "tab:blue")):
+        for axis, attr in ((left, "makespan_s"), (right, "compute_wall_s")):
+            stats = [_mean_std([getattr(r, attr) for r in rows if r.n_target == n and r.method == name])
+                     for n in sizes]
+            axis.errorbar(sizes, [s[0] for s in stats], yerr=[s[1] for s in stats], label=name,
+                          color=colour, marker="o", capsize=3)
+    paper = [n for n in sizes if n in PAPER_TABLE1]
+    right.plot(paper, [PAPER_TABLE1[n][0][0] for n in paper], "r--", label="paper OG (its hardware)")
+    right.plot(paper, [PAPER_TABLE1[n][1][0] for n in paper], "b--", label="paper SG (its hardware)")
+    left.set(xlabel="nodes", ylabel="makespan (s of robot time, 1 m/s)", title="simulated makespan")
+    right.set(xlabel="nodes", ylabel="wall-clock compute (s)", title="compute time", yscale="log")
+    for axis in (left, right):
+        axis.legend(fontsize=8)
+        axis.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- compare
+
+def grid_cells(grid, families) -> list[tuple[str, int, int, int]]:
+    cells = []
+    for family in families:
+        for sizes, ks, seeds in grid:
+            for n in sizes:
+                for k in ks:
+                    for s in range(seeds):
+                        cells.append((family, n, k, HELDOUT_SEED0 + s))
+    return cells
+
+
+def compare(args) -> int:
+    grid = QUICK_GRID if args.quick else FULL_GRID
+    methods = [METHODS[m] for m in args.methods]
+    needs_ppo = any(m.policy == "ppo" for m in methods)
+    ppo, info = load_ppo(args.policy) if needs_ppo else (None, {})
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = grid_cells(grid, args.families)
+    rows = []
+    begin = time.perf_counter()
+    with tqdm(total=len(cells) * len(methods), desc="compare", unit="mission") as bar:
+        for family, n, k, seed in cells:
+            inst = make_instance(family, n, k, seed)
+            for method in methods:
+                bar.set_postfix_str(f"{family} n={n} k={k} {method.name}")
+                rows.append(run_method(method, inst, ppo))
+                bar.update()
+            del inst
+    wall = time.perf_counter() - begin
+    write_rows(rows, out / "compare_rows")
+    command = "python -m ppo_explorer.bench compare" + (" --quick" if args.quick else "") \
+        + (f" --policy {args.policy}" if needs_ppo else "")
+    grid_text = "; ".join(f"n in {list(s)}, k in {list(k)}, {c} seed(s)" for s, k, c in grid)
+    text = _header(command, info, f"grid: {grid_text}; families: {', '.join(args.families)}; "
+                   f"total wall time {wall / 60:.1f} min") + "\n\n" + format_compare(rows)
+    (out / "compare.md").write_text(text + "\n")
+    plot_compare(rows, out)
+    print(text)
+    print(f"wrote {out / 'compare.md'}, {out / 'compare_rows.csv'}, {out / 'compare_makespan.png'}, "
+          f"{out / 'compare_ratio.png'} in {wall:.0f} s")
+    return 0
+
+
+def _median(values) -> float:
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return float(np.median(values)) if values else math.nan
+
+
+def _paired(rows: list[Row], a: str, b: str, attr: str = "makespan_s") -> list[float]:
+    """Per instance, ``attr`` of method ``a`` / that of ``b`` (instances where both ran)."""
+    index = {(r.family, r.n_target, r.k, r.seed, r.method): getattr(r, attr) for r in rows}
+    out = []
+    for (f, n, k, s, m), value in index.items():
+        if m == a and (f, n, k, s, b) in index:
+            other = index[f, n, k, s, b]
+            if np.isfinite(value) and np.isfinite(other) and other > 0:
+                out.append(value / other)
+    return out
+
+
+def format_compare(rows: list[Row]) -> str:
+    methods = [m for m in METHODS if any(r.method == m for r in rows)]
+    families = [f for f in FAMILIES if any(r.family == f for r in rows)]
+    parts = ["Methods: " + "; ".join(f"**{m}** {METHODS[m].description}" for m in methods) + "."]
+
+    incomplete = [r for r in rows if not r.complete]
+    parts.append(f"Missions: {len(rows)}, incomplete: {len(incomplete)}.")
+
+    header = "| family | n | instances | " + " | ".join(methods) + " |"
+    rule = "|---|---:|---:|" + "---:|" * len(methods)
+    for title, attr, digits in (("Median makespan / lower bound (pooled over k and seeds)",
+                                 "ratio_to_bound", 3),
+                                ("Median makespan (s of robot time at 1 m/s)", "makespan_s", 1)):
+        lines = [f"### {title}", "", header, rule]
+        for family in families:
+            for n in sorted({r.n_target for r in rows if r.family == family}):
+                cell = [r for r in rows if r.family == family and r.n_target == n]
+                count = len({(r.k, r.seed) for r in cell})
+                values = [_median([getattr(r, attr) for r in cell if r.method == m]) for m in methods]
+                best = min((v for m, v in zip(methods, values) if METHODS[m].mode != "offline"
+                            and np.isfinite(v)), default=math.nan)
+                shown = [f"**{_fmt(v, digits)}**" if v == best else _fmt(v, digits) for v in values]
+                lines.append(f"| {family} | {n} | {count} | " + " | ".join(shown) + " |")
+        parts.append("\n".join(lines))
+
+    lines = ["### Per method, n >= 200 (medians over instances)", "",
+             "| family | method | makespan / bound | makespan / SG+greedy | all victims / bound | "
+             "mean victim / bound | path / MST | balance | decisions/s | compute (s) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    big = [r for r in rows if r.n_target >= 200]
+    for family in families:
+        fam = [r for r in big if r.family == family]
+        for m in methods:
+            sel = [r for r in fam if r.method == m]
+            if not sel:
+                continue
+            vs_greedy = _median(_paired(fam, m, "SG+greedy")) if any(r.method == "SG+greedy" for r in fam) \
+                else math.nan
+            lines.append(
+                f"| {family} | {m} | {_fmt(_median([r.ratio_to_bound for r in sel]))} | {_fmt(vs_greedy)} | "
+                f"{_fmt(_median([r.all_victims_s / r.lower_bound_s for r in sel]))} | "
+                f"{_fmt(_median([r.mean_victim_s / r.lower_bound_s for r in sel]))} | "
+                f"{_fmt(_median([r.path_to_mst for r in sel]))} | "
+                f"{_fmt(_median([r.balance for r in sel]))} | "
+                f"{_fmt(_median([r.decisions_per_s for r in sel]), 0)} | "
+                f"{_fmt(_median([r.compute_wall_s for r in sel]), 2)} |")
+    if big:
+        parts.append("\n".join(lines))
+
+    pairs = [("SG+PPO", "OG+PPO"), ("SG+PPO+realloc", "OG+PPO"), ("SG+greedy", "OG+greedy")]
+    pairs = [p for p in pairs if p[0] in methods and p[1] in methods]
+    if pairs:
+        lines = ["### SG / OG makespan ratio (median of per-instance ratios; < 1: the decomposition wins)",
+                 "", "| family | n | " + " | ".join(f"{a} / {b}" for a, b in pairs) + " |",
+                 "|---|---:|" + "---:|" * len(pairs)]
+        for family in families:
+            for n in sorted({r.n_target for r in rows if r.family == family}):
+                cell = [r for r in rows if r.family == family and r.n_target == n]
+                lines.append(f"| {family} | {n} | " + " | ".join(
+                    _fmt(_median(_paired(cell, a, b))) for a, b in pairs) + " |")
+        parts.append("\n".join(lines))
+
+    parts.append(format_targets(rows))
+    return "\n\n".join(parts)
+
+
+def format_targets(rows: list[Row]) -> str:
+    """The issue's targets, evaluated on these rows (met / not met, with the numbers)."""
+    ours = "SG+PPO+realloc"
+    lines = ["### Targets", ""]
+    if not any(r.method == ours for r in rows):
+        return "\n".join(lines + [f"({ours} not run)"])
+    big = [r for r in rows if r.n_target >= 200]
+    for family in ("building", "grid"):
+        sel = [r.ratio_to_bound for r in big if r.family == family and r.method == ours]
+        if sel:
+            med = _median(sel)
+            ref = _median([r.ratio_to_bound for r in big
+                           if r.family == family and r.method == "METIS+greedy"])
+            verdict = "met" if med <= 1.15 else "not met"
+            lines.append(f"- {family}, n >= 200: median {ours} makespan / bound = {_fmt(med)} "
+                         f"(target <= 1.15; METIS+greedy {_fmt(ref)}): **{verdict}**")
+    geo = [r for r in big if r.family == "geometric"]
+    if any(r.method == ours for r in geo):
+        for ref in ("SG+greedy", "METIS+greedy", "OG+greedy"):
+            if any(r.method == ref for r in geo):
+                med = _median(_paired(geo, ours, ref))
+                lines.append(f"- geometric, n >= 200: median {ours} / {ref} makespan = {_fmt(med)} "
+                             f"(target <= 0.90): **{'met' if med <= 0.90 else 'not met'}**")
+    for family in FAMILIES:
+        fam = [r for r in big if r.family == family]
+        if not any(r.method == ours for r in fam):
+            continue
+        paired = {m: _median(_paired(fam, ours, m)) for m in ONLINE
+                  if m != ours and any(r.method == m for r in fam)}
+        behind = sorted(m for m, v in paired.items() if not v < 1.0)
+        worst = max(paired, key=paired.get) if paired else None
+        tsp = _median(_paired(fam, ours, "TSP offline"))
+        lines.append(f"- {family}, n >= 200: ahead of every online baseline on median per-instance makespan "
+                     f"ratio: **{'yes' if not behind else 'no'}**"
+                     + (f" (not ahead of: {', '.join(f'{m} {_fmt(paired[m])}' for m in behind)})" if behind
+                        else f" (closest: {worst} {_fmt(paired[worst])})" if worst else "")
+                     + f"; gap to the offline TSP planner: median {ours} / TSP = {_fmt(tsp)}")
+    for family in FAMILIES:
+        cell = [r for r in rows if r.family == family and r.n_target == 50]
+        ratio = _median(_paired(cell, "SG+PPO", "OG+PPO"))
+        if np.isfinite(ratio):
+            lines.append(f"- {family}, n = 50: SG+PPO / OG+PPO makespan = {_fmt(ratio)} "
+                         f"(paper 0.345): **{'at least as good' if ratio <= 0.345 else 'not as good'}**")
+    return "\n".join(lines)
+
+
+def plot_compare(rows: list[Row], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = [m for m in METHODS if any(r.method == m for r in rows)]
+    families = [f for f in FAMILIES if any(r.family == f for r in rows)]
+    colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(methods), 2)))
+    for attr, name, ylabel in (("makespan_s", "compare_makespan.png", "median makespan (s at 1 m/s)"),
+                               ("ratio_to_bound", "compare_ratio.png", "median makespan / lower bound")):
+        columns = min(2, len(families))
+        lines = math.ceil(len(families) / columns)
+        fig, axes = plt.subplots(lines, columns, figsize=(6 * columns, 4.2 * lines), squeeze=False)
+        for axis, family in zip(axes.flat, families):
+            sizes = sorted({r.n_target for r in rows if r.family == family})
+            for method, colour in zip(methods, colours):
+                values = [_median([getattr(r, attr) for r in rows
+                                   if r.family == family and r.n_target == n and r.method == method])
+                          for n in sizes]
+                style = "--" if METHODS[method].mode == "offline" else "-"
+                axis.plot(sizes, values, style, marker="o", ms=3, color=colour, label=method)
+            axis.set(title=FAMILY_TITLES[family], xlabel="nodes (target)", ylabel=ylabel, xscale="log")
+            if attr == "makespan_s":
+                axis.set_yscale("log")
+            else:
+                axis.axhline(1.0, color="black", lw=0.8)
+            axis.grid(alpha=0.3)
+        for axis in list(axes.flat)[len(families):]:
+            axis.axis("off")
+        axes.flat[0].legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=120)
+        plt.close(fig)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def main(argv=None) -> int:
+    from ppo_explorer.policy import default_policy_path
+
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench",
+                                     description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    for name, text in (("table1", "the paper's Table I (OG vs SG with the PPO policy)"),
+                       ("compare", "every method on four graph families up to 10,000 nodes")):
+        sub = commands.add_parser(name, help=text, description=text)
+        sub.add_argument("--quick", action="store_true", help="small smoke run (seconds)")
+        sub.add_argument("--policy", default=str(default_policy_path()),
+                         help="exported PPO policy (.pt or .pt2); default: the shipped one")
+        sub.add_argument("--out", default="out/bench", help="output directory")
+        if name == "compare":
+            sub.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
+            sub.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    args = parser.parse_args(argv)
+    return table1(args) if args.command == "table1" else compare(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
