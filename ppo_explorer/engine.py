@@ -1201,6 +1201,177 @@ class ExplorationEngine:
         )
 
 
+    # ------------------------------------------------------------------ external state
+    # For the ROS mission (ppo_explorer.simulation and ppo_explorer.brain): the world
+    # drives robots towards goals chosen by agents in other processes, and an agent
+    # mirrors the team state it observes over DDS. These methods bypass step()'s
+    # one-decider-at-a-time loop; the existing methods and the features are unchanged,
+    # so a policy sees the same observations as in training.
+
+    def drive_to(self, robot: int, goal: int) -> float:
+        """Send ``robot`` along the shortest path to node ``goal`` from now (world side).
+
+        A robot between two nodes first finishes its current edge (it cannot turn in a
+        corridor of the graph). Returns the length (m) of the new leg, 0 when the robot
+        already stands at ``goal``.
+        """
+        if self.done:
+            raise RuntimeError("drive_to: the mission is over")
+        if not 0 <= robot < self.num_robots or self._status[robot] == FAILED:
+            raise ValueError(f"robot: {robot} is not a working robot of 0..{self.num_robots - 1}")
+        if not 0 <= goal < self.num_nodes:
+            raise ValueError(f"goal: {goal} is not a node index (0..{self.num_nodes - 1})")
+        nodes, times, cum = self._leg_nodes[robot], self._leg_times[robot], self._leg_cum[robot]
+        ptr = self._leg_ptr[robot]
+        if ptr < nodes.size:
+            # Keep the edge in progress, drop the rest of the old leg.
+            source, start = int(nodes[ptr]), float(times[ptr])
+            first_len = float(cum[ptr] - (cum[ptr - 1] if ptr else 0.0))
+            left = float(times[ptr - 1]) if ptr else self._leg_start[robot]
+            self._planned[nodes[ptr + 1:]] -= 1
+            self._leg_nodes[robot] = nodes[:ptr + 1]
+            self._leg_times[robot] = times[:ptr + 1]
+            self._leg_cum[robot] = cum[:ptr + 1]
+            # The reached part goes to the path record; the edge in progress starts the new leg.
+            self._leg_ptr[robot] = ptr
+            self._planned[nodes[ptr]] -= 1
+            self._close_leg(robot)
+            head_nodes = np.array([source], dtype=np.int64)
+            head_cum = np.array([first_len])
+        else:
+            source, start, left = self._last_node[robot], self.time_s, self.time_s
+            head_nodes, head_cum = _NO_NODES, _NO_TIMES
+        if goal == source:
+            path, cum_tail = _NO_NODES, _NO_TIMES
+        else:
+            _, pred = self.tables.from_source(source)
+            path = self.tables.path(pred, source, goal)
+            cum_tail = np.cumsum(self.tables.edge_lengths(source, path))
+        offset = float(head_cum[-1]) if head_cum.size else 0.0
+        leg_nodes = np.concatenate([head_nodes, path]) if head_nodes.size else path
+        leg_cum = np.concatenate([head_cum, offset + cum_tail]) if head_cum.size else cum_tail
+        self._prev_node[robot] = self._last_node[robot]
+        self._node[robot] = self._goal[robot] = goal
+        self._cache = None
+        if leg_nodes.size == 0:
+            self._busy_until[robot] = self.time_s
+            return 0.0
+        # The edge in progress ends at ``start``; the rest follows at the robot's speed.
+        shift = float(head_cum[0]) if head_cum.size else 0.0
+        times_new = start + (leg_cum - shift) / self.speeds[robot]
+        self._leg_nodes[robot] = leg_nodes
+        self._leg_times[robot] = times_new
+        self._leg_cum[robot] = leg_cum
+        self._leg_ptr[robot] = 0
+        self._leg_start[robot] = left
+        self._planned[leg_nodes] += 1
+        self._busy_until[robot] = float(times_new[-1])
+        return float(leg_cum[-1])
+
+    def advance_to(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Move every robot along its leg until ``time_s`` (world side).
+
+        Returns the nodes explored meanwhile (in order), the robot that explored each,
+        and the victims found. The mission ends (:attr:`done`) when the last node is
+        explored; the clock then stops at that instant.
+        """
+        if self.done:
+            empty = np.empty(0, dtype=np.int64)
+            return empty, empty, empty
+        self._new = []
+        self._process_until(max(float(time_s), self.time_s))
+        new, self._new = self._new, []
+        self._cache = None
+        if self._n_unexplored == 0:
+            self._finish(True)
+        if not new:
+            empty = np.empty(0, dtype=np.int64)
+            return empty, empty, empty
+        return (np.concatenate([x[0] for x in new]), np.concatenate([x[1] for x in new]),
+                np.concatenate([x[2] for x in new]))
+
+    def is_moving(self, robot: int) -> bool:
+        """Whether ``robot`` still has nodes ahead on its current leg."""
+        return self._leg_ptr[robot] < self._leg_nodes[robot].size
+
+    def last_node(self, robot: int) -> int:
+        """Last node ``robot`` reached."""
+        return self._last_node[robot]
+
+    def victim_finders(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of (found-at time (s, inf if not found), finding robot (-1)) per victim."""
+        return self._victim_found_at.copy(), self._victim_found_by.copy()
+
+    def observe_time(self, time_s: float) -> None:
+        """Set the clock to ``time_s`` if that is later (agent side: time as observed)."""
+        if math.isfinite(time_s) and time_s > self.time_s:
+            self.time_s = float(time_s)
+            self._cache = None
+
+    def observe_explored(self, nodes, robot: int) -> int:
+        """Mark ``nodes`` explored now, by ``robot`` (agent side); returns how many were new."""
+        nodes = np.unique(np.asarray(nodes, dtype=np.int64))
+        if nodes.size and (nodes[0] < 0 or nodes[-1] >= self.num_nodes):
+            raise ValueError(f"nodes: not all in 0..{self.num_nodes - 1}")
+        nodes = nodes[self._unexplored[nodes]]
+        if nodes.size:
+            self._new = []
+            self._explore(nodes, np.full(nodes.size, self.time_s),
+                          np.full(nodes.size, robot, dtype=np.int64))
+            self._new = []
+            self._cache = None
+        return int(nodes.size)
+
+    def observe_robot(self, robot: int, node: int, goal: int | None = None, *,
+                      previous: int | None = None, active: bool | None = None) -> None:
+        """Place ``robot`` at ``node`` heading for ``goal`` (agent side).
+
+        ``goal`` None: it stands at ``node`` (its next decision is there). ``previous``:
+        where its last leg began (the heading feature); kept when None. ``active``
+        False/True marks it idle/active for the other robots' features.
+        """
+        for value, name in ((node, "node"), (goal, "goal"), (previous, "previous")):
+            if value is not None and not 0 <= value < self.num_nodes:
+                raise ValueError(f"{name}: {value} is not a node index (0..{self.num_nodes - 1})")
+        ptr, nodes = self._leg_ptr[robot], self._leg_nodes[robot]
+        if ptr < nodes.size:
+            self._planned[nodes[ptr:]] -= 1
+        self._leg_nodes[robot] = _NO_NODES
+        self._leg_times[robot] = self._leg_cum[robot] = _NO_TIMES
+        self._leg_ptr[robot] = 0
+        goal = node if goal is None else goal
+        if goal != node:
+            _, pred = self.tables.from_source(node)
+            path = self.tables.path(pred, node, goal)
+            self._leg_nodes[robot] = path
+            self._leg_times[robot] = np.full(path.size, math.inf)
+            self._leg_cum[robot] = np.cumsum(self.tables.edge_lengths(node, path))
+            self._planned[path] += 1
+        self._last_node[robot] = node
+        self._node[robot] = node if goal == node else goal
+        self._goal[robot] = goal
+        if previous is not None:
+            self._prev_node[robot] = previous
+        if active is not None and self._status[robot] != FAILED:
+            self._status[robot] = ACTIVE if active else IDLE
+        self._cache = None
+
+    def observe_labels(self, labels) -> None:
+        """New region owners (agent side, SG): entries < 0 keep the node's owner."""
+        if not self._sg:
+            raise ValueError("observe_labels: only in SG mode")
+        labels = np.asarray(labels, dtype=np.int64)
+        if labels.shape != (self.num_nodes,) or labels.max(initial=-1) >= self.num_robots:
+            raise ValueError(f"labels: expected {self.num_nodes} robot indices < {self.num_robots}")
+        self._owner = np.where(labels >= 0, labels, self._owner)
+        self._rebuild_regions()
+        self._cache = None
+
+    def region_left(self, robot: int) -> int:
+        """Unexplored nodes ``robot`` may target (SG: of its region; OG: all)."""
+        return self._allowed_left(robot)
+
+
 def _finite(value, name: str, *, positive: bool) -> float:
     """``value`` as a float, finite and > 0 (``positive``) or >= 0, else a ValueError."""
     bound = "> 0" if positive else ">= 0"
@@ -1226,3 +1397,4 @@ def _k_nearest(row: np.ndarray, mask: np.ndarray, k: int, count: int) -> np.ndar
         chosen = np.concatenate([below, ties])
     values = row[chosen]
     return chosen[np.lexsort((chosen, values))]
+

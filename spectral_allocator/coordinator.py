@@ -13,6 +13,16 @@ Publishes (latched, so late joiners get the current state):
   ``map_id`` and an ``epoch`` that increases with every map received;
 * ``allocation_markers`` (visualization_msgs/MarkerArray, ``MARKER_QOS``): the regions.
 
+Mission tracking (:class:`~spectral_allocator.mission_tracker.MissionTracker`, JSON
+schemas in :mod:`spectral_allocator.mission_messages`): subscribes the agents'
+``progress`` (coverage, robot states), ``heartbeat`` and ``victim_reports``;
+acknowledges every report on ``victim_acks`` and keeps one record per victim;
+publishes ``mission_status`` (latched JSON: coverage, victims, robot states,
+reallocations) every ``status_period`` s and ``victim_markers`` (MarkerArray). When a
+robot reports its region of the current epoch done and at least
+``reallocate_min_nodes`` nodes are unexplored, the remainder is re-partitioned among
+the robots and published as a new allocation with the next epoch.
+
 A map is converted and allocated on a worker thread, so the executor keeps serving
 callbacks (parameters, new maps) while a big map is partitioned. The newest map
 wins: a result for a map that has since been superseded is dropped. A map that
@@ -31,6 +41,7 @@ import threading
 import traceback
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -47,12 +58,29 @@ from spectral_allocator.graph import (
     OccupancyThresholds,
     graph_from_json,
 )
+from spectral_allocator.mission_messages import (
+    parse_heartbeat,
+    parse_progress,
+    parse_victim_report,
+    to_msg,
+    victim_ack_msg,
+)
+from spectral_allocator.mission_tracker import MissionTracker
 from spectral_allocator.node_runner import spin_node
-from spectral_allocator.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
+from spectral_allocator.qos import (
+    ALLOCATION_QOS,
+    HEARTBEAT_QOS,
+    MAP_QOS,
+    MARKER_QOS,
+    MISSION_STATUS_QOS,
+    REPORT_QOS,
+    STATUS_QOS,
+)
 from spectral_allocator.ros_conversions import (
     allocation_msg,
     graph_from_occupancy_msg,
     region_markers,
+    victim_markers,
 )
 
 #: (name, default, description) of every parameter; the ``--help`` text is made
@@ -76,12 +104,26 @@ PARAMETERS = (
                                 "from its target, in (0, 1)"),
 )
 
+#: Mission tracking (read-only).
+MISSION_PARAMETERS = (
+    ("reallocate", True, "re-partition the unexplored remainder when a robot finishes early"),
+    ("reallocate_min_nodes", 4, "no reallocation when fewer nodes are unexplored"),
+    ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
+    ("status_period", 0.5, "mission_status publishing period (wall s)"),
+)
+
 #: Topic names are read once at start-up (read-only parameters).
 TOPIC_PARAMETERS = (
     ("map_topic", "map", "nav_msgs/OccupancyGrid to allocate"),
     ("map_graph_topic", "map_graph", "std_msgs/String JSON map graph to allocate"),
     ("allocation_topic", "allocation", "std_msgs/String JSON allocation (published, latched)"),
     ("markers_topic", "allocation_markers", "visualization_msgs/MarkerArray (published, latched)"),
+    ("progress_topic", "progress", "std_msgs/String JSON agent progress (subscribed)"),
+    ("heartbeat_topic", "heartbeat", "std_msgs/String JSON agent heartbeats (subscribed)"),
+    ("reports_topic", "victim_reports", "std_msgs/String JSON victim reports (subscribed)"),
+    ("acks_topic", "victim_acks", "std_msgs/String JSON acknowledgements (published)"),
+    ("status_topic", "mission_status", "std_msgs/String JSON mission status (published, latched)"),
+    ("victim_markers_topic", "victim_markers", "visualization_msgs/MarkerArray victims (published)"),
 )
 
 #: What a robot name must look like: a ROS name token, since it is the robot's namespace.
@@ -194,9 +236,17 @@ class Coordinator(Node):
             if declared.type_ == Parameter.Type.NOT_SET:
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                _EMPTY_DEFAULT[name])])
-        for name, default, description in TOPIC_PARAMETERS:
+        for name, default, description in MISSION_PARAMETERS + TOPIC_PARAMETERS:
             self.declare_parameter(name, default,
                                    ParameterDescriptor(description=description, read_only=True))
+        self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
+        self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
+        self._reallocate = bool(self.get_parameter("reallocate").value)
+        status_period = float(self.get_parameter("status_period").value)
+        if not (math.isfinite(status_period) and status_period > 0):
+            raise ValueError(f"status_period: {status_period} must be > 0 (s)")
+        if not (math.isfinite(self._merge_radius) and self._merge_radius >= 0):
+            raise ValueError(f"victim_merge_radius: {self._merge_radius} must be >= 0 (m)")
         # Bad start-up values fail here, with the same message a later set would get.
         self._settings = settings_from_values(self._parameter_values())
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -221,6 +271,21 @@ class Coordinator(Node):
             MarkerArray, topic("markers_topic").value, MARKER_QOS)
         self.create_subscription(OccupancyGrid, topic("map_topic").value, self._on_map, MAP_QOS)
         self.create_subscription(String, topic("map_graph_topic").value, self._on_map, MAP_QOS)
+
+        #: Mission bookkeeping of the current map (None before the first allocation).
+        self.tracker: MissionTracker | None = None
+        self._graph = None
+        self._ack_pub = self.create_publisher(String, topic("acks_topic").value, REPORT_QOS)
+        self._status_pub = self.create_publisher(String, topic("status_topic").value,
+                                                 MISSION_STATUS_QOS)
+        self._victim_marker_pub = self.create_publisher(
+            MarkerArray, topic("victim_markers_topic").value, MARKER_QOS)
+        self.create_subscription(String, topic("progress_topic").value, self._on_progress, STATUS_QOS)
+        self.create_subscription(String, topic("heartbeat_topic").value, self._on_heartbeat,
+                                 HEARTBEAT_QOS)
+        self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
+                                 REPORT_QOS)
+        self.create_timer(status_period, self._publish_status)
         self.get_logger().info(
             f"allocating maps on '{topic('map_topic').value}' and "
             f"'{topic('map_graph_topic').value}' to {[r.name for r in self._settings.robots]}")
@@ -286,7 +351,7 @@ class Coordinator(Node):
         # Stamp 0: RViz draws the markers with the latest transform of their frame,
         # whatever its fixed frame, instead of looking up the map's load time.
         markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
-        return document, allocation_msg(document), markers
+        return document, allocation_msg(document), markers, graph
 
     def _on_job_done(self, job: _Job, future: Future) -> None:
         """Worker thread (or the submitting thread, for a cancelled job)."""
@@ -314,10 +379,11 @@ class Coordinator(Node):
                 self.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
                                        f"{self._newest_epoch}: result dropped")
                 continue
-            document, message, markers = result
+            document, message, markers, graph = result
             self._allocation_pub.publish(message)
             self._marker_pub.publish(markers)
             self.last_allocation = document
+            self._start_tracking(graph, document)
             quality = document["quality"]
             self.get_logger().info(
                 f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
@@ -329,6 +395,94 @@ class Coordinator(Node):
         kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
                 if self.last_allocation else "no allocation published yet")
         self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {reason}; {kept}")
+
+    # ------------------------------------------------------------------ mission
+
+    def _start_tracking(self, graph, document: dict) -> None:
+        old = self.tracker
+        self._graph = graph
+        self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius)
+        if old is not None and old.map_id == document["map_id"] and old.names == self.tracker.names:
+            # Same map and team (parameters changed): what was explored and found stays so.
+            self.tracker.explored = old.explored
+            self.tracker.victims, self.tracker._victim_ids = old.victims, old._victim_ids
+            self.tracker.reports_received = old.reports_received
+
+    def _mission_refused(self, what: str, error: Exception) -> None:
+        self.get_logger().error(f"{what} refused: {error}")
+
+    def _on_progress(self, msg: String) -> None:
+        try:
+            progress = parse_progress(msg)
+            if self.tracker is None:
+                raise ValueError("no allocation yet")
+            self.tracker.on_progress(progress)
+        except ValueError as error:
+            if "old or duplicate" not in str(error):
+                self._mission_refused("progress", error)
+            return
+        self._maybe_reallocate()
+
+    def _on_heartbeat(self, msg: String) -> None:
+        try:
+            heartbeat = parse_heartbeat(msg)
+            if self.tracker is not None:
+                self.tracker.on_heartbeat(heartbeat, self._now_s())
+        except ValueError as error:
+            self._mission_refused("heartbeat", error)
+
+    def _on_victim_report(self, msg: String) -> None:
+        try:
+            report = parse_victim_report(msg)
+            if self.tracker is None:
+                raise ValueError("no allocation yet (the report will be resent)")
+            ack, new = self.tracker.on_victim_report(report)
+        except ValueError as error:
+            return self._mission_refused("victim report", error)
+        self._ack_pub.publish(victim_ack_msg(**ack))
+        if new:
+            victim = self.tracker.victims[-1]
+            self.get_logger().info(f"victim {victim['victim_id']} found by {victim['robot']} at "
+                                   f"({victim['x']:.1f}, {victim['y']:.1f}), t = {victim['time_s']:.1f} s")
+            self._victim_marker_pub.publish(victim_markers(self.tracker.victims, self._graph.frame_id))
+            self._publish_status()
+
+    def _maybe_reallocate(self) -> None:
+        tracker = self.tracker
+        if not self._reallocate or tracker is None:
+            return
+        trigger = tracker.reallocation_due(self._min_nodes)
+        if trigger is None:
+            return
+        with self._lock:
+            if self._queued is not None and not self._queued.done():
+                return  # a new map is being allocated: it supersedes the remainder
+            self._newest_epoch += 1
+            epoch = self._newest_epoch
+        settings = self._settings
+        try:
+            document = tracker.reallocate(trigger, epoch, seed=settings.seed,
+                                          capacities=[r.capacity for r in settings.robots])
+        except ValueError as error:
+            return self._mission_refused("reallocation", error)
+        tracker.set_allocation(document)
+        self._allocation_pub.publish(allocation_msg(document))
+        self.last_allocation = document
+        labels = tracker.labels
+        self._marker_pub.publish(region_markers(
+            self._graph, SimpleNamespace(labels=labels, robots=settings.robots), self._graph.frame_id))
+        re = document["quality"]["reallocation"]
+        self.get_logger().info(
+            f"{trigger} finished its region: {re['unexplored_nodes']} unexplored nodes re-allocated "
+            f"as epoch {document['epoch']}, regions {re['region_nodes']}")
+        self._publish_status()
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_status(self) -> None:
+        if self.tracker is not None:
+            self._status_pub.publish(to_msg("mission_status", self.tracker.status(self._now_s())))
 
     def destroy_node(self):
         # Let a running allocation finish before the guard condition goes away.
@@ -345,6 +499,13 @@ topics (relative names; remap with --ros-args -r NAME:=NEW):
   allocation          std_msgs/String          published, latched: JSON allocation
                                                (map_id, epoch, regions, quality)
   allocation_markers  visualization_msgs/MarkerArray  published, latched: regions for RViz
+  progress            std_msgs/String          subscribed: JSON agent progress (coverage)
+  heartbeat           std_msgs/String          subscribed: JSON agent heartbeats
+  victim_reports      std_msgs/String          subscribed: JSON victim reports
+  victim_acks         std_msgs/String          published: JSON acknowledgements
+  mission_status      std_msgs/String          published, latched: JSON coverage, victims,
+                                               robot states, reallocations
+  victim_markers      visualization_msgs/MarkerArray  published, latched: victims for RViz
 
 Each map is allocated on a worker thread; the newest map wins. A bad map is logged
 and the last good allocation stays published. Changing an allocation parameter
@@ -353,7 +514,7 @@ re-allocates the last map."""
 
 def _help_parser() -> argparse.ArgumentParser:
     lines = ["parameters (--ros-args -p NAME:=VALUE):"]
-    for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
+    for name, default, description in PARAMETERS + MISSION_PARAMETERS + TOPIC_PARAMETERS:
         default = _EMPTY_DEFAULT.get(name, default)
         lines.append(f"  {name} (default {default!r}): {description}")
     return argparse.ArgumentParser(prog="coordinator", description=HELP,

@@ -52,18 +52,37 @@ ALLOCATION_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 #: (reliable, volatile) matches it.
 MARKER_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
-#: Robot poses published by the ``world`` simulator (next issue). Real pose streams
+#: Robot poses (``<robot>/pose``, geometry_msgs/PoseStamped) published by the ``world``
+#: simulator. Real pose streams
 #: are usually best effort; the simulator runs in-process with the tests, where
 #: dropped samples would make runs non-deterministic, so poses are reliable.
 POSE_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
-#: Agent status (progress, current goal; next issue): a reliable volatile stream,
-#: only live values matter.
+#: ``/progress`` (std_msgs/String JSON, agent -> coordinator and the other agents):
+#: cumulative, so a lost or overwritten sample costs nothing; only live values matter.
 STATUS_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
-#: Victim reports (next issue): at-least-once delivery. Reliable with a deep queue so
-#: that a burst of reports is not overwritten before the receiver reads it;
-#: receivers de-duplicate by report id.
+#: ``/victim_reports`` and ``/victim_acks`` (std_msgs/String JSON): at-least-once
+#: delivery. Reliable with a deep queue so that a burst of reports is not
+#: overwritten before the receiver reads it; receivers de-duplicate by report id.
 REPORT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=100)
 
-__all__ = ["ALLOCATION_QOS", "MAP_QOS", "MARKER_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]
+#: ``<robot>/goal_pose`` (geometry_msgs/PoseStamped, agent -> world or Nav2's
+#: bt_navigator, which subscribes with the system default: reliable, volatile,
+#: depth 10). Volatile: a goal is a command for now, not state to replay.
+GOAL_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
+
+#: ``/heartbeat`` (std_msgs/String JSON, agent -> coordinator): a periodic liveness
+#: stream; only live values matter.
+HEARTBEAT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
+
+#: ``<robot>/detections`` (std_msgs/String JSON, world -> agent): nodes passed and
+#: victims seen. Every sample is an event that must not be overwritten, like a report.
+DETECTION_QOS = REPORT_QOS
+
+#: ``/mission_status`` (coordinator) and ``/world_truth`` (simulated world):
+#: latched, depth 1, so a monitor that starts late gets the current state at once.
+MISSION_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+
+__all__ = ["ALLOCATION_QOS", "DETECTION_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS", "MARKER_QOS",
+           "MISSION_STATUS_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

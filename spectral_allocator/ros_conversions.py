@@ -359,6 +359,62 @@ def _node_size(graph: MapGraph) -> float:
     return 0.1
 
 
+# --------------------------------------------------------------------------- poses
+
+def parse_pose_stamped(msg, frame_id: str) -> tuple[float, float, float]:
+    """(x, y, stamp in s) of a ``geometry_msgs/PoseStamped`` in ``frame_id``.
+
+    An empty header frame is taken as ``frame_id``. Raises ``ValueError`` naming the
+    field: ``header.frame_id`` (another frame) or ``pose.position`` (not finite).
+    """
+    frame = msg.header.frame_id
+    if frame and frame != frame_id:
+        raise ValueError(f"header.frame_id: '{frame}' is not the map frame '{frame_id}'")
+    x, y = float(msg.pose.position.x), float(msg.pose.position.y)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"pose.position: ({x}, {y}) must be finite")
+    return x, y, float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+
+
+def pose_stamped(x: float, y: float, yaw: float, frame_id: str, stamp=None):
+    """A ``geometry_msgs/PoseStamped`` at (x, y) (m) facing ``yaw`` (rad)."""
+    from geometry_msgs.msg import PoseStamped
+
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = _time_msg(stamp)
+    msg.pose.position.x, msg.pose.position.y = float(x), float(y)
+    msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+    return msg
+
+
+def victim_markers(victims, frame_id: str, stamp=None) -> MarkerArray:
+    """RViz markers of the victim record: a DELETEALL, then a sphere (red) and a label each.
+
+    ``victims``: iterable of dicts with ``x``, ``y`` (m), ``victim_id`` and ``robot``.
+    """
+    header_stamp = _time_msg(stamp)
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = frame_id
+    markers = MarkerArray(markers=[clear])
+    for i, victim in enumerate(victims):
+        for kind in (Marker.SPHERE, Marker.TEXT_VIEW_FACING):
+            marker = Marker(ns="victims" if kind == Marker.SPHERE else "victim_labels", id=i,
+                            type=kind, action=Marker.ADD)
+            marker.header.frame_id = frame_id
+            marker.header.stamp = header_stamp
+            marker.pose.position = Point(x=float(victim["x"]), y=float(victim["y"]),
+                                         z=0.3 if kind == Marker.SPHERE else 0.9)
+            marker.pose.orientation.w = 1.0
+            marker.scale.x = marker.scale.y = marker.scale.z = 0.5
+            marker.color = ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0) if kind == Marker.SPHERE else \
+                ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+            if kind == Marker.TEXT_VIEW_FACING:
+                marker.text = f"victim {victim['victim_id']} ({victim['robot']})"
+            markers.markers.append(marker)
+    return markers
+
+
 __all__ = [
     "DEFAULT_MAX_CELLS",
     "MAX_MARKER_POINTS",
@@ -366,5 +422,8 @@ __all__ = [
     "graph_from_occupancy_msg",
     "occupancy_msg_from_grid",
     "parse_allocation_msg",
+    "parse_pose_stamped",
+    "pose_stamped",
     "region_markers",
+    "victim_markers",
 ]

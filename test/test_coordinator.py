@@ -242,8 +242,10 @@ def test_bad_start_up_parameters_fail_with_a_clear_message(ros):
 
 
 def test_agent_follows_newest_allocation(ros):
-    agent = ros.node(ExplorerAgent, namespace="robot2")
-    stranger = ros.node(ExplorerAgent, namespace="robot9")
+    # The coordinator's graph is at the map resolution; the agents must build the same.
+    same_graph = [Parameter("policy_path", value="greedy"), Parameter("cell_size", value=0.0)]
+    agent = ros.node(ExplorerAgent, namespace="robot2", parameter_overrides=same_graph)
+    stranger = ros.node(ExplorerAgent, namespace="robot9", parameter_overrides=same_graph)
     system = System(ros, agent, stranger)
     assert agent.robot_id == "robot2"
 
@@ -254,7 +256,7 @@ def test_agent_follows_newest_allocation(ros):
     assert agent.map_id == document["map_id"]
     assert ros.wait_for(lambda: stranger.epoch == 1)
     assert stranger.region == []
-    assert ros.wait_for(lambda: any("robot9: not in allocation epoch 1" in line
+    assert ros.wait_for(lambda: any("robot9 is not in allocation epoch 1" in line
                                     for line in system.log_lines(LOG_WARN, "robot9.explorer_agent")))
 
     # A hand-published allocation from the past is ignored, a newer one is taken.
@@ -272,12 +274,14 @@ def test_agent_follows_newest_allocation(ros):
     assert agent.region == regions["robot1"]
 
 
-@pytest.mark.parametrize("module", ["spectral_allocator.coordinator", "ppo_explorer.agent"])
+@pytest.mark.parametrize("module", ["spectral_allocator.coordinator", "ppo_explorer.agent",
+                                    "ppo_explorer.world"])
 def test_help_exits_without_ros(module):
     result = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
                             text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert "allocation" in result.stdout and "parameters" in result.stdout
+    assert "parameters" in result.stdout
+    assert ("goal_pose" if module.endswith("world") else "allocation") in result.stdout
     if module.endswith("coordinator"):
         for word in ("map_graph", "allocation_markers", "capacities", "balance_tolerance"):
             assert word in result.stdout

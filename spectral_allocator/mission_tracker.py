@@ -1,0 +1,223 @@
+"""The coordinator's mission bookkeeping, without ROS: coverage, robots, victims, reallocation.
+
+:class:`MissionTracker` takes parsed messages (:mod:`spectral_allocator.mission_messages`)
+and keeps:
+
+* coverage: the union of the agents' cumulative explored node lists;
+* each robot's state (``waiting`` until its first progress, ``exploring``, ``done``
+  when it reports its region of the current epoch explored), node, goal, heartbeat;
+* the victim record, deduplicated by victim id, or by position within
+  ``merge_radius`` when a report has no id. Agents resend until acknowledged, so the
+  same report arrives several times; every copy is acknowledged, only the first
+  creates a record entry;
+* reallocation: when a robot is done with its region of the current epoch while at
+  least ``min_nodes`` nodes are unexplored, the unexplored remainder is
+  re-partitioned among the robots (:func:`~spectral_allocator.reallocation.reallocate_remaining`)
+  and published with a new epoch.
+
+A later issue adds heartbeat loss (state ``lost``) and persistence; the tracker's
+state is plain data for that reason.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from spectral_allocator.graph import MapGraph
+from spectral_allocator.reallocation import reallocate_remaining
+
+
+@dataclass
+class RobotTrack:
+    """What the coordinator knows of one robot."""
+
+    state: str = "waiting"
+    node: object = None
+    goal: object = None
+    explored: int = 0
+    done_epoch: int | None = None
+    seq: int = -1
+    heartbeat_at: float | None = None   # wall time (s) of the last heartbeat
+
+
+class MissionTracker:
+    """Mission state of one map; see the module docstring.
+
+    Parameters
+    ----------
+    graph : MapGraph
+        The allocated graph.
+    allocation : dict
+        The allocation document (``robots``, ``regions``, ``epoch``, ``map_id``).
+    merge_radius : float
+        Reports without a victim id closer than this (m) to a recorded victim are
+        the same victim.
+    """
+
+    def __init__(self, graph: MapGraph, allocation: dict, *, merge_radius: float = 1.0):
+        self.graph = graph
+        self.map_id = allocation["map_id"]
+        self.merge_radius = float(merge_radius)
+        self.names = [robot["name"] for robot in allocation["robots"]]
+        self.robots = {name: RobotTrack() for name in self.names}
+        self.explored = np.zeros(graph.num_nodes, dtype=bool)
+        self.victims: list[dict] = []
+        self._victim_ids: dict = {}
+        self.reports_received = 0
+        self.reallocations = 0
+        self.time_s = 0.0
+        self.allocation = allocation
+        self.epoch = allocation["epoch"]
+        self.labels = self._labels_of(allocation)
+        self._reallocated_for: set = set()   # (robot, epoch) that already triggered one
+
+    def _labels_of(self, allocation: dict) -> np.ndarray:
+        labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
+        for r, name in enumerate(self.names):
+            nodes = [self.graph.index_of(i) for i in allocation["regions"].get(name, [])]
+            labels[np.array(nodes, dtype=np.int64)] = r
+        return labels
+
+    def set_allocation(self, allocation: dict) -> None:
+        """A newer allocation of the same map and team (e.g. a reallocation)."""
+        names = [robot["name"] for robot in allocation["robots"]]
+        if allocation["map_id"] != self.map_id or names != self.names:
+            raise ValueError("set_allocation: another map or team needs a new tracker")
+        new = self._labels_of(allocation)
+        self.labels = np.where(new >= 0, new, self.labels)
+        self.allocation, self.epoch = allocation, allocation["epoch"]
+
+    # ------------------------------------------------------------------ inputs
+
+    def on_progress(self, progress: dict) -> int:
+        """A parsed progress message; returns the number of newly covered nodes.
+
+        Raises ``ValueError`` for another map, an unknown robot or node, or an old seq.
+        """
+        name = progress["robot"]
+        if name not in self.robots:
+            raise ValueError(f"robot: {name!r} is not in the team {self.names}")
+        if progress["map_id"] != self.map_id:
+            raise ValueError(f"map_id: {progress['map_id']} is not the mission's map {self.map_id}")
+        track = self.robots[name]
+        if progress["seq"] <= track.seq:
+            raise ValueError(f"seq: {progress['seq']} not newer than {track.seq} (old or duplicate)")
+        try:
+            nodes = np.array([self.graph.index_of(i) for i in progress["explored"]], dtype=np.int64)
+        except (KeyError, TypeError) as error:
+            raise ValueError(f"explored: node {error} is not in the map") from None
+        for field in ("node", "goal"):
+            if progress[field] is not None and progress[field] not in self.graph._index:
+                raise ValueError(f"{field}: {progress[field]!r} is not in the map")
+        track.seq = progress["seq"]
+        new = int(np.count_nonzero(~self.explored[nodes])) if nodes.size else 0
+        if nodes.size:
+            self.explored[nodes] = True
+        track.explored = int(nodes.size)
+        track.node, track.goal = progress["node"], progress["goal"]
+        self.time_s = max(self.time_s, progress["time_s"])
+        if progress["done"] and progress["epoch"] == self.epoch:
+            track.state, track.done_epoch = "done", self.epoch
+        elif not progress["done"]:
+            track.state = "exploring"
+        return new
+
+    def on_heartbeat(self, heartbeat: dict, now_s: float) -> None:
+        name = heartbeat["robot"]
+        if name not in self.robots:
+            raise ValueError(f"robot: {name!r} is not in the team {self.names}")
+        self.robots[name].heartbeat_at = now_s
+
+    def on_victim_report(self, report: dict) -> tuple[dict, bool]:
+        """A parsed victim report; returns (acknowledgement fields, whether it is new)."""
+        if report["robot"] not in self.robots:
+            raise ValueError(f"robot: {report['robot']!r} is not in the team {self.names}")
+        self.reports_received += 1
+        victim_id = report["victim_id"]
+        known = None
+        if victim_id is not None:
+            known = self._victim_ids.get(victim_id)
+        else:
+            for i, victim in enumerate(self.victims):
+                if math.hypot(victim["x"] - report["x"], victim["y"] - report["y"]) <= self.merge_radius:
+                    known = i
+                    break
+        ack = {"robot": report["robot"], "report_id": report["report_id"],
+               "victim_id": victim_id if known is None else self.victims[known]["victim_id"],
+               "duplicate": known is not None}
+        if known is not None:
+            self.victims[known]["reports"] += 1
+            return ack, False
+        record_id = victim_id if victim_id is not None else f"v{len(self.victims)}"
+        self._victim_ids[record_id] = len(self.victims)
+        self.victims.append({"victim_id": record_id, "robot": report["robot"],
+                             "time_s": report["time_s"], "x": report["x"], "y": report["y"],
+                             "reports": 1})
+        ack["victim_id"] = record_id
+        return ack, True
+
+    # ------------------------------------------------------------------ reallocation
+
+    @property
+    def unexplored(self) -> int:
+        return int(self.graph.num_nodes - np.count_nonzero(self.explored))
+
+    def reallocation_due(self, min_nodes: int) -> str | None:
+        """The robot whose finished region calls for a reallocation now, or None."""
+        if self.unexplored < max(1, min_nodes):
+            return None
+        for name, track in self.robots.items():
+            if track.done_epoch == self.epoch and (name, self.epoch) not in self._reallocated_for:
+                return name
+        return None
+
+    def reallocate(self, trigger: str, epoch: int, *, capacities=None, seed: int = 0) -> dict:
+        """Allocation document ``epoch``: the unexplored remainder re-partitioned.
+
+        Robots are placed at their last reported node (their region's first node
+        before any report). Explored nodes are listed in no region.
+        """
+        self._reallocated_for.add((trigger, self.epoch))
+        robot_nodes = []
+        for r, name in enumerate(self.names):
+            node = self.robots[name].node
+            if node is None:
+                own = np.flatnonzero(self.labels == r)
+                robot_nodes.append(int(own[0]) if own.size else 0)
+            else:
+                robot_nodes.append(self.graph.index_of(node))
+        working = [self.robots[name].state != "lost" for name in self.names]
+        labels = reallocate_remaining(self.graph, ~self.explored, robot_nodes, working,
+                                      capacities=capacities, seed=seed)
+        ids = self.graph.node_ids
+        document = copy.deepcopy(self.allocation)
+        document["epoch"] = epoch
+        document["regions"] = {name: [ids[i] for i in np.flatnonzero(labels == r).tolist()]
+                               for r, name in enumerate(self.names)}
+        document["quality"] = {"reallocation": {
+            "of_epoch": self.epoch, "trigger": trigger, "unexplored_nodes": self.unexplored,
+            "region_nodes": [int(np.count_nonzero(labels == r)) for r in range(len(self.names))]}}
+        self.reallocations += 1
+        return document
+
+    # ------------------------------------------------------------------ status
+
+    def status(self, now_s: float) -> dict:
+        """The mission status document's fields (see ``parse_mission_status``)."""
+        n = self.graph.num_nodes
+        explored = int(np.count_nonzero(self.explored))
+        robots = {}
+        for name, track in self.robots.items():
+            age = None if track.heartbeat_at is None else round(now_s - track.heartbeat_at, 3)
+            robots[name] = {"state": track.state, "node": track.node, "goal": track.goal,
+                            "explored": track.explored, "done": track.done_epoch == self.epoch,
+                            "heartbeat_age_s": age}
+        return {"epoch": self.epoch, "map_id": self.map_id, "time_s": self.time_s,
+                "nodes_total": n, "nodes_explored": explored, "coverage": explored / n,
+                "victims_found": len(self.victims), "victims": [dict(v) for v in self.victims],
+                "reports_received": self.reports_received, "reallocations": self.reallocations,
+                "robots": robots}
