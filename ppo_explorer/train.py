@@ -103,7 +103,7 @@ DEFAULT_CURRICULUM = (
 class TrainConfig:
     """Every hyperparameter of a run; each field is a CLI flag (``--field-name``)."""
 
-    total_steps: int = 300_000
+    total_steps: int = 1_100_000
     """Environment decisions to collect (all environments together)."""
     num_envs: int = 8
     """Missions run side by side; each update collects ``num_envs * rollout_steps``."""
@@ -113,7 +113,7 @@ class TrainConfig:
     """Discount per decision (close to 1: the objective is the undiscounted makespan)."""
     gae_lambda: float = 0.95
     """GAE lambda."""
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     """Adam step size at the start (annealed linearly to 0 with ``anneal_lr``)."""
     anneal_lr: bool = True
     update_epochs: int = 4
@@ -123,7 +123,7 @@ class TrainConfig:
     """Surrogate clipping epsilon (the paper's Eq. 4)."""
     clip_vloss: bool = True
     """Clip the value loss around the old values too."""
-    ent_coef: float = 0.01
+    ent_coef: float = 0.005
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float = 0.03
@@ -138,17 +138,17 @@ class TrainConfig:
     """Training instances held at once."""
     pool_refresh: int = 2
     """Pool instances replaced by fresh ones after every update."""
-    sg_fraction: float = 0.5
+    sg_fraction: float = 0.7
     """Share of SG (decomposed) instances; the rest are OG."""
     clustered_fraction: float = 0.3
     """Share of building instances whose robots all start near the entrance."""
-    eval_every: int = 5
+    eval_every: int = 10
     """Updates between validation runs (0: never)."""
     eval_instances: int = 24
     seed: int = 1
     torch_threads: int = 1
     checkpoint_every: int = 10
-    out: str = "runs/train"
+    out: str = "runs/explorer"
     resume: bool = False
     """Continue from ``out/checkpoint.pt``."""
     quiet: bool = False
