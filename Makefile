@@ -27,8 +27,10 @@ test: venv
 	echo "+ $(PY) -m pytest -q"; $(PY) -m pytest -q || status=1; \
 	exit $$status
 
+# The full mission over DDS: world, coordinator and 4 agents as separate processes on
+# the shipped office map; writes out/demo/report.json and out/demo/mission.png.
 demo: venv
-	$(PY) -m spectral_allocator.partition spectral_allocator/maps/office.yaml --robots 4 --out out/demo
+	$(PY) -m ppo_explorer.mission --out out/demo
 
 clean:
 	rm -rf build install log out .pytest_cache .ruff_cache .hypothesis *.egg-info
