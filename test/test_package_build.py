@@ -4,7 +4,8 @@
 ``ament_index_python.get_package_prefix(PKG)/lib/PKG/EXE`` in the environment that
 ``source install/setup.sh`` leaves. This test builds the repository with the
 virtual environment's colcon into a temporary workspace, sources the generated setup
-script, resolves ``spectral_allocator coordinator`` and ``ppo_explorer agent`` that way
+script, resolves ``spectral_allocator coordinator``, ``ppo_explorer agent`` and
+``ppo_explorer world`` that way
 and runs each with ``--help``.
 """
 
@@ -20,7 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 # colcon is installed next to the interpreter running the tests (the project's venv).
 COLCON = Path(sys.executable).parent / "colcon"
 AMENT_PACKAGE = "spectral_allocator"
-EXECUTABLES = [("spectral_allocator", "coordinator"), ("ppo_explorer", "agent")]
+EXECUTABLES = [("spectral_allocator", "coordinator"), ("ppo_explorer", "agent"),
+               ("ppo_explorer", "world")]
 
 BUILD_TIMEOUT_S = 600
 # Every venv interpreter start may re-exec once (the ROS wheels' LD_LIBRARY_PATH hook)

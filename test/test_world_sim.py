@@ -1,0 +1,88 @@
+"""The world's motion (engine.drive_to / advance_to) agrees with the training engine's step()."""
+
+import numpy as np
+import pytest
+
+from ppo_explorer.engine import ExplorationEngine
+from ppo_explorer.generators import building
+from ppo_explorer.simulation import WorldSim, hide_victims, spread_starts
+from spectral_allocator.graph import graph_from_edges
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(150, seed=2).graph
+
+
+def test_driving_greedy_goals_reproduces_the_engine_mission(graph):
+    """One robot: the world moved goal by goal ends exactly where step() ends."""
+    victims = hide_victims(graph, 5, seed=1, exclude=[0])
+    stepped = ExplorationEngine(graph, [0], 0.7, victims=victims, sensor_radius=1.0)
+    while not stepped.done:
+        stepped.step(0)
+    expected = stepped.result()
+
+    driven = ExplorationEngine(graph, [0], 0.7, victims=victims, sensor_radius=1.0)
+    while not driven.done:
+        nodes, _ = driven.candidates(0)   # greedy, as step(0) chose
+        leg = driven.drive_to(0, int(nodes[0]))
+        driven.advance_to(driven.time_s + leg / 0.7)
+        assert driven.done or driven.last_node(0) == nodes[0]
+    result = driven.result()
+    assert result.makespan_s == pytest.approx(expected.makespan_s)
+    np.testing.assert_array_equal(result.robot_paths[0], expected.robot_paths[0])
+    np.testing.assert_allclose(result.victim_found_at_s, expected.victim_found_at_s)
+    assert result.path_length_m[0] == pytest.approx(expected.path_length_m[0])
+
+
+def test_a_new_goal_mid_edge_first_finishes_the_edge():
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
+    engine = ExplorationEngine(line, [0], 0.5)
+    assert engine.drive_to(0, 3) == pytest.approx(3.0)
+    nodes, robots, _ = engine.advance_to(3.0)       # 1.5 m: past node 1, half way to 2
+    assert nodes.tolist() == [1] and robots.tolist() == [0]
+    assert engine.robot_position(0) == pytest.approx((1.5, 0.0))
+    engine.drive_to(0, 0)                            # turn back: node 2 first (t = 4)
+    engine.advance_to(4.5)
+    assert engine.robot_position(0) == pytest.approx((1.75, 0.0))
+    engine.drive_to(0, 3)
+    engine.advance_to(100.0)
+    assert engine.done and engine.makespan == pytest.approx(10.0)
+    assert engine.result().path_length_m[0] == pytest.approx(5.0)   # 0-1-2-1-2-3
+
+
+def test_world_sim_reports_each_node_and_victim_to_the_robot_that_found_it(graph):
+    starts = spread_starts(graph, 2, seed=0)
+    victims = hide_victims(graph, 4, seed=0, exclude=starts)
+    sim = WorldSim(graph, ["a", "b"], starts, [1.0, 0.5], victims, 0.5)
+    seen_nodes, seen_victims = {"a": [], "b": []}, []
+    rng = np.random.default_rng(0)
+    for _ in range(20000):
+        if sim.done:
+            break
+        for r in range(2):
+            if not sim.engine.is_moving(r):
+                x, y = graph.positions[rng.integers(graph.num_nodes)]
+                sim.set_goal(r, x, y)
+        for name, detection in zip(("a", "b"), sim.advance(0.5)):
+            seen_nodes[name] += detection.nodes
+            seen_victims += [(name, v[0]) for v in detection.victims]
+    assert sim.done
+    truth = sim.truth()
+    assert truth["complete"] and truth["nodes_explored"] == graph.num_nodes
+    # Every node reported exactly once, to the robot the engine credits.
+    assert sorted(seen_nodes["a"] + seen_nodes["b"]) == sorted(graph.node_ids)
+    by = sim.engine.result().node_explored_by
+    assert all(by[graph.index_of(i)] == 0 for i in seen_nodes["a"])
+    assert sorted(v for _, v in seen_victims) == [0, 1, 2, 3]
+    assert {v["victim_id"]: v["robot"] for v in truth["victims"]} == {v: n for n, v in seen_victims}
+
+
+def test_victims_and_starts_are_seeded_and_distinct(graph):
+    a, b = hide_victims(graph, 6, seed=4), hide_victims(graph, 6, seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert len({tuple(p) for p in a.tolist()}) == 6
+    starts = spread_starts(graph, 4, seed=3)
+    assert len(set(starts.tolist())) == 4
+    with pytest.raises(ValueError, match="victims: 99999 victims"):
+        hide_victims(graph, 99999, seed=0)
