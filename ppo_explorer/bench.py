@@ -92,8 +92,8 @@ PAPER_TABLE1 = {10: ((0.132, 0.018), (0.087, 0.011)), 20: ((1.925, 0.045), (0.43
 #: run takes under 30 minutes on the 2-core development machine (docs/BENCHMARKS.md).
 FULL_GRID = (((50, 200, 1000), (2, 3, 4, 8), 3),
              ((3000,), (4,), 1),
-             ((10_000,), (4, 8), 1))
-QUICK_GRID = (((50,), (2, 3), 1),
+             ((10_000,), (4,), 1))
+QUICK_GRID = (((50,), (3,), 1),
               ((200,), (2,), 1))
 
 
@@ -177,7 +177,8 @@ METHODS = {m.name: m for m in (
            "whole graph, cost-utility assignment (Burgard et al. 2005)"),
     Method("OG+random-walk", "OG", None, "random", False, "whole graph, uniformly random candidate"),
     Method("TSP offline", "offline", "spectral", "tsp", False,
-           "our regions, Christofides + 2-opt route per region, followed exactly (offline)"),
+           "our regions, a TSP path per region (Christofides / nearest neighbour + 2-opt + "
+           "Or-opt; cluster-first above 500 nodes), followed exactly (offline)"),
 )}
 TABLE1_METHODS = ("OG+PPO", "SG+PPO")
 #: Online methods: what the targets' "ahead of every online baseline" compares against.

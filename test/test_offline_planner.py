@@ -17,26 +17,34 @@ def _regions(graph, starts, seed=0):
 
 
 def _follow_in_engine(graph, starts, routes, victims):
-    """The engine driven by a policy that picks the next unexplored route node."""
+    """The engine driven by a policy: the nearest candidate in the current route segment.
+
+    With ``candidate_k = n`` every unexplored node of the robot's region is a candidate,
+    sorted by path distance (ties: lower index).
+    """
     engine = ExplorationEngine(graph, starts, 1.0, victims=victims, mode="SG",
-                               labels=_labels_of(routes, graph.num_nodes, starts),
+                               labels=_labels_of(routes, graph.num_nodes),
                                candidate_k=graph.num_nodes)
     pointer = [0] * len(routes)
     while not engine.done:
         robot = engine.next_decision()
         nodes, _ = engine.candidates(robot)
         route = routes[robot]
-        while engine.explored[route[pointer[robot]]]:
+        while engine.explored[route[pointer[robot]]].all():
             pointer[robot] += 1
-        engine.step(int(np.flatnonzero(nodes == route[pointer[robot]])[0]))
+        engine.step(int(np.flatnonzero(np.isin(nodes, route[pointer[robot]]))[0]))
     return engine.result()
 
 
-def _labels_of(routes, n, starts):
+def _labels_of(routes, n):
     labels = np.zeros(n, dtype=np.int64)
     for r, route in enumerate(routes):
-        labels[route[1:]] = r
+        labels[np.concatenate(route[1:])] = r
     return labels
+
+
+def _flat(route):
+    return np.concatenate(route)
 
 
 @pytest.mark.parametrize("max_exact", [200, 12])
@@ -45,8 +53,11 @@ def test_route_visits_every_region_node_once_from_the_start(max_exact):
     starts = random_starts(graph, 3, seed=4)
     labels = _regions(graph, starts)
     routes = tsp_routes(graph, labels, starts, max_exact=max_exact)
-    for r, route in enumerate(routes):
-        assert route[0] == starts[r]
+    for r, segments in enumerate(routes):
+        assert segments[0].tolist() == [starts[r]]
+        if max_exact < 200:
+            assert max(s.size for s in segments) > 1  # the cluster-first variant ran
+        route = _flat(segments)
         assert len(set(route.tolist())) == route.size
         assert set(route.tolist()) == set(np.flatnonzero(labels == r).tolist()) | {int(starts[r])}
 
@@ -54,7 +65,8 @@ def test_route_visits_every_region_node_once_from_the_start(max_exact):
 def test_route_on_a_path_graph_is_improved_past_the_cut_cycle():
     path = graph_from_edges([[x, 0] for x in range(6)], range(5), range(1, 6))
     route = region_route(path, np.arange(6), 2)
-    assert sorted(route.tolist()) == list(range(6)) and route[0] == 2
+    assert all(s.size == 1 for s in route)
+    assert sorted(_flat(route).tolist()) == list(range(6)) and route[0][0] == 2
     result = follow_routes(path, [2], 1.0, [route])
     # Optimum 7 (near end first, 2 + 5 m); a Christofides cycle cut at the start costs 9
     # (3 + 5 + 1); 2-opt must recover at least the 8 of [2, 3, 4, 5, 1, 0].
@@ -86,6 +98,8 @@ def test_sparse_graph_legs_match_dense_tables():
     routes = tsp_routes(graph, _regions(graph, starts), starts)
     from ppo_explorer.engine import GraphTables
 
+    assert follow_routes(graph, starts, 1.0, routes).complete
+    routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=20)
     dense = follow_routes(graph, starts, 1.0, routes, tables=GraphTables(graph))
     sparse = follow_routes(graph, starts, 1.0, routes, tables=GraphTables(graph, dense_max_nodes=10))
     assert dense.makespan_s == pytest.approx(sparse.makespan_s, rel=1e-12)
