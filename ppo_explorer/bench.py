@@ -187,7 +187,13 @@ ONLINE = tuple(name for name, m in METHODS.items() if m.mode != "offline")
 
 @dataclass
 class Row:
-    """One mission's measurements (times in s of robot time unless named ``*_wall_s``)."""
+    """One mission's measurements (times in s of robot time unless named ``*_wall_s``).
+
+    ``partition_wall_s``: computing the regions (once per instance and partition kind,
+    reported with every method that uses them); ``route_wall_s``: the offline planner's
+    routes; ``mission_wall_s``: every decision of the mission (reallocations included),
+    which ``decisions_per_s`` divides; ``compute_wall_s``: their sum.
+    """
 
     family: str
     n: int
@@ -209,6 +215,7 @@ class Row:
     decisions: int
     reallocations: int
     partition_wall_s: float
+    route_wall_s: float
     mission_wall_s: float
     compute_wall_s: float
     decisions_per_s: float
@@ -232,9 +239,13 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
     """Run ``method`` on ``inst`` and measure it."""
     labels, partition_s = inst.partition(method.partition) if method.partition else (None, 0.0)
     calls = [0]
+    route_s = 0.0
+    if method.mode == "offline":
+        begin = time.perf_counter()
+        routes = tsp_routes(inst.graph, labels, inst.starts, seed=inst.seed)
+        route_s = time.perf_counter() - begin
     begin = time.perf_counter()
     if method.mode == "offline":
-        routes = tsp_routes(inst.graph, labels, inst.starts, seed=inst.seed)
         result = follow_routes(inst.graph, inst.starts, SPEED_M_S, routes, victims=inst.victims,
                                tables=inst.tables)
     else:
@@ -253,11 +264,11 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
                                    seed=inst.seed, on_idle=on_idle, tables=inst.tables)
         result = run_mission(engine, _policy_callable(method, inst, ppo), reset=False)
     mission_s = time.perf_counter() - begin
-    return _row(method.name, inst, result, partition_s, mission_s, calls[0])
+    return _row(method.name, inst, result, partition_s, route_s, mission_s, calls[0])
 
 
-def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, mission_s: float,
-         reallocations: int) -> Row:
+def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, route_s: float,
+         mission_s: float, reallocations: int) -> Row:
     found = result.victim_found_at_s
     paths = result.path_length_m
     bound = inst.lower_bound_s
@@ -272,7 +283,8 @@ def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, m
         path_total_m=float(paths.sum()), path_to_mst=float(paths.sum()) / mst_m if mst_m > 0 else math.nan,
         balance=float(paths.max() / paths.mean()) if paths.mean() > 0 else math.nan,
         decisions=int(result.decisions), reallocations=reallocations,
-        partition_wall_s=partition_s, mission_wall_s=mission_s, compute_wall_s=partition_s + mission_s,
+        partition_wall_s=partition_s, route_wall_s=route_s, mission_wall_s=mission_s,
+        compute_wall_s=partition_s + route_s + mission_s,
         decisions_per_s=result.decisions / mission_s if mission_s > 0 else math.nan,
     )
 
