@@ -181,6 +181,8 @@ METHODS = {m.name: m for m in (
            "Or-opt; cluster-first above 500 nodes), followed exactly (offline)"),
 )}
 TABLE1_METHODS = ("OG+PPO", "SG+PPO")
+#: Run on Table I's instances too, for context (a second table, not the paper's).
+TABLE1_CONTEXT = ("SG+PPO+realloc", "OG+greedy", "SG+greedy", "OG+coord-greedy", "TSP offline")
 #: Online methods: what the targets' "ahead of every online baseline" compares against.
 ONLINE = tuple(name for name, m in METHODS.items() if m.mode != "offline")
 
@@ -349,11 +351,12 @@ def table1(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    with tqdm(total=len(sizes) * trials * len(TABLE1_METHODS), desc="table1", unit="mission") as bar:
+    names = TABLE1_METHODS + TABLE1_CONTEXT
+    with tqdm(total=len(sizes) * trials * len(names), desc="table1", unit="mission") as bar:
         for n in sizes:
             for trial in range(trials):
                 inst = make_instance("random", n, 3, HELDOUT_SEED0 + trial)
-                for name in TABLE1_METHODS:
+                for name in names:
                     bar.set_postfix_str(f"n={n} trial {trial} {name}")
                     rows.append(run_method(METHODS[name], inst, ppo))
                     bar.update()
@@ -389,6 +392,15 @@ def format_table1(rows: list[Row], sizes) -> str:
         lines.append(f"| {n} | {og_m:.2f} ± {og_s:.2f} | {sg_m:.2f} ± {sg_s:.2f} | {sg_m / og_m:.3f} | "
                      f"{lb_m:.2f} ± {lb_s:.2f} | {ogc[0]:.4f} ± {ogc[1]:.4f} | {sgc[0]:.4f} ± {sgc[1]:.4f} | "
                      f"{paper_cells} |")
+    lines += ["", "Context, on the same instances (makespan, s; mean ± std; / OG+PPO: ratio of the means):",
+              "", "| nodes | " + " | ".join(TABLE1_CONTEXT) + " | " + " | ".join(
+                  f"{m} / OG+PPO" for m in TABLE1_CONTEXT) + " |",
+              "|---:|" + "---:|" * (2 * len(TABLE1_CONTEXT))]
+    for n in sizes:
+        og = _mean_std([r.makespan_s for r in by[n, "OG+PPO"]])[0]
+        stats = [_mean_std([r.makespan_s for r in by[n, m]]) for m in TABLE1_CONTEXT]
+        lines.append(f"| {n} | " + " | ".join(f"{a:.2f} ± {b:.2f}" for a, b in stats) + " | "
+                     + " | ".join(f"{a / og:.3f}" for a, _ in stats) + " |")
     return "\n".join(lines)
 
 

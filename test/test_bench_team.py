@@ -28,11 +28,13 @@ def test_table1_quick_writes_the_two_columns_and_the_paper(tmp_path, policy_file
     assert "OG+PPO makespan (s)" in text and "SG+PPO makespan (s)" in text
     assert "0.132 ± 0.018" in text and "1.925 ± 0.045" in text  # the paper's figures beside ours
     table = [line for line in text.splitlines() if line.startswith("| 10 |") or line.startswith("| 20 |")]
-    assert len(table) == 2
+    assert len(table) == 4  # the paper's table and the context table
     assert (tmp_path / "table1.png").stat().st_size > 0
     rows = _rows(tmp_path / "table1_rows.csv")
-    assert len(rows) == 2 * 2 * 2  # sizes x trials x methods
-    assert {r["method"] for r in rows} == {"OG+PPO", "SG+PPO"}
+    methods = set(bench.TABLE1_METHODS + bench.TABLE1_CONTEXT)
+    assert len(rows) == 2 * 2 * len(methods)  # sizes x trials x methods
+    assert {r["method"] for r in rows} == methods
+    assert all(f"{m} / OG+PPO" in text for m in bench.TABLE1_CONTEXT)
     for r in rows:
         assert r["complete"] == "True" and int(r["k"]) == 3
         assert float(r["makespan_s"]) >= float(r["lower_bound_s"]) * (1 - 1e-9)
