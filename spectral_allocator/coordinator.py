@@ -107,7 +107,8 @@ PARAMETERS = (
 #: Mission tracking (read-only).
 MISSION_PARAMETERS = (
     ("reallocate", True, "re-partition the unexplored remainder when a robot finishes early"),
-    ("reallocate_min_nodes", 4, "no reallocation when fewer nodes are unexplored"),
+    ("reallocate_min_nodes", 20, "no reallocation when fewer nodes are unexplored (a re-partition "
+                                 "of a few scattered nodes costs more travel than it saves)"),
     ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
     ("status_period", 0.5, "mission_status publishing period (wall s)"),
 )
@@ -457,14 +458,21 @@ class Coordinator(Node):
         with self._lock:
             if self._queued is not None and not self._queued.done():
                 return  # a new map is being allocated: it supersedes the remainder
-            self._newest_epoch += 1
-            epoch = self._newest_epoch
+            epoch = self._newest_epoch + 1
         settings = self._settings
         try:
             document = tracker.reallocate(trigger, epoch, seed=settings.seed,
                                           capacities=[r.capacity for r in settings.robots])
         except ValueError as error:
             return self._mission_refused("reallocation", error)
+        if document is None:
+            self.get_logger().info(f"{trigger} finished its region; a re-partition of the "
+                                   f"{tracker.unexplored} unexplored nodes would give it nothing: kept")
+            return
+        with self._lock:
+            if self._newest_epoch + 1 != epoch:
+                return  # a map arrived meanwhile
+            self._newest_epoch = epoch
         tracker.set_allocation(document)
         self._allocation_pub.publish(allocation_msg(document))
         self.last_allocation = document

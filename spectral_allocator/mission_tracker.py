@@ -175,16 +175,21 @@ class MissionTracker:
                 return name
         return None
 
-    def reallocate(self, trigger: str, epoch: int, *, capacities=None, seed: int = 0) -> dict:
+    def reallocate(self, trigger: str, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
         """Allocation document ``epoch``: the unexplored remainder re-partitioned.
 
-        Robots are placed at their last reported node (their region's first node
-        before any report). Explored nodes are listed in no region.
+        Robots are placed where they decide next: their reported goal, else their last
+        reported node (their region's first node before any report). Explored nodes
+        are listed in no region. Returns None, and the trigger is not asked again in
+        this epoch, when the re-partition would leave the trigger without work: a new
+        epoch would only reshuffle the others' remainders (and the trigger, done again
+        at once, would ask again and again).
         """
         self._reallocated_for.add((trigger, self.epoch))
         robot_nodes = []
         for r, name in enumerate(self.names):
-            node = self.robots[name].node
+            track = self.robots[name]
+            node = track.goal if track.goal is not None else track.node
             if node is None:
                 own = np.flatnonzero(self.labels == r)
                 robot_nodes.append(int(own[0]) if own.size else 0)
@@ -193,6 +198,8 @@ class MissionTracker:
         working = [self.robots[name].state != "lost" for name in self.names]
         labels = reallocate_remaining(self.graph, ~self.explored, robot_nodes, working,
                                       capacities=capacities, seed=seed)
+        if not np.any(labels == self.names.index(trigger)):
+            return None
         ids = self.graph.node_ids
         document = copy.deepcopy(self.allocation)
         document["epoch"] = epoch

@@ -65,13 +65,15 @@ def agent_params(policy_file, **extra):
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
-def test_mission_completes_and_each_victim_is_recorded_once(ros, small_map, policy_file):
+def test_mission_completes_reallocates_and_records_each_victim_once(ros, small_map, policy_file):
     world = ros.node(World, parameter_overrides=[
         Parameter("robots", value=ROBOTS), Parameter("map_file", value=str(small_map)),
         Parameter("victims", value=VICTIMS), Parameter("seed", value=3),
-        Parameter("speed", value=1.0), Parameter("time_scale", value=20.0)])
+        # robot1 is much faster than its equal share assumes: it finishes early.
+        Parameter("speeds", value=[1.5, 0.5, 0.5]), Parameter("time_scale", value=20.0)])
     coordinator = ros.node(Coordinator, parameter_overrides=[
         Parameter("robots", value=ROBOTS), Parameter("cell_size", value=0.8),
+        Parameter("reallocate_min_nodes", value=5),
         Parameter("acks_topic", value="/victim_acks_lossy")])
     agents = [ros.node(ExplorerAgent, namespace=name, parameter_overrides=agent_params(policy_file))
               for name in ROBOTS]
@@ -112,6 +114,10 @@ def test_mission_completes_and_each_victim_is_recorded_once(ros, small_map, poli
     assert coordinator.tracker.reports_received >= 2 * VICTIMS
     assert all(v["reports"] >= 2 for v in status["victims"])
     assert all(agent.outbox.pending == 0 for agent in agents)
+    # The early finisher triggered a reallocation of the remainder, with a new epoch
+    # that every agent took.
+    assert status["reallocations"] >= 1 and status["epoch"] >= 2
+    assert all(agent.epoch == status["epoch"] for agent in agents)
     assert set(status["robots"]) == set(ROBOTS)
     assert all(r["explored"] > 0 for r in status["robots"].values())
     print(json.dumps({"makespan_s": truth["makespan_s"], "reallocations": status["reallocations"],

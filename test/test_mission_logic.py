@@ -222,3 +222,22 @@ def test_victim_outbox_resends_until_acknowledged():
     assert outbox.ack(report_id) and outbox.pending == 0
     assert outbox.due(5.0) == [] and outbox.add(7, 1.0, 2.0, 9.0) is None
     assert outbox.add(None, 1.234, 5.0, 1.0) == "robot1/1.23,5.00"
+
+
+def test_no_new_epoch_when_the_finished_robot_would_get_nothing(graph):
+    document = _document(graph)
+    tracker = MissionTracker(graph, document)
+    ids = graph.node_ids
+    left = document["regions"]["robot2"][:3]                  # three nodes of robot2's region
+    explored = [i for i in ids if i not in set(left)]
+    far = max(document["regions"]["robot1"],
+              key=lambda i: np.linalg.norm(graph.positions[graph.index_of(i)]
+                                           - graph.positions[graph.index_of(left[0])]))
+    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, far, None,
+                                                    True, explored)))
+    tracker.on_progress(parse_progress(progress_msg("robot2", 1, 1, graph.map_id(), 9.0, left[0], None,
+                                                    False, [left[0]])))
+    assert tracker.reallocation_due(min_nodes=1) == "robot1"
+    assert tracker.reallocate("robot1", 2) is None            # the nearest robot keeps them
+    assert tracker.reallocation_due(min_nodes=1) is None      # and robot1 does not ask again
+    assert tracker.epoch == 1 and tracker.reallocations == 0
