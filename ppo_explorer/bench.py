@@ -171,6 +171,8 @@ METHODS = {m.name: m for m in (
     Method("METIS+PPO", "SG", "metis", "ppo", False, "METIS regions (contiguous), PPO"),
     Method("sklearn+PPO", "SG", "sklearn", "ppo", False, "scikit-learn spectral clustering regions, PPO"),
     Method("SG+greedy", "SG", "spectral", "greedy", False, "our regions, nearest unexplored"),
+    Method("SG+greedy+realloc", "SG", "spectral", "greedy", True,
+           "our regions, nearest unexplored, with reallocation (what reallocation adds without PPO)"),
     Method("METIS+greedy", "SG", "metis", "greedy", False, "METIS regions, nearest unexplored"),
     Method("OG+greedy", "OG", None, "greedy", False, "whole graph, nearest unexplored"),
     Method("OG+coord-greedy", "OG", None, "coordinated", False,
@@ -445,6 +447,8 @@ def grid_cells(grid, families) -> list[tuple[str, int, int, int]]:
 
 def compare(args) -> int:
     grid = QUICK_GRID if args.quick else FULL_GRID
+    if args.sizes:
+        grid = ((tuple(args.sizes), tuple(args.ks), args.seeds),)
     methods = [METHODS[m] for m in args.methods]
     needs_ppo = any(m.policy == "ppo" for m in methods)
     ppo, info = load_ppo(args.policy) if needs_ppo else (None, {})
@@ -464,7 +468,11 @@ def compare(args) -> int:
     wall = time.perf_counter() - begin
     write_rows(rows, out / "compare_rows")
     command = "python -m ppo_explorer.bench compare" + (" --quick" if args.quick else "") \
-        + (f" --policy {args.policy}" if needs_ppo else "")
+        + (f" --policy {args.policy}" if needs_ppo else "") \
+        + (f" --sizes {' '.join(map(str, args.sizes))} --ks {' '.join(map(str, args.ks))} "
+           f"--seeds {args.seeds}" if args.sizes else "") \
+        + (f" --families {' '.join(args.families)}" if args.families != list(FAMILIES) else "") \
+        + (f" --methods {' '.join(args.methods)}" if args.methods != list(METHODS) else "")
     grid_text = "; ".join(f"n in {list(s)}, k in {list(k)}, {c} seed(s)" for s, k, c in grid)
     text = _header(command, info, f"grid: {grid_text}; families: {', '.join(args.families)}; "
                    f"total wall time {wall / 60:.1f} min") + "\n\n" + format_compare(rows)
@@ -659,6 +667,10 @@ def main(argv=None) -> int:
         if name == "compare":
             sub.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
             sub.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+            sub.add_argument("--sizes", nargs="+", type=int,
+                             help="replace the grid: these sizes (with --ks and --seeds)")
+            sub.add_argument("--ks", nargs="+", type=int, default=[4], help="team sizes with --sizes")
+            sub.add_argument("--seeds", type=int, default=1, help="seeds per cell with --sizes")
     args = parser.parse_args(argv)
     return table1(args) if args.command == "table1" else compare(args)
 

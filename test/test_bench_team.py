@@ -75,9 +75,9 @@ def test_compare_quick_runs_every_method_on_the_same_instances(tmp_path, policy_
         assert r["victims_found"] == r["victims"] >= 1
         assert r["mean_victim_s"] <= r["all_victims_s"] <= r["makespan_s"] + 1e-9
         assert r["decisions"] >= 1 and r["decisions_per_s"] > 0
-    realloc = [r for r in records if r["method"] == "SG+PPO+realloc"]
-    assert sum(r["reallocations"] for r in realloc) > 0  # the hook really ran
-    assert all(r["reallocations"] == 0 for r in records if r["method"] != "SG+PPO+realloc")
+    for name in ("SG+PPO+realloc", "SG+greedy+realloc"):
+        assert sum(r["reallocations"] for r in records if r["method"] == name) > 0  # the hook ran
+    assert all(r["reallocations"] == 0 for r in records if not r["method"].endswith("+realloc"))
     assert all(math.isclose(r["partition_wall_s"], 0.0) for r in records if r["method"].startswith("OG"))
 
 
