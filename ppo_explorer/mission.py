@@ -142,15 +142,18 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                   *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
                   "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
                   "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
+                  *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
                   "-p", f"sensor_radius:={args.sensor_radius}", *common]
     coordinator = py + ["spectral_allocator.coordinator", "--ros-args",
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
+                        "-p", f"reallocation_mode:={args.reallocation_mode}",
                         *common]
     commands = [("world", world), ("coordinator", coordinator)]
-    for name in names:
+    speeds = args.speeds or [args.speed] * args.robots
+    for name, speed in zip(names, speeds):
         commands.append((name, py + ["ppo_explorer.agent", "--ros-args", "-r", f"__ns:=/{name}",
-                                     "-p", f"policy_path:={policy}", "-p", f"speed:={args.speed}",
+                                     "-p", f"policy_path:={policy}", "-p", f"speed:={speed}",
                                      *common]))
     return commands
 
@@ -303,10 +306,15 @@ def parse_args(argv):
     parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE,
                         help="simulated seconds per wall second")
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=None,
+                        help="one speed per robot (m/s), instead of --speed for all; the "
+                             "allocation does not know them (equal shares)")
     parser.add_argument("--cell-size", type=float, default=0.8, help="graph cell side (m)")
     parser.add_argument("--sensor-radius", type=float, default=1.0, help="victim detection radius (m)")
     parser.add_argument("--no-reallocate", dest="reallocate", action="store_false",
                         help="never re-partition the remainder when a robot finishes early")
+    parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
+                        help="how a robot that finishes early gets more work (coordinator parameter)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
                         help="give up after this many wall seconds")
     parser.add_argument("--domain-id", type=int, default=None,
@@ -317,6 +325,9 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.robots < 1:
         parser.error(f"--robots: {args.robots} must be >= 1")
+    if args.speeds is not None and (len(args.speeds) != args.robots
+                                    or not all(math.isfinite(v) and v > 0 for v in args.speeds)):
+        parser.error(f"--speeds: {args.speeds} must be {args.robots} numbers > 0")
     if args.victims < 0:
         parser.error(f"--victims: {args.victims} must be >= 0")
     for name in ("time_scale", "speed", "cell_size", "timeout"):

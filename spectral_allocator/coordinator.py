@@ -65,7 +65,7 @@ from spectral_allocator.mission_messages import (
     to_msg,
     victim_ack_msg,
 )
-from spectral_allocator.mission_tracker import MissionTracker
+from spectral_allocator.mission_tracker import REALLOCATION_MODES, MissionTracker
 from spectral_allocator.node_runner import spin_node
 from spectral_allocator.qos import (
     ALLOCATION_QOS,
@@ -107,6 +107,8 @@ PARAMETERS = (
 #: Mission tracking (read-only).
 MISSION_PARAMETERS = (
     ("reallocate", True, "re-partition the unexplored remainder when a robot finishes early"),
+    ("reallocation_mode", "donor", "remainder: re-partition every unexplored node among the robots; "
+                                   "donor: split the most loaded robot's remainder with the finished one"),
     ("reallocate_min_nodes", 20, "no reallocation when fewer nodes are unexplored (a re-partition "
                                  "of a few scattered nodes costs more travel than it saves)"),
     ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
@@ -243,6 +245,10 @@ class Coordinator(Node):
         self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
         self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
         self._reallocate = bool(self.get_parameter("reallocate").value)
+        self._reallocation_mode = self.get_parameter("reallocation_mode").value
+        if self._reallocation_mode not in REALLOCATION_MODES:
+            raise ValueError(f"reallocation_mode: {self._reallocation_mode!r} is not one of "
+                             f"{REALLOCATION_MODES}")
         status_period = float(self.get_parameter("status_period").value)
         if not (math.isfinite(status_period) and status_period > 0):
             raise ValueError(f"status_period: {status_period} must be > 0 (s)")
@@ -461,13 +467,15 @@ class Coordinator(Node):
             epoch = self._newest_epoch + 1
         settings = self._settings
         try:
-            document = tracker.reallocate(trigger, epoch, seed=settings.seed,
+            document = tracker.reallocate(trigger, epoch, mode=self._reallocation_mode,
+                                          min_nodes=self._min_nodes, seed=settings.seed,
                                           capacities=[r.capacity for r in settings.robots])
         except ValueError as error:
             return self._mission_refused("reallocation", error)
         if document is None:
-            self.get_logger().info(f"{trigger} finished its region; a re-partition of the "
-                                   f"{tracker.unexplored} unexplored nodes would give it nothing: kept")
+            self.get_logger().info(f"{trigger} finished its region; no reallocation of the "
+                                   f"{tracker.unexplored} unexplored nodes: it would get nothing, "
+                                   "or arrive too late to help")
             return
         with self._lock:
             if self._newest_epoch + 1 != epoch:

@@ -26,9 +26,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csgraph
 
 from spectral_allocator.graph import MapGraph
 from spectral_allocator.reallocation import reallocate_remaining
+
+#: How a finished robot gets more work (see :meth:`MissionTracker.reallocate`).
+REALLOCATION_MODES = ("remainder", "donor")
 
 
 @dataclass
@@ -74,6 +78,7 @@ class MissionTracker:
         self.epoch = allocation["epoch"]
         self.labels = self._labels_of(allocation)
         self._reallocated_for: set = set()   # (robot, epoch) that already triggered one
+        self._spacing = float(np.median(graph.adjacency.data)) if graph.adjacency.nnz else 1.0
 
     def _labels_of(self, allocation: dict) -> np.ndarray:
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
@@ -175,8 +180,18 @@ class MissionTracker:
                 return name
         return None
 
-    def reallocate(self, trigger: str, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
+    def reallocate(self, trigger: str, epoch: int, *, mode: str = "remainder", min_nodes: int = 1,
+                   capacities=None, seed: int = 0) -> dict | None:
         """Allocation document ``epoch``: the unexplored remainder re-partitioned.
+
+        ``mode="remainder"``: all unexplored nodes are re-partitioned among the robots
+        (:func:`~spectral_allocator.reallocation.reallocate_remaining`).
+        ``mode="donor"``: only the region of the robot with the most unexplored nodes
+        (at least ``min_nodes``) is split between it and ``trigger``; the other robots
+        keep theirs (their leftovers are near them, and moving them costs travel); and
+        only when the finished robot's path to the donor's remainder is shorter than
+        half the donor's remaining nodes times the node spacing (else the donor would
+        be done before the help arrives).
 
         Robots are placed where they decide next: their reported goal, else their last
         reported node (their region's first node before any report). Explored nodes
@@ -195,10 +210,36 @@ class MissionTracker:
                 robot_nodes.append(int(own[0]) if own.size else 0)
             else:
                 robot_nodes.append(self.graph.index_of(node))
-        working = [self.robots[name].state != "lost" for name in self.names]
-        labels = reallocate_remaining(self.graph, ~self.explored, robot_nodes, working,
-                                      capacities=capacities, seed=seed)
-        if not np.any(labels == self.names.index(trigger)):
+        working = np.array([self.robots[name].state != "lost" for name in self.names])
+        unexplored = ~self.explored
+        me = self.names.index(trigger)
+        if mode == "remainder":
+            labels = reallocate_remaining(self.graph, unexplored, robot_nodes, working,
+                                          capacities=capacities, seed=seed)
+        elif mode == "donor":
+            left = np.array([np.count_nonzero(unexplored & (self.labels == r))
+                             for r in range(len(self.names))])
+            left[me] = -1
+            left[~working] = -1
+            donor = int(np.argmax(left))
+            if left[donor] < max(1, min_nodes):
+                return None
+            share = unexplored & (self.labels == donor)
+            # Worth it only if the finished robot gets there before the donor would be
+            # half done: travel < (donor's nodes / 2) x node spacing.
+            travel = csgraph.dijkstra(self.graph.adjacency, directed=False,
+                                      indices=robot_nodes[me])[share].min()
+            if travel >= 0.5 * left[donor] * self._spacing:
+                return None
+            pair = np.zeros(len(self.names), dtype=bool)
+            pair[[donor, me]] = True
+            split = reallocate_remaining(self.graph, share, robot_nodes, pair,
+                                         capacities=capacities, seed=seed)
+            labels = np.where(unexplored, self.labels, -1)
+            labels[share] = split[share]
+        else:
+            raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
+        if not np.any(labels == me):
             return None
         ids = self.graph.node_ids
         document = copy.deepcopy(self.allocation)

@@ -241,3 +241,24 @@ def test_no_new_epoch_when_the_finished_robot_would_get_nothing(graph):
     assert tracker.reallocate("robot1", 2) is None            # the nearest robot keeps them
     assert tracker.reallocation_due(min_nodes=1) is None      # and robot1 does not ask again
     assert tracker.epoch == 1 and tracker.reallocations == 0
+
+
+def test_donor_mode_splits_only_the_most_loaded_region(graph):
+    document = _document(graph)
+    tracker = MissionTracker(graph, document)
+    regions = document["regions"]
+    # robot1 is done; robot3 explored half of its region, robot2 nothing: robot2 donates.
+    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, regions["robot1"][0],
+                                                    None, True, regions["robot1"])))
+    half = regions["robot3"][: len(regions["robot3"]) // 2]
+    tracker.on_progress(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 9.0, half[0], None,
+                                                    False, half)))
+    new = tracker.reallocate("robot1", 2, mode="donor", min_nodes=4)
+    assert new is not None and new["epoch"] == 2
+    assert set(new["regions"]["robot3"]) == set(regions["robot3"]) - set(half)   # untouched
+    given = set(new["regions"]["robot1"])
+    assert given and given < set(regions["robot2"])                              # from robot2 only
+    assert given | set(new["regions"]["robot2"]) == set(regions["robot2"])
+    assert tracker.reallocate("robot1", 3, mode="donor", min_nodes=10**6) is None
+    with pytest.raises(ValueError, match="reallocation_mode"):
+        MissionTracker(graph, document).reallocate("robot1", 2, mode="nearest")
