@@ -51,6 +51,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import csgraph
 from tqdm import tqdm
 
 from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
@@ -73,6 +74,8 @@ from spectral_allocator.reallocation import reallocate_remaining
 HELDOUT_SEED0 = 20_000_000
 SPEED_M_S = 1.0
 VICTIM_DENSITY = 0.02
+#: The coordinator's ``reallocate_min_nodes`` default: no reallocation below this.
+REALLOCATE_MIN_NODES = 20
 
 FAMILIES = {
     "random": random_graph,
@@ -159,26 +162,29 @@ class Method:
     mode: str                 # "OG", "SG" or "offline"
     partition: str | None     # "spectral", "metis", "sklearn"
     policy: str               # "ppo", "greedy", "coordinated", "random", "tsp"
-    reallocate: bool = False
+    reallocate: str | None = None  # None, "donor" or "remainder" (see reallocation_hook)
     description: str = ""
 
 
 METHODS = {m.name: m for m in (
-    Method("SG+PPO+realloc", "SG", "spectral", "ppo", True,
-           "our regions, PPO, the remainder re-partitioned whenever a robot finishes"),
-    Method("SG+PPO", "SG", "spectral", "ppo", False, "the paper's SG with DRL: our regions, PPO"),
-    Method("OG+PPO", "OG", None, "ppo", False, "the paper's OG with DRL: whole graph, PPO"),
-    Method("METIS+PPO", "SG", "metis", "ppo", False, "METIS regions (contiguous), PPO"),
-    Method("sklearn+PPO", "SG", "sklearn", "ppo", False, "scikit-learn spectral clustering regions, PPO"),
-    Method("SG+greedy", "SG", "spectral", "greedy", False, "our regions, nearest unexplored"),
-    Method("SG+greedy+realloc", "SG", "spectral", "greedy", True,
+    Method("SG+PPO+realloc", "SG", "spectral", "ppo", "donor",
+           "our regions, PPO, a finished robot splits the most loaded region (the mission's "
+           "default 'donor' reallocation)"),
+    Method("SG+PPO+realloc-all", "SG", "spectral", "ppo", "remainder",
+           "our regions, PPO, every unexplored node re-partitioned when a robot finishes"),
+    Method("SG+PPO", "SG", "spectral", "ppo", None, "the paper's SG with DRL: our regions, PPO"),
+    Method("OG+PPO", "OG", None, "ppo", None, "the paper's OG with DRL: whole graph, PPO"),
+    Method("METIS+PPO", "SG", "metis", "ppo", None, "METIS regions (contiguous), PPO"),
+    Method("sklearn+PPO", "SG", "sklearn", "ppo", None, "scikit-learn spectral clustering regions, PPO"),
+    Method("SG+greedy", "SG", "spectral", "greedy", None, "our regions, nearest unexplored"),
+    Method("SG+greedy+realloc", "SG", "spectral", "greedy", "donor",
            "our regions, nearest unexplored, with reallocation (what reallocation adds without PPO)"),
-    Method("METIS+greedy", "SG", "metis", "greedy", False, "METIS regions, nearest unexplored"),
-    Method("OG+greedy", "OG", None, "greedy", False, "whole graph, nearest unexplored"),
-    Method("OG+coord-greedy", "OG", None, "coordinated", False,
+    Method("METIS+greedy", "SG", "metis", "greedy", None, "METIS regions, nearest unexplored"),
+    Method("OG+greedy", "OG", None, "greedy", None, "whole graph, nearest unexplored"),
+    Method("OG+coord-greedy", "OG", None, "coordinated", None,
            "whole graph, cost-utility assignment (Burgard et al. 2005)"),
-    Method("OG+random-walk", "OG", None, "random", False, "whole graph, uniformly random candidate"),
-    Method("TSP offline", "offline", "spectral", "tsp", False,
+    Method("OG+random-walk", "OG", None, "random", None, "whole graph, uniformly random candidate"),
+    Method("TSP offline", "offline", "spectral", "tsp", None,
            "our regions, a TSP path per region (Christofides / nearest neighbour + 2-opt + "
            "Or-opt; cluster-first above 500 nodes), followed exactly (offline)"),
 )}
@@ -253,22 +259,66 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
         result = follow_routes(inst.graph, inst.starts, SPEED_M_S, routes, victims=inst.victims,
                                tables=inst.tables)
     else:
-        on_idle = None
-        if method.reallocate:
-            def on_idle(engine, robot, reason):
-                if reason != "done":
-                    return
-                calls[0] += 1
-                nodes = [engine.robot_node(r) for r in range(engine.num_robots)]
-                working = [status != "failed" for status in engine.robot_status]
-                engine.reassign(reallocate_remaining(engine.graph, ~engine.explored, nodes, working,
-                                                     seed=inst.seed))
+        on_idle = reallocation_hook(method.reallocate, inst.seed, calls) if method.reallocate else None
         engine = ExplorationEngine(inst.graph, inst.starts, SPEED_M_S, victims=inst.victims,
                                    mode=method.mode, labels=labels if method.mode == "SG" else None,
                                    seed=inst.seed, on_idle=on_idle, tables=inst.tables)
         result = run_mission(engine, _policy_callable(method, inst, ppo), reset=False)
     mission_s = time.perf_counter() - begin
     return _row(method.name, inst, result, partition_s, route_s, mission_s, calls[0])
+
+
+def reallocation_hook(mode: str, seed: int, calls: list) -> Callable:
+    """The engine's ``on_idle`` hook for SG + reallocation, with the mission's rules.
+
+    The rules of :meth:`spectral_allocator.mission_tracker.MissionTracker.reallocate`
+    and the coordinator's defaults, applied when a robot finishes its region (reason
+    "done"): nothing when fewer than :data:`REALLOCATE_MIN_NODES` nodes are unexplored;
+    ``"donor"`` (the coordinator's default) splits the region of the robot with the
+    most unexplored nodes (at least :data:`REALLOCATE_MIN_NODES`) between it and the
+    finished robot, only when the finished robot's path to it is shorter than half the
+    donor's nodes times the median edge length; ``"remainder"`` re-partitions every
+    unexplored node among all working robots. Both use
+    :func:`~spectral_allocator.reallocation.reallocate_remaining`; robots stand where
+    they decide next (:meth:`~ppo_explorer.engine.ExplorationEngine.robot_node`).
+    ``calls[0]`` counts the reassignments made.
+    """
+    if mode not in ("donor", "remainder"):
+        raise ValueError(f"reallocation mode: {mode!r} is not 'donor' or 'remainder'")
+
+    def on_idle(engine: ExplorationEngine, robot: int, reason: str) -> None:
+        if reason != "done" or engine.num_unexplored < REALLOCATE_MIN_NODES:
+            return
+        k = engine.num_robots
+        nodes = [engine.robot_node(r) for r in range(k)]
+        working = np.array([status != "failed" for status in engine.robot_status])
+        unexplored = ~engine.explored
+        if mode == "remainder":
+            labels = reallocate_remaining(engine.graph, unexplored, nodes, working, seed=seed)
+        else:
+            owner = engine.labels
+            left = np.bincount(owner[unexplored], minlength=k)
+            left[robot] = -1
+            left[~working] = -1
+            donor = int(np.argmax(left))
+            if left[donor] < REALLOCATE_MIN_NODES:
+                return
+            share = unexplored & (owner == donor)
+            graph = engine.graph
+            travel = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes[robot])[share].min()
+            if travel >= 0.5 * left[donor] * float(np.median(graph.adjacency.data)):
+                return
+            pair = np.zeros(k, dtype=bool)
+            pair[[donor, robot]] = True
+            split = reallocate_remaining(graph, share, nodes, pair, seed=seed)
+            labels = np.where(unexplored, owner, -1)
+            labels[share] = split[share]
+        if not np.any(labels[unexplored] == robot):
+            return
+        calls[0] += 1
+        engine.reassign(labels)
+
+    return on_idle
 
 
 def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, route_s: float,

@@ -75,9 +75,7 @@ def test_compare_quick_runs_every_method_on_the_same_instances(tmp_path, policy_
         assert r["victims_found"] == r["victims"] >= 1
         assert r["mean_victim_s"] <= r["all_victims_s"] <= r["makespan_s"] + 1e-9
         assert r["decisions"] >= 1 and r["decisions_per_s"] > 0
-    for name in ("SG+PPO+realloc", "SG+greedy+realloc"):
-        assert sum(r["reallocations"] for r in records if r["method"] == name) > 0  # the hook ran
-    assert all(r["reallocations"] == 0 for r in records if not r["method"].endswith("+realloc"))
+    assert all(r["reallocations"] == 0 for r in records if not bench.METHODS[r["method"]].reallocate)
     assert all(math.isclose(r["partition_wall_s"], 0.0) for r in records if r["method"].startswith("OG"))
 
 
@@ -96,3 +94,42 @@ def test_a_missing_policy_file_is_refused(tmp_path):
 
     with pytest.raises(PolicyError, match="no such policy file"):
         bench.main(["table1", "--quick", "--policy", str(tmp_path / "none.pt"), "--out", str(tmp_path)])
+
+
+@pytest.mark.parametrize("mode", ["donor", "remainder"])
+def test_reallocation_hook_gives_a_finished_robot_part_of_the_big_region(mode):
+    import numpy as np
+
+    from ppo_explorer.baselines import greedy, run_mission
+    from ppo_explorer.engine import ExplorationEngine
+    from spectral_allocator.graph import graph_from_occupancy
+
+    graph = graph_from_occupancy(np.zeros((6, 30), dtype=np.int8), resolution=1.0, connectivity=4)
+    x = graph.positions[:, 0]
+    labels = (x > 3).astype(np.int64)  # robot 0: a 3-column strip, robot 1: the other 27
+    starts = np.array([graph.nearest_node(0.5, 0.5), graph.nearest_node(29.5, 5.5)])
+    plain = run_mission(ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels), greedy)
+    calls = [0]
+    engine = ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels,
+                               on_idle=bench.reallocation_hook(mode, 0, calls))
+    helped = run_mission(engine, greedy, reset=False)
+    assert calls[0] >= 1
+    assert np.count_nonzero((helped.node_explored_by == 0) & (labels == 1)) > 10  # robot 0 helped
+    assert helped.complete and helped.makespan_s < 0.8 * plain.makespan_s
+
+
+def test_reallocation_hook_leaves_small_remainders_alone():
+    import numpy as np
+
+    from ppo_explorer.baselines import greedy, run_mission
+    from ppo_explorer.engine import ExplorationEngine
+    from spectral_allocator.graph import graph_from_occupancy
+
+    graph = graph_from_occupancy(np.zeros((2, 12), dtype=np.int8), resolution=1.0, connectivity=4)
+    labels = (graph.positions[:, 0] > 2).astype(np.int64)  # robot 1: 20 nodes, < 20 left when 0 is done
+    starts = np.array([graph.nearest_node(0.5, 0.5), graph.nearest_node(11.5, 1.5)])
+    calls = [0]
+    engine = ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels,
+                               on_idle=bench.reallocation_hook("donor", 0, calls))
+    run_mission(engine, greedy, reset=False)
+    assert calls[0] == 0
