@@ -27,6 +27,7 @@ import argparse
 import math
 import sys
 import time
+import traceback
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
@@ -136,6 +137,7 @@ class ExplorerAgent(Node):
         self.outbox = VictimOutbox(self.robot_id, p["report_period"])
         self._seq = 0
         self._heartbeat_seq = 0
+        self._said_done = False
 
         self._goal_pub = self.create_publisher(PoseStamped, p["goal_topic"], GOAL_QOS)
         self._progress_pub = self.create_publisher(String, p["progress_topic"], STATUS_QOS)
@@ -204,7 +206,12 @@ class ExplorerAgent(Node):
             document = parse_allocation_msg(msg)
         except ValueError as error:
             return self._refuse("allocation", error)
-        accepted, why = self.brain.on_allocation(document)
+        try:
+            accepted, why = self.brain.on_allocation(document)
+        except Exception:
+            self.get_logger().error(f"{self.robot_id}: allocation epoch {document['epoch']} could not "
+                                    "be applied:\n" + traceback.format_exc())
+            return
         if accepted:
             self.get_logger().info(f"{self.robot_id}: allocation epoch {document['epoch']}: {why}")
         else:
@@ -216,13 +223,18 @@ class ExplorerAgent(Node):
             x, y, stamp = parse_pose_stamped(msg, self.frame_id)
         except ValueError as error:
             return self._refuse("pose", error)
-        goal = self.brain.on_pose(x, y, stamp)
+        try:
+            goal = self.brain.on_pose(x, y, stamp)
+        except Exception:  # a bug or a policy failure must not take the robot's node down
+            self.get_logger().error(f"{self.robot_id}: decision failed, keeping the current goal:\n"
+                                    + traceback.format_exc())
+            return
         if goal is not None:
             gx, gy = self.brain.graph.positions[goal]
             self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id,
                                                 self.get_clock().now()))
             self._publish_progress()
-        elif self.brain.done and not getattr(self, "_said_done", False):
+        elif self.brain.done and not self._said_done:
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")
         self._said_done = self.brain.done
 

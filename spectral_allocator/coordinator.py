@@ -428,7 +428,10 @@ class Coordinator(Node):
             if "old or duplicate" not in str(error):
                 self._mission_refused("progress", error)
             return
-        self._maybe_reallocate()
+        try:
+            self._maybe_reallocate()
+        except Exception:  # a bug must not take the coordinator down; the epoch stays
+            self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
 
     def _on_heartbeat(self, msg: String) -> None:
         try:

@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from test_mission_inprocess import small_floor
@@ -85,15 +84,20 @@ def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map):
 def test_ctrl_c_stops_every_process_and_exits_non_zero(tmp_path, small_map):
     argv, env = mission(tmp_path, small_map, "--time-scale", "0.5", domain=_domain(1))
     launcher = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 60
-    children = []
-    while time.monotonic() < deadline and len(children) < 5:
-        children = _children_of(launcher.pid)
-        time.sleep(0.2)
+    # Interrupt once every node is up and exploring (a process interrupted while still
+    # importing dies of the signal before rclpy can handle it).
+    lines = []
+    for line in launcher.stdout:
+        lines.append(line)
+        if all(f"robot{i}:exploring" in line for i in (1, 2, 3)):
+            break
+    else:
+        pytest.fail("the mission never got going:\n" + "".join(lines))
+    children = _children_of(launcher.pid)
     assert len(children) == 5, f"expected 5 node processes, found {children}"
-    time.sleep(3.0)  # let the nodes come up (rclpy imported, spinning)
     launcher.send_signal(signal.SIGINT)
     output, _ = launcher.communicate(timeout=60)
+    output = "".join(lines) + output
     assert launcher.returncode == 130, output
     assert "interrupted (SIGINT)" in output
     assert not _alive(children), f"orphans left: {_alive(children)}"
