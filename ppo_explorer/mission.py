@@ -344,7 +344,7 @@ def main(argv=None) -> int:
     from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     try:
-        occupancy = load_world_map(args.map)
+        occupancy = load_world_map(args.map, cell_size=args.cell_size)
         graph = graph_from_occupancy_msg(occupancy_msg_from_grid(
             occupancy.grid, occupancy.resolution, occupancy.origin), cell_size=args.cell_size)
         if graph.components()[0] != 1:

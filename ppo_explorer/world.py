@@ -73,14 +73,20 @@ MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
 
 
-def load_world_map(spec: str, frame_id: str = "map") -> OccupancyMap:
-    """The map of ``spec``: a YAML path, '' for the shipped office, or 'floor_plan:W:H:SEED'."""
+def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_CELL_SIZE) -> OccupancyMap:
+    """The map of ``spec``: a YAML path, '' for the shipped office, or 'floor_plan:W:H:SEED'.
+
+    A generated floor plan (0.2 m cells) gets doors and corridors two graph cells wide,
+    so that its graph at ``cell_size`` stays connected wherever the doors fall.
+    """
     if spec.startswith("floor_plan:"):
         from ppo_explorer.generators import floor_plan_grid
 
         try:
             _, width, height, seed = spec.split(":")
-            grid, resolution = floor_plan_grid(float(width), float(height), 0.2, int(seed))
+            wide = max(1.6, 2.0 * cell_size)
+            grid, resolution = floor_plan_grid(float(width), float(height), 0.2, int(seed),
+                                               door_width_m=wide, corridor_width_m=wide)
         except ValueError as error:
             raise ValueError(f"map_file: {spec!r}: expected floor_plan:W:H:SEED ({error})") from None
         return OccupancyMap(grid=grid, resolution=resolution, origin=(0.0, 0.0, 0.0), frame_id=frame_id)
@@ -117,7 +123,7 @@ class World(Node):
             values[name] = declared.value
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
-        occupancy = load_world_map(values["map_file"], self.frame_id)
+        occupancy = load_world_map(values["map_file"], self.frame_id, values["cell_size"] or 0.2)
         self.map_msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin,
                                                frame_id=self.frame_id)
         # The graph of the message, exactly as the coordinator and agents build it.

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
@@ -269,3 +270,33 @@ def test_markers_refuse_labels_of_another_graph(rooms_allocation):
     other = graph_from_occupancy(np.zeros((3, 3)), resolution=1.0)
     with pytest.raises(ValueError, match="allocation.labels"):
         region_markers(other, allocation, "map", None)
+
+
+def test_pose_stamped_round_trip_and_refusals():
+    from spectral_allocator.ros_conversions import parse_pose_stamped, pose_stamped
+
+    msg = pose_stamped(1.5, -2.0, math.pi / 2, "map", Time(sec=3, nanosec=500_000_000))
+    assert parse_pose_stamped(msg, "map") == pytest.approx((1.5, -2.0, 3.5))
+    assert msg.pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
+    msg.header.frame_id = ""
+    assert parse_pose_stamped(msg, "map")[:2] == pytest.approx((1.5, -2.0))  # empty: the map frame
+    msg.header.frame_id = "odom"
+    with pytest.raises(ValueError, match="header.frame_id: 'odom' is not the map frame 'map'"):
+        parse_pose_stamped(msg, "map")
+    msg.header.frame_id = "map"
+    msg.pose.position.y = float("inf")
+    with pytest.raises(ValueError, match="pose.position"):
+        parse_pose_stamped(msg, "map")
+
+
+def test_victim_markers_draw_a_sphere_and_a_label_per_victim():
+    from spectral_allocator.ros_conversions import victim_markers
+
+    markers = victim_markers([{"victim_id": 3, "robot": "robot2", "x": 1.0, "y": 2.0},
+                              {"victim_id": "v1", "robot": "robot1", "x": -1.0, "y": 0.5}], "map")
+    assert markers.markers[0].action == Marker.DELETEALL
+    spheres = [m for m in markers.markers if m.type == Marker.SPHERE]
+    labels = [m for m in markers.markers if m.type == Marker.TEXT_VIEW_FACING]
+    assert [(m.pose.position.x, m.pose.position.y) for m in spheres] == [(1.0, 2.0), (-1.0, 0.5)]
+    assert [m.text for m in labels] == ["victim 3 (robot2)", "victim v1 (robot1)"]
+    assert all(m.header.frame_id == "map" for m in markers.markers)
