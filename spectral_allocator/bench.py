@@ -171,7 +171,9 @@ def format_table(rows, k) -> str:
             lines.append(f"| {name} | {nodes} | {method} | {error} | | | | | |")
             continue
         ratio = quality.cut_edges / metis_cut[name] if metis_cut.get(name) else float("nan")
-        lines.append(f"| {name} | {nodes} | {method} | {seconds:.2f} | {quality.imbalance:.3f} | "
+        # Sub-0.1 s runs (METIS on small graphs: about 2 ms) keep 4 decimals, not "0.00".
+        shown = f"{seconds:.2f}" if seconds >= 0.1 else f"{seconds:.4f}"
+        lines.append(f"| {name} | {nodes} | {method} | {shown} | {quality.imbalance:.3f} | "
                      f"{max(quality.pieces)} | {quality.cut_edges} | {ratio:.2f} | {peak:.0f} |")
     return "\n".join(lines)
 
