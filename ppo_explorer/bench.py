@@ -671,7 +671,8 @@ def plot_compare(rows: list[Row], out: Path) -> None:
 
     methods = [m for m in METHODS if any(r.method == m for r in rows)]
     families = [f for f in FAMILIES if any(r.family == f for r in rows)]
-    colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(methods), 2)))
+    colours = plt.get_cmap("tab10")(np.arange(len(methods)) % 10)
+    markers = "os^vDP*Xhp<>8"
     for attr, name, ylabel in (("makespan_s", "compare_makespan.png", "median makespan (s at 1 m/s)"),
                                ("ratio_to_bound", "compare_ratio.png", "median makespan / lower bound")):
         columns = min(2, len(families))
@@ -679,12 +680,15 @@ def plot_compare(rows: list[Row], out: Path) -> None:
         fig, axes = plt.subplots(lines, columns, figsize=(6 * columns, 4.2 * lines), squeeze=False)
         for axis, family in zip(axes.flat, families):
             sizes = sorted({r.n_target for r in rows if r.family == family})
-            for method, colour in zip(methods, colours):
+            for i, (method, colour) in enumerate(zip(methods, colours)):
                 values = [_median([getattr(r, attr) for r in rows
                                    if r.family == family and r.n_target == n and r.method == method])
                           for n in sizes]
-                style = "--" if METHODS[method].mode == "offline" else "-"
-                axis.plot(sizes, values, style, marker="o", ms=3, color=colour, label=method)
+                # PPO solid, other online methods dashed, the offline planner dotted.
+                style = ":" if METHODS[method].mode == "offline" else \
+                    "-" if METHODS[method].policy == "ppo" else "--"
+                axis.plot(sizes, values, style, marker=markers[i % len(markers)], ms=4, lw=1.2,
+                          color=colour, label=method)
             axis.set(title=FAMILY_TITLES[family], xlabel="nodes (target)", ylabel=ylabel, xscale="log")
             if attr == "makespan_s":
                 axis.set_yscale("log")
