@@ -51,7 +51,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse import csgraph
 from tqdm import tqdm
 
 from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
@@ -68,7 +67,7 @@ from ppo_explorer.lower_bound import lower_bound_terms
 from ppo_explorer.offline_planner import follow_routes, tsp_routes
 from spectral_allocator.allocation import Robot, allocate
 from spectral_allocator.graph import MapGraph
-from spectral_allocator.reallocation import reallocate_remaining
+from spectral_allocator.reallocation import REALLOCATION_MODES, reallocate_for
 
 #: First seed of the benchmark instances: the held-out range of ppo_explorer.instances.
 HELDOUT_SEED0 = 20_000_000
@@ -278,45 +277,25 @@ def reallocation_hook(mode: str, seed: int, calls: list) -> Callable:
     most unexplored nodes (at least :data:`REALLOCATE_MIN_NODES`) between it and the
     finished robot, only when the finished robot's path to it is shorter than half the
     donor's nodes times the median edge length; ``"remainder"`` re-partitions every
-    unexplored node among all working robots. Both use
-    :func:`~spectral_allocator.reallocation.reallocate_remaining`; robots stand where
+    unexplored node among all working robots. The rule is
+    :func:`~spectral_allocator.reallocation.reallocate_for`; robots stand where
     they decide next (:meth:`~ppo_explorer.engine.ExplorationEngine.robot_node`).
     ``calls[0]`` counts the reassignments made.
     """
-    if mode not in ("donor", "remainder"):
-        raise ValueError(f"reallocation mode: {mode!r} is not 'donor' or 'remainder'")
+    if mode not in REALLOCATION_MODES:
+        raise ValueError(f"reallocation mode: {mode!r} is not one of {REALLOCATION_MODES}")
 
     def on_idle(engine: ExplorationEngine, robot: int, reason: str) -> None:
-        if reason != "done" or engine.num_unexplored < REALLOCATE_MIN_NODES:
+        if reason != "done":
             return
         k = engine.num_robots
-        nodes = [engine.robot_node(r) for r in range(k)]
         working = np.array([status != "failed" for status in engine.robot_status])
-        unexplored = ~engine.explored
-        if mode == "remainder":
-            labels = reallocate_remaining(engine.graph, unexplored, nodes, working, seed=seed)
-        else:
-            owner = engine.labels
-            left = np.bincount(owner[unexplored], minlength=k)
-            left[robot] = -1
-            left[~working] = -1
-            donor = int(np.argmax(left))
-            if left[donor] < REALLOCATE_MIN_NODES:
-                return
-            share = unexplored & (owner == donor)
-            graph = engine.graph
-            travel = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes[robot])[share].min()
-            if travel >= 0.5 * left[donor] * float(np.median(graph.adjacency.data)):
-                return
-            pair = np.zeros(k, dtype=bool)
-            pair[[donor, robot]] = True
-            split = reallocate_remaining(graph, share, nodes, pair, seed=seed)
-            labels = np.where(unexplored, owner, -1)
-            labels[share] = split[share]
-        if not np.any(labels[unexplored] == robot):
-            return
-        calls[0] += 1
-        engine.reassign(labels)
+        labels = reallocate_for(robot, engine.graph, ~engine.explored, engine.labels,
+                                [engine.robot_node(r) for r in range(k)], working, mode=mode,
+                                min_nodes=REALLOCATE_MIN_NODES, seed=seed)
+        if labels is not None:
+            calls[0] += 1
+            engine.reassign(labels)
 
     return on_idle
 

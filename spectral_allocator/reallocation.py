@@ -128,3 +128,74 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
             if stranded.size:
                 labels[stranded] = team[np.argmin(distance[:, stranded], axis=0)]
     return labels
+
+
+#: Reallocation strategies when a robot finishes its region early (see :func:`reallocate_for`).
+REALLOCATION_MODES = ("remainder", "donor")
+
+
+def reallocate_for(finished: int, graph: MapGraph, unexplored, labels, robot_nodes: Sequence[int],
+                   working: Sequence[bool], *, mode: str = "donor", min_nodes: int = 1,
+                   spacing: float | None = None, capacities: Sequence[float] | None = None,
+                   seed: int = 0) -> np.ndarray | None:
+    """New owners when robot ``finished`` has explored its region, or None to keep them.
+
+    The one rule the coordinator (:class:`~spectral_allocator.mission_tracker.MissionTracker`)
+    and the benchmark's "SG + reallocation" share.
+
+    ``mode="remainder"``: every unexplored node is re-partitioned among the working
+    robots (:func:`reallocate_remaining`).
+    ``mode="donor"``: only the region of the robot with the most unexplored nodes (at
+    least ``min_nodes``) is split between it and ``finished``; the other robots keep
+    theirs (their leftovers are near them, and moving them costs travel). Only when the
+    finished robot's path to the donor's remainder is shorter than half the donor's
+    remaining nodes times ``spacing`` (default: the median edge length), else the donor
+    would be done before the help arrives.
+
+    Returns None when the result would leave ``finished`` without work (a new epoch
+    would only reshuffle the others' remainders).
+
+    Parameters
+    ----------
+    labels : array_like of int, shape (n,)
+        Current owner of every node.
+    robot_nodes, working, capacities, seed
+        As for :func:`reallocate_remaining`.
+    """
+    if mode not in REALLOCATION_MODES:
+        raise ValueError(f"reallocation mode: {mode!r} is not one of {REALLOCATION_MODES}")
+    unexplored = np.asarray(unexplored, dtype=bool)
+    labels = np.asarray(labels, dtype=np.int64)
+    working = np.asarray(working, dtype=bool)
+    k = working.size
+    if not 0 <= finished < k:
+        raise ValueError(f"finished: {finished} is not a robot index (0..{k - 1})")
+    if labels.shape != unexplored.shape:
+        raise ValueError(f"labels: shape {labels.shape}, expected {unexplored.shape}")
+    if np.count_nonzero(unexplored) < max(1, min_nodes):
+        return None
+    if mode == "remainder":
+        new = reallocate_remaining(graph, unexplored, robot_nodes, working,
+                                   capacities=capacities, seed=seed)
+    else:
+        left = np.bincount(labels[unexplored], minlength=k)[:k].astype(np.int64)
+        left[finished] = -1
+        left[~working] = -1
+        donor = int(np.argmax(left))
+        if left[donor] < max(1, min_nodes):
+            return None
+        share = unexplored & (labels == donor)
+        if spacing is None:
+            spacing = float(np.median(graph.adjacency.data))
+        travel = csgraph.dijkstra(graph.adjacency, directed=False,
+                                  indices=int(robot_nodes[finished]))[share].min()
+        if travel >= 0.5 * left[donor] * spacing:
+            return None
+        pair = np.zeros(k, dtype=bool)
+        pair[[donor, finished]] = True
+        split = reallocate_remaining(graph, share, robot_nodes, pair, capacities=capacities, seed=seed)
+        new = np.where(unexplored, labels, -1)
+        new[share] = split[share]
+    if not np.any(new[unexplored] == finished):
+        return None
+    return new

@@ -3,7 +3,7 @@ import pytest
 
 from ppo_explorer.generators import building_graph
 from spectral_allocator.graph import graph_from_occupancy
-from spectral_allocator.reallocation import reallocate_remaining
+from spectral_allocator.reallocation import reallocate_for, reallocate_remaining
 
 
 def _grid(rows=20, cols=30):
@@ -69,3 +69,50 @@ def test_bad_inputs_are_named():
         reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [10_000], [True])
     with pytest.raises(ValueError, match="capacities"):
         reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [0], [True], capacities=[0.0])
+
+
+def _halves(graph):
+    """Robot 0 owns the left half, robot 1 the right half of the grid."""
+    return (graph.positions[:, 0] > graph.positions[:, 0].mean()).astype(np.int64)
+
+
+def test_donor_mode_splits_the_busiest_region_with_the_finished_robot():
+    graph = _grid()
+    labels = np.where(graph.positions[:, 1] >= 10, _halves(graph) + 2, _halves(graph))  # four quadrants 0..3
+    unexplored = labels == 1  # only robot 1's quadrant is left
+    nodes = [int(np.flatnonzero(labels == r)[0]) for r in range(4)]
+    new = reallocate_for(0, graph, unexplored, labels, nodes, [True] * 4, mode="donor")
+    assert new is not None
+    assert set(np.unique(new[unexplored])) == {0, 1}  # only the donor and the finished robot
+    counts = np.bincount(new[unexplored], minlength=2)
+    assert abs(counts[0] - counts[1]) <= 0.06 * counts.sum()
+    assert np.all(new[~unexplored] == -1)
+
+
+def test_donor_mode_declines_when_help_would_arrive_too_late_or_not_needed():
+    graph = _grid()
+    labels = _halves(graph)
+    unexplored = np.zeros(graph.num_nodes, dtype=bool)
+    right = np.flatnonzero(labels == 1)
+    unexplored[right[-30:]] = True  # 30 nodes left on the far right
+    far_left = int(np.argmin(graph.positions[:, 0]))
+    assert reallocate_for(0, graph, unexplored, labels, [far_left, right[-1]], [True, True],
+                          mode="donor") is None  # 29 m away, 30 nodes: the donor is faster alone
+    assert reallocate_for(0, graph, unexplored, labels, [far_left, right[-1]], [True, True],
+                          mode="donor", min_nodes=50) is None  # below the minimum
+    # The same remainder with the finished robot right next to it is shared.
+    near = reallocate_for(0, graph, unexplored, labels, [int(right[-31]), right[-1]], [True, True],
+                          mode="donor")
+    assert near is not None and np.count_nonzero(near == 0) > 0
+
+
+def test_remainder_mode_and_bad_mode():
+    graph = _grid()
+    labels = _halves(graph)
+    unexplored = labels == 1
+    new = reallocate_for(0, graph, unexplored, labels, [0, 599], [True, True], mode="remainder")
+    assert new is not None and set(np.unique(new[unexplored])) == {0, 1}
+    with pytest.raises(ValueError, match="reallocation mode"):
+        reallocate_for(0, graph, unexplored, labels, [0, 599], [True, True], mode="everything")
+    with pytest.raises(ValueError, match="finished"):
+        reallocate_for(5, graph, unexplored, labels, [0, 599], [True, True])
