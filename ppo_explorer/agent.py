@@ -135,8 +135,9 @@ class ExplorerAgent(Node):
         self.frame_id = p["frame_id"]
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"])
         self.outbox = VictimOutbox(self.robot_id, p["report_period"])
-        self._seq = 0
-        self._heartbeat_seq = 0
+        # Sequence numbers start at the wall clock in ms, so that a restarted agent's
+        # messages are newer than its previous life's (the coordinator drops old seqs).
+        self._seq = self._heartbeat_seq = time.time_ns() // 1_000_000
         self._said_done = False
 
         self._goal_pub = self.create_publisher(PoseStamped, p["goal_topic"], GOAL_QOS)

@@ -148,6 +148,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
+                        "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
                         *common]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
@@ -228,6 +229,12 @@ def make_report(args, monitor: Monitor, outcome: dict) -> dict:
         "robots": [{"name": r["name"], "path_length_m": r["path_length_m"]}
                    for r in truth.get("robots", [])],
         "victims": victims,
+        # The coordinator's own record (one entry per victim, with how many reports
+        # it took) and its last view of each robot (state "lost" after a kill).
+        "victim_record": [{"victim_id": v["victim_id"], "robot": v["robot"],
+                           "reports": v.get("reports")} for v in status.get("victims", [])],
+        "robot_states": {name: r.get("state") for name, r in status.get("robots", {}).items()},
+        "epoch": status.get("epoch"),
         **outcome,
     }
 
@@ -315,6 +322,12 @@ def parse_args(argv):
                         help="never re-partition the remainder when a robot finishes early")
     parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
                         help="how a robot that finishes early gets more work (coordinator parameter)")
+    parser.add_argument("--heartbeat-timeout", type=float, default=3.0,
+                        help="coordinator: a robot silent this long (wall s) is lost")
+    parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",
+                        help="kill -9 ROBOT's agent once the coordinator's coverage reaches "
+                             "COVERAGE (0..1), e.g. robot2@0.3; repeatable. Its robot stands "
+                             "where it is; the coordinator must notice and hand its nodes out")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
                         help="give up after this many wall seconds")
     parser.add_argument("--domain-id", type=int, default=None,
@@ -330,7 +343,19 @@ def parse_args(argv):
         parser.error(f"--speeds: {args.speeds} must be {args.robots} numbers > 0")
     if args.victims < 0:
         parser.error(f"--victims: {args.victims} must be >= 0")
-    for name in ("time_scale", "speed", "cell_size", "timeout"):
+    kills = []
+    for spec in args.kill_agent:
+        name, _, fraction = spec.partition("@")
+        try:
+            fraction = float(fraction)
+        except ValueError:
+            fraction = math.nan
+        if name not in {f"robot{i + 1}" for i in range(args.robots)} or not 0 <= fraction < 1:
+            parser.error(f"--kill-agent: {spec!r} must be ROBOT@COVERAGE with ROBOT one of "
+                         f"robot1..robot{args.robots} and 0 <= COVERAGE < 1")
+        kills.append((name, fraction))
+    args.kill_agent = kills
+    for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
             parser.error(f"--{name.replace('_', '-')}: {value} must be > 0")
@@ -391,6 +416,8 @@ def main(argv=None) -> int:
           f"{args.map or 'office (shipped)'} ({graph.num_nodes} nodes at {args.cell_size} m), policy "
           f"{policy}, ROS_DOMAIN_ID={domain_id}, logs in {log_dir}", flush=True)
     reason, success, settle_deadline = "", False, None
+    killed: list[dict] = []       # agents killed on purpose (--kill-agent)
+    pending_kills = sorted(args.kill_agent, key=lambda kill: kill[1])
     try:
         for name, command in build_commands(args, starts_xy, policy):
             children.append(Child(name, command, env, log_dir))
@@ -406,7 +433,17 @@ def main(argv=None) -> int:
             if stop["signal"] is not None:
                 reason = f"interrupted ({signal.Signals(stop['signal']).name})"
                 break
-            dead = [c for c in children if c.poll() is not None]
+            coverage = (monitor.status or {}).get("coverage", 0.0)
+            while pending_kills and monitor.status is not None and coverage >= pending_kills[0][1]:
+                name, fraction = pending_kills.pop(0)
+                child = next(c for c in children if c.name == name)
+                child.signal(signal.SIGKILL)
+                killed.append({"name": name, "at_coverage": round(coverage, 4),
+                               "wall_s": round(wall, 2)})
+                print(f"mission: killed {name}'s agent (kill -9) at coverage "
+                      f"{100 * coverage:.1f} %", flush=True)
+            gone = {k["name"] for k in killed}
+            dead = [c for c in children if c.poll() is not None and c.name not in gone]
             if dead:
                 reason = (f"{dead[0].name} exited with status {dead[0].poll()}:\n"
                           f"{dead[0].log_tail()}")
@@ -440,10 +477,11 @@ def main(argv=None) -> int:
     if success and (monitor.truth or {}).get("victims") is not None:
         found = sum(1 for v in monitor.truth["victims"] if v["found_at_s"] is not None)
         success = found == args.victims
-    unclean = {name: code for name, code in codes.items() if code != 0}
+    unclean = {name: code for name, code in codes.items()
+               if code != 0 and name not in {k["name"] for k in killed}}
     outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),
                "policy": policy, "seed": args.seed, "map": args.map or "office",
-               "nodes_total": graph.num_nodes, "exit_codes": codes}
+               "nodes_total": graph.num_nodes, "exit_codes": codes, "killed": killed}
     report = make_report(args, monitor, outcome)
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     try:

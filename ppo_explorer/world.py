@@ -191,13 +191,16 @@ class World(Node):
         now = time.monotonic()
         wall = min(now - self._last_wall, MAX_WALL_STEP_S)
         self._last_wall = now
-        running = not self._waiting and not self.sim.done
+        # The clock runs on after every node is explored: the team may still have to
+        # confirm what a lost robot explored (see ppo_explorer.simulation).
+        running = not self._waiting
         detections = self.sim.advance(wall * self.time_scale if running else 0.0)
         stamp = stamp_of(self.sim.time_s)
         for r, detection in enumerate(detections):
-            if detection.nodes or detection.victims:
+            if detection.nodes or detection.victims or detection.seen_again:
                 self._detection_pubs[r].publish(detections_msg(
-                    self.names[r], self.sim.time_s, detection.nodes, detection.victims))
+                    self.names[r], self.sim.time_s, detection.nodes,
+                    detection.victims + detection.seen_again))
             x, y, yaw = self.sim.pose(r)
             pose = PoseStamped()
             pose.header.frame_id = self.frame_id

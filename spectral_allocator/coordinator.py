@@ -38,6 +38,7 @@ import queue
 import re
 import sys
 import threading
+import time
 import traceback
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -113,6 +114,10 @@ MISSION_PARAMETERS = (
                                  "of a few scattered nodes costs more travel than it saves)"),
     ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
     ("status_period", 0.5, "mission_status publishing period (wall s)"),
+    ("heartbeat_timeout", 3.0, "a robot whose heartbeat is silent this long (wall s) is lost: "
+                               "its unexplored nodes go to the others (new epoch)"),
+    ("allowed_robots", Parameter.Type.STRING_ARRAY,
+     "robot names whose progress, heartbeats and victim reports are accepted; [] = robots"),
 )
 
 #: Topic names are read once at start-up (read-only parameters).
@@ -135,7 +140,12 @@ ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
 
 #: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
-_EMPTY_DEFAULT = {"capacities": [], "starts": []}
+_EMPTY_DEFAULT = {"capacities": [], "starts": [], "allowed_robots": []}
+#: Refusals of messages from robots off the allow-list are logged at most this often
+#: per robot name (wall s), with a count of what was refused meanwhile.
+REFUSAL_LOG_PERIOD_S = 5.0
+#: Distinct refused names remembered for rate limiting; beyond it, one shared entry.
+_MAX_REFUSED_NAMES = 256
 
 
 @dataclass(frozen=True)
@@ -240,8 +250,18 @@ class Coordinator(Node):
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                _EMPTY_DEFAULT[name])])
         for name, default, description in MISSION_PARAMETERS + TOPIC_PARAMETERS:
+            # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
             self.declare_parameter(name, default,
                                    ParameterDescriptor(description=description, read_only=True))
+        self._heartbeat_timeout = float(self.get_parameter("heartbeat_timeout").value)
+        if not (math.isfinite(self._heartbeat_timeout) and self._heartbeat_timeout > 0):
+            raise ValueError(f"heartbeat_timeout: {self._heartbeat_timeout} must be > 0 (s)")
+        allowed = self.get_parameter_or("allowed_robots").value or []
+        for name in allowed:
+            if not ROBOT_NAME.fullmatch(name):
+                raise ValueError(f"allowed_robots: {name!r} is not a ROS name token")
+        self._allowed = frozenset(allowed)
+        self._refused: dict[str, list] = {}   # name -> [last log time, refused since]
         self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
         self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
         self._reallocate = bool(self.get_parameter("reallocate").value)
@@ -293,6 +313,7 @@ class Coordinator(Node):
         self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
                                  REPORT_QOS)
         self.create_timer(status_period, self._publish_status)
+        self.create_timer(min(0.5, self._heartbeat_timeout / 4), self._check_heartbeats)
         self.get_logger().info(
             f"allocating maps on '{topic('map_topic').value}' and "
             f"'{topic('map_graph_topic').value}' to {[r.name for r in self._settings.robots]}")
@@ -418,9 +439,28 @@ class Coordinator(Node):
     def _mission_refused(self, what: str, error: Exception) -> None:
         self.get_logger().error(f"{what} refused: {error}")
 
+    def _admitted(self, what: str, robot: str) -> bool:
+        """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""
+        allowed = self._allowed or {r.name for r in self._settings.robots}
+        if robot in allowed:
+            return True
+        key = robot if robot in self._refused or len(self._refused) < _MAX_REFUSED_NAMES else "*"
+        entry = self._refused.setdefault(key, [-math.inf, 0])
+        entry[1] += 1
+        now = time.monotonic()
+        if now - entry[0] >= REFUSAL_LOG_PERIOD_S:
+            self.get_logger().warning(
+                f"{what} from {robot!r} refused: not on the allow-list {sorted(allowed)} "
+                f"({entry[1]} message(s) from {'this name' if key == robot else 'unlisted names'} "
+                f"refused since the last such warning)")
+            entry[:] = [now, 0]
+        return False
+
     def _on_progress(self, msg: String) -> None:
         try:
             progress = parse_progress(msg)
+            if not self._admitted("progress", progress["robot"]):
+                return
             if self.tracker is None:
                 raise ValueError("no allocation yet")
             self.tracker.on_progress(progress)
@@ -436,14 +476,51 @@ class Coordinator(Node):
     def _on_heartbeat(self, msg: String) -> None:
         try:
             heartbeat = parse_heartbeat(msg)
-            if self.tracker is not None:
-                self.tracker.on_heartbeat(heartbeat, self._now_s())
+            if not self._admitted("heartbeat", heartbeat["robot"]) or self.tracker is None:
+                return
+            back = self.tracker.on_heartbeat(heartbeat, self._now_s())
         except ValueError as error:
-            self._mission_refused("heartbeat", error)
+            return self._mission_refused("heartbeat", error)
+        if back:
+            self.get_logger().warning(
+                f"{heartbeat['robot']}: heartbeat again, re-admitted (state "
+                f"{self.tracker.robots[heartbeat['robot']].state}); it gets work at the next "
+                "reallocation (when it reports its region done)")
+            self._publish_status()
+
+    def _check_heartbeats(self) -> None:
+        """Timer: robots silent for ``heartbeat_timeout`` are lost; their nodes go to the others."""
+        tracker = self.tracker
+        if tracker is None:
+            return
+        for name in tracker.lost_robots(self._now_s(), self._heartbeat_timeout):
+            self.get_logger().warning(
+                f"{name}: no heartbeat for {self._heartbeat_timeout:g} s: lost; alive: {tracker.alive}")
+            self._reallocate_lost(name)
+            self._publish_status()
+
+    def _reallocate_lost(self, name: str) -> None:
+        tracker = self.tracker
+        with self._lock:
+            if self._queued is not None and not self._queued.done():
+                return  # a new map is being allocated: it supersedes the remainder
+            epoch = self._newest_epoch + 1
+        settings = self._settings
+        try:
+            document = tracker.reallocate_lost(name, epoch, seed=settings.seed,
+                                               capacities=[r.capacity for r in settings.robots])
+        except ValueError as error:
+            return self._mission_refused(f"reallocation of lost {name}'s region", error)
+        if document is None:
+            self.get_logger().info(f"{name}: nothing of its region is left to hand out")
+            return
+        self._publish_reallocation(document, epoch, f"{name} lost")
 
     def _on_victim_report(self, msg: String) -> None:
         try:
             report = parse_victim_report(msg)
+            if not self._admitted("victim report", report["robot"]):
+                return
             if self.tracker is None:
                 raise ValueError("no allocation yet (the report will be resent)")
             ack, new = self.tracker.on_victim_report(report)
@@ -480,6 +557,10 @@ class Coordinator(Node):
                                    f"{tracker.unexplored} unexplored nodes: it would get nothing, "
                                    "or arrive too late to help")
             return
+        self._publish_reallocation(document, epoch, f"{trigger} finished its region")
+
+    def _publish_reallocation(self, document: dict, epoch: int, why: str) -> None:
+        tracker = self.tracker
         with self._lock:
             if self._newest_epoch + 1 != epoch:
                 return  # a map arrived meanwhile
@@ -487,13 +568,13 @@ class Coordinator(Node):
         tracker.set_allocation(document)
         self._allocation_pub.publish(allocation_msg(document))
         self.last_allocation = document
-        labels = tracker.labels
         self._marker_pub.publish(region_markers(
-            self._graph, SimpleNamespace(labels=labels, robots=settings.robots), self._graph.frame_id))
+            self._graph, SimpleNamespace(labels=tracker.labels, robots=self._settings.robots),
+            self._graph.frame_id))
         re = document["quality"]["reallocation"]
         self.get_logger().info(
-            f"{trigger} finished its region: {re['unexplored_nodes']} unexplored nodes re-allocated "
-            f"as epoch {document['epoch']}, regions {re['region_nodes']}")
+            f"{why}: {re['unexplored_nodes']} unexplored nodes, re-allocated as epoch "
+            f"{document['epoch']}, regions {re['region_nodes']}")
         self._publish_status()
 
     def _now_s(self) -> float:

@@ -5,7 +5,8 @@ and keeps:
 
 * coverage: the union of the agents' cumulative explored node lists;
 * each robot's state (``waiting`` until its first progress, ``exploring``, ``done``
-  when it reports its region of the current epoch explored), node, goal, heartbeat;
+  when it reports its region of the current epoch explored, ``lost`` when its
+  heartbeat has been silent too long), node, goal, heartbeat;
 * the victim record, deduplicated by victim id, or by position within
   ``merge_radius`` when a report has no id. Agents resend until acknowledged, so the
   same report arrives several times; every copy is acknowledged, only the first
@@ -15,8 +16,16 @@ and keeps:
   re-partitioned among the robots (:func:`~spectral_allocator.reallocation.reallocate_remaining`)
   and published with a new epoch.
 
-A later issue adds heartbeat loss (state ``lost``) and persistence; the tracker's
-state is plain data for that reason.
+Robot loss: :meth:`MissionTracker.lost_robots` marks a robot ``lost`` once its last
+heartbeat is older than the timeout; :meth:`MissionTracker.reallocate_lost` hands the
+unexplored nodes of its region to the robots still alive (the others keep theirs) as
+a new epoch. A lost robot is re-admitted by its next heartbeat: it is a working robot
+again, and the next reallocation can give it work; its agent, holding an epoch where
+its region is empty (or the newest one, latched), reports itself done, and that
+triggers the ordinary done-robot reallocation.
+
+The tracker's state is plain data, so that :mod:`spectral_allocator.mission_store`
+can persist it (:meth:`MissionTracker.snapshot`, :meth:`MissionTracker.restore`).
 """
 
 from __future__ import annotations
@@ -126,16 +135,42 @@ class MissionTracker:
         track.node, track.goal = progress["node"], progress["goal"]
         self.time_s = max(self.time_s, progress["time_s"])
         if progress["done"] and progress["epoch"] == self.epoch:
-            track.state, track.done_epoch = "done", self.epoch
-        elif not progress["done"]:
+            track.done_epoch = self.epoch
+            if track.state != "lost":   # only a heartbeat re-admits a lost robot
+                track.state = "done"
+        elif not progress["done"] and track.state != "lost":
             track.state = "exploring"
         return new
 
-    def on_heartbeat(self, heartbeat: dict, now_s: float) -> None:
+    def on_heartbeat(self, heartbeat: dict, now_s: float) -> bool:
+        """A parsed heartbeat at ``now_s`` (s); returns True when it re-admits a lost robot."""
         name = heartbeat["robot"]
         if name not in self.robots:
             raise ValueError(f"robot: {name!r} is not in the team {self.names}")
-        self.robots[name].heartbeat_at = now_s
+        track = self.robots[name]
+        track.heartbeat_at = now_s
+        if track.state != "lost":
+            return False
+        track.state = "done" if track.done_epoch == self.epoch else (
+            "waiting" if heartbeat["state"] == "waiting" else "exploring")
+        return True
+
+    def lost_robots(self, now_s: float, timeout_s: float) -> list[str]:
+        """Robots newly marked ``lost``: heard of once, silent for more than ``timeout_s``.
+
+        A robot never heard of is not lost (its agent may still be starting).
+        """
+        lost = []
+        for name, track in self.robots.items():
+            if (track.state != "lost" and track.heartbeat_at is not None
+                    and now_s - track.heartbeat_at > timeout_s):
+                track.state = "lost"
+                lost.append(name)
+        return lost
+
+    @property
+    def alive(self) -> list[str]:
+        return [name for name in self.names if self.robots[name].state != "lost"]
 
     def on_victim_report(self, report: dict) -> tuple[dict, bool]:
         """A parsed victim report; returns (acknowledgement fields, whether it is new)."""
@@ -176,7 +211,8 @@ class MissionTracker:
         if self.unexplored < max(1, min_nodes):
             return None
         for name, track in self.robots.items():
-            if track.done_epoch == self.epoch and (name, self.epoch) not in self._reallocated_for:
+            if (track.done_epoch == self.epoch and track.state != "lost"
+                    and (name, self.epoch) not in self._reallocated_for):
                 return name
         return None
 
@@ -201,15 +237,7 @@ class MissionTracker:
         at once, would ask again and again).
         """
         self._reallocated_for.add((trigger, self.epoch))
-        robot_nodes = []
-        for r, name in enumerate(self.names):
-            track = self.robots[name]
-            node = track.goal if track.goal is not None else track.node
-            if node is None:
-                own = np.flatnonzero(self.labels == r)
-                robot_nodes.append(int(own[0]) if own.size else 0)
-            else:
-                robot_nodes.append(self.graph.index_of(node))
+        robot_nodes = self._robot_nodes()
         working = np.array([self.robots[name].state != "lost" for name in self.names])
         unexplored = ~self.explored
         me = self.names.index(trigger)
@@ -241,13 +269,54 @@ class MissionTracker:
             raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
         if not np.any(labels == me):
             return None
+        return self._document(labels, epoch, trigger, "done")
+
+    def reallocate_lost(self, lost: str, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
+        """Allocation document ``epoch``: the unexplored part of ``lost``'s region handed out.
+
+        Whatever the reallocation mode, a lost robot's remaining nodes go to the robots
+        still alive (:func:`~spectral_allocator.reallocation.reallocate_remaining`
+        among them: connected, balanced pieces matched by travel distance); the other
+        robots keep their own regions. Returns None when nothing of its region is left.
+        Raises ``ValueError`` when no robot is alive.
+        """
+        me = self.names.index(lost)
+        unexplored = ~self.explored
+        share = unexplored & (self.labels == me)
+        if not share.any():
+            return None
+        working = np.array([self.robots[name].state != "lost" for name in self.names])
+        if not working.any():
+            raise ValueError(f"reallocate: {int(share.sum())} nodes of {lost} remain but every "
+                             "robot is lost")
+        split = reallocate_remaining(self.graph, share, self._robot_nodes(), working,
+                                     capacities=capacities, seed=seed)
+        labels = np.where(unexplored, self.labels, -1)
+        labels[share] = split[share]
+        return self._document(labels, epoch, lost, "lost")
+
+    def _robot_nodes(self) -> list[int]:
+        """Where each robot decides next: its goal, else its node, else its region's first node."""
+        robot_nodes = []
+        for r, name in enumerate(self.names):
+            track = self.robots[name]
+            node = track.goal if track.goal is not None else track.node
+            if node is None:
+                own = np.flatnonzero(self.labels == r)
+                robot_nodes.append(int(own[0]) if own.size else 0)
+            else:
+                robot_nodes.append(self.graph.index_of(node))
+        return robot_nodes
+
+    def _document(self, labels: np.ndarray, epoch: int, trigger: str, reason: str) -> dict:
         ids = self.graph.node_ids
         document = copy.deepcopy(self.allocation)
         document["epoch"] = epoch
         document["regions"] = {name: [ids[i] for i in np.flatnonzero(labels == r).tolist()]
                                for r, name in enumerate(self.names)}
         document["quality"] = {"reallocation": {
-            "of_epoch": self.epoch, "trigger": trigger, "unexplored_nodes": self.unexplored,
+            "of_epoch": self.epoch, "trigger": trigger, "reason": reason,
+            "unexplored_nodes": self.unexplored,
             "region_nodes": [int(np.count_nonzero(labels == r)) for r in range(len(self.names))]}}
         self.reallocations += 1
         return document

@@ -110,7 +110,10 @@ def test_mission_completes_reallocates_and_records_each_victim_once(ros, small_m
     assert sorted(v["victim_id"] for v in status["victims"]) == list(range(VICTIMS))
     finder = {v["victim_id"]: v["robot"] for v in truth["victims"]}
     assert all(v["robot"] == finder[v["victim_id"]] for v in status["victims"])
-    assert len(dropped) == VICTIMS
+    # The finder's report of each victim had its first ack dropped; other robots that
+    # came near a victim later reported it too (a sighting), recorded as duplicates.
+    assert {f"{finder[v]}/{v}" for v in range(VICTIMS)} <= dropped
+    assert {report_id.split("/")[1] for report_id in dropped} == {str(v) for v in range(VICTIMS)}
     assert coordinator.tracker.reports_received >= 2 * VICTIMS
     assert all(v["reports"] >= 2 for v in status["victims"])
     assert all(agent.outbox.pending == 0 for agent in agents)

@@ -99,3 +99,27 @@ def test_generated_world_maps_stay_connected_at_the_mission_cell_size(spec):
     assert graph.num_nodes > 100 and graph.components()[0] == 1
     with pytest.raises(ValueError, match="expected floor_plan:W:H:SEED"):
         load_world_map("floor_plan:1:1")
+
+
+def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completion():
+    """What a lost robot found or explored can be confirmed by the others (issue 6)."""
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], [0, 1, 2, 3], [1, 2, 3, 4])
+    sim = WorldSim(line, ["a", "b"], [0, 4], [1.0, 1.0], [[2.0, 0.0]], 0.5)
+    sim.advance(0.0)
+    sim.set_goal(0, 2.0, 0.0)                        # a finds the victim at node 2
+    first = sim.advance(2.0)
+    assert first[0].victims == [(0, 2.0, 0.0)] and first[1].seen_again == []
+    sim.set_goal(1, 3.0, 0.0)                        # b explores node 3: not near enough
+    assert sim.advance(1.0)[1].seen_again == []
+    assert sim.done                                  # every node explored
+    t_done = sim.time_s
+    sim.set_goal(1, 2.0, 0.0)                        # b goes on to node 2 after completion
+    halfway = sim.advance(0.5)
+    assert halfway[1].seen_again == [] and sim.pose(1)[:2] == pytest.approx((2.5, 0.0))
+    arrived = sim.advance(0.6)
+    assert arrived[1].seen_again == [(0, 2.0, 0.0)]   # seen again, once
+    assert sim.pose(1)[:2] == pytest.approx((2.0, 0.0))
+    assert sim.time_s == pytest.approx(t_done + 1.1)
+    assert sim.truth()["makespan_s"] == pytest.approx(t_done)
+    sim.set_goal(1, 2.0, 0.0)
+    assert sim.advance(1.0)[1].seen_again == []

@@ -1,0 +1,147 @@
+"""Robot failure (issue 6, item 1): heartbeat loss, reallocation of the lost region, re-admission.
+
+Pure tracker tests, then the whole mission as processes with one agent killed (kill -9)
+mid-mission: the coordinator must mark it lost, hand its nodes to the others, and the
+mission must still cover every node and record every victim exactly once.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_mission_inprocess import small_floor
+from test_mission_logic import NAMES, _document
+
+from ppo_explorer.generators import building
+from ppo_explorer.policy import ExplorerPolicy, export_policy
+from spectral_allocator.map_file import OccupancyMap, save_map_file
+from spectral_allocator.mission_tracker import MissionTracker
+
+RUN_TIMEOUT_S = 180
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(120, seed=5).graph
+
+
+def _heartbeat(name, state="exploring"):
+    return {"robot": name, "seq": 1, "state": state}
+
+
+def test_a_silent_robot_is_lost_after_the_timeout_and_never_before_it_was_heard(graph):
+    tracker = MissionTracker(graph, _document(graph))
+    assert tracker.lost_robots(now_s=100.0, timeout_s=3.0) == []   # nobody heard yet
+    for name in NAMES:
+        tracker.on_heartbeat(_heartbeat(name), now_s=10.0)
+    tracker.on_heartbeat(_heartbeat("robot1"), now_s=12.0)
+    tracker.on_heartbeat(_heartbeat("robot3"), now_s=12.0)
+    assert tracker.lost_robots(now_s=13.0, timeout_s=3.0) == []    # 3.0 s: not yet
+    assert tracker.lost_robots(now_s=13.5, timeout_s=3.0) == ["robot2"]
+    assert tracker.lost_robots(now_s=13.6, timeout_s=3.0) == []    # reported once
+    assert tracker.status(13.6)["robots"]["robot2"]["state"] == "lost"
+    assert tracker.alive == ["robot1", "robot3"]
+
+
+def test_a_lost_robots_unexplored_nodes_go_to_the_living_and_the_others_keep_theirs(graph):
+    tracker = MissionTracker(graph, _document(graph))
+    labels_before = tracker.labels.copy()
+    some = np.flatnonzero(labels_before == 1)[:5]
+    tracker.explored[some] = True
+    for name in NAMES:
+        tracker.on_heartbeat(_heartbeat(name), now_s=0.0)
+    tracker.on_heartbeat(_heartbeat("robot1"), now_s=5.0)
+    tracker.on_heartbeat(_heartbeat("robot3"), now_s=5.0)
+    assert tracker.lost_robots(5.0, 3.0) == ["robot2"]
+    document = tracker.reallocate_lost("robot2", epoch=2)
+    assert document["epoch"] == 2 and document["quality"]["reallocation"]["reason"] == "lost"
+    assert document["regions"]["robot2"] == []
+    tracker.set_allocation(document)
+    unexplored = ~tracker.explored
+    # Every unexplored node has a living owner; robot1's and robot3's nodes stayed theirs.
+    assert np.all(np.isin(tracker.labels[unexplored], [0, 2]))
+    for r in (0, 2):
+        assert np.all(tracker.labels[unexplored & (labels_before == r)] == r)
+    taken = unexplored & (labels_before == 1)
+    assert taken.any() and set(tracker.labels[taken].tolist()) <= {0, 2}
+    # Nothing of a lost region left: no new epoch.
+    assert tracker.reallocate_lost("robot2", epoch=3) is None
+
+
+def test_a_lost_robot_is_readmitted_by_its_heartbeat_and_then_gets_work_when_done(graph):
+    tracker = MissionTracker(graph, _document(graph))
+    for name in NAMES:
+        tracker.on_heartbeat(_heartbeat(name), now_s=0.0)
+    tracker.on_heartbeat(_heartbeat("robot1"), now_s=4.0)
+    tracker.on_heartbeat(_heartbeat("robot3"), now_s=4.0)
+    tracker.lost_robots(4.0, 3.0)
+    tracker.set_allocation(tracker.reallocate_lost("robot2", epoch=2))
+    # While lost, its progress still counts as coverage, but only a heartbeat re-admits it.
+    ids = graph.node_ids
+    progress = {"robot": "robot2", "seq": 5, "epoch": 2, "map_id": tracker.map_id, "time_s": 9.0,
+                "node": ids[0], "goal": None, "done": True, "explored": [ids[0]]}
+    tracker.on_progress(progress)
+    assert tracker.explored[0] and tracker.robots["robot2"].state == "lost"
+    assert tracker.reallocation_due(min_nodes=1) is None
+    assert tracker.on_heartbeat(_heartbeat("robot2", "done"), now_s=5.0) is True
+    assert tracker.robots["robot2"].state == "done"
+    assert "robot2" in tracker.alive
+    # Done in the current epoch with nodes left: it triggers an ordinary reallocation.
+    assert tracker.reallocation_due(min_nodes=1) == "robot2"
+    document = tracker.reallocate("robot2", epoch=3, mode="remainder")
+    assert document is not None and len(document["regions"]["robot2"]) > 0
+
+
+def test_every_robot_lost_is_a_clear_error(graph):
+    tracker = MissionTracker(graph, _document(graph))
+    for name in NAMES:
+        tracker.on_heartbeat(_heartbeat(name), now_s=0.0)
+    assert tracker.lost_robots(10.0, 3.0) == NAMES
+    with pytest.raises(ValueError, match="every robot is lost"):
+        tracker.reallocate_lost("robot1", epoch=2)
+
+
+# --------------------------------------------------------------------------- processes
+
+@pytest.fixture
+def small_map(tmp_path):
+    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
+                         tmp_path / "small.yaml")
+
+
+def run_mission(tmp_path, small_map, *extra, domain_offset=0):
+    policy = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
+    domain = 1 + (os.getpid() * 7 + 70 + domain_offset) % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    argv = [sys.executable, "-m", "ppo_explorer.mission", "--robots", "3", "--map", str(small_map),
+            "--victims", "4", "--seed", "1", "--out", str(tmp_path / "out"), "--policy", str(policy),
+            "--time-scale", "8", "--speed", "1.0", "--heartbeat-timeout", "1.5", *extra]
+    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    return result, report
+
+
+def assert_every_victim_recorded_once(report):
+    assert report["coverage"] == 1.0
+    assert report["victims_total"] == report["victims_found"] == 4
+    assert sorted(v["victim_id"] for v in report["victim_record"]) == [0, 1, 2, 3]
+    assert all(v["found_at_s"] is not None for v in report["victims"])
+
+
+def test_killing_an_agent_mid_mission_still_finds_every_victim(tmp_path, small_map):
+    result, report = run_mission(tmp_path, small_map, "--kill-agent", "robot2@0.25")
+    assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
+    assert report["success"] is True
+    assert [k["name"] for k in report["killed"]] == ["robot2"]
+    assert report["killed"][0]["at_coverage"] < 1.0
+    assert_every_victim_recorded_once(report)
+    assert report["robot_states"]["robot2"] == "lost"
+    assert report["exit_codes"]["robot2"] == -9
+    assert {n: c for n, c in report["exit_codes"].items() if n != "robot2"} == \
+        {"world": 0, "coordinator": 0, "robot1": 0, "robot3": 0}
+    log = (tmp_path / "out" / "logs" / "coordinator.log").read_text()
+    assert "robot2: no heartbeat for 1.5 s: lost" in log
+    assert "robot2 lost:" in log and "re-allocated as epoch" in log
