@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 import traceback
@@ -71,6 +72,7 @@ GREEDY = "greedy"
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
                         "'greedy' = nearest unexplored node (no policy)"),
+    ("policy_sha256", "", "hex SHA-256 the policy file must have; '' = no pin"),
     ("speed", 0.5, "robot speed in m/s (the local model's features)"),
     ("goal_tolerance", 0.25, "a goal is reached within this distance (m)"),
     ("cell_size", 0.8, "graph cell side (m) of the map, the coordinator's; 0 = map resolution"),
@@ -93,17 +95,25 @@ TOPIC_PARAMETERS = (
 )
 
 
-def make_chooser(policy_path: str):
-    """(chooser, description) for ``policy_path``; ``PolicyError`` if it cannot be loaded."""
+def make_chooser(policy_path: str, policy_sha256: str = ""):
+    """(chooser, description) for ``policy_path``; ``PolicyError`` if it cannot be loaded.
+
+    ``policy_sha256`` (hex, '' = none) pins the file: another file is refused.
+    """
+    pin = policy_sha256.strip().lower()
+    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
+        raise ValueError(f"policy_sha256: {policy_sha256!r} is not a hex SHA-256 (64 hex digits)")
     if policy_path == GREEDY:
+        if pin:
+            raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
         return greedy_choice, "greedy (nearest unexplored node)"
     import torch
 
     from ppo_explorer.policy import PolicyExplorer, default_policy_path, load_policy
 
     torch.set_num_threads(1)  # one robot, one small network: no thread pool contention
-    loaded = load_policy(policy_path or default_policy_path())
-    return PolicyExplorer(loaded), repr(loaded)
+    loaded = load_policy(policy_path or default_policy_path(), expected_sha256=pin or None)
+    return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
 
 
 class ExplorerAgent(Node):
@@ -130,7 +140,7 @@ class ExplorerAgent(Node):
                      "report_period"):
             if not (math.isfinite(p[name]) and (p[name] > 0 or name == "cell_size" and p[name] == 0)):
                 raise ValueError(f"{name}: {p[name]} must be a finite number > 0")
-        choose, described = make_chooser(p["policy_path"])
+        choose, described = make_chooser(p["policy_path"], p["policy_sha256"])
         self.params = p
         self.frame_id = p["frame_id"]
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"])

@@ -155,6 +155,8 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     for name, speed in zip(names, speeds):
         commands.append((name, py + ["ppo_explorer.agent", "--ros-args", "-r", f"__ns:=/{name}",
                                      "-p", f"policy_path:={policy}", "-p", f"speed:={speed}",
+                                     *(["-p", f"policy_sha256:={args.policy_sha256}"]
+                                       if args.policy_sha256 else []),
                                      *common]))
     return commands
 
@@ -310,6 +312,8 @@ def parse_args(argv):
     parser.add_argument("--policy", default=None,
                         help="agents' policy file, or 'greedy' (default: the shipped policy, "
                              "greedy if none is shipped yet)")
+    parser.add_argument("--policy-sha256", default="",
+                        help="agents refuse a policy file whose SHA-256 is not this (hex)")
     parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE,
                         help="simulated seconds per wall second")
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")

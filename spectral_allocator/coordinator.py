@@ -144,7 +144,7 @@ _EMPTY_DEFAULT = {"capacities": [], "starts": [], "allowed_robots": []}
 #: Refusals of messages from robots off the allow-list are logged at most this often
 #: per robot name (wall s), with a count of what was refused meanwhile.
 REFUSAL_LOG_PERIOD_S = 5.0
-#: Distinct refused names remembered for rate limiting; beyond it, one shared entry.
+#: Distinct (kind, name) pairs remembered for rate limiting; beyond it, one shared entry per kind.
 _MAX_REFUSED_NAMES = 256
 
 
@@ -261,7 +261,7 @@ class Coordinator(Node):
             if not ROBOT_NAME.fullmatch(name):
                 raise ValueError(f"allowed_robots: {name!r} is not a ROS name token")
         self._allowed = frozenset(allowed)
-        self._refused: dict[str, list] = {}   # name -> [last log time, refused since]
+        self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
         self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
         self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
         self._reallocate = bool(self.get_parameter("reallocate").value)
@@ -444,14 +444,16 @@ class Coordinator(Node):
         allowed = self._allowed or {r.name for r in self._settings.robots}
         if robot in allowed:
             return True
-        key = robot if robot in self._refused or len(self._refused) < _MAX_REFUSED_NAMES else "*"
+        key = (what, robot)
+        if key not in self._refused and len(self._refused) >= _MAX_REFUSED_NAMES:
+            key = (what, None)    # garbage names must not grow this table without bound
         entry = self._refused.setdefault(key, [-math.inf, 0])
         entry[1] += 1
         now = time.monotonic()
         if now - entry[0] >= REFUSAL_LOG_PERIOD_S:
             self.get_logger().warning(
                 f"{what} from {robot!r} refused: not on the allow-list {sorted(allowed)} "
-                f"({entry[1]} message(s) from {'this name' if key == robot else 'unlisted names'} "
+                f"({entry[1]} such message(s) from {'this name' if key[1] == robot else 'unlisted names'} "
                 f"refused since the last such warning)")
             entry[:] = [now, 0]
         return False

@@ -75,3 +75,41 @@ def test_bad_messages_are_logged_and_the_agent_keeps_working(ros):
     beats = ros.collect(probe, String, "/heartbeat", STATUS_QOS)
     assert ros.wait_for(lambda: len(beats) >= 2)
     assert '"state":"waiting"' in beats[-1].data
+
+
+def test_a_policy_that_does_not_match_its_sha256_pin_is_refused(ros, tmp_path):
+    import hashlib
+
+    from ppo_explorer.policy import ExplorerPolicy, PolicyError, export_policy
+
+    path = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    wrong = ("0" if digest[0] != "0" else "1") + digest[1:]
+    with pytest.raises(PolicyError, match=f"SHA-256 mismatch: expected {wrong}, file has {digest}"):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value=str(path)), Parameter("policy_sha256", value=wrong)])
+    with pytest.raises(ValueError, match="policy_sha256: 'abc' is not a hex SHA-256"):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value=str(path)), Parameter("policy_sha256", value="abc")])
+    with pytest.raises(ValueError, match="a pin is set but policy_path is 'greedy'"):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value="greedy"), Parameter("policy_sha256", value=digest)])
+    # The right pin (any case) is accepted.
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+        Parameter("policy_path", value=str(path)), Parameter("policy_sha256", value=digest.upper())])
+    assert agent.brain.choose is not None
+
+
+def test_agent_process_with_a_wrong_pin_exits_with_the_reason(tmp_path):
+    from ppo_explorer.policy import ExplorerPolicy, export_policy
+
+    path = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(1 + (os.getpid() + 3) % 100),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.agent", "--ros-args", "-r",
+                             "__ns:=/robot1", "-p", f"policy_path:={path}",
+                             "-p", f"policy_sha256:={'ab' * 32}"],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0
+    assert f"SHA-256 mismatch: expected {'ab' * 32}" in result.stderr
+    assert "Traceback" not in result.stderr

@@ -285,3 +285,52 @@ def test_help_exits_without_ros(module):
     if module.endswith("coordinator"):
         for word in ("map_graph", "allocation_markers", "capacities", "balance_tolerance"):
             assert word in result.stdout
+
+
+def test_only_robots_on_the_allow_list_are_heard(ros):
+    from spectral_allocator.mission_messages import (
+        heartbeat_msg,
+        parse_mission_status,
+        parse_victim_ack,
+        progress_msg,
+        victim_report_msg,
+    )
+    from spectral_allocator.qos import HEARTBEAT_QOS, MISSION_STATUS_QOS, REPORT_QOS, STATUS_QOS
+
+    system = System(ros, parameter_overrides=[
+        Parameter("robots", value=["robot1", "robot2"]),
+        Parameter("allowed_robots", value=["robot1"])])   # robot2 in the team, not allowed
+    probe = system.probe
+    reports = probe.create_publisher(String, "victim_reports", REPORT_QOS)
+    beats = probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
+    progress = probe.create_publisher(String, "progress", STATUS_QOS)
+    acks = ros.collect(probe, String, "victim_acks", REPORT_QOS)
+    statuses = ros.collect(probe, String, "mission_status", MISSION_STATUS_QOS)
+    system.publish_map(building())
+    document = system.next_allocation(1)
+    node = document["regions"]["robot1"][0]
+    assert ros.wait_for(lambda: reports.get_subscription_count() and beats.get_subscription_count()
+                        and progress.get_subscription_count())
+    for name in ("intruder", "robot2", "intruder"):
+        reports.publish(victim_report_msg(name, f"{name}/7", 7, 1.0, 1.0, 2.0))
+        beats.publish(heartbeat_msg(name, 1, "exploring"))
+        progress.publish(progress_msg(name, 1, 1, document["map_id"], 2.0, node, None, False, [node]))
+    reports.publish(victim_report_msg("robot1", "robot1/3", 3, 1.5, 1.5, 3.0))
+    assert ros.wait_for(lambda: any(parse_victim_ack(a)["robot"] == "robot1" for a in acks)), \
+        system.log_lines()
+
+    def warnings(text):
+        return [line for line in system.log_lines(LOG_WARN) if text in line]
+
+    assert ros.wait_for(lambda: warnings("victim report from 'intruder' refused: not on the "
+                                         "allow-list ['robot1']"))
+    assert warnings("heartbeat from 'robot2' refused") and warnings("progress from 'robot2' refused")
+    # Rate-limited: one warning per name and kind although 'intruder' sent twice.
+    assert len(warnings("victim report from 'intruder' refused")) == 1
+    # Nothing refused changed the state: one acknowledged victim (robot1's), no coverage.
+    assert [parse_victim_ack(a)["robot"] for a in acks] == ["robot1"]
+    tracker = system.coordinator.tracker
+    assert [v["victim_id"] for v in tracker.victims] == [3]
+    assert not tracker.explored.any() and tracker.robots["robot2"].heartbeat_at is None
+    assert ros.wait_for(lambda: statuses and parse_mission_status(statuses[-1])["victims_found"] == 1)
+    assert set(parse_mission_status(statuses[-1])["robots"]) == {"robot1", "robot2"}
