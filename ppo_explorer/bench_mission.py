@@ -1,0 +1,409 @@
+"""Load benchmark: a whole mission of many robots on a large map, over DDS, measured.
+
+.. code-block:: sh
+
+    python -m ppo_explorer.bench_mission            # 16 robots, ~10,000 nodes
+    python -m ppo_explorer.bench_mission --quick    # 4 robots, ~1,000 nodes
+
+Runs the mission launcher's node processes (:func:`ppo_explorer.mission.build_commands`:
+world, coordinator, one agent per robot) on a generated floor plan
+(``floor_plan:W:H:SEED`` at 0.8 m cells: 100 x 90 m gives 10,078 nodes, 30 x 30 m
+997), and measures from this process, which joins the mission's ROS domain:
+
+* the coordinator's CPU use (``utime + stime`` of ``/proc/PID/stat``) over the
+  mission, in % of one core, and its peak RSS; the same for the world and, mean and
+  max, the agents (the whole machine is shared, so these say where the cores went);
+* per topic, messages and bytes per second (serialized CDR, from subscriptions with
+  ``raw=True``, so counting costs no deserialization) over the mission: the team
+  topics, and the per-robot ones of ``robot1`` (``pose``, ``goal_pose``,
+  ``detections``; every robot has the same);
+* reallocation latency: from the first ``/progress`` of a robot with ``done`` for
+  epoch E (the trigger) to the arrival of the allocation of epoch E+1, both as
+  received here (wall clock), and to the coordinator's log line written right after
+  it published (``finished its region ... as epoch``); also the first allocation's
+  latency after the world published the map (discovery, graph, spectral allocation);
+* completion (coverage, victims found, the launcher's success rule), wall time,
+  simulated makespan.
+
+Writes ``OUT/bench.json`` and prints a Markdown summary. The mission clock of the
+world starts once every robot has sent its first goal; rates and CPU are taken over
+that window (``mission_wall_s``). Agents use the greedy baseline by default: 16
+processes importing torch would spend the 2 cores of the reference machine on
+start-up, and the policy's cost per decision is benchmarked apart
+(``python -m ppo_explorer.bench_policy``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ppo_explorer import mission
+
+#: (robots, floor plan, victims, time scale, speed m/s, timeout wall s) of each scale.
+FULL = dict(robots=16, map="floor_plan:100:90:0", victims=10, time_scale=5.0, speed=1.0, timeout=300.0)
+QUICK = dict(robots=4, map="floor_plan:30:30:0", victims=4, time_scale=10.0, speed=1.0, timeout=120.0)
+#: Per-robot topics are counted for this robot only (all robots publish at the same rates).
+SAMPLE_ROBOT = "robot1"
+_DONE = re.compile(rb'"done":\s*true')
+_EPOCH = re.compile(rb'"epoch":\s*(\d+)')
+_ROBOT = re.compile(rb'"robot":\s*"([^"]+)"')
+_LOG_REALLOC = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: (\S+) finished its region: .* as epoch (\d+)")
+_LOG_FIRST = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: allocation epoch 1 ")
+_LOG_MAP = re.compile(r"\[(\d+\.\d+)\] \[world\]: world: ")
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+#: Every ``FAST_EVERY``-th robot (robot1, robot5, ...) drives twice as fast: the
+#: allocation gives equal shares, so the fast ones finish early and trigger reallocations.
+FAST_EVERY = 4
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of ``pid`` so far (None once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def peak_rss_mb(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+class RateMeter:
+    """Counts messages and serialized bytes per topic; records triggers and allocations."""
+
+    def __init__(self, node, robots: list[str]):
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import OccupancyGrid
+        from std_msgs.msg import String
+
+        from spectral_allocator import qos
+
+        self.counting = False
+        self.counts: dict[str, list] = {}
+        self.done_seen: dict[tuple, float] = {}    # (robot, epoch) -> first done progress (wall)
+        self.allocation_at: dict[int, float] = {}  # epoch -> arrival (wall)
+        topics = [("/progress", String, qos.STATUS_QOS), ("/heartbeat", String, qos.HEARTBEAT_QOS),
+                  ("/victim_reports", String, qos.REPORT_QOS), ("/victim_acks", String, qos.REPORT_QOS),
+                  ("/mission_status", String, qos.MISSION_STATUS_QOS),
+                  ("/allocation", String, qos.ALLOCATION_QOS),
+                  ("/world_truth", String, qos.MISSION_STATUS_QOS), ("/map", OccupancyGrid, qos.MAP_QOS),
+                  (f"/{SAMPLE_ROBOT}/pose", PoseStamped, qos.POSE_QOS),
+                  (f"/{SAMPLE_ROBOT}/goal_pose", PoseStamped, qos.GOAL_QOS),
+                  (f"/{SAMPLE_ROBOT}/detections", String, qos.DETECTION_QOS)]
+        for topic, msg_type, profile in topics:
+            self.counts[topic] = [0, 0, 0]  # messages, bytes, largest message
+            node.create_subscription(msg_type, topic, lambda raw, t=topic: self._on(t, raw), profile,
+                                     raw=True)
+
+    def _on(self, topic: str, raw: bytes) -> None:
+        now = time.time()
+        if topic == "/progress" and _DONE.search(raw):
+            robot, epoch = _ROBOT.search(raw), _EPOCH.search(raw)
+            if robot and epoch:
+                self.done_seen.setdefault((robot.group(1).decode(), int(epoch.group(1))), now)
+        elif topic == "/allocation":
+            epoch = _EPOCH.search(raw)
+            if epoch:
+                self.allocation_at.setdefault(int(epoch.group(1)), now)
+        if self.counting:
+            entry = self.counts[topic]
+            entry[0] += 1
+            entry[1] += len(raw)
+            entry[2] = max(entry[2], len(raw))
+
+    def rates(self, window_s: float) -> dict:
+        return {topic: {"messages": n, "bytes": b, "msgs_per_s": round(n / window_s, 2),
+                        "kbytes_per_s": round(b / window_s / 1e3, 2),
+                        "mean_bytes": round(b / n) if n else 0, "max_bytes": mx}
+                for topic, (n, b, mx) in self.counts.items()}
+
+
+def coordinator_log_times(log_path: Path) -> tuple[float | None, dict[int, tuple[str, float]]]:
+    """(first allocation publish time, {epoch: (trigger robot, publish time)}) from the log."""
+    first, reallocations = None, {}
+    try:
+        text = log_path.read_text(errors="replace")
+    except OSError:
+        return None, {}
+    for line in text.splitlines():
+        match = _LOG_REALLOC.search(line)
+        if match:
+            reallocations[int(match.group(3))] = (match.group(2), float(match.group(1)))
+        elif first is None and (match := _LOG_FIRST.search(line)):
+            first = float(match.group(1))
+    return first, reallocations
+
+
+def world_map_time(log_path: Path) -> float | None:
+    """Wall time of the world's start-up log line, logged right after it published /map."""
+    try:
+        match = _LOG_MAP.search(log_path.read_text(errors="replace"))
+    except OSError:
+        return None
+    return float(match.group(1)) if match else None
+
+
+def team_speeds(robots: int, speed: float) -> list[float]:
+    return [2.0 * speed if i % FAST_EVERY == 0 else speed for i in range(robots)]
+
+
+def reallocation_latencies(done_seen: dict, allocation_at: dict, logged: dict) -> list[dict]:
+    """One entry per reallocation epoch E+1: trigger -> coordinator's log line, -> arrival (s).
+
+    ``done_seen``: {(robot, epoch): wall time of its first done progress};
+    ``allocation_at``: {epoch: arrival}; ``logged``: {epoch: (trigger robot, log time)}.
+    """
+    out = []
+    for epoch in sorted(e for e in allocation_at if e > 1):
+        arrival = allocation_at[epoch]
+        robot, published = logged.get(epoch, (None, None))
+        candidates = {r: t for (r, e), t in done_seen.items() if e == epoch - 1 and t <= arrival}
+        if robot is not None and robot in candidates:
+            trigger = candidates[robot]
+        elif candidates:  # no log line (another trigger, e.g. a lost robot): latest done
+            robot, trigger = max(candidates.items(), key=lambda item: item[1])
+        else:
+            trigger = None
+        out.append({"epoch": epoch, "trigger_robot": robot,
+                    "trigger_to_arrival_s": None if trigger is None else round(arrival - trigger, 4),
+                    # The coordinator logs right after publishing: compute + publish.
+                    "trigger_to_log_s": (None if trigger is None or published is None
+                                         else round(published - trigger, 4))})
+    return out
+
+
+def machine() -> dict:
+    model = ""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
+                      if line.startswith("Model name")), "")
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    return {"nproc": os.cpu_count(), "cpu": model or platform.processor(),
+            "python": platform.python_version(), "load_avg_at_start": os.getloadavg()}
+
+
+def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> dict:
+    """Run one mission at ``scale``; the measurements as a dict (also in ``out/bench.json``)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    from ppo_explorer.simulation import spread_starts
+    from ppo_explorer.world import load_world_map
+    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+
+    args = mission.parse_args(["--robots", str(scale["robots"]), "--map", scale["map"],
+                               "--victims", str(scale["victims"]), "--seed", str(seed),
+                               "--time-scale", str(scale["time_scale"]), "--speed", str(scale["speed"]),
+                               "--timeout", str(scale["timeout"]), "--policy", policy,
+                               "--speeds", *(str(v) for v in team_speeds(scale["robots"], scale["speed"])),
+                               "--out", str(out)])
+    occupancy = load_world_map(args.map, cell_size=args.cell_size)
+    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
+                                                             occupancy.origin), cell_size=args.cell_size)
+    starts_xy = graph.positions[spread_starts(graph, args.robots, args.seed)].ravel().tolist()
+    log_dir = out / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    os.environ.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    info = {"robots": args.robots, "map": args.map, "nodes": graph.num_nodes, "victims": args.victims,
+            "time_scale": args.time_scale, "speeds_m_s": args.speeds, "policy": policy, "seed": seed,
+            "machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    print(f"bench_mission: {args.robots} robots, {graph.num_nodes} nodes ({args.map}), "
+          f"time scale {args.time_scale}, policy {policy}, ROS_DOMAIN_ID={domain_id}", flush=True)
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    monitor = mission.Monitor(context)
+    meter_node = Node("bench_meter", context=context)
+    meter = RateMeter(meter_node, [f"robot{i + 1}" for i in range(args.robots)])
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor.node)
+    executor.add_node(meter_node)
+    children: list[mission.Child] = []
+    start = time.monotonic()
+    timeline: dict[str, float] = {}
+    cpu_start: dict[str, float] = {}
+    reason, success, settle_deadline = "", False, None
+    interrupted = {"signal": None}
+    previous = {sig: signal.signal(sig, lambda s, _f: interrupted.update(signal=s))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for name, command in mission.build_commands(args, starts_xy, policy):
+            children.append(mission.Child(name, command, env, log_dir))
+        pids = {c.name: c.process.pid for c in children}
+        last_print = 0.0
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            wall = time.monotonic() - start
+            status, truth = monitor.status, monitor.truth
+            if "mission_start" not in timeline and truth and truth["time_s"] > 0:
+                timeline["mission_start"] = wall
+                cpu_start = {name: cpu_seconds(pid) or 0.0 for name, pid in pids.items()}
+                meter.counting = True
+            if wall - last_print >= 5.0:
+                last_print = wall
+                print(mission.progress_line(monitor, wall, args.victims)[:160], flush=True)
+            if interrupted["signal"] is not None:
+                reason = "interrupted"
+                break
+            dead = [c for c in children if c.poll() is not None]
+            if dead:
+                reason = f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
+                break
+            if truth and truth["complete"]:
+                timeline.setdefault("world_complete", wall)
+                if status and status["coverage"] >= 1.0 and status["victims_found"] >= args.victims:
+                    success = True
+                    break
+                settle_deadline = settle_deadline or time.monotonic() + mission.SETTLE_S
+                if time.monotonic() > settle_deadline:
+                    reason = (f"every node explored, but the coordinator has coverage "
+                              f"{100 * (status or {}).get('coverage', 0):.1f} % and "
+                              f"{(status or {}).get('victims_found', 0)}/{args.victims} victims")
+                    break
+            if wall > args.timeout:
+                reason = (f"timeout after {args.timeout:.0f} s wall (sim t = "
+                          f"{(truth or {}).get('time_s', 0):.0f} s, coverage "
+                          f"{100 * (status or {}).get('coverage', 0):.1f} %)")
+                break
+        end = time.monotonic() - start
+        meter.counting = False
+        cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        rss = {name: peak_rss_mb(pid) for name, pid in pids.items()}
+    finally:
+        codes = mission.stop_all(children)
+        executor.shutdown()
+        meter_node.destroy_node()
+        monitor.node.destroy_node()
+        context.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    window = end - timeline.get("mission_start", end)
+    cpu = {}
+    for name in pids:
+        if cpu_end.get(name) is not None and window > 0:
+            used = cpu_end[name] - cpu_start.get(name, 0.0)
+            cpu[name] = {"cpu_pct_of_one_core": round(100 * used / window, 1),
+                         "cpu_s_total": round(cpu_end[name], 2), "peak_rss_mb": rss.get(name)}
+    agents = [cpu[n]["cpu_pct_of_one_core"] for n in cpu if n.startswith("robot")]
+    first_published, logged = coordinator_log_times(log_dir / "coordinator.log")
+    map_at = world_map_time(log_dir / "world.log")
+    status, truth = monitor.status or {}, monitor.truth or {}
+    if success and truth.get("victims") is not None:
+        success = sum(1 for v in truth["victims"] if v["found_at_s"] is not None) == args.victims
+    result = {
+        **info,
+        "success": success, "reason": reason, "exit_codes": codes,
+        "coverage": status.get("coverage", 0.0), "victims_found": status.get("victims_found", 0),
+        "makespan_s": truth.get("makespan_s"), "sim_time_s": truth.get("time_s"),
+        "reallocations": status.get("reallocations", 0),
+        "wall_s": round(end, 2), "startup_wall_s": round(timeline.get("mission_start", end), 2),
+        "mission_wall_s": round(window, 2),
+        "cpu": cpu,
+        "agents_cpu_pct_mean": round(sum(agents) / len(agents), 1) if agents else None,
+        "agents_cpu_pct_max": max(agents) if agents else None,
+        "rates": meter.rates(window) if window > 0 else {},
+        # From the world's /map (its log line) to the coordinator publishing epoch 1 (its
+        # log line) and to epoch 1 arriving here: discovery + graph + spectral allocation.
+        "first_allocation_published_after_map_s": (round(first_published - map_at, 3)
+                                                   if first_published and map_at else None),
+        "first_allocation_received_after_map_s": (round(meter.allocation_at[1] - map_at, 3)
+                                                  if 1 in meter.allocation_at and map_at else None),
+        "reallocation_latency": reallocation_latencies(meter.done_seen, meter.allocation_at, logged),
+    }
+    (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def markdown(result: dict) -> str:
+    """The summary table of ``result`` (what goes into docs/BENCHMARKS.md)."""
+    coord = result["cpu"].get("coordinator", {})
+    world = result["cpu"].get("world", {})
+    lines = [
+        f"{result['robots']} robots, {result['nodes']} nodes (`{result['map']}` at 0.8 m), "
+        f"{result['victims']} victims, policy `{result['policy']}`, time scale {result['time_scale']}, "
+        f"speeds {result['speeds_m_s']} m/s; {result['machine']['nproc']} cores "
+        f"({result['machine']['cpu']}), {result['date']}.",
+        "",
+        "| measure | value |",
+        "|---|---|",
+        f"| completed | {'yes' if result['success'] else 'NO: ' + result['reason'].splitlines()[0]} |",
+        f"| coverage, victims | {100 * result['coverage']:.1f} %, "
+        f"{result['victims_found']}/{result['victims']} |",
+        f"| wall: start-up, mission, total (s) | {result['startup_wall_s']}, {result['mission_wall_s']}, "
+        f"{result['wall_s']} |",
+        f"| makespan (simulated s) | {result['makespan_s'] and round(result['makespan_s'], 1)} |",
+        f"| coordinator CPU (% of one core), peak RSS | {coord.get('cpu_pct_of_one_core')} %, "
+        f"{coord.get('peak_rss_mb')} MB |",
+        f"| world CPU | {world.get('cpu_pct_of_one_core')} % |",
+        f"| agents CPU mean / max | {result['agents_cpu_pct_mean']} % / {result['agents_cpu_pct_max']} % |",
+        f"| first allocation after /map (received; published) | "
+        f"{result['first_allocation_received_after_map_s']} s; "
+        f"{result['first_allocation_published_after_map_s']} s |",
+        f"| reallocations | {result['reallocations']} |",
+    ]
+    lat = [r for r in result["reallocation_latency"] if r["trigger_to_arrival_s"] is not None]
+    if lat:
+        values = sorted(r["trigger_to_arrival_s"] for r in lat)
+        pub = sorted(r["trigger_to_log_s"] for r in lat if r["trigger_to_log_s"] is not None)
+        lines.append(f"| reallocation latency, trigger to arrival: median / max (n = {len(values)}) | "
+                     f"{statistics.median(values):.3f} / {values[-1]:.3f} s |")
+        if pub:
+            lines.append(f"| trigger to the coordinator's log line (after the allocation and its markers): "
+                         f"median / max | "
+                         f"{statistics.median(pub):.3f} / {pub[-1]:.3f} s |")
+    lines += ["", "| topic | msgs/s | kB/s | mean bytes | max bytes |", "|---|---|---|---|---|"]
+    for topic, r in result["rates"].items():
+        lines.append(f"| `{topic}` | {r['msgs_per_s']} | {r['kbytes_per_s']} | {r['mean_bytes']} | "
+                     f"{r['max_bytes']} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench_mission",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="4 robots, ~1,000 nodes")
+    parser.add_argument("--out", default="out/bench_mission", help="output directory")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--policy", default="greedy", help="agents' policy file, or 'greedy'")
+    parser.add_argument("--time-scale", type=float, default=None, help="override the scale's time scale")
+    parser.add_argument("--timeout", type=float, default=None, help="override the scale's timeout (wall s)")
+    parser.add_argument("--domain-id", type=int, default=None)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    scale = dict(QUICK if args.quick else FULL)
+    for key in ("time_scale", "timeout"):
+        if getattr(args, key) is not None:
+            scale[key] = getattr(args, key)
+    domain_id = args.domain_id if args.domain_id is not None else 1 + os.getpid() % 100
+    result = run(scale, out=Path(args.out), seed=args.seed, policy=args.policy, domain_id=domain_id)
+    print(markdown(result))
+    print(f"bench_mission: wrote {Path(args.out) / 'bench.json'}")
+    return 0 if result["success"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

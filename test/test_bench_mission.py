@@ -1,0 +1,68 @@
+"""``python -m ppo_explorer.bench_mission --quick``: a measured mission over DDS, and its pieces."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from ppo_explorer import bench_mission
+
+RUN_TIMEOUT_S = 170
+
+
+def test_quick_benchmark_completes_and_measures(tmp_path):
+    domain = 1 + (os.getpid() * 7 + 95) % 100
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.bench_mission", "--quick",
+                             "--out", str(tmp_path), "--domain-id", str(domain)],
+                            env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
+    bench = json.loads((tmp_path / "bench.json").read_text())
+    assert bench["success"] is True and bench["coverage"] == 1.0
+    assert bench["robots"] == 4 and 900 <= bench["nodes"] <= 1100
+    assert bench["victims_found"] == bench["victims"] == 4
+    assert bench["exit_codes"] == {name: 0 for name in ("world", "coordinator", "robot1", "robot2",
+                                                        "robot3", "robot4")}
+    assert bench["makespan_s"] > 0 and 0 < bench["mission_wall_s"] < bench["wall_s"]
+    # CPU of the coordinator over the mission: used, and at most the machine.
+    coordinator = bench["cpu"]["coordinator"]
+    assert 0 < coordinator["cpu_pct_of_one_core"] <= 100 * os.cpu_count()
+    assert coordinator["peak_rss_mb"] > 50
+    rates = bench["rates"]
+    # Heartbeats every 0.5 s from 4 agents; poses at the world's 50 Hz (loaded machine:
+    # wide bounds, but a counter that counts nothing or everything twice fails).
+    assert 5.0 <= rates["/heartbeat"]["msgs_per_s"] <= 10.0, rates["/heartbeat"]
+    assert 30.0 <= rates["/robot1/pose"]["msgs_per_s"] <= 55.0, rates["/robot1/pose"]
+    assert rates["/progress"]["msgs_per_s"] >= 4 * 3.0, rates["/progress"]
+    assert rates["/progress"]["max_bytes"] > rates["/heartbeat"]["max_bytes"]
+    assert rates["/mission_status"]["msgs_per_s"] >= 1.0
+    # robot1 drives twice as fast, finishes its share early and triggers a reallocation.
+    assert bench["reallocations"] >= 1
+    measured = [r for r in bench["reallocation_latency"] if r["trigger_to_arrival_s"] is not None]
+    assert measured, bench["reallocation_latency"]
+    assert all(0 <= r["trigger_to_arrival_s"] < 2.0 for r in measured), measured
+    assert 0 < bench["first_allocation_published_after_map_s"] < 30
+    assert "| coordinator CPU (% of one core), peak RSS |" in result.stdout
+    assert "| `/progress` |" in result.stdout
+
+
+def test_reallocation_latency_pairs_the_trigger_with_the_next_epoch(tmp_path):
+    log = tmp_path / "coordinator.log"
+    log.write_text(
+        "[INFO] [100.000000000] [coordinator]: allocation epoch 1 for map ab (map): 10 nodes\n"
+        "[INFO] [105.250000000] [coordinator]: robot2 finished its region: 40 unexplored nodes "
+        "re-allocated as epoch 2, regions [20, 20]\n")
+    first, logged = bench_mission.coordinator_log_times(log)
+    assert first == 100.0 and logged == {2: ("robot2", 105.25)}
+    # robot1's done (epoch 1) came earlier but did not trigger; robot2's did.
+    done_seen = {("robot1", 1): 104.0, ("robot2", 1): 105.2, ("robot2", 2): 109.0}
+    (entry,) = bench_mission.reallocation_latencies(done_seen, {1: 100.1, 2: 105.3}, logged)
+    assert entry["epoch"] == 2 and entry["trigger_robot"] == "robot2"
+    assert abs(entry["trigger_to_arrival_s"] - 0.1) < 1e-9
+    assert abs(entry["trigger_to_log_s"] - 0.05) < 1e-9
+
+
+def test_team_speeds_make_every_fourth_robot_fast():
+    assert bench_mission.team_speeds(5, 1.0) == [2.0, 1.0, 1.0, 1.0, 2.0]
