@@ -63,9 +63,9 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 class Child:
     """One node process, in its own process group, logging to a file."""
 
-    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path):
+    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path, log_name: str | None = None):
         self.name = name
-        self.log_path = log_dir / f"{name}.log"
+        self.log_path = log_dir / f"{log_name or name}.log"
         self._log = open(self.log_path, "wb")
         self.process = subprocess.Popen(argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL, start_new_session=True,
@@ -149,6 +149,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
                         "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
+                        "-p", f"state_dir:={args.state_dir}",
                         *common]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
@@ -332,6 +333,13 @@ def parse_args(argv):
                         help="kill -9 ROBOT's agent once the coordinator's coverage reaches "
                              "COVERAGE (0..1), e.g. robot2@0.3; repeatable. Its robot stands "
                              "where it is; the coordinator must notice and hand its nodes out")
+    parser.add_argument("--restart-coordinator-at", type=float, action="append", default=[],
+                        metavar="COVERAGE",
+                        help="kill -9 the coordinator once its coverage reaches COVERAGE (0..1) "
+                             "and start it again at once (it resumes from --state-dir); repeatable")
+    parser.add_argument("--state-dir", default=None,
+                        help="the coordinator's mission store directory (default OUT/state, "
+                             "emptied at start: every launch is a new mission)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
                         help="give up after this many wall seconds")
     parser.add_argument("--domain-id", type=int, default=None,
@@ -359,6 +367,11 @@ def parse_args(argv):
                          f"robot1..robot{args.robots} and 0 <= COVERAGE < 1")
         kills.append((name, fraction))
     args.kill_agent = kills
+    for fraction in args.restart_coordinator_at:
+        if not 0 <= fraction < 1:
+            parser.error(f"--restart-coordinator-at: {fraction} must be in [0, 1)")
+    if args.state_dir is None:
+        args.state_dir = str(Path(args.out) / "state")
     for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
@@ -390,6 +403,10 @@ def main(argv=None) -> int:
     out = Path(args.out)
     log_dir = out / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
+    from spectral_allocator.mission_store import STORE_FILE
+
+    for suffix in ("", "-wal", "-shm"):   # a new launch is a new mission
+        Path(args.state_dir, STORE_FILE + suffix).unlink(missing_ok=True)
 
     domain_id = args.domain_id if args.domain_id is not None else \
         int(os.environ.get("ROS_DOMAIN_ID") or 1 + os.getpid() % 100)
@@ -422,8 +439,11 @@ def main(argv=None) -> int:
     reason, success, settle_deadline = "", False, None
     killed: list[dict] = []       # agents killed on purpose (--kill-agent)
     pending_kills = sorted(args.kill_agent, key=lambda kill: kill[1])
+    pending_restarts = sorted(args.restart_coordinator_at)
+    restarts: list[dict] = []     # coordinator kill -9 + restart (--restart-coordinator-at)
     try:
-        for name, command in build_commands(args, starts_xy, policy):
+        commands = dict(build_commands(args, starts_xy, policy))
+        for name, command in commands.items():
             children.append(Child(name, command, env, log_dir))
         last_print = -math.inf
         tty = sys.stdout.isatty()
@@ -446,6 +466,23 @@ def main(argv=None) -> int:
                                "wall_s": round(wall, 2)})
                 print(f"mission: killed {name}'s agent (kill -9) at coverage "
                       f"{100 * coverage:.1f} %", flush=True)
+            while pending_restarts and monitor.status is not None and coverage >= pending_restarts[0]:
+                pending_restarts.pop(0)
+                index = next(i for i, c in enumerate(children) if c.name == "coordinator")
+                old = children[index]
+                old.signal(signal.SIGKILL)
+                old.process.wait()
+                old.name = f"coordinator-killed-{len(restarts) + 1}"
+                killed.append({"name": old.name, "at_coverage": round(coverage, 4),
+                               "wall_s": round(wall, 2)})
+                restarts.append({"at_coverage": round(coverage, 4), "wall_s": round(wall, 2),
+                                 "epoch": monitor.status["epoch"],
+                                 "victims_found": monitor.status["victims_found"]})
+                children.append(Child("coordinator", commands["coordinator"], env, log_dir,
+                                      log_name=f"coordinator-{len(restarts) + 1}"))
+                monitor.status = None    # only the new coordinator's status counts from now
+                print(f"mission: killed the coordinator (kill -9) at coverage {100 * coverage:.1f} % "
+                      "and started it again", flush=True)
             gone = {k["name"] for k in killed}
             dead = [c for c in children if c.poll() is not None and c.name not in gone]
             if dead:
@@ -485,7 +522,8 @@ def main(argv=None) -> int:
                if code != 0 and name not in {k["name"] for k in killed}}
     outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),
                "policy": policy, "seed": args.seed, "map": args.map or "office",
-               "nodes_total": graph.num_nodes, "exit_codes": codes, "killed": killed}
+               "nodes_total": graph.num_nodes, "exit_codes": codes, "killed": killed,
+               "coordinator_restarts": restarts}
     report = make_report(args, monitor, outcome)
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     try:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import queue
 import re
 import sys
@@ -42,6 +43,7 @@ import time
 import traceback
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from types import SimpleNamespace
 
 from nav_msgs.msg import OccupancyGrid
@@ -66,6 +68,7 @@ from spectral_allocator.mission_messages import (
     to_msg,
     victim_ack_msg,
 )
+from spectral_allocator.mission_store import STORE_FILE, MissionStore, StoreError
 from spectral_allocator.mission_tracker import REALLOCATION_MODES, MissionTracker
 from spectral_allocator.node_runner import spin_node
 from spectral_allocator.qos import (
@@ -118,6 +121,8 @@ MISSION_PARAMETERS = (
                                "its unexplored nodes go to the others (new epoch)"),
     ("allowed_robots", Parameter.Type.STRING_ARRAY,
      "robot names whose progress, heartbeats and victim reports are accepted; [] = robots"),
+    ("state_dir", "", "directory of the mission store (SQLite, WAL): a restarted coordinator "
+                      "resumes the mission found there; '' = no persistence"),
 )
 
 #: Topic names are read once at start-up (read-only parameters).
@@ -261,6 +266,7 @@ class Coordinator(Node):
             if not ROBOT_NAME.fullmatch(name):
                 raise ValueError(f"allowed_robots: {name!r} is not a ROS name token")
         self._allowed = frozenset(allowed)
+        self._store, self._stored = self._open_store(self.get_parameter("state_dir").value)
         self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
         self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
         self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
@@ -282,7 +288,8 @@ class Coordinator(Node):
         #: The last published allocation document (None before the first one).
         self.last_allocation: dict | None = None
         self._lock = threading.Lock()  # guards _newest_epoch, _last_map and _queued
-        self._newest_epoch = 0
+        # Epochs continue from the stored one: agents ignore an epoch not newer than theirs.
+        self._newest_epoch = self._stored["epoch"] if self._stored else 0
         self._last_map: tuple[str, OccupancyGrid | String] | None = None
         self._queued: Future | None = None
         # One worker: maps are allocated one at a time, in arrival order.
@@ -408,11 +415,23 @@ class Coordinator(Node):
                                        f"{self._newest_epoch}: result dropped")
                 continue
             document, message, markers, graph = result
+            stored, self._stored = self._stored, None
+            resumed = stored is not None and self.tracker is None and self._resume(graph, document, stored)
+            if resumed:
+                # The stored mission goes on: its newest allocation (latched again, same
+                # epoch: agents that hold it ignore it, restarted ones take it).
+                document = self.tracker.allocation
+                message = allocation_msg(document)
+                markers = region_markers(graph, SimpleNamespace(
+                    labels=self.tracker.labels, robots=job.settings.robots), graph.frame_id, stamp=None)
+            else:
+                self._start_tracking(graph, document)
             self._allocation_pub.publish(message)
             self._marker_pub.publish(markers)
             self.last_allocation = document
-            self._start_tracking(graph, document)
             quality = document["quality"]
+            if resumed:
+                continue   # _resume logged it
             self.get_logger().info(
                 f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
                 f"{sum(quality['region_nodes'])} nodes, regions {quality['region_nodes']}, "
@@ -426,15 +445,65 @@ class Coordinator(Node):
 
     # ------------------------------------------------------------------ mission
 
+    def _open_store(self, state_dir: str):
+        """(store, stored mission) of ``state_dir``; (None, None) without one.
+
+        A state file that cannot be used is moved aside (``.corrupt-<time>``, kept for
+        inspection) and a new one started, so that the coordinator keeps serving.
+        """
+        if not state_dir:
+            return None, None
+        try:
+            store = MissionStore.in_dir(state_dir)
+            stored = store.load()
+        except StoreError as error:
+            path = Path(state_dir) / STORE_FILE
+            aside = path.with_name(f"{path.name}.corrupt-{int(time.time())}")
+            for suffix in ("", "-wal", "-shm"):
+                if Path(str(path) + suffix).exists():
+                    os.replace(str(path) + suffix, str(aside) + suffix)
+            self.get_logger().error(f"state_dir: {error}; moved to {aside}, starting a new mission store")
+            store, stored = MissionStore.in_dir(state_dir), None
+        if stored is not None:
+            self.get_logger().info(
+                f"mission store {store.path}: map {stored['map_id']} at epoch {stored['epoch']}, "
+                f"{len(stored['explored'])} nodes explored, {len(stored['victims'])} victims; "
+                "resuming when that map arrives")
+        return store, stored
+
+    def _resume(self, graph, document: dict, stored: dict) -> bool:
+        """Continue the stored mission if ``document`` is for its map and team."""
+        names = [r["name"] for r in document["robots"]]
+        stored_names = [r.get("name") for r in stored["allocation"].get("robots", [])]
+        if stored["map_id"] != document["map_id"] or stored_names != names:
+            self.get_logger().warning(
+                f"stored mission is for map {stored['map_id']} and robots {stored_names}, not map "
+                f"{document['map_id']} and {names}: starting a new mission")
+            return False
+        try:
+            tracker = MissionTracker.restore(graph, stored, merge_radius=self._merge_radius,
+                                             store=self._store)
+        except (ValueError, KeyError, TypeError) as error:
+            self.get_logger().error(f"stored mission refused: {error}; starting a new mission")
+            return False
+        self._graph, self.tracker = graph, tracker
+        self.get_logger().warning(
+            f"resumed the stored mission: map {tracker.map_id}, allocation epoch {tracker.epoch} "
+            f"published again, coverage "
+            f"{100 * (1 - tracker.unexplored / graph.num_nodes):.1f} %, {len(tracker.victims)} victims")
+        return True
+
     def _start_tracking(self, graph, document: dict) -> None:
         old = self.tracker
         self._graph = graph
-        self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius)
-        if old is not None and old.map_id == document["map_id"] and old.names == self.tracker.names:
-            # Same map and team (parameters changed): what was explored and found stays so.
-            self.tracker.explored = old.explored
-            self.tracker.victims, self.tracker._victim_ids = old.victims, old._victim_ids
-            self.tracker.reports_received = old.reports_received
+        carry = (old if old is not None and old.map_id == document["map_id"]
+                 and old.names == [r["name"] for r in document["robots"]] else None)
+        try:
+            self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius,
+                                          store=self._store, carry=carry)
+        except StoreError as error:
+            self.get_logger().error(f"mission store: {error}; this mission is not persisted")
+            self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius, carry=carry)
 
     def _mission_refused(self, what: str, error: Exception) -> None:
         self.get_logger().error(f"{what} refused: {error}")
@@ -464,7 +533,7 @@ class Coordinator(Node):
             if not self._admitted("progress", progress["robot"]):
                 return
             if self.tracker is None:
-                raise ValueError("no allocation yet")
+                return   # normal while the first map is allocated; progress is cumulative
             self.tracker.on_progress(progress)
         except ValueError as error:
             if "old or duplicate" not in str(error):
@@ -567,7 +636,10 @@ class Coordinator(Node):
             if self._newest_epoch + 1 != epoch:
                 return  # a map arrived meanwhile
             self._newest_epoch = epoch
-        tracker.set_allocation(document)
+        try:
+            tracker.set_allocation(document)   # committed before it is published
+        except ValueError as error:
+            return self._mission_refused(f"allocation epoch {epoch}", error)
         self._allocation_pub.publish(allocation_msg(document))
         self.last_allocation = document
         self._marker_pub.publish(region_markers(
@@ -589,6 +661,8 @@ class Coordinator(Node):
     def destroy_node(self):
         # Let a running allocation finish before the guard condition goes away.
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._store is not None:
+            self._store.close()
         return super().destroy_node()
 
 

@@ -71,7 +71,8 @@ class MissionTracker:
         the same victim.
     """
 
-    def __init__(self, graph: MapGraph, allocation: dict, *, merge_radius: float = 1.0):
+    def __init__(self, graph: MapGraph, allocation: dict, *, merge_radius: float = 1.0,
+                 store=None, carry: MissionTracker | None = None):
         self.graph = graph
         self.map_id = allocation["map_id"]
         self.merge_radius = float(merge_radius)
@@ -88,6 +89,49 @@ class MissionTracker:
         self.labels = self._labels_of(allocation)
         self._reallocated_for: set = set()   # (robot, epoch) that already triggered one
         self._spacing = float(np.median(graph.adjacency.data)) if graph.adjacency.nnz else 1.0
+        if carry is not None:
+            # Same map and team (parameters changed): what was explored and found stays so.
+            self.explored = carry.explored.copy()
+            self.victims = [dict(v) for v in carry.victims]
+            self._victim_ids = dict(carry._victim_ids)
+            self.reports_received = carry.reports_received
+        #: Persistence (:class:`~spectral_allocator.mission_store.MissionStore`), or None.
+        #: Every change is committed before the tracker's memory changes, so that a
+        #: failed commit (a ``StoreError``) leaves both as they were.
+        self.store = store
+        if store is not None:
+            store.begin_mission(self.map_id, allocation, self.labels.tolist(),
+                                explored=np.flatnonzero(self.explored).tolist(), victims=self.victims,
+                                reports_received=self.reports_received)
+
+    @classmethod
+    def restore(cls, graph: MapGraph, state: dict, *, merge_radius: float = 1.0,
+                store=None) -> MissionTracker:
+        """The tracker of a stored mission (``MissionStore.load()``) on its ``graph``.
+
+        Raises ``ValueError`` when the state does not fit the graph.
+        """
+        if state["map_id"] != graph.map_id():
+            raise ValueError(f"stored map_id {state['map_id']} is not the map's {graph.map_id()}")
+        tracker = cls(graph, state["allocation"], merge_radius=merge_radius)  # no store: no write
+        labels = np.asarray(state["labels"], dtype=np.int64)
+        explored = np.asarray(state["explored"], dtype=np.int64)
+        n = graph.num_nodes
+        k = len(tracker.names)
+        if labels.shape != (n,) or labels.min(initial=-1) < -1 or labels.max(initial=-1) >= k:
+            raise ValueError(f"stored labels: {labels.shape} labels in -1..{len(tracker.names) - 1} "
+                             f"expected for {n} nodes")
+        if explored.size and (explored.min() < 0 or explored.max() >= n):
+            raise ValueError(f"stored explored nodes: not all in 0..{n - 1}")
+        tracker.labels = labels
+        tracker.explored[explored] = True
+        tracker.victims = [dict(v) for v in state["victims"]]
+        tracker._victim_ids = {v["victim_id"]: i for i, v in enumerate(tracker.victims)}
+        tracker.reports_received = int(state["reports_received"])
+        tracker.reallocations = int(state["reallocations"])
+        tracker.time_s = float(state["time_s"])
+        tracker.store = store
+        return tracker
 
     def _labels_of(self, allocation: dict) -> np.ndarray:
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
@@ -102,7 +146,10 @@ class MissionTracker:
         if allocation["map_id"] != self.map_id or names != self.names:
             raise ValueError("set_allocation: another map or team needs a new tracker")
         new = self._labels_of(allocation)
-        self.labels = np.where(new >= 0, new, self.labels)
+        labels = np.where(new >= 0, new, self.labels)
+        if self.store is not None:
+            self.store.set_allocation(allocation, labels.tolist(), self.reallocations)
+        self.labels = labels
         self.allocation, self.epoch = allocation, allocation["epoch"]
 
     # ------------------------------------------------------------------ inputs
@@ -127,10 +174,13 @@ class MissionTracker:
         for field in ("node", "goal"):
             if progress[field] is not None and progress[field] not in self.graph._index:
                 raise ValueError(f"{field}: {progress[field]!r} is not in the map")
+        fresh = np.unique(nodes[~self.explored[nodes]]) if nodes.size else nodes
+        if self.store is not None and fresh.size:
+            self.store.add_explored(fresh.tolist(), max(self.time_s, progress["time_s"]))
         track.seq = progress["seq"]
-        new = int(np.count_nonzero(~self.explored[nodes])) if nodes.size else 0
-        if nodes.size:
-            self.explored[nodes] = True
+        new = int(fresh.size)
+        if fresh.size:
+            self.explored[fresh] = True
         track.explored = int(nodes.size)
         track.node, track.goal = progress["node"], progress["goal"]
         self.time_s = max(self.time_s, progress["time_s"])
@@ -176,7 +226,6 @@ class MissionTracker:
         """A parsed victim report; returns (acknowledgement fields, whether it is new)."""
         if report["robot"] not in self.robots:
             raise ValueError(f"robot: {report['robot']!r} is not in the team {self.names}")
-        self.reports_received += 1
         victim_id = report["victim_id"]
         known = None
         if victim_id is not None:
@@ -190,13 +239,23 @@ class MissionTracker:
                "victim_id": victim_id if known is None else self.victims[known]["victim_id"],
                "duplicate": known is not None}
         if known is not None:
-            self.victims[known]["reports"] += 1
+            record = self.victims[known]
+            if self.store is not None:
+                self.store.count_report(record["victim_id"], record["reports"] + 1,
+                                        self.reports_received + 1)
+            record["reports"] += 1
+            self.reports_received += 1
             return ack, False
         record_id = victim_id if victim_id is not None else f"v{len(self.victims)}"
+        if record_id in self._victim_ids:   # a position-merged id that a real id also uses
+            record_id = f"v{len(self.victims)}:{record_id}"
+        record = {"victim_id": record_id, "robot": report["robot"], "time_s": report["time_s"],
+                  "x": report["x"], "y": report["y"], "reports": 1}
+        if self.store is not None:
+            self.store.add_victim(record, self.reports_received + 1)
+        self.reports_received += 1
         self._victim_ids[record_id] = len(self.victims)
-        self.victims.append({"victim_id": record_id, "robot": report["robot"],
-                             "time_s": report["time_s"], "x": report["x"], "y": report["y"],
-                             "reports": 1})
+        self.victims.append(record)
         ack["victim_id"] = record_id
         return ack, True
 

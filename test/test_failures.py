@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from rclpy.parameter import Parameter
 from test_mission_inprocess import small_floor
 from test_mission_logic import NAMES, _document
 
@@ -145,3 +146,34 @@ def test_killing_an_agent_mid_mission_still_finds_every_victim(tmp_path, small_m
     log = (tmp_path / "out" / "logs" / "coordinator.log").read_text()
     assert "robot2: no heartbeat for 1.5 s: lost" in log
     assert "robot2 lost:" in log and "re-allocated as epoch" in log
+
+
+def test_killing_and_restarting_the_coordinator_loses_no_victim_and_counts_none_twice(tmp_path, small_map):
+    result, report = run_mission(tmp_path, small_map, "--restart-coordinator-at", "0.35",
+                                 domain_offset=1)
+    assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
+    assert report["success"] is True
+    assert len(report["coordinator_restarts"]) == 1
+    restart = report["coordinator_restarts"][0]
+    assert 0.35 <= restart["at_coverage"] < 1.0
+    assert_every_victim_recorded_once(report)
+    # Epochs went on from the stored one (never back to 1).
+    assert report["epoch"] >= restart["epoch"]
+    assert report["exit_codes"] == {"world": 0, "coordinator-killed-1": -9, "robot1": 0, "robot2": 0,
+                                    "robot3": 0, "coordinator": 0}
+    log = (tmp_path / "out" / "logs" / "coordinator-2.log").read_text()
+    assert f"at epoch {restart['epoch']}" in log and "resumed the stored mission" in log
+    assert "allocation epoch 1 for map" not in log
+
+
+def test_a_corrupt_state_file_is_moved_aside_and_the_coordinator_starts(ros, tmp_path):
+    from spectral_allocator.coordinator import Coordinator
+    from spectral_allocator.mission_store import STORE_FILE
+
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / STORE_FILE).write_bytes(b"garbage" * 100)
+    coordinator = ros.node(Coordinator, parameter_overrides=[Parameter("state_dir", value=str(state))])
+    assert coordinator._store is not None and coordinator._store.load() is None
+    aside = [p.name for p in state.iterdir() if ".corrupt-" in p.name]
+    assert len(aside) == 1 and (state / aside[0]).read_bytes() == b"garbage" * 100
