@@ -50,7 +50,7 @@ from pathlib import Path
 from ppo_explorer import mission
 
 #: (robots, floor plan, victims, time scale, speed m/s, timeout wall s) of each scale.
-FULL = dict(robots=16, map="floor_plan:100:90:0", victims=10, time_scale=5.0, speed=1.0, timeout=300.0)
+FULL = dict(robots=16, map="floor_plan:100:90:0", victims=10, time_scale=5.0, speed=1.0, timeout=480.0)
 QUICK = dict(robots=4, map="floor_plan:30:30:0", victims=4, time_scale=10.0, speed=1.0, timeout=120.0)
 #: Per-robot topics are counted for this robot only (all robots publish at the same rates).
 SAMPLE_ROBOT = "robot1"
@@ -321,6 +321,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
         "coverage": status.get("coverage", 0.0), "victims_found": status.get("victims_found", 0),
         "makespan_s": truth.get("makespan_s"), "sim_time_s": truth.get("time_s"),
         "reallocations": status.get("reallocations", 0),
+        "load_avg_at_end": os.getloadavg(),
         "wall_s": round(end, 2), "startup_wall_s": round(timeline.get("mission_start", end), 2),
         "mission_wall_s": round(window, 2),
         "cpu": cpu,

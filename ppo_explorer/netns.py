@@ -34,6 +34,7 @@ import os
 import secrets
 import shutil
 import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,6 +178,12 @@ def _ip(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
     return result
 
 
+def _bridge(*argv: str) -> None:
+    result = subprocess.run(["bridge", *argv], capture_output=True, text=True, timeout=IP_TIMEOUT_S)
+    if result.returncode != 0:
+        raise NetnsError(f"bridge {' '.join(argv)}: {result.stderr.strip() or f'exit {result.returncode}'}")
+
+
 def list_namespaces() -> list[str]:
     if shutil.which("ip") is None:
         return []
@@ -207,10 +214,14 @@ def unavailable_reason() -> str | None:
     return None
 
 
-def create(topo: Topology) -> None:
+def create(topo: Topology, *, multicast: bool = True) -> None:
     """Create the switch, the bridge and every host of ``topo`` (see the module docstring).
 
-    On failure, whatever was created is removed again and NetnsError is raised.
+    ``multicast=False`` models a network that does not carry multicast (many Wi-Fi
+    and cloud networks): the bridge ports do not flood multicast frames
+    (``mcast_flood off``; broadcast, hence ARP, still passes), so SPDP multicast
+    discovery cannot work and a discovery server is needed. On failure, whatever was
+    created is removed again and NetnsError is raised.
     """
     try:
         _ip("netns", "add", topo.switch)
@@ -227,6 +238,8 @@ def create(topo: Topology) -> None:
             _ip("-n", topo.switch, "link", "set", end, "netns", ns)
             _ip("-n", topo.switch, "link", "set", port, "master", topo.bridge)
             _ip("-n", topo.switch, "link", "set", port, "up")
+            if not multicast:
+                _bridge("-n", topo.switch, "link", "set", "dev", port, "mcast_flood", "off")
             _ip("-n", ns, "link", "set", end, "name", HOST_DEVICE)
             _ip("-n", ns, "addr", "add", f"{topo.address(host)}/{prefix}", "dev", HOST_DEVICE)
             _ip("-n", ns, "link", "set", HOST_DEVICE, "up")
@@ -276,6 +289,54 @@ def link_counters(topo: Topology, host: str) -> dict:
     return dict(zip(("rx_packets", "tx_packets", "rx_bytes", "tx_bytes"), values))
 
 
+_PROBE_RECEIVER = """
+import socket, struct, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+s.bind(("", int(sys.argv[2])))
+s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+             struct.pack("4s4s", socket.inet_aton(sys.argv[1]), socket.inet_aton("0.0.0.0")))
+s.settimeout(float(sys.argv[3]))
+print("ready", flush=True)
+try:
+    print("got", s.recv(64).decode(), flush=True)
+except socket.timeout:
+    print("nothing", flush=True)
+"""
+_PROBE_SENDER = """
+import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+for _ in range(10):
+    s.sendto(b"probe", (sys.argv[1], int(sys.argv[2])))
+    time.sleep(0.05)
+"""
+
+
+def multicast_reaches(topo: Topology, sender: str, receiver: str, *, group: str = "239.255.0.1",
+                      port: int = 7399, timeout_s: float = 1.5) -> bool:
+    """Whether a UDP datagram to multicast ``group`` sent on ``sender`` reaches ``receiver``.
+
+    ``group`` is Fast DDS's SPDP group; port 7399 is below every RTPS port, so a
+    running participant does not read the probe.
+    """
+    python = sys.executable
+    rx = subprocess.Popen(in_host(topo, receiver, [python, "-c", _PROBE_RECEIVER, group, str(port),
+                                                   str(timeout_s)]),
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        if rx.stdout.readline().strip() != "ready":
+            raise NetnsError(f"multicast probe receiver on {receiver}: {rx.stderr.read().strip()}")
+        subprocess.run(in_host(topo, sender, [python, "-c", _PROBE_SENDER, group, str(port)]),
+                       check=True, capture_output=True, timeout=IP_TIMEOUT_S)
+        out, _ = rx.communicate(timeout=timeout_s + IP_TIMEOUT_S)
+    finally:
+        if rx.poll() is None:
+            rx.kill()
+            rx.wait()
+    return out.startswith("got")
+
+
 def write_udp_only_profile(path) -> Path:
     """Write the UDPv4-only Fast DDS profile to ``path``; point FASTDDS_DEFAULT_PROFILES_FILE at it."""
     path = Path(path)
@@ -283,8 +344,13 @@ def write_udp_only_profile(path) -> Path:
     return path
 
 
-def dds_env(profile_path, domain_id: int, base: dict | None = None) -> dict:
-    """Environment of a node on these hosts: its domain, subnet discovery, UDP only."""
+def dds_env(profile_path, domain_id: int, base: dict | None = None,
+            discovery_server: str | None = None) -> dict:
+    """Environment of a node on these hosts: its domain, subnet discovery, UDP only.
+
+    ``discovery_server`` (``"ADDRESS:PORT"``): discovery through that Fast DDS
+    discovery server (``ROS_DISCOVERY_SERVER``) instead of multicast.
+    """
     env = dict(os.environ if base is None else base)
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.pop("ROS_STATIC_PEERS", None)
@@ -293,4 +359,6 @@ def dds_env(profile_path, domain_id: int, base: dict | None = None) -> dict:
                FASTDDS_DEFAULT_PROFILES_FILE=str(profile_path),
                FASTRTPS_DEFAULT_PROFILES_FILE=str(profile_path),
                RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    if discovery_server:
+        env["ROS_DISCOVERY_SERVER"] = discovery_server
     return env

@@ -10,7 +10,10 @@ Models the deployment of ``docs/DEPLOYMENT.md`` on one machine (root needed): ho
 runs its agent on host ``rI``; every host is a network namespace with its own
 ``eth0`` on one bridge (:mod:`ppo_explorer.netns`), discovery is Fast DDS's SPDP
 multicast (``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``) and the shared-memory transport
-is off (UDPv4-only profile), so all traffic between hosts goes over the veths.
+is off (UDPv4-only profile), so all traffic between hosts goes over the veths. With
+``--discovery-server`` a Fast DDS discovery server runs on ``h0`` and every node
+finds the others through it (``ROS_DISCOVERY_SERVER``), as on a network without
+multicast.
 
 The node commands are the mission launcher's (:func:`ppo_explorer.mission.build_commands`),
 each robot's prefixed with ``ip netns exec``. Mission options are those of
@@ -48,6 +51,20 @@ from ppo_explorer import mission, netns
 
 COORDINATOR_HOST = "h0"
 EXIT_NO_NETNS = 3
+#: The Fast DDS discovery server's default UDP port (``fastdds discovery -p``).
+DISCOVERY_SERVER_PORT = 11811
+
+
+def discovery_server_argv(address: str, port: int = DISCOVERY_SERVER_PORT) -> list[str]:
+    """Fast DDS discovery server 0 on ``address:port``: what ``fastdds discovery -i 0`` runs.
+
+    The pip wheels ship ``fastdds`` (a shell script that calls ``python3``) and the
+    ``fast-discovery-server`` binary next to this interpreter; the binary needs the
+    wheels' libraries on LD_LIBRARY_PATH, which the wheels' bootstrap has set for this
+    process and its children.
+    """
+    binary = Path(sys.executable).parent / "fast-discovery-server"
+    return [str(binary), "-i", "0", "-l", address, "-p", str(port)]
 
 
 def robot_host(name: str) -> str:
@@ -143,10 +160,15 @@ def run_inside(args, extra) -> int:
     domain_id = args.domain_id if args.domain_id is not None else \
         int(os.environ.get("ROS_DOMAIN_ID") or 1 + os.getpid() % 100)
     profile = netns.write_udp_only_profile(out / "fastdds_udp_only.xml")
-    env = netns.dds_env(profile, domain_id)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "FASTDDS_DEFAULT_PROFILES_FILE",
-                                           "FASTRTPS_DEFAULT_PROFILES_FILE")})
+    server = (f"{topo.address(COORDINATOR_HOST)}:{DISCOVERY_SERVER_PORT}"
+              if extra.discovery_server else None)
+    env = netns.dds_env(profile, domain_id, discovery_server=server)
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_DEFAULT_PROFILES_FILE",
+                "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DISCOVERY_SERVER"):
+        if key in env:
+            os.environ[key] = env[key]
+        else:
+            os.environ.pop(key, None)
     cut = None
     if extra.cut:
         cut = LinkCut(topo, extra.cut, extra.cut_at_coverage, extra.restore_after, extra.max_cut)
@@ -165,6 +187,11 @@ def run_inside(args, extra) -> int:
     start = time.monotonic()
     children: list[mission.Child] = []
     placement = {COORDINATOR_HOST: ["world", "coordinator", "monitor"]}
+    if server:
+        # First, so that the nodes find it; it is a process of h0 like the coordinator.
+        children.append(mission.Child("discovery_server", discovery_server_argv(
+            topo.address(COORDINATOR_HOST)), env, log_dir))
+        placement[COORDINATOR_HOST].append("discovery_server")
     context = Context()
     rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     monitor = mission.Monitor(context)
@@ -229,6 +256,7 @@ def run_inside(args, extra) -> int:
     report["hosts"] = {host: {"namespace": topo.namespace(host), "address": topo.address(host),
                               "nodes": placement.get(host, [])} for host in topo.hosts}
     report["domain_id"] = domain_id
+    report["discovery"] = f"server {server}" if server else "multicast (SPDP)"
     report["epochs"] = sorted({a["epoch"] for a in monitor.allocations})
     report["final_status"] = monitor.status
     report["link_counters"] = {}
@@ -252,7 +280,7 @@ def run_inside(args, extra) -> int:
     return 0
 
 
-def run_outside(argv: list[str], args) -> int:
+def run_outside(argv: list[str], args, extra) -> int:
     """Build the hosts, run :func:`run_inside` in ``h0``, remove the hosts again."""
     reason = netns.unavailable_reason()
     if reason:
@@ -264,7 +292,7 @@ def run_outside(argv: list[str], args) -> int:
     topology_file = out / "topology.json"
     topology_file.write_text(topo.to_json())
     try:
-        netns.create(topo)
+        netns.create(topo, multicast=not extra.discovery_server)
         inner = netns.in_host(topo, COORDINATOR_HOST, [sys.executable, "-m", "ppo_explorer.netns_mission",
                                                        "--topology", str(topology_file), *argv])
         return subprocess.run(inner).returncode
@@ -280,6 +308,9 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(prog="python -m ppo_explorer.netns_mission", add_help=False,
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--topology", default=None, help="JSON of an existing topology to run in")
+    parser.add_argument("--discovery-server", action="store_true",
+                        help="discover through a Fast DDS discovery server on h0 (port 11811); "
+                             "without --topology the bridge then carries no multicast")
     parser.add_argument("--cut", default=None, help="robot whose link is cut mid-mission")
     parser.add_argument("--cut-at-coverage", type=float, default=0.3,
                         help="cut once the coordinator's coverage reaches this (0..1)")
@@ -304,7 +335,7 @@ def main(argv=None) -> int:
     args, extra = parse_args(argv)
     if extra.topology:
         return run_inside(args, extra)
-    return run_outside(argv, args)
+    return run_outside(argv, args, extra)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ RUN_TIMEOUT_S = 100
 
 
 @contextlib.contextmanager
-def hosts(robots: int):
+def hosts(robots: int, *, multicast: bool = True):
     """A fresh topology (h0 + one host per robot); removed afterwards whatever happens."""
     reason = netns.unavailable_reason()
     if reason:
@@ -37,7 +37,7 @@ def hosts(robots: int):
                     f"CAP_NET_ADMIN: {reason}")
     topo = netns.plan(hosts_for(robots))
     try:
-        netns.create(topo)
+        netns.create(topo, multicast=multicast)
         yield topo
     finally:
         left = netns.destroy(topo)
@@ -64,19 +64,22 @@ def run_mission(topo, tmp_path, *extra, domain: int) -> tuple[dict, subprocess.C
     return json.loads(report_path.read_text()), result
 
 
-def assert_complete(report: dict, result) -> None:
+def assert_complete(report: dict, result, nodes=("world", "coordinator")) -> None:
     assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
     assert report["success"] is True and report["reason"] == ""
     assert report["coverage"] == 1.0
     assert report["victims_total"] == report["victims_found"] == 3
     assert all(v["found_at_s"] is not None and v["robot"] in ROBOTS for v in report["victims"])
-    assert report["exit_codes"] == dict.fromkeys(("world", "coordinator", *ROBOTS), 0)
+    assert report["exit_codes"] == dict.fromkeys((*nodes, *ROBOTS), 0)
 
 
 def test_mission_completes_across_namespaces(tmp_path):
     with hosts(3) as topo:
+        # The bridge carries SPDP's multicast group from a robot host to h0.
+        assert netns.multicast_reaches(topo, "r1", COORDINATOR_HOST)
         report, result = run_mission(topo, tmp_path, "--time-scale", "20", domain=_domain(0))
         assert_complete(report, result)
+        assert report["discovery"] == "multicast (SPDP)"
         assert report["hosts"][COORDINATOR_HOST]["nodes"] == ["world", "coordinator", "monitor"]
         for i, robot in enumerate(ROBOTS, start=1):
             assert report["hosts"][f"r{i}"] == {"namespace": topo.namespace(f"r{i}"),
@@ -116,6 +119,16 @@ def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(t
         assert cut["phase"] == "restored"
         assert cut.get("readmitted_after_restore_s") is not None, cut
         assert_complete(report, result)
+
+
+def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path):
+    with hosts(3, multicast=False) as topo:
+        assert not netns.multicast_reaches(topo, "r1", COORDINATOR_HOST), "multicast still passes"
+        report, result = run_mission(topo, tmp_path, "--time-scale", "20", "--discovery-server",
+                                     domain=_domain(2))
+        assert report["discovery"] == f"server {topo.address(COORDINATOR_HOST)}:11811"
+        assert_complete(report, result, nodes=("discovery_server", "world", "coordinator"))
+        assert "discovery_server" in report["hosts"][COORDINATOR_HOST]["nodes"]
 
 
 def test_plan_names_fit_linux_interfaces_and_round_trip():
