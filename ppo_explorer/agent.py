@@ -38,7 +38,7 @@ from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ppo_explorer.brain import AgentBrain, VictimOutbox, greedy_choice
-from spectral_allocator.graph import graph_from_json
+from spectral_allocator.graph import DEFAULT_MAX_NODES, graph_from_json
 from spectral_allocator.mission_messages import (
     heartbeat_msg,
     parse_detections,
@@ -59,6 +59,7 @@ from spectral_allocator.qos import (
     STATUS_QOS,
 )
 from spectral_allocator.ros_conversions import (
+    DEFAULT_MAX_CELLS,
     graph_from_occupancy_msg,
     parse_allocation_msg,
     parse_pose_stamped,
@@ -77,6 +78,9 @@ PARAMETERS = (
     ("goal_tolerance", 0.25, "a goal is reached within this distance (m)"),
     ("cell_size", 0.8, "graph cell side (m) of the map, the coordinator's; 0 = map resolution"),
     ("frame_id", "map", "frame of the map, poses and goals"),
+    ("max_nodes", DEFAULT_MAX_NODES, "maps with more graph nodes are refused"),
+    ("max_cells", DEFAULT_MAX_CELLS, "occupancy grids with more cells (width x height) are refused "
+                                     "before any array is made"),
     ("progress_period", 0.25, "progress publishing period (wall s)"),
     ("heartbeat_period", 0.5, "heartbeat period (wall s)"),
     ("report_period", 1.0, "victim reports are resent this often until acknowledged (wall s)"),
@@ -136,6 +140,9 @@ class ExplorerAgent(Node):
         for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
             p[name] = self.declare_parameter(name, default, ParameterDescriptor(
                 description=description, read_only=True)).value
+        for name in ("max_nodes", "max_cells"):
+            if p[name] < 1:
+                raise ValueError(f"{name}: {p[name]} must be >= 1")
         for name in ("speed", "goal_tolerance", "cell_size", "progress_period", "heartbeat_period",
                      "report_period"):
             if not (math.isfinite(p[name]) and (p[name] > 0 or name == "cell_size" and p[name] == 0)):
@@ -193,14 +200,16 @@ class ExplorerAgent(Node):
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:
-            graph = graph_from_occupancy_msg(msg, cell_size=self.params["cell_size"] or None)
+            graph = graph_from_occupancy_msg(msg, cell_size=self.params["cell_size"] or None,
+                                             max_nodes=self.params["max_nodes"],
+                                             max_cells=self.params["max_cells"])
         except ValueError as error:
             return self._refuse("map", error)
         self._set_graph(graph)
 
     def _on_map_graph(self, msg: String) -> None:
         try:
-            graph = graph_from_json(msg.data)
+            graph = graph_from_json(msg.data, max_nodes=self.params["max_nodes"])
         except ValueError as error:
             return self._refuse("map graph", error)
         self._set_graph(graph)

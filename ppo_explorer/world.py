@@ -40,7 +40,11 @@ from spectral_allocator.map_file import OccupancyMap, load_map_file
 from spectral_allocator.mission_messages import detections_msg, to_msg
 from spectral_allocator.node_runner import spin_node
 from spectral_allocator.qos import DETECTION_QOS, GOAL_QOS, MAP_QOS, MISSION_STATUS_QOS, POSE_QOS
-from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+from spectral_allocator.ros_conversions import (
+    DEFAULT_MAX_CELLS,
+    graph_from_occupancy_msg,
+    occupancy_msg_from_grid,
+)
 
 #: The cell side (m) of the mission graph on the shipped office map: 842 nodes,
 #: one connected component (1.0 m splits doorways).
@@ -51,6 +55,8 @@ PARAMETERS = (
     ("map_file", "", "map_server YAML; '' = the shipped office map; "
                      "'floor_plan:W:H:SEED' = a generated W x H m floor plan"),
     ("cell_size", DEFAULT_CELL_SIZE, "graph cell side in metres (same value for every node)"),
+    ("max_cells", DEFAULT_MAX_CELLS, "map images or generated plans with more cells are refused "
+                                     "before they are decoded or made"),
     ("starts", Parameter.Type.DOUBLE_ARRAY, "flattened x, y start positions (m); [] = spread, seeded"),
     ("speeds", Parameter.Type.DOUBLE_ARRAY, "m/s per robot; [] = speed for all"),
     ("speed", 0.5, "robot speed in m/s when speeds is []"),
@@ -73,19 +79,28 @@ MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
 
 
-def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_CELL_SIZE) -> OccupancyMap:
+def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_CELL_SIZE, *,
+                   max_cells: int = DEFAULT_MAX_CELLS) -> OccupancyMap:
     """The map of ``spec``: a YAML path, '' for the shipped office, or 'floor_plan:W:H:SEED'.
 
     A generated floor plan (0.2 m cells) gets doors and corridors two graph cells wide,
-    so that its graph at ``cell_size`` stays connected wherever the doors fall.
+    so that its graph at ``cell_size`` stays connected wherever the doors fall. Maps
+    of more than ``max_cells`` cells are refused (``ValueError``) before they are made
+    or decoded.
     """
     if spec.startswith("floor_plan:"):
         from ppo_explorer.generators import floor_plan_grid
 
         try:
             _, width, height, seed = spec.split(":")
+            width, height, seed = float(width), float(height), int(seed)
+            if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
+                raise ValueError(f"W, H: {width} x {height} m must be finite and > 0")
+            cells = math.ceil(width / 0.2) * math.ceil(height / 0.2)
+            if cells > max_cells:
+                raise ValueError(f"{cells} cells at 0.2 m exceed the limit max_cells={max_cells}")
             wide = max(1.6, 2.0 * cell_size)
-            grid, resolution = floor_plan_grid(float(width), float(height), 0.2, int(seed),
+            grid, resolution = floor_plan_grid(width, height, 0.2, seed,
                                                door_width_m=wide, corridor_width_m=wide)
         except ValueError as error:
             raise ValueError(f"map_file: {spec!r}: expected floor_plan:W:H:SEED ({error})") from None
@@ -94,7 +109,7 @@ def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_
         from importlib.resources import files
 
         spec = str(files("spectral_allocator") / "maps" / "office.yaml")
-    occupancy = load_map_file(spec)
+    occupancy = load_map_file(spec, max_pixels=max_cells)
     return OccupancyMap(grid=occupancy.grid, resolution=occupancy.resolution,
                         origin=occupancy.origin, frame_id=frame_id)
 
@@ -123,7 +138,10 @@ class World(Node):
             values[name] = declared.value
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
-        occupancy = load_world_map(values["map_file"], self.frame_id, values["cell_size"] or 0.2)
+        if values["max_cells"] < 1:
+            raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
+        occupancy = load_world_map(values["map_file"], self.frame_id, values["cell_size"] or 0.2,
+                                   max_cells=values["max_cells"])
         self.map_msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin,
                                                frame_id=self.frame_id)
         # The graph of the message, exactly as the coordinator and agents build it.

@@ -81,6 +81,7 @@ from spectral_allocator.qos import (
     STATUS_QOS,
 )
 from spectral_allocator.ros_conversions import (
+    DEFAULT_MAX_CELLS,
     allocation_msg,
     graph_from_occupancy_msg,
     region_markers,
@@ -104,6 +105,8 @@ PARAMETERS = (
     ("unknown_as", "occupied", "how unknown and in-between cells count: occupied or free"),
     ("seed", 0, "seed of the eigensolver and k-means: same seed, same allocation"),
     ("max_nodes", DEFAULT_MAX_NODES, "maps with more graph nodes are refused"),
+    ("max_cells", DEFAULT_MAX_CELLS, "occupancy grids with more cells (width x height) are refused "
+                                     "before any array is made"),
     ("balance_tolerance", 0.03, "allowed relative deviation of a region's workload "
                                 "from its target, in (0, 1)"),
 )
@@ -164,6 +167,7 @@ class Settings:
     thresholds: OccupancyThresholds
     seed: int
     max_nodes: int
+    max_cells: int
     tolerance: float
 
 
@@ -215,6 +219,8 @@ def settings_from_values(values: dict) -> Settings:
         raise ValueError(f"seed: {values['seed']} must be >= 0")
     if values["max_nodes"] < 1:
         raise ValueError(f"max_nodes: {values['max_nodes']} must be >= 1")
+    if values["max_cells"] < 1:
+        raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
     tolerance = float(values["balance_tolerance"])
     if not 0 < tolerance < 1:
         raise ValueError(f"balance_tolerance: {tolerance} must be in (0, 1)")
@@ -226,6 +232,7 @@ def settings_from_values(values: dict) -> Settings:
         thresholds=thresholds,
         seed=int(values["seed"]),
         max_nodes=int(values["max_nodes"]),
+        max_cells=int(values["max_cells"]),
         tolerance=tolerance,
     )
 
@@ -376,7 +383,8 @@ class Coordinator(Node):
         if job.source == "map":
             graph = graph_from_occupancy_msg(
                 job.msg, cell_size=settings.cell_size, connectivity=settings.connectivity,
-                thresholds=settings.thresholds, max_nodes=settings.max_nodes)
+                thresholds=settings.thresholds, max_nodes=settings.max_nodes,
+                max_cells=settings.max_cells)
         else:
             graph = graph_from_json(job.msg.data, max_nodes=settings.max_nodes)
         allocation = allocate(graph, settings.robots, seed=settings.seed,
