@@ -49,15 +49,23 @@ from pathlib import Path
 
 from ppo_explorer import mission
 
-#: (robots, floor plan, victims, time scale, speed m/s, timeout wall s) of each scale.
-FULL = dict(robots=16, map="floor_plan:100:90:0", victims=10, time_scale=5.0, speed=1.0, timeout=480.0)
-QUICK = dict(robots=4, map="floor_plan:30:30:0", victims=4, time_scale=10.0, speed=1.0, timeout=120.0)
+#: (robots, floor plan, victims, time scale, speed m/s, timeout wall s, agent killed
+#: at a coverage) of each scale. The kill (kill -9 of the agent process) makes sure
+#: there is a reallocation to time: the robot goes silent, the coordinator marks it
+#: lost after ``heartbeat_timeout`` (3 s) and hands its unexplored nodes to the others.
+FULL = dict(robots=16, map="floor_plan:100:90:0", victims=10, time_scale=5.0, speed=1.0, timeout=480.0,
+            kill="robot2@0.5")
+QUICK = dict(robots=4, map="floor_plan:30:30:0", victims=4, time_scale=10.0, speed=1.0, timeout=120.0,
+             kill="robot2@0.5")
 #: Per-robot topics are counted for this robot only (all robots publish at the same rates).
 SAMPLE_ROBOT = "robot1"
 _DONE = re.compile(rb'"done":\s*true')
 _EPOCH = re.compile(rb'"epoch":\s*(\d+)')
 _ROBOT = re.compile(rb'"robot":\s*"([^"]+)"')
-_LOG_REALLOC = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: (\S+) finished its region: .* as epoch (\d+)")
+#: "robotN finished its region: ... as epoch E" (older wording) or "robotN finished its
+#: region: K unexplored nodes, re-allocated as epoch E", "robotN lost: ... as epoch E".
+_LOG_REALLOC = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: (\S+) (?:finished its region|lost): "
+                          r".* as epoch (\d+)")
 _LOG_FIRST = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: allocation epoch 1 ")
 _LOG_MAP = re.compile(r"\[(\d+\.\d+)\] \[world\]: world: ")
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -101,6 +109,7 @@ class RateMeter:
         self.counts: dict[str, list] = {}
         self.done_seen: dict[tuple, float] = {}    # (robot, epoch) -> first done progress (wall)
         self.allocation_at: dict[int, float] = {}  # epoch -> arrival (wall)
+        self.heartbeat_at: dict[str, float] = {}   # robot -> last heartbeat (wall)
         topics = [("/progress", String, qos.STATUS_QOS), ("/heartbeat", String, qos.HEARTBEAT_QOS),
                   ("/victim_reports", String, qos.REPORT_QOS), ("/victim_acks", String, qos.REPORT_QOS),
                   ("/mission_status", String, qos.MISSION_STATUS_QOS),
@@ -120,6 +129,10 @@ class RateMeter:
             robot, epoch = _ROBOT.search(raw), _EPOCH.search(raw)
             if robot and epoch:
                 self.done_seen.setdefault((robot.group(1).decode(), int(epoch.group(1))), now)
+        elif topic == "/heartbeat":
+            robot = _ROBOT.search(raw)
+            if robot:
+                self.heartbeat_at[robot.group(1).decode()] = now
         elif topic == "/allocation":
             epoch = _EPOCH.search(raw)
             if epoch:
@@ -220,6 +233,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                                "--time-scale", str(scale["time_scale"]), "--speed", str(scale["speed"]),
                                "--timeout", str(scale["timeout"]), "--policy", policy,
                                "--speeds", *(str(v) for v in team_speeds(scale["robots"], scale["speed"])),
+                               *(["--kill-agent", scale["kill"]] if scale.get("kill") else []),
                                "--out", str(out)])
     occupancy = load_world_map(args.map, cell_size=args.cell_size)
     graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
@@ -248,6 +262,8 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     timeline: dict[str, float] = {}
     cpu_start: dict[str, float] = {}
     reason, success, settle_deadline = "", False, None
+    pending_kills = list(args.kill_agent)
+    kills: list[dict] = []
     interrupted = {"signal": None}
     previous = {sig: signal.signal(sig, lambda s, _f: interrupted.update(signal=s))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -264,13 +280,25 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                 timeline["mission_start"] = wall
                 cpu_start = {name: cpu_seconds(pid) or 0.0 for name, pid in pids.items()}
                 meter.counting = True
+            while pending_kills and status is not None and status["coverage"] >= pending_kills[0][1]:
+                name, _ = pending_kills.pop(0)
+                next(c for c in children if c.name == name).signal(signal.SIGKILL)
+                kills.append({"robot": name, "at_coverage": round(status["coverage"], 4),
+                              "killed_at": time.time(), "epoch_at_kill": max(meter.allocation_at, default=0)})
+                print(f"bench_mission: killed {name}'s agent (kill -9) at coverage "
+                      f"{100 * status['coverage']:.1f} %", flush=True)
+            for kill in kills:
+                if "lost_seen_at" not in kill and \
+                        status["robots"].get(kill["robot"], {}).get("state") == "lost":
+                    kill["lost_seen_at"] = time.time()
             if wall - last_print >= 5.0:
                 last_print = wall
                 print(mission.progress_line(monitor, wall, args.victims)[:160], flush=True)
             if interrupted["signal"] is not None:
                 reason = "interrupted"
                 break
-            dead = [c for c in children if c.poll() is not None]
+            dead = [c for c in children if c.poll() is not None
+                    and c.name not in {k["robot"] for k in kills}]
             if dead:
                 reason = f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
                 break
@@ -303,6 +331,16 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     window = end - timeline.get("mission_start", end)
+    for kill in kills:  # lost: the heartbeat timeout after the last heartbeat seen here
+        last = meter.heartbeat_at.get(kill["robot"])
+        after = [e for e in meter.allocation_at if e > kill["epoch_at_kill"]]
+        deadline = None if last is None else last + args.heartbeat_timeout
+        kill["heartbeat_timeout_s"] = args.heartbeat_timeout
+        kill["lost_status_after_kill_s"] = (round(kill["lost_seen_at"] - kill["killed_at"], 3)
+                                            if "lost_seen_at" in kill else None)
+        kill["new_epoch"] = min(after) if after else None
+        kill["timeout_to_arrival_s"] = (round(meter.allocation_at[min(after)] - deadline, 4)
+                                        if after and deadline is not None else None)
     cpu = {}
     for name in pids:
         if cpu_end.get(name) is not None and window > 0:
@@ -334,7 +372,10 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                                                    if first_published and map_at else None),
         "first_allocation_received_after_map_s": (round(meter.allocation_at[1] - map_at, 3)
                                                   if 1 in meter.allocation_at and map_at else None),
-        "reallocation_latency": reallocation_latencies(meter.done_seen, meter.allocation_at, logged),
+        "reallocation_latency": [r for r in reallocation_latencies(meter.done_seen, meter.allocation_at,
+                                                                   logged)
+                                 if r["epoch"] not in {k["new_epoch"] for k in kills}],
+        "kills": [{k: v for k, v in kill.items() if not k.endswith("_at")} for kill in kills],
     }
     (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -367,7 +408,14 @@ def markdown(result: dict) -> str:
         f"{result['first_allocation_published_after_map_s']} s |",
         f"| reallocations | {result['reallocations']} |",
     ]
-    lat = [r for r in result["reallocation_latency"] if r["trigger_to_arrival_s"] is not None]
+    for kill in result["kills"]:
+        lines.append(f"| {kill['robot']} killed at {100 * kill['at_coverage']:.0f} % coverage: "
+                     f"`lost` in /mission_status after; heartbeat timeout ({kill['heartbeat_timeout_s']} s "
+                     f"after its last heartbeat) to epoch {kill['new_epoch']} arriving | "
+                     f"{kill['lost_status_after_kill_s']} s; {kill['timeout_to_arrival_s']} s |")
+    kill_epochs = {k["new_epoch"] for k in result["kills"]}
+    lat = [r for r in result["reallocation_latency"]
+           if r["trigger_to_arrival_s"] is not None and r["epoch"] not in kill_epochs]
     if lat:
         values = sorted(r["trigger_to_arrival_s"] for r in lat)
         pub = sorted(r["trigger_to_log_s"] for r in lat if r["trigger_to_log_s"] is not None)

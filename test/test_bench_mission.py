@@ -23,8 +23,9 @@ def test_quick_benchmark_completes_and_measures(tmp_path):
     assert bench["success"] is True and bench["coverage"] == 1.0
     assert bench["robots"] == 4 and 900 <= bench["nodes"] <= 1100
     assert bench["victims_found"] == bench["victims"] == 4
-    assert bench["exit_codes"] == {name: 0 for name in ("world", "coordinator", "robot1", "robot2",
-                                                        "robot3", "robot4")}
+    # robot2's agent is killed (kill -9) at half coverage; every other node exits cleanly.
+    assert bench["exit_codes"] == {"world": 0, "coordinator": 0, "robot1": 0, "robot2": -9, "robot3": 0,
+                                   "robot4": 0}
     assert bench["makespan_s"] > 0 and 0 < bench["mission_wall_s"] < bench["wall_s"]
     # CPU of the coordinator over the mission: used, and at most the machine.
     coordinator = bench["cpu"]["coordinator"]
@@ -38,11 +39,17 @@ def test_quick_benchmark_completes_and_measures(tmp_path):
     assert rates["/progress"]["msgs_per_s"] >= 4 * 3.0, rates["/progress"]
     assert rates["/progress"]["max_bytes"] > rates["/heartbeat"]["max_bytes"]
     assert rates["/mission_status"]["msgs_per_s"] >= 1.0
-    # robot1 drives twice as fast, finishes its share early and triggers a reallocation.
+    # robot2 goes silent: lost after the 3 s heartbeat timeout, its nodes re-allocated.
+    (kill,) = bench["kills"]
+    assert kill["robot"] == "robot2" and kill["at_coverage"] >= 0.5
+    assert 2.5 <= kill["lost_status_after_kill_s"] <= 6.0, kill
+    assert kill["new_epoch"] >= 2 and 0 <= kill["timeout_to_arrival_s"] < 2.0, kill
     assert bench["reallocations"] >= 1
+    # robot1 drives twice as fast and finishes its share early: a reallocation when it
+    # pays (donor rule), timed from its done progress.
     measured = [r for r in bench["reallocation_latency"] if r["trigger_to_arrival_s"] is not None]
-    assert measured, bench["reallocation_latency"]
     assert all(0 <= r["trigger_to_arrival_s"] < 2.0 for r in measured), measured
+    assert all(r["epoch"] != kill["new_epoch"] for r in bench["reallocation_latency"])
     assert 0 < bench["first_allocation_published_after_map_s"] < 30
     assert "| coordinator CPU (% of one core), peak RSS |" in result.stdout
     assert "| `/progress` |" in result.stdout
