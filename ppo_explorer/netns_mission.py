@@ -85,7 +85,7 @@ class LinkCut:
         self.phase = "armed"
         self.record: dict = {"robot": robot, "host": self.host, "port": topo.bridge_port(self.host),
                              "at_coverage": at_coverage}
-        self._cut_at = self._due_at = None
+        self._cut_at = self._due_at = self._restored_at = None
 
     def step(self, wall: float, status: dict | None, newest_epoch: int) -> None:
         rec = self.record
@@ -126,12 +126,12 @@ class LinkCut:
                 netns.set_link(self.topo, self.host, up=True)
                 rec.update(restored_after_s=round(since, 3),
                            counters_at_restore=netns.link_counters(self.topo, self.host))
-                self._cut_at_restore = wall
+                self._restored_at = wall
                 self.phase = "restored"
             return
         if self.phase == "restored" and mine.get("state") not in (None, "lost") \
                 and "readmitted_after_restore_s" not in rec and "lost_after_s" in rec:
-            rec["readmitted_after_restore_s"] = round(wall - self._cut_at_restore, 3)
+            rec["readmitted_after_restore_s"] = round(wall - self._restored_at, 3)
             rec["state_after_restore"] = mine.get("state")
 
 
