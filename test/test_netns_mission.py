@@ -148,6 +148,17 @@ def test_free_subnet_avoids_the_machines_routes():
         netns.free_subnet(["10.0.0.0/8"])
 
 
+def test_without_cap_net_admin_the_runner_fails_with_the_reason(tmp_path):
+    """The runner in a process without CAP_NET_ADMIN / CAP_SYS_ADMIN (or not root): exit 3."""
+    drop = ["setpriv", "--bounding-set", "-net_admin,-sys_admin", "--inh-caps", "-net_admin,-sys_admin"]
+    result = subprocess.run([*drop, sys.executable, "-m", "ppo_explorer.netns_mission", "--robots", "2",
+                             "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 3, f"{result.stdout}\n{result.stderr}"
+    assert "netns_mission: " in result.stderr
+    assert "Operation not permitted" in result.stderr or "need root" in result.stderr, result.stderr
+    assert not [ns for ns in netns.list_namespaces() if ns.startswith("srprobe")]
+
+
 def test_no_root_is_a_reason_not_a_silent_pass(monkeypatch):
     monkeypatch.setattr(os, "geteuid", lambda: 1000)
     assert "root" in netns.unavailable_reason()
