@@ -4,6 +4,7 @@
 
     python -m ppo_explorer.bench_mission            # 16 robots, ~10,000 nodes
     python -m ppo_explorer.bench_mission --quick    # 4 robots, ~1,000 nodes
+    python -m ppo_explorer.bench_mission --costs    # an agent's per-message costs, no DDS
 
 Runs the mission launcher's node processes (:func:`ppo_explorer.mission.build_commands`:
 world, coordinator, one agent per robot) on a generated floor plan
@@ -381,6 +382,29 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     return result
 
 
+def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], repeat: int = 200) -> dict:
+    """Seconds per call of what every agent does per message, on the map of ``spec``.
+
+    ``parse_progress`` of one robot's cumulative explored list (its share of the map,
+    as at the end of its region) and ``MapGraph.nearest_node`` (once per pose).
+    """
+    import timeit
+
+    from ppo_explorer.world import load_world_map
+    from spectral_allocator.mission_messages import parse_progress, progress_msg
+    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+
+    occupancy = load_world_map(spec, cell_size=0.8)
+    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
+                                                             occupancy.origin), cell_size=0.8)
+    share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]
+    msg = progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)
+    x, y = graph.positions[graph.num_nodes // 2]
+    return {"nodes": graph.num_nodes, "progress_ids": len(share), "progress_bytes": len(msg.data),
+            "parse_progress_s": timeit.timeit(lambda: parse_progress(msg), number=repeat) / repeat,
+            "nearest_node_s": timeit.timeit(lambda: graph.nearest_node(x, y), number=repeat) / repeat}
+
+
 def markdown(result: dict) -> str:
     """The summary table of ``result`` (what goes into docs/BENCHMARKS.md)."""
     coord = result["cpu"].get("coordinator", {})
@@ -442,7 +466,15 @@ def main(argv=None) -> int:
     parser.add_argument("--time-scale", type=float, default=None, help="override the scale's time scale")
     parser.add_argument("--timeout", type=float, default=None, help="override the scale's timeout (wall s)")
     parser.add_argument("--domain-id", type=int, default=None)
+    parser.add_argument("--costs", action="store_true",
+                        help="only time an agent's per-message work on the 10,078-node map (no DDS)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.costs:
+        costs = per_message_costs()
+        print(f"{costs['nodes']} nodes: parse_progress of {costs['progress_ids']} ids "
+              f"({costs['progress_bytes']} B) {1e6 * costs['parse_progress_s']:.0f} us, "
+              f"nearest_node {1e6 * costs['nearest_node_s']:.0f} us")
+        return 0
     scale = dict(QUICK if args.quick else FULL)
     for key in ("time_scale", "timeout"):
         if getattr(args, key) is not None:

@@ -73,3 +73,10 @@ def test_reallocation_latency_pairs_the_trigger_with_the_next_epoch(tmp_path):
 
 def test_team_speeds_make_every_fourth_robot_fast():
     assert bench_mission.team_speeds(5, 1.0) == [2.0, 1.0, 1.0, 1.0, 2.0]
+
+
+def test_per_message_costs_on_the_quick_map():
+    costs = bench_mission.per_message_costs(bench_mission.QUICK["map"], 4, repeat=5)
+    assert costs["nodes"] == 997 and costs["progress_ids"] == 997 // 4 // 2
+    assert costs["progress_bytes"] > 2 * costs["progress_ids"]
+    assert 0 < costs["parse_progress_s"] < 0.1 and 0 < costs["nearest_node_s"] < 0.1
