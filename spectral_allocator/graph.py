@@ -342,7 +342,12 @@ def graph_from_occupancy(
         cell_size = resolution
     if not (math.isfinite(cell_size) and cell_size > 0):
         raise ValueError(f"cell_size: {cell_size!r} must be a finite number > 0")
-    factor = max(1, int(round(cell_size / resolution)))
+    ratio = cell_size / resolution
+    if not ratio <= max(height, width):
+        # Also a guard for arrays: np.pad of a factor this large fails or exhausts memory.
+        raise ValueError(f"cell_size: {cell_size!r} m is larger than the map ({width} x {height} "
+                         f"cells of {resolution!r} m)")
+    factor = max(1, int(round(ratio)))
     cell_size = factor * resolution
 
     blocked, free = _classify(grid, thresholds)

@@ -32,6 +32,8 @@ REQUIRED_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thres
 
 #: Images above this many pixels are refused before being decoded.
 DEFAULT_MAX_PIXELS = 100_000_000
+#: A map YAML is a handful of lines; bigger files are refused before parsing.
+MAX_YAML_BYTES = 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -66,11 +68,16 @@ def load_map_file(path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> OccupancyMap
 
     path = Path(path)
     try:
-        meta = yaml.safe_load(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ValueError(f"{path}: {size} bytes exceed the limit of {MAX_YAML_BYTES} for a map YAML")
+        meta = yaml.safe_load(path.read_bytes())
     except OSError as error:
-        raise ValueError(f"{path}: cannot read map file ({error.strerror})") from None
+        raise ValueError(f"{path}: cannot read map file ({error.strerror or error})") from None
     except yaml.YAMLError as error:
         raise ValueError(f"{path}: not valid YAML ({error})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not a map YAML (nested too deeply)") from None
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: expected a YAML mapping, got {type(meta).__name__}")
     missing = [key for key in REQUIRED_KEYS if key not in meta]
