@@ -3,10 +3,14 @@
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_mission_logic import _document
 
 from ppo_explorer.generators import building
@@ -143,3 +147,23 @@ def test_a_stored_mission_that_does_not_fit_the_graph_is_refused(tmp_path, graph
         MissionTracker.restore(graph, bad)
     with pytest.raises(ValueError, match="stored labels"):
         MissionTracker.restore(graph, dict(state, labels=[0, 1]))
+
+
+STORE_FILE_EXAMPLES = 40
+
+
+@settings(max_examples=STORE_FILE_EXAMPLES, deadline=None)
+@given(content=st.one_of(st.binary(min_size=1, max_size=4096),
+                         st.binary(max_size=200).map(lambda b: b"SQLite format 3\x00" + b)))
+def test_a_state_file_of_random_bytes_is_refused_with_a_store_error(content):
+    with tempfile.TemporaryDirectory() as directory:
+        path = Path(directory) / STORE_FILE
+        path.write_bytes(content)
+        try:
+            store = MissionStore(path)
+        except StoreError as error:
+            assert str(path) in str(error)
+            return
+        # Bytes SQLite takes for an empty database: a usable, empty store.
+        assert store.load() is None
+        store.close()
