@@ -23,6 +23,13 @@ robot reports its region of the current epoch done and at least
 ``reallocate_min_nodes`` nodes are unexplored, the remainder is re-partitioned among
 the robots and published as a new allocation with the next epoch.
 
+Reliability and security (docs/ROBUSTNESS.md, docs/SECURITY.md): a robot whose
+heartbeat is silent for ``heartbeat_timeout`` s is ``lost`` and its unexplored nodes
+go to the robots still alive (new epoch); its next heartbeat re-admits it. Only
+robots on ``allowed_robots`` (default: the team) are heard. With ``state_dir`` the
+mission (map id, epoch, allocation, coverage, victim record) is kept in SQLite
+(:mod:`spectral_allocator.mission_store`) and a restarted coordinator resumes it.
+
 A map is converted and allocated on a worker thread, so the executor keeps serving
 callbacks (parameters, new maps) while a big map is partitioned. The newest map
 wins: a result for a map that has since been superseded is dropped. A map that
@@ -693,7 +700,9 @@ topics (relative names; remap with --ros-args -r NAME:=NEW):
 
 Each map is allocated on a worker thread; the newest map wins. A bad map is logged
 and the last good allocation stays published. Changing an allocation parameter
-re-allocates the last map."""
+re-allocates the last map. A robot silent for heartbeat_timeout s is lost and its
+unexplored nodes are handed to the others; with state_dir, a restarted coordinator
+resumes the stored mission."""
 
 
 def _help_parser() -> argparse.ArgumentParser:
