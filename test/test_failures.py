@@ -9,10 +9,12 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 from test_mission_inprocess import small_floor
 from test_mission_logic import NAMES, _document
 
@@ -22,6 +24,7 @@ from spectral_allocator.map_file import OccupancyMap, save_map_file
 from spectral_allocator.mission_tracker import MissionTracker
 
 RUN_TIMEOUT_S = 180
+LOG_WARN_LEVEL = 30
 
 
 @pytest.fixture(scope="module")
@@ -177,3 +180,51 @@ def test_a_corrupt_state_file_is_moved_aside_and_the_coordinator_starts(ros, tmp
     assert coordinator._store is not None and coordinator._store.load() is None
     aside = [p.name for p in state.iterdir() if ".corrupt-" in p.name]
     assert len(aside) == 1 and (state / aside[0]).read_bytes() == b"garbage" * 100
+
+
+def test_coordinator_marks_a_silent_robot_lost_in_mission_status_and_readmits_it(ros):
+    """Over DDS: heartbeats stop -> state 'lost' and a new epoch without it; resume -> re-admitted."""
+    from test_coordinator import System, building
+
+    from spectral_allocator.mission_messages import heartbeat_msg, parse_mission_status
+    from spectral_allocator.qos import HEARTBEAT_QOS, MISSION_STATUS_QOS
+
+    system = System(ros, parameter_overrides=[
+        Parameter("robots", value=["robot1", "robot2"]), Parameter("heartbeat_timeout", value=0.6),
+        Parameter("status_period", value=0.1)])
+    beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
+    statuses = ros.collect(system.probe, String, "mission_status", MISSION_STATUS_QOS)
+    system.publish_map(building())
+    first = system.next_allocation(1)
+    assert ros.wait_for(lambda: beats.get_subscription_count())
+    seq = iter(range(1, 10**6))
+
+    def state(name):
+        return parse_mission_status(statuses[-1])["robots"][name]["state"] if statuses else None
+
+    alive = {"robot1", "robot2"}
+    ticker = threading.Event()
+
+    def beat():
+        while not ticker.wait(0.1):
+            for name in sorted(alive):
+                beats.publish(heartbeat_msg(name, next(seq), "exploring"))
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        assert ros.wait_for(lambda: system.coordinator.tracker.robots["robot2"].heartbeat_at is not None)
+        alive.discard("robot2")
+        assert ros.wait_for(lambda: state("robot2") == "lost"), statuses[-1].data
+        second = system.next_allocation(2)
+        assert second["epoch"] > first["epoch"] and second["regions"]["robot2"] == []
+        assert sorted(second["regions"]["robot1"]) == sorted(first["regions"]["robot1"]
+                                                            + first["regions"]["robot2"])
+        assert state("robot1") != "lost"
+        alive.add("robot2")
+        assert ros.wait_for(lambda: state("robot2") not in (None, "lost")), statuses[-1].data
+        assert any("robot2: heartbeat again, re-admitted" in line
+                   for line in system.log_lines(LOG_WARN_LEVEL))
+    finally:
+        ticker.set()
+        thread.join()
