@@ -149,7 +149,8 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
                         "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
-                        "-p", f"state_dir:={args.state_dir}",
+                        # No state_dir (no persistence) unless main() or the caller set one.
+                        *(["-p", f"state_dir:={args.state_dir}"] if args.state_dir else []),
                         *common]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
@@ -370,8 +371,7 @@ def parse_args(argv):
     for fraction in args.restart_coordinator_at:
         if not 0 <= fraction < 1:
             parser.error(f"--restart-coordinator-at: {fraction} must be in [0, 1)")
-    if args.state_dir is None:
-        args.state_dir = str(Path(args.out) / "state")
+
     for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
@@ -405,6 +405,8 @@ def main(argv=None) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     from spectral_allocator.mission_store import STORE_FILE
 
+    if args.state_dir is None:
+        args.state_dir = str(out / "state")
     for suffix in ("", "-wal", "-shm"):   # a new launch is a new mission
         Path(args.state_dir, STORE_FILE + suffix).unlink(missing_ok=True)
 
