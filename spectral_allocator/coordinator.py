@@ -501,6 +501,11 @@ class Coordinator(Node):
         except (ValueError, KeyError, TypeError) as error:
             self.get_logger().error(f"stored mission refused: {error}; starting a new mission")
             return False
+        # Robots were running before the crash: one that stays silent from now on
+        # (it died while the coordinator was down) is lost after heartbeat_timeout.
+        now = self._now_s()
+        for track in tracker.robots.values():
+            track.heartbeat_at = now
         self._graph, self.tracker = graph, tracker
         self.get_logger().warning(
             f"resumed the stored mission: map {tracker.map_id}, allocation epoch {tracker.epoch} "

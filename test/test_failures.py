@@ -228,3 +228,65 @@ def test_coordinator_marks_a_silent_robot_lost_in_mission_status_and_readmits_it
     finally:
         ticker.set()
         thread.join()
+
+
+def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_stay_silent(ros, tmp_path):
+    from test_coordinator import RESOLUTION, System, building
+
+    from spectral_allocator.allocation import allocate, make_robots
+    from spectral_allocator.mission_messages import heartbeat_msg, parse_mission_status
+    from spectral_allocator.mission_store import MissionStore
+    from spectral_allocator.qos import HEARTBEAT_QOS, MISSION_STATUS_QOS
+    from spectral_allocator.ros_conversions import (
+        graph_from_occupancy_msg,
+        occupancy_msg_from_grid,
+        parse_allocation_msg,
+    )
+
+    # What a coordinator killed at epoch 5 left behind: one victim, some coverage.
+    grid = building()
+    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(grid, RESOLUTION, frame_id="map"))
+    document = allocate(graph, make_robots(3), seed=0).to_document(graph.map_id(), 5)
+    store = MissionStore.in_dir(tmp_path / "state")
+    tracker = MissionTracker(graph, document, store=store)
+    tracker.on_victim_report({"robot": "robot2", "report_id": "robot2/4", "victim_id": 4, "x": 1.0,
+                              "y": 1.0, "time_s": 3.0})
+    tracker.explored[:10] = True
+    store.add_explored(range(10), time_s=3.0)
+    store.close()
+
+    system = System(ros, parameter_overrides=[
+        Parameter("state_dir", value=str(tmp_path / "state")), Parameter("heartbeat_timeout", value=0.5),
+        Parameter("status_period", value=0.1)])
+    statuses = ros.collect(system.probe, String, "mission_status", MISSION_STATUS_QOS)
+    beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
+    assert system.coordinator._newest_epoch == 5
+    stop = threading.Event()
+
+    def robot1_beats():   # only robot1 survived the coordinator's downtime
+        seq = 0
+        while not stop.wait(0.1):
+            seq += 1
+            beats.publish(heartbeat_msg("robot1", seq, "exploring"))
+
+    thread = threading.Thread(target=robot1_beats, daemon=True)
+    thread.start()
+    try:
+        system.publish_map(grid)
+        resumed = system.next_allocation(1)
+        assert resumed["epoch"] == 5 and resumed["regions"] == document["regions"]
+        # robot2 and robot3 stay silent: lost after the timeout, their nodes go to robot1,
+        # one epoch each (7, 8: the map took 6), continuing from the stored epoch.
+        assert ros.wait_for(lambda: parse_allocation_msg(system.allocations[-1])["epoch"] == 8)
+    finally:
+        stop.set()
+        thread.join()
+    last = parse_allocation_msg(system.allocations[-1])
+    assert last["regions"]["robot2"] == last["regions"]["robot3"] == []
+    assert len(last["regions"]["robot1"]) == graph.num_nodes - 10
+    assert ros.wait_for(lambda: parse_mission_status(statuses[-1])["epoch"] == 8)
+    status = parse_mission_status(statuses[-1])
+    assert [status["robots"][n]["state"] for n in ("robot1", "robot2", "robot3")] == \
+        ["waiting", "lost", "lost"]
+    assert [v["victim_id"] for v in status["victims"]] == [4] and status["nodes_explored"] == 10
+    assert any("resumed the stored mission" in line for line in system.log_lines())
