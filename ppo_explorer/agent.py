@@ -196,7 +196,9 @@ class ExplorerAgent(Node):
     # ------------------------------------------------------------------ inputs
 
     def _refuse(self, what: str, error: Exception) -> None:
-        self.get_logger().error(f"{self.robot_id}: {what} refused: {error}")
+        text = str(error)   # an error may quote a value of megabytes
+        text = text if len(text) <= 500 else f"{text[:500]}... ({len(text)} characters)"
+        self.get_logger().error(f"{self.robot_id}: {what} refused: {text}")
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:

@@ -152,6 +152,11 @@ TOPIC_PARAMETERS = (
 #: What a robot name must look like: a ROS name token, since it is the robot's namespace.
 ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
+def _clip(text: str, limit: int = 500) -> str:
+    """``text`` cut to ``limit`` characters: an error may quote a value of megabytes."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 _ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
 
 #: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
@@ -456,7 +461,8 @@ class Coordinator(Node):
     def _log_refused(self, job: _Job, reason: str) -> None:
         kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
                 if self.last_allocation else "no allocation published yet")
-        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {reason}; {kept}")
+        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {_clip(reason, 4000)}; "
+                                f"{kept}")
 
     # ------------------------------------------------------------------ mission
 
@@ -526,7 +532,7 @@ class Coordinator(Node):
             self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius, carry=carry)
 
     def _mission_refused(self, what: str, error: Exception) -> None:
-        self.get_logger().error(f"{what} refused: {error}")
+        self.get_logger().error(f"{what} refused: {_clip(str(error))}")
 
     def _admitted(self, what: str, robot: str) -> bool:
         """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""
@@ -541,7 +547,7 @@ class Coordinator(Node):
         now = time.monotonic()
         if now - entry[0] >= REFUSAL_LOG_PERIOD_S:
             self.get_logger().warning(
-                f"{what} from {robot!r} refused: not on the allow-list {sorted(allowed)} "
+                f"{what} from {_clip(repr(robot), 80)} refused: not on the allow-list {sorted(allowed)} "
                 f"({entry[1]} such message(s) from {'this name' if key[1] == robot else 'unlisted names'} "
                 f"refused since the last such warning)")
             entry[:] = [now, 0]

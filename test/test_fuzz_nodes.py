@@ -128,6 +128,10 @@ def test_coordinator_refuses_garbage_on_every_topic_and_keeps_its_mission(ros):
         for text in garbage(schema):
             assert f"{schema.replace('_', ' ')} refused" in one_more_error(publisher.publish,
                                                                            String(data=text))
+    # An error quoting a huge value is logged clipped, not as a megabyte line.
+    huge = json.dumps({"schema": "spectral_allocator/progress", "version": 1, "robot": ["x" * 200_000]})
+    line = one_more_error(pubs["progress"].publish, String(data=huge))
+    assert "progress refused: robot: [" in line and len(line) < 1000
     # The last good state: the first allocation, nothing explored or found.
     assert len(system.allocations) == 1 and coordinator.last_allocation == first
     tracker = coordinator.tracker
