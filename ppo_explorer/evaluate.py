@@ -95,7 +95,7 @@ def evaluate(args: argparse.Namespace) -> dict:
     if args.starts is not None:
         if len(args.starts) != k:
             raise ValueError(f"--starts: {len(args.starts)} positions for {k} robots")
-        starts = np.array([graph.nearest_node(xy) for xy in args.starts], dtype=np.int64)
+        starts = np.array([graph.nearest_node(*xy) for xy in args.starts], dtype=np.int64)
     else:
         starts = random_starts(graph, k, args.seed)
     victims = random_victims(graph, args.victims, args.seed + 1)

@@ -18,6 +18,7 @@ offending field and value.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -116,9 +117,17 @@ class MapGraph:
         return upper.row, upper.col, upper.data
 
     def nearest_node(self, x: float, y: float) -> int:
-        """Index of the node closest to the point (x, y) in metres."""
-        d2 = np.sum((self.positions - np.array([x, y])) ** 2, axis=1)
-        return int(np.argmin(d2))
+        """Index of the node closest to the point (x, y) in metres (deterministic on ties)."""
+        _, index = self._position_tree.query([float(x), float(y)])
+        return int(index)
+
+    @functools.cached_property
+    def _position_tree(self):
+        # Built on first use: a pose per robot at tens of Hz on a 10^4-node map made
+        # the linear scan (0.2 ms a call) show in the agents' CPU time.
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.positions)
 
     def components(self) -> tuple[int, np.ndarray]:
         """Connected components: (count, label per node)."""

@@ -57,6 +57,15 @@ def test_text_report_on_the_office_map(capsys):
     assert "keeping the largest" in err
 
 
+def test_given_starts_are_snapped_to_nodes(capsys, graph_file):
+    code, out, _ = _run(capsys, [str(graph_file), "--robots", "2", "--mode", "og", "--method", "greedy",
+                                 "--starts", "0,0", "1000,1000", "--json"])
+    assert code == 0
+    report = json.loads(out)
+    assert report["complete"]
+    assert report["robots"][0]["start_node"] != report["robots"][1]["start_node"]
+
+
 def test_same_seed_same_mission(capsys, graph_file):
     argv = [str(graph_file), "--robots", "2", "--mode", "og", "--method", "random", "--seed", "9", "--json"]
     first = json.loads(_run(capsys, argv)[1])
