@@ -596,12 +596,19 @@ class Coordinator(Node):
             self._reallocate_lost(name)
             self._publish_status()
 
-    def _reallocate_lost(self, name: str) -> None:
-        tracker = self.tracker
+    def _next_epoch(self) -> int | None:
+        """The epoch of a reallocation now; None while a new map is being allocated
+        (its allocation supersedes any remainder)."""
         with self._lock:
             if self._queued is not None and not self._queued.done():
-                return  # a new map is being allocated: it supersedes the remainder
-            epoch = self._newest_epoch + 1
+                return None
+            return self._newest_epoch + 1
+
+    def _reallocate_lost(self, name: str) -> None:
+        tracker = self.tracker
+        epoch = self._next_epoch()
+        if epoch is None:
+            return
         settings = self._settings
         try:
             document = tracker.reallocate_lost(name, epoch, seed=settings.seed,
@@ -638,10 +645,9 @@ class Coordinator(Node):
         trigger = tracker.reallocation_due(self._min_nodes)
         if trigger is None:
             return
-        with self._lock:
-            if self._queued is not None and not self._queued.done():
-                return  # a new map is being allocated: it supersedes the remainder
-            epoch = self._newest_epoch + 1
+        epoch = self._next_epoch()
+        if epoch is None:
+            return
         settings = self._settings
         try:
             document = tracker.reallocate(trigger, epoch, mode=self._reallocation_mode,

@@ -35,13 +35,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csgraph
 
 from spectral_allocator.graph import MapGraph
-from spectral_allocator.reallocation import reallocate_remaining
-
-#: How a finished robot gets more work (see :meth:`MissionTracker.reallocate`).
-REALLOCATION_MODES = ("remainder", "donor")
+from spectral_allocator.reallocation import REALLOCATION_MODES, reallocate_for, reallocate_remaining
 
 
 @dataclass
@@ -279,14 +275,12 @@ class MissionTracker:
                    capacities=None, seed: int = 0) -> dict | None:
         """Allocation document ``epoch``: the unexplored remainder re-partitioned.
 
-        ``mode="remainder"``: all unexplored nodes are re-partitioned among the robots
-        (:func:`~spectral_allocator.reallocation.reallocate_remaining`).
-        ``mode="donor"``: only the region of the robot with the most unexplored nodes
-        (at least ``min_nodes``) is split between it and ``trigger``; the other robots
-        keep theirs (their leftovers are near them, and moving them costs travel); and
-        only when the finished robot's path to the donor's remainder is shorter than
-        half the donor's remaining nodes times the node spacing (else the donor would
-        be done before the help arrives).
+        The rule is :func:`~spectral_allocator.reallocation.reallocate_for` (shared with
+        the benchmark): ``mode="remainder"`` re-partitions every unexplored node among
+        the robots; ``mode="donor"`` splits only the region of the robot with the most
+        unexplored nodes (at least ``min_nodes``) between it and ``trigger``, and only
+        when the finished robot's path to it is shorter than half the donor's remaining
+        nodes times the node spacing (else the donor would be done before help arrives).
 
         Robots are placed where they decide next: their reported goal, else their last
         reported node (their region's first node before any report). Explored nodes
@@ -299,34 +293,12 @@ class MissionTracker:
         robot_nodes = self._robot_nodes()
         working = np.array([self.robots[name].state != "lost" for name in self.names])
         unexplored = ~self.explored
-        me = self.names.index(trigger)
-        if mode == "remainder":
-            labels = reallocate_remaining(self.graph, unexplored, robot_nodes, working,
-                                          capacities=capacities, seed=seed)
-        elif mode == "donor":
-            left = np.array([np.count_nonzero(unexplored & (self.labels == r))
-                             for r in range(len(self.names))])
-            left[me] = -1
-            left[~working] = -1
-            donor = int(np.argmax(left))
-            if left[donor] < max(1, min_nodes):
-                return None
-            share = unexplored & (self.labels == donor)
-            # Worth it only if the finished robot gets there before the donor would be
-            # half done: travel < (donor's nodes / 2) x node spacing.
-            travel = csgraph.dijkstra(self.graph.adjacency, directed=False,
-                                      indices=robot_nodes[me])[share].min()
-            if travel >= 0.5 * left[donor] * self._spacing:
-                return None
-            pair = np.zeros(len(self.names), dtype=bool)
-            pair[[donor, me]] = True
-            split = reallocate_remaining(self.graph, share, robot_nodes, pair,
-                                         capacities=capacities, seed=seed)
-            labels = np.where(unexplored, self.labels, -1)
-            labels[share] = split[share]
-        else:
+        if mode not in REALLOCATION_MODES:
             raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
-        if not np.any(labels == me):
+        labels = reallocate_for(self.names.index(trigger), self.graph, unexplored, self.labels,
+                                robot_nodes, working, mode=mode, min_nodes=min_nodes,
+                                spacing=self._spacing, capacities=capacities, seed=seed)
+        if labels is None:
             return None
         return self._document(labels, epoch, trigger, "done")
 
