@@ -48,8 +48,9 @@ DEFAULT_TIMEOUT_S = 110.0
 STOP_GRACE_S = 5.0
 KILL_GRACE_S = 2.0
 #: After the world reports every node explored, how long the coordinator may take to
-#: have all progress and victim reports (wall s).
-SETTLE_S = 10.0
+#: have all progress and victim reports (wall s). Nodes a killed agent explored but never
+#: reported must be passed again by a living robot, which can take a crossing of the map.
+SETTLE_S = 30.0
 _PR_SET_PDEATHSIG = 1
 
 
