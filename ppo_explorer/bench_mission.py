@@ -262,7 +262,8 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     start = time.monotonic()
     timeline: dict[str, float] = {}
     cpu_start: dict[str, float] = {}
-    reason, success, settle_deadline = "", False, None
+    reason, success = "", False
+    completion = mission.CompletionCheck(args.victims)
     pending_kills = list(args.kill_agent)
     kills: list[dict] = []
     interrupted = {"signal": None}
@@ -305,15 +306,10 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                 break
             if truth and truth["complete"]:
                 timeline.setdefault("world_complete", wall)
-                if status and status["coverage"] >= 1.0 and status["victims_found"] >= args.victims:
-                    success = True
-                    break
-                settle_deadline = settle_deadline or time.monotonic() + mission.SETTLE_S
-                if time.monotonic() > settle_deadline:
-                    reason = (f"every node explored, but the coordinator has coverage "
-                              f"{100 * (status or {}).get('coverage', 0):.1f} % and "
-                              f"{(status or {}).get('victims_found', 0)}/{args.victims} victims")
-                    break
+            over = completion.step(status, truth)
+            if over is not None:
+                success, reason = over, completion.reason
+                break
             if wall > args.timeout:
                 reason = (f"timeout after {args.timeout:.0f} s wall (sim t = "
                           f"{(truth or {}).get('time_s', 0):.0f} s, coverage "
@@ -352,8 +348,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     first_published, logged = coordinator_log_times(log_dir / "coordinator.log")
     map_at = world_map_time(log_dir / "world.log")
     status, truth = monitor.status or {}, monitor.truth or {}
-    if success and truth.get("victims") is not None:
-        success = sum(1 for v in truth["victims"] if v["found_at_s"] is not None) == args.victims
+    success = success and completion.every_victim_found(truth)
     result = {
         **info,
         "success": success, "reason": reason, "exit_codes": codes,

@@ -380,6 +380,39 @@ def parse_args(argv):
     return args
 
 
+class CompletionCheck:
+    """When a mission is over, the same way for every runner (launcher, netns, load bench).
+
+    Once the world says every node is explored, the coordinator has :data:`SETTLE_S` to
+    confirm full coverage and every victim; :meth:`step` returns True (success), False
+    (:attr:`reason` says why) or None (not over yet).
+    """
+
+    def __init__(self, victims: int) -> None:
+        self.victims = victims
+        self.reason = ""
+        self._deadline: float | None = None
+
+    def step(self, status: dict | None, truth: dict | None) -> bool | None:
+        if not (truth and truth["complete"]):
+            return None
+        if status and status["coverage"] >= 1.0 and status["victims_found"] >= self.victims:
+            return True
+        self._deadline = self._deadline or time.monotonic() + SETTLE_S
+        if time.monotonic() <= self._deadline:
+            return None
+        self.reason = ("every node explored, but the coordinator has coverage "
+                       f"{100 * (status or {}).get('coverage', 0):.1f} % and "
+                       f"{(status or {}).get('victims_found', 0)}/{self.victims} victims")
+        return False
+
+    def every_victim_found(self, truth: dict | None) -> bool:
+        """The world's ground truth agrees that every victim was found (True without truth)."""
+        if not truth or truth.get("victims") is None:
+            return True
+        return sum(1 for v in truth["victims"] if v["found_at_s"] is not None) == self.victims
+
+
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     from ppo_explorer.simulation import spread_starts
@@ -439,7 +472,8 @@ def main(argv=None) -> int:
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
           f"{args.map or 'office (shipped)'} ({graph.num_nodes} nodes at {args.cell_size} m), policy "
           f"{policy}, ROS_DOMAIN_ID={domain_id}, logs in {log_dir}", flush=True)
-    reason, success, settle_deadline = "", False, None
+    reason, success = "", False
+    completion = CompletionCheck(args.victims)
     killed: list[dict] = []       # agents killed on purpose (--kill-agent)
     pending_kills = sorted(args.kill_agent, key=lambda kill: kill[1])
     pending_restarts = sorted(args.restart_coordinator_at)
@@ -493,16 +527,10 @@ def main(argv=None) -> int:
                           f"{dead[0].log_tail()}")
                 break
             status, truth = monitor.status, monitor.truth
-            if truth and truth["complete"]:
-                if status and status["coverage"] >= 1.0 and status["victims_found"] >= args.victims:
-                    success = True
-                    break
-                settle_deadline = settle_deadline or time.monotonic() + SETTLE_S
-                if time.monotonic() > settle_deadline:
-                    reason = ("every node explored, but the coordinator has coverage "
-                              f"{100 * (status or {}).get('coverage', 0):.1f} % and "
-                              f"{(status or {}).get('victims_found', 0)}/{args.victims} victims")
-                    break
+            over = completion.step(status, truth)
+            if over is not None:
+                success, reason = over, completion.reason
+                break
             if wall > args.timeout:
                 reason = f"timeout after {args.timeout:.0f} s wall"
                 if status:
@@ -518,9 +546,7 @@ def main(argv=None) -> int:
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if success and (monitor.truth or {}).get("victims") is not None:
-        found = sum(1 for v in monitor.truth["victims"] if v["found_at_s"] is not None)
-        success = found == args.victims
+    success = success and completion.every_victim_found(monitor.truth)
     unclean = {name: code for name, code in codes.items()
                if code != 0 and name not in {k["name"] for k in killed}}
     outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),

@@ -200,7 +200,8 @@ def run_inside(args, extra) -> int:
     print(f"netns_mission: {args.robots} robots on hosts {', '.join(topo.hosts)} "
           f"({topo.subnet}, tag {topo.tag}), {graph.num_nodes} nodes, policy {policy}, "
           f"ROS_DOMAIN_ID={domain_id}, logs in {log_dir}", flush=True)
-    reason, success, settle_deadline = "", False, None
+    reason, success = "", False
+    completion = mission.CompletionCheck(args.victims)
     try:
         for name, command in mission.build_commands(args, starts_xy, policy):
             if name.startswith("robot"):
@@ -227,16 +228,10 @@ def run_inside(args, extra) -> int:
                 reason = f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
                 break
             cut_pending = cut is not None and cut.phase != "restored"
-            if truth and truth["complete"] and not cut_pending:
-                if status and status["coverage"] >= 1.0 and status["victims_found"] >= args.victims:
-                    success = True
-                    break
-                settle_deadline = settle_deadline or time.monotonic() + mission.SETTLE_S
-                if time.monotonic() > settle_deadline:
-                    reason = ("every node explored, but the coordinator has coverage "
-                              f"{100 * (status or {}).get('coverage', 0):.1f} % and "
-                              f"{(status or {}).get('victims_found', 0)}/{args.victims} victims")
-                    break
+            over = None if cut_pending else completion.step(status, truth)
+            if over is not None:
+                success, reason = over, completion.reason
+                break
             if wall > args.timeout:
                 reason = f"timeout after {args.timeout:.0f} s wall"
                 break
@@ -247,8 +242,7 @@ def run_inside(args, extra) -> int:
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if success and (monitor.truth or {}).get("victims") is not None:
-        success = sum(1 for v in monitor.truth["victims"] if v["found_at_s"] is not None) == args.victims
+    success = success and completion.every_victim_found(monitor.truth)
     outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),
                "policy": policy, "seed": args.seed, "map": args.map or "office",
                "nodes_total": graph.num_nodes, "exit_codes": codes}
