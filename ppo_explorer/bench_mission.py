@@ -320,13 +320,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
         cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items()}
         rss = {name: peak_rss_mb(pid) for name, pid in pids.items()}
     finally:
-        codes = mission.stop_all(children)
-        executor.shutdown()
-        meter_node.destroy_node()
-        monitor.node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        codes = mission.teardown(children, executor, [meter_node, monitor.node], context, previous)
     window = end - timeline.get("mission_start", end)
     for kill in kills:  # lost: the heartbeat timeout after the last heartbeat seen here
         last = meter.heartbeat_at.get(kill["robot"])

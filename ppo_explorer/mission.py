@@ -380,6 +380,19 @@ def parse_args(argv):
     return args
 
 
+def teardown(children, executor, nodes, context, previous_handlers: dict) -> dict:
+    """Stop the node processes (:func:`stop_all`), then this process's ROS side, and give
+    the signal handlers back; returns the children's exit codes."""
+    codes = stop_all(children)
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+    context.try_shutdown()
+    for sig, handler in previous_handlers.items():
+        signal.signal(sig, handler)
+    return codes
+
+
 class CompletionCheck:
     """When a mission is over, the same way for every runner (launcher, netns, load bench).
 
@@ -540,12 +553,7 @@ def main(argv=None) -> int:
     finally:
         if sys.stdout.isatty():
             print()
-        codes = stop_all(children)
-        executor.shutdown()
-        monitor.node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        codes = teardown(children, executor, [monitor.node], context, previous)
     success = success and completion.every_victim_found(monitor.truth)
     unclean = {name: code for name, code in codes.items()
                if code != 0 and name not in {k["name"] for k in killed}}

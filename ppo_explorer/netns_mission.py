@@ -236,12 +236,7 @@ def run_inside(args, extra) -> int:
                 reason = f"timeout after {args.timeout:.0f} s wall"
                 break
     finally:
-        codes = mission.stop_all(children)
-        executor.shutdown()
-        monitor.node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        codes = mission.teardown(children, executor, [monitor.node], context, previous)
     success = success and completion.every_victim_found(monitor.truth)
     outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),
                "policy": policy, "seed": args.seed, "map": args.map or "office",
