@@ -27,9 +27,9 @@ AMENT_PACKAGE = "spectral_allocator"
 PYTHON_PACKAGES = ("spectral_allocator", "ppo_explorer")
 
 CONSOLE_SCRIPTS = [
-    "coordinator = spectral_allocator.coordinator:main",
-    "agent = ppo_explorer.agent:main",
-    "world = ppo_explorer.world:main",
+    "coordinator = spectral_allocator.nodes.coordinator:main",
+    "agent = ppo_explorer.nodes.agent:main",
+    "world = ppo_explorer.nodes.world:main",
 ]
 
 INSTALL_REQUIRES = [

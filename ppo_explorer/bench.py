@@ -5,7 +5,7 @@
                                          [--families F ...] [--methods M ...]
 
 ``table1`` reruns the paper's Table I as the paper ran it: paper-style random connected
-graphs (:func:`~ppo_explorer.generators.random_graph`) of 10 to 50 nodes, 3 robots, 5
+graphs (:func:`~spectral_allocator.core.generators.random_graph`) of 10 to 50 nodes, 3 robots, 5
 trials each, the PPO policy on the whole graph ("OG with DRL") and in the spectrally
 decomposed graph ("SG with DRL"). Multi-search time is reported as mean +- sample std
 (ddof = 1) in two units: simulated makespan (seconds of robot time at 1 m/s; the
@@ -15,17 +15,17 @@ compute time (partition + every decision of the mission, on this machine).
 ``compare`` runs every method of :data:`METHODS` on the same instances (graph, starts,
 victims, seeds) of four families (:data:`FAMILIES`) over a grid of sizes and team sizes
 (:data:`FULL_GRID`), and reports makespan and its ratio to
-:func:`~ppo_explorer.lower_bound.lower_bound`, the time to find all victims and the mean
+:func:`~ppo_explorer.core.lower_bound.lower_bound`, the time to find all victims and the mean
 time to find one, total path length (and its ratio to the minimum spanning tree the
 bound's work term uses), balance (longest robot path / mean robot path) and decisions per
 second.
 
 Every instance uses seeds from ``HELDOUT_SEED0`` on (the held-out range of the training
-instances), starts uniform over the graph (:func:`~ppo_explorer.generators.random_starts`,
+instances), starts uniform over the graph (:func:`~spectral_allocator.core.generators.random_starts`,
 seed + 1), robots at 1 m/s and ``max(1, round(0.02 n))`` victims on nodes (seed + 2,
 found when their node is explored). SG methods get start-aware regions
-(:func:`~spectral_allocator.allocation.allocate` with the starts); METIS and scikit-learn
-regions get the same start-aware matching (:func:`spectral_allocator.peers.match_to_starts`).
+(:func:`~spectral_allocator.core.allocation.allocate` with the starts); METIS and scikit-learn
+regions get the same start-aware matching (:func:`spectral_allocator.core.peers.match_to_starts`).
 Results are deterministic for a policy file: the PPO policy is run arg-max and the random
 walk is seeded per instance.
 
@@ -53,9 +53,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
-from ppo_explorer.engine import ExplorationEngine, GraphTables, MissionResult
-from ppo_explorer.generators import (
+from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
+from ppo_explorer.core.engine import ExplorationEngine, GraphTables, MissionResult
+from ppo_explorer.core.lower_bound import lower_bound_terms
+from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
+from spectral_allocator.core.allocation import Robot, allocate
+from spectral_allocator.core.generators import (
     building_graph,
     obstacle_grid_graph,
     random_geometric_graph,
@@ -63,13 +66,10 @@ from ppo_explorer.generators import (
     random_starts,
     random_victims,
 )
-from ppo_explorer.lower_bound import lower_bound_terms
-from ppo_explorer.offline_planner import follow_routes, tsp_routes
-from spectral_allocator.allocation import Robot, allocate
-from spectral_allocator.graph import MapGraph
-from spectral_allocator.reallocation import REALLOCATION_MODES, reallocate_for
+from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for
 
-#: First seed of the benchmark instances: the held-out range of ppo_explorer.instances.
+#: First seed of the benchmark instances: the held-out range of ppo_explorer.core.instances.
 HELDOUT_SEED0 = 20_000_000
 SPEED_M_S = 1.0
 VICTIM_DENSITY = 0.02
@@ -143,7 +143,7 @@ def _partition(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.
     if kind == "spectral":
         robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
         return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
-    from spectral_allocator.peers import match_to_starts, metis_labels, sklearn_labels
+    from spectral_allocator.core.peers import match_to_starts, metis_labels, sklearn_labels
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # LOBPCG tolerance notes from scikit-learn
@@ -270,7 +270,7 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
 def reallocation_hook(mode: str, seed: int, calls: list) -> Callable:
     """The engine's ``on_idle`` hook for SG + reallocation, with the mission's rules.
 
-    The rules of :meth:`spectral_allocator.mission_tracker.MissionTracker.reallocate`
+    The rules of :meth:`spectral_allocator.core.mission_tracker.MissionTracker.reallocate`
     and the coordinator's defaults, applied when a robot finishes its region (reason
     "done"): nothing when fewer than :data:`REALLOCATE_MIN_NODES` nodes are unexplored;
     ``"donor"`` (the coordinator's default) splits the region of the robot with the
@@ -278,8 +278,8 @@ def reallocation_hook(mode: str, seed: int, calls: list) -> Callable:
     finished robot, only when the finished robot's path to it is shorter than half the
     donor's nodes times the median edge length; ``"remainder"`` re-partitions every
     unexplored node among all working robots. The rule is
-    :func:`~spectral_allocator.reallocation.reallocate_for`; robots stand where
-    they decide next (:meth:`~ppo_explorer.engine.ExplorationEngine.robot_node`).
+    :func:`~spectral_allocator.core.reallocation.reallocate_for`; robots stand where
+    they decide next (:meth:`~ppo_explorer.core.engine.ExplorationEngine.robot_node`).
     ``calls[0]`` counts the reassignments made.
     """
     if mode not in REALLOCATION_MODES:
@@ -328,7 +328,7 @@ def load_ppo(path: str | Path):
     """The engine policy of an exported file, and a description (path, SHA-256)."""
     import torch
 
-    from ppo_explorer.policy import PolicyExplorer, load_policy
+    from ppo_explorer.core.policy import PolicyExplorer, load_policy
 
     torch.set_num_threads(1)  # one decision is tiny; threads only add overhead
     loaded = load_policy(path)
@@ -685,7 +685,7 @@ def plot_compare(rows: list[Row], out: Path) -> None:
 # --------------------------------------------------------------------------- CLI
 
 def main(argv=None) -> int:
-    from ppo_explorer.policy import default_policy_path
+    from ppo_explorer.core.policy import default_policy_path
 
     parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench",
                                      description=__doc__.split("\n\n")[0])

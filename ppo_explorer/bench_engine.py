@@ -4,7 +4,7 @@ Measures, on one CPU core's worth of Python:
 
 * decisions per second of the greedy baseline on 1,000-node graphs (random geometric
   and building), OG and SG, k = 4 robots; SG regions come from
-  :func:`spectral_allocator.allocation.allocate` (a k-means on positions stands in when
+  :func:`spectral_allocator.core.allocation.allocate` (a k-means on positions stands in when
   the allocator cannot be imported). Table construction is timed apart: it is paid
   once per graph and shared by every episode on it.
 * the median and 90th-percentile time of one decision's feature extraction
@@ -22,15 +22,20 @@ import time
 
 import numpy as np
 
-from ppo_explorer.baselines import greedy
-from ppo_explorer.engine import NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES, ExplorationEngine, GraphTables
-from ppo_explorer.generators import building, random_geometric_graph, random_starts, random_victims
+from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.engine import (
+    NUM_CANDIDATE_FEATURES,
+    NUM_GLOBAL_FEATURES,
+    ExplorationEngine,
+    GraphTables,
+)
+from spectral_allocator.core.generators import building, random_geometric_graph, random_starts, random_victims
 
 
 def region_labels(graph, starts, k, seed) -> tuple[np.ndarray, str]:
     """SG regions: the real allocator if importable, else k-means on positions."""
     try:
-        from spectral_allocator.allocation import Robot, allocate
+        from spectral_allocator.core.allocation import Robot, allocate
     except ImportError:
         from scipy.cluster.vq import kmeans2
 

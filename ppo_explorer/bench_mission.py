@@ -104,7 +104,7 @@ class RateMeter:
         from nav_msgs.msg import OccupancyGrid
         from std_msgs.msg import String
 
-        from spectral_allocator import qos
+        from spectral_allocator.ros import qos
 
         self.counting = False
         self.counts: dict[str, list] = {}
@@ -225,9 +225,9 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
 
-    from ppo_explorer.simulation import spread_starts
-    from ppo_explorer.world import load_world_map
-    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from ppo_explorer.core.simulation import spread_starts
+    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     args = mission.parse_args(["--robots", str(scale["robots"]), "--map", scale["map"],
                                "--victims", str(scale["victims"]), "--seed", str(seed),
@@ -379,9 +379,9 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
     """
     import timeit
 
-    from ppo_explorer.world import load_world_map
-    from spectral_allocator.mission_messages import parse_progress, progress_msg
-    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
 
     occupancy = load_world_map(spec, cell_size=0.8)
     graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,

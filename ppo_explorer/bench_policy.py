@@ -1,7 +1,7 @@
 """Held-out benchmark of an exported explorer policy: ``python -m ppo_explorer.bench_policy``.
 
 Checks the policy targets of docs/BENCHMARKS.md on instances from the held-out seed
-range (:data:`ppo_explorer.instances.SEED_RANGES`), which training and validation never
+range (:data:`ppo_explorer.core.instances.SEED_RANGES`), which training and validation never
 draw from:
 
 * median makespan of the policy over greedy nearest-unexplored in the same mode, per
@@ -9,7 +9,7 @@ draw from:
   floor plans of about 200 and 1,000 nodes, k = 1, 3, 4, OG and SG;
 * median makespan over the lower bound for n >= 200, policy and greedy;
 * the latency of one decision (candidate + global features and the TorchScript
-  forward, :meth:`~ppo_explorer.policy.LoadedPolicy.choose`) on a 10,000-node building,
+  forward, :meth:`~ppo_explorer.core.policy.LoadedPolicy.choose`) on a 10,000-node building,
   and of the TorchScript forward alone for 16 candidates, one thread.
 
 Prints markdown tables; ``--out DIR`` also writes ``policy_rows.json`` (one row per
@@ -29,10 +29,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ppo_explorer.baselines import run_mission
-from ppo_explorer.engine import DEFAULT_CANDIDATE_K, NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES
-from ppo_explorer.instances import SEED_RANGES, make_instance
-from ppo_explorer.policy import PolicyExplorer, default_policy_path, load_policy
+from ppo_explorer.core.baselines import run_mission
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES
+from ppo_explorer.core.instances import SEED_RANGES, make_instance
+from ppo_explorer.core.policy import PolicyExplorer, default_policy_path, load_policy
 
 CELLS = (("random", 50), ("building", 200), ("building", 1000))
 ROBOTS = (1, 3, 4)

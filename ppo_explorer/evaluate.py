@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ppo_explorer.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
-from ppo_explorer.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
-from ppo_explorer.generators import largest_component, random_starts, random_victims
-from ppo_explorer.instances import region_labels
-from ppo_explorer.lower_bound import lower_bound
-from ppo_explorer.policy import PolicyError, PolicyExplorer, default_policy_path, load_policy
-from spectral_allocator.graph import DEFAULT_MAX_NODES
+from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.core.instances import region_labels
+from ppo_explorer.core.lower_bound import lower_bound
+from ppo_explorer.core.policy import PolicyError, PolicyExplorer, default_policy_path, load_policy
+from spectral_allocator.core.generators import largest_component, random_starts, random_victims
+from spectral_allocator.core.graph import DEFAULT_MAX_NODES
 from spectral_allocator.partition import load_graph, parse_start
 
 METHODS = ("ppo", "greedy", "coordinated", "random")

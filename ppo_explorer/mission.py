@@ -119,7 +119,7 @@ def resolve_policy(policy: str | None) -> str:
     """The agents' ``policy_path``: as given, else the shipped policy, else ``greedy``."""
     if policy:
         return policy
-    from ppo_explorer.policy import default_policy_path
+    from ppo_explorer.core.policy import default_policy_path
 
     path = default_policy_path()
     if path.is_file():
@@ -139,13 +139,13 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     names = [f"robot{i + 1}" for i in range(args.robots)]
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
     common = ["-p", f"cell_size:={args.cell_size}"]
-    world = py + ["ppo_explorer.world", "--ros-args", "-p", f"robots:={_ros_list(names)}",
+    world = py + ["ppo_explorer.nodes.world", "--ros-args", "-p", f"robots:={_ros_list(names)}",
                   *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
                   "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
                   "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
                   *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
                   "-p", f"sensor_radius:={args.sensor_radius}", *common]
-    coordinator = py + ["spectral_allocator.coordinator", "--ros-args",
+    coordinator = py + ["spectral_allocator.nodes.coordinator", "--ros-args",
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
@@ -156,7 +156,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
     for name, speed in zip(names, speeds):
-        commands.append((name, py + ["ppo_explorer.agent", "--ros-args", "-r", f"__ns:=/{name}",
+        commands.append((name, py + ["ppo_explorer.nodes.agent", "--ros-args", "-r", f"__ns:=/{name}",
                                      "-p", f"policy_path:={policy}", "-p", f"speed:={speed}",
                                      *(["-p", f"policy_sha256:={args.policy_sha256}"]
                                        if args.policy_sha256 else []),
@@ -171,7 +171,7 @@ class Monitor:
         from rclpy.node import Node
         from std_msgs.msg import String
 
-        from spectral_allocator.qos import ALLOCATION_QOS, MISSION_STATUS_QOS
+        from spectral_allocator.ros.qos import ALLOCATION_QOS, MISSION_STATUS_QOS
 
         self.node = Node("mission_monitor", context=context)
         self.status: dict | None = None
@@ -182,7 +182,7 @@ class Monitor:
         self.node.create_subscription(String, "/allocation", self._on_allocation, ALLOCATION_QOS)
 
     def _on_status(self, msg) -> None:
-        from spectral_allocator.mission_messages import parse_mission_status
+        from spectral_allocator.ros.mission_messages import parse_mission_status
 
         try:
             self.status = parse_mission_status(msg)
@@ -190,7 +190,7 @@ class Monitor:
             print(f"mission: bad status ignored: {error}", file=sys.stderr)
 
     def _on_truth(self, msg) -> None:
-        from spectral_allocator.mission_messages import parse_world_truth
+        from spectral_allocator.ros.mission_messages import parse_world_truth
 
         try:
             self.truth = parse_world_truth(msg)
@@ -198,7 +198,7 @@ class Monitor:
             print(f"mission: bad world truth ignored: {error}", file=sys.stderr)
 
     def _on_allocation(self, msg) -> None:
-        from spectral_allocator.ros_conversions import parse_allocation_msg
+        from spectral_allocator.ros.conversions import parse_allocation_msg
 
         try:
             self.allocations.append(parse_allocation_msg(msg))
@@ -428,9 +428,9 @@ class CompletionCheck:
 
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    from ppo_explorer.simulation import spread_starts
-    from ppo_explorer.world import load_world_map
-    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from ppo_explorer.core.simulation import spread_starts
+    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     try:
         occupancy = load_world_map(args.map, cell_size=args.cell_size)
@@ -450,7 +450,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     log_dir = out / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
-    from spectral_allocator.mission_store import STORE_FILE
+    from spectral_allocator.core.mission_store import STORE_FILE
 
     if args.state_dir is None:
         args.state_dir = str(out / "state")

@@ -8,7 +8,7 @@
 Models the deployment of ``docs/DEPLOYMENT.md`` on one machine (root needed): host
 ``h0`` runs the world, the coordinator and this runner's monitor; robot ``robotI``
 runs its agent on host ``rI``; every host is a network namespace with its own
-``eth0`` on one bridge (:mod:`ppo_explorer.netns`), discovery is Fast DDS's SPDP
+``eth0`` on one bridge (:mod:`ppo_explorer.launch.netns`), discovery is Fast DDS's SPDP
 multicast (``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``) and the shared-memory transport
 is off (UDPv4-only profile), so all traffic between hosts goes over the veths. With
 ``--discovery-server`` a Fast DDS discovery server runs on ``h0`` and every node
@@ -30,7 +30,7 @@ back and records when the robot leaves ``lost`` again.
 
 Without ``--topology`` it builds the namespaces itself, runs itself inside ``h0``
 and removes them at the end (also on failure). ``--topology FILE`` (JSON of
-:class:`~ppo_explorer.netns.Topology`) runs inside an existing topology, as the test
+:class:`~ppo_explorer.launch.netns.Topology`) runs inside an existing topology, as the test
 does so that it owns the clean-up. Exit status as the launcher's; 3 when namespaces
 cannot be created here (the reason is printed).
 """
@@ -47,7 +47,8 @@ import sys
 import time
 from pathlib import Path
 
-from ppo_explorer import mission, netns
+from ppo_explorer import mission
+from ppo_explorer.launch import netns
 
 COORDINATOR_HOST = "h0"
 EXIT_NO_NETNS = 3
@@ -137,9 +138,9 @@ class LinkCut:
 
 def run_inside(args, extra) -> int:
     """The mission loop, run inside host ``h0`` of ``extra.topology``."""
-    from ppo_explorer.simulation import spread_starts
-    from ppo_explorer.world import load_world_map
-    from spectral_allocator.ros_conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from ppo_explorer.core.simulation import spread_starts
+    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     topo = netns.Topology.from_json(Path(extra.topology).read_text())
     try:

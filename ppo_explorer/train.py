@@ -3,12 +3,12 @@
 The paper's clipped surrogate (its Eq. 4) with what makes PPO work in practice
 (Huang et al., "The 37 implementation details of PPO", 2022): vectorised environments,
 GAE, advantage normalisation, clipped value loss (optional), entropy bonus, global
-gradient clipping, orthogonal initialisation (in :class:`~ppo_explorer.policy.ExplorerPolicy`),
+gradient clipping, orthogonal initialisation (in :class:`~ppo_explorer.core.policy.ExplorerPolicy`),
 learning-rate annealing, minibatch epochs and an optional target-KL early stop.
 
 The decision process
 --------------------
-One environment is one team mission (:class:`~ppo_explorer.engine.ExplorationEngine`).
+One environment is one team mission (:class:`~ppo_explorer.core.engine.ExplorationEngine`).
 Its steps are the team's decisions in time order, whichever robot decides: the
 observation is the deciding robot's candidate and global features, the action an
 index into its candidates, and the reward ``-(time to the next decision) / lower
@@ -25,7 +25,7 @@ epochs); PPO then improves on greedy. Set ``--bc-decisions 0`` for pure PPO.
 
 Curriculum
 ----------
-Training instances come from a pool (:mod:`ppo_explorer.instances`) that is rebuilt at
+Training instances come from a pool (:mod:`ppo_explorer.core.instances`) that is rebuilt at
 each stage and partly refreshed every update. The default curriculum moves from small
 to larger graphs over all four families (paper-style random graphs, random geometric
 graphs, grids with obstacles, building floor plans), 1 to 4 robots, OG and SG.
@@ -63,14 +63,14 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ppo_explorer.engine import (
+from ppo_explorer.core.engine import (
     DEFAULT_CANDIDATE_K,
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
     ExplorationEngine,
 )
-from ppo_explorer.instances import FAMILIES, SEED_RANGES, Instance, make_instance
-from ppo_explorer.policy import ExplorerPolicy, export_policy
+from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, Instance, make_instance
+from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 
 LOG_FIELDS = (
     "update", "global_step", "wall_s", "steps_per_s", "stage", "learning_rate",

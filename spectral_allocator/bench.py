@@ -4,7 +4,7 @@
 
 Methods (all given the same graph and k):
 
-* ``ours`` — :func:`spectral_allocator.allocation.allocate` (``auto`` solver);
+* ``ours`` — :func:`spectral_allocator.core.allocation.allocate` (``auto`` solver);
 * ``ours-arpack`` / ``ours-lobpcg`` / ``ours-multilevel`` — the same with one
   eigensolver forced (what decides ``AUTO_MULTILEVEL_ABOVE``; arpack and lobpcg
   are skipped above 2e5 nodes, where they take minutes);
@@ -13,7 +13,7 @@ Methods (all given the same graph and k):
 * ``metis`` — ``pymetis.part_graph(k, contiguous=True)``.
 
 Graphs: square 4-connected grids of 1e4, 1e5 and 1e6 nodes and building floor
-plans (``ppo_explorer.generators.building_graph``, plus the shipped office map).
+plans (``spectral_allocator.core.generators.building_graph``, plus the shipped office map).
 
 Columns: wall seconds, imbalance (largest region workload / its target),
 maximum pieces per region, cut edges, peak memory (MiB above the process's
@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from spectral_allocator.allocation import allocate, make_robots, quality_report
-from spectral_allocator.graph import MapGraph, graph_from_occupancy
-from spectral_allocator.peers import metis_labels, sklearn_labels
+from spectral_allocator.core.allocation import allocate, make_robots, quality_report
+from spectral_allocator.core.graph import MapGraph, graph_from_occupancy
+from spectral_allocator.core.peers import metis_labels, sklearn_labels
 
 SLOW_SOLVER_LIMIT = 200_000
 
@@ -57,7 +57,7 @@ def benchmark_graphs(quick: bool):
     if quick:
         return [("grid 50x50", lambda: grid_graph(50)),
                 ("office 0.4 m", lambda: _office(0.4))]
-    from ppo_explorer.generators import building_graph
+    from spectral_allocator.core.generators import building_graph
 
     return [
         ("grid 100x100", lambda: grid_graph(100)),

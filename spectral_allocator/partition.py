@@ -18,9 +18,9 @@ import time
 from importlib import resources
 from pathlib import Path
 
-from spectral_allocator.allocation import allocate, make_robots
-from spectral_allocator.graph import DEFAULT_MAX_NODES, OccupancyThresholds, graph_from_json
-from spectral_allocator.map_file import load_map_file, thresholds_from_map_file
+from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.core.graph import DEFAULT_MAX_NODES, OccupancyThresholds, graph_from_json
+from spectral_allocator.core.map_file import load_map_file, thresholds_from_map_file
 
 
 def default_map_path() -> Path:
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "allocation.json").write_text(json.dumps(allocation_file_document(allocation)))
-    from spectral_allocator.plotting import plot_allocation
+    from spectral_allocator.core.plotting import plot_allocation
 
     plot_allocation(allocation, out / "allocation.png")
     print(f"map: {map_path} ({graph.num_nodes} nodes, {graph.num_edges} edges), "

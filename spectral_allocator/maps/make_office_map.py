@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spectral_allocator.map_file import OccupancyMap, save_map_file
+from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 
 RESOLUTION = 0.2  # metres per cell
 WIDTH_M, HEIGHT_M = 40.0, 24.0

@@ -1,0 +1,128 @@
+"""Seeded exploration instances (graph, starts, regions, bound) for training and benchmarks.
+
+An :class:`Instance` is everything one mission needs besides the policy: the graph and
+its shared :class:`~ppo_explorer.core.engine.GraphTables`, the robots' start nodes and speeds,
+the mode, the SG regions (from :func:`spectral_allocator.core.allocation.allocate`, start
+aware), the victims, and the makespan lower bound. The same ``(family, n, k, mode, seed)``
+always gives the same instance, so training pools, validation sets and held-out
+benchmark sets are reproducible and disjoint by seed range (see :data:`SEED_RANGES`).
+
+Families (generators of :mod:`spectral_allocator.core.generators`)
+------------------------------------------------------------------
+``random``     the paper's random connected planar graphs (``random_graph``)
+``geometric``  random geometric graphs (``random_geometric_graph``)
+``grid``       8-connected grids with obstacles (``obstacle_grid_graph``)
+``building``   floor plans with rooms, corridors and doors (``building``)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ppo_explorer.core.baselines import greedy, run_mission
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine, GraphTables
+from ppo_explorer.core.lower_bound import lower_bound
+from spectral_allocator.core.allocation import Robot, allocate
+from spectral_allocator.core.generators import (
+    building,
+    obstacle_grid_graph,
+    random_geometric_graph,
+    random_graph,
+    random_starts,
+    random_victims,
+)
+from spectral_allocator.core.graph import MapGraph
+
+FAMILIES = ("random", "geometric", "grid", "building")
+
+#: Disjoint seed ranges: training never sees a validation or benchmark instance.
+SEED_RANGES = {"train": 0, "validation": 10_000_000, "heldout": 20_000_000}
+
+#: Victims per node placed on every instance (at least one).
+VICTIM_DENSITY = 0.02
+
+
+@dataclass
+class Instance:
+    """One reproducible mission set-up. ``labels`` is None in OG mode."""
+
+    family: str
+    seed: int
+    mode: str
+    graph: MapGraph
+    tables: GraphTables
+    starts: np.ndarray
+    speeds: np.ndarray
+    labels: np.ndarray | None
+    victims: np.ndarray
+    lower_bound_s: float
+    greedy_makespan_s: float = field(default=float("nan"))
+
+    @property
+    def num_nodes(self) -> int:
+        return self.graph.num_nodes
+
+    @property
+    def num_robots(self) -> int:
+        return int(self.starts.size)
+
+    def engine(self, *, candidate_k: int = DEFAULT_CANDIDATE_K, seed: int = 0,
+               **options) -> ExplorationEngine:
+        """A fresh engine on this instance (tables shared)."""
+        return ExplorationEngine(self.graph, self.starts, self.speeds, victims=self.victims,
+                                 sensor_radius=0.0, mode=self.mode, labels=self.labels,
+                                 candidate_k=candidate_k, seed=seed, tables=self.tables, **options)
+
+
+def make_graph(family: str, n: int, seed: int) -> tuple[MapGraph, tuple[float, float] | None]:
+    """A graph of about ``n`` nodes of ``family``, and its entrance (buildings) or None."""
+    if family == "random":
+        return random_graph(n, seed), None
+    if family == "geometric":
+        return random_geometric_graph(n, seed), None
+    if family == "grid":
+        return obstacle_grid_graph(n, seed), None
+    if family == "building":
+        plan = building(n, seed)
+        return plan.graph, plan.plan.entrance_xy
+    raise ValueError(f"family: {family!r} is not one of {FAMILIES}")
+
+
+def region_labels(graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
+    """Start-aware spectral regions, one per robot (SG mode)."""
+    robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
+    return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
+
+
+def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
+                  clustered_starts: bool = False, with_greedy: bool = True,
+                  graph: MapGraph | None = None, tables: GraphTables | None = None) -> Instance:
+    """The instance ``(family, n, k, mode, seed)``.
+
+    Parameters
+    ----------
+    clustered_starts : bool
+        Buildings: all robots start near the entrance (a team arriving together);
+        otherwise starts are uniform over the graph.
+    with_greedy : bool
+        Also run greedy nearest-unexplored once, for ``greedy_makespan_s``.
+    graph, tables : optional
+        Reuse an already built graph of this family/seed (its tables too).
+    """
+    entrance = None
+    if graph is None:
+        graph, entrance = make_graph(family, n, seed)
+    if tables is None:
+        tables = GraphTables(graph)
+    starts = random_starts(graph, k, seed + 1, near=entrance if clustered_starts else None)
+    speeds = np.ones(k)
+    labels = region_labels(graph, starts, seed) if mode == "SG" else None
+    victims = random_victims(graph, max(1, round(VICTIM_DENSITY * graph.num_nodes)), seed + 2)
+    inst = Instance(family=family, seed=seed, mode=mode, graph=graph, tables=tables, starts=starts,
+                    speeds=speeds, labels=labels, victims=victims,
+                    lower_bound_s=lower_bound(graph, starts, speeds))
+    if with_greedy:
+        inst.greedy_makespan_s = run_mission(inst.engine(), greedy).makespan_s
+    return inst

@@ -1,0 +1,354 @@
+"""Offline reference planner: one TSP route per region, followed exactly.
+
+The benchmark's strong offline reference (``python -m ppo_explorer.bench compare``, method
+``TSP offline``): it knows the whole map in advance and plans each robot's route before
+the mission, so it is a yardstick for the online methods (stated as a gap), not a
+competitor.
+
+Route of one robot (:func:`region_route`)
+------------------------------------------
+Over the *metric closure* of its region plus its start (shortest-path distances on the
+whole graph; robots may cross other regions) a Hamiltonian path from the start: two
+starting paths, networkx's Christofides approximation
+(``networkx.algorithms.approximation.christofides``, at most 1.5x the optimal cycle) cut
+at the start (dropping the longer of its two cycle edges there; only for at most
+:data:`CHRISTOFIDES_MAX_NODES` points, its matching is about cubic: 1 s at 300 points on
+the development machine) and the nearest-neighbour path, each improved by 2-opt and
+Or-opt moves with the start fixed and the end free (a path from the start need not
+return to it, which a cycle ignores); the shorter wins.
+
+The metric closure grows as ``m**2`` in the region size ``m``, so regions of more than
+``max_exact`` (default :data:`TSP_EXACT_MAX_NODES`) nodes use a documented cheaper
+variant, **cluster-first**: k-means on the positions splits the region into
+``max_exact - 1`` clusters, the same path search orders the clusters' representatives
+(the member nearest to each centroid) over their metric closure, and each cluster's
+members are visited nearest first (by path distance from the robot, like greedy, but
+only inside the current cluster) before the robot moves on to the next cluster. Only
+the route's quality is lower than a full TSP's; it is followed with the same rules.
+
+Following routes (:func:`follow_routes`)
+----------------------------------------
+The engine's rules, simulated directly (an engine whose candidates are the K nearest
+nodes could not always offer the next route node): every robot starts at its start
+node at t = 0 and, whenever it reaches its goal at time t, goes by the graph's shortest
+path (the same predecessors as :class:`~ppo_explorer.core.engine.ExplorationEngine`) to the
+next node of its route that is still unexplored at t (passed by no robot at or before
+t; in a cluster segment, the segment's unexplored node nearest to it); nodes are
+explored when first passed, by any robot (simultaneous: lower index first); robots
+decide in time order, lower index first; a robot whose route is done idles; the
+makespan is the time the last node is explored. :class:`MissionResult` is the
+engine's, so every metric is computed the same way for every method. Following a route
+with an engine policy that picks the same node gives the same result
+(``test/unit/test_offline_planner.py``).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import warnings
+
+import networkx as nx
+import numpy as np
+from scipy.cluster.vq import kmeans2
+from scipy.sparse import csgraph
+
+from ppo_explorer.core.engine import GraphTables, MissionResult
+from spectral_allocator.core.graph import MapGraph
+
+#: Largest region (nodes, start included) routed over its full metric closure.
+TSP_EXACT_MAX_NODES = 500
+#: Largest point set that also gets a Christofides start (its matching is about cubic).
+CHRISTOFIDES_MAX_NODES = 200
+#: Rounds of (2-opt pass, Or-opt pass) at most; they stop earlier when nothing moves.
+MAX_LOCAL_SEARCH_ROUNDS = 30
+
+
+def _closure(graph: MapGraph, nodes: np.ndarray) -> np.ndarray:
+    """Shortest-path distances (m) between ``nodes``, over the whole graph."""
+    dist = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes)[:, nodes]
+    return np.minimum(dist, dist.T)
+
+
+def _path_from_start(dist: np.ndarray) -> list[int]:
+    """Indices 0..m-1 as a short Hamiltonian path from index 0 over the distances ``dist``.
+
+    Starting paths: Christofides' cycle cut at 0 (for at most
+    :data:`CHRISTOFIDES_MAX_NODES` points) and the nearest-neighbour path; each is
+    improved by 2-opt and Or-opt moves with the start fixed and the end free; the
+    shorter is returned.
+    """
+    m = dist.shape[0]
+    if m <= 3:
+        rest = sorted(range(1, m), key=lambda j: (dist[0, j], j))
+        if m == 3 and dist[0, rest[0]] + dist[rest[0], rest[1]] > dist[0, rest[1]] + dist[rest[1], rest[0]]:
+            rest.reverse()
+        return [0, *rest]
+    starts = [_nearest_neighbour_path(dist)]
+    if m <= CHRISTOFIDES_MAX_NODES:
+        cycle = nx.approximation.christofides(nx.from_numpy_array(dist), weight="weight")[:-1]
+        at = cycle.index(0)
+        cycle = cycle[at:] + cycle[:at]
+        # Drop the closing edge (last -> 0) or the opening one (0 -> first): the longer.
+        starts.append(np.array(cycle if dist[cycle[-1], 0] >= dist[0, cycle[1]]
+                               else [0, *reversed(cycle[1:])]))
+    best, best_length = None, math.inf
+    for path in starts:
+        for _ in range(MAX_LOCAL_SEARCH_ROUNDS):
+            moved = _two_opt(dist, path)
+            moved = _or_opt(dist, path) or moved
+            if not moved:
+                break
+        length = float(dist[path[:-1], path[1:]].sum())
+        if length < best_length - 1e-9:
+            best, best_length = path, length
+    return best.tolist()
+
+
+def _nearest_neighbour_path(dist: np.ndarray) -> np.ndarray:
+    m = dist.shape[0]
+    left = np.ones(m, dtype=bool)
+    left[0] = False
+    path = np.zeros(m, dtype=np.int64)
+    for i in range(1, m):
+        row = np.where(left, dist[path[i - 1]], np.inf)
+        path[i] = int(np.argmin(row))
+        left[path[i]] = False
+    return path
+
+
+def _two_opt(dist: np.ndarray, path: np.ndarray) -> bool:
+    """One 2-opt pass in place on an open path (first node fixed, last free); True if it moved.
+
+    Reversing ``path[i..j]`` (``i >= 1``) replaces the edges ``(p[i-1], p[i])`` and
+    ``(p[j], p[j+1])`` (none when ``j`` is last) by ``(p[i-1], p[j])`` and
+    ``(p[i], p[j+1])``; the pass applies, for every ``i``, the best improving ``j``.
+    """
+    m = path.size
+    moved = False
+    for i in range(1, m - 1):
+        j = np.arange(i + 1, m)
+        after = np.append(path[j[:-1] + 1], -1)
+        last = after < 0
+        old = dist[path[i - 1], path[i]] + np.where(last, 0.0, dist[path[j], np.maximum(after, 0)])
+        new = dist[path[i - 1], path[j]] + np.where(last, 0.0, dist[path[i], np.maximum(after, 0)])
+        gain = old - new
+        best = int(np.argmax(gain))
+        if gain[best] > 1e-9 * max(1.0, old[best]):
+            path[i:j[best] + 1] = path[i:j[best] + 1][::-1].copy()
+            moved = True
+    return moved
+
+
+def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
+    """One Or-opt pass in place: move a run of 1..``longest`` nodes (maybe reversed) elsewhere."""
+    m = path.size
+    moved = False
+    for length in range(1, longest + 1):
+        i = 1
+        while i + length <= m:
+            seg = path[i:i + length].copy()
+            first, last = seg[0], seg[-1]
+            before = path[i - 1]
+            after = path[i + length] if i + length < m else -1
+            removed = dist[before, first] + (dist[last, after] - dist[before, after] if after >= 0 else 0.0)
+            rest = np.concatenate([path[:i], path[i + length:]])
+            nxt = np.append(rest[1:], -1)
+            end = nxt < 0
+            bridge = np.where(end, 0.0, dist[rest, np.maximum(nxt, 0)])
+            forward = dist[rest, first] + np.where(end, 0.0, dist[last, np.maximum(nxt, 0)]) - bridge
+            backward = dist[rest, last] + np.where(end, 0.0, dist[first, np.maximum(nxt, 0)]) - bridge
+            forward[i - 1] = backward[i - 1] = np.inf  # back after path[i-1]: no move
+            j_f, j_b = int(np.argmin(forward)), int(np.argmin(backward))
+            rev = backward[j_b] < forward[j_f]
+            j, cost = (j_b, backward[j_b]) if rev else (j_f, forward[j_f])
+            if cost < removed - 1e-9 * max(1.0, removed):
+                piece = seg[::-1] if rev else seg
+                path[:] = np.concatenate([rest[:j + 1], piece, rest[j + 1:]])
+                moved = True
+            else:
+                i += 1
+    return moved
+
+
+def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
+                 max_exact: int = TSP_EXACT_MAX_NODES) -> list[np.ndarray]:
+    """A route from ``start`` through every node of ``nodes`` (see the module docstring).
+
+    Parameters
+    ----------
+    graph : MapGraph
+        Connected; edge lengths in metres.
+    nodes : array_like of int
+        The region (node indices); may or may not contain ``start``.
+    start : int
+        The robot's start node, first on the route.
+    seed : int
+        Seeds the k-means of the cluster-first variant.
+    max_exact : int
+        Regions (with the start) of at most this many nodes get Christofides on the
+        full metric closure; larger ones the cluster-first variant (>= 4).
+
+    Returns
+    -------
+    list of ndarray of int
+        The route's segments in visiting order: ``[start]`` first, then one node per
+        segment (Christofides on the full closure) or one cluster per segment
+        (cluster-first), whose nodes :func:`follow_routes` visits nearest first. Every
+        node of ``nodes`` is in exactly one segment.
+
+    Examples
+    --------
+    >>> from spectral_allocator.core.graph import graph_from_edges
+    >>> path = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
+    >>> [s.tolist() for s in region_route(path, [1, 2, 3], 0)]
+    [[0], [1], [2], [3]]
+    """
+    if max_exact < 4:
+        raise ValueError(f"max_exact: {max_exact} must be >= 4")
+    nodes = np.asarray(nodes, dtype=np.int64)
+    others = np.unique(nodes[nodes != start])
+    points = np.concatenate([[int(start)], others])
+    if points.size <= max_exact:
+        order = _path_from_start(_closure(graph, points))
+        return [points[i:i + 1] for i in order]
+
+    pos = graph.positions[others]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "one of the clusters is empty": dropped below
+        centroids, cluster = kmeans2(pos, max_exact - 1, minit="++", seed=seed)
+    members = [np.flatnonzero(cluster == c) for c in range(len(centroids))]
+    members = [m for m in members if m.size]
+    reps = np.array([m[np.argmin(((pos[m] - pos[m].mean(axis=0)) ** 2).sum(axis=1))] for m in members])
+    tour = _path_from_start(_closure(graph, np.concatenate([[int(start)], others[reps]])))
+    return [np.array([int(start)])] + [others[members[c - 1]] for c in tour[1:]]
+
+
+def tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
+               max_exact: int = TSP_EXACT_MAX_NODES) -> list[list[np.ndarray]]:
+    """One :func:`region_route` per robot: robot ``r`` covers the nodes with ``labels == r``."""
+    labels = np.asarray(labels)
+    return [region_route(graph, np.flatnonzero(labels == r), int(s), seed=seed + r, max_exact=max_exact)
+            for r, s in enumerate(np.asarray(starts).tolist())]
+
+
+def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(),
+                  tables: GraphTables | None = None) -> MissionResult:
+    """Simulate robots following ``routes`` with the engine's rules (module docstring).
+
+    Parameters
+    ----------
+    graph : MapGraph
+        Connected.
+    starts : array_like of int, shape (k,)
+    speeds : float or array_like, shape (k,)
+        m/s, > 0.
+    routes : sequence of routes
+        Per robot, its segments in order (:func:`region_route`), or a flat array of
+        nodes (one node per segment). A robot goes to the unexplored node of its current
+        segment nearest to it by path distance (ties: lower index); a segment is done
+        when all its nodes are explored.
+    victims : array_like of int
+        Victim nodes (the engine's node-index victims with ``sensor_radius = 0``).
+    tables : GraphTables, optional
+        Shared tables of ``graph``.
+
+    Returns
+    -------
+    MissionResult
+        ``decisions`` counts the legs; incomplete (``makespan_s = inf``) when the
+        routes together miss a node.
+    """
+    tables = GraphTables(graph) if tables is None else tables
+    n = graph.num_nodes
+    starts = np.asarray(starts, dtype=np.int64)
+    k = starts.size
+    speeds = np.broadcast_to(np.asarray(speeds, dtype=np.float64), (k,))
+    if len(routes) != k:
+        raise ValueError(f"routes: {len(routes)} routes for {k} robots")
+    routes = [[np.atleast_1d(np.asarray(seg, dtype=np.int64)) for seg in route] for route in routes]
+    explored_at = np.full(n, np.inf)
+    explored_by = np.full(n, -1, dtype=np.int64)
+    for r in range(k - 1, -1, -1):  # a shared start goes to the lowest index
+        explored_at[starts[r]] = 0.0
+        explored_by[starts[r]] = r
+    legs: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(k)]
+    ptr = [0] * k
+    node = starts.tolist()
+    idle = [False] * k
+    heap = [(0.0, r) for r in range(k)]
+    heapq.heapify(heap)
+    makespan = math.inf
+    left = int(np.isinf(explored_at).sum())
+    spacing = tables.spacing
+    decisions = 0
+    while heap:
+        t, r = heapq.heappop(heap)
+        if t >= makespan:
+            break
+        route = routes[r]
+        while ptr[r] < len(route) and not (explored_at[route[ptr[r]]] > t).any():
+            ptr[r] += 1
+        if ptr[r] == len(route):
+            idle[r] = True
+            continue
+        segment = route[ptr[r]]
+        targets = segment[explored_at[segment] > t]
+        source = node[r]
+        if tables.dense:
+            dist, pred = tables.from_source(source)
+        else:
+            gap = np.hypot(*(graph.positions[targets] - graph.positions[source]).T).min()
+            limit = 2.0 * float(gap) + 2.0 * spacing
+            while True:
+                dist, pred = tables.from_source(source, limit)
+                if np.isfinite(dist[targets]).any():
+                    break
+                limit *= 4.0
+        # Nearest first, ties to the lower index: the engine's candidate order.
+        goal = int(targets[np.lexsort((targets, dist[targets]))[0]])
+        path = tables.path(pred, source, goal)
+        cum = np.cumsum(tables.edge_lengths(source, path))
+        times = t + cum / speeds[r]
+        before = explored_at[path]
+        earlier = (times < before) | ((times == before) & (r < explored_by[path]))
+        left -= int(np.isinf(before[earlier]).sum())
+        explored_at[path[earlier]] = times[earlier]
+        explored_by[path[earlier]] = r
+        legs[r].append((path, times, cum))
+        node[r] = goal
+        decisions += 1
+        if left == 0:  # later legs may still explore some nodes earlier: keep the max current
+            makespan = float(explored_at.max())
+        heapq.heappush(heap, (float(times[-1]), r))
+
+    complete = bool(np.isfinite(explored_at).all())
+    end = makespan if complete else math.inf
+    paths, path_times, lengths = [], [], []
+    for r in range(k):
+        nodes, stamps, length = [np.array([starts[r]])], [np.array([0.0])], 0.0
+        for path, times, cum in legs[r]:
+            reached = int(np.searchsorted(times, end, side="right"))
+            if reached:
+                nodes.append(path[:reached])
+                stamps.append(times[:reached])
+                length += float(cum[reached - 1])
+            if reached < times.size:
+                break
+        paths.append(np.concatenate(nodes))
+        path_times.append(np.concatenate(stamps))
+        lengths.append(length)
+    victims = np.asarray(victims, dtype=np.int64)
+    return MissionResult(
+        makespan_s=end,
+        complete=complete,
+        decisions=decisions,
+        victim_found_at_s=explored_at[victims].copy(),
+        victim_found_by=explored_by[victims].copy(),
+        robot_paths=tuple(paths),
+        robot_path_times_s=tuple(path_times),
+        path_length_m=np.array(lengths),
+        node_explored_at_s=explored_at,
+        node_explored_by=explored_by,
+        robot_status=tuple("idle" if idle[r] else "active" for r in range(k)),
+    )

@@ -1,0 +1,1 @@
+"""ROS nodes of the explorer: the ``agent`` and ``world`` executables."""

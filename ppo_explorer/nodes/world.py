@@ -1,0 +1,269 @@
+"""The ``world`` node: a simulated building with robots and hidden victims.
+
+It publishes the map (``/map``, nav_msgs/OccupancyGrid, latched) from a map file (the
+shipped office floor plan by default) or a generated floor plan, hides ``victims``
+victims (seeded), and per robot ``R``:
+
+* subscribes ``/R/goal_pose`` (geometry_msgs/PoseStamped, what Nav2's bt_navigator
+  takes) and drives the robot along the shortest path of the map graph towards the
+  node nearest the goal at the robot's speed;
+* publishes ``/R/pose`` (geometry_msgs/PoseStamped, stamp = simulated time) and
+  ``/R/detections`` (std_msgs/String JSON: the nodes it passed and the victims its
+  sensor saw, see :mod:`spectral_allocator.ros.mission_messages`).
+
+Motion, exploration and detection are :class:`~ppo_explorer.core.simulation.WorldSim`,
+i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
+simulated time by the wall time elapsed times ``time_scale``; the clock starts once
+every robot has sent its first goal (``wait_for_goals``), so agent start-up does not
+count towards the makespan. ``/world_truth`` (latched JSON) gives the ground truth
+(victims, path lengths, completion, makespan) for the mission report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import String
+
+from ppo_explorer.core.simulation import WorldSim, hide_victims, spread_starts
+from spectral_allocator.core.map_file import OccupancyMap, load_map_file
+from spectral_allocator.ros.conversions import (
+    DEFAULT_MAX_CELLS,
+    graph_from_occupancy_msg,
+    occupancy_msg_from_grid,
+)
+from spectral_allocator.ros.mission_messages import detections_msg, to_msg
+from spectral_allocator.ros.node_runner import spin_node
+from spectral_allocator.ros.qos import DETECTION_QOS, GOAL_QOS, MAP_QOS, MISSION_STATUS_QOS, POSE_QOS
+
+#: The cell side (m) of the mission graph on the shipped office map: 842 nodes,
+#: one connected component (1.0 m splits doorways).
+DEFAULT_CELL_SIZE = 0.8
+
+PARAMETERS = (
+    ("robots", ["robot1", "robot2", "robot3", "robot4"], "robot names (= namespaces)"),
+    ("map_file", "", "map_server YAML; '' = the shipped office map; "
+                     "'floor_plan:W:H:SEED' = a generated W x H m floor plan"),
+    ("cell_size", DEFAULT_CELL_SIZE, "graph cell side in metres (same value for every node)"),
+    ("max_cells", DEFAULT_MAX_CELLS, "map images or generated plans with more cells are refused "
+                                     "before they are decoded or made"),
+    ("starts", Parameter.Type.DOUBLE_ARRAY, "flattened x, y start positions (m); [] = spread, seeded"),
+    ("speeds", Parameter.Type.DOUBLE_ARRAY, "m/s per robot; [] = speed for all"),
+    ("speed", 0.5, "robot speed in m/s when speeds is []"),
+    ("victims", 5, "number of hidden victims"),
+    ("seed", 0, "seed of the victims and of the default starts"),
+    ("sensor_radius", 1.0, "victim detection radius around an explored node (m)"),
+    ("time_scale", 10.0, "simulated seconds per wall second"),
+    ("rate_hz", 50.0, "simulation timer rate (wall Hz)"),
+    ("wait_for_goals", True, "start the clock once every robot has sent a goal"),
+    ("frame_id", "map", "frame of the map and the poses"),
+    ("map_topic", "/map", "nav_msgs/OccupancyGrid (published, latched)"),
+    ("goal_topic", "goal_pose", "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
+    ("pose_topic", "pose", "per-robot geometry_msgs/PoseStamped pose (published)"),
+    ("detections_topic", "detections", "per-robot std_msgs/String JSON detections (published)"),
+    ("truth_topic", "/world_truth", "std_msgs/String JSON ground truth (published, latched)"),
+)
+_EMPTY_DEFAULT = {"starts": [], "speeds": []}
+#: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
+MAX_WALL_STEP_S = 0.2
+TRUTH_PERIOD_S = 0.5
+
+
+def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_CELL_SIZE, *,
+                   max_cells: int = DEFAULT_MAX_CELLS) -> OccupancyMap:
+    """The map of ``spec``: a YAML path, '' for the shipped office, or 'floor_plan:W:H:SEED'.
+
+    A generated floor plan (0.2 m cells) gets doors and corridors two graph cells wide,
+    so that its graph at ``cell_size`` stays connected wherever the doors fall. Maps
+    of more than ``max_cells`` cells are refused (``ValueError``) before they are made
+    or decoded.
+    """
+    if spec.startswith("floor_plan:"):
+        from spectral_allocator.core.generators import floor_plan_grid
+
+        try:
+            _, width, height, seed = spec.split(":")
+            width, height, seed = float(width), float(height), int(seed)
+            if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
+                raise ValueError(f"W, H: {width} x {height} m must be finite and > 0")
+            cells = math.ceil(width / 0.2) * math.ceil(height / 0.2)
+            if cells > max_cells:
+                raise ValueError(f"{cells} cells at 0.2 m exceed the limit max_cells={max_cells}")
+            wide = max(1.6, 2.0 * cell_size)
+            grid, resolution = floor_plan_grid(width, height, 0.2, seed,
+                                               door_width_m=wide, corridor_width_m=wide)
+        except ValueError as error:
+            raise ValueError(f"map_file: {spec!r}: expected floor_plan:W:H:SEED ({error})") from None
+        return OccupancyMap(grid=grid, resolution=resolution, origin=(0.0, 0.0, 0.0), frame_id=frame_id)
+    if not spec:
+        from importlib.resources import files
+
+        spec = str(files("spectral_allocator") / "maps" / "office.yaml")
+    occupancy = load_map_file(spec, max_pixels=max_cells)
+    return OccupancyMap(grid=occupancy.grid, resolution=occupancy.resolution,
+                        origin=occupancy.origin, frame_id=frame_id)
+
+
+def stamp_of(seconds: float) -> Time:
+    """A ``builtin_interfaces/Time`` for ``seconds`` of simulated time."""
+    sec = int(math.floor(seconds))
+    return Time(sec=sec, nanosec=min(int((seconds - sec) * 1e9), 999_999_999))
+
+
+def seconds_of(stamp) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+class World(Node):
+    """Simulated world; see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("world", **kwargs)
+        values = {}
+        for name, default, description in PARAMETERS:
+            declared = self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True))
+            if declared.type_ == Parameter.Type.NOT_SET:
+                declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, _EMPTY_DEFAULT[name])
+            values[name] = declared.value
+        self.names = list(values["robots"])
+        self.frame_id = values["frame_id"]
+        if values["max_cells"] < 1:
+            raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
+        occupancy = load_world_map(values["map_file"], self.frame_id, values["cell_size"] or 0.2,
+                                   max_cells=values["max_cells"])
+        self.map_msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin,
+                                               frame_id=self.frame_id)
+        # The graph of the message, exactly as the coordinator and agents build it.
+        self.graph = graph_from_occupancy_msg(self.map_msg, cell_size=values["cell_size"] or None)
+        count, _ = self.graph.components()
+        if count != 1:
+            raise ValueError(f"cell_size: the map's graph has {count} components at "
+                             f"{values['cell_size']} m; choose a cell size that keeps doorways open")
+        k = len(self.names)
+        flat = list(values["starts"])
+        if flat:
+            if len(flat) != 2 * k:
+                raise ValueError(f"starts: {len(flat)} numbers for {k} robots (x, y each)")
+            starts = [self.graph.nearest_node(flat[2 * i], flat[2 * i + 1]) for i in range(k)]
+        else:
+            starts = spread_starts(self.graph, k, values["seed"]).tolist()
+        speeds = list(values["speeds"]) or [float(values["speed"])] * k
+        if len(speeds) != k or not all(math.isfinite(s) and s > 0 for s in speeds):
+            raise ValueError(f"speeds: {speeds} must be {k} numbers > 0 (m/s)")
+        for name in ("time_scale", "rate_hz"):
+            if not (math.isfinite(values[name]) and values[name] > 0):
+                raise ValueError(f"{name}: {values[name]} must be > 0")
+        self.time_scale = float(values["time_scale"])
+        victims = hide_victims(self.graph, values["victims"], values["seed"], exclude=starts)
+        self.sim = WorldSim(self.graph, self.names, starts, speeds, victims, values["sensor_radius"])
+        self._waiting = set(self.names) if values["wait_for_goals"] else set()
+
+        self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP_QOS)
+        self._truth_pub = self.create_publisher(String, values["truth_topic"], MISSION_STATUS_QOS)
+        self._pose_pubs, self._detection_pubs = [], []
+        for r, name in enumerate(self.names):
+            self._pose_pubs.append(self.create_publisher(
+                PoseStamped, f"/{name}/{values['pose_topic']}", POSE_QOS))
+            self._detection_pubs.append(self.create_publisher(
+                String, f"/{name}/{values['detections_topic']}", DETECTION_QOS))
+            self.create_subscription(PoseStamped, f"/{name}/{values['goal_topic']}",
+                                     lambda msg, r=r: self._on_goal(r, msg), GOAL_QOS)
+        self._map_pub.publish(self.map_msg)
+        self._last_wall = time.monotonic()
+        self._last_truth = -math.inf
+        self._announced_done = False
+        self.create_timer(1.0 / values["rate_hz"], self._tick)
+        self.get_logger().info(
+            f"world: {self.graph.num_nodes} nodes at {values['cell_size']} m, {len(victims)} victims, "
+            f"robots {self.names} at nodes {starts}, time scale {self.time_scale}")
+
+    def _on_goal(self, robot: int, msg: PoseStamped) -> None:
+        name = self.names[robot]
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
+            self.get_logger().error(f"{name}: goal refused: frame '{msg.header.frame_id}' is not "
+                                    f"'{self.frame_id}'")
+            return
+        try:
+            self.sim.set_goal(robot, msg.pose.position.x, msg.pose.position.y)
+        except ValueError as error:
+            self.get_logger().error(f"{name}: goal refused: {error}")
+            return
+        if name in self._waiting:
+            self._waiting.discard(name)
+            if not self._waiting:
+                self.get_logger().info("every robot has a goal: the clock starts")
+                self._last_wall = time.monotonic()
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        wall = min(now - self._last_wall, MAX_WALL_STEP_S)
+        self._last_wall = now
+        # The clock runs on after every node is explored: the team may still have to
+        # confirm what a lost robot explored (see ppo_explorer.core.simulation).
+        running = not self._waiting
+        detections = self.sim.advance(wall * self.time_scale if running else 0.0)
+        stamp = stamp_of(self.sim.time_s)
+        for r, detection in enumerate(detections):
+            if detection.nodes or detection.victims or detection.seen_again:
+                self._detection_pubs[r].publish(detections_msg(
+                    self.names[r], self.sim.time_s, detection.nodes,
+                    detection.victims + detection.seen_again))
+            x, y, yaw = self.sim.pose(r)
+            pose = PoseStamped()
+            pose.header.frame_id = self.frame_id
+            pose.header.stamp = stamp
+            pose.pose.position.x, pose.pose.position.y = x, y
+            pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+            self._pose_pubs[r].publish(pose)
+        finished = self.sim.done and not self._announced_done
+        if finished or now - self._last_truth >= TRUTH_PERIOD_S:
+            self._last_truth = now
+            self._truth_pub.publish(to_msg("world_truth", self.sim.truth()))
+        if finished:
+            self._announced_done = True
+            self.get_logger().info(f"every node explored at t = {self.sim.time_s:.1f} s (simulated)")
+
+
+HELP = """\
+ROS 2 node simulating a building, its victims and the robots' motion and sensing.
+
+topics (per robot R of the robots parameter):
+  /map            nav_msgs/OccupancyGrid      published, latched (map_server QoS)
+  /R/goal_pose    geometry_msgs/PoseStamped   subscribed: the robot drives there
+  /R/pose         geometry_msgs/PoseStamped   published at rate_hz (stamp: simulated time)
+  /R/detections   std_msgs/String             published: JSON nodes passed, victims seen
+  /world_truth    std_msgs/String             published, latched: JSON ground truth
+
+Robots move on the shortest path of the map graph at their speed; nodes passed are
+explored; victims within sensor_radius of an explored node are found (the
+exploration engine's rules)."""
+
+
+def _help_parser() -> argparse.ArgumentParser:
+    lines = ["parameters (--ros-args -p NAME:=VALUE):"]
+    for name, default, description in PARAMETERS:
+        lines.append(f"  {name} (default {_EMPTY_DEFAULT.get(name, default)!r}): {description}")
+    return argparse.ArgumentParser(prog="world", description=HELP, epilog="\n".join(lines),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def main(args=None):
+    """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
+    argv = sys.argv if args is None else list(args)
+    _help_parser().parse_args(remove_ros_args(argv)[1:])  # --help without DDS
+    spin_node(World, argv, name="world")
+
+
+if __name__ == "__main__":
+    main()

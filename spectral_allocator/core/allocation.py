@@ -1,0 +1,406 @@
+"""Allocate a map graph to a team: one connected, balanced region per robot.
+
+Pipeline (:func:`allocate`):
+
+1. Split the graph into connected components; share the robots among them (a
+   robot with a start position belongs to its start's component; otherwise in
+   proportion to component workload, by D'Hondt apportionment). A component no robot can reach is reported
+   in the quality report, never silently dropped.
+2. Per component: spectral embedding (normalized Laplacian, k smallest
+   eigenvectors, rows normalized; :mod:`spectral_allocator.core.spectral`) and
+   k-means (``scipy.cluster.vq.kmeans2``, k-means++ seeding, best of several
+   seeded restarts). Big components are coarsened first and clustered on the
+   coarse graph.
+3. Match clusters to robots: with start positions, by minimum total travel from
+   each start to its cluster (``scipy.optimize.linear_sum_assignment`` on
+   shortest-path distances); without, by closest workload to each robot's target.
+4. Targets are proportional to robot capacities (e.g. speed). Repair and refine
+   (:mod:`spectral_allocator.core.balance`): every region connected, every region's
+   workload within ``tolerance`` of its target; optionally each region contains
+   its robot's start node.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csgraph
+
+from spectral_allocator.core.balance import (
+    pieces_per_region,
+    rebalance,
+    region_weights,
+)
+from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.spectral import (
+    AUTO_MULTILEVEL_ABOVE,
+    DEFAULT_COARSE_NODES,
+    SOLVERS,
+    affinity_matrix,
+    coarsen,
+    normalize_rows,
+    random_walk_vectors,
+    smooth_vectors,
+    spectral_embedding,
+)
+
+ALLOCATION_SCHEMA = "spectral_allocator/allocation"
+ALLOCATION_VERSION = 1
+
+KMEANS_RESTARTS = 4
+
+#: Lazy random-walk steps that smooth interpolated coarse eigenvectors (multilevel).
+SMOOTHING_STEPS = 20
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A team member.
+
+    Attributes
+    ----------
+    name : str
+        Unique robot name (its ROS namespace without the slash, e.g. ``robot1``).
+    capacity : float
+        Relative work rate (e.g. speed in m/s); region targets are proportional.
+    start : (x, y) or None
+        Start position in metres in the map frame, if known.
+    """
+
+    name: str
+    capacity: float = 1.0
+    start: tuple[float, float] | None = None
+
+
+@dataclass
+class QualityReport:
+    """How good an allocation is.
+
+    ``imbalance`` is max over regions of workload / target (1.0 is perfect);
+    ``max_deviation`` is max of |workload - target| / target.
+    """
+
+    cut_edges: int
+    imbalance: float
+    max_deviation: float
+    balanced: bool
+    connected: bool
+    pieces: list[int]
+    region_nodes: list[int]
+    region_weights: list[float]
+    targets: list[float]
+    unassigned_nodes: int
+    unreached_components: list[dict] = field(default_factory=list)
+    solver: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def format(self, names) -> str:
+        lines = [
+            f"cut edges: {self.cut_edges}   imbalance (max workload/target): {self.imbalance:.4f}   "
+            f"max deviation: {100 * self.max_deviation:.2f} %   connected: {self.connected}   "
+            f"solver: {self.solver}",
+            f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}",
+        ]
+        for name, nodes, weight, target, pieces in zip(names, self.region_nodes, self.region_weights,
+                                                         self.targets, self.pieces):
+            lines.append(f"{name:<16}{nodes:>10}{weight:>12.1f}{target:>12.1f}{pieces:>8}")
+        if self.unassigned_nodes:
+            lines.append(f"unassigned nodes: {self.unassigned_nodes} in {len(self.unreached_components)} "
+                         "component(s) that no robot can reach")
+        return "\n".join(lines)
+
+
+@dataclass
+class Allocation:
+    """The result of :func:`allocate`: ``labels[i]`` is the robot index of node i (-1: none)."""
+
+    graph: MapGraph
+    robots: tuple[Robot, ...]
+    labels: np.ndarray
+    start_nodes: tuple[int | None, ...]
+    quality: QualityReport
+
+    def regions(self) -> dict[str, list]:
+        """Robot name -> node ids of its region."""
+        ids = self.graph.node_ids
+        return {robot.name: [ids[i] for i in np.flatnonzero(self.labels == r)]
+                for r, robot in enumerate(self.robots)}
+
+    def to_document(self, map_id: str | None = None, epoch: int = 0) -> dict:
+        """JSON-able allocation: what the coordinator publishes and partition writes."""
+        ids = self.graph.node_ids
+        return {
+            "schema": ALLOCATION_SCHEMA,
+            "version": ALLOCATION_VERSION,
+            "map_id": map_id if map_id is not None else self.graph.map_id(),
+            "epoch": int(epoch),
+            "frame_id": self.graph.frame_id,
+            "robots": [
+                {"name": robot.name, "capacity": robot.capacity,
+                 "start": list(robot.start) if robot.start is not None else None,
+                 "start_node": ids[node] if node is not None else None}
+                for robot, node in zip(self.robots, self.start_nodes)
+            ],
+            "regions": self.regions(),
+            "quality": self.quality.to_dict(),
+        }
+
+
+def make_robots(count_or_robots, capacities=None, starts=None) -> tuple[Robot, ...]:
+    """Robots ``robot1..robotK`` from a count, or validate given ones."""
+    if isinstance(count_or_robots, int):
+        if count_or_robots < 1:
+            raise ValueError(f"robots: {count_or_robots} must be >= 1")
+        names = [f"robot{i + 1}" for i in range(count_or_robots)]
+        k = count_or_robots
+        capacities = list(capacities) if capacities is not None else [1.0] * k
+        starts = list(starts) if starts is not None else [None] * k
+        if len(capacities) != k:
+            raise ValueError(f"capacities: {len(capacities)} values for {k} robots")
+        if len(starts) != k:
+            raise ValueError(f"starts: {len(starts)} positions for {k} robots")
+        robots = [Robot(n, float(c), tuple(s) if s is not None else None)
+                  for n, c, s in zip(names, capacities, starts)]
+    else:
+        robots = list(count_or_robots)
+    if not robots:
+        raise ValueError("robots: the team is empty")
+    names = [robot.name for robot in robots]
+    if len(set(names)) != len(names):
+        raise ValueError(f"robots: duplicate name in {names}")
+    for robot in robots:
+        if not isinstance(robot.name, str) or not robot.name:
+            raise ValueError(f"robots: name {robot.name!r} must be a non-empty string")
+        if not (math.isfinite(robot.capacity) and robot.capacity > 0):
+            raise ValueError(f"capacities: {robot.capacity} of {robot.name} must be finite and > 0")
+        if robot.start is not None and (len(robot.start) != 2 or
+                                        not all(math.isfinite(c) for c in robot.start)):
+            raise ValueError(f"starts: {robot.start!r} of {robot.name} must be two finite numbers")
+    return tuple(robots)
+
+
+def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = False,
+             tolerance: float = 0.03, solver: str = "auto",
+             coarse_nodes: int = DEFAULT_COARSE_NODES) -> Allocation:
+    """Partition ``graph`` into one connected, balanced region per robot.
+
+    Parameters
+    ----------
+    graph : MapGraph
+    robots : int or sequence of Robot
+        A count gives ``robot1..robotK`` with capacity 1 and no start.
+    seed : int
+        Seeds the eigensolver start vectors and k-means: same seed, same result.
+    start_in_region : bool
+        Each region must contain its robot's start node (needs starts).
+    tolerance : float
+        Allowed relative deviation of a region's workload from its target.
+    solver : {'auto', 'arpack', 'lobpcg', 'multilevel'}
+        Eigensolver strategy, see :mod:`spectral_allocator.core.spectral`.
+
+    Examples
+    --------
+    >>> from spectral_allocator.core.graph import graph_from_occupancy
+    >>> g = graph_from_occupancy(np.zeros((10, 20)), resolution=1.0, connectivity=4)
+    >>> a = allocate(g, 2)
+    >>> a.quality.connected, a.quality.region_nodes
+    (True, [100, 100])
+    """
+    robots = make_robots(robots)
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: {solver!r} is not one of {SOLVERS}")
+    if not 0 < tolerance < 1:
+        raise ValueError(f"tolerance: {tolerance} must be in (0, 1)")
+    k = len(robots)
+    n = graph.num_nodes
+    if k > n:
+        raise ValueError(f"robots: {k} robots for a graph of {n} nodes")
+    start_nodes = tuple(graph.nearest_node(*robot.start) if robot.start is not None else None
+                        for robot in robots)
+    if start_in_region and any(node is None for node in start_nodes):
+        raise ValueError("start_in_region: needs a start position for every robot")
+    if start_in_region and len(set(start_nodes)) < k:
+        raise ValueError("starts: two robots start on the same graph node; "
+                         "their regions cannot both contain it")
+
+    weights = graph.node_weights
+    count, component = graph.components()
+    shares, unreached = _share_robots(component, count, weights, start_nodes, k)
+    labels = np.full(n, -1, dtype=np.int64)
+    used_solver = set()
+    for comp, members_of_team in shares.items():
+        nodes = np.flatnonzero(component == comp)
+        team = [robots[r] for r in members_of_team]
+        local_starts = _localise(start_nodes, members_of_team, nodes)
+        subgraph = graph if nodes.size == n else graph.subgraph(nodes)
+        local, name = _allocate_component(subgraph, team, local_starts, seed=seed,
+                                          start_in_region=start_in_region, tolerance=tolerance,
+                                          solver=solver, coarse_nodes=coarse_nodes)
+        used_solver.add(name)
+        labels[nodes] = np.asarray(members_of_team)[local]
+
+    quality = quality_report(graph, labels, robots, tolerance=tolerance, unreached=unreached)
+    quality.solver = "+".join(sorted(used_solver))
+    return Allocation(graph=graph, robots=robots, labels=labels, start_nodes=start_nodes,
+                      quality=quality)
+
+
+def _localise(start_nodes, team, nodes):
+    if nodes.size and nodes[-1] == nodes.size - 1:  # the whole graph: indices unchanged
+        return [start_nodes[r] for r in team]
+    position = {int(node): i for i, node in enumerate(nodes)}
+    return [position.get(start_nodes[r]) if start_nodes[r] is not None else None for r in team]
+
+
+def _share_robots(component, count, weights, start_nodes, k):
+    """Robot indices per component, and the components nobody can reach."""
+    comp_weight = np.bincount(component, weights=weights, minlength=count)
+    comp_size = np.bincount(component, minlength=count)
+    shares: dict[int, list[int]] = {}
+    if all(node is not None for node in start_nodes):
+        for r, node in enumerate(start_nodes):
+            shares.setdefault(int(component[node]), []).append(r)
+    else:
+        # D'Hondt (Jefferson) apportionment by workload, capped by component size:
+        # proportional, and it does not strand robots in slivers of a broken map.
+        seats = np.zeros(count, dtype=int)
+        for _ in range(k):
+            quotient = np.where(seats < comp_size, comp_weight / (seats + 1), -np.inf)
+            seats[int(np.argmax(quotient))] += 1
+        next_robot = 0
+        for comp in np.argsort(-comp_weight, kind="stable"):
+            if seats[comp]:
+                shares[int(comp)] = list(range(next_robot, next_robot + seats[comp]))
+                next_robot += seats[comp]
+    unreached = [{"component": int(c), "nodes": int(comp_size[c]), "workload": float(comp_weight[c])}
+                 for c in range(count) if c not in shares]
+    for comp, team in shares.items():
+        if len(team) > comp_size[comp]:
+            raise ValueError(f"starts: {len(team)} robots start in a component of only "
+                             f"{comp_size[comp]} nodes")
+    return shares, unreached
+
+
+def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_region, tolerance,
+                        solver, coarse_nodes):
+    """Allocate one connected graph; returns (local labels 0..k-1, solver used)."""
+    k = len(robots)
+    n = graph.num_nodes
+    capacities = np.array([robot.capacity for robot in robots])
+    weights = graph.node_weights
+    total = weights.sum()
+    if total <= 0:
+        weights = np.ones(n)  # all-zero workload: balance node counts instead
+        total = float(n)
+    targets = total * capacities / capacities.sum()
+    if k == 1:
+        return np.zeros(n, dtype=np.int64), "trivial"
+
+    affinity = affinity_matrix(graph.adjacency)
+    if solver == "auto":
+        solver = "multilevel" if n > AUTO_MULTILEVEL_ABOVE else "arpack"
+    anchors = starts if start_in_region else None
+
+    if solver == "multilevel":
+        levels = coarsen(affinity, weights, coarse_nodes=coarse_nodes)
+        coarse = random_walk_vectors(levels.affinity, k, seed=seed)
+        centroids, _ = _kmeans(normalize_rows(coarse), k, seed=seed)
+        fine = smooth_vectors(affinity, coarse[levels.aggregate_of], SMOOTHING_STEPS)
+        labels = _nearest_centroid(normalize_rows(fine), centroids)
+    else:
+        _, labels = _kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)
+    labels = _match_to_robots(graph.adjacency, labels, weights, targets, starts, k)
+    labels = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
+                       tolerance=tolerance)
+    return labels, solver
+
+
+def _kmeans(embedding, k, *, seed) -> tuple[np.ndarray, np.ndarray]:
+    """Best of ``KMEANS_RESTARTS`` seeded k-means++ runs: (centroids, labels)."""
+    rng = np.random.default_rng(seed)
+    best, best_inertia = None, np.inf
+    for _ in range(KMEANS_RESTARTS):
+        centroids, labels = kmeans2(embedding, k, minit="++", seed=rng, iter=30)
+        inertia = float(np.sum((embedding - centroids[labels]) ** 2))
+        if inertia < best_inertia:
+            best, best_inertia = (centroids, labels.astype(np.int64)), inertia
+    return best
+
+
+def _nearest_centroid(embedding, centroids) -> np.ndarray:
+    # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 and rows are unit length: maximise x.c - |c|^2 / 2.
+    score = embedding @ centroids.T - 0.5 * np.sum(centroids ** 2, axis=1)[None, :]
+    return np.argmax(score, axis=1).astype(np.int64)
+
+
+def _match_to_robots(adjacency, labels, weights, targets, starts, k) -> np.ndarray:
+    """Relabel clusters so cluster r goes to robot r.
+
+    With starts: minimum total shortest-path travel from each robot's start to the
+    nearest node of its cluster. Without: cluster workload closest to the target.
+    """
+    cluster_weight = region_weights(labels, weights, k)
+    if all(s is not None for s in starts):
+        distance = csgraph.dijkstra(adjacency, directed=False, indices=list(starts))
+        cost = np.full((k, k), np.inf)
+        for cluster in range(k):
+            members = labels == cluster
+            if members.any():
+                cost[:, cluster] = distance[:, members].min(axis=1)
+        cost[~np.isfinite(cost)] = 1e18  # empty cluster: any robot, last resort
+    else:
+        cost = np.abs(targets[:, None] - cluster_weight[None, :])
+    robot_of_row, cluster_of_robot = linear_sum_assignment(cost)
+    relabel = np.empty(k, dtype=np.int64)
+    relabel[cluster_of_robot] = robot_of_row
+    return relabel[labels]
+
+
+def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: float = 0.03,
+                   unreached=()) -> QualityReport:
+    """Cut edges, imbalance, pieces per region and region sizes of ``labels``."""
+    k = len(robots)
+    weights = graph.node_weights
+    assigned = labels >= 0
+    u, v, _ = graph.edge_list()
+    cut = int(np.count_nonzero((labels[u] != labels[v]) & assigned[u] & assigned[v]))
+    region_weight = region_weights(labels, weights, k)
+    reached_weight = weights[assigned].sum()
+    capacities = np.array([robot.capacity for robot in robots])
+    # Targets are per component in allocate(); recompute them the same way here.
+    targets = np.zeros(k)
+    _, component = graph.components()
+    for comp in np.unique(component[assigned]):
+        team = np.unique(labels[(component == comp) & assigned])
+        comp_weight = weights[component == comp].sum()
+        if comp_weight <= 0:
+            comp_weight = float(np.count_nonzero(component == comp))
+        targets[team] = comp_weight * capacities[team] / capacities[team].sum()
+    if reached_weight <= 0:
+        region_weight = np.bincount(labels[assigned], minlength=k).astype(float)
+    safe = np.where(targets > 0, targets, 1.0)
+    pieces = pieces_per_region(graph.adjacency, labels, k)
+    deviation = float(np.max(np.abs(region_weight - targets) / safe))
+    return QualityReport(
+        cut_edges=cut,
+        imbalance=float(np.max(region_weight / safe)),
+        max_deviation=deviation,
+        balanced=bool(deviation <= tolerance + 1e-12),
+        connected=bool(np.all(pieces == 1)),
+        pieces=pieces.tolist(),
+        region_nodes=np.bincount(labels[assigned], minlength=k).tolist(),
+        region_weights=region_weight.tolist(),
+        targets=targets.tolist(),
+        unassigned_nodes=int(np.count_nonzero(~assigned)),
+        unreached_components=list(unreached),
+    )
+
+
+__all__ = ["Allocation", "QualityReport", "Robot", "allocate", "make_robots", "quality_report",
+           "ALLOCATION_SCHEMA", "ALLOCATION_VERSION"]

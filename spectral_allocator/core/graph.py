@@ -1,0 +1,570 @@
+"""Map graphs: places (nodes) and traversable links (edges) in the map frame.
+
+A :class:`MapGraph` is the one representation every part of the project works on:
+the allocator partitions it, the exploration engine drives robots over it and the
+ROS nodes convert messages into it. Node positions are metres in the map frame;
+edge weights are travel distances in metres.
+
+Three sources are supported:
+
+* an occupancy grid as a numpy array (what ``nav_msgs/OccupancyGrid`` carries),
+  see :func:`graph_from_occupancy`;
+* a map_server map file (YAML + PGM/PNG), see :mod:`spectral_allocator.core.map_file`;
+* a JSON node-link graph, see :func:`graph_from_json` and ``docs/MAP_GRAPH_SCHEMA.md``.
+
+Every constructor validates its input and raises :class:`ValueError` naming the
+offending field and value.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+#: Default cap on the number of graph nodes a map may produce. A 2,000 x 2,000 m
+#: building at 5 cm would give 1.6e9 cells; refusing early keeps a bad map from
+#: exhausting memory. Callers raise it explicitly for big maps.
+DEFAULT_MAX_NODES = 2_000_000
+
+#: Schema name and version written into and required from JSON map graphs.
+MAP_GRAPH_SCHEMA = "spectral_allocator/map_graph"
+MAP_GRAPH_VERSION = 1
+
+#: JSON documents above this many characters are refused before parsing.
+DEFAULT_MAX_JSON_CHARS = 64 * 1024 * 1024
+
+UNKNOWN_AS_CHOICES = ("occupied", "free")
+
+
+@dataclass(frozen=True)
+class GridLayout:
+    """How graph nodes sit on the (possibly down-sampled) occupancy grid.
+
+    Attributes
+    ----------
+    rows, cols : ndarray of int
+        Grid cell of every node, in down-sampled cells (row = y index).
+    shape : tuple of int
+        (height, width) of the down-sampled grid.
+    cell_size : float
+        Side of a down-sampled cell in metres.
+    origin : tuple of float
+        (x, y, yaw) of the grid's cell (0, 0) corner in the map frame (m, m, rad).
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    shape: tuple[int, int]
+    cell_size: float
+    origin: tuple[float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class MapGraph:
+    """An undirected weighted graph of places in the map frame.
+
+    Attributes
+    ----------
+    positions : ndarray, shape (n, 2)
+        Node positions in metres in ``frame_id``.
+    adjacency : scipy.sparse.csr_matrix, shape (n, n)
+        Symmetric; entry (u, v) is the travel distance in metres (> 0).
+    node_ids : tuple
+        External id of each node (int or str), unique. Index ``i`` of every array
+        is the node whose id is ``node_ids[i]``.
+    node_weights : ndarray, shape (n,)
+        Workload of each node (1.0 by default): what region balance is measured in.
+    frame_id : str
+        TF frame of the positions.
+    layout : GridLayout or None
+        Grid placement when the graph came from an occupancy grid (for plotting).
+    """
+
+    positions: np.ndarray
+    adjacency: sp.csr_matrix
+    node_ids: tuple
+    node_weights: np.ndarray
+    frame_id: str = "map"
+    layout: GridLayout | None = None
+    _index: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if not self._index:
+            self._index.update({node_id: i for i, node_id in enumerate(self.node_ids)})
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def num_edges(self) -> int:
+        return int(sp.triu(self.adjacency, k=1).nnz)
+
+    def index_of(self, node_id) -> int:
+        """Internal index of an external node id; ``KeyError`` if unknown."""
+        return self._index[node_id]
+
+    def edge_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u, v, weight) arrays of the undirected edges, u < v, internal indices."""
+        upper = sp.triu(self.adjacency, k=1).tocoo()
+        return upper.row, upper.col, upper.data
+
+    def nearest_node(self, x: float, y: float) -> int:
+        """Index of the node closest to the point (x, y) in metres (deterministic on ties)."""
+        _, index = self._position_tree.query([float(x), float(y)])
+        return int(index)
+
+    @functools.cached_property
+    def _position_tree(self):
+        # Built on first use: a pose per robot at tens of Hz on a 10^4-node map made
+        # the linear scan (0.2 ms a call) show in the agents' CPU time.
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.positions)
+
+    def components(self) -> tuple[int, np.ndarray]:
+        """Connected components: (count, label per node)."""
+        return csgraph.connected_components(self.adjacency, directed=False)
+
+    def map_id(self) -> str:
+        """A content hash: equal graphs have equal ids, so stale allocations show."""
+        digest = hashlib.sha256()
+        u, v, w = self.edge_list()
+        # Rounded to micrometres: the same map read from a file or from a message
+        # (float32 resolution, quaternion yaw) differs only in the last bits.
+        positions, w = np.round(self.positions, 6), np.round(w, 6)
+        for array in (positions, u, v, w, self.node_weights):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        digest.update(repr(self.node_ids[:1000]).encode())
+        return digest.hexdigest()[:16]
+
+    def subgraph(self, nodes: np.ndarray) -> MapGraph:
+        """The induced subgraph on internal indices ``nodes`` (order kept)."""
+        nodes = np.asarray(nodes, dtype=np.int64)
+        return MapGraph(
+            positions=self.positions[nodes],
+            adjacency=self.adjacency[nodes][:, nodes].tocsr(),
+            node_ids=tuple(self.node_ids[i] for i in nodes),
+            node_weights=self.node_weights[nodes],
+            frame_id=self.frame_id,
+        )
+
+    def to_networkx(self):
+        """A ``networkx.Graph`` with node attributes x, y, weight and edge weight."""
+        import networkx as nx
+
+        graph = nx.Graph()
+        for i, node_id in enumerate(self.node_ids):
+            graph.add_node(i, id=node_id, x=float(self.positions[i, 0]),
+                           y=float(self.positions[i, 1]), weight=float(self.node_weights[i]))
+        u, v, w = self.edge_list()
+        graph.add_weighted_edges_from(zip(u.tolist(), v.tolist(), w.tolist()))
+        return graph
+
+
+def graph_from_edges(
+    positions,
+    edges_u,
+    edges_v,
+    weights=None,
+    *,
+    node_ids=None,
+    node_weights=None,
+    frame_id: str = "map",
+    layout: GridLayout | None = None,
+    max_nodes: int = DEFAULT_MAX_NODES,
+) -> MapGraph:
+    """Build and validate a :class:`MapGraph` from arrays.
+
+    Parameters
+    ----------
+    positions : array_like, shape (n, 2)
+        Node positions in metres.
+    edges_u, edges_v : array_like of int
+        Edge endpoints as internal indices 0..n-1. Duplicates are merged (shortest
+        weight kept); self-loops are refused.
+    weights : array_like of float, optional
+        Edge lengths in metres; the Euclidean distance between endpoints if omitted.
+    node_ids : sequence, optional
+        External ids, unique; ``range(n)`` if omitted.
+    node_weights : array_like, optional
+        Workload per node, finite and >= 0; ones if omitted.
+
+    Examples
+    --------
+    >>> g = graph_from_edges([[0, 0], [1, 0], [1, 1]], [0, 1], [1, 2])
+    >>> g.num_nodes, g.num_edges
+    (3, 2)
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise ValueError(f"positions: expected shape (n, 2), got {positions.shape}")
+    n = positions.shape[0]
+    if n == 0:
+        raise ValueError("nodes: the graph is empty (0 nodes)")
+    if n > max_nodes:
+        raise ValueError(f"nodes: {n} nodes exceed the limit max_nodes={max_nodes}")
+    if not np.all(np.isfinite(positions)):
+        bad = int(np.argwhere(~np.isfinite(positions))[0, 0])
+        raise ValueError(f"positions: node {bad} has a non-finite coordinate {positions[bad].tolist()}")
+    u = np.asarray(edges_u, dtype=np.int64).ravel()
+    v = np.asarray(edges_v, dtype=np.int64).ravel()
+    if u.shape != v.shape:
+        raise ValueError(f"edges: {u.size} sources but {v.size} targets")
+    for name, ends in (("source", u), ("target", v)):
+        if ends.size and (ends.min() < 0 or ends.max() >= n):
+            bad = int(ends[(ends < 0) | (ends >= n)][0])
+            raise ValueError(f"edges: {name} {bad} is not a node index (0..{n - 1})")
+    if np.any(u == v):
+        raise ValueError(f"edges: self-loop on node {int(u[u == v][0])}")
+    if weights is None:
+        w = np.linalg.norm(positions[u] - positions[v], axis=1)
+        # Coincident nodes still need a positive length for shortest paths.
+        w = np.maximum(w, 1e-9)
+    else:
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        if w.shape != u.shape:
+            raise ValueError(f"edges: {w.size} weights for {u.size} edges")
+        _check_weights(w, "edges: weight")
+    if node_ids is None:
+        node_ids = tuple(range(n))
+    else:
+        node_ids = tuple(node_ids)
+        if len(node_ids) != n:
+            raise ValueError(f"node_ids: {len(node_ids)} ids for {n} nodes")
+        if len(set(node_ids)) != n:
+            seen = set()
+            duplicate = next(i for i in node_ids if i in seen or seen.add(i))
+            raise ValueError(f"nodes: duplicate id {duplicate!r}")
+    if node_weights is None:
+        node_weights = np.ones(n)
+    else:
+        node_weights = np.asarray(node_weights, dtype=np.float64).ravel()
+        if node_weights.shape != (n,):
+            raise ValueError(f"node_weights: {node_weights.size} weights for {n} nodes")
+        if not np.all(np.isfinite(node_weights)) or np.any(node_weights < 0):
+            bad = int(np.argwhere(~np.isfinite(node_weights) | (node_weights < 0))[0, 0])
+            raise ValueError(f"nodes: weight {node_weights[bad]} of node {node_ids[bad]!r} "
+                             "must be finite and >= 0")
+    adjacency = _symmetric_min(u, v, w, n)
+    return MapGraph(positions=positions, adjacency=adjacency, node_ids=node_ids,
+                    node_weights=node_weights, frame_id=frame_id, layout=layout)
+
+
+def _check_weights(w: np.ndarray, what: str) -> None:
+    bad = ~np.isfinite(w) | (w <= 0)
+    if np.any(bad):
+        raise ValueError(f"{what} {w[bad][0]} must be finite and > 0 (edge {int(np.argmax(bad))})")
+
+
+def _symmetric_min(u, v, w, n) -> sp.csr_matrix:
+    """Symmetric CSR adjacency; a duplicated edge keeps its shortest length."""
+    rows = np.concatenate([u, v])
+    cols = np.concatenate([v, u])
+    data = np.concatenate([w, w])
+    if rows.size:
+        order = np.lexsort((data, cols, rows))
+        rows, cols, data = rows[order], cols[order], data[order]
+        first = np.ones(rows.size, dtype=bool)
+        first[1:] = (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])
+        rows, cols, data = rows[first], cols[first], data[first]
+    matrix = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
+    matrix.sort_indices()
+    return matrix
+
+
+# --------------------------------------------------------------------------- grids
+
+@dataclass(frozen=True)
+class OccupancyThresholds:
+    """How occupancy values (0..100, -1 unknown) map to traversability.
+
+    A cell is occupied when its value >= ``occupied`` and free when 0 <= value <=
+    ``free``; anything else (unknown, or in between) counts as ``unknown_as``.
+    The defaults follow map_server's 0.65 / 0.25 thresholds.
+    """
+
+    occupied: int = 65
+    free: int = 25
+    unknown_as: str = "occupied"
+
+    def __post_init__(self):
+        if not 0 <= self.free < self.occupied <= 100:
+            raise ValueError(f"thresholds: need 0 <= free ({self.free}) < occupied "
+                             f"({self.occupied}) <= 100")
+        if self.unknown_as not in UNKNOWN_AS_CHOICES:
+            raise ValueError(f"unknown_as: {self.unknown_as!r} is not one of {UNKNOWN_AS_CHOICES}")
+
+
+def graph_from_occupancy(
+    grid,
+    *,
+    resolution: float,
+    origin=(0.0, 0.0, 0.0),
+    cell_size: float | None = None,
+    connectivity: int = 8,
+    thresholds: OccupancyThresholds = OccupancyThresholds(),
+    frame_id: str = "map",
+    max_nodes: int = DEFAULT_MAX_NODES,
+) -> MapGraph:
+    """Graph of the free cells of an occupancy grid.
+
+    Parameters
+    ----------
+    grid : array_like of int, shape (height, width)
+        Occupancy values as in ``nav_msgs/OccupancyGrid.data`` reshaped row-major:
+        row ``i`` is y index ``i``, values 0..100 or -1 for unknown.
+    resolution : float
+        Metres per grid cell (> 0).
+    origin : (x, y, yaw)
+        Pose of cell (0, 0)'s corner in the map frame (m, m, rad).
+    cell_size : float, optional
+        Side of a graph cell in metres, a multiple of ``resolution`` (rounded to the
+        nearest one). Default: ``resolution`` (no down-sampling). A down-sampled
+        cell is traversable only when none of its cells is blocked and at least
+        one is free, so a robot is never sent through a wall.
+    connectivity : {4, 8}
+        Neighbourhood. Diagonal links need both orthogonal neighbours free, so
+        paths never cut a wall corner. Edge weight = centre distance in metres.
+    """
+    grid = np.asarray(grid)
+    if grid.ndim != 2:
+        raise ValueError(f"grid: expected a 2-D array, got shape {grid.shape}")
+    height, width = grid.shape
+    if height == 0 or width == 0:
+        raise ValueError(f"grid: empty map of {width} x {height} cells")
+    if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution: {resolution!r} must be a finite number > 0")
+    origin = tuple(float(c) for c in origin)
+    if len(origin) != 3 or not all(math.isfinite(c) for c in origin):
+        raise ValueError(f"origin: {origin!r} must be three finite numbers (x, y, yaw)")
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity: {connectivity!r} must be 4 or 8")
+    if cell_size is None:
+        cell_size = resolution
+    if not (math.isfinite(cell_size) and cell_size > 0):
+        raise ValueError(f"cell_size: {cell_size!r} must be a finite number > 0")
+    ratio = cell_size / resolution
+    if not ratio <= max(height, width):
+        # Also a guard for arrays: np.pad of a factor this large fails or exhausts memory.
+        raise ValueError(f"cell_size: {cell_size!r} m is larger than the map ({width} x {height} "
+                         f"cells of {resolution!r} m)")
+    factor = max(1, int(round(ratio)))
+    cell_size = factor * resolution
+
+    blocked, free = _classify(grid, thresholds)
+    if factor > 1:
+        blocked, free = _downsample(blocked, free, factor)
+    traversable = free & ~blocked
+    n = int(np.count_nonzero(traversable))
+    if n == 0:
+        raise ValueError("grid: the map has no free cell, so the graph is empty")
+    if n > max_nodes:
+        raise ValueError(f"grid: {n} free cells exceed the limit max_nodes={max_nodes}; "
+                         "raise max_nodes or use a larger cell_size")
+
+    index = np.full(traversable.shape, -1, dtype=np.int64)
+    rows, cols = np.nonzero(traversable)
+    index[rows, cols] = np.arange(n)
+    u_parts, v_parts, w_parts = [], [], []
+
+    def link(a, b, length):
+        ok = (a >= 0) & (b >= 0)
+        u_parts.append(a[ok])
+        v_parts.append(b[ok])
+        w_parts.append(np.full(int(ok.sum()), length))
+
+    link(index[:, :-1], index[:, 1:], cell_size)
+    link(index[:-1, :], index[1:, :], cell_size)
+    if connectivity == 8:
+        diagonal = cell_size * math.sqrt(2.0)
+        # Only when both orthogonal cells are traversable: no corner cutting.
+        corner_ok = traversable[:-1, 1:] & traversable[1:, :-1]
+        link(np.where(corner_ok, index[:-1, :-1], -1), index[1:, 1:], diagonal)
+        corner_ok = traversable[:-1, :-1] & traversable[1:, 1:]
+        link(np.where(corner_ok, index[:-1, 1:], -1), index[1:, :-1], diagonal)
+
+    x_local = (cols + 0.5) * cell_size
+    y_local = (rows + 0.5) * cell_size
+    ox, oy, yaw = origin
+    c, s = math.cos(yaw), math.sin(yaw)
+    positions = np.column_stack([ox + c * x_local - s * y_local, oy + s * x_local + c * y_local])
+    layout = GridLayout(rows=rows, cols=cols, shape=traversable.shape,
+                        cell_size=cell_size, origin=origin)
+    u = np.concatenate(u_parts)
+    v = np.concatenate(v_parts)
+    w = np.concatenate(w_parts)
+    adjacency = _symmetric_min(u, v, w, n)
+    return MapGraph(positions=positions, adjacency=adjacency, node_ids=tuple(range(n)),
+                    node_weights=np.ones(n), frame_id=frame_id, layout=layout)
+
+
+def _classify(grid: np.ndarray, thresholds: OccupancyThresholds):
+    values = grid.astype(np.int16)
+    occupied = values >= thresholds.occupied
+    free = (values >= 0) & (values <= thresholds.free)
+    unknown = ~occupied & ~free
+    if thresholds.unknown_as == "free":
+        free = free | unknown
+        blocked = occupied
+    else:
+        blocked = occupied | unknown
+    return blocked, free
+
+
+def _downsample(blocked: np.ndarray, free: np.ndarray, factor: int):
+    height, width = blocked.shape
+    out_h, out_w = -(-height // factor), -(-width // factor)
+    pad = ((0, out_h * factor - height), (0, out_w * factor - width))
+    # Padding is neither blocked nor free: a partial edge block is judged on its real cells.
+    blocked = np.pad(blocked, pad).reshape(out_h, factor, out_w, factor).any(axis=(1, 3))
+    free = np.pad(free, pad).reshape(out_h, factor, out_w, factor).any(axis=(1, 3))
+    return blocked, free
+
+
+# --------------------------------------------------------------------------- JSON
+
+def graph_from_json(
+    text: str,
+    *,
+    max_nodes: int = DEFAULT_MAX_NODES,
+    max_chars: int = DEFAULT_MAX_JSON_CHARS,
+) -> MapGraph:
+    """Parse a JSON node-link map graph (schema in ``docs/MAP_GRAPH_SCHEMA.md``).
+
+    ``{"schema": "spectral_allocator/map_graph", "version": 1, "frame_id": "map",
+    "nodes": [{"id": 0, "x": 0.0, "y": 0.0, "weight": 1.0}, ...],
+    "edges": [{"source": 0, "target": 1, "weight": 1.0}, ...]}``
+
+    ``schema``/``version`` may be omitted (networkx ``node_link_data`` output is
+    accepted, with ``links`` for ``edges``); a different schema or version is
+    refused. Edges may also be ``[source, target]`` or ``[source, target, weight]``
+    lists. A missing edge weight is the Euclidean distance.
+    """
+    return graph_from_document(parse_json_text(text, "map graph", max_chars=max_chars),
+                               max_nodes=max_nodes)
+
+
+def parse_json_text(text, what: str, *, max_chars: int = DEFAULT_MAX_JSON_CHARS):
+    """``json.loads`` for untrusted input: size checked first, every failure a
+    ``ValueError`` that starts with ``what``."""
+    if not isinstance(text, (str, bytes)):
+        raise ValueError(f"{what}: expected JSON text, got {type(text).__name__}")
+    if len(text) > max_chars:
+        raise ValueError(f"{what}: {len(text)} characters exceed the limit {max_chars}")
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError(f"{what}: JSON nested too deeply") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{what}: not valid JSON ({error})") from None
+
+
+def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapGraph:
+    """Validate an already parsed node-link document; see :func:`graph_from_json`."""
+    if not isinstance(document, dict):
+        raise ValueError(f"map graph: top level must be an object, got {type(document).__name__}")
+    schema = document.get("schema", MAP_GRAPH_SCHEMA)
+    if schema != MAP_GRAPH_SCHEMA:
+        raise ValueError(f"schema: {schema!r} is not {MAP_GRAPH_SCHEMA!r}")
+    version = document.get("version", MAP_GRAPH_VERSION)
+    if version != MAP_GRAPH_VERSION:
+        raise ValueError(f"version: {version!r} is not supported (expected {MAP_GRAPH_VERSION})")
+    frame_id = document.get("frame_id", "map")
+    if not isinstance(frame_id, str) or not frame_id:
+        raise ValueError(f"frame_id: {frame_id!r} must be a non-empty string")
+    nodes = document.get("nodes")
+    if not isinstance(nodes, list):
+        raise ValueError(f"nodes: expected a list, got {type(nodes).__name__}")
+    if not nodes:
+        raise ValueError("nodes: the graph is empty (0 nodes)")
+    if len(nodes) > max_nodes:
+        raise ValueError(f"nodes: {len(nodes)} nodes exceed the limit max_nodes={max_nodes}")
+    edges = document.get("edges", document.get("links", []))
+    if not isinstance(edges, list):
+        raise ValueError(f"edges: expected a list, got {type(edges).__name__}")
+
+    ids, positions, node_weights = [], np.empty((len(nodes), 2)), np.ones(len(nodes))
+    for i, node in enumerate(nodes):
+        if not isinstance(node, dict):
+            raise ValueError(f"nodes[{i}]: expected an object, got {type(node).__name__}")
+        node_id = node.get("id")
+        if isinstance(node_id, bool) or not isinstance(node_id, (int, str)):
+            raise ValueError(f"nodes[{i}].id: {node_id!r} must be an integer or a string")
+        ids.append(node_id)
+        for axis, key in enumerate(("x", "y")):
+            positions[i, axis] = _finite_number(node.get(key), f"nodes[{i}].{key}")
+        if "weight" in node:
+            node_weights[i] = _finite_number(node["weight"], f"nodes[{i}].weight")
+            if node_weights[i] < 0:
+                raise ValueError(f"nodes[{i}].weight: {node_weights[i]} must be >= 0")
+    index = {}
+    for i, node_id in enumerate(ids):
+        if node_id in index:
+            raise ValueError(f"nodes[{i}].id: duplicate id {node_id!r}")
+        index[node_id] = i
+
+    u = np.empty(len(edges), dtype=np.int64)
+    v = np.empty(len(edges), dtype=np.int64)
+    w = np.full(len(edges), np.nan)
+    for j, edge in enumerate(edges):
+        if isinstance(edge, dict):
+            source, target, weight = edge.get("source"), edge.get("target"), edge.get("weight")
+        elif isinstance(edge, list) and len(edge) in (2, 3):
+            source, target = edge[0], edge[1]
+            weight = edge[2] if len(edge) == 3 else None
+        else:
+            raise ValueError(f"edges[{j}]: expected an object or [source, target(, weight)]")
+        for key, end in (("source", source), ("target", target)):
+            if isinstance(end, bool) or not isinstance(end, (int, str)) or end not in index:
+                raise ValueError(f"edges[{j}].{key}: {end!r} is not a node id")
+        u[j], v[j] = index[source], index[target]
+        if u[j] == v[j]:
+            raise ValueError(f"edges[{j}]: self-loop on node {source!r}")
+        if weight is not None:
+            w[j] = _finite_number(weight, f"edges[{j}].weight")
+            if w[j] <= 0:
+                raise ValueError(f"edges[{j}].weight: {w[j]} must be > 0")
+    missing = np.isnan(w)
+    w[missing] = np.maximum(np.linalg.norm(positions[u[missing]] - positions[v[missing]], axis=1), 1e-9)
+    return graph_from_edges(positions, u, v, w, node_ids=ids, node_weights=node_weights,
+                            frame_id=frame_id, max_nodes=max_nodes)
+
+
+def _finite_number(value, field_name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{field_name}: {value!r} must be a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{field_name}: {value} must be finite")
+    return value
+
+
+def graph_to_document(graph: MapGraph) -> dict:
+    """The node-link document of ``graph`` (inverse of :func:`graph_from_document`)."""
+    u, v, w = graph.edge_list()
+    ids = graph.node_ids
+    nodes = []
+    for i, node_id in enumerate(ids):
+        node = {"id": node_id, "x": float(graph.positions[i, 0]), "y": float(graph.positions[i, 1])}
+        if graph.node_weights[i] != 1.0:
+            node["weight"] = float(graph.node_weights[i])
+        nodes.append(node)
+    return {
+        "schema": MAP_GRAPH_SCHEMA,
+        "version": MAP_GRAPH_VERSION,
+        "frame_id": graph.frame_id,
+        "nodes": nodes,
+        "edges": [[ids[a], ids[b], float(c)] for a, b, c in zip(u.tolist(), v.tolist(), w.tolist())],
+    }
+
+
+def graph_to_json(graph: MapGraph) -> str:
+    return json.dumps(graph_to_document(graph), separators=(",", ":"))

@@ -1,0 +1,83 @@
+"""PNG pictures of allocations: the map with regions coloured and robot starts marked."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: Above this many edges a graph plot draws nodes only (an edge plot would be a blur).
+MAX_EDGES_DRAWN = 20_000
+
+
+def region_colours(k: int) -> np.ndarray:
+    """k distinct RGBA colours (tab10, then tab20, then a sampled hsv)."""
+    from matplotlib import colormaps
+
+    if k <= 10:
+        return colormaps["tab10"](np.arange(k))
+    if k <= 20:
+        return colormaps["tab20"](np.arange(k))
+    return colormaps["hsv"](np.linspace(0, 1, k, endpoint=False))
+
+
+def plot_allocation(allocation, path, *, title: str | None = None, ax=None):
+    """Draw ``allocation`` (see :class:`spectral_allocator.core.allocation.Allocation`) to ``path``.
+
+    Grid maps are drawn as an image in the map frame (metres), others as a node-link
+    drawing. Unassigned nodes are grey; each robot's start is a black-edged star.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    graph, labels, robots = allocation.graph, allocation.labels, allocation.robots
+    colours = region_colours(len(robots))
+    own_figure = ax is None
+    if own_figure:
+        span = np.ptp(graph.positions, axis=0) + 1e-9
+        aspect = float(np.clip(span[1] / span[0], 0.3, 3.0))
+        fig, ax = plt.subplots(figsize=(10, 10 * aspect + 1.0))
+    node_colours = np.where(labels[:, None] >= 0, colours[np.maximum(labels, 0)],
+                            np.array([0.75, 0.75, 0.75, 1.0]))
+    layout = graph.layout
+    if layout is not None and abs(layout.origin[2]) < 1e-9:
+        image = np.ones(layout.shape + (4,))
+        image[..., :3] = 0.15  # walls and unknown: dark
+        image[layout.rows, layout.cols] = node_colours
+        ox, oy, _ = layout.origin
+        height, width = layout.shape
+        ax.imshow(image, origin="lower", interpolation="nearest",
+                  extent=(ox, ox + width * layout.cell_size, oy, oy + height * layout.cell_size))
+    else:
+        u, v, _ = graph.edge_list()
+        if u.size <= MAX_EDGES_DRAWN:
+            segments = np.stack([graph.positions[u], graph.positions[v]], axis=1)
+            ax.add_collection(LineCollection(segments, colors="0.7", linewidths=0.6, zorder=1))
+        size = float(np.clip(4000 / max(graph.num_nodes, 1), 2, 60))
+        ax.scatter(graph.positions[:, 0], graph.positions[:, 1], c=node_colours, s=size, zorder=2)
+    for r, (robot, node) in enumerate(zip(robots, allocation.start_nodes)):
+        if node is None:
+            continue
+        x, y = robot.start
+        ax.plot(x, y, marker="*", markersize=18, color=colours[r], markeredgecolor="black", zorder=5)
+        ax.annotate(robot.name, (x, y), textcoords="offset points", xytext=(8, 8), fontsize=9,
+                    zorder=6, bbox=dict(boxstyle="round,pad=0.2", fc="white", alpha=0.8))
+    handles = [plt.Line2D([], [], marker="s", linestyle="", color=colours[r],
+                          label=f"{robot.name}: {n} nodes")
+               for r, (robot, n) in enumerate(zip(robots, allocation.quality.region_nodes))]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
+    q = allocation.quality
+    ax.set_title(title or f"{len(robots)} regions, cut {q.cut_edges} edges, "
+                          f"imbalance {q.imbalance:.3f}, connected: {q.connected}")
+    ax.set_xlabel(f"x [m] ({graph.frame_id})")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    if own_figure:
+        fig.tight_layout()
+        fig.savefig(Path(path), dpi=110)
+        plt.close(fig)
+    return ax

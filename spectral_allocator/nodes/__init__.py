@@ -1,0 +1,1 @@
+"""ROS nodes of the allocator: the ``coordinator`` executable."""

@@ -1,0 +1,429 @@
+"""Conversions between ROS messages and the core types; no node, no ROS graph.
+
+* ``nav_msgs/OccupancyGrid`` <-> :class:`~spectral_allocator.core.graph.MapGraph`
+  (:func:`graph_from_occupancy_msg`, :func:`occupancy_msg_from_grid`);
+* an allocation document (:meth:`Allocation.to_document`) <-> ``std_msgs/String``
+  carrying compact JSON (:func:`allocation_msg`, :func:`parse_allocation_msg`);
+* an :class:`~spectral_allocator.core.allocation.Allocation` -> ``visualization_msgs/MarkerArray``
+  for RViz (:func:`region_markers`).
+
+Every function that reads a message validates it and raises :class:`ValueError`
+naming the field and the value, so a node can log the reason and carry on.
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+from nav_msgs.msg import OccupancyGrid
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from spectral_allocator.core.allocation import ALLOCATION_SCHEMA, ALLOCATION_VERSION
+from spectral_allocator.core.graph import (
+    DEFAULT_MAX_NODES,
+    MapGraph,
+    OccupancyThresholds,
+    graph_from_occupancy,
+    parse_json_text,
+)
+
+#: Occupancy grids with more cells than this are refused before any array is made.
+#: 64e6 cells is 400 m x 400 m at 5 cm; turning it into a graph peaks at roughly
+#: 1 GB (int16 copy, boolean masks and an int64 index per cell).
+DEFAULT_MAX_CELLS = 64_000_000
+
+#: Allocation messages longer than this many characters are refused before parsing
+#: (2e6 node ids of 7 digits is about 16 MB).
+DEFAULT_MAX_ALLOCATION_CHARS = 64 * 1024 * 1024
+
+#: At most this many points are drawn over all region markers. RViz stays
+#: responsive and a MarkerArray message stays a few hundred kB even for 1e6-node
+#: maps; bigger graphs are subsampled (evenly on the grid) and the cubes enlarged
+#: to cover the same area.
+MAX_MARKER_POINTS = 20_000
+
+#: Colour of free nodes that no robot can reach (a component without a robot).
+UNREACHED_COLOUR = (0.1, 0.1, 0.1, 0.6)
+
+
+# --------------------------------------------------------------------------- grids
+
+def graph_from_occupancy_msg(
+    msg: OccupancyGrid,
+    *,
+    cell_size: float | None = None,
+    connectivity: int = 8,
+    thresholds: OccupancyThresholds = OccupancyThresholds(),
+    max_nodes: int = DEFAULT_MAX_NODES,
+    max_cells: int = DEFAULT_MAX_CELLS,
+) -> MapGraph:
+    """Graph of the free cells of an ``OccupancyGrid``, in the message's frame.
+
+    Parameters
+    ----------
+    msg : nav_msgs.msg.OccupancyGrid
+        Row-major cells (row = y index), values 0..100 or -1 (unknown).
+        ``info.origin`` is the pose of cell (0, 0)'s corner; only its yaw is used
+        (a 2-D map has no roll or pitch).
+    cell_size : float, optional
+        Graph cell side in metres (a multiple of the resolution); ``None``: the
+        map resolution.
+    connectivity, thresholds, max_nodes
+        As in :func:`~spectral_allocator.core.graph.graph_from_occupancy`.
+    max_cells : int
+        Maps with more than ``width * height`` cells are refused before any array
+        is allocated.
+
+    Raises
+    ------
+    ValueError
+        Naming the field: ``info.width``/``info.height`` (zero, or too many cells),
+        ``data`` (wrong length, values outside -1..100), ``info.resolution``
+        (not finite or <= 0), ``info.origin`` (not finite), ``header.frame_id``
+        (empty), or whatever :func:`graph_from_occupancy` refuses.
+    """
+    info = msg.info
+    width, height = int(info.width), int(info.height)
+    if width == 0 or height == 0:
+        raise ValueError(f"info.width x info.height: empty map of {width} x {height} cells")
+    # Before anything is allocated: a corrupt header must not cost memory.
+    if width * height > max_cells:
+        raise ValueError(f"info.width x info.height: {width} x {height} = {width * height} cells "
+                         f"exceed the limit max_cells={max_cells}")
+    if len(msg.data) != width * height:
+        raise ValueError(f"data: {len(msg.data)} values for info.width x info.height = "
+                         f"{width} x {height} = {width * height} cells")
+    # The message holds a float32: take the shortest decimal that rounds to it (the
+    # 0.05 of the map's YAML, not 0.0500000007), so that a map has the same graph and
+    # map_id whether it was read from its file or received as a message.
+    resolution = float(str(np.float32(info.resolution)))
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"info.resolution: {resolution!r} must be a finite number > 0 (m/cell)")
+    position, q = info.origin.position, info.origin.orientation
+    if not all(math.isfinite(c) for c in (position.x, position.y)):
+        raise ValueError(f"info.origin.position: ({position.x}, {position.y}) must be finite")
+    yaw = _yaw(q)
+    if not msg.header.frame_id:
+        raise ValueError("header.frame_id: empty; the map frame must be named")
+
+    if isinstance(msg.data, array.array):
+        cells = np.frombuffer(msg.data, dtype=np.int8)  # a view: no copy of a big map
+    else:
+        cells = np.asarray(msg.data, dtype=np.int8)
+    low, high = int(cells.min()), int(cells.max())
+    if low < -1 or high > 100:
+        bad = int(np.flatnonzero((cells < -1) | (cells > 100))[0])
+        raise ValueError(f"data[{bad}]: {int(cells[bad])} is not an occupancy value (-1..100)")
+    return graph_from_occupancy(
+        cells.reshape(height, width),
+        resolution=resolution,
+        origin=(float(position.x), float(position.y), yaw),
+        cell_size=cell_size,
+        connectivity=connectivity,
+        thresholds=thresholds,
+        frame_id=msg.header.frame_id,
+        max_nodes=max_nodes,
+    )
+
+
+def _yaw(q) -> float:
+    """Yaw (rad) of a quaternion; ``ValueError`` if it is not finite or zero."""
+    values = (q.x, q.y, q.z, q.w)
+    norm = math.sqrt(sum(c * c for c in values)) if all(math.isfinite(c) for c in values) else 0.0
+    if not norm > 1e-9:
+        raise ValueError(f"info.origin.orientation: {values} is not a rotation "
+                         "(must be finite and non-zero)")
+    x, y, z, w = (c / norm for c in values)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def occupancy_msg_from_grid(grid, resolution: float, origin=(0.0, 0.0, 0.0), frame_id: str = "map",
+                            stamp=None) -> OccupancyGrid:
+    """An ``OccupancyGrid`` of a (height, width) array of values -1..100.
+
+    ``origin`` is (x, y, yaw) of cell (0, 0)'s corner in ``frame_id`` (m, m, rad);
+    ``stamp`` (``builtin_interfaces/Time`` or ``rclpy.time.Time``) goes into the
+    header and ``info.map_load_time``.
+    """
+    grid = np.asarray(grid)
+    if grid.ndim != 2:
+        raise ValueError(f"grid: expected a 2-D array, got shape {grid.shape}")
+    if grid.size and (grid.min() < -1 or grid.max() > 100):
+        raise ValueError(f"grid: values {grid.min()}..{grid.max()} outside -1..100")
+    x, y, yaw = (float(c) for c in origin)
+    msg = OccupancyGrid()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = _time_msg(stamp)
+    msg.info.map_load_time = msg.header.stamp
+    msg.info.resolution = float(resolution)
+    msg.info.height, msg.info.width = (int(s) for s in grid.shape)
+    msg.info.origin.position.x = x
+    msg.info.origin.position.y = y
+    msg.info.origin.orientation.z = math.sin(yaw / 2.0)
+    msg.info.origin.orientation.w = math.cos(yaw / 2.0)
+    msg.data = array.array("b", grid.astype(np.int8).tobytes())
+    return msg
+
+
+def _time_msg(stamp) -> Time:
+    if stamp is None:
+        return Time()
+    if hasattr(stamp, "to_msg"):  # rclpy.time.Time
+        return stamp.to_msg()
+    return stamp
+
+
+# --------------------------------------------------------------------------- allocation
+
+def allocation_msg(document: dict) -> String:
+    """The allocation document as compact JSON in a ``std_msgs/String``.
+
+    ``NaN``/``inf`` are refused (``ValueError``): they are not JSON and would break
+    agents written in other languages.
+    """
+    return String(data=json.dumps(document, separators=(",", ":"), allow_nan=False,
+                                  default=_json_default))
+
+
+def _json_default(value):
+    # numpy scalars slip into documents easily (labels, weights); JSON knows none.
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def parse_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) -> dict:
+    """Validate an allocation message and return its document.
+
+    Parameters
+    ----------
+    msg : std_msgs.msg.String or str
+        JSON written by :func:`allocation_msg`.
+
+    Returns
+    -------
+    dict
+        The document: ``schema``, ``version``, ``map_id`` (str), ``epoch`` (int >= 0),
+        ``frame_id``, ``robots`` (list of objects with a unique ``name``), ``regions``
+        (robot name -> list of node ids, one entry per robot, no node in two
+        regions) and ``quality``.
+
+    Raises
+    ------
+    ValueError
+        Naming the field that is missing or wrong.
+    """
+    text = msg.data if isinstance(msg, String) else msg
+    if not isinstance(text, str):
+        raise ValueError(f"allocation: expected JSON text, got {type(text).__name__}")
+    document = parse_json_text(text, "allocation", max_chars=max_chars)
+    if not isinstance(document, dict):
+        raise ValueError(f"allocation: top level must be an object, got {type(document).__name__}")
+
+    if document.get("schema") != ALLOCATION_SCHEMA:
+        raise ValueError(f"schema: {document.get('schema')!r} is not {ALLOCATION_SCHEMA!r}")
+    if document.get("version") != ALLOCATION_VERSION:
+        raise ValueError(f"version: {document.get('version')!r} is not supported "
+                         f"(expected {ALLOCATION_VERSION})")
+    map_id = document.get("map_id")
+    if not isinstance(map_id, str) or not map_id:
+        raise ValueError(f"map_id: {map_id!r} must be a non-empty string")
+    if "epoch" not in document:
+        raise ValueError("epoch: missing")
+    epoch = document["epoch"]
+    if isinstance(epoch, bool) or not isinstance(epoch, int) or epoch < 0:
+        raise ValueError(f"epoch: {epoch!r} must be an integer >= 0")
+    frame_id = document.get("frame_id")
+    if not isinstance(frame_id, str) or not frame_id:
+        raise ValueError(f"frame_id: {frame_id!r} must be a non-empty string")
+
+    robots = document.get("robots")
+    if not isinstance(robots, list) or not robots:
+        raise ValueError(f"robots: expected a non-empty list, got {robots!r:.80}")
+    names = []
+    for i, robot in enumerate(robots):
+        name = robot.get("name") if isinstance(robot, dict) else None
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"robots[{i}].name: {name!r} must be a non-empty string")
+        if name in names:
+            raise ValueError(f"robots[{i}].name: duplicate name {name!r}")
+        names.append(name)
+
+    regions = document.get("regions")
+    if not isinstance(regions, dict):
+        raise ValueError(f"regions: expected an object (robot name -> node ids), "
+                         f"got {type(regions).__name__}")
+    if set(regions) != set(names):
+        raise ValueError(f"regions: keys {sorted(regions)} are not the robots {names}")
+    owner = {}
+    for name, nodes in regions.items():
+        if not isinstance(nodes, list):
+            raise ValueError(f"regions[{name!r}]: expected a list of node ids, "
+                             f"got {type(nodes).__name__}")
+        for node in nodes:
+            if isinstance(node, bool) or not isinstance(node, (int, str)):
+                raise ValueError(f"regions[{name!r}]: {node!r} is not a node id (integer or string)")
+            if node in owner:
+                raise ValueError(f"regions[{name!r}]: node {node!r} is also in the region "
+                                 f"of {owner[node]!r}")
+            owner[node] = name
+    quality = document.get("quality", {})
+    if not isinstance(quality, dict):
+        raise ValueError(f"quality: expected an object, got {type(quality).__name__}")
+    return document
+
+
+# --------------------------------------------------------------------------- markers
+
+def region_markers(graph: MapGraph, allocation, frame_id: str | None = None, stamp=None, *,
+                   max_points: int = MAX_MARKER_POINTS) -> MarkerArray:
+    """RViz markers of an allocation: a DELETEALL, then one CUBE_LIST per region.
+
+    Markers are in namespace ``regions/<robot name>`` (so RViz can toggle robots)
+    with a tab10 (tab20 above ten robots) colour per robot; free nodes no robot can
+    reach get a dark ``unreached`` marker. At most about ``max_points`` cubes are
+    drawn in all: bigger graphs are subsampled, evenly on the grid when the graph
+    came from one, and each cube is enlarged to cover the cells it stands for.
+    """
+    from matplotlib import colormaps  # imported here: agents use this module without plotting
+
+    labels = np.asarray(allocation.labels)
+    if labels.shape != (graph.num_nodes,):
+        raise ValueError(f"allocation.labels: {labels.shape} labels for {graph.num_nodes} nodes")
+    names = [robot.name for robot in allocation.robots]
+    header_stamp = _time_msg(stamp)
+    frame_id = frame_id or graph.frame_id
+
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = frame_id
+    clear.header.stamp = header_stamp
+    markers = MarkerArray(markers=[clear])
+
+    keep, enlarge = _marker_subsample(graph, max_points)
+    side = _node_size(graph) * enlarge
+    cmap = colormaps["tab10" if len(names) <= 10 else "tab20"]
+    kept_labels = labels[keep]
+    groups = [(f"regions/{name}", r, cmap(r % cmap.N)) for r, name in enumerate(names)]
+    groups.append(("unreached", -1, UNREACHED_COLOUR))
+    for marker_id, (namespace, label, colour) in enumerate(groups):
+        nodes = keep[kept_labels == label]
+        if label == -1 and nodes.size == 0:
+            continue
+        marker = Marker(ns=namespace, id=marker_id, type=Marker.CUBE_LIST, action=Marker.ADD)
+        marker.header.frame_id = frame_id
+        marker.header.stamp = header_stamp
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = marker.scale.y = side
+        marker.scale.z = 0.01
+        marker.color = ColorRGBA(r=float(colour[0]), g=float(colour[1]), b=float(colour[2]),
+                                 a=float(colour[3]))
+        marker.points = [Point(x=x, y=y) for x, y in graph.positions[nodes].tolist()]
+        markers.markers.append(marker)
+    return markers
+
+
+def _marker_subsample(graph: MapGraph, max_points: int) -> tuple[np.ndarray, float]:
+    """Indices of the nodes to draw and how much to enlarge each cube (linear factor)."""
+    n = graph.num_nodes
+    if n <= max_points:
+        return np.arange(n), 1.0
+    enlarge = 1.0
+    keep = np.arange(n)
+    if graph.layout is not None:
+        # A lattice of every step-th row and column: an even picture, not stripes.
+        step = math.ceil(math.sqrt(n / max_points))
+        on_lattice = (graph.layout.rows % step == 0) & (graph.layout.cols % step == 0)
+        keep, enlarge = np.flatnonzero(on_lattice), float(step)
+    if keep.size > max_points:  # not a grid, or free cells that pile up on the lattice
+        stride = math.ceil(keep.size / max_points)
+        keep, enlarge = keep[::stride], enlarge * math.sqrt(stride)
+    return keep, enlarge
+
+
+def _node_size(graph: MapGraph) -> float:
+    """Cube side in metres: the grid cell, or the median edge length of other graphs."""
+    if graph.layout is not None:
+        return float(graph.layout.cell_size)
+    if graph.adjacency.nnz:
+        return float(np.median(graph.adjacency.data))
+    return 0.1
+
+
+# --------------------------------------------------------------------------- poses
+
+def parse_pose_stamped(msg, frame_id: str) -> tuple[float, float, float]:
+    """(x, y, stamp in s) of a ``geometry_msgs/PoseStamped`` in ``frame_id``.
+
+    An empty header frame is taken as ``frame_id``. Raises ``ValueError`` naming the
+    field: ``header.frame_id`` (another frame) or ``pose.position`` (not finite).
+    """
+    frame = msg.header.frame_id
+    if frame and frame != frame_id:
+        raise ValueError(f"header.frame_id: '{frame}' is not the map frame '{frame_id}'")
+    x, y = float(msg.pose.position.x), float(msg.pose.position.y)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"pose.position: ({x}, {y}) must be finite")
+    return x, y, float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+
+
+def pose_stamped(x: float, y: float, yaw: float, frame_id: str, stamp=None):
+    """A ``geometry_msgs/PoseStamped`` at (x, y) (m) facing ``yaw`` (rad)."""
+    from geometry_msgs.msg import PoseStamped
+
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = _time_msg(stamp)
+    msg.pose.position.x, msg.pose.position.y = float(x), float(y)
+    msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+    return msg
+
+
+def victim_markers(victims, frame_id: str, stamp=None) -> MarkerArray:
+    """RViz markers of the victim record: a DELETEALL, then a sphere (red) and a label each.
+
+    ``victims``: iterable of dicts with ``x``, ``y`` (m), ``victim_id`` and ``robot``.
+    """
+    header_stamp = _time_msg(stamp)
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = frame_id
+    markers = MarkerArray(markers=[clear])
+    for i, victim in enumerate(victims):
+        for kind in (Marker.SPHERE, Marker.TEXT_VIEW_FACING):
+            marker = Marker(ns="victims" if kind == Marker.SPHERE else "victim_labels", id=i,
+                            type=kind, action=Marker.ADD)
+            marker.header.frame_id = frame_id
+            marker.header.stamp = header_stamp
+            marker.pose.position = Point(x=float(victim["x"]), y=float(victim["y"]),
+                                         z=0.3 if kind == Marker.SPHERE else 0.9)
+            marker.pose.orientation.w = 1.0
+            marker.scale.x = marker.scale.y = marker.scale.z = 0.5
+            marker.color = ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0) if kind == Marker.SPHERE else \
+                ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+            if kind == Marker.TEXT_VIEW_FACING:
+                marker.text = f"victim {victim['victim_id']} ({victim['robot']})"
+            markers.markers.append(marker)
+    return markers
+
+
+__all__ = [
+    "DEFAULT_MAX_CELLS",
+    "MAX_MARKER_POINTS",
+    "allocation_msg",
+    "graph_from_occupancy_msg",
+    "occupancy_msg_from_grid",
+    "parse_allocation_msg",
+    "parse_pose_stamped",
+    "pose_stamped",
+    "region_markers",
+    "victim_markers",
+]

@@ -1,0 +1,260 @@
+"""JSON messages of the mission topics (``std_msgs/String``), built and validated here.
+
+Only common_interfaces exist, so structured mission data travels as JSON text in a
+``std_msgs/String``. Every document carries ``schema`` (its name) and ``version``;
+a receiver refuses another schema or version. Parsers are pure functions that raise
+``ValueError`` naming the field and the value, so a node logs the problem, drops the
+message and keeps its last good state (it never crashes on a message).
+
+=================  ======================================  ===========================
+schema             topic (direction)                       fields
+=================  ======================================  ===========================
+``progress``       ``/progress`` (agent -> coordinator,    robot, seq, epoch, map_id,
+                   other agents)                           time_s, node, goal, done,
+                                                           explored (cumulative ids)
+``heartbeat``      ``/heartbeat`` (agent -> coordinator)   robot, seq, state
+``victim_report``  ``/victim_reports`` (agent -> coord.)   robot, report_id, victim_id,
+                                                           x, y, time_s
+``victim_ack``     ``/victim_acks`` (coordinator -> agent) robot, report_id, victim_id,
+                                                           duplicate
+``detections``     ``<ns>/detections`` (world -> agent)    robot, time_s, nodes, victims
+                                                           ([{victim_id, x, y}])
+``mission_status`` ``/mission_status`` (coordinator)       see :func:`parse_mission_status`
+``world_truth``    ``/world_truth`` (world -> launcher)    see :func:`parse_world_truth`
+=================  ======================================  ===========================
+
+Node ids are the graph's ``node_ids`` (integers or strings); times are simulated
+seconds since the mission started; positions are metres in the map frame.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from std_msgs.msg import String
+
+from spectral_allocator.core.graph import parse_json_text
+
+SCHEMA_PREFIX = "spectral_allocator/"
+VERSION = 1
+#: Mission messages longer than this are refused before parsing (a cumulative
+#: progress list of 2e5 node ids fits).
+MAX_MESSAGE_CHARS = 4 * 1024 * 1024
+
+ROBOT_STATES = ("waiting", "exploring", "done", "lost")
+
+
+def to_msg(schema: str, fields: dict) -> String:
+    """A versioned document of ``schema`` as compact JSON in a ``std_msgs/String``."""
+    document = {"schema": SCHEMA_PREFIX + schema, "version": VERSION, **fields}
+    return String(data=json.dumps(document, separators=(",", ":"), allow_nan=False))
+
+
+def _document(msg, schema: str) -> dict:
+    text = msg.data if isinstance(msg, String) else msg
+    if not isinstance(text, str):
+        raise ValueError(f"{schema}: expected JSON text, got {type(text).__name__}")
+    document = parse_json_text(text, schema, max_chars=MAX_MESSAGE_CHARS)
+    if not isinstance(document, dict):
+        raise ValueError(f"{schema}: top level must be an object, got {type(document).__name__}")
+    if document.get("schema") != SCHEMA_PREFIX + schema:
+        raise ValueError(f"schema: {document.get('schema')!r} is not {SCHEMA_PREFIX + schema!r}")
+    if document.get("version") != VERSION:
+        raise ValueError(f"version: {document.get('version')!r} is not supported (expected {VERSION})")
+    return document
+
+
+def _name(document, field: str) -> str:
+    value = document.get(field)
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{field}: {value!r} must be a non-empty string")
+    return value
+
+
+def _int(document, field: str, *, minimum: int = 0) -> int:
+    value = document.get(field)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{field}: {value!r} must be an integer >= {minimum}")
+    return value
+
+
+def _number(document, field: str, *, minimum: float | None = None) -> float:
+    value = document.get(field)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{field}: {value!r} must be a finite number")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{field}: {value!r} must be >= {minimum}")
+    return float(value)
+
+
+def _bool(document, field: str) -> bool:
+    value = document.get(field)
+    if not isinstance(value, bool):
+        raise ValueError(f"{field}: {value!r} must be true or false")
+    return value
+
+
+def _node_id(value, field: str):
+    if isinstance(value, bool) or not isinstance(value, (int, str)):
+        raise ValueError(f"{field}: {value!r} is not a node id (integer or string)")
+    return value
+
+
+def _node_ids(document, field: str) -> list:
+    value = document.get(field)
+    if not isinstance(value, list):
+        raise ValueError(f"{field}: expected a list of node ids, got {type(value).__name__}")
+    return [_node_id(v, f"{field}[{i}]") for i, v in enumerate(value)]
+
+
+def _optional_node(document, field: str):
+    value = document.get(field)
+    return None if value is None else _node_id(value, field)
+
+
+# --------------------------------------------------------------------------- agent -> coordinator
+
+def progress_msg(robot: str, seq: int, epoch: int, map_id: str, time_s: float, node, goal,
+                 done: bool, explored) -> String:
+    return to_msg("progress", {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id,
+                               "time_s": time_s, "node": node, "goal": goal, "done": done,
+                               "explored": list(explored)})
+
+
+def parse_progress(msg) -> dict:
+    """Progress of one agent: its cumulative explored nodes, where it is and goes.
+
+    ``done``: its region (of allocation ``epoch``) is explored as far as it knows.
+    ``node``/``goal`` may be null before it has a pose / a goal.
+    """
+    d = _document(msg, "progress")
+    return {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "epoch": _int(d, "epoch"),
+            "map_id": _name(d, "map_id"), "time_s": _number(d, "time_s", minimum=0.0),
+            "node": _optional_node(d, "node"), "goal": _optional_node(d, "goal"),
+            "done": _bool(d, "done"), "explored": _node_ids(d, "explored")}
+
+
+def heartbeat_msg(robot: str, seq: int, state: str) -> String:
+    return to_msg("heartbeat", {"robot": robot, "seq": seq, "state": state})
+
+
+def parse_heartbeat(msg) -> dict:
+    d = _document(msg, "heartbeat")
+    state = d.get("state")
+    if state not in ROBOT_STATES:
+        raise ValueError(f"state: {state!r} is not one of {ROBOT_STATES}")
+    return {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "state": state}
+
+
+def victim_report_msg(robot: str, report_id: str, victim_id, x: float, y: float,
+                      time_s: float) -> String:
+    return to_msg("victim_report", {"robot": robot, "report_id": report_id, "victim_id": victim_id,
+                                    "x": x, "y": y, "time_s": time_s})
+
+
+def parse_victim_report(msg) -> dict:
+    """A victim seen by ``robot``; ``victim_id`` may be null (then position decides)."""
+    d = _document(msg, "victim_report")
+    victim_id = d.get("victim_id")
+    if victim_id is not None:
+        victim_id = _node_id(victim_id, "victim_id")
+    return {"robot": _name(d, "robot"), "report_id": _name(d, "report_id"), "victim_id": victim_id,
+            "x": _number(d, "x"), "y": _number(d, "y"), "time_s": _number(d, "time_s", minimum=0.0)}
+
+
+def victim_ack_msg(robot: str, report_id: str, victim_id, duplicate: bool) -> String:
+    return to_msg("victim_ack", {"robot": robot, "report_id": report_id, "victim_id": victim_id,
+                                 "duplicate": duplicate})
+
+
+def parse_victim_ack(msg) -> dict:
+    d = _document(msg, "victim_ack")
+    return {"robot": _name(d, "robot"), "report_id": _name(d, "report_id"),
+            "victim_id": d.get("victim_id"), "duplicate": _bool(d, "duplicate")}
+
+
+# --------------------------------------------------------------------------- world -> agent
+
+def detections_msg(robot: str, time_s: float, nodes, victims) -> String:
+    """``victims``: iterable of (victim_id, x, y)."""
+    return to_msg("detections", {
+        "robot": robot, "time_s": time_s, "nodes": list(nodes),
+        "victims": [{"victim_id": v, "x": x, "y": y} for v, x, y in victims]})
+
+
+def parse_detections(msg) -> dict:
+    d = _document(msg, "detections")
+    victims = d.get("victims")
+    if not isinstance(victims, list):
+        raise ValueError(f"victims: expected a list, got {type(victims).__name__}")
+    parsed = []
+    for i, v in enumerate(victims):
+        if not isinstance(v, dict):
+            raise ValueError(f"victims[{i}]: expected an object, got {type(v).__name__}")
+        parsed.append({"victim_id": _node_id(v.get("victim_id"), f"victims[{i}].victim_id"),
+                       "x": _number(v, "x"), "y": _number(v, "y")})
+    return {"robot": _name(d, "robot"), "time_s": _number(d, "time_s", minimum=0.0),
+            "nodes": _node_ids(d, "nodes"), "victims": parsed}
+
+
+# --------------------------------------------------------------------------- status documents
+
+def parse_mission_status(msg) -> dict:
+    """The coordinator's mission status.
+
+    Fields: ``epoch``, ``map_id`` (null before a map), ``time_s`` (latest simulated
+    time seen), ``nodes_total``, ``nodes_explored``, ``coverage`` (0..1),
+    ``victims_found``, ``victims`` (list of {victim_id, robot, time_s, x, y, reports}),
+    ``reallocations``, ``robots`` (name -> {state, node, goal, explored, done,
+    heartbeat_age_s}).
+    """
+    d = _document(msg, "mission_status")
+    for field in ("epoch", "nodes_total", "nodes_explored", "victims_found", "reallocations"):
+        _int(d, field)
+    coverage = _number(d, "coverage", minimum=0.0)
+    if coverage > 1.0:
+        raise ValueError(f"coverage: {coverage} must be in [0, 1]")
+    _number(d, "time_s", minimum=0.0)
+    if not isinstance(d.get("victims"), list):
+        raise ValueError("victims: expected a list")
+    if not isinstance(d.get("robots"), dict):
+        raise ValueError("robots: expected an object (name -> state)")
+    return d
+
+
+def parse_world_truth(msg) -> dict:
+    """The simulated world's ground truth.
+
+    Fields: ``time_s``, ``complete``, ``makespan_s`` (null until complete),
+    ``nodes_total``, ``nodes_explored``, ``victims`` (list of {victim_id, x, y,
+    found_at_s (null), robot (null)}), ``robots`` (list of {name, x, y,
+    path_length_m, path: [[x, y], ...] (nodes reached)}).
+    """
+    d = _document(msg, "world_truth")
+    _number(d, "time_s", minimum=0.0)
+    _bool(d, "complete")
+    for field in ("nodes_total", "nodes_explored"):
+        _int(d, field)
+    for field in ("victims", "robots"):
+        if not isinstance(d.get(field), list):
+            raise ValueError(f"{field}: expected a list")
+    return d
+
+
+__all__ = [
+    "ROBOT_STATES",
+    "detections_msg",
+    "heartbeat_msg",
+    "parse_detections",
+    "parse_heartbeat",
+    "parse_mission_status",
+    "parse_progress",
+    "parse_victim_ack",
+    "parse_victim_report",
+    "parse_world_truth",
+    "progress_msg",
+    "to_msg",
+    "victim_ack_msg",
+    "victim_report_msg",
+]

@@ -1,0 +1,136 @@
+"""Helpers shared by the test groups (unit, node, system): maps, documents, messages and
+the in-process coordinator harness. Imported as ``helpers`` (``test/`` is on ``sys.path``
+through ``test/conftest.py``); test files never import each other."""
+
+import numpy as np
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import Log
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.nodes.coordinator import Coordinator
+from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, parse_allocation_msg
+from spectral_allocator.ros.mission_messages import (
+    detections_msg,
+    heartbeat_msg,
+    parse_detections,
+    parse_heartbeat,
+    parse_mission_status,
+    parse_progress,
+    parse_victim_ack,
+    parse_victim_report,
+    parse_world_truth,
+    progress_msg,
+    to_msg,
+    victim_ack_msg,
+    victim_report_msg,
+)
+from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
+
+RESOLUTION = 0.1
+LOG_ERROR, LOG_WARN = 40, 30
+
+
+NAMES = ["robot1", "robot2", "robot3"]
+
+
+
+def small_floor(width=60, height=40):
+    """12 m x 8 m at 0.2 m: a corridor and rooms; doors 1.6 m wide on the 0.8 m cell grid."""
+    grid = np.zeros((height, width), dtype=np.int8)
+    grid[[0, -1], :] = 100
+    grid[:, [0, -1]] = 100
+    grid[20:22, :] = 100                       # wall between the two halves
+    for door in (8, 28, 48):
+        grid[20:22, door:door + 8] = 0
+    for wall in (20, 40):
+        grid[22:, wall:wall + 2] = 100         # rooms in the upper half
+        grid[28:36, wall:wall + 2] = 0
+    return grid
+
+
+
+def three_rooms(width=40, height=30, door_row=12):
+    """Three rooms side by side, doors in the inner walls, an unknown (-1) patch."""
+    grid = np.zeros((height, width), dtype=np.int8)
+    grid[[0, -1], :] = 100
+    grid[:, [0, -1]] = 100
+    for wall in (width // 3, 2 * width // 3):
+        grid[:, wall] = 100
+        grid[door_row:door_row + 3, wall] = 0
+    grid[3:6, 3:6] = -1
+    return grid
+
+
+
+def allocation_document(graph, epoch=1):
+    """An allocation document of ``graph`` for :data:`NAMES` (3 robots, seed 0)."""
+    alloc = allocate(graph, make_robots(3), seed=0)
+    labels = np.asarray(alloc.labels)
+    ids = graph.node_ids
+    return {"schema": "spectral_allocator/allocation", "version": 1, "map_id": graph.map_id(),
+            "epoch": epoch, "frame_id": "map", "robots": [{"name": n} for n in NAMES],
+            "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(NAMES)},
+            "quality": {}}
+
+
+
+class System:
+    """Coordinator + probe spinning in one executor."""
+
+    def __init__(self, ros, *nodes, **coordinator_kwargs):
+        self.ros = ros
+        self.coordinator = ros.node(Coordinator, **coordinator_kwargs)
+        self.probe = ros.node(Node, "probe")
+        self.map_pub = self.probe.create_publisher(OccupancyGrid, "map", MAP_QOS)
+        self.graph_pub = self.probe.create_publisher(String, "map_graph", MAP_QOS)
+        self.allocations = ros.collect(self.probe, String, "allocation", ALLOCATION_QOS)
+        self.markers = ros.collect(self.probe, MarkerArray, "allocation_markers", MARKER_QOS)
+        self.logs = ros.collect(self.probe, Log, "/rosout", QoSProfile(depth=1000))
+        self.executor = ros.spin(self.coordinator, self.probe, *nodes)
+
+    def publish_map(self, grid):
+        """Publish an occupancy grid; returns once the coordinator has taken it."""
+        return self._publish(self.map_pub, occupancy_msg_from_grid(grid, RESOLUTION, frame_id="map"))
+
+    def _publish(self, publisher, msg):
+        # MAP_QOS keeps one map: wait until the coordinator took this one before the next.
+        before = self.coordinator._newest_epoch
+        publisher.publish(msg)
+        assert self.ros.wait_for(lambda: self.coordinator._newest_epoch > before), \
+            "the coordinator did not receive the map"
+        return self.coordinator._newest_epoch
+
+    def next_allocation(self, count):
+        """Wait for the ``count``-th allocation message and return it parsed."""
+        assert self.ros.wait_for(lambda: len(self.allocations) >= count), \
+            f"no allocation #{count}; logs: {self.log_lines()}"
+        return parse_allocation_msg(self.allocations[count - 1])
+
+    def log_lines(self, level=None, name="coordinator"):
+        return [log.msg for log in self.logs
+                if log.name == name and (level is None or log.level == level)]
+
+
+#: One valid message per parser: the seeds of the property tests.
+VALID = {
+    "progress": (parse_progress, progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])),
+    "heartbeat": (parse_heartbeat, heartbeat_msg("robot1", 1, "exploring")),
+    "victim_report": (parse_victim_report, victim_report_msg("robot1", "robot1/4", 4, 1.0, 2.0, 3.0)),
+    "victim_ack": (parse_victim_ack, victim_ack_msg("robot1", "robot1/4", 4, False)),
+    "detections": (parse_detections, detections_msg("robot1", 2.0, [1, 2], [(0, 1.0, 2.0)])),
+    "mission_status": (parse_mission_status, to_msg("mission_status", {
+        "epoch": 1, "map_id": "abc", "time_s": 0.0, "nodes_total": 3, "nodes_explored": 1,
+        "coverage": 1 / 3, "victims_found": 0, "victims": [], "reports_received": 0,
+        "reallocations": 0, "robots": {}})),
+    "world_truth": (parse_world_truth, to_msg("world_truth", {
+        "time_s": 0.0, "complete": False, "makespan_s": None, "nodes_total": 3, "nodes_explored": 1,
+        "victims": [], "robots": []})),
+    "allocation": (parse_allocation_msg, allocation_msg({
+        "schema": "spectral_allocator/allocation", "version": 1, "map_id": "abc", "epoch": 2,
+        "frame_id": "map", "robots": [{"name": "robot1"}, {"name": "robot2"}],
+        "regions": {"robot1": [0, 1], "robot2": [2]}, "quality": {}})),
+}

@@ -1,0 +1,115 @@
+"""``python -m ppo_explorer.mission`` as a user runs it: separate processes, report, clean exit."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+from helpers import small_floor
+
+from ppo_explorer.core.policy import ExplorerPolicy, export_policy
+from spectral_allocator.core.map_file import OccupancyMap, save_map_file
+
+REPORT_KEYS = {"coverage", "victims_total", "victims_found", "makespan_s", "reallocations", "robots",
+               "victims"}
+RUN_TIMEOUT_S = 180
+
+
+@pytest.fixture
+def small_map(tmp_path):
+    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
+                         tmp_path / "small.yaml")
+
+
+def _domain(offset):
+    """A ROS domain for the launched processes, apart from conftest's per-test ones."""
+    return 1 + (os.getpid() * 7 + 50 + offset) % 100
+
+
+def mission(tmp_path, small_map, *extra, domain):
+    policy = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return [sys.executable, "-m", "ppo_explorer.mission", "--robots", "3", "--map", str(small_map),
+            "--victims", "3", "--seed", "1", "--out", str(tmp_path / "out"), "--policy", str(policy),
+            "--time-scale", "20", "--speed", "1.0", *extra], env
+
+
+def _alive(pids):
+    alive = []
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        alive.append(pid)
+    return alive
+
+
+def _children_of(pid):
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map):
+    argv, env = mission(tmp_path, small_map, domain=_domain(0))
+    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert REPORT_KEYS <= set(report)
+    assert report["coverage"] == 1.0
+    assert report["victims_total"] == report["victims_found"] == 3
+    assert report["makespan_s"] > 0
+    assert [r["name"] for r in report["robots"]] == ["robot1", "robot2", "robot3"]
+    assert all(r["path_length_m"] > 0 for r in report["robots"])
+    assert len(report["victims"]) == 3
+    assert all(v["found_at_s"] is not None and v["robot"] in {"robot1", "robot2", "robot3"}
+               for v in report["victims"])
+    assert report["exit_codes"] == {name: 0 for name in ("world", "coordinator", "robot1", "robot2",
+                                                         "robot3")}
+    assert (tmp_path / "out" / "mission.png").stat().st_size > 10_000
+    assert "coverage      100.0 %" in result.stdout
+
+
+def test_ctrl_c_stops_every_process_and_exits_non_zero(tmp_path, small_map):
+    argv, env = mission(tmp_path, small_map, "--time-scale", "0.5", domain=_domain(1))
+    launcher = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Interrupt once every node is up and exploring (a process interrupted while still
+    # importing dies of the signal before rclpy can handle it).
+    lines = []
+    for line in launcher.stdout:
+        lines.append(line)
+        if all(f"robot{i}:exploring" in line for i in (1, 2, 3)):
+            break
+    else:
+        pytest.fail("the mission never got going:\n" + "".join(lines))
+    children = _children_of(launcher.pid)
+    assert len(children) == 5, f"expected 5 node processes, found {children}"
+    launcher.send_signal(signal.SIGINT)
+    output, _ = launcher.communicate(timeout=60)
+    output = "".join(lines) + output
+    assert launcher.returncode == 130, output
+    assert "interrupted (SIGINT)" in output
+    assert not _alive(children), f"orphans left: {_alive(children)}"
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["reason"] == "interrupted (SIGINT)" and report["success"] is False
+    # The nodes exit 0 on SIGINT (not killed).
+    assert set(report["exit_codes"].values()) == {0}, report["exit_codes"]
+
+
+def test_bad_map_is_refused_before_anything_starts(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.mission", "--map",
+                             str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "out")],
+                            capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 2
+    assert "missing.yaml" in result.stderr

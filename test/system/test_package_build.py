@@ -1,0 +1,120 @@
+"""The ament package builds with colcon, and both nodes start the way ``ros2 run`` finds them.
+
+``ros2 run PKG EXE`` (ros2cli is not installed here) runs
+``ament_index_python.get_package_prefix(PKG)/lib/PKG/EXE`` in the environment that
+``source install/setup.sh`` leaves. This test builds the repository with the
+virtual environment's colcon into a temporary workspace, sources the generated setup
+script, resolves ``spectral_allocator coordinator``, ``ppo_explorer agent`` and
+``ppo_explorer world`` that way
+and runs each with ``--help``.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
+
+REPO = Path(__file__).resolve().parents[2]
+# colcon is installed next to the interpreter running the tests (the project's venv).
+COLCON = Path(sys.executable).parent / "colcon"
+AMENT_PACKAGE = "spectral_allocator"
+EXECUTABLES = [("spectral_allocator", "coordinator"), ("ppo_explorer", "agent"),
+               ("ppo_explorer", "world")]
+
+BUILD_TIMEOUT_S = 600
+# Every venv interpreter start may re-exec once (the ROS wheels' LD_LIBRARY_PATH hook)
+# and the nodes import rclpy and torch.
+RUN_TIMEOUT_S = 120
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    """A colcon build of the repository: the install base and its sourced environment."""
+    base = tmp_path_factory.mktemp("colcon_ws")
+    install = base / "install"
+    # The environment is inherited as is: the interpreter colcon runs setup.py with,
+    # and the scripts' shebang, is this same venv, so the ROS wheels' bootstrap guard
+    # and LD_LIBRARY_PATH already set for this process are the right ones.
+    cmd = [str(COLCON), "--log-base", str(base / "log"), "build", "--base-paths", str(REPO)]
+    cmd += ["--build-base", str(base / "build"), "--install-base", str(install)]
+    build = subprocess.run(cmd, cwd=base, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
+    assert build.returncode == 0, f"{' '.join(cmd)} failed:\n{build.stdout}\n{build.stderr}"
+
+    # What `source install/setup.sh` sets (AMENT_PREFIX_PATH, PYTHONPATH, ...).
+    sourced = subprocess.run(
+        ["sh", "-c", '. "$1/local_setup.sh" && env -0', "sh", str(install)],
+        cwd=base,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        check=True,
+    )
+    env = dict(entry.split("=", 1) for entry in sourced.stdout.split("\0") if "=" in entry)
+    return install, env
+
+
+def test_colcon_installs_one_prefix_for_both_package_names(workspace, monkeypatch):
+    install, env = workspace
+    monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
+    prefixes = get_packages_with_prefixes()
+    assert prefixes.get("spectral_allocator") == str(install / AMENT_PACKAGE)
+    assert prefixes.get("ppo_explorer") == str(install / AMENT_PACKAGE)
+    for package, _ in EXECUTABLES:
+        assert (install / AMENT_PACKAGE / "share" / package / "package.xml").is_file()
+
+
+def test_colcon_installs_the_package_data(workspace):
+    install, env = workspace
+    site_packages = [Path(p) for p in env["PYTHONPATH"].split(os.pathsep) if p.startswith(str(install))]
+    assert len(site_packages) == 1, env["PYTHONPATH"]
+    data = [
+        path.relative_to(REPO)
+        for pattern in (
+            "spectral_allocator/maps/*.yaml",
+            "spectral_allocator/maps/*.pgm",
+            "ppo_explorer/policies/*.pt",
+        )
+        for path in REPO.glob(pattern)
+    ]
+    missing = [str(path) for path in data if not (site_packages[0] / path).is_file()]
+    assert not missing, f"not installed into {site_packages[0]}: {missing}"
+
+
+def test_sourced_workspace_imports_the_installed_copy(workspace):
+    install, env = workspace
+    code = "import ppo_explorer as p, spectral_allocator as s; print(s.__file__, p.__file__)"
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        cwd=install.parent,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )
+    assert result.returncode == 0, result.stderr
+    for path in result.stdout.split():
+        assert Path(path).is_relative_to(install), f"{path} is not from the colcon install"
+
+
+@pytest.mark.parametrize(("package", "executable"), EXECUTABLES)
+def test_ros2_run_finds_and_starts_the_node(workspace, monkeypatch, package, executable):
+    install, env = workspace
+    # get_package_prefix reads AMENT_PREFIX_PATH from os.environ when called.
+    monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
+    path = Path(get_package_prefix(package)) / "lib" / package / executable
+    assert path.is_file(), f"ros2 run {package} {executable}: no {path}"
+    assert os.access(path, os.X_OK), f"{path} is not executable"
+
+    result = subprocess.run(
+        [str(path), "--help"],
+        env=env,
+        cwd=install.parent,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )
+    assert result.returncode == 0, f"{path} --help exited {result.returncode}:\n{result.stderr}"
+    assert executable in result.stdout, f"{path} --help does not name the node:\n{result.stdout}"

@@ -1,0 +1,102 @@
+"""The evaluate CLI and the held-out policy benchmark's quick mode."""
+
+import json
+
+import pytest
+
+from ppo_explorer import bench_policy, evaluate
+from ppo_explorer.core.policy import ExplorerPolicy, export_policy
+from spectral_allocator.core.generators import building_graph
+from spectral_allocator.core.graph import graph_to_json
+from spectral_allocator.partition import default_map_path
+
+
+@pytest.fixture(scope="module")
+def policy_file(tmp_path_factory):
+    return export_policy(ExplorerPolicy(), tmp_path_factory.mktemp("policy") / "p.pt")
+
+
+@pytest.fixture(scope="module")
+def graph_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("graph") / "building.json"
+    path.write_text(graph_to_json(building_graph(200, seed=3)))
+    return path
+
+
+def _run(capsys, argv):
+    code = evaluate.main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("mode,method", [("og", "greedy"), ("og", "coordinated"), ("og", "random"),
+                                         ("sg", "greedy"), ("sg", "ppo")])
+def test_json_report_is_consistent(capsys, graph_file, policy_file, mode, method):
+    code, out, _ = _run(capsys, [str(graph_file), "--robots", "3", "--mode", mode, "--method", method,
+                                 "--policy", str(policy_file), "--victims", "4", "--seed", "2", "--json"])
+    assert code == 0
+    report = json.loads(out)
+    assert report["complete"] and report["mode"] == mode.upper()
+    assert report["makespan_s"] >= report["lower_bound_s"] * (1 - 1e-9)
+    assert report["ratio_to_lower_bound"] == pytest.approx(report["makespan_s"] / report["lower_bound_s"])
+    assert len(report["victims"]) == 4 and len(report["robots"]) == 3
+    assert all(0 <= v["found_at_s"] <= report["makespan_s"] for v in report["victims"])
+    # Some robot travelled for the whole makespan at 1 m/s, none longer.
+    lengths = [r["path_length_m"] for r in report["robots"]]
+    assert max(lengths) <= report["makespan_s"] + 1e-6
+    assert (report["policy"] is not None) == (method == "ppo")
+
+
+def test_text_report_on_the_office_map(capsys):
+    code, out, err = _run(capsys, [str(default_map_path()), "--robots", "2", "--mode", "sg",
+                                   "--method", "greedy", "--cell-size", "1.0", "--victims", "2"])
+    assert code == 0
+    assert "makespan" in out and "lower bound" in out and "ratio" in out
+    assert out.count("found at") == 2 and out.count("path ") == 2
+    # At 1.0 m cells the office's free space falls apart: the largest piece is kept, and said.
+    assert "keeping the largest" in err
+
+
+def test_given_starts_are_snapped_to_nodes(capsys, graph_file):
+    code, out, _ = _run(capsys, [str(graph_file), "--robots", "2", "--mode", "og", "--method", "greedy",
+                                 "--starts", "0,0", "1000,1000", "--json"])
+    assert code == 0
+    report = json.loads(out)
+    assert report["complete"]
+    assert report["robots"][0]["start_node"] != report["robots"][1]["start_node"]
+
+
+def test_same_seed_same_mission(capsys, graph_file):
+    argv = [str(graph_file), "--robots", "2", "--mode", "og", "--method", "random", "--seed", "9", "--json"]
+    first = json.loads(_run(capsys, argv)[1])
+    second = json.loads(_run(capsys, argv)[1])
+    first.pop("wall_s"), second.pop("wall_s")
+    assert first == second
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--robots", "0"], "--robots"),
+    (["--robots", "2", "--mode", "sg", "--method", "coordinated"], "coordinated"),
+    (["--robots", "2", "--starts", "1,1"], "--starts"),
+    (["--robots", "2", "--policy", "/nonexistent/p.pt"], "no such policy file"),
+])
+def test_bad_arguments_are_named(capsys, graph_file, argv, message):
+    code, _, err = _run(capsys, [str(graph_file), *argv])
+    assert code == 2 and message in err
+
+
+def test_corrupt_policy_is_refused(capsys, graph_file, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a zip file")
+    code, _, err = _run(capsys, [str(graph_file), "--robots", "2", "--policy", str(bad)])
+    assert code == 2 and "not a loadable TorchScript file" in err
+
+
+def test_bench_policy_quick(capsys, policy_file, tmp_path):
+    assert bench_policy.main(["--policy", str(policy_file), "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| random | 30 | 1 | OG |" in out and "| building |" in out
+    rows = json.loads((tmp_path / "policy_rows.json").read_text())
+    assert len(rows["rows"]) == 2 * 2 * 3  # 2 cells x (k=1 OG, k=3 OG, k=3 SG) x 2 seeds
+    assert all(r["policy_makespan_s"] >= r["lower_bound_s"] * (1 - 1e-9) for r in rows["rows"])
+    assert (tmp_path / "policy_vs_greedy.png").stat().st_size > 5_000

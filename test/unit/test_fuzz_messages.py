@@ -1,0 +1,235 @@
+"""Property-based tests of every inbound mission message (issue 6, item 3: bad input).
+
+Each parser gets garbage text, valid documents with fields deleted, replaced by any
+JSON value or added, and documents nested deeply; it must return a document or raise
+``ValueError`` whose message names the problem, never anything else, and quickly.
+The consumers of parsed messages (the coordinator's tracker, the agent's brain) must
+refuse what does not fit their mission with a ``ValueError`` (or a refusal reason)
+and keep their state unchanged.
+
+Examples per test (``max_examples``) are listed in docs/ROBUSTNESS.md.
+"""
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from helpers import NAMES, VALID, allocation_document
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from std_msgs.msg import String
+
+from ppo_explorer.core.brain import AgentBrain, greedy_choice
+from spectral_allocator.core.generators import building
+from spectral_allocator.core.mission_tracker import MissionTracker
+from spectral_allocator.ros.conversions import allocation_msg, parse_allocation_msg, parse_pose_stamped
+
+#: Examples per property (also in docs/ROBUSTNESS.md).
+TEXT_EXAMPLES = 200
+MUTATION_EXAMPLES = 250
+POSE_EXAMPLES = 300
+TRACKER_EXAMPLES = 300
+BRAIN_EXAMPLES = 200
+#: No example may take longer (ms): a parser that hangs fails instead.
+DEADLINE_MS = 5000
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(min_value=-2**70, max_value=2**70)
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children,
+                                                                       max_size=5),
+    max_leaves=25)
+
+def _dumps(document) -> str:
+    """JSON as a hostile sender may write it: NaN and Infinity allowed."""
+    return json.dumps(document, allow_nan=True)
+
+
+def assert_refused_or_parsed(parser, text):
+    try:
+        parsed = parser(String(data=text))
+    except ValueError as error:
+        message = str(error)
+        assert message and ":" in message, f"unhelpful error {message!r}"
+        return None
+    assert isinstance(parsed, dict)
+    return parsed
+
+
+@pytest.mark.parametrize("schema", sorted(VALID))
+@settings(max_examples=TEXT_EXAMPLES, deadline=DEADLINE_MS)
+@given(text=st.one_of(st.text(max_size=200), JSON_VALUES.map(_dumps)))
+def test_garbage_text_is_refused_with_a_value_error(schema, text):
+    parser, _ = VALID[schema]
+    assert assert_refused_or_parsed(parser, text) is None or text.startswith("{")
+
+
+@st.composite
+def mutated(draw, schema):
+    """A valid document of ``schema`` with 1..4 fields deleted, replaced or added (any depth 1-2)."""
+    document = json.loads(VALID[schema][1].data)
+    for _ in range(draw(st.integers(1, 4))):
+        target = document
+        # Sometimes reach into a nested object or list element (regions, victims, robots).
+        nested = [k for k, v in target.items() if isinstance(v, (dict, list)) and v]
+        if nested and draw(st.booleans()):
+            inner = target[draw(st.sampled_from(sorted(nested)))]
+            if isinstance(inner, list):
+                index = draw(st.integers(0, len(inner) - 1))
+                if not isinstance(inner[index], dict):
+                    inner[index] = draw(JSON_VALUES)
+                    continue
+                target = inner[index]
+            else:
+                target = inner
+        keys = sorted(target) or ["x"]
+        action = draw(st.sampled_from(["delete", "replace", "add"]))
+        key = draw(st.sampled_from(keys)) if action != "add" else draw(st.text(max_size=8))
+        if action == "delete":
+            target.pop(key, None)
+        else:
+            target[key] = draw(JSON_VALUES)
+    return document
+
+
+@pytest.mark.parametrize("schema", sorted(VALID))
+@settings(max_examples=MUTATION_EXAMPLES, deadline=DEADLINE_MS,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_mutated_documents_are_parsed_or_refused_naming_the_field(schema, data):
+    parser, _ = VALID[schema]
+    document = data.draw(mutated(schema))
+    parsed = assert_refused_or_parsed(parser, _dumps(document))
+    if parsed is not None:
+        # What a parser lets through is what its consumers rely on.
+        for value in parsed.values():
+            if isinstance(value, float):
+                assert math.isfinite(value)
+
+
+@pytest.mark.parametrize("schema", sorted(VALID))
+@pytest.mark.parametrize("text", [
+    "[" * 100_000 + "]" * 100_000,                    # nested past the recursion limit
+    '{"a":' * 50_000 + "1" + "}" * 50_000,
+    "1" * 5000,                                       # an integer past Python's digit limit
+    '"' + "x" * (5 * 1024 * 1024) + '"',              # over the mission message size limit
+    "\ud800",                                         # a lone surrogate
+])
+def test_deep_huge_and_odd_documents_are_refused(schema, text):
+    parser, _ = VALID[schema]
+    with pytest.raises(ValueError):
+        parser(String(data=text))
+
+
+@settings(max_examples=POSE_EXAMPLES, deadline=DEADLINE_MS)
+@given(x=st.floats(), y=st.floats(), frame=st.sampled_from(["map", "", "odom", "map "]),
+       sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1))
+def test_poses_are_parsed_or_refused(x, y, frame, sec, nanosec):
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.pose.position.x, msg.pose.position.y = x, y
+    try:
+        px, py, stamp = parse_pose_stamped(msg, "map")
+    except ValueError as error:
+        assert "header.frame_id" in str(error) or "pose.position" in str(error)
+        assert frame not in ("map", "") or not (math.isfinite(x) and math.isfinite(y))
+        return
+    assert frame in ("map", "") and math.isfinite(px) and math.isfinite(py) and math.isfinite(stamp)
+
+
+# --------------------------------------------------------------------------- consumers
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(120, seed=5).graph
+
+
+@pytest.fixture(scope="module")
+def allocation(graph):
+    """An allocation document of ``graph`` (epoch 2), computed once: each example copies it."""
+    return allocation_document(graph, epoch=2)
+
+
+def _tracker_state(tracker):
+    return (tracker.explored.copy(), copy.deepcopy(tracker.victims), tracker.reports_received,
+            {n: vars(t).copy() for n, t in tracker.robots.items()}, tracker.epoch)
+
+
+def _same(a, b):
+    return np.array_equal(a[0], b[0]) and a[1:] == b[1:]
+
+
+@settings(max_examples=TRACKER_EXAMPLES, deadline=DEADLINE_MS,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(robot=st.sampled_from(NAMES + ["intruder", ""]), seq=st.integers(0, 5),
+       epoch=st.integers(0, 3), same_map=st.booleans(),
+       nodes=st.lists(st.one_of(st.integers(-5, 200), st.text(max_size=3)), max_size=8),
+       node=st.one_of(st.none(), st.integers(-5, 200), st.text(max_size=3)),
+       victim=st.one_of(st.none(), st.integers(0, 3), st.text(max_size=3)))
+def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
+        graph, allocation, robot, seq, epoch, same_map, nodes, node, victim):
+    tracker = MissionTracker(graph, copy.deepcopy(allocation))
+    tracker.on_progress({"robot": "robot1", "seq": 2, "epoch": 1, "map_id": tracker.map_id,
+                         "time_s": 1.0, "node": graph.node_ids[0], "goal": None, "done": False,
+                         "explored": [graph.node_ids[0]]})
+    progress = {"robot": robot, "seq": seq, "epoch": epoch,
+                "map_id": tracker.map_id if same_map else "0" * 16, "time_s": 2.0, "node": node,
+                "goal": None, "done": False, "explored": nodes}
+    before = _tracker_state(tracker)
+    try:
+        tracker.on_progress(progress)
+    except ValueError as error:
+        assert str(error).split(":")[0] in {"robot", "map_id", "seq", "explored", "node", "goal"}
+        assert _same(before, _tracker_state(tracker))
+    else:
+        assert robot in NAMES and same_map and (robot != "robot1" or seq > 2)
+    report = {"robot": robot, "report_id": f"{robot}/x", "victim_id": victim, "x": 1.0, "y": 1.0,
+              "time_s": 1.0}
+    before = _tracker_state(tracker)
+    try:
+        tracker.on_victim_report(report)
+    except ValueError as error:
+        assert robot not in NAMES and "robot:" in str(error)
+        assert _same(before, _tracker_state(tracker))
+    try:
+        tracker.on_heartbeat({"robot": robot, "seq": seq, "state": "exploring"}, now_s=1.0)
+    except ValueError:
+        assert robot not in NAMES
+
+
+@settings(max_examples=BRAIN_EXAMPLES, deadline=DEADLINE_MS,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(epoch=st.integers(0, 4), same_map=st.booleans(),
+       names=st.lists(st.sampled_from(NAMES + ["ghost"]), min_size=1, max_size=4, unique=True),
+       extra=st.lists(st.one_of(st.integers(-3, 400), st.text(max_size=3)), max_size=3))
+def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region(
+        graph, allocation, epoch, same_map, names, extra):
+    brain = AgentBrain("robot1", greedy_choice)
+    brain.set_graph(graph)
+    accepted, _ = brain.on_allocation(copy.deepcopy(allocation))
+    assert accepted
+    labels = brain._labels.copy()
+    ids = list(graph.node_ids)
+    regions = {name: [] for name in names}
+    for i, node_id in enumerate(ids):
+        regions[names[i % len(names)]].append(node_id)
+    regions[names[0]] = regions[names[0]] + [e for e in extra if e not in ids]
+    document = {"schema": "spectral_allocator/allocation", "version": 1,
+                "map_id": brain.map_id if same_map else "f" * 16, "epoch": epoch, "frame_id": "map",
+                "robots": [{"name": n} for n in names], "regions": regions, "quality": {}}
+    try:
+        document = parse_allocation_msg(allocation_msg(document))
+    except ValueError:
+        return   # refused at the boundary already
+    accepted, why = brain.on_allocation(document)
+    assert isinstance(why, str) and why
+    good = (epoch > 2 and same_map and "robot1" in names
+            and not [e for e in extra if e not in ids])
+    assert accepted == good, why
+    if not accepted:
+        if "robot1" in names or epoch <= 2 or not same_map:
+            assert brain.epoch == 2 and np.array_equal(brain._labels, labels)

@@ -1,0 +1,246 @@
+"""Map graphs from grids, JSON and map files: structure, frames and validation."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from spectral_allocator.core.graph import (
+    OccupancyThresholds,
+    graph_from_edges,
+    graph_from_json,
+    graph_from_occupancy,
+    graph_to_json,
+)
+from spectral_allocator.core.map_file import OccupancyMap, load_map_file, save_map_file
+
+
+def test_free_grid_4_connected_has_grid_edges_in_metres():
+    g = graph_from_occupancy(np.zeros((3, 4)), resolution=0.5, connectivity=4)
+    assert g.num_nodes == 12
+    assert g.num_edges == 3 * 3 + 2 * 4
+    assert set(np.unique(g.adjacency.data)) == {0.5}
+
+
+def test_eight_connectivity_does_not_cut_wall_corners():
+    grid = np.array([[0, 100],
+                     [100, 0]])
+    g = graph_from_occupancy(grid, resolution=1.0, connectivity=8)
+    assert g.num_nodes == 2
+    assert g.num_edges == 0  # the diagonal passes between two walls
+    open_grid = np.zeros((2, 2))
+    g = graph_from_occupancy(open_grid, resolution=1.0, connectivity=8)
+    assert g.num_edges == 6
+    assert math.isclose(g.adjacency.max(), math.sqrt(2.0))
+
+
+def test_positions_honour_origin_resolution_and_yaw():
+    g = graph_from_occupancy(np.zeros((1, 2)), resolution=2.0, origin=(10.0, -5.0, 0.0))
+    np.testing.assert_allclose(g.positions, [[11.0, -4.0], [13.0, -4.0]])
+    g = graph_from_occupancy(np.zeros((1, 1)), resolution=2.0, origin=(0.0, 0.0, math.pi / 2))
+    np.testing.assert_allclose(g.positions, [[-1.0, 1.0]], atol=1e-12)
+
+
+def test_row_zero_is_y_zero():
+    grid = np.array([[0, 0], [100, 100]])  # bottom row free, top row wall
+    g = graph_from_occupancy(grid, resolution=1.0)
+    np.testing.assert_allclose(g.positions[:, 1], [0.5, 0.5])
+
+
+def test_downsampling_blocks_any_cell_with_a_wall():
+    grid = np.zeros((4, 4))
+    grid[0, 0] = 100
+    g = graph_from_occupancy(grid, resolution=0.25, cell_size=0.5, connectivity=4)
+    assert g.num_nodes == 3  # the 2x2 block holding the wall is gone
+    assert g.layout.cell_size == 0.5
+    np.testing.assert_allclose(sorted(map(tuple, g.positions)), [(0.25, 0.75), (0.75, 0.25), (0.75, 0.75)])
+
+
+def test_unknown_cells_follow_the_parameter():
+    grid = np.array([[0, -1, 50]])
+    assert graph_from_occupancy(grid, resolution=1.0).num_nodes == 1
+    free = OccupancyThresholds(unknown_as="free")
+    assert graph_from_occupancy(grid, resolution=1.0, thresholds=free).num_nodes == 3
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(resolution=0.0), "resolution"),
+    (dict(resolution=float("nan")), "resolution"),
+    (dict(resolution=1.0, connectivity=6), "connectivity"),
+    (dict(resolution=1.0, origin=(0, float("inf"), 0)), "origin"),
+    (dict(resolution=1.0, max_nodes=3), "max_nodes"),
+])
+def test_bad_grid_parameters_name_the_field(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        graph_from_occupancy(np.zeros((2, 2)), **kwargs)
+
+
+def test_all_walls_is_an_empty_graph_error():
+    with pytest.raises(ValueError, match="no free cell"):
+        graph_from_occupancy(np.full((2, 2), 100), resolution=1.0)
+
+
+def test_bad_thresholds():
+    with pytest.raises(ValueError, match="thresholds"):
+        OccupancyThresholds(occupied=20, free=30)
+    with pytest.raises(ValueError, match="unknown_as"):
+        OccupancyThresholds(unknown_as="maybe")
+
+
+def _doc(nodes, edges, **extra):
+    return json.dumps({"schema": "spectral_allocator/map_graph", "version": 1,
+                       "nodes": nodes, "edges": edges, **extra})
+
+
+def test_json_round_trip_keeps_ids_weights_and_positions():
+    text = _doc([{"id": "a", "x": 0, "y": 0}, {"id": "b", "x": 3, "y": 4, "weight": 2.5},
+                 {"id": 7, "x": 3, "y": 0}],
+                [{"source": "a", "target": "b"}, ["b", 7, 9.0]])
+    g = graph_from_json(text)
+    assert g.node_ids == ("a", "b", 7)
+    assert g.adjacency[0, 1] == 5.0  # Euclidean when no weight is given
+    assert g.adjacency[1, 2] == 9.0
+    assert g.node_weights.tolist() == [1.0, 2.5, 1.0]
+    again = graph_from_json(graph_to_json(g))
+    assert again.node_ids == g.node_ids
+    assert again.map_id() == g.map_id()
+
+
+def test_networkx_node_link_data_is_accepted():
+    import networkx as nx
+
+    graph = nx.path_graph(3)
+    for i in graph.nodes:
+        graph.nodes[i].update(x=float(i), y=0.0)
+    document = nx.node_link_data(graph, edges="links")
+    g = graph_from_json(json.dumps(document))
+    assert g.num_nodes == 3 and g.num_edges == 2
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{not json", "not valid JSON"),
+    ("[1, 2]", "top level"),
+    (_doc([], []), "empty"),
+    (_doc([{"id": 1, "x": 0, "y": 0}, {"id": 1, "x": 1, "y": 0}], []), "duplicate id 1"),
+    (_doc([{"id": 1, "x": 0, "y": 0}], [[1, 2]]), r"edges\[0\].target: 2 is not a node id"),
+    (_doc([{"id": 1, "x": 0, "y": 0}, {"id": 2, "x": 1, "y": 0}], [[1, 2, -1.0]]), "weight"),
+    (_doc([{"id": 1, "x": 0, "y": 0}, {"id": 2, "x": 1, "y": 0}], [[1, 2, 0]]), "weight"),
+    (_doc([{"id": 1, "x": "0", "y": 0}], []), r"nodes\[0\].x"),
+    (_doc([{"id": 1, "x": 0, "y": 0}], [], version=2), "version"),
+    (_doc([{"id": 1, "x": 0, "y": 0}], [], schema="other"), "schema"),
+    (_doc([{"id": None, "x": 0, "y": 0}], []), "id"),
+    ("[" * 100000 + "]" * 100000, "nested too deeply"),
+])
+def test_hostile_json_gets_a_named_error(text, message):
+    with pytest.raises(ValueError, match=message):
+        graph_from_json(text)
+
+
+def test_nan_and_infinite_weights_are_refused():
+    for bad in ("NaN", "Infinity"):
+        text = ('{"nodes": [{"id": 1, "x": 0, "y": 0}, {"id": 2, "x": 1, "y": 0}], '
+                f'"edges": [[1, 2, {bad}]]}}')
+        with pytest.raises(ValueError, match="finite"):
+            graph_from_json(text)
+
+
+def test_json_size_and_node_limits():
+    nodes = [{"id": i, "x": i, "y": 0} for i in range(10)]
+    with pytest.raises(ValueError, match="max_nodes"):
+        graph_from_json(_doc(nodes, []), max_nodes=5)
+    with pytest.raises(ValueError, match="characters exceed"):
+        graph_from_json(_doc(nodes, []), max_chars=50)
+
+
+def test_graph_from_edges_merges_duplicates_keeping_the_shortest():
+    g = graph_from_edges([[0, 0], [1, 0]], [0, 1], [1, 0], [3.0, 2.0])
+    assert g.num_edges == 1 and g.adjacency[0, 1] == 2.0 and g.adjacency[1, 0] == 2.0
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.lists(st.sampled_from([0, 0, 0, 100, -1]), min_size=1, max_size=8),
+                min_size=1, max_size=8).filter(lambda rows: len({len(r) for r in rows}) == 1),
+       st.sampled_from([4, 8]))
+def test_grid_graph_invariants(rows, connectivity):
+    """Symmetric, positive weights, one node per free cell, edges only between neighbours."""
+    grid = np.array(rows)
+    if not np.any(grid == 0):
+        with pytest.raises(ValueError):
+            graph_from_occupancy(grid, resolution=0.5, connectivity=connectivity)
+        return
+    g = graph_from_occupancy(grid, resolution=0.5, connectivity=connectivity)
+    assert g.num_nodes == int(np.sum(grid == 0))
+    assert (g.adjacency != g.adjacency.T).nnz == 0
+    u, v, w = g.edge_list()
+    assert np.all(w > 0)
+    gap = np.abs(np.column_stack([g.layout.rows[u] - g.layout.rows[v], g.layout.cols[u] - g.layout.cols[v]]))
+    assert np.all(gap.max(axis=1) == 1)
+    if connectivity == 4:
+        assert np.all(gap.sum(axis=1) == 1)
+
+
+def test_map_file_round_trip(tmp_path):
+    grid = np.zeros((5, 8), dtype=np.int8)
+    grid[0, :] = 100
+    grid[4, 7] = -1
+    path = save_map_file(OccupancyMap(grid=grid, resolution=0.05, origin=(1.0, 2.0, 0.0)),
+                         tmp_path / "m.yaml")
+    loaded = load_map_file(path)
+    np.testing.assert_array_equal(loaded.grid, grid)
+    assert loaded.resolution == 0.05 and loaded.origin == (1.0, 2.0, 0.0)
+
+
+def test_map_file_negate_and_scale_modes(tmp_path):
+    from PIL import Image
+
+    # One row, top of the image: black, mid grey, white.
+    Image.fromarray(np.array([[0, 128, 255]], dtype=np.uint8), mode="L").save(tmp_path / "m.png")
+    base = "image: m.png\nresolution: 1.0\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.25\n"
+    (tmp_path / "a.yaml").write_text(base)
+    assert load_map_file(tmp_path / "a.yaml").grid.tolist() == [[100, -1, 0]]
+    (tmp_path / "b.yaml").write_text(base + "negate: 1\n")
+    assert load_map_file(tmp_path / "b.yaml").grid.tolist() == [[0, -1, 100]]
+    (tmp_path / "c.yaml").write_text(base + "mode: scale\n")
+    middle = load_map_file(tmp_path / "c.yaml").grid[0, 1]
+    assert 1 <= middle <= 99
+
+
+HEAD = "image: m.png\nresolution: 1\norigin: [0,0,0]\n"
+
+
+@pytest.mark.parametrize("content, message", [
+    ("image: m.png\nresolution: 1.0\n", "missing field"),
+    ("image: m.png\nresolution: -1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n",
+     "resolution"),
+    ("image: m.png\nresolution: 1\norigin: [0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", "origin"),
+    (HEAD + "occupied_thresh: 0.1\nfree_thresh: 0.2\n", "free_thresh"),
+    (HEAD + "occupied_thresh: 0.65\nfree_thresh: 0.2\nmode: fuzzy\n", "mode"),
+    (HEAD.replace("m.png", "missing.png") + "occupied_thresh: 0.65\nfree_thresh: 0.2\n",
+     "cannot read image"),
+    (": : :\n  - [", "not valid YAML"),
+    ("just a string", "mapping"),
+])
+def test_bad_map_files_name_the_problem(tmp_path, content, message):
+    (tmp_path / "m.yaml").write_text(content)
+    with pytest.raises(ValueError, match=message):
+        load_map_file(tmp_path / "m.yaml")
+
+
+def test_corrupt_image_is_refused(tmp_path):
+    (tmp_path / "m.pgm").write_bytes(b"P5\n999999 999999\n255\n\x00\x01")
+    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 1\norigin: [0,0,0]\n"
+                                     "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
+    with pytest.raises(ValueError, match="m.pgm"):
+        load_map_file(tmp_path / "m.yaml")
+
+
+def test_shipped_office_map_is_one_component():
+    from spectral_allocator.partition import default_map_path
+
+    occupancy = load_map_file(default_map_path())
+    g = occupancy.to_graph(cell_size=0.4)
+    assert g.components()[0] == 1
+    assert 3000 < g.num_nodes < 6000

@@ -1,0 +1,253 @@
+"""Pure mission logic without ROS: message parsers, the coordinator's tracker, the agent's brain."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import NAMES, allocation_document
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from std_msgs.msg import String
+
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox, greedy_choice
+from spectral_allocator.core.generators import building
+from spectral_allocator.core.mission_tracker import MissionTracker
+from spectral_allocator.ros.mission_messages import (
+    detections_msg,
+    heartbeat_msg,
+    parse_detections,
+    parse_heartbeat,
+    parse_mission_status,
+    parse_progress,
+    parse_victim_ack,
+    parse_victim_report,
+    parse_world_truth,
+    progress_msg,
+    to_msg,
+    victim_ack_msg,
+    victim_report_msg,
+)
+
+PARSERS = [parse_progress, parse_heartbeat, parse_victim_report, parse_victim_ack, parse_detections,
+           parse_mission_status, parse_world_truth]
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(120, seed=5).graph
+
+
+# --------------------------------------------------------------------------- messages
+
+def test_messages_round_trip():
+    msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])
+    assert parse_progress(msg) == {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
+                                   "time_s": 1.5, "node": 7, "goal": None, "done": False,
+                                   "explored": [1, 2, 7]}
+    assert parse_heartbeat(heartbeat_msg("r", 1, "done"))["state"] == "done"
+    report = parse_victim_report(victim_report_msg("r", "r/4", 4, 1.0, 2.0, 3.0))
+    assert report["victim_id"] == 4 and report["report_id"] == "r/4"
+    assert parse_victim_ack(victim_ack_msg("r", "r/4", 4, True))["duplicate"] is True
+    detection = parse_detections(detections_msg("r", 2.0, [1, 2], [(0, 1.0, 2.0)]))
+    assert detection["victims"] == [{"victim_id": 0, "x": 1.0, "y": 2.0}]
+
+
+@pytest.mark.parametrize(("fields", "error"), [
+    ({"seq": -1}, "seq: -1 must be an integer >= 0"),
+    ({"seq": True}, "seq: True must be an integer"),
+    ({"time_s": float("nan")}, None),  # refused by the JSON writer already
+    ({"explored": "1,2"}, "explored: expected a list of node ids"),
+    ({"explored": [1, [2]]}, r"explored\[1\]: \[2\] is not a node id"),
+    ({"done": 1}, "done: 1 must be true or false"),
+    ({"robot": ""}, "robot: '' must be a non-empty string"),
+])
+def test_bad_progress_is_refused_naming_the_field(fields, error):
+    good = json.loads(progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1]).data)
+    if error is None:
+        with pytest.raises(ValueError):
+            to_msg("progress", {**good, **fields})
+        return
+    bad = String(data=json.dumps({**good, **fields}))
+    with pytest.raises(ValueError, match=error):
+        parse_progress(bad)
+
+
+def test_wrong_schema_and_version_are_refused():
+    msg = heartbeat_msg("r", 1, "exploring")
+    with pytest.raises(ValueError, match="schema: 'spectral_allocator/heartbeat' is not"):
+        parse_progress(msg)
+    document = json.loads(msg.data) | {"version": 2}
+    with pytest.raises(ValueError, match="version: 2 is not supported"):
+        parse_heartbeat(String(data=json.dumps(document)))
+    with pytest.raises(ValueError, match="state: 'asleep'"):
+        parse_heartbeat(String(data=json.dumps(json.loads(msg.data) | {"state": "asleep"})))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.one_of(st.text(max_size=50), st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children,
+                                                                       max_size=6), max_leaves=20)))
+def test_parsers_raise_only_value_errors_on_garbage(payload):
+    text = payload if isinstance(payload, str) else json.dumps(payload)
+    for parser in PARSERS:
+        try:
+            parser(String(data=text))
+        except ValueError:
+            pass
+
+
+# --------------------------------------------------------------------------- tracker
+
+def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
+    tracker = MissionTracker(graph, allocation_document(graph))
+    ids = graph.node_ids
+    progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
+                                           ids[:10]))
+    assert tracker.on_progress(progress) == 10
+    with pytest.raises(ValueError, match="old or duplicate"):
+        tracker.on_progress(progress)
+    again = dict(progress, seq=2, explored=list(ids[:12]))
+    assert tracker.on_progress(again) == 2
+    assert tracker.status(0.0)["coverage"] == pytest.approx(12 / graph.num_nodes)
+    with pytest.raises(ValueError, match="not in the team"):
+        tracker.on_progress(dict(progress, robot="intruder", seq=9))
+    with pytest.raises(ValueError, match="map_id"):
+        tracker.on_progress(dict(progress, map_id="other", seq=9))
+    with pytest.raises(ValueError, match="is not in the map"):
+        tracker.on_progress(dict(progress, seq=9, explored=[10**9]))
+
+    report = parse_victim_report(victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))
+    ack, new = tracker.on_victim_report(report)
+    assert new and ack == {"robot": "robot1", "report_id": "robot1/3", "victim_id": 3, "duplicate": False}
+    ack, new = tracker.on_victim_report(report)          # the agent resent it
+    assert not new and ack["duplicate"]
+    other = parse_victim_report(victim_report_msg("robot2", "robot2/3", 3, 1.0, 1.0, 9.0))
+    assert tracker.on_victim_report(other)[1] is False   # another robot saw the same victim
+    anonymous = parse_victim_report(victim_report_msg("robot3", "robot3/a", None, 1.3, 1.0, 9.0))
+    assert tracker.on_victim_report(anonymous)[1] is False  # within merge_radius
+    far = parse_victim_report(victim_report_msg("robot3", "robot3/b", None, 9.0, 9.0, 9.0))
+    assert tracker.on_victim_report(far)[1] is True
+    status = parse_mission_status(to_msg("mission_status", tracker.status(1.0)))
+    assert status["victims_found"] == 2 and status["reports_received"] == 5
+    assert [v["robot"] for v in status["victims"]] == ["robot1", "robot3"]
+    assert status["victims"][0]["reports"] == 4
+
+
+def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
+    document = allocation_document(graph)
+    tracker = MissionTracker(graph, document)
+    ids = graph.node_ids
+    region = document["regions"]["robot1"]
+    done = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 30.0, region[-1], None, True,
+                                       region))
+    tracker.on_progress(done)
+    assert tracker.robots["robot1"].state == "done"
+    assert tracker.reallocation_due(min_nodes=4) == "robot1"
+    new = tracker.reallocate("robot1", 2)
+    assert new["epoch"] == 2 and new["quality"]["reallocation"]["of_epoch"] == 1
+    listed = [node for nodes in new["regions"].values() for node in nodes]
+    unexplored = [i for i in ids if i not in set(region)]
+    assert sorted(listed, key=str) == sorted(unexplored, key=str)    # the remainder, each once
+    assert all(new["regions"][name] for name in NAMES)              # robot1 gets work again
+    tracker.set_allocation(new)
+    assert tracker.reallocation_due(min_nodes=4) is None            # done in epoch 1, not 2
+    # A robot done with the old epoch does not count in the new one.
+    tracker.on_progress(dict(done, seq=2))
+    assert tracker.reallocation_due(min_nodes=4) is None
+    assert tracker.reallocation_due(min_nodes=10**6) is None
+
+
+# --------------------------------------------------------------------------- agent brain
+
+def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
+    document = allocation_document(graph)
+    brain = AgentBrain("robot2", greedy_choice, tolerance=0.1)
+    assert brain.on_allocation(document) == (False, "epoch 1 kept until the map arrives")
+    brain.set_graph(graph)
+    assert brain.epoch == 1                          # the pending one was taken with the map
+    region = {graph.index_of(i) for i in document["regions"]["robot2"]}
+    start = next(iter(region))
+    x, y = graph.positions[start]
+    goals = []
+    goal = brain.on_pose(x, y, 0.0)
+    while goal is not None:
+        goals.append(goal)
+        assert goal in region
+        x, y = graph.positions[goal]
+        # The world explores what the robot passes: here just the goal.
+        brain.on_explored([graph.node_ids[goal]])
+        goal = brain.on_pose(x, y, len(goals))
+    assert brain.done and brain.region_left == 0
+    assert set(goals) | {start} == region
+    accepted, why = brain.on_allocation(dict(document, epoch=1))
+    assert not accepted and "stale epoch 1" in why
+    accepted, why = brain.on_allocation(dict(document, epoch=2, map_id="f" * 16))
+    assert not accepted and "is not the map held" in why
+
+
+def test_brain_takes_peers_progress_into_account(graph):
+    document = allocation_document(graph)
+    brain = AgentBrain("robot1", greedy_choice)
+    brain.set_graph(graph)
+    brain.on_allocation(document)
+    own = document["regions"]["robot1"]
+    # robot3 passed through all of robot1's region but two nodes.
+    brain.on_peer(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
+                                              own[2:])))
+    x, y = graph.positions[graph.index_of(own[0])]
+    goal = brain.on_pose(x, y, 5.0)
+    assert graph.node_ids[goal] in own[:2]
+    assert brain.region_left == 2 - (graph.node_ids[graph.nearest_node(x, y)] in own[:2])
+
+
+def test_victim_outbox_resends_until_acknowledged():
+    outbox = VictimOutbox("robot1", period_s=1.0)
+    report_id = outbox.add(7, 1.0, 2.0, 3.0)
+    assert outbox.add(7, 1.0, 2.0, 4.0) is None           # the same victim again
+    assert [r["report_id"] for r in outbox.due(0.0)] == [report_id]
+    assert outbox.due(0.5) == []
+    assert len(outbox.due(1.0)) == 1                        # resent after the period
+    assert outbox.ack(report_id) and outbox.pending == 0
+    assert outbox.due(5.0) == [] and outbox.add(7, 1.0, 2.0, 9.0) is None
+    assert outbox.add(None, 1.234, 5.0, 1.0) == "robot1/1.23,5.00"
+
+
+def test_no_new_epoch_when_the_finished_robot_would_get_nothing(graph):
+    document = allocation_document(graph)
+    tracker = MissionTracker(graph, document)
+    ids = graph.node_ids
+    left = document["regions"]["robot2"][:3]                  # three nodes of robot2's region
+    explored = [i for i in ids if i not in set(left)]
+    far = max(document["regions"]["robot1"],
+              key=lambda i: np.linalg.norm(graph.positions[graph.index_of(i)]
+                                           - graph.positions[graph.index_of(left[0])]))
+    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, far, None,
+                                                    True, explored)))
+    tracker.on_progress(parse_progress(progress_msg("robot2", 1, 1, graph.map_id(), 9.0, left[0], None,
+                                                    False, [left[0]])))
+    assert tracker.reallocation_due(min_nodes=1) == "robot1"
+    assert tracker.reallocate("robot1", 2) is None            # the nearest robot keeps them
+    assert tracker.reallocation_due(min_nodes=1) is None      # and robot1 does not ask again
+    assert tracker.epoch == 1 and tracker.reallocations == 0
+
+
+def test_donor_mode_splits_only_the_most_loaded_region(graph):
+    document = allocation_document(graph)
+    tracker = MissionTracker(graph, document)
+    regions = document["regions"]
+    # robot1 is done; robot3 explored half of its region, robot2 nothing: robot2 donates.
+    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, regions["robot1"][0],
+                                                    None, True, regions["robot1"])))
+    half = regions["robot3"][: len(regions["robot3"]) // 2]
+    tracker.on_progress(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 9.0, half[0], None,
+                                                    False, half)))
+    new = tracker.reallocate("robot1", 2, mode="donor", min_nodes=4)
+    assert new is not None and new["epoch"] == 2
+    assert set(new["regions"]["robot3"]) == set(regions["robot3"]) - set(half)   # untouched
+    given = set(new["regions"]["robot1"])
+    assert given and given < set(regions["robot2"])                              # from robot2 only
+    assert given | set(new["regions"]["robot2"]) == set(regions["robot2"])
+    assert tracker.reallocate("robot1", 3, mode="donor", min_nodes=10**6) is None
+    with pytest.raises(ValueError, match="reallocation_mode"):
+        MissionTracker(graph, document).reallocate("robot1", 2, mode="nearest")

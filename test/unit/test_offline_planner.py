@@ -1,0 +1,117 @@
+"""The offline TSP planner: routes cover their regions, following them obeys the engine's rules."""
+
+import numpy as np
+import pytest
+
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.lower_bound import lower_bound
+from ppo_explorer.core.offline_planner import follow_routes, region_route, tsp_routes
+from spectral_allocator.core.allocation import Robot, allocate
+from spectral_allocator.core.generators import (
+    building_graph,
+    random_geometric_graph,
+    random_starts,
+    random_victims,
+)
+from spectral_allocator.core.graph import graph_from_edges
+
+
+def _regions(graph, starts, seed=0):
+    robots = [Robot(f"r{i}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
+    return allocate(graph, robots, seed=seed).labels
+
+
+def _follow_in_engine(graph, starts, routes, victims):
+    """The engine driven by a policy: the nearest candidate in the current route segment.
+
+    With ``candidate_k = n`` every unexplored node of the robot's region is a candidate,
+    sorted by path distance (ties: lower index).
+    """
+    engine = ExplorationEngine(graph, starts, 1.0, victims=victims, mode="SG",
+                               labels=_labels_of(routes, graph.num_nodes),
+                               candidate_k=graph.num_nodes)
+    pointer = [0] * len(routes)
+    while not engine.done:
+        robot = engine.next_decision()
+        nodes, _ = engine.candidates(robot)
+        route = routes[robot]
+        while engine.explored[route[pointer[robot]]].all():
+            pointer[robot] += 1
+        engine.step(int(np.flatnonzero(np.isin(nodes, route[pointer[robot]]))[0]))
+    return engine.result()
+
+
+def _labels_of(routes, n):
+    labels = np.zeros(n, dtype=np.int64)
+    for r, route in enumerate(routes):
+        labels[np.concatenate(route[1:])] = r
+    return labels
+
+
+def _flat(route):
+    return np.concatenate(route)
+
+
+@pytest.mark.parametrize("max_exact", [200, 12])
+def test_route_visits_every_region_node_once_from_the_start(max_exact):
+    graph = building_graph(400, seed=3)
+    starts = random_starts(graph, 3, seed=4)
+    labels = _regions(graph, starts)
+    routes = tsp_routes(graph, labels, starts, max_exact=max_exact)
+    for r, segments in enumerate(routes):
+        assert segments[0].tolist() == [starts[r]]
+        if max_exact < 200:
+            assert max(s.size for s in segments) > 1  # the cluster-first variant ran
+        route = _flat(segments)
+        assert len(set(route.tolist())) == route.size
+        assert set(route.tolist()) == set(np.flatnonzero(labels == r).tolist()) | {int(starts[r])}
+
+
+def test_route_on_a_path_graph_is_improved_past_the_cut_cycle():
+    path = graph_from_edges([[x, 0] for x in range(6)], range(5), range(1, 6))
+    route = region_route(path, np.arange(6), 2)
+    assert all(s.size == 1 for s in route)
+    assert sorted(_flat(route).tolist()) == list(range(6)) and route[0][0] == 2
+    result = follow_routes(path, [2], 1.0, [route])
+    # Optimum 7 (near end first, 2 + 5 m); a Christofides cycle cut at the start costs 9
+    # (3 + 5 + 1); 2-opt must recover at least the 8 of [2, 3, 4, 5, 1, 0].
+    assert 7.0 <= result.makespan_s <= 8.0
+
+
+@pytest.mark.parametrize("max_exact", [200, 10])
+def test_following_routes_matches_the_engine(max_exact):
+    graph = random_geometric_graph(150, seed=5)
+    starts = random_starts(graph, 3, seed=6)
+    victims = random_victims(graph, 5, seed=7)
+    routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=max_exact)
+    ours = follow_routes(graph, starts, 1.0, routes, victims=victims)
+    engine = _follow_in_engine(graph, starts, routes, victims)
+    assert ours.complete and engine.complete
+    assert ours.makespan_s == pytest.approx(engine.makespan_s, rel=1e-12)
+    np.testing.assert_allclose(ours.node_explored_at_s, engine.node_explored_at_s, rtol=1e-12)
+    np.testing.assert_array_equal(ours.node_explored_by, engine.node_explored_by)
+    np.testing.assert_allclose(ours.path_length_m, engine.path_length_m, rtol=1e-12)
+    np.testing.assert_allclose(ours.victim_found_at_s, engine.victim_found_at_s, rtol=1e-12)
+    for a, b in zip(ours.robot_paths, engine.robot_paths):
+        np.testing.assert_array_equal(a, b)
+    assert ours.makespan_s >= lower_bound(graph, starts, 1.0) - 1e-9
+
+
+def test_sparse_graph_legs_match_dense_tables():
+    graph = building_graph(300, seed=8)
+    starts = random_starts(graph, 2, seed=9)
+    routes = tsp_routes(graph, _regions(graph, starts), starts)
+    from ppo_explorer.core.engine import GraphTables
+
+    assert follow_routes(graph, starts, 1.0, routes).complete
+    routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=20)
+    dense = follow_routes(graph, starts, 1.0, routes, tables=GraphTables(graph))
+    sparse = follow_routes(graph, starts, 1.0, routes, tables=GraphTables(graph, dense_max_nodes=10))
+    assert dense.makespan_s == pytest.approx(sparse.makespan_s, rel=1e-12)
+    np.testing.assert_allclose(dense.path_length_m, sparse.path_length_m, rtol=1e-12)
+
+
+def test_routes_that_miss_a_node_end_incomplete():
+    path = graph_from_edges([[x, 0] for x in range(4)], range(3), range(1, 4))
+    result = follow_routes(path, [0], 1.0, [np.array([0, 1])])
+    assert not result.complete and result.makespan_s == float("inf")

@@ -1,0 +1,125 @@
+"""The world's motion (engine.drive_to / advance_to) agrees with the training engine's step()."""
+
+import numpy as np
+import pytest
+
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.simulation import WorldSim, hide_victims, spread_starts
+from spectral_allocator.core.generators import building
+from spectral_allocator.core.graph import graph_from_edges
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(150, seed=2).graph
+
+
+def test_driving_greedy_goals_reproduces_the_engine_mission(graph):
+    """One robot: the world moved goal by goal ends exactly where step() ends."""
+    victims = hide_victims(graph, 5, seed=1, exclude=[0])
+    stepped = ExplorationEngine(graph, [0], 0.7, victims=victims, sensor_radius=1.0)
+    while not stepped.done:
+        stepped.step(0)
+    expected = stepped.result()
+
+    driven = ExplorationEngine(graph, [0], 0.7, victims=victims, sensor_radius=1.0)
+    while not driven.done:
+        nodes, _ = driven.candidates(0)   # greedy, as step(0) chose
+        leg = driven.drive_to(0, int(nodes[0]))
+        driven.advance_to(driven.time_s + leg / 0.7)
+        assert driven.done or driven.last_node(0) == nodes[0]
+    result = driven.result()
+    assert result.makespan_s == pytest.approx(expected.makespan_s)
+    np.testing.assert_array_equal(result.robot_paths[0], expected.robot_paths[0])
+    np.testing.assert_allclose(result.victim_found_at_s, expected.victim_found_at_s)
+    assert result.path_length_m[0] == pytest.approx(expected.path_length_m[0])
+
+
+def test_a_new_goal_mid_edge_first_finishes_the_edge():
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
+    engine = ExplorationEngine(line, [0], 0.5)
+    assert engine.drive_to(0, 3) == pytest.approx(3.0)
+    nodes, robots, _ = engine.advance_to(3.0)       # 1.5 m: past node 1, half way to 2
+    assert nodes.tolist() == [1] and robots.tolist() == [0]
+    assert engine.robot_position(0) == pytest.approx((1.5, 0.0))
+    engine.drive_to(0, 0)                            # turn back: node 2 first (t = 4)
+    engine.advance_to(4.5)
+    assert engine.robot_position(0) == pytest.approx((1.75, 0.0))
+    engine.drive_to(0, 3)
+    engine.advance_to(100.0)
+    assert engine.done and engine.makespan == pytest.approx(10.0)
+    assert engine.result().path_length_m[0] == pytest.approx(5.0)   # 0-1-2-1-2-3
+
+
+def test_world_sim_reports_each_node_and_victim_to_the_robot_that_found_it(graph):
+    starts = spread_starts(graph, 2, seed=0)
+    victims = hide_victims(graph, 4, seed=0, exclude=starts)
+    sim = WorldSim(graph, ["a", "b"], starts, [1.0, 0.5], victims, 0.5)
+    seen_nodes, seen_victims = {"a": [], "b": []}, []
+    rng = np.random.default_rng(0)
+    for _ in range(20000):
+        if sim.done:
+            break
+        for r in range(2):
+            if not sim.engine.is_moving(r):
+                x, y = graph.positions[rng.integers(graph.num_nodes)]
+                sim.set_goal(r, x, y)
+        for name, detection in zip(("a", "b"), sim.advance(0.5)):
+            seen_nodes[name] += detection.nodes
+            seen_victims += [(name, v[0]) for v in detection.victims]
+    assert sim.done
+    truth = sim.truth()
+    assert truth["complete"] and truth["nodes_explored"] == graph.num_nodes
+    # Every node reported exactly once, to the robot the engine credits.
+    assert sorted(seen_nodes["a"] + seen_nodes["b"]) == sorted(graph.node_ids)
+    by = sim.engine.result().node_explored_by
+    assert all(by[graph.index_of(i)] == 0 for i in seen_nodes["a"])
+    assert sorted(v for _, v in seen_victims) == [0, 1, 2, 3]
+    assert {v["victim_id"]: v["robot"] for v in truth["victims"]} == {v: n for n, v in seen_victims}
+
+
+def test_victims_and_starts_are_seeded_and_distinct(graph):
+    a, b = hide_victims(graph, 6, seed=4), hide_victims(graph, 6, seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert len({tuple(p) for p in a.tolist()}) == 6
+    starts = spread_starts(graph, 4, seed=3)
+    assert len(set(starts.tolist())) == 4
+    with pytest.raises(ValueError, match="victims: 99999 victims"):
+        hide_victims(graph, 99999, seed=0)
+
+
+@pytest.mark.parametrize("spec", ["floor_plan:14:10:1", "floor_plan:30:20:0"])
+def test_generated_world_maps_stay_connected_at_the_mission_cell_size(spec):
+    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+
+    occupancy = load_world_map(spec, cell_size=0.8)
+    msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin)
+    graph = graph_from_occupancy_msg(msg, cell_size=0.8)
+    assert graph.num_nodes > 100 and graph.components()[0] == 1
+    with pytest.raises(ValueError, match="expected floor_plan:W:H:SEED"):
+        load_world_map("floor_plan:1:1")
+
+
+def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completion():
+    """What a lost robot found or explored can be confirmed by the others (issue 6)."""
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], [0, 1, 2, 3], [1, 2, 3, 4])
+    sim = WorldSim(line, ["a", "b"], [0, 4], [1.0, 1.0], [[2.0, 0.0]], 0.5)
+    sim.advance(0.0)
+    sim.set_goal(0, 2.0, 0.0)                        # a finds the victim at node 2
+    first = sim.advance(2.0)
+    assert first[0].victims == [(0, 2.0, 0.0)] and first[1].seen_again == []
+    sim.set_goal(1, 3.0, 0.0)                        # b explores node 3: not near enough
+    assert sim.advance(1.0)[1].seen_again == []
+    assert sim.done                                  # every node explored
+    t_done = sim.time_s
+    sim.set_goal(1, 2.0, 0.0)                        # b goes on to node 2 after completion
+    halfway = sim.advance(0.5)
+    assert halfway[1].seen_again == [] and sim.pose(1)[:2] == pytest.approx((2.5, 0.0))
+    arrived = sim.advance(0.6)
+    assert arrived[1].seen_again == [(0, 2.0, 0.0)]   # seen again, once
+    assert sim.pose(1)[:2] == pytest.approx((2.0, 0.0))
+    assert sim.time_s == pytest.approx(t_done + 1.1)
+    assert sim.truth()["makespan_s"] == pytest.approx(t_done)
+    sim.set_goal(1, 2.0, 0.0)
+    assert sim.advance(1.0)[1].seen_again == []
