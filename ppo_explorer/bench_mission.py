@@ -226,7 +226,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
     from rclpy.signals import SignalHandlerOptions
 
     from ppo_explorer.core.simulation import spread_starts
-    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     args = mission.parse_args(["--robots", str(scale["robots"]), "--map", scale["map"],
@@ -236,7 +236,7 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                                "--speeds", *(str(v) for v in team_speeds(scale["robots"], scale["speed"])),
                                *(["--kill-agent", scale["kill"]] if scale.get("kill") else []),
                                "--out", str(out)])
-    occupancy = load_world_map(args.map, cell_size=args.cell_size)
+    occupancy = load_occupancy_map(args.map, cell_size=args.cell_size)
     graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
                                                              occupancy.origin), cell_size=args.cell_size)
     starts_xy = graph.positions[spread_starts(graph, args.robots, args.seed)].ravel().tolist()
@@ -379,11 +379,11 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
     """
     import timeit
 
-    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
     from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
 
-    occupancy = load_world_map(spec, cell_size=0.8)
+    occupancy = load_occupancy_map(spec, cell_size=0.8)
     graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
                                                              occupancy.origin), cell_size=0.8)
     share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]

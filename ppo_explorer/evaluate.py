@@ -33,7 +33,8 @@ from ppo_explorer.core.lower_bound import lower_bound
 from ppo_explorer.core.policy import PolicyError, PolicyExplorer, default_policy_path, load_policy
 from spectral_allocator.core.generators import largest_component, random_starts, random_victims
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
-from spectral_allocator.partition import load_graph, parse_start
+from spectral_allocator.core.map_sources import load_graph
+from spectral_allocator.partition import parse_start
 
 METHODS = ("ppo", "greedy", "coordinated", "random")
 

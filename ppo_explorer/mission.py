@@ -429,11 +429,11 @@ class CompletionCheck:
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     from ppo_explorer.core.simulation import spread_starts
-    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     try:
-        occupancy = load_world_map(args.map, cell_size=args.cell_size)
+        occupancy = load_occupancy_map(args.map, cell_size=args.cell_size)
         graph = graph_from_occupancy_msg(occupancy_msg_from_grid(
             occupancy.grid, occupancy.resolution, occupancy.origin), cell_size=args.cell_size)
         if graph.components()[0] != 1:

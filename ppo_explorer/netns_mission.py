@@ -139,12 +139,12 @@ class LinkCut:
 def run_inside(args, extra) -> int:
     """The mission loop, run inside host ``h0`` of ``extra.topology``."""
     from ppo_explorer.core.simulation import spread_starts
-    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
     topo = netns.Topology.from_json(Path(extra.topology).read_text())
     try:
-        occupancy = load_world_map(args.map, cell_size=args.cell_size)
+        occupancy = load_occupancy_map(args.map, cell_size=args.cell_size)
         graph = graph_from_occupancy_msg(occupancy_msg_from_grid(
             occupancy.grid, occupancy.resolution, occupancy.origin), cell_size=args.cell_size)
         if graph.components()[0] != 1:

@@ -47,7 +47,7 @@ def grid_graph(side: int) -> MapGraph:
 
 
 def _office(cell_size):
-    from spectral_allocator.partition import default_map_path, load_graph
+    from spectral_allocator.core.map_sources import default_map_path, load_graph
 
     return load_graph(default_map_path(), cell_size=cell_size)
 

@@ -15,36 +15,11 @@ import argparse
 import json
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 from spectral_allocator.core.allocation import allocate, make_robots
-from spectral_allocator.core.graph import DEFAULT_MAX_NODES, OccupancyThresholds, graph_from_json
-from spectral_allocator.core.map_file import load_map_file, thresholds_from_map_file
-
-
-def default_map_path() -> Path:
-    """The office floor plan installed with the package."""
-    return Path(str(resources.files("spectral_allocator") / "maps" / "office.yaml"))
-
-
-def load_graph(path, *, cell_size=None, connectivity=8, unknown_as="occupied",
-               max_nodes=DEFAULT_MAX_NODES):
-    """A MapGraph from a map_server YAML or a JSON graph file (chosen by suffix)."""
-    path = Path(path)
-    if path.suffix.lower() == ".json":
-        try:
-            text = path.read_text()
-        except OSError as error:
-            raise ValueError(f"{path}: cannot read ({error.strerror})") from None
-        return graph_from_json(text, max_nodes=max_nodes)
-    if path.suffix.lower() not in (".yaml", ".yml"):
-        raise ValueError(f"{path}: expected a map_server .yaml or a .json graph")
-    occupancy = load_map_file(path)
-    thresholds = thresholds_from_map_file(path)
-    thresholds = OccupancyThresholds(thresholds.occupied, thresholds.free, unknown_as)
-    return occupancy.to_graph(cell_size=cell_size, connectivity=connectivity,
-                              thresholds=thresholds, max_nodes=max_nodes)
+from spectral_allocator.core.graph import DEFAULT_MAX_NODES
+from spectral_allocator.core.map_sources import default_map_path, load_graph
 
 
 def parse_start(text: str) -> tuple[float, float]:

@@ -36,7 +36,7 @@ from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ppo_explorer.core.simulation import WorldSim, hide_victims, spread_starts
-from spectral_allocator.core.map_file import OccupancyMap, load_map_file
+from spectral_allocator.core.map_sources import load_occupancy_map
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     graph_from_occupancy_msg,
@@ -79,49 +79,10 @@ MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
 
 
-def load_world_map(spec: str, frame_id: str = "map", cell_size: float = DEFAULT_CELL_SIZE, *,
-                   max_cells: int = DEFAULT_MAX_CELLS) -> OccupancyMap:
-    """The map of ``spec``: a YAML path, '' for the shipped office, or 'floor_plan:W:H:SEED'.
-
-    A generated floor plan (0.2 m cells) gets doors and corridors two graph cells wide,
-    so that its graph at ``cell_size`` stays connected wherever the doors fall. Maps
-    of more than ``max_cells`` cells are refused (``ValueError``) before they are made
-    or decoded.
-    """
-    if spec.startswith("floor_plan:"):
-        from spectral_allocator.core.generators import floor_plan_grid
-
-        try:
-            _, width, height, seed = spec.split(":")
-            width, height, seed = float(width), float(height), int(seed)
-            if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
-                raise ValueError(f"W, H: {width} x {height} m must be finite and > 0")
-            cells = math.ceil(width / 0.2) * math.ceil(height / 0.2)
-            if cells > max_cells:
-                raise ValueError(f"{cells} cells at 0.2 m exceed the limit max_cells={max_cells}")
-            wide = max(1.6, 2.0 * cell_size)
-            grid, resolution = floor_plan_grid(width, height, 0.2, seed,
-                                               door_width_m=wide, corridor_width_m=wide)
-        except ValueError as error:
-            raise ValueError(f"map_file: {spec!r}: expected floor_plan:W:H:SEED ({error})") from None
-        return OccupancyMap(grid=grid, resolution=resolution, origin=(0.0, 0.0, 0.0), frame_id=frame_id)
-    if not spec:
-        from importlib.resources import files
-
-        spec = str(files("spectral_allocator") / "maps" / "office.yaml")
-    occupancy = load_map_file(spec, max_pixels=max_cells)
-    return OccupancyMap(grid=occupancy.grid, resolution=occupancy.resolution,
-                        origin=occupancy.origin, frame_id=frame_id)
-
-
 def stamp_of(seconds: float) -> Time:
     """A ``builtin_interfaces/Time`` for ``seconds`` of simulated time."""
     sec = int(math.floor(seconds))
     return Time(sec=sec, nanosec=min(int((seconds - sec) * 1e9), 999_999_999))
-
-
-def seconds_of(stamp) -> float:
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
 class World(Node):
@@ -140,8 +101,8 @@ class World(Node):
         self.frame_id = values["frame_id"]
         if values["max_cells"] < 1:
             raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
-        occupancy = load_world_map(values["map_file"], self.frame_id, values["cell_size"] or 0.2,
-                                   max_cells=values["max_cells"])
+        occupancy = load_occupancy_map(values["map_file"], frame_id=self.frame_id,
+                                       cell_size=values["cell_size"] or 0.2, max_cells=values["max_cells"])
         self.map_msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin,
                                                frame_id=self.frame_id)
         # The graph of the message, exactly as the coordinator and agents build it.

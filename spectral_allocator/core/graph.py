@@ -32,6 +32,10 @@ from scipy.sparse import csgraph
 #: building at 5 cm would give 1.6e9 cells; refusing early keeps a bad map from
 #: exhausting memory. Callers raise it explicitly for big maps.
 DEFAULT_MAX_NODES = 2_000_000
+#: Occupancy grids with more cells than this are refused before any array is made.
+#: 64e6 cells is 400 m x 400 m at 5 cm; turning it into a graph peaks at roughly
+#: 1 GB (int16 copy, boolean masks and an int64 index per cell).
+DEFAULT_MAX_CELLS = 64_000_000
 
 #: Schema name and version written into and required from JSON map graphs.
 MAP_GRAPH_SCHEMA = "spectral_allocator/map_graph"
@@ -155,18 +159,6 @@ class MapGraph:
             node_weights=self.node_weights[nodes],
             frame_id=self.frame_id,
         )
-
-    def to_networkx(self):
-        """A ``networkx.Graph`` with node attributes x, y, weight and edge weight."""
-        import networkx as nx
-
-        graph = nx.Graph()
-        for i, node_id in enumerate(self.node_ids):
-            graph.add_node(i, id=node_id, x=float(self.positions[i, 0]),
-                           y=float(self.positions[i, 1]), weight=float(self.node_weights[i]))
-        u, v, w = self.edge_list()
-        graph.add_weighted_edges_from(zip(u.tolist(), v.tolist(), w.tolist()))
-        return graph
 
 
 def graph_from_edges(

@@ -26,17 +26,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from spectral_allocator.core.allocation import ALLOCATION_SCHEMA, ALLOCATION_VERSION
 from spectral_allocator.core.graph import (
+    DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
     MapGraph,
     OccupancyThresholds,
     graph_from_occupancy,
     parse_json_text,
 )
-
-#: Occupancy grids with more cells than this are refused before any array is made.
-#: 64e6 cells is 400 m x 400 m at 5 cm; turning it into a graph peaks at roughly
-#: 1 GB (int16 copy, boolean masks and an int64 index per cell).
-DEFAULT_MAX_CELLS = 64_000_000
 
 #: Allocation messages longer than this many characters are refused before parsing
 #: (2e6 node ids of 7 digits is about 16 MB).

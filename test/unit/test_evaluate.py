@@ -8,7 +8,7 @@ from ppo_explorer import bench_policy, evaluate
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 from spectral_allocator.core.generators import building_graph
 from spectral_allocator.core.graph import graph_to_json
-from spectral_allocator.partition import default_map_path
+from spectral_allocator.core.map_sources import default_map_path
 
 
 @pytest.fixture(scope="module")

@@ -25,9 +25,9 @@ from hypothesis import strategies as st
 from nav_msgs.msg import OccupancyGrid
 
 from ppo_explorer.core.policy import ExplorerPolicy, PolicyError, export_policy, load_policy
-from ppo_explorer.nodes.world import load_world_map
 from spectral_allocator.core.graph import MapGraph, graph_from_json
 from spectral_allocator.core.map_file import OccupancyMap, load_map_file, save_map_file
+from spectral_allocator.core.map_sources import load_occupancy_map
 from spectral_allocator.ros.conversions import graph_from_occupancy_msg
 
 GRID_EXAMPLES = 300
@@ -255,7 +255,7 @@ def test_map_yaml_that_does_not_parse_is_refused(tmp_path, content, error):
 ])
 def test_world_map_specs_over_the_limit_or_malformed_are_refused(spec, error):
     with pytest.raises(ValueError, match=error):
-        load_world_map(spec, max_cells=MAX_CELLS)
+        load_occupancy_map(spec, cell_size=0.8, max_cells=MAX_CELLS)
 
 
 # --------------------------------------------------------------------------- policy files

@@ -238,7 +238,7 @@ def test_corrupt_image_is_refused(tmp_path):
 
 
 def test_shipped_office_map_is_one_component():
-    from spectral_allocator.partition import default_map_path
+    from spectral_allocator.core.map_sources import default_map_path
 
     occupancy = load_map_file(default_map_path())
     g = occupancy.to_graph(cell_size=0.4)

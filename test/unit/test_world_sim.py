@@ -90,15 +90,15 @@ def test_victims_and_starts_are_seeded_and_distinct(graph):
 
 @pytest.mark.parametrize("spec", ["floor_plan:14:10:1", "floor_plan:30:20:0"])
 def test_generated_world_maps_stay_connected_at_the_mission_cell_size(spec):
-    from ppo_explorer.nodes.world import load_world_map
+    from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
-    occupancy = load_world_map(spec, cell_size=0.8)
+    occupancy = load_occupancy_map(spec, cell_size=0.8)
     msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin)
     graph = graph_from_occupancy_msg(msg, cell_size=0.8)
     assert graph.num_nodes > 100 and graph.components()[0] == 1
     with pytest.raises(ValueError, match="expected floor_plan:W:H:SEED"):
-        load_world_map("floor_plan:1:1")
+        load_occupancy_map("floor_plan:1:1", cell_size=0.8)
 
 
 def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completion():
