@@ -23,10 +23,8 @@ message is validated; a bad one is logged with the reason and dropped.
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
-import sys
 import time
 import traceback
 
@@ -34,7 +32,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox, greedy_choice
@@ -54,7 +51,7 @@ from spectral_allocator.ros.mission_messages import (
     progress_msg,
     victim_report_msg,
 )
-from spectral_allocator.ros.node_runner import spin_node
+from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
     DETECTION_QOS,
@@ -334,21 +331,11 @@ Allocations with another map_id or an epoch not newer than the one held are igno
 A missing or invalid policy file is refused at start-up with the reason."""
 
 
-def _help_parser() -> argparse.ArgumentParser:
-    lines = ["parameters (--ros-args -p NAME:=VALUE):",
-             "  robot_id (default: namespace's last part, else 'robot1'): name in the allocation"]
-    for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
-        lines.append(f"  {name} (default {default!r}): {description}")
-    return argparse.ArgumentParser(prog="agent", description=HELP, epilog="\n".join(lines),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-
-
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
-    argv = sys.argv if args is None else list(args)
-    # --help must work without touching DDS, so argparse runs before rclpy.init.
-    _help_parser().parse_args(remove_ros_args(argv)[1:])
-    spin_node(ExplorerAgent, argv, name="agent")
+    robot_id = "  robot_id (default: namespace's last part, else 'robot1'): name in the allocation"
+    run_node(ExplorerAgent, args, name="agent",
+             parser=help_parser("agent", HELP, PARAMETERS + TOPIC_PARAMETERS, preface=[robot_id]))
 
 
 if __name__ == "__main__":

@@ -21,9 +21,7 @@ count towards the makespan. ``/world_truth`` (latched JSON) gives the ground tru
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 
 from builtin_interfaces.msg import Time
@@ -32,7 +30,6 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
 from ppo_explorer.core.simulation import WorldSim, hide_victims, spread_starts
@@ -43,7 +40,7 @@ from spectral_allocator.ros.conversions import (
     occupancy_msg_from_grid,
 )
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
-from spectral_allocator.ros.node_runner import spin_node
+from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.qos import DETECTION_QOS, GOAL_QOS, MAP_QOS, MISSION_STATUS_QOS, POSE_QOS
 
 #: The cell side (m) of the mission graph on the shipped office map: 842 nodes,
@@ -211,19 +208,10 @@ explored; victims within sensor_radius of an explored node are found (the
 exploration engine's rules)."""
 
 
-def _help_parser() -> argparse.ArgumentParser:
-    lines = ["parameters (--ros-args -p NAME:=VALUE):"]
-    for name, default, description in PARAMETERS:
-        lines.append(f"  {name} (default {_EMPTY_DEFAULT.get(name, default)!r}): {description}")
-    return argparse.ArgumentParser(prog="world", description=HELP, epilog="\n".join(lines),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-
-
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
-    argv = sys.argv if args is None else list(args)
-    _help_parser().parse_args(remove_ros_args(argv)[1:])  # --help without DDS
-    spin_node(World, argv, name="world")
+    run_node(World, args, name="world",
+             parser=help_parser("world", HELP, PARAMETERS, defaults=_EMPTY_DEFAULT))
 
 
 if __name__ == "__main__":

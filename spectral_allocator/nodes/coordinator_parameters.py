@@ -1,0 +1,187 @@
+"""The coordinator's parameters: the tables it declares from (and its ``--help`` is
+made from), their validation into :class:`Settings`, and the help text.
+
+Pure parameter logic apart from the node (:mod:`spectral_allocator.nodes.coordinator`),
+so that it reads, and is tested, without a ROS graph.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from rclpy.parameter import Parameter
+
+from spectral_allocator.core.allocation import Robot
+from spectral_allocator.core.graph import (
+    DEFAULT_MAX_CELLS,
+    DEFAULT_MAX_NODES,
+    UNKNOWN_AS_CHOICES,
+    OccupancyThresholds,
+)
+
+#: (name, default, description) of every parameter; the ``--help`` text is made
+#: from this table too.
+PARAMETERS = (
+    ("robots", ["robot1", "robot2", "robot3"], "robot names (their namespaces), unique"),
+    ("capacities", Parameter.Type.DOUBLE_ARRAY,
+     "relative work rate per robot, > 0; [] means 1.0 each"),
+    ("starts", Parameter.Type.DOUBLE_ARRAY,
+     "start positions as flattened x, y pairs in metres in the map frame; [] means none"),
+    ("start_in_region", False, "each region must contain its robot's start (needs starts)"),
+    ("cell_size", 0.0, "graph cell side in metres (a multiple of the map resolution); "
+                       "0 means the map resolution"),
+    ("connectivity", 8, "grid neighbourhood, 4 or 8"),
+    ("occupied_thresh", 65, "cells with occupancy >= this are walls (0..100)"),
+    ("free_thresh", 25, "cells with 0 <= occupancy <= this are free (< occupied_thresh)"),
+    ("unknown_as", "occupied", "how unknown and in-between cells count: occupied or free"),
+    ("seed", 0, "seed of the eigensolver and k-means: same seed, same allocation"),
+    ("max_nodes", DEFAULT_MAX_NODES, "maps with more graph nodes are refused"),
+    ("max_cells", DEFAULT_MAX_CELLS, "occupancy grids with more cells (width x height) are refused "
+                                     "before any array is made"),
+    ("balance_tolerance", 0.03, "allowed relative deviation of a region's workload "
+                                "from its target, in (0, 1)"),
+)
+
+#: Mission tracking (read-only).
+MISSION_PARAMETERS = (
+    ("reallocate", True, "re-partition the unexplored remainder when a robot finishes early"),
+    ("reallocation_mode", "donor", "remainder: re-partition every unexplored node among the robots; "
+                                   "donor: split the most loaded robot's remainder with the finished one"),
+    ("reallocate_min_nodes", 20, "no reallocation when fewer nodes are unexplored (a re-partition "
+                                 "of a few scattered nodes costs more travel than it saves)"),
+    ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
+    ("status_period", 0.5, "mission_status publishing period (wall s)"),
+    ("heartbeat_timeout", 3.0, "a robot whose heartbeat is silent this long (wall s) is lost: "
+                               "its unexplored nodes go to the others (new epoch)"),
+    ("allowed_robots", Parameter.Type.STRING_ARRAY,
+     "robot names whose progress, heartbeats and victim reports are accepted; [] = robots"),
+    ("state_dir", "", "directory of the mission store (SQLite, WAL): a restarted coordinator "
+                      "resumes the mission found there; '' = no persistence"),
+)
+
+#: Topic names are read once at start-up (read-only parameters).
+TOPIC_PARAMETERS = (
+    ("map_topic", "map", "nav_msgs/OccupancyGrid to allocate"),
+    ("map_graph_topic", "map_graph", "std_msgs/String JSON map graph to allocate"),
+    ("allocation_topic", "allocation", "std_msgs/String JSON allocation (published, latched)"),
+    ("markers_topic", "allocation_markers", "visualization_msgs/MarkerArray (published, latched)"),
+    ("progress_topic", "progress", "std_msgs/String JSON agent progress (subscribed)"),
+    ("heartbeat_topic", "heartbeat", "std_msgs/String JSON agent heartbeats (subscribed)"),
+    ("reports_topic", "victim_reports", "std_msgs/String JSON victim reports (subscribed)"),
+    ("acks_topic", "victim_acks", "std_msgs/String JSON acknowledgements (published)"),
+    ("status_topic", "mission_status", "std_msgs/String JSON mission status (published, latched)"),
+    ("victim_markers_topic", "victim_markers", "visualization_msgs/MarkerArray victims (published)"),
+)
+
+#: What a robot name must look like: a ROS name token, since it is the robot's namespace.
+ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
+
+#: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
+EMPTY_DEFAULT = {"capacities": [], "starts": [], "allowed_robots": []}
+@dataclass(frozen=True)
+class Settings:
+    """A validated snapshot of the allocation parameters, handed to the worker."""
+
+    robots: tuple[Robot, ...]
+    start_in_region: bool
+    cell_size: float | None
+    connectivity: int
+    thresholds: OccupancyThresholds
+    seed: int
+    max_nodes: int
+    max_cells: int
+    tolerance: float
+
+
+def settings_from_values(values: dict) -> Settings:
+    """Check parameter values (name -> value) and build :class:`Settings`.
+
+    Raises ``ValueError`` naming the parameter and the value.
+    """
+    names = list(values["robots"])
+    if not names:
+        raise ValueError("robots: the team is empty")
+    for name in names:
+        # A robot's name is its namespace, and agents find their region by it.
+        if not ROBOT_NAME.fullmatch(name):
+            raise ValueError(f"robots: {name!r} is not a ROS name token "
+                             "(letters, digits and _, not starting with a digit)")
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise ValueError(f"robots: duplicate names {duplicates}")
+    capacities = [float(c) for c in values["capacities"]] or [1.0] * len(names)
+    if len(capacities) != len(names):
+        raise ValueError(f"capacities: {len(capacities)} values for {len(names)} robots "
+                         f"{names}; give one per robot or [] for all 1.0")
+    for name, capacity in zip(names, capacities):
+        if not (math.isfinite(capacity) and capacity > 0):
+            raise ValueError(f"capacities: {capacity} of {name} must be finite and > 0")
+    flat = [float(c) for c in values["starts"]]
+    if flat and len(flat) != 2 * len(names):
+        raise ValueError(f"starts: {len(flat)} numbers for {len(names)} robots; give x, y per "
+                         f"robot ({2 * len(names)} numbers) or [] for none")
+    if not all(math.isfinite(c) for c in flat):
+        raise ValueError(f"starts: {flat} must all be finite")
+    starts = [(flat[2 * i], flat[2 * i + 1]) for i in range(len(names))] if flat else [None] * len(names)
+    if values["start_in_region"] and not flat:
+        raise ValueError("start_in_region: true needs starts for every robot")
+    cell_size = float(values["cell_size"])
+    if not (math.isfinite(cell_size) and cell_size >= 0):
+        raise ValueError(f"cell_size: {cell_size} must be finite and >= 0 (0: map resolution)")
+    if values["connectivity"] not in (4, 8):
+        raise ValueError(f"connectivity: {values['connectivity']} must be 4 or 8")
+    occupied, free = values["occupied_thresh"], values["free_thresh"]
+    if not 0 <= free < occupied <= 100:
+        raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
+                         f"occupied_thresh ({occupied}) <= 100")
+    if values["unknown_as"] not in UNKNOWN_AS_CHOICES:
+        raise ValueError(f"unknown_as: {values['unknown_as']!r} is not one of {UNKNOWN_AS_CHOICES}")
+    thresholds = OccupancyThresholds(occupied=occupied, free=free, unknown_as=values["unknown_as"])
+    if values["seed"] < 0:
+        raise ValueError(f"seed: {values['seed']} must be >= 0")
+    if values["max_nodes"] < 1:
+        raise ValueError(f"max_nodes: {values['max_nodes']} must be >= 1")
+    if values["max_cells"] < 1:
+        raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
+    tolerance = float(values["balance_tolerance"])
+    if not 0 < tolerance < 1:
+        raise ValueError(f"balance_tolerance: {tolerance} must be in (0, 1)")
+    return Settings(
+        robots=tuple(Robot(n, c, s) for n, c, s in zip(names, capacities, starts)),
+        start_in_region=bool(values["start_in_region"]),
+        cell_size=cell_size or None,
+        connectivity=int(values["connectivity"]),
+        thresholds=thresholds,
+        seed=int(values["seed"]),
+        max_nodes=int(values["max_nodes"]),
+        max_cells=int(values["max_cells"]),
+        tolerance=tolerance,
+    )
+
+
+HELP = """\
+ROS 2 node that partitions the map into one connected, balanced region per robot.
+
+topics (relative names; remap with --ros-args -r NAME:=NEW):
+  map                 nav_msgs/OccupancyGrid   subscribed, latched (map_server QoS)
+  map_graph           std_msgs/String          subscribed, latched: JSON map graph
+  allocation          std_msgs/String          published, latched: JSON allocation
+                                               (map_id, epoch, regions, quality)
+  allocation_markers  visualization_msgs/MarkerArray  published, latched: regions for RViz
+  progress            std_msgs/String          subscribed: JSON agent progress (coverage)
+  heartbeat           std_msgs/String          subscribed: JSON agent heartbeats
+  victim_reports      std_msgs/String          subscribed: JSON victim reports
+  victim_acks         std_msgs/String          published: JSON acknowledgements
+  mission_status      std_msgs/String          published, latched: JSON coverage, victims,
+                                               robot states, reallocations
+  victim_markers      visualization_msgs/MarkerArray  published, latched: victims for RViz
+
+Each map is allocated on a worker thread; the newest map wins. A bad map is logged
+and the last good allocation stays published. Changing an allocation parameter
+re-allocates the last map. A robot silent for heartbeat_timeout s is lost and its
+unexplored nodes are handed to the others; with state_dir, a restarted coordinator
+resumes the stored mission."""
