@@ -8,7 +8,7 @@ RUFF   := $(VENV)/bin/ruff
 # Written after a successful install; (re)install when the packaging files change.
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo clean distclean
+.PHONY: venv test test-unit test-node test-system lint demo clean distclean
 
 venv: $(STAMP)
 
@@ -26,6 +26,10 @@ test: venv
 	echo "+ $(RUFF) check ."; $(RUFF) check . || status=1; \
 	echo "+ $(PY) -m pytest -q"; $(PY) -m pytest -q || status=1; \
 	exit $$status
+
+# One group of the suite (docs/ARCHITECTURE.md): pure units, in-process nodes, processes.
+test-unit test-node test-system: venv
+	$(PY) -m pytest -q test/$(@:test-%=%)
 
 # The full mission over DDS: world, coordinator and 4 agents as separate processes on
 # the shipped office map; writes out/demo/report.json and out/demo/mission.png.
