@@ -54,9 +54,11 @@ import numpy as np
 from tqdm import tqdm
 
 from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
-from ppo_explorer.core.engine import ExplorationEngine, GraphTables, MissionResult
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.lower_bound import lower_bound_terms
 from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
+from ppo_explorer.core.results import MissionResult
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.generators import (
     building_graph,

@@ -23,12 +23,14 @@ import time
 import numpy as np
 
 from ppo_explorer.core.baselines import greedy
-from ppo_explorer.core.engine import (
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.features import (
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
-    ExplorationEngine,
-    GraphTables,
+    candidate_features,
+    global_features,
 )
+from ppo_explorer.core.graph_tables import GraphTables
 from spectral_allocator.core.generators import building, random_geometric_graph, random_starts, random_victims
 
 
@@ -89,8 +91,8 @@ def feature_times(engine: ExplorationEngine, every: int, policy) -> tuple[np.nda
         robot = engine.next_decision()
         if engine.decisions % every == 0:
             begin = time.perf_counter()
-            features, mask = engine.candidate_features(robot)
-            glob = engine.global_features(robot)
+            features, mask = candidate_features(engine, robot)
+            glob = global_features(engine, robot)
             middle = time.perf_counter()
             if policy is not None:
                 policy(features, mask, glob)

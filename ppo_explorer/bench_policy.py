@@ -30,7 +30,13 @@ import torch
 from tqdm import tqdm
 
 from ppo_explorer.core.baselines import run_mission
-from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K
+from ppo_explorer.core.features import (
+    NUM_CANDIDATE_FEATURES,
+    NUM_GLOBAL_FEATURES,
+    candidate_features,
+    global_features,
+)
 from ppo_explorer.core.instances import SEED_RANGES, make_instance
 from ppo_explorer.core.policy import PolicyExplorer, default_policy_path, load_policy
 
@@ -95,9 +101,9 @@ def decision_latency(policy, n_target: int = 10_000, samples: int = 400) -> dict
         robot = engine.next_decision()
         if engine.decisions % every == 0:
             began = time.perf_counter()
-            cand, mask = engine.candidate_features(robot)
+            cand, mask = candidate_features(engine, robot)
             if int(mask.sum()) > 1:
-                policy.choose(cand, mask, engine.global_features(robot))
+                policy.choose(cand, mask, global_features(engine, robot))
             times.append(time.perf_counter() - began)
         engine.step(0)
     rng = np.random.default_rng(0)

@@ -63,11 +63,12 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ppo_explorer.core.engine import (
-    DEFAULT_CANDIDATE_K,
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.core.features import (
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
-    ExplorationEngine,
+    candidate_features,
+    global_features,
 )
 from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, Instance, make_instance
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
@@ -260,8 +261,8 @@ class TeamEnv:
 
     def observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         robot = self.engine.next_decision()
-        cand, mask = self.engine.candidate_features(robot)
-        return cand, mask, self.engine.global_features(robot)
+        cand, mask = candidate_features(self.engine, robot)
+        return cand, mask, global_features(self.engine, robot)
 
     def step(self, action: int) -> tuple[float, bool, dict | None]:
         """Reward, whether the mission ended, and its summary if it did."""
@@ -299,9 +300,9 @@ def evaluate_policy(policy: ExplorerPolicy, instances: list[Instance], candidate
         engine = inst.engine(candidate_k=candidate_k)
         while not engine.done:
             robot = engine.next_decision()
-            cand, mask = engine.candidate_features(robot)
+            cand, mask = candidate_features(engine, robot)
             logits = policy(torch.from_numpy(cand)[None], torch.from_numpy(mask)[None],
-                            torch.from_numpy(engine.global_features(robot))[None])
+                            torch.from_numpy(global_features(engine, robot))[None])
             engine.step(int(torch.argmax(logits[0])))
         ratios.append(engine.makespan / inst.greedy_makespan_s)
     return np.asarray(ratios)
@@ -373,10 +374,10 @@ class Trainer:
             engine = self.pool.sample().engine(candidate_k=cfg.candidate_k)
             while not engine.done and len(cands) < cfg.bc_decisions:
                 robot = engine.next_decision()
-                cand, mask = engine.candidate_features(robot)
+                cand, mask = candidate_features(engine, robot)
                 cands.append(cand)
                 masks.append(mask)
-                globs.append(engine.global_features(robot))
+                globs.append(global_features(engine, robot))
                 engine.step(0)
         cand_t = torch.from_numpy(np.stack(cands))
         mask_t = torch.from_numpy(np.stack(masks))

@@ -27,7 +27,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ppo_explorer.core.engine import ExplorationEngine, MissionResult
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.results import MissionResult
 
 Policy = Callable[[ExplorationEngine, int], int]
 

@@ -1,9 +1,9 @@
 """An explorer agent's decision logic, without ROS: :class:`AgentBrain` and :class:`VictimOutbox`.
 
 The agent decides with the policy on the engine's features, so it keeps a local model
-of the team: an :class:`~ppo_explorer.core.engine.ExplorationEngine` in SG mode (its
+of the team: an :class:`~ppo_explorer.core.observed_engine.ObservedEngine` in SG mode (its
 allocation's regions) that is never stepped, only kept in sync with what the agent
-observes over DDS (:meth:`~ppo_explorer.core.engine.ExplorationEngine.observe_explored`,
+observes over DDS (:meth:`~ppo_explorer.core.observed_engine.ObservedEngine.observe_explored`,
 ``observe_robot``, ``observe_labels``, ``observe_time``):
 
 * explored nodes: its own detections, the node it stands on (within the goal
@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.observed_engine import ObservedEngine
 from spectral_allocator.core.graph import MapGraph
 
 Chooser = Callable[[ExplorationEngine, int], int]
@@ -66,7 +67,7 @@ class AgentBrain:
         self.map_id: str | None = None
         self.epoch: int | None = None
         self.robots: list[str] = []
-        self.engine: ExplorationEngine | None = None
+        self.engine: ObservedEngine | None = None
         self._pending: dict | None = None
         self._labels: np.ndarray | None = None
         self.node: int | None = None          # nearest node to the last pose
@@ -193,12 +194,12 @@ class AgentBrain:
         engine.observe_robot(me, node, self.goal, active=True)
         return self.goal
 
-    def _ensure_engine(self, node: int) -> ExplorationEngine:
+    def _ensure_engine(self, node: int) -> ObservedEngine:
         if self.engine is None:
             k = len(self.robots)
             labels = np.where(self._labels >= 0, self._labels, self._me())
-            self.engine = ExplorationEngine(self.graph, np.full(k, node, dtype=np.int64), self.speed,
-                                            mode="SG", labels=labels)
+            self.engine = ObservedEngine(self.graph, np.full(k, node, dtype=np.int64), self.speed,
+                                         mode="SG", labels=labels)
             self.engine.observe_explored(np.flatnonzero(self._explored), self._me())
             for name in self._peers:
                 self._place_peer(name)

@@ -1,7 +1,7 @@
 """Seeded exploration instances (graph, starts, regions, bound) for training and benchmarks.
 
 An :class:`Instance` is everything one mission needs besides the policy: the graph and
-its shared :class:`~ppo_explorer.core.engine.GraphTables`, the robots' start nodes and speeds,
+its shared :class:`~ppo_explorer.core.graph_tables.GraphTables`, the robots' start nodes and speeds,
 the mode, the SG regions (from :func:`spectral_allocator.core.allocation.allocate`, start
 aware), the victims, and the makespan lower bound. The same ``(family, n, k, mode, seed)``
 always gives the same instance, so training pools, validation sets and held-out
@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ppo_explorer.core.baselines import greedy, run_mission
-from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine, GraphTables
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.lower_bound import lower_bound
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.generators import (

@@ -53,7 +53,8 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 from scipy.sparse import csgraph
 
-from ppo_explorer.core.engine import GraphTables, MissionResult
+from ppo_explorer.core.graph_tables import GraphTables
+from ppo_explorer.core.results import MissionResult
 from spectral_allocator.core.graph import MapGraph
 
 #: Largest region (nodes, start included) routed over its full metric closure.

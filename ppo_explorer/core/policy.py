@@ -8,10 +8,10 @@ candidates permutes the logits and leaves the value unchanged.
 Shapes
 ------
 ``cand``  (B, K, F) float32, ``F = NUM_CANDIDATE_FEATURES`` (rows of
-          :meth:`~ppo_explorer.core.engine.ExplorationEngine.candidate_features`)
+          :func:`~ppo_explorer.core.features.candidate_features`)
 ``mask``  (B, K) bool, True for a valid candidate
 ``glob``  (B, G) float32, ``G = NUM_GLOBAL_FEATURES``
-          (:meth:`~ppo_explorer.core.engine.ExplorationEngine.global_features`)
+          (:func:`~ppo_explorer.core.features.global_features`)
 
 Export format
 -------------
@@ -47,10 +47,10 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical
 
-from ppo_explorer.core import engine
-from ppo_explorer.core.engine import (
+from ppo_explorer.core import features
+from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.core.features import (
     CANDIDATE_FEATURES,
-    DEFAULT_CANDIDATE_K,
     FEATURE_SET_VERSION,
     GLOBAL_FEATURES,
     NUM_CANDIDATE_FEATURES,
@@ -74,7 +74,7 @@ MAX_EXPORT_K = 4096
 ACTION_SPACE = "index into the K nearest unexplored allowed candidates"
 NORMALISATION = (
     "none inside the policy: features are already normalised by the engine "
-    f"(FEATURE_SET_VERSION {FEATURE_SET_VERSION}, see ppo_explorer.core.engine)"
+    f"(FEATURE_SET_VERSION {FEATURE_SET_VERSION}, see ppo_explorer.core.features)"
 )
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -154,9 +154,9 @@ class ExplorerPolicy(nn.Module):
     Parameters
     ----------
     num_candidate_features : int
-        ``F``, default :data:`~ppo_explorer.core.engine.NUM_CANDIDATE_FEATURES`.
+        ``F``, default :data:`~ppo_explorer.core.features.NUM_CANDIDATE_FEATURES`.
     num_global_features : int
-        ``G``, default :data:`~ppo_explorer.core.engine.NUM_GLOBAL_FEATURES`.
+        ``G``, default :data:`~ppo_explorer.core.features.NUM_GLOBAL_FEATURES`.
     hidden_size : int
         Width of the hidden layers and of the embeddings (default 64).
     activation : {"tanh", "relu"}
@@ -471,7 +471,7 @@ class LoadedPolicy:
         Parameters
         ----------
         cand : numpy.ndarray
-            (K, F) candidate features (as from ``engine.candidate_features``).
+            (K, F) candidate features (as from :func:`~ppo_explorer.core.features.candidate_features`).
         mask : numpy.ndarray
             (K,) bool validity mask, at least one True.
         glob : numpy.ndarray
@@ -566,9 +566,9 @@ def _check_metadata(path: Path, metadata: dict[str, Any]) -> None:
 
     expect("format", POLICY_FORMAT)
     expect("format_version", POLICY_FORMAT_VERSION)
-    expect("feature_set_version", engine.FEATURE_SET_VERSION)
-    expect("candidate_features", list(engine.CANDIDATE_FEATURES))
-    expect("global_features", list(engine.GLOBAL_FEATURES))
+    expect("feature_set_version", FEATURE_SET_VERSION)
+    expect("candidate_features", list(CANDIDATE_FEATURES))
+    expect("global_features", list(GLOBAL_FEATURES))
 
 
 def _check_signature(path: Path, module: Any) -> None:
@@ -616,8 +616,8 @@ class PolicyExplorer:
     def __init__(self, policy: LoadedPolicy) -> None:
         self.policy = policy
 
-    def __call__(self, engine_: engine.ExplorationEngine, robot: int) -> int:
-        cand, mask = engine_.candidate_features(robot)
+    def __call__(self, engine: ExplorationEngine, robot: int) -> int:
+        cand, mask = features.candidate_features(engine, robot)
         if int(mask.sum()) == 1:  # one choice: skip the forward
             return int(np.argmax(mask))
-        return self.policy.choose(cand, mask, engine_.global_features(robot))
+        return self.policy.choose(cand, mask, features.global_features(engine, robot))

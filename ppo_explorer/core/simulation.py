@@ -1,6 +1,6 @@
 """The simulated world's core, without ROS: robots driven towards goals on the engine.
 
-:class:`WorldSim` wraps an :class:`~ppo_explorer.core.engine.ExplorationEngine` (mode
+:class:`WorldSim` wraps a :class:`~ppo_explorer.core.driven_engine.DrivenEngine` (mode
 ``"OG"``: the world knows no regions) and moves the robots with the engine's own
 rules, so the ROS mission and training agree: a robot travels the shortest path over
 the whole graph at its speed (it finishes the edge it is on before turning), every
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.driven_engine import DrivenEngine
 from spectral_allocator.core.graph import MapGraph
 
 
@@ -101,9 +101,9 @@ class WorldSim:
         self.names = list(names)
         if len(set(self.names)) != len(self.names) or not self.names:
             raise ValueError(f"robots: {self.names} must be unique and non-empty")
-        self.engine = ExplorationEngine(graph, np.asarray(starts, dtype=np.int64), speeds,
-                                        victims=np.asarray(victims, dtype=np.float64).reshape(-1, 2),
-                                        sensor_radius=sensor_radius, mode="OG")
+        self.engine = DrivenEngine(graph, np.asarray(starts, dtype=np.int64), speeds,
+                                   victims=np.asarray(victims, dtype=np.float64).reshape(-1, 2),
+                                   sensor_radius=sensor_radius, mode="OG")
         if self.engine.num_robots != len(self.names):
             raise ValueError(f"starts: {self.engine.num_robots} starts for {len(self.names)} robots")
         self.victim_positions = self.engine.victim_positions

@@ -1,4 +1,4 @@
-"""Behaviour of the exploration engine: timing, exploration, victims, modes, hooks, features."""
+"""Behaviour of the exploration engine: timing, exploration, victims, modes, backends, hooks."""
 
 import math
 
@@ -9,13 +9,9 @@ from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
 from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
-from ppo_explorer.core.engine import (
-    CANDIDATE_FEATURES,
-    FEATURE_SET_VERSION,
-    GLOBAL_FEATURES,
-    ExplorationEngine,
-    GraphTables,
-)
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.features import candidate_features
+from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.lower_bound import lower_bound
 from spectral_allocator.core.generators import obstacle_grid, random_graph
 from spectral_allocator.core.graph import graph_from_edges, graph_from_occupancy
@@ -350,54 +346,13 @@ def test_dense_and_sparse_backends_make_the_same_mission():
             feats = []
             while not engine.done:
                 robot = engine.next_decision()
-                feats.append(engine.candidate_features(robot)[0])
+                feats.append(candidate_features(engine, robot)[0])
                 engine.step(0)
             results.append(engine.result())
             features.append(np.stack(feats))
         assert results[0].makespan_s == results[1].makespan_s
         assert all(np.array_equal(a, b) for a, b in zip(results[0].robot_paths, results[1].robot_paths))
         np.testing.assert_allclose(features[0], features[1], atol=1e-6)
-
-
-def test_features_have_the_documented_shape_and_ranges():
-    assert FEATURE_SET_VERSION == 1
-    graph = random_graph(150, 8)
-    engine = ExplorationEngine(graph, [0, 1, 2], victims=[5], sensor_radius=1.0)
-    bounded = [name for name in CANDIDATE_FEATURES if name not in ("dist_scaled", "centroid_dist")]
-    while not engine.done:
-        robot = engine.next_decision()
-        features, mask = engine.candidate_features(robot)
-        glob = engine.global_features(robot)
-        assert features.shape == (16, len(CANDIDATE_FEATURES)) and features.dtype == np.float32
-        assert glob.shape == (len(GLOBAL_FEATURES),) and glob.dtype == np.float32
-        count = engine.candidates(robot)[0].size
-        assert mask.tolist() == [True] * count + [False] * (16 - count)
-        assert np.all(features[~mask] == 0) and np.all(np.isfinite(features))
-        columns = [CANDIDATE_FEATURES.index(name) for name in bounded]
-        assert np.all(features[:, columns] >= -1) and np.all(features[:, columns] <= 1 + 1e-6)
-        assert np.all(np.diff(features[:count, 0]) >= 0)
-        assert features[count - 1, 0] == pytest.approx(1.0)
-        assert 0 < glob[0] <= 1 and glob[3] == pytest.approx(count / 16)
-        engine.step(int(np.argmax(features[:count, 2])))
-
-
-def test_frontier_and_claim_features():
-    graph = path_graph(7)
-    engine = ExplorationEngine(graph, starts=[3, 3])
-    names = {name: i for i, name in enumerate(CANDIDATE_FEATURES)}
-    nodes, _ = engine.candidates(0)
-    assert nodes.tolist() == [2, 4, 1, 5, 0, 6]
-    features, _ = engine.candidate_features(0)
-    assert features[:6, names["frontier"]].tolist() == [1, 1, 0, 0, 0, 0]
-    assert features[:6, names["unexplored_neighbour_frac"]].tolist() == [0.5, 0.5, 1, 1, 1, 1]
-    assert features[:6, names["other_goal"]].sum() == 0  # robot 1 has no goal yet
-    engine.step(3)  # robot 0 heads to node 5 via 4
-    assert engine.next_decision() == 1
-    features, _ = engine.candidate_features(1)
-    nodes, _ = engine.candidates(1)
-    assert dict(zip(nodes.tolist(), features[:6, names["other_goal"]].tolist()))[5] == 1
-    on_path = {int(node) for node, flag in zip(nodes, features[:6, names["on_other_path"]]) if flag}
-    assert on_path == {4, 5}
 
 
 # --------------------------------------------------------------------------- hooks

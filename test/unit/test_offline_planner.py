@@ -101,7 +101,7 @@ def test_sparse_graph_legs_match_dense_tables():
     graph = building_graph(300, seed=8)
     starts = random_starts(graph, 2, seed=9)
     routes = tsp_routes(graph, _regions(graph, starts), starts)
-    from ppo_explorer.core.engine import GraphTables
+    from ppo_explorer.core.graph_tables import GraphTables
 
     assert follow_routes(graph, starts, 1.0, routes).complete
     routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=20)

@@ -11,11 +11,13 @@ import torch
 from torch import Tensor, nn
 
 from ppo_explorer.core import policy as pol
-from ppo_explorer.core.engine import (
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.features import (
     FEATURE_SET_VERSION,
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
-    ExplorationEngine,
+    candidate_features,
+    global_features,
 )
 from ppo_explorer.core.policy import (
     ExplorerPolicy,
@@ -171,8 +173,8 @@ def test_loaded_policy_drives_the_engine(tmp_path):
     engine = ExplorationEngine(graph, starts=[3, 4], speeds=1.0)
     while not engine.done:
         robot = engine.next_decision()
-        cand, mask = engine.candidate_features(robot)
-        index = loaded.choose(cand, mask, engine.global_features(robot))
+        cand, mask = candidate_features(engine, robot)
+        index = loaded.choose(cand, mask, global_features(engine, robot))
         assert mask[index]
         engine.step(index)
     assert engine.result().complete
