@@ -113,4 +113,4 @@ class DrivenEngine(ExplorationEngine):
 
     def victim_finders(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of (found-at time (s, inf if not found), finding robot (-1)) per victim."""
-        return self._victim_found_at.copy(), self._victim_found_by.copy()
+        return self._victims.found_at_s.copy(), self._victims.found_by.copy()

@@ -1,7 +1,15 @@
 """Event-driven simulation of a robot team exploring a :class:`~spectral_allocator.core.graph.MapGraph`.
 
-One engine serves PPO training, the benchmarks and the simulated ROS world: it is pure
-numpy/scipy and knows nothing about ROS.
+One engine serves PPO training, the benchmarks and the ROS mission: it is pure
+numpy/scipy and knows nothing about ROS. Each caller sees one face of it:
+
+* training and the benchmarks: :class:`ExplorationEngine` (:meth:`~ExplorationEngine.reset`,
+  :meth:`~ExplorationEngine.candidates`, :meth:`~ExplorationEngine.step`, ...), with the
+  policy's observations from :mod:`ppo_explorer.core.features`;
+* the simulated world: :class:`~ppo_explorer.core.driven_engine.DrivenEngine`, whose
+  robots are driven to goals chosen elsewhere;
+* a deployed agent: :class:`~ppo_explorer.core.observed_engine.ObservedEngine`, a local
+  model of the team set from what the agent observes.
 
 Model
 -----
@@ -84,6 +92,7 @@ import numpy as np
 from ppo_explorer.core import mission_inputs as inputs
 from ppo_explorer.core.graph_tables import DENSE_MAX_NODES, GraphTables, csr_rows, k_nearest
 from ppo_explorer.core.results import MissionResult, StepResult
+from ppo_explorer.core.victims import VictimLedger
 from spectral_allocator.core.graph import MapGraph
 
 DEFAULT_CANDIDATE_K = 16
@@ -177,14 +186,10 @@ class ExplorationEngine:
         k = self.num_robots = int(self.starts.size)
         self.speeds = speeds = inputs.robot_speeds(speeds, k)
 
-        self.sensor_radius = inputs.finite_number(sensor_radius, "sensor_radius", positive=False)
-        self.victim_positions = inputs.victim_positions(victims, graph)
-        self._victim_indptr, self._victim_indices = tables.points_near_nodes(self.victim_positions,
-                                                                             self.sensor_radius)
-        self._node_sees_victim = np.diff(self._victim_indptr) > 0
-        detectable = np.zeros(len(self.victim_positions), dtype=bool)
-        detectable[self._victim_indices] = True
-        self.undetectable_victims = np.flatnonzero(~detectable)
+        self._victims = VictimLedger(tables, victims, sensor_radius)
+        self.sensor_radius = self._victims.sensor_radius
+        self.victim_positions = self._victims.positions
+        self.undetectable_victims = self._victims.undetectable
 
         self._initial_labels = inputs.mode_labels(mode, labels, n, k)
         self.mode = mode
@@ -229,9 +234,7 @@ class ExplorationEngine:
         self._explored_neighbours = np.zeros(n, dtype=np.int64)
         self._gain_left = self._gain_total.copy()
         self._planned = np.zeros(n, dtype=np.int64)
-        m = len(self.victim_positions)
-        self._victim_found_at = np.full(m, np.inf)
-        self._victim_found_by = np.full(m, -1, dtype=np.int64)
+        self._victims.reset()
         if self._sg:
             self._owner = self._initial_labels.copy()
             self._rebuild_regions()
@@ -639,16 +642,12 @@ class ExplorationEngine:
         else:
             np.subtract.at(self._gain_left, near, 1.0)
         found = np.empty(0, dtype=np.int64)
-        if self._node_sees_victim[nodes].any():
-            found = self._find_victims(nodes, times, robots)
+        if self._victims.node_sees_victim[nodes].any():
+            found = self._victims.find(nodes, times, robots)
         self._new.append((nodes, robots, found))
 
     def _take_explored(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """What :meth:`_explore` recorded since ``_new`` was last cleared, and clear it.
-
-        Returns the nodes explored (in order), the robot that explored each and the
-        victims found, as int64 arrays.
-        """
+        """(nodes explored in order, their explorers, victims found) since ``_new`` was cleared."""
         new, self._new = self._new, []
         if not new:
             empty = np.empty(0, dtype=np.int64)
@@ -657,22 +656,6 @@ class ExplorationEngine:
             return new[0]
         nodes, robots, victims = (np.concatenate(column) for column in zip(*new))
         return nodes, robots, victims
-
-    def _find_victims(self, nodes, times, robots) -> np.ndarray:
-        counts = self._victim_indptr[nodes + 1] - self._victim_indptr[nodes]
-        victims = csr_rows(self._victim_indptr, self._victim_indices, nodes)
-        when = np.repeat(times, counts)
-        who = np.repeat(robots, counts)
-        new = self._victim_found_by[victims] < 0
-        victims, when, who = victims[new], when[new], who[new]
-        if victims.size == 0:
-            return victims
-        # Entries follow exploration order, so a victim's first entry is its earliest.
-        first = np.sort(np.unique(victims, return_index=True)[1])
-        victims = victims[first]
-        self._victim_found_at[victims] = when[first]
-        self._victim_found_by[victims] = who[first]
-        return victims
 
     def _finish(self, complete: bool) -> None:
         self.done = True
@@ -701,8 +684,8 @@ class ExplorationEngine:
             makespan_s=self.makespan if self.done else math.inf,
             complete=self.complete,
             decisions=self.decisions,
-            victim_found_at_s=self._victim_found_at.copy(),
-            victim_found_by=self._victim_found_by.copy(),
+            victim_found_at_s=self._victims.found_at_s.copy(),
+            victim_found_by=self._victims.found_by.copy(),
             robot_paths=tuple(paths),
             robot_path_times_s=tuple(times),
             path_length_m=np.array(lengths),
