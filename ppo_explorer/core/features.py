@@ -183,12 +183,7 @@ def candidate_features(engine: ExplorationEngine, robot: int) -> tuple[np.ndarra
 def global_features(engine: ExplorationEngine, robot: int) -> np.ndarray:
     """Global features of ``robot``'s decision (see the module docstring).
 
-    Parameters
-    ----------
-    engine : ExplorationEngine
-        The mission, at ``robot``'s decision point.
-    robot : int
-        The deciding robot (not failed).
+    Takes the parameters of :func:`candidate_features`.
 
     Returns
     -------
