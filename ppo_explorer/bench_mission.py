@@ -6,8 +6,8 @@
     python -m ppo_explorer.bench_mission --quick    # 4 robots, ~1,000 nodes
     python -m ppo_explorer.bench_mission --costs    # an agent's per-message costs, no DDS
 
-Runs the mission launcher's node processes (:func:`ppo_explorer.mission.build_commands`:
-world, coordinator, one agent per robot) on a generated floor plan
+Runs the mission launcher's mission (:class:`ppo_explorer.launch.runner.MissionRunner`:
+world, coordinator, one agent per robot, the same completion rule and drills) on a generated floor plan
 (``floor_plan:W:H:SEED`` at 0.8 m cells: 100 x 90 m gives 10,078 nodes, 30 x 30 m
 997), and measures from this process, which joins the mission's ROS domain:
 
@@ -41,14 +41,15 @@ import json
 import os
 import platform
 import re
-import signal
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from ppo_explorer import mission
+from ppo_explorer.launch.arguments import parse_mission_args
+from ppo_explorer.launch.mission_plan import local_dds_env, map_graph, plan_mission
+from ppo_explorer.launch.runner import Drills, MissionRunner, ProgressPrinter, RunHooks
 
 #: (robots, floor plan, victims, time scale, speed m/s, timeout wall s, agent killed
 #: at a coverage) of each scale. The kill (kill -9 of the agent process) makes sure
@@ -217,111 +218,81 @@ def machine() -> dict:
             "python": platform.python_version(), "load_avg_at_start": os.getloadavg()}
 
 
+class BenchProbe:
+    """The bench's part of the mission loop (:class:`RunHooks`): a rate meter on the
+    mission's topics, CPU and RSS of every child over the mission window, and what
+    follows each killed agent (when it shows ``lost``)."""
+
+    def __init__(self, args, drills: Drills):
+        self.robots, self.victims, self.drills = args.robots, args.victims, drills
+        self.meter: RateMeter | None = None
+        self.pids: dict[str, int] = {}
+        self.timeline: dict[str, float] = {}    # wall s since the start
+        self.cpu_start: dict[str, float] = {}
+        self.cpu_end: dict[str, float | None] = {}
+        self.rss: dict[str, float | None] = {}
+        self.kills: list[dict] = []
+        self.end = 0.0
+
+    def hooks(self) -> RunHooks:
+        return RunHooks(extra_nodes=self.nodes, started=self.started, tick=self.tick,
+                        loop_ended=self.loop_ended, spin_timeout_s=0.05,
+                        progress=ProgressPrinter(self.victims, period_s=5.0, max_chars=160))
+
+    def nodes(self, context) -> list:
+        from rclpy.node import Node
+
+        node = Node("bench_meter", context=context)
+        self.meter = RateMeter(node, [f"robot{i + 1}" for i in range(self.robots)])
+        return [node]
+
+    def started(self, children) -> None:
+        self.pids = {c.name: c.process.pid for c in children}
+
+    def tick(self, wall: float, status: dict | None, truth: dict | None, _monitor) -> None:
+        if "mission_start" not in self.timeline and truth and truth["time_s"] > 0:
+            self.timeline["mission_start"] = wall
+            self.cpu_start = {name: cpu_seconds(pid) or 0.0 for name, pid in self.pids.items()}
+            self.meter.counting = True
+        for killed in self.drills.killed[len(self.kills):]:   # killed by the drills this tick
+            self.kills.append({"robot": killed["name"], "at_coverage": killed["at_coverage"],
+                               "killed_at": time.time(),
+                               "epoch_at_kill": max(self.meter.allocation_at, default=0)})
+        for kill in self.kills:
+            if "lost_seen_at" not in kill and \
+                    (status or {}).get("robots", {}).get(kill["robot"], {}).get("state") == "lost":
+                kill["lost_seen_at"] = time.time()
+
+    def loop_ended(self, wall: float) -> None:   # before teardown: the children still run
+        self.end = wall
+        self.meter.counting = False
+        self.cpu_end = {name: cpu_seconds(pid) for name, pid in self.pids.items()}
+        self.rss = {name: peak_rss_mb(pid) for name, pid in self.pids.items()}
+
+
 def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> dict:
     """Run one mission at ``scale``; the measurements as a dict (also in ``out/bench.json``)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-
-    from ppo_explorer.core.simulation import spread_starts
-    from spectral_allocator.core.map_sources import load_occupancy_map
-    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
-
-    args = mission.parse_args(["--robots", str(scale["robots"]), "--map", scale["map"],
-                               "--victims", str(scale["victims"]), "--seed", str(seed),
-                               "--time-scale", str(scale["time_scale"]), "--speed", str(scale["speed"]),
-                               "--timeout", str(scale["timeout"]), "--policy", policy,
-                               "--speeds", *(str(v) for v in team_speeds(scale["robots"], scale["speed"])),
-                               *(["--kill-agent", scale["kill"]] if scale.get("kill") else []),
-                               "--out", str(out)])
-    occupancy = load_occupancy_map(args.map, cell_size=args.cell_size)
-    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
-                                                             occupancy.origin), cell_size=args.cell_size)
-    starts_xy = graph.positions[spread_starts(graph, args.robots, args.seed)].ravel().tolist()
-    log_dir = out / "logs"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    os.environ.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    info = {"robots": args.robots, "map": args.map, "nodes": graph.num_nodes, "victims": args.victims,
+    args = parse_mission_args([
+        "--robots", str(scale["robots"]), "--map", scale["map"], "--victims", str(scale["victims"]),
+        "--seed", str(seed), "--time-scale", str(scale["time_scale"]), "--speed", str(scale["speed"]),
+        "--timeout", str(scale["timeout"]), "--policy", policy,
+        "--speeds", *(str(v) for v in team_speeds(scale["robots"], scale["speed"])),
+        *(["--kill-agent", scale["kill"]] if scale.get("kill") else []),
+        "--domain-id", str(domain_id), "--out", str(out)])
+    # No state dir: the coordinator's CPU is measured without its mission store.
+    plan = plan_mission(args, new_state=False)
+    log_dir = plan.log_dir
+    info = {"robots": args.robots, "map": args.map, "nodes": plan.graph.num_nodes, "victims": args.victims,
             "time_scale": args.time_scale, "speeds_m_s": args.speeds, "policy": policy, "seed": seed,
             "machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
-    print(f"bench_mission: {args.robots} robots, {graph.num_nodes} nodes ({args.map}), "
+    print(f"bench_mission: {args.robots} robots, {plan.graph.num_nodes} nodes ({args.map}), "
           f"time scale {args.time_scale}, policy {policy}, ROS_DOMAIN_ID={domain_id}", flush=True)
-
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = mission.Monitor(context)
-    meter_node = Node("bench_meter", context=context)
-    meter = RateMeter(meter_node, [f"robot{i + 1}" for i in range(args.robots)])
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor.node)
-    executor.add_node(meter_node)
-    children: list[mission.Child] = []
-    start = time.monotonic()
-    timeline: dict[str, float] = {}
-    cpu_start: dict[str, float] = {}
-    reason, success = "", False
-    completion = mission.CompletionCheck(args.victims)
-    pending_kills = list(args.kill_agent)
-    kills: list[dict] = []
-    interrupted = {"signal": None}
-    previous = {sig: signal.signal(sig, lambda s, _f: interrupted.update(signal=s))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        for name, command in mission.build_commands(args, starts_xy, policy):
-            children.append(mission.Child(name, command, env, log_dir))
-        pids = {c.name: c.process.pid for c in children}
-        last_print = 0.0
-        while True:
-            executor.spin_once(timeout_sec=0.05)
-            wall = time.monotonic() - start
-            status, truth = monitor.status, monitor.truth
-            if "mission_start" not in timeline and truth and truth["time_s"] > 0:
-                timeline["mission_start"] = wall
-                cpu_start = {name: cpu_seconds(pid) or 0.0 for name, pid in pids.items()}
-                meter.counting = True
-            while pending_kills and status is not None and status["coverage"] >= pending_kills[0][1]:
-                name, _ = pending_kills.pop(0)
-                next(c for c in children if c.name == name).signal(signal.SIGKILL)
-                kills.append({"robot": name, "at_coverage": round(status["coverage"], 4),
-                              "killed_at": time.time(), "epoch_at_kill": max(meter.allocation_at, default=0)})
-                print(f"bench_mission: killed {name}'s agent (kill -9) at coverage "
-                      f"{100 * status['coverage']:.1f} %", flush=True)
-            for kill in kills:
-                if "lost_seen_at" not in kill and \
-                        status["robots"].get(kill["robot"], {}).get("state") == "lost":
-                    kill["lost_seen_at"] = time.time()
-            if wall - last_print >= 5.0:
-                last_print = wall
-                print(mission.progress_line(monitor, wall, args.victims)[:160], flush=True)
-            if interrupted["signal"] is not None:
-                reason = "interrupted"
-                break
-            dead = [c for c in children if c.poll() is not None
-                    and c.name not in {k["robot"] for k in kills}]
-            if dead:
-                reason = f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
-                break
-            if truth and truth["complete"]:
-                timeline.setdefault("world_complete", wall)
-            over = completion.step(status, truth)
-            if over is not None:
-                success, reason = over, completion.reason
-                break
-            if wall > args.timeout:
-                reason = (f"timeout after {args.timeout:.0f} s wall (sim t = "
-                          f"{(truth or {}).get('time_s', 0):.0f} s, coverage "
-                          f"{100 * (status or {}).get('coverage', 0):.1f} %)")
-                break
-        end = time.monotonic() - start
-        meter.counting = False
-        cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items()}
-        rss = {name: peak_rss_mb(pid) for name, pid in pids.items()}
-    finally:
-        codes = mission.teardown(children, executor, [meter_node, monitor.node], context, previous)
-    window = end - timeline.get("mission_start", end)
+    drills = Drills.from_args(args, "bench_mission")
+    probe = BenchProbe(args, drills)
+    run = MissionRunner(args, plan, policy, env=local_dds_env(domain_id, "LOCALHOST"), prog="bench_mission",
+                        hooks=probe.hooks(), drills=drills).run()
+    meter, kills, end = probe.meter, probe.kills, probe.end
+    window = end - probe.timeline.get("mission_start", end)
     for kill in kills:  # lost: the heartbeat timeout after the last heartbeat seen here
         last = meter.heartbeat_at.get(kill["robot"])
         after = [e for e in meter.allocation_at if e > kill["epoch_at_kill"]]
@@ -333,24 +304,23 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
         kill["timeout_to_arrival_s"] = (round(meter.allocation_at[min(after)] - deadline, 4)
                                         if after and deadline is not None else None)
     cpu = {}
-    for name in pids:
-        if cpu_end.get(name) is not None and window > 0:
-            used = cpu_end[name] - cpu_start.get(name, 0.0)
+    for name in probe.pids:
+        if probe.cpu_end.get(name) is not None and window > 0:
+            used = probe.cpu_end[name] - probe.cpu_start.get(name, 0.0)
             cpu[name] = {"cpu_pct_of_one_core": round(100 * used / window, 1),
-                         "cpu_s_total": round(cpu_end[name], 2), "peak_rss_mb": rss.get(name)}
+                         "cpu_s_total": round(probe.cpu_end[name], 2), "peak_rss_mb": probe.rss.get(name)}
     agents = [cpu[n]["cpu_pct_of_one_core"] for n in cpu if n.startswith("robot")]
     first_published, logged = coordinator_log_times(log_dir / "coordinator.log")
     map_at = world_map_time(log_dir / "world.log")
-    status, truth = monitor.status or {}, monitor.truth or {}
-    success = success and completion.every_victim_found(truth)
+    status, truth = run.monitor.status or {}, run.monitor.truth or {}
     result = {
         **info,
-        "success": success, "reason": reason, "exit_codes": codes,
+        "success": run.success, "reason": run.reason, "exit_codes": run.exit_codes,
         "coverage": status.get("coverage", 0.0), "victims_found": status.get("victims_found", 0),
         "makespan_s": truth.get("makespan_s"), "sim_time_s": truth.get("time_s"),
         "reallocations": status.get("reallocations", 0),
         "load_avg_at_end": os.getloadavg(),
-        "wall_s": round(end, 2), "startup_wall_s": round(timeline.get("mission_start", end), 2),
+        "wall_s": round(end, 2), "startup_wall_s": round(probe.timeline.get("mission_start", end), 2),
         "mission_wall_s": round(window, 2),
         "cpu": cpu,
         "agents_cpu_pct_mean": round(sum(agents) / len(agents), 1) if agents else None,
@@ -379,13 +349,9 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
     """
     import timeit
 
-    from spectral_allocator.core.map_sources import load_occupancy_map
-    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
     from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
 
-    occupancy = load_occupancy_map(spec, cell_size=0.8)
-    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(occupancy.grid, occupancy.resolution,
-                                                             occupancy.origin), cell_size=0.8)
+    graph = map_graph(spec, cell_size=0.8)
     share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]
     msg = progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)
     x, y = graph.positions[graph.num_nodes // 2]

@@ -15,8 +15,10 @@ is off (UDPv4-only profile), so all traffic between hosts goes over the veths. W
 finds the others through it (``ROS_DISCOVERY_SERVER``), as on a network without
 multicast.
 
-The node commands are the mission launcher's (:func:`ppo_explorer.mission.build_commands`),
-each robot's prefixed with ``ip netns exec``. Mission options are those of
+The mission is the launcher's (:class:`ppo_explorer.launch.runner.MissionRunner`: the
+same node commands, each robot's prefixed with ``ip netns exec``, the same completion
+rule and failure drills, ``--kill-agent`` and ``--restart-coordinator-at``, and the
+same state dir, emptied at the start). Mission options are those of
 ``python -m ppo_explorer.mission``; the report (``OUT/report.json``) has the
 launcher's fields plus ``hosts`` (namespace and address of each host and the nodes
 on it), ``link_counters`` (packets and bytes through each host's bridge port) and,
@@ -39,16 +41,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from ppo_explorer import mission
 from ppo_explorer.launch import netns
+from ppo_explorer.launch.arguments import parse_mission_args
+from ppo_explorer.launch.mission_plan import plan_mission
+from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
+from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 
 COORDINATOR_HOST = "h0"
 EXIT_NO_NETNS = 3
@@ -136,119 +138,53 @@ class LinkCut:
             rec["state_after_restore"] = mine.get("state")
 
 
-def run_inside(args, extra) -> int:
-    """The mission loop, run inside host ``h0`` of ``extra.topology``."""
-    from ppo_explorer.core.simulation import spread_starts
-    from spectral_allocator.core.map_sources import load_occupancy_map
-    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
-
-    topo = netns.Topology.from_json(Path(extra.topology).read_text())
+def run_inside(args) -> int:
+    """The mission, run inside host ``h0`` of ``args.topology``."""
+    topo = netns.Topology.from_json(Path(args.topology).read_text())
     try:
-        occupancy = load_occupancy_map(args.map, cell_size=args.cell_size)
-        graph = graph_from_occupancy_msg(occupancy_msg_from_grid(
-            occupancy.grid, occupancy.resolution, occupancy.origin), cell_size=args.cell_size)
-        if graph.components()[0] != 1:
-            raise ValueError(f"--cell-size {args.cell_size}: the map's graph is not connected")
-        starts = spread_starts(graph, args.robots, args.seed)
+        plan = plan_mission(args)
     except (ValueError, OSError) as error:
         print(f"netns_mission: {error}", file=sys.stderr)
         return 2
-    starts_xy = graph.positions[starts].ravel().tolist()
     policy = mission.resolve_policy(args.policy)
-    out = Path(args.out)
-    log_dir = out / "logs"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    domain_id = args.domain_id if args.domain_id is not None else \
-        int(os.environ.get("ROS_DOMAIN_ID") or 1 + os.getpid() % 100)
-    profile = netns.write_udp_only_profile(out / "fastdds_udp_only.xml")
+    profile = netns.write_udp_only_profile(plan.out / "fastdds_udp_only.xml")
     server = (f"{topo.address(COORDINATOR_HOST)}:{DISCOVERY_SERVER_PORT}"
-              if extra.discovery_server else None)
-    env = netns.dds_env(profile, domain_id, discovery_server=server)
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_DEFAULT_PROFILES_FILE",
-                "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DISCOVERY_SERVER"):
-        if key in env:
-            os.environ[key] = env[key]
-        else:
-            os.environ.pop(key, None)
+              if args.discovery_server else None)
+    env = netns.dds_env(profile, plan.domain_id, discovery_server=server)
     cut = None
-    if extra.cut:
-        cut = LinkCut(topo, extra.cut, extra.cut_at_coverage, extra.restore_after, extra.max_cut)
-
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    start = time.monotonic()
-    children: list[mission.Child] = []
+    if args.cut:
+        cut = LinkCut(topo, args.cut, args.cut_at_coverage, args.restore_after, args.max_cut)
     placement = {COORDINATOR_HOST: ["world", "coordinator", "monitor"]}
+    first = []
     if server:
         # First, so that the nodes find it; it is a process of h0 like the coordinator.
-        children.append(mission.Child("discovery_server", discovery_server_argv(
-            topo.address(COORDINATOR_HOST)), env, log_dir))
+        first.append(("discovery_server", discovery_server_argv(topo.address(COORDINATOR_HOST))))
         placement[COORDINATOR_HOST].append("discovery_server")
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = mission.Monitor(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor.node)
+
+    def robot_in_its_host(name: str, argv: list[str]) -> list[str]:
+        if not name.startswith("robot"):
+            return argv
+        placement[robot_host(name)] = [name]
+        return netns.in_host(topo, robot_host(name), argv)
+
+    hooks = RunHooks(first_children=first, wrap_command=robot_in_its_host,
+                     progress=ProgressPrinter(args.victims,
+                                              suffix=lambda: f" | link {cut.phase}" if cut else ""))
+    if cut is not None:
+        hooks.tick = lambda wall, status, _truth, monitor: cut.step(wall, status, monitor.newest_epoch)
+        # The mission may not end with the link down or before the robot is back.
+        hooks.hold_completion = lambda: cut.phase != "restored"
     print(f"netns_mission: {args.robots} robots on hosts {', '.join(topo.hosts)} "
-          f"({topo.subnet}, tag {topo.tag}), {graph.num_nodes} nodes, policy {policy}, "
-          f"ROS_DOMAIN_ID={domain_id}, logs in {log_dir}", flush=True)
-    reason, success = "", False
-    completion = mission.CompletionCheck(args.victims)
-    try:
-        for name, command in mission.build_commands(args, starts_xy, policy):
-            if name.startswith("robot"):
-                placement[robot_host(name)] = [name]
-                command = netns.in_host(topo, robot_host(name), command)
-            children.append(mission.Child(name, command, env, log_dir))
-        last_print = -math.inf
-        while True:
-            executor.spin_once(timeout_sec=0.1)
-            wall = time.monotonic() - start
-            status, truth = monitor.status, monitor.truth
-            newest_epoch = max((a["epoch"] for a in monitor.allocations), default=0)
-            if cut is not None:
-                cut.step(wall, status, newest_epoch)
-            if wall - last_print >= 1.0:
-                last_print = wall
-                phase = f" | link {cut.phase}" if cut is not None else ""
-                print(mission.progress_line(monitor, wall, args.victims) + phase, flush=True)
-            if stop["signal"] is not None:
-                reason = f"interrupted ({signal.Signals(stop['signal']).name})"
-                break
-            dead = [c for c in children if c.poll() is not None]
-            if dead:
-                reason = f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
-                break
-            cut_pending = cut is not None and cut.phase != "restored"
-            over = None if cut_pending else completion.step(status, truth)
-            if over is not None:
-                success, reason = over, completion.reason
-                break
-            if wall > args.timeout:
-                reason = f"timeout after {args.timeout:.0f} s wall"
-                break
-    finally:
-        codes = mission.teardown(children, executor, [monitor.node], context, previous)
-    success = success and completion.every_victim_found(monitor.truth)
-    outcome = {"success": success, "reason": reason, "wall_s": round(time.monotonic() - start, 2),
-               "policy": policy, "seed": args.seed, "map": args.map or "office",
-               "nodes_total": graph.num_nodes, "exit_codes": codes}
-    report = mission.make_report(args, monitor, outcome)
+          f"({topo.subnet}, tag {topo.tag}), {plan.graph.num_nodes} nodes, policy {policy}, "
+          f"ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}", flush=True)
+    run = MissionRunner(args, plan, policy, env=env, prog="netns_mission", hooks=hooks).run()
+    report = make_report(args, run.monitor, run.outcome(args, plan, policy))
     report["hosts"] = {host: {"namespace": topo.namespace(host), "address": topo.address(host),
                               "nodes": placement.get(host, [])} for host in topo.hosts}
-    report["domain_id"] = domain_id
+    report["domain_id"] = plan.domain_id
     report["discovery"] = f"server {server}" if server else "multicast (SPDP)"
-    report["epochs"] = sorted({a["epoch"] for a in monitor.allocations})
-    report["final_status"] = monitor.status
+    report["epochs"] = sorted({a["epoch"] for a in run.monitor.allocations})
+    report["final_status"] = run.monitor.status
     report["link_counters"] = {}
     for host in topo.hosts:
         try:
@@ -257,20 +193,15 @@ def run_inside(args, extra) -> int:
             report["link_counters"][host] = {"error": str(error)}
     if cut is not None:
         report["cut"] = {**cut.record, "phase": cut.phase}
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    print(mission.summary_table(report))
+    report_path = write_report(plan.out, report)
+    print(summary_table(report))
     if cut is not None:
         print(f"netns_mission: cut {json.dumps(report['cut'])}")
-    print(f"netns_mission: wrote {out / 'report.json'}")
-    if stop["signal"] is not None:
-        return 130
-    if not success:
-        print(f"netns_mission: FAILED: {reason or 'not every victim was found'}", file=sys.stderr)
-        return 1
-    return 0
+    print(f"netns_mission: wrote {report_path}")
+    return exit_status("netns_mission", run)
 
 
-def run_outside(argv: list[str], args, extra) -> int:
+def run_outside(argv: list[str], args) -> int:
     """Build the hosts, run :func:`run_inside` in ``h0``, remove the hosts again."""
     reason = netns.unavailable_reason()
     if reason:
@@ -282,7 +213,7 @@ def run_outside(argv: list[str], args, extra) -> int:
     topology_file = out / "topology.json"
     topology_file.write_text(topo.to_json())
     try:
-        netns.create(topo, multicast=not extra.discovery_server)
+        netns.create(topo, multicast=not args.discovery_server)
         inner = netns.in_host(topo, COORDINATOR_HOST, [sys.executable, "-m", "ppo_explorer.netns_mission",
                                                        "--topology", str(topology_file), *argv])
         return subprocess.run(inner).returncode
@@ -295,37 +226,35 @@ def run_outside(argv: list[str], args, extra) -> int:
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.netns_mission", add_help=False,
-                                     description=__doc__.split("\n\n")[0])
-    parser.add_argument("--topology", default=None, help="JSON of an existing topology to run in")
-    parser.add_argument("--discovery-server", action="store_true",
-                        help="discover through a Fast DDS discovery server on h0 (port 11811); "
-                             "without --topology the bridge then carries no multicast")
-    parser.add_argument("--cut", default=None, help="robot whose link is cut mid-mission")
-    parser.add_argument("--cut-at-coverage", type=float, default=0.3,
-                        help="cut once the coordinator's coverage reaches this (0..1)")
-    parser.add_argument("--restore-after", type=float, default=2.0,
-                        help="wall s after 'lost' and the new epoch until the link comes back")
-    parser.add_argument("--max-cut", type=float, default=20.0,
-                        help="wall s after which the link comes back whatever happened")
-    extra, rest = parser.parse_known_args(argv)
-    if "-h" in rest or "--help" in rest:
-        parser.print_help()
-        print("\nmission options (python -m ppo_explorer.mission --help):")
-    args = mission.parse_args(rest)
-    if extra.cut is not None and extra.cut not in {f"robot{i + 1}" for i in range(args.robots)}:
-        parser.error(f"--cut: {extra.cut!r} is not one of robot1..robot{args.robots}")
-    if not 0.0 <= extra.cut_at_coverage < 1.0:
-        parser.error(f"--cut-at-coverage: {extra.cut_at_coverage} must be in [0, 1)")
-    return args, extra
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.netns_mission",
+                                     description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    hosts = parser.add_argument_group("hosts (network namespaces)")
+    hosts.add_argument("--topology", default=None, help="JSON of an existing topology to run in")
+    hosts.add_argument("--discovery-server", action="store_true",
+                       help="discover through a Fast DDS discovery server on h0 (port 11811); "
+                            "without --topology the bridge then carries no multicast")
+    hosts.add_argument("--cut", default=None, help="robot whose link is cut mid-mission")
+    hosts.add_argument("--cut-at-coverage", type=float, default=0.3,
+                       help="cut once the coordinator's coverage reaches this (0..1)")
+    hosts.add_argument("--restore-after", type=float, default=2.0,
+                       help="wall s after 'lost' and the new epoch until the link comes back")
+    hosts.add_argument("--max-cut", type=float, default=20.0,
+                       help="wall s after which the link comes back whatever happened")
+    args = parse_mission_args(argv, parser)
+    if args.cut is not None and args.cut not in {f"robot{i + 1}" for i in range(args.robots)}:
+        parser.error(f"--cut: {args.cut!r} is not one of robot1..robot{args.robots}")
+    if not 0.0 <= args.cut_at_coverage < 1.0:
+        parser.error(f"--cut-at-coverage: {args.cut_at_coverage} must be in [0, 1)")
+    return args
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args, extra = parse_args(argv)
-    if extra.topology:
-        return run_inside(args, extra)
-    return run_outside(argv, args, extra)
+    args = parse_args(argv)
+    if args.topology:
+        return run_inside(args)
+    return run_outside(argv, args)
 
 
 if __name__ == "__main__":

@@ -131,6 +131,28 @@ def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path):
         assert "discovery_server" in report["hosts"][COORDINATOR_HOST]["nodes"]
 
 
+def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path):
+    """The launcher's failure drill across hosts: robot2's agent killed -9 on r2."""
+    with hosts(3) as topo:
+        stale = tmp_path / "out" / "state" / "mission.sqlite3"
+        stale.parent.mkdir(parents=True)
+        stale.write_bytes(b"a mission of an earlier launch")
+        report, result = run_mission(topo, tmp_path, "--time-scale", "20", "--heartbeat-timeout", "1.5",
+                                     "--kill-agent", "robot2@0.25", domain=_domain(3))
+        assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
+        assert report["success"] is True and report["reason"] == ""
+        assert [k["name"] for k in report["killed"]] == ["robot2"]
+        assert 0.25 <= report["killed"][0]["at_coverage"] < 1.0
+        assert report["coverage"] == 1.0 and report["victims_found"] == 3
+        assert report["robot_states"]["robot2"] == "lost"
+        assert report["exit_codes"] == {"world": 0, "coordinator": 0, "robot1": 0, "robot2": -9,
+                                        "robot3": 0}
+        # A new launch is a new mission: the stale store was removed before the coordinator
+        # started (else it would have moved it aside as corrupt), and a fresh one written.
+        assert not [p.name for p in stale.parent.iterdir() if ".corrupt-" in p.name]
+        assert stale.read_bytes().startswith(b"SQLite format 3")
+
+
 def test_plan_names_fit_linux_interfaces_and_round_trip():
     topo = netns.plan(hosts_for(16), subnet="10.213.7.0/24")
     assert all(len(topo.bridge_port(h)) <= 15 for h in topo.hosts)

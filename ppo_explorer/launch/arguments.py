@@ -1,0 +1,107 @@
+"""The mission options every runner shares (launcher, multi-host runner, load bench).
+
+:func:`add_mission_arguments` puts them on a parser, :func:`check_mission_arguments`
+validates the parsed values (and turns ``--kill-agent ROBOT@COVERAGE`` into
+``(robot, coverage)`` pairs), calling ``parser.error`` (exit 2) on a bad one;
+:func:`parse_mission_args` does both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+#: Defaults of ``make demo``: measured to finish in well under 2 minutes on 2 cores.
+DEFAULT_ROBOTS = 4
+DEFAULT_VICTIMS = 5
+DEFAULT_TIME_SCALE = 15.0
+DEFAULT_SPEED = 0.5
+DEFAULT_TIMEOUT_S = 110.0
+
+
+def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the mission options to ``parser`` (or one of its argument groups); returns it."""
+    parser.add_argument("--robots", type=int, default=DEFAULT_ROBOTS, help="number of robots")
+    parser.add_argument("--map", default="", help="map_server YAML ('' = the shipped office map; "
+                                                  "'floor_plan:W:H:SEED' = generated)")
+    parser.add_argument("--victims", type=int, default=DEFAULT_VICTIMS, help="hidden victims")
+    parser.add_argument("--seed", type=int, default=0, help="seed of starts, victims and allocation")
+    parser.add_argument("--out", default="out/mission", help="output directory")
+    parser.add_argument("--policy", default=None,
+                        help="agents' policy file, or 'greedy' (default: the shipped policy, "
+                             "greedy if none is shipped yet)")
+    parser.add_argument("--policy-sha256", default="",
+                        help="agents refuse a policy file whose SHA-256 is not this (hex)")
+    parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE,
+                        help="simulated seconds per wall second")
+    parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=None,
+                        help="one speed per robot (m/s), instead of --speed for all; the "
+                             "allocation does not know them (equal shares)")
+    parser.add_argument("--cell-size", type=float, default=0.8, help="graph cell side (m)")
+    parser.add_argument("--sensor-radius", type=float, default=1.0, help="victim detection radius (m)")
+    parser.add_argument("--no-reallocate", dest="reallocate", action="store_false",
+                        help="never re-partition the remainder when a robot finishes early")
+    parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
+                        help="how a robot that finishes early gets more work (coordinator parameter)")
+    parser.add_argument("--heartbeat-timeout", type=float, default=3.0,
+                        help="coordinator: a robot silent this long (wall s) is lost")
+    parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",
+                        help="kill -9 ROBOT's agent once the coordinator's coverage reaches "
+                             "COVERAGE (0..1), e.g. robot2@0.3; repeatable. Its robot stands "
+                             "where it is; the coordinator must notice and hand its nodes out")
+    parser.add_argument("--restart-coordinator-at", type=float, action="append", default=[],
+                        metavar="COVERAGE",
+                        help="kill -9 the coordinator once its coverage reaches COVERAGE (0..1) "
+                             "and start it again at once (it resumes from --state-dir); repeatable")
+    parser.add_argument("--state-dir", default=None,
+                        help="the coordinator's mission store directory (default OUT/state, "
+                             "emptied at start: every launch is a new mission)")
+    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
+                        help="give up after this many wall seconds")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one derived from the pid)")
+    parser.add_argument("--discovery", default=None, choices=["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"],
+                        help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE, "
+                             "else LOCALHOST)")
+    return parser
+
+
+def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:
+    """Validate the mission options of ``args`` (``parser.error`` on a bad one); returns ``args``
+    with ``kill_agent`` as a list of ``(robot, coverage)``."""
+    if args.robots < 1:
+        parser.error(f"--robots: {args.robots} must be >= 1")
+    if args.speeds is not None and (len(args.speeds) != args.robots
+                                    or not all(math.isfinite(v) and v > 0 for v in args.speeds)):
+        parser.error(f"--speeds: {args.speeds} must be {args.robots} numbers > 0")
+    if args.victims < 0:
+        parser.error(f"--victims: {args.victims} must be >= 0")
+    kills = []
+    for spec in args.kill_agent:
+        name, _, fraction = spec.partition("@")
+        try:
+            fraction = float(fraction)
+        except ValueError:
+            fraction = math.nan
+        if name not in {f"robot{i + 1}" for i in range(args.robots)} or not 0 <= fraction < 1:
+            parser.error(f"--kill-agent: {spec!r} must be ROBOT@COVERAGE with ROBOT one of "
+                         f"robot1..robot{args.robots} and 0 <= COVERAGE < 1")
+        kills.append((name, fraction))
+    args.kill_agent = kills
+    for fraction in args.restart_coordinator_at:
+        if not 0 <= fraction < 1:
+            parser.error(f"--restart-coordinator-at: {fraction} must be in [0, 1)")
+
+    for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            parser.error(f"--{name.replace('_', '-')}: {value} must be > 0")
+    return args
+
+
+def parse_mission_args(argv, parser: argparse.ArgumentParser | None = None) -> argparse.Namespace:
+    """``argv`` parsed by ``parser`` (default: a bare one) with the mission options added, checked."""
+    parser = parser or argparse.ArgumentParser()
+    add_mission_arguments(parser)
+    return check_mission_arguments(parser, parser.parse_args(argv))

@@ -1,0 +1,104 @@
+"""What the runner watches of a mission: its monitor node, the progress line, and when
+the mission is over (:class:`CompletionCheck`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+#: After the world reports every node explored, how long the coordinator may take to
+#: have all progress and victim reports (wall s). Nodes a killed agent explored but never
+#: reported must be passed again by a living robot, which can take a crossing of the map.
+SETTLE_S = 30.0
+
+
+class Monitor:
+    """The runner's node: keeps the newest status, truth and every allocation."""
+
+    def __init__(self, context):
+        from rclpy.node import Node
+        from std_msgs.msg import String
+
+        from spectral_allocator.ros.qos import ALLOCATION_QOS, MISSION_STATUS_QOS
+
+        self.node = Node("mission_monitor", context=context)
+        self.status: dict | None = None
+        self.truth: dict | None = None
+        self.allocations: list[dict] = []
+        self.node.create_subscription(String, "/mission_status", self._on_status, MISSION_STATUS_QOS)
+        self.node.create_subscription(String, "/world_truth", self._on_truth, MISSION_STATUS_QOS)
+        self.node.create_subscription(String, "/allocation", self._on_allocation, ALLOCATION_QOS)
+
+    @property
+    def newest_epoch(self) -> int:
+        """The highest allocation epoch received (0 before the first)."""
+        return max((a["epoch"] for a in self.allocations), default=0)
+
+    def _on_status(self, msg) -> None:
+        from spectral_allocator.ros.mission_messages import parse_mission_status
+
+        try:
+            self.status = parse_mission_status(msg)
+        except ValueError as error:
+            print(f"mission: bad status ignored: {error}", file=sys.stderr)
+
+    def _on_truth(self, msg) -> None:
+        from spectral_allocator.ros.mission_messages import parse_world_truth
+
+        try:
+            self.truth = parse_world_truth(msg)
+        except ValueError as error:
+            print(f"mission: bad world truth ignored: {error}", file=sys.stderr)
+
+    def _on_allocation(self, msg) -> None:
+        from spectral_allocator.ros.conversions import parse_allocation_msg
+
+        try:
+            self.allocations.append(parse_allocation_msg(msg))
+        except ValueError as error:
+            print(f"mission: bad allocation ignored: {error}", file=sys.stderr)
+
+
+def progress_line(monitor: Monitor, wall_s: float, victims_total: int) -> str:
+    """One line of progress at ``wall_s`` (s since the start): sim time, coverage, victims,
+    epoch and each robot's state."""
+    status, truth = monitor.status, monitor.truth
+    sim = truth["time_s"] if truth else 0.0
+    if status is None:
+        return f"[{wall_s:5.1f} s] waiting for the coordinator (sim t = {sim:6.1f} s)"
+    states = " ".join(f"{name}:{r['state']}" for name, r in sorted(status["robots"].items()))
+    return (f"[{wall_s:5.1f} s] sim t = {sim:6.1f} s | coverage {100 * status['coverage']:5.1f} % | "
+            f"victims {status['victims_found']}/{victims_total} | epoch {status['epoch']} | {states}")
+
+
+class CompletionCheck:
+    """When a mission is over, the same way for every runner (launcher, netns, load bench).
+
+    Once the world says every node is explored, the coordinator has :data:`SETTLE_S` to
+    confirm full coverage and every victim; :meth:`step` returns True (success), False
+    (:attr:`reason` says why) or None (not over yet).
+    """
+
+    def __init__(self, victims: int) -> None:
+        self.victims = victims
+        self.reason = ""
+        self._deadline: float | None = None
+
+    def step(self, status: dict | None, truth: dict | None) -> bool | None:
+        if not (truth and truth["complete"]):
+            return None
+        if status and status["coverage"] >= 1.0 and status["victims_found"] >= self.victims:
+            return True
+        self._deadline = self._deadline or time.monotonic() + SETTLE_S
+        if time.monotonic() <= self._deadline:
+            return None
+        self.reason = ("every node explored, but the coordinator has coverage "
+                       f"{100 * (status or {}).get('coverage', 0):.1f} % and "
+                       f"{(status or {}).get('victims_found', 0)}/{self.victims} victims")
+        return False
+
+    def every_victim_found(self, truth: dict | None) -> bool:
+        """The world's ground truth agrees that every victim was found (True without truth)."""
+        if not truth or truth.get("victims") is None:
+            return True
+        return sum(1 for v in truth["victims"] if v["found_at_s"] is not None) == self.victims
