@@ -1,2 +1,8 @@
-"""Process supervision: the one mission runner (children, monitor, completion, teardown)
-and the network-namespace topology the multi-host runner builds."""
+"""Process supervision: the one mission runner and what it is made of.
+
+``arguments`` (the shared mission options), ``mission_plan`` (map -> graph -> starts,
+node commands, state dir, DDS environment), ``children`` (node processes and their
+shutdown), ``monitor`` (this process's node, progress line, completion rule),
+``runner`` (the loop, its hooks and the failure drills), ``report`` (report.json,
+summary, exit status) and ``netns`` (the network-namespace topology of the multi-host
+runner). Nothing here imports the ``python -m`` tools above it."""
