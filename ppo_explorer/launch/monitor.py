@@ -40,7 +40,7 @@ class Monitor:
         try:
             self.status = parse_mission_status(msg)
         except ValueError as error:
-            print(f"mission: bad status ignored: {error}", file=sys.stderr)
+            print(f"monitor: bad status ignored: {error}", file=sys.stderr)
 
     def _on_truth(self, msg) -> None:
         from spectral_allocator.ros.mission_messages import parse_world_truth
@@ -48,7 +48,7 @@ class Monitor:
         try:
             self.truth = parse_world_truth(msg)
         except ValueError as error:
-            print(f"mission: bad world truth ignored: {error}", file=sys.stderr)
+            print(f"monitor: bad world truth ignored: {error}", file=sys.stderr)
 
     def _on_allocation(self, msg) -> None:
         from spectral_allocator.ros.conversions import parse_allocation_msg
@@ -56,7 +56,7 @@ class Monitor:
         try:
             self.allocations.append(parse_allocation_msg(msg))
         except ValueError as error:
-            print(f"mission: bad allocation ignored: {error}", file=sys.stderr)
+            print(f"monitor: bad allocation ignored: {error}", file=sys.stderr)
 
 
 def progress_line(monitor: Monitor, wall_s: float, victims_total: int) -> str:

@@ -37,7 +37,7 @@ NAV2_GOAL_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 
 # (topic, publisher profile, subscriber profile) of every pair in the project, as the
 # nodes create them (spectral_allocator/nodes/coordinator.py, ppo_explorer/nodes/world.py,
-# ppo_explorer/nodes/agent.py, ppo_explorer/mission.py).
+# ppo_explorer/nodes/agent.py, ppo_explorer/launch/monitor.py).
 PAIRS = [
     ("map", MAP_QOS, MAP_QOS),  # world / map_server -> coordinator, agents
     ("map_graph", MAP_QOS, MAP_QOS),
