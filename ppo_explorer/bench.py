@@ -25,7 +25,7 @@ instances), starts uniform over the graph (:func:`~spectral_allocator.core.gener
 seed + 1), robots at 1 m/s and ``max(1, round(0.02 n))`` victims on nodes (seed + 2,
 found when their node is explored). SG methods get start-aware regions
 (:func:`~spectral_allocator.core.allocation.allocate` with the starts); METIS and scikit-learn
-regions get the same start-aware matching (:func:`spectral_allocator.core.peers.match_to_starts`).
+regions get the same start-aware matching (:func:`spectral_allocator.core.matching.match_to_starts`).
 Results are deterministic for a policy file: the PPO policy is run arg-max and the random
 walk is seeded per instance.
 
@@ -143,7 +143,8 @@ def _partition(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.
     if kind == "spectral":
         robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
         return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
-    from spectral_allocator.core.peers import match_to_starts, metis_labels, sklearn_labels
+    from spectral_allocator.core.matching import match_to_starts
+    from spectral_allocator.core.peers import metis_labels, sklearn_labels
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # LOBPCG tolerance notes from scikit-learn

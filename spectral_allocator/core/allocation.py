@@ -12,8 +12,8 @@ Pipeline (:func:`allocate`):
    seeded restarts). Big components are coarsened first and clustered on the
    coarse graph.
 3. Match clusters to robots: with start positions, by minimum total travel from
-   each start to its cluster (``scipy.optimize.linear_sum_assignment`` on
-   shortest-path distances); without, by closest workload to each robot's target.
+   each start to its cluster (:mod:`spectral_allocator.core.matching`); without, by
+   closest workload to each robot's target (the same assignment on that cost).
 4. Targets are proportional to robot capacities (e.g. speed). Repair and refine
    (:mod:`spectral_allocator.core.balance`): every region connected, every region's
    workload within ``tolerance`` of its target; optionally each region contains
@@ -27,8 +27,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
-from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csgraph
 
 from spectral_allocator.core.balance import (
     pieces_per_region,
@@ -36,6 +34,7 @@ from spectral_allocator.core.balance import (
     region_weights,
 )
 from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.matching import assign, match_to_starts
 from spectral_allocator.core.spectral import (
     AUTO_MULTILEVEL_ABOVE,
     DEFAULT_COARSE_NODES,
@@ -315,7 +314,7 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
         labels = _nearest_centroid(normalize_rows(fine), centroids)
     else:
         _, labels = _kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)
-    labels = _match_to_robots(graph.adjacency, labels, weights, targets, starts, k)
+    labels = _match_to_robots(graph, labels, weights, targets, starts, k)
     labels = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
                        tolerance=tolerance)
     return labels, solver
@@ -339,27 +338,16 @@ def _nearest_centroid(embedding, centroids) -> np.ndarray:
     return np.argmax(score, axis=1).astype(np.int64)
 
 
-def _match_to_robots(adjacency, labels, weights, targets, starts, k) -> np.ndarray:
+def _match_to_robots(graph, labels, weights, targets, starts, k) -> np.ndarray:
     """Relabel clusters so cluster r goes to robot r.
 
     With starts: minimum total shortest-path travel from each robot's start to the
-    nearest node of its cluster. Without: cluster workload closest to the target.
+    nearest node of its cluster (:func:`~spectral_allocator.core.matching.match_to_starts`).
+    Without: cluster workload closest to the target.
     """
-    cluster_weight = region_weights(labels, weights, k)
     if all(s is not None for s in starts):
-        distance = csgraph.dijkstra(adjacency, directed=False, indices=list(starts))
-        cost = np.full((k, k), np.inf)
-        for cluster in range(k):
-            members = labels == cluster
-            if members.any():
-                cost[:, cluster] = distance[:, members].min(axis=1)
-        cost[~np.isfinite(cost)] = 1e18  # empty cluster: any robot, last resort
-    else:
-        cost = np.abs(targets[:, None] - cluster_weight[None, :])
-    robot_of_row, cluster_of_robot = linear_sum_assignment(cost)
-    relabel = np.empty(k, dtype=np.int64)
-    relabel[cluster_of_robot] = robot_of_row
-    return relabel[labels]
+        return match_to_starts(graph, labels, starts)
+    return assign(np.abs(targets[:, None] - region_weights(labels, weights, k)[None, :]))[labels]
 
 
 def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: float = 0.03,

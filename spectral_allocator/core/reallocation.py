@@ -6,9 +6,9 @@ benchmark's "SG + reallocation" column) hands the *unexplored remainder* out aga
 1. The remainder (a set of unexplored nodes, often in several pieces) is partitioned by
    :func:`~spectral_allocator.core.allocation.allocate` into one connected, balanced region
    per working robot, without start constraints.
-2. Regions are matched to robots by :func:`scipy.optimize.linear_sum_assignment` on the
-   shortest-path distance from each robot's current node to the nearest node of each
-   region, over the whole graph (robots travel through explored space).
+2. Regions are matched to robots by :func:`~spectral_allocator.core.matching.match_regions`
+   on the shortest-path distance from each robot's current node to the nearest node of
+   each region, over the whole graph (robots travel through explored space).
 3. Pockets the partition left without an owner (components too small to get a robot of
    their own) go to the owner of the nearest labelled node, so every unexplored node
    has a working owner.
@@ -23,11 +23,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csgraph
 
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.matching import match_regions
 
 #: Below this many remaining nodes per robot, nodes simply go to their nearest robot.
 SMALL_REMAINDER_PER_ROBOT = 4
@@ -100,17 +100,8 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
         labels[remaining] = team[np.argmin(distance[:, remaining], axis=0)]
         return labels
 
-    regions = [np.flatnonzero(partition == j) for j in range(team.size)]
-    cost = np.full((team.size, team.size), np.inf)
-    for j, region in enumerate(regions):
-        if region.size:
-            cost[:, j] = distance[:, remaining[region]].min(axis=1)
-    # Unreachable pairs get a large finite cost so the assignment always exists.
-    finite = cost[np.isfinite(cost)]
-    cost[~np.isfinite(cost)] = (finite.max() + 1.0) * team.size if finite.size else 1.0
-    rows, cols = linear_sum_assignment(cost)
-    owner_of_region = np.empty(team.size, dtype=np.int64)
-    owner_of_region[cols] = team[rows]
+    # Row r of ``distance`` is robot team[r]; the partition's orphans (-1) are not matched.
+    owner_of_region = team[match_regions(distance[:, remaining], partition)]
     labelled = partition >= 0
     labels[remaining[labelled]] = owner_of_region[partition[labelled]]
 
