@@ -32,7 +32,7 @@ from tqdm import tqdm
 from ppo_explorer.core.baselines import run_mission
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES
 from ppo_explorer.core.instances import SEED_RANGES, make_instance
-from ppo_explorer.core.policy import PolicyExplorer, default_policy_path, load_policy
+from ppo_explorer.core.policy import PolicyExplorer, make_chooser
 
 CELLS = (("random", 50), ("building", 200), ("building", 1000))
 ROBOTS = (1, 3, 4)
@@ -165,8 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="2 seeds, small cells, no 10k latency run")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    policy = load_policy(args.policy or default_policy_path())
+    policy = make_chooser(args.policy, allow_greedy=False)[0].policy
     print(f"policy {policy.path} sha256 {policy.sha256}")
     if args.quick:
         rows = run_cells(policy, 2, cells=(("random", 30), ("building", 200)), robots=(1, 3))

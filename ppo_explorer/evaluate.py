@@ -30,7 +30,7 @@ from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, r
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
 from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.lower_bound import lower_bound
-from ppo_explorer.core.policy import PolicyError, PolicyExplorer, default_policy_path, load_policy
+from ppo_explorer.core.policy import PolicyError, make_chooser
 from spectral_allocator.core.generators import largest_component, random_starts, random_victims
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
 from spectral_allocator.core.map_sources import load_graph
@@ -71,8 +71,8 @@ def choose_policy(method: str, policy_path: Path | None, sha256: str | None, see
         return CoordinatedGreedy(), None
     if method == "random":
         return RandomWalk(seed), None
-    loaded = load_policy(policy_path or default_policy_path(), expected_sha256=sha256)
-    return PolicyExplorer(loaded), {"path": str(loaded.path), "sha256": loaded.sha256}
+    explorer, _ = make_chooser(policy_path, expected_sha256=sha256, allow_greedy=False)
+    return explorer, {"path": str(explorer.policy.path), "sha256": explorer.policy.sha256}
 
 
 def evaluate(args: argparse.Namespace) -> dict:

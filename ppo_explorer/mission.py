@@ -117,16 +117,13 @@ def stop_all(children: list[Child]) -> dict:
 
 def resolve_policy(policy: str | None) -> str:
     """The agents' ``policy_path``: as given, else the shipped policy, else ``greedy``."""
-    if policy:
-        return policy
-    from ppo_explorer.core.policy import default_policy_path
+    from ppo_explorer.core.policy import GREEDY, default_policy_path, resolve_policy_spec
 
-    path = default_policy_path()
-    if path.is_file():
-        return str(path)
-    print(f"mission: no shipped policy at {path} yet; the agents use the greedy baseline "
-          "(pass --policy FILE to use a trained one)", file=sys.stderr)
-    return "greedy"
+    spec = resolve_policy_spec(policy, greedy_if_none_shipped=True)
+    if not policy and spec == GREEDY:
+        print(f"mission: no shipped policy at {default_policy_path()} yet; the agents use the greedy "
+              "baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
+    return spec
 
 
 def _ros_list(values) -> str:

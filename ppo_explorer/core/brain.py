@@ -31,11 +31,6 @@ from spectral_allocator.core.graph import MapGraph
 Chooser = Callable[[ExplorationEngine, int], int]
 
 
-def greedy_choice(engine: ExplorationEngine, robot: int) -> int:
-    """Nearest unexplored node of the region (candidate 0): the baseline without a policy."""
-    return 0
-
-
 class AgentBrain:
     """One robot's view of the mission and its next-goal decision.
 
@@ -45,7 +40,8 @@ class AgentBrain:
         This robot's name in the allocation.
     choose : callable
         ``choose(engine, robot) -> candidate index`` (e.g. a
-        :class:`~ppo_explorer.core.policy.PolicyExplorer`).
+        :class:`~ppo_explorer.core.policy.PolicyExplorer`, or
+        :func:`~ppo_explorer.core.baselines.greedy`: the region's nearest unexplored node).
     tolerance : float
         Goal tolerance (m): a goal is reached when the pose is this close.
     speed : float

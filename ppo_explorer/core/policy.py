@@ -39,6 +39,8 @@ import hashlib
 import json
 import math
 import os
+import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +50,7 @@ from torch import Tensor, nn
 from torch.distributions import Categorical
 
 from ppo_explorer.core import engine
+from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.engine import (
     CANDIDATE_FEATURES,
     DEFAULT_CANDIDATE_K,
@@ -621,3 +624,83 @@ class PolicyExplorer:
         if int(mask.sum()) == 1:  # one choice: skip the forward
             return int(np.argmax(mask))
         return self.policy.choose(cand, mask, engine_.global_features(robot))
+
+
+#: Policy spec that selects the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`)
+#: instead of a policy file.
+GREEDY = "greedy"
+
+
+def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False) -> str:
+    """What a policy spec names: :data:`GREEDY`, or the path of a policy file.
+
+    Parameters
+    ----------
+    spec : str, path-like or None
+        ``"greedy"``, a policy file, or None / ``""`` for the shipped policy
+        (:func:`default_policy_path`).
+    greedy_if_none_shipped : bool
+        With no ``spec`` and no shipped policy (a fresh checkout before training):
+        :data:`GREEDY` instead of the shipped path (which :func:`load_policy` refuses).
+
+    Returns
+    -------
+    str
+        ``"greedy"`` or a path, as :func:`make_chooser` and the agents'
+        ``policy_path`` take it.
+    """
+    if spec:
+        return str(spec)
+    path = default_policy_path()
+    return GREEDY if greedy_if_none_shipped and not path.is_file() else str(path)
+
+
+def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None = None,
+                 allow_greedy: bool = True) -> tuple[Callable[[engine.ExplorationEngine, int], int], str]:
+    """The engine policy ``chooser(engine, robot) -> candidate index`` a spec names.
+
+    Parameters
+    ----------
+    spec : str, path-like or None
+        As for :func:`resolve_policy_spec`: ``"greedy"``, a policy file, or None /
+        ``""`` for the shipped policy.
+    expected_sha256 : str, optional
+        Hex SHA-256 (64 digits, any case; None or ``""``: no pin) the policy file must
+        have (:func:`load_policy`).
+    allow_greedy : bool
+        Whether ``"greedy"`` is accepted (tools that measure a policy file refuse it).
+
+    Returns
+    -------
+    chooser : callable
+        :func:`~ppo_explorer.core.baselines.greedy`, or a :class:`PolicyExplorer`
+        (its ``policy`` is the :class:`LoadedPolicy`: path, SHA-256, metadata).
+    description : str
+        For logs: ``"greedy (nearest unexplored node)"`` or the loaded policy's repr.
+
+    Raises
+    ------
+    ValueError
+        ``expected_sha256`` is not 64 hex digits, or is set with ``"greedy"`` (no file
+        to check); ``"greedy"`` without ``allow_greedy``.
+    PolicyError
+        The file cannot be used (:func:`load_policy`).
+
+    Notes
+    -----
+    Sets ``torch.set_num_threads(1)`` when it loads a file: one decision is a tiny
+    forward, and a thread pool only adds overhead (and contention between robots).
+    """
+    pin = (expected_sha256 or "").strip().lower()
+    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
+        raise ValueError(f"policy_sha256: {expected_sha256!r} is not a hex SHA-256 (64 hex digits)")
+    spec = resolve_policy_spec(spec)
+    if spec == GREEDY:
+        if not allow_greedy:
+            raise ValueError("policy: 'greedy' is the baseline, not a policy file")
+        if pin:
+            raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
+        return greedy, "greedy (nearest unexplored node)"
+    torch.set_num_threads(1)
+    loaded = load_policy(spec, expected_sha256=pin or None)
+    return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 import time
 import traceback
@@ -37,7 +36,8 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
-from ppo_explorer.core.brain import AgentBrain, VictimOutbox, greedy_choice
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox
+from ppo_explorer.core.policy import make_chooser
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
@@ -67,8 +67,6 @@ from spectral_allocator.ros.qos import (
 )
 
 DEFAULT_ROBOT_ID = "robot1"
-#: policy_path value that selects the nearest-unexplored baseline instead of a policy.
-GREEDY = "greedy"
 
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
@@ -99,27 +97,6 @@ TOPIC_PARAMETERS = (
 )
 
 
-def make_chooser(policy_path: str, policy_sha256: str = ""):
-    """(chooser, description) for ``policy_path``; ``PolicyError`` if it cannot be loaded.
-
-    ``policy_sha256`` (hex, '' = none) pins the file: another file is refused.
-    """
-    pin = policy_sha256.strip().lower()
-    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
-        raise ValueError(f"policy_sha256: {policy_sha256!r} is not a hex SHA-256 (64 hex digits)")
-    if policy_path == GREEDY:
-        if pin:
-            raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
-        return greedy_choice, "greedy (nearest unexplored node)"
-    import torch
-
-    from ppo_explorer.core.policy import PolicyExplorer, default_policy_path, load_policy
-
-    torch.set_num_threads(1)  # one robot, one small network: no thread pool contention
-    loaded = load_policy(policy_path or default_policy_path(), expected_sha256=pin or None)
-    return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
-
-
 class ExplorerAgent(Node):
     """One robot's explorer; see the module docstring.
 
@@ -147,7 +124,8 @@ class ExplorerAgent(Node):
                      "report_period"):
             if not (math.isfinite(p[name]) and (p[name] > 0 or name == "cell_size" and p[name] == 0)):
                 raise ValueError(f"{name}: {p[name]} must be a finite number > 0")
-        choose, described = make_chooser(p["policy_path"], p["policy_sha256"])
+        # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
+        choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
         self.params = p
         self.frame_id = p["frame_id"]
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"])

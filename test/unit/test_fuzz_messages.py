@@ -22,7 +22,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from std_msgs.msg import String
 
-from ppo_explorer.core.brain import AgentBrain, greedy_choice
+from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.brain import AgentBrain
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.conversions import allocation_msg, parse_allocation_msg, parse_pose_stamped
@@ -208,7 +209,7 @@ def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
        extra=st.lists(st.one_of(st.integers(-3, 400), st.text(max_size=3)), max_size=3))
 def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region(
         graph, allocation, epoch, same_map, names, extra):
-    brain = AgentBrain("robot1", greedy_choice)
+    brain = AgentBrain("robot1", greedy)
     brain.set_graph(graph)
     accepted, _ = brain.on_allocation(copy.deepcopy(allocation))
     assert accepted

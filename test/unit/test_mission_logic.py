@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from std_msgs.msg import String
 
-from ppo_explorer.core.brain import AgentBrain, VictimOutbox, greedy_choice
+from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import (
@@ -162,7 +163,7 @@ def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
 
 def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
     document = allocation_document(graph)
-    brain = AgentBrain("robot2", greedy_choice, tolerance=0.1)
+    brain = AgentBrain("robot2", greedy, tolerance=0.1)
     assert brain.on_allocation(document) == (False, "epoch 1 kept until the map arrives")
     brain.set_graph(graph)
     assert brain.epoch == 1                          # the pending one was taken with the map
@@ -188,7 +189,7 @@ def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
 
 def test_brain_takes_peers_progress_into_account(graph):
     document = allocation_document(graph)
-    brain = AgentBrain("robot1", greedy_choice)
+    brain = AgentBrain("robot1", greedy)
     brain.set_graph(graph)
     brain.on_allocation(document)
     own = document["regions"]["robot1"]

@@ -284,3 +284,41 @@ def test_torch_export_program_round_trip(tmp_path):
             want = int(eager(torch.from_numpy(cand), torch.from_numpy(mask), torch.from_numpy(glob)))
         got = loaded.choose(cand, mask, glob)
         assert mask[got] and got == want
+
+
+def test_make_chooser_greedy_a_file_and_the_shipped_default(tmp_path, monkeypatch):
+    from ppo_explorer.core.baselines import greedy
+
+    assert pol.make_chooser("greedy") == (greedy, "greedy (nearest unexplored node)")
+    path = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    chooser, described = pol.make_chooser(path, expected_sha256=digest.upper())
+    assert isinstance(chooser, pol.PolicyExplorer) and chooser.policy.sha256 == digest
+    assert described.startswith("LoadedPolicy(") and described.endswith("(SHA-256 pinned)")
+    assert torch.get_num_threads() == 1  # one tiny forward per decision: no thread pool
+    # None or '' name the shipped policy.
+    monkeypatch.setattr(pol, "default_policy_path", lambda: path)
+    for spec in (None, ""):
+        assert pol.make_chooser(spec)[0].policy.path == path
+
+
+def test_make_chooser_refuses_bad_pins_greedy_pins_and_missing_files(tmp_path):
+    with pytest.raises(ValueError, match="policy_sha256: 'abc' is not a hex SHA-256"):
+        pol.make_chooser("greedy", expected_sha256="abc")
+    with pytest.raises(ValueError, match="a pin is set but policy_path is 'greedy'"):
+        pol.make_chooser("greedy", expected_sha256="ab" * 32)
+    with pytest.raises(ValueError, match="'greedy' is the baseline, not a policy file"):
+        pol.make_chooser("greedy", allow_greedy=False)
+    with pytest.raises(PolicyError, match="none.pt: no such policy file"):
+        pol.make_chooser(tmp_path / "none.pt")
+
+
+def test_resolve_policy_spec_falls_back_to_greedy_only_when_asked(tmp_path, monkeypatch):
+    missing = tmp_path / "explorer.pt"
+    monkeypatch.setattr(pol, "default_policy_path", lambda: missing)
+    assert pol.resolve_policy_spec("greedy") == "greedy"
+    assert pol.resolve_policy_spec(tmp_path / "a.pt", greedy_if_none_shipped=True) == str(tmp_path / "a.pt")
+    assert pol.resolve_policy_spec(None) == str(missing)
+    assert pol.resolve_policy_spec("", greedy_if_none_shipped=True) == "greedy"
+    missing.write_bytes(b"")
+    assert pol.resolve_policy_spec(None, greedy_if_none_shipped=True) == str(missing)
