@@ -20,12 +20,14 @@ time to find one, total path length (and its ratio to the minimum spanning tree 
 bound's work term uses), balance (longest robot path / mean robot path) and decisions per
 second.
 
-Every instance uses seeds from ``HELDOUT_SEED0`` on (the held-out range of the training
-instances), starts uniform over the graph (:func:`~spectral_allocator.core.generators.random_starts`,
-seed + 1), robots at 1 m/s and ``max(1, round(0.02 n))`` victims on nodes (seed + 2,
-found when their node is explored). SG methods get start-aware regions
-(:func:`~spectral_allocator.core.allocation.allocate` with the starts); METIS and scikit-learn
-regions get the same start-aware matching (:func:`spectral_allocator.core.matching.match_to_starts`).
+Every instance is a :func:`ppo_explorer.core.instances.make_instance` one, with seeds from
+``SEED_RANGES["heldout"]`` on (the held-out range of the training instances): starts
+uniform over the graph (seed + 1), robots at 1 m/s and ``max(1, round(0.02 n))`` victims
+on nodes (seed + 2, found when their node is explored). SG methods get start-aware
+regions (:meth:`~ppo_explorer.core.instances.Instance.partition`:
+:func:`~spectral_allocator.core.allocation.allocate` with the starts; METIS and
+scikit-learn regions matched to the starts by
+:func:`spectral_allocator.core.matching.match_to_starts`).
 Results are deterministic for a policy file: the PPO policy is run arg-max and the random
 walk is seeded per instance.
 
@@ -43,10 +45,9 @@ import math
 import platform
 import subprocess
 import time
-import warnings
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -54,34 +55,14 @@ import numpy as np
 from tqdm import tqdm
 
 from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
-from ppo_explorer.core.engine import ExplorationEngine, GraphTables, MissionResult
-from ppo_explorer.core.lower_bound import lower_bound_terms
+from ppo_explorer.core.engine import ExplorationEngine, MissionResult
+from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, SPEED_M_S, Instance, make_instance
 from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
-from spectral_allocator.core.allocation import Robot, allocate
-from spectral_allocator.core.generators import (
-    building_graph,
-    obstacle_grid_graph,
-    random_geometric_graph,
-    random_graph,
-    random_starts,
-    random_victims,
-)
-from spectral_allocator.core.graph import MapGraph
+from ppo_explorer.core.policy import default_policy_path, make_chooser
 from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for
 
-#: First seed of the benchmark instances: the held-out range of ppo_explorer.core.instances.
-HELDOUT_SEED0 = 20_000_000
-SPEED_M_S = 1.0
-VICTIM_DENSITY = 0.02
 #: The coordinator's ``reallocate_min_nodes`` default: no reallocation below this.
 REALLOCATE_MIN_NODES = 20
-
-FAMILIES = {
-    "random": random_graph,
-    "geometric": random_geometric_graph,
-    "grid": obstacle_grid_graph,
-    "building": building_graph,
-}
 FAMILY_TITLES = {"random": "paper-style random graphs", "geometric": "random geometric graphs",
                  "grid": "grids with obstacles", "building": "building floor plans"}
 
@@ -97,59 +78,6 @@ FULL_GRID = (((50, 200, 1000), (2, 3, 4, 8), 3),
              ((10_000,), (4,), 1))
 QUICK_GRID = (((50,), (3,), 1),
               ((200,), (2,), 1))
-
-
-# --------------------------------------------------------------------------- instances
-
-@dataclass
-class Instance:
-    """One mission set-up, shared by every method; partitions are computed once, lazily."""
-
-    family: str
-    n_target: int
-    k: int
-    seed: int
-    graph: MapGraph
-    tables: GraphTables
-    starts: np.ndarray
-    victims: np.ndarray
-    reach_s: float
-    work_s: float
-    partitions: dict = field(default_factory=dict)
-
-    @property
-    def lower_bound_s(self) -> float:
-        return max(self.reach_s, self.work_s)
-
-    def partition(self, kind: str) -> tuple[np.ndarray, float]:
-        """Region labels of ``kind`` ("spectral", "metis", "sklearn") and the seconds they took."""
-        if kind not in self.partitions:
-            begin = time.perf_counter()
-            labels = _partition(kind, self.graph, self.starts, self.seed)
-            self.partitions[kind] = (labels, time.perf_counter() - begin)
-        return self.partitions[kind]
-
-
-def make_instance(family: str, n: int, k: int, seed: int) -> Instance:
-    graph = FAMILIES[family](n, seed)
-    starts = random_starts(graph, k, seed + 1)
-    victims = random_victims(graph, max(1, round(VICTIM_DENSITY * graph.num_nodes)), seed + 2)
-    terms = lower_bound_terms(graph, starts, SPEED_M_S)
-    return Instance(family, n, k, seed, graph, GraphTables(graph), starts, victims,
-                    terms.reach_s, terms.work_s)
-
-
-def _partition(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
-    if kind == "spectral":
-        robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
-        return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
-    from spectral_allocator.core.matching import match_to_starts
-    from spectral_allocator.core.peers import metis_labels, sklearn_labels
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # LOBPCG tolerance notes from scikit-learn
-        labels = (metis_labels if kind == "metis" else sklearn_labels)(graph, starts.size, seed)
-    return match_to_starts(graph, labels, starts)
 
 
 # --------------------------------------------------------------------------- methods
@@ -245,8 +173,14 @@ def _policy_callable(method: Method, inst: Instance, ppo) -> Callable:
     raise ValueError(f"{method.name}: unknown policy {method.policy!r}")
 
 
+def _instance(family: str, n: int, k: int, seed: int) -> Instance:
+    """The instance every method runs on: OG, regions per kind on demand, no greedy run."""
+    return make_instance(family, n, k, "OG", seed, with_greedy=False)
+
+
 def run_method(method: Method, inst: Instance, ppo=None) -> Row:
     """Run ``method`` on ``inst`` and measure it."""
+    # Every method runs on the OG instance; SG and offline methods in its cached regions.
     labels, partition_s = inst.partition(method.partition) if method.partition else (None, 0.0)
     calls = [0]
     route_s = 0.0
@@ -256,11 +190,11 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
         route_s = time.perf_counter() - begin
     begin = time.perf_counter()
     if method.mode == "offline":
-        result = follow_routes(inst.graph, inst.starts, SPEED_M_S, routes, victims=inst.victims,
+        result = follow_routes(inst.graph, inst.starts, inst.speeds, routes, victims=inst.victims,
                                tables=inst.tables)
     else:
         on_idle = reallocation_hook(method.reallocate, inst.seed, calls) if method.reallocate else None
-        engine = ExplorationEngine(inst.graph, inst.starts, SPEED_M_S, victims=inst.victims,
+        engine = ExplorationEngine(inst.graph, inst.starts, inst.speeds, victims=inst.victims,
                                    mode=method.mode, labels=labels if method.mode == "SG" else None,
                                    seed=inst.seed, on_idle=on_idle, tables=inst.tables)
         result = run_mission(engine, _policy_callable(method, inst, ppo), reset=False)
@@ -306,9 +240,9 @@ def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, r
     found = result.victim_found_at_s
     paths = result.path_length_m
     bound = inst.lower_bound_s
-    mst_m = inst.work_s * SPEED_M_S * inst.k
+    mst_m = inst.work_s * SPEED_M_S * inst.num_robots
     return Row(
-        family=inst.family, n=inst.graph.num_nodes, n_target=inst.n_target, k=inst.k, seed=inst.seed,
+        family=inst.family, n=inst.num_nodes, n_target=inst.n_target, k=inst.num_robots, seed=inst.seed,
         method=name, complete=bool(result.complete), makespan_s=float(result.makespan_s),
         lower_bound_s=bound, ratio_to_bound=float(result.makespan_s) / bound if bound > 0 else math.nan,
         all_victims_s=float(found.max()) if found.size else math.nan,
@@ -327,13 +261,8 @@ def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, r
 
 def load_ppo(path: str | Path):
     """The engine policy of an exported file, and a description (path, SHA-256)."""
-    import torch
-
-    from ppo_explorer.core.policy import PolicyExplorer, load_policy
-
-    torch.set_num_threads(1)  # one decision is tiny; threads only add overhead
-    loaded = load_policy(path)
-    return PolicyExplorer(loaded), {"path": str(path), "sha256": loaded.sha256}
+    ppo, _ = make_chooser(path, allow_greedy=False)
+    return ppo, {"path": str(path), "sha256": ppo.policy.sha256}
 
 
 def machine() -> str:
@@ -387,7 +316,7 @@ def table1(args) -> int:
     with tqdm(total=len(sizes) * trials * len(names), desc="table1", unit="mission") as bar:
         for n in sizes:
             for trial in range(trials):
-                inst = make_instance("random", n, 3, HELDOUT_SEED0 + trial)
+                inst = _instance("random", n, 3, SEED_RANGES["heldout"] + trial)
                 for name in names:
                     bar.set_postfix_str(f"n={n} trial {trial} {name}")
                     rows.append(run_method(METHODS[name], inst, ppo))
@@ -471,7 +400,7 @@ def grid_cells(grid, families) -> list[tuple[str, int, int, int]]:
             for n in sizes:
                 for k in ks:
                     for s in range(seeds):
-                        cells.append((family, n, k, HELDOUT_SEED0 + s))
+                        cells.append((family, n, k, SEED_RANGES["heldout"] + s))
     return cells
 
 
@@ -489,7 +418,7 @@ def compare(args) -> int:
     begin = time.perf_counter()
     with tqdm(total=len(cells) * len(methods), desc="compare", unit="mission") as bar:
         for family, n, k, seed in cells:
-            inst = make_instance(family, n, k, seed)
+            inst = _instance(family, n, k, seed)
             for method in methods:
                 bar.set_postfix_str(f"{family} n={n} k={k} {method.name}")
                 rows.append(run_method(method, inst, ppo))
@@ -686,8 +615,6 @@ def plot_compare(rows: list[Row], out: Path) -> None:
 # --------------------------------------------------------------------------- CLI
 
 def main(argv=None) -> int:
-    from ppo_explorer.core.policy import default_policy_path
-
     parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench",
                                      description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)

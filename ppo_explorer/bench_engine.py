@@ -4,8 +4,8 @@ Measures, on one CPU core's worth of Python:
 
 * decisions per second of the greedy baseline on 1,000-node graphs (random geometric
   and building), OG and SG, k = 4 robots; SG regions come from
-  :func:`spectral_allocator.core.allocation.allocate` (a k-means on positions stands in when
-  the allocator cannot be imported). Table construction is timed apart: it is paid
+  :func:`ppo_explorer.core.instances.region_labels` (start-aware
+  :func:`spectral_allocator.core.allocation.allocate`). Table construction is timed apart: it is paid
   once per graph and shared by every episode on it.
 * the median and 90th-percentile time of one decision's feature extraction
   (candidates + candidate features + global features) on a 10,000-node building (no
@@ -29,20 +29,8 @@ from ppo_explorer.core.engine import (
     ExplorationEngine,
     GraphTables,
 )
+from ppo_explorer.core.instances import region_labels
 from spectral_allocator.core.generators import building, random_geometric_graph, random_starts, random_victims
-
-
-def region_labels(graph, starts, k, seed) -> tuple[np.ndarray, str]:
-    """SG regions: the real allocator if importable, else k-means on positions."""
-    try:
-        from spectral_allocator.core.allocation import Robot, allocate
-    except ImportError:
-        from scipy.cluster.vq import kmeans2
-
-        _, labels = kmeans2(graph.positions, k, minit="++", seed=seed)
-        return labels.astype(np.int64), "k-means stand-in"
-    robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
-    return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64), "allocate()"
 
 
 def decisions_per_second(engine: ExplorationEngine, min_seconds: float) -> tuple[float, int, float]:
@@ -114,7 +102,6 @@ def main(argv=None) -> None:
 
     rows = ["| graph | nodes | mode | tables (s) | decisions/mission | makespan (s) | decisions/s |",
             "|---|---|---|---|---|---|---|"]
-    regions_from = ""
     made = building(args.nodes, seed)
     graphs = {"random geometric": (random_geometric_graph(args.nodes, seed), None),
               "building": (made.graph, made.plan.entrance_xy)}
@@ -124,7 +111,7 @@ def main(argv=None) -> None:
         build_s = time.perf_counter() - begin
         starts = random_starts(graph, k, seed, near=entrance)
         victims = random_victims(graph, 20, seed)
-        labels, regions_from = region_labels(graph, starts, k, seed)
+        labels = region_labels(graph, starts, seed)
         for mode in ("OG", "SG"):
             engine = ExplorationEngine(graph, starts, 1.0, victims, 1.0, mode=mode,
                                        labels=labels if mode == "SG" else None, tables=tables)
@@ -140,7 +127,7 @@ def main(argv=None) -> None:
     policy = tiny_policy()
     features_s, total_s = feature_times(engine, args.every, policy)
     ms = lambda values, q: f"{1e3 * np.percentile(values, q):.3f}"  # noqa: E731
-    print(f"Greedy throughput, k = {k}, SG regions from {regions_from}:\n")
+    print(f"Greedy throughput, k = {k}, SG regions from allocate():\n")
     print("\n".join(rows))
     print(f"\nOne decision on a {big.graph.num_nodes}-node building (OG, k = {k}, dense tables: "
           f"{tables.dense}), {features_s.size} decisions sampled over a {engine.decisions}-decision "

@@ -6,6 +6,8 @@ the mode, the SG regions (from :func:`spectral_allocator.core.allocation.allocat
 aware), the victims, and the makespan lower bound. The same ``(family, n, k, mode, seed)``
 always gives the same instance, so training pools, validation sets and held-out
 benchmark sets are reproducible and disjoint by seed range (see :data:`SEED_RANGES`).
+The team benchmark (``python -m ppo_explorer.bench``) runs every method on one OG
+instance, the SG ones in :meth:`Instance.partition` regions (computed once per kind).
 
 Families (generators of :mod:`spectral_allocator.core.generators`)
 ------------------------------------------------------------------
@@ -13,17 +15,23 @@ Families (generators of :mod:`spectral_allocator.core.generators`)
 ``geometric``  random geometric graphs (``random_geometric_graph``)
 ``grid``       8-connected grids with obstacles (``obstacle_grid_graph``)
 ``building``   floor plans with rooms, corridors and doors (``building``)
+
+Per instance of seed ``s``: the graph from ``s``, starts from ``s + 1``
+(:func:`~spectral_allocator.core.generators.random_starts`), ``max(1, round(0.02 n))``
+victims on nodes from ``s + 2`` (:data:`VICTIM_DENSITY`), robots at :data:`SPEED_M_S`.
 """
 
 from __future__ import annotations
 
+import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ppo_explorer.core.baselines import greedy, run_mission
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine, GraphTables
-from ppo_explorer.core.lower_bound import lower_bound
+from ppo_explorer.core.lower_bound import lower_bound_terms
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.generators import (
     building,
@@ -34,6 +42,7 @@ from spectral_allocator.core.generators import (
     random_victims,
 )
 from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.matching import match_to_starts
 
 FAMILIES = ("random", "geometric", "grid", "building")
 
@@ -43,12 +52,24 @@ SEED_RANGES = {"train": 0, "validation": 10_000_000, "heldout": 20_000_000}
 #: Victims per node placed on every instance (at least one).
 VICTIM_DENSITY = 0.02
 
+#: Every robot's speed (m/s).
+SPEED_M_S = 1.0
+
+#: Region kinds of :func:`partition_labels`: our allocator, METIS, scikit-learn.
+PARTITION_KINDS = ("spectral", "metis", "sklearn")
+
 
 @dataclass
 class Instance:
-    """One reproducible mission set-up. ``labels`` is None in OG mode."""
+    """One reproducible mission set-up. ``labels`` is None in OG mode.
+
+    ``n_target`` is the size asked of the generator (``num_nodes`` the size it made);
+    ``reach_s`` and ``work_s`` are the two terms of the lower bound
+    (:func:`~ppo_explorer.core.lower_bound.lower_bound_terms`, s).
+    """
 
     family: str
+    n_target: int
     seed: int
     mode: str
     graph: MapGraph
@@ -57,8 +78,16 @@ class Instance:
     speeds: np.ndarray
     labels: np.ndarray | None
     victims: np.ndarray
-    lower_bound_s: float
+    reach_s: float
+    work_s: float
     greedy_makespan_s: float = field(default=float("nan"))
+    #: kind -> (labels, seconds): :meth:`partition`'s cache.
+    partitions: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def lower_bound_s(self) -> float:
+        """The makespan lower bound (s): the larger of ``reach_s`` and ``work_s``."""
+        return max(self.reach_s, self.work_s)
 
     @property
     def num_nodes(self) -> int:
@@ -67,6 +96,15 @@ class Instance:
     @property
     def num_robots(self) -> int:
         return int(self.starts.size)
+
+    def partition(self, kind: str) -> tuple[np.ndarray, float]:
+        """Start-aware regions of ``kind`` (:data:`PARTITION_KINDS`) and the wall seconds
+        they took; computed once per kind."""
+        if kind not in self.partitions:
+            begin = time.perf_counter()
+            labels = partition_labels(kind, self.graph, self.starts, self.seed)
+            self.partitions[kind] = (labels, time.perf_counter() - begin)
+        return self.partitions[kind]
 
     def engine(self, *, candidate_k: int = DEFAULT_CANDIDATE_K, seed: int = 0,
                **options) -> ExplorationEngine:
@@ -91,9 +129,37 @@ def make_graph(family: str, n: int, seed: int) -> tuple[MapGraph, tuple[float, f
 
 
 def region_labels(graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
-    """Start-aware spectral regions, one per robot (SG mode)."""
+    """Start-aware spectral regions, one per robot (SG mode): region ``r`` is robot ``r``'s.
+
+    Parameters
+    ----------
+    graph : MapGraph
+    starts : array_like of int, shape (k,)
+        Start node of each robot.
+    seed : int
+        Seeds :func:`~spectral_allocator.core.allocation.allocate`.
+    """
     robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
     return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
+
+
+def partition_labels(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
+    """Start-aware regions of ``kind``: region ``r`` is robot ``r``'s.
+
+    ``"spectral"``: :func:`region_labels`; ``"metis"`` and ``"sklearn"``: the peers of
+    :mod:`spectral_allocator.core.peers` (the ``bench`` extra), whose regions know no
+    starts, matched to them by :func:`~spectral_allocator.core.matching.match_to_starts`.
+    """
+    if kind == "spectral":
+        return region_labels(graph, starts, seed)
+    if kind not in PARTITION_KINDS:
+        raise ValueError(f"kind: {kind!r} is not one of {PARTITION_KINDS}")
+    from spectral_allocator.core.peers import metis_labels, sklearn_labels
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # LOBPCG tolerance notes from scikit-learn
+        labels = (metis_labels if kind == "metis" else sklearn_labels)(graph, starts.size, seed)
+    return match_to_starts(graph, labels, starts)
 
 
 def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
@@ -117,12 +183,14 @@ def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
     if tables is None:
         tables = GraphTables(graph)
     starts = random_starts(graph, k, seed + 1, near=entrance if clustered_starts else None)
-    speeds = np.ones(k)
-    labels = region_labels(graph, starts, seed) if mode == "SG" else None
+    speeds = np.full(k, SPEED_M_S)
     victims = random_victims(graph, max(1, round(VICTIM_DENSITY * graph.num_nodes)), seed + 2)
-    inst = Instance(family=family, seed=seed, mode=mode, graph=graph, tables=tables, starts=starts,
-                    speeds=speeds, labels=labels, victims=victims,
-                    lower_bound_s=lower_bound(graph, starts, speeds))
+    terms = lower_bound_terms(graph, starts, speeds)
+    inst = Instance(family=family, n_target=n, seed=seed, mode=mode, graph=graph, tables=tables,
+                    starts=starts, speeds=speeds, labels=None, victims=victims,
+                    reach_s=terms.reach_s, work_s=terms.work_s)
+    if mode == "SG":
+        inst.labels = inst.partition("spectral")[0]
     if with_greedy:
         inst.greedy_makespan_s = run_mission(inst.engine(), greedy).makespan_s
     return inst
