@@ -626,8 +626,7 @@ class PolicyExplorer:
         return self.policy.choose(cand, mask, engine_.global_features(robot))
 
 
-#: Policy spec that selects the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`)
-#: instead of a policy file.
+#: Policy spec of the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`).
 GREEDY = "greedy"
 
 
@@ -646,8 +645,7 @@ def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shippe
     Returns
     -------
     str
-        ``"greedy"`` or a path, as :func:`make_chooser` and the agents'
-        ``policy_path`` take it.
+        ``"greedy"`` or a path, as :func:`make_chooser` and the agents' ``policy_path`` take it.
     """
     if spec:
         return str(spec)
@@ -685,11 +683,6 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         to check); ``"greedy"`` without ``allow_greedy``.
     PolicyError
         The file cannot be used (:func:`load_policy`).
-
-    Notes
-    -----
-    Sets ``torch.set_num_threads(1)`` when it loads a file: one decision is a tiny
-    forward, and a thread pool only adds overhead (and contention between robots).
     """
     pin = (expected_sha256 or "").strip().lower()
     if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
@@ -701,6 +694,6 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         if pin:
             raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
         return greedy, "greedy (nearest unexplored node)"
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # one decision is a tiny forward: a thread pool only adds overhead
     loaded = load_policy(spec, expected_sha256=pin or None)
     return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
