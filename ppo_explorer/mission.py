@@ -33,27 +33,13 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import local_dds_env, plan_mission
+from ppo_explorer.launch.mission_plan import agents_policy, local_dds_env, plan_mission
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
 from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 
 #: The launcher's progress line on a terminal: rewritten in place, this wide.
 PROGRESS_WIDTH = 150
-
-
-def resolve_policy(policy: str | None) -> str:
-    """The agents' ``policy_path``: as given, else the shipped policy, else ``greedy``."""
-    if policy:
-        return policy
-    from ppo_explorer.core.policy import default_policy_path
-
-    path = default_policy_path()
-    if path.is_file():
-        return str(path)
-    print(f"mission: no shipped policy at {path} yet; the agents use the greedy baseline "
-          "(pass --policy FILE to use a trained one)", file=sys.stderr)
-    return "greedy"
 
 
 def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
@@ -110,7 +96,7 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as error:
         print(f"mission: {error}", file=sys.stderr)
         return 2
-    policy = resolve_policy(args.policy)
+    policy = agents_policy(args.policy, "mission")
     env = local_dds_env(plan.domain_id, args.discovery)
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
           f"{args.map or 'office (shipped)'} ({plan.graph.num_nodes} nodes at {args.cell_size} m), policy "

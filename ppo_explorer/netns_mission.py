@@ -45,10 +45,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ppo_explorer import mission
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import plan_mission
+from ppo_explorer.launch.mission_plan import agents_policy, plan_mission
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
 from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 
@@ -146,7 +145,7 @@ def run_inside(args) -> int:
     except (ValueError, OSError) as error:
         print(f"netns_mission: {error}", file=sys.stderr)
         return 2
-    policy = mission.resolve_policy(args.policy)
+    policy = agents_policy(args.policy, "netns_mission")
     profile = netns.write_udp_only_profile(plan.out / "fastdds_udp_only.xml")
     server = (f"{topo.address(COORDINATOR_HOST)}:{DISCOVERY_SERVER_PORT}"
               if args.discovery_server else None)

@@ -596,16 +596,6 @@ def _check_signature(path: Path, module: Any) -> None:
         raise PolicyError(f"{path}: forward chose masked candidate {int(out)} (only candidate 1 is valid)")
 
 
-#: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
-DEFAULT_POLICY_NAME = "explorer.pt"
-
-
-def default_policy_path() -> Path:
-    """Path of the policy shipped with the package (it may not exist in a fresh checkout
-    before ``python -m ppo_explorer.train`` has written it)."""
-    return Path(__file__).resolve().parents[1] / "policies" / DEFAULT_POLICY_NAME
-
-
 class PolicyExplorer:
     """A loaded policy as an engine policy: ``explorer(engine, robot) -> candidate index``.
 

@@ -137,3 +137,15 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                        if args.policy_sha256 else []),
                                      *common]))
     return commands
+
+
+def agents_policy(policy: str | None, prog: str) -> str:
+    """The agents' ``policy_path``: as given, else the shipped policy, else ``greedy``
+    (with a warning: a fresh checkout has no trained policy before training)."""
+    from ppo_explorer.core.choosers import GREEDY, default_policy_path, resolve_policy_spec
+
+    spec = resolve_policy_spec(policy, greedy_if_none_shipped=True)
+    if not policy and spec == GREEDY:
+        print(f"{prog}: no shipped policy at {default_policy_path()} yet; the agents use the greedy "
+              "baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
+    return spec

@@ -4,8 +4,9 @@ where it learnt to (OG teams), on held-out instances."""
 import statistics
 
 from ppo_explorer.core.baselines import run_mission
+from ppo_explorer.core.choosers import default_policy_path
 from ppo_explorer.core.instances import SEED_RANGES, make_instance
-from ppo_explorer.core.policy import PolicyExplorer, default_policy_path, load_policy
+from ppo_explorer.core.policy import PolicyExplorer, load_policy
 
 
 def test_shipped_policy_loads_with_its_training_record():

@@ -1,0 +1,105 @@
+"""From a policy spec to the engine policy an agent or a tool runs: one rule for all.
+
+A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), the path of an
+exported policy file, or empty for the policy shipped with the package. torch is
+imported only when a file is loaded, so that greedy agents start without it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.engine import ExplorationEngine
+
+#: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
+DEFAULT_POLICY_NAME = "explorer.pt"
+
+
+def default_policy_path() -> Path:
+    """Path of the policy shipped with the package (it may not exist in a fresh checkout
+    before ``python -m ppo_explorer.train`` has written it)."""
+    return Path(__file__).resolve().parents[1] / "policies" / DEFAULT_POLICY_NAME
+
+
+#: Policy spec of the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`).
+GREEDY = "greedy"
+
+
+def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False) -> str:
+    """What a policy spec names: :data:`GREEDY`, or the path of a policy file.
+
+    Parameters
+    ----------
+    spec : str, path-like or None
+        ``"greedy"``, a policy file, or None / ``""`` for the shipped policy
+        (:func:`default_policy_path`).
+    greedy_if_none_shipped : bool
+        With no ``spec`` and no shipped policy (a fresh checkout before training):
+        :data:`GREEDY` instead of the shipped path (which
+        :func:`~ppo_explorer.core.policy.load_policy` refuses).
+
+    Returns
+    -------
+    str
+        ``"greedy"`` or a path, as :func:`make_chooser` and the agents' ``policy_path`` take it.
+    """
+    if spec:
+        return str(spec)
+    path = default_policy_path()
+    return GREEDY if greedy_if_none_shipped and not path.is_file() else str(path)
+
+
+def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None = None,
+                 allow_greedy: bool = True) -> tuple[Callable[[ExplorationEngine, int], int], str]:
+    """The engine policy ``chooser(engine, robot) -> candidate index`` a spec names.
+
+    Parameters
+    ----------
+    spec : str, path-like or None
+        As for :func:`resolve_policy_spec`: ``"greedy"``, a policy file, or None /
+        ``""`` for the shipped policy.
+    expected_sha256 : str, optional
+        Hex SHA-256 (64 digits, any case; None or ``""``: no pin) the policy file must
+        have (:func:`~ppo_explorer.core.policy.load_policy`).
+    allow_greedy : bool
+        Whether ``"greedy"`` is accepted (tools that measure a policy file refuse it).
+
+    Returns
+    -------
+    chooser : callable
+        :func:`~ppo_explorer.core.baselines.greedy`, or a :class:`~ppo_explorer.core.policy.PolicyExplorer`
+        (its ``policy`` is the :class:`~ppo_explorer.core.policy.LoadedPolicy`: path, SHA-256, metadata).
+    description : str
+        For logs: ``"greedy (nearest unexplored node)"`` or the loaded policy's repr.
+
+    Raises
+    ------
+    ValueError
+        ``expected_sha256`` is not 64 hex digits, or is set with ``"greedy"`` (no file
+        to check); ``"greedy"`` without ``allow_greedy``.
+    ~ppo_explorer.core.policy.PolicyError
+        The file cannot be used (:func:`~ppo_explorer.core.policy.load_policy`).
+    """
+    pin = (expected_sha256 or "").strip().lower()
+    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
+        raise ValueError(f"policy_sha256: {expected_sha256!r} is not a hex SHA-256 (64 hex digits)")
+    spec = resolve_policy_spec(spec)
+    if spec == GREEDY:
+        if not allow_greedy:
+            raise ValueError("policy: 'greedy' is the baseline, not a policy file")
+        if pin:
+            raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
+        return greedy, "greedy (nearest unexplored node)"
+    # torch only for a policy file: greedy agents start without it (about 1.3 s and
+    # 150 MB less each, which counts with a dozen agents on a small computer).
+    import torch
+
+    from ppo_explorer.core.policy import PolicyExplorer, load_policy
+
+    torch.set_num_threads(1)  # one decision is a tiny forward: a thread pool only adds overhead
+    loaded = load_policy(spec, expected_sha256=pin or None)
+    return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
