@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import agents_policy, local_dds_env, plan_mission
+from ppo_explorer.launch.mission_plan import local_dds_env, plan_and_policy
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
 from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
@@ -91,12 +91,10 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        plan = plan_mission(args)
-    except (ValueError, OSError) as error:
-        print(f"mission: {error}", file=sys.stderr)
+    planned = plan_and_policy(args, "mission")
+    if planned is None:
         return 2
-    policy = agents_policy(args.policy, "mission")
+    plan, policy = planned
     env = local_dds_env(plan.domain_id, args.discovery)
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
           f"{args.map or 'office (shipped)'} ({plan.graph.num_nodes} nodes at {args.cell_size} m), policy "

@@ -47,7 +47,7 @@ from pathlib import Path
 
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import agents_policy, plan_mission
+from ppo_explorer.launch.mission_plan import plan_and_policy
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
 from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 
@@ -140,12 +140,10 @@ class LinkCut:
 def run_inside(args) -> int:
     """The mission, run inside host ``h0`` of ``args.topology``."""
     topo = netns.Topology.from_json(Path(args.topology).read_text())
-    try:
-        plan = plan_mission(args)
-    except (ValueError, OSError) as error:
-        print(f"netns_mission: {error}", file=sys.stderr)
+    planned = plan_and_policy(args, "netns_mission")
+    if planned is None:
         return 2
-    policy = agents_policy(args.policy, "netns_mission")
+    plan, policy = planned
     profile = netns.write_udp_only_profile(plan.out / "fastdds_udp_only.xml")
     server = (f"{topo.address(COORDINATOR_HOST)}:{DISCOVERY_SERVER_PORT}"
               if args.discovery_server else None)

@@ -76,13 +76,7 @@ class DrivenEngine(ExplorationEngine):
         # The edge in progress ends at ``start``; the rest follows at the robot's speed.
         shift = float(head_cum[0]) if head_cum.size else 0.0
         times_new = start + (leg_cum - shift) / self.speeds[robot]
-        self._leg_nodes[robot] = leg_nodes
-        self._leg_times[robot] = times_new
-        self._leg_cum[robot] = leg_cum
-        self._leg_ptr[robot] = 0
-        self._leg_start[robot] = left
-        self._planned[leg_nodes] += 1
-        self._busy_until[robot] = float(times_new[-1])
+        self._begin_leg(robot, leg_nodes, times_new, leg_cum, left)
         return float(leg_cum[-1])
 
     def advance_to(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

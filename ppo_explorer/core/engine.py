@@ -405,16 +405,10 @@ class ExplorationEngine:
         cum = np.cumsum(self.tables.edge_lengths(source, path))
         start_time = self.time_s
         times = start_time + cum / self.speeds[robot]
-        self._leg_nodes[robot] = path
-        self._leg_times[robot] = times
-        self._leg_cum[robot] = cum
-        self._leg_ptr[robot] = 0
-        self._leg_start[robot] = start_time
-        self._planned[path] += 1
+        self._begin_leg(robot, path, times, cum, start_time)
         self._prev_node[robot] = source
         self._node[robot] = goal
         self._goal[robot] = goal
-        self._busy_until[robot] = float(times[-1])
         self.decisions += 1
         self._cache = None
         self._new = []
@@ -426,6 +420,15 @@ class ExplorationEngine:
                           elapsed_s=self.time_s - start_time, new_nodes=new_nodes,
                           new_node_robots=new_robots, new_weight=weight, victims_found=victims,
                           done=self.done)
+
+    def _begin_leg(self, robot: int, nodes: np.ndarray, times: np.ndarray, cum: np.ndarray,
+                   start_s: float) -> None:
+        """``robot`` travels ``nodes``, reaching them at ``times`` (s), ``cum`` (m) along."""
+        self._leg_nodes[robot], self._leg_times[robot], self._leg_cum[robot] = nodes, times, cum
+        self._leg_ptr[robot] = 0
+        self._leg_start[robot] = start_s
+        self._planned[nodes] += 1
+        self._busy_until[robot] = float(times[-1])
 
     def reassign(self, labels) -> None:
         """Give the unexplored nodes new owners (SG only).

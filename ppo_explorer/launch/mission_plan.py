@@ -149,3 +149,14 @@ def agents_policy(policy: str | None, prog: str) -> str:
         print(f"{prog}: no shipped policy at {default_policy_path()} yet; the agents use the greedy "
               "baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
     return spec
+
+
+def plan_and_policy(args, prog: str) -> tuple[MissionPlan, str] | None:
+    """:func:`plan_mission` and :func:`agents_policy` for a runner's ``main``; None (the
+    reason printed as ``prog: reason``) when the arguments describe no mission."""
+    try:
+        plan = plan_mission(args)
+    except (ValueError, OSError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return None
+    return plan, agents_policy(args.policy, prog)

@@ -137,7 +137,10 @@ def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path):
         stale = tmp_path / "out" / "state" / "mission.sqlite3"
         stale.parent.mkdir(parents=True)
         stale.write_bytes(b"a mission of an earlier launch")
-        report, result = run_mission(topo, tmp_path, "--time-scale", "20", "--heartbeat-timeout", "1.5",
+        # Time scale 4: the whole mission lasts about 8 s wall, so coverage passes the
+        # kill point in small steps of the coordinator's status (every 0.5 s); at 20 it
+        # can jump from below 25 % to 100 % between two messages.
+        report, result = run_mission(topo, tmp_path, "--time-scale", "4", "--heartbeat-timeout", "1.5",
                                      "--kill-agent", "robot2@0.25", domain=_domain(3))
         assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
         assert report["success"] is True and report["reason"] == ""
