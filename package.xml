@@ -12,11 +12,22 @@
   <maintainer email="maintainers@example.com">spectral_allocator maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- Python requirements (pinned versions) live in setup.py; these are rosdep keys. -->
+  <!-- Every ROS package and Python module the code imports, as rosdep keys
+       (test/unit/test_package_manifest.py parses the imports of both Python packages
+       and of the tests and fails on one that is not listed here). Python versions are
+       pinned in setup.py, which is what pip installs from. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- config_dir(): the installed params files (share/spectral_allocator/config) -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
@@ -24,8 +35,23 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <!-- Debian package names; where rosdistro has no key for them, pip installs them
+       from setup.py. -->
+  <exec_depend>python3-pyamg</exec_depend>
+  <exec_depend>python3-orjson</exec_depend>
+  <!-- mission.py with the record option: rosbag2 bags written without rosbag2 (pip: rosbags). -->
+  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- The tests run the benchmarks' smoke mode, which compares with these peers. -->
+  <test_depend>python3-sklearn</test_depend>
+  <test_depend>python3-pymetis</test_depend>
+  <!-- train.py with the tensorboard option is optional (setup.py's "tensorboard" extra); its test reads
+       the event files back with tensorboard. -->
+  <test_depend>python3-tensorboard</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

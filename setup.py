@@ -45,10 +45,20 @@ INSTALL_REQUIRES = [
     "tqdm",
     "pyyaml",
     "pillow",
+    # allocation.json is written straight from numpy arrays (OPT_SERIALIZE_NUMPY).
+    "orjson>=3.10",
+    # python -m ppo_explorer.mission --record writes a rosbag2 (MCAP) with it: pure Python,
+    # no rosbag2 install needed (0.11: Writer(version=9, storage_plugin=MCAP), the Jazzy store).
+    "rosbags>=0.11",
 ]
 BENCH_REQUIRES = ["scikit-learn", "pymetis"]
+# python -m ppo_explorer.train --tensorboard DIR (torch.utils.tensorboard.SummaryWriter): an
+# extra, not a requirement, since it brings grpcio, protobuf, werkzeug and absl-py along.
+TENSORBOARD_REQUIRES = ["tensorboard>=2.16"]
 TEST_REQUIRES = [
     "pytest",
+    # A per-test ceiling (setup.cfg's timeout): a hung test fails by name, the run goes on.
+    "pytest-timeout",
     "hypothesis",
     "ruff",
     "colcon-core",
@@ -57,6 +67,8 @@ TEST_REQUIRES = [
     "ros-jazzy-ament-package",
     # The tests run the benchmarks' smoke mode.
     *BENCH_REQUIRES,
+    # test_train_tensorboard reads the event files back with tensorboard's EventAccumulator.
+    *TENSORBOARD_REQUIRES,
 ]
 
 
@@ -106,6 +118,10 @@ class develop(_develop):
             self.script_dir = default_dir
 
 
+#: The nodes' params files, relative to this folder (setup.py runs from it).
+CONFIG_FILES = sorted(str(path.relative_to(HERE)) for path in (HERE / "config").glob("*.yaml"))
+
+
 def _version():
     return ET.parse(HERE / "package.xml").getroot().findtext("version").strip()
 
@@ -130,10 +146,16 @@ setup(
         # ppo_explorer gets the same manifest so that its share/ folder exists. The ament
         # package's own entry comes last: colcon-ros looks the manifest up in a dict keyed
         # by source file and otherwise warns that package.xml is not installed.
+        # RViz configuration of a mission (rviz2 -d share/spectral_allocator/rviz/mission.rviz).
+        ("share/spectral_allocator/rviz", ["rviz/mission.rviz"]),
         *((f"share/{pkg}", ["package.xml"]) for pkg in reversed(PYTHON_PACKAGES)),
+        # The nodes' params files (made by python -m spectral_allocator.param_files):
+        # ros2 run ... --ros-args --params-file <prefix>/share/spectral_allocator/config/NODE.yaml
+        (f"share/{AMENT_PACKAGE}/config", CONFIG_FILES),
     ],
     install_requires=INSTALL_REQUIRES,
-    extras_require={"bench": BENCH_REQUIRES, "test": TEST_REQUIRES},
+    extras_require={"bench": BENCH_REQUIRES, "tensorboard": TENSORBOARD_REQUIRES,
+                    "test": TEST_REQUIRES},
     entry_points={"console_scripts": CONSOLE_SCRIPTS},
     cmdclass={"install_scripts": install_scripts, "develop": develop},
 )

@@ -50,6 +50,7 @@ from pathlib import Path
 from ppo_explorer.launch.arguments import parse_mission_args
 from ppo_explorer.launch.mission_plan import local_dds_env, map_graph, plan_mission
 from ppo_explorer.launch.runner import Drills, MissionRunner, ProgressPrinter, RunHooks
+from spectral_allocator.core.occupancy_graph import GraphRecipe
 
 #: (robots, floor plan, victims, time scale, speed m/s, timeout wall s, agent killed
 #: at a coverage) of each scale. The kill (kill -9 of the agent process) makes sure
@@ -351,7 +352,7 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
 
     from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
 
-    graph = map_graph(spec, cell_size=0.8)
+    graph, _ = map_graph(spec, GraphRecipe())   # the mission's graph: the default recipe
     share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]
     msg = progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)
     x, y = graph.positions[graph.num_nodes // 2]

@@ -34,7 +34,9 @@ from ppo_explorer.core.lower_bound import lower_bound
 from ppo_explorer.core.policy import PolicyError
 from spectral_allocator.core.generators import largest_component, random_starts, random_victims
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
-from spectral_allocator.core.map_sources import load_graph
+from spectral_allocator.core.graph_arguments import add_graph_arguments, recipe_from_arguments
+from spectral_allocator.core.map_sources import load_team_graph
+from spectral_allocator.core.occupancy_graph import DEFAULT_SENSOR_RADIUS
 from spectral_allocator.partition import parse_start
 
 METHODS = ("ppo", "greedy", "coordinated", "random")
@@ -51,10 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--policy", type=Path, default=None,
                         help="exported policy (.pt or .pt2); default: the shipped one")
     parser.add_argument("--policy-sha256", default=None, help="refuse a policy with another SHA-256")
-    parser.add_argument("--cell-size", type=float, default=None, help="graph cell size (m) for map files")
+    add_graph_arguments(parser, sensor_option=False)
     parser.add_argument("--victims", type=int, default=5, help="victims hidden on random nodes")
     parser.add_argument("--sensor-radius", type=float, default=0.0,
-                        help="victims are found within this distance (m) of an explored node")
+                        help="victims are found within this distance (m) of an explored node; "
+                             "0: on it (the default cell size is chosen for "
+                             f"{DEFAULT_SENSOR_RADIUS} m then)")
     parser.add_argument("--starts", type=parse_start, nargs="+", default=None,
                         help="start positions x,y (m), one per robot; default random nodes")
     parser.add_argument("--speed", type=float, default=1.0, help="robot speed (m/s)")
@@ -84,7 +88,9 @@ def evaluate(args: argparse.Namespace) -> dict:
         raise ValueError(f"--speed: {args.speed} must be > 0")
     if args.mode == "SG" and args.method == "coordinated":
         raise ValueError("--method coordinated: coordinated greedy shares the whole graph; use --mode OG")
-    graph = load_graph(args.map, cell_size=args.cell_size, max_nodes=args.max_nodes)
+    recipe = recipe_from_arguments(args, sensor_radius=args.sensor_radius or DEFAULT_SENSOR_RADIUS)
+    graph, how = load_team_graph(args.map, recipe, max_nodes=args.max_nodes)
+    print(f"map: {args.map}: {how}", file=sys.stderr)
     count, _ = graph.components()
     if count > 1:
         kept = largest_component(graph)

@@ -10,10 +10,14 @@ and one ``agent`` per robot (namespace ``/robotI``) as separate OS processes tha
 only over DDS, on a ROS domain of their own with discovery limited to this host by
 default. This process joins the same domain as a monitor: it shows live progress
 from ``/mission_status`` and ``/world_truth``, and when every node is explored and
-every victim found (or on timeout, a dead process, or Ctrl-C) it stops the processes
-and writes ``DIR/report.json`` and ``DIR/mission.png``. Exit status: 0 when all
-nodes are covered and all victims found, 1 otherwise (the reason is printed and in
-the report), 2 for bad arguments, 130 when interrupted.
+every true victim recorded (or on timeout, a death it cannot go on after, or Ctrl-C)
+it stops the processes and writes ``DIR/report.json`` and ``DIR/mission.png``. It
+supervises the processes (:mod:`ppo_explorer.launch.supervision`): a dead agent is
+tolerated (``--respawn-agents`` starts it again), a dead coordinator is started again
+(``--respawn-delay``, ``--respawn-limit``), a dead world ends the mission; the PIDs are
+in ``DIR/pids.json``. Exit status: 0 when all nodes are covered and the coordinator
+recorded exactly the world's victims (by id), 1 otherwise (the reason is printed and
+in the report), 2 for bad arguments, 130 when interrupted.
 
 The processes, the loop that watches them and the failure drills are
 :mod:`ppo_explorer.launch` (:class:`~ppo_explorer.launch.runner.MissionRunner`); this
@@ -35,6 +39,7 @@ import numpy as np
 from ppo_explorer.launch.arguments import parse_mission_args
 from ppo_explorer.launch.mission_plan import local_dds_env, plan_and_policy
 from ppo_explorer.launch.monitor import Monitor
+from ppo_explorer.launch.recorder import BAG_NAME, MissionRecorder, mission_topics, summary_line
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
 from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 
@@ -51,6 +56,14 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
     fig, ax = plt.subplots(figsize=(10, 6.5), dpi=110)
     pos = graph.positions
     cmap = plt.get_cmap("tab10")
+    layout = graph.layout
+    if layout is not None and layout.cell_nodes is not None and abs(layout.origin[2]) < 1e-9:
+        # The map as the robots see it: walls, and cells too close to a wall, grey.
+        ox, oy, _ = layout.origin
+        height, width = layout.cell_nodes.shape
+        ax.imshow(layout.cell_nodes < 0, origin="lower", cmap="Greys", vmin=0, vmax=2.5,
+                  interpolation="nearest", zorder=0,
+                  extent=(ox, ox + width * layout.resolution, oy, oy + height * layout.resolution))
     if monitor.allocations:
         first = min(monitor.allocations, key=lambda d: d["epoch"])
         names = [r["name"] for r in first["robots"]]
@@ -65,6 +78,10 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
         ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color=cmap(r % 10), linewidth=1.2,
                 label=f"{robot['name']} path {robot['path_length_m']:.0f} m")
         ax.plot(path_xy[0, 0], path_xy[0, 1], "o", color=cmap(r % 10), markeredgecolor="k")
+    if report.get("unreachable_nodes"):
+        given_up = [graph.index_of(i) for i in report["unreachable_nodes"]]
+        ax.plot(pos[given_up, 0], pos[given_up, 1], "x", color="k", markersize=7,
+                label=f"unreachable ({len(given_up)} nodes)")
     for victim in report["victims"]:
         found = victim["found_at_s"] is not None
         ax.plot(victim["x"], victim["y"], "*", markersize=14, color="red" if found else "none",
@@ -84,9 +101,13 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
 
 
 def parse_args(argv):
-    return parse_mission_args(argv, argparse.ArgumentParser(
+    parser = argparse.ArgumentParser(
         prog="python -m ppo_explorer.mission", description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter))
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--record", action="store_true",
+                        help=f"record every mission topic into OUT/{BAG_NAME} (rosbag2, MCAP; "
+                             "ros2 bag play OUT/mission_bag replays it)")
+    return parse_mission_args(argv, parser)
 
 
 def main(argv=None) -> int:
@@ -97,11 +118,24 @@ def main(argv=None) -> int:
     plan, policy = planned
     env = local_dds_env(plan.domain_id, args.discovery)
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
-          f"{args.map or 'office (shipped)'} ({plan.graph.num_nodes} nodes at {args.cell_size} m), policy "
-          f"{policy}, ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}", flush=True)
+          f"{args.map or 'office (shipped)'} ({plan.graph_note}), policy "
+          f"{policy}, {plan.timeout_note}, ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}",
+          flush=True)
     hooks = RunHooks(progress=ProgressPrinter(args.victims, tty_width=PROGRESS_WIDTH))
-    run = MissionRunner(args, plan, policy, env=env, prog="mission", hooks=hooks).run()
+    recorder = None
+    if args.record:
+        names = [f"robot{i + 1}" for i in range(args.robots)]
+        recorder = MissionRecorder(plan.out / BAG_NAME, mission_topics(names))
+        hooks.extra_nodes, hooks.loop_ended = recorder.join, recorder.close
+    try:
+        run = MissionRunner(args, plan, policy, env=env, prog="mission", hooks=hooks).run()
+    finally:
+        if recorder is not None:
+            recorder.close()
     report = make_report(args, run.monitor, run.outcome(args, plan, policy))
+    if recorder is not None:
+        report["recording"] = recorder.summary()
+        print(summary_line(report["recording"]))
     report_path = write_report(plan.out, report)
     try:
         plot_report(plan.out / "mission.png", plan.graph, run.monitor, report)

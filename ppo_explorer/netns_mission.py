@@ -78,6 +78,10 @@ def hosts_for(robots: int) -> list[str]:
     return [COORDINATOR_HOST] + [robot_host(f"robot{i + 1}") for i in range(robots)]
 
 
+#: Seconds after the cut before the port's counters are read as "at the cut".
+CUT_SETTLE_S = 0.25
+
+
 class LinkCut:
     """The ``--cut`` experiment: a state machine stepped by the runner's loop."""
 
@@ -101,12 +105,15 @@ class LinkCut:
                 rec.update(cut_at_wall_s=round(wall, 3), epoch_at_cut=newest_epoch,
                            reallocations_at_cut=status["reallocations"],
                            coverage_at_cut=status["coverage"],
-                           counters_at_cut=netns.link_counters(self.topo, self.host),
                            max_heartbeat_age_cut_s=0.0, max_heartbeat_age_others_s=0.0)
                 self.phase = "cut"
             return
         if self.phase == "cut":
             since = wall - self._cut_at
+            if "counters_at_cut" not in rec and since >= CUT_SETTLE_S:
+                # Read once the port is down and a frame the host was sending as it
+                # went down has been counted: from here on the counters must stand still.
+                rec["counters_at_cut"] = netns.link_counters(self.topo, self.host)
             # Ages of statuses sent after the cut (status_period 0.5 s; 1 s margin).
             if since > 1.0 and mine.get("heartbeat_age_s") is not None:
                 rec["max_heartbeat_age_cut_s"] = max(rec["max_heartbeat_age_cut_s"],
@@ -124,10 +131,12 @@ class LinkCut:
                 rec["new_epoch"] = newest_epoch
             if self._due_at is None and "lost_after_s" in rec and "new_epoch_after_s" in rec:
                 self._due_at = wall + self.restore_after_s
-            if (self._due_at is not None and wall >= self._due_at) or since >= self.max_cut_s:
-                netns.set_link(self.topo, self.host, up=True)
+            if "counters_at_cut" in rec and \
+                    ((self._due_at is not None and wall >= self._due_at) or since >= self.max_cut_s):
+                # Counters before the port comes up: after it, the host's traffic flows.
                 rec.update(restored_after_s=round(since, 3),
                            counters_at_restore=netns.link_counters(self.topo, self.host))
+                netns.set_link(self.topo, self.host, up=True)
                 self._restored_at = wall
                 self.phase = "restored"
             return

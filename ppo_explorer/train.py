@@ -34,11 +34,13 @@ Outputs (in ``--out``)
 ----------------------
 ``log.csv`` (one row per update: returns, makespan ratios, losses, approx_kl,
 clip fraction, explained variance, steps/s, validation ratio), ``learning_curve.png``,
-``checkpoint.pt`` (model, optimiser, RNG states, counters; ``--resume`` continues from
-it), ``best.pt`` / ``final.pt`` (exported TorchScript policies, with metadata), and
-``config.json``. The same seed gives the same run (deterministic torch, seeded numpy;
-one process). A resumed run continues from the checkpoint with freshly reset
-environments, so it is not bit-identical to an uninterrupted run.
+with ``--tensorboard DIR`` TensorBoard event files of the same columns in ``DIR``
+(:mod:`ppo_explorer.train_board`), ``checkpoint.pt`` (model, optimiser, RNG states,
+counters; ``--resume`` continues from it), ``best.pt`` / ``final.pt`` (exported
+TorchScript policies, with metadata), and ``config.json``. The same seed gives the
+same run (deterministic torch, seeded numpy; one process). A resumed run continues
+from the checkpoint with freshly reset environments, so it is not bit-identical to an
+uninterrupted run.
 
 The shipped policy (``ppo_explorer/policies/explorer.pt``) is ``best.pt`` of the command
 in docs/TRAINING.md.
@@ -72,6 +74,7 @@ from ppo_explorer.core.features import (
 )
 from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, Instance, make_instance
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
+from ppo_explorer.train_board import BoardWriter
 
 LOG_FIELDS = (
     "update", "global_step", "wall_s", "steps_per_s", "stage", "learning_rate",
@@ -153,6 +156,8 @@ class TrainConfig:
     resume: bool = False
     """Continue from ``out/checkpoint.pt``."""
     quiet: bool = False
+    tensorboard: str = ""
+    """Also write each log.csv row as TensorBoard scalars into this folder ('' = no)."""
     curriculum: tuple[Stage, ...] = field(default=DEFAULT_CURRICULUM)
 
     @property
@@ -432,6 +437,7 @@ class Trainer:
         writer = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
         if log_file.tell() == 0:
             writer.writeheader()
+        board = BoardWriter(cfg.tensorboard) if cfg.tensorboard else None
         bar = tqdm(total=cfg.num_updates, initial=self.update, desc="ppo", unit="update",
                    disable=cfg.quiet, dynamic_ncols=True)
         row: dict = {}
@@ -494,6 +500,8 @@ class Trainer:
                 }
                 writer.writerow(row)
                 log_file.flush()
+                if board is not None:
+                    board.write(row)
                 bar.update(1)
                 bar.set_postfix(stage=stage, over_greedy=f"{row['makespan_over_greedy']:.3f}",
                                 val=f"{self.best_val:.3f}", kl=f"{stats['approx_kl']:.4f}")
@@ -502,6 +510,8 @@ class Trainer:
         finally:
             bar.close()
             log_file.close()
+            if board is not None:
+                board.close()
         self.save_checkpoint()
         self.export("final.pt")
         if not (self.out / "best.pt").exists():

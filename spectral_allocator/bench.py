@@ -1,10 +1,12 @@
 """Benchmark the allocator against its peers, side by side, on the same graphs.
 
-    python -m spectral_allocator.bench [--quick] [--k 8] [--out DIR]
+    python -m spectral_allocator.bench [--quick] [--k 8] [--family all|floors] [--out DIR]
 
 Methods (all given the same graph and k):
 
 * ``ours`` — :func:`spectral_allocator.core.allocation.allocate` (``auto`` solver);
+* ``ours-unrefined`` — the same with ``refine=False`` (no cut-aware refinement: the
+  before of the before/after);
 * ``ours-arpack`` / ``ours-lobpcg`` / ``ours-multilevel`` — the same with one
   eigensolver forced (what decides ``AUTO_MULTILEVEL_ABOVE``; arpack and lobpcg
   are skipped above 2e5 nodes, where they take minutes);
@@ -13,11 +15,17 @@ Methods (all given the same graph and k):
 * ``metis`` — ``pymetis.part_graph(k, contiguous=True)``.
 
 Graphs: square 4-connected grids of 1e4, 1e5 and 1e6 nodes and building floor
-plans (``spectral_allocator.core.generators.building_graph``, plus the shipped office map).
+plans (``spectral_allocator.core.generators.building_graph``, plus the shipped office map),
+and generated office floors (``floor ...``: :func:`spectral_allocator.core.office_plans.office_plan`,
+doors 0.9-1.2 m at random offsets, through ``GraphRecipe(cell_size, robot_radius=0.2)``):
+eight 40 x 25 m floors at 0.2 m (about 20k nodes; seeds the allocator was not tuned on)
+and one 44 x 28 m floor at 0.05 m (about 370k nodes). ``--family floors`` runs only
+these and ends with the median and worst cut / METIS of each method over the 0.2 m floors.
 
 Columns: wall seconds, imbalance (largest region workload / its target),
-maximum pieces per region, cut edges, peak memory (MiB above the process's
-resident size before the call). Each run happens in a forked child whose peak
+maximum pieces per region, cut edges, cut / METIS (edges), peak memory (MiB above the
+process's resident size before the call), cut length (m: the sum of the cut edges'
+lengths, what a robot walks along borders), cut length / METIS. Each run happens in a forked child whose peak
 resident size (``VmHWM``) is reset first, so native allocations count too.
 Needs the ``bench`` extra (scikit-learn, pymetis).
 """
@@ -35,7 +43,8 @@ import numpy as np
 from tqdm import tqdm
 
 from spectral_allocator.core.allocation import allocate, make_robots, quality_report
-from spectral_allocator.core.graph import MapGraph, graph_from_occupancy
+from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 from spectral_allocator.core.peers import metis_labels, sklearn_labels
 
 SLOW_SOLVER_LIMIT = 200_000
@@ -52,11 +61,37 @@ def _office(cell_size):
     return load_graph(default_map_path(), cell_size=cell_size)
 
 
-def benchmark_graphs(quick: bool):
+#: Seeds of the generated 40 x 25 m office floors at 0.2 m (not those the refinement
+#: was developed on, 0 to 3).
+FLOOR_SEEDS = tuple(range(11, 19))
+
+
+def floor_graph(width_m: float, height_m: float, seed: int, cell_size: float) -> MapGraph:
+    """A generated office floor (0.05 m map) as the team's recipe turns it into a graph."""
+    from spectral_allocator.core.occupancy_graph import GraphRecipe
+    from spectral_allocator.core.office_plans import office_plan
+
+    plan = office_plan(width_m, height_m, seed)
+    graph, _ = GraphRecipe(cell_size=cell_size, robot_radius=0.2).build(
+        plan.grid, resolution=plan.resolution)
+    return graph
+
+
+def floor_graphs(quick: bool):
+    if quick:
+        return [("floor 14x10 #1 0.4 m", lambda: floor_graph(14.0, 10.0, 1, 0.4))]
+    graphs = [(f"floor 40x25 #{seed} 0.2 m", lambda seed=seed: floor_graph(40.0, 25.0, seed, 0.2))
+              for seed in FLOOR_SEEDS]
+    return graphs + [("floor 44x28 #7 0.05 m", lambda: floor_graph(44.0, 28.0, 7, 0.05))]
+
+
+def benchmark_graphs(quick: bool, family: str = "all"):
     """(name, builder) pairs; builders run lazily so only one big graph lives at a time."""
+    if family == "floors":
+        return floor_graphs(quick)
     if quick:
         return [("grid 50x50", lambda: grid_graph(50)),
-                ("office 0.4 m", lambda: _office(0.4))]
+                ("office 0.4 m", lambda: _office(0.4)), *floor_graphs(quick)]
     from spectral_allocator.core.generators import building_graph
 
     return [
@@ -66,15 +101,17 @@ def benchmark_graphs(quick: bool):
         ("office 0.2 m", lambda: _office(None)),
         ("building ~20k", lambda: building_graph(20_000, seed=1)),
         ("building ~200k", lambda: building_graph(200_000, seed=2)),
+        *floor_graphs(quick),
     ]
 
 
-def _labels_ours(graph, k, seed, solver):
-    return allocate(graph, k, seed=seed, solver=solver).labels
+def _labels_ours(graph, k, seed, solver, refine=True):
+    return allocate(graph, k, seed=seed, solver=solver, refine=refine).labels
 
 
 METHODS = {
     "ours": lambda g, k, s: _labels_ours(g, k, s, "auto"),
+    "ours-unrefined": lambda g, k, s: _labels_ours(g, k, s, "auto", refine=False),
     "ours-arpack": lambda g, k, s: _labels_ours(g, k, s, "arpack"),
     "ours-lobpcg": lambda g, k, s: _labels_ours(g, k, s, "lobpcg"),
     "ours-multilevel": lambda g, k, s: _labels_ours(g, k, s, "multilevel"),
@@ -121,11 +158,13 @@ def main(argv=None) -> int:
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--family", choices=("all", "floors"), default="all",
+                        help="floors: only the generated office floors, with a summary")
     parser.add_argument("--out", default="out/bench_allocator")
     args = parser.parse_args(argv)
 
     rows = []
-    graphs = benchmark_graphs(args.quick)
+    graphs = benchmark_graphs(args.quick, args.family)
     progress = tqdm(total=len(graphs) * len(args.methods), desc="allocator bench", unit="run")
     for name, build in graphs:
         graph = build()
@@ -146,7 +185,7 @@ def main(argv=None) -> int:
         del graph
     progress.close()
 
-    table = format_table(rows, args.k)
+    table = format_table(rows, args.k) + floor_summary(rows)
     header = (f"Allocator benchmark, k = {args.k}, seed {args.seed}, {date.today().isoformat()}, "
               f"{platform.processor() or platform.machine()}, "
               f"{multiprocessing.cpu_count()} CPUs, Python {platform.python_version()}\n"
@@ -160,21 +199,49 @@ def main(argv=None) -> int:
     return 0
 
 
+def _metis_cuts(rows):
+    """Graph name -> (METIS cut edges, METIS cut length) where METIS ran."""
+    return {name: (quality.cut_edges, quality.cut_length_m)
+            for name, _, method, quality, _, _, _ in rows if method == "metis" and quality is not None}
+
+
+def floor_summary(rows) -> str:
+    """Median and worst cut / METIS (edges and metres) per method over the 0.2 m floors."""
+    metis = _metis_cuts(rows)
+    ratios: dict[str, list[tuple[float, float]]] = {}
+    for name, _, method, quality, _, _, _ in rows:
+        if name.startswith("floor") and name.endswith("0.2 m") and quality and metis.get(name):
+            edges, metres = metis[name]
+            ratios.setdefault(method, []).append((quality.cut_edges / edges,
+                                                  quality.cut_length_m / metres))
+    if not ratios:
+        return ""
+    lines = ["", "", "| method (0.2 m floors) | floors | cut / METIS median | worst | "
+             "cut m / METIS median | worst |", "|---|---:|---:|---:|---:|---:|"]
+    for method, values in ratios.items():
+        edges, metres = np.array(values).T
+        lines.append(f"| {method} | {edges.size} | {np.median(edges):.2f} | {edges.max():.2f} | "
+                     f"{np.median(metres):.2f} | {metres.max():.2f} |")
+    return "\n".join(lines)
+
+
 def format_table(rows, k) -> str:
     lines = ["| graph | nodes | method | seconds | imbalance | max pieces | cut edges | "
-             "cut / METIS | peak MiB |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
-    metis_cut = {name: quality.cut_edges for name, _, method, quality, _, _, _ in rows
-                 if method == "metis" and quality is not None}
+             "cut / METIS | peak MiB | cut m | cut m / METIS |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    metis = _metis_cuts(rows)
     for name, nodes, method, quality, error, seconds, peak in rows:
         if quality is None:
-            lines.append(f"| {name} | {nodes} | {method} | {error} | | | | | |")
+            lines.append(f"| {name} | {nodes} | {method} | {error} | | | | | | | |")
             continue
-        ratio = quality.cut_edges / metis_cut[name] if metis_cut.get(name) else float("nan")
+        edges, metres = metis.get(name, (0, 0.0))
+        ratio = quality.cut_edges / edges if edges else float("nan")
+        length_ratio = quality.cut_length_m / metres if metres else float("nan")
         # Sub-0.1 s runs (METIS on small graphs: about 2 ms) keep 4 decimals, not "0.00".
         shown = f"{seconds:.2f}" if seconds >= 0.1 else f"{seconds:.4f}"
         lines.append(f"| {name} | {nodes} | {method} | {shown} | {quality.imbalance:.3f} | "
-                     f"{max(quality.pieces)} | {quality.cut_edges} | {ratio:.2f} | {peak:.0f} |")
+                     f"{max(quality.pieces)} | {quality.cut_edges} | {ratio:.2f} | {peak:.0f} | "
+                     f"{quality.cut_length_m:.1f} | {length_ratio:.2f} |")
     return "\n".join(lines)
 
 

@@ -4,22 +4,37 @@
         [--capacities C ...] [--starts x,y ...] [--seed S] --out DIR
 
 MAP is a map_server YAML file or a JSON node-link graph (``.json``); without MAP
-the office floor plan shipped with the package is used. Writes
-``DIR/allocation.json`` (nodes, edges, regions, robots, quality) and
-``DIR/allocation.png``, and prints the quality report.
+the office floor plan shipped with the package is used. Writes into DIR:
+
+* ``allocation.json``: robots, quality, and the graph as columns (node ids, x, y,
+  region index per node; edges as u, v, w), version 2 of the schema in
+  ``docs/ALLOCATION_SCHEMA.md`` (read back, version 1 too, by
+  :func:`spectral_allocator.core.allocation_file.read_allocation_file`);
+* ``regions.pgm`` + ``regions.yaml`` (maps only): the region label image in
+  map_server format (``mode: raw``, the input map's resolution and origin), region
+  index + 1 per map cell, 0 for none;
+* ``allocation.png``: the picture, painted from the label image;
+
+and prints the quality report.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.core.allocation_file import (
+    allocation_file_document,
+    dumps_allocation,
+    write_region_image,
+)
+from spectral_allocator.core.files import check_output_dir
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
-from spectral_allocator.core.map_sources import default_map_path, load_graph
+from spectral_allocator.core.graph_arguments import add_graph_arguments, recipe_from_arguments
+from spectral_allocator.core.map_sources import default_map_path, load_team_graph
 
 
 def parse_start(text: str) -> tuple[float, float]:
@@ -38,8 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("map", nargs="?", help="map_server YAML or JSON graph "
                         "(default: the shipped office floor plan)")
     parser.add_argument("--robots", type=int, required=True, help="team size K")
-    parser.add_argument("--cell-size", type=float, default=None,
-                        help="graph cell size in metres (default: the map resolution)")
+    add_graph_arguments(parser)
     parser.add_argument("--connectivity", type=int, choices=(4, 8), default=8)
     parser.add_argument("--unknown-as", choices=("occupied", "free"), default="occupied")
     parser.add_argument("--capacities", type=float, nargs="+", default=None,
@@ -57,25 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def allocation_file_document(allocation) -> dict:
-    """allocation.json: the allocation document plus the graph it refers to."""
-    graph = allocation.graph
-    document = allocation.to_document()
-    u, v, w = graph.edge_list()
-    ids = graph.node_ids
-    document["nodes"] = [{"id": node_id, "x": float(x), "y": float(y)}
-                         for node_id, (x, y) in zip(ids, graph.positions.tolist())]
-    document["edges"] = [[ids[a], ids[b], float(c)] for a, b, c in zip(u.tolist(), v.tolist(), w.tolist())]
-    return document
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     map_path = Path(args.map) if args.map else default_map_path()
     try:
+        out = check_output_dir(args.out, "--out")   # before the work, not after it
         robots = make_robots(args.robots, args.capacities, args.starts)
-        graph = load_graph(map_path, cell_size=args.cell_size, connectivity=args.connectivity,
-                           unknown_as=args.unknown_as, max_nodes=args.max_nodes)
+        recipe = recipe_from_arguments(args, connectivity=args.connectivity)
+        graph, how = load_team_graph(map_path, recipe, unknown_as=args.unknown_as,
+                                     max_nodes=args.max_nodes)
         started = time.perf_counter()
         allocation = allocate(graph, robots, seed=args.seed, start_in_region=args.start_in_region,
                               tolerance=args.tolerance, solver=args.solver)
@@ -83,16 +87,24 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "allocation.json").write_text(json.dumps(allocation_file_document(allocation)))
     from spectral_allocator.core.plotting import plot_allocation
 
-    plot_allocation(allocation, out / "allocation.png")
-    print(f"map: {map_path} ({graph.num_nodes} nodes, {graph.num_edges} edges), "
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        regions_image = write_region_image(allocation, out)
+        document = allocation_file_document(allocation, regions_image=regions_image)
+        (out / "allocation.json").write_bytes(dumps_allocation(document))
+        plot_allocation(allocation, out / "allocation.png")
+    except OSError as error:   # the folder changed since it was checked
+        print(f"error: --out: {out}: cannot write ({error.strerror or error})", file=sys.stderr)
+        return 2
+    print(f"map: {map_path} ({how}; {graph.num_edges} edges), "
           f"{len(robots)} robots, allocated in {elapsed:.2f} s")
     print(allocation.quality.format([robot.name for robot in robots]))
-    print(f"wrote {out / 'allocation.json'} and {out / 'allocation.png'}")
+    written = ["allocation.json", "allocation.png"]
+    if regions_image is not None:
+        written[1:1] = [regions_image["yaml"], regions_image["image"]]
+    print(f"wrote {', '.join(str(out / name) for name in written)}")
     return 0
 
 

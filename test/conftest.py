@@ -1,8 +1,9 @@
 """Shared fixtures for tests that run ROS nodes in-process, in the style of rclpy's tests.
 
 Each test that asks for ``ros`` owns an ``rclpy.context.Context`` on a ROS domain of
-its own, with discovery limited to this host, so parallel test runs (other
-checkouts, CI jobs) do not see each other's nodes.
+its own, with discovery limited to this host. Domain ids are leased (``domain_id``,
+``lease_domain``): an exclusive file lock per id, so two tests, in this run or in a
+parallel one (other checkouts, CI jobs), never share a domain.
 
 Teardown: spin threads stopped and joined, executors shut down, nodes destroyed,
 context shut down. rclpy's tests call ``executor.shutdown()`` before joining, but in
@@ -15,12 +16,25 @@ once its thread has returned.
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
+import random
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Hypothesis profiles. "dev" (the default) draws new examples each run and replays
+# failures from .hypothesis/; "ci" (HYPOTHESIS_PROFILE=ci, set by .ci/run) draws the
+# same examples on every run, so that whether a commit lands does not depend on the
+# draw, and prints the blob that reproduces a failure.
+settings.register_profile("dev", print_blob=True)
+settings.register_profile("ci", derandomize=True, print_blob=True, database=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
 #: Default wait in seconds: generous for a loaded 2-core machine, yet a failure
 #: fails instead of hanging.
@@ -113,18 +127,56 @@ class RosHarness:
         assert not self._errors, f"a callback raised: {self._errors[0]!r}"
 
 
-def _domain_id() -> int:
-    """A ROS domain in 1..100 from the pid and the test's number in this run."""
-    return 1 + (os.getpid() * 7 + next(_test_number)) % 100
+#: Lock files behind the domain leases, one per ROS domain id, shared by every test
+#: run on this host (other checkouts and CI jobs too).
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "spectral-allocator-test-domains"
+
+#: Domain ids the tests lease: 1..100 (0 is the default a user's own nodes use; Fast
+#: DDS's default port mapping allows ids up to 232 on Linux, 101 everywhere).
+DOMAIN_IDS = range(1, 101)
+
+
+def _lease_domain(held: list) -> int:
+    """A ROS domain id that no other test on this host holds: an exclusive ``flock`` on
+    its lock file, kept (the open file is appended to ``held``) until the test ends.
+    Tried in an order of this process's own, so parallel runs rarely contend."""
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    order = list(DOMAIN_IDS)
+    random.Random(os.getpid() * 1_000_003 + next(_test_number)).shuffle(order)
+    for domain_id in order:
+        handle = open(DOMAIN_LOCKS / f"{domain_id}.lock", "a")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        held.append(handle)
+        return domain_id
+    raise RuntimeError(f"every ROS domain id in {DOMAIN_IDS} is leased by another test")
 
 
 @pytest.fixture
-def ros(monkeypatch):
+def lease_domain():
+    """A function that leases a ROS domain id of the test's own (see :func:`_lease_domain`);
+    every id it gave is released after the test."""
+    held: list = []
+    yield lambda: _lease_domain(held)
+    for handle in held:
+        handle.close()  # closing the file releases its flock
+
+
+@pytest.fixture
+def domain_id(lease_domain) -> int:
+    """One ROS domain id leased for this test."""
+    return lease_domain()
+
+
+@pytest.fixture
+def ros(monkeypatch, domain_id):
     """A :class:`RosHarness` with its own initialised context; torn down after the test."""
     import rclpy
     from rclpy.context import Context
 
-    domain_id = _domain_id()
     # Read by the middleware when the context and its participant are created.
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))

@@ -2,15 +2,23 @@
 the in-process coordinator harness. Imported as ``helpers`` (``test/`` is on ``sys.path``
 through ``test/conftest.py``); test files never import each other."""
 
+import signal
+import subprocess
+import threading
+import time
+
 import numpy as np
+import pytest
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, parse_allocation_msg
 from spectral_allocator.ros.mission_messages import (
@@ -31,6 +39,29 @@ from spectral_allocator.ros.mission_messages import (
 from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MARKER_QOS
 
 RESOLUTION = 0.1
+
+#: A log reader of ``/rosout`` with rcl's own rosout profile (reliable, transient local,
+#: keep last 1000): a line logged before the reader was matched (discovery lags on a
+#: loaded machine) is still handed over, so a test waiting for it cannot miss it.
+ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+#: What the node tests' coordinator and agents build from a map: one node per map cell,
+#: no clearance (these tests are about allocation and the mission, not graph building).
+FINE_GRAPH = (("cell_size", RESOLUTION), ("robot_radius", 0.0))
+
+
+def team_graph(grid, resolution=RESOLUTION):
+    """The graph of ``grid`` as nodes with the :data:`FINE_GRAPH` parameters build it."""
+    recipe = GraphRecipe(**dict(FINE_GRAPH))
+    return recipe.build(np.asarray(grid), resolution=resolution)[0]
+
+
+def fine_graph_parameters(*overrides):
+    """:data:`FINE_GRAPH` as rclpy Parameters, followed by ``overrides``."""
+    given = {p.name for p in overrides}
+    return [Parameter(name, value=value) for name, value in FINE_GRAPH if name not in given] + list(overrides)
 LOG_ERROR, LOG_WARN = 40, 30
 
 
@@ -83,13 +114,15 @@ class System:
 
     def __init__(self, ros, *nodes, **coordinator_kwargs):
         self.ros = ros
+        coordinator_kwargs["parameter_overrides"] = fine_graph_parameters(
+            *coordinator_kwargs.get("parameter_overrides", ()))
         self.coordinator = ros.node(Coordinator, **coordinator_kwargs)
         self.probe = ros.node(Node, "probe")
         self.map_pub = self.probe.create_publisher(OccupancyGrid, "map", MAP_QOS)
         self.graph_pub = self.probe.create_publisher(String, "map_graph", MAP_QOS)
         self.allocations = ros.collect(self.probe, String, "allocation", ALLOCATION_QOS)
         self.markers = ros.collect(self.probe, MarkerArray, "allocation_markers", MARKER_QOS)
-        self.logs = ros.collect(self.probe, Log, "/rosout", QoSProfile(depth=1000))
+        self.logs = ros.collect(self.probe, Log, "/rosout", ROSOUT_QOS)
         self.executor = ros.spin(self.coordinator, self.probe, *nodes)
 
     def publish_map(self, grid):
@@ -134,3 +167,72 @@ VALID = {
         "frame_id": "map", "robots": [{"name": "robot1"}, {"name": "robot2"}],
         "regions": {"robot1": [0, 1], "robot2": [2]}, "quality": {}})),
 }
+
+
+def greedy_brain(graph, robot="robot1"):
+    """(allocation document, an AgentBrain of ``robot`` following it with greedy choices)."""
+    from ppo_explorer.core.baselines import greedy
+    from ppo_explorer.core.brain import AgentBrain
+
+    document = allocation_document(graph)
+    brain = AgentBrain(robot, greedy)
+    brain.set_graph(graph)
+    brain.on_allocation(document)
+    return document, brain
+
+
+class LaunchedMission:
+    """``python -m ppo_explorer.mission`` (or another runner) as a process, its output
+    read line by line on a thread (:attr:`lines`), for tests that act on it while it runs."""
+
+    #: Wall seconds a test waits for one event of the mission, and for the whole mission.
+    WAIT_S = 150
+    MISSION_S = 300
+
+    def __init__(self, argv, env):
+        self.process = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=lambda: self.lines.extend(self.process.stdout),
+                                        daemon=True)
+        self._reader.start()
+
+    def output(self) -> str:
+        return "".join(self.lines)
+
+    def wait_for(self, predicate, what: str, timeout: float | None = None):
+        """Poll ``predicate()`` until it returns something true and return that; fail, with
+        the output, when the launcher exits first or ``timeout`` s pass."""
+        timeout = self.WAIT_S if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            if self.process.poll() is not None:
+                self._reader.join(timeout=10)
+                pytest.fail(f"the launcher exited ({self.process.returncode}) before {what}:\n"
+                            f"{self.output()}")
+            time.sleep(0.2)
+        self.stop()
+        pytest.fail(f"no {what} within {timeout:.0f} s:\n{self.output()}")
+
+    def wait_exit(self) -> int:
+        """The launcher's exit status, once it has ended by itself (fails after MISSION_S)."""
+        try:
+            self.process.wait(timeout=self.MISSION_S)
+        except subprocess.TimeoutExpired:
+            self.stop()
+            pytest.fail(f"the launcher did not finish in {self.MISSION_S} s:\n{self.output()}")
+        self._reader.join(timeout=10)
+        return self.process.returncode
+
+    def stop(self):
+        """Ctrl-C if still running, then SIGKILL after 60 s."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=60)

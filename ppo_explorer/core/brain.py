@@ -10,22 +10,38 @@ observes over DDS (:meth:`~ppo_explorer.core.observed_engine.ObservedEngine.obse
   tolerance of its pose), and the other agents' cumulative ``/progress``;
 * its own node from its pose; the other robots' nodes, goals and done flags from
   their progress;
-* regions from the newest allocation whose ``map_id`` is the map's and whose
-  ``epoch`` is newer than the one held (others are refused with the reason).
+* regions from the newest allocation whose ``map_id`` is the map's and that the
+  :class:`~ppo_explorer.core.allocation_gate.AllocationGate` lets in (it lists this
+  robot, a bounded epoch step, the coordinator followed); others are refused with
+  the reason and not kept.
+
+A new map keeps what was explored: explored nodes are mapped by position to the new
+graph (:func:`~ppo_explorer.core.map_change.carry_nodes`).
 
 When its pose is within ``tolerance`` of its goal (or it has none), it asks the
 policy for the next goal among the engine's candidates; with no candidate left its
 region is done (:attr:`AgentBrain.done`) until an allocation gives it more.
+
+A goal not reached in time (:mod:`ppo_explorer.core.goal_timeout`) is given up: its
+node is unreachable (:attr:`AgentBrain.own_unreachable`, reported on ``/progress``),
+leaves the candidates for good
+(:meth:`~ppo_explorer.core.observed_engine.ObservedEngine.observe_unreachable`) and
+the policy decides again at once. Nodes a teammate reports unreachable are done for
+exploring here too. A node explored after all (passed on the way) is explored.
 """
 
 from __future__ import annotations
 
 import math
+import secrets
 from collections.abc import Callable
 
 import numpy as np
 
+from ppo_explorer.core.allocation_gate import AllocationGate
 from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.goal_timeout import GoalWatch
+from ppo_explorer.core.map_change import carry_nodes
 from ppo_explorer.core.observed_engine import ObservedEngine
 from spectral_allocator.core.graph import MapGraph
 
@@ -47,10 +63,17 @@ class AgentBrain:
         Goal tolerance (m): a goal is reached when the pose is this close.
     speed : float
         The team's speed in the local model (m/s; features ``elapsed_scaled`` and
-        ``speed_rel``).
+        ``speed_rel``) and of the goal timeout.
+    goal_watch : GoalWatch, optional
+        The goal timeout rule (default: :class:`~ppo_explorer.core.goal_timeout.GoalWatch`
+        with its defaults).
+    gate : AllocationGate, optional
+        Which allocations are taken (default: an
+        :class:`~ppo_explorer.core.allocation_gate.AllocationGate` with its defaults).
     """
 
-    def __init__(self, name: str, choose: Chooser, tolerance: float = 0.25, speed: float = 0.5):
+    def __init__(self, name: str, choose: Chooser, tolerance: float = 0.25, speed: float = 0.5,
+                 goal_watch: GoalWatch | None = None, gate: AllocationGate | None = None):
         if not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed: {speed} must be > 0 (m/s)")
         self.speed = float(speed)
@@ -64,7 +87,8 @@ class AgentBrain:
         self.epoch: int | None = None
         self.robots: list[str] = []
         self.engine: ObservedEngine | None = None
-        self._pending: dict | None = None
+        self._pending: tuple[dict, float] | None = None   # (allocation, when it came)
+        self.gate = gate or AllocationGate(name)
         self._labels: np.ndarray | None = None
         self.node: int | None = None          # nearest node to the last pose
         self.goal: int | None = None          # node index of the goal being driven to
@@ -74,42 +98,59 @@ class AgentBrain:
         self._explored: np.ndarray | None = None   # everything known explored
         self.own_explored: dict = {}               # node id -> None, in order (progress)
         self._peers: dict[str, tuple] = {}         # name -> (node, goal, done)
+        self.watch = goal_watch or GoalWatch()
+        self._unreachable: np.ndarray | None = None  # known unreachable (own and peers')
+        self.own_unreachable: dict = {}             # node id -> None, given up here, in order
 
     # ------------------------------------------------------------------ inputs
 
     def set_graph(self, graph: MapGraph) -> bool:
-        """A (new) map graph. Returns False if it is the one held already."""
+        """A (new) map graph. Returns False if it is the one held already.
+
+        What was explored on the previous map stays explored (mapped by position);
+        the allocation of the previous map is dropped (the coordinator sends one for
+        the new map, with a newer epoch).
+        """
         map_id = graph.map_id()
         if map_id == self.map_id:
             return False
+        old, old_explored = self.graph, self._explored
+        old_own = [old.index_of(i) for i in self.own_explored] if old is not None else []
         self.graph, self.map_id = graph, map_id
         self.engine, self._labels, self.epoch = None, None, None
         self.goal = self.node = self._decided_at = None
         self.done = False
         self._explored = np.zeros(graph.num_nodes, dtype=bool)
         self.own_explored = {}
+        self._unreachable = np.zeros(graph.num_nodes, dtype=bool)
+        self.own_unreachable = {}
+        self._peers = {}
+        self.watch.clear()
+        if old is not None:
+            self._explored[carry_nodes(old, graph, np.flatnonzero(old_explored))] = True
+            self.own_explored = dict.fromkeys(graph.node_ids[i] for i in carry_nodes(old, graph, old_own))
         pending, self._pending = self._pending, None
         if pending is not None:
-            self.on_allocation(pending)
+            self.on_allocation(*pending)
         return True
 
-    def on_allocation(self, document: dict) -> tuple[bool, str]:
-        """Take a parsed allocation document; returns (accepted, why)."""
+    def on_allocation(self, document: dict, now: float = 0.0) -> tuple[bool, str]:
+        """Take a parsed allocation document at ``now`` (monotonic s); returns (accepted, why).
+
+        A refused one is not kept, except one for a map not received yet (taken when it
+        comes, if the gate still lets it in).
+        """
         epoch, map_id = document["epoch"], document["map_id"]
-        if self.epoch is not None and epoch <= self.epoch:
-            return False, f"stale epoch {epoch}: not newer than the epoch {self.epoch} held"
+        refusal = self.gate.refusal(document, now)
+        if refusal is not None:
+            return False, refusal
         if self.graph is None:
-            self._pending = document
+            self._pending = (document, now)
             return False, f"epoch {epoch} kept until the map arrives"
         if map_id != self.map_id:
-            self._pending = document  # maybe for a map not received yet
+            self._pending = (document, now)  # maybe for a map not received yet
             return False, f"map_id {map_id} is not the map held ({self.map_id})"
         names = [robot["name"] for robot in document["robots"]]
-        if self.name not in names:
-            # Held (a later one is newer), but there is nothing to explore.
-            self.epoch, self.robots, self.engine, self._labels = epoch, names, None, None
-            self.goal, self.done = None, True
-            return False, f"{self.name} is not in allocation epoch {epoch} (robots {names})"
         index = {node_id: i for i, node_id in enumerate(self.graph.node_ids)}
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
         for r, robot in enumerate(names):
@@ -118,6 +159,7 @@ class AgentBrain:
                     return False, f"regions[{robot!r}]: node {node_id!r} is not in the map"
                 labels[index[node_id]] = r
         self.epoch = epoch
+        self.gate.accept(document, now)
         if self.engine is not None and names == self.robots:
             self.engine.observe_labels(labels)
             self._labels = np.where(labels >= 0, labels, self._labels)
@@ -134,20 +176,44 @@ class AgentBrain:
         if robot is None or robot == self.name:
             for i in nodes:
                 self.own_explored.setdefault(self.graph.node_ids[i], None)
+                self.own_unreachable.pop(self.graph.node_ids[i], None)
         nodes = np.array(nodes, dtype=np.int64)
         nodes = nodes[~self._explored[nodes]] if nodes.size else nodes
         self._explored[nodes] = True
+        self._unreachable[nodes] = False
         if self.engine is not None and nodes.size:
             who = self.robots.index(robot) if robot in self.robots else self._me()
             self.engine.observe_explored(nodes, who)
         return int(nodes.size)
 
+    def on_unreachable(self, node_ids, robot: str | None = None) -> int:
+        """Nodes given up (by ``robot``, default this one); returns how many were new here.
+
+        Explored nodes stay explored; the others are never candidates again.
+        """
+        if self.graph is None:
+            return 0
+        nodes = np.array([self.graph.index_of(i) for i in node_ids if self._known(i)], dtype=np.int64)
+        nodes = nodes[~self._explored[nodes]] if nodes.size else nodes
+        if robot is None or robot == self.name:
+            for i in nodes.tolist():
+                self.own_unreachable.setdefault(self.graph.node_ids[i], None)
+        nodes = nodes[~self._unreachable[nodes]] if nodes.size else nodes
+        self._unreachable[nodes] = True
+        if self.engine is not None and nodes.size:
+            who = self.robots.index(robot) if robot in self.robots else self._me()
+            self.engine.observe_unreachable(nodes, who)
+        return int(nodes.size)
+
     def on_peer(self, progress: dict) -> None:
-        """Another agent's parsed progress: its explored nodes, node, goal, done flag."""
+        """A teammate's parsed progress: its explored and unreachable nodes, node, goal,
+        done flag. Taken only from a robot of the allocation held, other than this one."""
         name = progress["robot"]
-        if name == self.name or self.graph is None or progress["map_id"] != self.map_id:
+        if (name == self.name or name not in self.robots or self.graph is None
+                or progress["map_id"] != self.map_id):
             return
         self.on_explored(progress["explored"], name)
+        self.on_unreachable(progress.get("unreachable", ()), name)
         node = self._index(progress["node"])
         goal = self._index(progress["goal"])
         self._peers[name] = (node, goal, progress["done"])
@@ -163,9 +229,14 @@ class AgentBrain:
         if math.dist(self.graph.positions[node], (x, y)) <= self.tolerance:
             self.on_explored([self.graph.node_ids[node]])
         if self.goal is not None:
-            if math.dist(self.graph.positions[self.goal], (x, y)) > self.tolerance:
-                return None
+            away = math.dist(self.graph.positions[self.goal], (x, y))
+            if away > self.tolerance:
+                self.watch.progress(away, self.time_s)
+                if not self.watch.expired(self.time_s):
+                    return None
+                self.on_unreachable([self.graph.node_ids[self.goal]])   # given up
             self.goal = None
+            self.watch.clear()
         return self._decide(node)
 
     # ------------------------------------------------------------------ decisions
@@ -181,14 +252,25 @@ class AgentBrain:
             self.done = True
             return None
         self.done = False
-        nodes, _ = engine.candidates(me)
+        nodes, distances = engine.candidates(me)
         index = int(self.choose(engine, me))
         if not 0 <= index < nodes.size:
             raise RuntimeError(f"policy chose candidate {index} of {nodes.size}")
         self.goal = int(nodes[index])
+        self.watch.start(self.goal, float(distances[index]), self.speed, self.time_s)
         self._decided_at = node
         engine.observe_robot(me, node, self.goal, active=True)
         return self.goal
+
+    def route(self) -> np.ndarray:
+        """The positions (m, one row per node) of the route to the current goal: the
+        shortest path the robot was sent along, from its decision node to the goal;
+        empty without a goal."""
+        if self.goal is None or self.engine is None or self.graph is None:
+            return np.empty((0, 2))
+        nodes = self.engine.route(self._me())
+        start = self._decided_at if self._decided_at is not None else self.node
+        return self.graph.positions[np.concatenate([[start], nodes]).astype(np.int64)]
 
     def _ensure_engine(self, node: int) -> ObservedEngine:
         if self.engine is None:
@@ -197,6 +279,7 @@ class AgentBrain:
             self.engine = ObservedEngine(self.graph, np.full(k, node, dtype=np.int64), self.speed,
                                          mode="SG", labels=labels)
             self.engine.observe_explored(np.flatnonzero(self._explored), self._me())
+            self.engine.observe_unreachable(np.flatnonzero(self._unreachable), self._me())
             for name in self._peers:
                 self._place_peer(name)
         return self.engine
@@ -224,13 +307,23 @@ class AgentBrain:
         return self.graph.index_of(node_id)
 
     @property
+    def pending(self) -> dict | None:
+        """The allocation kept until its map arrives (None if none)."""
+        return None if self._pending is None else self._pending[0]
+
+    @property
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())
 
 
 class VictimOutbox:
-    """At-least-once victim reports: kept and resent every ``period_s`` until acknowledged."""
+    """At-least-once victim reports: kept and resent every ``period_s`` until acknowledged.
+
+    A report's id is ``ROBOT/<16 random hex digits>`` (``secrets``), new in every life of
+    the agent: it cannot be guessed, and only an acknowledgement of a pending id drops a
+    report (:meth:`ack`).
+    """
 
     def __init__(self, robot: str, period_s: float = 1.0):
         if not (math.isfinite(period_s) and period_s > 0):
@@ -239,14 +332,16 @@ class VictimOutbox:
         self.period_s = float(period_s)
         self._pending: dict[str, dict] = {}
         self._sent_at: dict[str, float] = {}
+        self._reported: dict[str, str] = {}   # victim key -> its report id
         self.acknowledged: set[str] = set()
 
     def add(self, victim_id, x: float, y: float, time_s: float) -> str | None:
         """Queue a report; returns its id (None if this victim was reported already)."""
-        key = f"{x:.2f},{y:.2f}" if victim_id is None else str(victim_id)
-        report_id = f"{self.robot}/{key}"
-        if report_id in self._pending or report_id in self.acknowledged:
+        key = f"{x:.2f},{y:.2f}" if victim_id is None else f"id:{victim_id!r}"
+        if key in self._reported:
             return None
+        report_id = f"{self.robot}/{secrets.token_hex(8)}"
+        self._reported[key] = report_id
         self._pending[report_id] = {"robot": self.robot, "report_id": report_id,
                                     "victim_id": victim_id, "x": x, "y": y, "time_s": time_s}
         self._sent_at[report_id] = -math.inf
@@ -262,11 +357,16 @@ class VictimOutbox:
         return out
 
     def ack(self, report_id: str) -> bool:
-        """The coordinator acknowledged ``report_id``; returns whether it was pending."""
+        """The coordinator acknowledged ``report_id``; returns whether it was pending.
+
+        An id that is not pending (already acknowledged, or never sent: a stray or
+        forged acknowledgement) changes nothing.
+        """
+        if self._pending.pop(report_id, None) is None:
+            return False
         self._sent_at.pop(report_id, None)
-        found = self._pending.pop(report_id, None) is not None
         self.acknowledged.add(report_id)
-        return found
+        return True
 
     @property
     def pending(self) -> int:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.engine import ExplorationEngine
+from spectral_allocator.core.files import sha256_of_file
 
 #: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
 DEFAULT_POLICY_NAME = "explorer.pt"
@@ -84,15 +85,12 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
     ~ppo_explorer.core.policy.PolicyError
         The file cannot be used (:func:`~ppo_explorer.core.policy.load_policy`).
     """
-    pin = (expected_sha256 or "").strip().lower()
-    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
-        raise ValueError(f"policy_sha256: {expected_sha256!r} is not a hex SHA-256 (64 hex digits)")
+    pin = _pin(expected_sha256)
     spec = resolve_policy_spec(spec)
     if spec == GREEDY:
         if not allow_greedy:
             raise ValueError("policy: 'greedy' is the baseline, not a policy file")
-        if pin:
-            raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
+        _refuse_pin_on_greedy(pin)
         return greedy, "greedy (nearest unexplored node)"
     # torch only for a policy file: greedy agents start without it (about 1.3 s and
     # 150 MB less each, which counts with a dozen agents on a small computer).
@@ -103,3 +101,32 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
     torch.set_num_threads(1)  # one decision is a tiny forward: a thread pool only adds overhead
     loaded = load_policy(spec, expected_sha256=pin or None)
     return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
+
+
+def _pin(expected_sha256: str | None) -> str:
+    """The pin in lower case ('' for none); ValueError unless 64 hex digits."""
+    pin = (expected_sha256 or "").strip().lower()
+    if pin and not re.fullmatch(r"[0-9a-f]{64}", pin):
+        raise ValueError(f"policy_sha256: {expected_sha256!r} is not a hex SHA-256 (64 hex digits)")
+    return pin
+
+
+def _refuse_pin_on_greedy(pin: str) -> None:
+    if pin:
+        raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
+
+
+def check_policy_pin(spec: str, expected_sha256: str | None) -> None:
+    """What the agents will check of their policy file, checked without torch (a
+    launcher refuses a wrong pin before it starts a team whose every agent would
+    refuse it): ValueError with the agents' message when the pin is malformed, set
+    with ``greedy``, or not the file's SHA-256."""
+    pin = _pin(expected_sha256)
+    if not pin:
+        return
+    spec = resolve_policy_spec(spec)
+    if spec == GREEDY:
+        _refuse_pin_on_greedy(pin)
+    sha = sha256_of_file(spec, "policy file")
+    if sha != pin:
+        raise ValueError(f"{spec}: SHA-256 mismatch: expected {pin}, file has {sha}")

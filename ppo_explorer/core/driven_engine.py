@@ -97,6 +97,26 @@ class DrivenEngine(ExplorationEngine):
             self._finish(True)
         return explored
 
+    def explore_near(self, robot: int, nodes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mark ``nodes`` explored now by ``robot``: the ones it passed close to between
+        nodes of its path (the agents count a node within their goal tolerance of the
+        pose as explored, and the world must not be stricter than they are). Returns
+        what :meth:`advance_to` returns for them."""
+        empty = np.empty(0, dtype=np.int64)
+        if self.done:
+            return empty, empty, empty
+        nodes = np.unique(np.asarray(nodes, dtype=np.int64))
+        nodes = nodes[self._unexplored[nodes]]
+        if nodes.size == 0:
+            return empty, empty, empty
+        self._new = []
+        self._explore(nodes, np.full(nodes.size, self.time_s), np.full(nodes.size, robot, dtype=np.int64))
+        explored = self._take_explored()
+        self._cache = None
+        if self._n_unexplored == 0:
+            self._finish(True)
+        return explored
+
     def is_moving(self, robot: int) -> bool:
         """Whether ``robot`` still has nodes ahead on its current leg."""
         return self._leg_ptr[robot] < self._leg_nodes[robot].size

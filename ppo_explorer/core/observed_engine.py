@@ -22,7 +22,8 @@ class ObservedEngine(ExplorationEngine):
 
     Takes the engine's parameters (the agent uses SG mode with its allocation's
     regions). The agent uses :meth:`observe_time`, :meth:`observe_explored`,
-    :meth:`observe_robot`, :meth:`observe_labels` and :meth:`region_left`, plus
+    :meth:`observe_robot`, :meth:`observe_labels`, :meth:`observe_unreachable` and
+    :meth:`region_left`, plus
     :meth:`candidates` and the features of :mod:`ppo_explorer.core.features`.
     """
 
@@ -45,6 +46,16 @@ class ObservedEngine(ExplorationEngine):
             self._new = []
             self._cache = None
         return int(nodes.size)
+
+    def observe_unreachable(self, nodes, robot: int) -> int:
+        """Nodes a robot gave up (goals it could not reach; agent side); returns how many were new.
+
+        They leave every candidate set and region count for good, as explored nodes do,
+        so the policy never chooses them again and sees nothing left to gain there. The
+        agent (:class:`~ppo_explorer.core.brain.AgentBrain`) keeps them apart from the
+        explored ones for its progress; the coordinator counts them apart.
+        """
+        return self.observe_explored(nodes, robot)
 
     def observe_robot(self, robot: int, node: int, goal: int | None = None, *,
                       previous: int | None = None, active: bool | None = None) -> None:
@@ -79,6 +90,11 @@ class ObservedEngine(ExplorationEngine):
         if active is not None and self._status[robot] != FAILED:
             self._status[robot] = ACTIVE if active else IDLE
         self._cache = None
+
+    def route(self, robot: int) -> np.ndarray:
+        """Nodes ``robot`` still has to pass on its current leg, the goal last (empty
+        when it stands at its goal): what an agent publishes as its plan."""
+        return self._leg_nodes[robot][self._leg_ptr[robot]:].copy()
 
     def observe_labels(self, labels) -> None:
         """New region owners (agent side, SG): entries < 0 keep the node's owner."""

@@ -35,7 +35,6 @@ Examples
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -56,6 +55,7 @@ from ppo_explorer.core.features import (
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
 )
+from spectral_allocator.core.files import sha256_of_file
 
 #: ``format`` field of the metadata of an exported policy.
 POLICY_FORMAT = "ppo_explorer/policy"
@@ -430,14 +430,6 @@ def _example_inputs(k: int) -> tuple[Tensor, Tensor, Tensor]:
     return torch.zeros(k, NUM_CANDIDATE_FEATURES), mask, torch.zeros(NUM_GLOBAL_FEATURES)
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 class LoadedPolicy:
     """A checked, ready-to-run exported policy (see :func:`load_policy`).
 
@@ -526,7 +518,10 @@ def load_policy(path: str | os.PathLike, *, expected_sha256: str | None = None) 
         raise PolicyError(f"{path}: unknown policy file suffix {path.suffix!r} (expected .pt or .pt2)")
     # Hash before deserialising anything: a pinned file is only loaded if it is the one
     # that was reviewed.
-    sha = _sha256(path)
+    try:
+        sha = sha256_of_file(path, "policy file")
+    except ValueError as error:
+        raise PolicyError(str(error)) from None
     if expected_sha256 is not None and sha != expected_sha256.strip().lower():
         want = expected_sha256.strip().lower()
         raise PolicyError(f"{path}: SHA-256 mismatch: expected {want}, file has {sha}")

@@ -15,15 +15,31 @@ cut): the team may not know what a lost robot explored or found, and re-visits i
   of it, not only when the node is first explored: a victim the engine credits to
   one robot is reported again (:attr:`Detection.seen_again`) to each other robot
   that comes near it, once per robot. The coordinator de-duplicates by victim id.
+* A robot's detections carry every victim its sensor has reported so far
+  (:meth:`WorldSim.sensed`, with the time it first saw each), not only the new
+  ones: an agent that starts after the world's first detections (a victim within
+  ``sensor_radius`` of a start is seen at t = 0, before any agent is listening) or
+  that restarts mid-mission learns its robot's whole victim set from the newest
+  detection alone (see ``DETECTION_QOS`` in :mod:`spectral_allocator.ros.qos`).
 * After the engine's mission is over (every node explored), goals are still taken:
   the clock runs on and a robot glides in a straight line at its speed to the goal's
   node (its path length over the graph sets the duration), so that nodes explored by
   a robot that died before telling anyone can be visited and confirmed. The
   makespan stays the engine's.
+
+A fault for goals a planner cannot reach: ``blocked`` nodes, which no robot enters.
+Robots take the shortest path that avoids them (the engine runs on the graph with
+every edge into a blocked node made longer than all others together, and no robot
+ever travels such an edge); a robot sent to a blocked node, or to one that only
+blocked nodes lead to (:func:`reachable_nodes`), drives to the reachable node
+nearest to it over the graph and stays there: it stops short and never arrives, as
+a robot whose planner finds no path. The mission is complete when every reachable
+node is explored (:attr:`WorldSim.done`; the makespan is then the last of them).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -33,23 +49,58 @@ from ppo_explorer.core.driven_engine import DrivenEngine
 from spectral_allocator.core.graph import MapGraph
 
 
-def hide_victims(graph: MapGraph, count: int, seed: int, *, exclude=()) -> np.ndarray:
+def hide_victims(graph: MapGraph, count: int, seed: int, *, exclude=(), forbid=()) -> np.ndarray:
     """Positions (m, shape (count, 2)) of ``count`` victims on distinct random nodes.
 
     Nodes in ``exclude`` (e.g. the start nodes) are not used while others remain, so
-    that no victim is found at t = 0. Same seed, same victims.
+    that no victim is found at t = 0; nodes in ``forbid`` (those no robot can reach)
+    are never used, so that every victim can be found. Same seed, same victims.
     """
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
         raise ValueError(f"victims: {count!r} must be an integer >= 0")
-    n = graph.num_nodes
-    if count > n:
-        raise ValueError(f"victims: {count} victims but only {n} nodes to hide them on")
-    pool = np.setdiff1d(np.arange(n), np.asarray(exclude, dtype=np.int64))
+    allowed = np.setdiff1d(np.arange(graph.num_nodes), np.asarray(forbid, dtype=np.int64))
+    if count > allowed.size:
+        raise ValueError(f"victims: {count} victims but only {allowed.size} reachable nodes to "
+                         "hide them on")
+    pool = np.setdiff1d(allowed, np.asarray(exclude, dtype=np.int64))
     if pool.size < count:
-        pool = np.arange(n)
+        pool = allowed
     rng = np.random.default_rng(seed)
     nodes = np.sort(rng.choice(pool, size=count, replace=False))
     return graph.positions[nodes].astype(np.float64)
+
+
+def open_components(graph: MapGraph, blocked=()) -> np.ndarray:
+    """Component of each node in ``graph`` without the ``blocked`` nodes (-1 on those)."""
+    from scipy.sparse import csgraph
+
+    blocked_mask = np.zeros(graph.num_nodes, dtype=bool)
+    blocked_mask[np.asarray(blocked, dtype=np.int64)] = True
+    keep = np.flatnonzero(~blocked_mask)
+    _, component = csgraph.connected_components(graph.adjacency[keep][:, keep], directed=False)
+    where = np.full(graph.num_nodes, -1, dtype=np.int64)
+    where[keep] = component
+    return where
+
+
+def reachable_nodes(graph: MapGraph, starts, blocked=()) -> np.ndarray:
+    """Mask of the nodes a robot can reach from one of ``starts`` without entering a
+    ``blocked`` node (indices; a start is never blocked)."""
+    where = open_components(graph, blocked)
+    starts = np.asarray(starts, dtype=np.int64)
+    if np.any(where[starts] < 0):
+        raise ValueError(f"blocked: start nodes {sorted(set(starts[where[starts] < 0].tolist()))} "
+                         "are blocked")
+    return np.isin(where, where[starts])
+
+
+def detour_graph(graph: MapGraph, blocked) -> MapGraph:
+    """``graph`` with every edge into a ``blocked`` node (mask) longer than all edges
+    together: shortest paths avoid blocked nodes wherever another way exists."""
+    adjacency = graph.adjacency.tocoo(copy=True)
+    longer = blocked[adjacency.row] | blocked[adjacency.col]
+    adjacency.data[longer] += float(graph.adjacency.data.sum()) + 1.0
+    return dataclasses.replace(graph, adjacency=adjacency.tocsr(), _index=dict(graph._index))
 
 
 def spread_starts(graph: MapGraph, count: int, seed: int) -> np.ndarray:
@@ -94,14 +145,32 @@ class WorldSim:
         Victim positions (m).
     sensor_radius : float
         m.
+    blocked : array_like of int
+        Node indices no robot can enter (see the module docstring); never a start.
     """
 
-    def __init__(self, graph: MapGraph, names, starts, speeds, victims, sensor_radius: float):
+    def __init__(self, graph: MapGraph, names, starts, speeds, victims, sensor_radius: float,
+                 blocked=(), explore_radius: float = 0.0):
         self.graph = graph
+        if not (math.isfinite(explore_radius) and explore_radius >= 0):
+            raise ValueError(f"explore_radius: {explore_radius} must be a finite number >= 0 (m)")
+        #: Nodes within this of a robot's pose count explored, as the agents count them.
+        self.explore_radius = float(explore_radius)
         self.names = list(names)
         if len(set(self.names)) != len(self.names) or not self.names:
             raise ValueError(f"robots: {self.names} must be unique and non-empty")
-        self.engine = DrivenEngine(graph, np.asarray(starts, dtype=np.int64), speeds,
+        blocked = np.unique(np.asarray(blocked, dtype=np.int64))
+        if blocked.size and (blocked[0] < 0 or blocked[-1] >= graph.num_nodes):
+            raise ValueError(f"blocked: not all in 0..{graph.num_nodes - 1}")
+        self.blocked = np.zeros(graph.num_nodes, dtype=bool)
+        self.blocked[blocked] = True
+        #: Nodes a robot can reach (from a start, around the blocked ones).
+        self.reachable = reachable_nodes(graph, starts, blocked)
+        self._component = open_components(graph, blocked)
+        self._stand_in: dict[tuple, int] = {}   # (goal, component) -> the node nearest it there
+        self._complete_at: float | None = None
+        self.engine = DrivenEngine(detour_graph(graph, self.blocked) if blocked.size else graph,
+                                   np.asarray(starts, dtype=np.int64), speeds,
                                    victims=np.asarray(victims, dtype=np.float64).reshape(-1, 2),
                                    sensor_radius=sensor_radius, mode="OG")
         if self.engine.num_robots != len(self.names):
@@ -109,10 +178,11 @@ class WorldSim:
         self.victim_positions = self.engine.victim_positions
         self._yaw = [0.0] * len(self.names)
         self._pending = self._initial_detections()
-        #: Victims each robot's sensor has reported (first finds and sightings).
-        self._told = [set() for _ in self.names]
+        #: Per robot, victim id -> simulated time its sensor first reported it (first
+        #: finds and sightings): the cumulative state that :meth:`sensed` gives.
+        self._told = [{} for _ in self.names]
         for r, detection in enumerate(self._pending):
-            self._told[r].update(v[0] for v in detection.victims)
+            self._told[r].update((v[0], 0.0) for v in detection.victims)
         self._path_len = [len(p) for p in self.engine.result().robot_paths]
         self._extra_s = 0.0       # simulated time after the engine's mission ended
         self._glide: dict[int, tuple] = {}   # robot -> (x0, y0, goal node, t0, t1)
@@ -138,7 +208,28 @@ class WorldSim:
 
     @property
     def done(self) -> bool:
-        return self.engine.done
+        """Every reachable node explored (every node, without blocked ones)."""
+        if self.engine.done or self._complete_at is not None:
+            return True
+        if not self.blocked.any() or not self.engine.explored[self.reachable].all():
+            return False
+        self._complete_at = float(self.engine.result().node_explored_at_s[self.reachable].max())
+        return True
+
+    def _reachable_goal(self, robot: int, node: int) -> int:
+        """``node``, or when ``robot`` cannot reach it the node nearest to it that it can."""
+        if not self.blocked.any():
+            return node
+        component = int(self._component[self.engine.last_node(robot)])
+        if self._component[node] == component:
+            return node
+        if (node, component) not in self._stand_in:
+            from scipy.sparse import csgraph
+
+            distance = csgraph.dijkstra(self.graph.adjacency, directed=False, indices=node)
+            distance[self._component != component] = np.inf
+            self._stand_in[node, component] = int(np.argmin(distance))
+        return self._stand_in[node, component]
 
     def set_goal(self, robot: int, x: float, y: float) -> int:
         """Send ``robot`` to the node nearest (x, y) (m); returns that node's index."""
@@ -146,7 +237,7 @@ class WorldSim:
             raise ValueError(f"goal: ({x}, {y}) must be finite")
         node = self.graph.nearest_node(x, y)
         if not self.engine.done:
-            self.engine.drive_to(robot, node)
+            self.engine.drive_to(robot, self._reachable_goal(robot, node))
             return node
         x0, y0, _ = self.pose(robot)
         start = self.graph.nearest_node(x0, y0)
@@ -169,15 +260,16 @@ class WorldSim:
                     self._sight(r, np.array([goal]), out[r])
             return out
         before = [self.engine.robot_position(r) for r in range(len(self.names))]
-        nodes, robots, victims = self.engine.advance_to(self.engine.time_s + max(dt_s, 0.0))
+        nodes, robots, victims = self._with_nearby(
+            self.engine.advance_to(self.engine.time_s + max(dt_s, 0.0)))
         ids = self.graph.node_ids
         for node, robot in zip(nodes.tolist(), robots.tolist()):
             out[robot].nodes.append(ids[node])
-        _, found_by = self.engine.victim_finders()
+        found_at, found_by = self.engine.victim_finders()
         for victim in victims.tolist():
             x, y = self.victim_positions[victim]
             out[int(found_by[victim])].victims.append((int(victim), float(x), float(y)))
-            self._told[int(found_by[victim])].add(int(victim))
+            self._told[int(found_by[victim])][int(victim)] = float(found_at[victim])
         if np.any(found_by >= 0):
             # Sightings of victims found by someone else, at every node reached meanwhile.
             paths = self.engine.result().robot_paths
@@ -191,6 +283,23 @@ class WorldSim:
                 self._yaw[r] = math.atan2(y1 - y0, x1 - x0)
         return out
 
+    def _with_nearby(self, explored):
+        """``explored`` (nodes, robots, victims) plus the nodes each robot passed within
+        :attr:`explore_radius` of: poses run along edges, and where graph nodes are not
+        on a lattice (pieces of a graph cell) an edge can pass close to a third node
+        that an agent then counts as explored."""
+        if self.explore_radius <= 0 or self.engine.done:
+            return explored
+        parts = [explored]
+        for r in range(len(self.names)):
+            near = self.graph.nodes_within(*self.engine.robot_position(r), self.explore_radius)
+            near = near[~self.blocked[near]]
+            if near.size:
+                parts.append(self.engine.explore_near(r, near))
+        if len(parts) == 1:
+            return explored
+        return tuple(np.concatenate(column) for column in zip(*parts))
+
     def _sight(self, robot: int, nodes: np.ndarray, detection: Detection) -> None:
         """Victims found by others within the sensor radius of ``nodes``, new to ``robot``."""
         _, found_by = self.engine.victim_finders()
@@ -202,8 +311,14 @@ class WorldSim:
         for v in candidates:
             x, y = self.victim_positions[v]
             if np.any(np.hypot(near[:, 0] - x, near[:, 1] - y) <= radius + 1e-9):
-                self._told[robot].add(v)
+                self._told[robot][v] = self.time_s
                 detection.seen_again.append((int(v), float(x), float(y)))
+
+    def sensed(self, robot: int) -> list[tuple[int, float, float, float]]:
+        """(victim_id, x, y, first seen at s) of every victim ``robot``'s sensor has
+        reported so far (first finds and sightings), by victim id."""
+        return [(v, float(self.victim_positions[v][0]), float(self.victim_positions[v][1]), t)
+                for v, t in sorted(self._told[robot].items())]
 
     def pose(self, robot: int) -> tuple[float, float, float]:
         """(x, y, yaw) of ``robot`` now (m, m, rad; yaw along its last motion)."""
@@ -237,7 +352,12 @@ class WorldSim:
                            "path_length_m": float(result.path_length_m[r]),
                            "path": np.round(path, 3).tolist()})
         explored = int(np.count_nonzero(np.isfinite(result.node_explored_at_s)))
-        return {"time_s": float(self.time_s), "complete": bool(self.engine.complete),
-                "makespan_s": float(result.makespan_s) if self.engine.complete else None,
+        complete = bool(self.engine.complete) or (self.done and self._complete_at is not None)
+        makespan = float(result.makespan_s) if self.engine.complete else self._complete_at
+        ids = self.graph.node_ids
+        return {"time_s": float(self.time_s), "complete": complete,
+                "makespan_s": makespan if complete else None,
                 "nodes_total": self.graph.num_nodes, "nodes_explored": explored,
+                "blocked_nodes": [ids[i] for i in np.flatnonzero(self.blocked).tolist()],
+                "unreachable_nodes": [ids[i] for i in np.flatnonzero(~self.reachable).tolist()],
                 "victims": victims, "robots": robots}

@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import math
 
+from ppo_explorer.launch.supervision import DEFAULT_RESPAWN_DELAY_S, DEFAULT_RESPAWN_LIMIT
+from spectral_allocator.core.graph_arguments import add_graph_arguments
+
 #: Defaults of ``make demo``: measured to finish in well under 2 minutes on 2 cores.
 DEFAULT_ROBOTS = 4
 DEFAULT_VICTIMS = 5
 DEFAULT_TIME_SCALE = 15.0
 DEFAULT_SPEED = 0.5
-DEFAULT_TIMEOUT_S = 110.0
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -38,8 +40,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
     parser.add_argument("--speeds", type=float, nargs="+", default=None,
                         help="one speed per robot (m/s), instead of --speed for all; the "
                              "allocation does not know them (equal shares)")
-    parser.add_argument("--cell-size", type=float, default=0.8, help="graph cell side (m)")
-    parser.add_argument("--sensor-radius", type=float, default=1.0, help="victim detection radius (m)")
+    add_graph_arguments(parser)
+    parser.add_argument("--blocked-fraction", type=float, default=0.0, metavar="F",
+                        help="a fault: this fraction of the graph's nodes (seeded, never a start) "
+                             "no robot can enter; the agents give goals there up as unreachable")
     parser.add_argument("--no-reallocate", dest="reallocate", action="store_false",
                         help="never re-partition the remainder when a robot finishes early")
     parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
@@ -54,11 +58,23 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
                         metavar="COVERAGE",
                         help="kill -9 the coordinator once its coverage reaches COVERAGE (0..1) "
                              "and start it again at once (it resumes from --state-dir); repeatable")
+    parser.add_argument("--respawn-delay", type=float, default=DEFAULT_RESPAWN_DELAY_S, metavar="S",
+                        help="wall seconds from a node's death to its respawn (the coordinator "
+                             "always, agents with --respawn-agents)")
+    parser.add_argument("--respawn-limit", type=int, default=DEFAULT_RESPAWN_LIMIT, metavar="N",
+                        help="respawns per node; the coordinator's next death ends the mission, "
+                             "an agent's leaves the robot dead")
+    parser.add_argument("--respawn-agents", action="store_true",
+                        help="start an agent that died again too (default: a dead agent stays "
+                             "dead, as a robot whose computer died; the team takes its region)")
     parser.add_argument("--state-dir", default=None,
                         help="the coordinator's mission store directory (default OUT/state, "
                              "emptied at start: every launch is a new mission)")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
-                        help="give up after this many wall seconds")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="give up after this many wall seconds (default: derived from the map: "
+                             "an upper estimate of the makespan, twice a spanning-tree tour per "
+                             "robot plus the map's span, over the speed and --time-scale, plus "
+                             "45 s of start-up; printed)")
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one derived from the pid)")
     parser.add_argument("--discovery", default=None, choices=["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"],
@@ -92,11 +108,22 @@ def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Name
     for fraction in args.restart_coordinator_at:
         if not 0 <= fraction < 1:
             parser.error(f"--restart-coordinator-at: {fraction} must be in [0, 1)")
+    if not (math.isfinite(args.respawn_delay) and args.respawn_delay >= 0):
+        parser.error(f"--respawn-delay: {args.respawn_delay} must be >= 0")
+    if args.respawn_limit < 0:
+        parser.error(f"--respawn-limit: {args.respawn_limit} must be >= 0")
+    if not 0 <= args.blocked_fraction < 1:
+        parser.error(f"--blocked-fraction: {args.blocked_fraction} must be in [0, 1)")
 
-    for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout"):
+    for name in ("time_scale", "speed", "cell_size", "timeout", "heartbeat_timeout",
+                 "sensor_radius"):
         value = getattr(args, name)
+        if value is None and name in ("cell_size", "timeout"):
+            continue   # chosen from the map by plan_mission
         if not (math.isfinite(value) and value > 0):
             parser.error(f"--{name.replace('_', '-')}: {value} must be > 0")
+    if not (math.isfinite(args.robot_radius) and args.robot_radius >= 0):
+        parser.error(f"--robot-radius: {args.robot_radius} must be >= 0")
     return args
 
 

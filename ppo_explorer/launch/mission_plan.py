@@ -3,7 +3,9 @@ a fresh state directory and the DDS environment of its ROS domain.
 
 :func:`plan_mission` loads the map (``--map``), builds the graph exactly as the
 coordinator will (occupancy message -> :func:`graph_from_occupancy_msg`), refuses a
-disconnected graph or more victims than it can hold, and spreads the robots' starts.
+disconnected graph or more victims than it can hold, spreads the robots' starts and
+picks the blocked nodes of ``--blocked-fraction`` (:func:`blocked_nodes`, passed to the
+world as ``blocked_nodes``).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 #: What this process copies from a child environment into its own, so that its monitor
 #: joins the mission's DDS domain the way the nodes do (absent in the child's: removed here).
@@ -31,6 +35,8 @@ class MissionPlan:
     out: Path
     log_dir: Path
     domain_id: int
+    graph_note: str = ""     # how the graph was built (cell size given or chosen, and why)
+    timeout_note: str = ""   # where the wall-clock limit came from
 
 
 def mission_domain_id(requested: int | None) -> int:
@@ -40,15 +46,40 @@ def mission_domain_id(requested: int | None) -> int:
     return int(os.environ.get("ROS_DOMAIN_ID") or 1 + os.getpid() % 100)
 
 
-def map_graph(map_spec: str, cell_size: float):
-    """The graph of ``map_spec`` (``--map``) at ``cell_size`` (m), exactly as the coordinator
-    builds it from the world's occupancy message."""
+def map_graph(map_spec: str, recipe):
+    """(graph, how it was built) of ``map_spec`` (``--map``) by ``recipe``, exactly as the
+    coordinator and the agents build it from the world's occupancy message."""
     from spectral_allocator.core.map_sources import load_occupancy_map
-    from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
+    from spectral_allocator.ros.conversions import occupancy_msg_from_grid, team_graph_from_msg
 
-    occupancy = load_occupancy_map(map_spec, cell_size=cell_size)
-    return graph_from_occupancy_msg(occupancy_msg_from_grid(
-        occupancy.grid, occupancy.resolution, occupancy.origin), cell_size=cell_size)
+    occupancy = load_occupancy_map(map_spec)
+    return team_graph_from_msg(occupancy_msg_from_grid(
+        occupancy.grid, occupancy.resolution, occupancy.origin), recipe)
+
+
+#: Wall seconds a mission needs besides the simulated time: nine-odd processes importing
+#: rclpy (and torch), DDS discovery, the first allocation, the report.
+STARTUP_ALLOWANCE_S = 45.0
+
+
+def derived_timeout(graph, robots: int, speed: float, time_scale: float) -> tuple[float, str]:
+    """A wall-clock limit a healthy mission stays under, from the map (and why).
+
+    Upper estimate of the makespan: a robot that walks a depth-first tour of a spanning
+    tree covers every node within twice the tree's length; with the team's share and
+    reallocations that is at most 2 x MST / robots, doubled for imbalance, lost robots
+    and detours, plus the map's diameter to get there; over the time scale, plus the
+    start-up allowance.
+    """
+    from scipy.sparse import csgraph
+
+    tree = float(csgraph.minimum_spanning_tree(graph.adjacency).sum())
+    span = float(np.ptp(graph.positions, axis=0).sum())
+    makespan = (2.0 * 2.0 * tree / max(robots, 1) + span) / speed
+    wall = STARTUP_ALLOWANCE_S + makespan / time_scale
+    return round(wall, 1), (f"timeout {wall:.0f} s (derived: makespan under {makespan:.0f} "
+                            f"simulated s at {speed:g} m/s over time scale {time_scale:g}, "
+                            f"+ {STARTUP_ALLOWANCE_S:.0f} s start-up)")
 
 
 def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
@@ -59,15 +90,30 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
     emptied: a new launch is a new mission; without, ``--state-dir`` is used as given
     (None: no persistence).
     """
-    from ppo_explorer.core.simulation import spread_starts
+    from ppo_explorer.core.simulation import reachable_nodes, spread_starts
+    from spectral_allocator.core.files import check_output_dir
+    from spectral_allocator.core.graph_arguments import recipe_from_arguments
 
-    graph = map_graph(args.map, args.cell_size)
+    check_output_dir(args.out, "--out")
+    graph, graph_note = map_graph(args.map, recipe_from_arguments(args))
     if graph.components()[0] != 1:
-        raise ValueError(f"--cell-size {args.cell_size}: the map's graph has "
-                         f"{graph.components()[0]} components (doorways closed)")
-    if args.victims > graph.num_nodes - args.robots:
-        raise ValueError(f"--victims {args.victims}: the graph has only {graph.num_nodes} nodes")
+        raise ValueError(f"--map: the robots' free space falls into {graph.components()[0]} "
+                         f"separate parts ({graph_note}); every part must be reachable (a "
+                         "smaller --robot-radius, or a map whose doors are open)")
+    # Every node gets the resolved size: one graph for the team, whatever their defaults.
+    args.cell_size = float(graph.layout.cell_size)
+    if args.timeout is not None:
+        timeout_note = f"timeout {args.timeout:g} s (given)"
+    else:
+        slowest = min(args.speeds) if args.speeds else args.speed
+        args.timeout, timeout_note = derived_timeout(graph, args.robots, slowest, args.time_scale)
     starts = spread_starts(graph, args.robots, args.seed)
+    blocked = blocked_nodes(graph, starts, getattr(args, "blocked_fraction", 0.0), args.seed)
+    free = int(np.count_nonzero(reachable_nodes(graph, starts, blocked)))
+    if args.victims > free - args.robots:   # victims hide on nodes where no robot starts
+        raise ValueError(f"--robots {args.robots}: with --victims {args.victims}, more than the graph's "
+                         f"{free} reachable nodes hold (robots + victims <= {free})")
+    args.blocked_nodes = [graph.node_ids[i] for i in blocked.tolist()]
     out = Path(args.out)
     log_dir = out / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -76,7 +122,17 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
             args.state_dir = str(out / "state")
         clear_state_dir(args.state_dir)
     return MissionPlan(graph=graph, starts_xy=graph.positions[starts].ravel().tolist(), out=out,
-                       log_dir=log_dir, domain_id=mission_domain_id(args.domain_id))
+                       log_dir=log_dir, domain_id=mission_domain_id(args.domain_id),
+                       graph_note=graph_note, timeout_note=timeout_note)
+
+
+def blocked_nodes(graph, starts, fraction: float, seed: int):
+    """``--blocked-fraction``: ``round(fraction * n)`` node indices, seeded, none of them a
+    start (sorted; the rest of the graph may fall apart: what is cut off is unreachable)."""
+    pool = np.setdiff1d(np.arange(graph.num_nodes), np.asarray(starts, dtype=np.int64))
+    count = min(int(round(fraction * graph.num_nodes)), pool.size)
+    rng = np.random.default_rng([seed, 0xB10C])
+    return np.sort(rng.choice(pool, size=count, replace=False)) if count else pool[:0]
 
 
 def clear_state_dir(state_dir) -> None:
@@ -109,31 +165,44 @@ def _ros_list(values) -> str:
 
 
 def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str, list[str]]]:
-    """(name, argv) of every node process: world, coordinator, then one agent per robot."""
+    """(name, argv) of every node process: world, coordinator, then one agent per robot.
+
+    Each gets its node's params file (``config/NODE.yaml``) first, then this mission's
+    ``-p`` overrides (the later value wins)."""
+    from spectral_allocator.ros.parameters import params_file_args
+
     py = [sys.executable, "-m"]
     names = [f"robot{i + 1}" for i in range(args.robots)]
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
-    common = ["-p", f"cell_size:={args.cell_size}"]
-    world = py + ["ppo_explorer.nodes.world", "--ros-args", "-p", f"robots:={_ros_list(names)}",
+    common = ["-p", f"cell_size:={args.cell_size}", "-p", f"robot_radius:={args.robot_radius}"]
+    world = py + ["ppo_explorer.nodes.world", "--ros-args", *params_file_args("world"),
+                  "-p", f"robots:={_ros_list(names)}",
                   *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
                   "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
                   "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
                   *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
-                  "-p", f"sensor_radius:={args.sensor_radius}", *common]
+                  "-p", f"sensor_radius:={args.sensor_radius}", *common,
+                  *(["-p", f"blocked_nodes:={_ros_list(args.blocked_nodes)}"]
+                    if getattr(args, "blocked_nodes", None) else [])]
     coordinator = py + ["spectral_allocator.nodes.coordinator", "--ros-args",
+                        *params_file_args("coordinator"),
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
                         "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
+                        # A lifecycle node the runner brings up (launch.lifecycle).
+                        "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.
                         *(["-p", f"state_dir:={args.state_dir}"] if args.state_dir else []),
                         *common]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
     for name, speed in zip(names, speeds):
-        commands.append((name, py + ["ppo_explorer.nodes.agent", "--ros-args", "-r", f"__ns:=/{name}",
+        commands.append((name, py + ["ppo_explorer.nodes.agent", "--ros-args", *params_file_args("agent"),
+                                     "-r", f"__ns:=/{name}",
                                      "-p", f"policy_path:={policy}", "-p", f"speed:={speed}",
-                                     *(["-p", f"policy_sha256:={args.policy_sha256}"]
+                                     # Quoted: an all-digit pin is a string, not an integer.
+                                     *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
                                      *common]))
     return commands
@@ -154,7 +223,12 @@ def agents_policy(policy: str | None, prog: str) -> str:
 def plan_and_policy(args, prog: str) -> tuple[MissionPlan, str] | None:
     """:func:`plan_mission` and :func:`agents_policy` for a runner's ``main``; None (the
     reason printed as ``prog: reason``) when the arguments describe no mission."""
+    from ppo_explorer.core.choosers import check_policy_pin
+
     try:
+        # The agents' own pin check, before anything starts: a wrong pin is a usage
+        # error here, not a team whose every agent dies refusing its policy.
+        check_policy_pin(args.policy, args.policy_sha256)
         plan = plan_mission(args)
     except (ValueError, OSError) as error:
         print(f"{prog}: {error}", file=sys.stderr)

@@ -71,12 +71,38 @@ def progress_line(monitor: Monitor, wall_s: float, victims_total: int) -> str:
             f"victims {status['victims_found']}/{victims_total} | epoch {status['epoch']} | {states}")
 
 
+def settled(status: dict) -> bool:
+    """The coordinator has every node explored or unreachable (given up by an agent)."""
+    return status["nodes_explored"] + status.get("nodes_unreachable", 0) >= status["nodes_total"]
+
+
+def victim_ids(status: dict | None, truth: dict | None) -> tuple[list, list]:
+    """(missing, unconfirmed): the world's true victim ids (``/world_truth``) that the
+    coordinator has not recorded (``/mission_status`` ``victims``), and the ids it has
+    recorded that are no true victim (a forged or stray report), each sorted.
+
+    Ids, not counts: five made-up reports are not five victims found.
+    """
+    recorded = {v.get("victim_id") for v in (status or {}).get("victims", [])}
+    true = {v.get("victim_id") for v in (truth or {}).get("victims") or []}
+    return sorted(true - recorded, key=_id_order), sorted(recorded - true, key=_id_order)
+
+
+def _id_order(victim_id) -> tuple:
+    """Numbers first, in order, then anything else by its text (``v0``: a position-merged id)."""
+    number = isinstance(victim_id, (int, float)) and not isinstance(victim_id, bool)
+    return (not number, victim_id if number else 0, str(victim_id))
+
+
 class CompletionCheck:
     """When a mission is over, the same way for every runner (launcher, netns, load bench).
 
-    Once the world says every node is explored, the coordinator has :data:`SETTLE_S` to
-    confirm full coverage and every victim; :meth:`step` returns True (success), False
-    (:attr:`reason` says why) or None (not over yet).
+    Once the world says every node a robot can reach is explored, the coordinator has
+    :data:`SETTLE_S` to confirm every node explored or unreachable (:func:`settled`:
+    the nodes the agents gave up are accepted, and listed in the report) and to record
+    every true victim by id (:func:`victim_ids`); :meth:`step` returns True (success),
+    False (:attr:`reason` says why) or None (not over yet). A recorded id that is no
+    true victim makes the mission fail (:meth:`verdict`), whatever else was found.
     """
 
     def __init__(self, victims: int) -> None:
@@ -87,15 +113,44 @@ class CompletionCheck:
     def step(self, status: dict | None, truth: dict | None) -> bool | None:
         if not (truth and truth["complete"]):
             return None
-        if status and status["coverage"] >= 1.0 and status["victims_found"] >= self.victims:
-            return True
+        missing, unconfirmed = victim_ids(status, truth)
+        if status and settled(status) and not missing:
+            ok, self.reason = self.verdict(status, truth)
+            return ok
         self._deadline = self._deadline or time.monotonic() + SETTLE_S
         if time.monotonic() <= self._deadline:
             return None
-        self.reason = ("every node explored, but the coordinator has coverage "
-                       f"{100 * (status or {}).get('coverage', 0):.1f} % and "
-                       f"{(status or {}).get('victims_found', 0)}/{self.victims} victims")
+        self.reason = ("every reachable node explored, but the coordinator has coverage "
+                       f"{100 * (status or {}).get('coverage', 0):.1f} % "
+                       f"({(status or {}).get('nodes_unreachable', 0)} nodes unreachable) and "
+                       f"{(status or {}).get('victims_found', 0)}/{self.victims} victims"
+                       + (f" (true victims not recorded: {missing})" if missing else "")
+                       + (f" (recorded ids that are no true victim: {unconfirmed})"
+                          if unconfirmed else ""))
         return False
+
+    def verdict(self, status: dict | None, truth: dict | None) -> tuple[bool, str]:
+        """The final word on the victims: (ok, reason). Not ok when the coordinator
+        recorded an id that is no true victim, or (with the world's truth) a true victim
+        is not recorded or not seen by any robot's sensor."""
+        if truth is None or truth.get("victims") is None:
+            return True, ""
+        missing, unconfirmed = victim_ids(status, truth)
+        if unconfirmed:
+            return False, (f"the coordinator recorded victim ids that are no true victim "
+                           f"(unconfirmed_victims): {unconfirmed}")
+        if missing:
+            return False, f"true victims the coordinator did not record: {missing}"
+        if not self.every_victim_found(truth):
+            return False, "not every victim was seen by a robot (world truth)"
+        return True, ""
+
+    @staticmethod
+    def unconfirmed(status: dict | None, truth: dict | None) -> list:
+        """Recorded victim ids that are no true victim ([] without the world's truth)."""
+        if truth is None or truth.get("victims") is None:
+            return []
+        return victim_ids(status, truth)[1]
 
     def every_victim_found(self, truth: dict | None) -> bool:
         """The world's ground truth agrees that every victim was found (True without truth)."""

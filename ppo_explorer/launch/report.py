@@ -24,6 +24,10 @@ def make_report(args, monitor: Monitor, outcome: dict) -> dict:
                         "robot": None if found is None else found["robot"]})
     return {
         "coverage": status.get("coverage", 0.0),
+        # Nodes the agents gave up (goals not reached in time) that nobody explored:
+        # apart from coverage (explored / total); with them every node is settled.
+        "unreachable_nodes": list(status.get("unreachable", [])),
+        "blocked_nodes": truth.get("blocked_nodes", []),
         "victims_total": args.victims,
         "victims_found": status.get("victims_found", 0),
         "makespan_s": truth.get("makespan_s"),
@@ -49,6 +53,7 @@ def summary_table(report: dict) -> str:
     makespan = report["makespan_s"]
     lines += [
         f"coverage      {100 * report['coverage']:.1f} %",
+        *([f"unreachable   {len(report['unreachable_nodes'])} nodes"] if report["unreachable_nodes"] else []),
         f"victims       {report['victims_found']} / {report['victims_total']}",
         f"makespan      {'-' if makespan is None else f'{makespan:.1f} s (simulated)'}",
         f"reallocations {report['reallocations']}",

@@ -4,16 +4,21 @@
 it joins the mission's ROS domain with a :class:`~ppo_explorer.launch.monitor.Monitor`,
 starts the children (:func:`~ppo_explorer.launch.mission_plan.build_commands`, each in
 its own process group), and spins until the mission is over
-(:class:`~ppo_explorer.launch.monitor.CompletionCheck`), a child dies that was not
-killed on purpose, the timeout passes, or SIGINT/SIGTERM arrives; then it stops every
-child (SIGINT -> SIGTERM -> SIGKILL) and returns a :class:`MissionRun`. The failure
-drills (:class:`Drills`) are part of the loop, so every runner has them.
+(:class:`~ppo_explorer.launch.monitor.CompletionCheck`), the supervisor says it cannot
+go on (:class:`~ppo_explorer.launch.supervision.Supervisor`: the world died, the
+coordinator died past its respawn limit, every agent is dead), the timeout passes, or
+SIGINT/SIGTERM arrives; then it stops every child (SIGINT -> SIGTERM -> SIGKILL) and
+returns a :class:`MissionRun`. The failure drills (:class:`Drills`) and the supervision
+(deaths tolerated or respawned, ``OUT/pids.json``) are part of the loop, so every
+runner has them.
 
 A runner adds only what is its own through :class:`RunHooks`: children started first
 (the multi-host runner's discovery server), a wrapper of each node command (a robot's
 agent into its network namespace), extra nodes of this process (the bench's meter),
 a hook every tick (a link cut, measurements), a gate that holds completion, the
-progress printer and the spin timeout.
+progress printer and the spin timeout. The coordinator is a lifecycle node started
+unconfigured; the loop configures and activates it after each start
+(:mod:`~ppo_explorer.launch.lifecycle`), as nav2_lifecycle_manager would.
 """
 
 from __future__ import annotations
@@ -26,8 +31,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from ppo_explorer.launch.children import Child, stop_all
+from ppo_explorer.launch.lifecycle import LifecycleBringUp
 from ppo_explorer.launch.mission_plan import MissionPlan, adopt_dds_environment, build_commands
 from ppo_explorer.launch.monitor import CompletionCheck, Monitor, progress_line
+from ppo_explorer.launch.supervision import RespawnPolicy, Supervisor, write_pid_file
 
 
 class Drills:
@@ -143,7 +150,10 @@ class RunHooks:
 @dataclass
 class MissionRun:
     """How a mission ended. ``interrupted``: the signal that stopped it, else None;
-    ``wall_s``: from the start to the last child stopped; ``killed``/``restarts``: the drills'."""
+    ``wall_s``: from the start to the last child stopped; ``killed``/``restarts``: the drills';
+    ``deaths``/``respawns``: the supervisor's (:class:`~ppo_explorer.launch.supervision.Supervisor`);
+    ``unconfirmed_victims``: recorded victim ids the world does not have; ``lifecycle``: the
+    coordinator's lifecycle transitions the runner requested (:mod:`~ppo_explorer.launch.lifecycle`)."""
 
     success: bool
     reason: str
@@ -153,17 +163,25 @@ class MissionRun:
     monitor: Monitor
     killed: list[dict] = field(default_factory=list)
     restarts: list[dict] = field(default_factory=list)
+    deaths: list[dict] = field(default_factory=list)
+    respawns: list[dict] = field(default_factory=list)
+    unconfirmed_victims: list = field(default_factory=list)
+    lifecycle: list[dict] = field(default_factory=list)
 
     def outcome(self, args, plan: MissionPlan, policy: str) -> dict:
         """The report's fields of how the mission went (with the mission's identity)."""
         return {"success": self.success, "reason": self.reason, "wall_s": self.wall_s,
                 "policy": policy, "seed": args.seed, "map": args.map or "office",
                 "nodes_total": plan.graph.num_nodes, "exit_codes": self.exit_codes,
-                "killed": self.killed, "coordinator_restarts": self.restarts}
+                "killed": self.killed, "coordinator_restarts": self.restarts,
+                "deaths": self.deaths, "respawns": self.respawns,
+                "unconfirmed_victims": self.unconfirmed_victims,
+                "coordinator_lifecycle": self.lifecycle}
 
     def unclean(self) -> dict:
-        """Children that did not exit 0, other than those killed on purpose: {name: code}."""
-        gone = {k["name"] for k in self.killed}
+        """Children that did not exit 0, other than those killed on purpose or whose death
+        the supervisor handled (both in the report): {name: code}."""
+        gone = {k["name"] for k in self.killed} | {d["process"] for d in self.deaths}
         return {name: code for name, code in self.exit_codes.items() if code != 0 and name not in gone}
 
 
@@ -200,12 +218,18 @@ class MissionRunner:
         self.hooks = hooks or RunHooks()
         self.progress = self.hooks.progress or ProgressPrinter(args.victims)
         self.drills = drills or Drills.from_args(args, prog)
+        self.supervisor = Supervisor(RespawnPolicy.from_args(args), prog, plan.log_dir)
+        self.pid_file = plan.out / "pids.json"
         self.children: list[Child] = []
+        self.lifecycle: LifecycleBringUp | None = None   # the coordinator's, once the monitor is up
         self.start = time.monotonic()
 
     def _spawn(self, name: str, argv: list[str], log_name: str | None = None) -> Child:
         child = Child(name, argv, self.env, self.plan.log_dir, log_name=log_name)
         self.children.append(child)
+        write_pid_file(self.pid_file, self.children)
+        if name == "coordinator" and self.lifecycle is not None:
+            self.lifecycle.started()    # started with autostart:=false: configure, activate
         return child
 
     def run(self) -> MissionRun:
@@ -227,6 +251,7 @@ class MissionRunner:
         rclpy.init(context=context, domain_id=self.plan.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         monitor = Monitor(context)
+        self.lifecycle = LifecycleBringUp(monitor.node, "coordinator", self.prog)
         nodes = [*hooks.extra_nodes(context), monitor.node]
         executor = SingleThreadedExecutor(context=context)
         for node in nodes:
@@ -244,14 +269,20 @@ class MissionRunner:
         finally:
             self.progress.close()
             codes = teardown(self.children, executor, nodes, context, previous)
-        return MissionRun(success=success and completion.every_victim_found(monitor.truth),
-                          reason=reason, interrupted=stop["signal"],
+            write_pid_file(self.pid_file, self.children)   # none running any more
+        final_ok, final_reason = completion.verdict(monitor.status, monitor.truth)
+        return MissionRun(success=success and final_ok, reason=reason or final_reason,
+                          interrupted=stop["signal"],
                           wall_s=round(time.monotonic() - self.start, 2), exit_codes=codes,
-                          monitor=monitor, killed=self.drills.killed, restarts=self.drills.restarts)
+                          monitor=monitor, killed=self.drills.killed, restarts=self.drills.restarts,
+                          deaths=self.supervisor.deaths, respawns=self.supervisor.respawns,
+                          unconfirmed_victims=completion.unconfirmed(monitor.status, monitor.truth),
+                          lifecycle=self.lifecycle.transitions)
 
     def _loop(self, executor, monitor: Monitor, completion: CompletionCheck, stop: dict) -> tuple[bool, str]:
         """Spin until the mission is over; (success, reason)."""
         hooks, args = self.hooks, self.args
+        deaths_seen = 0
         while True:
             executor.spin_once(timeout_sec=hooks.spin_timeout_s)
             wall = time.monotonic() - self.start
@@ -261,11 +292,17 @@ class MissionRunner:
             self.progress(wall, monitor)
             if stop["signal"] is not None:
                 return False, f"interrupted ({signal.Signals(stop['signal']).name})"
-            dead = [c for c in self.children
-                    if c.poll() is not None and not self.drills.killed_on_purpose(c.name)]
-            if dead:
-                return False, f"{dead[0].name} exited with status {dead[0].poll()}:\n{dead[0].log_tail()}"
-            over = None if hooks.hold_completion() else completion.step(status, truth)
+            ended = self.supervisor.step(wall, monitor, self.children, self._spawn,
+                                         self.drills.killed_on_purpose)
+            if ended is None:
+                ended = self.lifecycle.step(wall)
+            if ended is not None:
+                return False, ended
+            if len(self.supervisor.deaths) + len(self.drills.killed) != deaths_seen:
+                deaths_seen = len(self.supervisor.deaths) + len(self.drills.killed)
+                write_pid_file(self.pid_file, self.children)   # the dead leave the pid file
+            # The status read again: a coordinator that just died has none any more.
+            over = None if hooks.hold_completion() else completion.step(monitor.status, truth)
             if over is not None:
                 return over, completion.reason
             if wall > args.timeout:

@@ -6,12 +6,19 @@ own, absolute ones (``/allocation``, ``/progress``, ...) are the team's.
 
 Subscribes: ``/map`` (nav_msgs/OccupancyGrid) or ``/map_graph`` (JSON graph), both
 latched; ``/allocation`` (latched); ``pose`` (geometry_msgs/PoseStamped: the world's,
-or a real robot's localisation); ``detections`` (JSON: nodes passed, victims seen);
-``/progress`` (the other agents'); ``/victim_acks``.
+or a real robot's localisation; geometry_msgs/PoseWithCovarianceStamped, AMCL's
+``amcl_pose``, with ``pose_type`` ``pose_with_covariance``); ``detections`` (JSON:
+nodes passed, victims seen); ``/progress`` (the other agents'); ``/victim_acks``;
+``/mission_status`` (latched: which coordinator is alive).
 
 Publishes: ``goal_pose`` (geometry_msgs/PoseStamped, what Nav2's bt_navigator takes)
-whenever the current goal is reached within ``goal_tolerance``; ``/progress``
-(cumulative explored nodes, node, goal, done flag) after every decision and every
+whenever the current goal is reached within ``goal_tolerance``, or given up when not
+reached within ``max(goal_timeout_min, goal_timeout_slack * path / speed)`` s of the
+pose clock (:mod:`ppo_explorer.core.goal_timeout`: the node is then unreachable and
+never chosen again); ``plan`` (nav_msgs/Path, the shortest path it was sent along
+to that goal, for RViz, as Nav2's planner publishes ``plan``); ``/progress``
+(cumulative explored and unreachable nodes, node, goal, done flag) after every
+decision and every
 ``progress_period`` s; ``/heartbeat`` every ``heartbeat_period`` s;
 ``/victim_reports``, resent every ``report_period`` s until ``/victim_acks``
 acknowledges them.
@@ -19,6 +26,20 @@ acknowledges them.
 The decision logic is :class:`~ppo_explorer.core.brain.AgentBrain` (pure, no ROS); this
 node only turns messages into its inputs and its goals into messages. Every inbound
 message is validated; a bad one is logged with the reason and dropped.
+
+Stray and forged messages (short of DDS-Security): ``/progress`` is taken only from
+the robots of the allocation held, other than this one, the name read from the
+message's head before the full parse, no longer than a teammate can send on the map
+(:func:`~ppo_explorer.core.peer_progress.progress_char_limit`) and physically possible
+(:class:`~ppo_explorer.core.peer_progress.PeerMotion`, ``max_peer_speed``); an
+acknowledgement drops only a pending report (report ids are random); an allocation
+must list this robot, step the epoch by at most
+:data:`~ppo_explorer.core.allocation_gate.MAX_EPOCH_STEP` and come from the
+coordinator followed (:class:`~ppo_explorer.core.allocation_gate.AllocationGate`,
+``coordinator_timeout``); a new map must pass
+:func:`~spectral_allocator.core.map_acceptance.check_team_graph`, the coordinator's
+rule. These refusals are counted (:attr:`ExplorerAgent.refusals`) and logged at most
+every ``REFUSAL_LOG_PERIOD_S`` s per topic.
 """
 
 from __future__ import annotations
@@ -26,24 +47,41 @@ from __future__ import annotations
 import math
 import time
 import traceback
+from collections import Counter
 
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from nav_msgs.msg import OccupancyGrid, Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from ppo_explorer.core.allocation_gate import AllocationGate
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from ppo_explorer.core.choosers import make_chooser
-from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json
+from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
+from ppo_explorer.core.map_change import nodes_at
+from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
+from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
+from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
-    graph_from_occupancy_msg,
     parse_allocation_msg,
     parse_pose_stamped,
+    parse_pose_with_covariance_stamped,
+    path_msg,
     pose_stamped,
+    team_graph_from_msg,
+)
+from spectral_allocator.ros.graph_parameters import (
+    GRAPH_PARAMETERS,
+    GRAPH_RANGES,
+    SENSOR_PARAMETER,
+    recipe_from_values,
 )
 from spectral_allocator.ros.mission_messages import (
+    MAX_MESSAGE_CHARS,
+    SCHEMA_PREFIX,
+    head_robot,
     heartbeat_msg,
     parse_detections,
     parse_progress,
@@ -52,18 +90,28 @@ from spectral_allocator.ros.mission_messages import (
     victim_report_msg,
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
+from spectral_allocator.ros.parameters import at_least, count, declare, positive
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
     DETECTION_QOS,
     GOAL_QOS,
     HEARTBEAT_QOS,
     MAP_QOS,
+    MISSION_STATUS_QOS,
+    PLAN_QOS,
     POSE_QOS,
     REPORT_QOS,
     STATUS_QOS,
 )
 
 DEFAULT_ROBOT_ID = "robot1"
+#: Refusals of stray or forged messages are logged at most this often per topic (s).
+REFUSAL_LOG_PERIOD_S = 5.0
+#: ``max_peer_speed`` 0: this many times ``speed``.
+PEER_SPEED_FACTOR = 4.0
+#: ``pose_type`` -> (message type on ``pose_topic``, its parser: same frame check and refusals).
+POSE_TYPES = {"pose_stamped": (PoseStamped, parse_pose_stamped),
+              "pose_with_covariance": (PoseWithCovarianceStamped, parse_pose_with_covariance_stamped)}
 
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
@@ -71,7 +119,12 @@ PARAMETERS = (
     ("policy_sha256", "", "hex SHA-256 the policy file must have; '' = no pin"),
     ("speed", 0.5, "robot speed in m/s (the local model's features)"),
     ("goal_tolerance", 0.25, "a goal is reached within this distance (m)"),
-    ("cell_size", 0.8, "graph cell side (m) of the map, the coordinator's; 0 = map resolution"),
+    ("goal_timeout_slack", DEFAULT_GOAL_TIMEOUT_SLACK,
+     "a goal not reached within max(goal_timeout_min, this x path length / speed) s is given "
+     "up and its node marked unreachable (factor >= 1)"),
+    ("goal_timeout_min", DEFAULT_GOAL_TIMEOUT_MIN_S, "the least time a goal gets (s of the pose clock)"),
+    *GRAPH_PARAMETERS,
+    SENSOR_PARAMETER,
     ("frame_id", "map", "frame of the map, poses and goals"),
     ("max_nodes", DEFAULT_MAX_NODES, "maps with more graph nodes are refused"),
     ("max_cells", DEFAULT_MAX_CELLS, "occupancy grids with more cells (width x height) are refused "
@@ -79,18 +132,42 @@ PARAMETERS = (
     ("progress_period", 0.25, "progress publishing period (wall s)"),
     ("heartbeat_period", 0.5, "heartbeat period (wall s)"),
     ("report_period", 1.0, "victim reports are resent this often until acknowledged (wall s)"),
+    ("coordinator_timeout", 10.0, "an allocation from another coordinator_id than the one followed "
+                                  "is taken only after this long without word from it (wall s)"),
+    ("max_peer_speed", 0.0, "the fastest a teammate moves (m/s): its progress claiming nodes farther "
+                            f"is refused; 0 = {PEER_SPEED_FACTOR:g} x speed"),
 )
+#: The range of every numeric parameter above (rclpy refuses a value outside it).
+RANGES = {
+    **GRAPH_RANGES,
+    "speed": positive(),
+    "goal_tolerance": positive(),
+    "goal_timeout_slack": at_least(1.0),
+    "goal_timeout_min": positive(),
+    "max_nodes": count(1),
+    "max_cells": count(1),
+    "progress_period": positive(),
+    "heartbeat_period": positive(),
+    "report_period": positive(),
+    "coordinator_timeout": positive(),
+    "max_peer_speed": at_least(0.0),
+}
 TOPIC_PARAMETERS = (
     ("allocation_topic", "/allocation", "std_msgs/String JSON allocation (subscribed, latched)"),
     ("map_topic", "/map", "nav_msgs/OccupancyGrid (subscribed, latched)"),
     ("map_graph_topic", "/map_graph", "std_msgs/String JSON map graph (subscribed, latched)"),
-    ("pose_topic", "pose", "geometry_msgs/PoseStamped of this robot (subscribed)"),
+    ("pose_topic", "pose", "this robot's pose in the map frame (subscribed; type: pose_type)"),
+    ("pose_type", "pose_stamped", "message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped) "
+                                  "or 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, "
+                                  "AMCL's amcl_pose)"),
     ("goal_topic", "goal_pose", "geometry_msgs/PoseStamped next goal (published)"),
+    ("plan_topic", "plan", "nav_msgs/Path route to the current goal, for RViz (published)"),
     ("detections_topic", "detections", "std_msgs/String JSON sensor detections (subscribed)"),
     ("progress_topic", "/progress", "std_msgs/String JSON progress (published, subscribed)"),
     ("heartbeat_topic", "/heartbeat", "std_msgs/String JSON heartbeat (published)"),
     ("reports_topic", "/victim_reports", "std_msgs/String JSON victim reports (published)"),
     ("acks_topic", "/victim_acks", "std_msgs/String JSON acknowledgements (subscribed)"),
+    ("status_topic", "/mission_status", "std_msgs/String JSON mission status (subscribed, latched)"),
 )
 
 
@@ -112,20 +189,25 @@ class ExplorerAgent(Node):
             ParameterDescriptor(description="this robot's name in the allocation", read_only=True)).value
         p = {}
         for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
-            p[name] = self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True)).value
-        for name in ("max_nodes", "max_cells"):
-            if p[name] < 1:
-                raise ValueError(f"{name}: {p[name]} must be >= 1")
-        for name in ("speed", "goal_tolerance", "cell_size", "progress_period", "heartbeat_period",
-                     "report_period"):
-            if not (math.isfinite(p[name]) and (p[name] > 0 or name == "cell_size" and p[name] == 0)):
-                raise ValueError(f"{name}: {p[name]} must be a finite number > 0")
+            # Numbers out of their range (RANGES) are refused by rclpy here.
+            p[name] = declare(self, name, default, description, RANGES, read_only=True).value
+        self.recipe = recipe_from_values(p)
+        if p["pose_type"] not in POSE_TYPES:
+            raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
+        pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
         self.params = p
         self.frame_id = p["frame_id"]
-        self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"])
+        self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"],
+                                GoalWatch(p["goal_timeout_slack"], p["goal_timeout_min"]),
+                                AllocationGate(self.robot_id, p["coordinator_timeout"]))
+        #: Refused messages by topic kind (parse errors and refusals of stray or forged ones).
+        self.refusals: Counter = Counter()
+        #: The reason of the last refusal of each kind.
+        self.last_refusal: dict[str, str] = {}
+        self._motion: PeerMotion | None = None
+        self._progress_limit = PROGRESS_FIELDS_CHARS
         self.outbox = VictimOutbox(self.robot_id, p["report_period"])
         # Sequence numbers start at the wall clock in ms, so that a restarted agent's
         # messages are newer than its previous life's (the coordinator drops old seqs).
@@ -133,16 +215,18 @@ class ExplorerAgent(Node):
         self._said_done = False
 
         self._goal_pub = self.create_publisher(PoseStamped, p["goal_topic"], GOAL_QOS)
+        self._plan_pub = self.create_publisher(Path, p["plan_topic"], PLAN_QOS)
         self._progress_pub = self.create_publisher(String, p["progress_topic"], STATUS_QOS)
         self._heartbeat_pub = self.create_publisher(String, p["heartbeat_topic"], HEARTBEAT_QOS)
         self._report_pub = self.create_publisher(String, p["reports_topic"], REPORT_QOS)
         self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP_QOS)
         self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_QOS)
         self.create_subscription(String, p["allocation_topic"], self._on_allocation, ALLOCATION_QOS)
-        self.create_subscription(PoseStamped, p["pose_topic"], self._on_pose, POSE_QOS)
+        self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE_QOS)
         self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTION_QOS)
         self.create_subscription(String, p["progress_topic"], self._on_progress, STATUS_QOS)
         self.create_subscription(String, p["acks_topic"], self._on_ack, REPORT_QOS)
+        self.create_subscription(String, p["status_topic"], self._on_status, MISSION_STATUS_QOS)
         self.create_timer(p["progress_period"], self._publish_progress)
         self.create_timer(p["heartbeat_period"], self._publish_heartbeat)
         self.create_timer(min(0.2, p["report_period"]), self._send_reports)
@@ -174,12 +258,36 @@ class ExplorerAgent(Node):
         text = str(error)   # an error may quote a value of megabytes
         text = text if len(text) <= 500 else f"{text[:500]}... ({len(text)} characters)"
         self.get_logger().error(f"{self.robot_id}: {what} refused: {text}")
+        self.refusals[what] += 1
+        self.last_refusal[what] = text
+
+    # One method per kind: rclpy throttles per call site.
+    def _refuse_progress(self, why: str) -> None:
+        self.refusals["progress"] += 1
+        self.last_refusal["progress"] = why
+        self.get_logger().warning(f"{self.robot_id}: progress refused: {why} "
+                                  f"({self.refusals['progress']} refused in all)",
+                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
+
+    def _refuse_allocation(self, document: dict, why: str) -> None:
+        self.refusals["allocation"] += 1
+        self.last_refusal["allocation"] = why
+        self.get_logger().warning(f"{self.robot_id}: ignoring allocation epoch {document['epoch']} "
+                                  f"for map {document['map_id']}: {why} "
+                                  f"({self.refusals['allocation']} refused in all)",
+                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
+
+    def _refuse_ack(self, why: str) -> None:
+        self.refusals["victim ack"] += 1
+        self.last_refusal["victim ack"] = why
+        self.get_logger().warning(f"{self.robot_id}: victim ack refused: {why} "
+                                  f"({self.refusals['victim ack']} refused in all)",
+                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:
-            graph = graph_from_occupancy_msg(msg, cell_size=self.params["cell_size"] or None,
-                                             max_nodes=self.params["max_nodes"],
-                                             max_cells=self.params["max_cells"])
+            graph, _ = team_graph_from_msg(msg, self.recipe, max_nodes=self.params["max_nodes"],
+                                           max_cells=self.params["max_cells"])
         except ValueError as error:
             return self._refuse("map", error)
         self._set_graph(graph)
@@ -192,11 +300,18 @@ class ExplorerAgent(Node):
         self._set_graph(graph)
 
     def _set_graph(self, graph) -> None:
-        if graph.components()[0] != 1:
-            return self._refuse("map", ValueError(
-                f"its graph has {graph.components()[0]} components; the explorer needs one"))
+        try:   # the coordinator's rule for a new map
+            check_team_graph(graph, self.brain.robots or [self.robot_id])
+        except ValueError as error:
+            return self._refuse("map", error)
+        carried = len(self.brain.own_explored)
         if self.brain.set_graph(graph):
-            self.get_logger().info(f"{self.robot_id}: map {self.brain.map_id} of {graph.num_nodes} nodes")
+            speed = self.params["max_peer_speed"] or PEER_SPEED_FACTOR * self.params["speed"]
+            self._motion = PeerMotion(graph, speed, 4 * cell_size(graph) + self.params["goal_tolerance"])
+            self._progress_limit = progress_char_limit(graph)
+            kept = f", {len(self.brain.own_explored)} of its {carried} explored nodes kept" if carried else ""
+            self.get_logger().info(f"{self.robot_id}: map {self.brain.map_id} of {graph.num_nodes} "
+                                   f"nodes{kept}")
 
     def _on_allocation(self, msg: String) -> None:
         try:
@@ -204,32 +319,49 @@ class ExplorerAgent(Node):
         except ValueError as error:
             return self._refuse("allocation", error)
         try:
-            accepted, why = self.brain.on_allocation(document)
+            accepted, why = self.brain.on_allocation(document, time.monotonic())
         except Exception:
             self.get_logger().error(f"{self.robot_id}: allocation epoch {document['epoch']} could not "
                                     "be applied:\n" + traceback.format_exc())
             return
         if accepted:
             self.get_logger().info(f"{self.robot_id}: allocation epoch {document['epoch']}: {why}")
+        elif self.brain.pending is document:
+            self.get_logger().warning(f"{self.robot_id}: keeping allocation epoch {document['epoch']} "
+                                      f"for later: {why}", throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
         else:
-            self.get_logger().warning(f"{self.robot_id}: ignoring allocation epoch {document['epoch']} "
-                                      f"for map {document['map_id']}: {why}")
+            self._refuse_allocation(document, why)
 
-    def _on_pose(self, msg: PoseStamped) -> None:
+    def _on_status(self, msg: String) -> None:
+        """The followed coordinator is alive while its latched status comes (``coordinator_id``)."""
         try:
-            x, y, stamp = parse_pose_stamped(msg, self.frame_id)
+            document = parse_json_text(msg.data, "mission_status", max_chars=MAX_MESSAGE_CHARS)
+        except ValueError as error:
+            return self._refuse("mission status", error)
+        if isinstance(document, dict) and document.get("schema") == SCHEMA_PREFIX + "mission_status":
+            self.brain.gate.heard(document.get("coordinator_id"), time.monotonic())
+
+    def _on_pose(self, msg: PoseStamped | PoseWithCovarianceStamped) -> None:
+        try:
+            x, y, stamp = self._parse_pose(msg, self.frame_id)
         except ValueError as error:
             return self._refuse("pose", error)
+        given_up = len(self.brain.own_unreachable)
         try:
             goal = self.brain.on_pose(x, y, stamp)
         except Exception:  # a bug or a policy failure must not take the robot's node down
             self.get_logger().error(f"{self.robot_id}: decision failed, keeping the current goal:\n"
                                     + traceback.format_exc())
             return
+        if len(self.brain.own_unreachable) > given_up:
+            self.get_logger().warning(f"{self.robot_id}: goal {list(self.brain.own_unreachable)[-1]!r} "
+                                      f"not reached in time at t = {stamp:.1f} s: given up, unreachable")
         if goal is not None:
             gx, gy = self.brain.graph.positions[goal]
+            now = self.get_clock().now()
             self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id,
-                                                self.get_clock().now()))
+                                                now))
+            self._plan_pub.publish(path_msg(self.brain.route(), self.frame_id, now))
             self._publish_progress()
         elif self.brain.done and not self._said_done:
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")
@@ -242,27 +374,60 @@ class ExplorerAgent(Node):
             return self._refuse("detections", error)
         if detection["robot"] != self.robot_id:
             return
+        graph = self.brain.graph
+        if graph is not None and detection["map_id"] not in (None, self.brain.map_id):
+            # The sensor's ids are of another map (this agent took an update): by place.
+            places = detection["nodes_xy"] or []
+            detection["nodes"] = [graph.node_ids[i] for i in nodes_at(graph, places)]
         self.brain.on_explored(detection["nodes"])
         for victim in detection["victims"]:
-            if self.outbox.add(victim["victim_id"], victim["x"], victim["y"], detection["time_s"]):
+            # The list is cumulative: the outbox reports each victim once per life.
+            if self.outbox.add(victim["victim_id"], victim["x"], victim["y"], victim["time_s"]):
                 self.get_logger().info(f"{self.robot_id}: victim {victim['victim_id']} at "
                                        f"({victim['x']:.1f}, {victim['y']:.1f})")
         self._send_reports()
 
     def _on_progress(self, msg: String) -> None:
+        # The team first, from the message's head: a stray robot's list is never parsed.
+        robot, team = head_robot(msg.data), self.brain.robots
+        if robot == self.robot_id:
+            return    # its own, back from the topic
+        if robot is not None and robot not in team:
+            return self._refuse_progress(self._not_in_team(robot))
+        if len(msg.data) > self._progress_limit:
+            return self._refuse_progress(f"{len(msg.data)} characters, more than the "
+                                         f"{self._progress_limit} a teammate can send on this map")
         try:
             progress = parse_progress(msg)
         except ValueError as error:
             return self._refuse("progress", error)
+        robot = progress["robot"]
+        if robot == self.robot_id:
+            return
+        if robot not in team:
+            return self._refuse_progress(self._not_in_team(robot))
+        if progress["map_id"] != self.brain.map_id or self._motion is None:
+            return    # another map's: nothing to apply here
+        why = self._motion.refusal(progress, self.brain.time_s)
+        if why is not None:
+            return self._refuse_progress(why)
         self.brain.on_peer(progress)
+
+    def _not_in_team(self, robot: str) -> str:
+        if self.brain.epoch is None:
+            return f"robot {robot!r:.80} before an allocation names the team"
+        return f"robot {robot!r:.80} is not in the team of allocation epoch {self.brain.epoch}"
 
     def _on_ack(self, msg: String) -> None:
         try:
             ack = parse_victim_ack(msg)
         except ValueError as error:
             return self._refuse("victim ack", error)
-        if ack["robot"] == self.robot_id:
-            self.outbox.ack(ack["report_id"])
+        report_id = ack["report_id"]
+        if ack["robot"] != self.robot_id or self.outbox.ack(report_id):
+            return
+        if report_id not in self.outbox.acknowledged:   # not an ack of a resent report
+            self._refuse_ack(f"report id {report_id!r:.80} is not pending here")
 
     # ------------------------------------------------------------------ outputs
 
@@ -276,7 +441,7 @@ class ExplorerAgent(Node):
             self.robot_id, self._seq, brain.epoch, brain.map_id, brain.time_s,
             None if brain.node is None else ids[brain.node],
             None if brain.goal is None else ids[brain.goal], brain.done,
-            list(brain.own_explored)))
+            list(brain.own_explored), list(brain.own_unreachable)))
 
     def _publish_heartbeat(self) -> None:
         self._heartbeat_seq += 1
@@ -297,15 +462,21 @@ namespace's last part unless set.
 topics:
   /map, /map_graph  nav_msgs/OccupancyGrid, std_msgs/String  subscribed, latched
   /allocation       std_msgs/String  subscribed, latched: JSON allocation (map_id, epoch)
-  pose              geometry_msgs/PoseStamped  subscribed: this robot's pose (map frame)
+  pose              geometry_msgs/PoseStamped  subscribed: this robot's pose (map frame);
+                    PoseWithCovarianceStamped (AMCL's amcl_pose) with
+                    pose_type:=pose_with_covariance
   goal_pose         geometry_msgs/PoseStamped  published: next goal (Nav2 bt_navigator)
   detections        std_msgs/String  subscribed: JSON nodes passed, victims seen
   /progress         std_msgs/String  published and subscribed: JSON explored nodes
   /heartbeat        std_msgs/String  published: JSON liveness
   /victim_reports   std_msgs/String  published: JSON, resent until acknowledged
-  /victim_acks      std_msgs/String  subscribed: JSON acknowledgements
+  /victim_acks      std_msgs/String  subscribed: JSON acknowledgements (of pending reports)
+  /mission_status   std_msgs/String  subscribed, latched: which coordinator is alive
 
-Allocations with another map_id or an epoch not newer than the one held are ignored.
+Allocations with another map_id, without this robot, with an epoch not newer than the
+one held (or more than 1000 newer), or from another coordinator_id than the one
+followed while it is heard (coordinator_timeout) are ignored. Progress is taken only
+from the allocation's robots, and only when physically possible (max_peer_speed).
 A missing or invalid policy file is refused at start-up with the reason."""
 
 
@@ -313,7 +484,8 @@ def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     robot_id = "  robot_id (default: namespace's last part, else 'robot1'): name in the allocation"
     run_node(ExplorerAgent, args, name="agent",
-             parser=help_parser("agent", HELP, PARAMETERS + TOPIC_PARAMETERS, preface=[robot_id]))
+             parser=help_parser("agent", HELP, PARAMETERS + TOPIC_PARAMETERS, preface=[robot_id],
+                                ranges=RANGES))
 
 
 if __name__ == "__main__":

@@ -8,15 +8,24 @@ victims (seeded), and per robot ``R``:
   takes) and drives the robot along the shortest path of the map graph towards the
   node nearest the goal at the robot's speed;
 * publishes ``/R/pose`` (geometry_msgs/PoseStamped, stamp = simulated time) and
-  ``/R/detections`` (std_msgs/String JSON: the nodes it passed and the victims its
-  sensor saw, see :mod:`spectral_allocator.ros.mission_messages`).
+  ``/R/detections`` (std_msgs/String JSON: the nodes it passed and every victim its
+  sensor has seen so far, see :mod:`spectral_allocator.ros.mission_messages`; kept
+  for agents that start or restart late, see ``DETECTION_QOS``).
 
 Motion, exploration and detection are :class:`~ppo_explorer.core.simulation.WorldSim`,
 i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
 simulated time by the wall time elapsed times ``time_scale``; the clock starts once
 every robot has sent its first goal (``wait_for_goals``), so agent start-up does not
 count towards the makespan. ``/world_truth`` (latched JSON) gives the ground truth
-(victims, path lengths, completion, makespan) for the mission report.
+(victims, path lengths, completion, makespan) for the mission report; ``/diagnostics``
+(diagnostic_msgs/DiagnosticArray, 1 Hz) its clock: sim time and time scale.
+
+A fault for goals Nav2 cannot reach: ``blocked_nodes`` (graph node ids) no robot
+enters; a robot sent there stops short and never arrives (see
+:mod:`ppo_explorer.core.simulation`). Victims are hidden only on nodes a robot can
+reach (not blocked, not walled in by blocked ones), so every victim can be found;
+the mission is complete when every reachable node is explored, and ``/world_truth``
+lists ``blocked_nodes`` and ``unreachable_nodes``.
 """
 
 from __future__ import annotations
@@ -25,41 +34,53 @@ import math
 import time
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from ppo_explorer.core.simulation import WorldSim, hide_victims, spread_starts
+from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
 from spectral_allocator.core.map_sources import load_occupancy_map
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
-    graph_from_occupancy_msg,
     occupancy_msg_from_grid,
+    team_graph_from_msg,
 )
+from spectral_allocator.ros.diagnostics import DIAGNOSTICS_PERIOD_S, clock_status, diagnostic_array
+from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANGES, recipe_from_values
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
-from spectral_allocator.ros.qos import DETECTION_QOS, GOAL_QOS, MAP_QOS, MISSION_STATUS_QOS, POSE_QOS
-
-#: The cell side (m) of the mission graph on the shipped office map: 842 nodes,
-#: one connected component (1.0 m splits doorways).
-DEFAULT_CELL_SIZE = 0.8
+from spectral_allocator.ros.parameters import at_least, count, declare, positive
+from spectral_allocator.ros.qos import (
+    DETECTION_QOS,
+    DIAGNOSTICS_QOS,
+    GOAL_QOS,
+    MAP_QOS,
+    MISSION_STATUS_QOS,
+    POSE_QOS,
+)
 
 PARAMETERS = (
     ("robots", ["robot1", "robot2", "robot3", "robot4"], "robot names (= namespaces)"),
     ("map_file", "", "map_server YAML; '' = the shipped office map; "
                      "'floor_plan:W:H:SEED' = a generated W x H m floor plan"),
-    ("cell_size", DEFAULT_CELL_SIZE, "graph cell side in metres (same value for every node)"),
+    *GRAPH_PARAMETERS,
     ("max_cells", DEFAULT_MAX_CELLS, "map images or generated plans with more cells are refused "
                                      "before they are decoded or made"),
     ("starts", Parameter.Type.DOUBLE_ARRAY, "flattened x, y start positions (m); [] = spread, seeded"),
     ("speeds", Parameter.Type.DOUBLE_ARRAY, "m/s per robot; [] = speed for all"),
     ("speed", 0.5, "robot speed in m/s when speeds is []"),
     ("victims", 5, "number of hidden victims"),
+    ("victim_positions", Parameter.Type.DOUBLE_ARRAY, "flattened x, y victim positions (m); "
+                                                      "[] = hide victims at random nodes (seeded)"),
     ("seed", 0, "seed of the victims and of the default starts"),
     ("sensor_radius", 1.0, "victim detection radius around an explored node (m)"),
+    ("explore_radius", 0.25, "a node within this of a robot's pose is explored (m): the agents' "
+                             "goal_tolerance, so the world never counts less than they do"),
+    ("blocked_nodes", Parameter.Type.INTEGER_ARRAY, "graph node ids no robot can enter (a fault: "
+                                                    "goals there are never reached); never a start"),
     ("time_scale", 10.0, "simulated seconds per wall second"),
     ("rate_hz", 50.0, "simulation timer rate (wall Hz)"),
     ("wait_for_goals", True, "start the clock once every robot has sent a goal"),
@@ -70,7 +91,19 @@ PARAMETERS = (
     ("detections_topic", "detections", "per-robot std_msgs/String JSON detections (published)"),
     ("truth_topic", "/world_truth", "std_msgs/String JSON ground truth (published, latched)"),
 )
-_EMPTY_DEFAULT = {"starts": [], "speeds": []}
+#: The range of every numeric parameter above (rclpy refuses a value outside it).
+RANGES = {
+    **GRAPH_RANGES,
+    "max_cells": count(1),
+    "speed": positive(),
+    "victims": count(0),
+    "seed": count(0),
+    "sensor_radius": positive(),
+    "explore_radius": at_least(0.0),
+    "time_scale": positive(),
+    "rate_hz": positive(),
+}
+_EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
 MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
@@ -89,25 +122,25 @@ class World(Node):
         super().__init__("world", **kwargs)
         values = {}
         for name, default, description in PARAMETERS:
-            declared = self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True))
+            # Numbers out of their range (RANGES) are refused by rclpy here.
+            declared = declare(self, name, default, description, RANGES, read_only=True)
             if declared.type_ == Parameter.Type.NOT_SET:
                 declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, _EMPTY_DEFAULT[name])
             values[name] = declared.value
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
-        if values["max_cells"] < 1:
-            raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
+        recipe = recipe_from_values(values)
         occupancy = load_occupancy_map(values["map_file"], frame_id=self.frame_id,
-                                       cell_size=values["cell_size"] or 0.2, max_cells=values["max_cells"])
+                                       max_cells=values["max_cells"])
         self.map_msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin,
                                                frame_id=self.frame_id)
         # The graph of the message, exactly as the coordinator and agents build it.
-        self.graph = graph_from_occupancy_msg(self.map_msg, cell_size=values["cell_size"] or None)
+        self.graph, how = team_graph_from_msg(self.map_msg, recipe, max_cells=values["max_cells"])
         count, _ = self.graph.components()
         if count != 1:
-            raise ValueError(f"cell_size: the map's graph has {count} components at "
-                             f"{values['cell_size']} m; choose a cell size that keeps doorways open")
+            raise ValueError(f"map_file: the robots' free space falls into {count} separate parts "
+                             f"({how}); every part must be reachable (a smaller robot_radius "
+                             "or a map whose doors are open)")
         k = len(self.names)
         flat = list(values["starts"])
         if flat:
@@ -119,12 +152,21 @@ class World(Node):
         speeds = list(values["speeds"]) or [float(values["speed"])] * k
         if len(speeds) != k or not all(math.isfinite(s) and s > 0 for s in speeds):
             raise ValueError(f"speeds: {speeds} must be {k} numbers > 0 (m/s)")
-        for name in ("time_scale", "rate_hz"):
-            if not (math.isfinite(values[name]) and values[name] > 0):
-                raise ValueError(f"{name}: {values[name]} must be > 0")
         self.time_scale = float(values["time_scale"])
-        victims = hide_victims(self.graph, values["victims"], values["seed"], exclude=starts)
-        self.sim = WorldSim(self.graph, self.names, starts, speeds, victims, values["sensor_radius"])
+        try:
+            blocked = [self.graph.index_of(i) for i in values["blocked_nodes"]]
+        except KeyError as error:
+            raise ValueError(f"blocked_nodes: node {error} is not in the map's graph") from None
+        unreachable = ~reachable_nodes(self.graph, starts, blocked)
+        placed = list(values["victim_positions"])
+        if len(placed) % 2 or not all(math.isfinite(v) for v in placed):
+            raise ValueError(f"victim_positions: {placed} must be finite x, y pairs (m)")
+        victims = ([placed[i:i + 2] for i in range(0, len(placed), 2)] if placed else
+                   hide_victims(self.graph, values["victims"], values["seed"], exclude=starts,
+                                forbid=unreachable.nonzero()[0]))
+        self._map_id = self.graph.map_id()
+        self.sim = WorldSim(self.graph, self.names, starts, speeds, victims, values["sensor_radius"],
+                            blocked=blocked, explore_radius=values["explore_radius"])
         self._waiting = set(self.names) if values["wait_for_goals"] else set()
 
         self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP_QOS)
@@ -142,9 +184,12 @@ class World(Node):
         self._last_truth = -math.inf
         self._announced_done = False
         self.create_timer(1.0 / values["rate_hz"], self._tick)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.get_logger().info(
-            f"world: {self.graph.num_nodes} nodes at {values['cell_size']} m, {len(victims)} victims, "
-            f"robots {self.names} at nodes {starts}, time scale {self.time_scale}")
+            f"world: {how}, {len(victims)} victims, "
+            f"robots {self.names} at nodes {starts}, time scale {self.time_scale}"
+            + (f", {len(blocked)} blocked nodes ({int(unreachable.sum())} unreachable)" if blocked else ""))
 
     def _on_goal(self, robot: int, msg: PoseStamped) -> None:
         name = self.names[robot]
@@ -163,6 +208,12 @@ class World(Node):
                 self.get_logger().info("every robot has a goal: the clock starts")
                 self._last_wall = time.monotonic()
 
+    def _publish_diagnostics(self) -> None:
+        """Timer: ``/diagnostics``, the simulated clock (rqt_robot_monitor shows it)."""
+        self._diagnostics_pub.publish(diagnostic_array(
+            [clock_status(self.get_name(), self.sim.time_s, self.time_scale, running=not self._waiting)],
+            self.get_clock().now().to_msg()))
+
     def _tick(self) -> None:
         now = time.monotonic()
         wall = min(now - self._last_wall, MAX_WALL_STEP_S)
@@ -174,9 +225,15 @@ class World(Node):
         stamp = stamp_of(self.sim.time_s)
         for r, detection in enumerate(detections):
             if detection.nodes or detection.victims or detection.seen_again:
+                # The new nodes, and every victim this robot has seen so far: an agent
+                # that starts or restarts late gets its robot's whole victim set from
+                # the newest sample (DETECTION_QOS keeps samples for late joiners).
+                # With the ids' map and places: an agent that took an updated map
+                # places them by position.
+                places = self.graph.positions[[self.graph.index_of(i) for i in detection.nodes]]
                 self._detection_pubs[r].publish(detections_msg(
-                    self.names[r], self.sim.time_s, detection.nodes,
-                    detection.victims + detection.seen_again))
+                    self.names[r], self.sim.time_s, detection.nodes, self.sim.sensed(r),
+                    map_id=self._map_id, positions=places))
             x, y, yaw = self.sim.pose(r)
             pose = PoseStamped()
             pose.header.frame_id = self.frame_id
@@ -190,7 +247,8 @@ class World(Node):
             self._truth_pub.publish(to_msg("world_truth", self.sim.truth()))
         if finished:
             self._announced_done = True
-            self.get_logger().info(f"every node explored at t = {self.sim.time_s:.1f} s (simulated)")
+            self.get_logger().info(f"every reachable node explored at t = {self.sim.time_s:.1f} s "
+                                   "(simulated)")
 
 
 HELP = """\
@@ -211,7 +269,7 @@ exploration engine's rules)."""
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     run_node(World, args, name="world",
-             parser=help_parser("world", HELP, PARAMETERS, defaults=_EMPTY_DEFAULT))
+             parser=help_parser("world", HELP, PARAMETERS, defaults=_EMPTY_DEFAULT, ranges=RANGES))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ Pipeline (:func:`allocate`):
    eigenvectors, rows normalized; :mod:`spectral_allocator.core.spectral`) and
    k-means (``scipy.cluster.vq.kmeans2``, k-means++ seeding, best of several
    seeded restarts). Big components are coarsened first and clustered on the
-   coarse graph.
+   coarse graph. A solver that fails or degenerates (fewer than k clusters: a star's
+   leaves look alike once coarsened) hands over to the next (``FALLBACK_SOLVERS``),
+   and the quality report's ``solver`` says so.
 3. Match clusters to robots: with start positions, by minimum total travel from
    each start to its cluster (:mod:`spectral_allocator.core.matching`); without, by
    closest workload to each robot's target (the same assignment on that cost).
@@ -18,6 +20,17 @@ Pipeline (:func:`allocate`):
    (:mod:`spectral_allocator.core.balance`): every region connected, every region's
    workload within ``tolerance`` of its target; optionally each region contains
    its robot's start node.
+5. Cut-aware refinement (:mod:`spectral_allocator.core.refine`, on by default,
+   ``refine=False`` turns it off): boundary moves that lower the cut keep every
+   region connected and within tolerance: greedy gains, then Fiduccia-Mattheyses
+   passes. Step 4's balanced start is refined and, on graphs up to
+   :data:`HARMONIC_MAX_NODES`, two more: one balanced along a harmonic potential and
+   one by cut-aware growth (:func:`~spectral_allocator.core.refine.balance_cut_aware`,
+   which also balances where step 4 cannot); the connected, balanced one with the
+   lowest cut is kept. When none is balanced (a room with one door whose corridor
+   neighbour has too little to give), pairwise diffusion
+   (:func:`~spectral_allocator.core.refine.diffuse_balance`) balances the best and it
+   is refined again; with ``refine=False`` the diffusion follows step 4 directly.
 """
 
 from __future__ import annotations
@@ -26,15 +39,23 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.cluster.vq import kmeans2
 
 from spectral_allocator.core.balance import (
     pieces_per_region,
     rebalance,
     region_weights,
+    repair_connectivity,
 )
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.matching import assign, match_to_starts
+from spectral_allocator.core.refine import (
+    balance_cut_aware,
+    diffuse_balance,
+    fm_passes,
+    refine_cut,
+)
 from spectral_allocator.core.spectral import (
     AUTO_MULTILEVEL_ABOVE,
     DEFAULT_COARSE_NODES,
@@ -52,8 +73,23 @@ ALLOCATION_VERSION = 1
 
 KMEANS_RESTARTS = 4
 
+#: Above this many nodes only the distance-potential start is refined (the other
+#: starts' sparse solves, Python growth and refinements triple the time).
+HARMONIC_MAX_NODES = 100_000
+#: Fiduccia-Mattheyses passes on graphs above it (each pass is a Python loop over the
+#: border, about 0.15 s on a 10^6-node grid; the first passes gain the most).
+LARGE_GRAPH_FM_PASSES = 4
+
 #: Lazy random-walk steps that smooth interpolated coarse eigenvectors (multilevel).
 SMOOTHING_STEPS = 20
+
+#: The multilevel solver keeps at least this many coarse nodes per robot.
+MIN_COARSE_NODES_PER_ROBOT = 8
+
+#: Which solver is tried next when one fails (no convergence, a singular factorisation,
+#: a degenerate coarse graph).
+FALLBACK_SOLVERS = {"multilevel": ("arpack", "lobpcg"), "arpack": ("lobpcg",),
+                    "lobpcg": ("arpack",)}
 
 
 @dataclass(frozen=True)
@@ -80,7 +116,8 @@ class QualityReport:
     """How good an allocation is.
 
     ``imbalance`` is max over regions of workload / target (1.0 is perfect);
-    ``max_deviation`` is max of |workload - target| / target.
+    ``max_deviation`` is max of |workload - target| / target; ``cut_length_m`` is
+    the sum of the cut edges' lengths (m): how far a robot walks along borders.
     """
 
     cut_edges: int
@@ -95,13 +132,15 @@ class QualityReport:
     unassigned_nodes: int
     unreached_components: list[dict] = field(default_factory=list)
     solver: str = ""
+    cut_length_m: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def format(self, names) -> str:
         lines = [
-            f"cut edges: {self.cut_edges}   imbalance (max workload/target): {self.imbalance:.4f}   "
+            f"cut edges: {self.cut_edges} ({self.cut_length_m:.1f} m)   "
+            f"imbalance (max workload/target): {self.imbalance:.4f}   "
             f"max deviation: {100 * self.max_deviation:.2f} %   connected: {self.connected}   "
             f"solver: {self.solver}",
             f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}",
@@ -186,7 +225,7 @@ def make_robots(count_or_robots, capacities=None, starts=None) -> tuple[Robot, .
 
 def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = False,
              tolerance: float = 0.03, solver: str = "auto",
-             coarse_nodes: int = DEFAULT_COARSE_NODES) -> Allocation:
+             coarse_nodes: int = DEFAULT_COARSE_NODES, refine: bool = True) -> Allocation:
     """Partition ``graph`` into one connected, balanced region per robot.
 
     Parameters
@@ -202,10 +241,13 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         Allowed relative deviation of a region's workload from its target.
     solver : {'auto', 'arpack', 'lobpcg', 'multilevel'}
         Eigensolver strategy, see :mod:`spectral_allocator.core.spectral`.
+    refine : bool
+        Cut-aware refinement after balance (step 5 of the module docstring); False
+        gives the balanced regions as they were before it (for comparisons).
 
     Examples
     --------
-    >>> from spectral_allocator.core.graph import graph_from_occupancy
+    >>> from spectral_allocator.core.occupancy_graph import graph_from_occupancy
     >>> g = graph_from_occupancy(np.zeros((10, 20)), resolution=1.0, connectivity=4)
     >>> a = allocate(g, 2)
     >>> a.quality.connected, a.quality.region_nodes
@@ -240,7 +282,7 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         subgraph = graph if nodes.size == n else graph.subgraph(nodes)
         local, name = _allocate_component(subgraph, team, local_starts, seed=seed,
                                           start_in_region=start_in_region, tolerance=tolerance,
-                                          solver=solver, coarse_nodes=coarse_nodes)
+                                          solver=solver, coarse_nodes=coarse_nodes, refine=refine)
         used_solver.add(name)
         labels[nodes] = np.asarray(members_of_team)[local]
 
@@ -287,7 +329,7 @@ def _share_robots(component, count, weights, start_nodes, k):
 
 
 def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_region, tolerance,
-                        solver, coarse_nodes):
+                        solver, coarse_nodes, refine=True):
     """Allocate one connected graph; returns (local labels 0..k-1, solver used)."""
     k = len(robots)
     n = graph.num_nodes
@@ -306,18 +348,97 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
         solver = "multilevel" if n > AUTO_MULTILEVEL_ABOVE else "arpack"
     anchors = starts if start_in_region else None
 
+    labels, solver = _cluster_with_fallback(affinity, weights, k, solver, seed=seed,
+                                            coarse_nodes=coarse_nodes)
+    labels = _match_to_robots(graph, labels, weights, targets, starts, k)
+    balanced = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
+                         tolerance=tolerance)
+    if not refine:
+        if _deviation(balanced, weights, targets) > tolerance + 1e-12:
+            balanced = diffuse_balance(graph.adjacency, balanced, weights, targets,
+                                       anchors=anchors, tolerance=tolerance)
+        return balanced, solver
+    return _refined(graph.adjacency, labels, balanced, weights, targets, anchors,
+                    tolerance), solver
+
+
+def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance):
+    """The lowest-cut of the refined balanced starts (module docstring, step 5); a start
+    that ends out of tolerance or in pieces loses to one that does not."""
+    k = targets.size
+    options = dict(anchors=anchors, tolerance=tolerance)
+    starts = [balanced]
+    if adjacency.shape[0] <= HARMONIC_MAX_NODES:
+        starts.append(rebalance(adjacency, clustered, weights, targets, potential="harmonic",
+                                **options))
+        grown = repair_connectivity(adjacency, clustered, weights, k, anchors=anchors,
+                                    targets=targets)
+        starts.append(balance_cut_aware(adjacency, grown, weights, targets, **options))
+    coo = sp.triu(adjacency, k=1).tocoo()
+
+    def score(labels):
+        broken = np.any(pieces_per_region(adjacency, labels, k) != 1)
+        return (bool(broken), bool(_deviation(labels, weights, targets) > tolerance + 1e-12),
+                int(np.count_nonzero(labels[coo.row] != labels[coo.col])))
+
+    passes = dict(passes=LARGE_GRAPH_FM_PASSES) if len(starts) == 1 else {}
+
+    def polished(start):
+        return fm_passes(adjacency, refine_cut(adjacency, start, weights, targets, **options),
+                         weights, targets, **options, **passes)
+
+    best = min((polished(start) for start in starts), key=score)
+    if score(best)[1]:
+        # Every start is out of tolerance (a room whose only neighbour has too little
+        # to give): diffuse the best one into balance and polish it again.
+        best = min(best, polished(diffuse_balance(adjacency, best, weights, targets, **options)),
+                   key=score)
+    return best
+
+
+def _deviation(labels, weights, targets) -> float:
+    """Largest relative deviation of a region's workload from its target."""
+    return float(np.max(np.abs(region_weights(labels, weights, targets.size) - targets)
+                        / targets))
+
+
+def _cluster_with_fallback(affinity, weights, k, solver, *, seed, coarse_nodes):
+    """(cluster labels, solver name) by ``solver``, else by the next of
+    :data:`FALLBACK_SOLVERS` that works: one that raises, or degenerates into fewer
+    than ``k`` clusters (multilevel on a star: the smoothed leaves are all alike), is
+    passed over, and the name says so. When every one degenerates, the first result
+    is kept (repair makes what it can of it)."""
+    from scipy.sparse.linalg import ArpackError, ArpackNoConvergence
+
+    failed, degenerate = [], None
+    for candidate in (solver, *FALLBACK_SOLVERS[solver]):
+        try:
+            labels = _cluster(affinity, weights, k, candidate, seed=seed, coarse_nodes=coarse_nodes)
+        except (ArpackError, ArpackNoConvergence, np.linalg.LinAlgError, ValueError) as error:
+            failed.append((candidate, str(error)))
+            continue
+        if np.unique(labels).size < k:
+            failed.append((candidate, f"{np.unique(labels).size} of {k} clusters"))
+            degenerate = degenerate or (labels, candidate)
+            continue
+        if failed:
+            return labels, f"{candidate} ({', '.join(name for name, _ in failed)} failed)"
+        return labels, candidate
+    if degenerate is not None:
+        return degenerate
+    raise ValueError("graph: no eigensolver could embed it: "
+                     + "; ".join(f"{name}: {why}" for name, why in failed))
+
+
+def _cluster(affinity, weights, k, solver, *, seed, coarse_nodes) -> np.ndarray:
     if solver == "multilevel":
-        levels = coarsen(affinity, weights, coarse_nodes=coarse_nodes)
+        levels = coarsen(affinity, weights, coarse_nodes=coarse_nodes,
+                         min_nodes=MIN_COARSE_NODES_PER_ROBOT * k)
         coarse = random_walk_vectors(levels.affinity, k, seed=seed)
         centroids, _ = _kmeans(normalize_rows(coarse), k, seed=seed)
         fine = smooth_vectors(affinity, coarse[levels.aggregate_of], SMOOTHING_STEPS)
-        labels = _nearest_centroid(normalize_rows(fine), centroids)
-    else:
-        _, labels = _kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)
-    labels = _match_to_robots(graph, labels, weights, targets, starts, k)
-    labels = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
-                       tolerance=tolerance)
-    return labels, solver
+        return _nearest_centroid(normalize_rows(fine), centroids)
+    return _kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)[1]
 
 
 def _kmeans(embedding, k, *, seed) -> tuple[np.ndarray, np.ndarray]:
@@ -352,12 +473,13 @@ def _match_to_robots(graph, labels, weights, targets, starts, k) -> np.ndarray:
 
 def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: float = 0.03,
                    unreached=()) -> QualityReport:
-    """Cut edges, imbalance, pieces per region and region sizes of ``labels``."""
+    """Cut edges and their length, imbalance, pieces per region and region sizes of ``labels``."""
     k = len(robots)
     weights = graph.node_weights
     assigned = labels >= 0
-    u, v, _ = graph.edge_list()
-    cut = int(np.count_nonzero((labels[u] != labels[v]) & assigned[u] & assigned[v]))
+    u, v, length = graph.edge_list()
+    crossing = (labels[u] != labels[v]) & assigned[u] & assigned[v]
+    cut = int(np.count_nonzero(crossing))
     region_weight = region_weights(labels, weights, k)
     reached_weight = weights[assigned].sum()
     capacities = np.array([robot.capacity for robot in robots])
@@ -377,6 +499,7 @@ def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: fl
     deviation = float(np.max(np.abs(region_weight - targets) / safe))
     return QualityReport(
         cut_edges=cut,
+        cut_length_m=float(length[crossing].sum()),
         imbalance=float(np.max(region_weight / safe)),
         max_deviation=deviation,
         balanced=bool(deviation <= tolerance + 1e-12),

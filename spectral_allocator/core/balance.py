@@ -119,7 +119,7 @@ def region_weights(labels, node_weights, k) -> np.ndarray:
     return np.bincount(labels[assigned], weights=node_weights[assigned], minlength=k)
 
 
-def _border_pairs(adjacency, labels) -> np.ndarray:
+def border_pairs(adjacency, labels) -> np.ndarray:
     coo = sp.triu(adjacency, k=1).tocoo()
     a, b = labels[coo.row], labels[coo.col]
     cross = (a != b) & (a >= 0) & (b >= 0)
@@ -127,7 +127,7 @@ def _border_pairs(adjacency, labels) -> np.ndarray:
     return pairs
 
 
-def _transfer_plan(pairs: np.ndarray, excess: np.ndarray,
+def transfer_plan(pairs: np.ndarray, excess: np.ndarray,
                    blocked=frozenset()) -> list[tuple[int, int, float]]:
     """Minimum total transfer along borders that zeroes every region's excess.
 
@@ -154,7 +154,8 @@ def _transfer_plan(pairs: np.ndarray, excess: np.ndarray,
     return plan
 
 
-def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor) -> int:
+def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor,
+                  potential_kind: str = "distance") -> int:
     """Move about ``amount`` of workload from ``giver`` to ``receiver``; returns nodes moved.
 
     Inside the giver, let ``d_r`` be the path length to the border with the receiver
@@ -164,6 +165,15 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     increases and along one towards the anchor it never decreases, so the moved
     nodes stay attached to the receiver and the rest of the giver stays attached to
     its anchor: both regions remain connected.
+
+    ``potential_kind="harmonic"`` orders by the giver's harmonic function instead
+    (0 on the border, 1 at the anchor and at the nodes farthest from the border,
+    every other node the mean of its neighbours:
+    the voltage of a resistor network). By the maximum principle every sublevel set
+    touches the border and every superlevel set a node held at 1 (pieces cut off from
+    the anchor go along, as below), so both regions stay connected the same way. Its
+    level sets cross rooms and corridors straighter and bunch up in doors, where the
+    distance potential's run diagonally and along corridors.
     """
     members = np.flatnonzero(labels == giver)
     if members.size <= 1:
@@ -179,9 +189,16 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
         local_anchor = int(np.argmax(np.where(reachable, to_border, -1.0)))
     else:
         local_anchor = int(np.searchsorted(members, anchor))
-    to_anchor = csgraph.dijkstra(sub, directed=False, indices=local_anchor)
-    # Rounded so that float noise does not reorder nodes whose potentials are equal.
-    potential = np.round(to_border - to_anchor, 9)
+    if potential_kind == "harmonic":
+        reachable = np.isfinite(to_border)
+        far = np.flatnonzero(reachable & (to_border >= np.max(to_border[reachable])))
+        potential = _harmonic(sub, sources, np.union1d(far, [local_anchor]), reachable)
+    else:
+        to_anchor = csgraph.dijkstra(sub, directed=False, indices=local_anchor)
+        # Rounded so that float noise does not reorder nodes whose potentials are equal;
+        # nodes reaching neither (inf - inf) are NaN and dropped below.
+        with np.errstate(invalid="ignore"):
+            potential = np.round(to_border - to_anchor, 9)
     order = np.lexsort((to_border, potential))
     order = order[np.isfinite(potential[order])]
     order = order[order != local_anchor]
@@ -219,6 +236,29 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     return int(lost.size)
 
 
+def _harmonic(sub, sources, anchor, reachable) -> np.ndarray:
+    """0 at ``sources``, 1 at the nodes ``anchor``, harmonic elsewhere on the unit-weight graph
+    ``sub`` (``scipy.sparse.linalg.spsolve`` on the interior Laplacian); inf where
+    unreachable. Rounded to 1e-9 so float noise does not reorder equal values."""
+    from scipy.sparse.linalg import spsolve
+
+    n = sub.shape[0]
+    unit = sp.csr_matrix((np.ones(sub.nnz), sub.indices, sub.indptr), shape=sub.shape)
+    laplacian = sp.diags(np.asarray(unit.sum(axis=1)).ravel()) - unit
+    fixed = np.zeros(n, dtype=bool)
+    fixed[sources] = True
+    fixed[anchor] = True
+    values = np.zeros(n)
+    values[anchor] = 1.0
+    free = np.flatnonzero(~fixed & reachable)
+    if free.size:
+        system = laplacian[free][:, free].tocsc()
+        rhs = -(laplacian[free][:, np.flatnonzero(fixed)] @ values[fixed])
+        values[free] = np.atleast_1d(spsolve(system, rhs))
+    values[~reachable] = np.inf
+    return np.round(values, 9)
+
+
 def _closest_prefix(cumulative, amount) -> int:
     """Length of the prefix whose cumulative weight is closest to ``amount``."""
     count = int(np.searchsorted(cumulative, amount, side="right"))
@@ -230,11 +270,12 @@ def _closest_prefix(cumulative, amount) -> int:
 
 def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
               targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
-              max_rounds: int = 40) -> np.ndarray:
+              max_rounds: int = 40, potential: str = "distance") -> np.ndarray:
     """Move border nodes until every region's workload is within ``tolerance`` of its target.
 
-    Connectivity is kept: each round ends with :func:`repair_connectivity`. The
-    result is connected always and balanced whenever that is reachable within
+    Connectivity is kept: each round ends with :func:`repair_connectivity`.
+    ``potential`` ('distance' or 'harmonic') orders the moved nodes, see
+    :func:`_move_towards`. The result is connected always and balanced whenever that is reachable within
     ``max_rounds`` (the quality report says which).
     """
     k = targets.size
@@ -251,14 +292,15 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
             best, best_error = labels.copy(), error
         if error <= tolerance:
             break
-        pairs = _border_pairs(adjacency, labels)
-        plan = _transfer_plan(pairs, weights - targets, blocked)
+        pairs = border_pairs(adjacency, labels)
+        plan = transfer_plan(pairs, weights - targets, blocked)
         if not plan:
             break
         moved = 0
         for giver, receiver, amount in plan:
             anchor = anchors[giver] if anchors is not None else None
-            count = _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor)
+            count = _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor,
+                                  potential)
             if count == 0:
                 blocked.add((giver, receiver))
             moved += count

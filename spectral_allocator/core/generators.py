@@ -41,7 +41,8 @@ import numpy as np
 from scipy.sparse import coo_matrix, csgraph
 from scipy.spatial import Delaunay, cKDTree
 
-from spectral_allocator.core.graph import MapGraph, graph_from_edges, graph_from_occupancy
+from spectral_allocator.core.graph import MapGraph, graph_from_edges
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
 FREE, OCCUPIED = 0, 100
 

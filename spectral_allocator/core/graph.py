@@ -8,7 +8,7 @@ edge weights are travel distances in metres.
 Three sources are supported:
 
 * an occupancy grid as a numpy array (what ``nav_msgs/OccupancyGrid`` carries),
-  see :func:`graph_from_occupancy`;
+  see :func:`spectral_allocator.core.occupancy_graph.graph_from_occupancy`;
 * a map_server map file (YAML + PGM/PNG), see :mod:`spectral_allocator.core.map_file`;
 * a JSON node-link graph, see :func:`graph_from_json` and ``docs/MAP_GRAPH_SCHEMA.md``.
 
@@ -61,6 +61,11 @@ class GridLayout:
         Side of a down-sampled cell in metres.
     origin : tuple of float
         (x, y, yaw) of the grid's cell (0, 0) corner in the map frame (m, m, rad).
+    cell_nodes : ndarray of int, shape of the map grid, optional
+        Node index of every map cell (-1: not traversable): several nodes may share a
+        graph cell (one per connected piece of it), so pictures are drawn from this.
+    resolution : float, optional
+        Side of a map cell (m) of ``cell_nodes``.
     """
 
     rows: np.ndarray
@@ -68,6 +73,8 @@ class GridLayout:
     shape: tuple[int, int]
     cell_size: float
     origin: tuple[float, float, float]
+    cell_nodes: np.ndarray | None = None
+    resolution: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +108,7 @@ class MapGraph:
 
     def __post_init__(self):
         if not self._index:
-            self._index.update({node_id: i for i, node_id in enumerate(self.node_ids)})
+            self._index.update(zip(self.node_ids, range(len(self.node_ids))))
 
     @property
     def num_nodes(self) -> int:
@@ -109,7 +116,8 @@ class MapGraph:
 
     @property
     def num_edges(self) -> int:
-        return int(sp.triu(self.adjacency, k=1).nnz)
+        # Symmetric: each edge is stored twice, a self-loop once (no triangle copied).
+        return int(self.adjacency.nnz - np.count_nonzero(self.adjacency.diagonal())) // 2
 
     def index_of(self, node_id) -> int:
         """Internal index of an external node id; ``KeyError`` if unknown."""
@@ -124,6 +132,11 @@ class MapGraph:
         """Index of the node closest to the point (x, y) in metres (deterministic on ties)."""
         _, index = self._position_tree.query([float(x), float(y)])
         return int(index)
+
+    def nodes_within(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Indices of the nodes within ``radius`` (m) of (x, y), ascending."""
+        return np.sort(np.asarray(self._position_tree.query_ball_point([float(x), float(y)],
+                                                                       float(radius)), dtype=np.int64))
 
     @functools.cached_property
     def _position_tree(self):
@@ -245,7 +258,7 @@ def graph_from_edges(
             bad = int(np.argwhere(~np.isfinite(node_weights) | (node_weights < 0))[0, 0])
             raise ValueError(f"nodes: weight {node_weights[bad]} of node {node_ids[bad]!r} "
                              "must be finite and >= 0")
-    adjacency = _symmetric_min(u, v, w, n)
+    adjacency = symmetric_min_adjacency(u, v, w, n)
     return MapGraph(positions=positions, adjacency=adjacency, node_ids=node_ids,
                     node_weights=node_weights, frame_id=frame_id, layout=layout)
 
@@ -256,12 +269,19 @@ def _check_weights(w: np.ndarray, what: str) -> None:
         raise ValueError(f"{what} {w[bad][0]} must be finite and > 0 (edge {int(np.argmax(bad))})")
 
 
-def _symmetric_min(u, v, w, n) -> sp.csr_matrix:
+def symmetric_min_adjacency(u, v, w, n) -> sp.csr_matrix:
     """Symmetric CSR adjacency; a duplicated edge keeps its shortest length."""
     rows = np.concatenate([u, v])
     cols = np.concatenate([v, u])
     data = np.concatenate([w, w])
     if rows.size:
+        # Most graphs (every fine grid) have no duplicated edge: CSR's summing of
+        # duplicates is then the identity, and the sort below (seconds at 10^6
+        # nodes) is not needed.
+        matrix = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
+        if matrix.nnz == rows.size:
+            matrix.sort_indices()
+            return matrix
         order = np.lexsort((data, cols, rows))
         rows, cols, data = rows[order], cols[order], data[order]
         first = np.ones(rows.size, dtype=bool)
@@ -270,155 +290,6 @@ def _symmetric_min(u, v, w, n) -> sp.csr_matrix:
     matrix = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
     matrix.sort_indices()
     return matrix
-
-
-# --------------------------------------------------------------------------- grids
-
-@dataclass(frozen=True)
-class OccupancyThresholds:
-    """How occupancy values (0..100, -1 unknown) map to traversability.
-
-    A cell is occupied when its value >= ``occupied`` and free when 0 <= value <=
-    ``free``; anything else (unknown, or in between) counts as ``unknown_as``.
-    The defaults follow map_server's 0.65 / 0.25 thresholds.
-    """
-
-    occupied: int = 65
-    free: int = 25
-    unknown_as: str = "occupied"
-
-    def __post_init__(self):
-        if not 0 <= self.free < self.occupied <= 100:
-            raise ValueError(f"thresholds: need 0 <= free ({self.free}) < occupied "
-                             f"({self.occupied}) <= 100")
-        if self.unknown_as not in UNKNOWN_AS_CHOICES:
-            raise ValueError(f"unknown_as: {self.unknown_as!r} is not one of {UNKNOWN_AS_CHOICES}")
-
-
-def graph_from_occupancy(
-    grid,
-    *,
-    resolution: float,
-    origin=(0.0, 0.0, 0.0),
-    cell_size: float | None = None,
-    connectivity: int = 8,
-    thresholds: OccupancyThresholds = OccupancyThresholds(),
-    frame_id: str = "map",
-    max_nodes: int = DEFAULT_MAX_NODES,
-) -> MapGraph:
-    """Graph of the free cells of an occupancy grid.
-
-    Parameters
-    ----------
-    grid : array_like of int, shape (height, width)
-        Occupancy values as in ``nav_msgs/OccupancyGrid.data`` reshaped row-major:
-        row ``i`` is y index ``i``, values 0..100 or -1 for unknown.
-    resolution : float
-        Metres per grid cell (> 0).
-    origin : (x, y, yaw)
-        Pose of cell (0, 0)'s corner in the map frame (m, m, rad).
-    cell_size : float, optional
-        Side of a graph cell in metres, a multiple of ``resolution`` (rounded to the
-        nearest one). Default: ``resolution`` (no down-sampling). A down-sampled
-        cell is traversable only when none of its cells is blocked and at least
-        one is free, so a robot is never sent through a wall.
-    connectivity : {4, 8}
-        Neighbourhood. Diagonal links need both orthogonal neighbours free, so
-        paths never cut a wall corner. Edge weight = centre distance in metres.
-    """
-    grid = np.asarray(grid)
-    if grid.ndim != 2:
-        raise ValueError(f"grid: expected a 2-D array, got shape {grid.shape}")
-    height, width = grid.shape
-    if height == 0 or width == 0:
-        raise ValueError(f"grid: empty map of {width} x {height} cells")
-    if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
-        raise ValueError(f"resolution: {resolution!r} must be a finite number > 0")
-    origin = tuple(float(c) for c in origin)
-    if len(origin) != 3 or not all(math.isfinite(c) for c in origin):
-        raise ValueError(f"origin: {origin!r} must be three finite numbers (x, y, yaw)")
-    if connectivity not in (4, 8):
-        raise ValueError(f"connectivity: {connectivity!r} must be 4 or 8")
-    if cell_size is None:
-        cell_size = resolution
-    if not (math.isfinite(cell_size) and cell_size > 0):
-        raise ValueError(f"cell_size: {cell_size!r} must be a finite number > 0")
-    ratio = cell_size / resolution
-    if not ratio <= max(height, width):
-        # Also a guard for arrays: np.pad of a factor this large fails or exhausts memory.
-        raise ValueError(f"cell_size: {cell_size!r} m is larger than the map ({width} x {height} "
-                         f"cells of {resolution!r} m)")
-    factor = max(1, int(round(ratio)))
-    cell_size = factor * resolution
-
-    blocked, free = _classify(grid, thresholds)
-    if factor > 1:
-        blocked, free = _downsample(blocked, free, factor)
-    traversable = free & ~blocked
-    n = int(np.count_nonzero(traversable))
-    if n == 0:
-        raise ValueError("grid: the map has no free cell, so the graph is empty")
-    if n > max_nodes:
-        raise ValueError(f"grid: {n} free cells exceed the limit max_nodes={max_nodes}; "
-                         "raise max_nodes or use a larger cell_size")
-
-    index = np.full(traversable.shape, -1, dtype=np.int64)
-    rows, cols = np.nonzero(traversable)
-    index[rows, cols] = np.arange(n)
-    u_parts, v_parts, w_parts = [], [], []
-
-    def link(a, b, length):
-        ok = (a >= 0) & (b >= 0)
-        u_parts.append(a[ok])
-        v_parts.append(b[ok])
-        w_parts.append(np.full(int(ok.sum()), length))
-
-    link(index[:, :-1], index[:, 1:], cell_size)
-    link(index[:-1, :], index[1:, :], cell_size)
-    if connectivity == 8:
-        diagonal = cell_size * math.sqrt(2.0)
-        # Only when both orthogonal cells are traversable: no corner cutting.
-        corner_ok = traversable[:-1, 1:] & traversable[1:, :-1]
-        link(np.where(corner_ok, index[:-1, :-1], -1), index[1:, 1:], diagonal)
-        corner_ok = traversable[:-1, :-1] & traversable[1:, 1:]
-        link(np.where(corner_ok, index[:-1, 1:], -1), index[1:, :-1], diagonal)
-
-    x_local = (cols + 0.5) * cell_size
-    y_local = (rows + 0.5) * cell_size
-    ox, oy, yaw = origin
-    c, s = math.cos(yaw), math.sin(yaw)
-    positions = np.column_stack([ox + c * x_local - s * y_local, oy + s * x_local + c * y_local])
-    layout = GridLayout(rows=rows, cols=cols, shape=traversable.shape,
-                        cell_size=cell_size, origin=origin)
-    u = np.concatenate(u_parts)
-    v = np.concatenate(v_parts)
-    w = np.concatenate(w_parts)
-    adjacency = _symmetric_min(u, v, w, n)
-    return MapGraph(positions=positions, adjacency=adjacency, node_ids=tuple(range(n)),
-                    node_weights=np.ones(n), frame_id=frame_id, layout=layout)
-
-
-def _classify(grid: np.ndarray, thresholds: OccupancyThresholds):
-    values = grid.astype(np.int16)
-    occupied = values >= thresholds.occupied
-    free = (values >= 0) & (values <= thresholds.free)
-    unknown = ~occupied & ~free
-    if thresholds.unknown_as == "free":
-        free = free | unknown
-        blocked = occupied
-    else:
-        blocked = occupied | unknown
-    return blocked, free
-
-
-def _downsample(blocked: np.ndarray, free: np.ndarray, factor: int):
-    height, width = blocked.shape
-    out_h, out_w = -(-height // factor), -(-width // factor)
-    pad = ((0, out_h * factor - height), (0, out_w * factor - width))
-    # Padding is neither blocked nor free: a partial edge block is judged on its real cells.
-    blocked = np.pad(blocked, pad).reshape(out_h, factor, out_w, factor).any(axis=(1, 3))
-    free = np.pad(free, pad).reshape(out_h, factor, out_w, factor).any(axis=(1, 3))
-    return blocked, free
 
 
 # --------------------------------------------------------------------------- JSON
@@ -444,15 +315,21 @@ def graph_from_json(
                                max_nodes=max_nodes)
 
 
+def _no_constant(name: str):
+    raise json.JSONDecodeError(f"{name} is not a finite number", name, 0)
+
+
 def parse_json_text(text, what: str, *, max_chars: int = DEFAULT_MAX_JSON_CHARS):
     """``json.loads`` for untrusted input: size checked first, every failure a
-    ``ValueError`` that starts with ``what``."""
+    ``ValueError`` that starts with ``what``. ``NaN`` and ``Infinity`` (which Python
+    writes but JSON does not have) are refused wherever they appear: no consumer of a
+    map, an allocation or a mission message has a use for a non-finite number."""
     if not isinstance(text, (str, bytes)):
         raise ValueError(f"{what}: expected JSON text, got {type(text).__name__}")
     if len(text) > max_chars:
         raise ValueError(f"{what}: {len(text)} characters exceed the limit {max_chars}")
     try:
-        return json.loads(text)
+        return json.loads(text, parse_constant=_no_constant)
     except RecursionError:
         raise ValueError(f"{what}: JSON nested too deeply") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as error:

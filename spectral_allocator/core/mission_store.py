@@ -3,7 +3,7 @@
 A coordinator killed outright (``kill -9``, power cut of its process) and started again
 with the same ``state_dir`` resumes where it was: the same map id, the allocation of
 the newest epoch (so that epochs keep increasing; agents ignore an epoch that is not
-newer than theirs), the explored nodes and the victim record. Every change that
+newer than theirs), the explored and unreachable nodes and the victim record. Every change that
 matters is committed before it is acted on: a victim is recorded before its report is
 acknowledged, an allocation before it is published. What is lost between a change
 and its commit is only what agents send again anyway (cumulative progress,
@@ -17,9 +17,15 @@ Schema (``SCHEMA_VERSION`` 1)::
             labels TEXT,                                  -- node index -> robot index (JSON list)
             reallocations INTEGER, reports_received INTEGER, time_s REAL)
     explored(node INTEGER PRIMARY KEY)                    -- graph node indices
+    unreachable(node INTEGER PRIMARY KEY)                 -- given up by an agent (a store
+                                                          -- made before gets it empty)
     victims(ord INTEGER PRIMARY KEY,                      -- order of recording
             victim_id TEXT UNIQUE,                        -- JSON (integer or string id)
             robot TEXT, time_s REAL, x REAL, y REAL, reports INTEGER)
+    sightings(ord INTEGER PRIMARY KEY, victim_id TEXT,    -- every report's own position (the
+              report_id TEXT UNIQUE, robot TEXT,          -- record's is their consensus); a
+              x REAL, y REAL, time_s REAL)                -- store made before gets it empty
+    meta(key TEXT PRIMARY KEY, value TEXT)                -- e.g. coordinator_id
 
 Durability: ``journal_mode=WAL`` with ``synchronous=NORMAL`` survives the crash of
 the process at any point (a transaction is either in the WAL or not); a power loss
@@ -64,6 +70,7 @@ CREATE TABLE IF NOT EXISTS mission (
     time_s REAL NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS explored (node INTEGER PRIMARY KEY);
+CREATE TABLE IF NOT EXISTS unreachable (node INTEGER PRIMARY KEY);
 CREATE TABLE IF NOT EXISTS victims (
     ord INTEGER PRIMARY KEY,
     victim_id TEXT NOT NULL UNIQUE,
@@ -73,11 +80,48 @@ CREATE TABLE IF NOT EXISTS victims (
     y REAL NOT NULL,
     reports INTEGER NOT NULL
 );
+CREATE TABLE IF NOT EXISTS sightings (
+    ord INTEGER PRIMARY KEY,
+    victim_id TEXT NOT NULL,
+    report_id TEXT NOT NULL UNIQUE,
+    robot TEXT NOT NULL,
+    x REAL NOT NULL,
+    y REAL NOT NULL,
+    time_s REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 
 class StoreError(ValueError):
     """A state file that cannot be used (not SQLite, corrupt, another schema version)."""
+
+
+class StateDirError(ValueError):
+    """A ``state_dir`` that cannot hold a store (a file, not writable): nothing to move aside."""
+
+
+def check_state_dir(state_dir: str | os.PathLike) -> Path:
+    """``state_dir`` as a directory this process can write (created if missing).
+
+    Raises :class:`StateDirError` naming the directory and the reason.
+    """
+    directory = Path(state_dir)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise StateDirError(f"state_dir: {directory} exists and is not a directory") from None
+    except OSError as error:
+        raise StateDirError(f"state_dir: {directory}: cannot be created: {error.strerror or error}") from None
+    if not directory.is_dir():
+        raise StateDirError(f"state_dir: {directory} is not a directory")
+    probe = directory / f".write-test-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise StateDirError(f"state_dir: {directory} is not writable: {error.strerror or error}") from None
+    return directory
 
 
 class MissionStore:
@@ -120,10 +164,11 @@ class MissionStore:
 
     @classmethod
     def in_dir(cls, state_dir: str | os.PathLike) -> MissionStore:
-        """The store ``state_dir/mission.sqlite3`` (the directory is created)."""
-        directory = Path(state_dir)
-        directory.mkdir(parents=True, exist_ok=True)
-        return cls(directory / STORE_FILE)
+        """The store ``state_dir/mission.sqlite3`` (the directory is created).
+
+        Raises :class:`StateDirError` when ``state_dir`` cannot hold a store.
+        """
+        return cls(check_state_dir(state_dir) / STORE_FILE)
 
     # ------------------------------------------------------------------ writes
 
@@ -132,12 +177,13 @@ class MissionStore:
 
     def begin_mission(self, map_id: str, allocation: dict, labels: Iterable[int], *,
                       explored: Iterable[int] = (), victims: Iterable[dict] = (),
-                      reallocations: int = 0, reports_received: int = 0, time_s: float = 0.0) -> None:
-        """Replace whatever was stored by a new mission (a new map or team)."""
+                      reallocations: int = 0, reports_received: int = 0, time_s: float = 0.0,
+                      unreachable: Iterable[int] = (), sightings: Iterable[dict] = ()) -> None:
+        """Replace the stored mission by this one: a new map or team (with what the tracker
+        carried over: ``explored``, ``victims``, ``sightings``) or an explicit new mission."""
         with self._transaction():
-            self._db.execute("DELETE FROM mission")
-            self._db.execute("DELETE FROM explored")
-            self._db.execute("DELETE FROM victims")
+            for table in ("mission", "explored", "unreachable", "victims", "sightings"):
+                self._db.execute(f"DELETE FROM {table}")
             self._db.execute(
                 "INSERT INTO mission (id, map_id, epoch, allocation, labels, reallocations, "
                 "reports_received, time_s) VALUES (1, ?, ?, ?, ?, ?, ?, ?)",
@@ -146,8 +192,12 @@ class MissionStore:
                  float(time_s)))
             self._db.executemany("INSERT OR IGNORE INTO explored VALUES (?)",
                                  [(int(i),) for i in explored])
+            self._db.executemany("INSERT OR IGNORE INTO unreachable VALUES (?)",
+                                 [(int(i),) for i in unreachable])
             for victim in victims:
                 self._insert_victim(victim)
+            for seen in sightings:
+                self._insert_sighting(seen["victim_id"], seen)
 
     def set_allocation(self, allocation: dict, labels: Iterable[int], reallocations: int) -> None:
         """A newer allocation (epoch) of the stored mission."""
@@ -162,18 +212,51 @@ class MissionStore:
             self._db.executemany("INSERT OR IGNORE INTO explored VALUES (?)", [(int(i),) for i in nodes])
             self._update("time_s = max(time_s, ?)", float(time_s))
 
-    def add_victim(self, victim: dict, reports_received: int) -> None:
-        """A new victim record (``victim_id``, ``robot``, ``time_s``, ``x``, ``y``, ``reports``)."""
+    def add_unreachable(self, nodes: Iterable[int]) -> None:
+        """Node indices an agent gave up (goals not reached in time)."""
+        with self._transaction():
+            self._db.executemany("INSERT OR IGNORE INTO unreachable VALUES (?)",
+                                 [(int(i),) for i in nodes])
+
+    def add_victim(self, victim: dict, reports_received: int, *, sighting: dict | None = None) -> None:
+        """A new victim record (``victim_id``, ``robot``, ``time_s``, ``x``, ``y``, ``reports``)
+        and the sighting (``robot``, ``report_id``, ``x``, ``y``, ``time_s``) it came from."""
         with self._transaction():
             self._insert_victim(victim)
+            if sighting is not None:
+                self._insert_sighting(victim["victim_id"], sighting)
             self._update("reports_received = ?", int(reports_received))
 
-    def count_report(self, victim_id, reports: int, reports_received: int) -> None:
-        """Another report of a recorded victim."""
+    def count_report(self, victim_id, reports: int, reports_received: int, *,
+                     sighting: dict | None = None, position: tuple | None = None) -> None:
+        """Another report of a recorded victim: its sighting (a new report id), and the
+        record's ``position`` (x, y, robot, time_s) from the consensus, when given."""
         with self._transaction():
             self._db.execute("UPDATE victims SET reports = ? WHERE victim_id = ?",
                              (int(reports), json.dumps(victim_id)))
+            if sighting is not None:
+                self._insert_sighting(victim_id, sighting)
+            if position is not None:
+                x, y, robot, time_s = position
+                self._db.execute("UPDATE victims SET x = ?, y = ?, robot = ?, time_s = ? "
+                                 "WHERE victim_id = ?", (float(x), float(y), robot, float(time_s),
+                                                         json.dumps(victim_id)))
             self._update("reports_received = ?", int(reports_received))
+
+    def _insert_sighting(self, victim_id, seen: dict) -> None:
+        self._db.execute(
+            "INSERT OR IGNORE INTO sightings (victim_id, report_id, robot, x, y, time_s) "
+            "VALUES (?, ?, ?, ?, ?, ?)", (json.dumps(victim_id), seen["report_id"], seen["robot"],
+                                         float(seen["x"]), float(seen["y"]), float(seen["time_s"])))
+
+    def get_meta(self, key: str) -> str | None:
+        """A stored setting of the store itself (e.g. ``coordinator_id``), or None."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    def set_meta(self, key: str, value: str) -> None:
+        with self._transaction():
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, str(value)))
 
     def _insert_victim(self, victim: dict) -> None:
         self._db.execute(
@@ -190,7 +273,8 @@ class MissionStore:
 
     def load(self) -> dict | None:
         """The stored mission, or None: ``map_id``, ``epoch``, ``allocation``, ``labels``,
-        ``explored`` (sorted indices), ``victims`` (in recording order), ``reallocations``,
+        ``explored`` and ``unreachable`` (sorted indices), ``victims`` (in recording order),
+        ``reallocations``,
         ``reports_received``, ``time_s``.
 
         Raises :class:`StoreError` when a stored document does not parse.
@@ -202,10 +286,15 @@ class MissionStore:
             if row is None:
                 return None
             explored = [r[0] for r in self._db.execute("SELECT node FROM explored ORDER BY node")]
+            unreachable = [r[0] for r in self._db.execute("SELECT node FROM unreachable ORDER BY node")]
             victims = [{"victim_id": json.loads(v[0]), "robot": v[1], "time_s": v[2], "x": v[3],
                         "y": v[4], "reports": v[5]}
                        for v in self._db.execute(
                            "SELECT victim_id, robot, time_s, x, y, reports FROM victims ORDER BY ord")]
+            sightings = [{"victim_id": json.loads(v[0]), "report_id": v[1], "robot": v[2], "x": v[3],
+                          "y": v[4], "time_s": v[5]}
+                         for v in self._db.execute("SELECT victim_id, report_id, robot, x, y, time_s "
+                                                   "FROM sightings ORDER BY ord")]
             allocation, labels = json.loads(row[2]), json.loads(row[3])
         except (sqlite3.DatabaseError, json.JSONDecodeError, TypeError) as error:
             raise StoreError(f"{self.path}: stored mission unreadable: {error}") from None
@@ -213,7 +302,8 @@ class MissionStore:
             raise StoreError(f"{self.path}: stored allocation does not match epoch {row[1]}")
         return {"map_id": row[0], "epoch": row[1], "allocation": allocation, "labels": labels,
                 "reallocations": row[4], "reports_received": row[5], "time_s": row[6],
-                "explored": explored, "victims": victims}
+                "explored": explored, "unreachable": unreachable, "victims": victims,
+                "sightings": sightings}
 
     @property
     def epoch(self) -> int:
@@ -262,4 +352,5 @@ class _Transaction:
         return False
 
 
-__all__ = ["SCHEMA_VERSION", "STORE_FILE", "MissionStore", "StoreError"]
+__all__ = ["SCHEMA_VERSION", "STORE_FILE", "MissionStore", "StateDirError", "StoreError",
+           "check_state_dir"]

@@ -3,7 +3,10 @@
 :class:`MissionTracker` takes parsed messages (:mod:`spectral_allocator.ros.mission_messages`)
 and keeps:
 
-* coverage: the union of the agents' cumulative explored node lists;
+* coverage: the union of the agents' cumulative explored node lists; apart from it,
+  the nodes the agents gave up (``unreachable``: goals not reached in time) and nobody
+  explored. Coverage is complete when every node is explored or unreachable;
+  unreachable nodes are in no region of a reallocation (nobody is sent there again);
 * each robot's state (``waiting`` until its first progress, ``exploring``, ``done``
   when it reports its region of the current epoch explored, ``lost`` when its
   heartbeat has been silent too long), node, goal, heartbeat;
@@ -37,7 +40,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.progress_checks import MotionLimits, MotionRef, motion_refusal, stalled
 from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for, reallocate_remaining
+from spectral_allocator.core.victim_record import MAX_CONFLICTS, MAX_SIGHTINGS, consensus, sighting
+
+#: Report ids remembered (beyond it a report is still acknowledged and counted).
+MAX_REPORT_IDS = 65536
+#: Longest report id accepted: ``ROBOT/<key>`` (``robot1/4`` or ``robot1/<16 hex>``).
+MAX_REPORT_ID_CHARS = 128
+#: Robot states in which a robot gets no work.
+OUT_OF_TEAM = ("lost", "stalled")
 
 
 @dataclass
@@ -51,6 +63,8 @@ class RobotTrack:
     done_epoch: int | None = None
     seq: int = -1
     heartbeat_at: float | None = None   # wall time (s) of the last heartbeat
+    advanced_at: float | None = None    # wall time (s) it last explored, moved or finished
+    ref: MotionRef | None = None        # where it was at its last accepted progress
 
 
 class MissionTracker:
@@ -68,15 +82,23 @@ class MissionTracker:
     """
 
     def __init__(self, graph: MapGraph, allocation: dict, *, merge_radius: float = 1.0,
-                 store=None, carry: MissionTracker | None = None):
+                 store=None, carry: MissionTracker | None = None, limits: MotionLimits | None = None,
+                 starts: dict | None = None, record: dict | None = None):
         self.graph = graph
         self.map_id = allocation["map_id"]
         self.merge_radius = float(merge_radius)
         self.names = [robot["name"] for robot in allocation["robots"]]
         self.robots = {name: RobotTrack() for name in self.names}
         self.explored = np.zeros(graph.num_nodes, dtype=bool)
+        #: Reported unreachable (given up by an agent); counts only where not explored.
+        self.given_up = np.zeros(graph.num_nodes, dtype=bool)
         self.victims: list[dict] = []
         self._victim_ids: dict = {}
+        #: victim_id -> its sightings (first MAX_SIGHTINGS reports); report_id -> victim_id.
+        self.sightings: dict = {}
+        self.report_ids: dict = {}
+        #: How fast a robot can explore (None: progress is not checked for motion).
+        self.limits = limits
         self.reports_received = 0
         self.reallocations = 0
         self.time_s = 0.0
@@ -85,12 +107,13 @@ class MissionTracker:
         self.labels = self._labels_of(allocation)
         self._reallocated_for: set = set()   # (robot, epoch) that already triggered one
         self._spacing = float(np.median(graph.adjacency.data)) if graph.adjacency.nnz else 1.0
+        for name, (x, y) in (starts or {}).items():
+            if name in self.robots:
+                self.robots[name].ref = MotionRef(float(x), float(y), 0.0, None)
         if carry is not None:
-            # Same map and team (parameters changed): what was explored and found stays so.
-            self.explored = carry.explored.copy()
-            self.victims = [dict(v) for v in carry.victims]
-            self._victim_ids = dict(carry._victim_ids)
-            self.reports_received = carry.reports_received
+            self._carry(carry)
+        elif record is not None:
+            self._carry_record(record)
         #: Persistence (:class:`~spectral_allocator.core.mission_store.MissionStore`), or None.
         #: Every change is committed before the tracker's memory changes, so that a
         #: failed commit (a ``StoreError``) leaves both as they were.
@@ -98,31 +121,101 @@ class MissionTracker:
         if store is not None:
             store.begin_mission(self.map_id, allocation, self.labels.tolist(),
                                 explored=np.flatnonzero(self.explored).tolist(), victims=self.victims,
-                                reports_received=self.reports_received)
+                                reports_received=self.reports_received,
+                                unreachable=np.flatnonzero(self.given_up).tolist(),
+                                reallocations=self.reallocations, time_s=self.time_s,
+                                sightings=self._all_sightings())
+
+    def _carry(self, old: MissionTracker) -> None:
+        """The mission goes on from ``old``: a map or team changed, not the mission.
+
+        The victim record, its sightings and report ids are kept as they are; explored
+        and given-up nodes are mapped by position to the nearest node of this graph
+        within one cell (the median edge length); robots of both teams keep their
+        sequence numbers, motion references and liveness.
+        """
+        if old.map_id == self.map_id:
+            self.explored, self.given_up = old.explored.copy(), old.given_up.copy()
+        else:
+            for mine, theirs in ((self.explored, old.explored), (self.given_up, old.given_up)):
+                points = old.graph.positions[theirs]
+                if len(points) and self.graph.num_nodes:
+                    distance, index = self.graph._position_tree.query(points)
+                    mine[index[distance <= self._spacing * (1 + 1e-6)]] = True
+        self.victims = [copy.deepcopy(v) for v in old.victims]
+        self._victim_ids = dict(old._victim_ids)
+        self.sightings = copy.deepcopy(old.sightings)
+        self.report_ids = dict(old.report_ids)
+        self.reports_received, self.reallocations = old.reports_received, old.reallocations
+        self.time_s = old.time_s
+        for name, track in old.robots.items():
+            if name in self.robots:
+                mine = self.robots[name]
+                mine.seq, mine.heartbeat_at, mine.ref = track.seq, track.heartbeat_at, track.ref
+                mine.advanced_at = track.advanced_at
+                mine.state = track.state if track.state in OUT_OF_TEAM else "waiting"
+                if old.map_id == self.map_id:
+                    mine.node, mine.goal, mine.explored = track.node, track.goal, track.explored
+
+    def _carry_record(self, state: dict) -> None:
+        """The victim record (``victims``, ``sightings``, ``reports_received``) of a stored
+        mission or another coordinator's status; entries that do not parse are skipped."""
+        for victim in state.get("victims", []):
+            try:
+                record = {"victim_id": victim["victim_id"], "robot": str(victim["robot"]),
+                          "time_s": float(victim["time_s"]), "x": float(victim["x"]),
+                          "y": float(victim["y"]), "reports": int(victim["reports"]), "conflicts": []}
+                hash(record["victim_id"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            if record["victim_id"] not in self._victim_ids:
+                self._victim_ids[record["victim_id"]] = len(self.victims)
+                self.victims.append(record)
+        for seen in state.get("sightings", []):
+            if seen.get("victim_id") in self._victim_ids:
+                self._add_sighting(seen["victim_id"], seen)
+        self.reports_received = max(int(state.get("reports_received", 0) or 0),
+                                    sum(v["reports"] for v in self.victims))
+
+    def _all_sightings(self) -> list[dict]:
+        return [dict(s, victim_id=v) for v, seen in self.sightings.items() for s in seen]
 
     @classmethod
     def restore(cls, graph: MapGraph, state: dict, *, merge_radius: float = 1.0,
-                store=None) -> MissionTracker:
+                store=None, limits: MotionLimits | None = None) -> MissionTracker:
         """The tracker of a stored mission (``MissionStore.load()``) on its ``graph``.
 
-        Raises ``ValueError`` when the state does not fit the graph.
+        Raises ``ValueError`` naming the first stored row that does not fit the graph.
         """
         if state["map_id"] != graph.map_id():
             raise ValueError(f"stored map_id {state['map_id']} is not the map's {graph.map_id()}")
-        tracker = cls(graph, state["allocation"], merge_radius=merge_radius)  # no store: no write
+        tracker = cls(graph, state["allocation"], merge_radius=merge_radius, limits=limits)  # no write
         labels = np.asarray(state["labels"], dtype=np.int64)
         explored = np.asarray(state["explored"], dtype=np.int64)
         n = graph.num_nodes
         k = len(tracker.names)
         if labels.shape != (n,) or labels.min(initial=-1) < -1 or labels.max(initial=-1) >= k:
-            raise ValueError(f"stored labels: {labels.shape} labels in -1..{len(tracker.names) - 1} "
-                             f"expected for {n} nodes")
-        if explored.size and (explored.min() < 0 or explored.max() >= n):
-            raise ValueError(f"stored explored nodes: not all in 0..{n - 1}")
+            raise ValueError(f"stored labels (table mission, row id 1): {labels.shape} labels in "
+                             f"-1..{len(tracker.names) - 1} expected for {n} nodes")
+        unreachable = np.asarray(state.get("unreachable", []), dtype=np.int64)
+        for what, nodes in (("explored", explored), ("unreachable", unreachable)):
+            bad = nodes[(nodes < 0) | (nodes >= n)]
+            if bad.size:
+                raise ValueError(f"stored {what} nodes: row node = {int(bad[0])} of table {what} "
+                                 f"is not a node of map {graph.map_id()} (0..{n - 1}); "
+                                 f"{bad.size} such row(s)")
         tracker.labels = labels
         tracker.explored[explored] = True
-        tracker.victims = [dict(v) for v in state["victims"]]
+        tracker.given_up[unreachable] = True
+        tracker.victims = [dict(v, conflicts=[]) for v in state["victims"]]
         tracker._victim_ids = {v["victim_id"]: i for i, v in enumerate(tracker.victims)}
+        for seen in state.get("sightings", []):
+            if seen["victim_id"] not in tracker._victim_ids:
+                raise ValueError(f"stored sighting: row report_id = {seen['report_id']!r} of table "
+                                 f"sightings is of victim {seen['victim_id']!r}, not in the record")
+            tracker._add_sighting(seen["victim_id"], seen)
+        for victim_id in tracker.sightings:
+            tracker._settle(victim_id)
         tracker.reports_received = int(state["reports_received"])
         tracker.reallocations = int(state["reallocations"])
         tracker.time_s = float(state["time_s"])
@@ -150,10 +243,13 @@ class MissionTracker:
 
     # ------------------------------------------------------------------ inputs
 
-    def on_progress(self, progress: dict) -> int:
-        """A parsed progress message; returns the number of newly covered nodes.
+    def on_progress(self, progress: dict, now_s: float | None = None) -> int:
+        """A parsed progress message heard at wall time ``now_s``; returns the number of
+        newly covered nodes.
 
-        Raises ``ValueError`` for another map, an unknown robot or node, or an old seq.
+        Raises ``ValueError`` for another map, an unknown robot or node, an old seq, or
+        newly claimed nodes the robot cannot have reached (:mod:`.progress_checks`). A
+        refused message changes nothing (its seq included).
         """
         name = progress["robot"]
         if name not in self.robots:
@@ -163,38 +259,68 @@ class MissionTracker:
         track = self.robots[name]
         if progress["seq"] <= track.seq:
             raise ValueError(f"seq: {progress['seq']} not newer than {track.seq} (old or duplicate)")
-        try:
-            nodes = np.array([self.graph.index_of(i) for i in progress["explored"]], dtype=np.int64)
-        except (KeyError, TypeError) as error:
-            raise ValueError(f"explored: node {error} is not in the map") from None
+        lists = {}
+        for field in ("explored", "unreachable"):
+            try:
+                lists[field] = np.array([self.graph.index_of(i) for i in progress.get(field, ())],
+                                        dtype=np.int64)
+            except (KeyError, TypeError) as error:
+                raise ValueError(f"{field}: node {error} is not in the map") from None
+        nodes, given_up = lists["explored"], lists["unreachable"]
         for field in ("node", "goal"):
             if progress[field] is not None and progress[field] not in self.graph._index:
                 raise ValueError(f"{field}: {progress[field]!r} is not in the map")
         fresh = np.unique(nodes[~self.explored[nodes]]) if nodes.size else nodes
+        fresh_given_up = np.unique(given_up[~self.given_up[given_up]]) if given_up.size else given_up
+        here = None if progress["node"] is None else self.graph.index_of(progress["node"])
+        if self.limits is not None and now_s is not None:
+            claimed = fresh if here is None else np.append(fresh, here)
+            reason = motion_refusal(self.graph.positions[claimed], track.ref, progress["time_s"],
+                                    now_s, self.limits)
+            if reason is not None:
+                raise ValueError(f"progress of {name}: {reason}")
         if self.store is not None and fresh.size:
             self.store.add_explored(fresh.tolist(), max(self.time_s, progress["time_s"]))
+        if self.store is not None and fresh_given_up.size:
+            self.store.add_unreachable(fresh_given_up.tolist())
         track.seq = progress["seq"]
         new = int(fresh.size)
         if fresh.size:
             self.explored[fresh] = True
+        self.given_up[fresh_given_up] = True
+        advanced = (nodes.size > track.explored or progress["node"] != track.node
+                    or (progress["done"] and track.done_epoch != self.epoch))
         track.explored = int(nodes.size)
         track.node, track.goal = progress["node"], progress["goal"]
         self.time_s = max(self.time_s, progress["time_s"])
+        if now_s is not None and here is not None:
+            x, y = self.graph.positions[here]
+            track.ref = MotionRef(float(x), float(y), progress["time_s"], now_s)
+        previous = track.state
+        if track.state == "stalled" and advanced:
+            track.state = "waiting"    # moving again: re-admitted below
         if progress["done"] and progress["epoch"] == self.epoch:
             track.done_epoch = self.epoch
-            if track.state != "lost":   # only a heartbeat re-admits a lost robot
+            if track.state not in OUT_OF_TEAM:   # only a heartbeat re-admits a lost robot
                 track.state = "done"
-        elif not progress["done"] and track.state != "lost":
+        elif not progress["done"] and track.state not in OUT_OF_TEAM:
             track.state = "exploring"
+        if now_s is not None and (advanced or track.state != previous or track.advanced_at is None):
+            track.advanced_at = now_s
         return new
 
     def on_heartbeat(self, heartbeat: dict, now_s: float) -> bool:
-        """A parsed heartbeat at ``now_s`` (s); returns True when it re-admits a lost robot."""
+        """A parsed heartbeat at ``now_s`` (s); returns True when it re-admits a lost robot.
+
+        A stalled robot is not re-admitted by heartbeats: only by progress.
+        """
         name = heartbeat["robot"]
         if name not in self.robots:
             raise ValueError(f"robot: {name!r} is not in the team {self.names}")
         track = self.robots[name]
         track.heartbeat_at = now_s
+        if track.advanced_at is None:
+            track.advanced_at = now_s    # the stall clock starts when it is first heard
         if track.state != "lost":
             return False
         track.state = "done" if track.done_epoch == self.epoch else (
@@ -214,59 +340,133 @@ class MissionTracker:
                 lost.append(name)
         return lost
 
+    def stalled_robots(self, now_s: float, timeout_s: float) -> list[str]:
+        """Robots newly marked ``stalled``: heartbeating, but neither exploring, moving nor
+        finishing for more than ``timeout_s`` (wall s; <= 0: never). A robot done with its
+        region is waiting for work, not stalled."""
+        found = []
+        for name, track in self.robots.items():
+            if track.state in ("waiting", "exploring") and stalled(
+                    track.advanced_at, track.heartbeat_at, now_s, timeout_s):
+                track.state = "stalled"
+                found.append(name)
+        return found
+
     @property
     def alive(self) -> list[str]:
-        return [name for name in self.names if self.robots[name].state != "lost"]
+        return [name for name in self.names if self.robots[name].state not in OUT_OF_TEAM]
+
+    def _working(self) -> np.ndarray:
+        return np.array([self.robots[name].state not in OUT_OF_TEAM for name in self.names])
 
     def on_victim_report(self, report: dict) -> tuple[dict, bool]:
-        """A parsed victim report; returns (acknowledgement fields, whether it is new)."""
-        if report["robot"] not in self.robots:
-            raise ValueError(f"robot: {report['robot']!r} is not in the team {self.names}")
+        """A parsed victim report; returns (acknowledgement fields, whether it is new).
+
+        The record's position is the consensus of its sightings (:mod:`.victim_record`);
+        a report that disagrees is kept in the record's ``conflicts``. Raises
+        ``ValueError`` for a robot off the team or a report id not ``ROBOT/<key>``.
+        """
+        robot, report_id = report["robot"], report["report_id"]
+        if robot not in self.robots:
+            raise ValueError(f"robot: {robot!r} is not in the team {self.names}")
+        if not report_id.startswith(f"{robot}/") or len(report_id) > MAX_REPORT_ID_CHARS:
+            raise ValueError(f"report_id: {report_id[:MAX_REPORT_ID_CHARS]!r} is not "
+                             f"'{robot}/<key>' of at most {MAX_REPORT_ID_CHARS} characters")
         victim_id = report["victim_id"]
-        known = None
-        if victim_id is not None:
+        known = self._victim_ids.get(self.report_ids.get(report_id))
+        if known is None and victim_id is not None:
             known = self._victim_ids.get(victim_id)
-        else:
+        elif known is None:
             for i, victim in enumerate(self.victims):
                 if math.hypot(victim["x"] - report["x"], victim["y"] - report["y"]) <= self.merge_radius:
                     known = i
                     break
-        ack = {"robot": report["robot"], "report_id": report["report_id"],
+        ack = {"robot": robot, "report_id": report_id,
                "victim_id": victim_id if known is None else self.victims[known]["victim_id"],
                "duplicate": known is not None}
         if known is not None:
             record = self.victims[known]
+            seen = sighting(report) if report_id not in self.report_ids else None
+            before = (record["x"], record["y"], len(record["conflicts"]))
+            trial = self._trial(record["victim_id"], seen)
             if self.store is not None:
                 self.store.count_report(record["victim_id"], record["reports"] + 1,
-                                        self.reports_received + 1)
+                                        self.reports_received + 1, sighting=seen,
+                                        position=trial)
             record["reports"] += 1
             self.reports_received += 1
+            if seen is not None:
+                self._add_sighting(record["victim_id"], seen)
+                self._settle(record["victim_id"])
+            #: What the last duplicate report did to its record (for the coordinator's log).
+            self.last_effect = {"moved": (record["x"], record["y"]) != before[:2],
+                                "conflict": len(record["conflicts"]) > before[2]}
             return ack, False
+        self.last_effect = {"moved": False, "conflict": False}
         record_id = victim_id if victim_id is not None else f"v{len(self.victims)}"
         if record_id in self._victim_ids:   # a position-merged id that a real id also uses
             record_id = f"v{len(self.victims)}:{record_id}"
-        record = {"victim_id": record_id, "robot": report["robot"], "time_s": report["time_s"],
-                  "x": report["x"], "y": report["y"], "reports": 1}
+        record = {"victim_id": record_id, "robot": robot, "time_s": report["time_s"],
+                  "x": report["x"], "y": report["y"], "reports": 1, "conflicts": []}
         if self.store is not None:
-            self.store.add_victim(record, self.reports_received + 1)
+            self.store.add_victim(record, self.reports_received + 1, sighting=sighting(report))
         self.reports_received += 1
         self._victim_ids[record_id] = len(self.victims)
         self.victims.append(record)
+        self._add_sighting(record_id, sighting(report))
         ack["victim_id"] = record_id
         return ack, True
+
+    def _add_sighting(self, victim_id, seen: dict) -> None:
+        seen = {k: seen[k] for k in ("robot", "report_id", "x", "y", "time_s")}
+        sightings = self.sightings.setdefault(victim_id, [])
+        if len(sightings) < MAX_SIGHTINGS:
+            sightings.append(seen)
+        if len(self.report_ids) < MAX_REPORT_IDS:
+            self.report_ids[seen["report_id"]] = victim_id
+
+    def _trial(self, victim_id, seen: dict | None) -> tuple | None:
+        """(x, y, robot, time_s) the record would have with ``seen`` added; None if unchanged."""
+        sightings = self.sightings.get(victim_id, [])
+        if seen is None or len(sightings) >= MAX_SIGHTINGS:
+            return None
+        candidates = [*sightings, seen]
+        best, x, y, _ = consensus(candidates, self.merge_radius)
+        return x, y, candidates[best]["robot"], candidates[best]["time_s"]
+
+    def _settle(self, victim_id) -> None:
+        """The record's position, finder and conflicts from its sightings."""
+        record = self.victims[self._victim_ids[victim_id]]
+        sightings = self.sightings.get(victim_id)
+        if not sightings:
+            return
+        best, x, y, conflicts = consensus(sightings, self.merge_radius)
+        record.update(x=x, y=y, robot=sightings[best]["robot"], time_s=sightings[best]["time_s"],
+                      conflicts=[dict(c) for c in conflicts[:MAX_CONFLICTS]])
 
     # ------------------------------------------------------------------ reallocation
 
     @property
+    def unreachable(self) -> np.ndarray:
+        """Mask of the nodes given up by an agent and explored by nobody."""
+        return self.given_up & ~self.explored
+
+    @property
+    def open(self) -> np.ndarray:
+        """Mask of the nodes still to explore: neither explored nor unreachable."""
+        return ~(self.explored | self.given_up)
+
+    @property
     def unexplored(self) -> int:
-        return int(self.graph.num_nodes - np.count_nonzero(self.explored))
+        """How many nodes are still to explore (unreachable ones are not)."""
+        return int(np.count_nonzero(self.open))
 
     def reallocation_due(self, min_nodes: int) -> str | None:
         """The robot whose finished region calls for a reallocation now, or None."""
         if self.unexplored < max(1, min_nodes):
             return None
         for name, track in self.robots.items():
-            if (track.done_epoch == self.epoch and track.state != "lost"
+            if (track.done_epoch == self.epoch and track.state not in OUT_OF_TEAM
                     and (name, self.epoch) not in self._reallocated_for):
                 return name
         return None
@@ -291,8 +491,8 @@ class MissionTracker:
         """
         self._reallocated_for.add((trigger, self.epoch))
         robot_nodes = self._robot_nodes()
-        working = np.array([self.robots[name].state != "lost" for name in self.names])
-        unexplored = ~self.explored
+        working = self._working()
+        unexplored = self.open
         if mode not in REALLOCATION_MODES:
             raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
         labels = reallocate_for(self.names.index(trigger), self.graph, unexplored, self.labels,
@@ -302,8 +502,10 @@ class MissionTracker:
             return None
         return self._document(labels, epoch, trigger, "done")
 
-    def reallocate_lost(self, lost: str, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
+    def reallocate_lost(self, lost, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
         """Allocation document ``epoch``: the unexplored part of ``lost``'s region handed out.
+
+        ``lost``: a robot name, or several (lost or stalled robots coalesced into one epoch).
 
         Whatever the reallocation mode, a lost robot's remaining nodes go to the robots
         still alive (:func:`~spectral_allocator.core.reallocation.reallocate_remaining`
@@ -311,12 +513,12 @@ class MissionTracker:
         robots keep their own regions. Returns None when nothing of its region is left.
         Raises ``ValueError`` when no robot is alive.
         """
-        me = self.names.index(lost)
-        unexplored = ~self.explored
-        share = unexplored & (self.labels == me)
+        lost = [lost] if isinstance(lost, str) else list(lost)
+        unexplored = self.open
+        share = unexplored & np.isin(self.labels, [self.names.index(name) for name in lost])
         if not share.any():
             return None
-        working = np.array([self.robots[name].state != "lost" for name in self.names])
+        working = self._working()
         if not working.any():
             raise ValueError(f"reallocate: {int(share.sum())} nodes of {lost} remain but every "
                              "robot is lost")
@@ -324,7 +526,7 @@ class MissionTracker:
                                      capacities=capacities, seed=seed)
         labels = np.where(unexplored, self.labels, -1)
         labels[share] = split[share]
-        return self._document(labels, epoch, lost, "lost")
+        return self._document(labels, epoch, ",".join(lost), "lost")
 
     def _robot_nodes(self) -> list[int]:
         """Where each robot decides next: its goal, else its node, else its region's first node."""
@@ -358,6 +560,7 @@ class MissionTracker:
         """The mission status document's fields (see ``parse_mission_status``)."""
         n = self.graph.num_nodes
         explored = int(np.count_nonzero(self.explored))
+        unreachable = np.flatnonzero(self.unreachable)
         robots = {}
         for name, track in self.robots.items():
             age = None if track.heartbeat_at is None else round(now_s - track.heartbeat_at, 3)
@@ -366,6 +569,8 @@ class MissionTracker:
                             "heartbeat_age_s": age}
         return {"epoch": self.epoch, "map_id": self.map_id, "time_s": self.time_s,
                 "nodes_total": n, "nodes_explored": explored, "coverage": explored / n,
+                "nodes_unreachable": int(unreachable.size),
+                "unreachable": [self.graph.node_ids[i] for i in unreachable.tolist()],
                 "victims_found": len(self.victims), "victims": [dict(v) for v in self.victims],
                 "reports_received": self.reports_received, "reallocations": self.reallocations,
                 "robots": robots}

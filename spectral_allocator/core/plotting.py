@@ -40,22 +40,28 @@ def plot_allocation(allocation, path, *, title: str | None = None, ax=None):
         span = np.ptp(graph.positions, axis=0) + 1e-9
         aspect = float(np.clip(span[1] / span[0], 0.3, 3.0))
         fig, ax = plt.subplots(figsize=(10, 10 * aspect + 1.0))
-    node_colours = np.where(labels[:, None] >= 0, colours[np.maximum(labels, 0)],
-                            np.array([0.75, 0.75, 0.75, 1.0]))
     layout = graph.layout
-    if layout is not None and abs(layout.origin[2]) < 1e-9:
-        image = np.ones(layout.shape + (4,))
-        image[..., :3] = 0.15  # walls and unknown: dark
-        image[layout.rows, layout.cols] = node_colours
+    if layout is not None and layout.cell_nodes is not None and abs(layout.origin[2]) < 1e-9:
+        # Painted from the region label image of the map cells (a graph cell may hold
+        # several nodes, one per piece of free space it contains): one palette lookup
+        # per cell, no marker per node.
+        from spectral_allocator.core.allocation_file import region_label_image
+
+        k = len(robots)
+        palette = np.vstack([[0.15, 0.15, 0.15, 1.0], colours[:, :4], [0.75, 0.75, 0.75, 1.0]])
+        image = (palette * 255).round().astype(np.uint8)[region_label_image(allocation,
+                                                                            unassigned=k + 1)]
         ox, oy, _ = layout.origin
-        height, width = layout.shape
+        height, width = image.shape[:2]
         ax.imshow(image, origin="lower", interpolation="nearest",
-                  extent=(ox, ox + width * layout.cell_size, oy, oy + height * layout.cell_size))
+                  extent=(ox, ox + width * layout.resolution, oy, oy + height * layout.resolution))
     else:
         u, v, _ = graph.edge_list()
         if u.size <= MAX_EDGES_DRAWN:
             segments = np.stack([graph.positions[u], graph.positions[v]], axis=1)
             ax.add_collection(LineCollection(segments, colors="0.7", linewidths=0.6, zorder=1))
+        node_colours = np.where(labels[:, None] >= 0, colours[np.maximum(labels, 0)],
+                                np.array([0.75, 0.75, 0.75, 1.0]))
         size = float(np.clip(4000 / max(graph.num_nodes, 1), 2, 60))
         ax.scatter(graph.positions[:, 0], graph.positions[:, 1], c=node_colours, s=size, zorder=2)
     for r, (robot, node) in enumerate(zip(robots, allocation.start_nodes)):

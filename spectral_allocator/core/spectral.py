@@ -191,8 +191,12 @@ class Coarsening:
 
 
 def coarsen(affinity: sp.csr_matrix, node_weights: np.ndarray, *,
-            coarse_nodes: int = DEFAULT_COARSE_NODES) -> Coarsening:
+            coarse_nodes: int = DEFAULT_COARSE_NODES, min_nodes: int = 2) -> Coarsening:
     """Aggregate the graph until it has at most ``coarse_nodes`` nodes.
+
+    A level that would leave fewer than ``min_nodes`` nodes is not taken (a star's
+    hub aggregates every leaf: one node, nothing to embed); the coarsening stops at
+    the level before, the fine graph itself if need be.
 
     Uses pyamg's standard aggregation on the graph itself, so every aggregate is a
     connected set of nodes; coarse edge affinities are summed (``P^T A P``) and
@@ -207,9 +211,11 @@ def coarsen(affinity: sp.csr_matrix, node_weights: np.ndarray, *,
     while current.shape[0] > coarse_nodes:
         aggregation, _ = standard_aggregation(current)
         aggregation = sp.csr_matrix(aggregation)
-        if np.any(np.diff(aggregation.indptr) != 1) or aggregation.shape[1] >= 0.9 * current.shape[0]:
-            # A node left out of every aggregate (isolated) or no real progress
-            # (e.g. a star): stop here rather than build a wrong hierarchy.
+        if (np.any(np.diff(aggregation.indptr) != 1) or aggregation.shape[1] >= 0.9 * current.shape[0]
+                or aggregation.shape[1] < min_nodes):
+            # A node left out of every aggregate (isolated), no real progress, or a
+            # collapse (e.g. a star into its hub): stop here rather than build a wrong
+            # hierarchy.
             break
         level_map = aggregation.indices  # one nonzero per row: the aggregate id
         aggregate_of = level_map[aggregate_of]

@@ -30,6 +30,12 @@ robots on ``allowed_robots`` (default: the team) are heard. With ``state_dir`` t
 mission (map id, epoch, allocation, coverage, victim record) is kept in SQLite
 (:mod:`spectral_allocator.core.mission_store`) and a restarted coordinator resumes it.
 
+A lifecycle node (:mod:`~spectral_allocator.nodes.coordinator_lifecycle`): configure
+reads the parameters and opens the store, activate starts publishing, deactivate stops
+it, cleanup frees; ``autostart`` (default true) does configure and activate at start.
+While active it publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz: a
+status per robot, the allocation, the coverage; :mod:`spectral_allocator.ros.diagnostics`).
+
 A map is converted and allocated on a worker thread, so the executor keeps serving
 callbacks (parameters, new maps) while a big map is partitioned. The newest map
 wins: a result for a map that has since been superseded is dropped. A map that
@@ -50,44 +56,54 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.allocation import allocate
 from spectral_allocator.core.graph import graph_from_json
-from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StoreError
-from spectral_allocator.core.mission_tracker import REALLOCATION_MODES, MissionTracker
+from spectral_allocator.core.map_acceptance import check_team_graph
+from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StateDirError, StoreError
+from spectral_allocator.core.mission_tracker import OUT_OF_TEAM, REALLOCATION_MODES, MissionTracker
+from spectral_allocator.core.progress_checks import MotionLimits
+from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, RobotInputs, clip
+from spectral_allocator.nodes.coordinator_lifecycle import CoordinatorLifecycle
 from spectral_allocator.nodes.coordinator_parameters import (
     ALLOCATION_PARAMETERS,
     EMPTY_DEFAULT,
     HELP,
+    LIFECYCLE_PARAMETERS,
     MISSION_PARAMETERS,
     PARAMETERS,
+    RANGES,
     ROBOT_NAME,
     TOPIC_PARAMETERS,
     Settings,
     settings_from_values,
 )
+from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coordinator_id
 from spectral_allocator.ros.conversions import (
     allocation_msg,
-    graph_from_occupancy_msg,
     region_markers,
-    victim_markers,
+    team_graph_from_msg,
 )
-from spectral_allocator.ros.mission_messages import (
-    parse_heartbeat,
-    parse_progress,
-    parse_victim_report,
-    to_msg,
-    victim_ack_msg,
+from spectral_allocator.ros.diagnostics import (
+    DIAGNOSTICS_PERIOD_S,
+    coordinator_statuses,
+    diagnostic_array,
+    waiting_status,
 )
+from spectral_allocator.ros.mission_messages import progress_max_chars, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
+from spectral_allocator.ros.parameters import declare
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
+    DIAGNOSTICS_QOS,
     HEARTBEAT_QOS,
     MAP_QOS,
     MARKER_QOS,
@@ -96,17 +112,7 @@ from spectral_allocator.ros.qos import (
     STATUS_QOS,
 )
 
-
-def _clip(text: str, limit: int = 500) -> str:
-    """``text`` cut to ``limit`` characters: an error may quote a value of megabytes."""
-    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
-
-
-#: Refusals of messages from robots off the allow-list are logged at most this often
-#: per robot name (wall s), with a count of what was refused meanwhile.
-REFUSAL_LOG_PERIOD_S = 5.0
-#: Distinct (kind, name) pairs remembered for rate limiting; beyond it, one shared entry per kind.
-_MAX_REFUSED_NAMES = 256
+__all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
 
 @dataclass(frozen=True)
@@ -122,31 +128,55 @@ class _Job:
     settings: Settings
 
 
-class Coordinator(Node):
-    """Allocates each new map to the robot team; see the module docstring."""
+class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, LifecycleNode):
+    """Allocates each new map to the robot team; see the module docstring.
+
+    A lifecycle node (:mod:`~spectral_allocator.nodes.coordinator_lifecycle`): the
+    parameters are declared here, read and checked by configure (:meth:`_configure`).
+    """
 
     def __init__(self, **kwargs):
         super().__init__("coordinator", **kwargs)
         for name, default, description in PARAMETERS:
-            declared = self.declare_parameter(name, default,
-                                              ParameterDescriptor(description=description))
+            declared = declare(self, name, default, description, RANGES)
             if declared.type_ == Parameter.Type.NOT_SET:
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                EMPTY_DEFAULT[name])])
-        for name, default, description in MISSION_PARAMETERS + TOPIC_PARAMETERS:
+        for name, default, description in MISSION_PARAMETERS + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS:
             # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
-            self.declare_parameter(name, default,
-                                   ParameterDescriptor(description=description, read_only=True))
+            declare(self, name, default, description, RANGES, read_only=True)
+        self._init_lifecycle()
+        self._start_lifecycle(bool(self.get_parameter("autostart").value))
+
+    def _configure(self) -> None:
+        """The lifecycle's configure: parameters checked, store opened, entities made."""
+        # Numbers are in range (RANGES, checked by rclpy at declaration); the rest is checked here.
         self._heartbeat_timeout = float(self.get_parameter("heartbeat_timeout").value)
-        if not (math.isfinite(self._heartbeat_timeout) and self._heartbeat_timeout > 0):
-            raise ValueError(f"heartbeat_timeout: {self._heartbeat_timeout} must be > 0 (s)")
         allowed = self.get_parameter_or("allowed_robots").value or []
         for name in allowed:
             if not ROBOT_NAME.fullmatch(name):
                 raise ValueError(f"allowed_robots: {name!r} is not a ROS name token")
         self._allowed = frozenset(allowed)
         self._store, self._stored = self._open_store(self.get_parameter("state_dir").value)
+        self._held: list = []    # allocation results computed while not active
         self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
+        value = self.get_parameter
+        self._limits = MotionLimits(float(value("max_robot_speed").value),
+                                    float(value("max_time_scale").value),
+                                    float(value("progress_tolerance").value))
+        self._stall_timeout = float(value("stall_timeout").value)
+        self._min_interval = float(value("reallocation_min_interval").value)
+        takeover_timeout = float(value("takeover_timeout").value)
+        stored_id = self._store.get_meta("coordinator_id") if self._store is not None else None
+        self.coordinator_id = value("coordinator_id").value or stored_id or new_coordinator_id()
+        if self._store is not None and stored_id is None:
+            self._store.set_meta("coordinator_id", self.coordinator_id)
+        self._last_reallocation = -math.inf   # monotonic s
+        self._progress_cap = 0
+        self._fresh_mission = False    # the next allocation starts a new mission (~/new_mission)
+        self._carry_stored = None      # a stored mission of another map: its record carries over
+        self._standby_graph = None     # (graph, document) of the newest map, while standing by
+        self._good_map = None          # (source, msg) of the allocation in force
         self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
         self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
         self._reallocate = bool(self.get_parameter("reallocate").value)
@@ -155,20 +185,16 @@ class Coordinator(Node):
             raise ValueError(f"reallocation_mode: {self._reallocation_mode!r} is not one of "
                              f"{REALLOCATION_MODES}")
         status_period = float(self.get_parameter("status_period").value)
-        if not (math.isfinite(status_period) and status_period > 0):
-            raise ValueError(f"status_period: {status_period} must be > 0 (s)")
-        if not (math.isfinite(self._merge_radius) and self._merge_radius >= 0):
-            raise ValueError(f"victim_merge_radius: {self._merge_radius} must be >= 0 (m)")
         # Bad start-up values fail here, with the same message a later set would get.
         self._settings = settings_from_values(self._parameter_values())
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        for callback, _ in self._parameter_callbacks():
+            (self.add_on_set_parameters_callback if callback == self._on_set_parameters
+             else self.add_post_set_parameters_callback)(callback)
 
-        #: The last published allocation document (None before the first one).
-        self.last_allocation: dict | None = None
         self._lock = threading.Lock()  # guards _newest_epoch, _last_map and _queued
-        # Epochs continue from the stored one: agents ignore an epoch not newer than theirs.
-        self._newest_epoch = self._stored["epoch"] if self._stored else 0
+        # Epochs continue from the stored one (and never go back in this process, through
+        # a cleanup and configure): agents ignore an epoch not newer than theirs.
+        self._newest_epoch = max(self._newest_epoch, self._stored["epoch"] if self._stored else 0)
         self._last_map: tuple[str, OccupancyGrid | String] | None = None
         self._queued: Future | None = None
         # One worker: maps are allocated one at a time, in arrival order.
@@ -185,8 +211,6 @@ class Coordinator(Node):
         self.create_subscription(OccupancyGrid, topic("map_topic").value, self._on_map, MAP_QOS)
         self.create_subscription(String, topic("map_graph_topic").value, self._on_map, MAP_QOS)
 
-        #: Mission bookkeeping of the current map (None before the first allocation).
-        self.tracker: MissionTracker | None = None
         self._graph = None
         self._ack_pub = self.create_publisher(String, topic("acks_topic").value, REPORT_QOS)
         self._status_pub = self.create_publisher(String, topic("status_topic").value,
@@ -199,12 +223,24 @@ class Coordinator(Node):
         self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
                                  REPORT_QOS)
         self.create_timer(status_period, self._publish_status)
-        self.create_timer(min(0.5, self._heartbeat_timeout / 4), self._check_heartbeats)
+        self.create_timer(min(0.5, self._heartbeat_timeout / 4), self._check_liveness)
+        self._init_peers(topic("allocation_topic").value, topic("status_topic").value, ALLOCATION_QOS,
+                         MISSION_STATUS_QOS, takeover_timeout,
+                         listen_s=float(value("listen_period").value))
+        self.create_timer(0.1, self._check_role)
+        self.create_service(Trigger, "~/new_mission", self._on_new_mission)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.get_logger().info(
             f"allocating maps on '{topic('map_topic').value}' and "
             f"'{topic('map_graph_topic').value}' to {[r.name for r in self._settings.robots]}")
 
     # ------------------------------------------------------------------ parameters
+
+    def _parameter_callbacks(self):
+        """(callback, remover) of the parameter checks configure adds and cleanup removes."""
+        return ((self._on_set_parameters, self.remove_on_set_parameters_callback),
+                (self._on_parameters_set, self.remove_post_set_parameters_callback))
 
     def _parameter_values(self, overrides=()) -> dict:
         values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
@@ -253,12 +289,12 @@ class Coordinator(Node):
             return None  # superseded while queued
         settings = job.settings
         if job.source == "map":
-            graph = graph_from_occupancy_msg(
-                job.msg, cell_size=settings.cell_size, connectivity=settings.connectivity,
-                thresholds=settings.thresholds, max_nodes=settings.max_nodes,
-                max_cells=settings.max_cells)
+            graph, how = team_graph_from_msg(job.msg, settings.recipe, max_nodes=settings.max_nodes,
+                                             max_cells=settings.max_cells)
         else:
             graph = graph_from_json(job.msg.data, max_nodes=settings.max_nodes)
+            how = f"{graph.num_nodes} nodes as given"
+        check_team_graph(graph, settings.robots)   # the rule the agents apply too
         allocation = allocate(graph, settings.robots, seed=settings.seed,
                               start_in_region=settings.start_in_region,
                               tolerance=settings.tolerance)
@@ -266,7 +302,7 @@ class Coordinator(Node):
         # Stamp 0: RViz draws the markers with the latest transform of their frame,
         # whatever its fixed frame, instead of looking up the map's load time.
         markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
-        return document, allocation_msg(document), markers, graph
+        return document, markers, graph, how
 
     def _on_job_done(self, job: _Job, future: Future) -> None:
         """Worker thread (or the submitting thread, for a cancelled job)."""
@@ -294,19 +330,26 @@ class Coordinator(Node):
                 self.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
                                        f"{self._newest_epoch}: result dropped")
                 continue
-            document, message, markers, graph = result
+            document, markers, graph, how = result
+            if self.role in ("listening", "inactive"):
+                self._held.append((job, future))   # published once active and alone
+                continue
+            if self.role == "standby":
+                self._standby_graph = (graph, document)
+                continue
+            document["coordinator_id"] = self.coordinator_id
+            self._good_map = (job.source, job.msg)
             stored, self._stored = self._stored, None
             resumed = stored is not None and self.tracker is None and self._resume(graph, document, stored)
             if resumed:
                 # The stored mission goes on: its newest allocation (latched again, same
                 # epoch: agents that hold it ignore it, restarted ones take it).
                 document = self.tracker.allocation
-                message = allocation_msg(document)
                 markers = region_markers(graph, SimpleNamespace(
                     labels=self.tracker.labels, robots=job.settings.robots), graph.frame_id, stamp=None)
             else:
                 self._start_tracking(graph, document)
-            self._allocation_pub.publish(message)
+            self._allocation_pub.publish(allocation_msg(document))
             self._marker_pub.publish(markers)
             self.last_allocation = document
             quality = document["quality"]
@@ -314,14 +357,14 @@ class Coordinator(Node):
                 continue   # _resume logged it
             self.get_logger().info(
                 f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
-                f"{sum(quality['region_nodes'])} nodes, regions {quality['region_nodes']}, "
+                f"{how}; regions {quality['region_nodes']}, "
                 f"max deviation {100 * quality['max_deviation']:.2f} %, "
                 f"connected {quality['connected']}")
 
     def _log_refused(self, job: _Job, reason: str) -> None:
         kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
                 if self.last_allocation else "no allocation published yet")
-        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {_clip(reason, 4000)}; "
+        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {clip(reason, 4000)}; "
                                 f"{kept}")
 
     # ------------------------------------------------------------------ mission
@@ -329,22 +372,20 @@ class Coordinator(Node):
     def _open_store(self, state_dir: str):
         """(store, stored mission) of ``state_dir``; (None, None) without one.
 
-        A state file that cannot be used is moved aside (``.corrupt-<time>``, kept for
-        inspection) and a new one started, so that the coordinator keeps serving.
+        A ``state_dir`` that cannot hold a store (a file, not writable) is a
+        ``ValueError`` naming it (the node does not start). A state file that cannot be
+        used is moved aside (``.corrupt-<time>``, kept for inspection) and a new one
+        started, so that the coordinator keeps serving.
         """
         if not state_dir:
             return None, None
         try:
             store = MissionStore.in_dir(state_dir)
             stored = store.load()
+        except StateDirError:
+            raise
         except StoreError as error:
-            path = Path(state_dir) / STORE_FILE
-            aside = path.with_name(f"{path.name}.corrupt-{int(time.time())}")
-            for suffix in ("", "-wal", "-shm"):
-                if Path(str(path) + suffix).exists():
-                    os.replace(str(path) + suffix, str(aside) + suffix)
-            self.get_logger().error(f"state_dir: {error}; moved to {aside}, starting a new mission store")
-            store, stored = MissionStore.in_dir(state_dir), None
+            store, stored = self._move_store_aside(state_dir, "corrupt", error), None
         if stored is not None:
             self.get_logger().info(
                 f"mission store {store.path}: map {stored['map_id']} at epoch {stored['epoch']}, "
@@ -352,109 +393,137 @@ class Coordinator(Node):
                 "resuming when that map arrives")
         return store, stored
 
+    def _move_store_aside(self, state_dir: str, why: str, error: Exception) -> MissionStore:
+        """Move the store file of ``state_dir`` to ``<file>.<why>-<time>`` and open a new one."""
+        path = Path(state_dir) / STORE_FILE
+        if self.__dict__.get("_store") is not None:
+            self._store.close()
+        aside = path.with_name(f"{path.name}.{why}-{time.time_ns()}")
+        for suffix in ("", "-wal", "-shm"):
+            if Path(str(path) + suffix).exists():
+                os.replace(str(path) + suffix, str(aside) + suffix)
+        self.get_logger().error(f"state_dir: {error}; the store was moved to {aside} (kept for "
+                                "inspection), starting a new mission store")
+        store = MissionStore.in_dir(state_dir)
+        store.set_meta("coordinator_id", getattr(self, "coordinator_id", None) or new_coordinator_id())
+        return store
+
     def _resume(self, graph, document: dict, stored: dict) -> bool:
-        """Continue the stored mission if ``document`` is for its map and team."""
+        """Continue the stored mission if ``document`` is for its map and team.
+
+        Another map or team: a new allocation, the stored victim record carried over.
+        A stored mission that does not fit its map is moved aside (never overwritten).
+        """
         names = [r["name"] for r in document["robots"]]
         stored_names = [r.get("name") for r in stored["allocation"].get("robots", [])]
         if stored["map_id"] != document["map_id"] or stored_names != names:
             self.get_logger().warning(
                 f"stored mission is for map {stored['map_id']} and robots {stored_names}, not map "
-                f"{document['map_id']} and {names}: starting a new mission")
+                f"{document['map_id']} and {names}: a new allocation; the victim record "
+                f"({len(stored['victims'])} victims) carries over")
+            self._carry_stored = stored
             return False
         try:
             tracker = MissionTracker.restore(graph, stored, merge_radius=self._merge_radius,
-                                             store=self._store)
+                                             store=self._store, limits=self._limits)
         except (ValueError, KeyError, TypeError) as error:
-            self.get_logger().error(f"stored mission refused: {error}; starting a new mission")
+            self._store = self._move_store_aside(
+                self.get_parameter("state_dir").value, "invalid",
+                f"{self._store.path}: stored mission refused: {error}")
             return False
+        self._set_tracker(graph, tracker)
         # Robots were running before the crash: one that stays silent from now on
         # (it died while the coordinator was down) is lost after heartbeat_timeout.
-        now = self._now_s()
-        for track in tracker.robots.values():
-            track.heartbeat_at = now
-        self._graph, self.tracker = graph, tracker
+        self._refresh_liveness()
         self.get_logger().warning(
             f"resumed the stored mission: map {tracker.map_id}, allocation epoch {tracker.epoch} "
             f"published again, coverage "
             f"{100 * (1 - tracker.unexplored / graph.num_nodes):.1f} %, {len(tracker.victims)} victims")
         return True
 
-    def _start_tracking(self, graph, document: dict) -> None:
-        old = self.tracker
-        self._graph = graph
-        carry = (old if old is not None and old.map_id == document["map_id"]
-                 and old.names == [r["name"] for r in document["robots"]] else None)
+    def _refresh_liveness(self) -> None:
+        """Every robot's heartbeat and progress clocks from now: after a time this node did
+        not listen (a restart, a takeover, an activation), silence counts from here."""
+        if self.tracker is not None:
+            now = self._now_s()
+            for track in self.tracker.robots.values():
+                track.heartbeat_at = track.advanced_at = now
+
+    def _set_tracker(self, graph, tracker: MissionTracker) -> None:
+        self._graph, self.tracker = graph, tracker
+        self._progress_cap = progress_max_chars(graph.node_ids)
+
+    def _start_tracking(self, graph, document: dict, record: dict | None = None) -> None:
+        """A new allocation's tracker: the mission goes on (what was explored, mapped to this
+        graph, and the victim record), unless ``~/new_mission`` asked for a new one."""
+        carry = None if self._fresh_mission else self.tracker
+        record = None if self._fresh_mission else (record or self._carry_stored)
+        self._fresh_mission, self._carry_stored = False, None
+        starts = {r.name: r.start for r in self._settings.robots if r.start is not None}
+        kwargs = dict(merge_radius=self._merge_radius, carry=carry, limits=self._limits,
+                      starts=starts, record=record)
         try:
-            self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius,
-                                          store=self._store, carry=carry)
+            tracker = MissionTracker(graph, document, store=self._store, **kwargs)
         except StoreError as error:
             self.get_logger().error(f"mission store: {error}; this mission is not persisted")
-            self.tracker = MissionTracker(graph, document, merge_radius=self._merge_radius, carry=carry)
+            tracker = MissionTracker(graph, document, **kwargs)
+        self._set_tracker(graph, tracker)
+
+    def _on_new_mission(self, request, response):
+        """``~/new_mission`` (std_srvs/Trigger): the last map allocated again as a new mission:
+        no explored node, an empty victim record."""
+        last_map = self._good_map    # the map of the allocation in force, not a refused one
+        if not self._active() or last_map is None:
+            response.success = False
+            response.message = (f"coordinator {self.coordinator_id} is {self.role}" if not self._active()
+                                else "no map received yet")
+            return response
+        self._fresh_mission = True
+        self._submit(*last_map)
+        response.success = True
+        response.message = f"new mission: allocation epoch {self._newest_epoch}, empty record"
+        self.get_logger().warning(f"~/new_mission: {response.message}")
+        return response
+
+    def _adopt(self, peer) -> None:
+        """Take over from a silent ``peer``: the shared store's mission, else its last
+        allocation and status, as epoch peer's + 1 (see coordinator_peers)."""
+        stored, self._stored = self._shared_store_mission(), None
+        epoch = max(peer.epoch, stored["epoch"] if stored else 0) + 1
+        with self._lock:
+            self._newest_epoch = max(self._newest_epoch, epoch)
+        if self._standby_graph is None:
+            self.get_logger().warning("no map yet: allocating when one arrives")
+            return
+        graph, own = self._standby_graph
+        self._standby_graph = None
+        status = peer.status or {}
+        if stored is not None and stored["map_id"] == graph.map_id():
+            base, record = stored["allocation"], None
+            try:
+                tracker = MissionTracker.restore(graph, stored, merge_radius=self._merge_radius,
+                                                 store=self._store, limits=self._limits)
+                self._set_tracker(graph, tracker)
+                self._refresh_liveness()
+            except (ValueError, KeyError, TypeError) as error:
+                self._store = self._move_store_aside(self.get_parameter("state_dir").value, "invalid",
+                                                     f"stored mission refused: {error}")
+                self.tracker, base = None, own
+        else:
+            base = peer.allocation if peer.allocation and peer.allocation["map_id"] == graph.map_id() else own
+            record = {"victims": status.get("victims", []), "sightings": [],
+                      "reports_received": status.get("reports_received", 0)}
+            self.tracker = None
+        document = dict(base, epoch=epoch, coordinator_id=self.coordinator_id)
+        if self.tracker is None:
+            self._start_tracking(graph, document, record)
+        else:
+            self.tracker.set_allocation(document)
+        self._publish_allocation(document)
+        self._publish_status()
 
     def _mission_refused(self, what: str, error: Exception) -> None:
-        self.get_logger().error(f"{what} refused: {_clip(str(error))}")
-
-    def _admitted(self, what: str, robot: str) -> bool:
-        """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""
-        allowed = self._allowed or {r.name for r in self._settings.robots}
-        if robot in allowed:
-            return True
-        key = (what, robot)
-        if key not in self._refused and len(self._refused) >= _MAX_REFUSED_NAMES:
-            key = (what, None)    # garbage names must not grow this table without bound
-        entry = self._refused.setdefault(key, [-math.inf, 0])
-        entry[1] += 1
-        now = time.monotonic()
-        if now - entry[0] >= REFUSAL_LOG_PERIOD_S:
-            self.get_logger().warning(
-                f"{what} from {_clip(repr(robot), 80)} refused: not on the allow-list {sorted(allowed)} "
-                f"({entry[1]} such message(s) from {'this name' if key[1] == robot else 'unlisted names'} "
-                f"refused since the last such warning)")
-            entry[:] = [now, 0]
-        return False
-
-    def _on_progress(self, msg: String) -> None:
-        try:
-            progress = parse_progress(msg)
-            if not self._admitted("progress", progress["robot"]):
-                return
-            if self.tracker is None:
-                return   # normal while the first map is allocated; progress is cumulative
-            self.tracker.on_progress(progress)
-        except ValueError as error:
-            if "old or duplicate" not in str(error):
-                self._mission_refused("progress", error)
-            return
-        try:
-            self._maybe_reallocate()
-        except Exception:  # a bug must not take the coordinator down; the epoch stays
-            self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
-
-    def _on_heartbeat(self, msg: String) -> None:
-        try:
-            heartbeat = parse_heartbeat(msg)
-            if not self._admitted("heartbeat", heartbeat["robot"]) or self.tracker is None:
-                return
-            back = self.tracker.on_heartbeat(heartbeat, self._now_s())
-        except ValueError as error:
-            return self._mission_refused("heartbeat", error)
-        if back:
-            self.get_logger().warning(
-                f"{heartbeat['robot']}: heartbeat again, re-admitted (state "
-                f"{self.tracker.robots[heartbeat['robot']].state}); it gets work at the next "
-                "reallocation (when it reports its region done)")
-            self._publish_status()
-
-    def _check_heartbeats(self) -> None:
-        """Timer: robots silent for ``heartbeat_timeout`` are lost; their nodes go to the others."""
-        tracker = self.tracker
-        if tracker is None:
-            return
-        for name in tracker.lost_robots(self._now_s(), self._heartbeat_timeout):
-            self.get_logger().warning(
-                f"{name}: no heartbeat for {self._heartbeat_timeout:g} s: lost; alive: {tracker.alive}")
-            self._reallocate_lost(name)
-            self._publish_status()
+        self.get_logger().error(f"{what} refused: {clip(str(error))}")
 
     def _next_epoch(self) -> int | None:
         """The epoch of a reallocation now; None while a new map is being allocated
@@ -464,44 +533,40 @@ class Coordinator(Node):
                 return None
             return self._newest_epoch + 1
 
-    def _reallocate_lost(self, name: str) -> None:
+    def _run_reallocation(self) -> None:
+        """At most one reallocation per ``reallocation_min_interval``: lost or stalled robots'
+        regions first (all of them in one epoch), else a robot done with its region."""
+        tracker = self.tracker
+        if tracker is None or not self._active():
+            return
+        if time.monotonic() - self._last_reallocation < self._min_interval:
+            return   # coalesced: the liveness timer asks again
+        out = [name for r, name in enumerate(tracker.names)
+               if tracker.robots[name].state in OUT_OF_TEAM and (tracker.open & (tracker.labels == r)).any()]
+        if out:
+            self._reallocate_lost(out)
+        elif self._reallocate:
+            self._maybe_reallocate()
+
+    def _reallocate_lost(self, names: list[str]) -> None:
         tracker = self.tracker
         epoch = self._next_epoch()
         if epoch is None:
             return
+        self._last_reallocation = time.monotonic()
         settings = self._settings
         try:
-            document = tracker.reallocate_lost(name, epoch, seed=settings.seed,
+            document = tracker.reallocate_lost(names, epoch, seed=settings.seed,
                                                capacities=[r.capacity for r in settings.robots])
         except ValueError as error:
-            return self._mission_refused(f"reallocation of lost {name}'s region", error)
+            return self._mission_refused(f"reallocation of {names}'s regions", error)
         if document is None:
-            self.get_logger().info(f"{name}: nothing of its region is left to hand out")
             return
-        self._publish_reallocation(document, epoch, f"{name} lost")
-
-    def _on_victim_report(self, msg: String) -> None:
-        try:
-            report = parse_victim_report(msg)
-            if not self._admitted("victim report", report["robot"]):
-                return
-            if self.tracker is None:
-                raise ValueError("no allocation yet (the report will be resent)")
-            ack, new = self.tracker.on_victim_report(report)
-        except ValueError as error:
-            return self._mission_refused("victim report", error)
-        self._ack_pub.publish(victim_ack_msg(**ack))
-        if new:
-            victim = self.tracker.victims[-1]
-            self.get_logger().info(f"victim {victim['victim_id']} found by {victim['robot']} at "
-                                   f"({victim['x']:.1f}, {victim['y']:.1f}), t = {victim['time_s']:.1f} s")
-            self._victim_marker_pub.publish(victim_markers(self.tracker.victims, self._graph.frame_id))
-            self._publish_status()
+        states = ", ".join(f"{name} {tracker.robots[name].state}" for name in names)
+        self._publish_reallocation(document, epoch, states)
 
     def _maybe_reallocate(self) -> None:
         tracker = self.tracker
-        if not self._reallocate or tracker is None:
-            return
         trigger = tracker.reallocation_due(self._min_nodes)
         if trigger is None:
             return
@@ -520,6 +585,7 @@ class Coordinator(Node):
                                    f"{tracker.unexplored} unexplored nodes: it would get nothing, "
                                    "or arrive too late to help")
             return
+        self._last_reallocation = time.monotonic()
         self._publish_reallocation(document, epoch, f"{trigger} finished its region")
 
     def _publish_reallocation(self, document: dict, epoch: int, why: str) -> None:
@@ -528,40 +594,60 @@ class Coordinator(Node):
             if self._newest_epoch + 1 != epoch:
                 return  # a map arrived meanwhile
             self._newest_epoch = epoch
+        document["coordinator_id"] = self.coordinator_id
         try:
             tracker.set_allocation(document)   # committed before it is published
         except ValueError as error:
             return self._mission_refused(f"allocation epoch {epoch}", error)
-        self._allocation_pub.publish(allocation_msg(document))
-        self.last_allocation = document
-        self._marker_pub.publish(region_markers(
-            self._graph, SimpleNamespace(labels=tracker.labels, robots=self._settings.robots),
-            self._graph.frame_id))
+        self._publish_allocation(document)
         re = document["quality"]["reallocation"]
         self.get_logger().info(
             f"{why}: {re['unexplored_nodes']} unexplored nodes, re-allocated as epoch "
             f"{document['epoch']}, regions {re['region_nodes']}")
         self._publish_status()
 
+    def _publish_allocation(self, document: dict) -> None:
+        self._allocation_pub.publish(allocation_msg(document))
+        self.last_allocation = document
+        self._marker_pub.publish(region_markers(
+            self._graph, SimpleNamespace(labels=self.tracker.labels, robots=self._settings.robots),
+            self._graph.frame_id))
+
+    def _release_held(self) -> None:
+        """Allocations computed while listening: published now (this coordinator is active)."""
+        held, self._held = self._held, []
+        for item in held:
+            self._finished.put(item)
+        if held:
+            self._finished_guard.trigger()
+
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _publish_status(self) -> None:
-        if self.tracker is not None:
-            self._status_pub.publish(to_msg("mission_status", self.tracker.status(self._now_s())))
+        if self.tracker is not None and self._active():
+            self._status_pub.publish(to_msg("mission_status", dict(
+                self.tracker.status(self._now_s()), coordinator_id=self.coordinator_id)))
 
-    def destroy_node(self):
-        # Let a running allocation finish before the guard condition goes away.
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        if self._store is not None:
-            self._store.close()
-        return super().destroy_node()
+    def _publish_diagnostics(self) -> None:
+        """Timer: ``/diagnostics`` while active (a standby's would contradict the active's)."""
+        if not self._active():
+            return
+        node, stamp = self.get_name(), self.get_clock().now().to_msg()
+        if self.tracker is None:
+            statuses = [waiting_status(node, "allocation", "no map allocated yet")]
+        else:
+            statuses = coordinator_statuses(node, self.tracker.status(self._now_s()),
+                                            self.tracker.allocation.get("quality") or {},
+                                            coordinator_id=self.coordinator_id)
+        self._diagnostics_pub.publish(diagnostic_array(statuses, stamp))
 
 
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     run_node(Coordinator, args, name="coordinator", parser=help_parser(
-        "coordinator", HELP, PARAMETERS + MISSION_PARAMETERS + TOPIC_PARAMETERS, defaults=EMPTY_DEFAULT))
+        "coordinator", HELP, PARAMETERS + MISSION_PARAMETERS + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS,
+        defaults=EMPTY_DEFAULT, ranges=RANGES))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""The coordinator's parameters: the tables it declares from (and its ``--help`` is
-made from), their validation into :class:`Settings`, and the help text.
+"""The coordinator's parameters: the tables it declares from (and its ``--help`` and
+``config/coordinator.yaml`` are made from), their ranges, their validation into
+:class:`Settings`, and the help text.
 
 Pure parameter logic apart from the node (:mod:`spectral_allocator.nodes.coordinator`),
 so that it reads, and is tested, without a ROS graph.
@@ -18,8 +19,15 @@ from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
     UNKNOWN_AS_CHOICES,
-    OccupancyThresholds,
 )
+from spectral_allocator.core.occupancy_graph import GraphRecipe, OccupancyThresholds
+from spectral_allocator.ros.graph_parameters import (
+    GRAPH_PARAMETERS,
+    GRAPH_RANGES,
+    SENSOR_PARAMETER,
+    recipe_from_values,
+)
+from spectral_allocator.ros.parameters import POSITIVE_MIN, at_least, between, count, positive
 
 #: (name, default, description) of every parameter; the ``--help`` text is made
 #: from this table too.
@@ -30,8 +38,8 @@ PARAMETERS = (
     ("starts", Parameter.Type.DOUBLE_ARRAY,
      "start positions as flattened x, y pairs in metres in the map frame; [] means none"),
     ("start_in_region", False, "each region must contain its robot's start (needs starts)"),
-    ("cell_size", 0.0, "graph cell side in metres (a multiple of the map resolution); "
-                       "0 means the map resolution"),
+    *GRAPH_PARAMETERS,
+    SENSOR_PARAMETER,
     ("connectivity", 8, "grid neighbourhood, 4 or 8"),
     ("occupied_thresh", 65, "cells with occupancy >= this are walls (0..100)"),
     ("free_thresh", 25, "cells with 0 <= occupancy <= this are free (< occupied_thresh)"),
@@ -59,6 +67,21 @@ MISSION_PARAMETERS = (
      "robot names whose progress, heartbeats and victim reports are accepted; [] = robots"),
     ("state_dir", "", "directory of the mission store (SQLite, WAL): a restarted coordinator "
                       "resumes the mission found there; '' = no persistence"),
+    ("max_robot_speed", 2.0, "progress claiming nodes farther than max_robot_speed (m/s, simulated) "
+                             "x elapsed + progress_tolerance from the robot's last position is refused"),
+    ("max_time_scale", 100.0, "simulated s per wall s at most: bounds the elapsed time of that check "
+                              "(a forged time_s cannot buy distance)"),
+    ("progress_tolerance", 2.0, "slack (m) of the motion check: sensor footprint, cell size, pose noise"),
+    ("stall_timeout", 30.0, "a robot that heartbeats but neither explores, moves nor finishes for this "
+                            "long (wall s) is stalled: its region goes to the others; 0 = never"),
+    ("reallocation_min_interval", 1.0, "at most one reallocation per this many wall s; triggers "
+                                       "meanwhile are coalesced into the next one"),
+    ("takeover_timeout", 3.0, "a standby coordinator takes over when the active one is silent this "
+                              "long (wall s)"),
+    ("listen_period", 1.0, "a new coordinator publishes nothing for this long (wall s, at most "
+                           "takeover_timeout) while it listens for a running one"),
+    ("coordinator_id", "", "this coordinator's id in allocations and mission_status; '' = the one in "
+                           "the store, else a random one (kept in the store)"),
 )
 
 #: Topic names are read once at start-up (read-only parameters).
@@ -75,6 +98,36 @@ TOPIC_PARAMETERS = (
     ("victim_markers_topic", "victim_markers", "visualization_msgs/MarkerArray victims (published)"),
 )
 
+#: The range of every numeric parameter above: rclpy refuses a value outside it (at
+#: start-up and on a set) and ``ros2 param describe`` shows it.
+RANGES = {
+    **GRAPH_RANGES,
+    "connectivity": between(4, 8, 4),
+    "occupied_thresh": between(1, 100),
+    "free_thresh": between(0, 99),
+    "seed": count(0),
+    "max_nodes": count(1),
+    "max_cells": count(1),
+    "balance_tolerance": between(POSITIVE_MIN, 1.0 - POSITIVE_MIN),
+    "reallocate_min_nodes": count(0),
+    "victim_merge_radius": at_least(0.0),
+    "status_period": positive(),
+    "heartbeat_timeout": positive(),
+    "max_robot_speed": positive(),
+    "max_time_scale": positive(),
+    "progress_tolerance": at_least(0.0),
+    "stall_timeout": at_least(0.0),
+    "reallocation_min_interval": at_least(0.0),
+    "takeover_timeout": positive(),
+    "listen_period": at_least(0.0),
+}
+
+#: The lifecycle (read-only; spectral_allocator.nodes.coordinator_lifecycle).
+LIFECYCLE_PARAMETERS = (
+    ("autostart", True, "configure and activate at start (false: wait for a lifecycle manager's "
+                        "change_state, e.g. nav2_lifecycle_manager or the mission launcher)"),
+)
+
 #: What a robot name must look like: a ROS name token, since it is the robot's namespace.
 ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
@@ -88,9 +141,7 @@ class Settings:
 
     robots: tuple[Robot, ...]
     start_in_region: bool
-    cell_size: float | None
-    connectivity: int
-    thresholds: OccupancyThresholds
+    recipe: GraphRecipe
     seed: int
     max_nodes: int
     max_cells: int
@@ -100,7 +151,8 @@ class Settings:
 def settings_from_values(values: dict) -> Settings:
     """Check parameter values (name -> value) and build :class:`Settings`.
 
-    Raises ``ValueError`` naming the parameter and the value.
+    The ranges (:data:`RANGES`) are rclpy's to check; these are the rules across
+    parameters and inside arrays. Raises ``ValueError`` naming the parameter and the value.
     """
     names = list(values["robots"])
     if not names:
@@ -129,11 +181,6 @@ def settings_from_values(values: dict) -> Settings:
     starts = [(flat[2 * i], flat[2 * i + 1]) for i in range(len(names))] if flat else [None] * len(names)
     if values["start_in_region"] and not flat:
         raise ValueError("start_in_region: true needs starts for every robot")
-    cell_size = float(values["cell_size"])
-    if not (math.isfinite(cell_size) and cell_size >= 0):
-        raise ValueError(f"cell_size: {cell_size} must be finite and >= 0 (0: map resolution)")
-    if values["connectivity"] not in (4, 8):
-        raise ValueError(f"connectivity: {values['connectivity']} must be 4 or 8")
     occupied, free = values["occupied_thresh"], values["free_thresh"]
     if not 0 <= free < occupied <= 100:
         raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
@@ -141,21 +188,13 @@ def settings_from_values(values: dict) -> Settings:
     if values["unknown_as"] not in UNKNOWN_AS_CHOICES:
         raise ValueError(f"unknown_as: {values['unknown_as']!r} is not one of {UNKNOWN_AS_CHOICES}")
     thresholds = OccupancyThresholds(occupied=occupied, free=free, unknown_as=values["unknown_as"])
-    if values["seed"] < 0:
-        raise ValueError(f"seed: {values['seed']} must be >= 0")
-    if values["max_nodes"] < 1:
-        raise ValueError(f"max_nodes: {values['max_nodes']} must be >= 1")
-    if values["max_cells"] < 1:
-        raise ValueError(f"max_cells: {values['max_cells']} must be >= 1")
+    recipe = recipe_from_values(values, connectivity=int(values["connectivity"]),
+                                thresholds=thresholds)
     tolerance = float(values["balance_tolerance"])
-    if not 0 < tolerance < 1:
-        raise ValueError(f"balance_tolerance: {tolerance} must be in (0, 1)")
     return Settings(
         robots=tuple(Robot(n, c, s) for n, c, s in zip(names, capacities, starts)),
         start_in_region=bool(values["start_in_region"]),
-        cell_size=cell_size or None,
-        connectivity=int(values["connectivity"]),
-        thresholds=thresholds,
+        recipe=recipe,
         seed=int(values["seed"]),
         max_nodes=int(values["max_nodes"]),
         max_cells=int(values["max_cells"]),
@@ -179,6 +218,12 @@ topics (relative names; remap with --ros-args -r NAME:=NEW):
   mission_status      std_msgs/String          published, latched: JSON coverage, victims,
                                                robot states, reallocations
   victim_markers      visualization_msgs/MarkerArray  published, latched: victims for RViz
+  /diagnostics        diagnostic_msgs/DiagnosticArray  published, 1 Hz: robots, allocation,
+                                               coverage (rqt_robot_monitor, diagnostic_aggregator)
+
+A lifecycle node: ~/change_state and ~/get_state (lifecycle_msgs) configure, activate,
+deactivate, clean up and shut it down; with autostart (default) it configures and
+activates itself at start.
 
 Each map is allocated on a worker thread; the newest map wins. A bad map is logged
 and the last good allocation stays published. Changing an allocation parameter

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
-from nav_msgs.msg import OccupancyGrid
+from nav_msgs.msg import OccupancyGrid, Path
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -29,9 +29,12 @@ from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
     MapGraph,
+    parse_json_text,
+)
+from spectral_allocator.core.occupancy_graph import (
+    GraphRecipe,
     OccupancyThresholds,
     graph_from_occupancy,
-    parse_json_text,
 )
 
 #: Allocation messages longer than this many characters are refused before parsing
@@ -56,10 +59,11 @@ def graph_from_occupancy_msg(
     cell_size: float | None = None,
     connectivity: int = 8,
     thresholds: OccupancyThresholds = OccupancyThresholds(),
+    robot_radius: float = 0.0,
     max_nodes: int = DEFAULT_MAX_NODES,
     max_cells: int = DEFAULT_MAX_CELLS,
 ) -> MapGraph:
-    """Graph of the free cells of an ``OccupancyGrid``, in the message's frame.
+    """Graph of the traversable cells of an ``OccupancyGrid``, in the message's frame.
 
     Parameters
     ----------
@@ -70,8 +74,8 @@ def graph_from_occupancy_msg(
     cell_size : float, optional
         Graph cell side in metres (a multiple of the resolution); ``None``: the
         map resolution.
-    connectivity, thresholds, max_nodes
-        As in :func:`~spectral_allocator.core.graph.graph_from_occupancy`.
+    connectivity, thresholds, robot_radius, max_nodes
+        As in :func:`~spectral_allocator.core.occupancy_graph.graph_from_occupancy`.
     max_cells : int
         Maps with more than ``width * height`` cells are refused before any array
         is allocated.
@@ -84,6 +88,25 @@ def graph_from_occupancy_msg(
         (not finite or <= 0), ``info.origin`` (not finite), ``header.frame_id``
         (empty), or whatever :func:`graph_from_occupancy` refuses.
     """
+    grid, resolution, origin = occupancy_from_msg(msg, max_cells=max_cells)
+    return graph_from_occupancy(grid, resolution=resolution, origin=origin, cell_size=cell_size,
+                                connectivity=connectivity, thresholds=thresholds,
+                                robot_radius=robot_radius, frame_id=msg.header.frame_id,
+                                max_nodes=max_nodes)
+
+
+def team_graph_from_msg(msg: OccupancyGrid, recipe: GraphRecipe, *,
+                        max_nodes: int = DEFAULT_MAX_NODES,
+                        max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapGraph, str]:
+    """(graph, cell-size line) of an ``OccupancyGrid`` by the team's ``recipe``: what the
+    world, the coordinator and the agents all call, so they share one graph."""
+    grid, resolution, origin = occupancy_from_msg(msg, max_cells=max_cells)
+    return recipe.build(grid, resolution=resolution, origin=origin,
+                        frame_id=msg.header.frame_id, max_nodes=max_nodes)
+
+
+def occupancy_from_msg(msg: OccupancyGrid, *, max_cells: int = DEFAULT_MAX_CELLS):
+    """(grid (height, width) int8, resolution, (x, y, yaw)) of a checked ``OccupancyGrid``."""
     info = msg.info
     width, height = int(info.width), int(info.height)
     if width == 0 or height == 0:
@@ -116,16 +139,7 @@ def graph_from_occupancy_msg(
     if low < -1 or high > 100:
         bad = int(np.flatnonzero((cells < -1) | (cells > 100))[0])
         raise ValueError(f"data[{bad}]: {int(cells[bad])} is not an occupancy value (-1..100)")
-    return graph_from_occupancy(
-        cells.reshape(height, width),
-        resolution=resolution,
-        origin=(float(position.x), float(position.y), yaw),
-        cell_size=cell_size,
-        connectivity=connectivity,
-        thresholds=thresholds,
-        frame_id=msg.header.frame_id,
-        max_nodes=max_nodes,
-    )
+    return cells.reshape(height, width), resolution, (float(position.x), float(position.y), yaw)
 
 
 def _yaw(q) -> float:
@@ -363,13 +377,27 @@ def parse_pose_stamped(msg, frame_id: str) -> tuple[float, float, float]:
     An empty header frame is taken as ``frame_id``. Raises ``ValueError`` naming the
     field: ``header.frame_id`` (another frame) or ``pose.position`` (not finite).
     """
-    frame = msg.header.frame_id
+    return _map_frame_position(msg.header, msg.pose, frame_id, "pose")
+
+
+def parse_pose_with_covariance_stamped(msg, frame_id: str) -> tuple[float, float, float]:
+    """(x, y, stamp in s) of a ``geometry_msgs/PoseWithCovarianceStamped`` (AMCL's
+    ``amcl_pose``) in ``frame_id``, with the rules of :func:`parse_pose_stamped`.
+
+    The covariance is not used. Raises ``ValueError`` naming the field:
+    ``header.frame_id`` (another frame) or ``pose.pose.position`` (not finite).
+    """
+    return _map_frame_position(msg.header, msg.pose.pose, frame_id, "pose.pose")
+
+
+def _map_frame_position(header, pose, frame_id: str, field: str) -> tuple[float, float, float]:
+    frame = header.frame_id
     if frame and frame != frame_id:
         raise ValueError(f"header.frame_id: '{frame}' is not the map frame '{frame_id}'")
-    x, y = float(msg.pose.position.x), float(msg.pose.position.y)
+    x, y = float(pose.position.x), float(pose.position.y)
     if not (math.isfinite(x) and math.isfinite(y)):
-        raise ValueError(f"pose.position: ({x}, {y}) must be finite")
-    return x, y, float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+        raise ValueError(f"{field}.position: ({x}, {y}) must be finite")
+    return x, y, float(header.stamp.sec) + float(header.stamp.nanosec) * 1e-9
 
 
 def pose_stamped(x: float, y: float, yaw: float, frame_id: str, stamp=None):
@@ -381,6 +409,20 @@ def pose_stamped(x: float, y: float, yaw: float, frame_id: str, stamp=None):
     msg.header.stamp = _time_msg(stamp)
     msg.pose.position.x, msg.pose.position.y = float(x), float(y)
     msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+    return msg
+
+
+def path_msg(points, frame_id: str, stamp=None):
+    """A ``nav_msgs/Path`` through ``points`` ((x, y) rows, m), each pose facing the next
+    point (the last one keeps its predecessor's heading), as Nav2's planner publishes."""
+    msg = Path()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = _time_msg(stamp)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    steps = np.diff(points, axis=0)
+    headings = np.arctan2(steps[:, 1], steps[:, 0])
+    headings = np.append(headings, headings[-1] if headings.size else 0.0)
+    msg.poses = [pose_stamped(x, y, yaw, frame_id, stamp) for (x, y), yaw in zip(points, headings)]
     return msg
 
 
@@ -416,9 +458,12 @@ __all__ = [
     "MAX_MARKER_POINTS",
     "allocation_msg",
     "graph_from_occupancy_msg",
+    "occupancy_from_msg",
+    "team_graph_from_msg",
     "occupancy_msg_from_grid",
     "parse_allocation_msg",
     "parse_pose_stamped",
+    "parse_pose_with_covariance_stamped",
     "pose_stamped",
     "region_markers",
     "victim_markers",

@@ -11,26 +11,39 @@ schema             topic (direction)                       fields
 =================  ======================================  ===========================
 ``progress``       ``/progress`` (agent -> coordinator,    robot, seq, epoch, map_id,
                    other agents)                           time_s, node, goal, done,
-                                                           explored (cumulative ids)
+                                                           explored (cumulative ids),
+                                                           unreachable (cumulative ids,
+                                                           optional: absent = [])
 ``heartbeat``      ``/heartbeat`` (agent -> coordinator)   robot, seq, state
 ``victim_report``  ``/victim_reports`` (agent -> coord.)   robot, report_id, victim_id,
                                                            x, y, time_s
 ``victim_ack``     ``/victim_acks`` (coordinator -> agent) robot, report_id, victim_id,
                                                            duplicate
-``detections``     ``<ns>/detections`` (world -> agent)    robot, time_s, nodes, victims
-                                                           ([{victim_id, x, y}])
+``detections``     ``<ns>/detections`` (world -> agent)    robot, time_s, nodes (new),
+                                                           victims (cumulative:
+                                                           [{victim_id, x, y, time_s}])
 ``mission_status`` ``/mission_status`` (coordinator)       see :func:`parse_mission_status`
 ``world_truth``    ``/world_truth`` (world -> launcher)    see :func:`parse_world_truth`
 =================  ======================================  ===========================
 
 Node ids are the graph's ``node_ids`` (integers or strings); times are simulated
 seconds since the mission started; positions are metres in the map frame.
+
+Wire rule for the messages of robots (``progress``, ``heartbeat``, ``victim_report``):
+``robot`` is the first field after ``schema`` and ``version``, written as a plain JSON
+string (no escapes), so that :func:`head_robot` finds it in the first
+:data:`HEAD_CHARS` characters. A receiver applies its team (allow-list) to that name
+before it parses anything large: a message without the name in its head, longer
+than :data:`HEADLESS_MAX_CHARS`, is refused unparsed; after parsing, the ``robot``
+field must be the name of the head. :func:`to_msg` and the ``*_msg`` builders here
+write that order.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 
 from std_msgs.msg import String
 
@@ -42,7 +55,30 @@ VERSION = 1
 #: progress list of 2e5 node ids fits).
 MAX_MESSAGE_CHARS = 4 * 1024 * 1024
 
-ROBOT_STATES = ("waiting", "exploring", "done", "lost")
+ROBOT_STATES = ("waiting", "exploring", "done", "lost", "stalled")
+
+#: The ``robot`` field of a robot's message is within this many first characters.
+HEAD_CHARS = 256
+#: A robot's message without ``robot`` in its head is parsed only up to this length.
+HEADLESS_MAX_CHARS = 4096
+#: Heartbeats and victim reports are small: longer ones are refused unparsed.
+HEARTBEAT_MAX_CHARS = 1024
+VICTIM_REPORT_MAX_CHARS = 4096
+_HEAD_ROBOT = re.compile(r'"robot"\s*:\s*"([A-Za-z_][A-Za-z0-9_]*)"')
+
+
+def head_robot(text: str) -> str | None:
+    """The robot name of a message's head (see the wire rule above), or None."""
+    match = _HEAD_ROBOT.search(text, 0, HEAD_CHARS)
+    return match.group(1) if match else None
+
+
+def progress_max_chars(node_ids) -> int:
+    """The longest progress a team on a graph of ``node_ids`` can send: every node in
+    ``explored`` and in ``unreachable``, the longest id as node and goal, and the rest."""
+    ids = json.dumps(list(node_ids), separators=(",", ":"))
+    longest = max((len(json.dumps(i)) for i in node_ids), default=1)
+    return 2 * len(ids) + 2 * longest + 1024
 
 
 def to_msg(schema: str, fields: dict) -> String:
@@ -116,23 +152,25 @@ def _optional_node(document, field: str):
 # --------------------------------------------------------------------------- agent -> coordinator
 
 def progress_msg(robot: str, seq: int, epoch: int, map_id: str, time_s: float, node, goal,
-                 done: bool, explored) -> String:
+                 done: bool, explored, unreachable=()) -> String:
     return to_msg("progress", {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id,
                                "time_s": time_s, "node": node, "goal": goal, "done": done,
-                               "explored": list(explored)})
+                               "explored": list(explored), "unreachable": list(unreachable)})
 
 
 def parse_progress(msg) -> dict:
     """Progress of one agent: its cumulative explored nodes, where it is and goes.
 
     ``done``: its region (of allocation ``epoch``) is explored as far as it knows.
-    ``node``/``goal`` may be null before it has a pose / a goal.
+    ``node``/``goal`` may be null before it has a pose / a goal. ``unreachable``: the
+    goals it gave up (not reached in time), cumulative; absent (an older agent) = [].
     """
     d = _document(msg, "progress")
     return {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "epoch": _int(d, "epoch"),
             "map_id": _name(d, "map_id"), "time_s": _number(d, "time_s", minimum=0.0),
             "node": _optional_node(d, "node"), "goal": _optional_node(d, "goal"),
-            "done": _bool(d, "done"), "explored": _node_ids(d, "explored")}
+            "done": _bool(d, "done"), "explored": _node_ids(d, "explored"),
+            "unreachable": _node_ids(d, "unreachable") if "unreachable" in d else []}
 
 
 def heartbeat_msg(robot: str, seq: int, state: str) -> String:
@@ -176,15 +214,31 @@ def parse_victim_ack(msg) -> dict:
 
 # --------------------------------------------------------------------------- world -> agent
 
-def detections_msg(robot: str, time_s: float, nodes, victims) -> String:
-    """``victims``: iterable of (victim_id, x, y)."""
-    return to_msg("detections", {
-        "robot": robot, "time_s": time_s, "nodes": list(nodes),
-        "victims": [{"victim_id": v, "x": x, "y": y} for v, x, y in victims]})
+def detections_msg(robot: str, time_s: float, nodes, victims, *, map_id: str | None = None,
+                   positions=None) -> String:
+    """``nodes``: node ids passed since the last message; ``victims``: every victim the
+    robot's sensor has seen so far, as (victim_id, x, y) or (victim_id, x, y, seen at s).
+
+    The victim list is cumulative so that the newest message alone tells an agent
+    that starts (or restarts) late every victim of its robot (see ``DETECTION_QOS``).
+    ``map_id`` names the graph the ids are of and ``positions`` ((x, y) per node, m)
+    where they are: a receiver holding another map (an update) places them by position.
+    """
+    entries = []
+    for victim_id, x, y, *seen in victims:
+        entries.append({"victim_id": victim_id, "x": x, "y": y, **({"time_s": seen[0]} if seen else {})})
+    body = {"robot": robot, "time_s": time_s, "nodes": list(nodes), "victims": entries}
+    if map_id is not None:
+        body["map_id"] = map_id
+    if positions is not None:
+        body["nodes_xy"] = [[float(x), float(y)] for x, y in positions]
+    return to_msg("detections", body)
 
 
 def parse_detections(msg) -> dict:
+    """Each victim's ``time_s`` (when the sensor first saw it) defaults to the message's."""
     d = _document(msg, "detections")
+    time_s = _number(d, "time_s", minimum=0.0)
     victims = d.get("victims")
     if not isinstance(victims, list):
         raise ValueError(f"victims: expected a list, got {type(victims).__name__}")
@@ -193,9 +247,23 @@ def parse_detections(msg) -> dict:
         if not isinstance(v, dict):
             raise ValueError(f"victims[{i}]: expected an object, got {type(v).__name__}")
         parsed.append({"victim_id": _node_id(v.get("victim_id"), f"victims[{i}].victim_id"),
-                       "x": _number(v, "x"), "y": _number(v, "y")})
-    return {"robot": _name(d, "robot"), "time_s": _number(d, "time_s", minimum=0.0),
-            "nodes": _node_ids(d, "nodes"), "victims": parsed}
+                       "x": _number(v, "x"), "y": _number(v, "y"),
+                       "time_s": _number(v, "time_s", minimum=0.0) if "time_s" in v else time_s})
+    nodes = _node_ids(d, "nodes")
+    map_id = d.get("map_id")
+    if map_id is not None and not isinstance(map_id, str):
+        raise ValueError(f"map_id: expected a string, got {type(map_id).__name__}")
+    places = d.get("nodes_xy")
+    if places is not None:
+        if not (isinstance(places, list) and len(places) == len(nodes)):
+            raise ValueError(f"nodes_xy: expected {len(nodes)} [x, y] pairs, one per node")
+        for i, pair in enumerate(places):
+            if not (isinstance(pair, list) and len(pair) == 2 and all(
+                    isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                    for c in pair)):
+                raise ValueError(f"nodes_xy[{i}]: {pair!r} is not a finite [x, y]")
+    return {"robot": _name(d, "robot"), "time_s": time_s, "nodes": nodes, "victims": parsed,
+            "map_id": map_id, "nodes_xy": places}
 
 
 # --------------------------------------------------------------------------- status documents
@@ -204,7 +272,9 @@ def parse_mission_status(msg) -> dict:
     """The coordinator's mission status.
 
     Fields: ``epoch``, ``map_id`` (null before a map), ``time_s`` (latest simulated
-    time seen), ``nodes_total``, ``nodes_explored``, ``coverage`` (0..1),
+    time seen), ``nodes_total``, ``nodes_explored``, ``coverage`` (explored / total,
+    0..1), ``nodes_unreachable`` and ``unreachable`` (node ids given up by the agents
+    and not explored; optional, absent = 0 and []),
     ``victims_found``, ``victims`` (list of {victim_id, robot, time_s, x, y, reports}),
     ``reallocations``, ``robots`` (name -> {state, node, goal, explored, done,
     heartbeat_age_s}).
@@ -220,6 +290,9 @@ def parse_mission_status(msg) -> dict:
         raise ValueError("victims: expected a list")
     if not isinstance(d.get("robots"), dict):
         raise ValueError("robots: expected an object (name -> state)")
+    d.setdefault("nodes_unreachable", 0)
+    _int(d, "nodes_unreachable")
+    d["unreachable"] = _node_ids(d, "unreachable") if "unreachable" in d else []
     return d
 
 
@@ -243,7 +316,13 @@ def parse_world_truth(msg) -> dict:
 
 
 __all__ = [
+    "HEAD_CHARS",
+    "HEADLESS_MAX_CHARS",
+    "HEARTBEAT_MAX_CHARS",
     "ROBOT_STATES",
+    "VICTIM_REPORT_MAX_CHARS",
+    "head_robot",
+    "progress_max_chars",
     "detections_msg",
     "heartbeat_msg",
     "parse_detections",

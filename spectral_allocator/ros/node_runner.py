@@ -2,45 +2,76 @@
 
 import argparse
 import sys
+import time
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.utilities import remove_ros_args
+
+from spectral_allocator.ros.parameters import full_description
 
 
 def spin_node(make_node, argv, *, name: str) -> None:
     """Init rclpy with ``argv``, build the node, spin it until Ctrl-C or shutdown.
 
-    A ``ValueError`` while building the node (an invalid parameter value) ends
-    the process with ``name: reason`` instead of a traceback.
+    A ``ValueError`` while building the node (an invalid parameter value; a value
+    outside its range, refused by rclpy, becomes one in ``parameters.declare``) or an
+    rclpy ``ParameterException`` (a value of the wrong type, e.g. ``-p speed:=1`` for a
+    double) ends the process with ``name: reason`` instead of a traceback.
     """
     rclpy.init(args=argv)
     node = None
     try:
         try:
             node = make_node()
-        except ValueError as error:
+        except (ValueError, ParameterException) as error:
             raise SystemExit(f"{name}: {error}") from None
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # SIGINT shuts the context down from rclpy's signal handler; a take that was in
+        # flight then fails inside rclpy ("Unable to convert call argument '0' to Python
+        # object"): the node was stopped, not broken. The take can fail a moment before
+        # the context reads as shut down, so that is waited for briefly; an error while
+        # the context stays up is raised.
+        if not _context_goes_down(CONTEXT_SHUTDOWN_WAIT_S):
+            raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
 
 
+#: How long a failed take may precede the context's shutdown (s) and still count as one.
+CONTEXT_SHUTDOWN_WAIT_S = 2.0
+
+
+def _context_goes_down(wait_s: float) -> bool:
+    """Whether the default context is, or within ``wait_s`` s becomes, shut down."""
+    deadline = time.monotonic() + wait_s
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def help_parser(name: str, description: str, parameters, *, defaults=None,
-                preface=()) -> argparse.ArgumentParser:
+                preface=(), ranges=None) -> argparse.ArgumentParser:
     """The ``--help`` of node ``name``: ``description``, then one line per parameter.
 
     ``parameters`` are (name, default, description) rows, the same tables the node
     declares from; ``defaults`` overrides what a row shows as its default (typed
-    empty arrays); ``preface`` lines come before the rows.
+    empty arrays); ``preface`` lines come before the rows; ``ranges`` (name -> Range)
+    add each numeric parameter's range to its line.
     """
     defaults = defaults or {}
-    lines = ["parameters (--ros-args -p NAME:=VALUE):", *preface]
+    lines = ["parameters (--ros-args -p NAME:=VALUE, or --params-file FILE: the package's "
+             "share/spectral_allocator/config/NODE.yaml holds every default):", *preface]
     for parameter, default, text in parameters:
+        text = full_description(parameter, text, ranges or {})
         lines.append(f"  {parameter} (default {defaults.get(parameter, default)!r}): {text}")
     return argparse.ArgumentParser(prog=name, description=description, epilog="\n".join(lines),
                                    formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -1,11 +1,13 @@
 """QoS profiles of every topic in the project, shared by publishers and subscribers.
 
 Both sides of a topic import the same constant, so a publisher and its subscribers
-cannot drift apart (``test/unit/test_qos.py`` checks every pair with
-``rclpy.qos.qos_check_compatible``).
+cannot drift apart (``test/node/test_qos_pairs.py`` reads every publisher and
+subscription from the real nodes and checks each pair with
+``rclpy.qos.qos_check_compatible``; ``test/unit/test_qos.py`` the peers outside the
+project: map_server, RViz, Nav2, AMCL).
 
 Latched topics (``TRANSIENT_LOCAL``) hold state that a node joining late must see:
-the map, the allocation and its markers. A ``TRANSIENT_LOCAL`` subscriber does not
+the map, the allocation and its markers, a robot's detections. A ``TRANSIENT_LOCAL`` subscriber does not
 match a ``VOLATILE`` publisher, so a map source that publishes its map volatile
 (some SLAM nodes do) must be bridged or reconfigured; rclpy then logs an
 incompatible-QoS warning on the subscriber's side.
@@ -72,17 +74,39 @@ REPORT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=100)
 #: depth 10). Volatile: a goal is a command for now, not state to replay.
 GOAL_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
+#: ``<robot>/plan`` (nav_msgs/Path, agent -> RViz): the route to the current goal,
+#: as Nav2's planner_server publishes ``plan`` (reliable, volatile, keep last 1).
+PLAN_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=1)
+
 #: ``/heartbeat`` (std_msgs/String JSON, agent -> coordinator): a periodic liveness
 #: stream; only live values matter.
 HEARTBEAT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
-#: ``<robot>/detections`` (std_msgs/String JSON, world -> agent): nodes passed and
-#: victims seen. Every sample is an event that must not be overwritten, like a report.
-DETECTION_QOS = REPORT_QOS
+#: ``<robot>/detections`` (std_msgs/String JSON, world or a sensor node -> agent): the
+#: nodes passed since the last sample, and every victim the robot has seen so far.
+#: Latched (``TRANSIENT_LOCAL``): the world's first detections (what each robot sees
+#: from its start at t = 0) go out before any agent is matched, and an agent that
+#: restarts mid-mission missed what came before; the publisher keeps its last
+#: ``depth`` samples and hands them to each subscriber when it matches. Correctness
+#: does not rest on the depth: the victim list is cumulative, so the newest sample
+#: alone holds the robot's whole victim set (each with the time it was first seen),
+#: and the agent reports every victim in it until acknowledged (the coordinator
+#: de-duplicates by victim id, so a restarted agent's repeats are counted once). The
+#: depth only keeps bursts of node lists from being overwritten, as for reports.
+#: Events alone on a latched topic would lose a victim seen more than ``depth``
+#: samples before a restart; re-sending until the agent's report is seen would tie
+#: every sensor node to the report protocol (docs/ARCHITECTURE.md, "late joiners").
+DETECTION_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=100)
 
 #: ``/mission_status`` (coordinator) and ``/world_truth`` (simulated world):
 #: latched, depth 1, so a monitor that starts late gets the current state at once.
 MISSION_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
-__all__ = ["ALLOCATION_QOS", "DETECTION_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS", "MARKER_QOS",
-           "MISSION_STATUS_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]
+#: ``/diagnostics`` (diagnostic_msgs/DiagnosticArray; coordinator and world, ~1 Hz): what
+#: diagnostic_updater publishes with and diagnostic_aggregator and rqt_robot_monitor
+#: subscribe with (the system default: reliable, volatile, depth 10). Volatile: a
+#: monitor that starts late waits one period for the next array.
+DIAGNOSTICS_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
+
+__all__ = ["ALLOCATION_QOS", "DETECTION_QOS", "DIAGNOSTICS_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS",
+           "MARKER_QOS", "MISSION_STATUS_QOS", "PLAN_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

@@ -12,7 +12,15 @@ import threading
 import networkx as nx
 import numpy as np
 import pytest
-from helpers import LOG_ERROR, LOG_WARN, RESOLUTION, System, three_rooms
+from helpers import (
+    LOG_ERROR,
+    LOG_WARN,
+    RESOLUTION,
+    System,
+    fine_graph_parameters,
+    team_graph,
+    three_rooms,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from scipy.sparse import csgraph
@@ -21,7 +29,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 import spectral_allocator.nodes.coordinator as coordinator_module
 from ppo_explorer.nodes.agent import ExplorerAgent
-from spectral_allocator.core.graph import graph_from_document, graph_from_occupancy
+from spectral_allocator.core.graph import graph_from_document
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import (
     allocation_msg,
@@ -51,7 +59,7 @@ def test_map_is_allocated_and_latched_for_late_joiners(ros):
     epoch = system.publish_map(grid)
     document = system.next_allocation(1)
 
-    graph = graph_from_occupancy(grid, resolution=RESOLUTION)
+    graph = team_graph(grid)
     assert document["epoch"] == epoch == 1
     assert document["map_id"] == graph.map_id()
     check_allocation(document, graph, ["robot1", "robot2", "robot3"])
@@ -97,8 +105,11 @@ def test_bad_map_is_logged_and_last_allocation_stands(ros):
     epoch = system.publish_map(second_grid)
     second = system.next_allocation(2)
     assert second["epoch"] == epoch > first["epoch"]
+    # The good map's allocation came after the refused ones on the same writer: none of
+    # them was published in between.
+    assert [parse_allocation_msg(m)["epoch"] for m in system.allocations] == [first["epoch"], epoch]
     assert second["map_id"] != first["map_id"]
-    check_allocation(second, graph_from_occupancy(second_grid, resolution=RESOLUTION),
+    check_allocation(second, team_graph(second_grid),
                      ["robot1", "robot2", "robot3"])
 
 
@@ -139,7 +150,7 @@ def test_newest_map_wins_and_the_executor_keeps_running(ros, monkeypatch):
 
     document = system.next_allocation(1)
     assert document["epoch"] == 3
-    assert document["map_id"] == graph_from_occupancy(newest, resolution=RESOLUTION).map_id()
+    assert document["map_id"] == team_graph(newest).map_id()
     assert ros.wait_for(lambda: any("map epoch 1 superseded" in line for line in system.log_lines()))
     assert len(system.allocations) == 1
 
@@ -158,7 +169,8 @@ def test_parameter_validation(ros):
     assert "robots: duplicate names ['robot1']" in refused(
         Parameter("robots", value=["robot1", "robot1", "robot3"]))
     assert "robots: '2robot'" in refused(Parameter("robots", value=["2robot"]))
-    assert "connectivity: 6 must be 4 or 8" in refused(Parameter("connectivity", value=6))
+    # 4 or 8: its range (4 .. 8 step 4), checked by rclpy before the node's own rules.
+    assert "connectivity is not a valid step. Min: 4, max: 8" in refused(Parameter("connectivity", value=6))
     assert "free_thresh (70) < occupied_thresh (65)" in refused(Parameter("free_thresh", value=70))
     assert "unknown_as: 'maybe'" in refused(Parameter("unknown_as", value="maybe"))
     assert "starts: 3 numbers for 3 robots" in refused(Parameter("starts", value=[1.0, 2.0, 3.0]))
@@ -179,7 +191,7 @@ def test_parameter_validation(ros):
     ]).successful
     document = system.next_allocation(2)
     assert document["epoch"] == 2
-    check_allocation(document, graph_from_occupancy(grid, resolution=RESOLUTION), ["scout", "digger"])
+    check_allocation(document, team_graph(grid), ["scout", "digger"])
 
 
 def test_bad_start_up_parameters_fail_with_a_clear_message(ros):
@@ -188,8 +200,8 @@ def test_bad_start_up_parameters_fail_with_a_clear_message(ros):
 
 
 def test_agent_follows_newest_allocation(ros):
-    # The coordinator's graph is at the map resolution; the agents must build the same.
-    same_graph = [Parameter("policy_path", value="greedy"), Parameter("cell_size", value=0.0)]
+    # The agents must build the coordinator's graph.
+    same_graph = fine_graph_parameters(Parameter("policy_path", value="greedy"))
     agent = ros.node(ExplorerAgent, namespace="robot2", parameter_overrides=same_graph)
     stranger = ros.node(ExplorerAgent, namespace="robot9", parameter_overrides=same_graph)
     system = System(ros, agent, stranger)
@@ -200,10 +212,9 @@ def test_agent_follows_newest_allocation(ros):
     assert ros.wait_for(lambda: agent.epoch == 1), "agent got no allocation"
     assert agent.region == document["regions"]["robot2"]
     assert agent.map_id == document["map_id"]
-    assert ros.wait_for(lambda: stranger.epoch == 1)
-    assert stranger.region == []
     assert ros.wait_for(lambda: any("robot9 is not in allocation epoch 1" in line
                                     for line in system.log_lines(LOG_WARN, "robot9.explorer_agent")))
+    assert stranger.epoch is None and stranger.region == []   # refused, not kept
 
     # A hand-published allocation from the past is ignored, a newer one is taken.
     hand = system.probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
@@ -261,22 +272,34 @@ def test_only_robots_on_the_allow_list_are_heard(ros):
         reports.publish(victim_report_msg(name, f"{name}/7", 7, 1.0, 1.0, 2.0))
         beats.publish(heartbeat_msg(name, 1, "exploring"))
         progress.publish(progress_msg(name, 1, 1, document["map_id"], 2.0, node, None, False, [node]))
+    # Markers, one per path, from the same writers: once their effect is seen, every
+    # refused message before them has been handled (DDS keeps each writer's order).
     reports.publish(victim_report_msg("robot1", "robot1/3", 3, 1.5, 1.5, 3.0))
+    beats.publish(heartbeat_msg("robot1", 1, "exploring"))
+    marker_node = document["regions"]["robot1"][1]
+    progress.publish(progress_msg("robot1", 1, 1, document["map_id"], 2.0, marker_node, None, False,
+                                  [marker_node]))
+    tracker = system.coordinator.tracker
     assert ros.wait_for(lambda: any(parse_victim_ack(a)["robot"] == "robot1" for a in acks)), \
         system.log_lines()
+    assert ros.wait_for(lambda: tracker.robots["robot1"].heartbeat_at is not None), system.log_lines()
+    graph = system.coordinator._graph
+    assert ros.wait_for(lambda: tracker.explored[graph.index_of(marker_node)]), system.log_lines()
 
     def warnings(text):
         return [line for line in system.log_lines(LOG_WARN) if text in line]
 
     assert ros.wait_for(lambda: warnings("victim report from 'intruder' refused: not on the "
                                          "allow-list ['robot1']"))
-    assert warnings("heartbeat from 'robot2' refused") and warnings("progress from 'robot2' refused")
+    assert ros.wait_for(lambda: warnings("heartbeat from 'robot2' refused")
+                        and warnings("progress from 'robot2' refused"))
     # Rate-limited: one warning per name and kind although 'intruder' sent twice.
     assert len(warnings("victim report from 'intruder' refused")) == 1
     # Nothing refused changed the state: one acknowledged victim (robot1's), no coverage.
     assert [parse_victim_ack(a)["robot"] for a in acks] == ["robot1"]
-    tracker = system.coordinator.tracker
     assert [v["victim_id"] for v in tracker.victims] == [3]
-    assert not tracker.explored.any() and tracker.robots["robot2"].heartbeat_at is None
+    # Only the marker's node is explored (robot2's and intruder's claim of `node` was refused).
+    assert list(np.flatnonzero(tracker.explored)) == [graph.index_of(marker_node)]
+    assert tracker.robots["robot2"].heartbeat_at is None
     assert ros.wait_for(lambda: statuses and parse_mission_status(statuses[-1])["victims_found"] == 1)
     assert set(parse_mission_status(statuses[-1])["robots"]) == {"robot1", "robot2"}

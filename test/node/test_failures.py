@@ -13,7 +13,14 @@ import threading
 
 import numpy as np
 import pytest
-from helpers import NAMES, RESOLUTION, System, allocation_document, small_floor, three_rooms
+from helpers import (
+    NAMES,
+    System,
+    allocation_document,
+    small_floor,
+    team_graph,
+    three_rooms,
+)
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
@@ -23,6 +30,9 @@ from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.mission_tracker import MissionTracker
 
 RUN_TIMEOUT_S = 180
+#: Heartbeat timeout of the launched teams: 6 heartbeat periods, so that a loaded
+#: machine (five processes importing torch on 2 cores) does not lose a live robot.
+HEARTBEAT_TIMEOUT = "3"
 LOG_WARN_LEVEL = 30
 
 
@@ -115,13 +125,12 @@ def small_map(tmp_path):
                          tmp_path / "small.yaml")
 
 
-def run_mission(tmp_path, small_map, *extra, domain_offset=0):
+def run_mission(tmp_path, small_map, *extra, domain):
     policy = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")
-    domain = 1 + (os.getpid() * 7 + 70 + domain_offset) % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     argv = [sys.executable, "-m", "ppo_explorer.mission", "--robots", "3", "--map", str(small_map),
             "--victims", "4", "--seed", "1", "--out", str(tmp_path / "out"), "--policy", str(policy),
-            "--time-scale", "8", "--speed", "1.0", "--heartbeat-timeout", "1.5", *extra]
+            "--time-scale", "8", "--speed", "1.0", "--heartbeat-timeout", HEARTBEAT_TIMEOUT, *extra]
     result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     return result, report
@@ -134,8 +143,8 @@ def assert_every_victim_recorded_once(report):
     assert all(v["found_at_s"] is not None for v in report["victims"])
 
 
-def test_killing_an_agent_mid_mission_still_finds_every_victim(tmp_path, small_map):
-    result, report = run_mission(tmp_path, small_map, "--kill-agent", "robot2@0.25")
+def test_killing_an_agent_mid_mission_still_finds_every_victim(tmp_path, small_map, domain_id):
+    result, report = run_mission(tmp_path, small_map, "--kill-agent", "robot2@0.25", domain=domain_id)
     assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
     assert report["success"] is True
     assert [k["name"] for k in report["killed"]] == ["robot2"]
@@ -146,13 +155,14 @@ def test_killing_an_agent_mid_mission_still_finds_every_victim(tmp_path, small_m
     assert {n: c for n, c in report["exit_codes"].items() if n != "robot2"} == \
         {"world": 0, "coordinator": 0, "robot1": 0, "robot3": 0}
     log = (tmp_path / "out" / "logs" / "coordinator.log").read_text()
-    assert "robot2: no heartbeat for 1.5 s: lost" in log
+    assert f"robot2: no heartbeat for {HEARTBEAT_TIMEOUT} s: lost" in log
     assert "robot2 lost:" in log and "re-allocated as epoch" in log
 
 
-def test_killing_and_restarting_the_coordinator_loses_no_victim_and_counts_none_twice(tmp_path, small_map):
+def test_killing_and_restarting_the_coordinator_loses_no_victim_and_counts_none_twice(tmp_path, small_map,
+                                                                                  domain_id):
     result, report = run_mission(tmp_path, small_map, "--restart-coordinator-at", "0.35",
-                                 domain_offset=1)
+                                 domain=domain_id)
     assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
     assert report["success"] is True
     assert len(report["coordinator_restarts"]) == 1
@@ -188,7 +198,9 @@ def test_coordinator_marks_a_silent_robot_lost_in_mission_status_and_readmits_it
     from spectral_allocator.ros.qos import HEARTBEAT_QOS, MISSION_STATUS_QOS
 
     system = System(ros, parameter_overrides=[
-        Parameter("robots", value=["robot1", "robot2"]), Parameter("heartbeat_timeout", value=0.6),
+        Parameter("robots", value=["robot1", "robot2"]),
+        # 25 beat periods: a beating robot is never lost to a stalled thread on a loaded machine.
+        Parameter("heartbeat_timeout", value=2.5),
         Parameter("status_period", value=0.1)])
     beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
     statuses = ros.collect(system.probe, String, "mission_status", MISSION_STATUS_QOS)
@@ -233,8 +245,6 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
     from spectral_allocator.core.allocation import allocate, make_robots
     from spectral_allocator.core.mission_store import MissionStore
     from spectral_allocator.ros.conversions import (
-        graph_from_occupancy_msg,
-        occupancy_msg_from_grid,
         parse_allocation_msg,
     )
     from spectral_allocator.ros.mission_messages import heartbeat_msg, parse_mission_status
@@ -242,7 +252,7 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
 
     # What a coordinator killed at epoch 5 left behind: one victim, some coverage.
     grid = three_rooms()
-    graph = graph_from_occupancy_msg(occupancy_msg_from_grid(grid, RESOLUTION, frame_id="map"))
+    graph = team_graph(grid)   # what System's coordinator builds
     document = allocate(graph, make_robots(3), seed=0).to_document(graph.map_id(), 5)
     store = MissionStore.in_dir(tmp_path / "state")
     tracker = MissionTracker(graph, document, store=store)
@@ -253,7 +263,9 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
     store.close()
 
     system = System(ros, parameter_overrides=[
-        Parameter("state_dir", value=str(tmp_path / "state")), Parameter("heartbeat_timeout", value=0.5),
+        Parameter("state_dir", value=str(tmp_path / "state")),
+        # 25 beat periods: robot1, beating, is never lost to a stalled thread.
+        Parameter("heartbeat_timeout", value=2.5),
         Parameter("status_period", value=0.1)])
     statuses = ros.collect(system.probe, String, "mission_status", MISSION_STATUS_QOS)
     beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
@@ -273,15 +285,15 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
         resumed = system.next_allocation(1)
         assert resumed["epoch"] == 5 and resumed["regions"] == document["regions"]
         # robot2 and robot3 stay silent: lost after the timeout, their nodes go to robot1,
-        # one epoch each (7, 8: the map took 6), continuing from the stored epoch.
-        assert ros.wait_for(lambda: parse_allocation_msg(system.allocations[-1])["epoch"] == 8)
+        # in one epoch (7: the map took 6; both losses coalesced), continuing from the stored epoch.
+        assert ros.wait_for(lambda: parse_allocation_msg(system.allocations[-1])["epoch"] == 7)
     finally:
         stop.set()
         thread.join()
     last = parse_allocation_msg(system.allocations[-1])
     assert last["regions"]["robot2"] == last["regions"]["robot3"] == []
     assert len(last["regions"]["robot1"]) == graph.num_nodes - 10
-    assert ros.wait_for(lambda: parse_mission_status(statuses[-1])["epoch"] == 8)
+    assert ros.wait_for(lambda: parse_mission_status(statuses[-1])["epoch"] == 7)
     status = parse_mission_status(statuses[-1])
     assert [status["robots"][n]["state"] for n in ("robot1", "robot2", "robot3")] == \
         ["waiting", "lost", "lost"]

@@ -14,7 +14,7 @@ import random
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from helpers import LOG_ERROR, RESOLUTION, VALID, System, small_floor, three_rooms
+from helpers import LOG_ERROR, RESOLUTION, ROSOUT_QOS, VALID, System, small_floor, three_rooms
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -127,9 +127,14 @@ def test_coordinator_refuses_garbage_on_every_topic_and_keeps_its_mission(ros):
             assert f"{schema.replace('_', ' ')} refused" in one_more_error(publisher.publish,
                                                                            String(data=text))
     # An error quoting a huge value is logged clipped, not as a megabyte line.
-    huge = json.dumps({"schema": "spectral_allocator/progress", "version": 1, "robot": ["x" * 200_000]})
+    huge = json.dumps({"schema": "spectral_allocator/progress", "version": 1, "robot": "robot1",
+                       "seq": "x" * 5000})   # within the size a team on this map can send
     line = one_more_error(pubs["progress"].publish, String(data=huge))
-    assert "progress refused: robot: [" in line and len(line) < 1000
+    assert "progress refused: seq: 'xxx" in line and len(line) < 1000
+    # A huge message without a robot name in its head is refused unparsed (wire rule).
+    pubs["progress"].publish(String(data=json.dumps({"robot": ["x" * 200_000]})))
+    assert ros.wait_for(lambda: any("characters without a robot name in the message head" in
+                                    log.msg and len(log.msg) < 1000 for log in system.logs))
     # The last good state: the first allocation, nothing explored or found.
     assert len(system.allocations) == 1 and coordinator.last_allocation == first
     tracker = coordinator.tracker
@@ -149,7 +154,8 @@ def test_agent_and_world_refuse_garbage_and_keep_their_state(ros, tmp_path):
     agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("max_cells", value=5000)])
     probe = ros.node(Node, "probe")
-    logs = ros.collect(probe, Log, "/rosout", QoSProfile(depth=5000))
+    logs = ros.collect(probe, Log, "/rosout", QoSProfile(
+        depth=5000, reliability=ROSOUT_QOS.reliability, durability=ROSOUT_QOS.durability))
     truths = ros.collect(probe, String, "/world_truth", MISSION_STATUS_QOS)
     pubs = {"allocation": probe.create_publisher(String, "/allocation", ALLOCATION_QOS),
             "map_graph": probe.create_publisher(String, "/map_graph", MAP_QOS),
@@ -180,9 +186,16 @@ def test_agent_and_world_refuse_garbage_and_keep_their_state(ros, tmp_path):
         one_more_error("robot1.explorer_agent", pubs["map"].publish, msg)
     for text in BAD_GRAPHS:
         one_more_error("robot1.explorer_agent", pubs["map_graph"].publish, String(data=text))
-    for schema in ("allocation", "detections", "progress", "victim_ack"):
+    for schema in ("allocation", "detections", "victim_ack"):
         for text in garbage(schema, seed=1):
             one_more_error("robot1.explorer_agent", pubs[schema].publish, String(data=text))
+    # Progress garbage as from the teammate: each is refused (logged, or counted where a
+    # stray name is refused from the message's head and the log is throttled).
+    for text in garbage("progress", seed=1):
+        before = agent.refusals["progress"]
+        pubs["progress"].publish(String(data=text.replace('"robot1"', '"other"')))
+        assert ros.wait_for(lambda before=before: agent.refusals["progress"] > before), \
+            f"not refused: {text:.200}"
     # Parsed, but not for this mission: unknown nodes in a region.
     unknown = dict(document, epoch=9, regions={"robot1": ids[:3] + [10**9], "other": ids[3:]})
     pubs["allocation"].publish(allocation_msg(unknown))

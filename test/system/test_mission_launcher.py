@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from helpers import small_floor
 
@@ -21,11 +22,6 @@ RUN_TIMEOUT_S = 180
 def small_map(tmp_path):
     return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
                          tmp_path / "small.yaml")
-
-
-def _domain(offset):
-    """A ROS domain for the launched processes, apart from conftest's per-test ones."""
-    return 1 + (os.getpid() * 7 + 50 + offset) % 100
 
 
 def mission(tmp_path, small_map, *extra, domain):
@@ -61,8 +57,8 @@ def _children_of(pid):
     return out
 
 
-def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map):
-    argv, env = mission(tmp_path, small_map, domain=_domain(0))
+def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map, domain_id):
+    argv, env = mission(tmp_path, small_map, domain=domain_id)
     result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
     report = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -79,10 +75,43 @@ def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map):
                                                          "robot3")}
     assert (tmp_path / "out" / "mission.png").stat().st_size > 10_000
     assert "coverage      100.0 %" in result.stdout
+    # The coordinator started unconfigured; the launcher configured and activated it
+    # through lifecycle_msgs/srv/ChangeState, then saw GetState say active.
+    assert [(t["transition"], t["success"]) for t in report["coordinator_lifecycle"]] == [
+        ("configure", True), ("activate", True)]
+    assert "coordinator is active (lifecycle: configure, activate)" in result.stdout
 
 
-def test_ctrl_c_stops_every_process_and_exits_non_zero(tmp_path, small_map):
-    argv, env = mission(tmp_path, small_map, "--time-scale", "0.5", domain=_domain(1))
+def test_blocked_nodes_are_given_up_reported_unreachable_and_the_mission_succeeds(
+        tmp_path, small_map, domain_id):
+    """Goals Nav2 cannot reach: 5 % of the nodes blocked; the agents give them up."""
+    from ppo_explorer.core.simulation import reachable_nodes, spread_starts
+    from ppo_explorer.launch.mission_plan import blocked_nodes, map_graph
+    from spectral_allocator.core.occupancy_graph import GraphRecipe
+
+    # Seed 1 puts a victim 0.8 m from robot1's start: seen at t = 0, before robot1's
+    # agent listens (the detections are transient-local state, so it is not lost).
+    seed = 1
+    argv, env = mission(tmp_path, small_map, "--policy", "greedy", "--blocked-fraction", "0.05",
+                        "--seed", str(seed), domain=domain_id)
+    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    graph, _ = map_graph(str(small_map), GraphRecipe())   # the launcher's defaults
+    starts = spread_starts(graph, 3, seed)
+    blocked = blocked_nodes(graph, starts, 0.05, seed)
+    unreachable = [graph.node_ids[i] for i in np.flatnonzero(~reachable_nodes(graph, starts, blocked))]
+    assert blocked.size >= 1 and report["blocked_nodes"] == [graph.node_ids[i] for i in blocked]
+    # Every reachable node explored; exactly the others reported unreachable, apart.
+    assert sorted(report["unreachable_nodes"]) == unreachable
+    assert report["coverage"] == pytest.approx(1 - len(unreachable) / graph.num_nodes)
+    assert report["success"] and report["victims_found"] == report["victims_total"] == 3
+    assert report["makespan_s"] > 0
+    assert f"unreachable   {len(unreachable)} nodes" in result.stdout
+
+
+def test_ctrl_c_stops_every_process_and_exits_non_zero(tmp_path, small_map, domain_id):
+    argv, env = mission(tmp_path, small_map, "--time-scale", "0.5", domain=domain_id)
     launcher = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     # Interrupt once every node is up and exploring (a process interrupted while still
     # importing dies of the signal before rclpy can handle it).

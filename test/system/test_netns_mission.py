@@ -26,6 +26,9 @@ from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 
 ROBOTS = ("robot1", "robot2", "robot3")
 RUN_TIMEOUT_S = 100
+#: Heartbeat timeout of the launched teams: 6 heartbeat periods, so that a loaded
+#: machine (five processes importing torch on 2 cores) does not lose a live robot.
+HEARTBEAT_TIMEOUT = "3"
 
 
 @contextlib.contextmanager
@@ -42,10 +45,6 @@ def hosts(robots: int, *, multicast: bool = True):
     finally:
         left = netns.destroy(topo)
         assert not left, f"namespaces left behind: {left}"
-
-
-def _domain(offset: int) -> int:
-    return 1 + (os.getpid() * 7 + 80 + offset) % 100
 
 
 def run_mission(topo, tmp_path, *extra, domain: int) -> tuple[dict, subprocess.CompletedProcess]:
@@ -73,11 +72,11 @@ def assert_complete(report: dict, result, nodes=("world", "coordinator")) -> Non
     assert report["exit_codes"] == dict.fromkeys((*nodes, *ROBOTS), 0)
 
 
-def test_mission_completes_across_namespaces(tmp_path):
+def test_mission_completes_across_namespaces(tmp_path, domain_id):
     with hosts(3) as topo:
         # The bridge carries SPDP's multicast group from a robot host to h0.
         assert netns.multicast_reaches(topo, "r1", COORDINATOR_HOST)
-        report, result = run_mission(topo, tmp_path, "--time-scale", "20", domain=_domain(0))
+        report, result = run_mission(topo, tmp_path, "--time-scale", "20", domain=domain_id)
         assert_complete(report, result)
         assert report["discovery"] == "multicast (SPDP)"
         assert report["hosts"][COORDINATOR_HOST]["nodes"] == ["world", "coordinator", "monitor"]
@@ -98,11 +97,11 @@ def test_mission_completes_across_namespaces(tmp_path):
             ["eth0", "lo"]
 
 
-def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(tmp_path):
+def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(tmp_path, domain_id):
     with hosts(3) as topo:
         report, result = run_mission(topo, tmp_path, "--time-scale", "2", "--cut", "robot2",
                                      "--cut-at-coverage", "0.3", "--restore-after", "1.5",
-                                     "--max-cut", "12", domain=_domain(1))
+                                     "--max-cut", "12", domain=domain_id)
         cut = report["cut"]
         # The cut is real: robot2's heartbeats stopped reaching h0 while the others' kept
         # coming, so its traffic had no path but its veth (no shared memory, no other link).
@@ -121,17 +120,17 @@ def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(t
         assert_complete(report, result)
 
 
-def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path):
+def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path, domain_id):
     with hosts(3, multicast=False) as topo:
         assert not netns.multicast_reaches(topo, "r1", COORDINATOR_HOST), "multicast still passes"
         report, result = run_mission(topo, tmp_path, "--time-scale", "20", "--discovery-server",
-                                     domain=_domain(2))
+                                     domain=domain_id)
         assert report["discovery"] == f"server {topo.address(COORDINATOR_HOST)}:11811"
         assert_complete(report, result, nodes=("discovery_server", "world", "coordinator"))
         assert "discovery_server" in report["hosts"][COORDINATOR_HOST]["nodes"]
 
 
-def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path):
+def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path, domain_id):
     """The launcher's failure drill across hosts: robot2's agent killed -9 on r2."""
     with hosts(3) as topo:
         stale = tmp_path / "out" / "state" / "mission.sqlite3"
@@ -140,8 +139,9 @@ def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path):
         # Time scale 4: the whole mission lasts about 8 s wall, so coverage passes the
         # kill point in small steps of the coordinator's status (every 0.5 s); at 20 it
         # can jump from below 25 % to 100 % between two messages.
-        report, result = run_mission(topo, tmp_path, "--time-scale", "4", "--heartbeat-timeout", "1.5",
-                                     "--kill-agent", "robot2@0.25", domain=_domain(3))
+        report, result = run_mission(topo, tmp_path, "--time-scale", "4",
+                                     "--heartbeat-timeout", HEARTBEAT_TIMEOUT,
+                                     "--kill-agent", "robot2@0.25", domain=domain_id)
         assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
         assert report["success"] is True and report["reason"] == ""
         assert [k["name"] for k in report["killed"]] == ["robot2"]

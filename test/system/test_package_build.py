@@ -6,7 +6,10 @@
 virtual environment's colcon into a temporary workspace, sources the generated setup
 script, resolves ``spectral_allocator coordinator``, ``ppo_explorer agent`` and
 ``ppo_explorer world`` that way
-and runs each with ``--help``.
+and runs each with ``--help``. The nodes' params files are installed into
+``share/spectral_allocator/config/`` and an installed node reads its file: started with
+it and one value out of its range, it exits with ``node: parameter: ...`` (no
+traceback), which it can only do after the file parsed.
 """
 
 import os
@@ -64,6 +67,9 @@ def test_colcon_installs_one_prefix_for_both_package_names(workspace, monkeypatc
     assert prefixes.get("ppo_explorer") == str(install / AMENT_PACKAGE)
     for package, _ in EXECUTABLES:
         assert (install / AMENT_PACKAGE / "share" / package / "package.xml").is_file()
+    # The RViz configuration, where rviz2 -d and a launch file look (share/PKG/rviz).
+    shipped = install / AMENT_PACKAGE / "share" / AMENT_PACKAGE / "rviz" / "mission.rviz"
+    assert shipped.read_bytes() == (REPO / "rviz" / "mission.rviz").read_bytes()
 
 
 def test_colcon_installs_the_package_data(workspace):
@@ -118,3 +124,54 @@ def test_ros2_run_finds_and_starts_the_node(workspace, monkeypatch, package, exe
     )
     assert result.returncode == 0, f"{path} --help exited {result.returncode}:\n{result.stderr}"
     assert executable in result.stdout, f"{path} --help does not name the node:\n{result.stdout}"
+
+
+CONFIG_FILES = ("coordinator.yaml", "agent.yaml", "world.yaml")
+
+
+def test_colcon_installs_the_params_files(workspace):
+    install, _ = workspace
+    config = install / AMENT_PACKAGE / "share" / AMENT_PACKAGE / "config"
+    installed = sorted(path.name for path in config.glob("*.yaml"))
+    assert installed == sorted(CONFIG_FILES), f"{config}: {installed}"
+    for name in CONFIG_FILES:
+        assert (config / name).read_text() == (REPO / "config" / name).read_text(), name
+
+
+#: (package, executable, params file, an override outside its range)
+OUT_OF_RANGE = [("spectral_allocator", "coordinator", "coordinator.yaml", "status_period:=-1.0"),
+                ("ppo_explorer", "agent", "agent.yaml", "max_nodes:=0"),
+                ("ppo_explorer", "world", "world.yaml", "time_scale:=0.0")]
+
+
+@pytest.mark.parametrize(("package", "executable", "file", "override"), OUT_OF_RANGE)
+def test_an_installed_node_reads_its_file_and_names_an_out_of_range_value(
+        workspace, monkeypatch, package, executable, file, override):
+    install, env = workspace
+    monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
+    path = Path(get_package_prefix(package)) / "lib" / package / executable
+    params = install / AMENT_PACKAGE / "share" / AMENT_PACKAGE / "config" / file
+    result = subprocess.run(
+        [str(path), "--ros-args", "--params-file", str(params), "-p", override],
+        env=dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
+        cwd=install.parent,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )
+    name = override.split(":=")[0]
+    assert result.returncode != 0, result.stdout
+    assert f"{executable}: {name}: outside its range" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
+
+
+def test_an_installed_node_names_a_value_of_the_wrong_type(workspace, monkeypatch):
+    install, env = workspace
+    monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
+    path = Path(get_package_prefix("ppo_explorer")) / "lib" / "ppo_explorer" / "world"
+    result = subprocess.run([str(path), "--ros-args", "-p", "victims:=2.5"],
+                            env=dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
+                            cwd=install.parent, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode != 0, result.stdout
+    assert "world: Trying to set parameter 'victims' to '2.5'" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr

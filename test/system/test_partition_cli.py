@@ -6,26 +6,40 @@ import sys
 
 import numpy as np
 
+from spectral_allocator.core.allocation_file import read_allocation_file
+from spectral_allocator.core.map_file import load_map_file
+from spectral_allocator.core.map_sources import default_map_path
 from spectral_allocator.partition import main
 
 
-def test_partition_of_the_shipped_map_writes_json_and_png(tmp_path, capsys):
+def test_partition_of_the_shipped_map_writes_every_output(tmp_path, capsys):
     code = main(["--robots", "3", "--cell-size", "0.4", "--starts", "39,2.5", "2,2", "2,22",
                  "--capacities", "1", "1.5", "1", "--seed", "4", "--out", str(tmp_path)])
     assert code == 0
     printed = capsys.readouterr().out
-    assert "cut edges" in printed and "robot2" in printed
+    assert "cut edges" in printed and "robot2" in printed and "regions.pgm" in printed
     document = json.loads((tmp_path / "allocation.json").read_text())
-    assert set(document) >= {"nodes", "edges", "regions", "robots", "quality"}
-    ids = [node["id"] for node in document["nodes"]]
-    assigned = sorted(sum(document["regions"].values(), []))
-    assert assigned == sorted(ids)
-    assert all(len(edge) == 3 and edge[2] > 0 for edge in document["edges"])
+    assert document["version"] == 2
+    assert set(document) >= {"nodes", "edges", "robots", "quality", "regions_image"}
+    read = read_allocation_file(tmp_path / "allocation.json")
+    assert len(read.node_ids) == read.positions.shape[0] == document["nodes"]["count"]
+    assert np.all(read.regions >= 0) and read.u.size == document["edges"]["count"]
+    assert np.all(read.w > 0) and np.all(read.u < read.v)
     assert document["quality"]["connected"] and document["quality"]["balanced"]
-    sizes = np.array([len(document["regions"][f"robot{i}"]) for i in (1, 2, 3)])
+    sizes = np.bincount(read.regions, minlength=3)
     assert sizes[1] > sizes[0] and sizes[1] > sizes[2]  # capacity 1.5
     png = (tmp_path / "allocation.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    # The label image: the input map's grid, origin and resolution; region index + 1.
+    labels = load_map_file(tmp_path / "regions.yaml")
+    source = load_map_file(default_map_path())
+    assert labels.grid.shape == source.grid.shape
+    assert labels.resolution == source.resolution and labels.origin == source.origin
+    assert set(np.unique(labels.grid)) == {0, 1, 2, 3}
+    # Every node's position lies on a cell labelled with its region.
+    rows = ((read.positions[:, 1] - source.origin[1]) / source.resolution).astype(int)
+    cols = ((read.positions[:, 0] - source.origin[0]) / source.resolution).astype(int)
+    assert np.array_equal(labels.grid[rows, cols], read.regions + 1)
 
 
 def test_partition_of_a_json_graph(tmp_path):
@@ -34,8 +48,11 @@ def test_partition_of_a_json_graph(tmp_path):
             [[f"n{i}", f"n{i + 5}"] for i in range(20)]
     (tmp_path / "g.json").write_text(json.dumps({"nodes": nodes, "edges": edges}))
     assert main([str(tmp_path / "g.json"), "--robots", "2", "--out", str(tmp_path / "out")]) == 0
-    document = json.loads((tmp_path / "out" / "allocation.json").read_text())
-    assert sorted(len(region) for region in document["regions"].values()) in ([12, 13], [13, 12])
+    read = read_allocation_file(tmp_path / "out" / "allocation.json")
+    assert read.node_ids[:2] == ["n0", "n1"] and read.regions_image is None
+    assert sorted(np.bincount(read.regions)) == [12, 13]
+    assert sorted(len(read.region_of(name)) for name in ("robot1", "robot2")) == [12, 13]
+    assert not (tmp_path / "out" / "regions.pgm").exists()
 
 
 def test_bad_map_exits_2_with_the_reason(tmp_path, capsys):

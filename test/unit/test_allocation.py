@@ -1,17 +1,19 @@
 """The spectral allocator: invariants, guarantees and edge cases."""
 
+import functools
 import json
 
 import networkx as nx
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from scipy.sparse import csgraph
 
 from spectral_allocator.core.allocation import Robot, allocate, make_robots
 from spectral_allocator.core.balance import pieces_per_region, rebalance, repair_connectivity
-from spectral_allocator.core.graph import graph_from_edges, graph_from_occupancy
+from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.core.occupancy_graph import GraphRecipe, graph_from_occupancy
+from spectral_allocator.core.office_plans import office_plan
 from spectral_allocator.core.spectral import (
     deterministic_sign_flip,
     smallest_eigenvectors,
@@ -207,25 +209,102 @@ def test_allocation_document_is_json_and_complete():
     assert document["quality"]["connected"] is True
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(n=st.integers(8, 60), extra=st.integers(0, 40), k=st.integers(1, 6), seed=st.integers(0, 10_000))
-def test_random_connected_graphs_always_get_connected_regions(n, extra, k, seed):
+@functools.lru_cache(maxsize=8)
+def office_graph(seed):
+    plan = office_plan(14.0, 10.0, seed)
+    return GraphRecipe(cell_size=0.8, robot_radius=0.2).build(plan.grid, resolution=0.05)[0]
+
+
+@st.composite
+def allocation_problems(draw):
+    """(graph, k, capacities, start nodes or None, start_in_region, seed): a random tree plus
+    extra edges, or a small office plan; node weights and capacities drawn."""
+    seed = draw(st.integers(0, 10_000))
     rng = np.random.default_rng(seed)
-    tree = nx.random_labeled_tree(n, seed=seed)
-    graph = nx.Graph(tree)
-    for _ in range(extra):
-        a, b = rng.integers(0, n, 2)
-        if a != b:
-            graph.add_edge(int(a), int(b))
-    g = graph_from_nx(graph, {i: rng.uniform(0, 10, 2) for i in graph.nodes})
-    allocation = allocate(g, k, seed=seed)
-    labels = allocation.labels
-    assert np.all((labels >= 0) & (labels < k))
+    if draw(st.sampled_from(["random", "random", "random", "random", "office"])) == "office":
+        event("graph: office plan")
+        base = office_graph(draw(st.integers(0, 3)))
+        positions, (u, v, w) = base.positions, base.edge_list()
+    else:
+        n = draw(st.integers(8, 60))
+        graph = nx.Graph(nx.random_labeled_tree(n, seed=seed))
+        for _ in range(draw(st.integers(0, 40))):
+            a, b = rng.integers(0, n, 2)
+            if a != b:
+                graph.add_edge(int(a), int(b))
+        positions = rng.uniform(0, 10, (n, 2))
+        u, v = np.array(graph.edges).T
+        w = rng.uniform(0.5, 3.0, u.size)
+    n = len(positions)
+    kind = draw(st.sampled_from(["ones", "uniform", "integers with zeros", "one heavy node"]))
+    weights = {"ones": np.ones(n), "uniform": rng.uniform(0.2, 3.0, n),
+               "integers with zeros": rng.integers(0, 4, n).astype(float),
+               "one heavy node": np.r_[np.ones(n - 1), n / 2.0]}[kind]
+    event(f"node weights: {kind}")
+    g = graph_from_edges(positions, u, v, w, node_weights=weights)
+    k = draw(st.integers(1, 6))
+    capacities = draw(st.one_of(st.just([1.0] * k),
+                                st.lists(st.floats(0.5, 3.0), min_size=k, max_size=k)))
+    starts = None
+    pinned = False
+    if draw(st.booleans()):
+        starts = rng.choice(n, k, replace=False).tolist()
+        pinned = draw(st.booleans())
+    return g, k, capacities, starts, pinned, seed
+
+
+def independent_quality(graph, labels, capacities):
+    """(deviation per region, connected per region, cut edges) recomputed from labels with
+    networkx: targets are the workload shared in proportion to capacity (node counts when
+    the workload is zero)."""
+    k = len(capacities)
+    weights = graph.node_weights if graph.node_weights.sum() > 0 else np.ones(graph.num_nodes)
+    targets = weights.sum() * np.asarray(capacities) / np.sum(capacities)
+    workload = np.array([weights[labels == r].sum() for r in range(k)])
+    u, v, _ = graph.edge_list()
+    nxg = nx.Graph()
+    nxg.add_nodes_from(range(graph.num_nodes))
+    nxg.add_edges_from(zip(u.tolist(), v.tolist()))
+    connected = [nx.is_connected(nxg.subgraph(np.flatnonzero(labels == r).tolist())) for r in range(k)]
+    cut = int(np.sum(labels[u] != labels[v]))
+    return np.abs(workload - targets) / targets, workload, targets, connected, cut
+
+
+#: Measured with --hypothesis-show-statistics (80 examples, two runs): balanced 45-66 %,
+#: not balanced 30-50 % (small graphs whose workload cannot be split within 3 %: 8 unit
+#: nodes for 3 robots, one heavy node); pinned 17-28 %, starts not pinned 5-16 %,
+#: office plans ~10 %.
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problem=allocation_problems())
+def test_random_connected_graphs_get_what_allocate_promises(problem):
+    """Every node labelled, every region non-empty and connected, starts inside their
+    robots' regions when pinned, and a quality report that tells the truth (balance is
+    not always reachable: when it says balanced, each workload is within tolerance of its
+    capacity-proportional target)."""
+    graph, k, capacities, starts, pinned, seed = problem
+    tolerance = 0.03
+    positions = [tuple(graph.positions[s]) for s in starts] if starts else None
+    robots = make_robots(k, capacities=capacities, starts=positions)
+    allocation = allocate(graph, robots, seed=seed, start_in_region=pinned, tolerance=tolerance)
+    labels, quality = allocation.labels, allocation.quality
+    assert labels.shape == (graph.num_nodes,)
+    assert np.all((labels >= 0) & (labels < k)) and quality.unassigned_nodes == 0
     assert sorted(np.unique(labels).tolist()) == list(range(k))
-    assert allocation.quality.connected
-    assert_connected_regions(g, labels, k)
-    # Every region is a connected induced subgraph (an independent check).
-    for r in range(k):
-        members = np.flatnonzero(labels == r)
-        sub = g.adjacency[members][:, members]
-        assert csgraph.connected_components(sub, directed=False)[0] == 1
+    deviation, workload, targets, connected, cut = independent_quality(graph, labels, capacities)
+    assert all(connected) and quality.connected and quality.pieces == [1] * k
+    np.testing.assert_allclose(quality.targets, targets, rtol=1e-9)
+    np.testing.assert_allclose(quality.region_weights, workload, rtol=1e-9, atol=1e-9)
+    assert quality.region_nodes == np.bincount(labels, minlength=k).tolist()
+    assert quality.max_deviation == pytest.approx(deviation.max(), rel=1e-9, abs=1e-12)
+    assert quality.cut_edges == cut
+    assert quality.balanced == bool(deviation.max() <= tolerance + 1e-12)
+    if k == 1:
+        assert quality.balanced and quality.max_deviation == pytest.approx(0.0, abs=1e-12)
+    if quality.balanced:
+        assert np.all(np.abs(workload - targets) <= (tolerance + 1e-9) * targets)
+    event(f"balanced: {quality.balanced}")
+    event(f"pinned: {pinned}" if starts else "no starts")
+    if starts:
+        assert list(allocation.start_nodes) == starts
+    if pinned:
+        assert [int(labels[s]) for s in starts] == list(range(k))

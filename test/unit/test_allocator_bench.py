@@ -7,8 +7,8 @@ def test_quick_benchmark_writes_a_table_with_every_method(tmp_path, capsys):
     assert main(["--quick", "--k", "3", "--methods", "ours", "ours-multilevel", "metis",
                  "--out", str(tmp_path)]) == 0
     table = (tmp_path / "allocator_bench.md").read_text()
-    rows = [line for line in table.splitlines() if line.startswith("| grid") or line.startswith("| office")]
-    assert len(rows) == 6
+    rows = [line for line in table.splitlines() if line.startswith(("| grid", "| office", "| floor"))]
+    assert len(rows) == 9
     for row in rows:
         cells = [cell.strip() for cell in row.strip("|").split("|")]
         seconds, imbalance, pieces = float(cells[3]), float(cells[4]), int(cells[5])

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.sparse.csgraph import dijkstra
 
 from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
 from ppo_explorer.core.engine import ExplorationEngine
@@ -13,10 +14,45 @@ def path_graph(n):
     return graph_from_edges([[x, 0] for x in range(n)], range(n - 1), range(1, n))
 
 
-def test_greedy_picks_the_nearest_candidate():
-    engine = ExplorationEngine(path_graph(6), starts=[2])
+def _nearest_unexplored(engine, robot):
+    """The nearest unexplored node by shortest path from ``robot``, computed here with
+    scipy's Dijkstra (ties: the lower index); and its distance."""
+    dist = dijkstra(engine.graph.adjacency, indices=engine.robot_node(robot))
+    dist = np.where(engine.explored, np.inf, dist)
+    best = float(dist.min())
+    return int(np.flatnonzero(np.isclose(dist, best, rtol=0, atol=1e-9))[0]), best
+
+
+def test_greedy_picks_the_nearest_unexplored_node_by_path_length():
+    # From node 0: node 1 is the nearest in the plane but 6 m away by its edge; nodes 2
+    # and 4 tie at 4 m; node 5, the last index, is the nearest by path (3 m).
+    positions = [[0, 0], [1, 0], [0, 2], [3, 3], [-4, 0], [-3, 0.5]]
+    u, v, w = [0, 0, 2, 0, 5], [1, 2, 3, 5, 4], [6.0, 4.0, 0.5, 3.0, 1.0]
+    engine = ExplorationEngine(graph_from_edges(positions, u, v, w), starts=[0])
+    assert _nearest_unexplored(engine, 0) == (5, 3.0)
     nodes, dist = engine.candidates(0)
-    assert greedy(engine, 0) == 0 and dist[0] == dist.min()
+    assert nodes[greedy(engine, 0)] == 5
+    # The whole walk: from 5 the nearest is 4 (1 m), then 2 (8 m, beating 3 at 8.5 and
+    # 1 at 10), then 3 (0.5 m), then 1.
+    visited = []
+    while not engine.done:
+        nodes, _ = engine.candidates(0)
+        visited.append(int(nodes[greedy(engine, 0)]))
+        engine.step(greedy(engine, 0))
+    assert visited == [5, 4, 2, 3, 1]
+
+
+def test_greedy_goes_to_the_nearest_unexplored_node_at_every_decision():
+    engine = ExplorationEngine(building(120, seed=5).graph, starts=[0])
+    decisions = 0
+    while not engine.done:
+        expected, distance = _nearest_unexplored(engine, 0)
+        nodes, dist = engine.candidates(0)
+        choice = greedy(engine, 0)
+        assert (int(nodes[choice]), dist[choice]) == (expected, pytest.approx(distance)), decisions
+        engine.step(choice)
+        decisions += 1
+    assert decisions > 10
 
 
 def test_coordinated_greedy_splits_a_team_that_greedy_keeps_together():

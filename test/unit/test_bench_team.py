@@ -1,9 +1,11 @@
 """The team benchmark CLI: ``table1 --quick`` and ``compare --quick`` through ``main(argv)``."""
 
 import csv
+import dataclasses
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -60,7 +62,8 @@ def test_compare_quick_runs_every_method_on_the_same_instances(tmp_path, policy_
         assert (tmp_path / name).stat().st_size > 0
 
     records = json.loads((tmp_path / "compare_rows.json").read_text())
-    assert records == [{**r} for r in records] and len(records) == len(_rows(tmp_path / "compare_rows.csv"))
+    _assert_csv_holds_the_json_rows(tmp_path / "compare_rows.csv", records)
+    _assert_a_greedy_row_is_the_mission_it_names(records)
     cells = {(r["family"], r["n_target"], r["k"], r["seed"]) for r in records}
     assert len(records) == len(cells) * len(bench.METHODS)
     for cell in cells:
@@ -77,6 +80,49 @@ def test_compare_quick_runs_every_method_on_the_same_instances(tmp_path, policy_
         assert r["decisions"] >= 1 and r["decisions_per_s"] > 0
     assert all(r["reallocations"] == 0 for r in records if not bench.METHODS[r["method"]].reallocate)
     assert all(math.isclose(r["partition_wall_s"], 0.0) for r in records if r["method"].startswith("OG"))
+
+
+def _assert_csv_holds_the_json_rows(csv_path, records):
+    """The CSV and the JSON file hold the same rows: every :class:`bench.Row` field in
+    the dataclass's order, each CSV cell parsed back by the field's type equal to the
+    JSON value (floats exactly: both are written from the same float)."""
+    fields = dataclasses.fields(bench.Row)
+    with csv_path.open() as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        assert reader.fieldnames == [field.name for field in fields]
+    assert len(rows) == len(records) > 0
+    parse = {"str": str, "int": int, "float": float, "bool": {"True": True, "False": False}.__getitem__}
+    for row, record in zip(rows, records, strict=True):
+        assert list(record) == [field.name for field in fields]
+        for field in fields:
+            value, cell = record[field.name], parse[field.type](row[field.name])
+            if field.type == "float" and math.isnan(cell):
+                assert math.isnan(value), (field.name, row, record)
+            else:
+                assert cell == value and type(cell) is type(value), (field.name, row, record)
+        # Derived fields, recomputed from the measured ones.
+        assert record["ratio_to_bound"] == pytest.approx(record["makespan_s"] / record["lower_bound_s"])
+        assert record["compute_wall_s"] == pytest.approx(
+            record["partition_wall_s"] + record["route_wall_s"] + record["mission_wall_s"])
+        assert record["decisions_per_s"] == pytest.approx(record["decisions"] / record["mission_wall_s"])
+
+
+def _assert_a_greedy_row_is_the_mission_it_names(records):
+    """The first cell's OG+greedy row, against the same mission run here by hand."""
+    from ppo_explorer.core.baselines import greedy, run_mission
+    from ppo_explorer.core.engine import ExplorationEngine
+
+    row = next(r for r in records if r["method"] == "OG+greedy")
+    inst = bench._instance(row["family"], row["n_target"], row["k"], row["seed"])
+    engine = ExplorationEngine(inst.graph, inst.starts, inst.speeds, victims=inst.victims,
+                               mode="OG", seed=inst.seed)
+    result = run_mission(engine, greedy, reset=False)
+    assert row["n"] == inst.graph.num_nodes and row["lower_bound_s"] == inst.lower_bound_s
+    assert row["makespan_s"] == float(result.makespan_s)
+    assert row["path_total_m"] == float(result.path_length_m.sum())
+    assert row["decisions"] == result.decisions and row["complete"] is bool(result.complete)
+    assert row["victims_found"] == int(np.count_nonzero(np.isfinite(result.victim_found_at_s)))
 
 
 def test_compare_is_deterministic_for_a_policy(tmp_path, policy_file):
@@ -102,7 +148,7 @@ def test_reallocation_hook_gives_a_finished_robot_part_of_the_big_region(mode):
 
     from ppo_explorer.core.baselines import greedy, run_mission
     from ppo_explorer.core.engine import ExplorationEngine
-    from spectral_allocator.core.graph import graph_from_occupancy
+    from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
     graph = graph_from_occupancy(np.zeros((6, 30), dtype=np.int8), resolution=1.0, connectivity=4)
     x = graph.positions[:, 0]
@@ -123,7 +169,7 @@ def test_reallocation_hook_leaves_small_remainders_alone():
 
     from ppo_explorer.core.baselines import greedy, run_mission
     from ppo_explorer.core.engine import ExplorationEngine
-    from spectral_allocator.core.graph import graph_from_occupancy
+    from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
     graph = graph_from_occupancy(np.zeros((2, 12), dtype=np.int8), resolution=1.0, connectivity=4)
     labels = (graph.positions[:, 0] > 2).astype(np.int64)  # robot 1: 20 nodes, < 20 left when 0 is done

@@ -14,7 +14,8 @@ from ppo_explorer.core.features import candidate_features
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.lower_bound import lower_bound
 from spectral_allocator.core.generators import obstacle_grid, random_graph
-from spectral_allocator.core.graph import graph_from_edges, graph_from_occupancy
+from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
 
 def path_graph(n, spacing=1.0):

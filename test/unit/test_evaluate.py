@@ -53,8 +53,9 @@ def test_text_report_on_the_office_map(capsys):
     assert code == 0
     assert "makespan" in out and "lower bound" in out and "ratio" in out
     assert out.count("found at") == 2 and out.count("path ") == 2
-    # At 1.0 m cells the office's free space falls apart: the largest piece is kept, and said.
-    assert "keeping the largest" in err
+    # At 1.0 m cells the office's doors (0.8 m) stay open: graph cells keep the pieces
+    # of free space they hold, so nothing falls apart and nothing is dropped.
+    assert "keeping the largest" not in err
 
 
 def test_given_starts_are_snapped_to_nodes(capsys, graph_file):

@@ -19,7 +19,7 @@ from spectral_allocator.core.generators import (
     random_starts,
     random_victims,
 )
-from spectral_allocator.core.graph import graph_from_occupancy
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
 
 def same_graph(a, b):

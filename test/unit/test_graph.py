@@ -3,19 +3,19 @@
 import json
 import math
 
+import networkx as nx
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from spectral_allocator.core.graph import (
-    OccupancyThresholds,
     graph_from_edges,
     graph_from_json,
-    graph_from_occupancy,
     graph_to_json,
 )
 from spectral_allocator.core.map_file import OccupancyMap, load_map_file, save_map_file
+from spectral_allocator.core.occupancy_graph import OccupancyThresholds, graph_from_occupancy
 
 
 def test_free_grid_4_connected_has_grid_edges_in_metres():
@@ -50,13 +50,17 @@ def test_row_zero_is_y_zero():
     np.testing.assert_allclose(g.positions[:, 1], [0.5, 0.5])
 
 
-def test_downsampling_blocks_any_cell_with_a_wall():
+def test_a_block_with_a_wall_keeps_its_free_piece_at_the_cell_nearest_its_centroid():
     grid = np.zeros((4, 4))
     grid[0, 0] = 100
     g = graph_from_occupancy(grid, resolution=0.25, cell_size=0.5, connectivity=4)
-    assert g.num_nodes == 3  # the 2x2 block holding the wall is gone
+    assert g.num_nodes == 4  # the block holding the wall keeps its three free cells
     assert g.layout.cell_size == 0.5
-    np.testing.assert_allclose(sorted(map(tuple, g.positions)), [(0.25, 0.75), (0.75, 0.25), (0.75, 0.75)])
+    # Its piece's centroid is (2/3, 2/3) cells: the nearest free cell is (1, 1), whose
+    # centre is (0.375, 0.375) m; a full block sits on the cell nearest its centre (the
+    # first of four equally near in raster order: its lower left inner cell).
+    np.testing.assert_allclose(sorted(map(tuple, g.positions)),
+                               [(0.125, 0.625), (0.375, 0.375), (0.625, 0.125), (0.625, 0.625)])
 
 
 def test_unknown_cells_follow_the_parameter():
@@ -79,7 +83,7 @@ def test_bad_grid_parameters_name_the_field(kwargs, message):
 
 
 def test_all_walls_is_an_empty_graph_error():
-    with pytest.raises(ValueError, match="no free cell"):
+    with pytest.raises(ValueError, match="no traversable cell"):
         graph_from_occupancy(np.full((2, 2), 100), resolution=1.0)
 
 
@@ -160,26 +164,82 @@ def test_graph_from_edges_merges_duplicates_keeping_the_shortest():
     assert g.num_edges == 1 and g.adjacency[0, 1] == 2.0 and g.adjacency[1, 0] == 2.0
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.lists(st.sampled_from([0, 0, 0, 100, -1]), min_size=1, max_size=8),
-                min_size=1, max_size=8).filter(lambda rows: len({len(r) for r in rows}) == 1),
-       st.sampled_from([4, 8]))
-def test_grid_graph_invariants(rows, connectivity):
-    """Symmetric, positive weights, one node per free cell, edges only between neighbours."""
-    grid = np.array(rows)
-    if not np.any(grid == 0):
-        with pytest.raises(ValueError):
-            graph_from_occupancy(grid, resolution=0.5, connectivity=connectivity)
+@st.composite
+def occupancy_grids(draw):
+    """A (height, width) grid up to 12 x 12, at least 3 x 3 in most draws, obstacles at a
+    drawn density (values: 0/10 free, 50 in between, -1 unknown, 100 occupied)."""
+    small = st.integers(1, 12)
+    height, width = draw(st.one_of(st.tuples(st.integers(3, 12), st.integers(3, 12)),
+                                   st.tuples(st.integers(3, 12), st.integers(3, 12)),
+                                   st.tuples(small, small)))
+    density = draw(st.sampled_from([0.0, 0.1, 0.25, 0.4, 0.6, 0.9]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    blocked = rng.random((height, width)) < density
+    grid = np.where(blocked, rng.choice([100, -1, 50], size=(height, width)),
+                    rng.choice([0, 0, 10], size=(height, width)))
+    return grid.astype(np.int8), density
+
+
+def reference_grid_graph(traversable, connectivity, resolution):
+    """networkx's grid graph on the traversable cells; with 8-connectivity plus the
+    diagonals whose two orthogonal cells are both traversable (no corner cutting)."""
+    height, width = traversable.shape
+    graph = nx.grid_2d_graph(height, width)
+    for (r, c), (r2, c2) in list(graph.edges):
+        graph.edges[(r, c), (r2, c2)]["weight"] = resolution
+    if connectivity == 8:
+        for r in range(height - 1):
+            for c in range(width):
+                for dc in (-1, 1):
+                    if 0 <= c + dc < width and traversable[r, c + dc] and traversable[r + 1, c]:
+                        graph.add_edge((r, c), (r + 1, c + dc), weight=resolution * math.sqrt(2))
+    return graph.subgraph([tuple(cell) for cell in np.argwhere(traversable)])
+
+
+#: Measured with --hypothesis-show-statistics (150 examples, three runs): 74-88 % of grids
+#: at least 3 x 3, 0-3 % with no free cell; of all examples, 8-connected with a diagonal
+#: kept and a corner cut refused 19-31 %, with a corner cut refused 21-40 %.
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(drawn=occupancy_grids(), connectivity=st.sampled_from([4, 8]),
+       unknown_as=st.sampled_from(["occupied", "free"]), resolution=st.sampled_from([0.05, 0.5, 1.0]))
+def test_grid_graph_invariants(drawn, connectivity, unknown_as, resolution):
+    """One node per traversable cell at its centre, and exactly the edges (and lengths)
+    of networkx's grid graph (+ corner-respecting diagonals with 8-connectivity)."""
+    grid, density = drawn
+    event(f"at least 3 x 3: {min(grid.shape) >= 3}")
+    event(f"obstacle density {density}")
+    thresholds = OccupancyThresholds(unknown_as=unknown_as)
+    # Free: 0..25; with unknown_as="free" anything below the occupied threshold (65).
+    traversable = (grid >= 0) & (grid <= 25) if unknown_as == "occupied" else grid < 65
+    if not traversable.any():
+        event("no free cell: refused")
+        with pytest.raises(ValueError, match="no traversable cell"):
+            graph_from_occupancy(grid, resolution=resolution, connectivity=connectivity,
+                                 thresholds=thresholds)
         return
-    g = graph_from_occupancy(grid, resolution=0.5, connectivity=connectivity)
-    assert g.num_nodes == int(np.sum(grid == 0))
+    g = graph_from_occupancy(grid, resolution=resolution, connectivity=connectivity,
+                             thresholds=thresholds)
+    reference = reference_grid_graph(traversable, connectivity, resolution)
+    cells = list(zip(g.layout.rows.tolist(), g.layout.cols.tolist()))
+    assert g.num_nodes == reference.number_of_nodes() == len(set(cells))
+    assert set(cells) == set(reference.nodes)
+    np.testing.assert_allclose(g.positions, (np.array(cells)[:, ::-1] + 0.5) * resolution)
     assert (g.adjacency != g.adjacency.T).nnz == 0
     u, v, w = g.edge_list()
-    assert np.all(w > 0)
-    gap = np.abs(np.column_stack([g.layout.rows[u] - g.layout.rows[v], g.layout.cols[u] - g.layout.cols[v]]))
-    assert np.all(gap.max(axis=1) == 1)
-    if connectivity == 4:
-        assert np.all(gap.sum(axis=1) == 1)
+    got = {frozenset((cells[a], cells[b])): length
+           for a, b, length in zip(u.tolist(), v.tolist(), w.tolist())}
+    expected = {frozenset(edge): data["weight"] for *edge, data in reference.edges(data=True)}
+    assert got.keys() == expected.keys()
+    for edge, weight in expected.items():
+        assert got[edge] == pytest.approx(weight, rel=1e-12)
+    if connectivity == 8:
+        diagonal = {edge for edge in expected if len({r for r, _ in edge}) == 2 == len({c for _, c in edge})}
+        full = nx.grid_2d_graph(*grid.shape).subgraph(reference.nodes)
+        cut = sum(1 for r in range(grid.shape[0] - 1) for c in range(grid.shape[1]) for dc in (-1, 1)
+                  if 0 <= c + dc < grid.shape[1] and traversable[r, c] and traversable[r + 1, c + dc]
+                  and not (traversable[r, c + dc] and traversable[r + 1, c]))
+        event(f"8-connected: diagonal kept {bool(diagonal)}, corner cut refused {cut > 0}")
+        assert full.number_of_edges() + len(diagonal) == g.num_edges
 
 
 def test_map_file_round_trip(tmp_path):

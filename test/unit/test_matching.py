@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from spectral_allocator.core.graph import graph_from_edges, graph_from_occupancy
+from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.matching import (
     assign,
     match_regions,
@@ -12,6 +12,7 @@ from spectral_allocator.core.matching import (
     region_costs,
     unreachable_cost,
 )
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 
 
 def _path(n):

@@ -1,10 +1,13 @@
 """Pure mission logic without ROS: message parsers, the coordinator's tracker, the agent's brain."""
 
+import copy
+import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
-from helpers import NAMES, allocation_document
+from helpers import NAMES, allocation_document, greedy_brain
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from std_msgs.msg import String
@@ -12,6 +15,7 @@ from std_msgs.msg import String
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from spectral_allocator.core.generators import building
+from spectral_allocator.core.mission_store import MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import (
     detections_msg,
@@ -44,13 +48,18 @@ def test_messages_round_trip():
     msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])
     assert parse_progress(msg) == {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
                                    "time_s": 1.5, "node": 7, "goal": None, "done": False,
-                                   "explored": [1, 2, 7]}
+                                   "explored": [1, 2, 7], "unreachable": []}
     assert parse_heartbeat(heartbeat_msg("r", 1, "done"))["state"] == "done"
     report = parse_victim_report(victim_report_msg("r", "r/4", 4, 1.0, 2.0, 3.0))
     assert report["victim_id"] == 4 and report["report_id"] == "r/4"
     assert parse_victim_ack(victim_ack_msg("r", "r/4", 4, True))["duplicate"] is True
     detection = parse_detections(detections_msg("r", 2.0, [1, 2], [(0, 1.0, 2.0)]))
-    assert detection["victims"] == [{"victim_id": 0, "x": 1.0, "y": 2.0}]
+    assert detection["victims"] == [{"victim_id": 0, "x": 1.0, "y": 2.0, "time_s": 2.0}]
+    # The cumulative victim list carries when each was first seen (t = 0: from the start).
+    detection = parse_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, 0.0), (3, 4.0, 5.0, 7.5)]))
+    assert [(v["victim_id"], v["time_s"]) for v in detection["victims"]] == [(0, 0.0), (3, 7.5)]
+    with pytest.raises(ValueError, match="time_s: -1.0 must be >= 0.0"):
+        parse_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, -1.0)]))
 
 
 @pytest.mark.parametrize(("fields", "error"), [
@@ -135,6 +144,64 @@ def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
     assert status["victims"][0]["reports"] == 4
 
 
+def _plain(value):
+    """``value`` as plain, comparable data: arrays with their dtype, dataclasses as dicts."""
+    if isinstance(value, np.ndarray):
+        return ("ndarray", str(value.dtype), value.tolist())
+    if dataclasses.is_dataclass(value):
+        return (type(value).__name__, _plain(dataclasses.asdict(value)))
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, set):
+        return ("set", sorted(map(repr, value)))
+    return copy.deepcopy(value)
+
+
+def _tracker_state(tracker):
+    """Everything a tracker holds (every attribute but the graph and the store handle),
+    what it reports, and what its store holds."""
+    state = {name: _plain(value) for name, value in vars(tracker).items() if name not in ("graph", "store")}
+    return state | {"status": tracker.status(50.0), "stored": tracker.store.load()}
+
+
+def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
+    tracker = MissionTracker(graph, allocation_document(graph), store=MissionStore(None))
+    ids = graph.node_ids
+    tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot1", 1, "exploring")), now_s=1.0)
+    tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot2", 1, "waiting")), now_s=1.0)
+    progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
+                                           ids[:10], ids[10:12]))
+    assert tracker.on_progress(progress, now_s=2.0) == 10
+    assert tracker.on_victim_report(parse_victim_report(
+        victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0)))[1]
+    tracker.lost_robots(now_s=30.0, timeout_s=10.0)          # robot1 and robot2: lost
+    before = _tracker_state(tracker)
+    assert before["robots"]["robot1"][1]["state"] == "lost" and before["explored"][2].count(True) == 10
+
+    refused = re.escape("robot: 'intruder' is not in the team ['robot1', 'robot2', 'robot3']")
+    intruder_messages = [
+        # New nodes, done in the current epoch, a later time: all of it would count.
+        (tracker.on_progress, parse_progress(progress_msg(
+            "intruder", 7, 1, graph.map_id(), 40.0, ids[20], None, True, ids[12:40], ids[40:45])), 31.0),
+        (tracker.on_heartbeat, parse_heartbeat(heartbeat_msg("intruder", 7, "exploring")), 31.0),
+        (tracker.on_victim_report, parse_victim_report(
+            victim_report_msg("intruder", "intruder/3", 3, 1.0, 1.0, 6.0)), None),     # a known victim
+        (tracker.on_victim_report, parse_victim_report(
+            victim_report_msg("intruder", "intruder/9", None, 9.0, 9.0, 6.0)), None),  # a new one
+        (tracker.on_victim_report, parse_victim_report(
+            victim_report_msg("intruder", "robot1/3", 3, 1.0, 1.0, 6.0)), None),       # a member's id
+    ]
+    for handler, message, now_s in intruder_messages:
+        with pytest.raises(ValueError, match=refused):
+            handler(message) if now_s is None else handler(message, now_s)
+        assert _tracker_state(tracker) == before, (handler.__name__, message)
+    # The team's own messages still count: the refusals did not poison the tracker.
+    assert tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot1", 2, "exploring")), now_s=32.0)
+    assert tracker.on_progress(dict(progress, seq=2, explored=list(ids[:14])), now_s=33.0) == 4
+
+
 def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
     document = allocation_document(graph)
     tracker = MissionTracker(graph, document)
@@ -188,10 +255,7 @@ def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
 
 
 def test_brain_takes_peers_progress_into_account(graph):
-    document = allocation_document(graph)
-    brain = AgentBrain("robot1", greedy)
-    brain.set_graph(graph)
-    brain.on_allocation(document)
+    document, brain = greedy_brain(graph)
     own = document["regions"]["robot1"]
     # robot3 passed through all of robot1's region but two nodes.
     brain.on_peer(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
@@ -211,14 +275,18 @@ def test_victim_outbox_resends_until_acknowledged():
     assert len(outbox.due(1.0)) == 1                        # resent after the period
     assert outbox.ack(report_id) and outbox.pending == 0
     assert outbox.due(5.0) == [] and outbox.add(7, 1.0, 2.0, 9.0) is None
-    assert outbox.add(None, 1.234, 5.0, 1.0) == "robot1/1.23,5.00"
+    unnamed = outbox.add(None, 1.234, 5.0, 1.0)             # a victim without an id: its place
+    assert re.fullmatch(r"robot1/[0-9a-f]{16}", unnamed) and unnamed != report_id
+    assert outbox.add(None, 1.231, 5.0, 2.0) is None
 
 
 def test_no_new_epoch_when_the_finished_robot_would_get_nothing(graph):
     document = allocation_document(graph)
     tracker = MissionTracker(graph, document)
     ids = graph.node_ids
-    left = document["regions"]["robot2"][:3]                  # three nodes of robot2's region
+    region = document["regions"]["robot2"]                    # three nodes of robot2's region,
+    left = sorted(region, key=lambda i: np.linalg.norm(       # close together
+        graph.positions[graph.index_of(i)] - graph.positions[graph.index_of(region[0])]))[:3]
     explored = [i for i in ids if i not in set(left)]
     far = max(document["regions"]["robot1"],
               key=lambda i: np.linalg.norm(graph.positions[graph.index_of(i)]

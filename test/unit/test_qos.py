@@ -1,4 +1,6 @@
-"""Every publisher/subscriber QoS pair of the project matches, and the check can fail."""
+"""The project's QoS profiles against peers outside it (map_server, RViz, Nav2, AMCL), written
+by hand from their documented defaults, and the check can fail. The pairs inside the
+project are read from the nodes themselves in ``test/node/test_qos_pairs.py``."""
 
 import pytest
 from rclpy.qos import (
@@ -12,15 +14,12 @@ from rclpy.qos import (
 
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
-    DETECTION_QOS,
+    DIAGNOSTICS_QOS,
     GOAL_QOS,
-    HEARTBEAT_QOS,
     MAP_QOS,
     MARKER_QOS,
     MISSION_STATUS_QOS,
     POSE_QOS,
-    REPORT_QOS,
-    STATUS_QOS,
 )
 
 #: map_server's map publisher: KeepLast(1), reliable, transient local.
@@ -30,43 +29,26 @@ MAP_SERVER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 RVIZ_DEFAULT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
 
+#: Nav2 AMCL's amcl_pose publisher (geometry_msgs/PoseWithCovarianceStamped): reliable,
+#: transient local, depth 1.
+AMCL_POSE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 #: Nav2 bt_navigator's goal_pose subscription: rclcpp's SystemDefaultsQoS (reliable,
 #: volatile, depth 10).
 NAV2_GOAL_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
-
-# (topic, publisher profile, subscriber profile) of every pair in the project, as the
-# nodes create them (spectral_allocator/nodes/coordinator.py, ppo_explorer/nodes/world.py,
-# ppo_explorer/nodes/agent.py, ppo_explorer/launch/monitor.py).
-PAIRS = [
-    ("map", MAP_QOS, MAP_QOS),  # world / map_server -> coordinator, agents
-    ("map_graph", MAP_QOS, MAP_QOS),
-    ("allocation", ALLOCATION_QOS, ALLOCATION_QOS),  # coordinator -> agents, mission monitor
-    ("allocation_markers", MARKER_QOS, MARKER_QOS),
-    ("victim_markers", MARKER_QOS, MARKER_QOS),  # coordinator -> RViz
-    ("goal_pose", GOAL_QOS, GOAL_QOS),  # agent -> world
-    ("pose", POSE_QOS, POSE_QOS),  # world -> agent
-    ("detections", DETECTION_QOS, DETECTION_QOS),  # world -> agent
-    ("progress", STATUS_QOS, STATUS_QOS),  # agent -> coordinator, other agents
-    ("heartbeat", HEARTBEAT_QOS, HEARTBEAT_QOS),  # agent -> coordinator
-    ("victim_reports", REPORT_QOS, REPORT_QOS),  # agent -> coordinator
-    ("victim_acks", REPORT_QOS, REPORT_QOS),  # coordinator -> agents
-    ("mission_status", MISSION_STATUS_QOS, MISSION_STATUS_QOS),  # coordinator -> mission monitor
-    ("world_truth", MISSION_STATUS_QOS, MISSION_STATUS_QOS),  # world -> mission monitor
-]
-
-
-@pytest.mark.parametrize(("topic", "publisher", "subscriber"), PAIRS, ids=[p[0] for p in PAIRS])
-def test_project_pairs_are_compatible(topic, publisher, subscriber):
-    compatibility, reason = qos_check_compatible(publisher, subscriber)
-    assert compatibility == QoSCompatibility.OK, f"{topic}: {reason}"
 
 
 @pytest.mark.parametrize(("what", "publisher", "subscriber"), [
     ("map_server -> coordinator", MAP_SERVER_QOS, MAP_QOS),
     ("coordinator -> RViz", MARKER_QOS, RVIZ_DEFAULT_QOS),
     ("agent -> Nav2 bt_navigator goal_pose", GOAL_QOS, NAV2_GOAL_QOS),
+    ("AMCL amcl_pose -> agent (pose_type pose_with_covariance)", AMCL_POSE_QOS, POSE_QOS),
     ("coordinator status -> a volatile monitor", MISSION_STATUS_QOS, NAV2_GOAL_QOS),
+    # diagnostic_aggregator and rqt_robot_monitor subscribe /diagnostics with the system
+    # default (reliable, volatile, depth 10), the profile NAV2_GOAL_QOS spells out.
+    ("coordinator, world /diagnostics -> diagnostic_aggregator", DIAGNOSTICS_QOS, NAV2_GOAL_QOS),
 ])
 def test_external_peers_can_connect(what, publisher, subscriber):
     # Their liveliness is "system default", so the check can only warn, not fail.

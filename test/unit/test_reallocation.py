@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from spectral_allocator.core.generators import building_graph
-from spectral_allocator.core.graph import graph_from_occupancy
+from spectral_allocator.core.occupancy_graph import graph_from_occupancy
 from spectral_allocator.core.reallocation import reallocate_for, reallocate_remaining
 
 

@@ -10,7 +10,8 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from spectral_allocator.core.allocation import Robot, allocate
-from spectral_allocator.core.graph import OccupancyThresholds, graph_from_edges, graph_from_occupancy
+from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.core.occupancy_graph import OccupancyThresholds, graph_from_occupancy
 from spectral_allocator.ros.conversions import (
     allocation_msg,
     graph_from_occupancy_msg,
@@ -287,6 +288,28 @@ def test_pose_stamped_round_trip_and_refusals():
     msg.pose.position.y = float("inf")
     with pytest.raises(ValueError, match="pose.position"):
         parse_pose_stamped(msg, "map")
+
+
+def test_pose_with_covariance_stamped_is_read_like_a_pose_stamped():
+    """AMCL's amcl_pose: the same frame check and refusals; the covariance is not used."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from spectral_allocator.ros.conversions import parse_pose_with_covariance_stamped
+
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id, msg.header.stamp = "map", Time(sec=7, nanosec=250_000_000)
+    msg.pose.pose.position.x, msg.pose.pose.position.y = 2.5, -1.0
+    msg.pose.covariance[0] = msg.pose.covariance[7] = 0.04
+    assert parse_pose_with_covariance_stamped(msg, "map") == pytest.approx((2.5, -1.0, 7.25))
+    msg.header.frame_id = ""
+    assert parse_pose_with_covariance_stamped(msg, "map")[:2] == pytest.approx((2.5, -1.0))
+    msg.header.frame_id = "odom"
+    with pytest.raises(ValueError, match="header.frame_id: 'odom' is not the map frame 'map'"):
+        parse_pose_with_covariance_stamped(msg, "map")
+    msg.header.frame_id = "map"
+    msg.pose.pose.position.x = float("nan")
+    with pytest.raises(ValueError, match=r"pose.pose.position: \(nan, -1.0\) must be finite"):
+        parse_pose_with_covariance_stamped(msg, "map")
 
 
 def test_victim_markers_draw_a_sphere_and_a_label_per_victim():

@@ -1,6 +1,7 @@
 """PPO training: GAE against hand-computed values, and tiny end-to-end runs."""
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
@@ -8,7 +9,15 @@ import pytest
 import torch
 
 from ppo_explorer.core.policy import load_policy
-from ppo_explorer.train import TrainConfig, compute_gae, explained_variance, main
+from ppo_explorer.train import (
+    TrainConfig,
+    Trainer,
+    build_parser,
+    compute_gae,
+    config_from_args,
+    explained_variance,
+    main,
+)
 
 TINY = ["--total-steps", "256", "--num-envs", "2", "--rollout-steps", "32", "--bc-decisions", "200",
         "--pool-size", "3", "--pool-refresh", "1", "--eval-every", "2", "--eval-instances", "2",
@@ -69,7 +78,7 @@ def test_tiny_training_run_end_to_end(tmp_path):
     assert "validation_makespan_over_greedy" in policy.metadata
 
 
-def test_same_seed_same_run_and_resume(tmp_path):
+def test_same_seed_same_run(tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     main(TINY + ["--out", str(first), "--seed", "5"])
     main(TINY + ["--out", str(second), "--seed", "5"])
@@ -81,13 +90,65 @@ def test_same_seed_same_run_and_resume(tmp_path):
     b = torch.load(second / "checkpoint.pt", weights_only=False)["policy"]
     assert all(torch.equal(a[name], b[name]) for name in a)
 
-    # Resume the finished run with a bigger budget: it continues at update 5.
-    longer = [*TINY]
-    longer[longer.index("--total-steps") + 1] = "384"
-    main(longer + ["--out", str(first), "--seed", "5", "--resume"])
-    rows = _rows(first / "log.csv")
-    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4, 5, 6]
-    assert int(rows[-1]["global_step"]) > int(rows[3]["global_step"])
+
+
+def _equal(a, b) -> bool:
+    """Deep equality of checkpoint-like data: tensors and arrays element-wise, exactly."""
+    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+        return isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and a.dtype == b.dtype \
+            and torch.equal(a, b)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return isinstance(b, (list, tuple)) and len(a) == len(b) and all(map(_equal, a, b))
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b)
+    return a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
+
+
+def _trainer_state(trainer: Trainer) -> dict:
+    """What a resumed run must continue from: the model, the optimiser (Adam moments,
+    step counts, learning rate), the counters, and every random state it draws from."""
+    return {"policy": trainer.policy.state_dict(), "optimizer": trainer.optimizer.state_dict(),
+            "update": trainer.update, "global_step": trainer.global_step, "best_val": trainer.best_val,
+            "bc_done": trainer.bc_done, "numpy_rng": trainer.rng.bit_generator.state,
+            "pool_rng": trainer.pool.rng.bit_generator.state, "pool_seed": trainer.pool._next_seed,
+            "torch_rng": torch.get_rng_state()}
+
+
+def test_resume_continues_from_the_state_the_interrupted_run_had(tmp_path):
+    # An interrupted run and its resumption are not bit-identical to an uninterrupted run,
+    # as ppo_explorer/train.py documents: a resumed run starts its environments afresh
+    # (the missions in progress at the checkpoint are dropped) and rebuilds its instance
+    # pool, so it draws differently from then on; and a run that stopped at its budget
+    # and is resumed with a bigger one anneals the learning rate and moves through the
+    # curriculum by the new budget. What resume promises is to go on from the state the
+    # run had when it wrote the checkpoint; that state is compared here with the live
+    # trainer of the first run (not with the checkpoint file, which both sides share).
+    def config(total_steps, **extra):
+        argv = [*TINY, "--out", str(tmp_path / "run"), "--seed", "5"]
+        argv[argv.index("--total-steps") + 1] = str(total_steps)
+        return dataclasses.replace(config_from_args(build_parser().parse_args(argv)), **extra)
+
+    first = Trainer(config(128))          # 2 updates of 2 envs x 32 steps, then stops
+    first.run()
+    interrupted = _trainer_state(first)   # before the next Trainer reseeds torch
+    assert interrupted["update"] == 2 and interrupted["optimizer"]["state"]
+    resumed = Trainer(config(256, resume=True))
+    fresh = _trainer_state(resumed)
+    assert all(not _equal(fresh[k], v) for k, v in interrupted.items()), "a fresh trainer differs in each"
+    resumed.load_checkpoint()
+    restored = _trainer_state(resumed)
+    for name, value in interrupted.items():
+        assert _equal(restored[name], value), name
+    assert resumed.pool.rng is resumed.rng   # the pool draws from the restored generator
+
+    resumed.run()
+    rows = _rows(tmp_path / "run" / "log.csv")
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    # Updates 3 and 4 continue the counters: no second behaviour cloning, 64 steps each.
+    assert [int(r["global_step"]) for r in rows[2:]] == [interrupted["global_step"] + 64 * i for i in (1, 2)]
+    assert float(rows[2]["learning_rate"]) == pytest.approx(TrainConfig().learning_rate * (1 - 2 / 4))
 
 
 def test_bad_flags_are_refused(capsys):

@@ -55,12 +55,12 @@ def test_generated_world_maps_stay_connected_at_the_mission_cell_size(spec):
     from spectral_allocator.core.map_sources import load_occupancy_map
     from spectral_allocator.ros.conversions import graph_from_occupancy_msg, occupancy_msg_from_grid
 
-    occupancy = load_occupancy_map(spec, cell_size=0.8)
+    occupancy = load_occupancy_map(spec)
     msg = occupancy_msg_from_grid(occupancy.grid, occupancy.resolution, occupancy.origin)
     graph = graph_from_occupancy_msg(msg, cell_size=0.8)
     assert graph.num_nodes > 100 and graph.components()[0] == 1
     with pytest.raises(ValueError, match="expected floor_plan:W:H:SEED"):
-        load_occupancy_map("floor_plan:1:1", cell_size=0.8)
+        load_occupancy_map("floor_plan:1:1")
 
 
 def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completion():
@@ -85,3 +85,37 @@ def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completi
     assert sim.truth()["makespan_s"] == pytest.approx(t_done)
     sim.set_goal(1, 2.0, 0.0)
     assert sim.advance(1.0)[1].seen_again == []
+    # Every robot's victim set is cumulative, with the time its sensor first saw each.
+    assert sim.sensed(0) == [(0, 2.0, 0.0, pytest.approx(2.0))]
+    assert sim.sensed(1) == [(0, 2.0, 0.0, pytest.approx(t_done + 1.1))]
+
+
+def test_a_victim_seen_from_a_start_stays_in_the_robots_victim_set():
+    """Part 4 of "any real building map works": what a robot sees at t = 0 is not only
+    in the first detections (published before any agent listens) but in every later
+    robot's victim set, which each detection message carries."""
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
+    sim = WorldSim(line, ["a"], [0], [1.0], [[0.5, 0.0], [3.0, 0.0]], 0.6)
+    first = sim.advance(0.0)[0]
+    assert first.nodes == [0] and first.victims == [(0, 0.5, 0.0)]
+    assert sim.sensed(0) == [(0, 0.5, 0.0, 0.0)]
+    sim.set_goal(0, 3.0, 0.0)
+    later = sim.advance(3.0)[0]
+    assert later.victims == [(1, 3.0, 0.0)]
+    assert sim.sensed(0) == [(0, 0.5, 0.0, 0.0), (1, 3.0, 0.0, pytest.approx(3.0))]
+
+
+def test_a_node_passed_within_the_explore_radius_is_explored_by_the_passing_robot():
+    # 0 -- 1 along y = 0, node 2 sits 0.2 m off the edge's middle and is a dead end:
+    # the robot never drives to it, but passes within 0.25 m of it, as an agent sees it.
+    graph = graph_from_edges([[0, 0], [2, 0], [1, 0.2]], [0, 2], [1, 0], [2.0, 1.0])
+    for radius, expected in ((0.0, {0, 1}), (0.25, {0, 1, 2})):
+        sim = WorldSim(graph, ["a"], [0], [1.0], np.empty((0, 2)), 0.1, explore_radius=radius)
+        sim.set_goal(0, 2.0, 0.0)
+        passed = set()
+        for _ in range(40):
+            passed.update(sim.advance(0.1)[0].nodes)
+        assert passed == expected
+        assert sim.done == (radius > 0)   # the third node only by passing near it
+    with pytest.raises(ValueError, match="explore_radius"):
+        WorldSim(graph, ["a"], [0], [1.0], np.empty((0, 2)), 0.1, explore_radius=-1.0)

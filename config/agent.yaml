@@ -1,0 +1,68 @@
+# Parameters of the agent node (ppo_explorer agent), every one at its default.
+# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# (ppo_explorer/nodes/agent.py); edit a copy, or change the table and run that command again.
+# Use: ros2 run ppo_explorer agent --ros-args --params-file agent.yaml [-p NAME:=VALUE ...]
+# The node is explorer_agent, one per robot in the robot's namespace (/**/ matches any).
+/**/explorer_agent:
+  ros__parameters:
+    # robot_id is not set here: its default is the namespace's last part (else 'robot1'), one per robot; set it with -p robot_id:=NAME
+    # exported policy (.pt/.pt2); '' = the shipped policy; 'greedy' = nearest unexplored node (no policy)
+    policy_path: ""
+    # hex SHA-256 the policy file must have; '' = no pin
+    policy_sha256: ""
+    # robot speed in m/s (the local model's features); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    speed: 0.5
+    # a goal is reached within this distance (m); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    goal_tolerance: 0.25
+    # a goal not reached within max(goal_timeout_min, this x path length / speed) s is given up and its node marked unreachable (factor >= 1); range 1 .. 1e+09 (no upper limit)
+    goal_timeout_slack: 3.0
+    # the least time a goal gets (s of the pose clock); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    goal_timeout_min: 20.0
+    # graph cell side (m), a multiple of the map resolution; 0 = chosen from the map: the largest cell keeping every traversable point within sensor_radius of a node (same rule, same value, on every node); range 0 .. 1e+09 (no upper limit)
+    cell_size: 0.0
+    # a map cell is traversable when it is at least this far (m) from every occupied or unknown cell (Nav2's inscribed radius); range 0 .. 1e+09 (no upper limit)
+    robot_radius: 0.2
+    # victim detection radius (m): the default cell_size keeps every point of the map this close to a node (the world's sensor_radius); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    sensor_radius: 1.0
+    # frame of the map, poses and goals
+    frame_id: "map"
+    # maps with more graph nodes are refused; range 1 .. 2147483647 (no upper limit)
+    max_nodes: 2000000
+    # occupancy grids with more cells (width x height) are refused before any array is made; range 1 .. 2147483647 (no upper limit)
+    max_cells: 64000000
+    # progress publishing period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    progress_period: 0.25
+    # heartbeat period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    heartbeat_period: 0.5
+    # victim reports are resent this often until acknowledged (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    report_period: 1.0
+    # an allocation from another coordinator_id than the one followed is taken only after this long without word from it (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    coordinator_timeout: 10.0
+    # the fastest a teammate moves (m/s): its progress claiming nodes farther is refused; 0 = 4 x speed; range 0 .. 1e+09 (no upper limit)
+    max_peer_speed: 0.0
+    # std_msgs/String JSON allocation (subscribed, latched)
+    allocation_topic: "/allocation"
+    # nav_msgs/OccupancyGrid (subscribed, latched)
+    map_topic: "/map"
+    # std_msgs/String JSON map graph (subscribed, latched)
+    map_graph_topic: "/map_graph"
+    # this robot's pose in the map frame (subscribed; type: pose_type)
+    pose_topic: "pose"
+    # message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped) or 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, AMCL's amcl_pose)
+    pose_type: "pose_stamped"
+    # geometry_msgs/PoseStamped next goal (published)
+    goal_topic: "goal_pose"
+    # nav_msgs/Path route to the current goal, for RViz (published)
+    plan_topic: "plan"
+    # std_msgs/String JSON sensor detections (subscribed)
+    detections_topic: "detections"
+    # std_msgs/String JSON progress (published, subscribed)
+    progress_topic: "/progress"
+    # std_msgs/String JSON heartbeat (published)
+    heartbeat_topic: "/heartbeat"
+    # std_msgs/String JSON victim reports (published)
+    reports_topic: "/victim_reports"
+    # std_msgs/String JSON acknowledgements (subscribed)
+    acks_topic: "/victim_acks"
+    # std_msgs/String JSON mission status (subscribed, latched)
+    status_topic: "/mission_status"

@@ -1,0 +1,90 @@
+# Parameters of the coordinator node (spectral_allocator coordinator), every one at its default.
+# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# (spectral_allocator/nodes/coordinator_parameters.py); edit a copy, or change the table and run that command again.
+# Use: ros2 run spectral_allocator coordinator --ros-args --params-file coordinator.yaml [-p NAME:=VALUE ...]
+/**/coordinator:
+  ros__parameters:
+    # robot names (their namespaces), unique
+    robots: ["robot1", "robot2", "robot3"]
+    # relative work rate per robot, > 0; [] means 1.0 each
+    capacities: []
+    # start positions as flattened x, y pairs in metres in the map frame; [] means none
+    starts: []
+    # each region must contain its robot's start (needs starts)
+    start_in_region: false
+    # graph cell side (m), a multiple of the map resolution; 0 = chosen from the map: the largest cell keeping every traversable point within sensor_radius of a node (same rule, same value, on every node); range 0 .. 1e+09 (no upper limit)
+    cell_size: 0.0
+    # a map cell is traversable when it is at least this far (m) from every occupied or unknown cell (Nav2's inscribed radius); range 0 .. 1e+09 (no upper limit)
+    robot_radius: 0.2
+    # victim detection radius (m): the default cell_size keeps every point of the map this close to a node (the world's sensor_radius); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    sensor_radius: 1.0
+    # grid neighbourhood, 4 or 8; range 4 .. 8 step 4
+    connectivity: 8
+    # cells with occupancy >= this are walls (0..100); range 1 .. 100
+    occupied_thresh: 65
+    # cells with 0 <= occupancy <= this are free (< occupied_thresh); range 0 .. 99
+    free_thresh: 25
+    # how unknown and in-between cells count: occupied or free
+    unknown_as: "occupied"
+    # seed of the eigensolver and k-means: same seed, same allocation; range 0 .. 2147483647 (no upper limit)
+    seed: 0
+    # maps with more graph nodes are refused; range 1 .. 2147483647 (no upper limit)
+    max_nodes: 2000000
+    # occupancy grids with more cells (width x height) are refused before any array is made; range 1 .. 2147483647 (no upper limit)
+    max_cells: 64000000
+    # allowed relative deviation of a region's workload from its target, in (0, 1); range 1e-06 .. 0.999999 (that is > 0)
+    balance_tolerance: 0.03
+    # re-partition the unexplored remainder when a robot finishes early
+    reallocate: true
+    # remainder: re-partition every unexplored node among the robots; donor: split the most loaded robot's remainder with the finished one
+    reallocation_mode: "donor"
+    # no reallocation when fewer nodes are unexplored (a re-partition of a few scattered nodes costs more travel than it saves); range 0 .. 2147483647 (no upper limit)
+    reallocate_min_nodes: 20
+    # reports without victim id closer than this (m) are one victim; range 0 .. 1e+09 (no upper limit)
+    victim_merge_radius: 1.0
+    # mission_status publishing period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    status_period: 0.5
+    # a robot whose heartbeat is silent this long (wall s) is lost: its unexplored nodes go to the others (new epoch); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    heartbeat_timeout: 3.0
+    # robot names whose progress, heartbeats and victim reports are accepted; [] = robots
+    allowed_robots: []
+    # directory of the mission store (SQLite, WAL): a restarted coordinator resumes the mission found there; '' = no persistence
+    state_dir: ""
+    # progress claiming nodes farther than max_robot_speed (m/s, simulated) x elapsed + progress_tolerance from the robot's last position is refused; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    max_robot_speed: 2.0
+    # simulated s per wall s at most: bounds the elapsed time of that check (a forged time_s cannot buy distance); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    max_time_scale: 100.0
+    # slack (m) of the motion check: sensor footprint, cell size, pose noise; range 0 .. 1e+09 (no upper limit)
+    progress_tolerance: 2.0
+    # a robot that heartbeats but neither explores, moves nor finishes for this long (wall s) is stalled: its region goes to the others; 0 = never; range 0 .. 1e+09 (no upper limit)
+    stall_timeout: 30.0
+    # at most one reallocation per this many wall s; triggers meanwhile are coalesced into the next one; range 0 .. 1e+09 (no upper limit)
+    reallocation_min_interval: 1.0
+    # a standby coordinator takes over when the active one is silent this long (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    takeover_timeout: 3.0
+    # a new coordinator publishes nothing for this long (wall s, at most takeover_timeout) while it listens for a running one; range 0 .. 1e+09 (no upper limit)
+    listen_period: 1.0
+    # this coordinator's id in allocations and mission_status; '' = the one in the store, else a random one (kept in the store)
+    coordinator_id: ""
+    # nav_msgs/OccupancyGrid to allocate
+    map_topic: "map"
+    # std_msgs/String JSON map graph to allocate
+    map_graph_topic: "map_graph"
+    # std_msgs/String JSON allocation (published, latched)
+    allocation_topic: "allocation"
+    # visualization_msgs/MarkerArray (published, latched)
+    markers_topic: "allocation_markers"
+    # std_msgs/String JSON agent progress (subscribed)
+    progress_topic: "progress"
+    # std_msgs/String JSON agent heartbeats (subscribed)
+    heartbeat_topic: "heartbeat"
+    # std_msgs/String JSON victim reports (subscribed)
+    reports_topic: "victim_reports"
+    # std_msgs/String JSON acknowledgements (published)
+    acks_topic: "victim_acks"
+    # std_msgs/String JSON mission status (published, latched)
+    status_topic: "mission_status"
+    # visualization_msgs/MarkerArray victims (published)
+    victim_markers_topic: "victim_markers"
+    # configure and activate at start (false: wait for a lifecycle manager's change_state, e.g. nav2_lifecycle_manager or the mission launcher)
+    autostart: true

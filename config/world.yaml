@@ -1,0 +1,52 @@
+# Parameters of the world node (ppo_explorer world), every one at its default.
+# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# (ppo_explorer/nodes/world.py); edit a copy, or change the table and run that command again.
+# Use: ros2 run ppo_explorer world --ros-args --params-file world.yaml [-p NAME:=VALUE ...]
+/**/world:
+  ros__parameters:
+    # robot names (= namespaces)
+    robots: ["robot1", "robot2", "robot3", "robot4"]
+    # map_server YAML; '' = the shipped office map; 'floor_plan:W:H:SEED' = a generated W x H m floor plan
+    map_file: ""
+    # graph cell side (m), a multiple of the map resolution; 0 = chosen from the map: the largest cell keeping every traversable point within sensor_radius of a node (same rule, same value, on every node); range 0 .. 1e+09 (no upper limit)
+    cell_size: 0.0
+    # a map cell is traversable when it is at least this far (m) from every occupied or unknown cell (Nav2's inscribed radius); range 0 .. 1e+09 (no upper limit)
+    robot_radius: 0.2
+    # map images or generated plans with more cells are refused before they are decoded or made; range 1 .. 2147483647 (no upper limit)
+    max_cells: 64000000
+    # flattened x, y start positions (m); [] = spread, seeded
+    starts: []
+    # m/s per robot; [] = speed for all
+    speeds: []
+    # robot speed in m/s when speeds is []; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    speed: 0.5
+    # number of hidden victims; range 0 .. 2147483647 (no upper limit)
+    victims: 5
+    # flattened x, y victim positions (m); [] = hide victims at random nodes (seeded)
+    victim_positions: []
+    # seed of the victims and of the default starts; range 0 .. 2147483647 (no upper limit)
+    seed: 0
+    # victim detection radius around an explored node (m); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    sensor_radius: 1.0
+    # a node within this of a robot's pose is explored (m): the agents' goal_tolerance, so the world never counts less than they do; range 0 .. 1e+09 (no upper limit)
+    explore_radius: 0.25
+    # graph node ids no robot can enter (a fault: goals there are never reached); never a start
+    blocked_nodes: []
+    # simulated seconds per wall second; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    time_scale: 10.0
+    # simulation timer rate (wall Hz); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    rate_hz: 50.0
+    # start the clock once every robot has sent a goal
+    wait_for_goals: true
+    # frame of the map and the poses
+    frame_id: "map"
+    # nav_msgs/OccupancyGrid (published, latched)
+    map_topic: "/map"
+    # per-robot geometry_msgs/PoseStamped goal (subscribed)
+    goal_topic: "goal_pose"
+    # per-robot geometry_msgs/PoseStamped pose (published)
+    pose_topic: "pose"
+    # per-robot std_msgs/String JSON detections (published)
+    detections_topic: "detections"
+    # std_msgs/String JSON ground truth (published, latched)
+    truth_topic: "/world_truth"

@@ -1,0 +1,75 @@
+"""When an agent gives a goal up: the timeout rule of goals Nav2 cannot reach, no ROS.
+
+A goal the robot has not reached within ``max(goal_timeout_min, goal_timeout_slack *
+path_m / speed)`` seconds of the pose clock (simulated time in the simulated world) is
+given up: the agent marks the node unreachable, never chooses it again, tells the team
+on ``/progress`` (``unreachable``) and goes on with other nodes, like explore_lite's
+blacklist and progress timeout. ``path_m`` is the shortest path over the map graph
+from where the robot decided; the slack covers detours a planner takes around what
+the graph does not show, the minimum covers short legs and the start of motion.
+
+While the robot gets closer to the goal the clock restarts for what is left (as
+explore_lite's progress timeout does): an agent that lags behind its poses (a loaded
+computer) decides on a stale pose, and a deadline from that moment alone would give
+up goals the robot is still driving to.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: Defaults of the agent parameters ``goal_timeout_slack`` and ``goal_timeout_min`` (s).
+DEFAULT_GOAL_TIMEOUT_SLACK = 3.0
+DEFAULT_GOAL_TIMEOUT_MIN_S = 20.0
+#: Getting this much closer to the goal than ever before (m) counts as progress.
+PROGRESS_STEP_M = 0.1
+
+
+def goal_timeout_s(path_m: float, speed: float, slack: float, minimum_s: float) -> float:
+    """Seconds a robot at ``speed`` (m/s) gets for a goal ``path_m`` (m) away."""
+    if not (math.isfinite(path_m) and path_m >= 0):
+        raise ValueError(f"path_m: {path_m} must be a finite length >= 0 (m)")
+    return max(float(minimum_s), float(slack) * float(path_m) / float(speed))
+
+
+class GoalWatch:
+    """The deadline of the goal being driven to (:func:`goal_timeout_s` from its start).
+
+    ``slack`` >= 1 (a factor of the path's travel time), ``minimum_s`` > 0.
+    """
+
+    def __init__(self, slack: float = DEFAULT_GOAL_TIMEOUT_SLACK,
+                 minimum_s: float = DEFAULT_GOAL_TIMEOUT_MIN_S):
+        if not (math.isfinite(slack) and slack >= 1.0):
+            raise ValueError(f"goal_timeout_slack: {slack} must be a finite factor >= 1")
+        if not (math.isfinite(minimum_s) and minimum_s > 0):
+            raise ValueError(f"goal_timeout_min: {minimum_s} must be a finite number > 0 (s)")
+        self.slack, self.minimum_s = float(slack), float(minimum_s)
+        self.goal: int | None = None
+        self.deadline_s = math.inf
+        self.speed = 1.0
+        self.closest_m = math.inf
+
+    def start(self, goal: int, path_m: float, speed: float, now_s: float) -> float:
+        """Watch ``goal``, ``path_m`` away, from ``now_s``; returns its deadline (s)."""
+        self.goal, self.speed, self.closest_m = goal, float(speed), math.inf
+        self.deadline_s = now_s + goal_timeout_s(path_m, speed, self.slack, self.minimum_s)
+        return self.deadline_s
+
+    def progress(self, distance_m: float, now_s: float) -> float:
+        """The robot is ``distance_m`` (m, straight line) from the goal at ``now_s``:
+        closer than ever by :data:`PROGRESS_STEP_M`, the deadline moves to what the rest
+        of the way allows from now (never earlier). Returns the deadline (s)."""
+        if self.goal is not None and math.isfinite(distance_m) \
+                and distance_m < self.closest_m - PROGRESS_STEP_M:
+            self.closest_m = float(distance_m)
+            rest = now_s + goal_timeout_s(distance_m, self.speed, self.slack, self.minimum_s)
+            self.deadline_s = max(self.deadline_s, rest)
+        return self.deadline_s
+
+    def clear(self) -> None:
+        self.goal, self.deadline_s, self.closest_m = None, math.inf, math.inf
+
+    def expired(self, now_s: float) -> bool:
+        """Whether the watched goal's deadline has passed at ``now_s``."""
+        return self.goal is not None and now_s > self.deadline_s

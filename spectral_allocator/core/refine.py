@@ -1,0 +1,472 @@
+"""Cut-aware refinement of connected, balanced regions.
+
+The spectral clustering finds low-cut regions that follow doors and walls, but they
+are not balanced; :func:`spectral_allocator.core.balance.rebalance` balances them by
+moving level sets of a potential, and those level sets cross rooms in arcs and run
+along corridors, so the cut grows several-fold. This module lowers it again, keeping
+every region connected and within the balance tolerance, and offers a cut-aware
+balance beside ``rebalance``:
+
+:func:`balance_cut_aware`
+    takes the minimum transfers along borders that zero every region's excess (the
+    same linear program as ``rebalance``) and carries out each one by growing the
+    receiver into the giver one boundary move at a time, best gain first. It
+    balances where ``rebalance`` finds no transfer to make (a floor plan in the
+    benchmark), and is one of the starts :func:`~spectral_allocator.core.allocation.allocate`
+    refines.
+:func:`refine_cut`
+    greedy boundary moves of positive gain, best first (gain = weight of a node's
+    edges to the receiving region minus to its own), and zero-gain moves that bring
+    both regions closer to their targets.
+:func:`fm_passes`
+    Fiduccia-Mattheyses passes: the best move is taken even when its gain is negative,
+    moved nodes are locked for the pass, and the pass is rolled back to its best state,
+    so a border can be straightened through worse intermediate states.
+
+A *move* takes a boundary node ``v`` out of its region ``g``. When ``v`` is an
+articulation point of ``g`` (a door between a room and the rest of the region), the
+pieces of ``g`` that would be cut off (the room) go with it, so a whole room changes
+hands through its door and both regions stay connected: the receiver touches ``v``,
+and the pieces it takes touch ``v``. Which pieces: a local test first (``v``'s
+neighbours in ``g`` stay connected within two hops of ``v``: then ``v`` is no
+articulation point), else a breadth-first search in ``g`` without ``v`` from each
+neighbour, bounded by the weight the move may carry: every piece it closes off is a
+pocket that moves along, and when more than one piece stays open (too big to tell)
+the move is refused. A region's anchor (its robot's start) never moves, and nodes
+labelled -1 (outside the problem) neither move nor receive.
+
+Written by hand: no library offers FM moves under a connectivity and balance
+constraint (networkx's ``kernighan_lin_bisection`` bisects, with neither guard, and
+recomputing articulation points per move with ``biconnected_components`` costs a
+pass over the region each time). The loops are Python over the boundary only (its
+nodes, their neighbours, the pockets' bounded searches); the boundary is found with
+sparse matrix operations.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+import scipy.sparse as sp
+
+from spectral_allocator.core.balance import border_pairs, region_weights, transfer_plan
+
+#: Fiduccia-Mattheyses passes at most, and moves without a new best before a pass ends.
+FM_PASSES = 20
+FM_PATIENCE = 2000
+
+#: Rounds of transfer plans :func:`balance_cut_aware` tries before giving up.
+BALANCE_ROUNDS = 12
+
+#: Gains closer than this are equal (float sums of edge weights).
+EPS = 1e-9
+
+
+class _Regions:
+    """Labels, region weights and moves on a CSR graph (Python lists: per-node
+    access in the loops is several times faster than on numpy arrays)."""
+
+    def __init__(self, adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+                 k: int, anchors):
+        self.indptr = adjacency.indptr
+        self.indices = adjacency.indices
+        self.data = adjacency.data
+        self.labels = labels.tolist()
+        self.weights = node_weights.tolist()
+        self.region_weight = region_weights(labels, node_weights, k).tolist()
+        self.anchored = {int(node) for node in anchors if node is not None} if anchors else set()
+        self._neighbours: dict[int, tuple[list, list]] = {}
+
+    def neighbours(self, v: int) -> tuple[list, list]:
+        cached = self._neighbours.get(v)
+        if cached is None:
+            start, stop = self.indptr[v], self.indptr[v + 1]
+            cached = (self.indices[start:stop].tolist(), self.data[start:stop].tolist())
+            self._neighbours[v] = cached
+        return cached
+
+    def links(self, v: int) -> dict[int, float]:
+        """Region -> weight of v's edges into it."""
+        out: dict[int, float] = {}
+        labels = self.labels
+        for u, w in zip(*self.neighbours(v)):
+            region = labels[u]
+            out[region] = out.get(region, 0.0) + w
+        return out
+
+    def gain(self, nodes: list[int], giver: int, receiver: int) -> float:
+        """Cut reduction when ``nodes`` (all in ``giver``) move to ``receiver``."""
+        labels = self.labels
+        inside = set(nodes)
+        total = 0.0
+        for v in nodes:
+            for u, w in zip(*self.neighbours(v)):
+                if u in inside:
+                    continue
+                region = labels[u]
+                if region == receiver:
+                    total += w
+                elif region == giver:
+                    total -= w
+        return total
+
+    def pockets(self, v: int, budget: float) -> list[int] | None:
+        """Nodes that must move with ``v`` to keep its region connected, or None when
+        the move is not allowed (v alone in its region, an anchor cut off, or more than
+        one piece heavier than ``budget``)."""
+        labels = self.labels
+        region = labels[v]
+        same = [u for u in self.neighbours(v)[0] if labels[u] == region]
+        if not same:
+            return None
+        if len(same) == 1 or self._locally_joined(v, region, same):
+            return []
+        pieces = []  # (nodes, weight, closed)
+        remaining = set(same)
+        while remaining:
+            seed = remaining.pop()
+            nodes, weight, closed = self._bounded_piece(v, region, seed, budget)
+            remaining.difference_update(nodes)
+            pieces.append((nodes, weight, closed))
+        open_pieces = [piece for piece in pieces if not piece[2]]
+        if len(open_pieces) > 1:
+            return None
+        if open_pieces:
+            main = open_pieces[0]
+        else:
+            holding = [piece for piece in pieces if self.anchored.intersection(piece[0])]
+            main = holding[0] if holding else max(pieces, key=lambda piece: piece[1])
+        moved = [node for piece in pieces if piece is not main for node in piece[0]]
+        if self.anchored.intersection(moved):
+            return None
+        return moved
+
+    def _locally_joined(self, v: int, region: int, same: list[int]) -> bool:
+        """Whether v's neighbours in its region are connected within two hops of v,
+        avoiding v (sufficient for v not to be an articulation point)."""
+        labels = self.labels
+        ball = set(same)
+        for u in same:
+            ball.update(x for x in self.neighbours(u)[0] if labels[x] == region)
+        ball.discard(v)
+        stack = [same[0]]
+        seen = {same[0]}
+        while stack:
+            u = stack.pop()
+            for x in self.neighbours(u)[0]:
+                if x in ball and x not in seen:
+                    seen.add(x)
+                    stack.append(x)
+        return all(u in seen for u in same)
+
+    def _bounded_piece(self, v, region, seed, budget):
+        """(nodes, weight, closed) of the piece of ``region`` without ``v`` holding
+        ``seed``, searched until it exceeds ``budget`` (then closed is False)."""
+        labels, weights = self.labels, self.weights
+        seen = {seed, v}
+        frontier = [seed]
+        weight = weights[seed]
+        while frontier:
+            u = frontier.pop()
+            for x in self.neighbours(u)[0]:
+                if x not in seen and labels[x] == region:
+                    seen.add(x)
+                    frontier.append(x)
+                    weight += weights[x]
+                    if weight > budget:
+                        seen.discard(v)
+                        return seen, weight, False
+        seen.discard(v)
+        return seen, weight, True
+
+    def move(self, nodes: list[int], giver: int, receiver: int) -> float:
+        weight = 0.0
+        for node in nodes:
+            self.labels[node] = receiver
+            weight += self.weights[node]
+        self.region_weight[giver] -= weight
+        self.region_weight[receiver] += weight
+        return weight
+
+
+def _border_of(adjacency, labels: np.ndarray, giver: int, receiver: int) -> np.ndarray:
+    """Nodes of ``giver`` with an edge into ``receiver`` (one sparse product)."""
+    touches = adjacency @ (labels == receiver).astype(np.float64)
+    return np.flatnonzero((labels == giver) & (touches > 0))
+
+
+def _grow(regions: _Regions, adjacency, giver: int, receiver: int, amount: float,
+          slack: float) -> float:
+    """Move about ``amount`` of workload from ``giver`` to ``receiver``, best gain
+    first; returns the workload moved. A move may overshoot by ``slack``."""
+    labels_now = np.asarray(regions.labels)
+    heap = []
+    counter = 0
+    for v in _border_of(adjacency, labels_now, giver, receiver).tolist():
+        heap.append((-regions.gain([v], giver, receiver), -regions.weights[v], counter, v))
+        counter += 1
+    heapq.heapify(heap)
+    moved = 0.0
+    labels = regions.labels
+    while heap and moved < amount - slack:
+        key, _, _, v = heapq.heappop(heap)
+        if labels[v] != giver or v in regions.anchored:
+            continue
+        if receiver not in regions.links(v):
+            continue
+        room = amount + slack - moved
+        move = _move(regions, v, room, giver, receiver)
+        if move is None:
+            continue
+        pocket, nodes, weight, gain = move
+        if gain < -key - EPS:  # stale key: try again at its true place
+            heapq.heappush(heap, (-gain, -weight, counter, v))
+            counter += 1
+            continue
+        moved += regions.move(nodes, giver, receiver)
+        for u in nodes:
+            for x in regions.neighbours(u)[0]:
+                if labels[x] == giver:
+                    heapq.heappush(heap, (-regions.gain([x], giver, receiver),
+                                          -regions.weights[x], counter, x))
+                    counter += 1
+    return moved
+
+
+def balance_cut_aware(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+                      targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+                      cut_weights: sp.csr_matrix | None = None,
+                      rounds: int = BALANCE_ROUNDS) -> np.ndarray:
+    """Bring connected regions within ``tolerance`` of their targets, cut-aware.
+
+    ``labels`` must give connected regions (``repair_connectivity``); every move keeps
+    them connected. ``cut_weights`` (default: the adjacency's pattern with weight 1,
+    i.e. cut edges are counted) is what the gains measure. The result may still be out
+    of tolerance where a border is a neck the receiver cannot pass; callers follow
+    with ``rebalance`` as the safety net.
+    """
+    k = targets.size
+    cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
+    regions = _Regions(cut_weights, labels, node_weights, k, anchors)
+    slack = 0.5 * tolerance * float(np.min(targets))
+    for _ in range(rounds):
+        current = np.asarray(regions.labels)
+        weights = np.asarray(regions.region_weight)
+        if np.max(np.abs(weights - targets) / targets) <= tolerance:
+            break
+        plan = transfer_plan(border_pairs(adjacency, current), weights - targets)
+        moved = 0.0
+        for giver, receiver, amount in plan:
+            moved += _grow(regions, cut_weights, giver, receiver, amount, slack)
+        if moved <= 0:
+            break
+    return np.asarray(regions.labels, dtype=np.int64)
+
+
+def diffuse_balance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+                    targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+                    cut_weights: sp.csr_matrix | None = None,
+                    max_transfers: int | None = None) -> np.ndarray:
+    """Balance connected regions by pairwise diffusion; the last resort of ``allocate``.
+
+    A transfer plan fails where the receiver can reach the giver's surplus only
+    through a third region (a room with one door, whose corridor neighbour has
+    little corridor to give: the room must grow along the corridor past it). Here
+    each step takes the pair of neighbouring regions whose relative excesses differ
+    most and moves workload from the fuller to the emptier, best cut gain first, at
+    most the amount that equalises the two (so the sum over regions of
+    ``excess**2 / target`` falls with every move and the loop ends). A room can so
+    take its corridor neighbour's stretch and then border, and take from, the next
+    region. Pairs where nothing can move are skipped until a move elsewhere changes
+    the borders. Connectivity is kept move by move, as in :func:`_grow`.
+    """
+    k = targets.size
+    cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
+    regions = _Regions(cut_weights, labels, node_weights, k, anchors)
+    max_transfers = 40 * k if max_transfers is None else max_transfers
+    smallest = float(np.min(node_weights[node_weights > 0])) if np.any(node_weights > 0) else 1.0
+    blocked: set[tuple[int, int]] = set()
+    for _ in range(max_transfers):
+        weights = np.asarray(regions.region_weight)
+        excess = weights - targets
+        if np.max(np.abs(excess) / targets) <= tolerance:
+            break
+        pairs = border_pairs(adjacency, np.asarray(regions.labels))
+        best = None
+        for a, b in pairs.tolist():
+            giver, receiver = (a, b) if excess[a] / targets[a] > excess[b] / targets[b] else (b, a)
+            amount = ((excess[giver] * targets[receiver] - excess[receiver] * targets[giver])
+                      / (targets[giver] + targets[receiver]))
+            if amount >= smallest and (giver, receiver) not in blocked:
+                if best is None or amount > best[2]:
+                    best = (giver, receiver, amount)
+        if best is None:
+            break
+        giver, receiver, amount = best
+        if _grow(regions, cut_weights, giver, receiver, amount, 0.0) > 0:
+            blocked.clear()
+        else:
+            blocked.add((giver, receiver))
+    return np.asarray(regions.labels, dtype=np.int64)
+
+
+def refine_cut(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+               targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+               cut_weights: sp.csr_matrix | None = None) -> np.ndarray:
+    """Lower the cut of connected regions by boundary moves, keeping them connected
+    and every region within ``tolerance`` of its target (or no further from it).
+
+    Moves of positive gain, best first, and of zero gain that bring both regions
+    closer to their targets; each move's pieces as in the module docstring. Ends when
+    no move qualifies: the cut never rises, so it terminates.
+    """
+    k = targets.size
+    cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
+    regions = _Regions(cut_weights, labels, node_weights, k, anchors)
+    low = targets * (1 - tolerance)
+    high = targets * (1 + tolerance)
+    coo = sp.triu(cut_weights, k=1).tocoo()
+    cross = labels[coo.row] != labels[coo.col]
+    boundary = np.unique(np.concatenate([coo.row[cross], coo.col[cross]]))
+    heap = []
+    counter = 0
+
+    for v in boundary.tolist():
+        heap.append(_entry(regions, v, counter))
+        counter += 1
+    heapq.heapify(heap)
+    labels_list = regions.labels
+    while heap:
+        key, _, v, receiver = heapq.heappop(heap)
+        giver = labels_list[v]
+        if giver < 0 or giver == receiver or v in regions.anchored or -key < -EPS:
+            continue
+        weight_g, weight_r = regions.region_weight[giver], regions.region_weight[receiver]
+        room = min(weight_g - max(low[giver], 0.0), high[receiver] - weight_r)
+        if room <= 0:
+            continue
+        move = _move(regions, v, room, giver, receiver)
+        if move is None:
+            continue
+        pocket, nodes, weight, gain = move
+        if gain < -key - EPS:
+            if gain > EPS or (gain > -EPS and pocket == []):
+                heapq.heappush(heap, (-gain, counter, v, receiver))
+                counter += 1
+            continue
+        if gain <= EPS:  # a zero-gain move must bring both regions closer to target
+            if not (weight_g - weight >= targets[giver] and weight_r + weight <= targets[receiver]):
+                continue
+        regions.move(nodes, giver, receiver)
+        for u in nodes:
+            for x in regions.neighbours(u)[0]:
+                if labels_list[x] >= 0:
+                    heapq.heappush(heap, _entry(regions, x, counter))
+                    counter += 1
+    return np.asarray(labels_list, dtype=np.int64)
+
+
+def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+              targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+              cut_weights: sp.csr_matrix | None = None, passes: int = FM_PASSES,
+              patience: int = FM_PATIENCE) -> np.ndarray:
+    """Fiduccia-Mattheyses passes: hill-climbing boundary moves with rollback.
+
+    Each pass moves the best-gain boundary node (negative gains too, so a border can
+    be straightened through worse states), locks it for the rest of the pass, and
+    stops after ``patience`` moves without a new best cut; the moves after the best
+    state are undone. Every move keeps the regions connected (with their pockets) and
+    within ``tolerance`` of their targets, so every state of a pass, the kept one
+    too, satisfies both. Passes repeat while they lower the cut.
+    """
+    k = targets.size
+    cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
+    regions = _Regions(cut_weights, labels, node_weights, k, anchors)
+    low = np.maximum(targets * (1 - tolerance), 0.0)
+    high = targets * (1 + tolerance)
+    labels_list = regions.labels
+    coo = sp.triu(cut_weights, k=1).tocoo()
+    for _ in range(passes):
+        current = np.asarray(labels_list)
+        cross = current[coo.row] != current[coo.col]
+        boundary = np.unique(np.concatenate([coo.row[cross], coo.col[cross]])).tolist()
+        heap = [_entry(regions, v, i) for i, v in enumerate(boundary)]
+        counter = len(heap)
+        heapq.heapify(heap)
+        locked: set[int] = set()
+        history: list[tuple[list[int], int, int]] = []
+        total, best_total, best_length = 0.0, 0.0, 0
+        while heap and len(history) - best_length < patience:
+            key, _, v, receiver = heapq.heappop(heap)
+            if v in locked or v in regions.anchored or key == np.inf:
+                continue
+            giver = labels_list[v]
+            if giver < 0:  # outside the problem: never moves
+                continue
+            fresh = _entry(regions, v, counter)
+            if fresh[0] != key or fresh[3] != receiver:
+                heapq.heappush(heap, fresh)
+                counter += 1
+                continue
+            room = min(regions.region_weight[giver] - low[giver],
+                       high[receiver] - regions.region_weight[receiver])
+            if room <= 0:
+                continue
+            pocket = regions.pockets(v, room)
+            if pocket is None or any(node in locked for node in pocket):
+                continue
+            nodes = [v, *pocket]
+            if sum(regions.weights[u] for u in nodes) > room:
+                continue
+            gain = regions.gain(nodes, giver, receiver) if pocket else -key
+            regions.move(nodes, giver, receiver)
+            locked.update(nodes)
+            history.append((nodes, giver, receiver))
+            total += gain
+            if total > best_total + EPS:
+                best_total, best_length = total, len(history)
+            for u in nodes:
+                for x in regions.neighbours(u)[0]:
+                    if x not in locked and labels_list[x] >= 0:
+                        heapq.heappush(heap, _entry(regions, x, counter))
+                        counter += 1
+        for nodes, giver, receiver in reversed(history[best_length:]):
+            regions.move(nodes, receiver, giver)
+        if best_total <= EPS:
+            break
+    return np.asarray(labels_list, dtype=np.int64)
+
+
+def _entry(regions: _Regions, v: int, counter: int):
+    links = regions.links(v)
+    inside = links.pop(regions.labels[v], 0.0)
+    links.pop(-1, None)
+    if not links:
+        return (np.inf, counter, v, regions.labels[v])
+    receiver = max(links, key=lambda region: (links[region], -region))
+    return (inside - links[receiver], counter, v, receiver)
+
+
+def _unit(adjacency: sp.csr_matrix) -> sp.csr_matrix:
+    """The adjacency's pattern with every edge weighing 1 (cut edges counted)."""
+    unit = sp.csr_matrix(adjacency, copy=True)
+    unit.data = np.ones_like(unit.data, dtype=np.float64)
+    return unit
+
+
+def _move(regions, v, room: float, giver: int, receiver: int):
+    """(pocket, nodes, weight, gain) of moving ``v`` with the pieces it would cut off
+    from ``giver`` to ``receiver`` within ``room`` of weight; None when it cannot be."""
+    pocket = regions.pockets(v, room)
+    if pocket is None:
+        return None
+    nodes = [v, *pocket]
+    weight = sum(regions.weights[u] for u in nodes)
+    if weight > room:
+        return None
+    return pocket, nodes, weight, regions.gain(nodes, giver, receiver)
+
+
+__all__ = ["balance_cut_aware", "diffuse_balance", "fm_passes", "refine_cut"]
+

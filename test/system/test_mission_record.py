@@ -1,0 +1,108 @@
+"""``python -m ppo_explorer.mission --record``: the bag holds the whole mission, in order."""
+
+import json
+import os
+import subprocess
+import sys
+from collections import defaultdict
+
+import yaml
+from helpers import small_floor
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from spectral_allocator.core.map_file import OccupancyMap, save_map_file
+
+ROBOTS = ["robot1", "robot2"]
+#: Written out here, not taken from the recorder: what a mission of ROBOTS publishes.
+TOPICS = {
+    "/map": "nav_msgs/msg/OccupancyGrid", "/allocation": "std_msgs/msg/String",
+    "/allocation_markers": "visualization_msgs/msg/MarkerArray",
+    "/victim_markers": "visualization_msgs/msg/MarkerArray",
+    "/mission_status": "std_msgs/msg/String", "/world_truth": "std_msgs/msg/String",
+    "/progress": "std_msgs/msg/String", "/heartbeat": "std_msgs/msg/String",
+    "/victim_reports": "std_msgs/msg/String", "/victim_acks": "std_msgs/msg/String",
+    **{f"/{robot}/{name}": kind for robot in ROBOTS for name, kind in (
+        ("goal_pose", "geometry_msgs/msg/PoseStamped"), ("pose", "geometry_msgs/msg/PoseStamped"),
+        ("detections", "std_msgs/msg/String"))},
+}
+LATCHED = {"/map", "/allocation", "/allocation_markers", "/victim_markers", "/mission_status",
+           "/world_truth", *(f"/{robot}/detections" for robot in ROBOTS)}
+RUN_TIMEOUT_S = 180
+#: A seed whose victims are out of sensor range of both starts (seen at sim 10 s and 35 s):
+#: a report sent at t = 0, while the launcher's participant may still be matching the
+#: new agent's writers, can be missed by the recorder as by ``ros2 bag record`` (volatile);
+#: seed 1 has a victim in view of robot1's start.
+SEED = 2
+
+
+def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_id):
+    small_map = save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
+                              tmp_path / "small.yaml")
+    out = tmp_path / "out"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    argv = [sys.executable, "-m", "ppo_explorer.mission", "--robots", str(len(ROBOTS)), "--map",
+            str(small_map), "--victims", "2", "--seed", str(SEED), "--out", str(out), "--policy", "greedy",
+            "--time-scale", "20", "--speed", "1.0", "--record"]
+    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
+    report = json.loads((out / "report.json").read_text())
+    bag = out / "mission_bag"
+    assert "recorded" in result.stdout and report["recording"]["path"] == str(bag)
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    messages = defaultdict(list)     # topic -> [(timestamp ns, message)]
+    with Reader(bag) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == TOPICS
+        for connection in reader.connections:
+            assert connection.ext.serialization_format == "cdr"
+            (offered,) = connection.ext.offered_qos_profiles
+            assert offered.reliability.name == "RELIABLE"
+            assert (offered.durability.name == "TRANSIENT_LOCAL") == (connection.topic in LATCHED)
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for connection, timestamp, data in reader.messages():
+            messages[connection.topic].append(
+                (timestamp, typestore.deserialize_cdr(data, connection.msgtype)))
+    assert not [topic for topic in TOPICS if counts[topic] == 0], counts
+    assert counts == {topic: len(messages[topic]) for topic in TOPICS} == report["recording"]["topics"]
+    # rosbag2's metadata.yaml, as ros2 bag reads it: storage, counts, QoS per connection.
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["storage_identifier"] == "mcap" and metadata["version"] == 9
+    assert metadata["message_count"] == sum(counts.values())
+    for entry in metadata["topics_with_message_count"]:
+        qos = entry["topic_metadata"]["offered_qos_profiles"]
+        assert qos[0]["history"] == "keep_last" and qos[0]["reliability"] == "reliable"
+
+    # Receive times: ns since the epoch, within the mission's wall time.
+    stamps = [t for topic in TOPICS for t, _ in messages[topic]]
+    assert 0 <= (max(stamps) - min(stamps)) / 1e9 <= report["wall_s"]
+    assert abs(min(stamps) / 1e9 - (bag / "metadata.yaml").stat().st_mtime) < report["wall_s"] + 60
+
+    (_, grid), *_ = messages["/map"]
+    assert (grid.info.width, grid.info.height) == (small_floor().shape[1], small_floor().shape[0])
+    allocations = [(t, json.loads(m.data)) for t, m in messages["/allocation"]]
+    first_allocation = allocations[0][0]
+    assert {r["name"] for r in allocations[0][1]["robots"]} == set(ROBOTS)
+    for robot in ROBOTS:
+        goals = messages[f"/{robot}/goal_pose"]
+        assert goals and goals[0][0] > first_allocation, robot
+        assert all(m.header.frame_id == "map" for _, m in goals)
+    # Each ack after its report. Like ``ros2 bag record``, the recorder has a volatile
+    # sample only once its reader has matched the writer: an agent's participant can be
+    # discovered seconds late on a loaded machine (Fast DDS's periodic announcement), and
+    # a report sent before that is in no bag. So: an ack that came once the recorder heard
+    # its robot (the robot's first heartbeat in the bag; all of an agent's writers are
+    # announced together) must have its report before it, and one pair at least is there.
+    reports = defaultdict(list)
+    for t, m in messages["/victim_reports"]:
+        reports[json.loads(m.data)["report_id"]].append(t)
+    heard = {}
+    for t, m in messages["/heartbeat"]:
+        heard.setdefault(json.loads(m.data)["robot"], t)
+    acks = [(t, json.loads(m.data)) for t, m in messages["/victim_acks"]]
+    paired = [(t, ack) for t, ack in acks if ack["report_id"] in reports]
+    assert paired and all(min(reports[ack["report_id"]]) < t for t, ack in paired), acks
+    late = [ack for t, ack in acks if t > heard[ack["robot"]] and ack["report_id"] not in reports]
+    assert not late, (late, heard)
+    final = json.loads(messages["/mission_status"][-1][1].data)
+    assert final["victims_found"] == 2

@@ -1,0 +1,16 @@
+"""The whole-command benchmark's smoke mode runs end to end and reports real figures."""
+
+from spectral_allocator.bench_partition import main
+
+
+def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path, capsys):
+    assert main(["--quick", "--k", "2", "--graphs", "fine", "--out", str(tmp_path)]) == 0
+    table = (tmp_path / "partition_bench.md").read_text()
+    rows = [[cell.strip() for cell in line.strip("|").split("|")]
+            for line in table.splitlines() if line.startswith("| fine")]
+    assert [row[2] for row in rows] == ["whole command", "allocate() alone", "sklearn amg alone",
+                                        "metis alone"]
+    command = rows[0]
+    assert float(command[3]) > 0 and float(command[5]) > 0 and 10 < float(command[6]) < 4096
+    for row in rows[1:]:
+        assert float(row[3]) > 0 and float(row[4]) > 0 and int(row[7]) > 0

@@ -1,0 +1,258 @@
+"""Goals Nav2 cannot reach: the timeout rule, the engine face and brain skipping
+unreachable nodes, the coordinator's coverage and store, the progress message, the
+world's blocked nodes and the launcher's choice of them."""
+
+import math
+
+import numpy as np
+import pytest
+from helpers import allocation_document, greedy_brain
+from std_msgs.msg import String
+
+from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.brain import AgentBrain
+from ppo_explorer.core.goal_timeout import GoalWatch, goal_timeout_s
+from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes
+from ppo_explorer.launch.mission_plan import blocked_nodes
+from ppo_explorer.launch.monitor import CompletionCheck
+from spectral_allocator.core.generators import building
+from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.core.mission_store import MissionStore
+from spectral_allocator.core.mission_tracker import MissionTracker
+from spectral_allocator.ros.mission_messages import (
+    parse_mission_status,
+    parse_progress,
+    progress_msg,
+    to_msg,
+)
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return building(120, seed=5).graph
+
+
+def _line(n=6):
+    return graph_from_edges([[float(i), 0.0] for i in range(n)], list(range(n - 1)), list(range(1, n)))
+
+
+# --------------------------------------------------------------------------- the timeout rule
+
+def test_goal_timeout_is_the_slack_times_the_travel_time_but_never_under_the_minimum():
+    assert goal_timeout_s(10.0, 0.5, 3.0, 20.0) == pytest.approx(60.0)
+    assert goal_timeout_s(1.0, 0.5, 3.0, 20.0) == pytest.approx(20.0)
+    watch = GoalWatch(slack=2.0, minimum_s=5.0)
+    assert not watch.expired(1e9)                            # nothing watched
+    assert watch.start(3, 4.0, 1.0, now_s=10.0) == pytest.approx(18.0)
+    assert not watch.expired(18.0) and watch.expired(18.01)
+    # Progress (closer than ever by 0.1 m) moves the deadline to what the rest allows.
+    assert watch.progress(3.95, now_s=12.0) == pytest.approx(12.0 + 2 * 3.95)
+    assert watch.progress(3.90, now_s=13.0) == pytest.approx(19.9)    # 5 cm: not progress
+    assert watch.progress(1.0, now_s=19.0) == pytest.approx(24.0)      # the minimum, from now
+    assert watch.progress(0.5, now_s=19.1) == pytest.approx(24.1)
+    assert watch.progress(0.45, now_s=30.0) == pytest.approx(24.1) and watch.expired(30.0)
+    watch.clear()
+    assert not watch.expired(1e9)
+    for bad in ({"slack": 0.5}, {"slack": math.nan}, {"minimum_s": 0.0}, {"minimum_s": math.inf}):
+        with pytest.raises(ValueError):
+            GoalWatch(**bad)
+    with pytest.raises(ValueError, match="path_m"):
+        goal_timeout_s(math.inf, 0.5, 3.0, 20.0)
+
+
+# --------------------------------------------------------------------------- the agent's side
+
+def _brain_on_line(**kwargs):
+    line = _line()
+    document = {"map_id": line.map_id(), "epoch": 1, "robots": [{"name": "r"}],
+                "regions": {"r": list(line.node_ids)}}
+    brain = AgentBrain("r", greedy, tolerance=0.1, speed=1.0,
+                       goal_watch=GoalWatch(slack=2.0, minimum_s=5.0), **kwargs)
+    brain.set_graph(line)
+    brain.on_allocation(document)
+    return line, brain
+
+
+def test_a_goal_not_reached_in_time_is_given_up_and_never_chosen_again():
+    line, brain = _brain_on_line()
+    assert brain.on_pose(0.0, 0.0, 0.0) == 1                  # nearest unexplored node
+    assert brain.on_pose(0.5, 0.0, 3.0) is None               # on its way: deadline 3 + 5 s
+    assert brain.on_pose(0.55, 0.0, 8.0) is None              # 5 cm more is no progress; in time
+    goal = brain.on_pose(0.55, 0.0, 8.5)                      # stuck short of node 1: given up
+    assert list(brain.own_unreachable) == [1] and goal == 2
+    assert 1 not in brain.engine.candidates(0)[0].tolist()
+    assert brain.region_left == 4                             # nodes 2..5 are left, not 1
+    for node in (2, 3, 4, 5):
+        brain.on_explored([node])
+    assert brain.on_pose(2.0, 0.0, 6.0) is None and brain.done   # only node 1 is left: done
+    # A fresh local model (another team) knows it too.
+    accepted, _ = brain.on_allocation({"map_id": line.map_id(), "epoch": 2,
+                                       "robots": [{"name": "r"}, {"name": "s"}],
+                                       "regions": {"r": list(line.node_ids), "s": []}})
+    assert accepted and brain.engine is None
+    assert brain.on_pose(2.0, 0.0, 7.0) is None and brain.done and brain.region_left == 0
+    assert list(brain.own_unreachable) == [1]
+
+
+def test_a_node_given_up_but_passed_after_all_is_explored():
+    _, brain = _brain_on_line()
+    brain.on_pose(0.0, 0.0, 0.0)
+    brain.on_pose(0.4, 0.0, 6.0)                              # node 1 given up
+    brain.on_explored([1])
+    assert brain.own_unreachable == {} and 1 in brain.own_explored
+
+
+def test_peers_unreachable_nodes_are_done_for_exploring_here(graph):
+    document, brain = greedy_brain(graph)
+    own = document["regions"]["robot1"]
+    # robot3 explored all of robot1's region but three nodes, and gave two of them up.
+    brain.on_peer(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
+                                              own[3:], own[1:3])))
+    x, y = graph.positions[graph.index_of(own[0])]
+    goal = brain.on_pose(x, y, 5.0)
+    assert brain.own_unreachable == {}                        # not this robot's give-ups
+    # It stands on own[0]; the rest is explored or unreachable: its region is done.
+    assert goal is None and brain.done and brain.region_left == 0
+
+
+def test_observed_engine_drops_unreachable_nodes_from_the_candidates():
+    from ppo_explorer.core.observed_engine import ObservedEngine
+
+    line = _line()
+    engine = ObservedEngine(line, np.array([0]), 1.0, mode="SG", labels=np.zeros(6, dtype=np.int64))
+    assert engine.candidates(0)[0].tolist()[:2] == [1, 2]
+    assert engine.observe_unreachable([1, 2], 0) == 2
+    assert engine.observe_unreachable([2], 0) == 0
+    assert 1 not in engine.candidates(0)[0].tolist() and 2 not in engine.candidates(0)[0].tolist()
+    assert engine.region_left(0) == 3
+
+
+# --------------------------------------------------------------------------- messages
+
+def test_progress_round_trip_with_unreachable_and_without_it():
+    msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7], [9, "x"])
+    assert parse_progress(msg)["unreachable"] == [9, "x"]
+    older = to_msg("progress", {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
+                                "time_s": 1.5, "node": 7, "goal": None, "done": False,
+                                "explored": [1]})
+    assert parse_progress(older)["unreachable"] == []          # an older agent: none
+
+
+@pytest.mark.parametrize("value, error", [
+    (None, "unreachable: expected a list"), (5, "unreachable: expected a list"),
+    ("1,2", "unreachable: expected a list"), ([1, True], r"unreachable\[1\]"),
+    ([1.5], r"unreachable\[0\]"), ([{"id": 1}], r"unreachable\[0\]")])
+def test_malformed_unreachable_fields_are_refused(value, error):
+    fields = {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc", "time_s": 1.5, "node": 7,
+              "goal": None, "done": False, "explored": [1], "unreachable": value}
+    with pytest.raises(ValueError, match=error):
+        parse_progress(to_msg("progress", fields))
+
+
+def test_mission_status_unreachable_fields_are_optional_and_checked():
+    base = {"epoch": 1, "map_id": "abc", "time_s": 0.0, "nodes_total": 3, "nodes_explored": 1,
+            "coverage": 1 / 3, "victims_found": 0, "victims": [], "reallocations": 0, "robots": {}}
+    parsed = parse_mission_status(to_msg("mission_status", base))
+    assert parsed["nodes_unreachable"] == 0 and parsed["unreachable"] == []
+    both = parse_mission_status(to_msg("mission_status", dict(base, nodes_unreachable=1, unreachable=[2])))
+    assert both["unreachable"] == [2]
+    for bad in ({"nodes_unreachable": -1}, {"unreachable": "2"}):
+        with pytest.raises(ValueError):
+            parse_mission_status(String(data=to_msg("mission_status", dict(base, **bad)).data))
+
+
+# --------------------------------------------------------------------------- the coordinator
+
+def _progress(graph, robot, seq, explored, unreachable=(), done=False):
+    return parse_progress(progress_msg(robot, seq, 1, graph.map_id(), float(seq), None, None, done,
+                                       explored, unreachable))
+
+
+def test_tracker_counts_unreachable_nodes_apart_and_settles_with_them(graph, tmp_path):
+    store = MissionStore(tmp_path / "mission.sqlite3")
+    tracker = MissionTracker(graph, allocation_document(graph), store=store)
+    ids = list(graph.node_ids)
+    tracker.on_progress(_progress(graph, "robot1", 1, ids[:-3], ids[-3:-1]))
+    status = tracker.status(0.0)
+    assert status["nodes_explored"] == graph.num_nodes - 3
+    assert status["nodes_unreachable"] == 2 and status["unreachable"] == ids[-3:-1]
+    assert status["coverage"] == pytest.approx((graph.num_nodes - 3) / graph.num_nodes)
+    assert tracker.unexplored == 1                            # only the last node is open
+    assert CompletionCheck(0).step(status, {"complete": True}) is not True
+    # A node given up by one robot and explored by another is explored.
+    tracker.on_progress(_progress(graph, "robot2", 2, [ids[-2], ids[-1]]))
+    status = tracker.status(0.0)
+    assert status["nodes_unreachable"] == 1 and status["unreachable"] == [ids[-3]]
+    assert status["nodes_explored"] + status["nodes_unreachable"] == graph.num_nodes
+    assert CompletionCheck(0).step(status, {"complete": True}) is True
+    # The store keeps them: a restarted coordinator has the same coverage.
+    restored = MissionTracker.restore(graph, store.load())
+    assert restored.status(0.0)["unreachable"] == [ids[-3]]
+    store.close()
+
+
+def test_reallocation_hands_out_no_unreachable_node(graph):
+    tracker = MissionTracker(graph, allocation_document(graph))
+    ids = list(graph.node_ids)
+    r1 = set(allocation_document(graph)["regions"]["robot1"])
+    rest = [i for i in ids if i not in r1]
+    tracker.on_progress(_progress(graph, "robot1", 1, list(r1), rest[:5], done=True))
+    document = tracker.reallocate("robot1", 2, mode="remainder")
+    handed = {i for nodes in document["regions"].values() for i in nodes}
+    assert not handed & set(rest[:5]) and not handed & r1
+    assert document["quality"]["reallocation"]["unexplored_nodes"] == len(rest) - 5
+
+
+def test_a_tracker_refuses_unreachable_nodes_not_in_the_map(graph):
+    tracker = MissionTracker(graph, allocation_document(graph))
+    with pytest.raises(ValueError, match="unreachable: node"):
+        tracker.on_progress(_progress(graph, "robot1", 1, [], ["nowhere"]))
+
+
+# --------------------------------------------------------------------------- the world
+
+def test_a_robot_sent_to_a_blocked_node_stops_short_and_the_rest_completes():
+    line = _line()
+    sim = WorldSim(line, ["a"], [0], [1.0], [], 0.5, blocked=[4])
+    assert sim.reachable.tolist() == [True, True, True, True, False, False]
+    sim.advance(0.0)
+    sim.set_goal(0, 5.0, 0.0)                                 # behind the blocked node
+    for _ in range(40):
+        sim.advance(0.5)
+    assert sim.pose(0)[:2] == pytest.approx((3.0, 0.0))       # stays before it, never arrives
+    assert sim.done
+    truth = sim.truth()
+    assert truth["complete"] and truth["makespan_s"] == pytest.approx(3.0)
+    assert truth["blocked_nodes"] == [4] and truth["unreachable_nodes"] == [4, 5]
+    assert truth["nodes_explored"] == 4
+
+
+def test_robots_drive_around_a_blocked_node_where_another_way_exists():
+    # A square 0-1-2 / 0-3-2: with 1 blocked the robot goes by 3.
+    square = graph_from_edges([[0, 0], [1, 0], [1, 1], [0, 1]], [0, 1, 2, 3], [1, 2, 3, 0])
+    sim = WorldSim(square, ["a"], [0], [1.0], [], 0.5, blocked=[1])
+    sim.advance(0.0)
+    sim.set_goal(0, 1.0, 1.0)
+    passed = [n for _ in range(10) for n in sim.advance(0.5)[0].nodes]
+    assert passed == [3, 2] and sim.done
+    with pytest.raises(ValueError, match="start nodes"):
+        WorldSim(square, ["a"], [0], [1.0], [], 0.5, blocked=[0])
+
+
+def test_victims_are_hidden_only_where_a_robot_can_reach(graph):
+    starts = [0]
+    blocked = blocked_nodes(graph, starts, 0.2, seed=3)
+    unreachable = ~reachable_nodes(graph, starts, blocked)
+    victims = hide_victims(graph, 10, seed=1, exclude=starts, forbid=np.flatnonzero(unreachable))
+    for x, y in victims.tolist():
+        assert not unreachable[graph.nearest_node(x, y)]
+    with pytest.raises(ValueError, match="reachable nodes"):
+        hide_victims(graph, graph.num_nodes, seed=1, forbid=np.flatnonzero(unreachable))
+
+
+def test_the_launchers_blocked_nodes_are_seeded_and_never_a_start(graph):
+    starts = np.array([0, 5, 9])
+    a, b = blocked_nodes(graph, starts, 0.3, seed=7), blocked_nodes(graph, starts, 0.3, seed=7)
+    np.testing.assert_array_equal(a, b)
+    assert a.size == round(0.3 * graph.num_nodes) and not set(a.tolist()) & {0, 5, 9}
+    assert blocked_nodes(graph, starts, 0.0, seed=7).size == 0
