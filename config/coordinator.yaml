@@ -46,6 +46,8 @@
     status_period: 0.5
     # a robot whose heartbeat is silent this long (wall s) is lost: its unexplored nodes go to the others (new epoch); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     heartbeat_timeout: 3.0
+    # a robot of the allocation never heard this long (wall s) after the mission's first allocation is lost like a silent one; 0 = never; range 0 .. 1e+09 (no upper limit)
+    join_timeout: 60.0
     # robot names whose progress, heartbeats and victim reports are accepted; [] = robots
     allowed_robots: []
     # directory of the mission store (SQLite, WAL): a restarted coordinator resumes the mission found there; '' = no persistence

@@ -102,6 +102,9 @@ class MissionTracker:
         self.reports_received = 0
         self.reallocations = 0
         self.time_s = 0.0
+        #: Wall time (s) the mission's robots were first expected (the join timeout's
+        #: origin): set by the first liveness check, carried to later trackers.
+        self.started_s: float | None = None
         self.allocation = allocation
         self.epoch = allocation["epoch"]
         self.labels = self._labels_of(allocation)
@@ -147,7 +150,7 @@ class MissionTracker:
         self.sightings = copy.deepcopy(old.sightings)
         self.report_ids = dict(old.report_ids)
         self.reports_received, self.reallocations = old.reports_received, old.reallocations
-        self.time_s = old.time_s
+        self.time_s, self.started_s = old.time_s, old.started_s
         for name, track in old.robots.items():
             if name in self.robots:
                 mine = self.robots[name]
@@ -327,15 +330,24 @@ class MissionTracker:
             "waiting" if heartbeat["state"] == "waiting" else "exploring")
         return True
 
-    def lost_robots(self, now_s: float, timeout_s: float) -> list[str]:
-        """Robots newly marked ``lost``: heard of once, silent for more than ``timeout_s``.
+    def lost_robots(self, now_s: float, timeout_s: float, join_timeout_s: float = 0.0) -> list[str]:
+        """Robots newly marked ``lost``: heard of once, silent for more than ``timeout_s``;
+        or never heard of for more than ``join_timeout_s`` (> 0) since :attr:`started_s`.
 
-        A robot never heard of is not lost (its agent may still be starting).
+        A robot never heard of is not lost before that (its agent may still be starting);
+        a robot that dies before its first heartbeat is, after the join timeout.
         """
+        if self.started_s is None:
+            self.started_s = now_s
         lost = []
         for name, track in self.robots.items():
-            if (track.state != "lost" and track.heartbeat_at is not None
-                    and now_s - track.heartbeat_at > timeout_s):
+            if track.state == "lost":
+                continue
+            if track.heartbeat_at is None:
+                silent = join_timeout_s > 0 and now_s - self.started_s > join_timeout_s
+            else:
+                silent = now_s - track.heartbeat_at > timeout_s
+            if silent:
                 track.state = "lost"
                 lost.append(name)
         return lost

@@ -152,6 +152,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
         """The lifecycle's configure: parameters checked, store opened, entities made."""
         # Numbers are in range (RANGES, checked by rclpy at declaration); the rest is checked here.
         self._heartbeat_timeout = float(self.get_parameter("heartbeat_timeout").value)
+        self._join_timeout = float(self.get_parameter("join_timeout").value)
+        self._heard_at: dict[str, float] = {}   # robot -> wall s of its last heartbeat, any role
         allowed = self.get_parameter_or("allowed_robots").value or []
         for name in allowed:
             if not ROBOT_NAME.fullmatch(name):
@@ -450,6 +452,9 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
                 track.heartbeat_at = track.advanced_at = now
 
     def _set_tracker(self, graph, tracker: MissionTracker) -> None:
+        for name, track in tracker.robots.items():
+            if track.heartbeat_at is None and name in self._heard_at:
+                track.heartbeat_at = self._heard_at[name]   # heard before this tracker existed
         self._graph, self.tracker = graph, tracker
         self._progress_cap = progress_max_chars(graph.node_ids)
 

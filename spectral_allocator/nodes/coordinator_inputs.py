@@ -134,11 +134,15 @@ class RobotInputs:
         self._reallocate_when_due()
 
     def _on_heartbeat(self, msg: String) -> None:
-        if not self._active():
-            return
         try:
             heartbeat = self._parsed("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS)
-            if heartbeat is None or self.tracker is None:
+            if heartbeat is None:
+                return
+            # Remembered in every role and before the first allocation: a robot that dies
+            # before the mission's tracker exists has been heard, and is lost after
+            # heartbeat_timeout (seeded into the tracker by _set_tracker).
+            self._heard_at[heartbeat["robot"]] = self._now_s()
+            if not self._active() or self.tracker is None:
                 return
             back = self.tracker.on_heartbeat(heartbeat, self._now_s())
         except ValueError as error:
@@ -157,9 +161,11 @@ class RobotInputs:
         if tracker is None or not self._active():
             return
         now = self._now_s()
-        for name in tracker.lost_robots(now, self._heartbeat_timeout):
-            self.get_logger().warning(
-                f"{name}: no heartbeat for {self._heartbeat_timeout:g} s: lost; alive: {tracker.alive}")
+        never_heard = {name for name, track in tracker.robots.items() if track.heartbeat_at is None}
+        for name in tracker.lost_robots(now, self._heartbeat_timeout, self._join_timeout):
+            silence = (f"never heard in the {self._join_timeout:g} s join timeout" if name in never_heard
+                       else f"no heartbeat for {self._heartbeat_timeout:g} s")
+            self.get_logger().warning(f"{name}: {silence}: lost; alive: {tracker.alive}")
             self._publish_status()
         for name in tracker.stalled_robots(now, self._stall_timeout):
             self.get_logger().warning(

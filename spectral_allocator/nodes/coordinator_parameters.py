@@ -63,6 +63,8 @@ MISSION_PARAMETERS = (
     ("status_period", 0.5, "mission_status publishing period (wall s)"),
     ("heartbeat_timeout", 3.0, "a robot whose heartbeat is silent this long (wall s) is lost: "
                                "its unexplored nodes go to the others (new epoch)"),
+    ("join_timeout", 60.0, "a robot of the allocation never heard this long (wall s) after the "
+                           "mission's first allocation is lost like a silent one; 0 = never"),
     ("allowed_robots", Parameter.Type.STRING_ARRAY,
      "robot names whose progress, heartbeats and victim reports are accepted; [] = robots"),
     ("state_dir", "", "directory of the mission store (SQLite, WAL): a restarted coordinator "
@@ -113,6 +115,7 @@ RANGES = {
     "victim_merge_radius": at_least(0.0),
     "status_period": positive(),
     "heartbeat_timeout": positive(),
+    "join_timeout": at_least(0.0),
     "max_robot_speed": positive(),
     "max_time_scale": positive(),
     "progress_tolerance": at_least(0.0),

@@ -59,6 +59,23 @@ def test_a_silent_robot_is_lost_after_the_timeout_and_never_before_it_was_heard(
     assert tracker.alive == ["robot1", "robot3"]
 
 
+def test_a_robot_never_heard_is_lost_after_the_join_timeout_and_only_with_one(graph):
+    """The join timeout counts from the first liveness check (the mission's start): a
+    robot that never heartbeats is lost after it; 0 keeps it waiting forever."""
+    for join_timeout, lost_at in ((20.0, 120.5), (0.0, None)):
+        tracker = MissionTracker(graph, allocation_document(graph))
+        assert tracker.lost_robots(now_s=100.0, timeout_s=3.0, join_timeout_s=join_timeout) == []
+        for now in (105.0, 110.0, 115.0):
+            for name in ("robot1", "robot3"):
+                tracker.on_heartbeat(_heartbeat(name), now_s=now)
+        tracker.on_heartbeat(_heartbeat("robot1"), now_s=118.0)
+        tracker.on_heartbeat(_heartbeat("robot3"), now_s=118.0)
+        assert tracker.lost_robots(now_s=120.0, timeout_s=3.0, join_timeout_s=join_timeout) == []
+        expected = ["robot2"] if lost_at is not None else []
+        assert tracker.lost_robots(now_s=120.5, timeout_s=3.0, join_timeout_s=join_timeout) == expected
+        assert tracker.alive == (["robot1", "robot3"] if lost_at else NAMES)
+
+
 def test_a_lost_robots_unexplored_nodes_go_to_the_living_and_the_others_keep_theirs(graph):
     tracker = MissionTracker(graph, allocation_document(graph))
     labels_before = tracker.labels.copy()
@@ -238,6 +255,45 @@ def test_coordinator_marks_a_silent_robot_lost_in_mission_status_and_readmits_it
     finally:
         ticker.set()
         thread.join()
+
+
+def test_a_robot_heard_before_the_first_allocation_that_dies_then_is_lost(ros):
+    """robot2 heartbeats while the coordinator has no map yet, then dies before the first
+    allocation: the tracker starts from that heartbeat, so robot2 is lost after
+    heartbeat_timeout (not kept waiting as a robot never heard), its nodes go to robot1."""
+    from spectral_allocator.ros.mission_messages import heartbeat_msg
+    from spectral_allocator.ros.qos import HEARTBEAT_QOS
+
+    system = System(ros, parameter_overrides=[
+        Parameter("robots", value=["robot1", "robot2"]),
+        Parameter("heartbeat_timeout", value=2.5),
+        Parameter("status_period", value=0.1)])
+    beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
+    assert ros.wait_for(lambda: beats.get_subscription_count())
+    seq = iter(range(1, 10**6))
+    beats.publish(heartbeat_msg("robot2", next(seq), "waiting"))
+    assert ros.wait_for(lambda: "robot2" in system.coordinator._heard_at)
+    stop = threading.Event()
+
+    def robot1_beats():
+        while not stop.wait(0.1):
+            beats.publish(heartbeat_msg("robot1", next(seq), "exploring"))
+
+    thread = threading.Thread(target=robot1_beats, daemon=True)
+    thread.start()
+    try:
+        system.publish_map(three_rooms())
+        first = system.next_allocation(1)
+        assert first["regions"]["robot2"]
+        second = system.next_allocation(2)
+    finally:
+        stop.set()
+        thread.join()
+    assert second["regions"]["robot2"] == []
+    assert sorted(second["regions"]["robot1"]) == sorted(first["regions"]["robot1"]
+                                                        + first["regions"]["robot2"])
+    assert any("robot2: no heartbeat for 2.5 s: lost" in line
+               for line in system.log_lines(LOG_WARN_LEVEL))
 
 
 def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_stay_silent(ros, tmp_path):
