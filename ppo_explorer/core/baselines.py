@@ -13,6 +13,8 @@ policy                       choice
                              ``e < range`` else 0; picks ``argmax utility - beta * cost``,
                              cost = path distance / the largest candidate distance
 :class:`RandomWalk`          a uniformly random candidate (seeded)
+:class:`TourFollower`        the next node of the robot's coverage tour (SG; the online
+                             planner, :mod:`ppo_explorer.core.tours`)
 ===========================  ================================================================
 
 References
@@ -74,6 +76,21 @@ class CoordinatedGreedy:
         top = dist[-1]
         cost = dist / top if top > 0 else np.zeros_like(dist)
         return int(np.argmax(utility - self.beta * cost))
+
+
+class TourFollower:
+    """The online planner as an engine policy: each robot follows its coverage tour.
+
+    Turns the engine's tours on (:meth:`~ppo_explorer.core.engine.ExplorationEngine.enable_tours`,
+    :mod:`ppo_explorer.core.tours`) and picks the next tour node, which is always a
+    candidate then. In OG mode there are no regions and no tours: it is greedy.
+    """
+
+    def __call__(self, engine: ExplorationEngine, robot: int) -> int:
+        if not engine.enable_tours():
+            return 0
+        nodes, _ = engine.candidates(robot)
+        return int(np.flatnonzero(nodes == engine.tours.target[robot])[0])
 
 
 class RandomWalk:

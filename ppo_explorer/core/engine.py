@@ -92,6 +92,7 @@ import numpy as np
 from ppo_explorer.core import mission_inputs as inputs
 from ppo_explorer.core.graph_tables import DENSE_MAX_NODES, GraphTables, csr_rows, k_nearest
 from ppo_explorer.core.results import MissionResult, StepResult
+from ppo_explorer.core.tours import TourBook
 from ppo_explorer.core.victims import VictimLedger
 from spectral_allocator.core.graph import MapGraph
 
@@ -213,6 +214,9 @@ class ExplorationEngine:
         self._node_weights = graph.node_weights
         self._sparse_limit0 = 3.0 * tables.spacing * math.sqrt(self.candidate_k)
         self._total_length = float(tables.adjacency.data.sum()) / 2.0
+        #: Coverage tours (:mod:`ppo_explorer.core.tours`), on with :meth:`enable_tours`.
+        self.tours: TourBook | None = None
+        self._initial_tours = None
         self.reset()
 
     # ------------------------------------------------------------------ episode
@@ -238,6 +242,8 @@ class ExplorationEngine:
         if self._sg:
             self._owner = self._initial_labels.copy()
             self._rebuild_regions()
+        if self.tours is not None:
+            self.tours.reset(self._initial_tours)
 
         self._status = [ACTIVE] * k
         self._node = self.starts.tolist()        # where the robot decides next
@@ -374,8 +380,23 @@ class ExplorationEngine:
             if nodes.size:
                 # Next time from here, the same radius plus some slack is likely enough.
                 self._sparse_limit[robot] = max(self._sparse_limit0, 1.5 * float(dist[-1]))
+        if self.tours is not None and nodes.size:
+            nodes, dist, pred = self.tours.with_next(robot, source, mask, nodes, dist, row, pred, K)
         self._cache = (robot, nodes, dist, pred, source)
         return nodes, dist
+
+    def enable_tours(self, initial_routes=None) -> bool:
+        """Plan each robot's coverage tour and put its next node into the robot's
+        candidates (SG only; :mod:`ppo_explorer.core.tours`). ``initial_routes``: the
+        tours of an earlier episode's first decisions (:attr:`TourBook.first_routes`),
+        kept at every :meth:`reset`. Returns whether tours are on (False in OG mode)."""
+        if not self._sg:
+            return False
+        if self.tours is None:
+            self.tours = TourBook(self.graph, self.tables, self.num_robots, seed=self.seed)
+            self.tours.reset(initial_routes)
+            self._initial_tours, self._cache = initial_routes, None
+        return True
 
     # ------------------------------------------------------------------ actions
 
@@ -455,6 +476,8 @@ class ExplorationEngine:
                                  "which has failed")
         self._owner = np.where(self._unexplored, labels, self._owner)
         self._rebuild_regions()
+        if self.tours is not None:
+            self.tours.invalidate()
         for robot in range(self.num_robots):
             if self._status[robot] == IDLE and self._region_left[robot] > 0:
                 self._status[robot] = ACTIVE

@@ -88,6 +88,13 @@ class GraphTables:
             self._dist[first:first + sources.size] = dist
             self._pred[first:first + sources.size] = pred
 
+    @property
+    def all_pairs(self) -> np.ndarray:
+        """All-pairs shortest-path distances (m, float32, read-only); dense tables only."""
+        if not self.dense:
+            raise ValueError(f"all_pairs: {self.num_nodes} nodes: the tables are not dense")
+        return self._dist
+
     def from_source(self, source: int, limit: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
         """Distances (m) and predecessors from ``source``.
 

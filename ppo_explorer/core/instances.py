@@ -29,10 +29,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ppo_explorer.core.baselines import greedy, run_mission
+from ppo_explorer.core.baselines import TourFollower, greedy, run_mission
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.lower_bound import lower_bound_terms
+from ppo_explorer.core.tours import plan_tour
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.generators import (
     building,
@@ -82,6 +83,10 @@ class Instance:
     reach_s: float
     work_s: float
     greedy_makespan_s: float = field(default=float("nan"))
+    #: The online planner's makespan (:class:`~ppo_explorer.core.baselines.TourFollower`).
+    planner_makespan_s: float = field(default=float("nan"))
+    #: SG: each robot's coverage tour from its start (:meth:`first_tours`' cache).
+    tour_routes: list | None = field(default=None, repr=False)
     #: kind -> (labels, seconds): :meth:`partition`'s cache.
     partitions: dict = field(default_factory=dict, repr=False)
 
@@ -107,12 +112,27 @@ class Instance:
             self.partitions[kind] = (labels, time.perf_counter() - begin)
         return self.partitions[kind]
 
-    def engine(self, *, candidate_k: int = DEFAULT_CANDIDATE_K, seed: int = 0,
+    def engine(self, *, candidate_k: int = DEFAULT_CANDIDATE_K, seed: int = 0, tours: bool = False,
                **options) -> ExplorationEngine:
-        """A fresh engine on this instance (tables shared)."""
-        return ExplorationEngine(self.graph, self.starts, self.speeds, victims=self.victims,
-                                 sensor_radius=0.0, mode=self.mode, labels=self.labels,
-                                 candidate_k=candidate_k, seed=seed, tables=self.tables, **options)
+        """A fresh engine on this instance (tables shared); ``tours``: with the robots'
+        coverage tours on (SG), planned once per instance (:meth:`first_tours`)."""
+        engine = ExplorationEngine(self.graph, self.starts, self.speeds, victims=self.victims,
+                                   sensor_radius=0.0, mode=self.mode, labels=self.labels,
+                                   candidate_k=candidate_k, seed=seed, tables=self.tables, **options)
+        if tours and self.mode == "SG":
+            engine.enable_tours(self.first_tours(seed))
+        return engine
+
+    def first_tours(self, seed: int = 0) -> list:
+        """Each robot's tour at its first decision (from its start, over its region but
+        the explored starts): what an engine with tours plans then, computed once."""
+        if self.tour_routes is None:
+            todo = np.ones(self.num_nodes, dtype=bool)
+            todo[self.starts] = False
+            self.tour_routes = [plan_tour(self.graph, self.tables,
+                                          np.flatnonzero(todo & (self.labels == r)), int(start), seed + r)
+                                for r, start in enumerate(self.starts.tolist())]
+        return self.tour_routes
 
 
 def make_graph(family: str, n: int, seed: int) -> tuple[MapGraph, tuple[float, float] | None]:
@@ -164,7 +184,7 @@ def partition_labels(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) 
 
 
 def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
-                  clustered_starts: bool = False, with_greedy: bool = True,
+                  clustered_starts: bool = False, with_greedy: bool = True, with_planner: bool = False,
                   graph: MapGraph | None = None, tables: GraphTables | None = None) -> Instance:
     """The instance ``(family, n, k, mode, seed)``.
 
@@ -175,6 +195,8 @@ def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
         otherwise starts are uniform over the graph.
     with_greedy : bool
         Also run greedy nearest-unexplored once, for ``greedy_makespan_s``.
+    with_planner : bool
+        Also run the online planner once, for ``planner_makespan_s`` (OG: greedy's).
     graph, tables : optional
         Reuse an already built graph of this family/seed (its tables too).
     """
@@ -194,4 +216,7 @@ def make_instance(family: str, n: int, k: int, mode: str, seed: int, *,
         inst.labels = inst.partition("spectral")[0]
     if with_greedy:
         inst.greedy_makespan_s = run_mission(inst.engine(), greedy).makespan_s
+    if with_planner:
+        inst.planner_makespan_s = (run_mission(inst.engine(tours=True), TourFollower()).makespan_s
+                                   if mode == "SG" else inst.greedy_makespan_s)
     return inst

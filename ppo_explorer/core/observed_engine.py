@@ -105,6 +105,8 @@ class ObservedEngine(ExplorationEngine):
             raise ValueError(f"labels: expected {self.num_nodes} robot indices < {self.num_robots}")
         self._owner = np.where(labels >= 0, labels, self._owner)
         self._rebuild_regions()
+        if self.tours is not None:
+            self.tours.invalidate()
         self._cache = None
 
     def region_left(self, robot: int) -> int:

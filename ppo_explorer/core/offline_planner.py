@@ -65,13 +65,17 @@ CHRISTOFIDES_MAX_NODES = 200
 MAX_LOCAL_SEARCH_ROUNDS = 30
 
 
-def _closure(graph: MapGraph, nodes: np.ndarray) -> np.ndarray:
-    """Shortest-path distances (m) between ``nodes``, over the whole graph."""
-    dist = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes)[:, nodes]
+def _closure(graph: MapGraph, nodes: np.ndarray, tables: GraphTables | None = None) -> np.ndarray:
+    """Shortest-path distances (m) between ``nodes``, over the whole graph (read from
+    ``tables`` when they hold all pairs)."""
+    if tables is not None and tables.dense:
+        dist = tables.all_pairs[np.ix_(nodes, nodes)].astype(np.float64)
+    else:
+        dist = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes)[:, nodes]
     return np.minimum(dist, dist.T)
 
 
-def _path_from_start(dist: np.ndarray) -> list[int]:
+def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_NODES) -> list[int]:
     """Indices 0..m-1 as a short Hamiltonian path from index 0 over the distances ``dist``.
 
     Starting paths: Christofides' cycle cut at 0 (for at most
@@ -86,7 +90,7 @@ def _path_from_start(dist: np.ndarray) -> list[int]:
             rest.reverse()
         return [0, *rest]
     starts = [_nearest_neighbour_path(dist)]
-    if m <= CHRISTOFIDES_MAX_NODES:
+    if m <= christofides_max:
         cycle = nx.approximation.christofides(nx.from_numpy_array(dist), weight="weight")[:-1]
         at = cycle.index(0)
         cycle = cycle[at:] + cycle[:at]
@@ -173,7 +177,8 @@ def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
 
 
 def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
-                 max_exact: int = TSP_EXACT_MAX_NODES) -> list[np.ndarray]:
+                 max_exact: int = TSP_EXACT_MAX_NODES, christofides_max: int = CHRISTOFIDES_MAX_NODES,
+                 tables: GraphTables | None = None) -> list[np.ndarray]:
     """A route from ``start`` through every node of ``nodes`` (see the module docstring).
 
     Parameters
@@ -187,8 +192,13 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     seed : int
         Seeds the k-means of the cluster-first variant.
     max_exact : int
-        Regions (with the start) of at most this many nodes get Christofides on the
-        full metric closure; larger ones the cluster-first variant (>= 4).
+        Regions (with the start) of at most this many nodes are routed over the full
+        metric closure; larger ones by the cluster-first variant (>= 4).
+    christofides_max : int
+        Point sets of at most this many get a Christofides start too (0: only the
+        nearest-neighbour start; the online tours of :mod:`ppo_explorer.core.tours`).
+    tables : GraphTables, optional
+        Tables of ``graph``: all-pairs distances make the closure a lookup.
 
     Returns
     -------
@@ -211,7 +221,7 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     others = np.unique(nodes[nodes != start])
     points = np.concatenate([[int(start)], others])
     if points.size <= max_exact:
-        order = _path_from_start(_closure(graph, points))
+        order = _path_from_start(_closure(graph, points, tables), christofides_max)
         return [points[i:i + 1] for i in order]
 
     pos = graph.positions[others]
@@ -221,7 +231,8 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     members = [np.flatnonzero(cluster == c) for c in range(len(centroids))]
     members = [m for m in members if m.size]
     reps = np.array([m[np.argmin(((pos[m] - pos[m].mean(axis=0)) ** 2).sum(axis=1))] for m in members])
-    tour = _path_from_start(_closure(graph, np.concatenate([[int(start)], others[reps]])))
+    tour = _path_from_start(_closure(graph, np.concatenate([[int(start)], others[reps]]), tables),
+                            christofides_max)
     return [np.array([int(start)])] + [others[members[c - 1]] for c in tour[1:]]
 
 

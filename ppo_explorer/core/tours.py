@@ -1,0 +1,190 @@
+"""Each robot's coverage tour of its region, planned online and followed by the engine.
+
+A *tour* is an order in which to visit a region's nodes; followed with the engine's
+rules (go by the shortest path to the next tour node still unexplored) it covers the
+region. The tours are the offline planner's routes
+(:func:`~ppo_explorer.core.offline_planner.region_route`: a path over the region's
+metric closure from the robot's node, nearest-neighbour start improved by 2-opt and
+Or-opt, cluster-first above :data:`ONLINE_MAX_EXACT` nodes), without its Christofides
+start: that start is most of the planning time and changed the makespan of followed
+routes by about 1 % on generated buildings (median over 12 instances, k = 3 and 4),
+while an agent re-plans at every new region and training plans one tour per robot
+per instance.
+
+:class:`TourBook` holds the tours of an engine's robots (SG mode) and where each robot
+stands on its own: :meth:`TourBook.next_node` is the next tour node still unexplored
+(in a cluster segment, its unexplored node nearest to the robot, like
+:func:`~ppo_explorer.core.offline_planner.follow_routes`), :attr:`TourBook.rank` each
+node's segment index on its owner's tour. The engine puts the next tour node into
+the robot's candidates (:meth:`~ppo_explorer.core.engine.ExplorationEngine.candidates`)
+and the features describe every candidate's place on the tour
+(:mod:`ppo_explorer.core.features`), so a route-aware policy can follow the tour or
+leave it where that pays.
+
+When is a tour planned: at a robot's first decision with tours on, and again at its
+next decision after its region changed (:meth:`TourBook.invalidate`, called by the
+engine on a reallocation and by the agent's model on a new allocation). A tour node
+explored by passing, by this robot or another, is skipped, not re-planned: a re-plan
+per skipped node would cost a planning run per few decisions, and the remaining
+order stays a good one (the planner's paths are open, so a skipped node shortens
+them).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ppo_explorer.core.graph_tables import GraphTables
+from ppo_explorer.core.offline_planner import region_route
+from spectral_allocator.core.graph import MapGraph
+
+#: Regions (with the robot's node) of at most this many nodes get a tour over their full
+#: metric closure; larger ones the cluster-first variant with this many clusters.
+ONLINE_MAX_EXACT = 200
+
+
+def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: int,
+              seed: int = 0) -> list[np.ndarray]:
+    """The tour of ``nodes`` from ``source``: segments in visiting order, ``source``'s
+    own segment dropped (module docstring)."""
+    route = region_route(graph, nodes, int(source), seed=seed, max_exact=ONLINE_MAX_EXACT,
+                         christofides_max=0, tables=tables)
+    return [segment for segment in route[1:] if segment.size]
+
+
+class TourBook:
+    """The tours of ``num_robots`` robots on one graph (module docstring).
+
+    Parameters
+    ----------
+    graph : MapGraph
+    tables : GraphTables
+        The engine's tables of ``graph``.
+    num_robots : int
+    seed : int
+        Seeds the cluster-first variant's k-means (robot ``r`` uses ``seed + r``).
+
+    Attributes
+    ----------
+    rank : ndarray of float, shape (n,)
+        Segment index of each node on its owner's current tour (inf: on none).
+    planning_s : float
+        Wall time spent planning (s), and ``plans`` the number of tours planned.
+    """
+
+    def __init__(self, graph: MapGraph, tables: GraphTables, num_robots: int, *, seed: int = 0):
+        self.graph, self.tables = graph, tables
+        self.num_robots = int(num_robots)
+        self.seed = int(seed)
+        self.rank = np.full(graph.num_nodes, np.inf)
+        self.routes: list[list[np.ndarray] | None] = [None] * self.num_robots
+        self.position = [0] * self.num_robots
+        self.first_routes: list[list[np.ndarray] | None] = [None] * self.num_robots
+        self._initial: list[list[np.ndarray] | None] = [None] * self.num_robots
+        #: The next tour node of each robot at its last candidates (None: no tour).
+        self.target: list[int | None] = [None] * self.num_robots
+        self.planning_s = 0.0
+        self.plans = 0
+
+    def reset(self, initial_routes=None) -> None:
+        """A new episode: the tours planned at the robots' first decisions of an earlier
+        episode from the same starts and regions (``initial_routes``, e.g.
+        :attr:`first_routes`), or none (planned again)."""
+        self._initial = list(initial_routes) if initial_routes is not None else [None] * self.num_robots
+        self.invalidate()
+        for robot, route in enumerate(self._initial):
+            if route is not None:
+                self._install(robot, route)
+
+    def invalidate(self, robots=None) -> None:
+        """The regions of ``robots`` (default: all) changed: their tours are planned again."""
+        for robot in range(self.num_robots) if robots is None else robots:
+            route = self.routes[robot]
+            if route is not None:
+                for segment in route:
+                    self.rank[segment] = np.inf
+            self.routes[robot] = None
+            self.position[robot] = 0
+
+    def _install(self, robot: int, route: list[np.ndarray]) -> None:
+        self.routes[robot], self.position[robot] = route, 0
+        for index, segment in enumerate(route):
+            self.rank[segment] = index
+
+    def next_node(self, robot: int, source: int, todo: np.ndarray, row: np.ndarray) -> int | None:
+        """The next node of ``robot``'s tour still to do, planning the tour first if needed.
+
+        Parameters
+        ----------
+        robot : int
+        source : int
+            The robot's node (where a tour is planned from).
+        todo : ndarray of bool, shape (n,)
+            The robot's unexplored region nodes.
+        row : ndarray, shape (n,)
+            Path distances (m) from ``source`` (inf where not computed): the nearest
+            member of a cluster segment is taken by them.
+
+        Returns
+        -------
+        int or None
+            None when ``todo`` is empty.
+        """
+        for attempt in range(2):
+            route = self.routes[robot]
+            if route is None:
+                nodes = np.flatnonzero(todo)
+                if nodes.size == 0:
+                    return None
+                began = time.perf_counter()
+                route = plan_tour(self.graph, self.tables, nodes, source, self.seed + robot)
+                self.planning_s += time.perf_counter() - began
+                self.plans += 1
+                if self.first_routes[robot] is None and not any(r is not None for r in self._initial):
+                    self.first_routes[robot] = route
+                self._install(robot, route)
+            at = self.position[robot]
+            while at < len(route) and not todo[route[at]].any():
+                at += 1
+            self.position[robot] = at
+            if at < len(route):
+                segment = route[at]
+                left = segment[todo[segment]]
+                if left.size == 1:
+                    return int(left[0])
+                near = row[left]
+                if not np.isfinite(near).any():   # outside a bounded search: by straight line
+                    near = np.hypot(*(self.graph.positions[left] - self.graph.positions[source]).T)
+                return int(left[np.lexsort((left, near))[0]])
+            # Tour done while nodes remain (none should): plan again once.
+            self.invalidate([robot])
+        return None
+
+    def with_next(self, robot: int, source: int, todo: np.ndarray, nodes: np.ndarray,
+                  dist: np.ndarray, row: np.ndarray, pred, candidate_k: int):
+        """The engine's candidates ``nodes`` (nearest first, distances ``dist``, from the
+        search ``row``/``pred``) with the next tour node in them: it replaces the last
+        candidate when it is not one (it is then the farthest). Sets :attr:`target`."""
+        target = self.next_node(robot, source, todo, row)
+        self.target[robot] = target
+        if target is None or (nodes == target).any():
+            return nodes, dist, pred
+        if not np.isfinite(row[target]):   # beyond a bounded search: search farther
+            gap = float(np.hypot(*(self.graph.positions[target] - self.graph.positions[source])))
+            limit = 2.0 * gap + 2.0 * self.tables.spacing
+            while True:
+                row, pred = self.tables.from_source(source, limit)
+                if np.isfinite(row[target]):
+                    break
+                limit *= 4.0
+        keep = min(nodes.size, candidate_k - 1)
+        return (np.append(nodes[:keep], target), np.append(dist[:keep], float(row[target])), pred)
+
+    def steps_ahead(self, robot: int, nodes: np.ndarray) -> np.ndarray:
+        """Segments between the robot's tour position and each of ``nodes`` (inf: not on
+        its tour), and the tour's segments left as a second value."""
+        route = self.routes[robot]
+        left = 0 if route is None else len(route) - self.position[robot]
+        return self.rank[nodes] - self.position[robot], left
