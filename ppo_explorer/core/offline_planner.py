@@ -75,7 +75,8 @@ def _closure(graph: MapGraph, nodes: np.ndarray, tables: GraphTables | None = No
     return np.minimum(dist, dist.T)
 
 
-def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_NODES) -> list[int]:
+def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_NODES,
+                     rounds: int = MAX_LOCAL_SEARCH_ROUNDS) -> list[int]:
     """Indices 0..m-1 as a short Hamiltonian path from index 0 over the distances ``dist``.
 
     Starting paths: Christofides' cycle cut at 0 (for at most
@@ -99,7 +100,7 @@ def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_
                                else [0, *reversed(cycle[1:])]))
     best, best_length = None, math.inf
     for path in starts:
-        for _ in range(MAX_LOCAL_SEARCH_ROUNDS):
+        for _ in range(rounds):
             moved = _two_opt(dist, path)
             moved = _or_opt(dist, path) or moved
             if not moved:
@@ -178,7 +179,7 @@ def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
 
 def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
                  max_exact: int = TSP_EXACT_MAX_NODES, christofides_max: int = CHRISTOFIDES_MAX_NODES,
-                 tables: GraphTables | None = None) -> list[np.ndarray]:
+                 rounds: int = MAX_LOCAL_SEARCH_ROUNDS, tables: GraphTables | None = None) -> list[np.ndarray]:
     """A route from ``start`` through every node of ``nodes`` (see the module docstring).
 
     Parameters
@@ -197,6 +198,8 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     christofides_max : int
         Point sets of at most this many get a Christofides start too (0: only the
         nearest-neighbour start; the online tours of :mod:`ppo_explorer.core.tours`).
+    rounds : int
+        Rounds of (2-opt pass, Or-opt pass) at most.
     tables : GraphTables, optional
         Tables of ``graph``: all-pairs distances make the closure a lookup.
 
@@ -221,7 +224,7 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     others = np.unique(nodes[nodes != start])
     points = np.concatenate([[int(start)], others])
     if points.size <= max_exact:
-        order = _path_from_start(_closure(graph, points, tables), christofides_max)
+        order = _path_from_start(_closure(graph, points, tables), christofides_max, rounds)
         return [points[i:i + 1] for i in order]
 
     pos = graph.positions[others]
@@ -232,7 +235,7 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     members = [m for m in members if m.size]
     reps = np.array([m[np.argmin(((pos[m] - pos[m].mean(axis=0)) ** 2).sum(axis=1))] for m in members])
     tour = _path_from_start(_closure(graph, np.concatenate([[int(start)], others[reps]]), tables),
-                            christofides_max)
+                            christofides_max, rounds)
     return [np.array([int(start)])] + [others[members[c - 1]] for c in tour[1:]]
 
 

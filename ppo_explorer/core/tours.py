@@ -6,10 +6,11 @@ region. The tours are the offline planner's routes
 (:func:`~ppo_explorer.core.offline_planner.region_route`: a path over the region's
 metric closure from the robot's node, nearest-neighbour start improved by 2-opt and
 Or-opt, cluster-first above :data:`ONLINE_MAX_EXACT` nodes), without its Christofides
-start: that start is most of the planning time and changed the makespan of followed
-routes by about 1 % on generated buildings (median over 12 instances, k = 3 and 4),
-while an agent re-plans at every new region and training plans one tour per robot
-per instance.
+start and with :data:`ONLINE_ROUNDS` local-search rounds instead of up to 30: an agent
+re-plans at every new region and training plans one tour per robot per instance. On
+generated buildings and grids the Christofides start changed the makespan of the
+followed routes by about 1 % (median of 12 instances, k = 3 and 4), and 2 rounds
+instead of 30 by 0 % (median of 32; at most 1 %), for a third of the time.
 
 :class:`TourBook` holds the tours of an engine's robots (SG mode) and where each robot
 stands on its own: :meth:`TourBook.next_node` is the next tour node still unexplored
@@ -43,6 +44,8 @@ from spectral_allocator.core.graph import MapGraph
 #: Regions (with the robot's node) of at most this many nodes get a tour over their full
 #: metric closure; larger ones the cluster-first variant with this many clusters.
 ONLINE_MAX_EXACT = 200
+#: Rounds of (2-opt pass, Or-opt pass) of an online tour.
+ONLINE_ROUNDS = 2
 
 
 def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: int,
@@ -50,7 +53,7 @@ def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: i
     """The tour of ``nodes`` from ``source``: segments in visiting order, ``source``'s
     own segment dropped (module docstring)."""
     route = region_route(graph, nodes, int(source), seed=seed, max_exact=ONLINE_MAX_EXACT,
-                         christofides_max=0, tables=tables)
+                         christofides_max=0, rounds=ONLINE_ROUNDS, tables=tables)
     return [segment for segment in route[1:] if segment.size]
 
 
