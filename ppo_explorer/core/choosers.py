@@ -1,8 +1,10 @@
 """From a policy spec to the engine policy an agent or a tool runs: one rule for all.
 
-A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), the path of an
-exported policy file, or empty for the policy shipped with the package. torch is
-imported only when a file is loaded, so that greedy agents start without it.
+A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), ``"planner"``
+(:class:`~ppo_explorer.core.baselines.TourFollower`: the online planner, each robot
+following its coverage tour), the path of an exported policy file, or empty for the
+policy shipped with the package. torch is imported only when a file is loaded, so
+that greedy and planner agents start without it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
-from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.baselines import TourFollower, greedy
 from ppo_explorer.core.engine import ExplorationEngine
 from spectral_allocator.core.files import sha256_of_file
 
@@ -28,6 +30,10 @@ def default_policy_path() -> Path:
 
 #: Policy spec of the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`).
 GREEDY = "greedy"
+#: Policy spec of the online planner (:class:`~ppo_explorer.core.baselines.TourFollower`).
+PLANNER = "planner"
+#: The specs that name a built-in method, not a file.
+BUILT_IN = (GREEDY, PLANNER)
 
 
 def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False) -> str:
@@ -87,10 +93,12 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
     """
     pin = _pin(expected_sha256)
     spec = resolve_policy_spec(spec)
-    if spec == GREEDY:
+    if spec in BUILT_IN:
         if not allow_greedy:
-            raise ValueError("policy: 'greedy' is the baseline, not a policy file")
-        _refuse_pin_on_greedy(pin)
+            raise ValueError(f"policy: {spec!r} is a built-in method, not a policy file")
+        _refuse_pin_on_greedy(pin, spec)
+        if spec == PLANNER:
+            return TourFollower(), "planner (each robot follows its coverage tour)"
         return greedy, "greedy (nearest unexplored node)"
     # torch only for a policy file: greedy agents start without it (about 1.3 s and
     # 150 MB less each, which counts with a dozen agents on a small computer).
@@ -111,9 +119,9 @@ def _pin(expected_sha256: str | None) -> str:
     return pin
 
 
-def _refuse_pin_on_greedy(pin: str) -> None:
+def _refuse_pin_on_greedy(pin: str, spec: str = GREEDY) -> None:
     if pin:
-        raise ValueError("policy_sha256: a pin is set but policy_path is 'greedy' (no file to check)")
+        raise ValueError(f"policy_sha256: a pin is set but policy_path is {spec!r} (no file to check)")
 
 
 def check_policy_pin(spec: str, expected_sha256: str | None) -> None:
@@ -125,8 +133,8 @@ def check_policy_pin(spec: str, expected_sha256: str | None) -> None:
     if not pin:
         return
     spec = resolve_policy_spec(spec)
-    if spec == GREEDY:
-        _refuse_pin_on_greedy(pin)
+    if spec in BUILT_IN:
+        _refuse_pin_on_greedy(pin, spec)
     sha = sha256_of_file(spec, "policy file")
     if sha != pin:
         raise ValueError(f"{spec}: SHA-256 mismatch: expected {pin}, file has {sha}")

@@ -115,7 +115,8 @@ POSE_TYPES = {"pose_stamped": (PoseStamped, parse_pose_stamped),
 
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
-                        "'greedy' = nearest unexplored node (no policy)"),
+                        "'greedy' = nearest unexplored node, 'planner' = follow the region's "
+                        "coverage tour (no policy file)"),
     ("policy_sha256", "", "hex SHA-256 the policy file must have; '' = no pin"),
     ("speed", 0.5, "robot speed in m/s (the local model's features)"),
     ("goal_tolerance", 0.25, "a goal is reached within this distance (m)"),
