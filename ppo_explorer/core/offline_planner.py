@@ -36,7 +36,9 @@ next node of its route that is still unexplored at t (passed by no robot at or b
 t; in a cluster segment, the segment's unexplored node nearest to it); nodes are
 explored when first passed, by any robot (simultaneous: lower index first); robots
 decide in time order, lower index first; a robot whose route is done idles; the
-makespan is the time the last node is explored. :class:`MissionResult` is the
+makespan is the time the last node is explored; a victim is found when a node
+within ``sensor_radius`` of it is explored, by the engine's own
+:class:`~ppo_explorer.core.victims.VictimLedger`. :class:`MissionResult` is the
 engine's, so every metric is computed the same way for every method. Following a route
 with an engine policy that picks the same node gives the same result
 (``test/unit/test_offline_planner.py``).
@@ -46,6 +48,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
 import warnings
 
 import networkx as nx
@@ -55,6 +58,7 @@ from scipy.sparse import csgraph
 
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.results import MissionResult
+from ppo_explorer.core.victims import VictimLedger
 from spectral_allocator.core.graph import MapGraph
 
 #: Largest region (nodes, start included) routed over its full metric closure.
@@ -228,12 +232,27 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
 def tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
                max_exact: int = TSP_EXACT_MAX_NODES) -> list[list[np.ndarray]]:
     """One :func:`region_route` per robot: robot ``r`` covers the nodes with ``labels == r``."""
+    return timed_tsp_routes(graph, labels, starts, seed=seed, max_exact=max_exact)[0]
+
+
+def timed_tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
+                     max_exact: int = TSP_EXACT_MAX_NODES) -> tuple[list[list[np.ndarray]], np.ndarray]:
+    """:func:`tsp_routes` and the wall-clock time (s) each robot's route took to plan.
+
+    Each robot's route depends only on its region and start, so a team could plan them
+    in parallel; the times are measured one after the other, on this process's clock.
+    """
     labels = np.asarray(labels)
-    return [region_route(graph, np.flatnonzero(labels == r), int(s), seed=seed + r, max_exact=max_exact)
-            for r, s in enumerate(np.asarray(starts).tolist())]
+    routes, planning_s = [], []
+    for r, s in enumerate(np.asarray(starts).tolist()):
+        began = time.perf_counter()
+        routes.append(region_route(graph, np.flatnonzero(labels == r), int(s), seed=seed + r,
+                                   max_exact=max_exact))
+        planning_s.append(time.perf_counter() - began)
+    return routes, np.array(planning_s)
 
 
-def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(),
+def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(), sensor_radius: float = 0.0,
                   tables: GraphTables | None = None) -> MissionResult:
     """Simulate robots following ``routes`` with the engine's rules (module docstring).
 
@@ -249,8 +268,12 @@ def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(),
         nodes (one node per segment). A robot goes to the unexplored node of its current
         segment nearest to it by path distance (ties: lower index); a segment is done
         when all its nodes are explored.
-    victims : array_like of int
-        Victim nodes (the engine's node-index victims with ``sensor_radius = 0``).
+    victims : array_like
+        Node indices (1-D integer array) or positions (shape (m, 2), m), as the engine's.
+    sensor_radius : float
+        Detection radius around an explored node (m, >= 0; 0: on it). A victim is found
+        with the engine's rule and code (:meth:`~ppo_explorer.core.victims.VictimLedger.replay`
+        over the explored nodes' times and robots).
     tables : GraphTables, optional
         Shared tables of ``graph``.
 
@@ -261,6 +284,7 @@ def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(),
         routes together miss a node.
     """
     tables = GraphTables(graph) if tables is None else tables
+    ledger = VictimLedger(tables, victims, sensor_radius)  # checks them before the mission
     n = graph.num_nodes
     starts = np.asarray(starts, dtype=np.int64)
     k = starts.size
@@ -339,13 +363,13 @@ def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(),
         paths.append(np.concatenate(nodes))
         path_times.append(np.concatenate(stamps))
         lengths.append(length)
-    victims = np.asarray(victims, dtype=np.int64)
+    ledger.replay(explored_at, explored_by)
     return MissionResult(
         makespan_s=end,
         complete=complete,
         decisions=decisions,
-        victim_found_at_s=explored_at[victims].copy(),
-        victim_found_by=explored_by[victims].copy(),
+        victim_found_at_s=ledger.found_at_s,
+        victim_found_by=ledger.found_by,
         robot_paths=tuple(paths),
         robot_path_times_s=tuple(path_times),
         path_length_m=np.array(lengths),

@@ -2,7 +2,10 @@
 
 A victim is found, by the robot that explored the node, when a node within
 ``sensor_radius`` metres (Euclidean, walls ignored) of it is explored; the engine
-reports every exploration to :meth:`VictimLedger.find`.
+reports every exploration to :meth:`VictimLedger.find`, and a planner that simulates a
+mission without the engine (:func:`~ppo_explorer.core.offline_planner.follow_routes`)
+hands its per-node record to :meth:`VictimLedger.replay`, so that a victim's discovery
+time means the same for every method.
 """
 
 from __future__ import annotations
@@ -73,3 +76,18 @@ class VictimLedger:
         self.found_at_s[victims] = when[first]
         self.found_by[victims] = who[first]
         return victims
+
+    def replay(self, explored_at_s: np.ndarray, explored_by: np.ndarray) -> None:
+        """Find the victims anew from a whole mission's per-node record.
+
+        ``explored_at_s`` (s, ``inf``: never) and ``explored_by`` (-1: never) per node, as
+        in :class:`~ppo_explorer.core.results.MissionResult`. The nodes are fed to
+        :meth:`find` in the engine's exploration order: by time, simultaneous ones lower
+        robot index first.
+        """
+        self.reset()
+        explored_at_s = np.asarray(explored_at_s, dtype=np.float64)
+        explored_by = np.asarray(explored_by, dtype=np.int64)
+        nodes = np.flatnonzero(np.isfinite(explored_at_s) & self.node_sees_victim)
+        nodes = nodes[np.lexsort((explored_by[nodes], explored_at_s[nodes]))]
+        self.find(nodes, explored_at_s[nodes], explored_by[nodes])

@@ -5,7 +5,7 @@ import pytest
 
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.lower_bound import lower_bound
-from ppo_explorer.core.offline_planner import follow_routes, region_route, tsp_routes
+from ppo_explorer.core.offline_planner import follow_routes, region_route, timed_tsp_routes, tsp_routes
 from spectral_allocator.core.allocation import Robot, allocate
 from spectral_allocator.core.generators import (
     building_graph,
@@ -21,13 +21,13 @@ def _regions(graph, starts, seed=0):
     return allocate(graph, robots, seed=seed).labels
 
 
-def _follow_in_engine(graph, starts, routes, victims):
+def _follow_in_engine(graph, starts, routes, victims, sensor_radius=0.0):
     """The engine driven by a policy: the nearest candidate in the current route segment.
 
     With ``candidate_k = n`` every unexplored node of the robot's region is a candidate,
     sorted by path distance (ties: lower index).
     """
-    engine = ExplorationEngine(graph, starts, 1.0, victims=victims, mode="SG",
+    engine = ExplorationEngine(graph, starts, 1.0, victims=victims, sensor_radius=sensor_radius, mode="SG",
                                labels=_labels_of(routes, graph.num_nodes),
                                candidate_k=graph.num_nodes)
     pointer = [0] * len(routes)
@@ -115,3 +115,27 @@ def test_routes_that_miss_a_node_end_incomplete():
     path = graph_from_edges([[x, 0] for x in range(4)], range(3), range(1, 4))
     result = follow_routes(path, [0], 1.0, [np.array([0, 1])])
     assert not result.complete and result.makespan_s == float("inf")
+
+
+def test_victims_within_the_sensor_radius_are_found_as_the_engine_finds_them():
+    graph = random_geometric_graph(150, seed=5)
+    starts = random_starts(graph, 3, seed=6)
+    # Victims as points anywhere (some out of every sensor's reach), seen from 3 m.
+    low, high = graph.positions.min(axis=0), graph.positions.max(axis=0)
+    victims = np.random.default_rng(8).uniform(low - 2.0, high + 2.0, size=(12, 2))
+    routes = tsp_routes(graph, _regions(graph, starts), starts)
+    ours = follow_routes(graph, starts, 1.0, routes, victims=victims, sensor_radius=3.0)
+    engine = _follow_in_engine(graph, starts, routes, victims, sensor_radius=3.0)
+    np.testing.assert_allclose(ours.victim_found_at_s, engine.victim_found_at_s, rtol=1e-12)
+    np.testing.assert_array_equal(ours.victim_found_by, engine.victim_found_by)
+    assert 0 < ours.victims_found < len(victims)
+
+
+def test_timed_routes_are_the_routes():
+    graph = building_graph(200, seed=3)
+    starts = random_starts(graph, 3, seed=4)
+    labels = _regions(graph, starts)
+    routes, planning_s = timed_tsp_routes(graph, labels, starts, seed=5)
+    for ours, theirs in zip(routes, tsp_routes(graph, labels, starts, seed=5)):
+        assert [s.tolist() for s in ours] == [s.tolist() for s in theirs]
+    assert planning_s.shape == (3,) and (planning_s > 0).all()
