@@ -5,12 +5,25 @@ each robot's path length; ``--json`` prints one JSON object instead::
 
     {"map": ..., "nodes": n, "robots_count": k, "mode": "SG", "method": "ppo",
      "makespan_s": 412.3, "lower_bound_s": 356.0, "ratio_to_lower_bound": 1.158,
-     "complete": true, "decisions": 812, "wall_s": 0.41,
+     "complete": true, "decisions": 812, "wall_s": 0.41, "planning_s": null,
      "victims": [{"node": "12,40", "x": ..., "y": ..., "found_at_s": 88.1, "robot": "robot2"}],
-     "robots": [{"name": "robot1", "start_node": ..., "path_length_m": 401.2}],
+     "robots": [{"name": "robot1", "start_node": ..., "path_length_m": 401.2,
+                 "planning_s": null}],
      "policy": {"path": ..., "sha256": ...}}
 
-``found_at_s`` is null for a victim that was not found. ``MAP`` is a map_server YAML
+``found_at_s`` is null for a victim that was not found; every method finds victims with
+the engine's rule (within ``--sensor-radius`` of an explored node). ``policy`` describes
+the policy file for ``ppo``, the planner for ``planner``
+(``{"planner": "tsp", "max_exact": 500, "christofides_max_nodes": 200}``) and is null for
+the other methods.
+
+``--method planner`` is the offline reference planner
+(:mod:`ppo_explorer.core.offline_planner`, SG only): it plans one TSP route per region
+before the mission, knowing the whole map, and follows the routes with the engine's
+rules. Its ``decisions`` are the legs it drove; ``wall_s`` is the time to follow the
+routes, like the other methods' missions; planning is reported apart, per robot
+(``robots[].planning_s``) and in total (``planning_s``, one robot after the other).
+``planning_s`` is null for the methods that plan nothing. ``MAP`` is a map_server YAML
 (its occupancy grid is down-sampled to ``--cell-size``) or a JSON graph; a map whose
 free space falls apart is reduced to its largest connected piece (said on stderr),
 since nodes out of reach make every makespan infinite.
@@ -29,8 +42,15 @@ import numpy as np
 from ppo_explorer.core.baselines import CoordinatedGreedy, RandomWalk, greedy, run_mission
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
+from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.lower_bound import lower_bound
+from ppo_explorer.core.offline_planner import (
+    CHRISTOFIDES_MAX_NODES,
+    TSP_EXACT_MAX_NODES,
+    follow_routes,
+    timed_tsp_routes,
+)
 from ppo_explorer.core.policy import PolicyError
 from spectral_allocator.core.generators import largest_component, random_starts, random_victims
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
@@ -39,7 +59,10 @@ from spectral_allocator.core.map_sources import load_team_graph
 from spectral_allocator.core.occupancy_graph import DEFAULT_SENSOR_RADIUS
 from spectral_allocator.partition import parse_start
 
-METHODS = ("ppo", "greedy", "coordinated", "random")
+METHODS = ("ppo", "greedy", "coordinated", "random", "planner")
+#: What ``report["policy"]`` says about ``--method planner``.
+PLANNER_INFO = {"planner": "tsp", "max_exact": TSP_EXACT_MAX_NODES,
+                "christofides_max_nodes": CHRISTOFIDES_MAX_NODES}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--robots", type=int, required=True, help="team size K")
     parser.add_argument("--mode", type=str.upper, choices=("OG", "SG"), default="SG",
                         help="OG: whole graph shared; SG: one spectral region per robot")
-    parser.add_argument("--method", choices=METHODS, default="ppo")
+    parser.add_argument("--method", choices=METHODS, default="ppo",
+                        help="planner: the offline TSP planner, one route per region (SG only)")
     parser.add_argument("--policy", type=Path, default=None,
                         help="exported policy (.pt or .pt2); default: the shipped one")
     parser.add_argument("--policy-sha256", default=None, help="refuse a policy with another SHA-256")
@@ -88,6 +112,9 @@ def evaluate(args: argparse.Namespace) -> dict:
         raise ValueError(f"--speed: {args.speed} must be > 0")
     if args.mode == "SG" and args.method == "coordinated":
         raise ValueError("--method coordinated: coordinated greedy shares the whole graph; use --mode OG")
+    if args.mode == "OG" and args.method == "planner":
+        # OG has no regions to route over; partitioning anyway would make it SG in disguise.
+        raise ValueError("--method planner: the offline planner routes one region per robot; use --mode SG")
     recipe = recipe_from_arguments(args, sensor_radius=args.sensor_radius or DEFAULT_SENSOR_RADIUS)
     graph, how = load_team_graph(args.map, recipe, max_nodes=args.max_nodes)
     print(f"map: {args.map}: {how}", file=sys.stderr)
@@ -108,13 +135,19 @@ def evaluate(args: argparse.Namespace) -> dict:
         starts = random_starts(graph, k, args.seed)
     victims = random_victims(graph, args.victims, args.seed + 1)
     labels = region_labels(graph, starts, args.seed) if args.mode == "SG" else None
-    policy, policy_info = choose_policy(args.method, args.policy, args.policy_sha256, args.seed)
-    engine = ExplorationEngine(graph, starts, args.speed, victims=victims,
-                               sensor_radius=args.sensor_radius, mode=args.mode, labels=labels,
-                               candidate_k=DEFAULT_CANDIDATE_K, seed=args.seed)
-    began = time.perf_counter()
-    result = run_mission(engine, policy)
-    wall = time.perf_counter() - began
+    if args.method == "planner":
+        result, wall, planning = _run_planner(graph, starts, args.speed, victims, args.sensor_radius,
+                                              labels, args.seed)
+        policy_info = dict(PLANNER_INFO)
+    else:
+        policy, policy_info = choose_policy(args.method, args.policy, args.policy_sha256, args.seed)
+        engine = ExplorationEngine(graph, starts, args.speed, victims=victims,
+                                   sensor_radius=args.sensor_radius, mode=args.mode, labels=labels,
+                                   candidate_k=DEFAULT_CANDIDATE_K, seed=args.seed)
+        began = time.perf_counter()
+        result = run_mission(engine, policy)
+        wall = time.perf_counter() - began
+        planning = None
     bound = lower_bound(graph, starts, np.full(k, args.speed))
     names = [f"robot{r + 1}" for r in range(k)]
     ids = graph.node_ids
@@ -124,15 +157,28 @@ def evaluate(args: argparse.Namespace) -> dict:
         "makespan_s": _finite_or_none(result.makespan_s), "lower_bound_s": bound,
         "ratio_to_lower_bound": _finite_or_none(result.makespan_s / bound) if bound > 0 else None,
         "complete": result.complete, "decisions": result.decisions, "wall_s": wall,
+        "planning_s": float(planning.sum()) if planning is not None else None,
         "victims": [{"node": _json_id(ids[v]), "x": float(graph.positions[v, 0]),
                      "y": float(graph.positions[v, 1]),
                      "found_at_s": _finite_or_none(result.victim_found_at_s[i]),
                      "robot": names[result.victim_found_by[i]] if result.victim_found_by[i] >= 0 else None}
                     for i, v in enumerate(victims.tolist())],
         "robots": [{"name": names[r], "start_node": _json_id(ids[int(starts[r])]),
-                    "path_length_m": float(result.path_length_m[r])} for r in range(k)],
+                    "path_length_m": float(result.path_length_m[r]),
+                    "planning_s": float(planning[r]) if planning is not None else None}
+                   for r in range(k)],
         "policy": policy_info,
     }
+
+
+def _run_planner(graph, starts, speed, victims, sensor_radius, labels, seed):
+    """The offline planner's mission: (result, wall s following the routes, planning s per robot)."""
+    routes, planning = timed_tsp_routes(graph, labels, starts, seed=seed)
+    tables = GraphTables(graph)  # built outside the clock, as the engine builds its own
+    began = time.perf_counter()
+    result = follow_routes(graph, starts, speed, routes, victims=victims, sensor_radius=sensor_radius,
+                           tables=tables)
+    return result, time.perf_counter() - began, planning
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -147,23 +193,33 @@ def format_report(report: dict) -> str:
     ratio = report["ratio_to_lower_bound"]
     lines = [
         f"map {report['map']}: {report['nodes']} nodes, {report['robots_count']} robots, "
-        f"{report['mode']}, method {report['method']}"
-        + (f" ({report['policy']['path']})" if report["policy"] else ""),
+        f"{report['mode']}, method {report['method']}" + _describe_policy(report["policy"]),
         f"makespan      {report['makespan_s']:.1f} s" if report["makespan_s"] is not None
         else "makespan      incomplete",
         f"lower bound   {report['lower_bound_s']:.1f} s",
         f"ratio         {ratio:.3f}" if ratio is not None else "ratio         -",
         f"decisions     {report['decisions']} in {report['wall_s']:.2f} s",
-        "victims:",
     ]
+    if report["planning_s"] is not None:
+        lines.append(f"planning      {report['planning_s']:.2f} s (routes, before the mission)")
+    lines.append("victims:")
     for v in report["victims"]:
         found = f"found at {v['found_at_s']:.1f} s by {v['robot']}" if v["found_at_s"] is not None \
             else "not found"
         lines.append(f"  {v['node']!s:>12} ({v['x']:.1f}, {v['y']:.1f}) m  {found}")
     lines.append("robots:")
     for r in report["robots"]:
-        lines.append(f"  {r['name']:<8} path {r['path_length_m']:.1f} m")
+        planned = f", route planned in {r['planning_s']:.3f} s" if r["planning_s"] is not None else ""
+        lines.append(f"  {r['name']:<8} path {r['path_length_m']:.1f} m{planned}")
     return "\n".join(lines)
+
+
+def _describe_policy(policy: dict | None) -> str:
+    if policy is None:
+        return ""
+    if "planner" in policy:
+        return " (" + ", ".join(f"{key} {value}" for key, value in policy.items()) + ")"
+    return f" ({policy['path']})"
 
 
 def main(argv: list[str] | None = None) -> int:
