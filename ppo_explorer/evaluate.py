@@ -14,8 +14,8 @@ each robot's path length; ``--json`` prints one JSON object instead::
 ``found_at_s`` is null for a victim that was not found; every method finds victims with
 the engine's rule (within ``--sensor-radius`` of an explored node). ``policy`` describes
 the policy file for ``ppo``, the planner for ``planner``
-(``{"planner": "tsp", "max_exact": 500, "christofides_max_nodes": 200}``) and is null for
-the other methods.
+(``{"planner": "tsp", "max_exact": 500, "christofides_max_nodes": 200}``, ``max_exact``
+from ``--planner-max-exact``) and is null for the other methods.
 
 ``--method planner`` is the offline reference planner
 (:mod:`ppo_explorer.core.offline_planner`, SG only): it plans one TSP route per region
@@ -23,10 +23,13 @@ before the mission, knowing the whole map, and follows the routes with the engin
 rules. Its ``decisions`` are the legs it drove; ``wall_s`` is the time to follow the
 routes, like the other methods' missions; planning is reported apart, per robot
 (``robots[].planning_s``) and in total (``planning_s``, one robot after the other).
-``planning_s`` is null for the methods that plan nothing. ``MAP`` is a map_server YAML
-(its occupancy grid is down-sampled to ``--cell-size``) or a JSON graph; a map whose
-free space falls apart is reduced to its largest connected piece (said on stderr),
-since nodes out of reach make every makespan infinite.
+``planning_s`` is null for the methods that plan nothing; ``--planner-max-exact``
+(default 500) is the largest region routed over its full metric closure, larger ones
+get the cheaper cluster-first route.
+
+``MAP`` is a map_server YAML (its occupancy grid is down-sampled to ``--cell-size``) or a
+JSON graph; a map whose free space falls apart is reduced to its largest connected piece
+(said on stderr), since nodes out of reach make every makespan infinite.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ from spectral_allocator.core.occupancy_graph import DEFAULT_SENSOR_RADIUS
 from spectral_allocator.partition import parse_start
 
 METHODS = ("ppo", "greedy", "coordinated", "random", "planner")
-#: What ``report["policy"]`` says about ``--method planner``.
+#: What ``report["policy"]`` says about ``--method planner`` (``max_exact``: the option's value).
 PLANNER_INFO = {"planner": "tsp", "max_exact": TSP_EXACT_MAX_NODES,
                 "christofides_max_nodes": CHRISTOFIDES_MAX_NODES}
 
@@ -74,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="OG: whole graph shared; SG: one spectral region per robot")
     parser.add_argument("--method", choices=METHODS, default="ppo",
                         help="planner: the offline TSP planner, one route per region (SG only)")
+    parser.add_argument("--planner-max-exact", type=int, default=TSP_EXACT_MAX_NODES,
+                        help="--method planner: regions of more nodes get the cheaper "
+                             "cluster-first route (>= 4)")
     parser.add_argument("--policy", type=Path, default=None,
                         help="exported policy (.pt or .pt2); default: the shipped one")
     parser.add_argument("--policy-sha256", default=None, help="refuse a policy with another SHA-256")
@@ -115,6 +121,8 @@ def evaluate(args: argparse.Namespace) -> dict:
     if args.mode == "OG" and args.method == "planner":
         # OG has no regions to route over; partitioning anyway would make it SG in disguise.
         raise ValueError("--method planner: the offline planner routes one region per robot; use --mode SG")
+    if args.planner_max_exact < 4:
+        raise ValueError(f"--planner-max-exact: {args.planner_max_exact} must be >= 4")
     recipe = recipe_from_arguments(args, sensor_radius=args.sensor_radius or DEFAULT_SENSOR_RADIUS)
     graph, how = load_team_graph(args.map, recipe, max_nodes=args.max_nodes)
     print(f"map: {args.map}: {how}", file=sys.stderr)
@@ -137,8 +145,8 @@ def evaluate(args: argparse.Namespace) -> dict:
     labels = region_labels(graph, starts, args.seed) if args.mode == "SG" else None
     if args.method == "planner":
         result, wall, planning = _run_planner(graph, starts, args.speed, victims, args.sensor_radius,
-                                              labels, args.seed)
-        policy_info = dict(PLANNER_INFO)
+                                              labels, args.seed, args.planner_max_exact)
+        policy_info = {**PLANNER_INFO, "max_exact": args.planner_max_exact}
     else:
         policy, policy_info = choose_policy(args.method, args.policy, args.policy_sha256, args.seed)
         engine = ExplorationEngine(graph, starts, args.speed, victims=victims,
@@ -171,9 +179,9 @@ def evaluate(args: argparse.Namespace) -> dict:
     }
 
 
-def _run_planner(graph, starts, speed, victims, sensor_radius, labels, seed):
+def _run_planner(graph, starts, speed, victims, sensor_radius, labels, seed, max_exact):
     """The offline planner's mission: (result, wall s following the routes, planning s per robot)."""
-    routes, planning = timed_tsp_routes(graph, labels, starts, seed=seed)
+    routes, planning = timed_tsp_routes(graph, labels, starts, seed=seed, max_exact=max_exact)
     tables = GraphTables(graph)  # built outside the clock, as the engine builds its own
     began = time.perf_counter()
     result = follow_routes(graph, starts, speed, routes, victims=victims, sensor_radius=sensor_radius,

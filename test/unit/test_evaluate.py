@@ -90,6 +90,7 @@ def test_same_seed_same_mission(capsys, graph_file):
     (["--robots", "0"], "--robots"),
     (["--robots", "2", "--mode", "sg", "--method", "coordinated"], "coordinated"),
     (["--robots", "2", "--mode", "og", "--method", "planner"], "--method planner"),
+    (["--robots", "2", "--method", "planner", "--planner-max-exact", "3"], "--planner-max-exact"),
     (["--robots", "2", "--starts", "1,1"], "--starts"),
     (["--robots", "2", "--policy", "/nonexistent/p.pt"], "no such policy file"),
 ])
@@ -147,6 +148,11 @@ def test_text_report_describes_the_planner(capsys, graph_file):
     assert code == 0
     assert "method planner (planner tsp, max_exact 500" in out
     assert "planning " in out and out.count("route planned in") == 2
+    # Regions of about 100 nodes over at most 20 exact points: the cluster-first routes.
+    code, out, _ = _run(capsys, [str(graph_file), "--robots", "2", "--method", "planner",
+                                 "--planner-max-exact", "20", "--json"])
+    report = json.loads(out)
+    assert code == 0 and report["complete"] and report["policy"]["max_exact"] == 20
 
 
 def test_corrupt_policy_is_refused(capsys, graph_file, tmp_path):
