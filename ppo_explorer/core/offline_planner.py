@@ -55,6 +55,7 @@ import networkx as nx
 import numpy as np
 from scipy.cluster.vq import kmeans2
 from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
 
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.results import MissionResult
@@ -65,6 +66,8 @@ from spectral_allocator.core.graph import MapGraph
 TSP_EXACT_MAX_NODES = 500
 #: Largest point set that also gets a Christofides start (its matching is about cubic).
 CHRISTOFIDES_MAX_NODES = 200
+#: Nodes per cluster of the large-region variant (its clusters are routed like small regions).
+CLUSTER_NODES = 40
 #: Rounds of (2-opt pass, Or-opt pass) at most; they stop earlier when nothing moves.
 MAX_LOCAL_SEARCH_ROUNDS = 30
 
@@ -231,16 +234,51 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
         order = _path_from_start(_closure(graph, points, tables), christofides_max, rounds)
         return [points[i:i + 1] for i in order]
 
+    return _rooms_first_route(graph, int(start), others, max_exact, christofides_max, rounds, tables, seed)
+
+
+def _rooms_first_route(graph: MapGraph, start: int, others: np.ndarray, max_exact: int,
+                       christofides_max: int, rounds: int, tables, seed: int) -> list[np.ndarray]:
+    """The large-region variant (module docstring): clusters grown through the region's
+    own graph, ordered by a route over their seeds, each walked by its own route."""
+    sub = graph.adjacency[others][:, others].tocsr()
     pos = graph.positions[others]
+    count = int(min(max_exact - 1, max(2, math.ceil(others.size / CLUSTER_NODES))))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "one of the clusters is empty": dropped below
-        centroids, cluster = kmeans2(pos, max_exact - 1, minit="++", seed=seed)
-    members = [np.flatnonzero(cluster == c) for c in range(len(centroids))]
-    members = [m for m in members if m.size]
-    reps = np.array([m[np.argmin(((pos[m] - pos[m].mean(axis=0)) ** 2).sum(axis=1))] for m in members])
-    tour = _path_from_start(_closure(graph, np.concatenate([[int(start)], others[reps]]), tables),
-                            christofides_max, rounds)
-    return [np.array([int(start)])] + [others[members[c - 1]] for c in tour[1:]]
+        warnings.simplefilter("ignore")  # "one of the clusters is empty": fewer seeds then
+        centroids, _ = kmeans2(pos, count, minit="++", seed=seed)
+    seeds = np.unique(cKDTree(pos).query(centroids)[1])
+    # Each node joins the seed nearest to it through the region (walls respected); a
+    # piece of the region no seed reaches joins the nearest seed in a straight line.
+    _, _, nearest = csgraph.dijkstra(sub, directed=False, indices=seeds, min_only=True,
+                                     return_predecessors=True)
+    lost = nearest < 0
+    if lost.any():
+        nearest[lost] = seeds[cKDTree(pos[seeds]).query(pos[lost])[1]]
+    cluster = np.searchsorted(seeds, nearest)
+    order = _path_from_start(_closure(graph, np.concatenate([[start], others[seeds]]), tables),
+                             christofides_max, rounds)
+    route, here = [np.array([start])], graph.positions[start]
+    for c in (i - 1 for i in order[1:]):
+        members = np.flatnonzero(cluster == c)
+        entry = int(np.argmin(((pos[members] - here) ** 2).sum(axis=1)))
+        members = np.concatenate([members[entry:entry + 1], np.delete(members, entry)])
+        walk = members[_path_from_start(_local_closure(sub, pos, members), christofides_max, rounds)]
+        route.extend(others[walk][:, None])
+        here = pos[walk[-1]]
+    return route
+
+
+def _local_closure(sub, pos: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Shortest-path distances between ``members`` through their own cluster's graph;
+    pairs it does not connect get a detour-sized stand-in (3x the straight line plus
+    the longest connected pair) rather than inf, which the local search cannot weigh."""
+    dist = csgraph.dijkstra(sub[members][:, members], directed=False)
+    missing = ~np.isfinite(dist)
+    if missing.any():
+        straight = np.sqrt(((pos[members][:, None] - pos[members][None]) ** 2).sum(axis=2))
+        dist[missing] = 3.0 * straight[missing] + (dist[~missing].max() if (~missing).any() else 0.0)
+    return dist
 
 
 def tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,

@@ -135,7 +135,7 @@ class TourBook:
         int or None
             None when ``todo`` is empty.
         """
-        for attempt in range(2):
+        for _attempt in range(2):
             route = self.routes[robot]
             if route is None:
                 nodes = np.flatnonzero(todo)

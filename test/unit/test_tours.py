@@ -8,7 +8,12 @@ from hypothesis import strategies as st
 
 from ppo_explorer.core.baselines import TourFollower, greedy, run_mission
 from ppo_explorer.core.engine import ExplorationEngine
-from ppo_explorer.core.features import CANDIDATE_FEATURES, GLOBAL_FEATURES, candidate_features, global_features
+from ppo_explorer.core.features import (
+    CANDIDATE_FEATURES,
+    GLOBAL_FEATURES,
+    candidate_features,
+    global_features,
+)
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import make_instance
 from ppo_explorer.core.observed_engine import ObservedEngine
@@ -102,7 +107,8 @@ def test_og_mode_has_no_tours_and_the_follower_is_greedy():
     assert engine.tours is None and not engine.enable_tours()
     features, mask = candidate_features(engine, engine.next_decision())
     assert not features[:, [COLUMN["tour_next"], COLUMN["tour_ahead"], COLUMN["tour_detour"]]].any()
-    assert run_mission(inst.engine(), TourFollower()).makespan_s == run_mission(inst.engine(), greedy).makespan_s
+    followed = run_mission(inst.engine(), TourFollower()).makespan_s
+    assert followed == run_mission(inst.engine(), greedy).makespan_s
 
 
 @settings(max_examples=25, deadline=None)
