@@ -117,6 +117,19 @@ class DrivenEngine(ExplorationEngine):
             self._finish(True)
         return explored
 
+    def robot_position(self, robot: int) -> tuple[float, float]:
+        """Position (m) of ``robot`` at :attr:`time_s`, interpolated along its current edge."""
+        pos = self._positions
+        last = self._last_node[robot]
+        ptr = self._leg_ptr[robot]
+        nodes, times = self._leg_nodes[robot], self._leg_times[robot]
+        if ptr >= nodes.size:
+            return float(pos[last, 0]), float(pos[last, 1])
+        left = times[ptr - 1] if ptr else self._leg_start[robot]
+        share = (self.time_s - left) / (times[ptr] - left)
+        point = pos[last] + min(max(share, 0.0), 1.0) * (pos[nodes[ptr]] - pos[last])
+        return float(point[0]), float(point[1])
+
     def is_moving(self, robot: int) -> bool:
         """Whether ``robot`` still has nodes ahead on its current leg."""
         return self._leg_ptr[robot] < self._leg_nodes[robot].size

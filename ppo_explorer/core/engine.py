@@ -26,8 +26,9 @@ Model
   :attr:`ExplorationEngine.undetectable_victims`).
 * The mission ends when every node is explored; the makespan is the time the last node
   was explored. Robots still travelling then stop; their recorded paths end at the last
-  node they reached. :meth:`ExplorationEngine.robot_position` interpolates a robot's
-  position along its current edge (for a simulated world or a plot).
+  node they reached. :meth:`DrivenEngine.robot_position
+  <ppo_explorer.core.driven_engine.DrivenEngine.robot_position>` interpolates a robot's
+  position along its current edge (for the simulated world).
 
 Modes (the paper's Table I)
 ---------------------------
@@ -92,7 +93,7 @@ import numpy as np
 from ppo_explorer.core import mission_inputs as inputs
 from ppo_explorer.core.graph_tables import DENSE_MAX_NODES, GraphTables, csr_rows, k_nearest
 from ppo_explorer.core.results import MissionResult, StepResult
-from ppo_explorer.core.tours import TourBook
+from ppo_explorer.core.tours import TourBook, attach_tours
 from ppo_explorer.core.victims import VictimLedger
 from spectral_allocator.core.graph import MapGraph
 
@@ -214,8 +215,7 @@ class ExplorationEngine:
         self._node_weights = graph.node_weights
         self._sparse_limit0 = 3.0 * tables.spacing * math.sqrt(self.candidate_k)
         self._total_length = float(tables.adjacency.data.sum()) / 2.0
-        #: Coverage tours (:mod:`ppo_explorer.core.tours`), on with :meth:`enable_tours`.
-        self.tours: TourBook | None = None
+        self.tours: TourBook | None = None   # coverage tours, on with enable_tours
         self._initial_tours = None
         self.reset()
 
@@ -323,19 +323,6 @@ class ExplorationEngine:
         """Goal node of ``robot``'s current leg (its last node reached when it has none)."""
         return self._goal[robot]
 
-    def robot_position(self, robot: int) -> tuple[float, float]:
-        """Position (m) of ``robot`` at :attr:`time_s`, interpolated along its current edge."""
-        pos = self._positions
-        last = self._last_node[robot]
-        ptr = self._leg_ptr[robot]
-        nodes, times = self._leg_nodes[robot], self._leg_times[robot]
-        if ptr >= nodes.size:
-            return float(pos[last, 0]), float(pos[last, 1])
-        left = times[ptr - 1] if ptr else self._leg_start[robot]
-        share = (self.time_s - left) / (times[ptr] - left)
-        point = pos[last] + min(max(share, 0.0), 1.0) * (pos[nodes[ptr]] - pos[last])
-        return float(point[0]), float(point[1])
-
     def _allowed_left(self, robot: int) -> int:
         return int(self._region_left[robot]) if self._sg else self._n_unexplored
 
@@ -386,20 +373,10 @@ class ExplorationEngine:
         return nodes, dist
 
     def enable_tours(self, initial_routes=None) -> bool:
-        """Plan each robot's coverage tour and put its next node into the robot's
-        candidates (SG only; :mod:`ppo_explorer.core.tours`). ``initial_routes``: the
-        tours of an earlier episode's first decisions (:attr:`TourBook.first_routes`),
-        kept at every :meth:`reset`. Returns whether tours are on (False in OG mode)."""
-        if not self._sg:
-            return False
-        if self.tours is None:
-            self.tours = TourBook(self.graph, self.tables, self.num_robots, seed=self.seed)
-            self.tours.reset(initial_routes)
-            self._initial_tours, self._cache = initial_routes, None
-        return True
+        """Coverage tours on: :func:`ppo_explorer.core.tours.attach_tours` (SG; False in OG)."""
+        return attach_tours(self, initial_routes)
 
     # ------------------------------------------------------------------ actions
-
     def step(self, candidate_index: int) -> StepResult:
         """The deciding robot goes to candidate ``candidate_index``; time advances to the next decision.
 

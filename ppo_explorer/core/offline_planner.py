@@ -19,12 +19,17 @@ return to it, which a cycle ignores); the shorter wins.
 
 The metric closure grows as ``m**2`` in the region size ``m``, so regions of more than
 ``max_exact`` (default :data:`TSP_EXACT_MAX_NODES`) nodes use a documented cheaper
-variant, **cluster-first**: k-means on the positions splits the region into
-``max_exact - 1`` clusters, the same path search orders the clusters' representatives
-(the member nearest to each centroid) over their metric closure, and each cluster's
-members are visited nearest first (by path distance from the robot, like greedy, but
-only inside the current cluster) before the robot moves on to the next cluster. Only
-the route's quality is lower than a full TSP's; it is followed with the same rules.
+variant, **cluster-first**: clusters of about :data:`CLUSTER_NODES` nodes (at most
+``max_exact - 1``) grown through the region's own graph from k-means seeds (each node
+joins the seed nearest to it *through the region*, so a cluster does not reach across
+a wall into the next room), the same path search orders the clusters' seeds over
+their metric closure, and each cluster is walked by its own route (over distances
+inside the cluster) from its member nearest to where the last cluster's walk ended.
+Clusters made by k-means on the positions alone crossed walls: on the shipped office
+map at 0.5 m (regions of about 1,900 nodes, k = 3) the followed routes were 1.46x the
+lower bound, against 1.15x with clusters grown through the graph and 1.06x for the
+exact route (which takes 10 to 15 s per region there); greedy was 1.17x. The route's
+quality is lower than a full TSP's; it is followed with the same rules.
 
 Following routes (:func:`follow_routes`)
 ----------------------------------------
@@ -186,7 +191,8 @@ def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
 
 def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
                  max_exact: int = TSP_EXACT_MAX_NODES, christofides_max: int = CHRISTOFIDES_MAX_NODES,
-                 rounds: int = MAX_LOCAL_SEARCH_ROUNDS, tables: GraphTables | None = None) -> list[np.ndarray]:
+                 rounds: int = MAX_LOCAL_SEARCH_ROUNDS,
+                 tables: GraphTables | None = None) -> list[np.ndarray]:
     """A route from ``start`` through every node of ``nodes`` (see the module docstring).
 
     Parameters

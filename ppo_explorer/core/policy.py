@@ -602,7 +602,6 @@ class PolicyExplorer:
         self.policy = policy
 
     def __call__(self, engine: ExplorationEngine, robot: int) -> int:
-        engine.enable_tours()   # the tour features (SG; planned once, then kept)
         cand, mask = features.candidate_features(engine, robot)
         if int(mask.sum()) == 1:  # one choice: skip the forward
             return int(np.argmax(mask))

@@ -17,10 +17,10 @@ stands on its own: :meth:`TourBook.next_node` is the next tour node still unexpl
 (in a cluster segment, its unexplored node nearest to the robot, like
 :func:`~ppo_explorer.core.offline_planner.follow_routes`), :attr:`TourBook.rank` each
 node's segment index on its owner's tour. The engine puts the next tour node into
-the robot's candidates (:meth:`~ppo_explorer.core.engine.ExplorationEngine.candidates`)
-and the features describe every candidate's place on the tour
-(:mod:`ppo_explorer.core.features`), so a route-aware policy can follow the tour or
-leave it where that pays.
+the robot's candidates (:meth:`~ppo_explorer.core.engine.ExplorationEngine.candidates`),
+so that :class:`~ppo_explorer.core.baselines.TourFollower` (the ``planner`` method of
+the tools and agents) can always choose it. (The shipped policy's features, feature
+set 1, do not describe the tour: a route-aware policy is future work, issue 14.)
 
 When is a tour planned: at a robot's first decision with tours on, and again at its
 next decision after its region changed (:meth:`TourBook.invalidate`, called by the
@@ -55,6 +55,20 @@ def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: i
     route = region_route(graph, nodes, int(source), seed=seed, max_exact=ONLINE_MAX_EXACT,
                          christofides_max=0, rounds=ONLINE_ROUNDS, tables=tables)
     return [segment for segment in route[1:] if segment.size]
+
+
+def attach_tours(engine, initial_routes=None) -> bool:
+    """Plan each robot's coverage tour in ``engine`` and put its next node into the
+    robot's candidates (SG only); ``initial_routes``: the tours of an earlier episode's
+    first decisions (:attr:`TourBook.first_routes`), kept at every reset. Returns
+    whether tours are on (False in OG mode)."""
+    if engine.mode != "SG":
+        return False
+    if engine.tours is None:
+        engine.tours = TourBook(engine.graph, engine.tables, engine.num_robots, seed=engine.seed)
+        engine.tours.reset(initial_routes)
+        engine._initial_tours, engine._cache = initial_routes, None
+    return True
 
 
 class TourBook:

@@ -164,7 +164,9 @@ def test_clock_stops_at_the_last_exploration_not_at_the_next_event():
 
 
 def test_robot_position_is_interpolated_along_the_current_edge():
-    engine = ExplorationEngine(path_graph(10, spacing=2.0), starts=[0, 9], speeds=[1.0, 4.0])
+    from ppo_explorer.core.driven_engine import DrivenEngine  # the world's face has positions
+
+    engine = DrivenEngine(path_graph(10, spacing=2.0), starts=[0, 9], speeds=[1.0, 4.0])
     engine.step(3)  # robot 0: candidates 1, 2, 3, 4 ... -> node 4 (8 m, arrives t = 8)
     engine.step(0)  # robot 1 -> node 8 (2 m, arrives t = 0.5)
     assert engine.next_decision() == 1 and engine.time_s == pytest.approx(0.5)

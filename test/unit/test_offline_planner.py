@@ -60,8 +60,8 @@ def test_route_visits_every_region_node_once_from_the_start(max_exact):
     routes = tsp_routes(graph, labels, starts, max_exact=max_exact)
     for r, segments in enumerate(routes):
         assert segments[0].tolist() == [starts[r]]
-        if max_exact < 200:
-            assert max(s.size for s in segments) > 1  # the cluster-first variant ran
+        if max_exact < 200:   # the cluster-first variant ran: its clusters are walked node by node
+            assert len(segments) == len(set(np.flatnonzero(labels == r).tolist()) | {int(starts[r])})
         route = _flat(segments)
         assert len(set(route.tolist())) == route.size
         assert set(route.tolist()) == set(np.flatnonzero(labels == r).tolist()) | {int(starts[r])}

@@ -8,20 +8,12 @@ from hypothesis import strategies as st
 
 from ppo_explorer.core.baselines import TourFollower, greedy, run_mission
 from ppo_explorer.core.engine import ExplorationEngine
-from ppo_explorer.core.features import (
-    CANDIDATE_FEATURES,
-    GLOBAL_FEATURES,
-    candidate_features,
-    global_features,
-)
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import make_instance
 from ppo_explorer.core.observed_engine import ObservedEngine
 from ppo_explorer.core.offline_planner import follow_routes
 from ppo_explorer.core.tours import plan_tour
 from spectral_allocator.core.generators import building, random_starts
-
-COLUMN = {name: i for i, name in enumerate(CANDIDATE_FEATURES)}
 
 
 @pytest.mark.parametrize("family, n, k, seed", [("building", 200, 3, 11), ("grid", 220, 2, 12),
@@ -39,34 +31,31 @@ def test_following_the_tours_in_the_engine_is_following_the_routes(family, n, k,
 
 
 @pytest.mark.parametrize("dense", [True, False], ids=["dense", "sparse"])
-def test_the_next_tour_node_is_always_a_candidate_and_the_features_say_which(dense):
+def test_the_next_tour_node_is_always_a_candidate_and_the_tour_only_advances(dense):
     """Random choices all mission long: the tour's next node is always a candidate (the
-    last one when it is not among the nearest), marked by tour_next alone, with no detour;
-    the tour features stay in their documented ranges."""
+    last one when it is not among the nearest), in the robot's region; without a
+    reallocation a robot's tour position only advances."""
     graph = building(300, seed=4).graph
     starts = random_starts(graph, 3, 4)
     labels = make_instance("building", 300, 3, "SG", 4, graph=graph, with_greedy=False).labels
     engine = ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels, candidate_k=6,
                                tables=GraphTables(graph, dense_max_nodes=10**6 if dense else 0), seed=2)
     assert engine.enable_tours()
-    progress = {r: 0.0 for r in range(3)}
+    progress = {r: 0 for r in range(3)}
+    injected = 0
     while not engine.done:
         robot = engine.next_decision()
         nodes, dist = engine.candidates(robot)
         target = engine.tours.target[robot]
         assert target in nodes.tolist() and (labels[nodes] == robot).all()
         assert np.all(np.diff(dist) >= -1e-9)           # still nearest first
-        features, mask = candidate_features(engine, robot)
-        glob = global_features(engine, robot)
-        rows = features[mask]
-        assert rows[:, COLUMN["tour_next"]].tolist() == (nodes == target).astype(float).tolist()
-        assert rows[nodes == target, COLUMN["tour_detour"]][0] == 0.0
-        assert np.all((rows[:, COLUMN["tour_detour"]] >= 0) & (rows[:, COLUMN["tour_detour"]] <= 2))
-        assert np.all((rows[:, COLUMN["tour_ahead"]] >= 0) & (rows[:, COLUMN["tour_ahead"]] <= 1))
-        tour_progress = glob[GLOBAL_FEATURES.index("tour_progress")]
-        assert progress[robot] <= tour_progress <= 1      # no reallocation: the tour only advances
-        progress[robot] = tour_progress
+        injected += nodes.size == 6 and nodes[-1] == target
+        ahead, left = engine.tours.steps_ahead(robot, nodes)
+        assert np.all(ahead[np.isfinite(ahead)] >= 0) and left >= 1
+        assert progress[robot] <= engine.tours.position[robot]
+        progress[robot] = engine.tours.position[robot]
         engine.step(int(engine.rng.integers(nodes.size)))
+    assert injected > 0   # the tour's next node was not among the 6 nearest at times
     assert engine.complete
 
 
@@ -105,8 +94,6 @@ def test_og_mode_has_no_tours_and_the_follower_is_greedy():
     inst = make_instance("grid", 150, 2, "OG", 3, with_greedy=False)
     engine = inst.engine(tours=True)
     assert engine.tours is None and not engine.enable_tours()
-    features, mask = candidate_features(engine, engine.next_decision())
-    assert not features[:, [COLUMN["tour_next"], COLUMN["tour_ahead"], COLUMN["tour_detour"]]].any()
     followed = run_mission(inst.engine(), TourFollower()).makespan_s
     assert followed == run_mission(inst.engine(), greedy).makespan_s
 
