@@ -190,16 +190,21 @@ def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
         assert robot in NAMES and same_map and (robot != "robot1" or seq > 2)
     report = {"robot": robot, "report_id": f"{robot}/x", "victim_id": victim, "x": 1.0, "y": 1.0,
               "time_s": 1.0}
+    # An intruder's report and heartbeat must be refused and change nothing (a tracker
+    # that took them would pass a test that only checks what a refusal looks like).
+    heartbeat = {"robot": robot, "seq": seq, "state": "exploring"}
     before = _tracker_state(tracker)
-    try:
+    if robot in NAMES:
         tracker.on_victim_report(report)
-    except ValueError as error:
-        assert robot not in NAMES and "robot:" in str(error)
+        assert tracker.on_heartbeat(heartbeat, now_s=1.0) is False
+        assert tracker.robots[robot].heartbeat_at == 1.0
+    else:
+        with pytest.raises(ValueError, match="robot:"):
+            tracker.on_victim_report(report)
+        with pytest.raises(ValueError, match="robot:"):
+            tracker.on_heartbeat(heartbeat, now_s=1.0)
         assert _same(before, _tracker_state(tracker))
-    try:
-        tracker.on_heartbeat({"robot": robot, "seq": seq, "state": "exploring"}, now_s=1.0)
-    except ValueError:
-        assert robot not in NAMES
+        assert robot not in tracker.robots
 
 
 @settings(max_examples=BRAIN_EXAMPLES, deadline=DEADLINE_MS,
