@@ -83,14 +83,21 @@ class TourFollower:
 
     Turns the engine's tours on (:meth:`~ppo_explorer.core.engine.ExplorationEngine.enable_tours`,
     :mod:`ppo_explorer.core.tours`) and picks the next tour node, which is always a
-    candidate then. In OG mode there are no regions and no tours: it is greedy.
+    candidate then. In OG mode there are no regions and no tours: it is greedy; so it is
+    while a tour is planned in ``background`` (an executor; the agent node's).
     """
 
+    def __init__(self, background=None):
+        #: Executor the tours are planned in (None: at the first decision, in the caller).
+        self.background = background
+
     def __call__(self, engine: ExplorationEngine, robot: int) -> int:
-        if not engine.enable_tours():
+        if not (engine.tours is not None or engine.enable_tours(background=self.background)):
             return 0
         nodes, _ = engine.candidates(robot)
-        return int(np.flatnonzero(nodes == engine.tours.target[robot])[0])
+        target = engine.tours.target[robot]
+        # No target while the tour is planned in the background: the nearest node meanwhile.
+        return 0 if target is None else int(np.flatnonzero(nodes == target)[0])
 
 
 class RandomWalk:

@@ -372,9 +372,9 @@ class ExplorationEngine:
         self._cache = (robot, nodes, dist, pred, source)
         return nodes, dist
 
-    def enable_tours(self, initial_routes=None) -> bool:
+    def enable_tours(self, initial_routes=None, background=None) -> bool:
         """Coverage tours on: :func:`ppo_explorer.core.tours.attach_tours` (SG; False in OG)."""
-        return attach_tours(self, initial_routes)
+        return attach_tours(self, initial_routes, background)
 
     # ------------------------------------------------------------------ actions
     def step(self, candidate_index: int) -> StepResult:

@@ -3,14 +3,15 @@
 A *tour* is an order in which to visit a region's nodes; followed with the engine's
 rules (go by the shortest path to the next tour node still unexplored) it covers the
 region. The tours are the offline planner's routes
-(:func:`~ppo_explorer.core.offline_planner.region_route`: a path over the region's
-metric closure from the robot's node, nearest-neighbour start improved by 2-opt and
-Or-opt, cluster-first above :data:`ONLINE_MAX_EXACT` nodes), without its Christofides
-start and with :data:`ONLINE_ROUNDS` local-search rounds instead of up to 30: an agent
-re-plans at every new region and training plans one tour per robot per instance. On
-generated buildings and grids the Christofides start changed the makespan of the
-followed routes by about 1 % (median of 12 instances, k = 3 and 4), and 2 rounds
-instead of 30 by 0 % (median of 32; at most 1 %), for a third of the time.
+(:func:`~ppo_explorer.core.offline_planner.region_route` with its defaults: a path over
+the region's metric closure from the robot's node, Christofides and nearest-neighbour
+starts improved by 2-opt and Or-opt, cluster-first above 500 nodes), so an agent with
+``policy_path: planner`` runs what ``python -m ppo_explorer.evaluate --method planner``
+measures. Planning takes from milliseconds (100 nodes) to several seconds (regions of
+a few thousand nodes), so an agent plans in the background
+(``TourBook(background=...)``): until its tour is ready, it has no tour node and
+:class:`~ppo_explorer.core.baselines.TourFollower` goes to the nearest unexplored node,
+and its executor keeps publishing heartbeats meanwhile.
 
 :class:`TourBook` holds the tours of an engine's robots (SG mode) and where each robot
 stands on its own: :meth:`TourBook.next_node` is the next tour node still unexplored
@@ -41,31 +42,25 @@ from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.offline_planner import region_route
 from spectral_allocator.core.graph import MapGraph
 
-#: Regions (with the robot's node) of at most this many nodes get a tour over their full
-#: metric closure; larger ones the cluster-first variant with this many clusters.
-ONLINE_MAX_EXACT = 200
-#: Rounds of (2-opt pass, Or-opt pass) of an online tour.
-ONLINE_ROUNDS = 2
-
-
 def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: int,
               seed: int = 0) -> list[np.ndarray]:
     """The tour of ``nodes`` from ``source``: segments in visiting order, ``source``'s
     own segment dropped (module docstring)."""
-    route = region_route(graph, nodes, int(source), seed=seed, max_exact=ONLINE_MAX_EXACT,
-                         christofides_max=0, rounds=ONLINE_ROUNDS, tables=tables)
+    route = region_route(graph, nodes, int(source), seed=seed, tables=tables)
     return [segment for segment in route[1:] if segment.size]
 
 
-def attach_tours(engine, initial_routes=None) -> bool:
+def attach_tours(engine, initial_routes=None, background=None) -> bool:
     """Plan each robot's coverage tour in ``engine`` and put its next node into the
     robot's candidates (SG only); ``initial_routes``: the tours of an earlier episode's
-    first decisions (:attr:`TourBook.first_routes`), kept at every reset. Returns
-    whether tours are on (False in OG mode)."""
+    first decisions (:attr:`TourBook.first_routes`), kept at every reset;
+    ``background``: an executor to plan in (:class:`TourBook`). Returns whether tours
+    are on (False in OG mode)."""
     if engine.mode != "SG":
         return False
     if engine.tours is None:
-        engine.tours = TourBook(engine.graph, engine.tables, engine.num_robots, seed=engine.seed)
+        engine.tours = TourBook(engine.graph, engine.tables, engine.num_robots, seed=engine.seed,
+                                background=background)
         engine.tours.reset(initial_routes)
         engine._initial_tours, engine._cache = initial_routes, None
     return True
@@ -82,6 +77,10 @@ class TourBook:
     num_robots : int
     seed : int
         Seeds the cluster-first variant's k-means (robot ``r`` uses ``seed + r``).
+    background : concurrent.futures.Executor, optional
+        Plan there instead of in the caller: :meth:`next_node` returns None while a
+        robot's tour is being planned (its region's nodes as they were when asked), and
+        a tour planned for a region that changed meanwhile is dropped.
 
     Attributes
     ----------
@@ -91,8 +90,12 @@ class TourBook:
         Wall time spent planning (s), and ``plans`` the number of tours planned.
     """
 
-    def __init__(self, graph: MapGraph, tables: GraphTables, num_robots: int, *, seed: int = 0):
+    def __init__(self, graph: MapGraph, tables: GraphTables, num_robots: int, *, seed: int = 0,
+                 background=None):
         self.graph, self.tables = graph, tables
+        self.background = background
+        self._planning: list = [None] * int(num_robots)   # (generation, future) per robot
+        self._generation = [0] * int(num_robots)
         self.num_robots = int(num_robots)
         self.seed = int(seed)
         self.rank = np.full(graph.num_nodes, np.inf)
@@ -118,6 +121,8 @@ class TourBook:
     def invalidate(self, robots=None) -> None:
         """The regions of ``robots`` (default: all) changed: their tours are planned again."""
         for robot in range(self.num_robots) if robots is None else robots:
+            self._generation[robot] += 1       # a tour still being planned is for the old region
+            self._planning[robot] = None
             route = self.routes[robot]
             if route is not None:
                 for segment in route:
@@ -155,10 +160,9 @@ class TourBook:
                 nodes = np.flatnonzero(todo)
                 if nodes.size == 0:
                     return None
-                began = time.perf_counter()
-                route = plan_tour(self.graph, self.tables, nodes, source, self.seed + robot)
-                self.planning_s += time.perf_counter() - began
-                self.plans += 1
+                route = self._planned(robot, nodes, source)
+                if route is None:
+                    return None   # planning in the background
                 if self.first_routes[robot] is None and not any(r is not None for r in self._initial):
                     self.first_routes[robot] = route
                 self._install(robot, route)
@@ -178,6 +182,29 @@ class TourBook:
             # Tour done while nodes remain (none should): plan again once.
             self.invalidate([robot])
         return None
+
+    def _planned(self, robot: int, nodes: np.ndarray, source: int) -> list[np.ndarray] | None:
+        """Plan ``robot``'s tour here, or in the background (None until it is ready)."""
+        if self.background is None:
+            return self._plan(robot, nodes, source)
+        pending = self._planning[robot]
+        if pending is None:
+            self._planning[robot] = (self._generation[robot],
+                                     self.background.submit(self._plan, robot, nodes, source))
+            return None
+        generation, future = pending
+        if not future.done():
+            return None
+        self._planning[robot] = None
+        route = future.result()
+        return route if generation == self._generation[robot] else None
+
+    def _plan(self, robot: int, nodes: np.ndarray, source: int) -> list[np.ndarray]:
+        began = time.perf_counter()
+        route = plan_tour(self.graph, self.tables, nodes, source, self.seed + robot)
+        self.planning_s += time.perf_counter() - began
+        self.plans += 1
+        return route
 
     def with_next(self, robot: int, source: int, todo: np.ndarray, nodes: np.ndarray,
                   dist: np.ndarray, row: np.ndarray, pred, candidate_k: int):

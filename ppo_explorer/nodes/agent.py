@@ -48,6 +48,7 @@ import math
 import time
 import traceback
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
@@ -56,6 +57,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ppo_explorer.core.allocation_gate import AllocationGate
+from ppo_explorer.core.baselines import TourFollower
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
@@ -198,6 +200,11 @@ class ExplorerAgent(Node):
         pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
+        self._planning_pool = None
+        if isinstance(choose, TourFollower):
+            # A big region's tour takes seconds to plan: not on the executor, whose
+            # heartbeats would stop meanwhile (the coordinator would call the robot lost).
+            self._planning_pool = choose.background = ThreadPoolExecutor(1, thread_name_prefix="tour")
         self.params = p
         self.frame_id = p["frame_id"]
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"],
@@ -254,6 +261,11 @@ class ExplorerAgent(Node):
         return self.brain.map_id
 
     # ------------------------------------------------------------------ inputs
+
+    def destroy_node(self):
+        if self._planning_pool is not None:
+            self._planning_pool.shutdown(wait=False, cancel_futures=True)
+        return super().destroy_node()
 
     def _refuse(self, what: str, error: Exception) -> None:
         text = str(error)   # an error may quote a value of megabytes

@@ -114,3 +114,30 @@ def test_a_tour_visits_every_region_node_once(n, seed, share, scattered):
     tour = np.concatenate(plan_tour(graph, tables, nodes, source, seed) or [np.empty(0, np.int64)])
     expected = np.setdiff1d(nodes, [source])
     assert sorted(tour.tolist()) == expected.tolist()
+
+
+def test_a_tour_planned_in_the_background_is_used_once_ready_and_dropped_when_stale():
+    """The agent's way: no tour node (greedy) until the planning thread is done; a tour
+    planned for a region that changed meanwhile is not used."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    inst = make_instance("building", 200, 2, "SG", 31, with_greedy=False)
+    with ThreadPoolExecutor(1) as pool:
+        engine = inst.engine()
+        follow = TourFollower(background=pool)
+        robot = engine.next_decision()
+        assert follow(engine, robot) == 0 and engine.tours.target[robot] is None   # planning
+        pool.submit(lambda: None).result()        # the pool's one worker is done with the plan
+        engine._cache = None
+        assert follow(engine, robot) >= 0 and engine.tours.target[robot] is not None
+        assert engine.tours.routes[robot] is not None
+        other = 1 - robot
+        engine.tours.next_node(other, engine.robot_node(other), engine._todo[other],
+                               np.full(inst.num_nodes, np.inf))   # planning starts for it
+        engine.tours.invalidate([other])            # its region changes meanwhile
+        pool.submit(lambda: None).result()
+        row = np.full(inst.num_nodes, np.inf)
+        assert engine.tours.next_node(other, engine.robot_node(other), engine._todo[other], row) is None
+        assert engine.tours.routes[other] is None   # the stale tour was dropped, a new one planned
+        pool.submit(lambda: None).result()
+        assert engine.tours.next_node(other, engine.robot_node(other), engine._todo[other], row) is not None
