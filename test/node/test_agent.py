@@ -221,3 +221,40 @@ def test_the_agent_publishes_the_route_to_each_goal_as_a_path(ros):
         if step == 0:
             assert len(nodes) >= 4, "the first route should cross into robot1's region"
         start = goal    # the robot arrives: the next decision starts there
+
+
+def test_a_planner_agent_follows_its_regions_tour_planned_off_the_executor(ros):
+    """``policy_path: planner``: the tour is planned on the agent's planning thread (not
+    on the executor); once it is there, every goal is the tour's next node, in the region."""
+    import numpy as np
+
+    from spectral_allocator.ros.conversions import pose_stamped
+
+    agent = ros.node(ExplorerAgent, namespace="robot1",
+                     parameter_overrides=[Parameter("policy_path", value="planner")])
+    assert agent._planning_pool is not None and agent.brain.choose.background is agent._planning_pool
+    probe = ros.node(Node, "probe")
+    goals = ros.collect(probe, PoseStamped, "/robot1/goal_pose", GOAL_QOS)
+    map_msg = occupancy_msg_from_grid(small_floor(), 0.2, frame_id="map")
+    graph, _ = team_graph_from_msg(map_msg, GraphRecipe())
+    document = allocation_document(graph)
+    region = {graph.index_of(i) for i in document["regions"]["robot1"]}
+    probe.create_publisher(OccupancyGrid, "/map", MAP_QOS).publish(map_msg)
+    probe.create_publisher(String, "/allocation", ALLOCATION_QOS).publish(allocation_msg(document))
+    poses = probe.create_publisher(PoseStamped, "/robot1/pose", POSE_QOS)
+    ros.spin(agent, probe)
+    assert ros.wait_for(lambda: agent.epoch == 1 and poses.get_subscription_count())
+    at = int(sorted(region)[0])
+    followed = 0
+    for step in range(10):
+        poses.publish(pose_stamped(*graph.positions[at], 0.0, "map", None))
+        assert ros.wait_for(lambda step=step: len(goals) > step), f"no goal {step + 1}"
+        goal = graph.nearest_node(goals[step].pose.position.x, goals[step].pose.position.y)
+        assert goal in region
+        tours, me = agent.brain.engine.tours, agent.brain._me()
+        followed += tours.target[me] == goal
+        if step == 1:   # give the planning thread its time: the next decision installs the tour
+            assert ros.wait_for(lambda: tours._planning[me] is None or tours._planning[me][1].done())
+        at = goal
+    assert tours.routes[me] is not None and tours.plans == 1
+    assert followed >= 5, followed
