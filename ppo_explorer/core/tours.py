@@ -42,6 +42,7 @@ from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.offline_planner import region_route
 from spectral_allocator.core.graph import MapGraph
 
+
 def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: int,
               seed: int = 0) -> list[np.ndarray]:
     """The tour of ``nodes`` from ``source``: segments in visiting order, ``source``'s

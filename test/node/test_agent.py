@@ -226,7 +226,6 @@ def test_the_agent_publishes_the_route_to_each_goal_as_a_path(ros):
 def test_a_planner_agent_follows_its_regions_tour_planned_off_the_executor(ros):
     """``policy_path: planner``: the tour is planned on the agent's planning thread (not
     on the executor); once it is there, every goal is the tour's next node, in the region."""
-    import numpy as np
 
     from spectral_allocator.ros.conversions import pose_stamped
 
