@@ -253,7 +253,7 @@ def test_a_planner_agent_follows_its_regions_tour_planned_off_the_executor(ros):
         tours, me = agent.brain.engine.tours, agent.brain._me()
         followed += tours.target[me] == goal
         if step == 1:   # give the planning thread its time: the next decision installs the tour
-            assert ros.wait_for(lambda: tours._planning[me] is None or tours._planning[me][1].done())
+            assert ros.wait_for(lambda t=tours, r=me: t._planning[r] is None or t._planning[r][1].done())
         at = goal
     assert tours.routes[me] is not None and tours.plans == 1
     assert followed >= 5, followed
