@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ppo_explorer.core import choosers
-from ppo_explorer.core.baselines import greedy
+from ppo_explorer.core.baselines import TourFollower, greedy
 from ppo_explorer.core.policy import ExplorerPolicy, PolicyError, PolicyExplorer, export_policy
 
 pytestmark = pytest.mark.filterwarnings(r"ignore:`torch\.jit\.\w+` is deprecated:DeprecationWarning")
@@ -34,8 +34,14 @@ def test_make_chooser_refuses_bad_pins_greedy_pins_and_missing_files(tmp_path):
         choosers.make_chooser("greedy", expected_sha256="abc")
     with pytest.raises(ValueError, match="a pin is set but policy_path is 'greedy'"):
         choosers.make_chooser("greedy", expected_sha256="ab" * 32)
-    with pytest.raises(ValueError, match="'greedy' is the baseline, not a policy file"):
+    with pytest.raises(ValueError, match="'greedy' is a built-in method, not a policy file"):
         choosers.make_chooser("greedy", allow_greedy=False)
+    with pytest.raises(ValueError, match="'planner' is a built-in method, not a policy file"):
+        choosers.make_chooser("planner", allow_greedy=False)
+    with pytest.raises(ValueError, match="a pin is set but policy_path is 'planner'"):
+        choosers.make_chooser("planner", expected_sha256="ab" * 32)
+    planner, described = choosers.make_chooser("planner")
+    assert isinstance(planner, TourFollower) and described.startswith("planner")
     with pytest.raises(PolicyError, match="none.pt: no such policy file"):
         choosers.make_chooser(tmp_path / "none.pt")
 
