@@ -80,6 +80,50 @@ def test_a_large_progress_from_an_unlisted_robot_is_refused_before_it_is_parsed(
     assert int(system.coordinator.tracker.explored.sum()) == 1
 
 
+def test_a_flood_of_big_progress_from_an_unlisted_name_loses_no_live_robot(ros):
+    """The reproduction of issue 12: several seconds of multi-megabyte progress from a name
+    off the allow-list while robot1 and robot2 heartbeat: both stay alive (none lost, no
+    new epoch) because the flood is refused unparsed (before, each took 0.19 s to parse and
+    live robots were marked lost)."""
+    import time
+
+    system = System(ros, parameter_overrides=[Parameter("robots", value=["robot1", "robot2"]),
+                                              Parameter("heartbeat_timeout", value=2.5)])
+    system.publish_map(three_rooms())
+    document = system.next_allocation(1)
+    pubs = _publishers(ros, system)
+    everything = list(team_graph(three_rooms()).node_ids) * 980     # about 3.8 MB
+    big = progress_msg("robot9", 1, 1, document["map_id"], 1.0, everything[0], None, False, everything)
+    assert len(big.data) > 3_500_000
+    stop = threading.Event()
+
+    def beat():
+        seq = 0
+        while not stop.wait(0.1):
+            seq += 1
+            for name in ("robot1", "robot2"):
+                pubs["heartbeat"].publish(heartbeat_msg(name, seq, "exploring"))
+
+    beats = threading.Thread(target=beat, daemon=True)
+    beats.start()
+    try:
+        ends = time.monotonic() + 8.0
+        sent = 0
+        while time.monotonic() < ends:
+            pubs["progress"].publish(big)
+            sent += 1
+            stop.wait(0.05)
+        assert ros.wait_for(lambda: _warned(system, "progress from 'robot9' refused: not on the allow-list"))
+        tracker = system.coordinator.tracker
+        assert sent >= 20
+        assert tracker.alive == ["robot1", "robot2"], tracker.status(system.coordinator._now_s())
+    finally:
+        stop.set()
+        beats.join()
+    assert len(system.allocations) == 1          # nobody lost: no new epoch
+    assert not _warned(system, ": lost;")
+
+
 def test_one_progress_forging_robot1_with_every_node_gives_no_coverage(ros):
     system = System(ros, parameter_overrides=[
         Parameter("max_robot_speed", value=0.5), Parameter("max_time_scale", value=2.0),
