@@ -129,7 +129,8 @@ def make_graph(family: str, n: int, seed: int) -> tuple[MapGraph, tuple[float, f
     raise ValueError(f"family: {family!r} is not one of {FAMILIES}")
 
 
-def region_labels(graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
+def region_labels(graph: MapGraph, starts: np.ndarray, seed: int, *, balance: str = "nodes",
+                  speeds=None) -> np.ndarray:
     """Start-aware spectral regions, one per robot (SG mode): region ``r`` is robot ``r``'s.
 
     Parameters
@@ -139,9 +140,20 @@ def region_labels(graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:
         Start node of each robot.
     seed : int
         Seeds :func:`~spectral_allocator.core.allocation.allocate`.
+    balance : {'nodes', 'time'}
+        ``allocate``'s ``balance``: equal workloads (in proportion to ``speeds``), or
+        equal estimated times (travel from the start into the region plus its tour,
+        over the speed; :mod:`spectral_allocator.core.time_balance`).
+    speeds : array_like, shape (k,), optional
+        Robot speeds (m/s), the robots' capacities; default 1 each.
     """
-    robots = [Robot(f"robot{i + 1}", start=tuple(graph.positions[s])) for i, s in enumerate(starts)]
-    return np.asarray(allocate(graph, robots, seed=seed).labels, dtype=np.int64)
+    k = len(starts)
+    speeds = np.ones(k) if speeds is None else np.asarray(speeds, dtype=float).reshape(-1)
+    if speeds.size != k:
+        raise ValueError(f"speeds: {speeds.size} speeds for {k} robots")
+    robots = [Robot(f"robot{i + 1}", capacity=float(v), start=tuple(graph.positions[s]))
+              for i, (s, v) in enumerate(zip(starts, speeds))]
+    return np.asarray(allocate(graph, robots, seed=seed, balance=balance).labels, dtype=np.int64)
 
 
 def partition_labels(kind: str, graph: MapGraph, starts: np.ndarray, seed: int) -> np.ndarray:

@@ -36,7 +36,7 @@ Pipeline (:func:`allocate`):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -67,9 +67,13 @@ from spectral_allocator.core.spectral import (
     smooth_vectors,
     spectral_embedding,
 )
+from spectral_allocator.core.time_balance import TIME_BALANCE_ROUNDS, balance_times
 
 ALLOCATION_SCHEMA = "spectral_allocator/allocation"
 ALLOCATION_VERSION = 1
+
+#: What :func:`allocate` balances: region workloads or the robots' estimated times.
+BALANCE_CHOICES = ("nodes", "time")
 
 KMEANS_RESTARTS = 4
 
@@ -118,6 +122,10 @@ class QualityReport:
     ``imbalance`` is max over regions of workload / target (1.0 is perfect);
     ``max_deviation`` is max of |workload - target| / target; ``cut_length_m`` is
     the sum of the cut edges' lengths (m): how far a robot walks along borders.
+    ``balance`` is what was balanced (``'nodes'`` or ``'time'``); with ``'time'``,
+    ``targets`` are the workloads the time balance chose and ``region_times_s`` each
+    robot's estimated time (s at capacity m/s:
+    :func:`~spectral_allocator.core.time_balance.region_times`).
     """
 
     cut_edges: int
@@ -133,21 +141,27 @@ class QualityReport:
     unreached_components: list[dict] = field(default_factory=list)
     solver: str = ""
     cut_length_m: float = 0.0
+    balance: str = "nodes"
+    region_times_s: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def format(self, names) -> str:
+        timed = bool(self.region_times_s)
         lines = [
             f"cut edges: {self.cut_edges} ({self.cut_length_m:.1f} m)   "
             f"imbalance (max workload/target): {self.imbalance:.4f}   "
             f"max deviation: {100 * self.max_deviation:.2f} %   connected: {self.connected}   "
-            f"solver: {self.solver}",
-            f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}",
+            f"solver: {self.solver}   balance: {self.balance}",
+            f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}"
+            + (f"{'time (s)':>10}" if timed else ""),
         ]
-        for name, nodes, weight, target, pieces in zip(names, self.region_nodes, self.region_weights,
-                                                         self.targets, self.pieces):
-            lines.append(f"{name:<16}{nodes:>10}{weight:>12.1f}{target:>12.1f}{pieces:>8}")
+        times = self.region_times_s if timed else [None] * len(self.pieces)
+        for name, nodes, weight, target, pieces, time_s in zip(
+                names, self.region_nodes, self.region_weights, self.targets, self.pieces, times):
+            lines.append(f"{name:<16}{nodes:>10}{weight:>12.1f}{target:>12.1f}{pieces:>8}"
+                         + (f"{time_s:>10.1f}" if timed else ""))
         if self.unassigned_nodes:
             lines.append(f"unassigned nodes: {self.unassigned_nodes} in {len(self.unreached_components)} "
                          "component(s) that no robot can reach")
@@ -225,7 +239,8 @@ def make_robots(count_or_robots, capacities=None, starts=None) -> tuple[Robot, .
 
 def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = False,
              tolerance: float = 0.03, solver: str = "auto",
-             coarse_nodes: int = DEFAULT_COARSE_NODES, refine: bool = True) -> Allocation:
+             coarse_nodes: int = DEFAULT_COARSE_NODES, refine: bool = True,
+             balance: str = "nodes", time_rounds: int = TIME_BALANCE_ROUNDS) -> Allocation:
     """Partition ``graph`` into one connected, balanced region per robot.
 
     Parameters
@@ -244,6 +259,16 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     refine : bool
         Cut-aware refinement after balance (step 5 of the module docstring); False
         gives the balanced regions as they were before it (for comparisons).
+    balance : {'nodes', 'time'}
+        What is balanced. ``'nodes'``: region workloads (node weights) proportional to
+        capacity. ``'time'``: each robot's estimated time, travel from its start into
+        its region plus its tour, over its capacity taken as its (relative) speed
+        (:mod:`spectral_allocator.core.time_balance`); needs every start. The regions
+        keep every guarantee above; the report's targets are the workloads the time
+        balance chose and ``region_times_s`` the estimated times.
+    time_rounds : int
+        Partitions the time balance tries at most (>= 1): the node-balanced one, then
+        one per re-weighting; the one with the lowest maximum time is kept.
 
     Examples
     --------
@@ -254,6 +279,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     (True, [100, 100])
     """
     robots = make_robots(robots)
+    if balance not in BALANCE_CHOICES:
+        raise ValueError(f"balance: {balance!r} is not one of {BALANCE_CHOICES}")
     if solver not in SOLVERS:
         raise ValueError(f"solver: {solver!r} is not one of {SOLVERS}")
     if not 0 < tolerance < 1:
@@ -269,10 +296,52 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     if start_in_region and len(set(start_nodes)) < k:
         raise ValueError("starts: two robots start on the same graph node; "
                          "their regions cannot both contain it")
+    if balance == "time" and any(node is None for node in start_nodes):
+        raise ValueError("balance: 'time' needs a start position for every robot "
+                         "(its time includes the travel from its start)")
 
-    weights = graph.node_weights
+    options = dict(seed=seed, start_in_region=start_in_region, tolerance=tolerance, solver=solver,
+                   coarse_nodes=coarse_nodes)
+    if balance == "nodes":
+        labels, unreached, used_solver = _partition(graph, robots, start_nodes, refine=refine,
+                                                    **options)
+        quality = quality_report(graph, labels, robots, tolerance=tolerance, unreached=unreached)
+    else:
+        speeds = np.array([robot.capacity for robot in robots])
+
+        def with_shares(shares):
+            return tuple(replace(robot, capacity=float(share)) for robot, share in zip(robots, shares))
+
+        solvers, unreached = set(), []
+
+        def partition(refined):
+            def labels_for(shares):
+                labels, unreached[:], name = _partition(graph, with_shares(shares), start_nodes,
+                                                        refine=refined, **options)
+                solvers.add(name)  # the same for every shares: clustering precedes targets
+                return labels
+            return labels_for
+
+        # The search skips the cut-aware refinement (most of an allocation's time); the
+        # node balance and the search's best are then refined and the better kept.
+        found = balance_times(partition(False), graph, start_nodes, speeds, rounds=time_rounds,
+                              tolerance=tolerance, final=partition(True) if refine else None)
+        shares, labels, used_solver = found.shares, found.labels, "+".join(sorted(solvers))
+        quality = quality_report(graph, labels, with_shares(shares), tolerance=tolerance,
+                                 unreached=unreached)
+        quality.region_times_s = found.times.time_s.tolist()
+    quality.balance = balance
+    quality.solver = used_solver
+    return Allocation(graph=graph, robots=robots, labels=labels, start_nodes=start_nodes,
+                      quality=quality)
+
+
+def _partition(graph: MapGraph, robots, start_nodes, **options) -> tuple[np.ndarray, list, str]:
+    """(labels, unreached components, solver names) of the node balance of ``robots``."""
+    n = graph.num_nodes
     count, component = graph.components()
-    shares, unreached = _share_robots(component, count, weights, start_nodes, k)
+    shares, unreached = _share_robots(component, count, graph.node_weights, start_nodes,
+                                      len(robots))
     labels = np.full(n, -1, dtype=np.int64)
     used_solver = set()
     for comp, members_of_team in shares.items():
@@ -280,16 +349,10 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         team = [robots[r] for r in members_of_team]
         local_starts = _localise(start_nodes, members_of_team, nodes)
         subgraph = graph if nodes.size == n else graph.subgraph(nodes)
-        local, name = _allocate_component(subgraph, team, local_starts, seed=seed,
-                                          start_in_region=start_in_region, tolerance=tolerance,
-                                          solver=solver, coarse_nodes=coarse_nodes, refine=refine)
+        local, name = _allocate_component(subgraph, team, local_starts, **options)
         used_solver.add(name)
         labels[nodes] = np.asarray(members_of_team)[local]
-
-    quality = quality_report(graph, labels, robots, tolerance=tolerance, unreached=unreached)
-    quality.solver = "+".join(sorted(used_solver))
-    return Allocation(graph=graph, robots=robots, labels=labels, start_nodes=start_nodes,
-                      quality=quality)
+    return labels, unreached, "+".join(sorted(used_solver))
 
 
 def _localise(start_nodes, team, nodes):
@@ -514,4 +577,4 @@ def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: fl
 
 
 __all__ = ["Allocation", "QualityReport", "Robot", "allocate", "make_robots", "quality_report",
-           "ALLOCATION_SCHEMA", "ALLOCATION_VERSION"]
+           "ALLOCATION_SCHEMA", "ALLOCATION_VERSION", "BALANCE_CHOICES"]
