@@ -41,7 +41,7 @@ def node_files() -> dict[str, dict]:
     return {
         "coordinator": dict(
             key="/**/coordinator", ranges=coordinator.RANGES,
-            rows=typed(coordinator.PARAMETERS + coordinator.MISSION_PARAMETERS
+            rows=typed(coordinator.SETTINGS_PARAMETERS + coordinator.MISSION_PARAMETERS
                        + coordinator.TOPIC_PARAMETERS + coordinator.LIFECYCLE_PARAMETERS,
                        coordinator.EMPTY_DEFAULT),
             header=HEADER.format(node="coordinator", executable="spectral_allocator coordinator",

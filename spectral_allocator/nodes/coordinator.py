@@ -75,6 +75,7 @@ from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, Ro
 from spectral_allocator.nodes.coordinator_lifecycle import CoordinatorLifecycle
 from spectral_allocator.nodes.coordinator_parameters import (
     ALLOCATION_PARAMETERS,
+    BALANCE_PARAMETERS,
     EMPTY_DEFAULT,
     HELP,
     LIFECYCLE_PARAMETERS,
@@ -82,6 +83,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
     PARAMETERS,
     RANGES,
     ROBOT_NAME,
+    SETTINGS_PARAMETERS,
     TOPIC_PARAMETERS,
     Settings,
     settings_from_values,
@@ -142,7 +144,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
             if declared.type_ == Parameter.Type.NOT_SET:
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                EMPTY_DEFAULT[name])])
-        for name, default, description in MISSION_PARAMETERS + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS:
+        for name, default, description in (BALANCE_PARAMETERS + MISSION_PARAMETERS
+                                           + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS):
             # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
             declare(self, name, default, description, RANGES, read_only=True)
         self._init_lifecycle()
@@ -245,7 +248,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
                 (self._on_parameters_set, self.remove_post_set_parameters_callback))
 
     def _parameter_values(self, overrides=()) -> dict:
-        values = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        values = {name: self.get_parameter(name).value for name, _, _ in SETTINGS_PARAMETERS}
         values.update({p.name: p.value for p in overrides if p.name in values})
         return values
 
@@ -299,7 +302,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
         check_team_graph(graph, settings.robots)   # the rule the agents apply too
         allocation = allocate(graph, settings.robots, seed=settings.seed,
                               start_in_region=settings.start_in_region,
-                              tolerance=settings.tolerance)
+                              tolerance=settings.tolerance, balance=settings.balance)
         document = allocation.to_document(graph.map_id(), job.epoch)
         # Stamp 0: RViz draws the markers with the latest transform of their frame,
         # whatever its fixed frame, instead of looking up the map's load time.
@@ -651,7 +654,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     run_node(Coordinator, args, name="coordinator", parser=help_parser(
-        "coordinator", HELP, PARAMETERS + MISSION_PARAMETERS + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS,
+        "coordinator", HELP,
+        SETTINGS_PARAMETERS + MISSION_PARAMETERS + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS,
         defaults=EMPTY_DEFAULT, ranges=RANGES))
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from rclpy.parameter import Parameter
 
-from spectral_allocator.core.allocation import Robot
+from spectral_allocator.core.allocation import BALANCE_CHOICES, Robot
 from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
@@ -50,6 +50,14 @@ PARAMETERS = (
                                      "before any array is made"),
     ("balance_tolerance", 0.03, "allowed relative deviation of a region's workload "
                                 "from its target, in (0, 1)"),
+)
+
+#: What the regions balance, read once at configure (read-only): an allocation
+#: parameter, checked with the others by :func:`settings_from_values`.
+BALANCE_PARAMETERS = (
+    ("balance_by", "nodes", "what regions balance: nodes (workload proportional to capacities) or "
+                            "time (each robot's travel from its start into its region plus its tour, "
+                            "over its capacity taken as its relative speed; needs starts)"),
 )
 
 #: Mission tracking (read-only).
@@ -135,6 +143,8 @@ LIFECYCLE_PARAMETERS = (
 ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
+#: Every parameter :func:`settings_from_values` reads.
+SETTINGS_PARAMETERS = PARAMETERS + BALANCE_PARAMETERS
 
 #: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
 EMPTY_DEFAULT = {"capacities": [], "starts": [], "allowed_robots": []}
@@ -149,6 +159,7 @@ class Settings:
     max_nodes: int
     max_cells: int
     tolerance: float
+    balance: str = "nodes"
 
 
 def settings_from_values(values: dict) -> Settings:
@@ -184,6 +195,12 @@ def settings_from_values(values: dict) -> Settings:
     starts = [(flat[2 * i], flat[2 * i + 1]) for i in range(len(names))] if flat else [None] * len(names)
     if values["start_in_region"] and not flat:
         raise ValueError("start_in_region: true needs starts for every robot")
+    balance = values.get("balance_by", "nodes")
+    if balance not in BALANCE_CHOICES:
+        raise ValueError(f"balance_by: {balance!r} is not one of {BALANCE_CHOICES}")
+    if balance == "time" and not flat:
+        raise ValueError("balance_by: 'time' needs starts for every robot (a robot's time "
+                         "includes its travel from its start)")
     occupied, free = values["occupied_thresh"], values["free_thresh"]
     if not 0 <= free < occupied <= 100:
         raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
@@ -202,6 +219,7 @@ def settings_from_values(values: dict) -> Settings:
         max_nodes=int(values["max_nodes"]),
         max_cells=int(values["max_cells"]),
         tolerance=tolerance,
+        balance=balance,
     )
 
 

@@ -127,6 +127,30 @@ def test_json_map_graph_is_allocated(ros):
     assert all(isinstance(node, str) for node in allocation["regions"]["a"])
 
 
+def test_balance_by_time_reaches_the_allocation_and_is_read_only(ros):
+    """Both robots start at the west end of a 40 m x 3 m lattice: by time, the robot
+    that walks past the other's region covers less."""
+    system = System(ros, parameter_overrides=[
+        Parameter("robots", value=["a", "b"]), Parameter("starts", value=[0.0, 0.0, 0.0, 1.0]),
+        Parameter("balance_by", value="time")])
+    lattice = nx.grid_2d_graph(3, 40)
+    document = {
+        "schema": "spectral_allocator/map_graph", "version": 1, "frame_id": "map",
+        "nodes": [{"id": f"r{i}c{j}", "x": float(j), "y": float(i)} for i, j in lattice.nodes],
+        "edges": [[f"r{a[0]}c{a[1]}", f"r{b[0]}c{b[1]}"] for a, b in lattice.edges],
+    }
+    system._publish(system.graph_pub, String(data=json.dumps(document)))
+    allocation = system.next_allocation(1)
+    quality = allocation["quality"]
+    assert quality["balance"] == "time" and quality["connected"] and len(quality["region_times_s"]) == 2
+    regions = allocation["regions"]
+    assert sorted(regions["a"] + regions["b"]) == sorted(f"r{i}c{j}" for i, j in lattice.nodes)
+    far = "a" if "r0c0" in regions["b"] else "b"
+    assert len(regions[far]) < len(regions["a" if far == "b" else "b"])
+    # Read once at configure: a set is refused by rclpy.
+    assert not system.coordinator.set_parameters([Parameter("balance_by", value="nodes")])[0].successful
+
+
 def test_newest_map_wins_and_the_executor_keeps_running(ros, monkeypatch):
     """The worker is held inside the first allocation while two more maps arrive."""
     release, started = threading.Event(), threading.Event()
@@ -197,6 +221,10 @@ def test_parameter_validation(ros):
 def test_bad_start_up_parameters_fail_with_a_clear_message(ros):
     with pytest.raises(ValueError, match="capacities: 1 values for 3 robots"):
         ros.node(Coordinator, parameter_overrides=[Parameter("capacities", value=[2.0])])
+    with pytest.raises(ValueError, match="balance_by: 'time' needs starts"):
+        ros.node(Coordinator, parameter_overrides=[Parameter("balance_by", value="time")])
+    with pytest.raises(ValueError, match="balance_by: 'tiles' is not one of"):
+        ros.node(Coordinator, parameter_overrides=[Parameter("balance_by", value="tiles")])
 
 
 def test_agent_follows_newest_allocation(ros):

@@ -7,7 +7,8 @@
   connected region), never estimates worse than the node balance it starts from, lowers
   the maximum time where the node balance is clearly unfair (a team arriving at one end
   of a long building, a robot twice as fast), and is deterministic for a seed;
-* bad options are ValueErrors naming the option: ``allocate`` and ``region_labels``.
+* bad options are ValueErrors naming the option: ``allocate``, ``region_labels`` and the
+  coordinator's ``balance_by``.
 """
 
 import numpy as np
@@ -28,6 +29,11 @@ from spectral_allocator.core.time_balance import (
     region_times,
     region_trees,
     time_shares,
+)
+from spectral_allocator.nodes.coordinator_parameters import (
+    PARAMETERS,
+    SETTINGS_PARAMETERS,
+    settings_from_values,
 )
 
 
@@ -234,6 +240,24 @@ def test_region_labels_keep_their_default_and_offer_time():
         region_labels(graph, starts, 3, balance="fast")
     with pytest.raises(ValueError, match="speeds: 2 speeds for 3 robots"):
         region_labels(graph, starts, 3, speeds=[1.0, 2.0])
+
+
+def coordinator_values(**changes):
+    values = {name: default for name, default, _ in SETTINGS_PARAMETERS}
+    values.update(capacities=[], starts=[], sensor_radius=1.0)
+    values.update(changes)
+    return values
+
+
+def test_the_coordinator_reads_balance_by():
+    assert "balance_by" not in {name for name, _, _ in PARAMETERS}  # read-only: not re-allocating
+    assert settings_from_values(coordinator_values()).balance == "nodes"
+    timed = settings_from_values(coordinator_values(balance_by="time", starts=[0, 0, 1, 0, 2, 0]))
+    assert timed.balance == "time"
+    with pytest.raises(ValueError, match="balance_by: 'speed' is not one of"):
+        settings_from_values(coordinator_values(balance_by="speed"))
+    with pytest.raises(ValueError, match="balance_by: 'time' needs starts"):
+        settings_from_values(coordinator_values(balance_by="time"))
 
 
 def test_time_balance_on_an_office_floor_keeps_every_node_in_a_connected_region():
