@@ -74,6 +74,11 @@ ALLOCATION_VERSION = 1
 
 #: What :func:`allocate` balances: region workloads or the robots' estimated times.
 BALANCE_CHOICES = ("nodes", "time")
+#: The time balance partitions with this fraction of ``tolerance``: a region's workload
+#: off its target by the tolerance moves its time by about as much, so times balanced
+#: through partitions of the full tolerance stay as uneven as node counts
+#: (docs/BENCHMARKS.md, regions balanced by time).
+TIME_PARTITION_TOLERANCE = 1 / 3
 
 KMEANS_RESTARTS = 4
 
@@ -253,7 +258,10 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     start_in_region : bool
         Each region must contain its robot's start node (needs starts).
     tolerance : float
-        Allowed relative deviation of a region's workload from its target.
+        Allowed relative deviation of a region's workload from its target. With
+        ``balance='time'``, of a robot's estimated time from the mean, where the
+        rounds can reach it; its partitions then balance workloads to
+        :data:`TIME_PARTITION_TOLERANCE` of it.
     solver : {'auto', 'arpack', 'lobpcg', 'multilevel'}
         Eigensolver strategy, see :mod:`spectral_allocator.core.spectral`.
     refine : bool
@@ -313,19 +321,17 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
             return tuple(replace(robot, capacity=float(share)) for robot, share in zip(robots, shares))
 
         solvers, unreached = set(), []
+        finer = dict(options, tolerance=tolerance * TIME_PARTITION_TOLERANCE)
 
-        def partition(refined):
-            def labels_for(shares):
-                labels, unreached[:], name = _partition(graph, with_shares(shares), start_nodes,
-                                                        refine=refined, **options)
-                solvers.add(name)  # the same for every shares: clustering precedes targets
-                return labels
-            return labels_for
+        def partition(shares, round_):
+            # Round 0 is the node balance as balance='nodes' gives it: never worse than it.
+            labels, unreached[:], name = _partition(graph, with_shares(shares), start_nodes,
+                                                    refine=refine, **(finer if round_ else options))
+            solvers.add(name)  # the same for every shares: clustering precedes targets
+            return labels
 
-        # The search skips the cut-aware refinement (most of an allocation's time); the
-        # node balance and the search's best are then refined and the better kept.
-        found = balance_times(partition(False), graph, start_nodes, speeds, rounds=time_rounds,
-                              tolerance=tolerance, final=partition(True) if refine else None)
+        found = balance_times(partition, graph, start_nodes, speeds, rounds=time_rounds,
+                              tolerance=tolerance)
         shares, labels, used_solver = found.shares, found.labels, "+".join(sorted(solvers))
         quality = quality_report(graph, labels, with_shares(shares), tolerance=tolerance,
                                  unreached=unreached)

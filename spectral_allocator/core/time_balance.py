@@ -32,7 +32,7 @@ depend on the allocator that uses it
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -223,7 +223,7 @@ class TimeBalance:
     times : RegionTimes
         Its estimated times.
     partitions : int
-        How many partitions were made (search and final together).
+        How many partitions were made.
     """
 
     shares: np.ndarray
@@ -232,36 +232,33 @@ class TimeBalance:
     partitions: int
 
 
-def balance_times(partition: Callable[[np.ndarray], np.ndarray], graph: MapGraph, start_nodes,
+def balance_times(partition: Callable[[np.ndarray, int], np.ndarray], graph: MapGraph, start_nodes,
                   speeds, *, rounds: int = TIME_BALANCE_ROUNDS, tolerance: float = 0.03,
-                  final: Callable[[np.ndarray], np.ndarray] | None = None,
                   tour_factor: float = TOUR_PER_SPANNING_TREE) -> TimeBalance:
     """The partition, of a few, with the lowest maximum estimated time.
 
-    The search: round 0 partitions with ``speeds`` as the shares (workload
-    proportional to speed: the node balance); each later round with the
-    :func:`time_shares` of the round before. It stops after ``rounds`` rounds or once
-    every time is within ``tolerance`` of the mean. With ``final`` (a costlier
-    partition, e.g. with cut-aware refinement, searched with a cheap one), the round-0
-    shares and the search's best are partitioned by it and the better is kept, so the
-    result's maximum time is never above ``final``'s node balance. Deterministic when
-    the partitions are; ties go to the earlier partition.
+    Round 0 partitions with ``speeds`` as the shares (workload proportional to speed:
+    the node balance); each later round with the :func:`time_shares` of the round
+    before. Stops after ``rounds`` rounds or once every time is within ``tolerance``
+    of the mean, and keeps the round with the lowest maximum time, so the result never
+    estimates worse than the node balance. Deterministic when ``partition`` is; ties
+    go to the earlier round.
 
     Parameters
     ----------
     partition : callable
-        ``partition(shares) -> labels``: regions (robot index per node, -1 for none)
-        whose workloads are proportional to ``shares`` within each component.
+        ``partition(shares, round) -> labels``: regions (robot index per node, -1 for
+        none) whose workloads are proportional to ``shares`` within each component;
+        ``round`` counts from 0 (the node balance), so a caller can partition the later
+        rounds more finely.
     graph : MapGraph
     start_nodes : array_like of int, shape (k,)
     speeds : array_like, shape (k,)
         Speeds or relative speeds, > 0.
     rounds : int
-        Partitions of the search at most (>= 1).
+        Partitions at most (>= 1).
     tolerance : float
-        The search stops when ``max |time - mean| / mean`` is at most this.
-    final : callable, optional
-        Like ``partition``; None keeps the search's best.
+        Stop when ``max |time - mean| / mean`` is at most this.
     """
     if not (isinstance(rounds, (int, np.integer)) and not isinstance(rounds, bool) and rounds >= 1):
         raise ValueError(f"time_rounds: {rounds!r} must be an integer >= 1")
@@ -271,31 +268,20 @@ def balance_times(partition: Callable[[np.ndarray], np.ndarray], graph: MapGraph
     weights = graph.node_weights if graph.node_weights.sum() > 0 else np.ones(graph.num_nodes)
     _, component = graph.components()
     groups = component[starts]
-
-    def tried(make, shares):
-        labels = np.asarray(make(shares), dtype=np.int64)
-        return shares, labels, region_times(graph, labels, starts, speeds, tour_factor=tour_factor)
-
-    shares, made = speeds.copy(), 0
-    search = []
-    for _ in range(rounds):
-        search.append(tried(partition, shares))
+    shares, best, made = speeds.copy(), None, 0
+    for round_ in range(rounds):
+        labels = np.asarray(partition(shares, round_), dtype=np.int64)
+        times = region_times(graph, labels, starts, speeds, tour_factor=tour_factor)
         made += 1
-        _, labels, times = search[-1]
+        if best is None or times.max_s < best.times.max_s:
+            best = TimeBalance(shares=shares, labels=labels, times=times, partitions=0)
         mean = times.time_s.mean()
         if np.max(np.abs(times.time_s - mean)) <= tolerance * mean:
             break
         assigned = labels >= 0
         workloads = np.bincount(labels[assigned], weights=weights[assigned], minlength=k)[:k]
         shares = time_shares(times, workloads, speeds, groups, tour_factor=tour_factor)
-    best = min(search, key=lambda found: found[2].max_s)  # min keeps the first of equals
-    if final is not None:
-        kept = [tried(final, speeds)]
-        if best is not search[0]:
-            kept.append(tried(final, best[0]))
-        made += len(kept)
-        best = min(kept, key=lambda found: found[2].max_s)
-    return TimeBalance(shares=best[0], labels=best[1], times=best[2], partitions=made)
+    return replace(best, partitions=made)
 
 
 def _speeds(speeds, k: int) -> np.ndarray:

@@ -106,7 +106,7 @@ def test_a_start_inside_its_region_reaches_it_at_once():
     (lambda g: region_times(g, np.zeros(g.num_nodes, int), [0, 1], [1.0]), "speeds: 1 speeds for 2"),
     (lambda g: region_times(g, np.zeros(3, int), [0], 1.0), "labels: shape"),
     (lambda g: region_times(g, np.zeros(g.num_nodes, int), [0], 1.0, tour_factor=0), "tour_factor"),
-    (lambda g: balance_times(lambda s: np.zeros(g.num_nodes, int), g, [0], [1.0], rounds=0),
+    (lambda g: balance_times(lambda s, r: np.zeros(g.num_nodes, int), g, [0], [1.0], rounds=0),
      "time_rounds: 0"),
 ])
 def test_bad_estimate_inputs_name_the_input(call, match):
