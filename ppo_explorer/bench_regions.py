@@ -204,6 +204,21 @@ def summarise(rows: list[dict], balance: str = "time") -> list[dict]:
     return table
 
 
+def outcomes(rows: list[dict], balance: str = "time") -> list[dict]:
+    """Per explorer, over every instance: in how many ``balance`` made the mission shorter,
+    no different or longer than the node balance, and the range and mean of the ratio."""
+    found = []
+    for explorer in EXPLORERS:
+        ratio = np.array([t["makespan_s"] / n["makespan_s"] for n, t in _pairs(rows, balance)
+                          if n["explorer"] == explorer])
+        found.append({"explorer": explorer, "instances": int(ratio.size),
+                      "shorter": int(np.sum(ratio < 1 - 1e-9)),
+                      "same": int(np.sum(np.abs(ratio - 1) <= 1e-9)),
+                      "longer": int(np.sum(ratio > 1 + 1e-9)), "best_ratio": float(ratio.min()),
+                      "worst_ratio": float(ratio.max()), "mean_ratio": float(ratio.mean())})
+    return found
+
+
 def estimate_fit(rows: list[dict]) -> list[dict]:
     """Per explorer, over every robot of the node-balanced missions: how well
     ``(reach + TOUR_PER_SPANNING_TREE x tree) / speed`` predicts its finish."""
@@ -221,7 +236,18 @@ def estimate_fit(rows: list[dict]) -> list[dict]:
     return fits
 
 
-def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time") -> str:
+def outcome_lines(found: list[dict]) -> list[str]:
+    lines = ["| explorer | instances | shorter | same | longer | best | worst | mean ratio |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in found:
+        lines.append(f"| {row['explorer']} | {row['instances']} | {row['shorter']} | {row['same']} | "
+                     f"{row['longer']} | {row['best_ratio']:.3f} | {row['worst_ratio']:.3f} | "
+                     f"{row['mean_ratio']:.3f} |")
+    return lines
+
+
+def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
+             found: list[dict] = ()) -> str:
     name = "time" if balance == "time" else "ctl"
     lines = [f"| floor | k | team | instances | nodes (median) | greedy makespan {name}/nodes | "
              f"greedy finish spread nodes -> {name} | planner makespan {name}/nodes | "
@@ -237,6 +263,9 @@ def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time") ->
             f"{row['planner_spread_nodes']:.3f} -> {row['planner_spread_time']:.3f} | "
             f"{row['estimated_max_ratio']:.3f} | "
             f"{row['allocation_s_nodes']:.2f}, {row['allocation_s_time']:.2f} |")
+    if found:
+        lines += ["", "makespans against the node balance's, instance by instance:", "",
+                  *outcome_lines(found)]
     if not fits:
         return "\n".join(lines)
     lines += ["", f"estimate (reach + {TOUR_PER_SPANNING_TREE:g} x spanning tree) / speed against a "
@@ -268,17 +297,19 @@ def main(argv: list[str] | None = None) -> int:
         rows = run(1, robots=(3,), variants=VARIANTS[1:], sizes=QUICK_SIZES, balances=balances)
     else:
         rows = run(args.seeds, balances=balances)
-    table, fits = summarise(rows), estimate_fit(rows)
-    print(markdown(table, fits))
+    table, fits, found = summarise(rows), estimate_fit(rows), outcomes(rows)
+    print(markdown(table, fits, found=found))
     control = summarise(rows, CONTROL) if args.control else None
+    control_found = outcomes(rows, CONTROL) if args.control else None
     if control:
         print(f"\ncontrol: '{CONTROL}' (ctl) against the node balance\n\n"
-              + markdown(control, balance=CONTROL))
+              + markdown(control, balance=CONTROL, found=control_found))
     print(f"\n{len(rows)} missions in {time.perf_counter() - began:.0f} s")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "regions_rows.json").write_text(
-            json.dumps({"rows": rows, "table": table, "estimate": fits, "control": control}, indent=1))
+            json.dumps({"rows": rows, "table": table, "estimate": fits, "outcomes": found,
+                        "control": control, "control_outcomes": control_found}, indent=1))
     return 0
 
 

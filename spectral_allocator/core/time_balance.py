@@ -14,8 +14,8 @@ of robot ``r`` (:func:`region_times`)::
   over the graph without the cut edges: one call gives every region's tree). A walk
   that visits every node of a connected region is at least its tree long and a
   depth-first walk of the tree is at most twice it; the factor in between is measured
-  against the offline planner's routes (``python -m ppo_explorer.bench_regions``,
-  docs/BENCHMARKS.md);
+  against when robots of the offline planner and of greedy finish their regions
+  (``python -m ppo_explorer.bench_regions``, docs/BENCHMARKS.md);
 * ``speed_r``: the robot's speed (m/s), or its relative speed: the balance does not
   change when every speed is scaled alike.
 
@@ -24,8 +24,8 @@ give every robot of a connected component the same time if reach stayed put and 
 grew in proportion to workload; :func:`balance_times` repeats partition-estimate-share
 for a few rounds and keeps the partition with the lowest maximum time, the node
 balance among the candidates (so the time balance never estimates worse than it).
-The partition itself is a callable (``shares -> labels``), so this module does not
-depend on the allocator that uses it
+The partition itself is a callable (``(shares, round) -> labels``), so this module
+does not depend on the allocator that uses it
 (:func:`spectral_allocator.core.allocation.allocate` with ``balance="time"``).
 """
 

@@ -48,6 +48,10 @@ def test_the_summary_and_the_estimate_fit(quick, capsys):
             assert line[f"{explorer}_makespan_ratio"] > 0
             assert 0 <= line[f"{explorer}_spread_time"] <= 1
         assert line["estimated_max_ratio"] <= 1 + 1e-9
+    for found in quick["outcomes"]:
+        assert found["shorter"] + found["same"] + found["longer"] == found["instances"] == len(table) - 1
+        assert found["best_ratio"] <= found["mean_ratio"] <= found["worst_ratio"]
+    assert quick["control"] is None
     fits = {fit["explorer"]: fit for fit in quick["estimate"]}
     assert set(fits) == set(bench_regions.EXPLORERS)
     assert all(fit["pearson_r"] > 0.8 and 0.5 < fit["fitted_tour_factor"] < 2 for fit in fits.values())
@@ -59,6 +63,7 @@ def test_the_printed_tables(tmp_path, capsys, monkeypatch):
     text = capsys.readouterr().out
     assert "| floor | k | team | instances |" in text and "| building | 3 | entrance | 1 |" in text
     assert "| all |" in text and "| planner | 3 |" in text and "fitted tour factor" in text
+    assert "| greedy | 1 | 1 | 0 | 0 | 0.900 | 0.900 | 0.900 |" in text
 
 
 def _row(balance, explorer, makespan):
