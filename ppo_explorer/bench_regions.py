@@ -236,6 +236,17 @@ def estimate_fit(rows: list[dict]) -> list[dict]:
     return fits
 
 
+def estimated_spreads(rows: list[dict], balance: str = "time") -> dict:
+    """Spread of the estimated times, (max - min) / max, over the instances: the node
+    balance's and ``balance``'s (min, median, max)."""
+    pairs = [(n, t) for n, t in _pairs(rows, balance) if n["explorer"] == EXPLORERS[0]]
+    spreads = {}
+    for name, sides in (("nodes", [n for n, _ in pairs]), (balance, [t for _, t in pairs])):
+        values = [side["estimated_spread"] for side in sides]
+        spreads[name] = [float(min(values)), float(statistics.median(values)), float(max(values))]
+    return spreads
+
+
 def outcome_lines(found: list[dict]) -> list[str]:
     lines = ["| explorer | instances | shorter | same | longer | best | worst | mean ratio |",
              "|---|---|---|---|---|---|---|---|"]
@@ -247,7 +258,7 @@ def outcome_lines(found: list[dict]) -> list[str]:
 
 
 def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
-             found: list[dict] = ()) -> str:
+             found: list[dict] = (), spreads: dict | None = None) -> str:
     name = "time" if balance == "time" else "ctl"
     lines = [f"| floor | k | team | instances | nodes (median) | greedy makespan {name}/nodes | "
              f"greedy finish spread nodes -> {name} | planner makespan {name}/nodes | "
@@ -266,6 +277,10 @@ def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
     if found:
         lines += ["", "makespans against the node balance's, instance by instance:", "",
                   *outcome_lines(found)]
+    if spreads:
+        lines += ["", "spread of the estimated times, (max - min) / max, min / median / max over the "
+                      "instances: " + "; ".join(f"{name} " + " / ".join(f"{v:.3f}" for v in values)
+                                                 for name, values in spreads.items())]
     if not fits:
         return "\n".join(lines)
     lines += ["", f"estimate (reach + {TOUR_PER_SPANNING_TREE:g} x spanning tree) / speed against a "
@@ -298,17 +313,20 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rows = run(args.seeds, balances=balances)
     table, fits, found = summarise(rows), estimate_fit(rows), outcomes(rows)
-    print(markdown(table, fits, found=found))
+    spreads = estimated_spreads(rows)
+    print(markdown(table, fits, found=found, spreads=spreads))
     control = summarise(rows, CONTROL) if args.control else None
     control_found = outcomes(rows, CONTROL) if args.control else None
     if control:
         print(f"\ncontrol: '{CONTROL}' (ctl) against the node balance\n\n"
-              + markdown(control, balance=CONTROL, found=control_found))
+              + markdown(control, balance=CONTROL, found=control_found,
+                         spreads=estimated_spreads(rows, CONTROL)))
     print(f"\n{len(rows)} missions in {time.perf_counter() - began:.0f} s")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "regions_rows.json").write_text(
             json.dumps({"rows": rows, "table": table, "estimate": fits, "outcomes": found,
+                        "estimated_spreads": spreads,
                         "control": control, "control_outcomes": control_found}, indent=1))
     return 0
 

@@ -42,7 +42,7 @@ from spectral_allocator.core.graph import MapGraph
 
 #: Tour length over minimum spanning tree length of a region. Measured on held-out
 #: 0.5 m offices and buildings with k = 3 and 4 (docs/BENCHMARKS.md): the offline
-#: planner's route through a region is about 1.03 times its tree, greedy's 1.14.
+#: planner walks about 1.05 m per metre of its region's tree, greedy 1.19; between them.
 TOUR_PER_SPANNING_TREE = 1.1
 
 #: Rounds of :func:`balance_times` at most, the node-balanced first.

@@ -52,6 +52,8 @@ def test_the_summary_and_the_estimate_fit(quick, capsys):
         assert found["shorter"] + found["same"] + found["longer"] == found["instances"] == len(table) - 1
         assert found["best_ratio"] <= found["mean_ratio"] <= found["worst_ratio"]
     assert quick["control"] is None
+    low, middle, high = quick["estimated_spreads"]["time"]
+    assert 0 <= low <= middle <= high < 1 and set(quick["estimated_spreads"]) == {"nodes", "time"}
     fits = {fit["explorer"]: fit for fit in quick["estimate"]}
     assert set(fits) == set(bench_regions.EXPLORERS)
     assert all(fit["pearson_r"] > 0.8 and 0.5 < fit["fitted_tour_factor"] < 2 for fit in fits.values())
