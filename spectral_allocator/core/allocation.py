@@ -289,6 +289,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     robots = make_robots(robots)
     if balance not in BALANCE_CHOICES:
         raise ValueError(f"balance: {balance!r} is not one of {BALANCE_CHOICES}")
+    if isinstance(time_rounds, bool) or not isinstance(time_rounds, (int, np.integer)) or time_rounds < 1:
+        raise ValueError(f"time_rounds: {time_rounds!r} must be an integer >= 1")
     if solver not in SOLVERS:
         raise ValueError(f"solver: {solver!r} is not one of {SOLVERS}")
     if not 0 < tolerance < 1:

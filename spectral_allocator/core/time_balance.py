@@ -261,7 +261,7 @@ def balance_times(partition: Callable[[np.ndarray, int], np.ndarray], graph: Map
         Stop when ``max |time - mean| / mean`` is at most this.
     """
     if not (isinstance(rounds, (int, np.integer)) and not isinstance(rounds, bool) and rounds >= 1):
-        raise ValueError(f"time_rounds: {rounds!r} must be an integer >= 1")
+        raise ValueError(f"rounds: {rounds!r} must be an integer >= 1")
     starts = np.asarray(start_nodes, dtype=np.int64)
     k = starts.size
     speeds = _speeds(speeds, k)

@@ -107,7 +107,7 @@ def test_a_start_inside_its_region_reaches_it_at_once():
     (lambda g: region_times(g, np.zeros(3, int), [0], 1.0), "labels: shape"),
     (lambda g: region_times(g, np.zeros(g.num_nodes, int), [0], 1.0, tour_factor=0), "tour_factor"),
     (lambda g: balance_times(lambda s, r: np.zeros(g.num_nodes, int), g, [0], [1.0], rounds=0),
-     "time_rounds: 0"),
+     "rounds: 0"),
 ])
 def test_bad_estimate_inputs_name_the_input(call, match):
     with pytest.raises(ValueError, match=match):
@@ -210,6 +210,8 @@ def test_time_balance_keeps_the_guarantees_and_never_estimates_worse(problem):
 @pytest.mark.parametrize("options, match", [
     (dict(balance="makespan"), "balance: 'makespan' is not one of"),
     (dict(balance="time", time_rounds=0), "time_rounds: 0"),
+    (dict(time_rounds=2.5), "time_rounds: 2.5"),
+    (dict(balance=None), "balance: None"),
 ])
 def test_bad_balance_options_name_the_option(options, match):
     graph = corridor(10)
