@@ -38,6 +38,8 @@
     rate_hz: 50.0
     # start the clock once every robot has sent a goal
     wait_for_goals: true
+    # wait_for_goals: the clock starts anyway this long (wall s) after the first robot's goal (a robot that died before its first goal must not hold the team's clock); 0 = wait for every robot; range 0 .. 1e+09 (no upper limit)
+    goal_wait_timeout: 20.0
     # frame of the map and the poses
     frame_id: "map"
     # nav_msgs/OccupancyGrid (published, latched)

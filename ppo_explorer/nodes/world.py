@@ -16,7 +16,8 @@ Motion, exploration and detection are :class:`~ppo_explorer.core.simulation.Worl
 i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
 simulated time by the wall time elapsed times ``time_scale``; the clock starts once
 every robot has sent its first goal (``wait_for_goals``), so agent start-up does not
-count towards the makespan. ``/world_truth`` (latched JSON) gives the ground truth
+count towards the makespan, or ``goal_wait_timeout`` after the first robot's goal, so a
+robot that died before its first goal does not stop the team's clock. ``/world_truth`` (latched JSON) gives the ground truth
 (victims, path lengths, completion, makespan) for the mission report; ``/diagnostics``
 (diagnostic_msgs/DiagnosticArray, 1 Hz) its clock: sim time and time scale.
 
@@ -84,6 +85,9 @@ PARAMETERS = (
     ("time_scale", 10.0, "simulated seconds per wall second"),
     ("rate_hz", 50.0, "simulation timer rate (wall Hz)"),
     ("wait_for_goals", True, "start the clock once every robot has sent a goal"),
+    ("goal_wait_timeout", 20.0, "wait_for_goals: the clock starts anyway this long (wall s) after the "
+                                "first robot's goal (a robot that died before its first goal must not "
+                                "hold the team's clock); 0 = wait for every robot"),
     ("frame_id", "map", "frame of the map and the poses"),
     ("map_topic", "/map", "nav_msgs/OccupancyGrid (published, latched)"),
     ("goal_topic", "goal_pose", "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
@@ -102,6 +106,7 @@ RANGES = {
     "explore_radius": at_least(0.0),
     "time_scale": positive(),
     "rate_hz": positive(),
+    "goal_wait_timeout": at_least(0.0),
 }
 _EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
@@ -168,6 +173,8 @@ class World(Node):
         self.sim = WorldSim(self.graph, self.names, starts, speeds, victims, values["sensor_radius"],
                             blocked=blocked, explore_radius=values["explore_radius"])
         self._waiting = set(self.names) if values["wait_for_goals"] else set()
+        self._goal_wait_s = float(values["goal_wait_timeout"])
+        self._first_goal_at: float | None = None    # monotonic s of the first robot's goal
 
         self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP_QOS)
         self._truth_pub = self.create_publisher(String, values["truth_topic"], MISSION_STATUS_QOS)
@@ -204,6 +211,8 @@ class World(Node):
             return
         if name in self._waiting:
             self._waiting.discard(name)
+            if self._first_goal_at is None:
+                self._first_goal_at = time.monotonic()
             if not self._waiting:
                 self.get_logger().info("every robot has a goal: the clock starts")
                 self._last_wall = time.monotonic()
@@ -216,6 +225,13 @@ class World(Node):
 
     def _tick(self) -> None:
         now = time.monotonic()
+        if (self._waiting and self._first_goal_at is not None and self._goal_wait_s > 0
+                and now - self._first_goal_at > self._goal_wait_s):
+            self.get_logger().warning(
+                f"{sorted(self._waiting)} sent no goal within goal_wait_timeout "
+                f"{self._goal_wait_s:g} s of the first robot's: the clock starts without them")
+            self._waiting.clear()
+            self._last_wall = now
         wall = min(now - self._last_wall, MAX_WALL_STEP_S)
         self._last_wall = now
         # The clock runs on after every node is explored: the team may still have to

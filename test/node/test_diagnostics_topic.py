@@ -91,3 +91,33 @@ def test_the_world_reports_its_clock(ros, tmp_path):
     assert values(clock)["time_scale"] == "4" and float(values(clock)["sim_time_s"]) >= 0.0
     # No goal yet: the clock waits for every robot's first goal (wait_for_goals).
     assert values(clock)["running"] == "False" and "waiting for goals" in clock.message
+
+
+def test_a_robot_that_never_sends_a_goal_holds_the_clock_only_until_goal_wait_timeout(ros, tmp_path):
+    """robot2 died before its first goal: robot1's goal starts the wait, and after
+    goal_wait_timeout the clock runs without robot2 (it used to wait for ever, and every
+    robot stalled at t = 0)."""
+    from geometry_msgs.msg import PoseStamped
+
+    from spectral_allocator.ros.conversions import pose_stamped
+    from spectral_allocator.ros.qos import GOAL_QOS
+
+    path = save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
+                         tmp_path / "small.yaml")
+    world = ros.node(World, parameter_overrides=[
+        Parameter("robots", value=["robot1", "robot2"]), Parameter("map_file", value=str(path)),
+        Parameter("victims", value=0), Parameter("time_scale", value=4.0),
+        Parameter("goal_wait_timeout", value=1.5)])
+    probe = ros.node(Node, "probe")
+    diagnostics = ros.collect(probe, DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+    goal = probe.create_publisher(PoseStamped, "/robot1/goal_pose", GOAL_QOS)
+    ros.spin(world, probe)
+    assert ros.wait_for(lambda: goal.get_subscription_count())
+    x, y = world.graph.positions[world.graph.num_nodes // 2]
+    goal.publish(pose_stamped(float(x), float(y), 0.0, "map", None))
+    assert ros.wait_for(lambda: world._first_goal_at is not None)
+    assert world._waiting == {"robot2"} and world.sim.time_s == 0.0
+    assert ros.wait_for(lambda: world.sim.time_s > 0.0, timeout=30)
+    assert not world._waiting
+    assert ros.wait_for(lambda: (c := newest(diagnostics, "world: clock")) is not None
+                        and values(c)["running"] == "True")
