@@ -17,7 +17,8 @@ i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
 simulated time by the wall time elapsed times ``time_scale``; the clock starts once
 every robot has sent its first goal (``wait_for_goals``), so agent start-up does not
 count towards the makespan, or ``goal_wait_timeout`` after the first robot's goal, so a
-robot that died before its first goal does not stop the team's clock. ``/world_truth`` (latched JSON) gives the ground truth
+robot that died before its first goal does not stop the team's clock.
+``/world_truth`` (latched JSON) gives the ground truth
 (victims, path lengths, completion, makespan) for the mission report; ``/diagnostics``
 (diagnostic_msgs/DiagnosticArray, 1 Hz) its clock: sim time and time scale.
 
