@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tolerance", type=float, default=0.03,
                         help="allowed relative deviation of a region's workload from its target")
     parser.add_argument("--solver", choices=("auto", "arpack", "lobpcg", "multilevel"), default="auto")
+    parser.add_argument("--balance", choices=("nodes", "time"), default="nodes",
+                        help="nodes: workloads proportional to --capacities; time: each robot's "
+                             "estimated time (way in from its start + a tour of its region, "
+                             "--capacities as relative speeds; needs --starts)")
     parser.add_argument("--max-nodes", type=int, default=DEFAULT_MAX_NODES)
     parser.add_argument("--out", required=True, help="output directory")
     return parser
@@ -82,7 +86,7 @@ def main(argv=None) -> int:
                                      max_nodes=args.max_nodes)
         started = time.perf_counter()
         allocation = allocate(graph, robots, seed=args.seed, start_in_region=args.start_in_region,
-                              tolerance=args.tolerance, solver=args.solver)
+                              tolerance=args.tolerance, solver=args.solver, balance=args.balance)
         elapsed = time.perf_counter() - started
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

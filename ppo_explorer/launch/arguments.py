@@ -39,7 +39,7 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")
     parser.add_argument("--speeds", type=float, nargs="+", default=None,
                         help="one speed per robot (m/s), instead of --speed for all; the "
-                             "allocation does not know them (equal shares)")
+                             "allocation knows them only with --balance-by time (else equal shares)")
     add_graph_arguments(parser)
     parser.add_argument("--blocked-fraction", type=float, default=0.0, metavar="F",
                         help="a fault: this fraction of the graph's nodes (seeded, never a start) "
@@ -48,6 +48,11 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
                         help="never re-partition the remainder when a robot finishes early")
     parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
                         help="how a robot that finishes early gets more work (coordinator parameter)")
+    parser.add_argument("--balance-by", default="nodes", choices=["nodes", "time"],
+                        help="what the regions balance (coordinator parameter balance_by): node "
+                             "counts, or each robot's estimated time (its way into the region and "
+                             "a tour of it at its --speeds, which the coordinator then gets as "
+                             "capacities)")
     parser.add_argument("--heartbeat-timeout", type=float, default=3.0,
                         help="coordinator: a robot silent this long (wall s) is lost")
     parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",

@@ -189,6 +189,10 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
+                        "-p", f"balance_by:={getattr(args, 'balance_by', 'nodes')}",
+                        # Time balance weighs each robot by its speed: the coordinator's capacities.
+                        *(["-p", f"capacities:={_ros_list(args.speeds)}"]
+                          if args.speeds and getattr(args, "balance_by", "nodes") == "time" else []),
                         "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
                         # A lifecycle node the runner brings up (launch.lifecycle).
                         "-p", "autostart:=false",

@@ -67,3 +67,28 @@ def test_module_runs_as_a_command(tmp_path):
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "allocation.png").exists()
+
+
+def test_balance_time_evens_the_estimated_times_and_needs_starts(tmp_path, capsys):
+    """--balance time reaches allocate: the quality report says so and gives the estimated
+    times, whose longest is never longer than the node balance's (allocate keeps the node
+    balance when no round beats it); without starts it is a usage error naming the option."""
+    argv = ["--robots", "3", "--cell-size", "0.5", "--starts", "39,2.5", "38,3", "2,22", "--seed", "1"]
+    from spectral_allocator.core.graph import graph_from_edges
+    from spectral_allocator.core.time_balance import region_times
+
+    longest = {}
+    for balance in ("nodes", "time"):
+        out = tmp_path / balance
+        assert main([*argv, "--balance", balance, "--out", str(out)]) == 0
+        quality = json.loads((out / "allocation.json").read_text())["quality"]
+        assert quality["connected"] and quality["balance"] == balance
+        assert bool(quality.get("region_times_s")) == (balance == "time")
+        read = read_allocation_file(out / "allocation.json")
+        graph = graph_from_edges(read.positions, read.u, read.v, read.w)
+        starts = [graph.nearest_node(x, y) for x, y in ((39, 2.5), (38, 3), (2, 22))]
+        longest[balance] = region_times(graph, read.regions, starts, np.ones(3)).max_s
+        capsys.readouterr()
+    assert longest["time"] <= longest["nodes"] + 1e-9, longest
+    assert main(["--robots", "3", "--balance", "time", "--out", str(tmp_path / "bad")]) == 2
+    assert "balance" in capsys.readouterr().err

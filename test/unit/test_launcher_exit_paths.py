@@ -173,6 +173,14 @@ def test_the_coordinator_gets_the_reallocation_options(tmp_path, small_map, extr
     assert f"reallocation_mode:={mode}" in parameters
 
 
+def test_the_coordinator_gets_balance_by_and_with_time_the_speeds_as_capacities(tmp_path, small_map):
+    default = _parameters(_commands(tmp_path, small_map, "--speeds", "2", "1", "1")["coordinator"])
+    assert "balance_by:=nodes" in default and not any(p.startswith("capacities:=") for p in default)
+    timed = _parameters(_commands(tmp_path, small_map, "--balance-by", "time",
+                                  "--speeds", "2", "1", "1")["coordinator"])
+    assert "balance_by:=time" in timed and "capacities:=[2.0, 1.0, 1.0]" in timed
+
+
 def test_every_agent_gets_the_policy_pin_as_a_string(tmp_path, small_map):
     """An all-digit SHA-256 must reach the agents as a string parameter, not an integer."""
     pin = "0123456789" * 6 + "0123"
