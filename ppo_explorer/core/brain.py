@@ -48,6 +48,13 @@ from spectral_allocator.core.graph import MapGraph
 Chooser = Callable[[ExplorationEngine, int], int]
 
 
+#: The agent's model builds all-pairs tables only for graphs up to this many nodes, in
+#: the callback of its first decision: all-pairs of 3,600 nodes took about 5 s with four
+#: agents on two cores, long enough for the coordinator to call every robot lost (no
+#: heartbeat meanwhile). Above it each decision runs one bounded Dijkstra (milliseconds);
+#: the candidates and features are the same either way.
+AGENT_DENSE_MAX_NODES = 1000
+
 class AgentBrain:
     """One robot's view of the mission and its next-goal decision.
 
@@ -277,7 +284,7 @@ class AgentBrain:
             k = len(self.robots)
             labels = np.where(self._labels >= 0, self._labels, self._me())
             self.engine = ObservedEngine(self.graph, np.full(k, node, dtype=np.int64), self.speed,
-                                         mode="SG", labels=labels)
+                                         mode="SG", labels=labels, dense_max_nodes=AGENT_DENSE_MAX_NODES)
             self.engine.observe_explored(np.flatnonzero(self._explored), self._me())
             self.engine.observe_unreachable(np.flatnonzero(self._unreachable), self._me())
             for name in self._peers:
