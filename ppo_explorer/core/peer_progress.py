@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from spectral_allocator.core.progress_stream import decode_nodes, snapshot_max_chars
+
 #: Characters of a progress document besides its two node id lists.
 PROGRESS_FIELDS_CHARS = 4096
 #: Simulated seconds a teammate's clock may run ahead of this robot's.
@@ -29,7 +31,7 @@ CLOCK_SLACK_S = 30.0
 def progress_char_limit(graph) -> int:
     """The longest ``/progress`` text a teammate can send about ``graph``."""
     ids_chars = len(json.dumps(list(graph.node_ids), separators=(",", ":")))
-    return PROGRESS_FIELDS_CHARS + 2 * ids_chars
+    return PROGRESS_FIELDS_CHARS + 2 * ids_chars + 2 * snapshot_max_chars(graph.num_nodes)
 
 
 def cell_size(graph) -> float:
@@ -63,24 +65,29 @@ class PeerMotion:
         self.clock_slack_s = float(clock_slack_s)
         self._last: dict[str, tuple[float, int]] = {}       # name -> (time_s, node index)
         self._claimed: dict[str, np.ndarray] = {}           # name -> explored as it said
+        self._seq: dict[str, int] = {}                      # name -> last accepted seq
+        self._gap_origin: dict[str, tuple[float, int]] = {}  # name -> (time_s, node) before a loss
 
     def refusal(self, progress: dict, own_time_s: float) -> str | None:
-        """Why ``progress`` (parsed, of this graph) is impossible; None if it is possible.
+        """Why ``progress`` is impossible, or None (:meth:`check` without its snapshot's news)."""
+        return self.check(progress, own_time_s)[0]
+
+    def check(self, progress: dict, own_time_s: float) -> tuple[str | None, dict]:
+        """Why ``progress`` (parsed, of this graph) is impossible (None if possible), and
+        what its snapshot adds to what was heard of the teammate: ``{"explored": [ids],
+        "unreachable": [ids]}`` (empty without a snapshot).
 
         A possible one becomes the teammate's last position (call only once per message).
+        Nodes claimed in the message's delta are bounded from the teammate's last
+        message; nodes only its snapshot holds (sent in messages lost here) from its last
+        message before the loss.
         """
         name, time_s, graph = progress["robot"], progress["time_s"], self.graph
+        nothing = {"explored": [], "unreachable": []}
         if time_s > own_time_s + self.clock_slack_s:
             return (f"{name}'s time {time_s:.1f} s is ahead of this robot's {own_time_s:.1f} s "
-                    f"by more than {self.clock_slack_s:g} s")
+                    f"by more than {self.clock_slack_s:g} s"), nothing
         node = _index(graph, progress["node"])
-        if name in self._last:
-            since, origin = self._last[name]
-            elapsed = max(0.0, time_s - since)
-        elif node is not None:
-            origin, elapsed = node, time_s
-        else:
-            origin, elapsed = None, 0.0
         claimed = self._claimed.get(name)
         if claimed is None:
             claimed = np.zeros(graph.num_nodes, dtype=bool)
@@ -89,19 +96,55 @@ class PeerMotion:
         new = explored[~claimed[explored]] if explored.size else explored
         if node is not None:
             new = np.append(new, node)
-        if origin is not None and new.size:
-            reach = self.max_speed * elapsed + self.tolerance
-            distance = np.hypot(*(graph.positions[new] - graph.positions[origin]).T)
-            far = int(np.argmax(distance))
-            if distance[far] > reach:
-                return (f"{name} claims node {graph.node_ids[int(new[far])]!r} "
-                        f"{distance[far]:.1f} m from where it was {elapsed:.1f} s before "
-                        f"(at most {reach:.1f} m at {self.max_speed:g} m/s)")
-        claimed = claimed.copy()
+        last_seq = self._seq.get(name)
+        seq = progress.get("seq", 0)
+        gap = last_seq is not None and seq > last_seq + 1
+        gap_origin = self._gap_origin.get(name, self._last.get(name)) if gap or name in self._gap_origin \
+            else None
+        reason = self._reach_refusal(name, new, self._last.get(name), node, time_s)
+        recovered, added = np.empty(0, dtype=np.int64), nothing
+        if reason is None and progress.get("snapshot") is not None:
+            try:
+                seen = {field: decode_nodes(progress["snapshot"][field], graph.num_nodes, f"snapshot.{field}")
+                        for field in ("explored", "unreachable")}
+            except ValueError as error:
+                return str(error), nothing
+            recovered = np.flatnonzero(seen["explored"] & ~claimed)
+            recovered = recovered[~np.isin(recovered, explored)]
+            reason = self._reach_refusal(name, recovered, gap_origin or self._last.get(name), node, time_s)
+            added = {"explored": [graph.node_ids[i] for i in recovered.tolist()],
+                     "unreachable": [graph.node_ids[i] for i in np.flatnonzero(seen["unreachable"]).tolist()]}
+        if reason is not None:
+            return reason, nothing
         claimed[explored] = True
+        claimed[recovered] = True
         self._claimed[name] = claimed
+        if progress.get("snapshot") is not None:
+            self._gap_origin.pop(name, None)
+        elif gap and name not in self._gap_origin and name in self._last:
+            self._gap_origin[name] = self._last[name]
+        self._seq[name] = max(seq, last_seq if last_seq is not None else 0)
         if node is not None:
             self._last[name] = (max(time_s, self._last.get(name, (time_s,))[0]), node)
+        return None, added
+
+    def _reach_refusal(self, name: str, new: np.ndarray, last, node, time_s: float) -> str | None:
+        """Why the nodes ``new`` are out of reach from ``last`` ((time, node) or None)."""
+        if last is not None:
+            origin, elapsed = last[1], max(0.0, time_s - last[0])
+        elif node is not None:
+            origin, elapsed = node, time_s
+        else:
+            return None
+        if not new.size:
+            return None
+        reach = self.max_speed * elapsed + self.tolerance
+        distance = np.hypot(*(self.graph.positions[new] - self.graph.positions[origin]).T)
+        far = int(np.argmax(distance))
+        if distance[far] > reach:
+            return (f"{name} claims node {self.graph.node_ids[int(new[far])]!r} "
+                    f"{distance[far]:.1f} m from where it was {elapsed:.1f} s before "
+                    f"(at most {reach:.1f} m at {self.max_speed:g} m/s)")
         return None
 
 

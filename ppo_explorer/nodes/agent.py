@@ -17,8 +17,9 @@ reached within ``max(goal_timeout_min, goal_timeout_slack * path / speed)`` s of
 pose clock (:mod:`ppo_explorer.core.goal_timeout`: the node is then unreachable and
 never chosen again); ``plan`` (nav_msgs/Path, the shortest path it was sent along
 to that goal, for RViz, as Nav2's planner publishes ``plan``); ``/progress``
-(cumulative explored and unreachable nodes, node, goal, done flag) after every
-decision and every
+(the explored and unreachable nodes new since the previous message, every
+``snapshot_period`` s both whole sets as bitsets, node, goal, done flag:
+:mod:`spectral_allocator.core.progress_stream`) after every decision and every
 ``progress_period`` s; ``/heartbeat`` every ``heartbeat_period`` s;
 ``/victim_reports``, resent every ``report_period`` s until ``/victim_acks``
 acknowledges them.
@@ -65,6 +66,7 @@ from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
+from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     parse_allocation_msg,
@@ -133,6 +135,9 @@ PARAMETERS = (
     ("max_cells", DEFAULT_MAX_CELLS, "occupancy grids with more cells (width x height) are refused "
                                      "before any array is made"),
     ("progress_period", 0.25, "progress publishing period (wall s)"),
+    ("snapshot_period", DEFAULT_SNAPSHOT_PERIOD_S,
+     "a progress message carries the robot's whole explored and unreachable sets (bitsets) this "
+     "often (wall s); the others carry what is new since the previous one"),
     ("heartbeat_period", 0.5, "heartbeat period (wall s)"),
     ("report_period", 1.0, "victim reports are resent this often until acknowledged (wall s)"),
     ("coordinator_timeout", 10.0, "an allocation from another coordinator_id than the one followed "
@@ -150,6 +155,7 @@ RANGES = {
     "max_nodes": count(1),
     "max_cells": count(1),
     "progress_period": positive(),
+    "snapshot_period": positive(),
     "heartbeat_period": positive(),
     "report_period": positive(),
     "coordinator_timeout": positive(),
@@ -215,6 +221,7 @@ class ExplorerAgent(Node):
         #: The reason of the last refusal of each kind.
         self.last_refusal: dict[str, str] = {}
         self._motion: PeerMotion | None = None
+        self._sender = ProgressSender(p["snapshot_period"])
         self._progress_limit = PROGRESS_FIELDS_CHARS
         self.outbox = VictimOutbox(self.robot_id, p["report_period"])
         # Sequence numbers start at the wall clock in ms, so that a restarted agent's
@@ -321,6 +328,7 @@ class ExplorerAgent(Node):
         if self.brain.set_graph(graph):
             speed = self.params["max_peer_speed"] or PEER_SPEED_FACTOR * self.params["speed"]
             self._motion = PeerMotion(graph, speed, 4 * cell_size(graph) + self.params["goal_tolerance"])
+            self._sender.reset()    # node indices changed: the next message is a snapshot
             self._progress_limit = progress_char_limit(graph)
             kept = f", {len(self.brain.own_explored)} of its {carried} explored nodes kept" if carried else ""
             self.get_logger().info(f"{self.robot_id}: map {self.brain.map_id} of {graph.num_nodes} "
@@ -421,9 +429,12 @@ class ExplorerAgent(Node):
             return self._refuse_progress(self._not_in_team(robot))
         if progress["map_id"] != self.brain.map_id or self._motion is None:
             return    # another map's: nothing to apply here
-        why = self._motion.refusal(progress, self.brain.time_s)
+        why, recovered = self._motion.check(progress, self.brain.time_s)
         if why is not None:
             return self._refuse_progress(why)
+        if recovered["explored"] or recovered["unreachable"]:
+            progress = dict(progress, explored=progress["explored"] + recovered["explored"],
+                            unreachable=progress["unreachable"] + recovered["unreachable"])
         self.brain.on_peer(progress)
 
     def _not_in_team(self, robot: str) -> str:
@@ -450,11 +461,13 @@ class ExplorerAgent(Node):
             return
         self._seq += 1
         ids = brain.graph.node_ids
+        out = self._sender.next(brain.own_explored, brain.own_unreachable, brain.graph, time.monotonic())
         self._progress_pub.publish(progress_msg(
             self.robot_id, self._seq, brain.epoch, brain.map_id, brain.time_s,
             None if brain.node is None else ids[brain.node],
             None if brain.goal is None else ids[brain.goal], brain.done,
-            list(brain.own_explored), list(brain.own_unreachable)))
+            out.explored, out.unreachable, explored_count=out.explored_count,
+            unreachable_count=out.unreachable_count, snapshot=out.snapshot))
 
     def _publish_heartbeat(self) -> None:
         self._heartbeat_seq += 1

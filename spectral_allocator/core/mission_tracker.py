@@ -41,6 +41,7 @@ import numpy as np
 
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef, motion_refusal, stalled
+from spectral_allocator.core.progress_stream import decode_nodes
 from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for, reallocate_remaining
 from spectral_allocator.core.victim_record import MAX_CONFLICTS, MAX_SIGHTINGS, consensus, sighting
 
@@ -65,6 +66,10 @@ class RobotTrack:
     heartbeat_at: float | None = None   # wall time (s) of the last heartbeat
     advanced_at: float | None = None    # wall time (s) it last explored, moved or finished
     ref: MotionRef | None = None        # where it was at its last accepted progress
+    #: Its stream lost a message since its last snapshot: ``gap_ref`` is where it was at
+    #: the last message before the loss, which bounds what the next snapshot adds.
+    behind: bool = False
+    gap_ref: MotionRef | None = None
 
 
 class MissionTracker:
@@ -276,12 +281,31 @@ class MissionTracker:
         fresh = np.unique(nodes[~self.explored[nodes]]) if nodes.size else nodes
         fresh_given_up = np.unique(given_up[~self.given_up[given_up]]) if given_up.size else given_up
         here = None if progress["node"] is None else self.graph.index_of(progress["node"])
+        # A skipped seq, or a first message heard after others were sent (a restarted
+        # coordinator): what came before arrives with the next snapshot.
+        gap = progress["seq"] > track.seq + 1 and (track.seq >= 0 or progress["seq"] > 1)
+        behind, gap_ref = track.behind or gap, track.gap_ref if track.behind else track.ref
+        recovered = np.empty(0, dtype=np.int64)
+        if progress.get("snapshot") is not None:
+            seen = {field: decode_nodes(progress["snapshot"][field], self.graph.num_nodes,
+                                        f"snapshot.{field}") for field in ("explored", "unreachable")}
+            recovered = np.setdiff1d(np.flatnonzero(seen["explored"] & ~self.explored), fresh)
+            fresh_given_up = np.union1d(fresh_given_up, np.flatnonzero(seen["unreachable"] & ~self.given_up))
         if self.limits is not None and now_s is not None:
             claimed = fresh if here is None else np.append(fresh, here)
             reason = motion_refusal(self.graph.positions[claimed], track.ref, progress["time_s"],
                                     now_s, self.limits)
+            if reason is None and recovered.size:
+                # What the lost messages held was explored after the last message before
+                # the loss: bounded from there, not from the newest message.
+                reason = motion_refusal(self.graph.positions[recovered], gap_ref if behind else track.ref,
+                                        progress["time_s"], now_s, self.limits)
             if reason is not None:
                 raise ValueError(f"progress of {name}: {reason}")
+        fresh = np.union1d(fresh, recovered) if recovered.size else fresh
+        if progress.get("snapshot") is not None:
+            behind, gap_ref = False, None
+        track.behind, track.gap_ref = behind, gap_ref if behind else None
         if self.store is not None and fresh.size:
             self.store.add_explored(fresh.tolist(), max(self.time_s, progress["time_s"]))
         if self.store is not None and fresh_given_up.size:
@@ -291,9 +315,10 @@ class MissionTracker:
         if fresh.size:
             self.explored[fresh] = True
         self.given_up[fresh_given_up] = True
-        advanced = (nodes.size > track.explored or progress["node"] != track.node
+        count = progress.get("explored_count", int(nodes.size))
+        advanced = (count > track.explored or progress["node"] != track.node
                     or (progress["done"] and track.done_epoch != self.epoch))
-        track.explored = int(nodes.size)
+        track.explored = int(count)
         track.node, track.goal = progress["node"], progress["goal"]
         self.time_s = max(self.time_s, progress["time_s"])
         if now_s is not None and here is not None:
@@ -578,7 +603,7 @@ class MissionTracker:
             age = None if track.heartbeat_at is None else round(now_s - track.heartbeat_at, 3)
             robots[name] = {"state": track.state, "node": track.node, "goal": track.goal,
                             "explored": track.explored, "done": track.done_epoch == self.epoch,
-                            "heartbeat_age_s": age}
+                            "heartbeat_age_s": age, "behind": track.behind}
         return {"epoch": self.epoch, "map_id": self.map_id, "time_s": self.time_s,
                 "nodes_total": n, "nodes_explored": explored, "coverage": explored / n,
                 "nodes_unreachable": int(unreachable.size),

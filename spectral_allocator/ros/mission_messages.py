@@ -9,11 +9,14 @@ message and keeps its last good state (it never crashes on a message).
 =================  ======================================  ===========================
 schema             topic (direction)                       fields
 =================  ======================================  ===========================
-``progress``       ``/progress`` (agent -> coordinator,    robot, seq, epoch, map_id,
+``progress`` (v2)  ``/progress`` (agent -> coordinator,    robot, seq, epoch, map_id,
                    other agents)                           time_s, node, goal, done,
-                                                           explored (cumulative ids),
-                                                           unreachable (cumulative ids,
-                                                           optional: absent = [])
+                                                           explored, unreachable (ids
+                                                           new since the previous seq),
+                                                           explored_count,
+                                                           unreachable_count, snapshot
+                                                           (optional: both cumulative
+                                                           sets as bitsets)
 ``heartbeat``      ``/heartbeat`` (agent -> coordinator)   robot, seq, state
 ``victim_report``  ``/victim_reports`` (agent -> coord.)   robot, report_id, victim_id,
                                                            x, y, time_s
@@ -48,9 +51,13 @@ import re
 from std_msgs.msg import String
 
 from spectral_allocator.core.graph import parse_json_text
+from spectral_allocator.core.progress_stream import snapshot_max_chars
 
 SCHEMA_PREFIX = "spectral_allocator/"
 VERSION = 1
+#: ``progress`` is at version 2 (deltas and snapshots, :mod:`spectral_allocator.core.progress_stream`);
+#: a version 1 message (cumulative lists) is refused with the reason.
+PROGRESS_VERSION = 2
 #: Mission messages longer than this are refused before parsing (a cumulative
 #: progress list of 2e5 node ids fits).
 MAX_MESSAGE_CHARS = 4 * 1024 * 1024
@@ -75,19 +82,22 @@ def head_robot(text: str) -> str | None:
 
 def progress_max_chars(node_ids) -> int:
     """The longest progress a team on a graph of ``node_ids`` can send: every node in
-    ``explored`` and in ``unreachable``, the longest id as node and goal, and the rest."""
-    ids = json.dumps(list(node_ids), separators=(",", ":"))
+    ``explored`` and in ``unreachable`` (the first message after a map change carries
+    what was kept of the old one), both snapshots, the longest id as node and goal, and
+    the rest."""
+    node_ids = list(node_ids)
+    ids = json.dumps(node_ids, separators=(",", ":"))
     longest = max((len(json.dumps(i)) for i in node_ids), default=1)
-    return 2 * len(ids) + 2 * longest + 1024
+    return 2 * len(ids) + 2 * snapshot_max_chars(len(node_ids)) + 2 * longest + 1024
 
 
-def to_msg(schema: str, fields: dict) -> String:
+def to_msg(schema: str, fields: dict, version: int = VERSION) -> String:
     """A versioned document of ``schema`` as compact JSON in a ``std_msgs/String``."""
-    document = {"schema": SCHEMA_PREFIX + schema, "version": VERSION, **fields}
+    document = {"schema": SCHEMA_PREFIX + schema, "version": version, **fields}
     return String(data=json.dumps(document, separators=(",", ":"), allow_nan=False))
 
 
-def _document(msg, schema: str) -> dict:
+def _document(msg, schema: str, version: int = VERSION) -> dict:
     text = msg.data if isinstance(msg, String) else msg
     if not isinstance(text, str):
         raise ValueError(f"{schema}: expected JSON text, got {type(text).__name__}")
@@ -96,8 +106,9 @@ def _document(msg, schema: str) -> dict:
         raise ValueError(f"{schema}: top level must be an object, got {type(document).__name__}")
     if document.get("schema") != SCHEMA_PREFIX + schema:
         raise ValueError(f"schema: {document.get('schema')!r} is not {SCHEMA_PREFIX + schema!r}")
-    if document.get("version") != VERSION:
-        raise ValueError(f"version: {document.get('version')!r} is not supported (expected {VERSION})")
+    if document.get("version") != version:
+        raise ValueError(f"version: {document.get('version')!r} of {schema} is not supported "
+                         f"(expected {version})")
     return document
 
 
@@ -152,25 +163,46 @@ def _optional_node(document, field: str):
 # --------------------------------------------------------------------------- agent -> coordinator
 
 def progress_msg(robot: str, seq: int, epoch: int, map_id: str, time_s: float, node, goal,
-                 done: bool, explored, unreachable=()) -> String:
-    return to_msg("progress", {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id,
-                               "time_s": time_s, "node": node, "goal": goal, "done": done,
-                               "explored": list(explored), "unreachable": list(unreachable)})
+                 done: bool, explored, unreachable=(), *, explored_count: int | None = None,
+                 unreachable_count: int | None = None, snapshot: dict | None = None) -> String:
+    """``explored``/``unreachable``: ids new since the previous message; the counts (the
+    cumulative sets' sizes) default to the lists' lengths; ``snapshot``: the
+    :class:`~spectral_allocator.core.progress_stream.Outgoing` snapshot, or None."""
+    explored, unreachable = list(explored), list(unreachable)
+    fields = {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id, "time_s": time_s,
+              "node": node, "goal": goal, "done": done, "explored": explored,
+              "unreachable": unreachable,
+              "explored_count": len(explored) if explored_count is None else explored_count,
+              "unreachable_count": len(unreachable) if unreachable_count is None else unreachable_count}
+    if snapshot is not None:
+        fields["snapshot"] = snapshot
+    return to_msg("progress", fields, PROGRESS_VERSION)
 
 
 def parse_progress(msg) -> dict:
-    """Progress of one agent: its cumulative explored nodes, where it is and goes.
+    """Progress of one agent (version 2): the nodes it explored and gave up since its
+    previous message, the sizes of its cumulative sets, where it is and goes.
 
     ``done``: its region (of allocation ``epoch``) is explored as far as it knows.
-    ``node``/``goal`` may be null before it has a pose / a goal. ``unreachable``: the
-    goals it gave up (not reached in time), cumulative; absent (an older agent) = [].
+    ``node``/``goal`` may be null before it has a pose / a goal. ``snapshot``: None, or
+    ``{"explored": text, "unreachable": text}`` (bitsets, not decoded here: the
+    receiver knows the graph, :func:`~spectral_allocator.core.progress_stream.decode_nodes`).
     """
-    d = _document(msg, "progress")
-    return {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "epoch": _int(d, "epoch"),
-            "map_id": _name(d, "map_id"), "time_s": _number(d, "time_s", minimum=0.0),
-            "node": _optional_node(d, "node"), "goal": _optional_node(d, "goal"),
-            "done": _bool(d, "done"), "explored": _node_ids(d, "explored"),
-            "unreachable": _node_ids(d, "unreachable") if "unreachable" in d else []}
+    d = _document(msg, "progress", PROGRESS_VERSION)
+    progress = {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "epoch": _int(d, "epoch"),
+                "map_id": _name(d, "map_id"), "time_s": _number(d, "time_s", minimum=0.0),
+                "node": _optional_node(d, "node"), "goal": _optional_node(d, "goal"),
+                "done": _bool(d, "done"), "explored": _node_ids(d, "explored"),
+                "unreachable": _node_ids(d, "unreachable")}
+    for field in ("explored", "unreachable"):
+        progress[f"{field}_count"] = _int(d, f"{field}_count", minimum=len(progress[field]))
+    snapshot = d.get("snapshot")
+    if snapshot is not None:
+        if not (isinstance(snapshot, dict) and set(snapshot) == {"explored", "unreachable"}
+                and all(isinstance(v, str) for v in snapshot.values())):
+            raise ValueError("snapshot: expected {\"explored\": text, \"unreachable\": text}")
+    progress["snapshot"] = snapshot
+    return progress
 
 
 def heartbeat_msg(robot: str, seq: int, state: str) -> String:
@@ -319,6 +351,7 @@ __all__ = [
     "HEAD_CHARS",
     "HEADLESS_MAX_CHARS",
     "HEARTBEAT_MAX_CHARS",
+    "PROGRESS_VERSION",
     "ROBOT_STATES",
     "VICTIM_REPORT_MAX_CHARS",
     "head_robot",

@@ -48,7 +48,8 @@ def test_messages_round_trip():
     msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])
     assert parse_progress(msg) == {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
                                    "time_s": 1.5, "node": 7, "goal": None, "done": False,
-                                   "explored": [1, 2, 7], "unreachable": []}
+                                   "explored": [1, 2, 7], "unreachable": [], "explored_count": 3,
+                                   "unreachable_count": 0, "snapshot": None}
     assert parse_heartbeat(heartbeat_msg("r", 1, "done"))["state"] == "done"
     report = parse_victim_report(victim_report_msg("r", "r/4", 4, 1.0, 2.0, 3.0))
     assert report["victim_id"] == 4 and report["report_id"] == "r/4"
@@ -70,6 +71,9 @@ def test_messages_round_trip():
     ({"explored": [1, [2]]}, r"explored\[1\]: \[2\] is not a node id"),
     ({"done": 1}, "done: 1 must be true or false"),
     ({"robot": ""}, "robot: '' must be a non-empty string"),
+    ({"explored_count": 0}, "explored_count: 0 must be an integer >= 1"),
+    ({"snapshot": {"explored": "eJw="}}, "snapshot: expected"),
+    ({"version": 1}, "version: 1 of progress is not supported .expected 2."),
 ])
 def test_bad_progress_is_refused_naming_the_field(fields, error):
     good = json.loads(progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1]).data)
@@ -87,7 +91,7 @@ def test_wrong_schema_and_version_are_refused():
     with pytest.raises(ValueError, match="schema: 'spectral_allocator/heartbeat' is not"):
         parse_progress(msg)
     document = json.loads(msg.data) | {"version": 2}
-    with pytest.raises(ValueError, match="version: 2 is not supported"):
+    with pytest.raises(ValueError, match="version: 2 of heartbeat is not supported"):
         parse_heartbeat(String(data=json.dumps(document)))
     with pytest.raises(ValueError, match="state: 'asleep'"):
         parse_heartbeat(String(data=json.dumps(json.loads(msg.data) | {"state": "asleep"})))

@@ -20,6 +20,7 @@ from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.mission_store import MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import (
+    PROGRESS_VERSION,
     parse_mission_status,
     parse_progress,
     progress_msg,
@@ -131,11 +132,14 @@ def test_observed_engine_drops_unreachable_nodes_from_the_candidates():
 
 def test_progress_round_trip_with_unreachable_and_without_it():
     msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7], [9, "x"])
-    assert parse_progress(msg)["unreachable"] == [9, "x"]
+    parsed = parse_progress(msg)
+    assert parsed["unreachable"] == [9, "x"] and parsed["unreachable_count"] == 2
+    # Version 1 (cumulative lists, "unreachable" optional) is refused with the reason.
     older = to_msg("progress", {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
                                 "time_s": 1.5, "node": 7, "goal": None, "done": False,
                                 "explored": [1]})
-    assert parse_progress(older)["unreachable"] == []          # an older agent: none
+    with pytest.raises(ValueError, match="version: 1 of progress is not supported"):
+        parse_progress(older)
 
 
 @pytest.mark.parametrize("value, error", [
@@ -144,9 +148,10 @@ def test_progress_round_trip_with_unreachable_and_without_it():
     ([1.5], r"unreachable\[0\]"), ([{"id": 1}], r"unreachable\[0\]")])
 def test_malformed_unreachable_fields_are_refused(value, error):
     fields = {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc", "time_s": 1.5, "node": 7,
-              "goal": None, "done": False, "explored": [1], "unreachable": value}
+              "goal": None, "done": False, "explored": [1], "unreachable": value,
+              "explored_count": 1, "unreachable_count": 9}
     with pytest.raises(ValueError, match=error):
-        parse_progress(to_msg("progress", fields))
+        parse_progress(to_msg("progress", fields, PROGRESS_VERSION))
 
 
 def test_mission_status_unreachable_fields_are_optional_and_checked():
