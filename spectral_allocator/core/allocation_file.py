@@ -23,6 +23,7 @@ import numpy as np
 
 from spectral_allocator.core.allocation import ALLOCATION_SCHEMA
 from spectral_allocator.core.map_file import write_map_yaml
+from spectral_allocator.core.overlays import cell_values
 
 #: Version of the allocation *file* (the ``/allocation`` message stays at version 1).
 ALLOCATION_FILE_VERSION = 2
@@ -114,8 +115,7 @@ def region_label_image(allocation, *, unassigned: int = 0) -> np.ndarray | None:
         return None
     node_label = np.asarray(allocation.labels, dtype=np.int32) + 1
     node_label[node_label == 0] = unassigned
-    lookup = np.concatenate([np.zeros(1, dtype=np.int32), node_label])
-    return lookup[layout.cell_nodes + 1]
+    return cell_values(layout.cell_nodes, node_label, 0)
 
 
 def write_region_image(allocation, out_dir) -> dict | None:

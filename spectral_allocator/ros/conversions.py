@@ -5,7 +5,11 @@
 * an allocation document (:meth:`Allocation.to_document`) <-> ``std_msgs/String``
   carrying compact JSON (:func:`allocation_msg`, :func:`parse_allocation_msg`);
 * an :class:`~spectral_allocator.core.allocation.Allocation` -> ``visualization_msgs/MarkerArray``
-  for RViz (:func:`region_markers`).
+  for RViz (:func:`region_markers`);
+* per-node labels or exploration masks -> ``nav_msgs/OccupancyGrid`` overlays on the
+  map's grid (:func:`region_grid_msg`, :func:`coverage_grid_msg`): one message of at
+  most :data:`~spectral_allocator.core.overlays.MAX_OVERLAY_CELLS` cells, whatever
+  the size of the fleet or the graph.
 
 Every function that reads a message validates it and raises :class:`ValueError`
 naming the field and the value, so a node can log the reason and carry on.
@@ -35,6 +39,12 @@ from spectral_allocator.core.occupancy_graph import (
     GraphRecipe,
     OccupancyThresholds,
     graph_from_occupancy,
+)
+from spectral_allocator.core.overlays import (
+    MAX_OVERLAY_CELLS,
+    Overlay,
+    coverage_overlay,
+    region_overlay,
 )
 
 #: Allocation messages longer than this many characters are refused before parsing
@@ -187,6 +197,43 @@ def _time_msg(stamp) -> Time:
     if hasattr(stamp, "to_msg"):  # rclpy.time.Time
         return stamp.to_msg()
     return stamp
+
+
+# --------------------------------------------------------------------------- overlays
+
+def region_grid_msg(graph: MapGraph, labels, frame_id: str | None = None, stamp=None, *,
+                    max_cells: int = MAX_OVERLAY_CELLS) -> OccupancyGrid:
+    """The regions as an ``OccupancyGrid`` on the map's grid (origin, resolution).
+
+    ``labels[i]``: region (robot index) of node i, -1 for a node no robot reaches.
+    Cell values (:mod:`spectral_allocator.core.overlays`): -1 (unknown) for a cell of
+    no node, 0 for an unreached node, ``1 + (label * 37) % 100`` for region ``label``
+    (distinct for up to 100 regions; :func:`~spectral_allocator.core.overlays.region_of_values`
+    decodes), so that RViz's ``costmap`` or ``map`` colour scheme shows every region
+    apart. Maps of over ``max_cells`` cells are down-sampled by an integer factor
+    (same origin, resolution times the factor). ``ValueError`` for a graph with no
+    grid layout or labels of the wrong shape.
+    """
+    overlay = region_overlay(graph, labels, max_cells=max_cells)
+    return _overlay_msg(overlay, frame_id or graph.frame_id, stamp)
+
+
+def coverage_grid_msg(graph: MapGraph, explored_mask, unreachable_mask=None,
+                      frame_id: str | None = None, stamp=None, *,
+                      max_cells: int = MAX_OVERLAY_CELLS) -> OccupancyGrid:
+    """Exploration progress as an ``OccupancyGrid`` on the map's grid.
+
+    Per node masks (length ``graph.num_nodes``); a cell is 100 for an explored node,
+    50 for an unreachable one (explored wins), 0 for one still open, -1 for a cell
+    of no node. Layout, down-sampling and errors as in :func:`region_grid_msg`.
+    """
+    overlay = coverage_overlay(graph, explored_mask, unreachable_mask, max_cells=max_cells)
+    return _overlay_msg(overlay, frame_id or graph.frame_id, stamp)
+
+
+def _overlay_msg(overlay: Overlay, frame_id: str, stamp) -> OccupancyGrid:
+    return occupancy_msg_from_grid(overlay.values, overlay.resolution, overlay.origin,
+                                   frame_id, stamp)
 
 
 # --------------------------------------------------------------------------- allocation
@@ -457,6 +504,7 @@ __all__ = [
     "DEFAULT_MAX_CELLS",
     "MAX_MARKER_POINTS",
     "allocation_msg",
+    "coverage_grid_msg",
     "graph_from_occupancy_msg",
     "occupancy_from_msg",
     "team_graph_from_msg",
@@ -465,6 +513,7 @@ __all__ = [
     "parse_pose_stamped",
     "parse_pose_with_covariance_stamped",
     "pose_stamped",
+    "region_grid_msg",
     "region_markers",
     "victim_markers",
 ]
