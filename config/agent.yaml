@@ -32,6 +32,8 @@
     max_cells: 64000000
     # progress publishing period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     progress_period: 0.25
+    # a progress message carries the robot's whole explored and unreachable sets (bitsets) this often (wall s); the others carry what is new since the previous one; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    snapshot_period: 2.0
     # heartbeat period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     heartbeat_period: 0.5
     # victim reports are resent this often until acknowledged (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
@@ -40,6 +42,8 @@
     coordinator_timeout: 10.0
     # the fastest a teammate moves (m/s): its progress claiming nodes farther is refused; 0 = 4 x speed; range 0 .. 1e+09 (no upper limit)
     max_peer_speed: 0.0
+    # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
+    peer_source: "progress"
     # std_msgs/String JSON allocation (subscribed, latched)
     allocation_topic: "/allocation"
     # nav_msgs/OccupancyGrid (subscribed, latched)
@@ -66,3 +70,5 @@
     acks_topic: "/victim_acks"
     # std_msgs/String JSON mission status (subscribed, latched)
     status_topic: "/mission_status"
+    # std_msgs/String JSON team coverage digest (subscribed with peer_source 'coverage', latched)
+    coverage_topic: "/coverage"

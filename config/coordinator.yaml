@@ -46,6 +46,8 @@
     victim_merge_radius: 1.0
     # mission_status publishing period (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     status_period: 0.5
+    # the team coverage digest (coverage) and coverage_grid are published this often (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    coverage_period: 1.0
     # a robot whose heartbeat is silent this long (wall s) is lost: its unexplored nodes go to the others (new epoch); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     heartbeat_timeout: 3.0
     # a robot of the allocation never heard this long (wall s) after the mission's first allocation is lost like a silent one; 0 = never; range 0 .. 1e+09 (no upper limit)
@@ -90,5 +92,11 @@
     status_topic: "mission_status"
     # visualization_msgs/MarkerArray victims (published)
     victim_markers_topic: "victim_markers"
+    # std_msgs/String JSON team coverage digest (published, latched)
+    coverage_topic: "coverage"
+    # nav_msgs/OccupancyGrid regions overlay (published, latched)
+    region_grid_topic: "allocation_grid"
+    # nav_msgs/OccupancyGrid coverage overlay (published, latched)
+    coverage_grid_topic: "coverage_grid"
     # configure and activate at start (false: wait for a lifecycle manager's change_state, e.g. nav2_lifecycle_manager or the mission launcher)
     autostart: true

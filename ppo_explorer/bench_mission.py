@@ -422,9 +422,19 @@ def main(argv=None) -> int:
     parser.add_argument("--time-scale", type=float, default=None, help="override the scale's time scale")
     parser.add_argument("--timeout", type=float, default=None, help="override the scale's timeout (wall s)")
     parser.add_argument("--domain-id", type=int, default=None)
+    parser.add_argument("--scale", type=int, default=None, metavar="ROBOTS",
+                        help="the scale harness instead (ppo_explorer.bench_scale): ROBOTS emulated "
+                             "robots against the real coordinator on a --nodes office")
+    parser.add_argument("--nodes", type=int, default=100_000, help="graph nodes of the --scale office")
     parser.add_argument("--costs", action="store_true",
                         help="only time an agent's per-message work on the 10,078-node map (no DDS)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.scale is not None:
+        from ppo_explorer import bench_scale
+
+        out = args.out if args.out != parser.get_default("out") else f"out/bench_scale_{args.scale}"
+        return bench_scale.main(args.scale, args.nodes, out=out, seed=args.seed, time_scale=args.time_scale,
+                                timeout=args.timeout, domain_id=args.domain_id)
     if args.costs:
         costs = per_message_costs()
         print(f"{costs['nodes']} nodes: parse_progress of {costs['progress_ids']} ids "

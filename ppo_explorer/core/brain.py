@@ -226,6 +226,28 @@ class AgentBrain:
         self._peers[name] = (node, goal, progress["done"])
         self._place_peer(name)
 
+    def on_coverage(self, explored, unreachable, robots: dict) -> int:
+        """The coordinator's team coverage digest: ``explored`` / ``unreachable`` node masks
+        of this graph and each robot's ``{node, goal, done}``; returns how many nodes were
+        new here. Only who explored a node is unknown: the region's robot is taken."""
+        if self.graph is None or self._labels is None:
+            return 0
+        fresh = np.flatnonzero(np.asarray(explored, dtype=bool) & ~self._explored)
+        given_up = np.flatnonzero(np.asarray(unreachable, dtype=bool) & ~self._explored & ~self._unreachable)
+        ids = self.graph.node_ids
+        new = 0
+        for nodes, observe in ((fresh, self.on_explored), (given_up, self.on_unreachable)):
+            owners = self._labels[nodes] if nodes.size else nodes
+            for owner in np.unique(owners).tolist():
+                robot = self.robots[owner] if 0 <= owner < len(self.robots) else None
+                robot = None if robot == self.name else robot
+                new += observe([ids[i] for i in nodes[owners == owner].tolist()], robot or "team")
+        for name, entry in robots.items():
+            if name != self.name and name in self.robots:
+                self._peers[name] = (self._index(entry["node"]), self._index(entry["goal"]), entry["done"])
+                self._place_peer(name)
+        return new
+
     def on_pose(self, x: float, y: float, time_s: float) -> int | None:
         """The robot's pose (m, map frame) at ``time_s``; returns a new goal node or None."""
         if self.graph is None or not (math.isfinite(x) and math.isfinite(y)):

@@ -53,6 +53,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
                              "counts, or each robot's estimated time (its way into the region and "
                              "a tour of it at its --speeds, which the coordinator then gets as "
                              "capacities)")
+    parser.add_argument("--peer-source", default="progress", choices=["progress", "coverage"],
+                        help="where each agent hears its teammates (agent parameter peer_source): "
+                             "every teammate's /progress, or the coordinator's one coverage digest "
+                             "(/coverage; what large teams need, docs/SCALING.md)")
     parser.add_argument("--heartbeat-timeout", type=float, default=3.0,
                         help="coordinator: a robot silent this long (wall s) is lost")
     parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",

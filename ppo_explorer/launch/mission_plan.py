@@ -205,6 +205,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
         commands.append((name, py + ["ppo_explorer.nodes.agent", "--ros-args", *params_file_args("agent"),
                                      "-r", f"__ns:=/{name}",
                                      "-p", f"policy_path:={policy}", "-p", f"speed:={speed}",
+                                     "-p", f"peer_source:={getattr(args, 'peer_source', 'progress')}",
                                      # Quoted: an all-digit pin is a string, not an integer.
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),

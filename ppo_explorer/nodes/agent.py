@@ -66,7 +66,7 @@ from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
-from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender
+from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     parse_allocation_msg,
@@ -87,6 +87,7 @@ from spectral_allocator.ros.mission_messages import (
     SCHEMA_PREFIX,
     head_robot,
     heartbeat_msg,
+    parse_coverage,
     parse_detections,
     parse_progress,
     parse_victim_ack,
@@ -97,6 +98,7 @@ from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
+    COVERAGE_QOS,
     DETECTION_QOS,
     GOAL_QOS,
     HEARTBEAT_QOS,
@@ -144,7 +146,12 @@ PARAMETERS = (
                                   "is taken only after this long without word from it (wall s)"),
     ("max_peer_speed", 0.0, "the fastest a teammate moves (m/s): its progress claiming nodes farther "
                             f"is refused; 0 = {PEER_SPEED_FACTOR:g} x speed"),
+    ("peer_source", "progress", "where the teammates' explored nodes and positions come from: "
+                                "'progress' (every teammate's /progress stream) or 'coverage' (the "
+                                "coordinator's digest only: one latched message per coverage_period "
+                                "instead of N-1 streams; docs/SCALING.md)"),
 )
+PEER_SOURCES = ("progress", "coverage")
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
 RANGES = {
     **GRAPH_RANGES,
@@ -177,6 +184,8 @@ TOPIC_PARAMETERS = (
     ("reports_topic", "/victim_reports", "std_msgs/String JSON victim reports (published)"),
     ("acks_topic", "/victim_acks", "std_msgs/String JSON acknowledgements (subscribed)"),
     ("status_topic", "/mission_status", "std_msgs/String JSON mission status (subscribed, latched)"),
+    ("coverage_topic", "/coverage", "std_msgs/String JSON team coverage digest (subscribed with "
+                                    "peer_source 'coverage', latched)"),
 )
 
 
@@ -204,6 +213,8 @@ class ExplorerAgent(Node):
         if p["pose_type"] not in POSE_TYPES:
             raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
         pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
+        if p["peer_source"] not in PEER_SOURCES:
+            raise ValueError(f"peer_source: {p['peer_source']!r} must be one of {PEER_SOURCES}")
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
         self._planning_pool = None
@@ -239,7 +250,11 @@ class ExplorerAgent(Node):
         self.create_subscription(String, p["allocation_topic"], self._on_allocation, ALLOCATION_QOS)
         self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE_QOS)
         self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTION_QOS)
-        self.create_subscription(String, p["progress_topic"], self._on_progress, STATUS_QOS)
+        if p["peer_source"] == "progress":
+            self.create_subscription(String, p["progress_topic"], self._on_progress, STATUS_QOS)
+        else:
+            self.create_subscription(String, p["coverage_topic"], self._on_coverage, COVERAGE_QOS)
+        self._coverage_seq = (None, -1)     # (coordinator_id, seq) of the last digest taken
         self.create_subscription(String, p["acks_topic"], self._on_ack, REPORT_QOS)
         self.create_subscription(String, p["status_topic"], self._on_status, MISSION_STATUS_QOS)
         self.create_timer(p["progress_period"], self._publish_progress)
@@ -436,6 +451,34 @@ class ExplorerAgent(Node):
             progress = dict(progress, explored=progress["explored"] + recovered["explored"],
                             unreachable=progress["unreachable"] + recovered["unreachable"])
         self.brain.on_peer(progress)
+
+    def _on_coverage(self, msg: String) -> None:
+        """The coordinator's digest (``peer_source: coverage``): from the coordinator this
+        agent follows (its allocations'), of this map, newer than the last one taken."""
+        brain = self.brain
+        if brain.graph is None:
+            return    # the next digest comes within coverage_period
+        if len(msg.data) > self._progress_limit:
+            return self._refuse_progress(f"coverage digest of {len(msg.data)} characters, more than "
+                                         f"the {self._progress_limit} of this map")
+        try:
+            digest = parse_coverage(msg)
+            if digest["map_id"] != brain.map_id:
+                return    # another map's
+            followed = brain.gate.coordinator
+            if followed is not None and digest["coordinator_id"] != followed:
+                return self._refuse_progress(f"coverage digest from coordinator "
+                                             f"{digest['coordinator_id']!r:.40}, not the followed "
+                                             f"{followed!r}")
+            if digest["coordinator_id"] == self._coverage_seq[0] and digest["seq"] <= self._coverage_seq[1]:
+                return    # old or repeated
+            n = brain.graph.num_nodes
+            explored = decode_nodes(digest["explored"], n, "coverage.explored")
+            unreachable = decode_nodes(digest["unreachable"], n, "coverage.unreachable")
+        except ValueError as error:
+            return self._refuse("coverage", error)
+        self._coverage_seq = (digest["coordinator_id"], digest["seq"])
+        brain.on_coverage(explored, unreachable, digest["robots"])
 
     def _not_in_team(self, robot: str) -> str:
         if self.brain.epoch is None:

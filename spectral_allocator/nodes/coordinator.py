@@ -11,7 +11,9 @@ Publishes (latched, so late joiners get the current state):
 * ``allocation`` (std_msgs/String, ``ALLOCATION_QOS``): the JSON allocation document
   (:meth:`~spectral_allocator.core.allocation.Allocation.to_document`) with the map's
   ``map_id`` and an ``epoch`` that increases with every map received;
-* ``allocation_markers`` (visualization_msgs/MarkerArray, ``MARKER_QOS``): the regions.
+* ``allocation_markers`` (visualization_msgs/MarkerArray, ``MARKER_QOS``): the regions;
+  ``allocation_grid`` / ``coverage_grid`` (nav_msgs/OccupancyGrid overlays) and the
+  team coverage digest ``coverage`` (:mod:`~spectral_allocator.nodes.coordinator_views`).
 
 Mission tracking (:class:`~spectral_allocator.core.mission_tracker.MissionTracker`, JSON
 schemas in :mod:`spectral_allocator.ros.mission_messages`): subscribes the agents'
@@ -71,7 +73,7 @@ from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StateDirError, StoreError
 from spectral_allocator.core.mission_tracker import OUT_OF_TEAM, REALLOCATION_MODES, MissionTracker
 from spectral_allocator.core.progress_checks import MotionLimits
-from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, RobotInputs, clip
+from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, HandlingTimes, RobotInputs, clip
 from spectral_allocator.nodes.coordinator_lifecycle import CoordinatorLifecycle
 from spectral_allocator.nodes.coordinator_parameters import (
     ALLOCATION_PARAMETERS,
@@ -89,6 +91,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
     settings_from_values,
 )
 from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coordinator_id
+from spectral_allocator.nodes.coordinator_views import CoordinatorViews
 from spectral_allocator.ros.conversions import (
     allocation_msg,
     region_markers,
@@ -98,6 +101,7 @@ from spectral_allocator.ros.diagnostics import (
     DIAGNOSTICS_PERIOD_S,
     coordinator_statuses,
     diagnostic_array,
+    handling_status,
     waiting_status,
 )
 from spectral_allocator.ros.mission_messages import progress_max_chars, to_msg
@@ -130,7 +134,7 @@ class _Job:
     settings: Settings
 
 
-class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, LifecycleNode):
+class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLifecycle, LifecycleNode):
     """Allocates each new map to the robot team; see the module docstring.
 
     A lifecycle node (:mod:`~spectral_allocator.nodes.coordinator_lifecycle`): the
@@ -165,6 +169,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
         self._store, self._stored = self._open_store(self.get_parameter("state_dir").value)
         self._held: list = []    # allocation results computed while not active
         self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
+        self.handling = HandlingTimes()
         value = self.get_parameter
         self._limits = MotionLimits(float(value("max_robot_speed").value),
                                     float(value("max_time_scale").value),
@@ -211,8 +216,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
         topic = self.get_parameter
         self._allocation_pub = self.create_publisher(
             String, topic("allocation_topic").value, ALLOCATION_QOS)
-        self._marker_pub = self.create_publisher(
-            MarkerArray, topic("markers_topic").value, MARKER_QOS)
+        self._init_views(topic, float(value("coverage_period").value))
         self.create_subscription(OccupancyGrid, topic("map_topic").value, self._on_map, MAP_QOS)
         self.create_subscription(String, topic("map_graph_topic").value, self._on_map, MAP_QOS)
 
@@ -355,7 +359,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
             else:
                 self._start_tracking(graph, document)
             self._allocation_pub.publish(allocation_msg(document))
-            self._marker_pub.publish(markers)
+            self._schedule_views(graph, self.tracker.labels, job.settings.robots, markers)
             self.last_allocation = document
             quality = document["quality"]
             if resumed:
@@ -617,9 +621,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
     def _publish_allocation(self, document: dict) -> None:
         self._allocation_pub.publish(allocation_msg(document))
         self.last_allocation = document
-        self._marker_pub.publish(region_markers(
-            self._graph, SimpleNamespace(labels=self.tracker.labels, robots=self._settings.robots),
-            self._graph.frame_id))
+        self._schedule_views(self._graph, self.tracker.labels, self._settings.robots)
 
     def _release_held(self) -> None:
         """Allocations computed while listening: published now (this coordinator is active)."""
@@ -648,6 +650,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorLifecycle, Lifecycle
             statuses = coordinator_statuses(node, self.tracker.status(self._now_s()),
                                             self.tracker.allocation.get("quality") or {},
                                             coordinator_id=self.coordinator_id)
+        statuses.append(handling_status(node, self.handling.take()))
         self._diagnostics_pub.publish(diagnostic_array(statuses, stamp))
 
 

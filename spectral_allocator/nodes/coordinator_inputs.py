@@ -25,6 +25,7 @@ no per-name split, use rclpy's throttle.)
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -56,8 +57,42 @@ def clip(text: str, limit: int = 500) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+class HandlingTimes:
+    """Wall time of the inbound callbacks, per kind, over a window (``/diagnostics``)."""
+
+    def __init__(self):
+        self._window: dict[str, list] = {}
+
+    def add(self, kind: str, seconds: float) -> None:
+        entry = self._window.setdefault(kind, [0, 0.0, 0.0])
+        entry[0] += 1
+        entry[1] += seconds
+        entry[2] = max(entry[2], seconds)
+
+    def take(self) -> dict:
+        """kind -> (count, total s, max s) since the previous call."""
+        window, self._window = self._window, {}
+        return {kind: tuple(entry) for kind, entry in window.items()}
+
+
+def timed(kind: str):
+    """Decorator of a callback of :class:`RobotInputs`: its wall time goes to ``self.handling``."""
+    def wrap(callback):
+        @functools.wraps(callback)
+        def run(self, msg):
+            start = time.perf_counter()
+            try:
+                return callback(self, msg)
+            finally:
+                self.handling.add(kind, time.perf_counter() - start)
+        return run
+    return wrap
+
+
 class RobotInputs:
     """Mixin: the subscriptions' callbacks of robot messages (see the module docstring)."""
+
+    handling = None     # a HandlingTimes, made by the node's configure
 
     def _refused_log(self, what: str, name, reason: str) -> None:
         """Log a refusal of ``what`` from ``name``, rate-limited per (what, name)."""
@@ -116,6 +151,7 @@ class RobotInputs:
     def _progress_max_chars(self) -> int:
         return self._progress_cap if self._progress_cap else MAX_MESSAGE_CHARS
 
+    @timed("progress")
     def _on_progress(self, msg: String) -> None:
         if not self._active():
             return
@@ -123,6 +159,8 @@ class RobotInputs:
             progress = self._parsed("progress", msg, parse_progress, self._progress_max_chars())
             if progress is None or self.tracker is None:
                 return   # no tracker: normal while the first map is allocated (progress is cumulative)
+            before = self.tracker.robots.get(progress["robot"])
+            state = before.state if before is not None else None
             self.tracker.on_progress(progress, self._now_s())
         except ValueError as error:
             text = str(error)
@@ -131,8 +169,12 @@ class RobotInputs:
             elif "old or duplicate" not in text:
                 self._mission_refused("progress", error)
             return
-        self._reallocate_when_due()
+        # Per message only what can trigger one (a region done, a state change): the
+        # liveness timer checks the rest every half second, so a message costs O(delta).
+        if progress["done"] or self.tracker.robots[progress["robot"]].state != state:
+            self._reallocate_when_due()
 
+    @timed("heartbeat")
     def _on_heartbeat(self, msg: String) -> None:
         try:
             heartbeat = self._parsed("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS)
@@ -174,6 +216,7 @@ class RobotInputs:
             self._publish_status()
         self._reallocate_when_due()
 
+    @timed("victim_report")
     def _on_victim_report(self, msg: String) -> None:
         if not self._active():
             return
@@ -209,4 +252,4 @@ class RobotInputs:
             self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
 
 
-__all__ = ["REFUSAL_LOG_PERIOD_S", "RobotInputs", "clip"]
+__all__ = ["REFUSAL_LOG_PERIOD_S", "HandlingTimes", "RobotInputs", "clip", "timed"]

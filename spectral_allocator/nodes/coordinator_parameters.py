@@ -69,6 +69,8 @@ MISSION_PARAMETERS = (
                                  "of a few scattered nodes costs more travel than it saves)"),
     ("victim_merge_radius", 1.0, "reports without victim id closer than this (m) are one victim"),
     ("status_period", 0.5, "mission_status publishing period (wall s)"),
+    ("coverage_period", 1.0, "the team coverage digest (coverage) and coverage_grid are published "
+                             "this often (wall s)"),
     ("heartbeat_timeout", 3.0, "a robot whose heartbeat is silent this long (wall s) is lost: "
                                "its unexplored nodes go to the others (new epoch)"),
     ("join_timeout", 60.0, "a robot of the allocation never heard this long (wall s) after the "
@@ -106,6 +108,9 @@ TOPIC_PARAMETERS = (
     ("acks_topic", "victim_acks", "std_msgs/String JSON acknowledgements (published)"),
     ("status_topic", "mission_status", "std_msgs/String JSON mission status (published, latched)"),
     ("victim_markers_topic", "victim_markers", "visualization_msgs/MarkerArray victims (published)"),
+    ("coverage_topic", "coverage", "std_msgs/String JSON team coverage digest (published, latched)"),
+    ("region_grid_topic", "allocation_grid", "nav_msgs/OccupancyGrid regions overlay (published, latched)"),
+    ("coverage_grid_topic", "coverage_grid", "nav_msgs/OccupancyGrid coverage overlay (published, latched)"),
 )
 
 #: The range of every numeric parameter above: rclpy refuses a value outside it (at
@@ -122,6 +127,7 @@ RANGES = {
     "reallocate_min_nodes": count(0),
     "victim_merge_radius": at_least(0.0),
     "status_period": positive(),
+    "coverage_period": positive(),
     "heartbeat_timeout": positive(),
     "join_timeout": at_least(0.0),
     "max_robot_speed": positive(),

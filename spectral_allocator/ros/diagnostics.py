@@ -109,6 +109,19 @@ def coordinator_statuses(node: str, status: Mapping, quality: Mapping, *,
             coverage_status(node, status)]
 
 
+def handling_status(node: str, window: Mapping) -> DiagnosticStatus:
+    """OK ``"<node>: message handling"``: per kind of inbound message, how many were handled
+    since the previous array and the mean and max wall time of a callback (us).
+    ``window``: kind -> (count, total s, max s)."""
+    values, parts = [], []
+    for kind, (count, total_s, max_s) in sorted(window.items()):
+        mean_us = 1e6 * total_s / count if count else 0.0
+        values += [(f"{kind}_messages", count), (f"{kind}_mean_us", mean_us), (f"{kind}_max_us", 1e6 * max_s)]
+        parts.append(f"{kind} {count} x {mean_us:.0f} us")
+    return diagnostic_status(f"{node}: message handling", DiagnosticStatus.OK,
+                             ", ".join(parts) or "no messages", values)
+
+
 def waiting_status(node: str, what: str, message: str) -> DiagnosticStatus:
     """WARN ``"<node>: <what>"``: nothing to report yet (e.g. no map allocated)."""
     return diagnostic_status(f"{node}: {what}", DiagnosticStatus.WARN, message)
@@ -124,4 +137,4 @@ def clock_status(node: str, sim_time_s: float, time_scale: float, *,
 
 __all__ = ["DIAGNOSTICS_PERIOD_S", "ROBOT_LEVELS", "allocation_status", "clock_status",
            "coordinator_statuses", "coverage_status", "diagnostic_array", "diagnostic_status",
-           "robot_status", "waiting_status"]
+           "handling_status", "robot_status", "waiting_status"]

@@ -25,6 +25,11 @@ schema             topic (direction)                       fields
 ``detections``     ``<ns>/detections`` (world -> agent)    robot, time_s, nodes (new),
                                                            victims (cumulative:
                                                            [{victim_id, x, y, time_s}])
+``coverage``       ``/coverage`` (coordinator -> agents)   coordinator_id, seq, epoch,
+                                                           map_id, time_s, explored,
+                                                           unreachable (team bitsets),
+                                                           robots (node, goal, done,
+                                                           state per robot)
 ``mission_status`` ``/mission_status`` (coordinator)       see :func:`parse_mission_status`
 ``world_truth``    ``/world_truth`` (world -> launcher)    see :func:`parse_world_truth`
 =================  ======================================  ===========================
@@ -244,6 +249,44 @@ def parse_victim_ack(msg) -> dict:
             "victim_id": d.get("victim_id"), "duplicate": _bool(d, "duplicate")}
 
 
+# --------------------------------------------------------------------------- coordinator -> agents
+
+def coverage_msg(coordinator_id: str, seq: int, epoch: int, map_id: str, time_s: float,
+                 explored: str, unreachable: str, robots: dict) -> String:
+    """The team coverage digest: explored and unreachable nodes of the whole team as
+    bitsets (:func:`~spectral_allocator.core.progress_stream.encode_nodes`) and, per
+    robot, ``{"node", "goal", "done", "state"}`` as the coordinator last heard them."""
+    return to_msg("coverage", {"coordinator_id": coordinator_id, "seq": seq, "epoch": epoch,
+                               "map_id": map_id, "time_s": time_s, "explored": explored,
+                               "unreachable": unreachable, "robots": robots})
+
+
+def parse_coverage(msg) -> dict:
+    """The digest of :func:`coverage_msg` (bitsets not decoded: the receiver knows the graph)."""
+    d = _document(msg, "coverage")
+    parsed = {"coordinator_id": _name(d, "coordinator_id"), "seq": _int(d, "seq"),
+              "epoch": _int(d, "epoch"), "map_id": _name(d, "map_id"),
+              "time_s": _number(d, "time_s", minimum=0.0)}
+    for field in ("explored", "unreachable"):
+        if not isinstance(d.get(field), str):
+            raise ValueError(f"{field}: expected bitset text, got {type(d.get(field)).__name__}")
+        parsed[field] = d[field]
+    robots = d.get("robots")
+    if not isinstance(robots, dict):
+        raise ValueError("robots: expected an object (name -> {node, goal, done, state})")
+    parsed["robots"] = {}
+    for name, entry in robots.items():
+        if not isinstance(entry, dict):
+            raise ValueError(f"robots[{name!r:.40}]: expected an object")
+        state = entry.get("state")
+        if state not in ROBOT_STATES:
+            raise ValueError(f"robots[{name!r:.40}].state: {state!r} is not one of {ROBOT_STATES}")
+        parsed["robots"][name] = {"node": _optional_node(entry, "node"),
+                                  "goal": _optional_node(entry, "goal"),
+                                  "done": _bool(entry, "done"), "state": state}
+    return parsed
+
+
 # --------------------------------------------------------------------------- world -> agent
 
 def detections_msg(robot: str, time_s: float, nodes, victims, *, map_id: str | None = None,
@@ -362,6 +405,8 @@ __all__ = [
     "parse_heartbeat",
     "parse_mission_status",
     "parse_progress",
+    "parse_coverage",
+    "coverage_msg",
     "parse_victim_ack",
     "parse_victim_report",
     "parse_world_truth",

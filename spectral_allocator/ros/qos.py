@@ -98,6 +98,16 @@ HEARTBEAT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 #: every sensor node to the report protocol (docs/ARCHITECTURE.md, "late joiners").
 DETECTION_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=100)
 
+#: ``/coverage`` (std_msgs/String JSON, coordinator -> agents, ``coverage_period``): the
+#: team's coverage digest. Latched, depth 1: an agent that starts late gets the team's
+#: coverage at once; only the newest digest matters.
+COVERAGE_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+
+#: ``allocation_grid`` and ``coverage_grid`` (nav_msgs/OccupancyGrid, coordinator ->
+#: RViz): overlays in the map's layout, latched like a map (RViz's map display
+#: subscribes transient local when asked to).
+OVERLAY_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+
 #: ``/mission_status`` (coordinator) and ``/world_truth`` (simulated world):
 #: latched, depth 1, so a monitor that starts late gets the current state at once.
 MISSION_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
@@ -108,5 +118,6 @@ MISSION_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 #: monitor that starts late waits one period for the next array.
 DIAGNOSTICS_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
-__all__ = ["ALLOCATION_QOS", "DETECTION_QOS", "DIAGNOSTICS_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS",
+__all__ = ["ALLOCATION_QOS", "COVERAGE_QOS", "OVERLAY_QOS",
+           "DETECTION_QOS", "DIAGNOSTICS_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS",
            "MARKER_QOS", "MISSION_STATUS_QOS", "PLAN_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

@@ -10,6 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ppo_explorer.core.peer_progress import PeerMotion
+from ppo_explorer.core.walks import coverage_walk
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.core.progress_checks import MotionLimits
@@ -20,8 +22,6 @@ from spectral_allocator.core.progress_stream import (
     snapshot_max_chars,
 )
 from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
-from ppo_explorer.core.peer_progress import PeerMotion
-from ppo_explorer.core.walks import coverage_walk
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_a_snapshot_claiming_far_nodes_is_refused_and_changes_nothing(graph):
     forged[far] = True
     text = progress_msg("robot1", 8, 1, graph.map_id(), 1.6, graph.node_ids[0], None, False, [],
                         explored_count=3, snapshot={"explored": encode_nodes(forged),
-                                                    "unreachable": encode_nodes(~forged & False)})
+                                                    "unreachable": encode_nodes(forged & False)})
     with pytest.raises(ValueError, match="physically impossible"):
         tracker.on_progress(parse_progress(text), now_s=1.6)
     assert np.array_equal(tracker.explored, before) and tracker.robots["robot1"].seq == 6
@@ -171,8 +171,9 @@ def test_a_teammate_recovers_lost_messages_and_a_forged_snapshot_is_refused(grap
     far = np.argsort(-np.hypot(*(graph.positions - graph.positions[0]).T))[:3]
     forged = np.zeros(graph.num_nodes, dtype=bool)
     forged[far] = True
-    text = progress_msg("robot1", 62, 1, graph.map_id(), 15.1, msgs[-1] and list(explored)[-1], None,
-                        False, [], explored_count=60,
-                        snapshot={"explored": encode_nodes(forged), "unreachable": encode_nodes(forged & False)})
+    nothing = encode_nodes(np.zeros(graph.num_nodes, dtype=bool))
+    text = progress_msg("robot1", 62, 1, graph.map_id(), 15.1, list(explored)[-1], None, False, [],
+                        explored_count=60,
+                        snapshot={"explored": encode_nodes(forged), "unreachable": nothing})
     why, added = motion.check(parse_progress(text), own_time_s=15.1)
     assert "claims node" in why and added == {"explored": [], "unreachable": []}

@@ -1,0 +1,373 @@
+"""Scale harness: a fleet of emulated robots against the real coordinator, over DDS.
+
+.. code-block:: sh
+
+    python -m ppo_explorer.bench_mission --scale 64 --nodes 100000
+    python -m ppo_explorer.bench_mission --scale 16 --nodes 10000 --out out/scale16
+
+Two processes on one host, so that 2 cores measure something honest:
+
+* the **coordinator** (``python -m spectral_allocator.nodes.coordinator``, its params
+  file, the team's names and starts, ``cell_size`` 0.2 m), alone in its process, as
+  a user runs it;
+* this process: **N emulated robots** (:class:`~ppo_explorer.core.fleet_emulator.Fleet`)
+  that send the real messages at the agents' rates (``/progress`` every 0.25 s with
+  the agents' delta/snapshot sender, ``/heartbeat`` every 0.5 s) from real routes
+  (each step one edge of the graph, into and through their regions), follow every
+  allocation and the coordinator's ``/coverage`` digest, and a **monitor** that counts
+  the serialized bytes of every team topic (``raw=True`` subscriptions).
+
+The map is a generated office floor plan (``office_plan``, 0.05 m, doors at random
+offsets) sized for ``--nodes`` graph nodes at 0.2 m cells, published once as a
+``nav_msgs/OccupancyGrid`` after the coordinator's subscription matched. One robot
+(``--kill``) falls silent at half coverage, so a lost-robot reallocation is timed.
+
+Measured: coordinator CPU (``/proc/PID/stat`` over the mission, % of one core) and
+peak RSS; first allocation after the map; each reallocation's latency from its
+trigger (a robot's first ``done`` progress of the epoch; for the silent robot, its
+last heartbeat + ``heartbeat_timeout``, and the ``lost`` status) to the arrival of the
+new epoch; messages and bytes per second per topic; ``/progress`` bytes per robot per
+second in each tenth of coverage; the coordinator's own per-message handling time
+(its ``/diagnostics`` "message handling" status). Writes ``OUT/scale.json`` and
+prints Markdown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ppo_explorer.bench_mission import cpu_seconds, machine, peak_rss_mb
+from ppo_explorer.launch.mission_plan import adopt_dds_environment, local_dds_env
+
+#: Graph nodes per square metre of a generated office at 0.2 m cells (measured: 110,203
+#: nodes on 90 x 56 m), and the plan's aspect ratio.
+NODES_PER_M2 = 21.9
+ASPECT = 1.6
+CELL_SIZE_M = 0.2
+PROGRESS_PERIOD_S = 0.25
+HEARTBEAT_PERIOD_S = 0.5
+HEARTBEAT_TIMEOUT_S = 3.0
+TICK_S = 0.05
+_EPOCH = re.compile(rb'"epoch":\s*(\d+)')
+TOPICS = ("/progress", "/heartbeat", "/coverage", "/mission_status", "/allocation", "/diagnostics",
+          "/allocation_markers", "/allocation_grid", "/coverage_grid", "/victim_acks")
+
+
+def office_size(nodes: int) -> tuple[float, float]:
+    """(width, height) in metres of an office plan of about ``nodes`` nodes at 0.2 m cells."""
+    area = nodes / NODES_PER_M2
+    width = math.sqrt(area * ASPECT)
+    return round(width, 1), round(width / ASPECT, 1)
+
+
+class Monitor:
+    """Bytes and messages per topic, per coverage tenth for ``/progress``; arrivals."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import OccupancyGrid
+        from std_msgs.msg import String
+        from visualization_msgs.msg import MarkerArray
+
+        from spectral_allocator.ros import qos
+
+        types = {"/allocation_markers": (MarkerArray, qos.MARKER_QOS),
+                 "/allocation_grid": (OccupancyGrid, qos.OVERLAY_QOS),
+                 "/coverage_grid": (OccupancyGrid, qos.OVERLAY_QOS),
+                 "/diagnostics": (DiagnosticArray, qos.DIAGNOSTICS_QOS),
+                 "/progress": (String, qos.STATUS_QOS), "/heartbeat": (String, qos.HEARTBEAT_QOS),
+                 "/coverage": (String, qos.COVERAGE_QOS), "/mission_status": (String, qos.MISSION_STATUS_QOS),
+                 "/allocation": (String, qos.ALLOCATION_QOS), "/victim_acks": (String, qos.REPORT_QOS)}
+        self.counting = False
+        self.counts = {topic: [0, 0, 0] for topic in TOPICS}
+        self.allocation_at: dict[int, float] = {}
+        self.coverage = 0.0
+        self.tenths = np.zeros((10, 2))     # per coverage tenth: /progress bytes, wall s
+        self._tenth_clock = None
+        for topic in TOPICS:
+            msg_type, profile = types[topic]
+            node.create_subscription(msg_type, topic, lambda raw, t=topic: self._on(t, raw), profile,
+                                     raw=True)
+
+    def _on(self, topic: str, raw: bytes) -> None:
+        if topic == "/allocation":
+            epoch = _EPOCH.search(raw)
+            if epoch:
+                self.allocation_at.setdefault(int(epoch.group(1)), time.monotonic())
+        if not self.counting:
+            return
+        entry = self.counts[topic]
+        entry[0] += 1
+        entry[1] += len(raw)
+        entry[2] = max(entry[2], len(raw))
+        if topic == "/progress":
+            self.tenths[min(9, int(self.coverage * 10)), 0] += len(raw)
+
+    def set_coverage(self, coverage: float, now: float) -> None:
+        if self.counting and self._tenth_clock is not None:
+            self.tenths[min(9, int(self.coverage * 10)), 1] += now - self._tenth_clock
+        self._tenth_clock, self.coverage = now, coverage
+
+    def rates(self, window_s: float) -> dict:
+        return {topic: {"messages": n, "bytes": b, "msgs_per_s": round(n / window_s, 2),
+                        "kbytes_per_s": round(b / window_s / 1e3, 3),
+                        "mean_bytes": round(b / n) if n else 0, "max_bytes": mx}
+                for topic, (n, b, mx) in self.counts.items()}
+
+
+def _handling(array, totals: dict) -> None:
+    """Accumulate the coordinator's "message handling" diagnostics into ``totals``."""
+    for status in array.status:
+        if not status.name.endswith("message handling"):
+            continue
+        values = {kv.key: float(kv.value) for kv in status.values}
+        for key, count in values.items():
+            if key.endswith("_messages") and count:
+                kind = key[:-len("_messages")]
+                entry = totals.setdefault(kind, [0, 0.0, 0.0])
+                entry[0] += int(count)
+                entry[1] += count * values[f"{kind}_mean_us"]
+                entry[2] = max(entry[2], values[f"{kind}_max_us"])
+
+
+def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, timeout_s: float,
+        kill: bool = True, domain_id: int) -> dict:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import OccupancyGrid
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from ppo_explorer.core.fleet_emulator import Fleet, spread_starts
+    from spectral_allocator.core.occupancy_graph import GraphRecipe
+    from spectral_allocator.core.office_plans import office_plan
+    from spectral_allocator.core.progress_stream import decode_nodes
+    from spectral_allocator.ros import qos
+    from spectral_allocator.ros.conversions import (
+        occupancy_msg_from_grid,
+        parse_allocation_msg,
+        team_graph_from_msg,
+    )
+    from spectral_allocator.ros.mission_messages import (
+        heartbeat_msg,
+        parse_coverage,
+        parse_mission_status,
+        progress_msg,
+    )
+
+    out.mkdir(parents=True, exist_ok=True)
+    width, height = office_size(nodes)
+    plan = office_plan(width, height, seed)
+    map_msg = occupancy_msg_from_grid(plan.grid, plan.resolution, plan.origin, frame_id="map")
+    graph, _ = team_graph_from_msg(map_msg, GraphRecipe(cell_size=CELL_SIZE_M))
+    names = [f"robot{i + 1}" for i in range(robots)]
+    starts = spread_starts(graph, robots, seed)
+    fleet = Fleet(graph, names, starts)
+    killed = names[1] if kill and robots > 1 else None
+    print(f"bench_scale: {robots} robots, office {width} x {height} m, {graph.num_nodes} nodes "
+          f"at {CELL_SIZE_M} m cells, time scale {time_scale:g}", flush=True)
+
+    env = local_dds_env(domain_id, None)
+    adopt_dds_environment(env)
+    starts_xy = [round(float(c), 3) for i in starts for c in graph.positions[i]]
+    log_path = out / "coordinator.log"
+    command = [sys.executable, "-m", "spectral_allocator.nodes.coordinator", "--ros-args",
+               "-p", f"robots:=[{', '.join(names)}]", "-p", f"starts:=[{', '.join(map(str, starts_xy))}]",
+               "-p", f"cell_size:={CELL_SIZE_M}", "-p", f"heartbeat_timeout:={HEARTBEAT_TIMEOUT_S}",
+               "-p", f"max_time_scale:={max(100.0, 2 * time_scale)}"]
+    with open(log_path, "w") as log:
+        coordinator = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+    rclpy.init(domain_id=domain_id)
+    node = Node("fleet_emulator")
+    monitor = Monitor(node)
+    pubs = {"map": node.create_publisher(OccupancyGrid, "/map", qos.MAP_QOS),
+            "progress": node.create_publisher(String, "/progress", qos.STATUS_QOS),
+            "heartbeat": node.create_publisher(String, "/heartbeat", qos.HEARTBEAT_QOS)}
+    state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}}
+
+    def on_allocation(msg):
+        try:
+            document = parse_allocation_msg(msg)
+        except ValueError:
+            return
+        fleet.on_allocation(document)
+
+    def on_coverage(msg):
+        digest = parse_coverage(msg)
+        if digest["map_id"] == fleet.map_id:
+            fleet.on_digest(decode_nodes(digest["explored"], graph.num_nodes))
+
+    def on_status(msg):
+        status = parse_mission_status(msg)
+        state["status"] = status
+        monitor.set_coverage(status["coverage"], time.monotonic())
+        for name, robot in status["robots"].items():
+            if robot["state"] == "lost":
+                state["lost_seen"].setdefault(name, time.monotonic())
+
+    node.create_subscription(String, "/allocation", on_allocation, qos.ALLOCATION_QOS)
+    node.create_subscription(String, "/coverage", on_coverage, qos.COVERAGE_QOS)
+    node.create_subscription(String, "/mission_status", on_status, qos.MISSION_STATUS_QOS)
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda a: _handling(a, state["handling"]) if monitor.counting else None,
+                             qos.DIAGNOSTICS_QOS)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    started = time.monotonic()
+    result = {"robots": robots, "nodes": graph.num_nodes, "office_m": [width, height], "seed": seed,
+              "time_scale": time_scale, "machine": machine(), "killed": killed, "completed": False}
+    try:
+        while pubs["map"].get_subscription_count() == 0 and time.monotonic() - started < 60:
+            executor.spin_once(timeout_sec=0.1)
+        result["discovery_s"] = round(time.monotonic() - started, 2)
+        map_at = time.monotonic()
+        pubs["map"].publish(map_msg)
+        while 1 not in monitor.allocation_at and time.monotonic() - map_at < 120:
+            executor.spin_once(timeout_sec=0.05)
+        if 1 not in monitor.allocation_at:
+            raise RuntimeError(f"no allocation 120 s after the map (log: {log_path})")
+        result["first_allocation_s"] = round(monitor.allocation_at[1] - map_at, 3)
+        while fleet.epoch is None:
+            executor.spin_once(timeout_sec=0.05)
+        cpu0, mission_at = cpu_seconds(coordinator.pid), time.monotonic()
+        monitor.counting = True
+        monitor.set_coverage(0.0, mission_at)
+        next_tick, silent_at, last_line = mission_at, None, mission_at
+        # Staggered like independent robots: not every message in one burst.
+        due_progress = {r.name: mission_at + PROGRESS_PERIOD_S * i / robots
+                        for i, r in enumerate(fleet.robots)}
+        due_heartbeat = dict(due_progress)
+        while time.monotonic() - mission_at < timeout_s:
+            now = time.monotonic()
+            if now >= next_tick:
+                fleet.advance(TICK_S * time_scale)
+                next_tick += TICK_S
+            sim_time = (now - mission_at) * time_scale
+            for robot in fleet.robots:
+                if not robot.alive:
+                    continue
+                if now >= due_progress[robot.name]:
+                    due_progress[robot.name] += PROGRESS_PERIOD_S
+                    fields = fleet.progress_fields(robot, now, sim_time)
+                    if fields["done"]:
+                        state["done_sent"].setdefault((robot.name, fields["epoch"]), now)
+                    pubs["progress"].publish(progress_msg(**fields))
+                if now >= due_heartbeat[robot.name]:
+                    due_heartbeat[robot.name] += HEARTBEAT_PERIOD_S
+                    pubs["heartbeat"].publish(heartbeat_msg(**fleet.heartbeat_fields(robot)))
+                    if robot.name == killed:
+                        state["last_heartbeat"] = now
+            status = state["status"]
+            coverage = status["coverage"] if status else 0.0
+            if killed and silent_at is None and coverage >= 0.5:
+                fleet.by_name[killed].alive, silent_at = False, now
+                result["killed_epoch"] = fleet.epoch
+            if status and status["nodes_explored"] + status["nodes_unreachable"] >= status["nodes_total"]:
+                result["completed"] = True
+                break
+            if now - last_line >= 10:
+                last_line = now
+                print(f"bench_scale: {now - mission_at:5.0f} s, coverage {100 * coverage:5.1f} %, "
+                      f"epoch {fleet.epoch}", flush=True)
+            wake = min(next_tick, min(due_progress.values()))
+            executor.spin_once(timeout_sec=max(0.0, wake - time.monotonic()))
+        end = time.monotonic()
+        monitor.set_coverage(monitor.coverage, end)
+        window = end - mission_at
+        cpu1 = cpu_seconds(coordinator.pid)
+        for _ in range(30):     # the last diagnostics
+            executor.spin_once(timeout_sec=0.05)
+        result.update(_summary(monitor, state, fleet, window, cpu0, cpu1, peak_rss_mb(coordinator.pid),
+                               silent_at, robots))
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        coordinator.terminate()
+        try:
+            coordinator.wait(10)
+        except subprocess.TimeoutExpired:
+            coordinator.kill()
+    (out / "scale.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robots) -> dict:
+    status = state["status"] or {}
+    latencies = []
+    for epoch, arrived in sorted(monitor.allocation_at.items()):
+        if epoch == 1:
+            continue
+        done = [t for (name, e), t in state["done_sent"].items() if e == epoch - 1 and t <= arrived]
+        entry = {"epoch": epoch, "trigger": "done",
+                 "latency_s": round(arrived - min(done), 3) if done else None}
+        killed = fleet.robots[1].name if silent_at is not None and len(fleet.robots) > 1 else None
+        if killed and killed in state["lost_seen"] and arrived >= state["lost_seen"][killed] and not any(
+                e.get("trigger") == "lost" for e in latencies):
+            timeout_at = state.get("last_heartbeat", silent_at) + HEARTBEAT_TIMEOUT_S
+            entry = {"epoch": epoch, "trigger": "lost", "latency_s": round(arrived - timeout_at, 3),
+                     "after_lost_status_s": round(arrived - state["lost_seen"][killed], 3)}
+        latencies.append(entry)
+    per_tenth = [round(b / s / robots / 1e3, 3) if s > 0.5 else None for b, s in monitor.tenths]
+    measured = [v for v in per_tenth[1:9] if v is not None]
+    handling = {kind: {"messages": n, "mean_us": round(total / n, 1), "max_us": round(mx, 1)}
+                for kind, (n, total, mx) in state["handling"].items() if n}
+    return {"mission_wall_s": round(window, 2), "coverage": status.get("coverage"),
+            "reallocations": status.get("reallocations"),
+            "coordinator_cpu_percent": (None if cpu0 is None or cpu1 is None
+                                        else round(100 * (cpu1 - cpu0) / window, 1)),
+            "coordinator_peak_rss_mb": None if rss_mb is None else round(rss_mb, 1),
+            "reallocation_latencies": latencies, "rates": monitor.rates(window),
+            "progress_kbytes_per_robot_s_by_coverage_tenth": per_tenth,
+            "progress_flatness_10_to_90": round(max(measured) / min(measured), 2) if measured else None,
+            "handling": handling}
+
+
+def markdown(result: dict) -> str:
+    lines = [f"### {result['robots']} robots, {result['nodes']} nodes (office {result['office_m'][0]} x "
+             f"{result['office_m'][1]} m), time scale {result['time_scale']:g}", "",
+             "| measure | value |", "|---|---|",
+             f"| completed (coverage) | {result['completed']} ({result.get('coverage')}) |",
+             f"| mission wall s | {result.get('mission_wall_s')} |",
+             f"| coordinator CPU, % of one core | {result.get('coordinator_cpu_percent')} |",
+             f"| coordinator peak RSS MB | {result.get('coordinator_peak_rss_mb')} |",
+             f"| first allocation after the map (s) | {result.get('first_allocation_s')} |"]
+    for entry in result.get("reallocation_latencies", []):
+        extra = (f", {entry['after_lost_status_s']} s after the lost status"
+                 if "after_lost_status_s" in entry else "")
+        lines.append(f"| reallocation epoch {entry['epoch']} ({entry['trigger']}): latency s | "
+                     f"{entry['latency_s']}{extra} |")
+    for kind, h in result.get("handling", {}).items():
+        lines.append(f"| coordinator handling of {kind}: mean / max us (n) | {h['mean_us']} / {h['max_us']} "
+                     f"({h['messages']}) |")
+    tenths = result.get("progress_kbytes_per_robot_s_by_coverage_tenth")
+    lines.append(f"| /progress kB/s per robot by coverage tenth | {tenths} |")
+    lines.append(f"| /progress flatness, max / min over 10-90 % | {result.get('progress_flatness_10_to_90')} "
+                 "|")
+    lines += ["", "| topic | msgs/s | kB/s | mean B | max B |", "|---|---:|---:|---:|---:|"]
+    for topic, r in result.get("rates", {}).items():
+        lines.append(f"| `{topic}` | {r['msgs_per_s']} | {r['kbytes_per_s']} | {r['mean_bytes']} | "
+                     f"{r['max_bytes']} |")
+    return "\n".join(lines)
+
+
+def main(robots: int, nodes: int, *, out: str, seed: int, time_scale: float | None, timeout: float | None,
+         domain_id: int | None) -> int:
+    domain_id = domain_id if domain_id is not None else 101 + os.getpid() % 100
+    result = run(robots, nodes, out=Path(out), seed=seed, time_scale=time_scale or 20.0,
+                 timeout_s=timeout or 600.0, domain_id=domain_id)
+    print(markdown(result))
+    print(f"bench_scale: wrote {Path(out) / 'scale.json'}")
+    return 0 if result["completed"] else 1
+
+
+__all__ = ["Monitor", "main", "markdown", "office_size", "run"]

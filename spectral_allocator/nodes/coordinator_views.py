@@ -1,0 +1,84 @@
+"""The coordinator's views of the mission for agents and RViz, published off the critical path.
+
+A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`:
+
+* ``coverage`` (std_msgs/String JSON, ``COVERAGE_QOS``, every ``coverage_period`` s): the
+  team coverage digest (:func:`~spectral_allocator.ros.mission_messages.coverage_msg`):
+  the explored and unreachable nodes of the whole team as two bitsets, and each
+  robot's node, goal, done flag and state. Agents with ``peer_source: coverage`` take
+  their teammates from it instead of from N-1 ``/progress`` streams (docs/SCALING.md).
+* ``allocation_grid`` (nav_msgs/OccupancyGrid, ``OVERLAY_QOS``): the regions on the
+  map's grid, one value per region (:mod:`spectral_allocator.core.overlays`); with
+  ``allocation_markers`` it is published by a timer after each allocation, not in
+  the callback that publishes the allocation (markers of a 10^5-node map take tenths
+  of a second to build).
+* ``coverage_grid`` (nav_msgs/OccupancyGrid): explored / unreachable / open cells,
+  with each digest. The grids need a graph built from an occupancy grid; a map graph
+  given as JSON has none and gets the markers only.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from nav_msgs.msg import OccupancyGrid
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from spectral_allocator.core.progress_stream import encode_nodes
+from spectral_allocator.ros.conversions import coverage_grid_msg, region_grid_msg, region_markers
+from spectral_allocator.ros.mission_messages import coverage_msg
+from spectral_allocator.ros.qos import COVERAGE_QOS, MARKER_QOS, OVERLAY_QOS
+
+#: Wall seconds between a new allocation and its markers and region grid at most.
+VIEWS_DELAY_S = 0.1
+
+
+class CoordinatorViews:
+    """Mixin: the coverage digest and the RViz views (see the module docstring)."""
+
+    def _init_views(self, topic, coverage_period_s: float) -> None:
+        self._marker_pub = self.create_publisher(MarkerArray, topic("markers_topic").value, MARKER_QOS)
+        self._coverage_pub = self.create_publisher(String, topic("coverage_topic").value, COVERAGE_QOS)
+        self._region_grid_pub = self.create_publisher(
+            OccupancyGrid, topic("region_grid_topic").value, OVERLAY_QOS)
+        self._coverage_grid_pub = self.create_publisher(
+            OccupancyGrid, topic("coverage_grid_topic").value, OVERLAY_QOS)
+        self._coverage_seq = 0
+        self._views_due: tuple | None = None       # (graph, labels, robots, markers or None)
+        self.create_timer(coverage_period_s, self._publish_coverage)
+        self.create_timer(VIEWS_DELAY_S, self._publish_views)
+
+    def _schedule_views(self, graph, labels, robots, markers=None) -> None:
+        """Markers and region grid of this allocation, at the views timer's next tick."""
+        self._views_due = (graph, labels.copy(), robots, markers)
+
+    def _publish_views(self) -> None:
+        due, self._views_due = self._views_due, None
+        if due is None or not self._active():
+            return
+        graph, labels, robots, markers = due
+        if markers is None:
+            # Stamp 0: RViz draws the markers with the latest transform of their frame.
+            markers = region_markers(graph, SimpleNamespace(labels=labels, robots=robots),
+                                     graph.frame_id, stamp=None)
+        self._marker_pub.publish(markers)
+        if graph.layout is not None:
+            self._region_grid_pub.publish(region_grid_msg(graph, labels))
+
+    def _publish_coverage(self) -> None:
+        tracker = self.tracker
+        if tracker is None or not self._active():
+            return
+        self._coverage_seq += 1
+        robots = {name: {"node": track.node, "goal": track.goal, "done": track.done_epoch == tracker.epoch,
+                         "state": track.state} for name, track in tracker.robots.items()}
+        self._coverage_pub.publish(coverage_msg(
+            self.coordinator_id, self._coverage_seq, tracker.epoch, tracker.map_id, tracker.time_s,
+            encode_nodes(tracker.explored), encode_nodes(tracker.given_up & ~tracker.explored), robots))
+        if self._graph is not None and self._graph.layout is not None:
+            self._coverage_grid_pub.publish(coverage_grid_msg(self._graph, tracker.explored,
+                                                              tracker.unreachable))
+
+
+__all__ = ["VIEWS_DELAY_S", "CoordinatorViews"]
