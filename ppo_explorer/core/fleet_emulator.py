@@ -35,6 +35,7 @@ class EmulatedRobot:
     speed: float                                    # m/s, simulated
     sender: ProgressSender
     explored: dict = field(default_factory=dict)    # node id -> None, in order
+    known: np.ndarray | None = None                 # explored as far as it knows: own + digest
     route: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     route_m: np.ndarray = field(default_factory=lambda: np.zeros(1))   # distance at each route node
     along_m: float = 0.0                            # how far along the route it is
@@ -65,12 +66,12 @@ class Fleet:
         self.robots = [EmulatedRobot(name, int(start), float(speed), ProgressSender(snapshot_period_s))
                        for name, start in zip(names, starts)]
         self.by_name = {robot.name: robot for robot in self.robots}
-        self.team_explored = np.zeros(graph.num_nodes, dtype=bool)   # own + the digest's
         self.labels = np.full(graph.num_nodes, -1, dtype=np.int64)
         self.epoch: int | None = None
         self._names: list[str] = []
         self.map_id = graph.map_id()
         for robot in self.robots:
+            robot.known = np.zeros(graph.num_nodes, dtype=bool)
             self._explore(robot, [robot.node])
 
     # ------------------------------------------------------------------ inputs
@@ -92,8 +93,10 @@ class Fleet:
         return True
 
     def on_digest(self, explored: np.ndarray) -> None:
-        """The coordinator's coverage digest: teammates' explored nodes."""
-        self.team_explored |= explored
+        """The coordinator's coverage digest: teammates' explored nodes (each robot learns
+        them; what a robot explored and has not sent yet only it knows)."""
+        for robot in self.robots:
+            robot.known |= explored
 
     # ------------------------------------------------------------------ motion
 
@@ -115,7 +118,7 @@ class Fleet:
         ids = self.graph.node_ids
         for i in nodes:
             robot.explored.setdefault(ids[i], None)
-        self.team_explored[np.asarray(nodes, dtype=np.int64)] = True
+        robot.known[np.asarray(nodes, dtype=np.int64)] = True
 
     def _plan(self, robot: EmulatedRobot) -> None:
         """Route: a shortest path to the nearest open node of its region, then a walk of the
@@ -125,7 +128,7 @@ class Fleet:
         if self.epoch is None or robot.name not in self._names:
             return
         me = self._names.index(robot.name)
-        open_region = np.flatnonzero((self.labels == me) & ~self.team_explored)
+        open_region = np.flatnonzero((self.labels == me) & ~robot.known)
         if open_region.size == 0:
             robot.done_epoch = self.epoch
             return

@@ -13,8 +13,10 @@ A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`:
   the callback that publishes the allocation (markers of a 10^5-node map take tenths
   of a second to build).
 * ``coverage_grid`` (nav_msgs/OccupancyGrid): explored / unreachable / open cells,
-  with each digest. The grids need a graph built from an occupancy grid; a map graph
-  given as JSON has none and gets the markers only.
+  with every ``COVERAGE_GRID_EVERY``-th digest while it has subscribers. Both grids
+  are drawn at about the graph's cell size (``OVERLAY_CELLS_PER_NODE``). The grids
+  need a graph built from an occupancy grid; a map graph given as JSON has none and
+  gets the markers only.
 """
 
 from __future__ import annotations
@@ -32,6 +34,12 @@ from spectral_allocator.ros.qos import COVERAGE_QOS, MARKER_QOS, OVERLAY_QOS
 
 #: Wall seconds between a new allocation and its markers and region grid at most.
 VIEWS_DELAY_S = 0.1
+#: ``coverage_grid`` goes out with every this many digests, and only while someone
+#: subscribes: a map-sized grid each second would outweigh every other topic.
+COVERAGE_GRID_EVERY = 5
+#: Overlay cells per graph node at most: the overlays are drawn about at the graph's
+#: cell size, not the map's (a 0.05 m map of a 10^5-node graph has 2 x 10^6 cells).
+OVERLAY_CELLS_PER_NODE = 4
 
 
 class CoordinatorViews:
@@ -64,7 +72,8 @@ class CoordinatorViews:
                                      graph.frame_id, stamp=None)
         self._marker_pub.publish(markers)
         if graph.layout is not None:
-            self._region_grid_pub.publish(region_grid_msg(graph, labels))
+            self._region_grid_pub.publish(region_grid_msg(
+                graph, labels, max_cells=OVERLAY_CELLS_PER_NODE * graph.num_nodes))
 
     def _publish_coverage(self) -> None:
         tracker = self.tracker
@@ -76,9 +85,12 @@ class CoordinatorViews:
         self._coverage_pub.publish(coverage_msg(
             self.coordinator_id, self._coverage_seq, tracker.epoch, tracker.map_id, tracker.time_s,
             encode_nodes(tracker.explored), encode_nodes(tracker.given_up & ~tracker.explored), robots))
-        if self._graph is not None and self._graph.layout is not None:
-            self._coverage_grid_pub.publish(coverage_grid_msg(self._graph, tracker.explored,
-                                                              tracker.unreachable))
+        graph = self._graph
+        if (graph is not None and graph.layout is not None and self._coverage_seq % COVERAGE_GRID_EVERY == 1
+                and self._coverage_grid_pub.get_subscription_count()):
+            self._coverage_grid_pub.publish(coverage_grid_msg(
+                graph, tracker.explored, tracker.unreachable,
+                max_cells=OVERLAY_CELLS_PER_NODE * graph.num_nodes))
 
 
-__all__ = ["VIEWS_DELAY_S", "CoordinatorViews"]
+__all__ = ["COVERAGE_GRID_EVERY", "OVERLAY_CELLS_PER_NODE", "VIEWS_DELAY_S", "CoordinatorViews"]
