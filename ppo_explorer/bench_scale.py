@@ -363,7 +363,7 @@ def markdown(result: dict) -> str:
 def main(robots: int, nodes: int, *, out: str, seed: int, time_scale: float | None, timeout: float | None,
          domain_id: int | None) -> int:
     domain_id = domain_id if domain_id is not None else 101 + os.getpid() % 100
-    result = run(robots, nodes, out=Path(out), seed=seed, time_scale=time_scale or 20.0,
+    result = run(robots, nodes, out=Path(out), seed=seed, time_scale=time_scale or 5.0,
                  timeout_s=timeout or 600.0, domain_id=domain_id)
     print(markdown(result))
     print(f"bench_scale: wrote {Path(out) / 'scale.json'}")

@@ -1,0 +1,70 @@
+"""``python -m ppo_explorer.bench_mission --scale``: the emulated fleet against the real
+coordinator process, at a size CI can afford (the figures are in docs/SCALING.md)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from ppo_explorer.bench_scale import office_size
+from ppo_explorer.core.fleet_emulator import Fleet, spread_starts
+from spectral_allocator.core.generators import building
+
+RUN_TIMEOUT_S = 240
+
+
+def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_id):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.bench_mission", "--scale", "4",
+                             "--nodes", "1500", "--time-scale", "20", "--timeout", "150", "--out",
+                             str(tmp_path), "--domain-id", str(domain_id)],
+                            env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
+    scale = json.loads((tmp_path / "scale.json").read_text())
+    assert scale["completed"] is True and scale["coverage"] == 1.0
+    assert scale["robots"] == 4 and 1000 <= scale["nodes"] <= 2200
+    assert 0 < scale["coordinator_cpu_percent"] <= 100 * os.cpu_count()
+    assert scale["coordinator_peak_rss_mb"] > 50 and 0 < scale["first_allocation_s"] < 60
+    rates = scale["rates"]
+    # Four robots, one progress every 0.25 s and one heartbeat every 0.5 s each: at
+    # most that (5 % for the window's edges), so double counting fails.
+    assert 0 < rates["/progress"]["msgs_per_s"] <= 4 * 4 * 1.05, rates["/progress"]
+    assert 0 < rates["/heartbeat"]["msgs_per_s"] <= 4 * 2 * 1.05, rates["/heartbeat"]
+    assert rates["/coverage"]["messages"] > 0 and rates["/allocation_grid"]["messages"] > 0
+    # robot2 falls silent at half coverage: lost, its region handed out.
+    lost = [entry for entry in scale["reallocation_latencies"] if entry["trigger"] == "lost"]
+    assert len(lost) == 1 and 0 <= lost[0]["after_lost_status_s"] < 20, scale["reallocation_latencies"]
+    # The coordinator's own handling times (its /diagnostics) came through.
+    assert scale["handling"]["progress"]["messages"] > 0
+    assert 0 < scale["handling"]["progress"]["mean_us"] <= scale["handling"]["progress"]["max_us"]
+
+
+def test_emulated_robots_drive_edge_by_edge_and_cover_their_regions():
+    graph = building(400, seed=2).graph
+    names = ["robot1", "robot2"]
+    fleet = Fleet(graph, names, spread_starts(graph, 2, seed=1))
+    labels = (graph.positions[:, 0] > np.median(graph.positions[:, 0])).astype(int)
+    ids = graph.node_ids
+    document = {"map_id": graph.map_id(), "epoch": 1, "robots": [{"name": n} for n in names],
+                "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)}}
+    assert fleet.on_allocation(document) and not fleet.on_allocation(document)   # same epoch: ignored
+    for robot in fleet.robots:
+        assert all(graph.adjacency[a, b] > 0 for a, b in zip(robot.route[:-1], robot.route[1:]))
+    for _ in range(20_000):
+        fleet.advance(1.0)
+        if all(robot.done_epoch == 1 for robot in fleet.robots):
+            break
+    explored = {i for robot in fleet.robots for i in robot.explored}
+    assert explored >= set(ids[i] for i in range(graph.num_nodes) if labels[i] >= 0)
+    fields = fleet.progress_fields(fleet.robots[0], now_s=0.0, time_s=10.0)
+    assert fields["done"] is True and fields["explored_count"] == len(fleet.robots[0].explored)
+    assert fields["snapshot"] is not None
+
+
+def test_office_size_is_about_the_nodes_asked_for():
+    width, height = office_size(100_000)
+    assert abs(width / height - 1.6) < 0.01 and 4000 < width * height < 5200
