@@ -345,20 +345,43 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
 def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], repeat: int = 200) -> dict:
     """Seconds per call of what every agent does per message, on the map of ``spec``.
 
-    ``parse_progress`` of one robot's cumulative explored list (its share of the map,
-    as at the end of its region) and ``MapGraph.nearest_node`` (once per pose).
+    Progress of a robot half through its share of the map: a typical delta message
+    (version 2: 3 new nodes), a snapshot message (its explored set as a bitset, every
+    2 s) parsed and decoded, and the cumulative list version 1 sent in every message;
+    ``MapGraph.nearest_node`` (once per pose).
     """
     import timeit
 
+    import numpy as np
+
+    from spectral_allocator.core.progress_stream import decode_nodes, encode_nodes
     from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
 
     graph, _ = map_graph(spec, GraphRecipe())   # the mission's graph: the default recipe
     share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]
-    msg = progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)
+    mask = np.zeros(graph.num_nodes, dtype=bool)
+    mask[[graph.index_of(i) for i in share]] = True
+    nothing = encode_nodes(np.zeros(graph.num_nodes, dtype=bool))
+    messages = {
+        "delta": progress_msg("robot1", 2, 1, "map", 0.0, share[0], share[1], False, share[-3:],
+                              explored_count=len(share)),
+        "snapshot": progress_msg("robot1", 2, 1, "map", 0.0, share[0], share[1], False, [],
+                                 explored_count=len(share),
+                                 snapshot={"explored": encode_nodes(mask), "unreachable": nothing}),
+        "cumulative_v1": progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)}
+
+    def handle(msg):
+        progress = parse_progress(msg)
+        if progress["snapshot"] is not None:
+            decode_nodes(progress["snapshot"]["explored"], graph.num_nodes)
+
     x, y = graph.positions[graph.num_nodes // 2]
-    return {"nodes": graph.num_nodes, "progress_ids": len(share), "progress_bytes": len(msg.data),
-            "parse_progress_s": timeit.timeit(lambda: parse_progress(msg), number=repeat) / repeat,
-            "nearest_node_s": timeit.timeit(lambda: graph.nearest_node(x, y), number=repeat) / repeat}
+    costs = {"nodes": graph.num_nodes, "progress_ids": len(share),
+             "nearest_node_s": timeit.timeit(lambda: graph.nearest_node(x, y), number=repeat) / repeat}
+    for kind, msg in messages.items():
+        costs[f"{kind}_bytes"] = len(msg.data)
+        costs[f"{kind}_parse_s"] = timeit.timeit(lambda m=msg: handle(m), number=repeat) / repeat
+    return costs
 
 
 def markdown(result: dict) -> str:
@@ -437,9 +460,11 @@ def main(argv=None) -> int:
                                 timeout=args.timeout, domain_id=args.domain_id)
     if args.costs:
         costs = per_message_costs()
-        print(f"{costs['nodes']} nodes: parse_progress of {costs['progress_ids']} ids "
-              f"({costs['progress_bytes']} B) {1e6 * costs['parse_progress_s']:.0f} us, "
-              f"nearest_node {1e6 * costs['nearest_node_s']:.0f} us")
+        print(f"{costs['nodes']} nodes, a robot with {costs['progress_ids']} explored nodes: "
+              + ", ".join(f"{kind} progress {costs[f'{kind}_bytes']} B parsed in "
+                          f"{1e6 * costs[f'{kind}_parse_s']:.0f} us"
+                          for kind in ("delta", "snapshot", "cumulative_v1"))
+              + f"; nearest_node {1e6 * costs['nearest_node_s']:.0f} us")
         return 0
     scale = dict(QUICK if args.quick else FULL)
     for key in ("time_scale", "timeout"):

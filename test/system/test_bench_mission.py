@@ -88,5 +88,8 @@ def test_per_message_costs_on_the_quick_map():
     graph, _ = map_graph(bench_mission.QUICK["map"], GraphRecipe())
     assert costs["nodes"] == graph.num_nodes > 500
     assert costs["progress_ids"] == graph.num_nodes // 4 // 2
-    assert costs["progress_bytes"] > 2 * costs["progress_ids"]
-    assert 0 < costs["parse_progress_s"] < 0.1 and 0 < costs["nearest_node_s"] < 0.1
+    # Version 1 listed every explored node in every message; version 2's delta does not.
+    assert costs["cumulative_v1_bytes"] > 2 * costs["progress_ids"] > costs["delta_bytes"]
+    assert costs["snapshot_bytes"] < costs["cumulative_v1_bytes"]
+    assert all(0 < costs[f"{kind}_parse_s"] < 0.1 for kind in ("delta", "snapshot", "cumulative_v1"))
+    assert 0 < costs["nearest_node_s"] < 0.1
