@@ -289,6 +289,8 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
             executor.spin_once(timeout_sec=0.05)
         result.update(_summary(monitor, state, fleet, window, cpu0, cpu1, peak_rss_mb(coordinator.pid),
                                silent_at, robots))
+        costs = fan_in_costs(graph, robots)
+        result["fan_in"] = {key: round(value, 6) for key, value in costs.items()}
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -332,6 +334,68 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
             "handling": handling}
 
 
+def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
+    """What one agent spends per second on its teammates, either way (seconds of CPU
+    per wall second, on ``graph`` with a team of ``robots``): ``peer_source: progress``
+    handles (robots - 1) x 4 delta messages a second (parse, plausibility, apply);
+    ``peer_source: coverage`` one digest a second (parse, decode both bitsets, apply).
+    Measured on a real :class:`~ppo_explorer.core.brain.AgentBrain` holding an allocation."""
+    import timeit
+
+    from ppo_explorer.core.baselines import greedy
+    from ppo_explorer.core.brain import AgentBrain
+    from ppo_explorer.core.peer_progress import PeerMotion
+    from spectral_allocator.core.allocation import allocate, make_robots
+    from spectral_allocator.core.progress_stream import decode_nodes, encode_nodes
+    from spectral_allocator.ros.mission_messages import (
+        coverage_msg,
+        parse_coverage,
+        parse_progress,
+        progress_msg,
+    )
+
+    names = [f"robot{i + 1}" for i in range(robots)]
+    labels = np.asarray(allocate(graph, make_robots(robots), seed=0, refine=False).labels)
+    ids = graph.node_ids
+    document = {"map_id": graph.map_id(), "epoch": 1, "robots": [{"name": n} for n in names],
+                "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)},
+                "quality": {}}
+    brain = AgentBrain("robot1", greedy)
+    brain.set_graph(graph)
+    brain.on_allocation(document)
+    motion = PeerMotion(graph, 2.0, 2.0)
+    theirs = np.flatnonzero(labels == 1)
+    state = {"seq": 0}
+
+    def one_delta():
+        state["seq"] += 1
+        k = 3 * state["seq"] % max(3, theirs.size - 3)
+        new = [ids[i] for i in theirs[k:k + 3].tolist()]
+        msg = progress_msg("robot2", state["seq"], 1, document["map_id"], 1e6, new[0], None, False, new,
+                           explored_count=k + 3)
+        progress = parse_progress(msg)
+        motion.check(progress, 1e6)
+        brain.on_peer(progress)
+
+    explored = labels >= 0
+    explored[::3] = False
+    peers = {n: {"node": ids[int(np.flatnonzero(labels == r)[0])], "goal": None, "done": False,
+                 "state": "exploring"} for r, n in enumerate(names)}
+    digest = coverage_msg("C", 1, 1, document["map_id"], 1.0, encode_nodes(explored),
+                          encode_nodes(np.zeros(graph.num_nodes, dtype=bool)), peers)
+
+    def one_digest():
+        parsed = parse_coverage(digest)
+        brain.on_coverage(decode_nodes(parsed["explored"], graph.num_nodes),
+                          decode_nodes(parsed["unreachable"], graph.num_nodes), parsed["robots"])
+
+    per_delta = timeit.timeit(one_delta, number=repeat) / repeat
+    per_digest = timeit.timeit(one_digest, number=max(3, repeat // 10)) / max(3, repeat // 10)
+    return {"delta_s": per_delta, "digest_s": per_digest, "digest_bytes": len(digest.data),
+            "progress_cpu_per_s": per_delta * (robots - 1) / PROGRESS_PERIOD_S,
+            "coverage_cpu_per_s": per_digest * 1.0}
+
+
 def markdown(result: dict) -> str:
     lines = [f"### {result['robots']} robots, {result['nodes']} nodes (office {result['office_m'][0]} x "
              f"{result['office_m'][1]} m), time scale {result['time_scale']:g}", "",
@@ -353,6 +417,12 @@ def markdown(result: dict) -> str:
     lines.append(f"| /progress kB/s per robot by coverage tenth | {tenths} |")
     lines.append(f"| /progress flatness, max / min over 10-90 % | {result.get('progress_flatness_10_to_90')} "
                  "|")
+    fan_in = result.get("fan_in")
+    if fan_in:
+        lines.append(f"| an agent's CPU on its teammates, peer_source progress / coverage (% of a core) | "
+                     f"{100 * fan_in['progress_cpu_per_s']:.2f} / {100 * fan_in['coverage_cpu_per_s']:.2f} "
+                     f"(a delta {1e6 * fan_in['delta_s']:.0f} us, a digest "
+                     f"{1e3 * fan_in['digest_s']:.1f} ms, {fan_in['digest_bytes']} B) |")
     lines += ["", "| topic | msgs/s | kB/s | mean B | max B |", "|---|---:|---:|---:|---:|"]
     for topic, r in result.get("rates", {}).items():
         lines.append(f"| `{topic}` | {r['msgs_per_s']} | {r['kbytes_per_s']} | {r['mean_bytes']} | "
@@ -370,4 +440,4 @@ def main(robots: int, nodes: int, *, out: str, seed: int, time_scale: float | No
     return 0 if result["completed"] else 1
 
 
-__all__ = ["Monitor", "main", "markdown", "office_size", "run"]
+__all__ = ["Monitor", "fan_in_costs", "main", "markdown", "office_size", "run"]
