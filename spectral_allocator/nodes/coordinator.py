@@ -306,7 +306,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         check_team_graph(graph, settings.robots)   # the rule the agents apply too
         allocation = allocate(graph, settings.robots, seed=settings.seed,
                               start_in_region=settings.start_in_region,
-                              tolerance=settings.tolerance, balance=settings.balance)
+                              tolerance=settings.tolerance, balance=settings.balance,
+                              refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget)
         document = allocation.to_document(graph.map_id(), job.epoch)
         # Stamp 0: RViz draws the markers with the latest transform of their frame,
         # whatever its fixed frame, instead of looking up the map's load time.

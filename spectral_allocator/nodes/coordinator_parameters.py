@@ -50,6 +50,9 @@ PARAMETERS = (
                                      "before any array is made"),
     ("balance_tolerance", 0.03, "allowed relative deviation of a region's workload "
                                 "from its target, in (0, 1)"),
+    ("refine_budget", 2.0, "wall seconds the cut-aware refinement of a map's allocation may take "
+                           "(it keeps the best border found by then, connected and balanced); "
+                           "0 = no refinement"),
 )
 
 #: What the regions balance, read once at configure (read-only): an allocation
@@ -124,6 +127,7 @@ RANGES = {
     "max_nodes": count(1),
     "max_cells": count(1),
     "balance_tolerance": between(POSITIVE_MIN, 1.0 - POSITIVE_MIN),
+    "refine_budget": at_least(0.0),
     "reallocate_min_nodes": count(0),
     "victim_merge_radius": at_least(0.0),
     "status_period": positive(),
@@ -166,6 +170,7 @@ class Settings:
     max_cells: int
     tolerance: float
     balance: str = "nodes"
+    refine_budget: float = 2.0
 
 
 def settings_from_values(values: dict) -> Settings:
@@ -226,6 +231,7 @@ def settings_from_values(values: dict) -> Settings:
         max_cells=int(values["max_cells"]),
         tolerance=tolerance,
         balance=balance,
+        refine_budget=float(values.get("refine_budget", 2.0)),
     )
 
 
@@ -245,6 +251,10 @@ topics (relative names; remap with --ros-args -r NAME:=NEW):
   mission_status      std_msgs/String          published, latched: JSON coverage, victims,
                                                robot states, reallocations
   victim_markers      visualization_msgs/MarkerArray  published, latched: victims for RViz
+  coverage            std_msgs/String          published, latched: JSON team coverage digest
+                                               (bitsets, robot positions), coverage_period
+  allocation_grid     nav_msgs/OccupancyGrid   published, latched: regions overlay
+  coverage_grid       nav_msgs/OccupancyGrid   published, latched: coverage overlay
   /diagnostics        diagnostic_msgs/DiagnosticArray  published, 1 Hz: robots, allocation,
                                                coverage (rqt_robot_monitor, diagnostic_aggregator)
 
