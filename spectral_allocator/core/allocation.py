@@ -31,11 +31,15 @@ Pipeline (:func:`allocate`):
    neighbour has too little to give), pairwise diffusion
    (:func:`~spectral_allocator.core.refine.diffuse_balance`) balances the best and it
    is refined again; with ``refine=False`` the diffusion follows step 4 directly.
+   ``refine_budget_s`` bounds this step's time: the starts are built and refined in
+   order until it is spent, and the best one finished is kept (module
+   :func:`_refined`).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -245,7 +249,8 @@ def make_robots(count_or_robots, capacities=None, starts=None) -> tuple[Robot, .
 def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = False,
              tolerance: float = 0.03, solver: str = "auto",
              coarse_nodes: int = DEFAULT_COARSE_NODES, refine: bool = True,
-             balance: str = "nodes", time_rounds: int = TIME_BALANCE_ROUNDS) -> Allocation:
+             balance: str = "nodes", time_rounds: int = TIME_BALANCE_ROUNDS,
+             refine_budget_s: float | None = None) -> Allocation:
     """Partition ``graph`` into one connected, balanced region per robot.
 
     Parameters
@@ -277,6 +282,18 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     time_rounds : int
         Partitions the time balance tries at most (>= 1): the node-balanced one, then
         one per re-weighting; the one with the lowest maximum time is kept.
+    refine_budget_s : float or None
+        Wall seconds the refinement (step 5) of one partition may take, shared by its
+        components in turn; None (default) sets no limit. The refined starts are built
+        and polished in order while time is left; the lowest-cut one is kept, and the
+        first is always refined, as far as the budget reaches, and the next is begun
+        only while the time left is at least what the one before took. Refinement
+        stops between moves, each of which keeps every region connected and within
+        ``tolerance``, so the guarantees hold whatever the budget. Building a start
+        (and the diffusion that balances when no start is balanced, as with
+        ``refine=False``) is not interrupted, so the time can overrun by about one
+        start's construction. With ``balance='time'`` each partition the rounds try
+        has its own budget.
 
     Examples
     --------
@@ -295,6 +312,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         raise ValueError(f"solver: {solver!r} is not one of {SOLVERS}")
     if not 0 < tolerance < 1:
         raise ValueError(f"tolerance: {tolerance} must be in (0, 1)")
+    if refine_budget_s is not None and not (math.isfinite(refine_budget_s) and refine_budget_s >= 0):
+        raise ValueError(f"refine_budget_s: {refine_budget_s} must be None or finite and >= 0")
     k = len(robots)
     n = graph.num_nodes
     if k > n:
@@ -311,7 +330,7 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
                          "(its time includes the travel from its start)")
 
     options = dict(seed=seed, start_in_region=start_in_region, tolerance=tolerance, solver=solver,
-                   coarse_nodes=coarse_nodes)
+                   coarse_nodes=coarse_nodes, refine_budget_s=refine_budget_s)
     if balance == "nodes":
         labels, unreached, used_solver = _partition(graph, robots, start_nodes, refine=refine,
                                                     **options)
@@ -344,8 +363,10 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
                       quality=quality)
 
 
-def _partition(graph: MapGraph, robots, start_nodes, **options) -> tuple[np.ndarray, list, str]:
+def _partition(graph: MapGraph, robots, start_nodes, *, refine_budget_s=None,
+               **options) -> tuple[np.ndarray, list, str]:
     """(labels, unreached components, solver names) of the node balance of ``robots``."""
+    budget = RefineBudget(refine_budget_s)
     n = graph.num_nodes
     count, component = graph.components()
     shares, unreached = _share_robots(component, count, graph.node_weights, start_nodes,
@@ -357,7 +378,7 @@ def _partition(graph: MapGraph, robots, start_nodes, **options) -> tuple[np.ndar
         team = [robots[r] for r in members_of_team]
         local_starts = _localise(start_nodes, members_of_team, nodes)
         subgraph = graph if nodes.size == n else graph.subgraph(nodes)
-        local, name = _allocate_component(subgraph, team, local_starts, **options)
+        local, name = _allocate_component(subgraph, team, local_starts, budget=budget, **options)
         used_solver.add(name)
         labels[nodes] = np.asarray(members_of_team)[local]
     return labels, unreached, "+".join(sorted(used_solver))
@@ -400,7 +421,7 @@ def _share_robots(component, count, weights, start_nodes, k):
 
 
 def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_region, tolerance,
-                        solver, coarse_nodes, refine=True):
+                        solver, coarse_nodes, refine=True, budget=None):
     """Allocate one connected graph; returns (local labels 0..k-1, solver used)."""
     k = len(robots)
     n = graph.num_nodes
@@ -430,21 +451,56 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
                                        anchors=anchors, tolerance=tolerance)
         return balanced, solver
     return _refined(graph.adjacency, labels, balanced, weights, targets, anchors,
-                    tolerance), solver
+                    tolerance, budget or RefineBudget(None)), solver
 
 
-def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance):
+class RefineBudget:
+    """Refinement seconds left to one partition, spent by its components in turn
+    (``allocate``'s ``refine_budget_s``; None: no limit)."""
+
+    def __init__(self, seconds: float | None):
+        self.left_s = seconds
+        self._started = 0.0
+
+    def start(self) -> float | None:
+        """Deadline (``time.monotonic()``) of a refinement starting now, None for none."""
+        self._started = time.monotonic()
+        return None if self.left_s is None else self._started + self.left_s
+
+    def stop(self):
+        if self.left_s is not None:
+            self.left_s = max(0.0, self.left_s - (time.monotonic() - self._started))
+
+
+def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget):
     """The lowest-cut of the refined balanced starts (module docstring, step 5); a start
-    that ends out of tolerance or in pieces loses to one that does not."""
+    that ends out of tolerance or in pieces loses to one that does not.
+
+    The starts are built and polished one after the other while ``budget`` lasts
+    (the first always, cut short at the deadline); the next is begun only while the
+    time left is at least what the one before took."""
+    deadline = budget.start()
+    try:
+        return _refined_until(adjacency, clustered, balanced, weights, targets, anchors,
+                              tolerance, deadline)
+    finally:
+        budget.stop()
+
+
+def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, tolerance,
+                   deadline):
     k = targets.size
     options = dict(anchors=anchors, tolerance=tolerance)
-    starts = [balanced]
-    if adjacency.shape[0] <= HARMONIC_MAX_NODES:
-        starts.append(rebalance(adjacency, clustered, weights, targets, potential="harmonic",
-                                **options))
+    several = adjacency.shape[0] <= HARMONIC_MAX_NODES
+
+    def harmonic_start():
+        return rebalance(adjacency, clustered, weights, targets, potential="harmonic", **options)
+
+    def grown_start():
         grown = repair_connectivity(adjacency, clustered, weights, k, anchors=anchors,
                                     targets=targets)
-        starts.append(balance_cut_aware(adjacency, grown, weights, targets, **options))
+        return balance_cut_aware(adjacency, grown, weights, targets, **options)
+
     coo = sp.triu(adjacency, k=1).tocoo()
 
     def score(labels):
@@ -452,16 +508,25 @@ def _refined(adjacency, clustered, balanced, weights, targets, anchors, toleranc
         return (bool(broken), bool(_deviation(labels, weights, targets) > tolerance + 1e-12),
                 int(np.count_nonzero(labels[coo.row] != labels[coo.col])))
 
-    passes = dict(passes=LARGE_GRAPH_FM_PASSES) if len(starts) == 1 else {}
+    passes = {} if several else dict(passes=LARGE_GRAPH_FM_PASSES)
 
     def polished(start):
-        return fm_passes(adjacency, refine_cut(adjacency, start, weights, targets, **options),
-                         weights, targets, **options, **passes)
+        greedy = refine_cut(adjacency, start, weights, targets, **options, deadline=deadline)
+        return fm_passes(adjacency, greedy, weights, targets, **options, **passes,
+                         deadline=deadline)
 
-    best = min((polished(start) for start in starts), key=score)
+    began = time.monotonic()
+    best = polished(balanced)
+    for build in (harmonic_start, grown_start) if several else ():
+        took = time.monotonic() - began
+        if deadline is not None and deadline - time.monotonic() < took:
+            break  # the next start would hardly finish in the time left
+        began = time.monotonic()
+        best = min(best, polished(build()), key=score)
     if score(best)[1]:
         # Every start is out of tolerance (a room whose only neighbour has too little
-        # to give): diffuse the best one into balance and polish it again.
+        # to give): diffuse the best one into balance (whatever the budget: the
+        # guarantee comes first) and polish it again while time is left.
         best = min(best, polished(diffuse_balance(adjacency, best, weights, targets, **options)),
                    key=score)
     return best

@@ -46,6 +46,7 @@ sparse matrix operations.
 from __future__ import annotations
 
 import heapq
+import time
 
 import numpy as np
 import scipy.sparse as sp
@@ -61,6 +62,15 @@ BALANCE_ROUNDS = 12
 
 #: Gains closer than this are equal (float sums of edge weights).
 EPS = 1e-9
+
+#: Moves between looks at the clock when a deadline is set (a look costs about as much
+#: as a move's bookkeeping; a move takes microseconds, so the overrun stays tiny).
+DEADLINE_CHECK_MOVES = 64
+
+
+def deadline_passed(deadline: float | None) -> bool:
+    """Whether ``deadline`` (a ``time.monotonic()`` value, None for none) has passed."""
+    return deadline is not None and time.monotonic() >= deadline
 
 
 class _Regions:
@@ -313,13 +323,16 @@ def diffuse_balance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: 
 
 def refine_cut(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
                targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
-               cut_weights: sp.csr_matrix | None = None) -> np.ndarray:
+               cut_weights: sp.csr_matrix | None = None,
+               deadline: float | None = None) -> np.ndarray:
     """Lower the cut of connected regions by boundary moves, keeping them connected
     and every region within ``tolerance`` of its target (or no further from it).
 
     Moves of positive gain, best first, and of zero gain that bring both regions
     closer to their targets; each move's pieces as in the module docstring. Ends when
-    no move qualifies: the cut never rises, so it terminates.
+    no move qualifies: the cut never rises, so it terminates. It also ends once
+    ``deadline`` (a ``time.monotonic()`` value) has passed: every state it passes
+    through keeps the guarantees, so the one it stops in does too.
     """
     k = targets.size
     cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
@@ -337,7 +350,11 @@ def refine_cut(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nd
         counter += 1
     heapq.heapify(heap)
     labels_list = regions.labels
+    pops = 0
     while heap:
+        pops += 1
+        if pops % DEADLINE_CHECK_MOVES == 0 and deadline_passed(deadline):
+            break
         key, _, v, receiver = heapq.heappop(heap)
         giver = labels_list[v]
         if giver < 0 or giver == receiver or v in regions.anchored or -key < -EPS:
@@ -370,7 +387,7 @@ def refine_cut(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nd
 def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
               targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
               cut_weights: sp.csr_matrix | None = None, passes: int = FM_PASSES,
-              patience: int = FM_PATIENCE) -> np.ndarray:
+              patience: int = FM_PATIENCE, deadline: float | None = None) -> np.ndarray:
     """Fiduccia-Mattheyses passes: hill-climbing boundary moves with rollback.
 
     Each pass moves the best-gain boundary node (negative gains too, so a border can
@@ -378,7 +395,9 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     stops after ``patience`` moves without a new best cut; the moves after the best
     state are undone. Every move keeps the regions connected (with their pockets) and
     within ``tolerance`` of their targets, so every state of a pass, the kept one
-    too, satisfies both. Passes repeat while they lower the cut.
+    too, satisfies both. Passes repeat while they lower the cut. Once ``deadline`` (a
+    ``time.monotonic()`` value, None for none) has passed, the pass stops moving, is
+    rolled back to its best state all the same, and no further pass starts.
     """
     k = targets.size
     cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
@@ -387,6 +406,7 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     high = targets * (1 + tolerance)
     labels_list = regions.labels
     coo = sp.triu(cut_weights, k=1).tocoo()
+    out_of_time = False
     for _ in range(passes):
         current = np.asarray(labels_list)
         cross = current[coo.row] != current[coo.col]
@@ -397,7 +417,12 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
         locked: set[int] = set()
         history: list[tuple[list[int], int, int]] = []
         total, best_total, best_length = 0.0, 0.0, 0
+        pops = 0
         while heap and len(history) - best_length < patience:
+            pops += 1
+            if pops % DEADLINE_CHECK_MOVES == 0 and deadline_passed(deadline):
+                out_of_time = True
+                break
             key, _, v, receiver = heapq.heappop(heap)
             if v in locked or v in regions.anchored or key == np.inf:
                 continue
@@ -433,7 +458,7 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
                         counter += 1
         for nodes, giver, receiver in reversed(history[best_length:]):
             regions.move(nodes, receiver, giver)
-        if best_total <= EPS:
+        if best_total <= EPS or out_of_time or deadline_passed(deadline):
             break
     return np.asarray(labels_list, dtype=np.int64)
 
@@ -468,5 +493,5 @@ def _move(regions, v, room: float, giver: int, receiver: int):
     return pocket, nodes, weight, regions.gain(nodes, giver, receiver)
 
 
-__all__ = ["balance_cut_aware", "diffuse_balance", "fm_passes", "refine_cut"]
+__all__ = ["balance_cut_aware", "deadline_passed", "diffuse_balance", "fm_passes", "refine_cut"]
 

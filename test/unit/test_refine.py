@@ -1,7 +1,10 @@
 """Cut-aware balancing and refinement: connectivity and balance hold, the cut falls."""
 
+import time
+
 import networkx as nx
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
@@ -214,3 +217,48 @@ def test_quality_report_gives_the_cut_length_in_metres():
     document = allocation.to_document()
     assert document["quality"]["cut_length_m"] == 5.0
     assert "(5.0 m)" in allocation.quality.format(["a", "b"])
+
+
+def test_a_tiny_refinement_budget_returns_quickly_connected_and_balanced():
+    # Office floor 11 at 0.4 m, k = 8: unlimited refinement takes about ten times
+    # the unrefined allocation (three starts, Python FM passes).
+    plan = office_plan(40.0, 25.0, 11)
+    graph, _ = GraphRecipe(cell_size=0.4, robot_radius=0.2).build(plan.grid, resolution=0.05)
+    started = time.perf_counter()
+    plain = allocate(graph, 8, refine=False)
+    unrefined_s = time.perf_counter() - started
+    for budget in (0.0, 0.05):
+        started = time.perf_counter()
+        quality = allocate(graph, 8, refine_budget_s=budget).quality
+        assert time.perf_counter() - started < unrefined_s + 1.0
+        assert quality.connected and quality.balanced
+        assert quality.cut_edges <= plain.quality.cut_edges
+
+
+def test_no_refinement_budget_and_a_generous_one_give_the_same_regions():
+    plan = office_plan(20.0, 12.0, 1)
+    graph, _ = GraphRecipe(cell_size=0.4, robot_radius=0.2).build(plan.grid, resolution=0.05)
+    unlimited = allocate(graph, 4).labels
+    assert np.array_equal(allocate(graph, 4, refine_budget_s=None).labels, unlimited)
+    assert np.array_equal(allocate(graph, 4, refine_budget_s=1e6).labels, unlimited)
+
+
+def test_fm_passes_past_their_deadline_roll_back_to_a_valid_state():
+    graph = graph_from_occupancy(np.zeros((30, 30)), resolution=1.0, connectivity=8)
+    x, y = graph.positions.T
+    labels = (x + y > 30).astype(np.int64)
+    weights = graph.node_weights
+    targets = np.bincount(labels).astype(float)
+    for refine in (refine_cut, fm_passes):
+        refined = refine(graph.adjacency, labels, weights, targets, tolerance=0.05,
+                         deadline=time.monotonic())
+        assert np.all(pieces_per_region(graph.adjacency, refined, 2) == 1)
+        assert deviation(refined, weights, targets) <= 0.05
+        assert cut_edges(graph, refined) <= cut_edges(graph, labels)
+
+
+def test_the_refinement_budget_is_checked():
+    graph = graph_from_occupancy(np.zeros((4, 4)), resolution=1.0, connectivity=4)
+    for budget in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="refine_budget_s"):
+            allocate(graph, 2, refine_budget_s=budget)
