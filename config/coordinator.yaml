@@ -34,6 +34,8 @@
     max_cells: 64000000
     # allowed relative deviation of a region's workload from its target, in (0, 1); range 1e-06 .. 0.999999 (that is > 0)
     balance_tolerance: 0.03
+    # wall seconds the cut-aware refinement of a map's allocation may take (it keeps the best border found by then, connected and balanced); 0 = no refinement; range 0 .. 1e+09 (no upper limit)
+    refine_budget: 2.0
     # what regions balance: nodes (workload proportional to capacities) or time (each robot's travel from its start into its region plus its tour, over its capacity taken as its relative speed; needs starts)
     balance_by: "nodes"
     # re-partition the unexplored remainder when a robot finishes early

@@ -70,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="nodes: workloads proportional to --capacities; time: each robot's "
                              "estimated time (way in from its start + a tour of its region, "
                              "--capacities as relative speeds; needs --starts)")
+    parser.add_argument("--refine-budget", type=float, default=None, metavar="S",
+                        help="wall seconds the cut-aware refinement may take (the best borders found "
+                             "by then are kept); 0 = no refinement; default: no limit")
     parser.add_argument("--max-nodes", type=int, default=DEFAULT_MAX_NODES)
     parser.add_argument("--out", required=True, help="output directory")
     return parser
@@ -86,7 +89,8 @@ def main(argv=None) -> int:
                                      max_nodes=args.max_nodes)
         started = time.perf_counter()
         allocation = allocate(graph, robots, seed=args.seed, start_in_region=args.start_in_region,
-                              tolerance=args.tolerance, solver=args.solver, balance=args.balance)
+                              tolerance=args.tolerance, solver=args.solver, balance=args.balance,
+                              refine=args.refine_budget != 0, refine_budget_s=args.refine_budget)
         elapsed = time.perf_counter() - started
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
