@@ -86,10 +86,19 @@ class Fleet:
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
         for r, name in enumerate(names):
             labels[[index[i] for i in document["regions"].get(name, ())]] = r
+        # Only robots whose region changed re-plan (a donor reallocation moves two):
+        # a shortest-path search per robot per epoch would be the harness's own load.
+        changed = labels != self.labels
+        touched = set(np.unique(np.concatenate([labels[changed], self.labels[changed]])).tolist())
+        same_team = names == self._names
         self.labels, self.epoch, self._names = labels, document["epoch"], names
         for robot in self.robots:
-            if robot.alive:
-                self._plan(robot)
+            if not robot.alive:
+                continue
+            if same_team and robot.name in names and names.index(robot.name) not in touched \
+                    and robot.route.size:
+                continue      # its region and route stand
+            self._plan(robot)
         return True
 
     def on_digest(self, explored: np.ndarray) -> None:

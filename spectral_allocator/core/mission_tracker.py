@@ -42,7 +42,12 @@ import numpy as np
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef, motion_refusal, stalled
 from spectral_allocator.core.progress_stream import decode_nodes
-from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for, reallocate_remaining
+from spectral_allocator.core.reallocation import (
+    REALLOCATION_MODES,
+    nearest_robots,
+    reallocate_for,
+    reallocate_remaining,
+)
 from spectral_allocator.core.victim_record import MAX_CONFLICTS, MAX_SIGHTINGS, consensus, sighting
 
 #: Report ids remembered (beyond it a report is still acknowledged and counted).
@@ -545,7 +550,8 @@ class MissionTracker:
         ``lost``: a robot name, or several (lost or stalled robots coalesced into one epoch).
 
         Whatever the reallocation mode, a lost robot's remaining nodes go to the robots
-        still alive (:func:`~spectral_allocator.core.reallocation.reallocate_remaining`
+        still alive, the nearest :data:`~spectral_allocator.core.reallocation.HANDOUT_ROBOTS`
+        of them (:func:`~spectral_allocator.core.reallocation.reallocate_remaining`
         among them: connected, balanced pieces matched by travel distance); the other
         robots keep their own regions. Returns None when nothing of its region is left.
         Raises ``ValueError`` when no robot is alive.
@@ -559,7 +565,9 @@ class MissionTracker:
         if not working.any():
             raise ValueError(f"reallocate: {int(share.sum())} nodes of {lost} remain but every "
                              "robot is lost")
-        split = reallocate_remaining(self.graph, share, self._robot_nodes(), working,
+        robot_nodes = self._robot_nodes()
+        split = reallocate_remaining(self.graph, share, robot_nodes,
+                                     nearest_robots(self.graph, share, robot_nodes, working),
                                      capacities=capacities, seed=seed)
         labels = np.where(unexplored, self.labels, -1)
         labels[share] = split[share]
@@ -580,7 +588,8 @@ class MissionTracker:
 
     def _document(self, labels: np.ndarray, epoch: int, trigger: str, reason: str) -> dict:
         ids = self.graph.node_ids
-        document = copy.deepcopy(self.allocation)
+        # The regions are rebuilt below: copying the old ones (10^5 ids) would be wasted.
+        document = copy.deepcopy({key: value for key, value in self.allocation.items() if key != "regions"})
         document["epoch"] = epoch
         document["regions"] = {name: [ids[i] for i in np.flatnonzero(labels == r).tolist()]
                                for r, name in enumerate(self.names)}

@@ -121,6 +121,29 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
     return labels
 
 
+#: A lost robot's remainder goes to at most this many working robots, the nearest to it:
+#: in a team of dozens the far ones would get nothing, and a shortest-path search from
+#: every robot of the team is most of the reallocation's time (64 robots, 10^5 nodes:
+#: 63 searches, seconds).
+HANDOUT_ROBOTS = 8
+
+
+def nearest_robots(graph: MapGraph, share, robot_nodes: Sequence[int], working: Sequence[bool],
+                   count: int = HANDOUT_ROBOTS) -> np.ndarray:
+    """``working`` narrowed to the ``count`` working robots nearest (path length) to the
+    nodes of ``share``: one multi-source search from the share, not one per robot."""
+    working = np.asarray(working, dtype=bool).copy()
+    team = np.flatnonzero(working)
+    if team.size <= count:
+        return working
+    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=np.flatnonzero(share),
+                                min_only=True)
+    here = distance[np.asarray(robot_nodes, dtype=np.int64)[team]]
+    working[:] = False
+    working[team[np.argsort(here, kind="stable")[:count]]] = True
+    return working
+
+
 #: Reallocation strategies when a robot finishes its region early (see :func:`reallocate_for`).
 REALLOCATION_MODES = ("remainder", "donor")
 
@@ -178,9 +201,11 @@ def reallocate_for(finished: int, graph: MapGraph, unexplored, labels, robot_nod
         share = unexplored & (labels == donor)
         if spacing is None:
             spacing = float(np.median(graph.adjacency.data))
-        travel = csgraph.dijkstra(graph.adjacency, directed=False,
-                                  indices=int(robot_nodes[finished]))[share].min()
-        if travel >= 0.5 * left[donor] * spacing:
+        # Bounded search: only whether the way is shorter than the bound matters.
+        bound = 0.5 * left[donor] * spacing
+        travel = csgraph.dijkstra(graph.adjacency, directed=False, indices=int(robot_nodes[finished]),
+                                  limit=bound)[share].min()
+        if travel >= bound:
             return None
         pair = np.zeros(k, dtype=bool)
         pair[[donor, finished]] = True

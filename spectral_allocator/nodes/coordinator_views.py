@@ -11,7 +11,7 @@ A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`:
   map's grid, one value per region (:mod:`spectral_allocator.core.overlays`); with
   ``allocation_markers`` it is published by a timer after each allocation, not in
   the callback that publishes the allocation (markers of a 10^5-node map take tenths
-  of a second to build).
+  of a second to build), at most every ``VIEWS_MIN_INTERVAL_S``.
 * ``coverage_grid`` (nav_msgs/OccupancyGrid): explored / unreachable / open cells,
   with every ``COVERAGE_GRID_EVERY``-th digest while it has subscribers. Both grids
   are drawn at about the graph's cell size (``OVERLAY_CELLS_PER_NODE``). The grids
@@ -21,6 +21,8 @@ A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`:
 
 from __future__ import annotations
 
+import math
+import time
 from types import SimpleNamespace
 
 from nav_msgs.msg import OccupancyGrid
@@ -32,8 +34,12 @@ from spectral_allocator.ros.conversions import coverage_grid_msg, region_grid_ms
 from spectral_allocator.ros.mission_messages import coverage_msg
 from spectral_allocator.ros.qos import COVERAGE_QOS, MARKER_QOS, OVERLAY_QOS
 
-#: Wall seconds between a new allocation and its markers and region grid at most.
+#: Wall seconds between a new allocation and its markers and region grid at least, and
+#: between two publications of them at least (reallocations in between are coalesced:
+#: 64 robots finishing in turn make an epoch every few seconds, and the markers of a
+#: 10^5-node map take a tenth of a second to build).
 VIEWS_DELAY_S = 0.1
+VIEWS_MIN_INTERVAL_S = 2.0
 #: ``coverage_grid`` goes out with every this many digests, and only while someone
 #: subscribes: a map-sized grid each second would outweigh every other topic.
 COVERAGE_GRID_EVERY = 5
@@ -54,6 +60,7 @@ class CoordinatorViews:
             OccupancyGrid, topic("coverage_grid_topic").value, OVERLAY_QOS)
         self._coverage_seq = 0
         self._views_due: tuple | None = None       # (graph, labels, robots, markers or None)
+        self._views_at = -math.inf                  # monotonic s of the last publication
         self.create_timer(coverage_period_s, self._publish_coverage)
         self.create_timer(VIEWS_DELAY_S, self._publish_views)
 
@@ -62,9 +69,12 @@ class CoordinatorViews:
         self._views_due = (graph, labels.copy(), robots, markers)
 
     def _publish_views(self) -> None:
-        due, self._views_due = self._views_due, None
-        if due is None or not self._active():
+        if self._views_due is None or not self._active():
             return
+        if time.monotonic() - self._views_at < VIEWS_MIN_INTERVAL_S:
+            return      # coalesced: the newest allocation's views go out at the next tick after
+        due, self._views_due = self._views_due, None
+        self._views_at = time.monotonic()
         graph, labels, robots, markers = due
         if markers is None:
             # Stamp 0: RViz draws the markers with the latest transform of their frame.
@@ -93,4 +103,5 @@ class CoordinatorViews:
                 max_cells=OVERLAY_CELLS_PER_NODE * graph.num_nodes))
 
 
-__all__ = ["COVERAGE_GRID_EVERY", "OVERLAY_CELLS_PER_NODE", "VIEWS_DELAY_S", "CoordinatorViews"]
+__all__ = ["COVERAGE_GRID_EVERY", "OVERLAY_CELLS_PER_NODE", "VIEWS_DELAY_S", "VIEWS_MIN_INTERVAL_S",
+           "CoordinatorViews"]
