@@ -582,11 +582,28 @@ def _kmeans(embedding, k, *, seed) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     best, best_inertia = None, np.inf
     for _ in range(KMEANS_RESTARTS):
-        centroids, labels = kmeans2(embedding, k, minit="++", seed=rng, iter=30)
+        centroids, labels = kmeans2(embedding, _kmeans_plus_plus(embedding, k, rng),
+                                    minit="matrix", iter=30)
         inertia = float(np.sum((embedding - centroids[labels]) ** 2))
         if inertia < best_inertia:
             best, best_inertia = (centroids, labels.astype(np.int64)), inertia
     return best
+
+
+def _kmeans_plus_plus(data, k, rng) -> np.ndarray:
+    """k-means++ seeds, the very ones ``kmeans2(minit='++', seed=rng)`` picks (same
+    draws, same distances), with each point's distance to its nearest seed kept up
+    to date instead of recomputed against every seed so far (O(k n), not O(k^2 n))."""
+    from scipy.spatial.distance import cdist
+
+    seeds = np.empty((k, data.shape[1]))
+    seeds[0] = data[rng.integers(data.shape[0])]
+    nearest = np.full(data.shape[0], np.inf)
+    for i in range(1, k):
+        nearest = np.minimum(nearest, cdist(seeds[i - 1:i], data, metric="sqeuclidean")[0])
+        cumulative = (nearest / nearest.sum()).cumsum()
+        seeds[i] = data[int(np.searchsorted(cumulative, rng.uniform()))]
+    return seeds
 
 
 def _nearest_centroid(embedding, centroids) -> np.ndarray:

@@ -178,9 +178,10 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     members = np.flatnonzero(labels == giver)
     if members.size <= 1:
         return 0
-    sub = adjacency[members][:, members]
-    touches = np.asarray(adjacency[members] @ (labels == receiver).astype(np.float64)).ravel() > 0
-    sources = np.flatnonzero(touches)
+    rows = adjacency[members]  # one row slice serves the subgraph and the border
+    row_of = np.repeat(np.arange(members.size), np.diff(rows.indptr))
+    sub = _induced(rows, row_of, members, labels.size)
+    sources = np.unique(row_of[labels[rows.indices] == receiver])
     if sources.size == 0:
         return 0
     to_border = csgraph.dijkstra(sub, directed=False, indices=sources, min_only=True)
@@ -207,17 +208,20 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     weights = node_weights[members]
     cumulative = np.cumsum(weights[order])
 
+    sub_rows = np.repeat(np.arange(members.size), np.diff(sub.indptr))
+
     def lost_nodes(count):
         """Nodes the giver loses when the first ``count`` move: those, plus every
         piece of the rest that no longer reaches the anchor. Large tie classes of
         the potential (two reference nodes close together) make such pieces."""
         keep = np.ones(members.size, dtype=bool)
         keep[order[:count]] = False
-        rest = np.flatnonzero(keep)
-        _, piece = csgraph.connected_components(sub[rest][:, rest], directed=False)
-        anchor_piece = piece[np.searchsorted(rest, local_anchor)]
-        keep[rest[piece != anchor_piece]] = False
-        return np.flatnonzero(~keep)
+        # The moved nodes lose their edges and so become pieces of their own.
+        kept_edge = keep[sub_rows] & keep[sub.indices]
+        rest = _csr_from_rows(sub.data[kept_edge], sub_rows[kept_edge], sub.indices[kept_edge],
+                              members.size)
+        _, piece = csgraph.connected_components(rest, directed=False)
+        return np.flatnonzero(piece != piece[local_anchor])
 
     count = _closest_prefix(cumulative, amount)
     lost = lost_nodes(count)
@@ -234,6 +238,22 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
         lost = min(candidates, key=lambda nodes: abs(weights[nodes].sum() - amount))
     labels[members[lost]] = receiver
     return int(lost.size)
+
+
+def _csr_from_rows(data, row_of, columns, size) -> sp.csr_matrix:
+    """A size x size CSR matrix from entries already in row order."""
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(row_of, minlength=size))])
+    return sp.csr_matrix((data, columns, indptr), shape=(size, size))
+
+
+def _induced(rows, row_of, members, size) -> sp.csr_matrix:
+    """The subgraph on ``members`` (sorted) from their adjacency rows ``rows``, renumbered
+    0..m-1 (the edges to other nodes dropped). Cheaper than slicing columns."""
+    local = np.full(size, -1, dtype=np.int64)
+    local[members] = np.arange(members.size)
+    columns = local[rows.indices]
+    inside = columns >= 0
+    return _csr_from_rows(rows.data[inside], row_of[inside], columns[inside], members.size)
 
 
 def _harmonic(sub, sources, anchor, reachable) -> np.ndarray:

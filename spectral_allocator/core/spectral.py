@@ -167,11 +167,16 @@ def smooth_vectors(affinity: sp.csr_matrix, vectors: np.ndarray, iterations: int
     unchanged (each is scaled by ``1 - lambda / 2`` per step, lambda being small).
     """
     degree = np.asarray(affinity.sum(axis=1)).ravel()
-    walk = sp.diags(0.5 / np.maximum(degree, 1e-300)) @ affinity
-    vectors = np.asarray(vectors, dtype=np.float64)
+    # One sparse product a step: the lazy half on the diagonal. Single precision
+    # halves the memory traffic of these products (the bulk of a big map's
+    # clustering); the steps only average neighbours, so float32 loses nothing the
+    # nearest-centroid choice could see, and the result is returned in float64.
+    lazy_walk = (sp.diags(0.5 / np.maximum(degree, 1e-300)) @ affinity
+                 + sp.identity(affinity.shape[0], format="csr") * 0.5).tocsr().astype(np.float32)
+    smoothed = np.asarray(vectors, dtype=np.float32)
     for _ in range(iterations):
-        vectors = 0.5 * vectors + walk @ vectors
-    return vectors
+        smoothed = lazy_walk @ smoothed
+    return smoothed.astype(np.float64)
 
 
 def normalize_rows(vectors: np.ndarray) -> np.ndarray:
