@@ -39,16 +39,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 from ppo_explorer.launch.arguments import parse_mission_args
 from ppo_explorer.launch.mission_plan import local_dds_env, map_graph, plan_mission
+from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
 from ppo_explorer.launch.runner import Drills, MissionRunner, ProgressPrinter, RunHooks
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 
@@ -71,31 +70,9 @@ _LOG_REALLOC = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: (\S+) (?:finished it
                           r".* as epoch (\d+)")
 _LOG_FIRST = re.compile(r"\[(\d+\.\d+)\] \[coordinator\]: allocation epoch 1 ")
 _LOG_MAP = re.compile(r"\[(\d+\.\d+)\] \[world\]: world: ")
-_CLK_TCK = os.sysconf("SC_CLK_TCK")
 #: Every ``FAST_EVERY``-th robot (robot1, robot5, ...) drives twice as fast: the
 #: allocation gives equal shares, so the fast ones finish early and trigger reallocations.
 FAST_EVERY = 4
-
-
-def cpu_seconds(pid: int) -> float | None:
-    """User + system CPU seconds of ``pid`` so far (None once it is gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / _CLK_TCK
-    except (OSError, IndexError, ValueError):
-        return None
-
-
-def peak_rss_mb(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return None
 
 
 class RateMeter:
@@ -205,18 +182,6 @@ def reallocation_latencies(done_seen: dict, allocation_at: dict, logged: dict) -
                     "trigger_to_log_s": (None if trigger is None or published is None
                                          else round(published - trigger, 4))})
     return out
-
-
-def machine() -> dict:
-    model = ""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
-                      if line.startswith("Model name")), "")
-    except (OSError, subprocess.TimeoutExpired):
-        pass
-    return {"nproc": os.cpu_count(), "cpu": model or platform.processor(),
-            "python": platform.python_version(), "load_avg_at_start": os.getloadavg()}
 
 
 class BenchProbe:

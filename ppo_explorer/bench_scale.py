@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ppo_explorer.bench_mission import cpu_seconds, machine, peak_rss_mb
 from ppo_explorer.launch.mission_plan import adopt_dds_environment, local_dds_env
+from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
 
 #: Graph nodes per square metre of a generated office at 0.2 m cells (measured: 110,203
 #: nodes on 90 x 56 m), and the plan's aspect ratio.
