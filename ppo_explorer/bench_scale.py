@@ -91,7 +91,7 @@ class Monitor:
         self.counts = {topic: [0, 0, 0] for topic in TOPICS}
         self.allocation_at: dict[int, float] = {}
         self.coverage = 0.0
-        self.tenths = np.zeros((10, 2))     # per coverage tenth: /progress bytes, wall s
+        self.tenths = np.zeros((10, 3))     # per coverage tenth: /progress bytes, wall s, messages
         self._tenth_clock = None
         for topic in TOPICS:
             msg_type, profile = types[topic]
@@ -110,7 +110,7 @@ class Monitor:
         entry[1] += len(raw)
         entry[2] = max(entry[2], len(raw))
         if topic == "/progress":
-            self.tenths[min(9, int(self.coverage * 10)), 0] += len(raw)
+            self.tenths[min(9, int(self.coverage * 10)), [0, 2]] += (len(raw), 1)
 
     def set_coverage(self, coverage: float, now: float) -> None:
         if self.counting and self._tenth_clock is not None:
@@ -239,7 +239,7 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
         result["first_allocation_s"] = round(monitor.allocation_at[1] - map_at, 3)
         while fleet.epoch is None:
             executor.spin_once(timeout_sec=0.05)
-        cpu0, mission_at = cpu_seconds(coordinator.pid), time.monotonic()
+        cpu0, mission_at, own0 = cpu_seconds(coordinator.pid), time.monotonic(), time.process_time()
         monitor.counting = True
         monitor.set_coverage(0.0, mission_at)
         next_tick, silent_at, last_line = mission_at, None, mission_at
@@ -285,6 +285,7 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
         monitor.set_coverage(monitor.coverage, end)
         window = end - mission_at
         cpu1 = cpu_seconds(coordinator.pid)
+        result["emulator_cpu_percent"] = round(100 * (time.process_time() - own0) / window, 1)
         for _ in range(30):     # the last diagnostics
             executor.spin_once(timeout_sec=0.05)
         result.update(_summary(monitor, state, fleet, window, cpu0, cpu1, peak_rss_mb(coordinator.pid),
@@ -319,8 +320,10 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
             entry = {"epoch": epoch, "trigger": "lost", "latency_s": round(arrived - timeout_at, 3),
                      "after_lost_status_s": round(arrived - state["lost_seen"][killed], 3)}
         latencies.append(entry)
-    per_tenth = [round(b / s / robots / 1e3, 3) if s > 0.5 else None for b, s in monitor.tenths]
+    per_tenth = [round(float(b / s / robots / 1e3), 3) if s > 0.5 else None for b, s, _ in monitor.tenths]
+    message_bytes = [round(float(b / m)) if m else None for b, _, m in monitor.tenths]
     measured = [v for v in per_tenth[1:9] if v is not None]
+    sizes = [v for v in message_bytes[1:9] if v is not None]
     handling = {kind: {"messages": n, "mean_us": round(total / n, 1), "max_us": round(mx, 1)}
                 for kind, (n, total, mx) in state["handling"].items() if n}
     return {"mission_wall_s": round(window, 2), "coverage": status.get("coverage"),
@@ -331,6 +334,8 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
             "reallocation_latencies": latencies, "rates": monitor.rates(window),
             "progress_kbytes_per_robot_s_by_coverage_tenth": per_tenth,
             "progress_flatness_10_to_90": round(max(measured) / min(measured), 2) if measured else None,
+            "progress_message_bytes_by_coverage_tenth": message_bytes,
+            "progress_message_flatness_10_to_90": round(max(sizes) / min(sizes), 2) if sizes else None,
             "handling": handling}
 
 
@@ -404,6 +409,8 @@ def markdown(result: dict) -> str:
              f"| mission wall s | {result.get('mission_wall_s')} |",
              f"| coordinator CPU, % of one core | {result.get('coordinator_cpu_percent')} |",
              f"| coordinator peak RSS MB | {result.get('coordinator_peak_rss_mb')} |",
+             f"| this process (emulated fleet + monitor) CPU, % of one core | "
+             f"{result.get('emulator_cpu_percent')} |",
              f"| first allocation after the map (s) | {result.get('first_allocation_s')} |"]
     for entry in result.get("reallocation_latencies", []):
         extra = (f", {entry['after_lost_status_s']} s after the lost status"
@@ -417,6 +424,9 @@ def markdown(result: dict) -> str:
     lines.append(f"| /progress kB/s per robot by coverage tenth | {tenths} |")
     lines.append(f"| /progress flatness, max / min over 10-90 % | {result.get('progress_flatness_10_to_90')} "
                  "|")
+    lines.append(f"| /progress mean message bytes by coverage tenth (max / min over 10-90 %) | "
+                 f"{result.get('progress_message_bytes_by_coverage_tenth')} "
+                 f"({result.get('progress_message_flatness_10_to_90')}) |")
     fan_in = result.get("fan_in")
     if fan_in:
         lines.append(f"| an agent's CPU on its teammates, peer_source progress / coverage (% of a core) | "
