@@ -76,7 +76,7 @@ def test_bad_messages_are_logged_and_the_agent_keeps_working(ros):
 
     detections.publish(String(data="{not json"))
     assert refused("robot1: detections refused: detections")
-    progress.publish(String(data='{"schema": "spectral_allocator/progress", "version": 1}'))
+    progress.publish(String(data='{"schema": "spectral_allocator/progress", "version": 2}'))
     assert refused("robot1: progress refused: robot: None must be a non-empty string")
     acks.publish(String(data="[]"))
     assert refused("victim ack refused: victim_ack: top level must be an object")

@@ -127,7 +127,7 @@ def test_coordinator_refuses_garbage_on_every_topic_and_keeps_its_mission(ros):
             assert f"{schema.replace('_', ' ')} refused" in one_more_error(publisher.publish,
                                                                            String(data=text))
     # An error quoting a huge value is logged clipped, not as a megabyte line.
-    huge = json.dumps({"schema": "spectral_allocator/progress", "version": 1, "robot": "robot1",
+    huge = json.dumps({"schema": "spectral_allocator/progress", "version": 2, "robot": "robot1",
                        "seq": "x" * 5000})   # within the size a team on this map can send
     line = one_more_error(pubs["progress"].publish, String(data=huge))
     assert "progress refused: seq: 'xxx" in line and len(line) < 1000

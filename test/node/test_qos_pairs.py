@@ -44,7 +44,7 @@ INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 #: Topics the project connects, each with its publishers and subscribers inside it.
 PAIRED = {"/map", "/allocation", "/progress", "/heartbeat", "/victim_reports", "/victim_acks",
-          "/mission_status", "/world_truth",
+          "/mission_status", "/world_truth", "/coverage",
           *(f"/{robot}/{topic}" for robot in ROBOTS for topic in ("goal_pose", "pose", "detections"))}
 
 #: Topics with one side only in the project: the other side is outside it.
@@ -54,6 +54,8 @@ ONE_SIDED = {
     "/map_graph": "subscriptions",         # an external graph source
     **{f"/{robot}/plan": "publishers" for robot in ROBOTS},   # drawn by RViz
     "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
+    "/allocation_grid": "publishers",      # drawn by RViz
+    "/coverage_grid": "publishers",        # drawn by RViz
 }
 
 
@@ -107,8 +109,11 @@ def project_nodes(ros, tmp_path):
     team = Parameter("robots", value=ROBOTS)
     nodes = [ros.node(World, parameter_overrides=[team, Parameter("map_file", value=str(map_file))]),
              ros.node(Coordinator, parameter_overrides=[team])]
-    nodes += [ros.node(ExplorerAgent, namespace=robot,
-                       parameter_overrides=[Parameter("policy_path", value="greedy")]) for robot in ROBOTS]
+    # The last agent takes its teammates from the coordinator's digest, the others from /progress.
+    nodes += [ros.node(ExplorerAgent, namespace=robot, parameter_overrides=[
+        Parameter("policy_path", value="greedy"),
+        Parameter("peer_source", value="coverage" if robot == ROBOTS[-1] else "progress")])
+        for robot in ROBOTS]
     nodes.append(ros.node(lambda context: Monitor(context).node))
     return nodes
 
@@ -137,8 +142,10 @@ def test_every_pair_the_nodes_create_is_compatible(project_nodes):
                 problems += [f"{where}: {problem}"
                              for problem in pair_problems(pub.qos_profile, sub.qos_profile)]
     assert problems == []
-    # Every agent hears every other agent's progress, and the coordinator hears them all.
-    assert len(publishers["/progress"]) == len(ROBOTS) and len(subscriptions["/progress"]) == len(ROBOTS) + 1
+    # Every agent but the digest's hears every other agent's progress, and the coordinator
+    # hears them all; the digest's agent subscribes /coverage only.
+    assert len(publishers["/progress"]) == len(ROBOTS) and len(subscriptions["/progress"]) == len(ROBOTS)
+    assert [node for node, _ in subscriptions["/coverage"]] == [f"/{ROBOTS[-1]}/explorer_agent"]
 
 
 RVIZ_CONFIG = Path(__file__).resolve().parents[2] / "rviz" / "mission.rviz"
@@ -208,7 +215,7 @@ def test_the_rviz_config_draws_what_the_nodes_publish(project_nodes):
 def test_the_rviz_check_catches_a_volatile_map_display():
     config = yaml.safe_load(RVIZ_CONFIG.read_text())
     (map_display,) = [d for d in config["Visualization Manager"]["Displays"]
-                      if d["Class"] == "rviz_default_plugins/Map"]
+                      if d["Class"] == "rviz_default_plugins/Map" and d["Topic"]["Value"] == "/map"]
     map_display["Topic"]["Durability Policy"] = "Volatile"
     (_, topic, profile), *_ = [entry for entry in rviz_subscriptions(config) if entry[1] == "/map"]
     assert any(problem.startswith("durability") for problem in pair_problems(MAP_QOS, profile))
