@@ -94,7 +94,8 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
     sub = graph.subgraph(remaining)
     robots = [Robot(name=f"r{r}", capacity=float(capacities[r])) for r in team]
     try:
-        partition = allocate(sub, robots, seed=seed, tolerance=tolerance).labels
+        partition = allocate(sub, robots, seed=seed, tolerance=tolerance,
+                             refine_budget_s=REALLOCATION_REFINE_BUDGET_S).labels
     except ValueError:
         # e.g. more robots than nodes in every piece: fall back to nearest robot
         labels[remaining] = team[np.argmin(distance[:, remaining], axis=0)]
@@ -124,8 +125,11 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
 #: A lost robot's remainder goes to at most this many working robots, the nearest to it:
 #: in a team of dozens the far ones would get nothing, and a shortest-path search from
 #: every robot of the team is most of the reallocation's time (64 robots, 10^5 nodes:
-#: 63 searches, seconds).
-HANDOUT_ROBOTS = 8
+#: 63 searches, seconds); 6 neighbours share a region's remainder well.
+HANDOUT_ROBOTS = 6
+#: Wall seconds the cut-aware refinement of a reallocated remainder may take: the
+#: reallocation is computed on the coordinator's executor, between its callbacks.
+REALLOCATION_REFINE_BUDGET_S = 0.25
 
 
 def nearest_robots(graph: MapGraph, share, robot_nodes: Sequence[int], working: Sequence[bool],

@@ -3,7 +3,12 @@ import pytest
 
 from spectral_allocator.core.generators import building_graph
 from spectral_allocator.core.occupancy_graph import graph_from_occupancy
-from spectral_allocator.core.reallocation import reallocate_for, reallocate_remaining
+from spectral_allocator.core.reallocation import (
+    HANDOUT_ROBOTS,
+    nearest_robots,
+    reallocate_for,
+    reallocate_remaining,
+)
 
 
 def _grid(rows=20, cols=30):
@@ -116,3 +121,19 @@ def test_remainder_mode_and_bad_mode():
         reallocate_for(0, graph, unexplored, labels, [0, 599], [True, True], mode="everything")
     with pytest.raises(ValueError, match="finished"):
         reallocate_for(5, graph, unexplored, labels, [0, 599], [True, True])
+
+
+def test_a_remainder_goes_to_the_nearest_robots_only_in_a_large_team():
+    graph = _grid(20, 60)
+    share = np.zeros(graph.num_nodes, dtype=bool)
+    share[(graph.positions[:, 0] < 6)] = True               # a strip on the west side
+    robot_nodes = [10 * 60 + 6 * i for i in range(10)]      # ten robots from west to east
+    working = np.ones(10, dtype=bool)
+    working[1] = False                                      # the lost one
+    chosen = nearest_robots(graph, share, robot_nodes, working, count=HANDOUT_ROBOTS)
+    assert chosen.sum() == HANDOUT_ROBOTS and not chosen[1]
+    assert np.flatnonzero(chosen).tolist() == [0, 2, 3, 4, 5, 6]     # the westmost working ones
+    # A small team is left as it is.
+    assert nearest_robots(graph, share, robot_nodes[:4], working[:4]).tolist() == working[:4].tolist()
+    labels = reallocate_remaining(graph, share, robot_nodes, chosen)
+    assert set(np.unique(labels[share]).tolist()) <= set(np.flatnonzero(chosen).tolist())
