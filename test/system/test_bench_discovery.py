@@ -1,0 +1,141 @@
+"""``python -m ppo_explorer.bench_discovery`` at tiny scale: every participant finds every
+other one, and what it measures is there; its endpoints are the agent's."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from rclpy.parameter import Parameter
+
+from ppo_explorer import bench_discovery
+from ppo_explorer.nodes.agent import ExplorerAgent
+
+RUN_TIMEOUT_S = 150
+#: rclpy's own topics on every node, which the benchmark gets from rclpy as the agent does.
+INFRASTRUCTURE = ("/rosout", "/parameter_events")
+
+
+def run_bench(tmp_path, domain: int, *extra) -> tuple[subprocess.CompletedProcess, dict, int]:
+    """Run the benchmark; (its result, its JSON, its pid)."""
+    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.bench_discovery", "--out", str(tmp_path),
+                             "--domain-id", str(domain), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    result = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    assert (tmp_path / "discovery.json").exists(), f"{stdout[-3000:]}\n{stderr[-3000:]}"
+    return result, json.loads((tmp_path / "discovery.json").read_text()), proc.pid
+
+
+def namespaces_of(pid: int) -> list[str]:
+    listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    return [line.split()[0] for line in listing.splitlines() if line.startswith(f"bdisc-{pid}-")]
+
+
+def test_two_and_four_robots_discover_each_other_in_both_layouts(tmp_path, domain_id):
+    result, bench, pid = run_bench(tmp_path, domain_id, "--participants", "2", "4",
+                                   "--processes", "1", "each", "--settle", "1", "--timeout", "60")
+    assert result.returncode == 0, f"{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+    layouts = [(p["layout"], p["robots"], p["processes"]) for p in bench["points"]]
+    assert layouts == [("one process", 2, 1), ("one process", 4, 1), ("one per process", 2, 2),
+                       ("one per process", 4, 4)]
+    for point in bench["points"]:
+        team = point["robots"]
+        assert point["outcome"] == "complete" and point["discovered_everyone"] == team, point
+        # What each participant saw at the end, exactly: the domain is this test's alone.
+        everyone = {"nodes": team, "progress_publishers": team, "progress_subscribers": team}
+        assert point["seen"] == {str(k): everyone for k in range(1, team + 1)}, point["seen"]
+        assert point["everyone_saw_everyone"] is True
+        assert 0 < point["discovery_s"] <= point["total_s"] < 60, point
+        assert 0 < point["startup_s"] < point["total_s"]
+        assert point["endpoints_per_node"] > len(bench_discovery.AGENT_ENDPOINTS)  # + rclpy's services
+        assert point["discovery_cpu_s"] > 0 and point["steady_cpu_pct_of_one_core"] is not None
+        # Each worker is a Python interpreter with rclpy: tens of MB, and participants add to it.
+        assert point["rss_total_mb"] > 40 * point["processes"] and point["marginal_rss_per_robot_mb"] > 0
+        if bench["settings"]["traffic_scope"].startswith("a fresh network namespace"):
+            # SPDP goes over UDP on lo under LOCALHOST, also between participants of one process.
+            assert point["discovery_traffic"]["bytes"] > 0 and point["discovery_traffic"]["packets"] > 0
+    assert bench["fits"] == []  # one completed point with N >= 4 per layout fits nothing
+    assert "| one per process | simple, LOCALHOST | 4 | 4 | 4/4 |" in result.stdout
+    assert namespaces_of(pid) == []
+
+
+def test_a_point_that_cannot_finish_times_out_and_cleans_up(tmp_path, domain_id):
+    result, bench, pid = run_bench(tmp_path, domain_id, "--participants", "3", "--processes", "each",
+                                   "--settle", "1", "--timeout", "0.5")
+    assert result.returncode == 1, result.stderr[-3000:]
+    (point,) = bench["points"]
+    assert point["outcome"] == "timeout" and point["discovered_everyone"] < 3
+    assert point["discovery_s"] is None and point["total_s"] is None
+    assert "(timeout)" in result.stdout
+    assert namespaces_of(pid) == []
+
+
+def test_the_endpoints_are_those_of_a_real_agent(ros):
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[Parameter("policy_path",
+                                                                                       value="greedy")])
+    # (side, topic) -> (type, QoS); QoSProfile compares by value but does not hash.
+    real = {(side, endpoint.topic_name): (endpoint.msg_type, endpoint.qos_profile)
+            for side, endpoints in (("publisher", agent.publishers), ("subscription", agent.subscriptions))
+            for endpoint in endpoints if not endpoint.topic_name.startswith(INFRASTRUCTURE)}
+    mirrored = {(side, topic if topic.startswith("/") else f"/robot1/{topic}"): (msg_type, qos)
+                for side, topic, msg_type, qos in bench_discovery.AGENT_ENDPOINTS}
+    assert len(mirrored) == len(bench_discovery.AGENT_ENDPOINTS) == 13
+    assert mirrored == real
+
+
+def test_team_split_fits_and_completion_rule():
+    assert bench_discovery.split_team(5, 2) == [[1, 3, 5], [2, 4]]
+    assert bench_discovery.split_team(3, 8) == [[1], [2], [3]]
+    a, b = bench_discovery.power_fit([4, 16, 64], [2 * 4 ** 1.5, 2 * 16 ** 1.5, 2 * 64 ** 1.5])
+    assert a == pytest.approx(2.0) and b == pytest.approx(1.5)
+    assert bench_discovery.power_fit([16], [3.0]) is None
+    assert bench_discovery.quadratic_fit([4, 16, 64], [50 + 2 * n + 0.5 * n * n for n in (4, 16, 64)]
+                                         ) == pytest.approx((50, 2, 0.5))
+    assert bench_discovery.quadratic_fit([4, 16, 4], [1.0, 2.0, 1.0]) is None
+    assert bench_discovery.formula("quadratic", (-66.5, 98.0, 0.33)) == "-66.5 + 98 N + 0.33 N^2"
+    seen = {"nodes": 4, "progress_publishers": 4, "progress_subscribers": 4}
+    assert bench_discovery.has_everyone(seen, 4)
+    assert not bench_discovery.has_everyone(dict(seen, nodes=3), 4)
+    assert not bench_discovery.has_everyone(dict(seen, progress_subscribers=3), 4)
+    assert bench_discovery.plan_points([4, 32], ["1", "each"], 16, True) == [
+        (4, 1, False), (32, 1, False), (4, 4, False), (4, 1, True), (32, 1, True)]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="reads namespaces only root can make")
+def test_loopback_counters_of_a_fresh_namespace_start_at_zero():
+    name = bench_discovery.create_namespace(multicast=True)
+    try:
+        assert bench_discovery.loopback_counters(namespace=name) == {"bytes": 0, "packets": 0}
+    finally:
+        bench_discovery.delete_namespace(name)
+
+
+def test_report_fits_the_points_of_earlier_runs(tmp_path, capsys):
+    def point(robots):
+        # total_s = 0.5 N^2; RSS = 50 + 2 N + 0.5 N^2 MB.
+        return {"layout": "one process", "discovery": "simple, SUBNET", "robots": robots, "processes": 1,
+                "outcome": "complete", "discovered_everyone": robots, "startup_s": 1.0, "discovery_s": 0.5,
+                "total_s": 0.5 * robots ** 2, "discovery_cpu_s": 1.0, "steady_cpu_pct_of_one_core": 1.0,
+                "rss_total_mb": 50 + 2 * robots + 0.5 * robots ** 2, "rss_per_robot_mb": 1.0,
+                "marginal_rss_per_robot_mb": 1.0, "discovery_traffic": {"bytes": 1000, "packets": 2},
+                "steady_traffic_per_s": None}
+
+    # Three runs' files, one point each, fitted together.
+    files = []
+    for robots in (4, 16, 64):
+        files.append(tmp_path / f"{robots}.json")
+        files[-1].write_text(json.dumps({"points": [point(robots)]}))
+    assert bench_discovery.main(["--report", *map(str, files)]) == 0
+    table = capsys.readouterr().out
+    assert "| one process | simple, SUBNET | 16 | 1 | 16/16 |" in table
+    assert "| one process | simple, SUBNET | total_s | 0.5 N^2 | [4, 16, 64] | 20000.0 |" in table
+    assert "| rss_total_mb | 50 + 2 N + 0.5 N^2 | [4, 16, 64] | 20450.0 |" in table
