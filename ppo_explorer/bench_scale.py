@@ -52,6 +52,8 @@ from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
 #: nodes on 90 x 56 m), and the plan's aspect ratio.
 NODES_PER_M2 = 21.9
 ASPECT = 1.6
+#: The smallest office plan with a corridor and a row of rooms on each side.
+MIN_HEIGHT_M = 9.5
 CELL_SIZE_M = 0.2
 PROGRESS_PERIOD_S = 0.25
 HEARTBEAT_PERIOD_S = 0.5
@@ -65,8 +67,8 @@ TOPICS = ("/progress", "/heartbeat", "/coverage", "/mission_status", "/allocatio
 def office_size(nodes: int) -> tuple[float, float]:
     """(width, height) in metres of an office plan of about ``nodes`` nodes at 0.2 m cells."""
     area = nodes / NODES_PER_M2
-    width = math.sqrt(area * ASPECT)
-    return round(width, 1), round(width / ASPECT, 1)
+    height = max(MIN_HEIGHT_M, math.sqrt(area / ASPECT))
+    return round(max(area / height, height), 1), round(height, 1)
 
 
 class Monitor:
@@ -155,7 +157,6 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     from spectral_allocator.ros import qos
     from spectral_allocator.ros.conversions import (
         occupancy_msg_from_grid,
-        parse_allocation_msg,
         team_graph_from_msg,
     )
     from spectral_allocator.ros.mission_messages import (
@@ -196,11 +197,9 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}}
 
     def on_allocation(msg):
-        try:
-            document = parse_allocation_msg(msg)
-        except ValueError:
-            return
-        fleet.on_allocation(document)
+        # The coordinator's own document, read without the agents' validation: this
+        # process must spend its core on sending the fleet's messages at their rates.
+        fleet.on_allocation(json.loads(msg.data))
 
     def on_coverage(msg):
         digest = parse_coverage(msg)
@@ -326,7 +325,10 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
     sizes = [v for v in message_bytes[1:9] if v is not None]
     handling = {kind: {"messages": n, "mean_us": round(total / n, 1), "max_us": round(mx, 1)}
                 for kind, (n, total, mx) in state["handling"].items() if n}
+    nominal = robots / PROGRESS_PERIOD_S
     return {"mission_wall_s": round(window, 2), "coverage": status.get("coverage"),
+            # Below 1: this process could not send at the agents' rates (a saturated core).
+            "progress_rate_of_nominal": round(monitor.counts["/progress"][0] / window / nominal, 3),
             "reallocations": status.get("reallocations"),
             "coordinator_cpu_percent": (None if cpu0 is None or cpu1 is None
                                         else round(100 * (cpu1 - cpu0) / window, 1)),
@@ -407,6 +409,8 @@ def markdown(result: dict) -> str:
              "| measure | value |", "|---|---|",
              f"| completed (coverage) | {result['completed']} ({result.get('coverage')}) |",
              f"| mission wall s | {result.get('mission_wall_s')} |",
+             f"| /progress sent, fraction of the agents' nominal rate (4 Hz each) | "
+             f"{result.get('progress_rate_of_nominal')} |",
              f"| coordinator CPU, % of one core | {result.get('coordinator_cpu_percent')} |",
              f"| coordinator peak RSS MB | {result.get('coordinator_peak_rss_mb')} |",
              f"| this process (emulated fleet + monitor) CPU, % of one core | "

@@ -85,7 +85,8 @@ class Fleet:
         names = [robot["name"] for robot in document["robots"]]
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
         for r, name in enumerate(names):
-            labels[[index[i] for i in document["regions"].get(name, ())]] = r
+            region = document["regions"].get(name, ())
+            labels[np.fromiter(map(index.__getitem__, region), dtype=np.int64, count=len(region))] = r
         # Only robots whose region changed re-plan (a donor reallocation moves two):
         # a shortest-path search per robot per epoch would be the harness's own load.
         changed = labels != self.labels
