@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import local_dds_env, plan_and_policy
+from ppo_explorer.launch.mission_plan import local_dds_env, participant_warning, plan_and_policy
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.launch.recorder import BAG_NAME, MissionRecorder, mission_topics, summary_line
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
@@ -117,6 +117,9 @@ def main(argv=None) -> int:
         return 2
     plan, policy = planned
     env = local_dds_env(plan.domain_id, args.discovery)
+    crowded = participant_warning(args.robots + 2, env)    # + the world and the coordinator
+    if crowded:
+        print(f"mission: warning: {crowded}", file=sys.stderr, flush=True)
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
           f"{args.map or 'office (shipped)'} ({plan.graph_note}), policy "
           f"{policy}, {plan.timeout_note}, ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}",

@@ -143,6 +143,24 @@ def clear_state_dir(state_dir) -> None:
         Path(state_dir, STORE_FILE + suffix).unlink(missing_ok=True)
 
 
+#: Under the LOCALHOST discovery range rmw_fastrtps announces a participant only to the
+#: participant ids 0..31 of the host (Fast DDS's initial peers range): more processes than
+#: this on one host never all meet (docs/SCALING.md, measured at 40 and 64).
+LOCALHOST_PARTICIPANTS = 32
+
+
+def participant_warning(processes: int, env: dict) -> str | None:
+    """Why ``processes`` participants on this host will not all discover each other, or None."""
+    if processes <= LOCALHOST_PARTICIPANTS or env.get("ROS_DISCOVERY_SERVER"):
+        return None
+    if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST") != "LOCALHOST":
+        return None
+    return (f"{processes} ROS processes on one host with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: "
+            f"Fast DDS lets only {LOCALHOST_PARTICIPANTS} participants of a host meet, so some "
+            "robots would never hear the others; use --discovery SUBNET or a discovery server "
+            "(ROS_DISCOVERY_SERVER; docs/SCALING.md)")
+
+
 def local_dds_env(domain_id: int, discovery: str | None) -> dict:
     """Environment of the nodes of a mission on this machine: its domain, discovery range
     ``discovery`` (else ``$ROS_AUTOMATIC_DISCOVERY_RANGE``, else LOCALHOST), unbuffered output."""

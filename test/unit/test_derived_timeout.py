@@ -35,3 +35,13 @@ def test_the_derived_timeout_grows_with_the_map_and_shrinks_with_speed_and_time_
     assert derived_timeout(big, 3, SPEED, 2 * TIME_SCALE)[0] < base
     assert derived_timeout(big, 6, SPEED, TIME_SCALE)[0] < base
     assert np.isclose(derived_timeout(small, 1, SPEED, 1e9)[0], STARTUP_ALLOWANCE_S, atol=0.1)
+
+
+def test_more_participants_than_localhost_discovery_lets_meet_are_warned_of():
+    from ppo_explorer.launch.mission_plan import LOCALHOST_PARTICIPANTS, participant_warning
+
+    local = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    assert participant_warning(LOCALHOST_PARTICIPANTS, local) is None
+    assert "only 32 participants" in participant_warning(LOCALHOST_PARTICIPANTS + 1, local)
+    assert participant_warning(66, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}) is None
+    assert participant_warning(66, dict(local, ROS_DISCOVERY_SERVER="127.0.0.1:11811")) is None
