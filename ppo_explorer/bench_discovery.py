@@ -77,36 +77,25 @@ from ppo_explorer.bench_mission import cpu_seconds
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.mission_plan import local_dds_env
 from ppo_explorer.netns_mission import DISCOVERY_SERVER_PORT, discovery_server_argv
-from spectral_allocator.ros.qos import (
-    ALLOCATION_QOS,
-    DETECTION_QOS,
-    GOAL_QOS,
-    HEARTBEAT_QOS,
-    MAP_QOS,
-    MISSION_STATUS_QOS,
-    PLAN_QOS,
-    POSE_QOS,
-    REPORT_QOS,
-    STATUS_QOS,
-)
+from spectral_allocator.ros import qos
 
 #: What ``ExplorerAgent`` creates with its default parameters ("publisher"/"subscription",
 #: topic, type, QoS); relative topics resolve in the robot's namespace.
 #: ``test/system/test_bench_discovery.py`` checks this against a constructed agent.
 AGENT_ENDPOINTS = (
-    ("publisher", "goal_pose", PoseStamped, GOAL_QOS),
-    ("publisher", "plan", PathMsg, PLAN_QOS),
-    ("publisher", "/progress", String, STATUS_QOS),
-    ("publisher", "/heartbeat", String, HEARTBEAT_QOS),
-    ("publisher", "/victim_reports", String, REPORT_QOS),
-    ("subscription", "/map", OccupancyGrid, MAP_QOS),
-    ("subscription", "/map_graph", String, MAP_QOS),
-    ("subscription", "/allocation", String, ALLOCATION_QOS),
-    ("subscription", "pose", PoseStamped, POSE_QOS),
-    ("subscription", "detections", String, DETECTION_QOS),
-    ("subscription", "/progress", String, STATUS_QOS),
-    ("subscription", "/victim_acks", String, REPORT_QOS),
-    ("subscription", "/mission_status", String, MISSION_STATUS_QOS),
+    ("publisher", "goal_pose", PoseStamped, qos.GOAL_QOS),
+    ("publisher", "plan", PathMsg, qos.PLAN_QOS),
+    ("publisher", "/progress", String, qos.STATUS_QOS),
+    ("publisher", "/heartbeat", String, qos.HEARTBEAT_QOS),
+    ("publisher", "/victim_reports", String, qos.REPORT_QOS),
+    ("subscription", "/map", OccupancyGrid, qos.MAP_QOS),
+    ("subscription", "/map_graph", String, qos.MAP_QOS),
+    ("subscription", "/allocation", String, qos.ALLOCATION_QOS),
+    ("subscription", "pose", PoseStamped, qos.POSE_QOS),
+    ("subscription", "detections", String, qos.DETECTION_QOS),
+    ("subscription", "/progress", String, qos.STATUS_QOS),
+    ("subscription", "/victim_acks", String, qos.REPORT_QOS),
+    ("subscription", "/mission_status", String, qos.MISSION_STATUS_QOS),
 )
 #: Its publisher and subscriber counts say that endpoint discovery is done.
 TEAM_TOPIC = "/progress"
@@ -188,11 +177,11 @@ def run_worker(robots: list[int], team: int, shared: bool, deadline_s: float) ->
             contexts.append(Context())
             rclpy.init(context=contexts[-1])  # domain, range, server: from the environment
         node = Node(AGENT_NODE_NAME, namespace=f"/robot{k}", context=contexts[-1])
-        for side, topic, msg_type, qos in AGENT_ENDPOINTS:
+        for side, topic, msg_type, profile in AGENT_ENDPOINTS:
             if side == "publisher":
-                node.create_publisher(msg_type, topic, qos)
+                node.create_publisher(msg_type, topic, profile)
             else:
-                node.create_subscription(msg_type, topic, lambda _msg: None, qos)
+                node.create_subscription(msg_type, topic, lambda _msg: None, profile)
         nodes[k] = node
         emit("created", robot=k)
     sample = next(iter(nodes.values()))

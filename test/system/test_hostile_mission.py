@@ -67,7 +67,10 @@ def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path
         def on_progress(msg):
             progress = parse_progress(msg)
             if progress["robot"] == "robot1":
-                explored_by_robot1[:] = [progress["explored"], progress["node"], progress["map_id"]]
+                # Version 2 progress carries what is new since the last message: gathered here.
+                seen = explored_by_robot1[0] if explored_by_robot1 else []
+                seen += [i for i in progress["explored"] if i not in seen]
+                explored_by_robot1[:] = [seen, progress["node"], progress["map_id"]]
 
         node.create_subscription(String, "/progress", on_progress, STATUS_QOS)
         map_pub = node.create_publisher(OccupancyGrid, "/map", MAP_QOS)
@@ -77,7 +80,8 @@ def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path
         deadline = time.monotonic() + RUN_TIMEOUT_S
         while time.monotonic() < deadline and launcher.poll() is None:
             executor.spin_once(timeout_sec=0.1)
-            if statuses and statuses[-1]["coverage"] >= 0.3 and explored_by_robot1:
+            if statuses and statuses[-1]["coverage"] >= 0.3 and explored_by_robot1 \
+                    and len(explored_by_robot1[0]) > 4:
                 break
         assert launcher.poll() is None, "the mission ended before the peer acted"
         status = statuses[-1]
