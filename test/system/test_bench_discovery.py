@@ -4,7 +4,6 @@ other one, and what it measures is there; its endpoints are the agent's."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -110,8 +109,9 @@ def test_team_split_fits_and_completion_rule():
         (4, 1, False), (32, 1, False), (4, 4, False), (4, 1, True), (32, 1, True)]
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="reads namespaces only root can make")
 def test_loopback_counters_of_a_fresh_namespace_start_at_zero():
+    # Needs root (ip netns), as the netns mission tests do: without it this fails with the
+    # reason, it is not skipped (.ci/run runs as root).
     name = bench_discovery.create_namespace(multicast=True)
     try:
         assert bench_discovery.loopback_counters(namespace=name) == {"bytes": 0, "packets": 0}
