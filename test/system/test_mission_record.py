@@ -101,7 +101,12 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
         heard.setdefault(json.loads(m.data)["robot"], t)
     acks = [(t, json.loads(m.data)) for t, m in messages["/victim_acks"]]
     paired = [(t, ack) for t, ack in acks if ack["report_id"] in reports]
-    assert paired and all(min(reports[ack["report_id"]]) < t for t, ack in paired), acks
+    # Stamps are the recorder's receive times of two writers' samples, which DDS does not
+    # order between writers: a report and its ack arriving together can be stamped the
+    # wrong way round by tens of microseconds (seen: the ack 51 us first). 50 ms of slack
+    # still catches an ack sent without a report (the next resend is a second later).
+    slack_ns = 50_000_000
+    assert paired and all(min(reports[ack["report_id"]]) < t + slack_ns for t, ack in paired), acks
     late = [ack for t, ack in acks if t > heard[ack["robot"]] and ack["report_id"] not in reports]
     assert not late, (late, heard)
     final = json.loads(messages["/mission_status"][-1][1].data)
