@@ -32,6 +32,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csgraph
 
+from spectral_allocator.core.block_distances import EXACT_WORK_MAX, region_costs_by_blocks
 from spectral_allocator.core.graph import MapGraph
 
 
@@ -90,9 +91,15 @@ def region_costs(distance, labels) -> np.ndarray:
         members = labels == j
         if members.any():
             cost[:, j] = distance[:, members].min(axis=1)
+    return with_unreachable_cost(cost)
+
+
+def with_unreachable_cost(cost) -> np.ndarray:
+    """A square ``cost`` with its ``inf`` entries replaced by :func:`unreachable_cost`."""
+    cost = np.array(cost, dtype=float)
     unreachable = ~np.isfinite(cost)
     if unreachable.any():
-        cost[unreachable] = unreachable_cost(cost[~unreachable], k)
+        cost[unreachable] = unreachable_cost(cost[~unreachable], cost.shape[0])
     return cost
 
 
@@ -148,7 +155,10 @@ def match_to_starts(graph: MapGraph, labels, start_nodes) -> np.ndarray:
     -------
     ndarray of int, shape (n,)
         ``labels`` with region ``j`` renamed to the robot it is matched to by
-        :func:`match_regions` on the shortest-path distances from the starts.
+        :func:`match_regions` on the shortest-path distances from the starts; when
+        there are more than ``EXACT_WORK_MAX`` (robot, node) pairs, on the block
+        graph's approximate distances
+        (:func:`~spectral_allocator.core.block_distances.region_costs_by_blocks`).
 
     Examples
     --------
@@ -162,5 +172,8 @@ def match_to_starts(graph: MapGraph, labels, start_nodes) -> np.ndarray:
     k = starts.size
     if labels.shape != (graph.num_nodes,) or labels.min() < 0 or labels.max() >= k:
         raise ValueError(f"labels: expected {graph.num_nodes} region indices in 0..{k - 1}")
+    if graph.num_nodes * k > EXACT_WORK_MAX:
+        # Large: travel through the block graph (module block_distances), 25x fewer nodes.
+        return assign(with_unreachable_cost(region_costs_by_blocks(graph, starts, labels, k)))[labels]
     distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=starts)
     return match_regions(distance, labels)[labels]

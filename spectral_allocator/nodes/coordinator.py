@@ -92,6 +92,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
 )
 from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coordinator_id
 from spectral_allocator.nodes.coordinator_views import CoordinatorViews
+from spectral_allocator.ros.batched import BatchedSubscriptions, batch_depth
 from spectral_allocator.ros.conversions import (
     allocation_msg,
     region_markers,
@@ -119,6 +120,15 @@ from spectral_allocator.ros.qos import (
 )
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
+
+#: Seconds between two takes of the team's ``/progress`` and ``/heartbeat``
+#: (:class:`~spectral_allocator.ros.batched.BatchedSubscriptions`): what a message may wait.
+BATCH_PERIOD_S = 0.05
+#: Messages a second one robot sends at the agents' default periods (progress 0.25 s,
+#: heartbeat 0.5 s), sizing the batched readers' histories; an agent sending faster
+#: than this is still heard, its surplus may be overwritten in a long callback.
+TEAM_PROGRESS_HZ = 4.0
+TEAM_HEARTBEAT_HZ = 2.0
 
 
 @dataclass(frozen=True)
@@ -226,9 +236,14 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                                                  MISSION_STATUS_QOS)
         self._victim_marker_pub = self.create_publisher(
             MarkerArray, topic("victim_markers_topic").value, MARKER_QOS)
-        self.create_subscription(String, topic("progress_topic").value, self._on_progress, STATUS_QOS)
-        self.create_subscription(String, topic("heartbeat_topic").value, self._on_heartbeat,
-                                 HEARTBEAT_QOS)
+        # The team's streams grow with its size: taken in batches (spectral_allocator.ros.batched),
+        # with histories for the team's rates (agents' defaults: progress 4 Hz, heartbeat 2 Hz).
+        robots = len(self._settings.robots)
+        self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S)
+        self._batched.subscribe(String, topic("progress_topic").value, self._on_progress,
+                                batch_depth(STATUS_QOS, TEAM_PROGRESS_HZ * robots))
+        self._batched.subscribe(String, topic("heartbeat_topic").value, self._on_heartbeat,
+                                batch_depth(HEARTBEAT_QOS, TEAM_HEARTBEAT_HZ * robots))
         self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
                                  REPORT_QOS)
         self.create_timer(status_period, self._publish_status)

@@ -1,0 +1,114 @@
+"""Subscriptions taken in batches by a timer instead of one executor wake-up a message.
+
+rclpy's executors rebuild their wait set in Python on every wake-up: every
+subscription, timer, service and QoS event handler of the node is visited. The
+coordinator has about 60 of them, so an idle ``spin_once`` costs about 0.7 ms on the
+2-core reference machine, and a wake-up takes one message per ready subscription. A
+team of 64 robots sends about 380 ``/progress`` and ``/heartbeat`` messages a second:
+one wake-up each was a third of a core before any message was handled
+(docs/SCALING.md, "The 64-robot harness").
+
+:class:`BatchedSubscriptions` puts such subscriptions in :data:`POLLED`, a callback
+group the executor never waits on or runs (rclpy leaves out of its wait set every
+entity whose group's ``can_execute`` is false), and one timer takes every message
+that has arrived with the same ``take_message`` call the executor makes, in arrival
+order per topic, and hands each to the subscription's callback. The wake-ups then
+follow the timer's period, not the message rate; a message waits at most one period.
+The reader's history must hold what arrives in a period and in the longest callback
+(a reallocation): :func:`batch_depth` sizes it from the expected message rate.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
+from rclpy.qos import QoSProfile
+
+
+class _PolledGroup(CallbackGroup):
+    """A callback group whose entities the executor never runs: their owner takes them."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+#: The group of every batched subscription (it holds no state: one serves all nodes).
+POLLED = _PolledGroup()
+
+#: Seconds of messages a batched reader's history holds (:func:`batch_depth`): a drain
+#: period plus a long callback between two drains (a reallocation takes up to a second
+#: at 64 robots and 10^5 nodes).
+HISTORY_SECONDS = 2.0
+
+
+def batch_depth(qos: QoSProfile, rate_hz: float, *, seconds: float = HISTORY_SECONDS) -> QoSProfile:
+    """``qos`` with a keep-last depth for ``seconds`` of messages at ``rate_hz`` (never
+    below its own depth). Depth does not enter QoS compatibility: writers are unaffected."""
+    if not (math.isfinite(rate_hz) and rate_hz >= 0):
+        raise ValueError(f"rate_hz: {rate_hz} must be finite and >= 0")
+    depth = max(qos.depth, math.ceil(rate_hz * seconds))
+    return QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
+                      durability=qos.durability, liveliness=qos.liveliness)
+
+
+class BatchedSubscriptions:
+    """Subscriptions of ``node`` drained every ``period_s`` by one timer.
+
+    Each message reaches its callback on the executor's thread, as a normal
+    subscription's would; only the moment differs (at most ``period_s`` later). The
+    subscriptions and the timer are the node's own entities (a lifecycle cleanup that
+    destroys the node's entities destroys them too).
+
+    Examples
+    --------
+    ``batched = BatchedSubscriptions(node, 0.05)``, then
+    ``batched.subscribe(String, "/progress", node.on_progress, qos)``.
+    """
+
+    def __init__(self, node, period_s: float):
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s: {period_s} must be finite and > 0")
+        self._node = node
+        self._subscriptions: list = []
+        self.taken = 0   # messages handed to callbacks so far
+        self.timer = node.create_timer(period_s, self.drain)
+
+    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile):
+        subscription = self._node.create_subscription(msg_type, topic, callback, qos,
+                                                      callback_group=POLLED)
+        self._subscriptions.append(subscription)
+        return subscription
+
+    def drain(self) -> int:
+        """Take every message that has arrived, topic by topic; returns how many."""
+        count = 0
+        for subscription in self._subscriptions:
+            count += _drain_one(subscription)
+        self.taken += count
+        return count
+
+
+def _drain_one(subscription) -> int:
+    count = 0
+    handle = subscription.handle
+    try:
+        with handle:
+            while True:
+                taken = handle.take_message(subscription.msg_type, subscription.raw)
+                if taken is None:
+                    return count
+                count += 1
+                subscription.callback(taken[0])
+    except InvalidHandle:
+        return count   # destroyed (a lifecycle cleanup) while the timer was due
+
+
+__all__ = ["HISTORY_SECONDS", "POLLED", "BatchedSubscriptions", "batch_depth"]
