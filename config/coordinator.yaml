@@ -67,7 +67,7 @@
     # a robot that heartbeats but neither explores, moves nor finishes for this long (wall s) is stalled: its region goes to the others; 0 = never; range 0 .. 1e+09 (no upper limit)
     stall_timeout: 30.0
     # at most one reallocation per this many wall s; triggers meanwhile are coalesced into the next one; range 0 .. 1e+09 (no upper limit)
-    reallocation_min_interval: 1.0
+    reallocation_min_interval: 0.5
     # a standby coordinator takes over when the active one is silent this long (wall s); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     takeover_timeout: 3.0
     # a new coordinator publishes nothing for this long (wall s, at most takeover_timeout) while it listens for a running one; range 0 .. 1e+09 (no upper limit)

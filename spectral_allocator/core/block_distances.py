@@ -63,7 +63,9 @@ def block_graph(graph: MapGraph, block_edges: float = BLOCK_EDGES) -> BlockGraph
     centroid = np.stack([np.bincount(block, weights=graph.positions[:, axis], minlength=count)
                          for axis in (0, 1)], axis=1) / sizes[:, None]
     a, b = block[coo.row[~inside]], block[coo.col[~inside]]
-    pairs = np.unique(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1), axis=0)
+    # Unique unordered pairs, as one int64 key each (np.unique on rows sorts far slower).
+    key = np.unique(np.minimum(a, b) * count + np.maximum(a, b))
+    pairs = np.stack([key // count, key % count], axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     # A zero length would read as no edge in a sparse matrix: a floor of a micrometre.
     length = np.maximum(np.linalg.norm(centroid[pairs[:, 0]] - centroid[pairs[:, 1]], axis=1), 1e-6)
@@ -84,11 +86,13 @@ def region_costs_by_blocks(graph: MapGraph, sources, labels, k: int,
     distance = csgraph.dijkstra(blocks.adjacency, directed=False, indices=blocks.block[sources])
     cost = np.zeros((sources.size, k))
     keep = labels >= 0
-    pairs = np.unique(np.stack([labels[keep], blocks.block[keep]], axis=1), axis=0)
-    if pairs.size:
-        region_starts = np.flatnonzero(np.r_[True, pairs[1:, 0] != pairs[:-1, 0]])
-        cost[:, pairs[region_starts, 0]] = np.minimum.reduceat(distance[:, pairs[:, 1]],
-                                                               region_starts, axis=1)
+    # (region, block) pairs sorted by region, as one int64 key each.
+    key = np.unique(labels[keep] * blocks.num_blocks + blocks.block[keep])
+    region, block = key // blocks.num_blocks, key % blocks.num_blocks
+    if key.size:
+        region_starts = np.flatnonzero(np.r_[True, region[1:] != region[:-1]])
+        cost[:, region[region_starts]] = np.minimum.reduceat(distance[:, block], region_starts,
+                                                             axis=1)
     return cost
 
 

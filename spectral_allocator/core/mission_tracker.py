@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -505,17 +506,50 @@ class MissionTracker:
 
     def reallocation_due(self, min_nodes: int) -> str | None:
         """The robot whose finished region calls for a reallocation now, or None."""
-        if self.unexplored < max(1, min_nodes):
-            return None
-        for name, track in self.robots.items():
-            if (track.done_epoch == self.epoch and track.state not in OUT_OF_TEAM
-                    and (name, self.epoch) not in self._reallocated_for):
-                return name
-        return None
+        due = self.reallocations_due(min_nodes)
+        return due[0] if due else None
 
-    def reallocate(self, trigger: str, epoch: int, *, mode: str = "remainder", min_nodes: int = 1,
-                   capacities=None, seed: int = 0) -> dict | None:
+    def reallocations_due(self, min_nodes: int) -> list[str]:
+        """Every robot whose finished region calls for a reallocation now, in team order."""
+        if self.unexplored < max(1, min_nodes):
+            return []
+        return [name for name, track in self.robots.items()
+                if track.done_epoch == self.epoch and track.state not in OUT_OF_TEAM
+                and (name, self.epoch) not in self._reallocated_for]
+
+    def reallocate(self, trigger, epoch: int, *, mode: str = "remainder", min_nodes: int = 1,
+                   capacities=None, seed: int = 0, budget_s: float | None = None) -> dict | None:
         """Allocation document ``epoch``: the unexplored remainder re-partitioned.
+
+        ``trigger``: a robot name, or several (robots done at once, coalesced into one
+        epoch). In donor mode each gets its own donor in turn (the robot with the most
+        unexplored nodes once the ones before have been served); ``budget_s`` (wall s)
+        stops serving more once spent, and the ones left are asked again next epoch.
+        The document's trigger lists those that got work.
+        """
+        triggers = [trigger] if isinstance(trigger, str) else list(trigger)
+        if mode not in REALLOCATION_MODES:
+            raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
+        started = time.monotonic()
+        labels, served = self.labels, []
+        for name in triggers if mode == "donor" else triggers[:1]:
+            if budget_s is not None and served and time.monotonic() - started > budget_s:
+                break
+            new = self._reallocate_one(name, labels, served, mode=mode, min_nodes=min_nodes,
+                                       capacities=capacities, seed=seed)
+            if new is not None:
+                labels = np.where(new >= 0, new, labels)
+                served.append(name)
+        if mode != "donor":
+            # One re-partition of the remainder serves every robot done at once.
+            self._reallocated_for.update((name, self.epoch) for name in triggers)
+        if not served:
+            return None
+        return self._document(np.where(self.open, labels, -1), epoch, ",".join(served), "done")
+
+    def _reallocate_one(self, trigger: str, labels, served, *, mode, min_nodes, capacities, seed):
+        """New owners of the unexplored nodes (-1 elsewhere) for one finished robot, or None;
+        robots ``served`` before it in this epoch are no donors (they just got their work).
 
         The rule is :func:`~spectral_allocator.core.reallocation.reallocate_for` (shared with
         the benchmark): ``mode="remainder"`` re-partitions every unexplored node among
@@ -532,17 +566,11 @@ class MissionTracker:
         at once, would ask again and again).
         """
         self._reallocated_for.add((trigger, self.epoch))
-        robot_nodes = self._robot_nodes()
         working = self._working()
-        unexplored = self.open
-        if mode not in REALLOCATION_MODES:
-            raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
-        labels = reallocate_for(self.names.index(trigger), self.graph, unexplored, self.labels,
-                                robot_nodes, working, mode=mode, min_nodes=min_nodes,
-                                spacing=self._spacing, capacities=capacities, seed=seed)
-        if labels is None:
-            return None
-        return self._document(labels, epoch, trigger, "done")
+        working[[self.names.index(name) for name in served]] = False
+        return reallocate_for(self.names.index(trigger), self.graph, self.open, labels,
+                              self._robot_nodes(), working, mode=mode, min_nodes=min_nodes,
+                              spacing=self._spacing, capacities=capacities, seed=seed)
 
     def reallocate_lost(self, lost, epoch: int, *, capacities=None, seed: int = 0) -> dict | None:
         """Allocation document ``epoch``: the unexplored part of ``lost``'s region handed out.

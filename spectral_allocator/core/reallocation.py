@@ -129,7 +129,7 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
 HANDOUT_ROBOTS = 6
 #: Wall seconds the cut-aware refinement of a reallocated remainder may take: the
 #: reallocation is computed on the coordinator's executor, between its callbacks.
-REALLOCATION_REFINE_BUDGET_S = 0.25
+REALLOCATION_REFINE_BUDGET_S = 0.1
 
 
 def nearest_robots(graph: MapGraph, share, robot_nodes: Sequence[int], working: Sequence[bool],

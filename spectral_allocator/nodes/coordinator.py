@@ -54,7 +54,7 @@ import threading
 import time
 import traceback
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -73,6 +73,7 @@ from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StateDirError, StoreError
 from spectral_allocator.core.mission_tracker import OUT_OF_TEAM, REALLOCATION_MODES, MissionTracker
 from spectral_allocator.core.progress_checks import MotionLimits
+from spectral_allocator.core.stopwatch import Stopwatch
 from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, HandlingTimes, RobotInputs, clip
 from spectral_allocator.nodes.coordinator_lifecycle import CoordinatorLifecycle
 from spectral_allocator.nodes.coordinator_parameters import (
@@ -92,7 +93,6 @@ from spectral_allocator.nodes.coordinator_parameters import (
 )
 from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coordinator_id
 from spectral_allocator.nodes.coordinator_views import CoordinatorViews
-from spectral_allocator.ros.batched import BatchedSubscriptions, batch_depth
 from spectral_allocator.ros.conversions import (
     allocation_msg,
     region_markers,
@@ -111,24 +111,17 @@ from spectral_allocator.ros.parameters import declare
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
     DIAGNOSTICS_QOS,
-    HEARTBEAT_QOS,
     MAP_QOS,
     MARKER_QOS,
     MISSION_STATUS_QOS,
     REPORT_QOS,
-    STATUS_QOS,
 )
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
-#: Seconds between two takes of the team's ``/progress`` and ``/heartbeat``
-#: (:class:`~spectral_allocator.ros.batched.BatchedSubscriptions`): what a message may wait.
-BATCH_PERIOD_S = 0.05
-#: Messages a second one robot sends at the agents' default periods (progress 0.25 s,
-#: heartbeat 0.5 s), sizing the batched readers' histories; an agent sending faster
-#: than this is still heard, its surplus may be overwritten in a long callback.
-TEAM_PROGRESS_HZ = 4.0
-TEAM_HEARTBEAT_HZ = 2.0
+#: Wall seconds of donor splits one epoch may take for robots done at once; the ones
+#: left are served by the next epoch.
+REALLOCATION_BATCH_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -142,6 +135,7 @@ class _Job:
     source: str
     msg: OccupancyGrid | String
     settings: Settings
+    received: float = field(default_factory=time.monotonic)   # when the map arrived
 
 
 class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLifecycle, LifecycleNode):
@@ -192,6 +186,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         if self._store is not None and stored_id is None:
             self._store.set_meta("coordinator_id", self.coordinator_id)
         self._last_reallocation = -math.inf   # monotonic s
+        self._reallocation_deferred = False   # a due reallocation waits for the interval
         self._progress_cap = 0
         self._fresh_mission = False    # the next allocation starts a new mission (~/new_mission)
         self._carry_stored = None      # a stored mission of another map: its record carries over
@@ -236,14 +231,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                                                  MISSION_STATUS_QOS)
         self._victim_marker_pub = self.create_publisher(
             MarkerArray, topic("victim_markers_topic").value, MARKER_QOS)
-        # The team's streams grow with its size: taken in batches (spectral_allocator.ros.batched),
-        # with histories for the team's rates (agents' defaults: progress 4 Hz, heartbeat 2 Hz).
-        robots = len(self._settings.robots)
-        self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S)
-        self._batched.subscribe(String, topic("progress_topic").value, self._on_progress,
-                                batch_depth(STATUS_QOS, TEAM_PROGRESS_HZ * robots))
-        self._batched.subscribe(String, topic("heartbeat_topic").value, self._on_heartbeat,
-                                batch_depth(HEARTBEAT_QOS, TEAM_HEARTBEAT_HZ * robots))
+        self._subscribe_team_streams(topic("progress_topic").value, topic("heartbeat_topic").value,
+                                     len(self._settings.robots))
         self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
                                  REPORT_QOS)
         self.create_timer(status_period, self._publish_status)
@@ -312,6 +301,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         if job.epoch != self._newest_epoch:
             return None  # superseded while queued
         settings = job.settings
+        took = Stopwatch(job.received)
         if job.source == "map":
             graph, how = team_graph_from_msg(job.msg, settings.recipe, max_nodes=settings.max_nodes,
                                              max_cells=settings.max_cells)
@@ -319,15 +309,18 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
             graph = graph_from_json(job.msg.data, max_nodes=settings.max_nodes)
             how = f"{graph.num_nodes} nodes as given"
         check_team_graph(graph, settings.robots)   # the rule the agents apply too
+        took.lap("map to graph")
         allocation = allocate(graph, settings.robots, seed=settings.seed,
                               start_in_region=settings.start_in_region,
                               tolerance=settings.tolerance, balance=settings.balance,
                               refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget)
+        took.lap("partition")
         document = allocation.to_document(graph.map_id(), job.epoch)
         # Stamp 0: RViz draws the markers with the latest transform of their frame,
         # whatever its fixed frame, instead of looking up the map's load time.
         markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
-        return document, markers, graph, how
+        took.lap("messages")
+        return document, markers, graph, how, took
 
     def _on_job_done(self, job: _Job, future: Future) -> None:
         """Worker thread (or the submitting thread, for a cancelled job)."""
@@ -355,7 +348,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                 self.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
                                        f"{self._newest_epoch}: result dropped")
                 continue
-            document, markers, graph, how = result
+            document, markers, graph, how, took = result
             if self.role in ("listening", "inactive"):
                 self._held.append((job, future))   # published once active and alone
                 continue
@@ -375,6 +368,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
             else:
                 self._start_tracking(graph, document)
             self._allocation_pub.publish(allocation_msg(document))
+            took.lap("tracking and publishing")
             self._schedule_views(graph, self.tracker.labels, job.settings.robots, markers)
             self.last_allocation = document
             quality = document["quality"]
@@ -384,7 +378,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                 f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
                 f"{how}; regions {quality['region_nodes']}, "
                 f"max deviation {100 * quality['max_deviation']:.2f} %, "
-                f"connected {quality['connected']}")
+                f"connected {quality['connected']}; {took.summary()} after the map")
 
     def _log_refused(self, job: _Job, reason: str) -> None:
         kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
@@ -568,7 +562,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         if tracker is None or not self._active():
             return
         if time.monotonic() - self._last_reallocation < self._min_interval:
-            return   # coalesced: the liveness timer asks again
+            self._reallocation_deferred = True   # coalesced: asked again after a batch
+            return
         out = [name for r, name in enumerate(tracker.names)
                if tracker.robots[name].state in OUT_OF_TEAM and (tracker.open & (tracker.labels == r)).any()]
         if out:
@@ -582,6 +577,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         if epoch is None:
             return
         self._last_reallocation = time.monotonic()
+        took = Stopwatch(self._last_reallocation)
         settings = self._settings
         try:
             document = tracker.reallocate_lost(names, epoch, seed=settings.seed,
@@ -590,33 +586,40 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
             return self._mission_refused(f"reallocation of {names}'s regions", error)
         if document is None:
             return
+        took.lap("partition")
         states = ", ".join(f"{name} {tracker.robots[name].state}" for name in names)
-        self._publish_reallocation(document, epoch, states)
+        self._publish_reallocation(document, epoch, states, took)
 
     def _maybe_reallocate(self) -> None:
         tracker = self.tracker
-        trigger = tracker.reallocation_due(self._min_nodes)
-        if trigger is None:
+        triggers = tracker.reallocations_due(self._min_nodes)
+        if not triggers:
             return
         epoch = self._next_epoch()
         if epoch is None:
             return
         settings = self._settings
+        took = Stopwatch(time.monotonic())
         try:
-            document = tracker.reallocate(trigger, epoch, mode=self._reallocation_mode,
+            # Robots done at once share one epoch (each its own donor), so none waits an
+            # interval per robot ahead of it.
+            document = tracker.reallocate(triggers, epoch, mode=self._reallocation_mode,
                                           min_nodes=self._min_nodes, seed=settings.seed,
-                                          capacities=[r.capacity for r in settings.robots])
+                                          capacities=[r.capacity for r in settings.robots],
+                                          budget_s=REALLOCATION_BATCH_S)
         except ValueError as error:
             return self._mission_refused("reallocation", error)
         if document is None:
-            self.get_logger().info(f"{trigger} finished its region; no reallocation of the "
-                                   f"{tracker.unexplored} unexplored nodes: it would get nothing, "
-                                   "or arrive too late to help")
+            self.get_logger().info(f"{','.join(triggers)} finished its region; no reallocation of "
+                                   f"the {tracker.unexplored} unexplored nodes: it would get "
+                                   "nothing, or arrive too late to help")
             return
         self._last_reallocation = time.monotonic()
-        self._publish_reallocation(document, epoch, f"{trigger} finished its region")
+        took.lap("partition")
+        served = document["quality"]["reallocation"]["trigger"]
+        self._publish_reallocation(document, epoch, f"{served} finished its region", took)
 
-    def _publish_reallocation(self, document: dict, epoch: int, why: str) -> None:
+    def _publish_reallocation(self, document: dict, epoch: int, why: str, took: Stopwatch) -> None:
         tracker = self.tracker
         with self._lock:
             if self._newest_epoch + 1 != epoch:
@@ -628,10 +631,11 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         except ValueError as error:
             return self._mission_refused(f"allocation epoch {epoch}", error)
         self._publish_allocation(document)
+        took.lap("publishing")
         re = document["quality"]["reallocation"]
         self.get_logger().info(
             f"{why}: {re['unexplored_nodes']} unexplored nodes, re-allocated as epoch "
-            f"{document['epoch']}, regions {re['region_nodes']}")
+            f"{document['epoch']}, regions {re['region_nodes']}; {took.summary()} after the trigger")
         self._publish_status()
 
     def _publish_allocation(self, document: dict) -> None:

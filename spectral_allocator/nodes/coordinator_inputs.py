@@ -32,6 +32,7 @@ import traceback
 
 from std_msgs.msg import String
 
+from spectral_allocator.ros.batched import BatchedSubscriptions, batch_depth
 from spectral_allocator.ros.conversions import victim_markers
 from spectral_allocator.ros.mission_messages import (
     HEADLESS_MAX_CHARS,
@@ -44,12 +45,22 @@ from spectral_allocator.ros.mission_messages import (
     parse_victim_report,
     victim_ack_msg,
 )
+from spectral_allocator.ros.qos import HEARTBEAT_QOS, STATUS_QOS
 
 #: Refusals of messages are logged at most this often per kind and robot name (wall s),
 #: with a count of what was refused meanwhile.
 REFUSAL_LOG_PERIOD_S = 5.0
 #: Distinct (kind, name) pairs remembered for rate limiting; beyond it, one shared entry per kind.
 _MAX_REFUSED_NAMES = 256
+
+#: Seconds between two takes of the team's ``/progress`` and ``/heartbeat``
+#: (:class:`~spectral_allocator.ros.batched.BatchedSubscriptions`): what a message may wait.
+BATCH_PERIOD_S = 0.05
+#: Messages a second one robot sends at the agents' default periods (progress 0.25 s,
+#: heartbeat 0.5 s), sizing the batched readers' histories; an agent sending faster
+#: than this is still heard, its surplus may be overwritten in a long callback.
+TEAM_PROGRESS_HZ = 4.0
+TEAM_HEARTBEAT_HZ = 2.0
 
 
 def clip(text: str, limit: int = 500) -> str:
@@ -151,6 +162,15 @@ class RobotInputs:
     def _progress_max_chars(self) -> int:
         return self._progress_cap if self._progress_cap else MAX_MESSAGE_CHARS
 
+    def _subscribe_team_streams(self, progress_topic: str, heartbeat_topic: str, robots: int) -> None:
+        """The team's streams grow with its size: taken in batches
+        (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates."""
+        self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S, after=self._after_batch)
+        self._batched.subscribe(String, progress_topic, self._on_progress,
+                                batch_depth(STATUS_QOS, TEAM_PROGRESS_HZ * robots))
+        self._batched.subscribe(String, heartbeat_topic, self._on_heartbeat,
+                                batch_depth(HEARTBEAT_QOS, TEAM_HEARTBEAT_HZ * robots))
+
     @timed("progress")
     def _on_progress(self, msg: String) -> None:
         if not self._active():
@@ -245,6 +265,14 @@ class RobotInputs:
             self._victim_marker_pub.publish(victim_markers(self.tracker.victims, self._graph.frame_id))
             self._publish_status()
 
+    def _after_batch(self) -> None:
+        """After each batch of the team's messages: a reallocation the interval deferred
+        runs as soon as the interval has passed (not at the next liveness tick)."""
+        if (self._reallocation_deferred
+                and time.monotonic() - self._last_reallocation >= self._min_interval):
+            self._reallocation_deferred = False
+            self._reallocate_when_due()
+
     def _reallocate_when_due(self) -> None:
         try:
             self._run_reallocation()
@@ -252,4 +280,5 @@ class RobotInputs:
             self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
 
 
-__all__ = ["REFUSAL_LOG_PERIOD_S", "HandlingTimes", "RobotInputs", "clip", "timed"]
+__all__ = ["BATCH_PERIOD_S", "REFUSAL_LOG_PERIOD_S", "TEAM_HEARTBEAT_HZ", "TEAM_PROGRESS_HZ",
+           "HandlingTimes", "RobotInputs", "clip", "timed"]

@@ -89,7 +89,7 @@ MISSION_PARAMETERS = (
     ("progress_tolerance", 2.0, "slack (m) of the motion check: sensor footprint, cell size, pose noise"),
     ("stall_timeout", 30.0, "a robot that heartbeats but neither explores, moves nor finishes for this "
                             "long (wall s) is stalled: its region goes to the others; 0 = never"),
-    ("reallocation_min_interval", 1.0, "at most one reallocation per this many wall s; triggers "
+    ("reallocation_min_interval", 0.5, "at most one reallocation per this many wall s; triggers "
                                        "meanwhile are coalesced into the next one"),
     ("takeover_timeout", 3.0, "a standby coordinator takes over when the active one is silent this "
                               "long (wall s)"),

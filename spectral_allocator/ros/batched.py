@@ -73,10 +73,11 @@ class BatchedSubscriptions:
     ``batched.subscribe(String, "/progress", node.on_progress, qos)``.
     """
 
-    def __init__(self, node, period_s: float):
+    def __init__(self, node, period_s: float, *, after=None):
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s: {period_s} must be finite and > 0")
         self._node = node
+        self._after = after   # called after every drain (e.g. work the batch may have made due)
         self._subscriptions: list = []
         self.taken = 0   # messages handed to callbacks so far
         self.timer = node.create_timer(period_s, self.drain)
@@ -93,6 +94,8 @@ class BatchedSubscriptions:
         for subscription in self._subscriptions:
             count += _drain_one(subscription)
         self.taken += count
+        if self._after is not None:
+            self._after()
         return count
 
 
