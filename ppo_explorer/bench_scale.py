@@ -24,9 +24,10 @@ offsets) sized for ``--nodes`` graph nodes at 0.2 m cells, published once as a
 
 Measured: coordinator CPU (``/proc/PID/stat`` over the mission, % of one core) and
 peak RSS; first allocation after the map; each reallocation's latency from its
-trigger (a robot's first ``done`` progress of the epoch; for the silent robot, its
-last heartbeat + ``heartbeat_timeout``, and the ``lost`` status) to the arrival of the
-new epoch; messages and bytes per second per topic; ``/progress`` bytes per robot per
+trigger (the first ``done`` progress, in the epoch before, of the robots the new epoch
+serves, as its document's trigger names them: a robot refused earlier, no donor being
+near enough, is not its trigger; for the silent robot, its last heartbeat +
+``heartbeat_timeout``, and the ``lost`` status) to the arrival of the new epoch; messages and bytes per second per topic; ``/progress`` bytes per robot per
 second in each tenth of coverage; the coordinator's own per-message handling time
 (its ``/diagnostics`` "message handling" status). Writes ``OUT/scale.json`` and
 prints Markdown.
@@ -194,12 +195,16 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     pubs = {"map": node.create_publisher(OccupancyGrid, "/map", qos.MAP_QOS),
             "progress": node.create_publisher(String, "/progress", qos.STATUS_QOS),
             "heartbeat": node.create_publisher(String, "/heartbeat", qos.HEARTBEAT_QOS)}
-    state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}}
+    state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
 
     def on_allocation(msg):
         # The coordinator's own document, read without the agents' validation: this
         # process must spend its core on sending the fleet's messages at their rates.
-        fleet.on_allocation(json.loads(msg.data))
+        document = json.loads(msg.data)
+        fleet.on_allocation(document)
+        trigger = (document.get("quality") or {}).get("reallocation", {}).get("trigger")
+        if trigger:
+            state["triggers"].setdefault(int(document["epoch"]), trigger.split(","))
 
     def on_coverage(msg):
         digest = parse_coverage(msg)
@@ -309,7 +314,11 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
     for epoch, arrived in sorted(monitor.allocation_at.items()):
         if epoch == 1:
             continue
-        done = [t for (name, e), t in state["done_sent"].items() if e == epoch - 1 and t <= arrived]
+        # From the first done of the robots the epoch serves (the document's trigger): a
+        # robot done earlier but refused (no donor near enough) is no trigger of it.
+        served = set(state["triggers"].get(epoch, ()))
+        done = [t for (name, e), t in state["done_sent"].items()
+                if e == epoch - 1 and t <= arrived and (name in served or not served)]
         entry = {"epoch": epoch, "trigger": "done",
                  "latency_s": round(arrived - min(done), 3) if done else None}
         killed = fleet.robots[1].name if silent_at is not None and len(fleet.robots) > 1 else None

@@ -14,6 +14,7 @@ from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
+from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
@@ -324,3 +325,43 @@ def test_donor_mode_splits_only_the_most_loaded_region(graph):
     assert tracker.reallocate("robot1", 3, mode="donor", min_nodes=10**6) is None
     with pytest.raises(ValueError, match="reallocation_mode"):
         MissionTracker(graph, document).reallocate("robot1", 2, mode="nearest")
+
+
+def test_robots_done_at_once_share_one_epoch_each_with_its_own_donor():
+    graph = building(400, seed=3).graph
+    names = [f"robot{i}" for i in range(1, 6)]
+    labels = np.asarray(allocate(graph, make_robots(5), seed=0).labels)
+    ids = graph.node_ids
+    document = {"schema": "spectral_allocator/allocation", "version": 1, "map_id": graph.map_id(),
+                "epoch": 1, "frame_id": "map", "robots": [{"name": n} for n in names],
+                "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)},
+                "quality": {}}
+    tracker = MissionTracker(graph, document)
+    for seq, name in enumerate(("robot1", "robot2"), start=1):
+        region = document["regions"][name]
+        tracker.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
+                                                        None, True, region)))
+    assert tracker.reallocations_due(min_nodes=1) == ["robot1", "robot2"]
+    before = {name: set(document["regions"][name]) for name in names}
+    new = tracker.reallocate(["robot1", "robot2"], 2, mode="donor")
+    assert new["quality"]["reallocation"]["trigger"] == "robot1,robot2"
+    after = {name: set(new["regions"][name]) for name in names}
+    assert after["robot1"] and after["robot2"]                 # both get work in this one epoch
+    donors = [next(d for d in names[2:] if after[name] <= before[d]) for name in ("robot1", "robot2")]
+    assert donors[0] != donors[1]                              # each split a different region
+    # Every unexplored node listed once; the robots that were not donors keep theirs.
+    listed = [node for nodes in new["regions"].values() for node in nodes]
+    assert len(listed) == len(set(listed)) == tracker.unexplored
+    for name in set(names[2:]) - set(donors):
+        assert after[name] == before[name]
+    # Both are served: neither is asked again in this epoch.
+    assert tracker.reallocations_due(min_nodes=1) == []
+    # Under a spent budget the first is served and the second waits for the next epoch.
+    tracker2 = MissionTracker(graph, document)
+    for seq, name in enumerate(("robot1", "robot2"), start=1):
+        region = document["regions"][name]
+        tracker2.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
+                                                         None, True, region)))
+    first_only = tracker2.reallocate(["robot1", "robot2"], 2, mode="donor", budget_s=0.0)
+    assert first_only["quality"]["reallocation"]["trigger"] == "robot1"
+    assert tracker2.reallocations_due(min_nodes=1) == ["robot2"]

@@ -1,0 +1,98 @@
+"""Subscriptions taken in batches by a timer: every message, in order, on the executor's
+thread, without one executor wake-up a message; histories sized for the team."""
+
+import threading
+import time
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from spectral_allocator.ros.batched import POLLED, BatchedSubscriptions, batch_depth
+from spectral_allocator.ros.qos import STATUS_QOS
+
+BURST = 300
+
+
+def test_a_burst_reaches_the_callback_whole_in_order_from_the_drain_only(ros):
+    receiver = ros.node(Node, "batched_receiver")
+    sender = ros.node(Node, "batched_sender")
+    received, in_drain = [], threading.local()
+    batched = BatchedSubscriptions(receiver, 0.05)
+    original = batched.drain
+
+    def drain():
+        in_drain.active = True
+        try:
+            return original()
+        finally:
+            in_drain.active = False
+
+    batched.timer.callback = drain
+
+    def on_message(msg):
+        # Only ever called from inside a drain, on the executor's thread.
+        assert getattr(in_drain, "active", False)
+        received.append(msg.data)
+
+    subscription = batched.subscribe(String, "/batched", on_message, batch_depth(STATUS_QOS, BURST))
+    assert subscription.callback_group is POLLED
+    assert subscription.qos_profile.depth == 2 * BURST      # two seconds at BURST messages/s
+    publisher = sender.create_publisher(String, "/batched", STATUS_QOS)
+    ros.spin(receiver, sender)
+    assert ros.wait_for(lambda: publisher.get_subscription_count() == 1)
+    for i in range(BURST):
+        publisher.publish(String(data=str(i)))
+    assert ros.wait_for(lambda: len(received) == BURST), f"{len(received)} of {BURST}"
+    assert received == [str(i) for i in range(BURST)]
+    assert batched.taken == BURST
+
+
+def test_the_executor_does_not_wake_for_a_batched_topic(ros):
+    """Messages waiting on a batched subscription do not make the executor spin: its
+    wake-ups follow the drain timer, however fast the messages come."""
+    receiver = ros.node(Node, "batched_idle_receiver")
+    sender = ros.node(Node, "batched_idle_sender")
+    received = []
+    batched = BatchedSubscriptions(receiver, 0.5)
+    batched.subscribe(String, "/batched_idle", lambda msg: received.append(msg.data),
+                      batch_depth(STATUS_QOS, 1000))
+    publisher = sender.create_publisher(String, "/batched_idle", STATUS_QOS)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(receiver)
+    ros.spin(sender)
+    assert ros.wait_for(lambda: publisher.get_subscription_count() == 1)
+    stop = threading.Event()
+
+    def flood():
+        while not stop.wait(0.002):
+            publisher.publish(String(data="x"))
+
+    thread = threading.Thread(target=flood, daemon=True)
+    thread.start()
+    try:
+        wakes, deadline = 0, time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.2)
+            wakes += 1
+    finally:
+        stop.set()
+        thread.join()
+        executor.shutdown()
+    # About 500 messages/s arrived; a wake-up a message would be hundreds. The drain
+    # timer (2 Hz) and the 0.2 s spin timeouts give about 14.
+    assert len(received) > 200
+    assert wakes <= 30, f"{wakes} wake-ups in 2 s"
+
+
+def test_batch_depth_holds_the_team_rate_and_never_shrinks_a_profile():
+    assert batch_depth(STATUS_QOS, 256.0).depth == 512
+    assert batch_depth(STATUS_QOS, 1.0).depth == STATUS_QOS.depth
+    profile = batch_depth(STATUS_QOS, 100.0)
+    assert (profile.reliability, profile.durability, profile.history) == (
+        STATUS_QOS.reliability, STATUS_QOS.durability, STATUS_QOS.history)
+    with pytest.raises(ValueError, match="rate_hz"):
+        batch_depth(STATUS_QOS, float("nan"))
+    with pytest.raises(ValueError, match="period_s"):
+        BatchedSubscriptions(None, 0.0)
