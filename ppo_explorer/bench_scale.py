@@ -27,8 +27,9 @@ peak RSS; first allocation after the map; each reallocation's latency from its
 trigger (the first ``done`` progress, in the epoch before, of the robots the new epoch
 serves, as its document's trigger names them: a robot refused earlier, no donor being
 near enough, is not its trigger; for the silent robot, its last heartbeat +
-``heartbeat_timeout``, and the ``lost`` status) to the arrival of the new epoch; messages and bytes per second per topic; ``/progress`` bytes per robot per
-second in each tenth of coverage; the coordinator's own per-message handling time
+``heartbeat_timeout``, and the ``lost`` status) to the arrival of the new epoch;
+messages and bytes per second per topic; ``/progress`` bytes per robot per second in
+each tenth of coverage; the coordinator's own per-message handling time
 (its ``/diagnostics`` "message handling" status). Writes ``OUT/scale.json`` and
 prints Markdown.
 """
