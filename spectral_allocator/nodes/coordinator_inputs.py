@@ -32,7 +32,12 @@ import traceback
 
 from std_msgs.msg import String
 
-from spectral_allocator.ros.batched import BatchedSubscriptions, batch_depth
+from spectral_allocator.ros.batched import (
+    AGENT_HEARTBEAT_HZ,
+    AGENT_PROGRESS_HZ,
+    BatchedSubscriptions,
+    batch_depth,
+)
 from spectral_allocator.ros.conversions import victim_markers
 from spectral_allocator.ros.mission_messages import (
     HEADLESS_MAX_CHARS,
@@ -56,11 +61,6 @@ _MAX_REFUSED_NAMES = 256
 #: Seconds between two takes of the team's ``/progress`` and ``/heartbeat``
 #: (:class:`~spectral_allocator.ros.batched.BatchedSubscriptions`): what a message may wait.
 BATCH_PERIOD_S = 0.05
-#: Messages a second one robot sends at the agents' default periods (progress 0.25 s,
-#: heartbeat 0.5 s), sizing the batched readers' histories; an agent sending faster
-#: than this is still heard, its surplus may be overwritten in a long callback.
-TEAM_PROGRESS_HZ = 4.0
-TEAM_HEARTBEAT_HZ = 2.0
 
 
 def clip(text: str, limit: int = 500) -> str:
@@ -167,9 +167,9 @@ class RobotInputs:
         (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates."""
         self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S, after=self._after_batch)
         self._batched.subscribe(String, progress_topic, self._on_progress,
-                                batch_depth(STATUS_QOS, TEAM_PROGRESS_HZ * robots))
+                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots))
         self._batched.subscribe(String, heartbeat_topic, self._on_heartbeat,
-                                batch_depth(HEARTBEAT_QOS, TEAM_HEARTBEAT_HZ * robots))
+                                batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots))
 
     @timed("progress")
     def _on_progress(self, msg: String) -> None:
@@ -280,5 +280,4 @@ class RobotInputs:
             self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
 
 
-__all__ = ["BATCH_PERIOD_S", "REFUSAL_LOG_PERIOD_S", "TEAM_HEARTBEAT_HZ", "TEAM_PROGRESS_HZ",
-           "HandlingTimes", "RobotInputs", "clip", "timed"]
+__all__ = ["BATCH_PERIOD_S", "REFUSAL_LOG_PERIOD_S", "HandlingTimes", "RobotInputs", "clip", "timed"]

@@ -43,6 +43,12 @@ class _PolledGroup(CallbackGroup):
 #: The group of every batched subscription (it holds no state: one serves all nodes).
 POLLED = _PolledGroup()
 
+#: Messages a second one agent sends at its default periods (``progress_period`` 0.25 s,
+#: ``heartbeat_period`` 0.5 s): what readers of a team's streams size their histories by.
+#: An agent sending faster is still heard; its surplus may be overwritten in a long callback.
+AGENT_PROGRESS_HZ = 4.0
+AGENT_HEARTBEAT_HZ = 2.0
+
 #: Seconds of messages a batched reader's history holds (:func:`batch_depth`): a drain
 #: period plus a long callback between two drains (a reallocation takes up to a second
 #: at 64 robots and 10^5 nodes).
@@ -114,4 +120,5 @@ def _drain_one(subscription) -> int:
         return count   # destroyed (a lifecycle cleanup) while the timer was due
 
 
-__all__ = ["HISTORY_SECONDS", "POLLED", "BatchedSubscriptions", "batch_depth"]
+__all__ = ["AGENT_HEARTBEAT_HZ", "AGENT_PROGRESS_HZ", "HISTORY_SECONDS", "POLLED", "BatchedSubscriptions",
+           "batch_depth"]
