@@ -576,14 +576,17 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         epoch = self._next_epoch()
         if epoch is None:
             return
-        self._last_reallocation = time.monotonic()
-        took = Stopwatch(self._last_reallocation)
+        took = Stopwatch(time.monotonic())
         settings = self._settings
         try:
             document = tracker.reallocate_lost(names, epoch, seed=settings.seed,
                                                capacities=[r.capacity for r in settings.robots])
         except ValueError as error:
             return self._mission_refused(f"reallocation of {names}'s regions", error)
+        finally:
+            # The interval runs from the end of this one: a long one does not let the
+            # next start at once (reallocations back to back starve the executor).
+            self._last_reallocation = time.monotonic()
         if document is None:
             return
         took.lap("partition")

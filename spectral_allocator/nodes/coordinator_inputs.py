@@ -166,10 +166,11 @@ class RobotInputs:
         """The team's streams grow with its size: taken in batches
         (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates."""
         self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S, after=self._after_batch)
-        self._batched.subscribe(String, progress_topic, self._on_progress,
-                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots))
+        # Heartbeats first in each turn: liveness must not wait behind a reallocation.
         self._batched.subscribe(String, heartbeat_topic, self._on_heartbeat,
                                 batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots))
+        self._batched.subscribe(String, progress_topic, self._on_progress,
+                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots))
 
     @timed("progress")
     def _on_progress(self, msg: String) -> None:

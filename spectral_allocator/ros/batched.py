@@ -15,7 +15,9 @@ that has arrived with the same ``take_message`` call the executor makes, in arri
 order per topic, and hands each to the subscription's callback. The wake-ups then
 follow the timer's period, not the message rate; a message waits at most one period.
 The reader's history must hold what arrives in a period and in the longest callback
-(a reallocation): :func:`batch_depth` sizes it from the expected message rate.
+(a reallocation): :func:`batch_depth` sizes it from the expected message rate. A drain
+takes one message of each topic in turn and at most :data:`MAX_BATCH`: a burst on one
+topic, or a long callback on it, does not hold back the others.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ POLLED = _PolledGroup()
 #: An agent sending faster is still heard; its surplus may be overwritten in a long callback.
 AGENT_PROGRESS_HZ = 4.0
 AGENT_HEARTBEAT_HZ = 2.0
+
+#: Messages one drain hands out at most (:meth:`BatchedSubscriptions.drain`).
+MAX_BATCH = 500
 
 #: Seconds of messages a batched reader's history holds (:func:`batch_depth`): a drain
 #: period plus a long callback between two drains (a reallocation takes up to a second
@@ -86,6 +91,7 @@ class BatchedSubscriptions:
         self._after = after   # called after every drain (e.g. work the batch may have made due)
         self._subscriptions: list = []
         self.taken = 0   # messages handed to callbacks so far
+        self.max_batch = MAX_BATCH
         self.timer = node.create_timer(period_s, self.drain)
 
     def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile):
@@ -95,30 +101,39 @@ class BatchedSubscriptions:
         return subscription
 
     def drain(self) -> int:
-        """Take every message that has arrived, topic by topic; returns how many."""
+        """Take what has arrived, one message of each topic in turn (as the executor
+        interleaves them), at most ``max_batch`` in all; returns how many. The cap and the
+        turns keep one topic's stream, or a long callback on it, from holding back the
+        others (a liveness check that starves on heartbeats declares robots lost) and
+        the executor's other callbacks: what is left waits for the next drain."""
         count = 0
-        for subscription in self._subscriptions:
-            count += _drain_one(subscription)
+        pending = list(self._subscriptions)
+        while pending and count < self.max_batch:
+            for subscription in list(pending):
+                if _take_one(subscription):
+                    count += 1
+                else:
+                    pending.remove(subscription)
         self.taken += count
         if self._after is not None:
             self._after()
         return count
 
 
-def _drain_one(subscription) -> int:
-    count = 0
+def _take_one(subscription) -> bool:
+    """Hand the next waiting message to the callback; False when none is waiting (or the
+    subscription was destroyed, by a lifecycle cleanup, since the timer was due)."""
     handle = subscription.handle
     try:
         with handle:
-            while True:
-                taken = handle.take_message(subscription.msg_type, subscription.raw)
-                if taken is None:
-                    return count
-                count += 1
-                subscription.callback(taken[0])
+            taken = handle.take_message(subscription.msg_type, subscription.raw)
     except InvalidHandle:
-        return count   # destroyed (a lifecycle cleanup) while the timer was due
+        return False
+    if taken is None:
+        return False
+    subscription.callback(taken[0])
+    return True
 
 
-__all__ = ["AGENT_HEARTBEAT_HZ", "AGENT_PROGRESS_HZ", "HISTORY_SECONDS", "POLLED", "BatchedSubscriptions",
-           "batch_depth"]
+__all__ = ["AGENT_HEARTBEAT_HZ", "AGENT_PROGRESS_HZ", "HISTORY_SECONDS", "MAX_BATCH", "POLLED",
+           "BatchedSubscriptions", "batch_depth"]

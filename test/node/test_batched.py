@@ -5,6 +5,7 @@ import threading
 import time
 
 import pytest
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -96,3 +97,33 @@ def test_batch_depth_holds_the_team_rate_and_never_shrinks_a_profile():
         batch_depth(STATUS_QOS, float("nan"))
     with pytest.raises(ValueError, match="period_s"):
         BatchedSubscriptions(None, 0.0)
+
+
+def test_a_flooded_topic_does_not_hold_back_the_others(ros):
+    """Turns between topics and a cap per drain: heartbeats behind a burst of progress
+    are taken in the same drain, not after the burst."""
+    receiver = ros.node(Node, "batched_fair_receiver")
+    sender = ros.node(Node, "batched_fair_sender")
+    taken = []
+    batched = BatchedSubscriptions(receiver, 3600.0)    # drained by hand below
+    batched.max_batch = 50
+    batched.subscribe(String, "/fair_quiet", lambda msg: taken.append("quiet"),
+                      batch_depth(STATUS_QOS, 10))
+    batched.subscribe(String, "/fair_flood", lambda msg: taken.append("flood"),
+                      batch_depth(STATUS_QOS, 200))
+    quiet = sender.create_publisher(String, "/fair_quiet", STATUS_QOS)
+    flood = sender.create_publisher(String, "/fair_flood", STATUS_QOS)
+    ros.spin(sender)
+    assert ros.wait_for(lambda: quiet.get_subscription_count() == 1 == flood.get_subscription_count())
+    for i in range(300):
+        flood.publish(String(data=str(i)))
+    for i in range(5):
+        quiet.publish(String(data=str(i)))
+    # Reliable: acknowledged means held in the reader's history.
+    assert flood.wait_for_all_acked(Duration(seconds=10)) and quiet.wait_for_all_acked(Duration(seconds=10))
+    assert batched.drain() == 50
+    assert taken.count("quiet") == 5                 # all of the quiet topic in the first drain
+    assert taken[:10] == ["quiet", "flood"] * 5      # one of each in turn
+    while batched.drain():
+        pass
+    assert taken.count("flood") == 300
