@@ -67,7 +67,6 @@ from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, c
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
-from spectral_allocator.ros.batched import AGENT_PROGRESS_HZ, BatchedSubscriptions, batch_depth
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     parse_allocation_msg,
@@ -112,10 +111,6 @@ from spectral_allocator.ros.qos import (
 )
 
 DEFAULT_ROBOT_ID = "robot1"
-#: Teammates' ``/progress`` is taken every this many s (spectral_allocator.ros.batched), with
-#: a history for this many robots at the agents' default rate (4 Hz) over two seconds.
-PEER_BATCH_PERIOD_S = 0.1
-PEER_HISTORY_ROBOTS = 64
 #: Refusals of stray or forged messages are logged at most this often per topic (s).
 REFUSAL_LOG_PERIOD_S = 5.0
 #: ``max_peer_speed`` 0: this many times ``speed``.
@@ -256,10 +251,7 @@ class ExplorerAgent(Node):
         self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE_QOS)
         self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTION_QOS)
         if p["peer_source"] == "progress":
-            # Every teammate's stream: taken in batches, not one executor wake-up a message.
-            BatchedSubscriptions(self, PEER_BATCH_PERIOD_S).subscribe(
-                String, p["progress_topic"], self._on_progress,
-                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * PEER_HISTORY_ROBOTS))
+            self.create_subscription(String, p["progress_topic"], self._on_progress, STATUS_QOS)
         else:
             self.create_subscription(String, p["coverage_topic"], self._on_coverage, COVERAGE_QOS)
         self._coverage_seq = (None, -1)     # (coordinator_id, seq) of the last digest taken

@@ -90,10 +90,10 @@ def timed(kind: str):
     """Decorator of a callback of :class:`RobotInputs`: its wall time goes to ``self.handling``."""
     def wrap(callback):
         @functools.wraps(callback)
-        def run(self, msg):
+        def run(self, msg, *args):
             start = time.perf_counter()
             try:
-                return callback(self, msg)
+                return callback(self, msg, *args)
             finally:
                 self.handling.add(kind, time.perf_counter() - start)
         return run
@@ -168,12 +168,14 @@ class RobotInputs:
         self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S, after=self._after_batch)
         # Heartbeats first in each turn: liveness must not wait behind a reallocation.
         self._batched.subscribe(String, heartbeat_topic, self._on_heartbeat,
-                                batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots))
+                                batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
         self._batched.subscribe(String, progress_topic, self._on_progress,
-                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots))
+                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots), with_wait=True)
 
     @timed("progress")
-    def _on_progress(self, msg: String) -> None:
+    def _on_progress(self, msg: String, waited_s: float = 0.0) -> None:
+        """A robot's progress; ``waited_s``: how long it waited in the batched reader
+        (its arrival, not its handling, is what the motion check times)."""
         if not self._active():
             return
         try:
@@ -182,7 +184,7 @@ class RobotInputs:
                 return   # no tracker: normal while the first map is allocated (progress is cumulative)
             before = self.tracker.robots.get(progress["robot"])
             state = before.state if before is not None else None
-            self.tracker.on_progress(progress, self._now_s())
+            self.tracker.on_progress(progress, self._now_s() - waited_s)
         except ValueError as error:
             text = str(error)
             if "physically impossible" in text:
@@ -196,7 +198,7 @@ class RobotInputs:
             self._reallocate_when_due()
 
     @timed("heartbeat")
-    def _on_heartbeat(self, msg: String) -> None:
+    def _on_heartbeat(self, msg: String, waited_s: float = 0.0) -> None:
         try:
             heartbeat = self._parsed("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS)
             if heartbeat is None:
@@ -204,10 +206,11 @@ class RobotInputs:
             # Remembered in every role and before the first allocation: a robot that dies
             # before the mission's tracker exists has been heard, and is lost after
             # heartbeat_timeout (seeded into the tracker by _set_tracker).
-            self._heard_at[heartbeat["robot"]] = self._now_s()
+            heard = self._now_s() - waited_s   # when it arrived, not when it was handled
+            self._heard_at[heartbeat["robot"]] = heard
             if not self._active() or self.tracker is None:
                 return
-            back = self.tracker.on_heartbeat(heartbeat, self._now_s())
+            back = self.tracker.on_heartbeat(heartbeat, heard)
         except ValueError as error:
             return self._mission_refused("heartbeat", error)
         if back:

@@ -23,6 +23,7 @@ topic, or a long callback on it, does not hold back the others.
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
@@ -94,9 +95,14 @@ class BatchedSubscriptions:
         self.max_batch = MAX_BATCH
         self.timer = node.create_timer(period_s, self.drain)
 
-    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile):
+    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, *, with_wait: bool = False):
+        """A batched subscription; with ``with_wait`` its callback gets ``(msg, waited_s)``:
+        how long the message waited in the reader, from the middleware's receive time,
+        so that what is timed by arrival (a motion check, a liveness clock) is not
+        skewed by the batching (messages of one drain would all seem to arrive at once)."""
         subscription = self._node.create_subscription(msg_type, topic, callback, qos,
                                                       callback_group=POLLED)
+        subscription.batched_with_wait = with_wait
         self._subscriptions.append(subscription)
         return subscription
 
@@ -131,7 +137,11 @@ def _take_one(subscription) -> bool:
         return False
     if taken is None:
         return False
-    subscription.callback(taken[0])
+    if subscription.batched_with_wait:
+        waited_ns = time.time_ns() - taken[1]["received_timestamp"]   # both the system clock
+        subscription.callback(taken[0], max(0.0, waited_ns * 1e-9))
+    else:
+        subscription.callback(taken[0])
     return True
 
 

@@ -127,3 +127,26 @@ def test_a_flooded_topic_does_not_hold_back_the_others(ros):
     while batched.drain():
         pass
     assert taken.count("flood") == 300
+
+
+def test_a_callback_with_wait_learns_how_long_its_message_waited(ros):
+    """What is timed by arrival (the coordinator's motion check and liveness clock)
+    gets the middleware's receive time, not the drain's."""
+    receiver = ros.node(Node, "batched_wait_receiver")
+    sender = ros.node(Node, "batched_wait_sender")
+    waits = []
+    batched = BatchedSubscriptions(receiver, 3600.0)    # drained by hand below
+    batched.subscribe(String, "/batched_wait", lambda msg, waited_s: waits.append(waited_s),
+                      batch_depth(STATUS_QOS, 10), with_wait=True)
+    publisher = sender.create_publisher(String, "/batched_wait", STATUS_QOS)
+    ros.spin(sender)
+    assert ros.wait_for(lambda: publisher.get_subscription_count() == 1)
+    publisher.publish(String(data="early"))
+    assert publisher.wait_for_all_acked(Duration(seconds=10))
+    held = threading.Event()
+    held.wait(0.4)                        # the message sits in the reader's history
+    publisher.publish(String(data="late"))
+    assert publisher.wait_for_all_acked(Duration(seconds=10))
+    assert batched.drain() == 2
+    early, late = waits
+    assert early >= 0.35 and early - late >= 0.3
