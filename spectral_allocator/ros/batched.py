@@ -53,7 +53,7 @@ AGENT_PROGRESS_HZ = 4.0
 AGENT_HEARTBEAT_HZ = 2.0
 
 #: Messages one drain hands out at most (:meth:`BatchedSubscriptions.drain`).
-MAX_BATCH = 500
+MAX_BATCH = 200
 
 #: Seconds of messages a batched reader's history holds (:func:`batch_depth`): a drain
 #: period plus a long callback between two drains (a reallocation takes up to a second
