@@ -53,7 +53,10 @@ def test_two_and_four_robots_discover_each_other_in_both_layouts(tmp_path, domai
         everyone = {"nodes": team, "progress_publishers": team, "progress_subscribers": team}
         assert point["seen"] == {str(k): everyone for k in range(1, team + 1)}, point["seen"]
         assert point["everyone_saw_everyone"] is True
-        assert 0 < point["discovery_s"] <= point["total_s"] < 60, point
+        # In one process the last participant can find everyone in the poll that created it:
+        # discovery then ran while the others were created, and its tail rounds to 0.000 s.
+        assert 0 <= point["discovery_s"] <= point["total_s"] < 60, point
+        assert point["total_s"] > 0, point
         assert 0 < point["startup_s"] < point["total_s"]
         assert point["endpoints_per_node"] > len(bench_discovery.AGENT_ENDPOINTS)  # + rclpy's services
         assert point["discovery_cpu_s"] > 0 and point["steady_cpu_pct_of_one_core"] is not None
