@@ -250,7 +250,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
              tolerance: float = 0.03, solver: str = "auto",
              coarse_nodes: int = DEFAULT_COARSE_NODES, refine: bool = True,
              balance: str = "nodes", time_rounds: int = TIME_BALANCE_ROUNDS,
-             refine_budget_s: float | None = None) -> Allocation:
+             refine_budget_s: float | None = None,
+             refine_until: float | None = None) -> Allocation:
     """Partition ``graph`` into one connected, balanced region per robot.
 
     Parameters
@@ -294,6 +295,13 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         ``refine=False``) is not interrupted, so the time can overrun by about one
         start's construction. With ``balance='time'`` each partition the rounds try
         has its own budget.
+    refine_until : float or None
+        A ``time.monotonic()`` value at which the refinement stops, whatever
+        ``refine_budget_s`` has left: a caller with a latency target (the coordinator's
+        ``allocation_deadline``, counted from the map's arrival) passes its deadline.
+        Clustering and balance are not cut short by it, so a partition whose balanced
+        start is ready only after ``refine_until`` is not refined (beyond a diffusion
+        that brings it into ``tolerance``, which always runs). None: no deadline.
 
     Examples
     --------
@@ -314,6 +322,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         raise ValueError(f"tolerance: {tolerance} must be in (0, 1)")
     if refine_budget_s is not None and not (math.isfinite(refine_budget_s) and refine_budget_s >= 0):
         raise ValueError(f"refine_budget_s: {refine_budget_s} must be None or finite and >= 0")
+    if refine_until is not None and not math.isfinite(refine_until):
+        raise ValueError(f"refine_until: {refine_until} must be None or a finite monotonic time")
     k = len(robots)
     n = graph.num_nodes
     if k > n:
@@ -330,7 +340,8 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
                          "(its time includes the travel from its start)")
 
     options = dict(seed=seed, start_in_region=start_in_region, tolerance=tolerance, solver=solver,
-                   coarse_nodes=coarse_nodes, refine_budget_s=refine_budget_s)
+                   coarse_nodes=coarse_nodes, refine_budget_s=refine_budget_s,
+                   refine_until=refine_until)
     if balance == "nodes":
         labels, unreached, used_solver = _partition(graph, robots, start_nodes, refine=refine,
                                                     **options)
@@ -363,10 +374,10 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
                       quality=quality)
 
 
-def _partition(graph: MapGraph, robots, start_nodes, *, refine_budget_s=None,
+def _partition(graph: MapGraph, robots, start_nodes, *, refine_budget_s=None, refine_until=None,
                **options) -> tuple[np.ndarray, list, str]:
     """(labels, unreached components, solver names) of the node balance of ``robots``."""
-    budget = RefineBudget(refine_budget_s)
+    budget = RefineBudget(refine_budget_s, until=refine_until)
     n = graph.num_nodes
     count, component = graph.components()
     shares, unreached = _share_robots(component, count, graph.node_weights, start_nodes,
@@ -456,16 +467,20 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
 
 class RefineBudget:
     """Refinement seconds left to one partition, spent by its components in turn
-    (``allocate``'s ``refine_budget_s``; None: no limit)."""
+    (``allocate``'s ``refine_budget_s``; None: no limit), and the monotonic time
+    ``until`` which no refinement may run past (``refine_until``; None: none)."""
 
-    def __init__(self, seconds: float | None):
+    def __init__(self, seconds: float | None, until: float | None = None):
         self.left_s = seconds
+        self.until = until
         self._started = 0.0
 
     def start(self) -> float | None:
         """Deadline (``time.monotonic()``) of a refinement starting now, None for none."""
         self._started = time.monotonic()
-        return None if self.left_s is None else self._started + self.left_s
+        deadlines = [t for t in (None if self.left_s is None else self._started + self.left_s,
+                                 self.until) if t is not None]
+        return min(deadlines) if deadlines else None
 
     def stop(self):
         if self.left_s is not None:

@@ -276,20 +276,21 @@ def symmetric_min_adjacency(u, v, w, n) -> sp.csr_matrix:
     data = np.concatenate([w, w])
     if rows.size:
         # Most graphs (every fine grid) have no duplicated edge: CSR's summing of
-        # duplicates is then the identity, and the sort below (seconds at 10^6
-        # nodes) is not needed.
+        # duplicates is then the identity, and the sort below is not needed.
         matrix = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
         if matrix.nnz == rows.size:
             matrix.sort_indices()
             return matrix
-        order = np.lexsort((data, cols, rows))
-        rows, cols, data = rows[order], cols[order], data[order]
-        first = np.ones(rows.size, dtype=bool)
-        first[1:] = (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])
-        rows, cols, data = rows[first], cols[first], data[first]
-    matrix = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
-    matrix.sort_indices()
-    return matrix
+        # One sort on a (row, column) key and a minimum per run of equal keys: the
+        # runs come out in CSR order, so no three-key lexsort and no CSR re-sort.
+        key = rows.astype(np.int64) * n + cols
+        order = np.argsort(key)
+        key, data = key[order], data[order]
+        first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        data, key = np.minimum.reduceat(data, first), key[first]
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(key // n, minlength=n))])
+        return sp.csr_matrix((data, key % n, indptr), shape=(n, n))
+    return sp.csr_matrix((data, (rows, cols)), shape=(n, n))
 
 
 # --------------------------------------------------------------------------- JSON

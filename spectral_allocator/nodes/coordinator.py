@@ -313,7 +313,8 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         allocation = allocate(graph, settings.robots, seed=settings.seed,
                               start_in_region=settings.start_in_region,
                               tolerance=settings.tolerance, balance=settings.balance,
-                              refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget)
+                              refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget,
+                              refine_until=settings.refine_until(job.received))
         took.lap("partition")
         document = allocation.to_document(graph.map_id(), job.epoch)
         # Stamp 0: RViz draws the markers with the latest transform of their frame,

@@ -53,6 +53,10 @@ PARAMETERS = (
     ("refine_budget", 2.0, "wall seconds the cut-aware refinement of a map's allocation may take "
                            "(it keeps the best border found by then, connected and balanced); "
                            "0 = no refinement"),
+    ("allocation_deadline", 3.0, "seconds after a map's arrival at which the refinement of its "
+                                 "allocation stops, whatever refine_budget has left, so that the "
+                                 "allocation is published about then; graph, clustering and "
+                                 "balance are not cut short; 0 = no deadline"),
 )
 
 #: What the regions balance, read once at configure (read-only): an allocation
@@ -128,6 +132,7 @@ RANGES = {
     "max_cells": count(1),
     "balance_tolerance": between(POSITIVE_MIN, 1.0 - POSITIVE_MIN),
     "refine_budget": at_least(0.0),
+    "allocation_deadline": at_least(0.0),
     "reallocate_min_nodes": count(0),
     "victim_merge_radius": at_least(0.0),
     "status_period": positive(),
@@ -171,6 +176,11 @@ class Settings:
     tolerance: float
     balance: str = "nodes"
     refine_budget: float = 2.0
+    allocation_deadline: float = 3.0
+
+    def refine_until(self, received: float) -> float | None:
+        """The monotonic time the refinement of a map received at ``received`` stops."""
+        return received + self.allocation_deadline if self.allocation_deadline > 0 else None
 
 
 def settings_from_values(values: dict) -> Settings:
@@ -232,6 +242,7 @@ def settings_from_values(values: dict) -> Settings:
         tolerance=tolerance,
         balance=balance,
         refine_budget=float(values.get("refine_budget", 2.0)),
+        allocation_deadline=float(values.get("allocation_deadline", 3.0)),
     )
 
 

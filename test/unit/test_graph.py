@@ -13,6 +13,7 @@ from spectral_allocator.core.graph import (
     graph_from_edges,
     graph_from_json,
     graph_to_json,
+    symmetric_min_adjacency,
 )
 from spectral_allocator.core.map_file import OccupancyMap, load_map_file, save_map_file
 from spectral_allocator.core.occupancy_graph import OccupancyThresholds, graph_from_occupancy
@@ -304,3 +305,20 @@ def test_shipped_office_map_is_one_component():
     g = occupancy.to_graph(cell_size=0.4)
     assert g.components()[0] == 1
     assert 3000 < g.num_nodes < 6000
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 40).flatmap(lambda n: st.tuples(
+    st.just(n), st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1),
+                                   st.sampled_from([0.5, 1.0, 1.5, 2.0])), min_size=1, max_size=120))))
+def test_the_adjacency_keeps_each_edges_shortest_length_in_sorted_csr(case):
+    n, edges = case
+    u, v, w = (np.array(column) for column in zip(*edges))
+    adjacency = symmetric_min_adjacency(u, v, w, n)
+    shortest = {}
+    for a, b, length in edges:
+        for key in ((a, b), (b, a)):
+            shortest[key] = min(shortest.get(key, math.inf), length)
+    coo = adjacency.tocoo()
+    assert dict(zip(zip(coo.row.tolist(), coo.col.tolist()), coo.data.tolist())) == shortest
+    assert adjacency.has_sorted_indices and adjacency.nnz == len(shortest)

@@ -262,3 +262,32 @@ def test_the_refinement_budget_is_checked():
     for budget in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="refine_budget_s"):
             allocate(graph, 2, refine_budget_s=budget)
+
+
+def test_a_refinement_deadline_already_passed_stops_the_refinement_whatever_the_budget():
+    # The coordinator's allocation_deadline: a deadline in the past leaves the
+    # partition as balance (and the diffusion that guarantees tolerance) made it.
+    plan = office_plan(40.0, 25.0, 11)
+    graph, _ = GraphRecipe(cell_size=0.4, robot_radius=0.2).build(plan.grid, resolution=0.05)
+    plain = allocate(graph, 8, refine=False)
+    refined = allocate(graph, 8, refine_budget_s=None)
+    started = time.perf_counter()
+    stopped = allocate(graph, 8, refine_budget_s=None, refine_until=time.monotonic())
+    stopped_s = time.perf_counter() - started
+    started = time.perf_counter()
+    allocate(graph, 8, refine=False)
+    plain_s = time.perf_counter() - started
+    assert stopped.quality.connected and stopped.quality.balanced
+    assert stopped.quality.cut_edges <= plain.quality.cut_edges
+    assert stopped.quality.cut_edges > refined.quality.cut_edges  # the refinement did not run on
+    assert stopped_s < plain_s + 1.0
+    # A deadline far ahead changes nothing: the budget alone decides.
+    assert np.array_equal(allocate(graph, 8, refine_until=time.monotonic() + 1e6).labels,
+                          refined.labels)
+
+
+def test_the_refinement_deadline_is_checked():
+    graph = graph_from_occupancy(np.zeros((4, 4)), resolution=1.0, connectivity=4)
+    for until in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="refine_until"):
+            allocate(graph, 2, refine_until=until)

@@ -276,3 +276,10 @@ def test_time_balance_on_an_office_floor_keeps_every_node_in_a_connected_region(
     timed = allocate(graph, robots, seed=2, balance="time")
     assert_guarantees(graph, timed)
     assert max_time(graph, timed) <= max_time(graph, allocate(graph, robots, seed=2)) + 1e-9
+
+
+def test_the_coordinators_allocation_deadline_counts_from_the_maps_arrival():
+    settings = settings_from_values(coordinator_values())
+    assert settings.allocation_deadline == 3.0
+    assert settings.refine_until(100.0) == 103.0
+    assert settings_from_values(coordinator_values(allocation_deadline=0.0)).refine_until(100.0) is None
