@@ -94,7 +94,9 @@ HARMONIC_MAX_NODES = 100_000
 LARGE_GRAPH_FM_PASSES = 4
 
 #: Lazy random-walk steps that smooth interpolated coarse eigenvectors (multilevel).
-SMOOTHING_STEPS = 20
+#: 10 and 20 give the same cuts on the 0.2 m office floors of the benchmark (unrefined,
+#: k = 4 and 8) and on 10^5 nodes at k = 64; 10 is 0.35 s faster there, 5 cuts worse.
+SMOOTHING_STEPS = 10
 
 #: The multilevel solver keeps at least this many coarse nodes per robot.
 MIN_COARSE_NODES_PER_ROBOT = 8

@@ -20,6 +20,11 @@ enforce both, whatever the clustering was:
 
 All functions work on internal node indices and a symmetric sparse adjacency;
 ``labels[i]`` is the region of node i, ``-1`` for nodes outside the problem.
+
+Because every graph here is symmetric, searches run on it as a directed graph
+(:func:`_components`, ``dijkstra(directed=True)``): the same answers, without the
+transpose csgraph builds to make a graph undirected (a fifth of a 64-region
+rebalance's time on 10^5 nodes).
 """
 
 from __future__ import annotations
@@ -30,17 +35,24 @@ from scipy.optimize import linprog
 from scipy.sparse import csgraph
 
 
+def _components(symmetric: sp.csr_matrix) -> tuple[int, np.ndarray]:
+    """Connected components of a symmetric graph: its strong components as a directed
+    graph, which need no transpose."""
+    return csgraph.connected_components(symmetric, directed=True, connection="strong")
+
+
 def region_pieces(adjacency: sp.csr_matrix, labels: np.ndarray) -> tuple[int, np.ndarray]:
     """Connected pieces of the regions: (count, piece id per node).
 
     A piece is a connected set of nodes with one label; nodes labelled -1 each form
     a piece of their own.
     """
-    coo = adjacency.tocoo()
-    same = (labels[coo.row] == labels[coo.col]) & (labels[coo.row] >= 0)
-    inside = sp.csr_matrix((np.ones(int(same.sum())), (coo.row[same], coo.col[same])),
-                           shape=adjacency.shape)
-    return csgraph.connected_components(inside, directed=False)
+    row_of = np.repeat(np.arange(labels.size), np.diff(adjacency.indptr))
+    column_labels = labels[adjacency.indices]
+    same = (labels[row_of] == column_labels) & (column_labels >= 0)
+    inside = _csr_from_rows(np.ones(int(same.sum())), row_of[same], adjacency.indices[same],
+                            labels.size)
+    return _components(inside)
 
 
 def pieces_per_region(adjacency, labels, k) -> np.ndarray:
@@ -184,7 +196,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     sources = np.unique(row_of[labels[rows.indices] == receiver])
     if sources.size == 0:
         return 0
-    to_border = csgraph.dijkstra(sub, directed=False, indices=sources, min_only=True)
+    to_border = csgraph.dijkstra(sub, directed=True, indices=sources, min_only=True)
     if anchor is None:
         reachable = np.isfinite(to_border)
         local_anchor = int(np.argmax(np.where(reachable, to_border, -1.0)))
@@ -195,7 +207,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
         far = np.flatnonzero(reachable & (to_border >= np.max(to_border[reachable])))
         potential = _harmonic(sub, sources, np.union1d(far, [local_anchor]), reachable)
     else:
-        to_anchor = csgraph.dijkstra(sub, directed=False, indices=local_anchor)
+        to_anchor = csgraph.dijkstra(sub, directed=True, indices=local_anchor)
         # Rounded so that float noise does not reorder nodes whose potentials are equal;
         # nodes reaching neither (inf - inf) are NaN and dropped below.
         with np.errstate(invalid="ignore"):
@@ -220,7 +232,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
         kept_edge = keep[sub_rows] & keep[sub.indices]
         rest = _csr_from_rows(sub.data[kept_edge], sub_rows[kept_edge], sub.indices[kept_edge],
                               members.size)
-        _, piece = csgraph.connected_components(rest, directed=False)
+        _, piece = _components(rest)
         return np.flatnonzero(piece != piece[local_anchor])
 
     count = _closest_prefix(cumulative, amount)

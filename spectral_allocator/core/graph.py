@@ -86,7 +86,9 @@ class MapGraph:
     positions : ndarray, shape (n, 2)
         Node positions in metres in ``frame_id``.
     adjacency : scipy.sparse.csr_matrix, shape (n, n)
-        Symmetric; entry (u, v) is the travel distance in metres (> 0).
+        Symmetric; entry (u, v) is the travel distance in metres (> 0). Shortest-path
+        searches pass it to csgraph as directed, which is the same graph without the
+        transposed copy csgraph makes of an undirected one.
     node_ids : tuple
         External id of each node (int or str), unique. Index ``i`` of every array
         is the node whose id is ``node_ids[i]``.

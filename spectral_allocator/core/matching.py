@@ -175,5 +175,5 @@ def match_to_starts(graph: MapGraph, labels, start_nodes) -> np.ndarray:
     if graph.num_nodes * k > EXACT_WORK_MAX:
         # Large: travel through the block graph (module block_distances), 25x fewer nodes.
         return assign(with_unreachable_cost(region_costs_by_blocks(graph, starts, labels, k)))[labels]
-    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=starts)
+    distance = csgraph.dijkstra(graph.adjacency, directed=True, indices=starts)
     return match_regions(distance, labels)[labels]

@@ -86,7 +86,7 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
         raise ValueError(f"reallocate: {remaining.size} nodes remain but no robot is working")
 
     # Path distance from every working robot to every node (robots cross explored space).
-    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=robot_nodes[team])
+    distance = csgraph.dijkstra(graph.adjacency, directed=True, indices=robot_nodes[team])
     if remaining.size < SMALL_REMAINDER_PER_ROBOT * team.size or team.size == 1:
         labels[remaining] = team[np.argmin(distance[:, remaining], axis=0)]
         return labels
@@ -112,7 +112,7 @@ def reallocate_remaining(graph: MapGraph, unexplored, robot_nodes: Sequence[int]
         if owned.size == 0:
             labels[orphans] = team[np.argmin(distance[:, orphans], axis=0)]
         else:
-            dist, _, source = csgraph.dijkstra(graph.adjacency, directed=False, indices=owned,
+            dist, _, source = csgraph.dijkstra(graph.adjacency, directed=True, indices=owned,
                                                min_only=True, return_predecessors=True)
             reached = np.isfinite(dist[orphans])
             labels[orphans[reached]] = labels[source[orphans[reached]]]
@@ -140,7 +140,7 @@ def nearest_robots(graph: MapGraph, share, robot_nodes: Sequence[int], working: 
     team = np.flatnonzero(working)
     if team.size <= count:
         return working
-    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=np.flatnonzero(share),
+    distance = csgraph.dijkstra(graph.adjacency, directed=True, indices=np.flatnonzero(share),
                                 min_only=True)
     here = distance[np.asarray(robot_nodes, dtype=np.int64)[team]]
     working[:] = False
@@ -207,7 +207,7 @@ def reallocate_for(finished: int, graph: MapGraph, unexplored, labels, robot_nod
             spacing = float(np.median(graph.adjacency.data))
         # Bounded search: only whether the way is shorter than the bound matters.
         bound = 0.5 * left[donor] * spacing
-        travel = csgraph.dijkstra(graph.adjacency, directed=False, indices=int(robot_nodes[finished]),
+        travel = csgraph.dijkstra(graph.adjacency, directed=True, indices=int(robot_nodes[finished]),
                                   limit=bound)[share].min()
         if travel >= bound:
             return None

@@ -107,7 +107,7 @@ def region_reach(graph: MapGraph, labels, start_nodes) -> np.ndarray:
     labels = np.asarray(labels, dtype=np.int64)
     starts = np.asarray(start_nodes, dtype=np.int64)
     k = starts.size
-    dist = csgraph.dijkstra(graph.adjacency, directed=False, indices=starts)
+    dist = csgraph.dijkstra(graph.adjacency, directed=True, indices=starts)
     mine = labels[None, :] == np.arange(k)[:, None]
     return np.where(mine, dist, np.inf).min(axis=1)
 
