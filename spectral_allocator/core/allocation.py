@@ -376,6 +376,15 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
                       quality=quality)
 
 
+def preload() -> None:
+    """Import what :func:`allocate` imports on first use (pyamg, scipy's eigensolvers and
+    distances: about 0.2 s), so that a caller with a latency target, the coordinator,
+    pays it before its first map rather than in that map's allocation."""
+    import pyamg.aggregation  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial.distance  # noqa: F401
+
+
 def _partition(graph: MapGraph, robots, start_nodes, *, refine_budget_s=None, refine_until=None,
                **options) -> tuple[np.ndarray, list, str]:
     """(labels, unreached components, solver names) of the node balance of ``robots``."""

@@ -67,7 +67,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from spectral_allocator.core.allocation import allocate
+from spectral_allocator.core.allocation import allocate, preload
 from spectral_allocator.core.graph import graph_from_json
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StateDirError, StoreError
@@ -214,6 +214,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         self._queued: Future | None = None
         # One worker: maps are allocated one at a time, in arrival order.
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="allocate")
+        self._pool.submit(preload)   # the first map's allocation does not wait for imports
         # Finished jobs come back to the executor thread through this queue + guard.
         self._finished: queue.SimpleQueue[tuple[_Job, Future]] = queue.SimpleQueue()
         self._finished_guard = self.create_guard_condition(self._publish_finished)
@@ -350,6 +351,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                                        f"{self._newest_epoch}: result dropped")
                 continue
             document, markers, graph, how, took = result
+            took.lap("to the executor")
             if self.role in ("listening", "inactive"):
                 self._held.append((job, future))   # published once active and alone
                 continue
@@ -368,8 +370,9 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                     labels=self.tracker.labels, robots=job.settings.robots), graph.frame_id, stamp=None)
             else:
                 self._start_tracking(graph, document)
+            took.lap("tracking")
             self._allocation_pub.publish(allocation_msg(document))
-            took.lap("tracking and publishing")
+            took.lap("publishing")
             self._schedule_views(graph, self.tracker.labels, job.settings.robots, markers)
             self.last_allocation = document
             quality = document["quality"]

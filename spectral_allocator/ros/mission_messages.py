@@ -92,7 +92,12 @@ def progress_max_chars(node_ids) -> int:
     the rest."""
     node_ids = list(node_ids)
     ids = json.dumps(node_ids, separators=(",", ":"))
-    longest = max((len(json.dumps(i)) for i in node_ids), default=1)
+    if node_ids and all(type(i) is int for i in node_ids):
+        # Integer ids (every occupancy graph): the longest is at an end of the range, and
+        # a JSON dump per id costs 0.2 s on 10^5 nodes, in the first allocation's path.
+        longest = max(len(str(min(node_ids))), len(str(max(node_ids))))
+    else:
+        longest = max((len(json.dumps(i)) for i in node_ids), default=1)
     return 2 * len(ids) + 2 * snapshot_max_chars(len(node_ids)) + 2 * longest + 1024
 
 

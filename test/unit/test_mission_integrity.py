@@ -8,6 +8,8 @@ import sqlite3
 import numpy as np
 import pytest
 from helpers import allocation_document, team_graph, three_rooms
+from hypothesis import given
+from hypothesis import strategies as st
 
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore
@@ -193,6 +195,16 @@ def test_the_robot_name_is_read_from_the_message_head():
     ids = list(range(1000))
     longest = progress_msg("r", 10**15, 10**9, "f" * 64, 1e9, 999, 999, True, ids, ids)
     assert len(longest.data) <= progress_max_chars(ids)
+
+
+@given(st.lists(st.one_of(st.integers(-10**12, 10**12), st.text(max_size=12)), max_size=30))
+def test_the_progress_cap_counts_the_longest_id_whatever_the_ids(ids):
+    from spectral_allocator.ros.mission_messages import progress_max_chars, snapshot_max_chars
+    ids = list(dict.fromkeys(ids))
+    longest = max((len(json.dumps(i)) for i in ids), default=1)
+    expected = (2 * len(json.dumps(ids, separators=(",", ":"))) + 2 * snapshot_max_chars(len(ids))
+                + 2 * longest + 1024)
+    assert progress_max_chars(ids) == expected
 
 
 def test_state_rows_survive_in_a_store_made_before_the_sightings_table(tmp_path, graph):
