@@ -260,8 +260,8 @@ class WorldSim:
                     self._sight(r, np.array([goal]), out[r])
             return out
         before = [self.engine.robot_position(r) for r in range(len(self.names))]
-        nodes, robots, victims = self._with_nearby(
-            self.engine.advance_to(self.engine.time_s + max(dt_s, 0.0)))
+        end_s = self.engine.time_s + max(dt_s, 0.0)
+        nodes, robots, victims = self._with_nearby(self.engine.advance_to(end_s))
         ids = self.graph.node_ids
         for node, robot in zip(nodes.tolist(), robots.tolist()):
             out[robot].nodes.append(ids[node])
@@ -281,7 +281,35 @@ class WorldSim:
             x1, y1 = self.engine.robot_position(r)
             if math.hypot(x1 - x0, y1 - y0) > 1e-9:
                 self._yaw[r] = math.atan2(y1 - y0, x1 - x0)
+        if self.engine.done:
+            self._drive_on_after_the_end(end_s, out)
         return out
+
+    def _drive_on_after_the_end(self, end_s: float, out: list[Detection]) -> None:
+        """The engine ends its mission when its last node is explored and stops its clock
+        and every robot there. The agents may not know it yet: a robot whose agent died
+        explored nodes it never reported, and the team sends others to them. So each
+        robot that was still short of its goal glides on to it at its speed, as a goal
+        set after the end does (:meth:`set_goal`), and the rest of this step runs on the
+        world's clock; otherwise it would stand still and its agent give the goal up as
+        not reached in time."""
+        finished = self.engine.time_s
+        self._extra_s += max(0.0, end_s - finished)
+        for r in range(len(self.names)):
+            goal, last = self.engine.robot_goal(r), self.engine.last_node(r)
+            if goal == last or r in self._glide:
+                continue
+            x0, y0 = self.graph.positions[last]
+            length = self.engine.tables.distance(last, goal)
+            if math.isfinite(length):
+                self._glide[r] = (float(x0), float(y0), goal, finished,
+                                  finished + length / float(self.engine.speeds[r]))
+        # Glides that end within the rest of this step end now, as in later steps.
+        for r, (_, _, goal, _, t1) in list(self._glide.items()):
+            if self.time_s >= t1:
+                del self._glide[r]
+                self._rest[r] = goal
+                self._sight(r, np.array([goal]), out[r])
 
     def _with_nearby(self, explored):
         """``explored`` (nodes, robots, victims) plus the nodes each robot passed within

@@ -90,6 +90,28 @@ def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completi
     assert sim.sensed(1) == [(0, 2.0, 0.0, pytest.approx(t_done + 1.1))]
 
 
+def test_robots_still_driving_when_the_last_node_is_explored_drive_on_to_their_goals():
+    """The engine ends the mission at its last node; a robot still on its way (sent to a
+    node a dead teammate explored without telling) must not freeze there, or its agent
+    gives the goal up as not reached in time (a CI failure: coverage 0.99)."""
+    line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], [0, 1, 2, 3], [1, 2, 3, 4])
+    sim = WorldSim(line, ["a", "b"], [0, 4], [1.0, 1.0], [[0.0, 0.0]], 0.5)
+    sim.advance(0.0)                   # a finds the victim at its start, node 0
+    sim.set_goal(0, 3.0, 0.0)          # a: over 1, 2 to node 3
+    sim.set_goal(1, 0.0, 0.0)          # b: over 3, 2, 1 to node 0
+    sim.advance(2.5)                   # t = 2: both at node 2, the last one: mission over
+    assert sim.done and sim.truth()["makespan_s"] == pytest.approx(2.0)
+    assert sim.time_s == pytest.approx(2.5)      # the world's clock runs the whole step
+    assert sim.pose(0)[:2] == pytest.approx((2.5, 0.0))
+    assert sim.pose(1)[:2] == pytest.approx((1.5, 0.0))
+    sim.advance(1.0)                             # t = 3.5: a has reached node 3
+    assert sim.pose(0)[:2] == pytest.approx((3.0, 0.0))
+    assert sim.pose(1)[:2] == pytest.approx((0.5, 0.0))
+    arrived = sim.advance(1.0)                   # t = 4.5: b reached node 0 at t = 4
+    assert sim.pose(1)[:2] == pytest.approx((0.0, 0.0))
+    assert arrived[1].seen_again == [(0, 0.0, 0.0)]
+
+
 def test_a_victim_seen_from_a_start_stays_in_the_robots_victim_set():
     """Part 4 of "any real building map works": what a robot sees at t = 0 is not only
     in the first detections (published before any agent listens) but in every later
