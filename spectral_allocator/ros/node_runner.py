@@ -1,6 +1,8 @@
 """The ``main()`` body every node of this project shares (ros2 demos pattern)."""
 
 import argparse
+import faulthandler
+import signal
 import sys
 import time
 
@@ -21,6 +23,11 @@ def spin_node(make_node, argv, *, name: str) -> None:
     double) ends the process with ``name: reason`` instead of a traceback.
     """
     rclpy.init(args=argv)
+    # The launcher follows a SIGINT a node did not stop on with SIGTERM 5 s later
+    # (ppo_explorer/launch/children.py): every thread's stack goes to the node's log
+    # first, so that a hang at shutdown (once in CI, an agent across namespaces) names
+    # its place; the signal then goes on to rclpy's handler.
+    faulthandler.register(signal.SIGTERM, all_threads=True, chain=True)
     node = None
     try:
         try:
