@@ -253,11 +253,7 @@ class WorldSim:
         out, self._pending = self._pending, [Detection() for _ in self.names]
         if self.engine.done:
             self._extra_s += max(dt_s, 0.0)
-            for r, (_, _, goal, _, t1) in list(self._glide.items()):
-                if self.time_s >= t1:
-                    del self._glide[r]
-                    self._rest[r] = goal
-                    self._sight(r, np.array([goal]), out[r])
+            self._end_glides(out)
             return out
         before = [self.engine.robot_position(r) for r in range(len(self.names))]
         end_s = self.engine.time_s + max(dt_s, 0.0)
@@ -304,7 +300,10 @@ class WorldSim:
             if math.isfinite(length):
                 self._glide[r] = (float(x0), float(y0), goal, finished,
                                   finished + length / float(self.engine.speeds[r]))
-        # Glides that end within the rest of this step end now, as in later steps.
+        self._end_glides(out)   # those that end within the rest of this step
+
+    def _end_glides(self, out: list[Detection]) -> None:
+        """Glides over by now: their robots rest at their goals, seeing what is near."""
         for r, (_, _, goal, _, t1) in list(self._glide.items()):
             if self.time_s >= t1:
                 del self._glide[r]
