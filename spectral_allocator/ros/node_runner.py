@@ -47,9 +47,17 @@ def spin_node(make_node, argv, *, name: str) -> None:
             raise
     finally:
         if node is not None:
+            # A node told to stop must stop, whatever still runs in it: worker threads
+            # (a tour plan, an allocation of a big map) are joined at interpreter exit.
+            # Past the grace, every thread's stack goes to the log and the process exits 1.
+            faulthandler.dump_traceback_later(EXIT_GRACE_S, exit=True)
             node.destroy_node()
         rclpy.try_shutdown()
 
+
+#: Wall seconds from the end of spinning to the process's exit before it is forced (under
+#: the launcher's 5 s between SIGINT and SIGTERM, ppo_explorer/launch/children.py).
+EXIT_GRACE_S = 4.0
 
 #: How long a failed take may precede the context's shutdown (s) and still count as one.
 CONTEXT_SHUTDOWN_WAIT_S = 2.0

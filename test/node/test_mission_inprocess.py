@@ -122,6 +122,10 @@ def test_mission_completes_reallocates_and_records_each_victim_once(ros, small_m
         Parameter("speeds", value=[1.5, 0.5, 0.5]), Parameter("time_scale", value=20.0)])
     coordinator = ros.node(Coordinator, parameter_overrides=[
         Parameter("robots", value=ROBOTS), Parameter("reallocate_min_nodes", value=5),
+        # remainder, not the default donor mode: on this small map the donor rule may
+        # rightly find the early finisher too far to help (it did once, in CI, under
+        # load); the donor rule's own tests: test_node_parameters.py, test_reallocation.py.
+        Parameter("reallocation_mode", value="remainder"),
         Parameter("acks_topic", value="/victim_acks_lossy")])
     agents = [ros.node(ExplorerAgent, namespace=name, parameter_overrides=agent_params(policy_file))
               for name in ROBOTS]

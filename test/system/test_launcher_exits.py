@@ -232,6 +232,13 @@ def test_a_killed_robots_region_is_handed_out_and_no_reallocate_stops_only_the_o
 # --- the launcher killed -9 -------------------------------------------------------------
 
 
+def log_tail(path, lines: int = 60) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError as error:
+        return str(error)
+
+
 def test_a_launcher_killed_outright_takes_every_node_process_with_it(tmp_path, small_map, domain_id):
     argv, env = launcher(tmp_path, small_map, domain=domain_id)
     launch = Launch(argv, env)
@@ -249,7 +256,9 @@ def test_a_launcher_killed_outright_takes_every_node_process_with_it(tmp_path, s
         while time.monotonic() < deadline and any(node_running(pid) for pid in children.values()):
             time.sleep(0.2)
         survivors = {name: pid for name, pid in children.items() if node_running(pid)}
-        assert survivors == {}, f"node processes outlived the launcher: {survivors}"
+        # Their logs end with every thread's stack (the SIGTERM dump and the exit watchdog).
+        logs = {name: log_tail(out / "logs" / f"{name}.log") for name in survivors}
+        assert survivors == {}, f"node processes outlived the launcher: {survivors}\n{logs}"
     finally:
         launch.stop()
         for pid in children.values():
