@@ -8,11 +8,12 @@ Pipeline (:func:`allocate`):
    in the quality report, never silently dropped.
 2. Per component: spectral embedding (normalized Laplacian, k smallest
    eigenvectors, rows normalized; :mod:`spectral_allocator.core.spectral`) and
-   k-means (``scipy.cluster.vq.kmeans2``, k-means++ seeding, best of several
-   seeded restarts). Big components are coarsened first and clustered on the
-   coarse graph. A solver that fails or degenerates (fewer than k clusters: a star's
-   leaves look alike once coarsened) hands over to the next (``FALLBACK_SOLVERS``),
-   and the quality report's ``solver`` says so.
+   k-means (:mod:`spectral_allocator.core.kmeans`: k-means++ seeding, Lloyd's
+   iterations to a fixed point, best of several seeded restarts). Big components
+   are coarsened first and clustered on the coarse graph. A solver that fails or
+   degenerates (fewer than k clusters: a star's leaves look alike once coarsened)
+   hands over to the next (``FALLBACK_SOLVERS``), and the quality report's
+   ``solver`` says so.
 3. Match clusters to robots: with start positions, by minimum total travel from
    each start to its cluster (:mod:`spectral_allocator.core.matching`); without, by
    closest workload to each robot's target (the same assignment on that cost).
@@ -44,7 +45,6 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.cluster.vq import kmeans2
 
 from spectral_allocator.core.balance import (
     pieces_per_region,
@@ -53,6 +53,7 @@ from spectral_allocator.core.balance import (
     repair_connectivity,
 )
 from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.kmeans import kmeans, nearest_centroid
 from spectral_allocator.core.matching import assign, match_to_starts
 from spectral_allocator.core.refine import (
     balance_cut_aware,
@@ -84,7 +85,6 @@ BALANCE_CHOICES = ("nodes", "time")
 #: (docs/BENCHMARKS.md, regions balanced by time).
 TIME_PARTITION_TOLERANCE = 1 / 3
 
-KMEANS_RESTARTS = 4
 
 #: Above this many nodes only the distance-potential start is refined (the other
 #: starts' sparse solves, Python growth and refinements triple the time).
@@ -597,45 +597,10 @@ def _cluster(affinity, weights, k, solver, *, seed, coarse_nodes) -> np.ndarray:
         levels = coarsen(affinity, weights, coarse_nodes=coarse_nodes,
                          min_nodes=MIN_COARSE_NODES_PER_ROBOT * k)
         coarse = random_walk_vectors(levels.affinity, k, seed=seed)
-        centroids, _ = _kmeans(normalize_rows(coarse), k, seed=seed)
+        centroids, _ = kmeans(normalize_rows(coarse), k, seed=seed)
         fine = smooth_vectors(affinity, coarse[levels.aggregate_of], SMOOTHING_STEPS)
-        return _nearest_centroid(normalize_rows(fine), centroids)
-    return _kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)[1]
-
-
-def _kmeans(embedding, k, *, seed) -> tuple[np.ndarray, np.ndarray]:
-    """Best of ``KMEANS_RESTARTS`` seeded k-means++ runs: (centroids, labels)."""
-    rng = np.random.default_rng(seed)
-    best, best_inertia = None, np.inf
-    for _ in range(KMEANS_RESTARTS):
-        centroids, labels = kmeans2(embedding, _kmeans_plus_plus(embedding, k, rng),
-                                    minit="matrix", iter=30)
-        inertia = float(np.sum((embedding - centroids[labels]) ** 2))
-        if inertia < best_inertia:
-            best, best_inertia = (centroids, labels.astype(np.int64)), inertia
-    return best
-
-
-def _kmeans_plus_plus(data, k, rng) -> np.ndarray:
-    """k-means++ seeds, the very ones ``kmeans2(minit='++', seed=rng)`` picks (same
-    draws, same distances), with each point's distance to its nearest seed kept up
-    to date instead of recomputed against every seed so far (O(k n), not O(k^2 n))."""
-    from scipy.spatial.distance import cdist
-
-    seeds = np.empty((k, data.shape[1]))
-    seeds[0] = data[rng.integers(data.shape[0])]
-    nearest = np.full(data.shape[0], np.inf)
-    for i in range(1, k):
-        nearest = np.minimum(nearest, cdist(seeds[i - 1:i], data, metric="sqeuclidean")[0])
-        cumulative = (nearest / nearest.sum()).cumsum()
-        seeds[i] = data[int(np.searchsorted(cumulative, rng.uniform()))]
-    return seeds
-
-
-def _nearest_centroid(embedding, centroids) -> np.ndarray:
-    # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 and rows are unit length: maximise x.c - |c|^2 / 2.
-    score = embedding @ centroids.T - 0.5 * np.sum(centroids ** 2, axis=1)[None, :]
-    return np.argmax(score, axis=1).astype(np.int64)
+        return nearest_centroid(normalize_rows(fine), centroids)
+    return kmeans(spectral_embedding(affinity, k, solver=solver, seed=seed), k, seed=seed)[1]
 
 
 def _match_to_robots(graph, labels, weights, targets, starts, k) -> np.ndarray:

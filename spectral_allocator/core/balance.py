@@ -317,6 +317,7 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     # Borders across which a transfer moved nothing (the giver's side is a neck it
     # cannot lose without losing its anchor); the plan routes around them.
     blocked: set[tuple[int, int]] = set()
+    lightest = float(node_weights[labels >= 0].min(initial=np.inf))
     for _ in range(max_rounds):
         weights = region_weights(labels, node_weights, k)
         error = np.max(np.abs(weights - targets) / targets)
@@ -330,6 +331,12 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
             break
         moved = 0
         for giver, receiver, amount in plan:
+            if 2.0 * amount <= lightest:
+                # Too little to move even the lightest node (the plan zeroes fractional
+                # excesses too: 300 of 441 transfers at k = 64 on 10^5 nodes), and
+                # _move_towards would find so, after two shortest-path searches.
+                blocked.add((giver, receiver))
+                continue
             anchor = anchors[giver] if anchors is not None else None
             count = _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anchor,
                                   potential)

@@ -199,6 +199,31 @@ def test_rebalance_fixes_a_lopsided_split_and_keeps_anchors():
     assert_connected_regions(g, result, 2)
 
 
+def test_rebalance_asks_for_no_transfer_smaller_than_half_the_lightest_node(monkeypatch):
+    """Targets of 1552.3 nodes leave fractional excesses that the transfer plan zeroes
+    too; a transfer of under half a node moves nothing and is not attempted (it was 300
+    of 441 transfers at k = 64), and the result still balances."""
+    import spectral_allocator.core.balance as balance
+
+    g = graph_from_occupancy(np.zeros((25, 25)), resolution=1.0)
+    k = 12     # strips, narrow on the left: 10 of 22 transfers asked were under half a node
+    labels = np.minimum((g.positions[:, 0] ** 1.5 / 25 ** 1.5 * k).astype(np.int64), k - 1)
+    weights = np.ones(g.num_nodes)
+    targets = np.full(k, g.num_nodes / k)         # 52.083... nodes each
+    asked = []
+    real = balance._move_towards
+
+    def recorded(adjacency, labels, node_weights, giver, receiver, amount, *rest):
+        asked.append(amount)
+        return real(adjacency, labels, node_weights, giver, receiver, amount, *rest)
+
+    monkeypatch.setattr(balance, "_move_towards", recorded)
+    result = rebalance(g.adjacency, labels, weights, targets, tolerance=0.03)
+    assert asked and min(asked) > 0.5
+    assert np.max(np.abs(np.bincount(result, minlength=k) - targets) / targets) <= 0.03
+    assert_connected_regions(g, result, k)
+
+
 def test_allocation_document_is_json_and_complete():
     g = graph_from_occupancy(np.zeros((10, 10)), resolution=1.0)
     allocation = allocate(g, make_robots(2, starts=[(0.5, 0.5), (9.5, 9.5)]))
