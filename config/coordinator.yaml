@@ -36,8 +36,8 @@
     balance_tolerance: 0.03
     # wall seconds the cut-aware refinement of a map's allocation may take (it keeps the best border found by then, connected and balanced); 0 = no refinement; range 0 .. 1e+09 (no upper limit)
     refine_budget: 2.0
-    # seconds after a map's arrival at which the refinement of its allocation stops, whatever refine_budget has left, so that the allocation is published about then; graph, clustering and balance are not cut short; 0 = no deadline; range 0 .. 1e+09 (no upper limit)
-    allocation_deadline: 3.0
+    # seconds after a map's arrival by which its allocation is to be published: the refinement stops early enough to leave the messages their time (about 4 us a node), whatever refine_budget has left; graph, clustering and balance are not cut short; 0 = no deadline; range 0 .. 1e+09 (no upper limit)
+    allocation_deadline: 2.5
     # what regions balance: nodes (workload proportional to capacities) or time (each robot's travel from its start into its region plus its tour, over its capacity taken as its relative speed; needs starts)
     balance_by: "nodes"
     # re-partition the unexplored remainder when a robot finishes early

@@ -199,9 +199,14 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
 
     def on_allocation(msg):
+        arrived = time.monotonic()
         # The coordinator's own document, read without the agents' validation: this
         # process must spend its core on sending the fleet's messages at their rates.
         document = json.loads(msg.data)
+        # Timed before the fleet plans its routes (seconds for 64 robots): when the
+        # executor runs this callback before the monitor's, the monitor's clock would
+        # count that planning as the coordinator's latency.
+        monitor.allocation_at.setdefault(int(document["epoch"]), arrived)
         fleet.on_allocation(document)
         trigger = (document.get("quality") or {}).get("reallocation", {}).get("trigger")
         if trigger:

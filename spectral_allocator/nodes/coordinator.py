@@ -95,6 +95,7 @@ from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coo
 from spectral_allocator.nodes.coordinator_views import CoordinatorViews
 from spectral_allocator.ros.conversions import (
     allocation_msg,
+    preload_markers,
     region_markers,
     team_graph_from_msg,
 )
@@ -214,7 +215,9 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         self._queued: Future | None = None
         # One worker: maps are allocated one at a time, in arrival order.
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="allocate")
-        self._pool.submit(preload)   # the first map's allocation does not wait for imports
+        # Imported before maps are subscribed to: the first map's allocation waits for none.
+        preload()
+        preload_markers()
         # Finished jobs come back to the executor thread through this queue + guard.
         self._finished: queue.SimpleQueue[tuple[_Job, Future]] = queue.SimpleQueue()
         self._finished_guard = self.create_guard_condition(self._publish_finished)
@@ -315,7 +318,7 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                               start_in_region=settings.start_in_region,
                               tolerance=settings.tolerance, balance=settings.balance,
                               refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget,
-                              refine_until=settings.refine_until(job.received))
+                              refine_until=settings.refine_until(job.received, graph.num_nodes))
         took.lap("partition")
         document = allocation.to_document(graph.map_id(), job.epoch)
         # Stamp 0: RViz draws the markers with the latest transform of their frame,

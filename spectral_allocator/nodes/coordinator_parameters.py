@@ -29,6 +29,11 @@ from spectral_allocator.ros.graph_parameters import (
 )
 from spectral_allocator.ros.parameters import POSITIVE_MIN, at_least, between, count, positive
 
+#: Seconds a graph node adds to an allocation's messages and tracking after the partition
+#: (the document, the markers, the tracker: 0.25 to 0.4 s at 10^5 nodes on the 64-robot
+#: benchmark, docs/SCALING.md); ``allocation_deadline`` leaves them this much.
+OUTPUT_S_PER_NODE = 4e-6
+
 #: (name, default, description) of every parameter; the ``--help`` text is made
 #: from this table too.
 PARAMETERS = (
@@ -53,10 +58,11 @@ PARAMETERS = (
     ("refine_budget", 2.0, "wall seconds the cut-aware refinement of a map's allocation may take "
                            "(it keeps the best border found by then, connected and balanced); "
                            "0 = no refinement"),
-    ("allocation_deadline", 3.0, "seconds after a map's arrival at which the refinement of its "
-                                 "allocation stops, whatever refine_budget has left, so that the "
-                                 "allocation is published about then; graph, clustering and "
-                                 "balance are not cut short; 0 = no deadline"),
+    ("allocation_deadline", 2.5, "seconds after a map's arrival by which its allocation is to be "
+                                 "published: the refinement stops early enough to leave the "
+                                 "messages their time (about 4 us a node), whatever refine_budget "
+                                 "has left; graph, clustering and balance are not cut short; "
+                                 "0 = no deadline"),
 )
 
 #: What the regions balance, read once at configure (read-only): an allocation
@@ -176,11 +182,14 @@ class Settings:
     tolerance: float
     balance: str = "nodes"
     refine_budget: float = 2.0
-    allocation_deadline: float = 3.0
+    allocation_deadline: float = 2.5
 
-    def refine_until(self, received: float) -> float | None:
-        """The monotonic time the refinement of a map received at ``received`` stops."""
-        return received + self.allocation_deadline if self.allocation_deadline > 0 else None
+    def refine_until(self, received: float, nodes: int) -> float | None:
+        """The monotonic time the refinement of a map of ``nodes`` graph nodes, received at
+        ``received``, stops: the messages of its allocation are to be out by the deadline."""
+        if self.allocation_deadline <= 0:
+            return None
+        return received + self.allocation_deadline - OUTPUT_S_PER_NODE * nodes
 
 
 def settings_from_values(values: dict) -> Settings:
@@ -242,7 +251,7 @@ def settings_from_values(values: dict) -> Settings:
         tolerance=tolerance,
         balance=balance,
         refine_budget=float(values.get("refine_budget", 2.0)),
-        allocation_deadline=float(values.get("allocation_deadline", 3.0)),
+        allocation_deadline=float(values.get("allocation_deadline", 2.5)),
     )
 
 

@@ -342,6 +342,12 @@ def parse_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) 
 
 # --------------------------------------------------------------------------- markers
 
+def preload_markers() -> None:
+    """Import what :func:`region_markers` imports on first use (matplotlib's colour maps:
+    about 0.25 s, once in the first allocation's messages)."""
+    from matplotlib import colormaps  # noqa: F401
+
+
 def region_markers(graph: MapGraph, allocation, frame_id: str | None = None, stamp=None, *,
                    max_points: int = MAX_MARKER_POINTS) -> MarkerArray:
     """RViz markers of an allocation: a DELETEALL, then one CUBE_LIST per region.

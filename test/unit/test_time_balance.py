@@ -31,6 +31,7 @@ from spectral_allocator.core.time_balance import (
     time_shares,
 )
 from spectral_allocator.nodes.coordinator_parameters import (
+    OUTPUT_S_PER_NODE,
     PARAMETERS,
     SETTINGS_PARAMETERS,
     settings_from_values,
@@ -279,7 +280,10 @@ def test_time_balance_on_an_office_floor_keeps_every_node_in_a_connected_region(
 
 
 def test_the_coordinators_allocation_deadline_counts_from_the_maps_arrival():
+    """The refinement stops early enough for the messages of a graph that size."""
     settings = settings_from_values(coordinator_values())
-    assert settings.allocation_deadline == 3.0
-    assert settings.refine_until(100.0) == 103.0
-    assert settings_from_values(coordinator_values(allocation_deadline=0.0)).refine_until(100.0) is None
+    assert settings.allocation_deadline == 2.5
+    assert settings.refine_until(100.0, 0) == 102.5
+    assert settings.refine_until(100.0, 100_000) == pytest.approx(102.5 - 100_000 * OUTPUT_S_PER_NODE)
+    assert 102.0 < settings.refine_until(100.0, 100_000) < 102.5
+    assert settings_from_values(coordinator_values(allocation_deadline=0.0)).refine_until(100.0, 10) is None
