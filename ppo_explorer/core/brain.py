@@ -260,7 +260,7 @@ class AgentBrain:
         if self.goal is not None:
             away = math.dist(self.graph.positions[self.goal], (x, y))
             if away > self.tolerance:
-                self.watch.progress(away, self.time_s)
+                self.watch.progress(away, self.time_s, (x, y))
                 if not self.watch.expired(self.time_s):
                     return None
                 self.on_unreachable([self.graph.node_ids[self.goal]])   # given up

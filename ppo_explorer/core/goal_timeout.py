@@ -12,6 +12,15 @@ While the robot gets closer to the goal the clock restarts for what is left (as
 explore_lite's progress timeout does): an agent that lags behind its poses (a loaded
 computer) decides on a stale pose, and a deadline from that moment alone would give
 up goals the robot is still driving to.
+
+While the robot keeps driving (it moved :data:`MOTION_STEP_M` since the last mark),
+the deadline is at least ``goal_timeout_min`` away, up to :data:`DETOUR_FACTOR` times
+the goal's first timeout: a planner's detour round a closed door first leads away from
+the goal, and the straight-line rule alone gave such goals up (49 reachable nodes
+of a 3-robot mission with 8 % of the nodes blocked, which then never ended). A
+robot whose planner finds no path stops (Nav2 aborts; the simulated world drives to
+the nearest node it can reach and stays), and its goal is given up
+``goal_timeout_min`` after it stopped.
 """
 
 from __future__ import annotations
@@ -23,6 +32,11 @@ DEFAULT_GOAL_TIMEOUT_SLACK = 3.0
 DEFAULT_GOAL_TIMEOUT_MIN_S = 20.0
 #: Getting this much closer to the goal than ever before (m) counts as progress.
 PROGRESS_STEP_M = 0.1
+#: Moving this far (m) from the last mark counts as driving on (beyond localisation jitter).
+MOTION_STEP_M = 0.5
+#: A goal the robot drives on to without getting closer gets at most this many times
+#: its first timeout.
+DETOUR_FACTOR = 4.0
 
 
 def goal_timeout_s(path_m: float, speed: float, slack: float, minimum_s: float) -> float:
@@ -45,30 +59,41 @@ class GoalWatch:
         if not (math.isfinite(minimum_s) and minimum_s > 0):
             raise ValueError(f"goal_timeout_min: {minimum_s} must be a finite number > 0 (s)")
         self.slack, self.minimum_s = float(slack), float(minimum_s)
-        self.goal: int | None = None
-        self.deadline_s = math.inf
+        self.clear()
         self.speed = 1.0
-        self.closest_m = math.inf
 
     def start(self, goal: int, path_m: float, speed: float, now_s: float) -> float:
         """Watch ``goal``, ``path_m`` away, from ``now_s``; returns its deadline (s)."""
-        self.goal, self.speed, self.closest_m = goal, float(speed), math.inf
-        self.deadline_s = now_s + goal_timeout_s(path_m, speed, self.slack, self.minimum_s)
+        self.goal, self.speed, self.closest_m, self.mark = goal, float(speed), math.inf, None
+        timeout = goal_timeout_s(path_m, speed, self.slack, self.minimum_s)
+        self.deadline_s = now_s + timeout
+        self.detour_until_s = now_s + DETOUR_FACTOR * timeout
         return self.deadline_s
 
-    def progress(self, distance_m: float, now_s: float) -> float:
-        """The robot is ``distance_m`` (m, straight line) from the goal at ``now_s``:
-        closer than ever by :data:`PROGRESS_STEP_M`, the deadline moves to what the rest
-        of the way allows from now (never earlier). Returns the deadline (s)."""
-        if self.goal is not None and math.isfinite(distance_m) \
-                and distance_m < self.closest_m - PROGRESS_STEP_M:
+    def progress(self, distance_m: float, now_s: float, position=None) -> float:
+        """The robot is ``distance_m`` (m, straight line) from the goal at ``now_s``, at
+        ``position`` (x, y; m): closer than ever by :data:`PROGRESS_STEP_M`, the
+        deadline moves to what the rest of the way allows from now; moved
+        :data:`MOTION_STEP_M` from the last mark, to ``goal_timeout_min`` from now, at
+        most to the detour limit. Never earlier. Returns the deadline (s)."""
+        if self.goal is None:
+            return self.deadline_s
+        if math.isfinite(distance_m) and distance_m < self.closest_m - PROGRESS_STEP_M:
             self.closest_m = float(distance_m)
             rest = now_s + goal_timeout_s(distance_m, self.speed, self.slack, self.minimum_s)
             self.deadline_s = max(self.deadline_s, rest)
+        if position is not None and all(math.isfinite(v) for v in position):
+            if self.mark is None:
+                self.mark = tuple(position)
+            elif math.dist(position, self.mark) >= MOTION_STEP_M:
+                self.mark = tuple(position)
+                driving_on = min(self.detour_until_s, now_s + self.minimum_s)
+                self.deadline_s = max(self.deadline_s, driving_on)
         return self.deadline_s
 
     def clear(self) -> None:
         self.goal, self.deadline_s, self.closest_m = None, math.inf, math.inf
+        self.mark, self.detour_until_s = None, math.inf
 
     def expired(self, now_s: float) -> bool:
         """Whether the watched goal's deadline has passed at ``now_s``."""

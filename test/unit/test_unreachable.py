@@ -61,6 +61,58 @@ def test_goal_timeout_is_the_slack_times_the_travel_time_but_never_under_the_min
         goal_timeout_s(math.inf, 0.5, 3.0, 20.0)
 
 
+def test_a_robot_that_drives_on_keeps_its_goal_up_to_the_detour_limit_and_one_that_stops_loses_it():
+    watch = GoalWatch(slack=2.0, minimum_s=5.0)
+    watch.start(7, 2.0, 1.0, now_s=0.0)                     # first timeout 5 s, detour limit 20 s
+    assert watch.progress(2.0, 0.0, (0.0, 0.0)) == pytest.approx(5.0)    # the first mark
+    assert watch.progress(3.0, 1.0, (-0.3, 0.0)) == pytest.approx(5.0)   # jitter, farther away
+    assert watch.progress(3.0, 4.0, (-1.0, 0.0)) == pytest.approx(9.0)   # drove 1 m: 5 s from now
+    for t in range(5, 30):                                   # on and on, never closer
+        watch.progress(3.0 + t, float(t), (-1.0, float(t)))
+    assert watch.deadline_s == pytest.approx(20.0) and watch.expired(20.5)
+    watch.start(8, 2.0, 1.0, now_s=100.0)                   # a new goal: a new limit
+    assert watch.progress(2.0, 100.0, (0.0, 0.0)) == pytest.approx(105.0)
+    assert watch.progress(1.5, 101.0, (0.5, 0.0)) == pytest.approx(106.0)   # closer and moved
+    assert not watch.expired(106.0) and watch.expired(106.1)             # stopped there
+
+
+def _loop_around_a_door():
+    """0 -(1)- 2 in a line, 1 the blocked door; the other way from 0 to 2 is 12 m long
+    and first leads away from 2 (straight-line distance 2 m, then up to 4.2 m)."""
+    xy = [(0, 0), (1, 0), (2, 0), (-1, 0), (-1, 3), (0, 3), (1, 3), (2, 3), (3, 3), (3, 0)]
+    u = [0, 1, 0, 3, 4, 5, 6, 7, 8, 9]
+    v = [1, 2, 3, 4, 5, 6, 7, 8, 9, 2]
+    return graph_from_edges([list(map(float, p)) for p in xy], u, v)
+
+
+@pytest.mark.parametrize("with_motion", [True, False], ids=["motion", "closer_only"])
+def test_a_goal_behind_a_closed_door_is_reached_by_the_detour_not_given_up(with_motion):
+    """The world drives the 12 m detour; the goal is 2 m away on the agent's graph
+    (timeout 5 s). Getting closer alone gave it up before the detour turned back."""
+    loop = _loop_around_a_door()
+    sim = WorldSim(loop, ["a"], [0], [1.0], [], 0.5, blocked=[1])
+    watch = GoalWatch(slack=2.0, minimum_s=5.0)
+    sim.advance(0.0)
+    sim.set_goal(0, 2.0, 0.0)
+    watch.start(2, 2.0, 1.0, now_s=0.0)
+    arrived = given_up = None
+    for step in range(1, 60):
+        sim.advance(0.25)
+        x, y, _ = sim.pose(0)
+        now = step * 0.25
+        if math.dist((x, y), (2.0, 0.0)) < 0.05:
+            arrived = now
+            break
+        watch.progress(math.dist((x, y), (2.0, 0.0)), now, (x, y) if with_motion else None)
+        if watch.expired(now):
+            given_up = now
+            break
+    if with_motion:
+        assert arrived == pytest.approx(12.0, abs=0.3) and given_up is None
+    else:
+        assert given_up is not None and given_up < 12.0 and arrived is None
+
+
 # --------------------------------------------------------------------------- the agent's side
 
 def _brain_on_line(**kwargs):
