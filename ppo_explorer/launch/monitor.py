@@ -109,10 +109,11 @@ class CompletionCheck:
         self.victims = victims
         self.reason = ""
         self._deadline: float | None = None
+        self._stuck_deadline: float | None = None
 
     def step(self, status: dict | None, truth: dict | None) -> bool | None:
         if not (truth and truth["complete"]):
-            return None
+            return self._stuck(status, truth)
         missing, unconfirmed = victim_ids(status, truth)
         if status and settled(status) and not missing:
             ok, self.reason = self.verdict(status, truth)
@@ -127,6 +128,28 @@ class CompletionCheck:
                        + (f" (true victims not recorded: {missing})" if missing else "")
                        + (f" (recorded ids that are no true victim: {unconfirmed})"
                           if unconfirmed else ""))
+        return False
+
+    def _stuck(self, status: dict | None, truth: dict | None) -> bool | None:
+        """False once the coordinator has had every node explored or given up, and
+        every robot done or lost, for :data:`SETTLE_S` while the world still has
+        reachable nodes unexplored: nothing is left to send anyone to, so the mission
+        cannot end. (Robots gave up nodes that others could reach: README, "Goals Nav2
+        cannot reach".) None otherwise."""
+        idle = (status and truth and settled(status) and status.get("robots")
+                and all(r.get("state") in ("done", "lost") for r in status["robots"].values()))
+        if not idle:
+            self._stuck_deadline = None
+            return None
+        self._stuck_deadline = self._stuck_deadline or time.monotonic() + SETTLE_S
+        if time.monotonic() <= self._stuck_deadline:
+            return None
+        left = (truth["nodes_total"] - truth["nodes_explored"]
+                - len(truth.get("unreachable_nodes") or []))
+        self.reason = (f"the coordinator has every node explored or given up "
+                       f"({status.get('nodes_unreachable', 0)} given up) and every robot done "
+                       f"or lost, but the world has {left} reachable nodes unexplored: robots "
+                       "gave up nodes that others could reach")
         return False
 
     def verdict(self, status: dict | None, truth: dict | None) -> tuple[bool, str]:

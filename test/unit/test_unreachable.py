@@ -248,6 +248,35 @@ def test_tracker_counts_unreachable_nodes_apart_and_settles_with_them(graph, tmp
     store.close()
 
 
+def test_a_mission_whose_robots_gave_up_reachable_nodes_fails_after_the_settle_time(monkeypatch):
+    """The coordinator has every node explored or given up and every robot is done,
+    but the world still has reachable nodes unexplored (given up by robots shut out of
+    them): nothing will change, so the mission fails with that reason, once SETTLE_S
+    has passed, rather than waiting for its timeout. A robot still at work holds it."""
+    import ppo_explorer.launch.monitor as monitor
+
+    clock = [1000.0]
+    monkeypatch.setattr(monitor.time, "monotonic", lambda: clock[0])
+    status = {"nodes_total": 10, "nodes_explored": 6, "nodes_unreachable": 4,
+              "robots": {"robot1": {"state": "done"}, "robot2": {"state": "lost"}}}
+    truth = {"complete": False, "nodes_total": 10, "nodes_explored": 6,
+             "unreachable_nodes": [9]}
+    check = CompletionCheck(0)
+    assert check.step(status, truth) is None
+    clock[0] += monitor.SETTLE_S - 1
+    assert check.step(status, truth) is None
+    busy = dict(status, robots={"robot1": {"state": "exploring"}, "robot2": {"state": "lost"}})
+    assert check.step(busy, truth) is None                    # at work: the wait starts again
+    clock[0] += 2
+    assert check.step(status, truth) is None
+    clock[0] += monitor.SETTLE_S + 1
+    assert check.step(status, truth) is False
+    assert "the world has 3 reachable nodes unexplored" in check.reason
+    assert "(4 given up)" in check.reason
+    unsettled = dict(status, nodes_unreachable=3)             # a node still to explore
+    assert check.step(unsettled, truth) is None and check.step(status, truth) is None
+
+
 def test_reallocation_hands_out_no_unreachable_node(graph):
     tracker = MissionTracker(graph, allocation_document(graph))
     ids = list(graph.node_ids)
