@@ -16,9 +16,9 @@ up goals the robot is still driving to.
 While the robot keeps driving (it moved :data:`MOTION_STEP_M` since the last mark),
 the deadline is at least ``goal_timeout_min`` away, up to :data:`DETOUR_FACTOR` times
 the goal's first timeout: a planner's detour round a closed door first leads away from
-the goal, and the straight-line rule alone gave such goals up (49 reachable nodes
-of a 3-robot mission with 8 % of the nodes blocked, which then never ended). A
-robot whose planner finds no path stops (Nav2 aborts; the simulated world drives to
+the goal, and the straight-line rule alone gives such a goal up (test_unreachable.py:
+a goal 2 m away by the graph, reached by a 12 m detour). A robot whose planner finds
+no path stops (Nav2 aborts; the simulated world drives to
 the nearest node it can reach and stays), and its goal is given up
 ``goal_timeout_min`` after it stopped.
 """
