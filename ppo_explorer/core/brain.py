@@ -26,8 +26,11 @@ A goal not reached in time (:mod:`ppo_explorer.core.goal_timeout`) is given up: 
 node is unreachable (:attr:`AgentBrain.own_unreachable`, reported on ``/progress``),
 leaves the candidates for good
 (:meth:`~ppo_explorer.core.observed_engine.ObservedEngine.observe_unreachable`) and
-the policy decides again at once. Nodes a teammate reports unreachable are done for
-exploring here too. A node explored after all (passed on the way) is explored.
+the policy decides again at once; the nodes only it led to are given up with it
+(:func:`~ppo_explorer.core.goal_timeout.cut_off`). A teammate's give-up is not: the blocked door may
+be on its side of the building, not on this one. Nodes the *team* gave up (the
+coordinator's digest, :mod:`spectral_allocator.core.give_ups`) are done here too. A
+node explored after all (passed on the way) is explored.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ import numpy as np
 
 from ppo_explorer.core.allocation_gate import AllocationGate
 from ppo_explorer.core.engine import ExplorationEngine
-from ppo_explorer.core.goal_timeout import GoalWatch
+from ppo_explorer.core.goal_timeout import GoalWatch, cut_off
 from ppo_explorer.core.map_change import carry_nodes
 from ppo_explorer.core.observed_engine import ObservedEngine
 from spectral_allocator.core.graph import MapGraph
@@ -213,14 +216,14 @@ class AgentBrain:
         return int(nodes.size)
 
     def on_peer(self, progress: dict) -> None:
-        """A teammate's parsed progress: its explored and unreachable nodes, node, goal,
-        done flag. Taken only from a robot of the allocation held, other than this one."""
+        """A teammate's parsed progress: its explored nodes, node, goal, done flag (its
+        give-ups are its own: module docstring). Taken only from a robot of the
+        allocation held, other than this one."""
         name = progress["robot"]
         if (name == self.name or name not in self.robots or self.graph is None
                 or progress["map_id"] != self.map_id):
             return
         self.on_explored(progress["explored"], name)
-        self.on_unreachable(progress.get("unreachable", ()), name)
         node = self._index(progress["node"])
         goal = self._index(progress["goal"])
         self._peers[name] = (node, goal, progress["done"])
@@ -263,10 +266,20 @@ class AgentBrain:
                 self.watch.progress(away, self.time_s, (x, y))
                 if not self.watch.expired(self.time_s):
                     return None
-                self.on_unreachable([self.graph.node_ids[self.goal]])   # given up
+                self._give_up(self.goal, node)
             self.goal = None
             self.watch.clear()
         return self._decide(node)
+
+    def _give_up(self, goal: int, node: int) -> None:
+        """``goal`` not reached in time, from ``node``: it is unreachable here, and so is
+        what only it (and earlier give-ups) leads to (:func:`.goal_timeout.cut_off`)."""
+        mine = np.zeros(self.graph.num_nodes, dtype=bool)
+        mine[[self.graph.index_of(i) for i in self.own_unreachable]] = True
+        mine[goal] = True
+        behind = np.flatnonzero(cut_off(self.graph.adjacency, mine, node) & ~self._explored)
+        ids = self.graph.node_ids
+        self.on_unreachable([ids[goal]] + [ids[i] for i in behind.tolist()])
 
     # ------------------------------------------------------------------ decisions
 

@@ -21,11 +21,21 @@ a goal 2 m away by the graph, reached by a 12 m detour). A robot whose planner f
 no path stops (Nav2 aborts; the simulated world drives to
 the nearest node it can reach and stays), and its goal is given up
 ``goal_timeout_min`` after it stopped.
+
+A goal given up takes with it what lies behind it (:func:`cut_off`): the nodes every
+path to which, from where the robot stands, crosses a node it gave up. Behind a
+closed door lies a room; without this the robot would try each of its nodes in
+turn, a timeout each. These are the robot's own give-ups like the goal: a teammate
+on the other side of the door still gets them (:mod:`spectral_allocator.core.give_ups`).
 """
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
 
 #: Defaults of the agent parameters ``goal_timeout_slack`` and ``goal_timeout_min`` (s).
 DEFAULT_GOAL_TIMEOUT_SLACK = 3.0
@@ -98,3 +108,22 @@ class GoalWatch:
     def expired(self, now_s: float) -> bool:
         """Whether the watched goal's deadline has passed at ``now_s``."""
         return self.goal is not None and now_s > self.deadline_s
+
+
+def cut_off(adjacency, given_up, at: int) -> np.ndarray:
+    """Mask of the nodes that, with the ``given_up`` nodes (mask) impassable, cannot be
+    reached from node ``at`` (the given-up nodes themselves not included).
+
+    ``adjacency``: the graph's (n, n) sparse adjacency; one breadth-first search, O(edges).
+    """
+    given_up = np.asarray(given_up, dtype=bool)
+    passable = ~given_up
+    passable[at] = True
+    coo = adjacency.tocoo()
+    keep = passable[coo.row] & passable[coo.col]
+    reduced = sparse.coo_matrix((np.ones(int(keep.sum())), (coo.row[keep], coo.col[keep])),
+                                shape=adjacency.shape)
+    reached = np.zeros(given_up.size, dtype=bool)
+    reached[csgraph.breadth_first_order(reduced.tocsr(), int(at), directed=False,
+                                        return_predecessors=False)] = True
+    return ~reached & ~given_up

@@ -17,8 +17,10 @@ Schema (``SCHEMA_VERSION`` 1)::
             labels TEXT,                                  -- node index -> robot index (JSON list)
             reallocations INTEGER, reports_received INTEGER, time_s REAL)
     explored(node INTEGER PRIMARY KEY)                    -- graph node indices
-    unreachable(node INTEGER PRIMARY KEY)                 -- given up by an agent (a store
-                                                          -- made before gets it empty)
+    unreachable(node INTEGER PRIMARY KEY)                 -- given up by the team (every
+                                                          -- working group of robots)
+    given_up(node INTEGER, robot TEXT,                    -- given up by one robot (a store
+             PRIMARY KEY (node, robot))                   -- made before gets it empty)
     victims(ord INTEGER PRIMARY KEY,                      -- order of recording
             victim_id TEXT UNIQUE,                        -- JSON (integer or string id)
             robot TEXT, time_s REAL, x REAL, y REAL, reports INTEGER)
@@ -71,6 +73,8 @@ CREATE TABLE IF NOT EXISTS mission (
 );
 CREATE TABLE IF NOT EXISTS explored (node INTEGER PRIMARY KEY);
 CREATE TABLE IF NOT EXISTS unreachable (node INTEGER PRIMARY KEY);
+CREATE TABLE IF NOT EXISTS given_up (node INTEGER NOT NULL, robot TEXT NOT NULL,
+                                     PRIMARY KEY (node, robot));
 CREATE TABLE IF NOT EXISTS victims (
     ord INTEGER PRIMARY KEY,
     victim_id TEXT NOT NULL UNIQUE,
@@ -178,11 +182,13 @@ class MissionStore:
     def begin_mission(self, map_id: str, allocation: dict, labels: Iterable[int], *,
                       explored: Iterable[int] = (), victims: Iterable[dict] = (),
                       reallocations: int = 0, reports_received: int = 0, time_s: float = 0.0,
-                      unreachable: Iterable[int] = (), sightings: Iterable[dict] = ()) -> None:
+                      unreachable: Iterable[int] = (), given_up: dict | None = None,
+                      sightings: Iterable[dict] = ()) -> None:
         """Replace the stored mission by this one: a new map or team (with what the tracker
-        carried over: ``explored``, ``victims``, ``sightings``) or an explicit new mission."""
+        carried over: ``explored``, ``unreachable`` (the team's), ``given_up`` ({robot:
+        node indices}), ``victims``, ``sightings``) or an explicit new mission."""
         with self._transaction():
-            for table in ("mission", "explored", "unreachable", "victims", "sightings"):
+            for table in ("mission", "explored", "unreachable", "given_up", "victims", "sightings"):
                 self._db.execute(f"DELETE FROM {table}")
             self._db.execute(
                 "INSERT INTO mission (id, map_id, epoch, allocation, labels, reallocations, "
@@ -194,6 +200,8 @@ class MissionStore:
                                  [(int(i),) for i in explored])
             self._db.executemany("INSERT OR IGNORE INTO unreachable VALUES (?)",
                                  [(int(i),) for i in unreachable])
+            for robot, nodes in (given_up or {}).items():
+                self._insert_given_up(robot, nodes)
             for victim in victims:
                 self._insert_victim(victim)
             for seen in sightings:
@@ -212,8 +220,17 @@ class MissionStore:
             self._db.executemany("INSERT OR IGNORE INTO explored VALUES (?)", [(int(i),) for i in nodes])
             self._update("time_s = max(time_s, ?)", float(time_s))
 
+    def add_given_up(self, robot: str, nodes: Iterable[int]) -> None:
+        """Node indices ``robot`` gave up (goals not reached in time)."""
+        with self._transaction():
+            self._insert_given_up(robot, nodes)
+
+    def _insert_given_up(self, robot: str, nodes: Iterable[int]) -> None:
+        self._db.executemany("INSERT OR IGNORE INTO given_up VALUES (?, ?)",
+                             [(int(i), str(robot)) for i in nodes])
+
     def add_unreachable(self, nodes: Iterable[int]) -> None:
-        """Node indices an agent gave up (goals not reached in time)."""
+        """Node indices the team gave up (:mod:`~spectral_allocator.core.give_ups`)."""
         with self._transaction():
             self._db.executemany("INSERT OR IGNORE INTO unreachable VALUES (?)",
                                  [(int(i),) for i in nodes])
@@ -273,7 +290,8 @@ class MissionStore:
 
     def load(self) -> dict | None:
         """The stored mission, or None: ``map_id``, ``epoch``, ``allocation``, ``labels``,
-        ``explored`` and ``unreachable`` (sorted indices), ``victims`` (in recording order),
+        ``explored`` and ``unreachable`` (the team's; sorted indices), ``given_up``
+        ({robot: sorted indices}), ``victims`` (in recording order),
         ``reallocations``,
         ``reports_received``, ``time_s``.
 
@@ -287,6 +305,9 @@ class MissionStore:
                 return None
             explored = [r[0] for r in self._db.execute("SELECT node FROM explored ORDER BY node")]
             unreachable = [r[0] for r in self._db.execute("SELECT node FROM unreachable ORDER BY node")]
+            given_up: dict = {}
+            for node, robot in self._db.execute("SELECT node, robot FROM given_up ORDER BY robot, node"):
+                given_up.setdefault(robot, []).append(node)
             victims = [{"victim_id": json.loads(v[0]), "robot": v[1], "time_s": v[2], "x": v[3],
                         "y": v[4], "reports": v[5]}
                        for v in self._db.execute(
@@ -302,7 +323,7 @@ class MissionStore:
             raise StoreError(f"{self.path}: stored allocation does not match epoch {row[1]}")
         return {"map_id": row[0], "epoch": row[1], "allocation": allocation, "labels": labels,
                 "reallocations": row[4], "reports_received": row[5], "time_s": row[6],
-                "explored": explored, "unreachable": unreachable, "victims": victims,
+                "explored": explored, "unreachable": unreachable, "given_up": given_up, "victims": victims,
                 "sightings": sightings}
 
     @property

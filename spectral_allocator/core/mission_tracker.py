@@ -4,9 +4,12 @@
 and keeps:
 
 * coverage: the union of the agents' cumulative explored node lists; apart from it,
-  the nodes the agents gave up (``unreachable``: goals not reached in time) and nobody
-  explored. Coverage is complete when every node is explored or unreachable;
-  unreachable nodes are in no region of a reallocation (nobody is sent there again);
+  the nodes the team gave up (``unreachable``) and nobody explored. A robot's give-up
+  (a goal not reached in time) is its own: the node is the team's to give up only
+  once every working group of robots has given it up (:mod:`.give_ups`); until then
+  a reallocation hands it to a robot that has not. Coverage is complete when every
+  node is explored or unreachable; unreachable nodes are in no region of a
+  reallocation (nobody is sent there again);
 * each robot's state (``waiting`` until its first progress, ``exploring``, ``done``
   when it reports its region of the current epoch explored, ``lost`` when its
   heartbeat has been silent too long), node, goal, heartbeat;
@@ -40,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectral_allocator.core.give_ups import GiveUps
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef, motion_refusal, stalled
 from spectral_allocator.core.progress_stream import decode_nodes
@@ -101,8 +105,8 @@ class MissionTracker:
         self.names = [robot["name"] for robot in allocation["robots"]]
         self.robots = {name: RobotTrack() for name in self.names}
         self.explored = np.zeros(graph.num_nodes, dtype=bool)
-        #: Reported unreachable (given up by an agent); counts only where not explored.
-        self.given_up = np.zeros(graph.num_nodes, dtype=bool)
+        #: Who gave up which node, and what the team gave up (:mod:`.give_ups`).
+        self.give_ups = GiveUps(self.names, graph.num_nodes)
         self.victims: list[dict] = []
         self._victim_ids: dict = {}
         #: victim_id -> its sightings (first MAX_SIGHTINGS reports); report_id -> victim_id.
@@ -137,6 +141,8 @@ class MissionTracker:
                                 explored=np.flatnonzero(self.explored).tolist(), victims=self.victims,
                                 reports_received=self.reports_received,
                                 unreachable=np.flatnonzero(self.given_up).tolist(),
+                                given_up={name: np.flatnonzero(mask).tolist()
+                                          for name, mask in self.give_ups.by_robot.items()},
                                 reallocations=self.reallocations, time_s=self.time_s,
                                 sightings=self._all_sightings())
 
@@ -148,14 +154,19 @@ class MissionTracker:
         within one cell (the median edge length); robots of both teams keep their
         sequence numbers, motion references and liveness.
         """
-        if old.map_id == self.map_id:
-            self.explored, self.given_up = old.explored.copy(), old.given_up.copy()
-        else:
-            for mine, theirs in ((self.explored, old.explored), (self.given_up, old.given_up)):
-                points = old.graph.positions[theirs]
-                if len(points) and self.graph.num_nodes:
-                    distance, index = self.graph._position_tree.query(points)
-                    mine[index[distance <= self._spacing * (1 + 1e-6)]] = True
+        pairs = [(self.explored, old.explored), (self.give_ups.team, old.give_ups.team)]
+        for name, theirs in old.give_ups.by_robot.items():
+            if name in self.robots:
+                pairs.append((self.give_ups.by_robot.setdefault(
+                    name, np.zeros(self.graph.num_nodes, dtype=bool)), theirs))
+        for mine, theirs in pairs:
+            if old.map_id == self.map_id:
+                mine[:] = theirs
+                continue
+            points = old.graph.positions[theirs]
+            if len(points) and self.graph.num_nodes:
+                distance, index = self.graph._position_tree.query(points)
+                mine[index[distance <= self._spacing * (1 + 1e-6)]] = True
         self.victims = [copy.deepcopy(v) for v in old.victims]
         self._victim_ids = dict(old._victim_ids)
         self.sightings = copy.deepcopy(old.sightings)
@@ -212,15 +223,24 @@ class MissionTracker:
             raise ValueError(f"stored labels (table mission, row id 1): {labels.shape} labels in "
                              f"-1..{len(tracker.names) - 1} expected for {n} nodes")
         unreachable = np.asarray(state.get("unreachable", []), dtype=np.int64)
-        for what, nodes in (("explored", explored), ("unreachable", unreachable)):
+        given_up = {robot: np.asarray(nodes, dtype=np.int64)
+                    for robot, nodes in (state.get("given_up") or {}).items()}
+        for what, nodes in [("explored", explored), ("unreachable", unreachable),
+                            *(("given_up", nodes) for nodes in given_up.values())]:
             bad = nodes[(nodes < 0) | (nodes >= n)]
             if bad.size:
                 raise ValueError(f"stored {what} nodes: row node = {int(bad[0])} of table {what} "
                                  f"is not a node of map {graph.map_id()} (0..{n - 1}); "
                                  f"{bad.size} such row(s)")
+        for robot in given_up:
+            if robot not in tracker.robots:
+                raise ValueError(f"stored given_up nodes: robot = {robot!r} of table given_up is "
+                                 f"not in the team {tracker.names}")
         tracker.labels = labels
         tracker.explored[explored] = True
-        tracker.given_up[unreachable] = True
+        tracker.give_ups.latch(unreachable)
+        for robot, nodes in given_up.items():
+            tracker.give_ups.add(robot, nodes)
         tracker.victims = [dict(v, conflicts=[]) for v in state["victims"]]
         tracker._victim_ids = {v["victim_id"]: i for i, v in enumerate(tracker.victims)}
         for seen in state.get("sightings", []):
@@ -285,7 +305,6 @@ class MissionTracker:
             if progress[field] is not None and progress[field] not in self.graph._index:
                 raise ValueError(f"{field}: {progress[field]!r} is not in the map")
         fresh = np.unique(nodes[~self.explored[nodes]]) if nodes.size else nodes
-        fresh_given_up = np.unique(given_up[~self.given_up[given_up]]) if given_up.size else given_up
         here = None if progress["node"] is None else self.graph.index_of(progress["node"])
         # A skipped seq, or a first message heard after others were sent (a restarted
         # coordinator): what came before arrives with the next snapshot.
@@ -296,7 +315,8 @@ class MissionTracker:
             seen = {field: decode_nodes(progress["snapshot"][field], self.graph.num_nodes,
                                         f"snapshot.{field}") for field in ("explored", "unreachable")}
             recovered = np.setdiff1d(np.flatnonzero(seen["explored"] & ~self.explored), fresh)
-            fresh_given_up = np.union1d(fresh_given_up, np.flatnonzero(seen["unreachable"] & ~self.given_up))
+            given_up = np.union1d(given_up, np.flatnonzero(seen["unreachable"]))
+        fresh_given_up = self.give_ups.fresh(name, given_up)
         if self.limits is not None and now_s is not None:
             claimed = fresh if here is None else np.append(fresh, here)
             reason = motion_refusal(self.graph.positions[claimed], track.ref, progress["time_s"],
@@ -315,14 +335,18 @@ class MissionTracker:
         if self.store is not None and fresh.size:
             self.store.add_explored(fresh.tolist(), max(self.time_s, progress["time_s"]))
         if self.store is not None and fresh_given_up.size:
-            self.store.add_unreachable(fresh_given_up.tolist())
+            self.store.add_given_up(name, fresh_given_up.tolist())
         track.seq = progress["seq"]
         new = int(fresh.size)
         if fresh.size:
             self.explored[fresh] = True
-        self.given_up[fresh_given_up] = True
+        self.give_ups.add(name, fresh_given_up)
+        if here is not None:
+            self.give_ups.met(name, here)
+        self._settle_give_ups()
         count = progress.get("explored_count", int(nodes.size))
-        advanced = (count > track.explored or progress["node"] != track.node
+        # A goal given up is work done too (a robot trying the nodes behind a closed door).
+        advanced = (count > track.explored or progress["node"] != track.node or fresh_given_up.size > 0
                     or (progress["done"] and track.done_epoch != self.epoch))
         track.explored = int(count)
         track.node, track.goal = progress["node"], progress["goal"]
@@ -381,6 +405,8 @@ class MissionTracker:
             if silent:
                 track.state = "lost"
                 lost.append(name)
+        if lost:
+            self._settle_give_ups()
         return lost
 
     def stalled_robots(self, now_s: float, timeout_s: float) -> list[str]:
@@ -393,7 +419,17 @@ class MissionTracker:
                     track.advanced_at, track.heartbeat_at, now_s, timeout_s):
                 track.state = "stalled"
                 found.append(name)
+        if found:
+            self._settle_give_ups()
         return found
+
+    def _settle_give_ups(self) -> None:
+        """Give up for the team the nodes every working group of robots has given up."""
+        newly = self.give_ups.newly_unreachable(self._working())
+        if newly.size:
+            if self.store is not None:
+                self.store.add_unreachable(newly.tolist())
+            self.give_ups.latch(newly)
 
     @property
     def alive(self) -> list[str]:
@@ -490,8 +526,13 @@ class MissionTracker:
     # ------------------------------------------------------------------ reallocation
 
     @property
+    def given_up(self) -> np.ndarray:
+        """Mask of the nodes the team gave up (:mod:`.give_ups`; explored ones included)."""
+        return self.give_ups.team
+
+    @property
     def unreachable(self) -> np.ndarray:
-        """Mask of the nodes given up by an agent and explored by nobody."""
+        """Mask of the nodes the team gave up and nobody explored."""
         return self.given_up & ~self.explored
 
     @property
@@ -511,7 +552,7 @@ class MissionTracker:
 
     def reallocations_due(self, min_nodes: int) -> list[str]:
         """Every robot whose finished region calls for a reallocation now, in team order."""
-        if self.unexplored < max(1, min_nodes):
+        if self.unexplored < max(1, min_nodes) and not self.give_ups.stranded(self.labels, self.open).any():
             return []
         return [name for name, track in self.robots.items()
                 if track.done_epoch == self.epoch and track.state not in OUT_OF_TEAM
@@ -538,14 +579,26 @@ class MissionTracker:
             new = self._reallocate_one(name, labels, served, mode=mode, min_nodes=min_nodes,
                                        capacities=capacities, seed=seed)
             if new is not None:
-                labels = np.where(new >= 0, new, labels)
-                served.append(name)
+                new = self._reroute(np.where(new >= 0, new, labels))
+                # Work it gave up itself, handed straight on, serves it not.
+                if (new == self.names.index(name)).any():
+                    labels = new
+                    served.append(name)
         if mode != "donor":
             # One re-partition of the remainder serves every robot done at once.
             self._reallocated_for.update((name, self.epoch) for name in triggers)
-        if not served:
+        labels = self._reroute(labels)
+        if not served and np.array_equal(labels, np.where(self.open, self.labels, -1)):
             return None
-        return self._document(np.where(self.open, labels, -1), epoch, ",".join(served), "done")
+        return self._document(labels, epoch, ",".join(served) or ",".join(triggers), "done")
+
+    def _reroute(self, labels) -> np.ndarray:
+        """``labels`` on the open nodes (-1 elsewhere), each node a robot gave up handed
+        to the nearest working robot whose group has not (:meth:`.GiveUps.reroute`)."""
+        open_mask = self.open
+        labels = np.where(open_mask, labels, -1)
+        return self.give_ups.reroute(self.graph.adjacency, labels, open_mask, self._robot_nodes(),
+                                     self._working())
 
     def _reallocate_one(self, trigger: str, labels, served, *, mode, min_nodes, capacities, seed):
         """New owners of the unexplored nodes (-1 elsewhere) for one finished robot, or None;
@@ -599,7 +652,7 @@ class MissionTracker:
                                      capacities=capacities, seed=seed)
         labels = np.where(unexplored, self.labels, -1)
         labels[share] = split[share]
-        return self._document(labels, epoch, ",".join(lost), "lost")
+        return self._document(self._reroute(labels), epoch, ",".join(lost), "lost")
 
     def _robot_nodes(self) -> list[int]:
         """Where each robot decides next: its goal, else its node, else its region's first node."""

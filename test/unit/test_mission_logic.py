@@ -150,7 +150,8 @@ def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
 
 
 def _plain(value):
-    """``value`` as plain, comparable data: arrays with their dtype, dataclasses as dicts."""
+    """``value`` as plain, comparable data: arrays with their dtype, dataclasses and the
+    project's objects as dicts."""
     if isinstance(value, np.ndarray):
         return ("ndarray", str(value.dtype), value.tolist())
     if dataclasses.is_dataclass(value):
@@ -161,6 +162,8 @@ def _plain(value):
         return [_plain(item) for item in value]
     if isinstance(value, set):
         return ("set", sorted(map(repr, value)))
+    if type(value).__module__.startswith("spectral_allocator."):    # e.g. the tracker's GiveUps
+        return (type(value).__name__, _plain(vars(value)))
     return copy.deepcopy(value)
 
 

@@ -11,7 +11,7 @@ from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import AgentBrain
-from ppo_explorer.core.goal_timeout import GoalWatch, goal_timeout_s
+from ppo_explorer.core.goal_timeout import GoalWatch, cut_off, goal_timeout_s
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes
 from ppo_explorer.launch.mission_plan import blocked_nodes
 from ppo_explorer.launch.monitor import CompletionCheck
@@ -147,6 +147,19 @@ def test_a_goal_not_reached_in_time_is_given_up_and_never_chosen_again():
     assert list(brain.own_unreachable) == [1]
 
 
+def test_a_goal_given_up_takes_what_only_it_leads_to_with_it():
+    line, brain = _brain_on_line()
+    assert brain.on_pose(0.0, 0.0, 0.0) == 1
+    # The robot never leaves node 0 (a closed door at node 1): nodes 2..5 lie behind it.
+    assert brain.on_pose(0.0, 0.0, 0.1) is None               # deadline 0.1 + 5 s
+    assert brain.on_pose(0.0, 0.0, 5.5) is None and brain.done
+    assert list(brain.own_unreachable) == [1, 2, 3, 4, 5]
+    # Where another way round exists nothing else is given up.
+    square = graph_from_edges([[0, 0], [1, 0], [1, 1], [0, 1]], [0, 1, 2, 3], [1, 2, 3, 0])
+    assert not cut_off(square.adjacency, np.array([False, True, False, False]), 0).any()
+    assert cut_off(line.adjacency, np.isin(np.arange(6), [1, 4]), 2).tolist() == [True] + [False] * 4 + [True]
+
+
 def test_a_node_given_up_but_passed_after_all_is_explored():
     _, brain = _brain_on_line()
     brain.on_pose(0.0, 0.0, 0.0)
@@ -155,7 +168,7 @@ def test_a_node_given_up_but_passed_after_all_is_explored():
     assert brain.own_unreachable == {} and 1 in brain.own_explored
 
 
-def test_peers_unreachable_nodes_are_done_for_exploring_here(graph):
+def test_a_peers_give_ups_stay_to_explore_here_and_the_teams_are_done(graph):
     document, brain = greedy_brain(graph)
     own = document["regions"]["robot1"]
     # robot3 explored all of robot1's region but three nodes, and gave two of them up.
@@ -164,8 +177,15 @@ def test_peers_unreachable_nodes_are_done_for_exploring_here(graph):
     x, y = graph.positions[graph.index_of(own[0])]
     goal = brain.on_pose(x, y, 5.0)
     assert brain.own_unreachable == {}                        # not this robot's give-ups
-    # It stands on own[0]; the rest is explored or unreachable: its region is done.
-    assert goal is None and brain.done and brain.region_left == 0
+    # robot3's give-ups may be behind a door on its side: this robot still goes there.
+    assert graph.node_ids[goal] in own[1:3] and not brain.done and brain.region_left == 2
+    # Once the coordinator's digest lists them as the team's, they are done here too.
+    team = np.zeros(graph.num_nodes, dtype=bool)
+    team[[graph.index_of(i) for i in own[1:3]]] = True
+    brain.on_coverage(np.zeros(graph.num_nodes, dtype=bool), team, {})
+    brain.goal = None
+    assert brain.on_pose(x, y, 6.0) is None and brain.done and brain.region_left == 0
+    assert brain.own_unreachable == {}
 
 
 def test_observed_engine_drops_unreachable_nodes_from_the_candidates():
@@ -225,27 +245,93 @@ def _progress(graph, robot, seq, explored, unreachable=(), done=False):
                                        explored, unreachable))
 
 
-def test_tracker_counts_unreachable_nodes_apart_and_settles_with_them(graph, tmp_path):
+def test_a_node_is_the_teams_to_give_up_once_every_robot_has_and_the_store_keeps_who(graph, tmp_path):
     store = MissionStore(tmp_path / "mission.sqlite3")
     tracker = MissionTracker(graph, allocation_document(graph), store=store)
     ids = list(graph.node_ids)
     tracker.on_progress(_progress(graph, "robot1", 1, ids[:-3], ids[-3:-1]))
     status = tracker.status(0.0)
     assert status["nodes_explored"] == graph.num_nodes - 3
-    assert status["nodes_unreachable"] == 2 and status["unreachable"] == ids[-3:-1]
-    assert status["coverage"] == pytest.approx((graph.num_nodes - 3) / graph.num_nodes)
-    assert tracker.unexplored == 1                            # only the last node is open
+    # robot1's give-ups are its own: a teammate may reach them, so they are still open.
+    assert status["nodes_unreachable"] == 0 and tracker.unexplored == 3
+    tracker.on_progress(_progress(graph, "robot2", 1, [], [ids[-3]]))
+    assert tracker.unexplored == 3
+    tracker.on_progress(_progress(graph, "robot3", 1, [], [ids[-3]]))
+    status = tracker.status(0.0)                              # every robot gave ids[-3] up
+    assert status["nodes_unreachable"] == 1 and status["unreachable"] == [ids[-3]]
+    assert tracker.unexplored == 2
     assert CompletionCheck(0).step(status, {"complete": True}) is not True
     # A node given up by one robot and explored by another is explored.
     tracker.on_progress(_progress(graph, "robot2", 2, [ids[-2], ids[-1]]))
     status = tracker.status(0.0)
-    assert status["nodes_unreachable"] == 1 and status["unreachable"] == [ids[-3]]
     assert status["nodes_explored"] + status["nodes_unreachable"] == graph.num_nodes
     assert CompletionCheck(0).step(status, {"complete": True}) is True
-    # The store keeps them: a restarted coordinator has the same coverage.
-    restored = MissionTracker.restore(graph, store.load())
+    # The store keeps the team's give-ups and each robot's: a restarted coordinator
+    # has the same coverage and still knows who tried what.
+    state = store.load()
+    assert state["given_up"] == {"robot1": sorted(graph.index_of(i) for i in ids[-3:-1]),
+                                 "robot2": [graph.index_of(ids[-3])], "robot3": [graph.index_of(ids[-3])]}
+    restored = MissionTracker.restore(graph, state)
     assert restored.status(0.0)["unreachable"] == [ids[-3]]
+    assert sorted(restored.give_ups.by_robot) == ["robot1", "robot2", "robot3"]
     store.close()
+
+
+def test_robots_seen_at_the_same_node_give_up_as_one_group_and_lost_robots_do_not_hold_a_node(graph):
+    ids = list(graph.node_ids)
+    tracker = MissionTracker(graph, allocation_document(graph))
+    meeting = ids[0]
+    for seq, robot in enumerate(("robot1", "robot2"), start=1):
+        tracker.on_progress(parse_progress(progress_msg(robot, seq, 1, graph.map_id(), 1.0, meeting, None,
+                                                        False, [meeting], [])))
+    assert tracker.give_ups.groups() == [["robot1", "robot2"], ["robot3"]]
+    tracker.on_progress(_progress(graph, "robot1", 3, [], [ids[7]]))
+    assert not tracker.unreachable.any()                      # robot3 has not tried it
+    tracker.on_progress(_progress(graph, "robot3", 4, [], [ids[7]]))
+    assert np.flatnonzero(tracker.unreachable).tolist() == [7]   # robot2 need not try: same group
+    # A node given up by robot3 alone becomes the team's once the others are lost.
+    tracker.on_progress(_progress(graph, "robot3", 5, [], [ids[9]]))
+    assert not tracker.unreachable[9]
+    for name in ("robot1", "robot2", "robot3"):
+        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 0.0)
+    tracker.on_heartbeat({"robot": "robot3", "state": "exploring"}, 10.0)
+    assert tracker.lost_robots(10.0, 5.0) == ["robot1", "robot2"]
+    assert tracker.unreachable[9]
+
+
+def test_a_reallocation_hands_a_robots_give_ups_to_a_robot_that_has_not_tried_them(graph):
+    document = allocation_document(graph)
+    ids = list(graph.node_ids)
+    r1 = document["regions"]["robot1"]
+    for mode in ("remainder", "donor"):
+        tracker = MissionTracker(graph, document)
+        # robot1 explored its region but five nodes, which it gave up, and is done.
+        tracker.on_progress(_progress(graph, "robot1", 1, r1[5:], r1[:5], done=True))
+        # Five nodes left: under min_nodes, but nodes only others may reach call for it.
+        assert tracker.reallocations_due(min_nodes=1000) == ["robot1"]
+        new = tracker.reallocate("robot1", 2, mode=mode, min_nodes=1000)
+        assert new is not None, mode
+        assert not set(new["regions"]["robot1"]) & set(r1[:5]), mode
+        handed = set(new["regions"]["robot2"]) | set(new["regions"]["robot3"])
+        assert set(r1[:5]) <= handed, mode
+    # All that is left robot1 gave up: the first reallocation hands it on, and then
+    # nothing would serve robot1, so it asks for no more epochs (no storm of them).
+    tracker = MissionTracker(graph, document)
+    others = [i for i in ids if i not in set(r1)]
+    tracker.on_progress(_progress(graph, "robot1", 1, r1[5:], r1[:5] + others, done=True))
+    for mode in ("donor", "remainder"):
+        first = tracker.reallocate("robot1", 2, mode=mode)
+        assert first is not None and first["regions"]["robot1"] == [], mode
+    tracker.set_allocation(first)
+    assert tracker.reallocate("robot1", 3, mode="donor") is None
+    assert tracker.reallocate("robot1", 3, mode="remainder") is None
+    # Once the others gave them up too, they are the team's: handed to nobody.
+    tracker = MissionTracker(graph, document)
+    for seq, robot in enumerate(("robot1", "robot2", "robot3"), start=1):
+        tracker.on_progress(_progress(graph, robot, seq, [], r1[:5], done=robot == "robot1"))
+    new = tracker.reallocate("robot1", 2, mode="remainder")
+    assert not {i for nodes in new["regions"].values() for i in nodes} & set(r1[:5])
+    assert new["quality"]["reallocation"]["unexplored_nodes"] == len(ids) - 5
 
 
 def test_a_mission_whose_robots_gave_up_reachable_nodes_fails_after_the_settle_time(monkeypatch):
@@ -275,18 +361,6 @@ def test_a_mission_whose_robots_gave_up_reachable_nodes_fails_after_the_settle_t
     assert "(4 given up)" in check.reason
     unsettled = dict(status, nodes_unreachable=3)             # a node still to explore
     assert check.step(unsettled, truth) is None and check.step(status, truth) is None
-
-
-def test_reallocation_hands_out_no_unreachable_node(graph):
-    tracker = MissionTracker(graph, allocation_document(graph))
-    ids = list(graph.node_ids)
-    r1 = set(allocation_document(graph)["regions"]["robot1"])
-    rest = [i for i in ids if i not in r1]
-    tracker.on_progress(_progress(graph, "robot1", 1, list(r1), rest[:5], done=True))
-    document = tracker.reallocate("robot1", 2, mode="remainder")
-    handed = {i for nodes in document["regions"].values() for i in nodes}
-    assert not handed & set(rest[:5]) and not handed & r1
-    assert document["quality"]["reallocation"]["unexplored_nodes"] == len(rest) - 5
 
 
 def test_a_tracker_refuses_unreachable_nodes_not_in_the_map(graph):
