@@ -5,11 +5,10 @@ and keeps:
 
 * coverage: the union of the agents' cumulative explored node lists; apart from it,
   the nodes the team gave up (``unreachable``) and nobody explored. A robot's give-up
-  (a goal not reached in time) is its own: the node is the team's to give up only
-  once every working group of robots has given it up (:mod:`.give_ups`); until then
-  a reallocation hands it to a robot that has not. Coverage is complete when every
-  node is explored or unreachable; unreachable nodes are in no region of a
-  reallocation (nobody is sent there again);
+  is its own: the node is the team's only once every working group of robots gave it
+  up (:mod:`.give_ups`); until then a reallocation hands it to a robot that has not.
+  Coverage is complete when every node is explored or unreachable; unreachable nodes
+  are in no region of a reallocation (nobody is sent there again);
 * each robot's state (``waiting`` until its first progress, ``exploring``, ``done``
   when it reports its region of the current epoch explored, ``lost`` when its
   heartbeat has been silent too long), node, goal, heartbeat;
@@ -595,10 +594,8 @@ class MissionTracker:
     def _reroute(self, labels) -> np.ndarray:
         """``labels`` on the open nodes (-1 elsewhere), each node a robot gave up handed
         to the nearest working robot whose group has not (:meth:`.GiveUps.reroute`)."""
-        open_mask = self.open
-        labels = np.where(open_mask, labels, -1)
-        return self.give_ups.reroute(self.graph.adjacency, labels, open_mask, self._robot_nodes(),
-                                     self._working())
+        return self.give_ups.reroute(self.graph.adjacency, np.where(self.open, labels, -1), self.open,
+                                     self._robot_nodes(), self._working())
 
     def _reallocate_one(self, trigger: str, labels, served, *, mode, min_nodes, capacities, seed):
         """New owners of the unexplored nodes (-1 elsewhere) for one finished robot, or None;
