@@ -42,6 +42,8 @@
   <exec_depend>python3-orjson</exec_depend>
   <!-- mission.py with the record option: rosbag2 bags written without rosbag2 (pip: rosbags). -->
   <exec_depend>python3-rosbags</exec_depend>
+  <!-- the offline planner's large-region paths (pip: fast-tsp). -->
+  <exec_depend>python3-fast-tsp</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

@@ -50,6 +50,9 @@ INSTALL_REQUIRES = [
     # python -m ppo_explorer.mission --record writes a rosbag2 (MCAP) with it: pure Python,
     # no rosbag2 install needed (0.11: Writer(version=9, storage_plugin=MCAP), the Jazzy store).
     "rosbags>=0.11",
+    # The offline planner's paths over regions of 500 to 3,000 nodes (Rust local search,
+    # abi3 wheels): ppo_explorer/core/offline_planner.py.
+    "fast-tsp>=0.2.2",
 ]
 BENCH_REQUIRES = ["scikit-learn", "pymetis"]
 # python -m ppo_explorer.train --tensorboard DIR (torch.utils.tensorboard.SummaryWriter): an

@@ -91,11 +91,14 @@ def _median_ratio(rows: list[dict], numerator: str, denominator: str) -> float:
 
 
 def decision_latency(policy, n_target: int = 10_000, samples: int = 400) -> dict:
-    """Median / p90 of one decision (features + forward) over a greedy-driven mission on a
-    ``n_target``-node building, and of the forward alone for 16 candidates."""
+    """Median / p90 of one decision (features + forward, the tour features included) over
+    a greedy-driven mission on a ``n_target``-node building, the robots' tour planning
+    (apart: the four tours, one after the other), and the forward alone for 16 candidates."""
     torch.set_num_threads(1)
     inst = make_instance("building", n_target, 4, "SG", SEED_RANGES["heldout"] + 7, with_greedy=False)
-    engine = inst.engine()
+    began = time.perf_counter()
+    engine = inst.engine(tours=True)
+    planning_s = time.perf_counter() - began
     every = max(1, (inst.num_nodes // 2) // samples)
     times = []
     while not engine.done:
@@ -119,7 +122,8 @@ def decision_latency(policy, n_target: int = 10_000, samples: int = 400) -> dict
             began = time.perf_counter()
             policy.module(cand, mask, glob)
             forward.append(time.perf_counter() - began)
-    return {"nodes": inst.num_nodes, "decision_median_ms": 1e3 * float(np.median(times)),
+    return {"nodes": inst.num_nodes, "tour_planning_s": planning_s,
+            "decision_median_ms": 1e3 * float(np.median(times)),
             "decision_p90_ms": 1e3 * float(np.percentile(times, 90)), "decision_samples": len(times),
             "forward16_median_us": 1e6 * float(np.median(forward)),
             "forward16_p90_us": 1e6 * float(np.percentile(forward, 90))}
@@ -138,7 +142,8 @@ def markdown(table: list[dict], latency: dict | None) -> str:
                       f"{latency['decision_median_ms']:.3f} ms, p90 {latency['decision_p90_ms']:.3f} ms "
                       f"({latency['decision_samples']} samples); TorchScript forward, 16 candidates, one "
                       f"thread: median {latency['forward16_median_us']:.1f} us, "
-                      f"p90 {latency['forward16_p90_us']:.1f} us"]
+                      f"p90 {latency['forward16_p90_us']:.1f} us; tour planning, apart (the "
+                      f"4 robots' tours one after the other): {latency['tour_planning_s']:.2f} s"]
     return "\n".join(lines)
 
 

@@ -14,7 +14,8 @@ each robot's path length; ``--json`` prints one JSON object instead::
 ``found_at_s`` is null for a victim that was not found; every method finds victims with
 the engine's rule (within ``--sensor-radius`` of an explored node). ``policy`` describes
 the policy file for ``ppo``, the planner for ``planner``
-(``{"planner": "tsp", "max_exact": 500, "christofides_max_nodes": 200}``, ``max_exact``
+(``{"planner": "tsp", "max_exact": 500, "christofides_max_nodes": 200,
+"fast_tsp_max_nodes": 3000}``, ``max_exact``
 from ``--planner-max-exact``) and is null for the other methods.
 
 ``--method planner`` is the offline reference planner
@@ -50,6 +51,7 @@ from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.lower_bound import lower_bound
 from ppo_explorer.core.offline_planner import (
     CHRISTOFIDES_MAX_NODES,
+    FAST_TOUR_MAX_NODES,
     TSP_EXACT_MAX_NODES,
     follow_routes,
     timed_tsp_routes,
@@ -65,7 +67,7 @@ from spectral_allocator.partition import parse_start
 METHODS = ("ppo", "greedy", "coordinated", "random", "planner")
 #: What ``report["policy"]`` says about ``--method planner`` (``max_exact``: the option's value).
 PLANNER_INFO = {"planner": "tsp", "max_exact": TSP_EXACT_MAX_NODES,
-                "christofides_max_nodes": CHRISTOFIDES_MAX_NODES}
+                "christofides_max_nodes": CHRISTOFIDES_MAX_NODES, "fast_tsp_max_nodes": FAST_TOUR_MAX_NODES}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,9 +19,11 @@ minimising the makespan. All robots share the policy (parameter sharing).
 Warm start
 ----------
 A freshly initialised policy picks uniformly among the 16 nearest candidates, a
-random walk that takes many updates to unlearn. ``bc_decisions`` decisions of the greedy
-nearest-unexplored baseline are imitated first (cross-entropy on its action, a few
-epochs); PPO then improves on greedy. Set ``--bc-decisions 0`` for pure PPO.
+random walk that takes many updates to unlearn. ``bc_decisions`` decisions of the
+online planner (:class:`~ppo_explorer.core.baselines.TourFollower`: the next node of
+the robot's coverage tour in SG, greedy nearest-unexplored in OG) are imitated first
+(cross-entropy on its action, a few epochs); PPO then has to find where leaving the
+tour pays. Set ``--bc-decisions 0`` for pure PPO.
 
 Curriculum
 ----------
@@ -65,6 +67,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from ppo_explorer.core.baselines import TourFollower
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
 from ppo_explorer.core.features import (
     NUM_CANDIDATE_FEATURES,
@@ -80,7 +83,7 @@ LOG_FIELDS = (
     "update", "global_step", "wall_s", "steps_per_s", "stage", "learning_rate",
     "episodes", "episode_return", "makespan_over_bound", "makespan_over_greedy",
     "policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance",
-    "epochs_run", "val_makespan_over_greedy",
+    "epochs_run", "val_makespan_over_planner",
 )
 
 
@@ -107,7 +110,7 @@ DEFAULT_CURRICULUM = (
 class TrainConfig:
     """Every hyperparameter of a run; each field is a CLI flag (``--field-name``)."""
 
-    total_steps: int = 1_100_000
+    total_steps: int = 800_000
     """Environment decisions to collect (all environments together)."""
     num_envs: int = 8
     """Missions run side by side; each update collects ``num_envs * rollout_steps``."""
@@ -135,8 +138,8 @@ class TrainConfig:
     norm_adv: bool = True
     hidden_size: int = 64
     candidate_k: int = DEFAULT_CANDIDATE_K
-    bc_decisions: int = 20_000
-    """Greedy decisions imitated before PPO (0: none)."""
+    bc_decisions: int = 30_000
+    """Planner decisions imitated before PPO (0: none)."""
     bc_epochs: int = 4
     pool_size: int = 32
     """Training instances held at once."""
@@ -260,7 +263,7 @@ class TeamEnv:
 
     def reset(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         self.instance = self.pool.sample()
-        self.engine = self.instance.engine(candidate_k=self.candidate_k)
+        self.engine = self.instance.engine(candidate_k=self.candidate_k, tours=True)
         self.episode_return = 0.0
         return self.observe()
 
@@ -293,23 +296,24 @@ def validation_set(config: TrainConfig) -> list[Instance]:
         k = stage.robots[i % len(stage.robots)]
         mode = "SG" if k > 1 and i % 2 else "OG"
         n = int(rng.integers(stage.n_min, stage.n_max + 1))
-        instances.append(make_instance(family, n, k, mode, SEED_RANGES["validation"] + 13 * i))
+        instances.append(make_instance(family, n, k, mode, SEED_RANGES["validation"] + 13 * i,
+                                       with_planner=True))
     return instances
 
 
 @torch.no_grad()
 def evaluate_policy(policy: ExplorerPolicy, instances: list[Instance], candidate_k: int) -> np.ndarray:
-    """Makespan of the deterministic (arg-max) policy over greedy's, per instance."""
+    """Makespan of the deterministic (arg-max) policy over the planner's, per instance."""
     ratios = []
     for inst in instances:
-        engine = inst.engine(candidate_k=candidate_k)
+        engine = inst.engine(candidate_k=candidate_k, tours=True)
         while not engine.done:
             robot = engine.next_decision()
             cand, mask = candidate_features(engine, robot)
             logits = policy(torch.from_numpy(cand)[None], torch.from_numpy(mask)[None],
                             torch.from_numpy(global_features(engine, robot))[None])
             engine.step(int(torch.argmax(logits[0])))
-        ratios.append(engine.makespan / inst.greedy_makespan_s)
+        ratios.append(engine.makespan / inst.planner_makespan_s)
     return np.asarray(ratios)
 
 
@@ -372,35 +376,39 @@ class Trainer:
     # ------------------------------------------------------------ behaviour cloning
 
     def behaviour_cloning(self) -> float:
-        """Imitate greedy (action 0) on ``bc_decisions`` decisions; returns the final accuracy."""
+        """Imitate the planner (:class:`~ppo_explorer.core.baselines.TourFollower`: the next
+        tour node in SG, greedy in OG) on ``bc_decisions`` decisions; returns the final accuracy."""
         cfg = self.config
-        cands, masks, globs = [], [], []
+        cands, masks, globs, actions = [], [], [], []
+        expert = TourFollower()
         while len(cands) < cfg.bc_decisions:
-            engine = self.pool.sample().engine(candidate_k=cfg.candidate_k)
+            engine = self.pool.sample().engine(candidate_k=cfg.candidate_k, tours=True)
             while not engine.done and len(cands) < cfg.bc_decisions:
                 robot = engine.next_decision()
+                action = expert(engine, robot)
                 cand, mask = candidate_features(engine, robot)
                 cands.append(cand)
                 masks.append(mask)
                 globs.append(global_features(engine, robot))
-                engine.step(0)
+                actions.append(action)
+                engine.step(action)
         cand_t = torch.from_numpy(np.stack(cands))
         mask_t = torch.from_numpy(np.stack(masks))
         glob_t = torch.from_numpy(np.stack(globs))
+        target = torch.tensor(actions, dtype=torch.long)
         optimizer = torch.optim.Adam(self.policy.scorer.parameters(), lr=1e-3)
         loss_fn = nn.CrossEntropyLoss()
         batch = 512
-        target = torch.zeros(batch, dtype=torch.long)
         for _ in range(cfg.bc_epochs):
             order = torch.randperm(len(cands))
             for start in range(0, len(cands) - batch + 1, batch):
                 idx = order[start:start + batch]
-                loss = loss_fn(self.policy(cand_t[idx], mask_t[idx], glob_t[idx]), target[:idx.numel()])
+                loss = loss_fn(self.policy(cand_t[idx], mask_t[idx], glob_t[idx]), target[idx])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
         with torch.no_grad():
-            accuracy = (self.policy(cand_t, mask_t, glob_t).argmax(dim=1) == 0).float().mean()
+            accuracy = (self.policy(cand_t, mask_t, glob_t).argmax(dim=1) == target).float().mean()
         self.global_step += len(cands)
         self.bc_done = True
         return float(accuracy)
@@ -418,7 +426,7 @@ class Trainer:
         begin = time.perf_counter() - self.wall_s
         if cfg.bc_decisions and not self.bc_done:
             accuracy = self.behaviour_cloning()
-            self._say(f"behaviour cloning: {cfg.bc_decisions} greedy decisions, accuracy {accuracy:.3f}")
+            self._say(f"behaviour cloning: {cfg.bc_decisions} planner decisions, accuracy {accuracy:.3f}")
 
         envs = [TeamEnv(self.pool, cfg.candidate_k) for _ in range(cfg.num_envs)]
         obs = [env.reset() for env in envs]
@@ -488,7 +496,7 @@ class Trainer:
                     val = float(np.mean(evaluate_policy(self.policy, validation, cfg.candidate_k)))
                     if val < self.best_val:
                         self.best_val = val
-                        self.export("best.pt", {"validation_makespan_over_greedy": val})
+                        self.export("best.pt", {"validation_makespan_over_planner": val})
                 row = {
                     "update": self.update, "global_step": self.global_step,
                     "wall_s": round(self.wall_s, 2), "steps_per_s": round(T * N / elapsed, 1),
@@ -496,7 +504,7 @@ class Trainer:
                     "episode_return": _mean(e["return"] for e in episodes),
                     "makespan_over_bound": _mean(e["over_bound"] for e in episodes),
                     "makespan_over_greedy": _mean(e["over_greedy"] for e in episodes),
-                    **stats, "val_makespan_over_greedy": val,
+                    **stats, "val_makespan_over_planner": val,
                 }
                 writer.writerow(row)
                 log_file.flush()
@@ -599,9 +607,10 @@ def plot_learning_curve(log_path: Path, png_path: Path) -> Path:
     col = lambda name: np.array([float(r[name]) for r in rows])  # noqa: E731
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     top.plot(steps, col("makespan_over_greedy"), label="training episodes: makespan / greedy", alpha=0.6)
-    val = col("val_makespan_over_greedy")
+    val = col("val_makespan_over_planner")
     keep = np.isfinite(val)
-    top.plot(steps[keep], val[keep], "o-", label="validation (arg-max policy): makespan / greedy")
+    top.plot(steps[keep], val[keep], "o-",
+             label="validation (arg-max policy): makespan / online planner (greedy in OG)")
     top.axhline(1.0, color="grey", lw=0.8, ls="--")
     top.set_ylabel("makespan ratio")
     top.legend(loc="upper right")

@@ -3,7 +3,7 @@
 Every row that training writes to ``log.csv`` also goes to TensorBoard event files in
 ``DIR``: one scalar per column, tagged ``train/<column>`` (``train/episode_return``,
 ``train/policy_loss``, ``train/entropy``, ``train/approx_kl``, ``train/learning_rate``,
-``train/val_makespan_over_greedy``, ...), at step ``update`` (the CSV's first column).
+``train/val_makespan_over_planner``, ...), at step ``update`` (the CSV's first column).
 A value the CSV writes as ``nan`` (the validation ratio between validation runs, the
 episode means of an update in which no episode ended) is left out, so TensorBoard draws
 the points that exist. TensorBoard keeps scalars as float32. A resumed run adds a new

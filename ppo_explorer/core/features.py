@@ -13,7 +13,7 @@ The two functions read the engine's incremental bookkeeping (explored-neighbour
 counts, local gains, planned passages, region sizes) in place rather than through
 copies: they run once per decision, the hot path of training.
 
-Features (``FEATURE_SET_VERSION = 1``)
+Features (``FEATURE_SET_VERSION = 2``)
 --------------------------------------
 :func:`candidate_features` returns an array (``candidate_k``,
 ``len(CANDIDATE_FEATURES)``) of float32 and a validity mask; row ``i`` describes
@@ -48,7 +48,19 @@ centroid_dist              Euclidean distance (m) from the candidate to the cent
 heading_alignment          cosine between the robot's last leg (start -> end, straight
                            line) and the direction to the candidate; 0 when undefined,
                            in [-1, 1]
+tour_next                  1 if the candidate is the next node of the robot's coverage
+                           tour still unexplored (:mod:`ppo_explorer.core.tours`; always
+                           a candidate when tours are on), else 0
+tour_ahead                 tour segments from the robot's tour position to the
+                           candidate / segments left, in [0, 1]; 1 off the tour
+tour_detour                ``(d + e - d_next) / max(d over candidates)``, clipped to
+                           [0, 2]: what going to the candidate first costs on the way
+                           to the next tour node (``e`` the Euclidean distance from the
+                           candidate to it, ``d_next`` its path distance); 0 for it
 =========================  ===============================================================
+
+Without tours (OG mode, or an engine whose tours are off) the three ``tour_*``
+features are 0.
 
 :func:`global_features` returns a float32 vector:
 
@@ -66,6 +78,8 @@ robot_centroid_dist        Euclidean distance from the robot's node to the allow
                            unexplored centroid / ``L`` (0 if nothing is left)
 speed_rel                  robot speed / fastest speed of the team, in (0, 1]
 mode_sg                    1 in SG mode, 0 in OG mode
+tour_progress              the robot's tour position / its tour's segments, in [0, 1];
+                           0 without a tour
 =========================  ===============================================================
 
 Features are counted in nodes, not node weights; :class:`~ppo_explorer.core.engine.StepResult`
@@ -82,7 +96,7 @@ from ppo_explorer.core.engine import ACTIVE, ExplorationEngine
 
 #: Version of the feature definitions above; bump on any change so that trained
 #: policies refuse observations they were not trained on.
-FEATURE_SET_VERSION = 1
+FEATURE_SET_VERSION = 2
 
 CANDIDATE_FEATURES = (
     "dist_rel",
@@ -97,6 +111,9 @@ CANDIDATE_FEATURES = (
     "other_robot_proximity",
     "centroid_dist",
     "heading_alignment",
+    "tour_next",
+    "tour_ahead",
+    "tour_detour",
 )
 GLOBAL_FEATURES = (
     "unexplored_frac",
@@ -107,6 +124,7 @@ GLOBAL_FEATURES = (
     "robot_centroid_dist",
     "speed_rel",
     "mode_sg",
+    "tour_progress",
 )
 NUM_CANDIDATE_FEATURES = len(CANDIDATE_FEATURES)
 NUM_GLOBAL_FEATURES = len(GLOBAL_FEATURES)
@@ -177,6 +195,16 @@ def candidate_features(engine: ExplorationEngine, robot: int) -> tuple[np.ndarra
         lengths = np.sqrt((towards ** 2).sum(axis=1))
         cosine = towards @ heading / (np.maximum(lengths, 1e-12) * norm)
         f[:, 11] = np.where(lengths > 0, cosine, 0.0)
+    tours = engine.tours
+    target = None if tours is None else tours.target[robot]
+    if target is not None:
+        is_next = nodes == target
+        f[:, 12] = is_next
+        ahead, left = tours.steps_ahead(robot, nodes)
+        f[:, 13] = np.clip(ahead / max(left, 1), 0.0, 1.0)
+        d_next = dist[is_next][0] if is_next.any() else float(dist[-1])
+        straight = np.sqrt(((cand_pos - pos[target]) ** 2).sum(axis=1))
+        f[:, 14] = np.clip((dist + straight - d_next) / max(dmax, tables.spacing), 0.0, 2.0)
     return out, mask
 
 
@@ -206,6 +234,10 @@ def global_features(engine: ExplorationEngine, robot: int) -> np.ndarray:
         out[5] = math.hypot(gap[0], gap[1]) / engine.tables.length_scale
     out[6] = engine.speeds[robot] / engine.speeds.max()
     out[7] = 1.0 if engine._sg else 0.0
+    tours = engine.tours
+    route = None if tours is None else tours.routes[robot]
+    if route:
+        out[8] = tours.position[robot] / len(route)
     return out
 
 

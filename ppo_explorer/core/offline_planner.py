@@ -17,19 +17,28 @@ the development machine) and the nearest-neighbour path, each improved by 2-opt 
 Or-opt moves with the start fixed and the end free (a path from the start need not
 return to it, which a cycle ignores); the shorter wins.
 
+Regions of more than ``max_exact`` (default :data:`TSP_EXACT_MAX_NODES`) points and at
+most ``fast_max`` (default :data:`FAST_TOUR_MAX_NODES`) get the same path over the
+same closure from `fast-tsp <https://github.com/shmulvad/fast-tsp>`_'s local search
+(Rust; Or-opt and Lin-Kernighan-style moves over neighbour lists) within a time budget
+of :data:`FAST_TOUR_S_PER_NODE` per point: this module's 2-opt / Or-opt in numpy took
+3 to 5 s per 1,900-point region of the office map at 0.5 m for paths 1 to 3 % longer
+than fast-tsp's 0.4 s ones. A time-budgeted search is not bit-for-bit reproducible:
+two plans of the same region may differ (by about 0.1 % of the length there).
+
 The metric closure grows as ``m**2`` in the region size ``m``, so regions of more than
-``max_exact`` (default :data:`TSP_EXACT_MAX_NODES`) nodes use a documented cheaper
-variant, **cluster-first**: clusters of about :data:`CLUSTER_NODES` nodes (at most
-``max_exact - 1``) grown through the region's own graph from k-means seeds (each node
-joins the seed nearest to it *through the region*, so a cluster does not reach across
-a wall into the next room), the same path search orders the clusters' seeds over
-their metric closure, and each cluster is walked by its own route (over distances
-inside the cluster) from its member nearest to where the last cluster's walk ended.
-Clusters made by k-means on the positions alone crossed walls: on the shipped office
-map at 0.5 m (regions of about 1,900 nodes, k = 3) the followed routes were 1.46x the
-lower bound, against 1.15x with clusters grown through the graph and 1.06x for the
-exact route (which takes 10 to 15 s per region there); greedy was 1.17x. The route's
-quality is lower than a full TSP's; it is followed with the same rules.
+``fast_max`` points use a documented cheaper variant, **cluster-first**: clusters of
+about :data:`CLUSTER_NODES` nodes (at most ``max_exact - 1``) grown through the
+region's own graph from k-means seeds (each node joins the seed nearest to it *through
+the region*, so a cluster does not reach across a wall into the next room), the same
+path search orders the clusters' seeds over their metric closure, and each cluster is
+walked by its own route (over distances inside the cluster) from its member nearest to
+where the last cluster's walk ended. Clusters made by k-means on the positions alone
+crossed walls: on the shipped office map at 0.5 m (regions of about 1,900 nodes, k =
+3) the followed routes were 1.46x the lower bound, against 1.15x with clusters grown
+through the graph and 1.06x for the exact route (which takes 10 to 15 s per region
+there); greedy was 1.17x. The route's quality is lower than a full TSP's; it is
+followed with the same rules.
 
 Following routes (:func:`follow_routes`)
 ----------------------------------------
@@ -67,8 +76,14 @@ from ppo_explorer.core.results import MissionResult
 from ppo_explorer.core.victims import VictimLedger
 from spectral_allocator.core.graph import MapGraph
 
-#: Largest region (nodes, start included) routed over its full metric closure.
+#: Largest region (nodes, start included) routed over its full metric closure by this
+#: module's own local search (deterministic).
 TSP_EXACT_MAX_NODES = 500
+#: Largest region routed over its full metric closure by fast-tsp's local search (time-
+#: budgeted, so not bit-for-bit reproducible); larger ones go cluster-first.
+FAST_TOUR_MAX_NODES = 3000
+#: fast-tsp's time budget per point (s): 0.4 s for a region of 2,000 nodes.
+FAST_TOUR_S_PER_NODE = 2e-4
 #: Largest point set that also gets a Christofides start (its matching is about cubic).
 CHRISTOFIDES_MAX_NODES = 200
 #: Nodes per cluster of the large-region variant (its clusters are routed like small regions).
@@ -78,12 +93,20 @@ MAX_LOCAL_SEARCH_ROUNDS = 30
 
 
 def _closure(graph: MapGraph, nodes: np.ndarray, tables: GraphTables | None = None) -> np.ndarray:
-    """Shortest-path distances (m) between ``nodes``, over the whole graph (read from
-    ``tables`` when they hold all pairs)."""
+    """Shortest-path distances (m) between ``nodes``: read from ``tables`` when they hold
+    all pairs; else through the graph ``nodes`` induce (a region: its searches stay
+    inside it, 3.5x faster than over the whole map on the office's regions), and over
+    the whole graph from the nodes outside the largest piece the region makes that way
+    (a start outside the region, a region in pieces); symmetry fills their columns."""
     if tables is not None and tables.dense:
         dist = tables.all_pairs[np.ix_(nodes, nodes)].astype(np.float64)
     else:
-        dist = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes)[:, nodes]
+        inside = graph.adjacency[nodes][:, nodes]
+        dist = csgraph.dijkstra(inside, directed=False)
+        _, piece = csgraph.connected_components(inside, directed=False)
+        apart = piece != np.argmax(np.bincount(piece))
+        if apart.any():
+            dist[apart] = csgraph.dijkstra(graph.adjacency, directed=False, indices=nodes[apart])[:, nodes]
     return np.minimum(dist, dist.T)
 
 
@@ -121,6 +144,33 @@ def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_
         if length < best_length - 1e-9:
             best, best_length = path, length
     return best.tolist()
+
+
+def _fast_path_from_start(dist: np.ndarray) -> list[int]:
+    """Indices 0..m-1 as a short Hamiltonian path from index 0, free end, by fast-tsp
+    (2-opt / Or-opt / Lin-Kernighan-style local search in Rust, over a time budget of
+    :data:`FAST_TOUR_S_PER_NODE` per point).
+
+    fast-tsp closes a cycle; a dummy point at distance 0 from index 0 and ``M`` from every
+    other point makes a cycle through 0-dummy-x cost "path from 0 + M". With ``M`` over
+    the longest distance, a cycle whose dummy sits between two other points (``2M`` +
+    a path) never wins: the shortest cycle is the shortest path from 0, opened at the
+    dummy. fast-tsp takes distances up to 65,535: they are scaled to fit (millimetres
+    on a 30 m region, 3 mm on a 200 m one).
+    """
+    import fast_tsp
+
+    m = dist.shape[0]
+    symmetric = np.minimum(dist, dist.T)
+    unit = max(float(symmetric.max()), 1e-9) / 32000.0
+    scaled = np.zeros((m + 1, m + 1), dtype=np.int64)
+    scaled[:m, :m] = np.rint(symmetric / unit)
+    scaled[m, 1:m] = scaled[1:m, m] = int(scaled.max()) + 1
+    cycle = fast_tsp.find_tour(scaled, duration_seconds=max(0.05, FAST_TOUR_S_PER_NODE * m),
+                               stop_when_converged=True)
+    at = cycle.index(m)
+    path = cycle[at + 1:] + cycle[:at]
+    return path if path[0] == 0 else path[::-1]
 
 
 def _nearest_neighbour_path(dist: np.ndarray) -> np.ndarray:
@@ -191,7 +241,7 @@ def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
 
 def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
                  max_exact: int = TSP_EXACT_MAX_NODES, christofides_max: int = CHRISTOFIDES_MAX_NODES,
-                 rounds: int = MAX_LOCAL_SEARCH_ROUNDS,
+                 rounds: int = MAX_LOCAL_SEARCH_ROUNDS, fast_max: int = FAST_TOUR_MAX_NODES,
                  tables: GraphTables | None = None) -> list[np.ndarray]:
     """A route from ``start`` through every node of ``nodes`` (see the module docstring).
 
@@ -207,7 +257,11 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
         Seeds the k-means of the cluster-first variant.
     max_exact : int
         Regions (with the start) of at most this many nodes are routed over the full
-        metric closure; larger ones by the cluster-first variant (>= 4).
+        metric closure by this module's local search (>= 4).
+    fast_max : int
+        Larger regions of at most this many nodes are routed over the full metric
+        closure by fast-tsp (:func:`_fast_path_from_start`); larger ones by the
+        cluster-first variant.
     christofides_max : int
         Point sets of at most this many get a Christofides start too (0: only the
         nearest-neighbour start; the online tours of :mod:`ppo_explorer.core.tours`).
@@ -238,6 +292,9 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
     points = np.concatenate([[int(start)], others])
     if points.size <= max_exact:
         order = _path_from_start(_closure(graph, points, tables), christofides_max, rounds)
+        return [points[i:i + 1] for i in order]
+    if points.size <= fast_max:
+        order = _fast_path_from_start(_closure(graph, points, tables))
         return [points[i:i + 1] for i in order]
 
     return _rooms_first_route(graph, int(start), others, max_exact, christofides_max, rounds, tables, seed)

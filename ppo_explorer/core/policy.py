@@ -595,13 +595,18 @@ class PolicyExplorer:
     """A loaded policy as an engine policy: ``explorer(engine, robot) -> candidate index``.
 
     Plugs into :func:`ppo_explorer.core.baselines.run_mission` like the baselines. It runs the
-    deterministic (arg-max) policy on the engine's features.
+    deterministic (arg-max) policy on the engine's features. ``background``: an executor
+    the robots' tours are planned in (the agent node's: a big region's tour takes
+    seconds); until a tour is ready its features read "no tour".
     """
 
-    def __init__(self, policy: LoadedPolicy) -> None:
+    def __init__(self, policy: LoadedPolicy, background=None) -> None:
         self.policy = policy
+        self.background = background
 
     def __call__(self, engine: ExplorationEngine, robot: int) -> int:
+        if engine.tours is None:    # the tour features (SG; planned once per region, then kept)
+            engine.enable_tours(background=self.background)
         cand, mask = features.candidate_features(engine, robot)
         if int(mask.sum()) == 1:  # one choice: skip the forward
             return int(np.argmax(mask))

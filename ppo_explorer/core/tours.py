@@ -4,8 +4,9 @@ A *tour* is an order in which to visit a region's nodes; followed with the engin
 rules (go by the shortest path to the next tour node still unexplored) it covers the
 region. The tours are the offline planner's routes
 (:func:`~ppo_explorer.core.offline_planner.region_route` with its defaults: a path over
-the region's metric closure from the robot's node, Christofides and nearest-neighbour
-starts improved by 2-opt and Or-opt, cluster-first above 500 nodes), so an agent with
+the region's metric closure from the robot's node: up to 500 nodes Christofides and
+nearest-neighbour starts improved by 2-opt and Or-opt, up to 3,000 fast-tsp's local
+search, cluster-first above), so an agent with
 ``policy_path: planner`` runs what ``python -m ppo_explorer.evaluate --method planner``
 measures. Planning takes from milliseconds (100 nodes) to several seconds (regions of
 a few thousand nodes), so an agent plans in the background
@@ -20,8 +21,9 @@ stands on its own: :meth:`TourBook.next_node` is the next tour node still unexpl
 node's segment index on its owner's tour. The engine puts the next tour node into
 the robot's candidates (:meth:`~ppo_explorer.core.engine.ExplorationEngine.candidates`),
 so that :class:`~ppo_explorer.core.baselines.TourFollower` (the ``planner`` method of
-the tools and agents) can always choose it. (The shipped policy's features, feature
-set 1, do not describe the tour: a route-aware policy is future work, issue 14.)
+the tools and agents) can always choose it, and the policy's features (feature set 2,
+:mod:`ppo_explorer.core.features`) describe every candidate's place on the tour: the
+route-aware policy follows the tour or leaves it where that pays.
 
 When is a tour planned: at a robot's first decision with tours on, and again at its
 next decision after its region changed (:meth:`TourBook.invalidate`, called by the

@@ -58,7 +58,6 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ppo_explorer.core.allocation_gate import AllocationGate
-from ppo_explorer.core.baselines import TourFollower
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
@@ -218,7 +217,7 @@ class ExplorerAgent(Node):
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
         self._planning_pool = None
-        if isinstance(choose, TourFollower):
+        if hasattr(choose, "background"):   # TourFollower, PolicyExplorer: they plan tours
             # A big region's tour takes seconds to plan: not on the executor, whose
             # heartbeats would stop meanwhile (the coordinator would call the robot lost).
             self._planning_pool = choose.background = ThreadPoolExecutor(1, thread_name_prefix="tour")

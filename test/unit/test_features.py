@@ -21,10 +21,11 @@ def path_graph(n):
 
 
 def test_features_have_the_documented_shape_and_ranges():
-    assert FEATURE_SET_VERSION == 1
+    assert FEATURE_SET_VERSION == 2
     graph = random_graph(150, 8)
     engine = ExplorationEngine(graph, [0, 1, 2], victims=[5], sensor_radius=1.0)
-    bounded = [name for name in CANDIDATE_FEATURES if name not in ("dist_scaled", "centroid_dist")]
+    bounded = [name for name in CANDIDATE_FEATURES
+               if name not in ("dist_scaled", "centroid_dist", "tour_detour")]
     while not engine.done:
         robot = engine.next_decision()
         features, mask = candidate_features(engine, robot)

@@ -139,3 +139,27 @@ def test_timed_routes_are_the_routes():
     for ours, theirs in zip(routes, tsp_routes(graph, labels, starts, seed=5)):
         assert [s.tolist() for s in ours] == [s.tolist() for s in theirs]
     assert planning_s.shape == (3,) and (planning_s > 0).all()
+
+
+def test_fast_tsp_paths_start_at_the_start_and_are_as_short_as_our_own_search():
+    from ppo_explorer.core.offline_planner import _closure, _fast_path_from_start, _path_from_start
+
+    # On a line from x = 2 the shortest path with a free end takes the near end first.
+    line = graph_from_edges([[x, 0] for x in range(6)], range(5), range(1, 6))
+    dist = _closure(line, np.array([2, 0, 1, 3, 4, 5]))
+    path = _fast_path_from_start(dist)
+    assert path[0] == 0 and sorted(path) == list(range(6))
+    assert float(dist[path[:-1], path[1:]].sum()) == pytest.approx(7.0)   # 2 -> 0 first, then 5
+    graph = building_graph(700, seed=4)
+    points = np.arange(graph.num_nodes)
+    dist = _closure(graph, points)
+    fast = _fast_path_from_start(dist)
+    assert fast[0] == 0 and sorted(fast) == points.tolist()
+
+    def length(path):
+        return float(dist[path[:-1], path[1:]].sum())
+
+    assert length(np.array(fast)) <= 1.02 * length(np.array(_path_from_start(dist, 0)))
+    # Regions between max_exact and fast_max get it; every node once, start first.
+    route = region_route(graph, points[points != 5], 5, max_exact=100)
+    assert route[0].tolist() == [5] and sorted(_flat(route).tolist()) == points.tolist()

@@ -25,7 +25,7 @@ ROSDEP_KEY = {
     "PIL": "python3-pil", "torch": "python3-torch", "pyamg": "python3-pyamg",
     "orjson": "python3-orjson", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis",
     "sklearn": "python3-sklearn", "pymetis": "python3-pymetis",
-    "rosbags": "python3-rosbags", "tensorboard": "python3-tensorboard",
+    "rosbags": "python3-rosbags", "tensorboard": "python3-tensorboard", "fast_tsp": "python3-fast-tsp",
 }
 
 

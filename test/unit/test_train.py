@@ -70,12 +70,12 @@ def test_tiny_training_run_end_to_end(tmp_path):
         for name in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "steps_per_s"):
             assert math.isfinite(float(row[name])), (name, row)
     assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
-    assert all(math.isfinite(float(r["val_makespan_over_greedy"])) for r in rows[1::2])
+    assert all(math.isfinite(float(r["val_makespan_over_planner"])) for r in rows[1::2])
     assert (out / "learning_curve.png").stat().st_size > 10_000
     policy = load_policy(out / "best.pt")
     assert policy.metadata["training_command"].startswith("python -m ppo_explorer.train")
     assert policy.metadata["training_seed"] == 3
-    assert "validation_makespan_over_greedy" in policy.metadata
+    assert "validation_makespan_over_planner" in policy.metadata
 
 
 def test_same_seed_same_run(tmp_path):
@@ -83,7 +83,7 @@ def test_same_seed_same_run(tmp_path):
     main(TINY + ["--out", str(first), "--seed", "5"])
     main(TINY + ["--out", str(second), "--seed", "5"])
     keys = ("global_step", "episode_return", "policy_loss", "value_loss", "approx_kl",
-            "val_makespan_over_greedy")
+            "val_makespan_over_planner")
     assert [[r[k] for k in keys] for r in _rows(first / "log.csv")] == \
         [[r[k] for k in keys] for r in _rows(second / "log.csv")]
     a = torch.load(first / "checkpoint.pt", weights_only=False)["policy"]

@@ -35,10 +35,10 @@ def test_event_files_hold_the_csv_scalars_per_update(tmp_path):
                     if math.isfinite(float(r[name]))]
         assert events[f"train/{name}"] == expected, name
     # The validation ratio is there on the updates that ran a validation, and only there.
-    assert [step for step, _ in events["train/val_makespan_over_greedy"]] == [2, 4]
+    assert [step for step, _ in events["train/val_makespan_over_planner"]] == [2, 4]
 
 
 def test_scalars_leave_out_the_step_and_what_is_not_a_finite_number():
-    row = {"update": 7, "entropy": 1.25, "val_makespan_over_greedy": float("nan"), "stage": 1,
+    row = {"update": 7, "entropy": 1.25, "val_makespan_over_planner": float("nan"), "stage": 1,
            "approx_kl": float("inf")}
     assert scalars(row) == {"train/entropy": 1.25, "train/stage": 1.0}
