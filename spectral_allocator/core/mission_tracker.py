@@ -231,10 +231,9 @@ class MissionTracker:
                 raise ValueError(f"stored {what} nodes: row node = {int(bad[0])} of table {what} "
                                  f"is not a node of map {graph.map_id()} (0..{n - 1}); "
                                  f"{bad.size} such row(s)")
-        for robot in given_up:
-            if robot not in tracker.robots:
-                raise ValueError(f"stored given_up nodes: robot = {robot!r} of table given_up is "
-                                 f"not in the team {tracker.names}")
+        if set(given_up) - set(tracker.robots):
+            raise ValueError(f"stored given_up nodes: robots {sorted(set(given_up) - set(tracker.robots))} "
+                             f"of table given_up are not in the team {tracker.names}")
         tracker.labels = labels
         tracker.explored[explored] = True
         tracker.give_ups.latch(unreachable)
@@ -411,16 +410,25 @@ class MissionTracker:
     def stalled_robots(self, now_s: float, timeout_s: float) -> list[str]:
         """Robots newly marked ``stalled``: heartbeating, but neither exploring, moving nor
         finishing for more than ``timeout_s`` (wall s; <= 0: never). A robot done with its
-        region is waiting for work, not stalled."""
+        region is waiting for work, not stalled. The goal it was stuck on counts as given up
+        by it: else two robots could hand it to each other for ever, each stalled first."""
         found = []
         for name, track in self.robots.items():
             if track.state in ("waiting", "exploring") and stalled(
                     track.advanced_at, track.heartbeat_at, now_s, timeout_s):
+                if track.goal is not None:
+                    self._give_up(name, [self.graph.index_of(track.goal)])
                 track.state = "stalled"
                 found.append(name)
         if found:
             self._settle_give_ups()
         return found
+
+    def _give_up(self, name: str, nodes) -> None:
+        fresh = self.give_ups.fresh(name, nodes)
+        if self.store is not None and fresh.size:
+            self.store.add_given_up(name, fresh.tolist())
+        self.give_ups.add(name, fresh)
 
     def _settle_give_ups(self) -> None:
         """Give up for the team the nodes every working group of robots has given up."""
@@ -601,19 +609,11 @@ class MissionTracker:
         """New owners of the unexplored nodes (-1 elsewhere) for one finished robot, or None;
         robots ``served`` before it in this epoch are no donors (they just got their work).
 
-        The rule is :func:`~spectral_allocator.core.reallocation.reallocate_for` (shared with
-        the benchmark): ``mode="remainder"`` re-partitions every unexplored node among
-        the robots; ``mode="donor"`` splits only the region of the robot with the most
-        unexplored nodes (at least ``min_nodes``) between it and ``trigger``, and only
-        when the finished robot's path to it is shorter than half the donor's remaining
-        nodes times the node spacing (else the donor would be done before help arrives).
-
-        Robots are placed where they decide next: their reported goal, else their last
-        reported node (their region's first node before any report). Explored nodes
-        are listed in no region. Returns None, and the trigger is not asked again in
-        this epoch, when the re-partition would leave the trigger without work: a new
-        epoch would only reshuffle the others' remainders (and the trigger, done again
-        at once, would ask again and again).
+        The rule (``remainder`` / ``donor``) is :func:`~spectral_allocator.core.reallocation.reallocate_for`,
+        shared with the benchmark. Robots are placed where they decide next: their goal,
+        else their last node (their region's first node before any report). Returns None,
+        and the trigger is not asked again this epoch, when the re-partition would leave
+        the trigger without work (a new epoch would only reshuffle the others' remainders).
         """
         self._reallocated_for.add((trigger, self.epoch))
         working = self._working()

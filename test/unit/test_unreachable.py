@@ -416,3 +416,31 @@ def test_the_launchers_blocked_nodes_are_seeded_and_never_a_start(graph):
     np.testing.assert_array_equal(a, b)
     assert a.size == round(0.3 * graph.num_nodes) and not set(a.tolist()) & {0, 5, 9}
     assert blocked_nodes(graph, starts, 0.0, seed=7).size == 0
+
+
+def test_a_stalled_robots_goal_counts_as_given_up_by_it_so_it_is_not_handed_back(graph):
+    document = allocation_document(graph)
+    ids = list(graph.node_ids)
+    r1 = document["regions"]["robot1"]
+    tracker = MissionTracker(graph, document)
+    for name in ("robot1", "robot2", "robot3"):
+        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 0.0)
+    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 1.0, r1[0], r1[5],
+                                                    False, r1[:5], [])), now_s=0.0)
+    for seq, name in enumerate(("robot2", "robot3"), start=2):    # these two explore on
+        node = document["regions"][name][0]
+        tracker.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 39.0, node, None,
+                                                        False, [node], [])), now_s=39.0)
+    for name in ("robot1", "robot2", "robot3"):
+        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 40.0)
+    assert tracker.stalled_robots(40.0, 30.0) == ["robot1"]
+    assert tracker.give_ups.by_robot["robot1"][graph.index_of(r1[5])]
+    assert not tracker.unreachable.any()                      # the others may still get there
+    new = tracker.reallocate_lost("robot1", 2)
+    assert r1[5] not in new["regions"]["robot1"] and r1[5] in new["regions"]["robot2"] + new["regions"]["robot3"]
+    # Back at work, robot1 is not handed its stuck goal again.
+    tracker.set_allocation(new)
+    tracker.on_progress(parse_progress(progress_msg("robot1", 2, 2, graph.map_id(), 41.0, r1[0], None,
+                                                    True, [], [])), now_s=41.0)
+    assert np.flatnonzero(tracker.give_ups.stranded(tracker.labels, tracker.open)).size == 0
+    assert ids[graph.index_of(r1[5])] == r1[5]
