@@ -437,7 +437,8 @@ def test_a_stalled_robots_goal_counts_as_given_up_by_it_so_it_is_not_handed_back
     assert tracker.give_ups.by_robot["robot1"][graph.index_of(r1[5])]
     assert not tracker.unreachable.any()                      # the others may still get there
     new = tracker.reallocate_lost("robot1", 2)
-    assert r1[5] not in new["regions"]["robot1"] and r1[5] in new["regions"]["robot2"] + new["regions"]["robot3"]
+    assert r1[5] not in new["regions"]["robot1"]
+    assert r1[5] in new["regions"]["robot2"] + new["regions"]["robot3"]
     # Back at work, robot1 is not handed its stuck goal again.
     tracker.set_allocation(new)
     tracker.on_progress(parse_progress(progress_msg("robot1", 2, 2, graph.map_id(), 41.0, r1[0], None,
