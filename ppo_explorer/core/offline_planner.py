@@ -37,8 +37,11 @@ where the last cluster's walk ended. Clusters made by k-means on the positions a
 crossed walls: on the shipped office map at 0.5 m (regions of about 1,900 nodes, k =
 3) the followed routes were 1.46x the lower bound, against 1.15x with clusters grown
 through the graph and 1.06x for the exact route (which takes 10 to 15 s per region
-there); greedy was 1.17x. The route's quality is lower than a full TSP's; it is
-followed with the same rules.
+there); greedy was 1.17x. The seeds' order and the clusters' walks are fast-tsp's paths
+too (a walk within :data:`FAST_TOUR_MIN_S`) unless ``fast_max`` is at most ``max_exact``:
+a 5,000-node region of a building then takes 0.7 s instead of 4.4 to 5 s (the numpy
+2-opt / Or-opt of 125 clusters), for a route 1.5 to 3 % shorter. The route's quality is
+lower than a full TSP's; it is followed with the same rules.
 
 Following routes (:func:`follow_routes`)
 ----------------------------------------
@@ -82,8 +85,11 @@ TSP_EXACT_MAX_NODES = 500
 #: Largest region routed over its full metric closure by fast-tsp's local search (time-
 #: budgeted, so not bit-for-bit reproducible); larger ones go cluster-first.
 FAST_TOUR_MAX_NODES = 3000
-#: fast-tsp's time budget per point (s): 0.4 s for a region of 2,000 nodes.
+#: fast-tsp's time budget per point (s): 0.4 s for a region of 2,000 nodes; at least
+#: FAST_TOUR_MIN_S, which is what a cluster walk gets (40 points: 1 ms, for paths 2.6 %
+#: shorter than the numpy search's in 14 ms; 3 ms gains 0.02 % more).
 FAST_TOUR_S_PER_NODE = 2e-4
+FAST_TOUR_MIN_S = 0.001
 #: Largest point set that also gets a Christofides start (its matching is about cubic).
 CHRISTOFIDES_MAX_NODES = 200
 #: Nodes per cluster of the large-region variant (its clusters are routed like small regions).
@@ -146,7 +152,7 @@ def _path_from_start(dist: np.ndarray, christofides_max: int = CHRISTOFIDES_MAX_
     return best.tolist()
 
 
-def _fast_path_from_start(dist: np.ndarray) -> list[int]:
+def _fast_path_from_start(dist: np.ndarray, budget_s: float | None = None) -> list[int]:
     """Indices 0..m-1 as a short Hamiltonian path from index 0, free end, by fast-tsp
     (2-opt / Or-opt / Lin-Kernighan-style local search in Rust, over a time budget of
     :data:`FAST_TOUR_S_PER_NODE` per point).
@@ -166,7 +172,9 @@ def _fast_path_from_start(dist: np.ndarray) -> list[int]:
     scaled = np.zeros((m + 1, m + 1), dtype=np.int64)
     scaled[:m, :m] = np.rint(symmetric / unit)
     scaled[m, 1:m] = scaled[1:m, m] = int(scaled.max()) + 1
-    cycle = fast_tsp.find_tour(scaled, duration_seconds=max(0.05, FAST_TOUR_S_PER_NODE * m),
+    if budget_s is None:
+        budget_s = max(FAST_TOUR_MIN_S, FAST_TOUR_S_PER_NODE * m)
+    cycle = fast_tsp.find_tour(scaled, duration_seconds=budget_s,
                                stop_when_converged=True)
     at = cycle.index(m)
     path = cycle[at + 1:] + cycle[:at]
@@ -297,13 +305,19 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
         order = _fast_path_from_start(_closure(graph, points, tables))
         return [points[i:i + 1] for i in order]
 
-    return _rooms_first_route(graph, int(start), others, max_exact, christofides_max, rounds, tables, seed)
+    def path(dist, budget_s=None):   # fast-tsp's where it is on (fast_max > max_exact), else ours
+        if fast_max > max_exact and dist.shape[0] > 3:
+            return _fast_path_from_start(dist, budget_s)
+        return _path_from_start(dist, christofides_max, rounds)
+
+    return _rooms_first_route(graph, int(start), others, max_exact, path, tables, seed)
 
 
 def _rooms_first_route(graph: MapGraph, start: int, others: np.ndarray, max_exact: int,
-                       christofides_max: int, rounds: int, tables, seed: int) -> list[np.ndarray]:
+                       path, tables, seed: int) -> list[np.ndarray]:
     """The large-region variant (module docstring): clusters grown through the region's
-    own graph, ordered by a route over their seeds, each walked by its own route."""
+    own graph, ordered by a route over their seeds, each walked by its own route
+    (``path``: a distance matrix -> a short path from index 0)."""
     sub = graph.adjacency[others][:, others].tocsr()
     pos = graph.positions[others]
     count = int(min(max_exact - 1, max(2, math.ceil(others.size / CLUSTER_NODES))))
@@ -319,14 +333,13 @@ def _rooms_first_route(graph: MapGraph, start: int, others: np.ndarray, max_exac
     if lost.any():
         nearest[lost] = seeds[cKDTree(pos[seeds]).query(pos[lost])[1]]
     cluster = np.searchsorted(seeds, nearest)
-    order = _path_from_start(_closure(graph, np.concatenate([[start], others[seeds]]), tables),
-                             christofides_max, rounds)
+    order = path(_closure(graph, np.concatenate([[start], others[seeds]]), tables))
     route, here = [np.array([start])], graph.positions[start]
     for c in (i - 1 for i in order[1:]):
         members = np.flatnonzero(cluster == c)
         entry = int(np.argmin(((pos[members] - here) ** 2).sum(axis=1)))
         members = np.concatenate([members[entry:entry + 1], np.delete(members, entry)])
-        walk = members[_path_from_start(_local_closure(sub, pos, members), christofides_max, rounds)]
+        walk = members[path(_local_closure(sub, pos, members), FAST_TOUR_MIN_S)]
         route.extend(others[walk][:, None])
         here = pos[walk[-1]]
     return route
@@ -344,14 +357,14 @@ def _local_closure(sub, pos: np.ndarray, members: np.ndarray) -> np.ndarray:
     return dist
 
 
-def tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
-               max_exact: int = TSP_EXACT_MAX_NODES) -> list[list[np.ndarray]]:
+def tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0, max_exact: int = TSP_EXACT_MAX_NODES,
+               fast_max: int = FAST_TOUR_MAX_NODES) -> list[list[np.ndarray]]:
     """One :func:`region_route` per robot: robot ``r`` covers the nodes with ``labels == r``."""
-    return timed_tsp_routes(graph, labels, starts, seed=seed, max_exact=max_exact)[0]
+    return timed_tsp_routes(graph, labels, starts, seed=seed, max_exact=max_exact, fast_max=fast_max)[0]
 
 
-def timed_tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
-                     max_exact: int = TSP_EXACT_MAX_NODES) -> tuple[list[list[np.ndarray]], np.ndarray]:
+def timed_tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0, max_exact: int = TSP_EXACT_MAX_NODES,
+                     fast_max: int = FAST_TOUR_MAX_NODES) -> tuple[list[list[np.ndarray]], np.ndarray]:
     """:func:`tsp_routes` and the wall-clock time (s) each robot's route took to plan.
 
     Each robot's route depends only on its region and start, so a team could plan them
@@ -362,7 +375,7 @@ def timed_tsp_routes(graph: MapGraph, labels, starts, *, seed: int = 0,
     for r, s in enumerate(np.asarray(starts).tolist()):
         began = time.perf_counter()
         routes.append(region_route(graph, np.flatnonzero(labels == r), int(s), seed=seed + r,
-                                   max_exact=max_exact))
+                                   max_exact=max_exact, fast_max=fast_max))
         planning_s.append(time.perf_counter() - began)
     return routes, np.array(planning_s)
 

@@ -57,7 +57,8 @@ def test_route_visits_every_region_node_once_from_the_start(max_exact):
     graph = building_graph(400, seed=3)
     starts = random_starts(graph, 3, seed=4)
     labels = _regions(graph, starts)
-    routes = tsp_routes(graph, labels, starts, max_exact=max_exact)
+    # fast_max = max_exact: regions over it go cluster-first (fast-tsp walks the clusters).
+    routes = tsp_routes(graph, labels, starts, max_exact=max_exact, fast_max=max_exact)
     for r, segments in enumerate(routes):
         assert segments[0].tolist() == [starts[r]]
         if max_exact < 200:   # the cluster-first variant ran: its clusters are walked node by node
@@ -83,7 +84,7 @@ def test_following_routes_matches_the_engine(max_exact):
     graph = random_geometric_graph(150, seed=5)
     starts = random_starts(graph, 3, seed=6)
     victims = random_victims(graph, 5, seed=7)
-    routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=max_exact)
+    routes = tsp_routes(graph, _regions(graph, starts), starts, max_exact=max_exact, fast_max=max_exact)
     ours = follow_routes(graph, starts, 1.0, routes, victims=victims)
     engine = _follow_in_engine(graph, starts, routes, victims)
     assert ours.complete and engine.complete
@@ -163,3 +164,7 @@ def test_fast_tsp_paths_start_at_the_start_and_are_as_short_as_our_own_search():
     # Regions between max_exact and fast_max get it; every node once, start first.
     route = region_route(graph, points[points != 5], 5, max_exact=100)
     assert route[0].tolist() == [5] and sorted(_flat(route).tolist()) == points.tolist()
+    # Over fast_max: cluster-first, its seeds and clusters walked by fast-tsp too.
+    route = region_route(graph, points[points != 5], 5, max_exact=50, fast_max=60)
+    assert route[0].tolist() == [5] and sorted(_flat(route).tolist()) == points.tolist()
+    assert all(s.size == 1 for s in route)
