@@ -85,8 +85,11 @@ class GiveUps:
         """Nodes (indices) not yet in :attr:`team` that every group with a ``working``
         robot (mask in team order) has given up. Changes nothing: add them with :meth:`latch`."""
         working = np.asarray(working, dtype=bool)
-        if not self.by_robot or not working.any():
-            # With nobody working nobody is left to try: that decides nothing.
+        working_groups = {self._root(r) for r in np.flatnonzero(working).tolist()}
+        giving_groups = {self._root(self.names.index(name)) for name in self.by_robot}
+        if not working_groups or not working_groups <= giving_groups:
+            # Nobody working (nobody left to try), or a working group that gave up
+            # nothing: no node is the team's yet. The check is cheap; it runs per message.
             return np.empty(0, dtype=np.int64)
         verdict = ~self.team
         for mask in self._group_masks(working).values():
