@@ -36,7 +36,7 @@ from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.lower_bound import lower_bound
-from ppo_explorer.core.offline_planner import timed_tsp_routes
+from ppo_explorer.core.offline_planner import follow_routes, timed_tsp_routes
 
 EXPLORERS = ("greedy", "planner", "policy")
 
@@ -51,8 +51,9 @@ def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -
     row = {"family": family, "nodes": graph.num_nodes, "k": k, "seed": seed,
            "lower_bound_s": lower_bound(graph, starts, speeds)}
     row["greedy"] = explore("greedy", graph, tables, labels, starts, speeds, seed).makespan_s
-    row["planner"] = explore("planner", graph, tables, labels, starts, speeds, seed).makespan_s
-    _, planning = timed_tsp_routes(graph, labels, starts, seed=seed)
+    # Planned once: the time reported is that of the routes measured.
+    routes, planning = timed_tsp_routes(graph, labels, starts, seed=seed)
+    row["planner"] = follow_routes(graph, starts, speeds, routes, tables=tables).makespan_s
     row["planner_planning_s"] = float(planning.max())
     engine = ExplorationEngine(graph, starts, speeds, mode="SG", labels=labels, tables=tables, seed=seed)
     began = time.perf_counter()
