@@ -58,6 +58,8 @@
     goal_topic: "goal_pose"
     # nav_msgs/Path route to the current goal, for RViz (published)
     plan_topic: "plan"
+    # nav_msgs/Path coverage route followed: to the goal, then the tour's nodes still to do (published; not by greedy agents)
+    tour_topic: "tour"
     # std_msgs/String JSON sensor detections (subscribed)
     detections_topic: "detections"
     # std_msgs/String JSON progress (published, subscribed)

@@ -85,6 +85,7 @@ from spectral_allocator.ros import qos
 AGENT_ENDPOINTS = (
     ("publisher", "goal_pose", PoseStamped, qos.GOAL_QOS),
     ("publisher", "plan", PathMsg, qos.PLAN_QOS),
+    ("publisher", "tour", PathMsg, qos.PLAN_QOS),
     ("publisher", "/progress", String, qos.STATUS_QOS),
     ("publisher", "/heartbeat", String, qos.HEARTBEAT_QOS),
     ("publisher", "/victim_reports", String, qos.REPORT_QOS),

@@ -314,6 +314,20 @@ class AgentBrain:
         start = self._decided_at if self._decided_at is not None else self.node
         return self.graph.positions[np.concatenate([[start], nodes]).astype(np.int64)]
 
+    def tour(self) -> np.ndarray:
+        """The positions (m, one row per node) of the coverage route the robot follows:
+        :meth:`route` to the current goal, then its tour's nodes still to do but those
+        that route passes, in order (:meth:`~ppo_explorer.core.tours.TourBook.ahead`);
+        empty without a goal or without a tour (greedy, OG, a tour being planned)."""
+        engine = self.engine
+        if self.goal is None or engine is None or engine.tours is None:
+            return np.empty((0, 2))
+        ahead = engine.tours.ahead(self._me(), engine.region_todo(self._me()))
+        if ahead.size == 0:
+            return np.empty((0, 2))
+        ahead = ahead[~np.isin(ahead, engine.route(self._me()))]
+        return np.concatenate([self.route(), self.graph.positions[ahead]])
+
     def _ensure_engine(self, node: int) -> ObservedEngine:
         if self.engine is None:
             k = len(self.robots)

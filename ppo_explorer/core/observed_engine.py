@@ -112,3 +112,8 @@ class ObservedEngine(ExplorationEngine):
     def region_left(self, robot: int) -> int:
         """Unexplored nodes ``robot`` may target (SG: of its region; OG: all)."""
         return self._allowed_left(robot)
+
+    def region_todo(self, robot: int) -> np.ndarray:
+        """Mask (n,) of the nodes ``robot`` may still target (SG: its region's unexplored
+        ones; OG: every unexplored node); a copy."""
+        return (self._todo[robot] if self._sg else self._unexplored).copy()

@@ -31,7 +31,13 @@ engine on a reallocation and by the agent's model on a new allocation). A tour n
 explored by passing, by this robot or another, is skipped, not re-planned: a re-plan
 per skipped node would cost a planning run per few decisions, and the remaining
 order stays a good one (the planner's paths are open, so a skipped node shortens
-them).
+them). Measured (2026-12-18, the 0.5 m office and building floors of
+``python -m ppo_explorer.bench_explorers``, k = 3 and 4, 2 floors each): re-planning
+from the robot's node whenever the tour nodes skipped since the last plan exceeded
+0, 5 % or 20 % of those left changed the online planner's makespan by -0.3 % to
++0.4 % (median per cell), within the noise of fast-tsp's budgeted search, for 1.5x
+to 2x the plans; a tour node is rarely passed before its turn, since the tour
+visits the nodes its paths cross in the order it crosses them.
 """
 
 from __future__ import annotations
@@ -51,6 +57,13 @@ def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: i
     own segment dropped (module docstring)."""
     route = region_route(graph, nodes, int(source), seed=seed, tables=tables)
     return [segment for segment in route[1:] if segment.size]
+
+
+def tours_from_routes(routes) -> list[list[np.ndarray]]:
+    """The offline planner's routes (:func:`~ppo_explorer.core.offline_planner.tsp_routes`,
+    each starting with its start's own segment) as the tours :func:`plan_tour` returns
+    (that segment dropped), e.g. for :func:`attach_tours`' ``initial_routes``."""
+    return [[segment for segment in route[1:] if segment.size] for route in routes]
 
 
 def attach_tours(engine, initial_routes=None, background=None) -> bool:
@@ -228,6 +241,16 @@ class TourBook:
                 limit *= 4.0
         keep = min(nodes.size, candidate_k - 1)
         return (np.append(nodes[:keep], target), np.append(dist[:keep], float(row[target])), pred)
+
+    def ahead(self, robot: int, todo: np.ndarray) -> np.ndarray:
+        """The nodes of ``robot``'s tour from its position on that are still in ``todo``
+        (its unexplored region nodes), in tour order (a cluster segment's in its stored
+        order); empty without a tour."""
+        route = self.routes[robot]
+        if route is None or self.position[robot] >= len(route):
+            return np.empty(0, dtype=np.int64)
+        nodes = np.concatenate(route[self.position[robot]:]).astype(np.int64)
+        return nodes[todo[nodes]]
 
     def steps_ahead(self, robot: int, nodes: np.ndarray) -> np.ndarray:
         """Segments between the robot's tour position and each of ``nodes`` (inf: not on

@@ -16,7 +16,9 @@ whenever the current goal is reached within ``goal_tolerance``, or given up when
 reached within ``max(goal_timeout_min, goal_timeout_slack * path / speed)`` s of the
 pose clock (:mod:`ppo_explorer.core.goal_timeout`: the node is then unreachable and
 never chosen again); ``plan`` (nav_msgs/Path, the shortest path it was sent along
-to that goal, for RViz, as Nav2's planner publishes ``plan``); ``/progress``
+to that goal, for RViz, as Nav2's planner publishes ``plan``); ``tour`` (nav_msgs/Path:
+the coverage route it follows, ``plan`` then its tour's nodes still to do, with
+``policy_path`` a policy or ``planner``); ``/progress``
 (the explored and unreachable nodes new since the previous message, every
 ``snapshot_period`` s both whole sets as bitsets, node, goal, done flag:
 :mod:`spectral_allocator.core.progress_stream`) after every decision and every
@@ -177,6 +179,8 @@ TOPIC_PARAMETERS = (
                                   "AMCL's amcl_pose)"),
     ("goal_topic", "goal_pose", "geometry_msgs/PoseStamped next goal (published)"),
     ("plan_topic", "plan", "nav_msgs/Path route to the current goal, for RViz (published)"),
+    ("tour_topic", "tour", "nav_msgs/Path coverage route followed: to the goal, then the tour's "
+                           "nodes still to do (published; not by greedy agents)"),
     ("detections_topic", "detections", "std_msgs/String JSON sensor detections (subscribed)"),
     ("progress_topic", "/progress", "std_msgs/String JSON progress (published, subscribed)"),
     ("heartbeat_topic", "/heartbeat", "std_msgs/String JSON heartbeat (published)"),
@@ -241,6 +245,7 @@ class ExplorerAgent(Node):
 
         self._goal_pub = self.create_publisher(PoseStamped, p["goal_topic"], GOAL_QOS)
         self._plan_pub = self.create_publisher(Path, p["plan_topic"], PLAN_QOS)
+        self._tour_pub = self.create_publisher(Path, p["tour_topic"], PLAN_QOS)
         self._progress_pub = self.create_publisher(String, p["progress_topic"], STATUS_QOS)
         self._heartbeat_pub = self.create_publisher(String, p["heartbeat_topic"], HEARTBEAT_QOS)
         self._report_pub = self.create_publisher(String, p["reports_topic"], REPORT_QOS)
@@ -397,6 +402,9 @@ class ExplorerAgent(Node):
             self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id,
                                                 now))
             self._plan_pub.publish(path_msg(self.brain.route(), self.frame_id, now))
+            tour = self.brain.tour()
+            if tour.size:
+                self._tour_pub.publish(path_msg(tour, self.frame_id, now))
             self._publish_progress()
         elif self.brain.done and not self._said_done:
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")

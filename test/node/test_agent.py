@@ -225,15 +225,20 @@ def test_the_agent_publishes_the_route_to_each_goal_as_a_path(ros):
 
 def test_a_planner_agent_follows_its_regions_tour_planned_off_the_executor(ros):
     """``policy_path: planner``: the tour is planned on the agent's planning thread (not
-    on the executor); once it is there, every goal is the tour's next node, in the region."""
+    on the executor); once it is there, every goal is the tour's next node, in the region,
+    and ``tour`` (nav_msgs/Path) shows the coverage route from the goal on."""
+
+    from nav_msgs.msg import Path
 
     from spectral_allocator.ros.conversions import pose_stamped
+    from spectral_allocator.ros.qos import PLAN_QOS
 
     agent = ros.node(ExplorerAgent, namespace="robot1",
                      parameter_overrides=[Parameter("policy_path", value="planner")])
     assert agent._planning_pool is not None and agent.brain.choose.background is agent._planning_pool
     probe = ros.node(Node, "probe")
     goals = ros.collect(probe, PoseStamped, "/robot1/goal_pose", GOAL_QOS)
+    tour_paths = ros.collect(probe, Path, "/robot1/tour", PLAN_QOS)
     map_msg = occupancy_msg_from_grid(small_floor(), 0.2, frame_id="map")
     graph, _ = team_graph_from_msg(map_msg, GraphRecipe())
     document = allocation_document(graph)
@@ -257,3 +262,8 @@ def test_a_planner_agent_follows_its_regions_tour_planned_off_the_executor(ros):
         at = goal
     assert tours.routes[me] is not None and tours.plans == 1
     assert followed >= 5, followed
+    # The last tour published: through the last goal, then the region's nodes left, once each.
+    assert ros.wait_for(lambda: tour_paths and len(tour_paths[-1].poses) > 2)
+    shown = [graph.nearest_node(p.pose.position.x, p.pose.position.y) for p in tour_paths[-1].poses]
+    assert tour_paths[-1].header.frame_id == "map" and at in shown and set(shown[1:]) <= region
+    assert len(shown) - 1 == len(set(shown[1:])) == agent.brain.region_left

@@ -53,6 +53,7 @@ ONE_SIDED = {
     "/victim_markers": "publishers",       # drawn by RViz
     "/map_graph": "subscriptions",         # an external graph source
     **{f"/{robot}/plan": "publishers" for robot in ROBOTS},   # drawn by RViz
+    **{f"/{robot}/tour": "publishers" for robot in ROBOTS},   # drawn by RViz
     "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
     "/allocation_grid": "publishers",      # drawn by RViz
     "/coverage_grid": "publishers",        # drawn by RViz

@@ -90,7 +90,7 @@ def test_the_endpoints_are_those_of_a_real_agent(ros):
             for endpoint in endpoints if not endpoint.topic_name.startswith(INFRASTRUCTURE)}
     mirrored = {(side, topic if topic.startswith("/") else f"/robot1/{topic}"): (msg_type, qos)
                 for side, topic, msg_type, qos in bench_discovery.AGENT_ENDPOINTS}
-    assert len(mirrored) == len(bench_discovery.AGENT_ENDPOINTS) == 13
+    assert len(mirrored) == len(bench_discovery.AGENT_ENDPOINTS) == 14
     assert mirrored == real
 
 

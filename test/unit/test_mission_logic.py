@@ -262,6 +262,29 @@ def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
     assert not accepted and "is not the map held" in why
 
 
+def test_brain_publishes_the_tour_it_follows_from_its_goal_on(graph):
+    from ppo_explorer.core.baselines import TourFollower
+
+    document = allocation_document(graph)
+    brain = AgentBrain("robot2", TourFollower(), tolerance=0.1)
+    brain.on_allocation(document)
+    brain.set_graph(graph)
+    region = {graph.index_of(i) for i in document["regions"]["robot2"]}
+    start = min(region)
+    x, y = graph.positions[start]
+    goal = brain.on_pose(x, y, 0.0)
+    tour = brain.tour()
+    route = brain.route()
+    # The route to the goal first, then one point per node of the region still to do
+    # that the route does not pass.
+    np.testing.assert_allclose(tour[:len(route)], route)
+    passed = {graph.nearest_node(*p) for p in route}
+    rest = [graph.nearest_node(*p) for p in tour[len(route):]]
+    assert goal in passed and not passed & set(rest) and set(rest) <= region
+    assert len(rest) == len(set(rest)) == brain.region_left - len(passed - {start})
+    assert AgentBrain("robot2", greedy, tolerance=0.1).tour().shape == (0, 2)
+
+
 def test_brain_takes_peers_progress_into_account(graph):
     document, brain = greedy_brain(graph)
     own = document["regions"]["robot1"]
