@@ -10,12 +10,23 @@ k = 3 and 4, starts uniform over the floor, regions balanced by node count
   followed with the engine's rules (:func:`~ppo_explorer.core.offline_planner.follow_routes`);
 * ``policy``: the policy file (default: the shipped one), whose route-aware features
   read the same planner's tours (:mod:`ppo_explorer.core.tours`), planned at its robots'
-  first decisions;
+  first decisions, as an agent plans them;
+* ``policy, planner's tours``: the same policy given the very routes the ``planner``
+  row follows (:func:`~ppo_explorer.core.tours.tours_from_routes`). fast-tsp's search is
+  time-budgeted (:mod:`~ppo_explorer.core.offline_planner`), so two plans of a region
+  of more than 500 nodes differ by a few tenths of a percent either way; with the same
+  routes, what differs from the planner is the policy's decisions alone;
 
 and set against the lower bound (:func:`~ppo_explorer.core.lower_bound.lower_bound`).
 Prints, per (family, k), the medians of policy / planner, policy / greedy, policy /
 bound and planner / greedy, and the planner's route-planning seconds per robot (apart:
-it is no part of a decision's latency). ``--out DIR`` writes ``explorer_rows.json``.
+it is no part of a decision's latency).
+
+Then tour planning alone (:func:`planning_rows`): one robot's tour of a region of a
+held-out 10,000-node building (k = 8, 4 and 2: regions of about 1,250, 2,500 and 5,000
+nodes, the last cluster-first), as :func:`~ppo_explorer.core.tours.plan_tour` plans it
+in an agent; the median of three plans and the route's length.
+``--out DIR`` writes ``explorer_rows.json``.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from ppo_explorer.bench_regions import FAMILIES, QUICK_SIZES, ROBOTS, SEED_BASE, explore, floor, team
@@ -36,9 +48,11 @@ from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.lower_bound import lower_bound
-from ppo_explorer.core.offline_planner import follow_routes, timed_tsp_routes
+from ppo_explorer.core.offline_planner import follow_routes, planner_variant, timed_tsp_routes
+from ppo_explorer.core.tours import plan_tour, tours_from_routes
+from spectral_allocator.core.generators import building
 
-EXPLORERS = ("greedy", "planner", "policy")
+EXPLORERS = ("greedy", "planner", "policy", "policy_shared")
 
 
 def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -> dict:
@@ -59,14 +73,59 @@ def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -
     began = time.perf_counter()
     row["policy"] = run_mission(engine, chooser).makespan_s
     row["policy_wall_s"] = time.perf_counter() - began
+    engine = ExplorationEngine(graph, starts, speeds, mode="SG", labels=labels, tables=tables, seed=seed)
+    engine.enable_tours(initial_routes=tours_from_routes(routes))
+    row["policy_shared"] = run_mission(engine, chooser).makespan_s
     return row
+
+
+def planning_rows(n_target: int = 10_000, robots=(8, 4, 2), repeats: int = 3) -> list[dict]:
+    """Seconds to plan robot 0's tour of its region (module docstring), per ``k``."""
+    made = building(n_target, SEED_BASE + 99)
+    graph = made.graph
+    tables = GraphTables(graph)
+    rows = []
+    for k in robots:
+        starts, _ = team(graph, made.plan.entrance_xy, k, "uniform", SEED_BASE + 99)
+        labels = region_labels(graph, starts, SEED_BASE + 99)
+        nodes = np.flatnonzero(labels == 0)
+        seconds, length = [], 0.0
+        for _ in range(repeats):
+            began = time.perf_counter()
+            tour = plan_tour(graph, tables, nodes, int(starts[0]))
+            seconds.append(time.perf_counter() - began)
+        length = _route_length(graph, tables, np.concatenate([[starts[0]], *tour]))
+        rows.append({"k": k, "region_nodes": int(nodes.size), "variant": planner_variant(nodes.size + 1),
+                     "planning_s": statistics.median(seconds), "route_m": length})
+    return rows
+
+
+def _route_length(graph, tables: GraphTables, order: np.ndarray) -> float:
+    """Path length (m) of visiting ``order``'s nodes in turn; each leg by a Dijkstra
+    bounded at a few times its straight line (most legs are one edge)."""
+    total = 0.0
+    for a, b in zip(order[:-1].tolist(), order[1:].tolist()):
+        limit = 2.0 * float(np.hypot(*(graph.positions[b] - graph.positions[a]))) + 2.0 * tables.spacing
+        while not np.isfinite(leg := tables.from_source(a, limit)[0][b]):
+            limit *= 4.0
+        total += float(leg)
+    return total
+
+
+def planning_summary(rows: list[dict]) -> str:
+    lines = ["| k | region nodes | variant | tour planning s (median over plans) | route m |",
+             "|---:|---:|---|---:|---:|"]
+    lines += [f"| {r['k']} | {r['region_nodes']} | {r['variant']} | {r['planning_s']:.3f} "
+              f"| {r['route_m']:.0f} |" for r in rows]
+    return "\n".join(lines)
 
 
 def summary(rows: list[dict]) -> str:
     """The markdown table of the module docstring."""
-    lines = ["| family | k | instances | nodes (median) | policy / planner | policy / greedy | "
-             "policy / bound | planner / greedy | planner / bound | planning s per robot (max) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| family | k | instances | nodes (median) | policy / planner "
+             "| same tours: policy / planner | policy / greedy | policy / bound | planner / greedy "
+             "| planner / bound | planning s per robot (max) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     cells = sorted({(r["family"], r["k"]) for r in rows})
     for family, k in [*cells, ("all", "all")]:
         cell = [r for r in rows if family == "all" or (r["family"] == family and r["k"] == k)]
@@ -77,6 +136,7 @@ def summary(rows: list[dict]) -> str:
         lines.append(
             f"| {family} | {k} | {len(cell)} | {med([r['nodes'] for r in cell]):.0f} "
             f"| {med([r['policy'] / r['planner'] for r in cell]):.3f} "
+            f"| {med([r['policy_shared'] / r['planner'] for r in cell]):.3f} "
             f"| {med([r['policy'] / r['greedy'] for r in cell]):.3f} "
             f"| {med([r['policy'] / r['lower_bound_s'] for r in cell]):.3f} "
             f"| {med([r['planner'] / r['greedy'] for r in cell]):.3f} "
@@ -99,9 +159,13 @@ def main(argv=None) -> int:
     rows = [instance_row(family, k, seed, chooser, args.quick)
             for family, k, seed in tqdm(jobs, desc="instances", unit="floor", file=sys.stderr)]
     print(summary(rows))
+    planning = planning_rows(2_500, robots=(2,), repeats=1) if args.quick else planning_rows()
+    print()
+    print(planning_summary(planning))
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "explorer_rows.json").write_text(json.dumps(rows, indent=1))
+        (args.out / "explorer_rows.json").write_text(
+            json.dumps({"missions": rows, "planning": planning}, indent=1))
     return 0
 
 

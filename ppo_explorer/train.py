@@ -25,6 +25,17 @@ the robot's coverage tour in SG, greedy nearest-unexplored in OG) are imitated f
 (cross-entropy on its action, a few epochs); PPO then has to find where leaving the
 tour pays. Set ``--bc-decisions 0`` for pure PPO.
 
+Imitation sees only the planner's own decisions, never a state after leaving the tour,
+so a policy that left it once had no example of coming back: on 0.5 m office floors
+of 1,800 nodes (k = 4) policies trained without more made the same first deviations
+as the planner's tour would not, then went on greedily, up to 14 to 19 % slower than
+the planner on one floor in six (``bench_explorers``' "same tours" column). PPO's loss
+therefore has a tour-keeping term, ``tour_coef`` times the cross-entropy of the tour's
+next node on the policy's *own* SG decisions: the DAgger idea (Ross, Gordon and
+Bagnell, 2011: label the states the learner visits with the expert's action) with the
+tour as the expert. The advantage term still pays for leaving the tour where that
+shortens the mission, against a known price.
+
 Curriculum
 ----------
 Training instances come from a pool (:mod:`ppo_explorer.core.instances`) that is rebuilt at
@@ -70,14 +81,18 @@ from tqdm import tqdm
 from ppo_explorer.core.baselines import TourFollower
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
 from ppo_explorer.core.features import (
+    CANDIDATE_FEATURES,
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
     candidate_features,
     global_features,
 )
-from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, Instance, make_instance
+from ppo_explorer.core.instances import ALL_FAMILIES, FAMILIES, SEED_RANGES, Instance, make_instance
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 from ppo_explorer.train_board import BoardWriter
+
+#: Column of the ``tour_next`` feature: the tour-keeping term's target.
+TOUR_NEXT_COLUMN = CANDIDATE_FEATURES.index("tour_next")
 
 LOG_FIELDS = (
     "update", "global_step", "wall_s", "steps_per_s", "stage", "learning_rate",
@@ -102,7 +117,7 @@ class Stage:
 DEFAULT_CURRICULUM = (
     Stage(0.0, 20, 80),
     Stage(0.3, 40, 250),
-    Stage(0.65, 80, 450),
+    Stage(0.65, 80, 600, families=ALL_FAMILIES),
 )
 
 
@@ -141,6 +156,9 @@ class TrainConfig:
     bc_decisions: int = 30_000
     """Planner decisions imitated before PPO (0: none)."""
     bc_epochs: int = 4
+    tour_coef: float = 0.5
+    """Weight of the tour-keeping term of PPO's loss (0: none): cross-entropy of the
+    tour's next node on the policy's own SG decisions (module docstring)."""
     pool_size: int = 32
     """Training instances held at once."""
     pool_refresh: int = 2
@@ -234,7 +252,7 @@ class InstancePool:
         n = int(self.rng.integers(stage.n_min, stage.n_max + 1))
         k = int(stage.robots[int(self.rng.integers(len(stage.robots)))])
         mode = "SG" if (k > 1 and self.rng.random() < self.config.sg_fraction) else "OG"
-        clustered = family == "building" and self.rng.random() < self.config.clustered_fraction
+        clustered = family in ("building", "office") and self.rng.random() < self.config.clustered_fraction
         self._next_seed += 1
         return make_instance(family, n, k, mode, self._next_seed * 7, clustered_starts=clustered)
 
@@ -292,7 +310,7 @@ def validation_set(config: TrainConfig) -> list[Instance]:
     rng = np.random.default_rng(SEED_RANGES["validation"] + config.seed)
     instances = []
     for i in range(config.eval_instances):
-        family = FAMILIES[i % len(FAMILIES)]
+        family = stage.families[i % len(stage.families)]
         k = stage.robots[i % len(stage.robots)]
         mode = "SG" if k > 1 and i % 2 else "OG"
         n = int(rng.integers(stage.n_min, stage.n_max + 1))
@@ -564,6 +582,9 @@ class Trainer:
                     v_loss = 0.5 * ((new_val - b_ret[idx]) ** 2).mean()
                 entropy = ent.mean()
                 loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+                if cfg.tour_coef:
+                    tour_loss = self._tour_loss(b_cand[idx], b_mask[idx], b_glob[idx])
+                    loss = loss + cfg.tour_coef * tour_loss
                 self.optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
@@ -575,6 +596,16 @@ class Trainer:
                 "approx_kl": float(np.mean(kls)), "clipfrac": float(np.mean(clipfracs)),
                 "explained_variance": explained_variance(values.reshape(-1), returns.reshape(-1)),
                 "epochs_run": epochs_run}
+
+    def _tour_loss(self, cand: torch.Tensor, mask: torch.Tensor, glob: torch.Tensor) -> torch.Tensor:
+        """Mean cross-entropy of the tour's next node (``tour_next``) over the decisions
+        that have one (SG with a tour); 0 when none has."""
+        on_tour = cand[..., TOUR_NEXT_COLUMN] > 0.5
+        has = on_tour.any(dim=1)
+        if not bool(has.any()):
+            return torch.zeros(())
+        logits = self.policy(cand[has], mask[has], glob[has])
+        return nn.functional.cross_entropy(logits, on_tour[has].float().argmax(dim=1))
 
     def _say(self, text: str) -> None:
         if not self.config.quiet:

@@ -15,6 +15,13 @@ Families (generators of :mod:`spectral_allocator.core.generators`)
 ``geometric``  random geometric graphs (``random_geometric_graph``)
 ``grid``       8-connected grids with obstacles (``obstacle_grid_graph``)
 ``building``   floor plans with rooms, corridors and doors (``building``)
+``office``     office floors with doors at random offsets and widths, furniture and
+               rooms of random sizes (:func:`~spectral_allocator.core.office_plans.office_plan`,
+               a map_server-style occupancy grid) turned into a graph of
+               :data:`OFFICE_CELL_M` cells (:func:`office_graph`); the smallest floor the
+               generator makes (9.2 m deep) has about 250 nodes, so smaller ``n`` gets that.
+               Not one of :data:`FAMILIES` (the team benchmark's four); training's last
+               curriculum stage uses it.
 
 Per instance of seed ``s``: the graph from ``s``, starts from ``s + 1``
 (:func:`~spectral_allocator.core.generators.random_starts`), ``max(1, round(0.02 n))``
@@ -45,8 +52,17 @@ from spectral_allocator.core.generators import (
 )
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.matching import match_to_starts
+from spectral_allocator.core.occupancy_graph import GraphRecipe
+from spectral_allocator.core.office_plans import office_plan
 
 FAMILIES = ("random", "geometric", "grid", "building")
+#: Every family :func:`make_graph` makes.
+ALL_FAMILIES = (*FAMILIES, "office")
+#: Cell size (m) of the ``office`` family's graphs.
+OFFICE_CELL_M = 0.5
+#: Graph nodes per square metre of an office floor at :data:`OFFICE_CELL_M` (walls,
+#: furniture and the unknown margin taken off; measured on the generator's floors).
+OFFICE_NODES_PER_M2 = 3.0
 
 #: Disjoint seed ranges: training never sees a validation or benchmark instance.
 SEED_RANGES = {"train": 0, "validation": 10_000_000, "heldout": 20_000_000}
@@ -146,7 +162,23 @@ def make_graph(family: str, n: int, seed: int) -> tuple[MapGraph, tuple[float, f
     if family == "building":
         plan = building(n, seed)
         return plan.graph, plan.plan.entrance_xy
-    raise ValueError(f"family: {family!r} is not one of {FAMILIES}")
+    if family == "office":
+        return office_graph(n, seed)
+    raise ValueError(f"family: {family!r} is not one of {ALL_FAMILIES}")
+
+
+def office_graph(n: int, seed: int) -> tuple[MapGraph, tuple[float, float]]:
+    """An office floor of about ``n`` nodes (at least the generator's smallest, about
+    250) of aspect ratio uniform in [1.2, 1.8], its graph at :data:`OFFICE_CELL_M` and
+    its entrance."""
+    aspect = np.random.default_rng(seed).uniform(1.2, 1.8)
+    area = n / OFFICE_NODES_PER_M2
+    height = max(9.2, float(np.sqrt(area / aspect)))   # 9 m: one corridor and its two rows
+    width = max(8.0, area / height)
+    plan = office_plan(width, height, seed)
+    graph, _ = GraphRecipe(cell_size=OFFICE_CELL_M).build(plan.grid, resolution=plan.resolution,
+                                                          origin=plan.origin)
+    return graph, plan.entrance_xy
 
 
 def region_labels(graph: MapGraph, starts: np.ndarray, seed: int, *, balance: str = "nodes",

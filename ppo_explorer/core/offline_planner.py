@@ -28,7 +28,8 @@ two plans of the same region may differ (by about 0.1 % of the length there).
 
 The metric closure grows as ``m**2`` in the region size ``m``, so regions of more than
 ``fast_max`` points use a documented cheaper variant, **cluster-first**: clusters of
-about :data:`CLUSTER_NODES` nodes (at most ``max_exact - 1``) grown through the
+about :data:`CLUSTER_NODES` nodes (:data:`FAST_CLUSTER_NODES` when fast-tsp walks them;
+at most ``max_exact - 1`` clusters) grown through the
 region's own graph from k-means seeds (each node joins the seed nearest to it *through
 the region*, so a cluster does not reach across a wall into the next room), the same
 path search orders the clusters' seeds over their metric closure, and each cluster is
@@ -39,8 +40,14 @@ crossed walls: on the shipped office map at 0.5 m (regions of about 1,900 nodes,
 through the graph and 1.06x for the exact route (which takes 10 to 15 s per region
 there); greedy was 1.17x. The seeds' order and the clusters' walks are fast-tsp's paths
 too (a walk within :data:`FAST_TOUR_MIN_S`) unless ``fast_max`` is at most ``max_exact``:
-a 5,000-node region of a building then takes 0.7 s instead of 4.4 to 5 s (the numpy
-2-opt / Or-opt of 125 clusters), for a route 1.5 to 3 % shorter. The route's quality is
+a 5,000-node region of a building then takes 0.21 s instead of 4.4 to 5 s (the numpy
+2-opt / Or-opt of 125 clusters of 40), for a route 3 to 5 % shorter. fast-tsp walks
+larger clusters well within that budget, and fewer clusters mean fewer seeds to order
+and fewer walks: clusters of 40, 80, 120 and 160 took 0.58 to 0.71, 0.26 to 0.31, 0.21
+to 0.26 and 0.20 to 0.26 s on two 5,200-node building regions and two 6,400-node
+office floors (0.5 m), for routes of 2939 / 2895 / 2865 / 2856 m, 3018 / 2942 / 2924 /
+2864 m, 3375 / 3322 / 3340 / 3428 m and 3351 / 3358 / 3363 / 3438 m (2026-12-18, a
+script in /tmp, training sharing the machine); 120 is the size kept. The route's quality is
 lower than a full TSP's; it is followed with the same rules.
 
 Following routes (:func:`follow_routes`)
@@ -94,6 +101,8 @@ FAST_TOUR_MIN_S = 0.001
 CHRISTOFIDES_MAX_NODES = 200
 #: Nodes per cluster of the large-region variant (its clusters are routed like small regions).
 CLUSTER_NODES = 40
+#: Nodes per cluster when fast-tsp walks the clusters (module docstring).
+FAST_CLUSTER_NODES = 120
 #: Rounds of (2-opt pass, Or-opt pass) at most; they stop earlier when nothing moves.
 MAX_LOCAL_SEARCH_ROUNDS = 30
 
@@ -247,6 +256,14 @@ def _or_opt(dist: np.ndarray, path: np.ndarray, longest: int = 3) -> bool:
     return moved
 
 
+def planner_variant(points: int, max_exact: int = TSP_EXACT_MAX_NODES,
+                    fast_max: int = FAST_TOUR_MAX_NODES) -> str:
+    """Which search :func:`region_route` runs on ``points`` points (the start included)."""
+    if points <= max_exact:
+        return "2-opt / Or-opt"
+    return "fast-tsp" if points <= fast_max else "cluster-first"
+
+
 def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
                  max_exact: int = TSP_EXACT_MAX_NODES, christofides_max: int = CHRISTOFIDES_MAX_NODES,
                  rounds: int = MAX_LOCAL_SEARCH_ROUNDS, fast_max: int = FAST_TOUR_MAX_NODES,
@@ -310,17 +327,18 @@ def region_route(graph: MapGraph, nodes, start: int, *, seed: int = 0,
             return _fast_path_from_start(dist, budget_s)
         return _path_from_start(dist, christofides_max, rounds)
 
-    return _rooms_first_route(graph, int(start), others, max_exact, path, tables, seed)
+    cluster_nodes = FAST_CLUSTER_NODES if fast_max > max_exact else CLUSTER_NODES
+    return _rooms_first_route(graph, int(start), others, max_exact, path, tables, seed, cluster_nodes)
 
 
 def _rooms_first_route(graph: MapGraph, start: int, others: np.ndarray, max_exact: int,
-                       path, tables, seed: int) -> list[np.ndarray]:
+                       path, tables, seed: int, cluster_nodes: int = CLUSTER_NODES) -> list[np.ndarray]:
     """The large-region variant (module docstring): clusters grown through the region's
     own graph, ordered by a route over their seeds, each walked by its own route
     (``path``: a distance matrix -> a short path from index 0)."""
     sub = graph.adjacency[others][:, others].tocsr()
     pos = graph.positions[others]
-    count = int(min(max_exact - 1, max(2, math.ceil(others.size / CLUSTER_NODES))))
+    count = int(min(max_exact - 1, max(2, math.ceil(others.size / cluster_nodes))))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "one of the clusters is empty": fewer seeds then
         centroids, _ = kmeans2(pos, count, minit="++", seed=seed)
@@ -334,25 +352,33 @@ def _rooms_first_route(graph: MapGraph, start: int, others: np.ndarray, max_exac
         nearest[lost] = seeds[cKDTree(pos[seeds]).query(pos[lost])[1]]
     cluster = np.searchsorted(seeds, nearest)
     order = path(_closure(graph, np.concatenate([[start], others[seeds]]), tables))
+    # The region's nodes by cluster: each cluster's own graph is then a contiguous block
+    # (a slice, not a fancy index per cluster: 0.8 ms -> 0.2 ms per cluster).
+    by_cluster = np.argsort(cluster, kind="stable")
+    bounds = np.searchsorted(cluster[by_cluster], np.arange(seeds.size + 1))
+    blocks = sub[by_cluster][:, by_cluster].tocsr()
     route, here = [np.array([start])], graph.positions[start]
     for c in (i - 1 for i in order[1:]):
-        members = np.flatnonzero(cluster == c)
+        a, b = int(bounds[c]), int(bounds[c + 1])
+        members = by_cluster[a:b]
         entry = int(np.argmin(((pos[members] - here) ** 2).sum(axis=1)))
-        members = np.concatenate([members[entry:entry + 1], np.delete(members, entry)])
-        walk = members[path(_local_closure(sub, pos, members), FAST_TOUR_MIN_S)]
+        local = np.concatenate([[entry], np.delete(np.arange(b - a), entry)])
+        dist = _local_closure(blocks[a:b, a:b], pos[members])[np.ix_(local, local)]
+        walk = members[local[path(dist, FAST_TOUR_MIN_S)]]
         route.extend(others[walk][:, None])
         here = pos[walk[-1]]
     return route
 
 
-def _local_closure(sub, pos: np.ndarray, members: np.ndarray) -> np.ndarray:
-    """Shortest-path distances between ``members`` through their own cluster's graph;
-    pairs it does not connect get a detour-sized stand-in (3x the straight line plus
-    the longest connected pair) rather than inf, which the local search cannot weigh."""
-    dist = csgraph.dijkstra(sub[members][:, members], directed=False)
+def _local_closure(block, pos: np.ndarray) -> np.ndarray:
+    """Shortest-path distances between a cluster's members (positions ``pos``) through
+    their own graph ``block``; pairs it does not connect get a detour-sized stand-in (3x
+    the straight line plus the longest connected pair) rather than inf, which the local
+    search cannot weigh."""
+    dist = csgraph.dijkstra(block, directed=False)
     missing = ~np.isfinite(dist)
     if missing.any():
-        straight = np.sqrt(((pos[members][:, None] - pos[members][None]) ** 2).sum(axis=2))
+        straight = np.sqrt(((pos[:, None] - pos[None]) ** 2).sum(axis=2))
         dist[missing] = 3.0 * straight[missing] + (dist[~missing].max() if (~missing).any() else 0.0)
     return dist
 

@@ -38,3 +38,14 @@ def test_partitions_are_computed_once_per_kind():
 def test_greedy_makespan_is_measured_on_request():
     inst = make_instance("random", 30, 2, "SG", 1)
     assert inst.greedy_makespan_s >= inst.lower_bound_s * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("n", [100, 600])
+def test_office_instances_are_connected_floors_of_about_the_size_asked(n):
+    from scipy.sparse import csgraph
+
+    inst = make_instance("office", n, 3, "SG", 11, with_greedy=False)
+    assert csgraph.connected_components(inst.graph.adjacency, directed=False)[0] == 1
+    # The generator's smallest floor (9.2 m deep) has about 250 nodes; larger ones scale.
+    assert 150 <= inst.num_nodes <= max(1.6 * n, 400)
+    assert set(np.unique(inst.labels).tolist()) == {0, 1, 2}
