@@ -90,6 +90,7 @@ from ppo_explorer.core.features import (
 from ppo_explorer.core.instances import ALL_FAMILIES, FAMILIES, SEED_RANGES, Instance, make_instance
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 from ppo_explorer.train_board import BoardWriter
+from ppo_explorer.train_plots import plot_learning_curve
 
 #: Column of the ``tour_next`` feature: the tour-keeping term's target.
 TOUR_NEXT_COLUMN = CANDIDATE_FEATURES.index("tour_next")
@@ -623,38 +624,6 @@ def _git_commit() -> str:
                               cwd=Path(__file__).parent, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def plot_learning_curve(log_path: Path, png_path: Path) -> Path:
-    """Training return, makespan ratios and validation ratio against decisions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with log_path.open() as handle:
-        rows = list(csv.DictReader(handle))
-    steps = np.array([float(r["global_step"]) for r in rows])
-    col = lambda name: np.array([float(r[name]) for r in rows])  # noqa: E731
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    top.plot(steps, col("makespan_over_greedy"), label="training episodes: makespan / greedy", alpha=0.6)
-    val = col("val_makespan_over_planner")
-    keep = np.isfinite(val)
-    top.plot(steps[keep], val[keep], "o-",
-             label="validation (arg-max policy): makespan / online planner (greedy in OG)")
-    top.axhline(1.0, color="grey", lw=0.8, ls="--")
-    top.set_ylabel("makespan ratio")
-    top.legend(loc="upper right")
-    bottom.plot(steps, col("explained_variance"), label="explained variance")
-    bottom.plot(steps, col("approx_kl") * 100, label="approx KL x 100")
-    bottom.plot(steps, col("clipfrac"), label="clip fraction")
-    bottom.set_xlabel("decisions")
-    bottom.legend(loc="upper right")
-    fig.suptitle("PPO explorer training")
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
-    plt.close(fig)
-    return png_path
 
 
 # --------------------------------------------------------------------------- CLI

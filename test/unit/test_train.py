@@ -158,3 +158,23 @@ def test_bad_flags_are_refused(capsys):
     with pytest.raises(SystemExit):
         main(["--gamma", "1.5"])
     assert "--gamma" in capsys.readouterr().err
+
+
+def test_the_tour_keeping_term_is_the_cross_entropy_of_the_tour_s_next_node(tmp_path):
+    from ppo_explorer.core.features import NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES
+    from ppo_explorer.train import TOUR_NEXT_COLUMN
+
+    trainer = Trainer(config_from_args(build_parser().parse_args([*TINY, "--out", str(tmp_path / "run")])))
+    rng = np.random.default_rng(3)
+    cand = torch.from_numpy(rng.random((4, 16, NUM_CANDIDATE_FEATURES), dtype=np.float32))
+    cand[..., TOUR_NEXT_COLUMN] = 0.0
+    mask = torch.ones(4, 16, dtype=torch.bool)
+    glob = torch.from_numpy(rng.random((4, NUM_GLOBAL_FEATURES), dtype=np.float32))
+    # No decision with a tour (OG): no term.
+    assert float(trainer._tour_loss(cand, mask, glob)) == 0.0
+    # Decisions 1 and 3 have a tour whose next node is candidate 5 and 2.
+    cand[1, 5, TOUR_NEXT_COLUMN] = cand[3, 2, TOUR_NEXT_COLUMN] = 1.0
+    with torch.no_grad():
+        logp = torch.log_softmax(trainer.policy(cand, mask, glob), dim=1)
+        want = -(logp[1, 5] + logp[3, 2]) / 2
+        assert float(trainer._tour_loss(cand, mask, glob)) == pytest.approx(float(want), rel=1e-5)
