@@ -22,6 +22,16 @@ Prints, per (family, k), the medians of policy / planner, policy / greedy, polic
 bound and planner / greedy, and the planner's route-planning seconds per robot (apart:
 it is no part of a decision's latency).
 
+Then the same floors with the world not as planned: robot 0 runs at
+:data:`SLOW_FACTOR` times the speed the regions and the routes were made for (a
+slipping wheel, debris; nobody knows in advance). The offline planner follows its
+routes regardless (``planner``); the online methods run as a mission does, with the
+coordinator's default reallocation (``donor``, :func:`ppo_explorer.bench.reallocation_hook`:
+a robot done with its region takes half of the most loaded one's remainder): the
+online planner (:class:`~ppo_explorer.core.baselines.TourFollower`) and the policy,
+each also without it. Prints the medians of each over the offline planner's makespan,
+per (family, k), and the reallocations per mission.
+
 Then tour planning alone (:func:`planning_rows`): one robot's tour of a region of a
 held-out 10,000-node building (k = 8, 4 and 2: regions of about 1,250, 2,500 and 5,000
 nodes, the last cluster-first), as :func:`~ppo_explorer.core.tours.plan_tour` plans it
@@ -41,8 +51,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ppo_explorer.bench import reallocation_hook
 from ppo_explorer.bench_regions import FAMILIES, QUICK_SIZES, ROBOTS, SEED_BASE, explore, floor, team
-from ppo_explorer.core.baselines import run_mission
+from ppo_explorer.core.baselines import TourFollower, run_mission
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
@@ -53,6 +64,12 @@ from ppo_explorer.core.tours import plan_tour, tours_from_routes
 from spectral_allocator.core.generators import building
 
 EXPLORERS = ("greedy", "planner", "policy", "policy_shared")
+#: Speed of robot 0 over the speed it was planned for, in the disturbed missions.
+SLOW_FACTOR = 0.5
+#: The disturbed missions: (column, explorer, with reallocation).
+DISTURBED = (("slow_planner", None, False), ("slow_planner_online", "planner", False),
+             ("slow_planner_realloc", "planner", True), ("slow_policy", "policy", False),
+             ("slow_policy_realloc", "policy", True))
 
 
 def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -> dict:
@@ -76,7 +93,35 @@ def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -
     engine = ExplorationEngine(graph, starts, speeds, mode="SG", labels=labels, tables=tables, seed=seed)
     engine.enable_tours(initial_routes=tours_from_routes(routes))
     row["policy_shared"] = run_mission(engine, chooser).makespan_s
+    actual = speeds.copy()
+    actual[0] *= SLOW_FACTOR
+    for column, explorer, realloc in DISTURBED:
+        if explorer is None:
+            row[column] = follow_routes(graph, starts, actual, routes, tables=tables).makespan_s
+            continue
+        calls = [0]
+        engine = ExplorationEngine(graph, starts, actual, mode="SG", labels=labels, tables=tables, seed=seed,
+                                   on_idle=reallocation_hook("donor", seed, calls) if realloc else None)
+        row[column] = run_mission(engine, chooser if explorer == "policy" else TourFollower()).makespan_s
+        row[column + "_reallocations"] = calls[0]
     return row
+
+
+def disturbed_summary(rows: list[dict]) -> str:
+    """The disturbed missions' table (module docstring)."""
+    lines = ["| family | k | online planner / offline | online planner + realloc / offline "
+             "| policy / offline | policy + realloc / offline | reallocations per mission (policy) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    cells = sorted({(r["family"], r["k"]) for r in rows})
+    for family, k in [*cells, ("all", "all")]:
+        cell = [r for r in rows if family == "all" or (r["family"] == family and r["k"] == k)]
+        ratio = {column: statistics.median(r[column] / r["slow_planner"] for r in cell)
+                 for column, _, _ in DISTURBED}
+        lines.append(f"| {family} | {k} | {ratio['slow_planner_online']:.3f} "
+                     f"| {ratio['slow_planner_realloc']:.3f} "
+                     f"| {ratio['slow_policy']:.3f} | {ratio['slow_policy_realloc']:.3f} "
+                     f"| {statistics.mean(r['slow_policy_realloc_reallocations'] for r in cell):.1f} |")
+    return "\n".join(lines)
 
 
 def planning_rows(n_target: int = 10_000, robots=(8, 4, 2), repeats: int = 3) -> list[dict]:
@@ -159,6 +204,8 @@ def main(argv=None) -> int:
     rows = [instance_row(family, k, seed, chooser, args.quick)
             for family, k, seed in tqdm(jobs, desc="instances", unit="floor", file=sys.stderr)]
     print(summary(rows))
+    print(f"\nrobot 0 at {SLOW_FACTOR} x the speed planned for, over the offline planner's makespan:\n")
+    print(disturbed_summary(rows))
     planning = planning_rows(2_500, robots=(2,), repeats=1) if args.quick else planning_rows()
     print()
     print(planning_summary(planning))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from ppo_explorer.bench_explorers import instance_row, main, summary
+from ppo_explorer.bench_explorers import disturbed_summary, instance_row, main, summary
 from ppo_explorer.bench_regions import SEED_BASE
 from ppo_explorer.core.choosers import make_chooser
 
@@ -17,6 +17,14 @@ def test_every_explorer_completes_a_small_office_no_faster_than_the_bound():
     assert row["planner_planning_s"] > 0
     table = summary([row, dict(row, k=4)])
     assert "| office | 3 | 1 |" in table and "| all | all | 2 |" in table
+    # Robot 0 at half speed: the routes followed regardless take longer than as planned,
+    # and reallocation (a robot done takes part of the slow one's remainder) wins time back.
+    assert row["slow_planner"] > row["planner"]
+    for column in ("slow_planner_online", "slow_planner_realloc", "slow_policy", "slow_policy_realloc"):
+        assert math.isfinite(row[column]) and row[column] >= row["lower_bound_s"] - 1e-9, column
+    assert row["slow_policy_realloc_reallocations"] >= 1
+    assert row["slow_policy_realloc"] < row["slow_policy"]
+    assert "| office | 3 |" in disturbed_summary([row])
 
 
 def test_the_command_refuses_greedy_as_the_policy():
