@@ -399,7 +399,7 @@ class ExplorationEngine:
                              f"(robot {robot} has {nodes.size} candidates)")
         _, _, _, pred, source = self._cache
         goal = int(nodes[index])
-        path = self.tables.path(pred, source, goal)
+        path = self.tables.path_or_search(pred, source, goal)
         cum = np.cumsum(self.tables.edge_lengths(source, path))
         start_time = self.time_s
         times = start_time + cum / self.speeds[robot]

@@ -131,6 +131,14 @@ class GraphTables:
         nodes.reverse()
         return np.array(nodes, dtype=np.int64)
 
+    def path_or_search(self, predecessors: np.ndarray, source: int, target: int) -> np.ndarray:
+        """:meth:`path`; when ``predecessors`` (a bounded search from ``source``) does not
+        reach ``target``, from an unbounded search: the same path a search bounded far
+        enough would give (a bounded Dijkstra settles its nodes as the unbounded one)."""
+        if target != source and predecessors[target] < 0:
+            predecessors = self.from_source(source)[1]
+        return self.path(predecessors, source, target)
+
     def edge_lengths(self, source: int, path: np.ndarray) -> np.ndarray:
         """Lengths (m) of the edges source -> path[0] -> ... -> path[-1]."""
         before = np.empty_like(path)

@@ -123,6 +123,8 @@ class TourBook:
         self.target: list[int | None] = [None] * self.num_robots
         self.planning_s = 0.0
         self.plans = 0
+        #: (tour node, its bounded distance row) per robot (:meth:`_distance_from`).
+        self._target_rows: list[tuple[int, np.ndarray] | None] = [None] * self.num_robots
 
     def reset(self, initial_routes=None) -> None:
         """A new episode: the tours planned at the robots' first decisions of an earlier
@@ -231,16 +233,30 @@ class TourBook:
         self.target[robot] = target
         if target is None or (nodes == target).any():
             return nodes, dist, pred
-        if not np.isfinite(row[target]):   # beyond a bounded search: search farther
-            gap = float(np.hypot(*(self.graph.positions[target] - self.graph.positions[source])))
-            limit = 2.0 * gap + 2.0 * self.tables.spacing
-            while True:
-                row, pred = self.tables.from_source(source, limit)
-                if np.isfinite(row[target]):
-                    break
-                limit *= 4.0
+        distance = float(row[target])
+        if not np.isfinite(distance):   # beyond the candidates' bounded search
+            distance = self._distance_from(robot, target, source)
         keep = min(nodes.size, candidate_k - 1)
-        return (np.append(nodes[:keep], target), np.append(dist[:keep], float(row[target])), pred)
+        return np.append(nodes[:keep], target), np.append(dist[:keep], distance), pred
+
+    def _distance_from(self, robot: int, target: int, source: int) -> float:
+        """Path distance (m) from ``source`` to the tour node ``target`` beyond the
+        candidates' search, from a search rooted at ``target`` and bounded (first at
+        twice the straight line, then 4x farther); kept per robot, since a robot that
+        does not go to its tour node has the same one at its next decisions. The leg's
+        path, should the robot go there, comes from its own search
+        (:meth:`~ppo_explorer.core.graph_tables.GraphTables.path_or_search`)."""
+        kept = self._target_rows[robot]
+        if kept is not None and kept[0] == target and np.isfinite(kept[1][source]):
+            return float(kept[1][source])
+        gap = float(np.hypot(*(self.graph.positions[target] - self.graph.positions[source])))
+        limit = 2.0 * gap + 2.0 * self.tables.spacing
+        while True:
+            row, _ = self.tables.from_source(target, limit)
+            if np.isfinite(row[source]):
+                self._target_rows[robot] = (target, row)
+                return float(row[source])
+            limit *= 4.0
 
     def ahead(self, robot: int, todo: np.ndarray) -> np.ndarray:
         """The nodes of ``robot``'s tour from its position on that are still in ``todo``
