@@ -55,8 +55,7 @@ def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: i
               seed: int = 0) -> list[np.ndarray]:
     """The tour of ``nodes`` from ``source``: segments in visiting order, ``source``'s
     own segment dropped (module docstring)."""
-    route = region_route(graph, nodes, int(source), seed=seed, tables=tables)
-    return [segment for segment in route[1:] if segment.size]
+    return tours_from_routes([region_route(graph, nodes, int(source), seed=seed, tables=tables)])[0]
 
 
 def tours_from_routes(routes) -> list[list[np.ndarray]]:
