@@ -55,11 +55,12 @@ from spectral_allocator.core.balance import (
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.kmeans import kmeans, nearest_centroid
 from spectral_allocator.core.matching import assign, match_to_starts
+from spectral_allocator.core.multilevel import coarsest_of, hierarchy, uncoarsen
 from spectral_allocator.core.refine import (
     balance_cut_aware,
     diffuse_balance,
-    fm_passes,
-    refine_cut,
+    polish,
+    relax,
 )
 from spectral_allocator.core.spectral import (
     AUTO_MULTILEVEL_ABOVE,
@@ -443,8 +444,11 @@ def _share_robots(component, count, weights, start_nodes, k):
 
 
 def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_region, tolerance,
-                        solver, coarse_nodes, refine=True, budget=None):
-    """Allocate one connected graph; returns (local labels 0..k-1, solver used)."""
+                        solver, coarse_nodes, refine=True, budget=None, cut_weights=None):
+    """Allocate one connected graph; returns (local labels 0..k-1, solver used).
+
+    ``cut_weights`` (default: each edge counts 1) is what the refinement's cut
+    measures: a coarse level's edge counts when this partitions one."""
     k = len(robots)
     n = graph.num_nodes
     capacities = np.array([robot.capacity for robot in robots])
@@ -461,6 +465,12 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
     if solver == "auto":
         solver = "multilevel" if n > AUTO_MULTILEVEL_ABOVE else "arpack"
     anchors = starts if start_in_region else None
+    if refine and solver == "multilevel":
+        levels = hierarchy(graph.adjacency, affinity, weights, graph.positions, anchors=anchors)
+        if len(levels) > 1:
+            return _allocate_multilevel(levels, robots, starts, targets, seed=seed,
+                                        start_in_region=start_in_region, tolerance=tolerance,
+                                        budget=budget or RefineBudget(None)), solver
 
     labels, solver = _cluster_with_fallback(affinity, weights, k, solver, seed=seed,
                                             coarse_nodes=coarse_nodes)
@@ -473,7 +483,27 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
                                        anchors=anchors, tolerance=tolerance)
         return balanced, solver
     return _refined(graph.adjacency, labels, balanced, weights, targets, anchors,
-                    tolerance, budget or RefineBudget(None)), solver
+                    tolerance, budget or RefineBudget(None), cut_weights), solver
+
+
+def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_region, tolerance,
+                         budget):
+    """Partition the coarsest of ``levels`` as any graph is partitioned (arpack, the
+    refined starts, the relaxation; its edge counts as the cut), then carry the
+    labels down (:func:`~spectral_allocator.core.multilevel.uncoarsen`)."""
+    coarse = levels[-1]
+    graph = MapGraph(positions=coarse.positions, adjacency=coarse.lengths,
+                     node_ids=tuple(range(coarse.num_nodes)), node_weights=coarse.node_weights)
+    labels, _ = _allocate_component(
+        graph, robots, [coarsest_of(levels, start) for start in starts], seed=seed,
+        start_in_region=start_in_region, tolerance=tolerance, solver="arpack",
+        coarse_nodes=coarse.num_nodes, budget=budget, cut_weights=coarse.cut_weights)
+    deadline = budget.start()
+    try:
+        return uncoarsen(levels, labels, targets, anchors=starts if start_in_region else None,
+                         tolerance=tolerance, deadline=deadline)
+    finally:
+        budget.stop()
 
 
 class RefineBudget:
@@ -498,7 +528,8 @@ class RefineBudget:
             self.left_s = max(0.0, self.left_s - (time.monotonic() - self._started))
 
 
-def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget):
+def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget,
+             cut_weights=None):
     """The lowest-cut of the refined balanced starts (module docstring, step 5); a start
     that ends out of tolerance or in pieces loses to one that does not.
 
@@ -508,38 +539,38 @@ def _refined(adjacency, clustered, balanced, weights, targets, anchors, toleranc
     deadline = budget.start()
     try:
         return _refined_until(adjacency, clustered, balanced, weights, targets, anchors,
-                              tolerance, deadline)
+                              tolerance, deadline, cut_weights)
     finally:
         budget.stop()
 
 
 def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, tolerance,
-                   deadline):
+                   deadline, cut_weights=None):
     k = targets.size
-    options = dict(anchors=anchors, tolerance=tolerance)
+    options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
     several = adjacency.shape[0] <= HARMONIC_MAX_NODES
 
     def harmonic_start():
-        return rebalance(adjacency, clustered, weights, targets, potential="harmonic", **options)
+        return rebalance(adjacency, clustered, weights, targets, potential="harmonic",
+                         anchors=anchors, tolerance=tolerance)
 
     def grown_start():
         grown = repair_connectivity(adjacency, clustered, weights, k, anchors=anchors,
                                     targets=targets)
         return balance_cut_aware(adjacency, grown, weights, targets, **options)
 
-    coo = sp.triu(adjacency, k=1).tocoo()
+    coo = sp.triu(adjacency if cut_weights is None else cut_weights, k=1).tocoo()
+    edge_cut = np.ones(coo.nnz) if cut_weights is None else coo.data
 
     def score(labels):
         broken = np.any(pieces_per_region(adjacency, labels, k) != 1)
         return (bool(broken), bool(_deviation(labels, weights, targets) > tolerance + 1e-12),
-                int(np.count_nonzero(labels[coo.row] != labels[coo.col])))
+                float(edge_cut[labels[coo.row] != labels[coo.col]].sum()))
 
     passes = {} if several else dict(passes=LARGE_GRAPH_FM_PASSES)
 
     def polished(start):
-        greedy = refine_cut(adjacency, start, weights, targets, **options, deadline=deadline)
-        return fm_passes(adjacency, greedy, weights, targets, **options, **passes,
-                         deadline=deadline)
+        return polish(adjacency, start, weights, targets, **options, **passes, deadline=deadline)
 
     began = time.monotonic()
     best = polished(balanced)
@@ -555,6 +586,8 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
         # guarantee comes first) and polish it again while time is left.
         best = min(best, polished(diffuse_balance(adjacency, best, weights, targets, **options)),
                    key=score)
+    if several:
+        best = relax(adjacency, best, weights, targets, score=score, **options, deadline=deadline)
     return best
 
 

@@ -463,6 +463,66 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     return np.asarray(labels_list, dtype=np.int64)
 
 
+def polish(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+           targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+           cut_weights: sp.csr_matrix | None = None, passes: int = FM_PASSES,
+           deadline: float | None = None) -> np.ndarray:
+    """:func:`refine_cut`, then :func:`fm_passes`: connected regions within
+    ``tolerance`` stay so, with a cut no higher."""
+    options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights,
+                   deadline=deadline)
+    greedy = refine_cut(adjacency, labels, node_weights, targets, **options)
+    return fm_passes(adjacency, greedy, node_weights, targets, passes=passes, **options)
+
+
+def balance_within(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+                   targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+                   cut_weights: sp.csr_matrix | None = None) -> np.ndarray:
+    """Connected regions brought within ``tolerance``: :func:`balance_cut_aware`, and
+    :func:`diffuse_balance` where that leaves a region out."""
+    options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
+    labels = balance_cut_aware(adjacency, labels, node_weights, targets, **options)
+    if np.max(np.abs(region_weights(labels, node_weights, targets.size) - targets)
+              / targets) > tolerance + EPS:
+        labels = diffuse_balance(adjacency, labels, node_weights, targets, **options)
+    return labels
+
+
+#: The looser tolerances :func:`relax` refines within before balancing back.
+RELAX_TOLERANCES = (0.15, 0.08, 0.05)
+
+
+def relax(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
+          targets: np.ndarray, *, score, anchors=None, tolerance: float = 0.03,
+          cut_weights: sp.csr_matrix | None = None,
+          tolerances: tuple[float, ...] = RELAX_TOLERANCES,
+          deadline: float | None = None) -> np.ndarray:
+    """Refine within a looser tolerance, balance back, polish; keep it when better.
+
+    Within ``tolerance`` a border cannot pass a room: moving the room puts one
+    region over. Within 15 % it can, and the balance that follows slides a border
+    elsewhere (along a corridor, where a move costs no cut) by best-gain moves. For
+    each of ``tolerances`` in turn the best so far is polished within it, brought
+    back within ``tolerance`` (:func:`balance_within`), polished within
+    ``tolerance``, and kept if ``score`` (a key, lower is better, that counts pieces
+    and tolerance first) says it is better. Stops at ``deadline``.
+    """
+    options = dict(anchors=anchors, cut_weights=cut_weights)
+    best, best_score = labels, score(labels)
+    for loose in tolerances:
+        if deadline_passed(deadline):
+            break
+        relaxed = polish(adjacency, best, node_weights, targets, tolerance=loose, **options,
+                         deadline=deadline)
+        back = balance_within(adjacency, relaxed, node_weights, targets, tolerance=tolerance,
+                              **options)
+        back = polish(adjacency, back, node_weights, targets, tolerance=tolerance, **options,
+                      deadline=deadline)
+        if score(back) < best_score:
+            best, best_score = back, score(back)
+    return best
+
+
 def _entry(regions: _Regions, v: int, counter: int):
     links = regions.links(v)
     inside = links.pop(regions.labels[v], 0.0)
@@ -493,5 +553,6 @@ def _move(regions, v, room: float, giver: int, receiver: int):
     return pocket, nodes, weight, regions.gain(nodes, giver, receiver)
 
 
-__all__ = ["balance_cut_aware", "deadline_passed", "diffuse_balance", "fm_passes", "refine_cut"]
+__all__ = ["RELAX_TOLERANCES", "balance_cut_aware", "balance_within", "deadline_passed",
+           "diffuse_balance", "fm_passes", "polish", "refine_cut", "relax"]
 
