@@ -444,11 +444,14 @@ def _share_robots(component, count, weights, start_nodes, k):
 
 
 def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_region, tolerance,
-                        solver, coarse_nodes, refine=True, budget=None, cut_weights=None):
+                        solver, coarse_nodes, refine=True, budget=None, cut_weights=None,
+                        represents=None):
     """Allocate one connected graph; returns (local labels 0..k-1, solver used).
 
     ``cut_weights`` (default: each edge counts 1) is what the refinement's cut
-    measures: a coarse level's edge counts when this partitions one."""
+    measures, and ``represents`` (default: its own) the size of the graph whose
+    effort rules apply: a coarse level's edge counts and its fine graph's size when
+    this partitions one."""
     k = len(robots)
     n = graph.num_nodes
     capacities = np.array([robot.capacity for robot in robots])
@@ -471,6 +474,7 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
             return _allocate_multilevel(levels, robots, starts, targets, seed=seed,
                                         start_in_region=start_in_region, tolerance=tolerance,
                                         budget=budget or RefineBudget(None)), solver
+    represents = n if represents is None else represents
 
     labels, solver = _cluster_with_fallback(affinity, weights, k, solver, seed=seed,
                                             coarse_nodes=coarse_nodes)
@@ -483,7 +487,8 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
                                        anchors=anchors, tolerance=tolerance)
         return balanced, solver
     return _refined(graph.adjacency, labels, balanced, weights, targets, anchors,
-                    tolerance, budget or RefineBudget(None), cut_weights), solver
+                    tolerance, budget or RefineBudget(None), cut_weights,
+                    thorough=represents <= HARMONIC_MAX_NODES), solver
 
 
 def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_region, tolerance,
@@ -497,7 +502,8 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
     labels, _ = _allocate_component(
         graph, robots, [coarsest_of(levels, start) for start in starts], seed=seed,
         start_in_region=start_in_region, tolerance=tolerance, solver="arpack",
-        coarse_nodes=coarse.num_nodes, budget=budget, cut_weights=coarse.cut_weights)
+        coarse_nodes=coarse.num_nodes, budget=budget, cut_weights=coarse.cut_weights,
+        represents=levels[0].num_nodes)
     deadline = budget.start()
     try:
         return uncoarsen(levels, labels, targets, anchors=starts if start_in_region else None,
@@ -529,7 +535,7 @@ class RefineBudget:
 
 
 def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget,
-             cut_weights=None):
+             cut_weights=None, thorough=True):
     """The lowest-cut of the refined balanced starts (module docstring, step 5); a start
     that ends out of tolerance or in pieces loses to one that does not.
 
@@ -539,16 +545,16 @@ def _refined(adjacency, clustered, balanced, weights, targets, anchors, toleranc
     deadline = budget.start()
     try:
         return _refined_until(adjacency, clustered, balanced, weights, targets, anchors,
-                              tolerance, deadline, cut_weights)
+                              tolerance, deadline, cut_weights, thorough)
     finally:
         budget.stop()
 
 
 def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, tolerance,
-                   deadline, cut_weights=None):
+                   deadline, cut_weights=None, thorough=True):
     k = targets.size
     options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
-    several = adjacency.shape[0] <= HARMONIC_MAX_NODES
+    several = thorough
 
     def harmonic_start():
         return rebalance(adjacency, clustered, weights, targets, potential="harmonic",
