@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from spectral_allocator.core.balance import pieces_per_region, region_weights
-from spectral_allocator.core.refine import balance_within, polish, relax
+from spectral_allocator.core.balance import region_weights
+from spectral_allocator.core.refine import balance_within, polish
 
 #: The coarsest level keeps at least this many nodes: the spectral clustering and
 #: the balance run there, and a coarser one (pyamg aggregates about 8 nodes into one
@@ -45,14 +45,13 @@ from spectral_allocator.core.refine import balance_within, polish, relax
 #: about 330).
 COARSE_PARTITION_NODES = 1_000
 
-#: Graphs up to this many nodes are polished thoroughly: every level relaxed
-#: (:func:`~spectral_allocator.core.refine.relax`) and given full Fiduccia-Mattheyses
-#: passes. On bigger ones the coarser levels get :data:`BIG_GRAPH_FM_PASSES` and no
-#: relaxation, and levels above this size greedy moves only: each FM pass is a Python
-#: loop over the border, and the coarser levels made the long moves (10^6-node grid,
-#: k = 8: 11,668 cut edges in 2.7 s against 11,568 in 4.5 s with two passes there).
-RELAX_MAX_NODES = 100_000
+#: On a graph of over 1e5 nodes (``thorough=False`` in :func:`uncoarsen`) the coarser
+#: levels get this many Fiduccia-Mattheyses passes and the levels over 1e5 nodes
+#: greedy moves only: each FM pass is a Python loop over the border, and the coarser
+#: levels made the long moves (10^6-node grid, k = 8: 11,668 cut edges in 2.7 s
+#: against 11,568 in 4.5 s with two passes on the big levels).
 BIG_GRAPH_FM_PASSES = 4
+BIG_LEVEL_NODES = 100_000
 
 
 @dataclass(frozen=True)
@@ -143,15 +142,17 @@ def coarsest_of(levels: list[Level], node: int | None) -> int | None:
 
 
 def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, anchors=None,
-              tolerance: float = 0.03, deadline: float | None = None) -> np.ndarray:
+              tolerance: float = 0.03, thorough: bool = True,
+              deadline: float | None = None) -> np.ndarray:
     """Labels of the coarsest level carried down to level 0, polished on each level.
 
     ``anchors`` are level-0 node indices (each robot's start, or None), kept in their
     regions on every level. Each level: the projected labels, balanced first if they
     are out of ``tolerance`` (when the coarsest level could not be balanced), then
-    :func:`~spectral_allocator.core.refine.polish` (greedy moves and FM passes) until
-    ``deadline``; after it, the levels left are only projected (and balanced), so the
-    guarantees hold whatever the deadline.
+    :func:`~spectral_allocator.core.refine.polish` (greedy moves and FM passes; fewer
+    with ``thorough=False``, :data:`BIG_GRAPH_FM_PASSES`) until ``deadline``; after
+    it, the levels left are only projected (and balanced), so the guarantees hold
+    whatever the deadline.
     """
     k = targets.size
     anchors_by_level = [list(anchors) if anchors is not None else None]
@@ -167,28 +168,11 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
         weights = region_weights(labels, level.node_weights, k)
         if np.max(np.abs(weights - targets) / targets) > tolerance + 1e-12:
             labels = balance_within(level.lengths, labels, level.node_weights, targets, **options)
-        thorough = levels[0].num_nodes <= RELAX_MAX_NODES
         passes = ({} if thorough else
-                  {"passes": 0 if level.num_nodes > RELAX_MAX_NODES else BIG_GRAPH_FM_PASSES})
+                  {"passes": 0 if level.num_nodes > BIG_LEVEL_NODES else BIG_GRAPH_FM_PASSES})
         labels = polish(level.lengths, labels, level.node_weights, targets, **options, **passes,
                         deadline=deadline)
-        if thorough:
-            labels = relax(level.lengths, labels, level.node_weights, targets,
-                           score=_scorer(level, targets, tolerance), **options, deadline=deadline)
     return labels
-
-
-def _scorer(level: Level, targets: np.ndarray, tolerance: float):
-    """The key :func:`~spectral_allocator.core.refine.relax` minimises on ``level``:
-    (in pieces, out of tolerance, cut)."""
-    upper = sp.triu(level.cut_weights, k=1).tocoo()
-
-    def score(labels):
-        weights = region_weights(labels, level.node_weights, targets.size)
-        return (bool(np.any(pieces_per_region(level.cut_weights, labels, targets.size) != 1)),
-                bool(np.max(np.abs(weights - targets) / targets) > tolerance + 1e-12),
-                float(upper.data[labels[upper.row] != labels[upper.col]].sum()))
-    return score
 
 
 __all__ = ["COARSE_PARTITION_NODES", "Level", "coarsest_of", "hierarchy", "uncoarsen"]
