@@ -55,8 +55,15 @@ from spectral_allocator.core.balance import (
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.kmeans import kmeans, nearest_centroid
 from spectral_allocator.core.matching import assign, match_to_starts
-from spectral_allocator.core.multilevel import coarsest_of, hierarchy, uncoarsen
+from spectral_allocator.core.multilevel import (
+    COARSE_NODES_PER_ROBOT,
+    COARSE_PARTITION_NODES,
+    coarsest_of,
+    hierarchy,
+    uncoarsen,
+)
 from spectral_allocator.core.refine import (
+    RefineBudget,
     balance_cut_aware,
     diffuse_balance,
     polish,
@@ -469,7 +476,8 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
         solver = "multilevel" if n > AUTO_MULTILEVEL_ABOVE else "arpack"
     anchors = starts if start_in_region else None
     if refine and solver == "multilevel":
-        levels = hierarchy(graph.adjacency, affinity, weights, graph.positions, anchors=anchors)
+        levels = hierarchy(graph.adjacency, affinity, weights, graph.positions, anchors=anchors,
+                           min_nodes=max(COARSE_PARTITION_NODES, COARSE_NODES_PER_ROBOT * k))
         if len(levels) > 1:
             return _allocate_multilevel(levels, robots, starts, targets, seed=seed,
                                         start_in_region=start_in_region, tolerance=tolerance,
@@ -511,28 +519,6 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
                          thorough=levels[0].num_nodes <= HARMONIC_MAX_NODES)
     finally:
         budget.stop()
-
-
-class RefineBudget:
-    """Refinement seconds left to one partition, spent by its components in turn
-    (``allocate``'s ``refine_budget_s``; None: no limit), and the monotonic time
-    ``until`` which no refinement may run past (``refine_until``; None: none)."""
-
-    def __init__(self, seconds: float | None, until: float | None = None):
-        self.left_s = seconds
-        self.until = until
-        self._started = 0.0
-
-    def start(self) -> float | None:
-        """Deadline (``time.monotonic()``) of a refinement starting now, None for none."""
-        self._started = time.monotonic()
-        deadlines = [t for t in (None if self.left_s is None else self._started + self.left_s,
-                                 self.until) if t is not None]
-        return min(deadlines) if deadlines else None
-
-    def stop(self):
-        if self.left_s is not None:
-            self.left_s = max(0.0, self.left_s - (time.monotonic() - self._started))
 
 
 def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget,

@@ -44,6 +44,9 @@ from spectral_allocator.core.refine import balance_within, polish
 #: (0.2 m office floors: median cut / METIS 1.20 from about 2,400 nodes, 1.56 from
 #: about 330).
 COARSE_PARTITION_NODES = 1_000
+#: ... and at least this many per robot, so that one aggregate is at most about 2.5 %
+#: of a region's workload, under the 3 % balance tolerance (64 robots: 2,560 nodes).
+COARSE_NODES_PER_ROBOT = 40
 
 #: On a graph of over 1e5 nodes (``thorough=False`` in :func:`uncoarsen`) the coarser
 #: levels get this many Fiduccia-Mattheyses passes and the levels over 1e5 nodes
@@ -175,4 +178,5 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
     return labels
 
 
-__all__ = ["COARSE_PARTITION_NODES", "Level", "coarsest_of", "hierarchy", "uncoarsen"]
+__all__ = ["COARSE_NODES_PER_ROBOT", "COARSE_PARTITION_NODES", "Level", "coarsest_of", "hierarchy",
+           "uncoarsen"]

@@ -73,6 +73,28 @@ def deadline_passed(deadline: float | None) -> bool:
     return deadline is not None and time.monotonic() >= deadline
 
 
+class RefineBudget:
+    """Refinement seconds left to one partition, spent by its components in turn
+    (``allocate``'s ``refine_budget_s``; None: no limit), and the monotonic time
+    ``until`` which no refinement may run past (``refine_until``; None: none)."""
+
+    def __init__(self, seconds: float | None, until: float | None = None):
+        self.left_s = seconds
+        self.until = until
+        self._started = 0.0
+
+    def start(self) -> float | None:
+        """Deadline (``time.monotonic()``) of a refinement starting now, None for none."""
+        self._started = time.monotonic()
+        deadlines = [t for t in (None if self.left_s is None else self._started + self.left_s,
+                                 self.until) if t is not None]
+        return min(deadlines) if deadlines else None
+
+    def stop(self):
+        if self.left_s is not None:
+            self.left_s = max(0.0, self.left_s - (time.monotonic() - self._started))
+
+
 class _Regions:
     """Labels, region weights and moves on a CSR graph (Python lists: per-node
     access in the loops is several times faster than on numpy arrays)."""
@@ -553,6 +575,6 @@ def _move(regions, v, room: float, giver: int, receiver: int):
     return pocket, nodes, weight, regions.gain(nodes, giver, receiver)
 
 
-__all__ = ["RELAX_TOLERANCES", "balance_cut_aware", "balance_within", "deadline_passed",
+__all__ = ["RELAX_TOLERANCES", "RefineBudget", "balance_cut_aware", "balance_within", "deadline_passed",
            "diffuse_balance", "fm_passes", "polish", "refine_cut", "relax"]
 
