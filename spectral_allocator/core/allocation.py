@@ -478,10 +478,11 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
     if refine and solver == "multilevel":
         levels = hierarchy(graph.adjacency, affinity, weights, graph.positions, anchors=anchors,
                            min_nodes=max(COARSE_PARTITION_NODES, COARSE_NODES_PER_ROBOT * k))
-        if len(levels) > 1:
-            return _allocate_multilevel(levels, robots, starts, targets, seed=seed,
-                                        start_in_region=start_in_region, tolerance=tolerance,
-                                        budget=budget or RefineBudget(None)), solver
+        labels = None if len(levels) == 1 else _allocate_multilevel(
+            levels, robots, starts, targets, seed=seed, start_in_region=start_in_region,
+            tolerance=tolerance, budget=budget or RefineBudget(None))
+        if labels is not None:
+            return labels, solver
     represents = n if represents is None else represents
 
     labels, solver = _cluster_with_fallback(affinity, weights, k, solver, seed=seed,
@@ -503,7 +504,10 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
                          budget):
     """Partition the coarsest of ``levels`` as any graph is partitioned (arpack, the
     refined starts, the relaxation; its edge counts as the cut), then carry the
-    labels down (:func:`~spectral_allocator.core.multilevel.uncoarsen`)."""
+    labels down (:func:`~spectral_allocator.core.multilevel.uncoarsen`). None when the
+    coarse level cannot be balanced (clusters behind necks on a tree-like building;
+    balancing it on the fine levels took 12 s on a 2e5-node one, partitioning it as
+    it is 5 s): the caller then partitions the graph as it is."""
     coarse = levels[-1]
     graph = MapGraph(positions=coarse.positions, adjacency=coarse.lengths,
                      node_ids=tuple(range(coarse.num_nodes)), node_weights=coarse.node_weights)
@@ -512,6 +516,8 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
         start_in_region=start_in_region, tolerance=tolerance, solver="arpack",
         coarse_nodes=coarse.num_nodes, budget=budget, cut_weights=coarse.cut_weights,
         represents=levels[0].num_nodes)
+    if _deviation(labels, coarse.node_weights, targets) > tolerance + 1e-12:
+        return None
     deadline = budget.start()
     try:
         return uncoarsen(levels, labels, targets, anchors=starts if start_in_region else None,

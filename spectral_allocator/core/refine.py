@@ -54,8 +54,11 @@ import scipy.sparse as sp
 from spectral_allocator.core.balance import border_pairs, region_weights, transfer_plan
 
 #: Fiduccia-Mattheyses passes at most, and moves without a new best before a pass ends.
+#: Patience 500 and 2,000 give the same cuts on the benchmark's 0.2 m floors (k = 4
+#: and 8) and on the 100 x 100 grid (391 edges at k = 8; 200: 479) in a third of the
+#: time (the grid: 1.4 s against 4.0 s).
 FM_PASSES = 20
-FM_PATIENCE = 2000
+FM_PATIENCE = 500
 
 #: Rounds of transfer plans :func:`balance_cut_aware` tries before giving up.
 BALANCE_ROUNDS = 12
