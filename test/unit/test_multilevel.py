@@ -130,3 +130,22 @@ def test_a_floor_without_workload_balances_node_counts_through_the_levels(floor)
     counts = np.bincount(labels, minlength=4)
     assert np.all(np.abs(counts - floor.num_nodes / 4) <= 0.03 * floor.num_nodes / 4 + 1e-9)
     assert np.all(pieces_per_region(floor.adjacency, labels, 4) == 1)
+
+
+def test_a_coarse_level_that_cannot_be_balanced_hands_over_to_the_graph_as_it_is(monkeypatch):
+    """The 2e5-node building of the benchmark: its coarse clusters sit behind necks, so
+    the coarse level stays out of tolerance; the graph is then partitioned as it is."""
+    from spectral_allocator.core import allocation as allocation_module
+    from spectral_allocator.core.generators import building_graph
+
+    outcomes = []
+    attempt = allocation_module._allocate_multilevel
+
+    def spy(*args, **kwargs):
+        outcomes.append(attempt(*args, **kwargs))
+        return outcomes[-1]
+
+    monkeypatch.setattr(allocation_module, "_allocate_multilevel", spy)
+    quality = allocate(building_graph(200_000, seed=2), 8).quality
+    assert outcomes == [None]
+    assert quality.connected and quality.balanced
