@@ -497,7 +497,7 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
         return balanced, solver
     return _refined(graph.adjacency, labels, balanced, weights, targets, anchors,
                     tolerance, budget or RefineBudget(None), cut_weights,
-                    thorough=represents <= HARMONIC_MAX_NODES), solver
+                    thorough=represents <= HARMONIC_MAX_NODES, relaxed=represents > n), solver
 
 
 def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_region, tolerance,
@@ -528,23 +528,27 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
 
 
 def _refined(adjacency, clustered, balanced, weights, targets, anchors, tolerance, budget,
-             cut_weights=None, thorough=True):
+             cut_weights=None, thorough=True, relaxed=False):
     """The lowest-cut of the refined balanced starts (module docstring, step 5); a start
     that ends out of tolerance or in pieces loses to one that does not.
 
     The starts are built and polished one after the other while ``budget`` lasts
     (the first always, cut short at the deadline); the next is begun only while the
-    time left is at least what the one before took."""
+    time left is at least what the one before took. With ``relaxed`` (a coarse level
+    of the multilevel refinement, whose moves carry aggregates) each start is also
+    relaxed (:func:`~spectral_allocator.core.refine.relax`): on the 0.2 m floors the
+    median cut / METIS goes from 1.25 to 1.19; on a 2,500-node map it would cost
+    1.4 s for 5 % of cut, so graphs partitioned as they are are not relaxed."""
     deadline = budget.start()
     try:
         return _refined_until(adjacency, clustered, balanced, weights, targets, anchors,
-                              tolerance, deadline, cut_weights, thorough)
+                              tolerance, deadline, cut_weights, thorough, relaxed)
     finally:
         budget.stop()
 
 
 def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, tolerance,
-                   deadline, cut_weights=None, thorough=True):
+                   deadline, cut_weights=None, thorough=True, relaxed=False):
     k = targets.size
     options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
     several = thorough
@@ -570,7 +574,7 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
 
     def polished(start):
         labels = polish(adjacency, start, weights, targets, **options, **passes, deadline=deadline)
-        if several:  # each start relaxed: 0.2 m floors median cut / METIS 1.22 -> 1.17
+        if several and relaxed:
             labels = relax(adjacency, labels, weights, targets, score=score, **options,
                            deadline=deadline)
         return labels
