@@ -34,7 +34,9 @@ Pipeline (:func:`allocate`):
    is refined again; with ``refine=False`` the diffusion follows step 4 directly.
    ``refine_budget_s`` bounds this step's time: the starts are built and refined in
    order until it is spent, and the best one finished is kept (module
-   :func:`_refined`).
+   :func:`_refined`). Refined graphs of over ``AUTO_MULTILEVEL_ABOVE`` nodes (solver
+   ``auto`` or ``multilevel``) go through steps 2 to 5 on a coarse level of connected
+   aggregates, and the labels are polished on the way down (:mod:`~spectral_allocator.core.multilevel`).
 """
 
 from __future__ import annotations
@@ -551,7 +553,6 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
                    deadline, cut_weights=None, thorough=True, relaxed=False):
     k = targets.size
     options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
-    several = thorough
 
     def harmonic_start():
         return rebalance(adjacency, clustered, weights, targets, potential="harmonic",
@@ -570,18 +571,18 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
         return (bool(broken), bool(_deviation(labels, weights, targets) > tolerance + 1e-12),
                 float(edge_cut[labels[coo.row] != labels[coo.col]].sum()))
 
-    passes = {} if several else dict(passes=LARGE_GRAPH_FM_PASSES)
+    passes = {} if thorough else dict(passes=LARGE_GRAPH_FM_PASSES)
 
     def polished(start):
         labels = polish(adjacency, start, weights, targets, **options, **passes, deadline=deadline)
-        if several and relaxed:
+        if thorough and relaxed:
             labels = relax(adjacency, labels, weights, targets, score=score, **options,
                            deadline=deadline)
         return labels
 
     began = time.monotonic()
     best = polished(balanced)
-    for build in (harmonic_start, grown_start) if several else ():
+    for build in (harmonic_start, grown_start) if thorough else ():
         took = time.monotonic() - began
         if deadline is not None and deadline - time.monotonic() < took:
             break  # the next start would hardly finish in the time left
