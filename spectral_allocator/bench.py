@@ -12,7 +12,11 @@ Methods (all given the same graph and k):
   are skipped above 2e5 nodes, where they take minutes);
 * ``sklearn-amg`` — ``sklearn.cluster.SpectralClustering(affinity='precomputed',
   eigen_solver='amg')``;
-* ``metis`` — ``pymetis.part_graph(k, contiguous=True)``.
+* ``metis`` — METIS k-way with contiguous parts (``pymetis.part_graph(k,
+  recursive=False)``, option ``contig``): the peer with our constraints (connected,
+  within 3 %);
+* ``metis-recursive`` — METIS recursive bisection, which ignores ``contig``: exact
+  balance, regions may be in pieces (the "METIS" of releases before 2026-12-18).
 
 Graphs: square 4-connected grids of 1e4, 1e5 and 1e6 nodes and building floor
 plans (``spectral_allocator.core.generators.building_graph``, plus the shipped office map),
@@ -117,6 +121,7 @@ METHODS = {
     "ours-multilevel": lambda g, k, s: _labels_ours(g, k, s, "multilevel"),
     "sklearn-amg": sklearn_labels,
     "metis": metis_labels,
+    "metis-recursive": lambda g, k, s: metis_labels(g, k, s, recursive=True),
 }
 
 
@@ -199,29 +204,32 @@ def main(argv=None) -> int:
     return 0
 
 
-def _metis_cuts(rows):
-    """Graph name -> (METIS cut edges, METIS cut length) where METIS ran."""
+def _metis_cuts(rows, peer: str = "metis"):
+    """Graph name -> (the peer's cut edges, cut length) where the peer ran."""
     return {name: (quality.cut_edges, quality.cut_length_m)
-            for name, _, method, quality, _, _, _ in rows if method == "metis" and quality is not None}
+            for name, _, method, quality, _, _, _ in rows if method == peer and quality is not None}
 
 
 def floor_summary(rows) -> str:
-    """Median and worst cut / METIS (edges and metres) per method over the 0.2 m floors."""
-    metis = _metis_cuts(rows)
-    ratios: dict[str, list[tuple[float, float]]] = {}
-    for name, _, method, quality, _, _, _ in rows:
-        if name.startswith("floor") and name.endswith("0.2 m") and quality and metis.get(name):
-            edges, metres = metis[name]
-            ratios.setdefault(method, []).append((quality.cut_edges / edges,
-                                                  quality.cut_length_m / metres))
-    if not ratios:
-        return ""
-    lines = ["", "", "| method (0.2 m floors) | floors | cut / METIS median | worst | "
-             "cut m / METIS median | worst |", "|---|---:|---:|---:|---:|---:|"]
-    for method, values in ratios.items():
-        edges, metres = np.array(values).T
-        lines.append(f"| {method} | {edges.size} | {np.median(edges):.2f} | {edges.max():.2f} | "
-                     f"{np.median(metres):.2f} | {metres.max():.2f} |")
+    """Median and worst cut / METIS (edges and metres) per method over the 0.2 m floors,
+    against METIS k-way contiguous and, where it ran, METIS recursive bisection."""
+    lines = []
+    for peer in ("metis", "metis-recursive"):
+        reference = _metis_cuts(rows, peer)
+        ratios: dict[str, list[tuple[float, float]]] = {}
+        for name, _, method, quality, _, _, _ in rows:
+            if name.startswith("floor") and name.endswith("0.2 m") and quality and reference.get(name):
+                edges, metres = reference[name]
+                ratios.setdefault(method, []).append((quality.cut_edges / edges,
+                                                      quality.cut_length_m / metres))
+        if not ratios:
+            continue
+        lines += ["", "", f"| method (0.2 m floors) | floors | cut / {peer} median | worst | "
+                  f"cut m / {peer} median | worst |", "|---|---:|---:|---:|---:|---:|"]
+        for method, values in ratios.items():
+            edges, metres = np.array(values).T
+            lines.append(f"| {method} | {edges.size} | {np.median(edges):.2f} | {edges.max():.2f} | "
+                         f"{np.median(metres):.2f} | {metres.max():.2f} |")
     return "\n".join(lines)
 
 

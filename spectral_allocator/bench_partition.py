@@ -20,7 +20,8 @@ it times, in the same run:
 * ``allocate``: :func:`spectral_allocator.core.allocation.allocate` alone on the same
   graph;
 * ``sklearn-amg``: ``SpectralClustering(eigen_solver='amg', assign_labels='kmeans')``
-  alone; ``metis``: ``pymetis.part_graph(contiguous=True)`` alone (both from
+  alone; ``metis``: METIS k-way with contiguous parts alone; ``metis-recursive``:
+  METIS recursive bisection alone (which ignores the contiguity option; all from
   :mod:`spectral_allocator.core.peers`), each call in a forked child as in
   ``python -m spectral_allocator.bench``.
 
@@ -50,8 +51,9 @@ from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.map_sources import load_team_graph
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 
-CALLS = ("ours", "sklearn-amg", "metis")
-CALL_NAMES = {"ours": "allocate()", "sklearn-amg": "sklearn amg", "metis": "metis"}
+CALLS = ("ours", "sklearn-amg", "metis", "metis-recursive")
+CALL_NAMES = {"ours": "allocate()", "sklearn-amg": "sklearn amg", "metis": "metis k-way contiguous",
+              "metis-recursive": "metis recursive"}
 
 
 def run_command(argv) -> dict:

@@ -35,6 +35,7 @@ from spectral_allocator.core.files import check_output_dir
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
 from spectral_allocator.core.graph_arguments import add_graph_arguments, recipe_from_arguments
 from spectral_allocator.core.map_sources import default_map_path, load_team_graph
+from spectral_allocator.core.plotting import BackgroundPicture
 
 
 def parse_start(text: str) -> tuple[float, float]:
@@ -87,24 +88,34 @@ def main(argv=None) -> int:
         recipe = recipe_from_arguments(args, connectivity=args.connectivity)
         graph, how = load_team_graph(map_path, recipe, unknown_as=args.unknown_as,
                                      max_nodes=args.max_nodes)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    picture = BackgroundPicture(graph)   # imports matplotlib while the graph is partitioned
+    try:
         started = time.perf_counter()
         allocation = allocate(graph, robots, seed=args.seed, start_in_region=args.start_in_region,
                               tolerance=args.tolerance, solver=args.solver, balance=args.balance,
                               refine=args.refine_budget != 0, refine_budget_s=args.refine_budget)
         elapsed = time.perf_counter() - started
     except ValueError as error:
+        picture.cancel()
         print(f"error: {error}", file=sys.stderr)
         return 2
-    from spectral_allocator.core.plotting import plot_allocation
-
     try:
         out.mkdir(parents=True, exist_ok=True)
+        picture.draw(allocation, out / "allocation.png")   # drawn while the files are written
         regions_image = write_region_image(allocation, out)
         document = allocation_file_document(allocation, regions_image=regions_image)
         (out / "allocation.json").write_bytes(dumps_allocation(document))
-        plot_allocation(allocation, out / "allocation.png")
     except OSError as error:   # the folder changed since it was checked
+        picture.cancel()
         print(f"error: --out: {out}: cannot write ({error.strerror or error})", file=sys.stderr)
+        return 2
+    picture_error = picture.wait()
+    if picture_error is not None:
+        print(f"error: --out: {out / 'allocation.png'}: cannot write ({picture_error})",
+              file=sys.stderr)
         return 2
     print(f"map: {map_path} ({how}; {graph.num_edges} edges), "
           f"{len(robots)} robots, allocated in {elapsed:.2f} s")

@@ -100,7 +100,7 @@ def detour_graph(graph: MapGraph, blocked) -> MapGraph:
     adjacency = graph.adjacency.tocoo(copy=True)
     longer = blocked[adjacency.row] | blocked[adjacency.col]
     adjacency.data[longer] += float(graph.adjacency.data.sum()) + 1.0
-    return dataclasses.replace(graph, adjacency=adjacency.tocsr(), _index=dict(graph._index))
+    return dataclasses.replace(graph, adjacency=adjacency.tocsr())
 
 
 def spread_starts(graph: MapGraph, count: int, seed: int) -> np.ndarray:

@@ -22,7 +22,7 @@ import functools
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -106,11 +106,12 @@ class MapGraph:
     node_weights: np.ndarray
     frame_id: str = "map"
     layout: GridLayout | None = None
-    _index: dict = field(default_factory=dict, repr=False)
 
-    def __post_init__(self):
-        if not self._index:
-            self._index.update(zip(self.node_ids, range(len(self.node_ids))))
+    @functools.cached_property
+    def _index(self) -> dict:
+        # Built on first use: a million-cell map's partition never looks an id up, and
+        # the dict alone took 0.1 s of its graph build.
+        return dict(zip(self.node_ids, range(len(self.node_ids))))
 
     @property
     def num_nodes(self) -> int:
@@ -126,9 +127,20 @@ class MapGraph:
         return self._index[node_id]
 
     def edge_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(u, v, weight) arrays of the undirected edges, u < v, internal indices."""
+        """(u, v, weight) arrays of the undirected edges, u < v, internal indices.
+
+        Computed once per graph (the map id, the quality report and the allocation
+        file all ask for it) and returned read-only, since every caller shares them.
+        """
+        return self._edges
+
+    @functools.cached_property
+    def _edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         upper = sp.triu(self.adjacency, k=1).tocoo()
-        return upper.row, upper.col, upper.data
+        edges = (upper.row, upper.col, upper.data)
+        for array in edges:
+            array.setflags(write=False)
+        return edges
 
     def nearest_node(self, x: float, y: float) -> int:
         """Index of the node closest to the point (x, y) in metres (deterministic on ties)."""
@@ -149,8 +161,14 @@ class MapGraph:
         return cKDTree(self.positions)
 
     def components(self) -> tuple[int, np.ndarray]:
-        """Connected components: (count, label per node)."""
-        return csgraph.connected_components(self.adjacency, directed=False)
+        """Connected components: (count, label per node), computed once, read-only."""
+        return self._components
+
+    @functools.cached_property
+    def _components(self) -> tuple[int, np.ndarray]:
+        count, labels = csgraph.connected_components(self.adjacency, directed=False)
+        labels.setflags(write=False)
+        return count, labels
 
     def map_id(self) -> str:
         """A content hash: equal graphs have equal ids, so stale allocations show."""

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from spectral_allocator.core.balance import region_weights
+from spectral_allocator.core.border_smoothing import smooth_borders
 from spectral_allocator.core.refine import balance_within, polish
 
 #: The coarsest level keeps at least this many nodes: the spectral clustering and
@@ -49,10 +50,12 @@ COARSE_PARTITION_NODES = 1_000
 COARSE_NODES_PER_ROBOT = 40
 
 #: On a graph of over 1e5 nodes (``thorough=False`` in :func:`uncoarsen`) the coarser
-#: levels get this many Fiduccia-Mattheyses passes and the levels over 1e5 nodes
-#: greedy moves only: each FM pass is a Python loop over the border, and the coarser
-#: levels made the long moves (10^6-node grid, k = 8: 11,668 cut edges in 2.7 s
-#: against 11,568 in 4.5 s with two passes on the big levels).
+#: levels get this many Fiduccia-Mattheyses passes and the levels over 1e5 nodes the
+#: batched smoothing of :mod:`~spectral_allocator.core.border_smoothing` only: each
+#: FM pass is a Python loop over the border, and the coarser levels made the long
+#: moves (10^6-node grid, k = 8: 11,668 cut edges in 2.7 s against 11,568 in 4.5 s
+#: with two passes on the big levels; greedy moves instead of the smoothing: 11,668
+#: edges, 0.5 s more).
 BIG_GRAPH_FM_PASSES = 4
 BIG_LEVEL_NODES = 100_000
 
@@ -153,7 +156,9 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
     regions on every level. Each level: the projected labels, balanced first if they
     are out of ``tolerance`` (when the coarsest level could not be balanced), then
     :func:`~spectral_allocator.core.refine.polish` (greedy moves and FM passes; fewer
-    with ``thorough=False``, :data:`BIG_GRAPH_FM_PASSES`) until ``deadline``; after
+    with ``thorough=False``, :data:`BIG_GRAPH_FM_PASSES`, and on levels over
+    :data:`BIG_LEVEL_NODES` nodes the batched
+    :func:`~spectral_allocator.core.border_smoothing.smooth_borders`) until ``deadline``; after
     it, the levels left are only projected (and balanced), so the guarantees hold
     whatever the deadline.
     """
@@ -171,8 +176,12 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
         weights = region_weights(labels, level.node_weights, k)
         if np.max(np.abs(weights - targets) / targets) > tolerance + 1e-12:
             labels = balance_within(level.lengths, labels, level.node_weights, targets, **options)
-        passes = ({} if thorough else
-                  {"passes": 0 if level.num_nodes > BIG_LEVEL_NODES else BIG_GRAPH_FM_PASSES})
+        if not thorough and level.num_nodes > BIG_LEVEL_NODES:
+            labels = smooth_borders(level.cut_weights, labels, level.node_weights, targets,
+                                    anchors=options["anchors"], tolerance=tolerance,
+                                    deadline=deadline)
+            continue
+        passes = {} if thorough else {"passes": BIG_GRAPH_FM_PASSES}
         labels = polish(level.lengths, labels, level.node_weights, targets, **options, **passes,
                         deadline=deadline)
     return labels

@@ -32,7 +32,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from scipy import ndimage
 from scipy.sparse import csgraph
 
@@ -310,22 +309,6 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
                          "raise max_nodes or use a larger cell_size")
     u, v = _piece_links(pieces.labels, factor, connectivity)
     labels, rows, cols, dropped = pieces.labels, pieces.rows, pieces.cols, 0
-    if largest_only:
-        links = sp.coo_matrix((np.ones(u.size), (u, v)), shape=(n, n))
-        _, component = csgraph.connected_components(links, directed=False)
-        sizes = np.bincount(component)
-        # Pockets are left out; a large second part (a door closed across the building)
-        # is kept, so that the team's map check refuses the map instead of losing it.
-        big = (sizes >= POCKET_FRACTION * n) | (np.arange(sizes.size) == np.argmax(sizes))
-        keep = big[component]
-        dropped = int(n - np.count_nonzero(keep))
-        if dropped:
-            renumber = np.cumsum(keep) - 1
-            lookup = np.zeros(n + 1, dtype=np.int32)
-            lookup[1:][keep] = np.arange(1, n - dropped + 1, dtype=np.int32)
-            labels, rows, cols = lookup[labels], rows[keep], cols[keep]
-            linked = keep[u] & keep[v]
-            u, v, n = renumber[u[linked]], renumber[v[linked]], n - dropped
     x_local = (cols + 0.5) * resolution
     y_local = (rows + 0.5) * resolution
     ox, oy, yaw = origin
@@ -333,6 +316,23 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
     positions = np.column_stack([ox + c * x_local - s * y_local, oy + s * x_local + c * y_local])
     w = np.hypot(*(positions[u] - positions[v]).T)
     adjacency = symmetric_min_adjacency(u, v, w, n)
+    if largest_only:
+        # The components of the adjacency itself: a second sparse matrix of the links
+        # only for this took 0.15 s on a million cells.
+        _, component = csgraph.connected_components(adjacency, directed=False)
+        sizes = np.bincount(component)
+        # Pockets are left out; a large second part (a door closed across the building)
+        # is kept, so that the team's map check refuses the map instead of losing it.
+        big = (sizes >= POCKET_FRACTION * n) | (np.arange(sizes.size) == np.argmax(sizes))
+        keep = big[component]
+        dropped = int(n - np.count_nonzero(keep))
+        if dropped:
+            lookup = np.zeros(n + 1, dtype=np.int32)
+            lookup[1:][keep] = np.arange(1, n - dropped + 1, dtype=np.int32)
+            labels, rows, cols = lookup[labels], rows[keep], cols[keep]
+            positions, n = positions[keep], n - dropped
+            adjacency = adjacency[keep][:, keep].tocsr()
+            adjacency.sort_indices()
     cell_size = factor * resolution
     layout = GridLayout(rows=rows // factor, cols=cols // factor,
                         shape=(-(-height // factor), -(-width // factor)), cell_size=cell_size,

@@ -19,18 +19,24 @@ import numpy as np
 from spectral_allocator.core.graph import MapGraph
 
 
-def metis_labels(graph: MapGraph, k: int, seed: int = 0) -> np.ndarray:
-    """``pymetis.part_graph(k, contiguous=True)`` on the graph's adjacency (unweighted).
+def metis_labels(graph: MapGraph, k: int, seed: int = 0, *, recursive: bool = False) -> np.ndarray:
+    """METIS on the graph's adjacency (unweighted), k-way with contiguous parts by default.
 
-    METIS balances node counts; ``contiguous`` is a request it does not always meet on
-    graphs with narrow passages (docs/BENCHMARKS.md), so regions may come in pieces.
+    METIS balances node counts (within 3 %, its default ``ufactor``). Only its k-way
+    partitioner honours the contiguity option (METIS manual, ``METIS_OPTION_CONTIG``);
+    pymetis picks recursive bisection for ``k <= 8`` unless told otherwise, which
+    ignores the option and may give regions in pieces. ``recursive=True`` is that
+    recursive bisection (exact balance, pieces allowed): the benchmarks show it as
+    ``metis-recursive``, what a partition without the connectivity constraint costs.
+    Releases before 2026-12-18 benchmarked that one as "METIS contiguous"
+    (docs/BENCHMARKS.md).
     """
     import pymetis
 
     adjacency = graph.adjacency
-    options = pymetis.Options(seed=seed)
-    _, parts = pymetis.part_graph(k, xadj=adjacency.indptr, adjncy=adjacency.indices,
-                                  contiguous=True, options=options)
+    options = pymetis.Options(seed=seed, contig=not recursive)
+    _, parts = pymetis.part_graph(k, pymetis.CSRAdjacency(adjacency.indptr, adjacency.indices),
+                                  recursive=recursive, options=options)
     return np.asarray(parts, dtype=np.int64)
 
 

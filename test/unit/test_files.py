@@ -350,3 +350,25 @@ def test_the_mission_plan_says_a_team_too_big_for_the_map_is_about_robots(tmp_pa
     with pytest.raises(ValueError, match=rf"--robots {nodes - 2}: .*{nodes} reachable nodes") as caught:
         mission_plan.plan_mission(parse_mission_args(options + ["--robots", str(nodes - 2)]))
     assert "--victims 5" in str(caught.value)   # and what else asks for nodes
+
+
+def test_the_background_picture_is_drawn_reported_and_cancelled(tmp_path):
+    """The picture child draws what it is sent, reports a failure to the parent, and
+    ends when cancelled (none is left behind)."""
+    from spectral_allocator.core.allocation import allocate
+    from spectral_allocator.core.graph import graph_from_edges
+    from spectral_allocator.core.plotting import BackgroundPicture
+
+    graph = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
+    allocation = allocate(graph, 2)
+    picture = BackgroundPicture(graph)
+    picture.draw(allocation, tmp_path / "a.png")
+    assert picture.wait() is None
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    failing = BackgroundPicture(graph)
+    failing.draw(allocation, tmp_path / "missing" / "a.png")
+    error = failing.wait()
+    assert error is not None and "missing" in error
+    cancelled = BackgroundPicture(graph)
+    cancelled.cancel()
+    assert cancelled._process is None or not cancelled._process.is_alive()

@@ -9,7 +9,7 @@ def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path, cap
     rows = [[cell.strip() for cell in line.strip("|").split("|")]
             for line in table.splitlines() if line.startswith("| fine")]
     assert [row[2] for row in rows] == ["whole command", "allocate() alone", "sklearn amg alone",
-                                        "metis alone"]
+                                        "metis k-way contiguous alone", "metis recursive alone"]
     command = rows[0]
     assert float(command[3]) > 0 and float(command[5]) > 0 and 10 < float(command[6]) < 4096
     for row in rows[1:]:
