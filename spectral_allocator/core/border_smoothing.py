@@ -43,9 +43,14 @@ MAX_BATCHES = 100
 
 def smooth_borders(cut_weights: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
                    targets: np.ndarray, *, anchors=None, tolerance: float = 0.03,
+                   candidates: np.ndarray | None = None,
                    deadline: float | None = None) -> np.ndarray:
     """Labels with a cut no higher, every region as connected as before and within
-    ``tolerance`` of its target if it was (``cut_weights``: symmetric, no diagonal)."""
+    ``tolerance`` of its target if it was (``cut_weights``: symmetric, no diagonal).
+
+    ``candidates`` (sorted node indices) holding every boundary node saves finding the
+    boundary, a pass over all edges (0.1 s on 10^6 nodes): the nodes of the coarser
+    level's boundary aggregates, when the labels were projected from it."""
     k = targets.size
     labels = np.array(labels, dtype=np.int64, copy=True)
     n = labels.size
@@ -56,8 +61,9 @@ def smooth_borders(cut_weights: sp.csr_matrix, labels: np.ndarray, node_weights:
     assigned = labels >= 0
     weight = np.bincount(labels[assigned], weights=node_weights[assigned], minlength=k)
     low, high = targets * (1 - tolerance), targets * (1 + tolerance)
-    row_of = np.repeat(np.arange(n), np.diff(cut_weights.indptr))
-    pool = np.unique(row_of[labels[row_of] != labels[cut_weights.indices]])
+    if candidates is None:
+        candidates = np.arange(n)
+    pool = _boundary(cut_weights, np.asarray(candidates, dtype=np.int64), labels)
     for _ in range(MAX_BATCHES):
         pool = pool[~frozen[pool]]
         if pool.size == 0 or (deadline is not None and time.monotonic() > deadline):
@@ -77,6 +83,14 @@ def smooth_borders(cut_weights: sp.csr_matrix, labels: np.ndarray, node_weights:
         labels[moved] = receiver[taken]
         pool = np.unique(np.concatenate([pool[~chosen], cut_weights[moved].indices, moved]))
     return labels
+
+
+def _boundary(cut_weights, nodes, labels) -> np.ndarray:
+    """The nodes of ``nodes`` with a neighbour in another region."""
+    rows = cut_weights[nodes] if nodes.size < labels.size else cut_weights
+    row = np.repeat(np.arange(nodes.size), np.diff(rows.indptr))
+    crossing = labels[rows.indices] != labels[nodes][row]
+    return nodes[np.bincount(row[crossing], minlength=nodes.size) > 0]
 
 
 def _best_moves(cut_weights, nodes, labels, k) -> tuple[np.ndarray, np.ndarray]:

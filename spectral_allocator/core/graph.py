@@ -166,7 +166,10 @@ class MapGraph:
 
     @functools.cached_property
     def _components(self) -> tuple[int, np.ndarray]:
-        count, labels = csgraph.connected_components(self.adjacency, directed=False)
+        # Strong components of the symmetric adjacency as a directed graph: the same
+        # components without the transposed copy an undirected search makes.
+        count, labels = csgraph.connected_components(self.adjacency, directed=True,
+                                                     connection="strong")
         labels.setflags(write=False)
         return count, labels
 

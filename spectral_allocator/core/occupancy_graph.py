@@ -268,7 +268,8 @@ def _centre_cells(block_labels: np.ndarray, count: int, out_w: int) -> tuple[np.
 
 
 def _piece_links(labels: np.ndarray, factor: int, connectivity: int):
-    """(a, b) node index pairs of pieces whose cells touch across a block border."""
+    """(a, b, diagonal): node index pairs (int32) of pieces whose cells touch across a
+    block border, and whether the two cells touch at a corner only."""
     pairs = []
     # 4-adjacent cells on either side of each block border (inside a block, two
     # 4-adjacent traversable cells are one piece already).
@@ -285,12 +286,14 @@ def _piece_links(labels: np.ndarray, factor: int, connectivity: int):
         pairs.append((np.where(corner_ok, labels[r0, c0], 0), labels[r1, c1]))
         corner_ok = (labels[r0, c0] > 0) & (labels[r1, c1] > 0)
         pairs.append((np.where(corner_ok, labels[r0, c1], 0), labels[r1, c0]))
-    u_parts, v_parts = [], []
-    for a, b in pairs:
+    u_parts, v_parts, diagonal = [], [], []
+    for number, (a, b) in enumerate(pairs):
         ok = (a > 0) & (b > 0) & (a != b)
         u_parts.append(a[ok] - 1)
         v_parts.append(b[ok] - 1)
-    return np.concatenate(u_parts).astype(np.int64), np.concatenate(v_parts).astype(np.int64)
+        diagonal.append(np.full(u_parts[-1].size, number >= 2))
+    return (np.concatenate(u_parts).astype(np.int32, copy=False),
+            np.concatenate(v_parts).astype(np.int32, copy=False), np.concatenate(diagonal))
 
 
 def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_id,
@@ -307,19 +310,24 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
     if n > max_nodes:
         raise ValueError(f"grid: {n} graph nodes exceed the limit max_nodes={max_nodes}; "
                          "raise max_nodes or use a larger cell_size")
-    u, v = _piece_links(pieces.labels, factor, connectivity)
+    u, v, diagonal = _piece_links(pieces.labels, factor, connectivity)
     labels, rows, cols, dropped = pieces.labels, pieces.rows, pieces.cols, 0
     x_local = (cols + 0.5) * resolution
     y_local = (rows + 0.5) * resolution
     ox, oy, yaw = origin
     c, s = math.cos(yaw), math.sin(yaw)
     positions = np.column_stack([ox + c * x_local - s * y_local, oy + s * x_local + c * y_local])
-    w = np.hypot(*(positions[u] - positions[v]).T)
+    if factor == 1:   # a node per cell: a step is one cell or a cell's diagonal
+        w = np.where(diagonal, math.hypot(resolution, resolution), float(resolution))
+    else:
+        w = np.hypot(*(positions[u] - positions[v]).T)
     adjacency = symmetric_min_adjacency(u, v, w, n)
     if largest_only:
-        # The components of the adjacency itself: a second sparse matrix of the links
-        # only for this took 0.15 s on a million cells.
-        _, component = csgraph.connected_components(adjacency, directed=False)
+        # The components of the adjacency itself (a second sparse matrix of the links
+        # only for this took 0.15 s on a million cells).
+        # Strong components of the symmetric matrix as a directed graph: the same
+        # parts, without the transpose an undirected search makes.
+        _, component = csgraph.connected_components(adjacency, directed=True, connection="strong")
         sizes = np.bincount(component)
         # Pockets are left out; a large second part (a door closed across the building)
         # is kept, so that the team's map check refuses the map instead of losing it.
