@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import multiprocessing
-import sys
+import functools
 from pathlib import Path
 
 import numpy as np
+
+from spectral_allocator.core.forked import ForkedWorker
 
 #: Above this many edges a graph plot draws nodes only (an edge plot would be a blur).
 MAX_EDGES_DRAWN = 20_000
@@ -91,81 +92,36 @@ def plot_allocation(allocation, path, *, title: str | None = None, ax=None):
     return ax
 
 
-class BackgroundPicture:
-    """:func:`plot_allocation` in a forked child process, started before the allocation.
+class BackgroundPicture(ForkedWorker):
+    """:func:`plot_allocation` in a forked child (:mod:`spectral_allocator.core.forked`),
+    started before the allocation: matplotlib is imported while the parent partitions,
+    and the picture drawn while the parent writes the other files.
 
-    Why: on a million-cell map matplotlib's import and the picture take about a second,
-    as long as writing ``allocation.json``; the child imports matplotlib while the parent
-    partitions (a second core), then draws while the parent writes the files. Where
-    ``fork`` is not the platform's way (not Linux) the picture is drawn in process, at
-    :meth:`draw`. The child shares the parent's graph (copy-on-write); only the labels,
-    the start nodes and the quality report travel through the pipe.
-
-    Use: ``picture = BackgroundPicture(graph)``, later ``picture.draw(allocation, path)``
-    and ``error = picture.wait()`` (None, or why the picture was not written);
+    ``picture = BackgroundPicture(graph)``, later ``picture.draw(allocation, path)`` and
+    ``error = picture.wait()`` (None, or why the picture was not written);
     ``picture.cancel()`` when there is nothing to draw.
     """
 
     def __init__(self, graph):
-        self._graph, self._inline, self._process = graph, None, None
-        if sys.platform.startswith("linux"):
-            context = multiprocessing.get_context("fork")
-            self._pipe, child_end = context.Pipe()
-            self._process = context.Process(target=_draw_when_told,
-                                            args=(graph, child_end, self._pipe),
-                                            name="allocation-picture", daemon=True)
-            self._process.start()
-            child_end.close()
+        super().__init__(load_matplotlib, functools.partial(_draw, graph),
+                         name="allocation picture")
 
     def draw(self, allocation, path) -> None:
-        if self._process is None:
-            self._inline = (allocation, path)
-            return
-        self._pipe.send((allocation.robots, allocation.labels, allocation.start_nodes,
-                         allocation.quality, str(path)))
-
-    def wait(self) -> str | None:
-        if self._process is None:
-            if self._inline is None:
-                return None
-            try:
-                plot_allocation(*self._inline)
-            except OSError as error:
-                return str(error.strerror or error)
-            return None
-        try:
-            error = self._pipe.recv()
-        except EOFError:
-            error = f"the picture's process ended with code {self._process.exitcode}"
-        self._process.join()
-        return error
-
-    def cancel(self) -> None:
-        if self._process is not None and self._process.is_alive():
-            self._pipe.send(None)
-            self._process.join()
+        self.send((allocation.robots, allocation.labels, allocation.start_nodes,
+                   allocation.quality, str(path)))
 
 
-def _draw_when_told(graph, pipe, parent_end) -> None:
-    parent_end.close()   # so that the parent's end closing (it died) reads as EOF here
+def load_matplotlib() -> None:
+    """Import matplotlib's Agg backend and pyplot (about 0.5 s)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401  (the import is what this waits on)
+    import matplotlib.pyplot  # noqa: F401
 
+
+def _draw(graph, _prepared, message) -> None:
     from spectral_allocator.core.allocation import Allocation
 
-    try:
-        told = pipe.recv()
-    except EOFError:   # the parent is gone
-        return
-    if told is None:   # cancelled: nothing to draw
-        return
-    robots, labels, start_nodes, quality, path = told
-    try:
-        plot_allocation(Allocation(graph=graph, robots=robots, labels=labels,
-                                   start_nodes=start_nodes, quality=quality), path)
-    except Exception as error:   # reported by the parent, which owns the exit code
-        pipe.send(f"{type(error).__name__}: {error}")
-        return
-    pipe.send(None)
+    robots, labels, start_nodes, quality, path = message
+    plot_allocation(Allocation(graph=graph, robots=robots, labels=labels,
+                               start_nodes=start_nodes, quality=quality), path)

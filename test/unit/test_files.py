@@ -352,23 +352,37 @@ def test_the_mission_plan_says_a_team_too_big_for_the_map_is_about_robots(tmp_pa
     assert "--victims 5" in str(caught.value)   # and what else asks for nodes
 
 
-def test_the_background_picture_is_drawn_reported_and_cancelled(tmp_path):
-    """The picture child draws what it is sent, reports a failure to the parent, and
-    ends when cancelled (none is left behind)."""
-    from spectral_allocator.core.allocation import allocate
-    from spectral_allocator.core.graph import graph_from_edges
-    from spectral_allocator.core.plotting import BackgroundPicture
+def _write_text(path, prepared, message):
+    if message == "fail":
+        raise OSError(f"{path}: no space left")
+    path.write_text(f"{prepared} {message}")
 
-    graph = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0]], [0, 1, 2], [1, 2, 3])
-    allocation = allocate(graph, 2)
-    picture = BackgroundPicture(graph)
-    picture.draw(allocation, tmp_path / "a.png")
-    assert picture.wait() is None
-    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    failing = BackgroundPicture(graph)
-    failing.draw(allocation, tmp_path / "missing" / "a.png")
-    error = failing.wait()
-    assert error is not None and "missing" in error
-    cancelled = BackgroundPicture(graph)
+
+def test_a_forked_worker_prepares_finishes_reports_and_is_cancelled(tmp_path):
+    """prepare() runs before the message arrives and finish() after it, in a child; a
+    failure in either comes back as text; a cancelled child ends (none left behind)."""
+    import functools
+
+    from spectral_allocator.core.forked import ForkedWorker
+
+    worker = ForkedWorker(lambda: "prepared", functools.partial(_write_text, tmp_path / "a"),
+                          name="test")
+    worker.send("finished")
+    assert worker.wait() is None
+    assert (tmp_path / "a").read_text() == "prepared finished"
+    failing = ForkedWorker(lambda: "prepared", functools.partial(_write_text, tmp_path / "b"),
+                           name="test")
+    failing.send("fail")
+    assert failing.wait() == f"OSError: {tmp_path / 'b'}: no space left"
+
+    def broken():
+        raise ValueError("no graph")
+
+    unprepared = ForkedWorker(broken, functools.partial(_write_text, tmp_path / "c"), name="test")
+    unprepared.send("finished")
+    assert unprepared.wait() == "ValueError: no graph" and not (tmp_path / "c").exists()
+    cancelled = ForkedWorker(lambda: None, functools.partial(_write_text, tmp_path / "d"),
+                             name="test")
     cancelled.cancel()
     assert cancelled._process is None or not cancelled._process.is_alive()
+    assert not (tmp_path / "d").exists()
