@@ -49,6 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from spectral_allocator.core.balance import (
+    deviation,
     pieces_per_region,
     rebalance,
     region_weights,
@@ -60,6 +61,7 @@ from spectral_allocator.core.matching import assign, match_to_starts
 from spectral_allocator.core.multilevel import (
     COARSE_NODES_PER_ROBOT,
     COARSE_PARTITION_NODES,
+    RETRY_FINER_LEVEL_NODES,
     coarsest_of,
     hierarchy,
     uncoarsen,
@@ -493,7 +495,7 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
     balanced = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
                          tolerance=tolerance)
     if not refine:
-        if _deviation(balanced, weights, targets) > tolerance + 1e-12:
+        if deviation(balanced, weights, targets) > tolerance + 1e-12:
             balanced = diffuse_balance(graph.adjacency, balanced, weights, targets,
                                        anchors=anchors, tolerance=tolerance)
         return balanced, solver
@@ -506,10 +508,10 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
                          budget):
     """Partition the coarsest of ``levels`` as any graph is partitioned (arpack, the
     refined starts, the relaxation; its edge counts as the cut), then carry the
-    labels down (:func:`~spectral_allocator.core.multilevel.uncoarsen`). None when the
-    coarse level cannot be balanced (clusters behind necks on a tree-like building;
-    balancing it on the fine levels took 12 s on a 2e5-node one, partitioning it as
-    it is 5 s): the caller then partitions the graph as it is."""
+    labels down (:func:`~spectral_allocator.core.multilevel.uncoarsen`). A coarse
+    level that cannot be balanced gives way to the next finer one (up to
+    ``RETRY_FINER_LEVEL_NODES`` nodes), else None (clusters behind necks on a 2e5-node
+    building: balancing on the fine levels took 12 s, the graph as it is 5 s)."""
     coarse = levels[-1]
     graph = MapGraph(positions=coarse.positions, adjacency=coarse.lengths,
                      node_ids=tuple(range(coarse.num_nodes)), node_weights=coarse.node_weights)
@@ -518,7 +520,10 @@ def _allocate_multilevel(levels, robots, starts, targets, *, seed, start_in_regi
         start_in_region=start_in_region, tolerance=tolerance, solver="arpack",
         coarse_nodes=coarse.num_nodes, budget=budget, cut_weights=coarse.cut_weights,
         represents=levels[0].num_nodes)
-    if _deviation(labels, coarse.node_weights, targets) > tolerance + 1e-12:
+    if deviation(labels, coarse.node_weights, targets) > tolerance + 1e-12:
+        if len(levels) > 2 and levels[-2].num_nodes <= RETRY_FINER_LEVEL_NODES:
+            return _allocate_multilevel(levels[:-1], robots, starts, targets, seed=seed, budget=budget,
+                                        start_in_region=start_in_region, tolerance=tolerance)
         return None
     deadline = budget.start()
     try:
@@ -568,7 +573,7 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
 
     def score(labels):
         broken = np.any(pieces_per_region(adjacency, labels, k) != 1)
-        return (bool(broken), bool(_deviation(labels, weights, targets) > tolerance + 1e-12),
+        return (bool(broken), bool(deviation(labels, weights, targets) > tolerance + 1e-12),
                 float(edge_cut[labels[coo.row] != labels[coo.col]].sum()))
 
     passes = {} if thorough else dict(passes=LARGE_GRAPH_FM_PASSES)
@@ -595,12 +600,6 @@ def _refined_until(adjacency, clustered, balanced, weights, targets, anchors, to
         best = min(best, polished(diffuse_balance(adjacency, best, weights, targets, **options)),
                    key=score)
     return best
-
-
-def _deviation(labels, weights, targets) -> float:
-    """Largest relative deviation of a region's workload from its target."""
-    return float(np.max(np.abs(region_weights(labels, weights, targets.size) - targets)
-                        / targets))
 
 
 def _cluster_with_fallback(affinity, weights, k, solver, *, seed, coarse_nodes):

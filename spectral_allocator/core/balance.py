@@ -133,6 +133,12 @@ def region_weights(labels, node_weights, k) -> np.ndarray:
     return np.bincount(labels[assigned], weights=node_weights[assigned], minlength=k)
 
 
+def deviation(labels, node_weights, targets) -> float:
+    """Largest relative deviation of a region's workload from its target."""
+    return float(np.max(np.abs(region_weights(labels, node_weights, targets.size) - targets)
+                        / targets))
+
+
 def border_pairs(adjacency, labels) -> np.ndarray:
     coo = sp.triu(adjacency, k=1).tocoo()
     a, b = labels[coo.row], labels[coo.col]

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from spectral_allocator.core.balance import region_weights
+from spectral_allocator.core.balance import deviation
 from spectral_allocator.core.border_smoothing import smooth_borders
 from spectral_allocator.core.refine import balance_within, polish
 
@@ -48,6 +48,13 @@ COARSE_PARTITION_NODES = 1_000
 #: ... and at least this many per robot, so that one aggregate is at most about 2.5 %
 #: of a region's workload, under the 3 % balance tolerance (64 robots: 2,560 nodes).
 COARSE_NODES_PER_ROBOT = 40
+
+#: When the coarsest level cannot be balanced within the tolerance, the next finer one
+#: is partitioned in its place if it has at most this many nodes. A generated 60 x 40 m
+#: office at 0.05 m (783k nodes; 1,382 coarse nodes, 12 robots): the coarse level stays
+#: 60 % off; the 10,437-node one balances, and allocate() takes 2.1 s for 8,824 cut
+#: edges where the graph partitioned as it is took 10.9 s for 12,171.
+RETRY_FINER_LEVEL_NODES = 20_000
 
 #: On a graph of over 1e5 nodes (``thorough=False`` in :func:`uncoarsen`) the coarser
 #: levels get this many Fiduccia-Mattheyses passes and the levels over 1e5 nodes the
@@ -164,7 +171,6 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
     it, the levels left are only projected (and balanced), so the guarantees hold
     whatever the deadline.
     """
-    k = targets.size
     anchors_by_level = [list(anchors) if anchors is not None else None]
     for level in levels[:-1]:
         last = anchors_by_level[-1]
@@ -175,8 +181,7 @@ def uncoarsen(levels: list[Level], labels: np.ndarray, targets: np.ndarray, *, a
         coarse_labels, labels = labels, labels[level.coarser_of]
         options = dict(anchors=anchors_by_level[depth], tolerance=tolerance,
                        cut_weights=level.cut_weights)
-        weights = region_weights(labels, level.node_weights, k)
-        if np.max(np.abs(weights - targets) / targets) > tolerance + 1e-12:
+        if deviation(labels, level.node_weights, targets) > tolerance + 1e-12:
             labels = balance_within(level.lengths, labels, level.node_weights, targets, **options)
         if not thorough and level.num_nodes > BIG_LEVEL_NODES:
             on_border = _boundary_mask(levels[depth + 1].cut_weights, coarse_labels)
@@ -199,5 +204,5 @@ def _boundary_mask(cut_weights: sp.csr_matrix, labels: np.ndarray) -> np.ndarray
     return np.bincount(row[crossing], minlength=labels.size) > 0
 
 
-__all__ = ["COARSE_NODES_PER_ROBOT", "COARSE_PARTITION_NODES", "Level", "coarsest_of", "hierarchy",
-           "uncoarsen"]
+__all__ = ["COARSE_NODES_PER_ROBOT", "COARSE_PARTITION_NODES", "RETRY_FINER_LEVEL_NODES", "Level",
+           "coarsest_of", "hierarchy", "uncoarsen"]

@@ -51,7 +51,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from spectral_allocator.core.balance import border_pairs, region_weights, transfer_plan
+from spectral_allocator.core.balance import border_pairs, deviation, region_weights, transfer_plan
 
 #: Fiduccia-Mattheyses passes at most, and moves without a new best before a pass ends.
 #: Patience 500 and 2,000 give the same cuts on the benchmark's 0.2 m floors (k = 4
@@ -507,8 +507,7 @@ def balance_within(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: n
     :func:`diffuse_balance` where that leaves a region out."""
     options = dict(anchors=anchors, tolerance=tolerance, cut_weights=cut_weights)
     labels = balance_cut_aware(adjacency, labels, node_weights, targets, **options)
-    if np.max(np.abs(region_weights(labels, node_weights, targets.size) - targets)
-              / targets) > tolerance + EPS:
+    if deviation(labels, node_weights, targets) > tolerance + EPS:
         labels = diffuse_balance(adjacency, labels, node_weights, targets, **options)
     return labels
 

@@ -8,6 +8,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from spectral_allocator.core import multilevel
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.balance import pieces_per_region, region_weights
 from spectral_allocator.core.graph import MapGraph
@@ -147,5 +148,29 @@ def test_a_coarse_level_that_cannot_be_balanced_hands_over_to_the_graph_as_it_is
 
     monkeypatch.setattr(allocation_module, "_allocate_multilevel", spy)
     quality = allocate(building_graph(200_000, seed=2), 8).quality
-    assert outcomes == [None]
+    # The coarsest level, then the next finer one (under RETRY_FINER_LEVEL_NODES): both fail.
+    assert outcomes and all(outcome is None for outcome in outcomes)
     assert quality.connected and quality.balanced
+
+
+def test_a_coarse_level_out_of_tolerance_gives_way_to_the_next_finer_one(monkeypatch):
+    """The coarsest level's partition made to fail (all one region): the level above
+    it is partitioned instead, and the result keeps every guarantee."""
+    from spectral_allocator.core import allocation as allocation_module
+
+    graph = graph_from_occupancy(np.zeros((300, 300)), resolution=0.1, connectivity=4)
+    partitioned, tried = allocation_module._allocate_component, []
+
+    def first_coarse_fails(coarse, robots, starts, **kwargs):
+        if kwargs.get("represents"):
+            tried.append(coarse.num_nodes)
+            if len(tried) == 1:
+                return np.zeros(coarse.num_nodes, dtype=np.int64), "arpack"
+        return partitioned(coarse, robots, starts, **kwargs)
+
+    monkeypatch.setattr(allocation_module, "_allocate_component", first_coarse_fails)
+    allocation = allocate(graph, 4)
+    assert len(tried) == 2 and tried[1] > tried[0]   # the finer level, in the same hierarchy
+    assert tried[1] <= multilevel.RETRY_FINER_LEVEL_NODES
+    quality = allocation.quality
+    assert quality.solver == "multilevel" and quality.connected and quality.balanced
