@@ -243,3 +243,26 @@ def test_a_radius_far_larger_than_the_map_costs_no_memory():
     assert not traversable_cells(grid, resolution=1e-9, robot_radius=0.2, thresholds=free).any()
     assert traversable_cells(np.zeros((6, 7)), resolution=1e-9, robot_radius=0.2,
                              thresholds=free).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), height=st.integers(1, 30), width=st.integers(1, 30),
+       density=st.floats(0.2, 1.0), connectivity=st.sampled_from([4, 8]))
+def test_the_cell_by_cell_adjacency_equals_the_edge_list_one(seed, height, width, density,
+                                                             connectivity):
+    """One node per cell: the CSR laid out row by row (no sort) is the matrix the general
+    edge-list path builds, entry for entry, diagonal corner rule included."""
+    from spectral_allocator.core import occupancy_graph as og
+    from spectral_allocator.core.graph import symmetric_min_adjacency
+
+    free = np.random.default_rng(seed).random((height, width)) < density
+    rows, cols = np.nonzero(free)
+    labels = np.zeros(free.shape, dtype=np.int32)
+    labels[rows, cols] = np.arange(1, rows.size + 1)
+    direct = og._cell_adjacency(labels, connectivity, 0.05)
+    u, v = og._piece_links(labels, 1, connectivity)
+    centres = np.column_stack([(cols + 0.5) * 0.05, (rows + 0.5) * 0.05])
+    general = symmetric_min_adjacency(u, v, np.hypot(*(centres[u] - centres[v]).T), rows.size)
+    assert np.array_equal(direct.indptr, general.indptr)
+    assert np.array_equal(direct.indices, general.indices)
+    assert np.allclose(direct.data, general.data, rtol=0, atol=1e-12)
