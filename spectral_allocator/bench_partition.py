@@ -25,8 +25,9 @@ it times, in the same run:
   :mod:`spectral_allocator.core.peers`), each call in a forked child as in
   ``python -m spectral_allocator.bench``.
 
-Figures are medians over ``--repeat`` runs. The ratios compare the command's wall time
-with each call's. Needs the ``bench`` extra (scikit-learn, pymetis).
+Figures are medians over ``--repeat`` rounds; each round runs the command, then each
+call once, so that a machine whose speed drifts biases no ratio. The ratios compare
+the command's wall time with each call's. Needs the ``bench`` extra (scikit-learn, pymetis).
 """
 
 from __future__ import annotations
@@ -82,16 +83,22 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
     """Medians over ``repeat`` runs of the command and of each call alone on its graph."""
     argv = [sys.executable, "-m", "spectral_allocator.partition", str(map_yaml), "--robots", str(k),
             *graph_options(kind, resolution), "--out", str(work / f"out_{kind}")]
-    commands = [run_command(argv) for _ in range(repeat)]
     recipe = GraphRecipe(cell_size=resolution, robot_radius=0.0) if kind == "fine" else GraphRecipe()
     graph, how = load_team_graph(map_yaml, recipe)
     robots = make_robots(k)
+    # Interleaved (the command, then each call, then the command again ...), so that a
+    # machine whose speed drifts during the run (a shared VM) biases no ratio.
+    commands, calls = [], {call: [] for call in CALLS}
+    for _ in range(repeat):
+        commands.append(run_command(argv))
+        for call in CALLS:
+            calls[call].append(run_one(call, graph, k, 0))
     row = {"graph": kind, "nodes": graph.num_nodes, "edges": graph.num_edges, "how": how,
            "command": {name: statistics.median(run[name] for run in commands)
                        for name in ("wall", "cpu", "rss_mib")},
            "json_mib": (work / f"out_{kind}" / "allocation.json").stat().st_size / 2**20}
     for call in CALLS:
-        runs = [run_one(call, graph, k, 0) for _ in range(repeat)]
+        runs = calls[call]
         failed = [payload for status, payload, _, _ in runs if status != "ok"]
         if failed:
             row[call] = {"error": failed[0]}
