@@ -7,8 +7,8 @@ MAP is a map_server YAML file or a JSON node-link graph (``.json``); without MAP
 the office floor plan shipped with the package is used. Writes into DIR:
 
 * ``allocation.json``: robots, quality, and the graph as columns (node ids, x, y,
-  region index per node; edges as u, v, w), version 2 of the schema in
-  ``docs/ALLOCATION_SCHEMA.md`` (read back, version 1 too, by
+  region index per node; edges as u, v, w; lengths in integer micrometres), version
+  3 of the schema in ``docs/ALLOCATION_SCHEMA.md`` (read back, versions 1 and 2 too, by
   :func:`spectral_allocator.core.allocation_file.read_allocation_file`);
 * ``regions.pgm`` + ``regions.yaml`` (maps only): the region label image in
   map_server format (``mode: raw``, the input map's resolution and origin), region

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -66,6 +66,7 @@ from spectral_allocator.core.multilevel import (
     hierarchy,
     uncoarsen,
 )
+from spectral_allocator.core.quality import QualityReport, quality_report
 from spectral_allocator.core.refine import (
     RefineBudget,
     balance_cut_aware,
@@ -136,59 +137,6 @@ class Robot:
     name: str
     capacity: float = 1.0
     start: tuple[float, float] | None = None
-
-
-@dataclass
-class QualityReport:
-    """How good an allocation is.
-
-    ``imbalance`` is max over regions of workload / target (1.0 is perfect);
-    ``max_deviation`` is max of |workload - target| / target; ``cut_length_m`` is
-    the sum of the cut edges' lengths (m): how far a robot walks along borders.
-    ``balance`` is what was balanced (``'nodes'`` or ``'time'``); with ``'time'``,
-    ``targets`` are the workloads the time balance chose and ``region_times_s`` each
-    robot's estimated time (s at capacity m/s:
-    :func:`~spectral_allocator.core.time_balance.region_times`).
-    """
-
-    cut_edges: int
-    imbalance: float
-    max_deviation: float
-    balanced: bool
-    connected: bool
-    pieces: list[int]
-    region_nodes: list[int]
-    region_weights: list[float]
-    targets: list[float]
-    unassigned_nodes: int
-    unreached_components: list[dict] = field(default_factory=list)
-    solver: str = ""
-    cut_length_m: float = 0.0
-    balance: str = "nodes"
-    region_times_s: list[float] = field(default_factory=list)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def format(self, names) -> str:
-        timed = bool(self.region_times_s)
-        lines = [
-            f"cut edges: {self.cut_edges} ({self.cut_length_m:.1f} m)   "
-            f"imbalance (max workload/target): {self.imbalance:.4f}   "
-            f"max deviation: {100 * self.max_deviation:.2f} %   connected: {self.connected}   "
-            f"solver: {self.solver}   balance: {self.balance}",
-            f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}"
-            + (f"{'time (s)':>10}" if timed else ""),
-        ]
-        times = self.region_times_s if timed else [None] * len(self.pieces)
-        for name, nodes, weight, target, pieces, time_s in zip(
-                names, self.region_nodes, self.region_weights, self.targets, self.pieces, times):
-            lines.append(f"{name:<16}{nodes:>10}{weight:>12.1f}{target:>12.1f}{pieces:>8}"
-                         + (f"{time_s:>10.1f}" if timed else ""))
-        if self.unassigned_nodes:
-            lines.append(f"unassigned nodes: {self.unassigned_nodes} in {len(self.unreached_components)} "
-                         "component(s) that no robot can reach")
-        return "\n".join(lines)
 
 
 @dataclass
@@ -651,48 +599,6 @@ def _match_to_robots(graph, labels, weights, targets, starts, k) -> np.ndarray:
     if all(s is not None for s in starts):
         return match_to_starts(graph, labels, starts)
     return assign(np.abs(targets[:, None] - region_weights(labels, weights, k)[None, :]))[labels]
-
-
-def quality_report(graph: MapGraph, labels: np.ndarray, robots, *, tolerance: float = 0.03,
-                   unreached=()) -> QualityReport:
-    """Cut edges and their length, imbalance, pieces per region and region sizes of ``labels``."""
-    k = len(robots)
-    weights = graph.node_weights
-    assigned = labels >= 0
-    u, v, length = graph.edge_list()
-    crossing = (labels[u] != labels[v]) & assigned[u] & assigned[v]
-    cut = int(np.count_nonzero(crossing))
-    region_weight = region_weights(labels, weights, k)
-    reached_weight = weights[assigned].sum()
-    capacities = np.array([robot.capacity for robot in robots])
-    # Targets are per component in allocate(); recompute them the same way here.
-    targets = np.zeros(k)
-    _, component = graph.components()
-    for comp in np.unique(component[assigned]):
-        team = np.unique(labels[(component == comp) & assigned])
-        comp_weight = weights[component == comp].sum()
-        if comp_weight <= 0:
-            comp_weight = float(np.count_nonzero(component == comp))
-        targets[team] = comp_weight * capacities[team] / capacities[team].sum()
-    if reached_weight <= 0:
-        region_weight = np.bincount(labels[assigned], minlength=k).astype(float)
-    safe = np.where(targets > 0, targets, 1.0)
-    pieces = pieces_per_region(graph.adjacency, labels, k)
-    deviation = float(np.max(np.abs(region_weight - targets) / safe))
-    return QualityReport(
-        cut_edges=cut,
-        cut_length_m=float(length[crossing].sum()),
-        imbalance=float(np.max(region_weight / safe)),
-        max_deviation=deviation,
-        balanced=bool(deviation <= tolerance + 1e-12),
-        connected=bool(np.all(pieces == 1)),
-        pieces=pieces.tolist(),
-        region_nodes=np.bincount(labels[assigned], minlength=k).tolist(),
-        region_weights=region_weight.tolist(),
-        targets=targets.tolist(),
-        unassigned_nodes=int(np.count_nonzero(~assigned)),
-        unreached_components=list(unreached),
-    )
 
 
 __all__ = ["Allocation", "QualityReport", "Robot", "allocate", "make_robots", "quality_report",

@@ -1,11 +1,15 @@
 """What ``python -m spectral_allocator.partition`` writes, and reading it back.
 
-* ``allocation.json`` (schema in ``docs/ALLOCATION_SCHEMA.md``): version 2 is
+* ``allocation.json`` (schema in ``docs/ALLOCATION_SCHEMA.md``): version 3 is
   columnar, one JSON array per column (node ids, x, y, region index; edges as u, v,
   w), serialised straight from numpy by orjson (``OPT_SERIALIZE_NUMPY``), with no
-  Python loop over nodes or edges. :func:`read_allocation_file` reads version 2 and
-  the version 1 files of earlier releases (a list of node objects, a list of
-  ``[id, id, w]`` edges, regions as robot name -> node ids).
+  Python loop over nodes or edges. Positions and lengths are integers of
+  micrometres (``x_um``, ``y_um``, ``w_um``): exact, the precision the map id hashes,
+  and a third of the time of orjson's shortest float text for them (0.07 s for a
+  million-cell map's columns instead of 0.22 s). :func:`read_allocation_file` reads
+  version 3 and the files of earlier releases: version 2 (the same columns as floats
+  in metres) and version 1 (a list of node objects, a list of ``[id, id, w]`` edges,
+  regions as robot name -> node ids).
 * ``regions.pgm`` + ``regions.yaml``: the region label image in map_server format
   (``mode: raw``), same grid, resolution and origin as the input map: a pixel holds
   region index + 1 of the node its map cell belongs to, 0 for a cell of no region
@@ -26,11 +30,11 @@ from spectral_allocator.core.map_file import write_map_yaml
 from spectral_allocator.core.overlays import cell_values
 
 #: Version of the allocation *file* (the ``/allocation`` message stays at version 1).
-ALLOCATION_FILE_VERSION = 2
+ALLOCATION_FILE_VERSION = 3
 #: Versions :func:`read_allocation_file` understands.
-READABLE_VERSIONS = (1, 2)
-#: Positions and edge lengths are written rounded to micrometres (as ``map_id`` hashes them).
-DECIMALS = 6
+READABLE_VERSIONS = (1, 2, 3)
+#: Positions and edge lengths are written in micrometres (the rounding ``map_id`` hashes).
+MICROMETRES_PER_M = 10**6
 #: ``mode: raw`` gives the pixel value itself; map_server reads values above 100 as
 #: unknown, so a label image is written for teams of at most this many robots.
 MAX_LABELLED_REGIONS = 100
@@ -73,10 +77,9 @@ def _id_column(node_ids):
 
 
 def allocation_file_document(allocation, *, regions_image: dict | None = None) -> dict:
-    """The version 2 document of ``allocation`` (numpy arrays as columns)."""
+    """The version 3 document of ``allocation`` (numpy arrays as columns)."""
     graph = allocation.graph
     u, v, w = graph.edge_list()
-    positions = np.round(graph.positions, DECIMALS)
     robots = []
     for robot, node in zip(allocation.robots, allocation.start_nodes):
         start = None if robot.start is None else [float(c) for c in robot.start]
@@ -92,12 +95,16 @@ def allocation_file_document(allocation, *, regions_image: dict | None = None) -
         "quality": allocation.quality.to_dict(),
         "regions_image": regions_image,
         "nodes": {"count": graph.num_nodes, "id": _id_column(graph.node_ids),
-                  "x": np.ascontiguousarray(positions[:, 0]),
-                  "y": np.ascontiguousarray(positions[:, 1]),
+                  "x_um": _micrometres(graph.positions[:, 0]),
+                  "y_um": _micrometres(graph.positions[:, 1]),
                   "region": np.asarray(allocation.labels, dtype=np.int64)},
-        "edges": {"count": int(u.size), "u": u.astype(np.int64), "v": v.astype(np.int64),
-                  "w": np.round(w, DECIMALS)},
+        "edges": {"count": int(u.size), "u": u, "v": v,   # int32 or int64: the same text
+                  "w_um": _micrometres(w)},
     }
+
+
+def _micrometres(metres: np.ndarray) -> np.ndarray:
+    return np.rint(metres * MICROMETRES_PER_M).astype(np.int64)
 
 
 def dumps_allocation(document: dict) -> bytes:
@@ -139,7 +146,7 @@ def write_region_image(allocation, out_dir) -> dict | None:
 # --------------------------------------------------------------------------- reading
 
 def read_allocation_file(path) -> AllocationFile:
-    """Read an ``allocation.json`` of version 1 or 2; ``ValueError`` names what is wrong."""
+    """Read an ``allocation.json`` of version 1, 2 or 3; ``ValueError`` names what is wrong."""
     import orjson
 
     path = Path(path)
@@ -153,7 +160,7 @@ def read_allocation_file(path) -> AllocationFile:
     if version not in READABLE_VERSIONS:
         raise ValueError(f"{path}: version {version!r} is not one of {READABLE_VERSIONS}")
     try:
-        return _columnar(document) if version == 2 else _node_objects(document)
+        return _node_objects(document) if version == 1 else _columnar(document, version)
     except (KeyError, TypeError, ValueError, IndexError) as error:
         raise ValueError(f"{path}: version {version} document is malformed ({error!r})") from None
 
@@ -164,15 +171,24 @@ def _common(document) -> dict:
             "quality": document.get("quality", {})}
 
 
-def _columnar(document) -> AllocationFile:
+def _columnar(document, version: int) -> AllocationFile:
+    """Versions 2 (x, y, w floats in metres) and 3 (x_um, y_um, w_um integers)."""
     nodes, edges = document["nodes"], document["edges"]
-    positions = np.column_stack([np.asarray(nodes["x"], dtype=float),
-                                 np.asarray(nodes["y"], dtype=float)]).reshape(-1, 2)
+
+    def metres(column, key):
+        if version == 2:
+            return np.asarray(column[key], dtype=float)
+        values = np.asarray(column[f"{key}_um"])
+        if values.size and values.dtype.kind not in "iu":
+            raise ValueError(f"{key}_um holds {values.dtype} values, not integers")
+        return values.astype(float) / MICROMETRES_PER_M
+
+    positions = np.column_stack([metres(nodes, "x"), metres(nodes, "y")]).reshape(-1, 2)
     columns = {"id": len(nodes["id"]), "x": positions.shape[0], "region": len(nodes["region"])}
     if set(columns.values()) != {nodes["count"]}:
         raise ValueError(f"node columns of lengths {columns}, count {nodes['count']}")
     u, v = (np.asarray(edges[key], dtype=np.int64) for key in ("u", "v"))
-    w = np.asarray(edges["w"], dtype=float)
+    w = metres(edges, "w")
     if not u.size == v.size == w.size == edges["count"]:
         raise ValueError(f"edge columns of lengths {u.size}, {v.size}, {w.size}, count {edges['count']}")
     if u.size and (min(u.min(), v.min()) < 0 or max(u.max(), v.max()) >= nodes["count"]):

@@ -19,7 +19,7 @@ def test_partition_of_the_shipped_map_writes_every_output(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "cut edges" in printed and "robot2" in printed and "regions.pgm" in printed
     document = json.loads((tmp_path / "allocation.json").read_text())
-    assert document["version"] == 2
+    assert document["version"] == 3
     assert set(document) >= {"nodes", "edges", "robots", "quality", "regions_image"}
     read = read_allocation_file(tmp_path / "allocation.json")
     assert len(read.node_ids) == read.positions.shape[0] == document["nodes"]["count"]

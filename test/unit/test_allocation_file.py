@@ -1,4 +1,4 @@
-"""allocation.json (version 2, columnar; version 1 read back) and the region label image."""
+"""allocation.json (version 3, columnar; versions 1 and 2 read back) and the region label image."""
 
 import json
 
@@ -41,16 +41,29 @@ def _version_1(allocation) -> dict:
     return document
 
 
-def test_version_2_round_trip(tmp_path):
+def _version_2(allocation) -> dict:
+    """What partition wrote before version 3: the same columns, floats in metres."""
+    document = json.loads(dumps_allocation(allocation_file_document(allocation)))
+    document["version"] = 2
+    for column, key in (("nodes", "x"), ("nodes", "y"), ("edges", "w")):
+        document[column][key] = [value / 1e6 for value in document[column].pop(f"{key}_um")]
+    return document
+
+
+def test_version_3_round_trip(tmp_path):
     allocation = _allocation()
     graph = allocation.graph
     path = tmp_path / "allocation.json"
     path.write_bytes(dumps_allocation(allocation_file_document(allocation)))
     plain = json.loads(path.read_text())   # any JSON reader reads it
-    assert plain["version"] == ALLOCATION_FILE_VERSION == 2
+    assert plain["version"] == ALLOCATION_FILE_VERSION == 3
+    # Integers of micrometres: exact, and the rounding the map id hashes.
+    assert all(isinstance(value, int) for value in plain["nodes"]["x_um"] + plain["edges"]["w_um"])
+    np.testing.assert_array_equal(np.array(plain["nodes"]["y_um"]) / 1e6,
+                                  np.round(graph.positions[:, 1], 6))
     assert plain["nodes"]["count"] == graph.num_nodes and plain["edges"]["count"] == graph.num_edges
     read = read_allocation_file(path)
-    assert read.version == 2 and read.map_id == graph.map_id() and read.frame_id == "map"
+    assert read.version == 3 and read.map_id == graph.map_id() and read.frame_id == "map"
     assert read.node_ids == list(graph.node_ids)
     np.testing.assert_allclose(read.positions, graph.positions, atol=1e-6)
     np.testing.assert_array_equal(read.regions, allocation.labels)
@@ -63,13 +76,14 @@ def test_version_2_round_trip(tmp_path):
     assert read.region_of("robot2") == allocation.regions()["robot2"]
 
 
-def test_version_1_files_read_the_same(tmp_path):
+@pytest.mark.parametrize("version, make_old", [(1, _version_1), (2, _version_2)])
+def test_files_of_earlier_versions_read_the_same(tmp_path, version, make_old):
     allocation = _allocation()
     new, old = tmp_path / "new.json", tmp_path / "old.json"
     new.write_bytes(dumps_allocation(allocation_file_document(allocation)))
-    old.write_text(json.dumps(_version_1(allocation)))
+    old.write_text(json.dumps(make_old(allocation)))
     a, b = read_allocation_file(new), read_allocation_file(old)
-    assert (a.version, b.version) == (2, 1)
+    assert (a.version, b.version) == (3, version)
     assert a.node_ids == b.node_ids and a.robots == b.robots
     for name in ("positions", "regions", "u", "v", "w"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-6)
@@ -92,10 +106,16 @@ def test_string_node_ids_round_trip(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("{", "not JSON"),
     ('{"schema": "other", "version": 2}', "not a 'spectral_allocator/allocation'"),
-    ('{"schema": "spectral_allocator/allocation", "version": 3}', "version 3 is not one of"),
+    ('{"schema": "spectral_allocator/allocation", "version": 4}', "version 4 is not one of"),
     ('{"schema": "spectral_allocator/allocation", "version": 2, "map_id": "x", "frame_id": "map",'
      ' "robots": [], "nodes": {"count": 2, "id": [0], "x": [0], "y": [0], "region": [0]},'
      ' "edges": {"count": 0, "u": [], "v": [], "w": []}}', "malformed"),
+    ('{"schema": "spectral_allocator/allocation", "version": 3, "map_id": "x", "frame_id": "map",'
+     ' "robots": [], "nodes": {"count": 1, "id": [0], "x_um": [0.5], "y_um": [0], "region": [0]},'
+     ' "edges": {"count": 0, "u": [], "v": [], "w_um": []}}', "x_um holds float64 values"),
+    ('{"schema": "spectral_allocator/allocation", "version": 3, "map_id": "x", "frame_id": "map",'
+     ' "robots": [], "nodes": {"count": 1, "id": [0], "x": [0], "y": [0], "region": [0]},'
+     ' "edges": {"count": 0, "u": [], "v": [], "w": []}}', "malformed.*x_um"),
 ])
 def test_a_bad_file_is_refused_with_the_reason(tmp_path, text, message):
     (tmp_path / "a.json").write_text(text)

@@ -3,9 +3,9 @@ scipy's kmeans2 gives after all its iterations, empty clusters included."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from scipy.cluster.vq import kmeans2
+from scipy.cluster.vq import kmeans2, vq
 
 from spectral_allocator.core.kmeans import (
     KMEANS_MAX_ITERATIONS,
@@ -25,6 +25,7 @@ def blobs(seed, n, k, dims):
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(5, 400), k=st.integers(1, 12),
        dims=st.integers(1, 6))
+@example(seed=0, n=293, k=12, dims=1)   # 30 iterations end short of a fixed point
 def test_lloyd_to_its_fixed_point_matches_kmeans2s_full_run(seed, n, k, dims):
     data = blobs(seed, n, k, dims)
     start = data[np.random.default_rng(seed + 1).choice(n, size=min(k, n), replace=False)]
@@ -32,7 +33,13 @@ def test_lloyd_to_its_fixed_point_matches_kmeans2s_full_run(seed, n, k, dims):
                                                   iter=KMEANS_MAX_ITERATIONS, missing="warn")
     centroids, labels = _lloyd(data, start.copy(), KMEANS_MAX_ITERATIONS)
     np.testing.assert_allclose(centroids, expected_centroids, rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(labels, expected_labels)
+    # Ours are the labels of the final centroids. kmeans2's are those of its last
+    # assignment, made before its last update of the means: the same at a fixed
+    # point, one step behind when the iterations run out short of one (seed 0, n 293,
+    # k 12, 1-D: point 167).
+    np.testing.assert_array_equal(labels, vq(data, centroids)[0])
+    if np.array_equal(vq(data, expected_centroids)[0], expected_labels):
+        np.testing.assert_array_equal(labels, expected_labels)
 
 
 def test_an_empty_cluster_keeps_its_centroid_as_in_kmeans2():
