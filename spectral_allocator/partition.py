@@ -21,6 +21,7 @@ and prints the quality report.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from pathlib import Path
@@ -128,4 +129,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # Every file is written and closed: spare the interpreter's exit its garbage
+    # collections over every module's objects (0.07 s of 0.09 s with scipy loaded).
+    # The exit is otherwise the normal one (atexit handlers, flushed streams).
+    gc.freeze()
+    sys.exit(code)

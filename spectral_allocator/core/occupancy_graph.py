@@ -323,10 +323,17 @@ def _cell_adjacency(labels: np.ndarray, connectivity: int, resolution: float) ->
         lengths.append(math.hypot(dr, dc) * resolution)
     neighbours = np.stack(slots, axis=1)
     linked = neighbours > 0
-    indptr = np.concatenate([[0], np.cumsum(np.count_nonzero(linked, axis=1))]).astype(np.int32)
+    # Links per row summed slot by slot (count_nonzero along the rows of the (n, 8)
+    # mask took four times as long).
+    per_row = np.zeros(count, dtype=np.int32)
+    for slot in slots:
+        per_row += slot > 0
+    indptr = np.zeros(count + 1, dtype=np.int32)
+    np.cumsum(per_row, out=indptr[1:])
     data = np.broadcast_to(np.asarray(lengths), neighbours.shape)[linked]
-    matrix = sp.csr_matrix((data, (neighbours[linked] - 1).astype(np.int32), indptr),
-                           shape=(count, count))
+    indices = neighbours[linked]
+    indices -= 1   # in place: labels are node index + 1
+    matrix = sp.csr_matrix((data, indices, indptr), shape=(count, count))
     matrix.has_sorted_indices = True
     return matrix
 

@@ -46,6 +46,7 @@ sparse matrix operations.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 
 import numpy as np
@@ -125,9 +126,13 @@ class _Regions:
         """Region -> weight of v's edges into it."""
         out: dict[int, float] = {}
         labels = self.labels
-        for u, w in zip(*self.neighbours(v)):
+        indices, weights = self.neighbours(v)
+        for u, w in zip(indices, weights):
             region = labels[u]
-            out[region] = out.get(region, 0.0) + w
+            if region in out:
+                out[region] += w
+            else:
+                out[region] = w
         return out
 
     def gain(self, nodes: list[int], giver: int, receiver: int) -> float:
@@ -180,20 +185,34 @@ class _Regions:
     def _locally_joined(self, v: int, region: int, same: list[int]) -> bool:
         """Whether v's neighbours in its region are connected within two hops of v,
         avoiding v (sufficient for v not to be an articulation point)."""
-        labels = self.labels
-        ball = set(same)
+        labels, neighbours = self.labels, self.neighbours
+        # Joined among themselves (one hop) is joined within two, and it is the usual
+        # case on a border: the search of the two-hop ball is done only when not.
+        targets = set(same)
+        if self._joined_within(same[0], targets, targets):
+            return True
+        ball = set(targets)
         for u in same:
-            ball.update(x for x in self.neighbours(u)[0] if labels[x] == region)
+            ball.update([x for x in neighbours(u)[0] if labels[x] == region])
         ball.discard(v)
-        stack = [same[0]]
-        seen = {same[0]}
+        return self._joined_within(same[0], ball, targets)
+
+    def _joined_within(self, start: int, allowed: set, targets: set) -> bool:
+        """Whether a search from ``start`` through ``allowed`` reaches every node of
+        ``targets`` (it stops as soon as it has)."""
+        neighbours = self.neighbours
+        stack, seen = [start], {start}
+        missing = len(targets) - 1
         while stack:
-            u = stack.pop()
-            for x in self.neighbours(u)[0]:
-                if x in ball and x not in seen:
+            for x in neighbours(stack.pop())[0]:
+                if x in allowed and x not in seen:
                     seen.add(x)
                     stack.append(x)
-        return all(u in seen for u in same)
+                    if x in targets:
+                        missing -= 1
+                        if not missing:
+                            return True
+        return missing == 0
 
     def _bounded_piece(self, v, region, seed, budget):
         """(nodes, weight, closed) of the piece of ``region`` without ``v`` holding
@@ -553,8 +572,12 @@ def _entry(regions: _Regions, v: int, counter: int):
     links.pop(-1, None)
     if not links:
         return (np.inf, counter, v, regions.labels[v])
-    receiver = max(links, key=lambda region: (links[region], -region))
-    return (inside - links[receiver], counter, v, receiver)
+    # The heaviest link, the lowest region on ties (a loop: one to three regions).
+    receiver, heaviest = -1, -math.inf
+    for region, weight in links.items():
+        if weight > heaviest or (weight == heaviest and region < receiver):
+            receiver, heaviest = region, weight
+    return (inside - heaviest, counter, v, receiver)
 
 
 def _unit(adjacency: sp.csr_matrix) -> sp.csr_matrix:
