@@ -170,6 +170,12 @@ class MapGraph:
         """Connected components: (count, label per node), computed once, read-only."""
         return self._components
 
+    def _found_components(self, count: int, labels: np.ndarray) -> None:
+        """What :meth:`components` computes, handed over by a builder that computed it
+        on this very adjacency already (0.04 s on 10^6 nodes)."""
+        labels.setflags(write=False)
+        object.__setattr__(self, "_components", (int(count), labels))   # the cache's slot
+
     @functools.cached_property
     def _components(self) -> tuple[int, np.ndarray]:
         # Strong components of the symmetric adjacency as a directed graph: the same

@@ -108,8 +108,10 @@ def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: n
     """
     from pyamg.aggregation import standard_aggregation
 
-    unit = sp.csr_matrix(adjacency, dtype=np.float64, copy=True)
-    unit.data[:] = 1.0
+    # Edge counts on the adjacency's own index arrays (nothing writes into a
+    # matrix's structure in place).
+    unit = sp.csr_matrix((np.ones(adjacency.nnz), adjacency.indices, adjacency.indptr),
+                         shape=adjacency.shape)
     weights = np.asarray(node_weights, dtype=np.float64)
     levels = [Level(unit, sp.csr_matrix(adjacency, dtype=np.float64), affinity.tocsr(),
                     weights, np.asarray(positions, dtype=np.float64))]
@@ -136,7 +138,10 @@ def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: n
         coarse_affinity = _without_diagonal(transposed @ level.affinity @ aggregation)
         lengths = cut_weights.copy()
         rows = np.repeat(np.arange(count), np.diff(lengths.indptr))
-        gaps = np.linalg.norm(centroids[rows] - centroids[lengths.indices], axis=1)
+        # Column by column (what norm(axis=1) computes, in a tenth of its time).
+        dx = centroids[rows, 0] - centroids[lengths.indices, 0]
+        dy = centroids[rows, 1] - centroids[lengths.indices, 1]
+        gaps = np.sqrt(dx * dx + dy * dy)
         # Two aggregates' centroids can coincide (an L around another's corner): keep
         # every length positive, as a MapGraph's must be.
         lengths.data = np.maximum(gaps, float(level.lengths.data.min()))

@@ -357,7 +357,9 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
     y_local = (rows + 0.5) * resolution
     ox, oy, yaw = origin
     c, s = math.cos(yaw), math.sin(yaw)
-    positions = np.column_stack([ox + c * x_local - s * y_local, oy + s * x_local + c * y_local])
+    positions = np.empty((n, 2))   # filled column by column (no stacked copy)
+    positions[:, 0] = ox + c * x_local - s * y_local
+    positions[:, 1] = oy + s * x_local + c * y_local
     if factor == 1:
         adjacency = _cell_adjacency(labels, connectivity, resolution)
     else:
@@ -368,7 +370,8 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
         # only for this took 0.15 s on a million cells).
         # Strong components of the symmetric matrix as a directed graph: the same
         # parts, without the transpose an undirected search makes.
-        _, component = csgraph.connected_components(adjacency, directed=True, connection="strong")
+        parts, component = csgraph.connected_components(adjacency, directed=True,
+                                                        connection="strong")
         sizes = np.bincount(component)
         # Pockets are left out; a large second part (a door closed across the building)
         # is kept, so that the team's map check refuses the map instead of losing it.
@@ -389,6 +392,8 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
                         resolution=float(resolution))
     graph = MapGraph(positions=positions, adjacency=adjacency, node_ids=tuple(range(n)),
                      node_weights=np.ones(n), frame_id=frame_id, layout=layout)
+    if largest_only and not dropped:
+        graph._found_components(parts, component)
     return graph, dropped
 
 

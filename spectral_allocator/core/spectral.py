@@ -57,9 +57,10 @@ def affinity_matrix(adjacency: sp.csr_matrix) -> sp.csr_matrix:
     adjacency = sp.csr_matrix(adjacency, dtype=np.float64)
     if adjacency.nnz == 0:
         return adjacency
-    affinity = adjacency.copy()
-    affinity.data = np.median(adjacency.data) / adjacency.data
-    return affinity
+    # The adjacency's own index arrays (no copy of them: 10^8 bytes on a million
+    # cells); nothing writes into a matrix's structure in place.
+    return sp.csr_matrix((np.median(adjacency.data) / adjacency.data, adjacency.indices,
+                          adjacency.indptr), shape=adjacency.shape)
 
 
 def normalized_laplacian(affinity: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray]:

@@ -266,3 +266,28 @@ def test_the_cell_by_cell_adjacency_equals_the_edge_list_one(seed, height, width
     assert np.array_equal(direct.indptr, general.indptr)
     assert np.array_equal(direct.indices, general.indices)
     assert np.allclose(direct.data, general.data, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.floats(0.3, 1.0), cell_size=st.sampled_from([0.05, 0.1]))
+def test_the_components_the_team_builder_hands_over_are_the_graphs_own(seed, density, cell_size):
+    """The team's builder found the components already (to leave out pockets) and hands
+    them to the graph when it keeps every node: the same as a fresh search."""
+    free = np.random.default_rng(seed).random((24, 30)) < density
+    grid = np.where(free, FREE, WALL).astype(np.int8)
+    try:
+        graph, _ = GraphRecipe(cell_size=cell_size, robot_radius=0.0).build(grid, resolution=0.05)
+    except ValueError:   # nothing traversable
+        return
+    count, labels = graph.components()
+    fresh_count, fresh = csgraph.connected_components(graph.adjacency, directed=True,
+                                                      connection="strong")
+    assert count == fresh_count and np.array_equal(labels, fresh)
+    assert not labels.flags.writeable
+
+
+def test_a_map_of_one_part_has_its_components_from_the_build():
+    graph, _ = GraphRecipe(cell_size=0.05, robot_radius=0.0).build(np.zeros((20, 30), np.int8),
+                                                                    resolution=0.05)
+    assert "_components" in vars(graph)   # handed over: no second search
+    assert graph.components()[0] == 1 and not graph.components()[1].any()
