@@ -26,8 +26,10 @@ it times, in the same run:
   ``python -m spectral_allocator.bench``.
 
 Figures are medians over ``--repeat`` rounds; each round runs the command, then each
-call once, so that a machine whose speed drifts biases no ratio. The ratios compare
-the command's wall time with each call's. Needs the ``bench`` extra (scikit-learn, pymetis).
+call once, so that a machine whose speed drifts biases no ratio. The ratio of the
+command's wall time to each call's is taken round by round (the command and the call
+of one round ran a few seconds apart) and its median reported, with the smallest and
+largest of the rounds beside it. Needs the ``bench`` extra (scikit-learn, pymetis).
 """
 
 from __future__ import annotations
@@ -104,7 +106,9 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
             row[call] = {"error": failed[0]}
             continue
         quality = quality_report(graph, runs[0][1], robots)
+        ratios = [run["wall"] / seconds for run, (_, _, seconds, _) in zip(commands, runs)]
         row[call] = {"wall": statistics.median(seconds for _, _, seconds, _ in runs),
+                     "ratio": statistics.median(ratios), "ratios": (min(ratios), max(ratios)),
                      "peak_mib": statistics.median(peak for _, _, _, peak in runs),
                      "cut": quality.cut_edges, "imbalance": quality.imbalance,
                      "pieces": max(quality.pieces)}
@@ -113,22 +117,23 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
 
 
 def format_rows(rows) -> str:
-    lines = ["| graph | nodes | what | wall s | command / this | CPU s | peak RSS MiB | cut edges | "
-             "imbalance | max pieces |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| graph | nodes | what | wall s | command / this | rounds (min - max) | CPU s | "
+             "peak RSS MiB | cut edges | imbalance | max pieces |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         command = row["command"]
         lines.append(f"| {row['graph']} | {row['nodes']} | whole command | {command['wall']:.3g} | "
-                     f"1.00 | {command['cpu']:.2f} | {command['rss_mib']:.0f} | | | |")
+                     f"1.00 | | {command['cpu']:.2f} | {command['rss_mib']:.0f} | | | |")
         for call in CALLS:
             figures = row[call]
             if "error" in figures:
                 lines.append(f"| {row['graph']} | {row['nodes']} | {CALL_NAMES[call]} | "
-                             f"{figures['error']} | | | | | | |")
+                             f"{figures['error']} | | | | | | | |")
                 continue
-            ratio = command["wall"] / figures["wall"]
+            low, high = figures["ratios"]
             lines.append(f"| {row['graph']} | {row['nodes']} | {CALL_NAMES[call]} alone | "
-                         f"{figures['wall']:.3g} | {ratio:.3g} | | +{figures['peak_mib']:.0f} | "
+                         f"{figures['wall']:.3g} | {figures['ratio']:.3g} | {low:.3g} - {high:.3g} | "
+                         f"| +{figures['peak_mib']:.0f} | "
                          f"{figures['cut']} | {figures['imbalance']:.3f} | {figures['pieces']} |")
     return "\n".join(lines)
 

@@ -11,6 +11,8 @@ def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path, cap
     assert [row[2] for row in rows] == ["whole command", "allocate() alone", "sklearn amg alone",
                                         "metis k-way contiguous alone", "metis recursive alone"]
     command = rows[0]
-    assert float(command[3]) > 0 and float(command[5]) > 0 and 10 < float(command[6]) < 4096
+    assert float(command[3]) > 0 and float(command[6]) > 0 and 10 < float(command[7]) < 4096
     for row in rows[1:]:
-        assert float(row[3]) > 0 and float(row[4]) > 0 and int(row[7]) > 0
+        low, high = (float(part) for part in row[5].split(" - "))
+        # The median of the rounds' ratios lies between the smallest and the largest.
+        assert float(row[3]) > 0 and 0 < low <= float(row[4]) <= high and int(row[8]) > 0
