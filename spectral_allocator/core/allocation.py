@@ -423,12 +423,11 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
     if k == 1:
         return np.zeros(n, dtype=np.int64), "trivial"
 
-    affinity = affinity_matrix(graph.adjacency)
     if solver == "auto":
         solver = "multilevel" if n > AUTO_MULTILEVEL_ABOVE else "arpack"
     anchors = starts if start_in_region else None
     if refine and solver == "multilevel":
-        levels = hierarchy(graph.adjacency, affinity, weights, graph.positions, anchors=anchors,
+        levels = hierarchy(graph.adjacency, weights, graph.positions, anchors=anchors,
                            min_nodes=max(COARSE_PARTITION_NODES, COARSE_NODES_PER_ROBOT * k))
         labels = None if len(levels) == 1 else _allocate_multilevel(
             levels, robots, starts, targets, seed=seed, start_in_region=start_in_region,
@@ -437,8 +436,9 @@ def _allocate_component(graph: MapGraph, robots, starts, *, seed, start_in_regio
             return labels, solver
     represents = n if represents is None else represents
 
-    labels, solver = _cluster_with_fallback(affinity, weights, k, solver, seed=seed,
-                                            coarse_nodes=coarse_nodes)
+    # The affinity only here: the multilevel partition above works on edge counts.
+    labels, solver = _cluster_with_fallback(affinity_matrix(graph.adjacency), weights, k, solver,
+                                            seed=seed, coarse_nodes=coarse_nodes)
     labels = _match_to_robots(graph, labels, weights, targets, starts, k)
     balanced = rebalance(graph.adjacency, labels, weights, targets, anchors=anchors,
                          tolerance=tolerance)

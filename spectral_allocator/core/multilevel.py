@@ -78,7 +78,6 @@ class Level:
 
     cut_weights: sp.csr_matrix
     lengths: sp.csr_matrix
-    affinity: sp.csr_matrix
     node_weights: np.ndarray
     positions: np.ndarray
     coarser_of: np.ndarray | None = None
@@ -95,9 +94,8 @@ def _without_diagonal(matrix: sp.csr_matrix) -> sp.csr_matrix:
     return matrix
 
 
-def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: np.ndarray,
-              positions: np.ndarray, *, min_nodes: int = COARSE_PARTITION_NODES,
-              anchors=None) -> list[Level]:
+def hierarchy(adjacency: sp.csr_matrix, node_weights: np.ndarray, positions: np.ndarray, *,
+              min_nodes: int = COARSE_PARTITION_NODES, anchors=None) -> list[Level]:
     """The levels from the graph (``adjacency``: lengths in m) to its coarsest.
 
     Coarsening stops before a level with fewer than ``min_nodes`` nodes, before one
@@ -113,8 +111,8 @@ def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: n
     unit = sp.csr_matrix((np.ones(adjacency.nnz), adjacency.indices, adjacency.indptr),
                          shape=adjacency.shape)
     weights = np.asarray(node_weights, dtype=np.float64)
-    levels = [Level(unit, sp.csr_matrix(adjacency, dtype=np.float64), affinity.tocsr(),
-                    weights, np.asarray(positions, dtype=np.float64))]
+    levels = [Level(unit, sp.csr_matrix(adjacency, dtype=np.float64), weights,
+                    np.asarray(positions, dtype=np.float64))]
     anchored = np.array([a for a in anchors or () if a is not None], dtype=np.int64)
     while levels[-1].num_nodes >= 2 * min_nodes:
         level = levels[-1]
@@ -135,7 +133,6 @@ def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: n
         # The transpose made CSR once: each product then takes half the time (10^6 nodes).
         transposed = aggregation.T.tocsr()
         cut_weights = _without_diagonal(transposed @ level.cut_weights @ aggregation)
-        coarse_affinity = _without_diagonal(transposed @ level.affinity @ aggregation)
         lengths = cut_weights.copy()
         rows = np.repeat(np.arange(count), np.diff(lengths.indptr))
         # Column by column (what norm(axis=1) computes, in a tenth of its time).
@@ -145,9 +142,9 @@ def hierarchy(adjacency: sp.csr_matrix, affinity: sp.csr_matrix, node_weights: n
         # Two aggregates' centroids can coincide (an L around another's corner): keep
         # every length positive, as a MapGraph's must be.
         lengths.data = np.maximum(gaps, float(level.lengths.data.min()))
-        levels[-1] = Level(level.cut_weights, level.lengths, level.affinity, level.node_weights,
-                           level.positions, coarser_of=aggregate_of)
-        levels.append(Level(cut_weights, lengths, coarse_affinity, weights, centroids))
+        levels[-1] = Level(level.cut_weights, level.lengths, level.node_weights, level.positions,
+                           coarser_of=aggregate_of)
+        levels.append(Level(cut_weights, lengths, weights, centroids))
         anchored = aggregate_of[anchored]
     return levels
 

@@ -16,7 +16,6 @@ from spectral_allocator.core.multilevel import COARSE_PARTITION_NODES, coarsest_
 from spectral_allocator.core.occupancy_graph import GraphRecipe, graph_from_occupancy
 from spectral_allocator.core.office_plans import office_plan
 from spectral_allocator.core.refine import relax
-from spectral_allocator.core.spectral import affinity_matrix
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +29,7 @@ def floor():
 
 
 def levels_of(graph, anchors=None):
-    return hierarchy(graph.adjacency, affinity_matrix(graph.adjacency), graph.node_weights,
-                     graph.positions, anchors=anchors)
+    return hierarchy(graph.adjacency, graph.node_weights, graph.positions, anchors=anchors)
 
 
 def weighted_cut(cut_weights, labels):
