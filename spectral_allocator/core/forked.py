@@ -20,6 +20,7 @@ libraries loaded), both run in process at :meth:`ForkedWorker.wait`, in order.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import sys
 
@@ -41,7 +42,17 @@ class ForkedWorker:
             self._process = context.Process(target=_work, args=(prepare, finish, child_end,
                                                                 self._pipe),
                                             name=name, daemon=True)
-            self._process.start()
+            # The parent's objects frozen across the fork (gc's documented recipe for
+            # fork without exec): the child's collections then never walk them. A caller
+            # with other threads (a test process with DDS and torch threads) may fork
+            # while another thread is midway through an object; the child crashed in
+            # such a collection (SIGSEGV while importing matplotlib, 3 of 972 tests in
+            # one CI run of 2026-12-18). It also keeps the shared pages unwritten.
+            gc.freeze()
+            try:
+                self._process.start()
+            finally:
+                gc.unfreeze()
             child_end.close()
 
     def send(self, message) -> None:
