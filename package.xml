@@ -9,7 +9,7 @@
     robot through its region (the `agent` node of the `ppo_explorer` Python package,
     installed by this same package and registered under its own name in the ament index).
   </description>
-  <maintainer email="maintainers@example.com">spectral_allocator maintainers</maintainer>
+  <maintainer email="spectral-allocator-maintainers@users.noreply.github.com">spectral_allocator maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <!-- Every ROS package and Python module the code imports, as rosdep keys
