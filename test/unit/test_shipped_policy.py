@@ -25,6 +25,7 @@ def test_shipped_policy_coordinates_an_og_team_better_than_greedy():
         result = run_mission(inst.engine(), explorer)
         assert result.complete
         ratios.append(result.makespan_s / inst.greedy_makespan_s)
-    # Measured 0.50 median on 6 held-out instances (docs/BENCHMARKS.md); greedy robots
-    # sharing the graph chase the same nodes.
+    # docs/BENCHMARKS.md ("The shipped policy on held-out instances"): 0.54, the median
+    # of 10 held-out 196-node buildings at k = 3 in OG; greedy robots sharing the graph
+    # chase the same nodes.
     assert statistics.median(ratios) < 0.8, ratios
