@@ -368,6 +368,16 @@ class AgentBrain:
         return None if self._pending is None else self._pending[0]
 
     @property
+    def labels(self) -> np.ndarray | None:
+        """Each node's region in the allocation held (an index into :attr:`robots`),
+        read-only; None before an allocation of this map."""
+        if self._labels is None:
+            return None
+        view = self._labels.view()
+        view.flags.writeable = False
+        return view
+
+    @property
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())

@@ -97,18 +97,21 @@ from spectral_allocator.ros.mission_messages import (
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
-from spectral_allocator.ros.qos import (
-    ALLOCATION_QOS,
-    COVERAGE_QOS,
-    DETECTION_QOS,
-    GOAL_QOS,
-    HEARTBEAT_QOS,
-    MAP_QOS,
-    MISSION_STATUS_QOS,
-    PLAN_QOS,
-    POSE_QOS,
-    REPORT_QOS,
-    STATUS_QOS,
+from spectral_allocator.ros.topics import (
+    ALLOCATION,
+    COVERAGE,
+    DETECTIONS,
+    GOAL_POSE,
+    HEARTBEAT,
+    MAP,
+    MAP_GRAPH,
+    MISSION_STATUS,
+    PLAN,
+    POSE,
+    PROGRESS,
+    TOUR,
+    VICTIM_ACKS,
+    VICTIM_REPORTS,
 )
 
 DEFAULT_ROBOT_ID = "robot1"
@@ -170,36 +173,262 @@ RANGES = {
     "max_peer_speed": at_least(0.0),
 }
 TOPIC_PARAMETERS = (
-    ("allocation_topic", "/allocation", "std_msgs/String JSON allocation (subscribed, latched)"),
-    ("map_topic", "/map", "nav_msgs/OccupancyGrid (subscribed, latched)"),
-    ("map_graph_topic", "/map_graph", "std_msgs/String JSON map graph (subscribed, latched)"),
-    ("pose_topic", "pose", "this robot's pose in the map frame (subscribed; type: pose_type)"),
+    ("allocation_topic", ALLOCATION.absolute, "std_msgs/String JSON allocation (subscribed, latched)"),
+    ("map_topic", MAP.absolute, "nav_msgs/OccupancyGrid (subscribed, latched)"),
+    ("map_graph_topic", MAP_GRAPH.absolute, "std_msgs/String JSON map graph (subscribed, latched)"),
+    ("pose_topic", POSE.name, "this robot's pose in the map frame (subscribed; type: pose_type)"),
     ("pose_type", "pose_stamped", "message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped) "
                                   "or 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, "
                                   "AMCL's amcl_pose)"),
-    ("goal_topic", "goal_pose", "geometry_msgs/PoseStamped next goal (published)"),
-    ("plan_topic", "plan", "nav_msgs/Path route to the current goal, for RViz (published)"),
-    ("tour_topic", "tour", "nav_msgs/Path coverage route followed: to the goal, then the tour's "
+    ("goal_topic", GOAL_POSE.name, "geometry_msgs/PoseStamped next goal (published)"),
+    ("plan_topic", PLAN.name, "nav_msgs/Path route to the current goal, for RViz (published)"),
+    ("tour_topic", TOUR.name, "nav_msgs/Path coverage route followed: to the goal, then the tour's "
                            "nodes still to do (published; not by greedy agents)"),
-    ("detections_topic", "detections", "std_msgs/String JSON sensor detections (subscribed)"),
-    ("progress_topic", "/progress", "std_msgs/String JSON progress (published, subscribed)"),
-    ("heartbeat_topic", "/heartbeat", "std_msgs/String JSON heartbeat (published)"),
-    ("reports_topic", "/victim_reports", "std_msgs/String JSON victim reports (published)"),
-    ("acks_topic", "/victim_acks", "std_msgs/String JSON acknowledgements (subscribed)"),
-    ("status_topic", "/mission_status", "std_msgs/String JSON mission status (subscribed, latched)"),
-    ("coverage_topic", "/coverage", "std_msgs/String JSON team coverage digest (subscribed with "
+    ("detections_topic", DETECTIONS.name, "std_msgs/String JSON sensor detections (subscribed)"),
+    ("progress_topic", PROGRESS.absolute, "std_msgs/String JSON progress (published, subscribed)"),
+    ("heartbeat_topic", HEARTBEAT.absolute, "std_msgs/String JSON heartbeat (published)"),
+    ("reports_topic", VICTIM_REPORTS.absolute, "std_msgs/String JSON victim reports (published)"),
+    ("acks_topic", VICTIM_ACKS.absolute, "std_msgs/String JSON acknowledgements (subscribed)"),
+    ("status_topic", MISSION_STATUS.absolute, "std_msgs/String JSON mission status (subscribed, latched)"),
+    ("coverage_topic", COVERAGE.absolute, "std_msgs/String JSON team coverage digest (subscribed with "
                                     "peer_source 'coverage', latched)"),
 )
 
 
+class Refusals:
+    """The messages an agent refuses (parse errors, stray or forged messages), counted by
+    kind (``counts``) with the reason of the last one of each kind (``last``).
+
+    A parse error is logged every time; a refusal of a stray or forged message at most
+    every :data:`REFUSAL_LOG_PERIOD_S` s per kind, one method per kind because rclpy
+    throttles per call site.
+    """
+
+    def __init__(self, robot_id: str, logger):
+        self.robot_id = robot_id
+        self.logger = logger
+        self.counts: Counter = Counter()
+        self.last: dict[str, str] = {}
+
+    def _count(self, what: str, why: str) -> None:
+        self.counts[what] += 1
+        self.last[what] = why
+
+    def error(self, what: str, error: Exception) -> None:
+        """A message of kind ``what`` that did not parse or validate."""
+        text = str(error)   # an error may quote a value of megabytes
+        text = text if len(text) <= 500 else f"{text[:500]}... ({len(text)} characters)"
+        self.logger.error(f"{self.robot_id}: {what} refused: {text}")
+        self._count(what, text)
+
+    def progress(self, why: str) -> None:
+        """A teammate's progress (or the coordinator's digest) refused."""
+        self._count("progress", why)
+        self.logger.warning(f"{self.robot_id}: progress refused: {why} "
+                            f"({self.counts['progress']} refused in all)",
+                            throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
+
+    def allocation(self, document: dict, why: str) -> None:
+        """An allocation the gate refused."""
+        self._count("allocation", why)
+        self.logger.warning(f"{self.robot_id}: ignoring allocation epoch {document['epoch']} "
+                            f"for map {document['map_id']}: {why} "
+                            f"({self.counts['allocation']} refused in all)",
+                            throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
+
+    def ack(self, why: str) -> None:
+        """An acknowledgement of no pending report."""
+        self._count("victim ack", why)
+        self.logger.warning(f"{self.robot_id}: victim ack refused: {why} "
+                            f"({self.counts['victim ack']} refused in all)",
+                            throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
+
+
+class Teammates:
+    """What the agent hears of its teammates: their ``/progress`` (``peer_source``
+    ``progress``) or the coordinator's coverage digest (``coverage``), checked, then
+    handed to the brain.
+
+    Progress is taken only from the robots of the allocation held, other than this one
+    (the name read from the message's head before the full parse), no longer than a
+    teammate can send on the map and physically possible (:class:`PeerMotion`); a digest
+    only from the coordinator followed, of this map, newer than the last one taken.
+    :meth:`set_graph` re-arms both checks for a new map.
+    """
+
+    def __init__(self, robot_id: str, brain: AgentBrain, refusals: Refusals, peer_speed: float,
+                 goal_tolerance: float):
+        self.robot_id, self.brain, self.refusals = robot_id, brain, refusals
+        self.peer_speed, self.goal_tolerance = peer_speed, goal_tolerance
+        self._motion: PeerMotion | None = None
+        self._progress_limit = PROGRESS_FIELDS_CHARS
+        self._coverage_seq = (None, -1)     # (coordinator_id, seq) of the last digest taken
+
+    def set_graph(self, graph) -> None:
+        """A new map: the motion check and the message size limit are the new graph's."""
+        self._motion = PeerMotion(graph, self.peer_speed, 4 * cell_size(graph) + self.goal_tolerance)
+        self._progress_limit = progress_char_limit(graph)
+
+    def on_progress(self, msg: String) -> None:
+        # The team first, from the message's head: a stray robot's list is never parsed.
+        robot, team = head_robot(msg.data), self.brain.robots
+        if robot == self.robot_id:
+            return    # its own, back from the topic
+        if robot is not None and robot not in team:
+            return self.refusals.progress(self._not_in_team(robot))
+        if len(msg.data) > self._progress_limit:
+            return self.refusals.progress(f"{len(msg.data)} characters, more than the "
+                                          f"{self._progress_limit} a teammate can send on this map")
+        try:
+            progress = parse_progress(msg)
+        except ValueError as error:
+            return self.refusals.error("progress", error)
+        robot = progress["robot"]
+        if robot == self.robot_id:
+            return
+        if robot not in team:
+            return self.refusals.progress(self._not_in_team(robot))
+        if progress["map_id"] != self.brain.map_id or self._motion is None:
+            return    # another map's: nothing to apply here
+        why, recovered = self._motion.check(progress, self.brain.time_s)
+        if why is not None:
+            return self.refusals.progress(why)
+        if recovered["explored"] or recovered["unreachable"]:
+            progress = dict(progress, explored=progress["explored"] + recovered["explored"],
+                            unreachable=progress["unreachable"] + recovered["unreachable"])
+        self.brain.on_peer(progress)
+
+    def on_coverage(self, msg: String) -> None:
+        """The coordinator's digest (``peer_source: coverage``): from the coordinator this
+        agent follows (its allocations'), of this map, newer than the last one taken."""
+        brain = self.brain
+        if brain.graph is None:
+            return    # the next digest comes within coverage_period
+        if len(msg.data) > self._progress_limit:
+            return self.refusals.progress(f"coverage digest of {len(msg.data)} characters, more than "
+                                          f"the {self._progress_limit} of this map")
+        try:
+            digest = parse_coverage(msg)
+            if digest["map_id"] != brain.map_id:
+                return    # another map's
+            followed = brain.gate.coordinator
+            if followed is not None and digest["coordinator_id"] != followed:
+                return self.refusals.progress(f"coverage digest from coordinator "
+                                              f"{digest['coordinator_id']!r:.40}, not the followed "
+                                              f"{followed!r}")
+            if digest["coordinator_id"] == self._coverage_seq[0] and digest["seq"] <= self._coverage_seq[1]:
+                return    # old or repeated
+            n = brain.graph.num_nodes
+            explored = decode_nodes(digest["explored"], n, "coverage.explored")
+            unreachable = decode_nodes(digest["unreachable"], n, "coverage.unreachable")
+        except ValueError as error:
+            return self.refusals.error("coverage", error)
+        self._coverage_seq = (digest["coordinator_id"], digest["seq"])
+        brain.on_coverage(explored, unreachable, digest["robots"])
+
+    def _not_in_team(self, robot: str) -> str:
+        if self.brain.epoch is None:
+            return f"robot {robot!r:.80} before an allocation names the team"
+        return f"robot {robot!r:.80} is not in the team of allocation epoch {self.brain.epoch}"
+
+
+class GoalOutput:
+    """The robot's commands and routes: ``goal_pose`` (Nav2's bt_navigator takes it),
+    ``plan`` (the path to the goal) and ``tour`` (the coverage route followed), in
+    ``frame_id``."""
+
+    def __init__(self, node: Node, params: dict):
+        self.frame_id = params["frame_id"]
+        self._goal_pub = node.create_publisher(PoseStamped, params["goal_topic"], GOAL_POSE.profile)
+        self._plan_pub = node.create_publisher(Path, params["plan_topic"], PLAN.profile)
+        self._tour_pub = node.create_publisher(Path, params["tour_topic"], TOUR.profile)
+
+    def send(self, brain: AgentBrain, goal: int, x: float, y: float, now) -> None:
+        """Goal node ``goal`` of ``brain``'s graph, heading from the robot at (``x``, ``y``)
+        (m), at ``now`` (an rclpy Time); the route and the tour with it."""
+        gx, gy = brain.graph.positions[goal]
+        self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id, now))
+        self._plan_pub.publish(path_msg(brain.route(), self.frame_id, now))
+        tour = brain.tour()
+        if tour.size:
+            self._tour_pub.publish(path_msg(tour, self.frame_id, now))
+
+
+class TeamReports:
+    """What the agent tells the team: ``/progress`` (:meth:`progress`: explored and
+    unreachable nodes new since the previous message, a whole snapshot every
+    ``snapshot_period``), ``/heartbeat`` and ``/victim_reports`` (the outbox's due ones).
+
+    Sequence numbers start at the wall clock in ms, so that a restarted agent's messages
+    are newer than its previous life's (the coordinator drops old seqs).
+    """
+
+    def __init__(self, node: Node, robot_id: str, brain: AgentBrain, outbox: VictimOutbox, params: dict):
+        self.robot_id, self.brain, self.outbox = robot_id, brain, outbox
+        self._sender = ProgressSender(params["snapshot_period"])
+        self._seq = self._heartbeat_seq = time.time_ns() // 1_000_000
+        self._progress_pub = node.create_publisher(String, params["progress_topic"], PROGRESS.profile)
+        self._heartbeat_pub = node.create_publisher(String, params["heartbeat_topic"], HEARTBEAT.profile)
+        self._report_pub = node.create_publisher(String, params["reports_topic"], VICTIM_REPORTS.profile)
+
+    def map_changed(self) -> None:
+        """Node indices changed: the next progress message is a snapshot."""
+        self._sender.reset()
+
+    def progress(self) -> None:
+        brain = self.brain
+        if brain.map_id is None or brain.epoch is None:
+            return
+        self._seq += 1
+        ids = brain.graph.node_ids
+        out = self._sender.next(brain.own_explored, brain.own_unreachable, brain.graph, time.monotonic())
+        self._progress_pub.publish(progress_msg(
+            self.robot_id, self._seq, brain.epoch, brain.map_id, brain.time_s,
+            None if brain.node is None else ids[brain.node],
+            None if brain.goal is None else ids[brain.goal], brain.done,
+            out.explored, out.unreachable, explored_count=out.explored_count,
+            unreachable_count=out.unreachable_count, snapshot=out.snapshot))
+
+    def heartbeat(self) -> None:
+        self._heartbeat_seq += 1
+        state = "waiting" if self.brain.epoch is None else ("done" if self.brain.done else "exploring")
+        self._heartbeat_pub.publish(heartbeat_msg(self.robot_id, self._heartbeat_seq, state))
+
+    def victim_reports(self) -> None:
+        for report in self.outbox.due(time.monotonic()):
+            self._report_pub.publish(victim_report_msg(**report))
+
+
+def read_parameters(node: Node) -> dict:
+    """Every parameter of :data:`PARAMETERS` and :data:`TOPIC_PARAMETERS`, declared
+    read-only on ``node``, by name; ``pose_type`` and ``peer_source`` checked."""
+    p = {}
+    for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
+        # Numbers out of their range (RANGES) are refused by rclpy here.
+        p[name] = declare(node, name, default, description, RANGES, read_only=True).value
+    if p["pose_type"] not in POSE_TYPES:
+        raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
+    if p["peer_source"] not in PEER_SOURCES:
+        raise ValueError(f"peer_source: {p['peer_source']!r} must be one of {PEER_SOURCES}")
+    return p
+
+
 class ExplorerAgent(Node):
     """One robot's explorer; see the module docstring.
+
+    The node holds its parts: the decisions (:class:`AgentBrain`), the teammates'
+    inputs (:class:`Teammates`), the goal output (:class:`GoalOutput`), what it tells
+    the team (:class:`TeamReports`) and the refusals (:class:`Refusals`).
 
     Attributes
     ----------
     robot_id : str
     brain : AgentBrain
     outbox : VictimOutbox
+    refusals : Counter
+        Refused messages by topic kind (parse errors and refusals of stray or forged ones).
+    last_refusal : dict
+        The reason of the last refusal of each kind.
     """
 
     def __init__(self, **kwargs):
@@ -208,16 +437,9 @@ class ExplorerAgent(Node):
         self.robot_id = self.declare_parameter(
             "robot_id", namespace_id,
             ParameterDescriptor(description="this robot's name in the allocation", read_only=True)).value
-        p = {}
-        for name, default, description in PARAMETERS + TOPIC_PARAMETERS:
-            # Numbers out of their range (RANGES) are refused by rclpy here.
-            p[name] = declare(self, name, default, description, RANGES, read_only=True).value
+        p = self.params = read_parameters(self)
         self.recipe = recipe_from_values(p)
-        if p["pose_type"] not in POSE_TYPES:
-            raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
         pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
-        if p["peer_source"] not in PEER_SOURCES:
-            raise ValueError(f"peer_source: {p['peer_source']!r} must be one of {PEER_SOURCES}")
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
         self._planning_pool = None
@@ -225,45 +447,36 @@ class ExplorerAgent(Node):
             # A big region's tour takes seconds to plan: not on the executor, whose
             # heartbeats would stop meanwhile (the coordinator would call the robot lost).
             self._planning_pool = choose.background = ThreadPoolExecutor(1, thread_name_prefix="tour")
-        self.params = p
         self.frame_id = p["frame_id"]
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"],
                                 GoalWatch(p["goal_timeout_slack"], p["goal_timeout_min"]),
                                 AllocationGate(self.robot_id, p["coordinator_timeout"]))
-        #: Refused messages by topic kind (parse errors and refusals of stray or forged ones).
-        self.refusals: Counter = Counter()
-        #: The reason of the last refusal of each kind.
-        self.last_refusal: dict[str, str] = {}
-        self._motion: PeerMotion | None = None
-        self._sender = ProgressSender(p["snapshot_period"])
-        self._progress_limit = PROGRESS_FIELDS_CHARS
+        self._refusals = Refusals(self.robot_id, self.get_logger())
+        self.refusals, self.last_refusal = self._refusals.counts, self._refusals.last
         self.outbox = VictimOutbox(self.robot_id, p["report_period"])
-        # Sequence numbers start at the wall clock in ms, so that a restarted agent's
-        # messages are newer than its previous life's (the coordinator drops old seqs).
-        self._seq = self._heartbeat_seq = time.time_ns() // 1_000_000
+        self._teammates = Teammates(self.robot_id, self.brain, self._refusals,
+                                    p["max_peer_speed"] or PEER_SPEED_FACTOR * p["speed"],
+                                    p["goal_tolerance"])
+        self._goals = GoalOutput(self, p)
+        self._reports = TeamReports(self, self.robot_id, self.brain, self.outbox, p)
         self._said_done = False
 
-        self._goal_pub = self.create_publisher(PoseStamped, p["goal_topic"], GOAL_QOS)
-        self._plan_pub = self.create_publisher(Path, p["plan_topic"], PLAN_QOS)
-        self._tour_pub = self.create_publisher(Path, p["tour_topic"], PLAN_QOS)
-        self._progress_pub = self.create_publisher(String, p["progress_topic"], STATUS_QOS)
-        self._heartbeat_pub = self.create_publisher(String, p["heartbeat_topic"], HEARTBEAT_QOS)
-        self._report_pub = self.create_publisher(String, p["reports_topic"], REPORT_QOS)
-        self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP_QOS)
-        self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_QOS)
-        self.create_subscription(String, p["allocation_topic"], self._on_allocation, ALLOCATION_QOS)
-        self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE_QOS)
-        self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTION_QOS)
+        self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP.profile)
+        self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_GRAPH.profile)
+        self.create_subscription(String, p["allocation_topic"], self._on_allocation, ALLOCATION.profile)
+        self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE.profile)
+        self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTIONS.profile)
         if p["peer_source"] == "progress":
-            self.create_subscription(String, p["progress_topic"], self._on_progress, STATUS_QOS)
+            self.create_subscription(String, p["progress_topic"], self._teammates.on_progress,
+                                     PROGRESS.profile)
         else:
-            self.create_subscription(String, p["coverage_topic"], self._on_coverage, COVERAGE_QOS)
-        self._coverage_seq = (None, -1)     # (coordinator_id, seq) of the last digest taken
-        self.create_subscription(String, p["acks_topic"], self._on_ack, REPORT_QOS)
-        self.create_subscription(String, p["status_topic"], self._on_status, MISSION_STATUS_QOS)
-        self.create_timer(p["progress_period"], self._publish_progress)
-        self.create_timer(p["heartbeat_period"], self._publish_heartbeat)
-        self.create_timer(min(0.2, p["report_period"]), self._send_reports)
+            self.create_subscription(String, p["coverage_topic"], self._teammates.on_coverage,
+                                     COVERAGE.profile)
+        self.create_subscription(String, p["acks_topic"], self._on_ack, VICTIM_ACKS.profile)
+        self.create_subscription(String, p["status_topic"], self._on_status, MISSION_STATUS.profile)
+        self.create_timer(p["progress_period"], self._reports.progress)
+        self.create_timer(p["heartbeat_period"], self._reports.heartbeat)
+        self.create_timer(min(0.2, p["report_period"]), self._reports.victim_reports)
         self.get_logger().info(f"{self.robot_id}: policy {described}; waiting for the map and "
                                f"an allocation on '{p['allocation_topic']}'")
 
@@ -273,10 +486,11 @@ class ExplorerAgent(Node):
     def region(self) -> list:
         """Node ids of this robot's current region (empty before an allocation names it)."""
         brain = self.brain
-        if brain.graph is None or brain._labels is None:
+        labels = brain.labels
+        if brain.graph is None or labels is None:
             return []
         me = brain.robots.index(self.robot_id)
-        return [brain.graph.node_ids[i] for i in range(brain.graph.num_nodes) if brain._labels[i] == me]
+        return [brain.graph.node_ids[i] for i in range(brain.graph.num_nodes) if labels[i] == me]
 
     @property
     def epoch(self) -> int | None:
@@ -293,62 +507,30 @@ class ExplorerAgent(Node):
             self._planning_pool.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
-    def _refuse(self, what: str, error: Exception) -> None:
-        text = str(error)   # an error may quote a value of megabytes
-        text = text if len(text) <= 500 else f"{text[:500]}... ({len(text)} characters)"
-        self.get_logger().error(f"{self.robot_id}: {what} refused: {text}")
-        self.refusals[what] += 1
-        self.last_refusal[what] = text
-
-    # One method per kind: rclpy throttles per call site.
-    def _refuse_progress(self, why: str) -> None:
-        self.refusals["progress"] += 1
-        self.last_refusal["progress"] = why
-        self.get_logger().warning(f"{self.robot_id}: progress refused: {why} "
-                                  f"({self.refusals['progress']} refused in all)",
-                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
-
-    def _refuse_allocation(self, document: dict, why: str) -> None:
-        self.refusals["allocation"] += 1
-        self.last_refusal["allocation"] = why
-        self.get_logger().warning(f"{self.robot_id}: ignoring allocation epoch {document['epoch']} "
-                                  f"for map {document['map_id']}: {why} "
-                                  f"({self.refusals['allocation']} refused in all)",
-                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
-
-    def _refuse_ack(self, why: str) -> None:
-        self.refusals["victim ack"] += 1
-        self.last_refusal["victim ack"] = why
-        self.get_logger().warning(f"{self.robot_id}: victim ack refused: {why} "
-                                  f"({self.refusals['victim ack']} refused in all)",
-                                  throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
-
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:
             graph, _ = team_graph_from_msg(msg, self.recipe, max_nodes=self.params["max_nodes"],
                                            max_cells=self.params["max_cells"])
         except ValueError as error:
-            return self._refuse("map", error)
+            return self._refusals.error("map", error)
         self._set_graph(graph)
 
     def _on_map_graph(self, msg: String) -> None:
         try:
             graph = graph_from_json(msg.data, max_nodes=self.params["max_nodes"])
         except ValueError as error:
-            return self._refuse("map graph", error)
+            return self._refusals.error("map graph", error)
         self._set_graph(graph)
 
     def _set_graph(self, graph) -> None:
         try:   # the coordinator's rule for a new map
             check_team_graph(graph, self.brain.robots or [self.robot_id])
         except ValueError as error:
-            return self._refuse("map", error)
+            return self._refusals.error("map", error)
         carried = len(self.brain.own_explored)
         if self.brain.set_graph(graph):
-            speed = self.params["max_peer_speed"] or PEER_SPEED_FACTOR * self.params["speed"]
-            self._motion = PeerMotion(graph, speed, 4 * cell_size(graph) + self.params["goal_tolerance"])
-            self._sender.reset()    # node indices changed: the next message is a snapshot
-            self._progress_limit = progress_char_limit(graph)
+            self._teammates.set_graph(graph)
+            self._reports.map_changed()
             kept = f", {len(self.brain.own_explored)} of its {carried} explored nodes kept" if carried else ""
             self.get_logger().info(f"{self.robot_id}: map {self.brain.map_id} of {graph.num_nodes} "
                                    f"nodes{kept}")
@@ -357,7 +539,7 @@ class ExplorerAgent(Node):
         try:
             document = parse_allocation_msg(msg)
         except ValueError as error:
-            return self._refuse("allocation", error)
+            return self._refusals.error("allocation", error)
         try:
             accepted, why = self.brain.on_allocation(document, time.monotonic())
         except Exception:
@@ -370,14 +552,14 @@ class ExplorerAgent(Node):
             self.get_logger().warning(f"{self.robot_id}: keeping allocation epoch {document['epoch']} "
                                       f"for later: {why}", throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
         else:
-            self._refuse_allocation(document, why)
+            self._refusals.allocation(document, why)
 
     def _on_status(self, msg: String) -> None:
         """The followed coordinator is alive while its latched status comes (``coordinator_id``)."""
         try:
             document = parse_json_text(msg.data, "mission_status", max_chars=MAX_MESSAGE_CHARS)
         except ValueError as error:
-            return self._refuse("mission status", error)
+            return self._refusals.error("mission status", error)
         if isinstance(document, dict) and document.get("schema") == SCHEMA_PREFIX + "mission_status":
             self.brain.gate.heard(document.get("coordinator_id"), time.monotonic())
 
@@ -385,7 +567,7 @@ class ExplorerAgent(Node):
         try:
             x, y, stamp = self._parse_pose(msg, self.frame_id)
         except ValueError as error:
-            return self._refuse("pose", error)
+            return self._refusals.error("pose", error)
         given_up = len(self.brain.own_unreachable)
         try:
             goal = self.brain.on_pose(x, y, stamp)
@@ -397,15 +579,8 @@ class ExplorerAgent(Node):
             self.get_logger().warning(f"{self.robot_id}: goal {list(self.brain.own_unreachable)[-1]!r} "
                                       f"not reached in time at t = {stamp:.1f} s: given up, unreachable")
         if goal is not None:
-            gx, gy = self.brain.graph.positions[goal]
-            now = self.get_clock().now()
-            self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id,
-                                                now))
-            self._plan_pub.publish(path_msg(self.brain.route(), self.frame_id, now))
-            tour = self.brain.tour()
-            if tour.size:
-                self._tour_pub.publish(path_msg(tour, self.frame_id, now))
-            self._publish_progress()
+            self._goals.send(self.brain, goal, x, y, self.get_clock().now())
+            self._reports.progress()
         elif self.brain.done and not self._said_done:
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")
         self._said_done = self.brain.done
@@ -414,7 +589,7 @@ class ExplorerAgent(Node):
         try:
             detection = parse_detections(msg)
         except ValueError as error:
-            return self._refuse("detections", error)
+            return self._refusals.error("detections", error)
         if detection["robot"] != self.robot_id:
             return
         graph = self.brain.graph
@@ -428,105 +603,18 @@ class ExplorerAgent(Node):
             if self.outbox.add(victim["victim_id"], victim["x"], victim["y"], victim["time_s"]):
                 self.get_logger().info(f"{self.robot_id}: victim {victim['victim_id']} at "
                                        f"({victim['x']:.1f}, {victim['y']:.1f})")
-        self._send_reports()
-
-    def _on_progress(self, msg: String) -> None:
-        # The team first, from the message's head: a stray robot's list is never parsed.
-        robot, team = head_robot(msg.data), self.brain.robots
-        if robot == self.robot_id:
-            return    # its own, back from the topic
-        if robot is not None and robot not in team:
-            return self._refuse_progress(self._not_in_team(robot))
-        if len(msg.data) > self._progress_limit:
-            return self._refuse_progress(f"{len(msg.data)} characters, more than the "
-                                         f"{self._progress_limit} a teammate can send on this map")
-        try:
-            progress = parse_progress(msg)
-        except ValueError as error:
-            return self._refuse("progress", error)
-        robot = progress["robot"]
-        if robot == self.robot_id:
-            return
-        if robot not in team:
-            return self._refuse_progress(self._not_in_team(robot))
-        if progress["map_id"] != self.brain.map_id or self._motion is None:
-            return    # another map's: nothing to apply here
-        why, recovered = self._motion.check(progress, self.brain.time_s)
-        if why is not None:
-            return self._refuse_progress(why)
-        if recovered["explored"] or recovered["unreachable"]:
-            progress = dict(progress, explored=progress["explored"] + recovered["explored"],
-                            unreachable=progress["unreachable"] + recovered["unreachable"])
-        self.brain.on_peer(progress)
-
-    def _on_coverage(self, msg: String) -> None:
-        """The coordinator's digest (``peer_source: coverage``): from the coordinator this
-        agent follows (its allocations'), of this map, newer than the last one taken."""
-        brain = self.brain
-        if brain.graph is None:
-            return    # the next digest comes within coverage_period
-        if len(msg.data) > self._progress_limit:
-            return self._refuse_progress(f"coverage digest of {len(msg.data)} characters, more than "
-                                         f"the {self._progress_limit} of this map")
-        try:
-            digest = parse_coverage(msg)
-            if digest["map_id"] != brain.map_id:
-                return    # another map's
-            followed = brain.gate.coordinator
-            if followed is not None and digest["coordinator_id"] != followed:
-                return self._refuse_progress(f"coverage digest from coordinator "
-                                             f"{digest['coordinator_id']!r:.40}, not the followed "
-                                             f"{followed!r}")
-            if digest["coordinator_id"] == self._coverage_seq[0] and digest["seq"] <= self._coverage_seq[1]:
-                return    # old or repeated
-            n = brain.graph.num_nodes
-            explored = decode_nodes(digest["explored"], n, "coverage.explored")
-            unreachable = decode_nodes(digest["unreachable"], n, "coverage.unreachable")
-        except ValueError as error:
-            return self._refuse("coverage", error)
-        self._coverage_seq = (digest["coordinator_id"], digest["seq"])
-        brain.on_coverage(explored, unreachable, digest["robots"])
-
-    def _not_in_team(self, robot: str) -> str:
-        if self.brain.epoch is None:
-            return f"robot {robot!r:.80} before an allocation names the team"
-        return f"robot {robot!r:.80} is not in the team of allocation epoch {self.brain.epoch}"
+        self._reports.victim_reports()
 
     def _on_ack(self, msg: String) -> None:
         try:
             ack = parse_victim_ack(msg)
         except ValueError as error:
-            return self._refuse("victim ack", error)
+            return self._refusals.error("victim ack", error)
         report_id = ack["report_id"]
         if ack["robot"] != self.robot_id or self.outbox.ack(report_id):
             return
         if report_id not in self.outbox.acknowledged:   # not an ack of a resent report
-            self._refuse_ack(f"report id {report_id!r:.80} is not pending here")
-
-    # ------------------------------------------------------------------ outputs
-
-    def _publish_progress(self) -> None:
-        brain = self.brain
-        if brain.map_id is None or brain.epoch is None:
-            return
-        self._seq += 1
-        ids = brain.graph.node_ids
-        out = self._sender.next(brain.own_explored, brain.own_unreachable, brain.graph, time.monotonic())
-        self._progress_pub.publish(progress_msg(
-            self.robot_id, self._seq, brain.epoch, brain.map_id, brain.time_s,
-            None if brain.node is None else ids[brain.node],
-            None if brain.goal is None else ids[brain.goal], brain.done,
-            out.explored, out.unreachable, explored_count=out.explored_count,
-            unreachable_count=out.unreachable_count, snapshot=out.snapshot))
-
-    def _publish_heartbeat(self) -> None:
-        self._heartbeat_seq += 1
-        state = "waiting" if self.brain.epoch is None else ("done" if self.brain.done else "exploring")
-        self._heartbeat_pub.publish(heartbeat_msg(self.robot_id, self._heartbeat_seq, state))
-
-    def _send_reports(self) -> None:
-        for report in self.outbox.due(time.monotonic()):
-            self._report_pub.publish(victim_report_msg(**report))
+            self._refusals.ack(f"report id {report_id!r:.80} is not pending here")
 
 
 HELP = """\

@@ -34,7 +34,9 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -55,14 +57,7 @@ from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANG
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
-from spectral_allocator.ros.qos import (
-    DETECTION_QOS,
-    DIAGNOSTICS_QOS,
-    GOAL_QOS,
-    MAP_QOS,
-    MISSION_STATUS_QOS,
-    POSE_QOS,
-)
+from spectral_allocator.ros.topics import DETECTIONS, DIAGNOSTICS, GOAL_POSE, MAP, POSE, WORLD_TRUTH
 
 PARAMETERS = (
     ("robots", ["robot1", "robot2", "robot3", "robot4"], "robot names (= namespaces)"),
@@ -90,11 +85,11 @@ PARAMETERS = (
                                 "first robot's goal (a robot that died before its first goal must not "
                                 "hold the team's clock); 0 = wait for every robot"),
     ("frame_id", "map", "frame of the map and the poses"),
-    ("map_topic", "/map", "nav_msgs/OccupancyGrid (published, latched)"),
-    ("goal_topic", "goal_pose", "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
-    ("pose_topic", "pose", "per-robot geometry_msgs/PoseStamped pose (published)"),
-    ("detections_topic", "detections", "per-robot std_msgs/String JSON detections (published)"),
-    ("truth_topic", "/world_truth", "std_msgs/String JSON ground truth (published, latched)"),
+    ("map_topic", MAP.absolute, "nav_msgs/OccupancyGrid (published, latched)"),
+    ("goal_topic", GOAL_POSE.name, "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
+    ("pose_topic", POSE.name, "per-robot geometry_msgs/PoseStamped pose (published)"),
+    ("detections_topic", DETECTIONS.name, "per-robot std_msgs/String JSON detections (published)"),
+    ("truth_topic", WORLD_TRUTH.absolute, "std_msgs/String JSON ground truth (published, latched)"),
 )
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
 RANGES = {
@@ -109,7 +104,9 @@ RANGES = {
     "rate_hz": positive(),
     "goal_wait_timeout": at_least(0.0),
 }
-_EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
+#: The typed empty arrays' value: [] (rclpy declares an empty array without a type as NOT_SET).
+EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
+_EMPTY_DEFAULT = EMPTY_DEFAULT   # spectral_allocator.param_files reads this name
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
 MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
@@ -121,18 +118,66 @@ def stamp_of(seconds: float) -> Time:
     return Time(sec=sec, nanosec=min(int((seconds - sec) * 1e9), 999_999_999))
 
 
+def read_parameters(node: Node) -> dict:
+    """Every parameter of :data:`PARAMETERS`, declared read-only on ``node``, by name
+    (the typed empty arrays as ``[]``)."""
+    values = {}
+    for name, default, description in PARAMETERS:
+        # Numbers out of their range (RANGES) are refused by rclpy here.
+        declared = declare(node, name, default, description, RANGES, read_only=True)
+        if declared.type_ == Parameter.Type.NOT_SET:
+            declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, EMPTY_DEFAULT[name])
+        values[name] = declared.value
+    return values
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a mission's robots start and its victims hide on ``graph``, with the
+    robots' speeds (m/s) and the blocked and unreachable nodes (a fault)."""
+
+    starts: list
+    speeds: list
+    blocked: list
+    unreachable: np.ndarray
+    victims: list
+
+
+def place(graph, names: list, values: dict) -> Placement:
+    """The starts (``starts``, else spread, seeded), speeds, blocked nodes and victims
+    (``victim_positions``, else hidden on reachable nodes, seeded) of ``values``;
+    ValueError naming the parameter when one does not fit the team or the map."""
+    k = len(names)
+    flat = list(values["starts"])
+    if flat:
+        if len(flat) != 2 * k:
+            raise ValueError(f"starts: {len(flat)} numbers for {k} robots (x, y each)")
+        starts = [graph.nearest_node(flat[2 * i], flat[2 * i + 1]) for i in range(k)]
+    else:
+        starts = spread_starts(graph, k, values["seed"]).tolist()
+    speeds = list(values["speeds"]) or [float(values["speed"])] * k
+    if len(speeds) != k or not all(math.isfinite(s) and s > 0 for s in speeds):
+        raise ValueError(f"speeds: {speeds} must be {k} numbers > 0 (m/s)")
+    try:
+        blocked = [graph.index_of(i) for i in values["blocked_nodes"]]
+    except KeyError as error:
+        raise ValueError(f"blocked_nodes: node {error} is not in the map's graph") from None
+    unreachable = ~reachable_nodes(graph, starts, blocked)
+    placed = list(values["victim_positions"])
+    if len(placed) % 2 or not all(math.isfinite(v) for v in placed):
+        raise ValueError(f"victim_positions: {placed} must be finite x, y pairs (m)")
+    victims = ([placed[i:i + 2] for i in range(0, len(placed), 2)] if placed else
+               hide_victims(graph, values["victims"], values["seed"], exclude=starts,
+                            forbid=unreachable.nonzero()[0]))
+    return Placement(starts, speeds, blocked, unreachable, victims)
+
+
 class World(Node):
     """Simulated world; see the module docstring."""
 
     def __init__(self, **kwargs):
         super().__init__("world", **kwargs)
-        values = {}
-        for name, default, description in PARAMETERS:
-            # Numbers out of their range (RANGES) are refused by rclpy here.
-            declared = declare(self, name, default, description, RANGES, read_only=True)
-            if declared.type_ == Parameter.Type.NOT_SET:
-                declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, _EMPTY_DEFAULT[name])
-            values[name] = declared.value
+        values = read_parameters(self)
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
         recipe = recipe_from_values(values)
@@ -147,56 +192,39 @@ class World(Node):
             raise ValueError(f"map_file: the robots' free space falls into {count} separate parts "
                              f"({how}); every part must be reachable (a smaller robot_radius "
                              "or a map whose doors are open)")
-        k = len(self.names)
-        flat = list(values["starts"])
-        if flat:
-            if len(flat) != 2 * k:
-                raise ValueError(f"starts: {len(flat)} numbers for {k} robots (x, y each)")
-            starts = [self.graph.nearest_node(flat[2 * i], flat[2 * i + 1]) for i in range(k)]
-        else:
-            starts = spread_starts(self.graph, k, values["seed"]).tolist()
-        speeds = list(values["speeds"]) or [float(values["speed"])] * k
-        if len(speeds) != k or not all(math.isfinite(s) and s > 0 for s in speeds):
-            raise ValueError(f"speeds: {speeds} must be {k} numbers > 0 (m/s)")
+        placement = place(self.graph, self.names, values)
         self.time_scale = float(values["time_scale"])
-        try:
-            blocked = [self.graph.index_of(i) for i in values["blocked_nodes"]]
-        except KeyError as error:
-            raise ValueError(f"blocked_nodes: node {error} is not in the map's graph") from None
-        unreachable = ~reachable_nodes(self.graph, starts, blocked)
-        placed = list(values["victim_positions"])
-        if len(placed) % 2 or not all(math.isfinite(v) for v in placed):
-            raise ValueError(f"victim_positions: {placed} must be finite x, y pairs (m)")
-        victims = ([placed[i:i + 2] for i in range(0, len(placed), 2)] if placed else
-                   hide_victims(self.graph, values["victims"], values["seed"], exclude=starts,
-                                forbid=unreachable.nonzero()[0]))
         self._map_id = self.graph.map_id()
-        self.sim = WorldSim(self.graph, self.names, starts, speeds, victims, values["sensor_radius"],
-                            blocked=blocked, explore_radius=values["explore_radius"])
+        self.sim = WorldSim(self.graph, self.names, placement.starts, placement.speeds, placement.victims,
+                            values["sensor_radius"], blocked=placement.blocked,
+                            explore_radius=values["explore_radius"])
         self._waiting = set(self.names) if values["wait_for_goals"] else set()
         self._goal_wait_s = float(values["goal_wait_timeout"])
         self._first_goal_at: float | None = None    # monotonic s of the first robot's goal
 
-        self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP_QOS)
-        self._truth_pub = self.create_publisher(String, values["truth_topic"], MISSION_STATUS_QOS)
+        self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
+        self._truth_pub = self.create_publisher(String, values["truth_topic"], WORLD_TRUTH.profile)
         self._pose_pubs, self._detection_pubs = [], []
         for r, name in enumerate(self.names):
+            # The robot topics are the robot's, whatever this node's namespace.
             self._pose_pubs.append(self.create_publisher(
-                PoseStamped, f"/{name}/{values['pose_topic']}", POSE_QOS))
+                PoseStamped, f"/{name}/{values['pose_topic']}", POSE.profile))
             self._detection_pubs.append(self.create_publisher(
-                String, f"/{name}/{values['detections_topic']}", DETECTION_QOS))
+                String, f"/{name}/{values['detections_topic']}", DETECTIONS.profile))
             self.create_subscription(PoseStamped, f"/{name}/{values['goal_topic']}",
-                                     lambda msg, r=r: self._on_goal(r, msg), GOAL_QOS)
+                                     lambda msg, r=r: self._on_goal(r, msg), GOAL_POSE.profile)
         self._map_pub.publish(self.map_msg)
         self._last_wall = time.monotonic()
         self._last_truth = -math.inf
         self._announced_done = False
         self.create_timer(1.0 / values["rate_hz"], self._tick)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.absolute,
+                                                      DIAGNOSTICS.profile)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        blocked, unreachable = placement.blocked, placement.unreachable
         self.get_logger().info(
-            f"world: {how}, {len(victims)} victims, "
-            f"robots {self.names} at nodes {starts}, time scale {self.time_scale}"
+            f"world: {how}, {len(placement.victims)} victims, "
+            f"robots {self.names} at nodes {placement.starts}, time scale {self.time_scale}"
             + (f", {len(blocked)} blocked nodes ({int(unreachable.sum())} unreachable)" if blocked else ""))
 
     def _on_goal(self, robot: int, msg: PoseStamped) -> None:
@@ -286,7 +314,7 @@ exploration engine's rules)."""
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     run_node(World, args, name="world",
-             parser=help_parser("world", HELP, PARAMETERS, defaults=_EMPTY_DEFAULT, ranges=RANGES))
+             parser=help_parser("world", HELP, PARAMETERS, defaults=EMPTY_DEFAULT, ranges=RANGES))
 
 
 if __name__ == "__main__":
