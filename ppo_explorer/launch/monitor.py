@@ -13,21 +13,22 @@ SETTLE_S = 30.0
 
 
 class Monitor:
-    """The runner's node: keeps the newest status, truth and every allocation."""
+    """The runner's node: keeps the newest status, truth and every allocation (the
+    topic table's ``launcher`` subscriptions)."""
 
     def __init__(self, context):
         from rclpy.node import Node
         from std_msgs.msg import String
 
-        from spectral_allocator.ros.qos import ALLOCATION_QOS, MISSION_STATUS_QOS
+        from spectral_allocator.ros.topics import ALLOCATION, MISSION_STATUS, WORLD_TRUTH
 
         self.node = Node("mission_monitor", context=context)
         self.status: dict | None = None
         self.truth: dict | None = None
         self.allocations: list[dict] = []
-        self.node.create_subscription(String, "/mission_status", self._on_status, MISSION_STATUS_QOS)
-        self.node.create_subscription(String, "/world_truth", self._on_truth, MISSION_STATUS_QOS)
-        self.node.create_subscription(String, "/allocation", self._on_allocation, ALLOCATION_QOS)
+        for topic, callback in ((MISSION_STATUS, self._on_status), (WORLD_TRUTH, self._on_truth),
+                                (ALLOCATION, self._on_allocation)):
+            self.node.create_subscription(String, topic.absolute, callback, topic.profile)
 
     @property
     def newest_epoch(self) -> int:

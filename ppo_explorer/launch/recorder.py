@@ -1,7 +1,9 @@
 """``--record``: every mission topic into ``OUT/mission_bag``, a rosbag2 bag (MCAP storage).
 
 The recorder is a node of the launcher's own process (``mission_recorder``, on the
-runner's context) that subscribes to each topic of :func:`mission_topics` with
+runner's context) that subscribes to each topic of :func:`mission_topics` (every
+topic of the topic table, :mod:`spectral_allocator.ros.topics`: the team's and each
+robot's, ``/diagnostics``, plans and tours included) with
 ``raw=True``: rclpy hands over the CDR bytes as they came off the wire (the 4-byte
 encapsulation header included), which is what rosbag2 stores, so nothing is
 deserialized or serialized again.
@@ -44,39 +46,13 @@ from pathlib import Path
 #: The bag's folder under the mission's ``--out``.
 BAG_NAME = "mission_bag"
 
-STRING = "std_msgs/msg/String"
-OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
-MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-
-#: Topics of the whole team: (name, type, the QoS constant's name in spectral_allocator.ros.qos).
-TEAM_TOPICS = (
-    ("/map", OCCUPANCY_GRID, "MAP_QOS"),
-    ("/allocation", STRING, "ALLOCATION_QOS"),
-    ("/allocation_markers", MARKER_ARRAY, "MARKER_QOS"),
-    ("/victim_markers", MARKER_ARRAY, "MARKER_QOS"),
-    ("/mission_status", STRING, "MISSION_STATUS_QOS"),
-    ("/world_truth", STRING, "MISSION_STATUS_QOS"),
-    ("/progress", STRING, "STATUS_QOS"),
-    ("/heartbeat", STRING, "HEARTBEAT_QOS"),
-    ("/victim_reports", STRING, "REPORT_QOS"),
-    ("/victim_acks", STRING, "REPORT_QOS"),
-)
-
-#: Topics of each robot, under ``/<robot>/``.
-ROBOT_TOPICS = (
-    ("goal_pose", POSE_STAMPED, "GOAL_QOS"),
-    ("pose", POSE_STAMPED, "POSE_QOS"),
-    ("detections", STRING, "DETECTION_QOS"),
-)
-
 #: How rosbag2 writes a duration the publisher leaves at its default (infinite).
 INFINITE = (9223372036, 854775807)
 
 
 @dataclass(frozen=True)
 class BagTopic:
-    """One recorded topic: its name, type name and the name of its QoS profile."""
+    """One recorded topic: its final name, type name and the name of its QoS profile."""
 
     name: str
     type_name: str
@@ -91,10 +67,11 @@ class BagTopic:
 
 
 def mission_topics(robots: Sequence[str]) -> list[BagTopic]:
-    """Every topic of a mission of ``robots``: the team's, then each robot's."""
-    return [BagTopic(*spec) for spec in TEAM_TOPICS] + [
-        BagTopic(f"/{robot}/{name}", type_name, qos)
-        for robot in robots for name, type_name, qos in ROBOT_TOPICS]
+    """Every topic of the topic table (:mod:`spectral_allocator.ros.topics`) in a mission
+    of ``robots``: the team's, then each robot's."""
+    from spectral_allocator.ros import topics
+
+    return [BagTopic(name, topic.type_name, topic.qos) for name, topic in topics.mission_topics(robots)]
 
 
 def bag_qos(profile):
@@ -129,13 +106,6 @@ def bag_stamp(latched: bool, info: dict | None) -> int:
     clock now if the middleware gave neither."""
     info = info or {}
     return (info.get("source_timestamp") if latched else info.get("received_timestamp")) or time.time_ns()
-
-
-def _message_class(type_name: str):
-    import importlib
-
-    package, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 class MissionRecorder:
@@ -176,6 +146,11 @@ class MissionRecorder:
         self._thread: threading.Thread | None = None
         self._node = self._executor = self._context = None
 
+    @property
+    def node(self):
+        """The recorder's node once :meth:`join` made it (None before)."""
+        return self._node
+
     def write(self, topic: str, data: bytes, stamp: int) -> None:
         """Record ``data`` (CDR bytes) on ``topic`` at ``stamp`` (ns since the epoch)."""
         begin = time.perf_counter_ns()
@@ -199,12 +174,13 @@ class MissionRecorder:
         from rclpy.node import Node
 
         from spectral_allocator.ros import qos
+        from spectral_allocator.ros.topics import message_class
 
         self._context = context
         self._node = Node("mission_recorder", context=context)
         for topic in self.topics:
             self._node.create_subscription(
-                _message_class(topic.type_name), topic.name,
+                message_class(topic.type_name), topic.name,
                 lambda data, info, name=topic.name, latched=topic.latched:
                     self._on_message(name, latched, data, info),
                 getattr(qos, topic.qos), raw=True)

@@ -91,14 +91,19 @@ class Topic:
 
     def message_class(self):
         """The rclpy message class of ``type_name`` (imported on first use)."""
-        package, kind, name = self.type_name.split("/")
-        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+        return message_class(self.type_name)
 
     def published_by(self, node: str) -> bool:
         return node in self.publishers
 
     def subscribed_by(self, node: str) -> bool:
         return node in self.subscribers
+
+
+def message_class(type_name: str):
+    """The rclpy message class of a type name as rosbag2 writes it (``std_msgs/msg/String``)."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 STRING = "std_msgs/msg/String"
@@ -108,7 +113,8 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 PATH = "nav_msgs/msg/Path"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
-MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server"), ("coordinator", "agent"),
+MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server"),
+            ("coordinator", "agent", "RViz"),
             "the occupancy grid the graph is built from (latched, map_server's QoS)")
 MAP_GRAPH = Topic("map_graph", STRING, "MAP_QOS", "team", ("a graph source",), ("coordinator", "agent"),
                   "a map graph given directly instead of a grid (latched)", "map_graph")
@@ -154,14 +160,14 @@ DIAGNOSTICS = Topic("diagnostics", DIAGNOSTIC_ARRAY, "DIAGNOSTICS_QOS", "team", 
                     ("diagnostic_aggregator", "rqt_robot_monitor"),
                     "1 Hz: the coordinator's robots, allocation, coverage and message handling "
                     "(while active); the world's clock")
-GOAL_POSE = Topic("goal_pose", POSE_STAMPED, "GOAL_QOS", "robot", ("agent",), ("world", "Nav2"),
+GOAL_POSE = Topic("goal_pose", POSE_STAMPED, "GOAL_QOS", "robot", ("agent",), ("world", "Nav2", "RViz"),
                   "the robot's next goal in the map frame (Nav2 bt_navigator's goal_pose)")
 PLAN = Topic("plan", PATH, "PLAN_QOS", "robot", ("agent",), ("RViz",),
              "the shortest path the robot was sent along to its goal (as Nav2's planner's plan)")
 TOUR = Topic("tour", PATH, "PLAN_QOS", "robot", ("agent",), ("RViz",),
              "the coverage route followed: plan, then the tour's nodes still to do (agents with a "
              "policy file or planner, once planned)")
-POSE = Topic("pose", POSE_STAMPED, "POSE_QOS", "robot", ("world", "localisation"), ("agent",),
+POSE = Topic("pose", POSE_STAMPED, "POSE_QOS", "robot", ("world", "localisation"), ("agent", "RViz"),
              "the robot's pose in the map frame (the world's, stamped with simulated time; or a "
              "real robot's localisation, PoseWithCovarianceStamped with the agent's pose_type)")
 DETECTIONS = Topic("detections", STRING, "DETECTION_QOS", "robot", ("world", "a sensor node"), ("agent",),
@@ -189,4 +195,4 @@ def mission_topics(robots) -> list[tuple[str, Topic]]:
 
 
 __all__ = ["BY_NAME", "PROJECT_NODES", "ROBOT_TOPICS", "SCOPES", "TEAM_TOPICS", "TOPICS", "Topic",
-           "mission_topics", *(t.name.upper() for t in TOPICS)]
+           "message_class", "mission_topics", *(t.name.upper() for t in TOPICS)]

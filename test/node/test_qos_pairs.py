@@ -33,7 +33,7 @@ from ppo_explorer.nodes.agent import ExplorerAgent
 from ppo_explorer.nodes.world import World
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.nodes.coordinator import Coordinator
-from spectral_allocator.ros import qos
+from spectral_allocator.ros import qos, topics
 from spectral_allocator.ros.qos import MAP_QOS, POSE_QOS, REPORT_QOS
 
 #: make demo's team, the one rviz/mission.rviz draws.
@@ -42,22 +42,50 @@ ROBOTS = ["robot1", "robot2", "robot3", "robot4"]
 #: Topics of every rclpy node, not the project's.
 INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
-#: Topics the project connects, each with its publishers and subscribers inside it.
-PAIRED = {"/map", "/allocation", "/progress", "/heartbeat", "/victim_reports", "/victim_acks",
-          "/mission_status", "/world_truth", "/coverage",
-          *(f"/{robot}/{topic}" for robot in ROBOTS for topic in ("goal_pose", "pose", "detections"))}
+#: The table's name of each node the fixture builds, by its node name.
+ROLES = {"world": "world", "coordinator": "coordinator", "explorer_agent": "agent",
+         "mission_monitor": "launcher"}
 
-#: Topics with one side only in the project: the other side is outside it.
-ONE_SIDED = {
-    "/allocation_markers": "publishers",   # drawn by RViz
-    "/victim_markers": "publishers",       # drawn by RViz
-    "/map_graph": "subscriptions",         # an external graph source
-    **{f"/{robot}/plan": "publishers" for robot in ROBOTS},   # drawn by RViz
-    **{f"/{robot}/tour": "publishers" for robot in ROBOTS},   # drawn by RViz
-    "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
-    "/allocation_grid": "publishers",      # drawn by RViz
-    "/coverage_grid": "publishers",        # drawn by RViz
-}
+
+def project_side(topic: topics.Topic, side: str) -> set[str]:
+    """The project's nodes on ``side`` ("publishers" or "subscriptions") of ``topic`` in the table."""
+    names = topic.publishers if side == "publishers" else topic.subscribers
+    return set(names) & set(topics.PROJECT_NODES)
+
+
+def final_names(topic: topics.Topic) -> list[str]:
+    return [topic.absolute] if topic.scope == "team" else [topic.resolve(robot) for robot in ROBOTS]
+
+
+#: Topics the project connects, each with its publishers and subscribers inside it: from
+#: the topic table.
+PAIRED = {name for topic in topics.TOPICS if project_side(topic, "publishers")
+          and project_side(topic, "subscriptions") for name in final_names(topic)}
+
+#: Topics with one side only in the project: the other side is outside it (RViz, Nav2,
+#: diagnostic_aggregator, a map graph source).
+ONE_SIDED = {name: side for topic in topics.TOPICS for side in ("publishers", "subscriptions")
+             if project_side(topic, side) and not project_side(
+                 topic, "subscriptions" if side == "publishers" else "publishers")
+             for name in final_names(topic)}
+
+
+def test_the_table_names_the_pairs_and_the_one_sided_topics_written_out_here():
+    # Written out, so that a change of the table's directions is seen here.
+    assert PAIRED == {"/map", "/allocation", "/progress", "/heartbeat", "/victim_reports", "/victim_acks",
+                      "/mission_status", "/world_truth", "/coverage",
+                      *(f"/{robot}/{topic}" for robot in ROBOTS
+                        for topic in ("goal_pose", "pose", "detections"))}
+    assert ONE_SIDED == {
+        "/allocation_markers": "publishers",   # drawn by RViz
+        "/victim_markers": "publishers",       # drawn by RViz
+        "/map_graph": "subscriptions",         # an external graph source
+        **{f"/{robot}/plan": "publishers" for robot in ROBOTS},   # drawn by RViz
+        **{f"/{robot}/tour": "publishers" for robot in ROBOTS},   # drawn by RViz
+        "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
+        "/allocation_grid": "publishers",      # drawn by RViz
+        "/coverage_grid": "publishers",        # drawn by RViz
+    }
 
 
 def pair_problems(publisher: QoSProfile, subscriber: QoSProfile) -> list[str]:
@@ -149,6 +177,73 @@ def test_every_pair_the_nodes_create_is_compatible(project_nodes):
     assert [node for node, _ in subscriptions["/coverage"]] == [f"/{ROBOTS[-1]}/explorer_agent"]
 
 
+def table_profile(used: QoSProfile, table: QoSProfile, side: str) -> bool:
+    """``used`` is the table's profile; a subscription may keep a deeper history (the
+    coordinator sizes its team streams' histories for the team's rates)."""
+    if side == "publishers" or used.depth <= table.depth:
+        return used == table
+    return QoSProfile(history=used.history, depth=table.depth, reliability=used.reliability,
+                      durability=used.durability, liveliness=used.liveliness) == table
+
+
+def test_every_endpoint_is_the_topic_tables_with_its_type_qos_and_side(project_nodes):
+    """Each endpoint a node creates is a topic of the table, with the table's message
+    type and QoS profile, the node's role on that side; and every side the table gives
+    a project node is created by one of them."""
+    by_name = dict(topics.mission_topics(ROBOTS))
+    problems, seen = [], set()
+    for node in project_nodes:
+        role = ROLES[node.get_name()]
+        for side, endpoints in (("publishers", node.publishers), ("subscriptions", node.subscriptions)):
+            for endpoint in endpoints:
+                name = endpoint.topic_name
+                if name.startswith(INFRASTRUCTURE):
+                    continue
+                where = f"{node.get_fully_qualified_name()} {side[:-1]} {name}"
+                topic = by_name.get(name)
+                if topic is None:
+                    problems.append(f"{where}: not in the topic table")
+                    continue
+                seen.add((topic.name, side, role))
+                if role not in project_side(topic, side):
+                    problems.append(f"{where}: the table does not name {role} on this side")
+                if endpoint.msg_type is not topic.message_class():
+                    problems.append(f"{where}: type {endpoint.msg_type.__name__}, "
+                                    f"the table's {topic.type_name}")
+                if not table_profile(endpoint.qos_profile, topic.profile, side):
+                    problems.append(f"{where}: QoS is not the table's {topic.qos}")
+    assert problems == []
+    declared = {(topic.name, side, role) for topic in topics.TOPICS
+                for side in ("publishers", "subscriptions") for role in project_side(topic, side)}
+    assert declared - seen == set(), "sides the table declares that no node creates"
+
+
+def test_the_recorder_subscribes_to_every_topic_the_nodes_publish(project_nodes, ros, tmp_path):
+    from ppo_explorer.launch.recorder import MissionRecorder, mission_topics
+
+    recorder = MissionRecorder(tmp_path / "bag", mission_topics(ROBOTS))
+    try:
+        recorder.join(ros.context)
+        recorded = {s.topic_name: s for s in recorder.node.subscriptions}
+    finally:
+        recorder.close()
+    assert set(recorded) >= {name for name, _ in topics.mission_topics(ROBOTS)}
+    problems = []
+    for node in project_nodes:
+        for publisher in node.publishers:
+            name = publisher.topic_name
+            if name.startswith(INFRASTRUCTURE):
+                continue
+            if name not in recorded:
+                problems.append(f"{name} ({node.get_fully_qualified_name()}) is not recorded")
+                continue
+            if publisher.msg_type is not recorded[name].msg_type:
+                problems.append(f"{name}: recorded as {recorded[name].msg_type.__name__}")
+            problems += [f"{name}: {problem}"
+                         for problem in pair_problems(publisher.qos_profile, recorded[name].qos_profile)]
+    assert problems == []
+
+
 RVIZ_CONFIG = Path(__file__).resolve().parents[2] / "rviz" / "mission.rviz"
 
 #: RViz display class -> the message type it subscribes to.
@@ -205,12 +300,17 @@ def test_the_rviz_config_draws_what_the_nodes_publish(project_nodes):
             problems += [f"{topic}: {problem}" for problem in pair_problems(publisher.qos_profile, profile)
                          if not problem.startswith(("depth", "WARNING"))]
     assert problems == []
-    # Everything published for RViz is in the config: the markers, every robot's plan,
-    # pose and goal.
-    for_rviz = [topic for topic, side in ONE_SIDED.items() if side == "publishers"
-                and publishers[topic][0].msg_type.__name__ in RVIZ_MESSAGE.values()]
-    for topic in for_rviz + [f"/{robot}/{name}" for robot in ROBOTS for name in ("pose", "goal_pose")]:
-        assert topic in {topic for _, topic, _ in drawn}, f"{topic} is not drawn"
+    # The config draws what the topic table gives RViz, every robot's included, each
+    # display with the table's QoS: the markers, the overlays, the map, every robot's
+    # pose, goal, plan and tour.
+    for_rviz = {name for name, topic in topics.mission_topics(ROBOTS) if topic.subscribed_by("RViz")}
+    assert {topic for _, topic, _ in drawn} == for_rviz
+    by_name = dict(topics.mission_topics(ROBOTS))
+    for display, topic, profile in drawn:
+        table = by_name[topic].profile
+        assert RVIZ_MESSAGE[display] == by_name[topic].type_name.rsplit("/", 1)[-1], (display, topic)
+        assert [problem for problem in pair_problems(table, profile)
+                if not problem.startswith(("depth", "WARNING"))] == [], topic
 
 
 def test_the_rviz_check_catches_a_volatile_map_display():

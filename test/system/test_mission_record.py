@@ -12,28 +12,38 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
+from spectral_allocator.ros import topics
 
 ROBOTS = ["robot1", "robot2"]
-#: Written out here, not taken from the recorder: what a mission of ROBOTS publishes.
-TOPICS = {
+#: Every topic of the topic table in a mission of ROBOTS: the bag has a connection for each.
+TOPICS = {name: topic.type_name for name, topic in topics.mission_topics(ROBOTS)}
+LATCHED = {name for name, topic in topics.mission_topics(ROBOTS) if topic.latched}
+#: Written out here, not taken from the table: what a mission of ROBOTS publishes, so that
+#: a topic dropped from the table (or from the recording) fails too.
+PUBLISHED = {
     "/map": "nav_msgs/msg/OccupancyGrid", "/allocation": "std_msgs/msg/String",
     "/allocation_markers": "visualization_msgs/msg/MarkerArray",
     "/victim_markers": "visualization_msgs/msg/MarkerArray",
+    "/allocation_grid": "nav_msgs/msg/OccupancyGrid", "/coverage_grid": "nav_msgs/msg/OccupancyGrid",
     "/mission_status": "std_msgs/msg/String", "/world_truth": "std_msgs/msg/String",
     "/progress": "std_msgs/msg/String", "/heartbeat": "std_msgs/msg/String",
+    "/coverage": "std_msgs/msg/String", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/victim_reports": "std_msgs/msg/String", "/victim_acks": "std_msgs/msg/String",
     **{f"/{robot}/{name}": kind for robot in ROBOTS for name, kind in (
         ("goal_pose", "geometry_msgs/msg/PoseStamped"), ("pose", "geometry_msgs/msg/PoseStamped"),
+        ("plan", "nav_msgs/msg/Path"), ("tour", "nav_msgs/msg/Path"),
         ("detections", "std_msgs/msg/String"))},
 }
-LATCHED = {"/map", "/allocation", "/allocation_markers", "/victim_markers", "/mission_status",
-           "/world_truth", *(f"/{robot}/detections" for robot in ROBOTS)}
+#: In the table, published by no node of a mission: an external map graph source.
+UNPUBLISHED = {"/map_graph"}
 RUN_TIMEOUT_S = 180
 #: A seed whose victims are out of sensor range of both starts (seen at sim 10 s and 35 s):
 #: a report sent at t = 0, while the launcher's participant may still be matching the
 #: new agent's writers, can be missed by the recorder as by ``ros2 bag record`` (volatile);
 #: seed 1 has a victim in view of robot1's start.
 SEED = 2
+#: Agents that follow their region's coverage tour publish ``tour`` (greedy ones do not).
+POLICY = "planner"
 
 
 def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_id):
@@ -42,7 +52,7 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
     out = tmp_path / "out"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     argv = [sys.executable, "-m", "ppo_explorer.mission", "--robots", str(len(ROBOTS)), "--map",
-            str(small_map), "--victims", "2", "--seed", str(SEED), "--out", str(out), "--policy", "greedy",
+            str(small_map), "--victims", "2", "--seed", str(SEED), "--out", str(out), "--policy", POLICY,
             "--time-scale", "20", "--speed", "1.0", "--record"]
     result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert result.returncode == 0, f"{result.stdout}\n{result.stderr}"
@@ -63,7 +73,8 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
         for connection, timestamp, data in reader.messages():
             messages[connection.topic].append(
                 (timestamp, typestore.deserialize_cdr(data, connection.msgtype)))
-    assert not [topic for topic in TOPICS if counts[topic] == 0], counts
+    assert TOPICS == {**PUBLISHED, **{topic: TOPICS[topic] for topic in UNPUBLISHED}}
+    assert not [topic for topic in PUBLISHED if counts[topic] == 0], counts
     assert counts == {topic: len(messages[topic]) for topic in TOPICS} == report["recording"]["topics"]
     # rosbag2's metadata.yaml, as ros2 bag reads it: storage, counts, QoS per connection.
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

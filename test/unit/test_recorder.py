@@ -12,21 +12,36 @@ from std_msgs.msg import String
 
 from ppo_explorer.launch.recorder import INFINITE, MissionRecorder, bag_qos, bag_stamp, mission_topics
 from spectral_allocator.ros import qos
+from spectral_allocator.ros import topics as table
 
 
-def test_mission_topics_are_the_team_topics_then_each_robot():
-    topics = mission_topics(["robot1", "robot2"])
+def test_mission_topics_are_every_topic_of_the_table_the_team_then_each_robot():
+    robots = ["robot1", "robot2"]
+    topics = mission_topics(robots)
     names = [t.name for t in topics]
-    assert len(names) == len(set(names)) == 10 + 2 * 3
-    assert names[-6:] == ["/robot1/goal_pose", "/robot1/pose", "/robot1/detections",
-                          "/robot2/goal_pose", "/robot2/pose", "/robot2/detections"]
+    assert len(names) == len(set(names)) == len(table.TEAM_TOPICS) + 2 * len(table.ROBOT_TOPICS)
+    assert names == ([t.absolute for t in table.TEAM_TOPICS]
+                     + [f"/{robot}/{t.name}" for robot in robots for t in table.ROBOT_TOPICS])
+    # Every topic of the table, with the table's type and QoS: a topic added to the
+    # table is recorded without a second list to keep.
     by_name = {t.name: t for t in topics}
+    for name, topic in table.mission_topics(robots):
+        assert (by_name[name].type_name, by_name[name].qos) == (topic.type_name, topic.qos), name
+    # Written out: what --record must hold whatever the table says.
+    assert {"/map", "/allocation", "/progress", "/heartbeat", "/victim_reports", "/victim_acks",
+            "/mission_status", "/world_truth", "/coverage", "/diagnostics", "/allocation_markers",
+            "/victim_markers", "/allocation_grid", "/coverage_grid",
+            *(f"/{robot}/{name}" for robot in robots
+              for name in ("goal_pose", "pose", "detections", "plan", "tour"))} <= set(names)
     assert by_name["/map"].type_name == "nav_msgs/msg/OccupancyGrid"
     assert by_name["/allocation_markers"].type_name == "visualization_msgs/msg/MarkerArray"
     assert by_name["/robot2/goal_pose"].type_name == "geometry_msgs/msg/PoseStamped"
+    assert by_name["/robot1/tour"].type_name == "nav_msgs/msg/Path"
+    assert by_name["/diagnostics"].type_name == "diagnostic_msgs/msg/DiagnosticArray"
     assert by_name["/victim_acks"].qos == "REPORT_QOS"
     assert {t.name for t in topics if t.latched} == {
-        "/map", "/allocation", "/allocation_markers", "/victim_markers", "/mission_status",
+        "/map", "/map_graph", "/allocation", "/allocation_markers", "/victim_markers",
+        "/allocation_grid", "/coverage_grid", "/coverage", "/mission_status",
         "/world_truth", "/robot1/detections", "/robot2/detections"}
     assert all(isinstance(getattr(qos, t.qos), qos.QoSProfile) for t in topics)
     typestore = get_typestore(Stores.ROS2_JAZZY)
