@@ -68,38 +68,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
-from nav_msgs.msg import Path as PathMsg
-from std_msgs.msg import String
 
 from ppo_explorer.bench_mission import cpu_seconds
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.mission_plan import local_dds_env
 from ppo_explorer.netns_mission import DISCOVERY_SERVER_PORT, discovery_server_argv
-from spectral_allocator.ros import qos
+from spectral_allocator.ros import topics
 
 #: What ``ExplorerAgent`` creates with its default parameters ("publisher"/"subscription",
 #: topic, type, QoS); relative topics resolve in the robot's namespace.
 #: ``test/system/test_bench_discovery.py`` checks this against a constructed agent.
-AGENT_ENDPOINTS = (
-    ("publisher", "goal_pose", PoseStamped, qos.GOAL_QOS),
-    ("publisher", "plan", PathMsg, qos.PLAN_QOS),
-    ("publisher", "tour", PathMsg, qos.PLAN_QOS),
-    ("publisher", "/progress", String, qos.STATUS_QOS),
-    ("publisher", "/heartbeat", String, qos.HEARTBEAT_QOS),
-    ("publisher", "/victim_reports", String, qos.REPORT_QOS),
-    ("subscription", "/map", OccupancyGrid, qos.MAP_QOS),
-    ("subscription", "/map_graph", String, qos.MAP_QOS),
-    ("subscription", "/allocation", String, qos.ALLOCATION_QOS),
-    ("subscription", "pose", PoseStamped, qos.POSE_QOS),
-    ("subscription", "detections", String, qos.DETECTION_QOS),
-    ("subscription", "/progress", String, qos.STATUS_QOS),
-    ("subscription", "/victim_acks", String, qos.REPORT_QOS),
-    ("subscription", "/mission_status", String, qos.MISSION_STATUS_QOS),
-)
+AGENT_ENDPOINTS = tuple(
+    (side, topic.absolute if topic.scope == "team" else topic.name, topic.message_class(), topic.profile)
+    for side, kind in (("publisher", "publishers"), ("subscription", "subscribers"))
+    for topic in topics.TOPICS
+    # /coverage only with peer_source coverage (the default is progress).
+    if "agent" in getattr(topic, kind) and topic is not topics.COVERAGE)
 #: Its publisher and subscriber counts say that endpoint discovery is done.
-TEAM_TOPIC = "/progress"
+TEAM_TOPIC = topics.PROGRESS.absolute
 AGENT_NODE_NAME = "explorer_agent"
 DEFAULT_PARTICIPANTS = (1, 4, 16, 32, 64)
 #: One participant per process up to this many processes: 16 Python interpreters with

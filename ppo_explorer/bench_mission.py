@@ -79,25 +79,16 @@ class RateMeter:
     """Counts messages and serialized bytes per topic; records triggers and allocations."""
 
     def __init__(self, node, robots: list[str]):
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import OccupancyGrid
-        from std_msgs.msg import String
-
-        from spectral_allocator.ros import qos
+        from spectral_allocator.ros import topics as table
 
         self.counting = False
         self.counts: dict[str, list] = {}
         self.done_seen: dict[tuple, float] = {}    # (robot, epoch) -> first done progress (wall)
         self.allocation_at: dict[int, float] = {}  # epoch -> arrival (wall)
         self.heartbeat_at: dict[str, float] = {}   # robot -> last heartbeat (wall)
-        topics = [("/progress", String, qos.STATUS_QOS), ("/heartbeat", String, qos.HEARTBEAT_QOS),
-                  ("/victim_reports", String, qos.REPORT_QOS), ("/victim_acks", String, qos.REPORT_QOS),
-                  ("/mission_status", String, qos.MISSION_STATUS_QOS),
-                  ("/allocation", String, qos.ALLOCATION_QOS),
-                  ("/world_truth", String, qos.MISSION_STATUS_QOS), ("/map", OccupancyGrid, qos.MAP_QOS),
-                  (f"/{SAMPLE_ROBOT}/pose", PoseStamped, qos.POSE_QOS),
-                  (f"/{SAMPLE_ROBOT}/goal_pose", PoseStamped, qos.GOAL_QOS),
-                  (f"/{SAMPLE_ROBOT}/detections", String, qos.DETECTION_QOS)]
+        topics = [(t.resolve(SAMPLE_ROBOT), t.message_class(), t.profile) for t in (
+            table.PROGRESS, table.HEARTBEAT, table.VICTIM_REPORTS, table.VICTIM_ACKS, table.MISSION_STATUS,
+            table.ALLOCATION, table.WORLD_TRUTH, table.MAP, table.POSE, table.GOAL_POSE, table.DETECTIONS)]
         for topic, msg_type, profile in topics:
             self.counts[topic] = [0, 0, 0]  # messages, bytes, largest message
             node.create_subscription(msg_type, topic, lambda raw, t=topic: self._on(t, raw), profile,

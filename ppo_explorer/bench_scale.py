@@ -49,6 +49,7 @@ import numpy as np
 
 from ppo_explorer.launch.mission_plan import adopt_dds_environment, local_dds_env
 from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
+from spectral_allocator.ros import topics
 
 #: Graph nodes per square metre of a generated office at 0.2 m cells (measured: 110,203
 #: nodes on 90 x 56 m), and the plan's aspect ratio.
@@ -62,8 +63,11 @@ HEARTBEAT_PERIOD_S = 0.5
 HEARTBEAT_TIMEOUT_S = 3.0
 TICK_S = 0.05
 _EPOCH = re.compile(rb'"epoch":\s*(\d+)')
-TOPICS = ("/progress", "/heartbeat", "/coverage", "/mission_status", "/allocation", "/diagnostics",
-          "/allocation_markers", "/allocation_grid", "/coverage_grid", "/victim_acks")
+#: The coordinator's team topics the monitor counts (:mod:`spectral_allocator.ros.topics`).
+WATCHED = (topics.PROGRESS, topics.HEARTBEAT, topics.COVERAGE, topics.MISSION_STATUS, topics.ALLOCATION,
+           topics.DIAGNOSTICS, topics.ALLOCATION_MARKERS, topics.ALLOCATION_GRID, topics.COVERAGE_GRID,
+           topics.VICTIM_ACKS)
+TOPICS = tuple(topic.absolute for topic in WATCHED)
 
 
 def office_size(nodes: int) -> tuple[float, float]:
@@ -77,20 +81,9 @@ class Monitor:
     """Bytes and messages per topic, per coverage tenth for ``/progress``; arrivals."""
 
     def __init__(self, node):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import OccupancyGrid
-        from std_msgs.msg import String
-        from visualization_msgs.msg import MarkerArray
 
-        from spectral_allocator.ros import qos
 
-        types = {"/allocation_markers": (MarkerArray, qos.MARKER_QOS),
-                 "/allocation_grid": (OccupancyGrid, qos.OVERLAY_QOS),
-                 "/coverage_grid": (OccupancyGrid, qos.OVERLAY_QOS),
-                 "/diagnostics": (DiagnosticArray, qos.DIAGNOSTICS_QOS),
-                 "/progress": (String, qos.STATUS_QOS), "/heartbeat": (String, qos.HEARTBEAT_QOS),
-                 "/coverage": (String, qos.COVERAGE_QOS), "/mission_status": (String, qos.MISSION_STATUS_QOS),
-                 "/allocation": (String, qos.ALLOCATION_QOS), "/victim_acks": (String, qos.REPORT_QOS)}
+        types = {topic.absolute: (topic.message_class(), topic.profile) for topic in WATCHED}
         self.counting = False
         self.counts = {topic: [0, 0, 0] for topic in TOPICS}
         self.allocation_at: dict[int, float] = {}
@@ -156,7 +149,6 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     from spectral_allocator.core.occupancy_graph import GraphRecipe
     from spectral_allocator.core.office_plans import office_plan
     from spectral_allocator.core.progress_stream import decode_nodes
-    from spectral_allocator.ros import qos
     from spectral_allocator.ros.conversions import (
         occupancy_msg_from_grid,
         team_graph_from_msg,
@@ -193,9 +185,9 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     rclpy.init(domain_id=domain_id)
     node = Node("fleet_emulator")
     monitor = Monitor(node)
-    pubs = {"map": node.create_publisher(OccupancyGrid, "/map", qos.MAP_QOS),
-            "progress": node.create_publisher(String, "/progress", qos.STATUS_QOS),
-            "heartbeat": node.create_publisher(String, "/heartbeat", qos.HEARTBEAT_QOS)}
+    pubs = {"map": node.create_publisher(OccupancyGrid, topics.MAP.absolute, topics.MAP.profile),
+            "progress": node.create_publisher(String, topics.PROGRESS.absolute, topics.PROGRESS.profile),
+            "heartbeat": node.create_publisher(String, topics.HEARTBEAT.absolute, topics.HEARTBEAT.profile)}
     state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
 
     def on_allocation(msg):
@@ -225,12 +217,12 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
             if robot["state"] == "lost":
                 state["lost_seen"].setdefault(name, time.monotonic())
 
-    node.create_subscription(String, "/allocation", on_allocation, qos.ALLOCATION_QOS)
-    node.create_subscription(String, "/coverage", on_coverage, qos.COVERAGE_QOS)
-    node.create_subscription(String, "/mission_status", on_status, qos.MISSION_STATUS_QOS)
-    node.create_subscription(DiagnosticArray, "/diagnostics",
+    node.create_subscription(String, topics.ALLOCATION.absolute, on_allocation, topics.ALLOCATION.profile)
+    node.create_subscription(String, topics.COVERAGE.absolute, on_coverage, topics.COVERAGE.profile)
+    node.create_subscription(String, topics.MISSION_STATUS.absolute, on_status, topics.MISSION_STATUS.profile)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.absolute,
                              lambda a: _handling(a, state["handling"]) if monitor.counting else None,
-                             qos.DIAGNOSTICS_QOS)
+                             topics.DIAGNOSTICS.profile)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     started = time.monotonic()
