@@ -10,6 +10,47 @@ from pathlib import Path
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.launch.runner import MissionRun
 
+#: Every key of ``report.json`` with its meaning: what :func:`make_report` takes from the
+#: coordinator's last status and the world's truth, then the outcome
+#: (:meth:`MissionRun.outcome`), then what ``--record`` adds. Times in simulated s
+#: unless said, lengths in m. ``docs/REFERENCE.md`` is made from it.
+REPORT_KEYS = (
+    ("coverage", "explored share of the graph's nodes, 0..1 (the coordinator's)"),
+    ("unreachable_nodes", "node ids the agents gave up (goals not reached in time) and nobody explored, "
+                          "counted apart from coverage"),
+    ("blocked_nodes", "the world's blocked node ids (the fault of --blocked-fraction)"),
+    ("victims_total", "victims hidden (--victims)"),
+    ("victims_found", "victims the coordinator recorded"),
+    ("makespan_s", "when the world had every reachable node explored (null if never)"),
+    ("reallocations", "reallocations the coordinator published"),
+    ("robots", "per robot: name, path_length_m (the world's)"),
+    ("victims", "per true victim: victim_id, x, y, found_at_s and robot of the coordinator's record "
+                "(null when not recorded)"),
+    ("victim_record", "the coordinator's record: victim_id, robot, reports (copies received)"),
+    ("robot_states", "the coordinator's last state of each robot (waiting, exploring, done, stalled, lost)"),
+    ("epoch", "the last allocation epoch"),
+    ("success", "every node explored or unreachable and every true victim recorded, no unconfirmed one"),
+    ("reason", "why not, when success is false"),
+    ("wall_s", "wall seconds from the start to the last node process stopped"),
+    ("policy", "the agents' policy (file, greedy or planner)"),
+    ("seed", "seed of starts, victims and allocation (--seed)"),
+    ("map", "the map file, or office (the shipped map)"),
+    ("nodes_total", "nodes of the mission's graph"),
+    ("exit_codes", "each node process's exit status (negative: the signal)"),
+    ("killed", "every process the drills killed on purpose: name, at_coverage, wall_s"),
+    ("coordinator_restarts", "the drills' coordinator kill -9 and restart (--restart-coordinator-at): "
+                             "at_coverage, wall_s, epoch, victims_found"),
+    ("deaths", "node processes that died unasked: name, process, exit_status, wall_s, coverage, "
+               "victims_found, action"),
+    ("respawns", "each respawn: name, attempt, wall_s, died_wall_s, log"),
+    ("unconfirmed_victims", "recorded victim ids that are no true victim (a forged or stray report)"),
+    ("coordinator_lifecycle", "the coordinator's lifecycle transitions the launcher requested"),
+    ("recording", "with --record: path, storage, messages and bytes, per topic counts, span_s, "
+                  "messages_per_s, write_us_per_message"),
+)
+#: The keys only some runs have.
+OPTIONAL_REPORT_KEYS = ("recording",)
+
 
 def make_report(args, monitor: Monitor, outcome: dict) -> dict:
     """The report: the coordinator's last status and the world's truth, plus ``outcome``
