@@ -23,6 +23,15 @@ DEFAULT_SPEED = 0.5
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the mission options to ``parser`` (or one of its argument groups); returns it."""
+    add_team_arguments(parser)
+    add_allocation_arguments(parser)
+    add_drill_arguments(parser)
+    add_run_arguments(parser)
+    return parser
+
+
+def add_team_arguments(parser: argparse.ArgumentParser) -> None:
+    """The team, its map, victims and policy, the robots' speeds and the graph."""
     parser.add_argument("--robots", type=int, default=DEFAULT_ROBOTS, help="number of robots")
     parser.add_argument("--map", default="", help="map_server YAML ('' = the shipped office map; "
                                                   "'floor_plan:W:H:SEED' = generated)")
@@ -44,6 +53,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
     parser.add_argument("--blocked-fraction", type=float, default=0.0, metavar="F",
                         help="a fault: this fraction of the graph's nodes (seeded, never a start) "
                              "no robot can enter; the agents give goals there up as unreachable")
+
+
+def add_allocation_arguments(parser: argparse.ArgumentParser) -> None:
+    """How the coordinator reallocates and balances, how agents hear each other, liveness."""
     parser.add_argument("--no-reallocate", dest="reallocate", action="store_false",
                         help="never re-partition the remainder when a robot finishes early")
     parser.add_argument("--reallocation-mode", default="donor", choices=["donor", "remainder"],
@@ -59,6 +72,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
                              "(/coverage; what large teams need, docs/SCALING.md)")
     parser.add_argument("--heartbeat-timeout", type=float, default=3.0,
                         help="coordinator: a robot silent this long (wall s) is lost")
+
+
+def add_drill_arguments(parser: argparse.ArgumentParser) -> None:
+    """The drills (kills, coordinator restarts), respawns and the coordinator's store."""
     parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",
                         help="kill -9 ROBOT's agent once the coordinator's coverage reaches "
                              "COVERAGE (0..1), e.g. robot2@0.3; repeatable. Its robot stands "
@@ -79,6 +96,10 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
     parser.add_argument("--state-dir", default=None,
                         help="the coordinator's mission store directory (default OUT/state, "
                              "emptied at start: every launch is a new mission)")
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The run's time limit and its DDS domain and discovery."""
     parser.add_argument("--timeout", type=float, default=None,
                         help="give up after this many wall seconds (default: derived from the map: "
                              "an upper estimate of the makespan, twice a spanning-tree tour per "
@@ -89,7 +110,6 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentP
     parser.add_argument("--discovery", default=None, choices=["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"],
                         help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE, "
                              "else LOCALHOST)")
-    return parser
 
 
 def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:
