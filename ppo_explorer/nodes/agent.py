@@ -112,6 +112,7 @@ from spectral_allocator.ros.topics import (
     TOUR,
     VICTIM_ACKS,
     VICTIM_REPORTS,
+    help_lines,
 )
 
 DEFAULT_ROBOT_ID = "robot1"
@@ -623,19 +624,11 @@ ROS 2 node of one robot: explores the region the coordinator allocates to it.
 Run it in the robot's namespace (--ros-args -r __ns:=/robot2); its robot_id is the
 namespace's last part unless set.
 
-topics:
-  /map, /map_graph  nav_msgs/OccupancyGrid, std_msgs/String  subscribed, latched
-  /allocation       std_msgs/String  subscribed, latched: JSON allocation (map_id, epoch)
-  pose              geometry_msgs/PoseStamped  subscribed: this robot's pose (map frame);
-                    PoseWithCovarianceStamped (AMCL's amcl_pose) with
-                    pose_type:=pose_with_covariance
-  goal_pose         geometry_msgs/PoseStamped  published: next goal (Nav2 bt_navigator)
-  detections        std_msgs/String  subscribed: JSON nodes passed, victims seen
-  /progress         std_msgs/String  published and subscribed: JSON explored nodes
-  /heartbeat        std_msgs/String  published: JSON liveness
-  /victim_reports   std_msgs/String  published: JSON, resent until acknowledged
-  /victim_acks      std_msgs/String  subscribed: JSON acknowledgements (of pending reports)
-  /mission_status   std_msgs/String  subscribed, latched: which coordinator is alive
+topics (from the topic table, spectral_allocator/ros/topics.py; relative names are the
+robot's, in its namespace; pose is PoseWithCovarianceStamped, AMCL's amcl_pose, with
+pose_type:=pose_with_covariance; /progress is subscribed with peer_source progress,
+/coverage with peer_source coverage):
+""" + "\n".join(help_lines("agent")) + """
 
 Allocations with another map_id, without this robot, with an epoch not newer than the
 one held (or more than 1000 newer), or from another coordinator_id than the one

@@ -57,7 +57,15 @@ from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANG
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
-from spectral_allocator.ros.topics import DETECTIONS, DIAGNOSTICS, GOAL_POSE, MAP, POSE, WORLD_TRUTH
+from spectral_allocator.ros.topics import (
+    DETECTIONS,
+    DIAGNOSTICS,
+    GOAL_POSE,
+    MAP,
+    POSE,
+    WORLD_TRUTH,
+    help_lines,
+)
 
 PARAMETERS = (
     ("robots", ["robot1", "robot2", "robot3", "robot4"], "robot names (= namespaces)"),
@@ -299,12 +307,9 @@ class World(Node):
 HELP = """\
 ROS 2 node simulating a building, its victims and the robots' motion and sensing.
 
-topics (per robot R of the robots parameter):
-  /map            nav_msgs/OccupancyGrid      published, latched (map_server QoS)
-  /R/goal_pose    geometry_msgs/PoseStamped   subscribed: the robot drives there
-  /R/pose         geometry_msgs/PoseStamped   published at rate_hz (stamp: simulated time)
-  /R/detections   std_msgs/String             published: JSON nodes passed, victims seen
-  /world_truth    std_msgs/String             published, latched: JSON ground truth
+topics (from the topic table, spectral_allocator/ros/topics.py; per robot R of the
+robots parameter):
+""" + "\n".join(help_lines("world", robot="/R/")) + """
 
 Robots move on the shortest path of the map graph at their speed; nodes passed are
 explored; victims within sensor_radius of an explored node are found (the

@@ -187,6 +187,25 @@ if len(BY_NAME) != len(TOPICS):
     raise ValueError("two topics of the table have one name")
 
 
+def help_lines(node: str, *, robot: str = "", width: int = 88) -> list[str]:
+    """The ``topics:`` lines of ``node``'s ``--help``: every topic the table gives it, its
+    name (robot topics prefixed with ``robot``: ``""`` for the robot's own namespace,
+    ``"/R/"``), type, side and what it carries."""
+    import textwrap
+
+    lines = []
+    for topic in TOPICS:
+        sides = [side for side, on in (("published", topic.published_by(node)),
+                                       ("subscribed", topic.subscribed_by(node))) if on]
+        if not sides:
+            continue
+        name = topic.absolute if topic.scope == "team" else robot + topic.name
+        kind = topic.type_name.replace("/msg/", "/")
+        lines.append(f"  {name:<18} {kind:<32} {' and '.join(sides)}{', latched' if topic.latched else ''}")
+        lines += textwrap.wrap(topic.description, width, initial_indent=" " * 6, subsequent_indent=" " * 6)
+    return lines
+
+
 def mission_topics(robots) -> list[tuple[str, Topic]]:
     """(final name, topic) of every topic of a mission of ``robots``: the team's, then
     each robot's in the order of ``robots``."""
@@ -195,4 +214,4 @@ def mission_topics(robots) -> list[tuple[str, Topic]]:
 
 
 __all__ = ["BY_NAME", "PROJECT_NODES", "ROBOT_TOPICS", "SCOPES", "TEAM_TOPICS", "TOPICS", "Topic",
-           "message_class", "mission_topics", *(t.name.upper() for t in TOPICS)]
+           "help_lines", "message_class", "mission_topics", *(t.name.upper() for t in TOPICS)]

@@ -71,3 +71,26 @@ def test_latched_topics_keep_only_the_newest_sample():
         assert profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         assert profile.reliability == ReliabilityPolicy.RELIABLE
         assert profile.depth == 1
+
+
+def test_every_topic_parameter_defaults_to_the_topic_tables_name():
+    """The nodes' topic parameters resolve to the table's names: the agent's and the
+    world's team topics absolute, the coordinator's relative to its namespace (the root
+    in a mission), robot topics relative to the robot's namespace."""
+    from ppo_explorer.nodes import agent, world
+    from spectral_allocator.nodes import coordinator_parameters as coordinator
+    from spectral_allocator.ros import topics
+
+    problems = []
+    for node, rows, relative in (("coordinator", coordinator.TOPIC_PARAMETERS, True),
+                                 ("agent", agent.TOPIC_PARAMETERS, False),
+                                 ("world", world.PARAMETERS, False)):
+        for name, default, _ in rows:
+            if not name.endswith("_topic"):
+                continue
+            topic = topics.BY_NAME.get(default.lstrip("/"))
+            if topic is None:
+                problems.append(f"{node} {name}: {default!r} is not in the topic table")
+            elif default != (topic.name if relative or topic.scope == "robot" else topic.absolute):
+                problems.append(f"{node} {name}: {default!r} does not resolve to {topic.resolve('R')}")
+    assert problems == []
