@@ -1,8 +1,10 @@
 """QoS profiles of every topic in the project, shared by publishers and subscribers.
 
-Both sides of a topic import the same constant, so a publisher and its subscribers
-cannot drift apart (``test/node/test_qos_pairs.py`` reads every publisher and
-subscription from the real nodes and checks each pair with
+Which topic has which profile is written once, in the topic table
+(:mod:`spectral_allocator.ros.topics`); both sides of a topic take the same profile
+from it, so a publisher and its subscribers cannot drift apart
+(``test/node/test_qos_pairs.py`` reads every publisher and subscription from the real
+nodes, checks each against the table and each pair with
 ``rclpy.qos.qos_check_compatible``; ``test/unit/test_qos.py`` the peers outside the
 project: map_server, RViz, Nav2, AMCL).
 
