@@ -19,7 +19,7 @@ $(STAMP): setup.py setup.cfg pyproject.toml package.xml
 
 lint: venv
 	$(RUFF) check .
-	$(PY) -m spectral_allocator.param_files --check
+	$(PY) -m ppo_explorer.param_files --check
 
 # Lint and tests both run, so one run reports every failure; either failing fails.
 test: venv

@@ -152,7 +152,7 @@ setup(
         # RViz configuration of a mission (rviz2 -d share/spectral_allocator/rviz/mission.rviz).
         ("share/spectral_allocator/rviz", ["rviz/mission.rviz"]),
         *((f"share/{pkg}", ["package.xml"]) for pkg in reversed(PYTHON_PACKAGES)),
-        # The nodes' params files (made by python -m spectral_allocator.param_files):
+        # The nodes' params files (made by python -m ppo_explorer.param_files):
         # ros2 run ... --ros-args --params-file <prefix>/share/spectral_allocator/config/NODE.yaml
         (f"share/{AMENT_PACKAGE}/config", CONFIG_FILES),
     ],

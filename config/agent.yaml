@@ -1,5 +1,5 @@
 # Parameters of the agent node (ppo_explorer agent), every one at its default.
-# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# Made by `python -m ppo_explorer.param_files` from the node's parameter table
 # (ppo_explorer/nodes/agent.py); edit a copy, or change the table and run that command again.
 # Use: ros2 run ppo_explorer agent --ros-args --params-file agent.yaml [-p NAME:=VALUE ...]
 # The node is explorer_agent, one per robot in the robot's namespace (/**/ matches any).

@@ -1,5 +1,5 @@
 # Parameters of the coordinator node (spectral_allocator coordinator), every one at its default.
-# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# Made by `python -m ppo_explorer.param_files` from the node's parameter table
 # (spectral_allocator/nodes/coordinator_parameters.py); edit a copy, or change the table and run that command again.
 # Use: ros2 run spectral_allocator coordinator --ros-args --params-file coordinator.yaml [-p NAME:=VALUE ...]
 /**/coordinator:

@@ -1,5 +1,5 @@
 # Parameters of the world node (ppo_explorer world), every one at its default.
-# Made by `python -m spectral_allocator.param_files` from the node's parameter table
+# Made by `python -m ppo_explorer.param_files` from the node's parameter table
 # (ppo_explorer/nodes/world.py); edit a copy, or change the table and run that command again.
 # Use: ros2 run ppo_explorer world --ros-args --params-file world.yaml [-p NAME:=VALUE ...]
 /**/world:

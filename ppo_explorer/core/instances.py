@@ -6,7 +6,7 @@ the mode, the SG regions (from :func:`spectral_allocator.core.allocation.allocat
 aware), the victims, and the makespan lower bound. The same ``(family, n, k, mode, seed)``
 always gives the same instance, so training pools, validation sets and held-out
 benchmark sets are reproducible and disjoint by seed range (see :data:`SEED_RANGES`).
-The team benchmark (``python -m ppo_explorer.bench``) runs every method on one OG
+The team benchmark (``python -m ppo_explorer.benchmarks.team``) runs every method on one OG
 instance, the SG ones in :meth:`Instance.partition` regions (computed once per kind).
 
 Families (generators of :mod:`spectral_allocator.core.generators`)

@@ -1,6 +1,6 @@
 """Offline reference planner: one TSP route per region, followed exactly.
 
-The benchmark's strong offline reference (``python -m ppo_explorer.bench compare``, method
+The benchmark's strong offline reference (``python -m ppo_explorer.benchmarks.team compare``, method
 ``TSP offline``): it knows the whole map in advance and plans each robot's route before
 the mission, so it is a yardstick for the online methods (stated as a gap), not a
 competitor.

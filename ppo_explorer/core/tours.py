@@ -32,7 +32,7 @@ explored by passing, by this robot or another, is skipped, not re-planned: a re-
 per skipped node would cost a planning run per few decisions, and the remaining
 order stays a good one (the planner's paths are open, so a skipped node shortens
 them). Measured (2026-12-18, the 0.5 m office and building floors of
-``python -m ppo_explorer.bench_explorers``, k = 3 and 4, 2 floors each): re-planning
+``python -m ppo_explorer.benchmarks.explorers``, k = 3 and 4, 2 floors each): re-planning
 from the robot's node whenever the tour nodes skipped since the last plan exceeded
 0, 5 % or 20 % of those left changed the online planner's makespan by -0.3 % to
 +0.4 % (median per cell), within the noise of fast-tsp's budgeted search, for 1.5x

@@ -1,8 +1,8 @@
 """Peer partitioners, for benchmarks: METIS and scikit-learn spectral clustering.
 
 They stand beside :func:`spectral_allocator.core.allocation.allocate` in
-``python -m spectral_allocator.bench`` (partition quality) and
-``python -m ppo_explorer.bench compare`` (exploration with the same policy in each
+``python -m spectral_allocator.benchmarks.allocators`` (partition quality) and
+``python -m ppo_explorer.benchmarks.team compare`` (exploration with the same policy in each
 partition, to isolate what the allocator contributes). Both need the ``bench`` extra
 (``pymetis``, ``scikit-learn``), imported on first use.
 

@@ -30,7 +30,7 @@ Solvers
     problem with ``arpack`` and return the coarse embedding with the aggregation
     map; the allocator clusters and balances on the coarse graph and refines on
     the fine one. Used for big maps, where the benchmark shows it is the fastest
-    (``python -m spectral_allocator.bench``).
+    (``python -m spectral_allocator.benchmarks.allocators``).
 """
 
 from __future__ import annotations

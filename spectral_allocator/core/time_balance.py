@@ -15,7 +15,7 @@ of robot ``r`` (:func:`region_times`)::
   that visits every node of a connected region is at least its tree long and a
   depth-first walk of the tree is at most twice it; the factor in between is measured
   against when robots of the offline planner and of greedy finish their regions
-  (``python -m ppo_explorer.bench_regions``, docs/BENCHMARKS.md);
+  (``python -m ppo_explorer.benchmarks.regions``, docs/BENCHMARKS.md);
 * ``speed_r``: the robot's speed (m/s), or its relative speed: the balance does not
   change when every speed is scaled alike.
 

@@ -12,7 +12,7 @@ module adds ``RANGES``, name -> :class:`Range`, for its numeric parameters. From
   ``node: reason``, see :mod:`node_runner`);
 * :func:`params_file_text` writes the standard ROS 2 params file of a node's defaults,
   one comment line per parameter (``config/*.yaml``, made by
-  ``python -m spectral_allocator.param_files``);
+  ``python -m ppo_explorer.param_files``);
 * :func:`config_dir` finds those files: the checkout's ``config/``, else the installed
   ``share/spectral_allocator/config``.
 

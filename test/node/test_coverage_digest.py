@@ -8,7 +8,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from ppo_explorer.core.walks import coverage_walk
+from ppo_explorer.benchmarks.walks import coverage_walk
 from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.core.progress_stream import ProgressSender, decode_nodes, encode_nodes

@@ -1,6 +1,6 @@
 """The nodes' params files (``config/*.yaml``) and parameter ranges.
 
-* each file is what ``python -m spectral_allocator.param_files`` makes from the node's
+* each file is what ``python -m ppo_explorer.param_files`` makes from the node's
   tables (a default changed in a table and not in the file fails here), holds every
   parameter after a one-line comment, and loads: a node started with it
   (``--ros-args --params-file``) has every declared default, and a value changed in a
@@ -69,7 +69,7 @@ def test_each_file_is_made_from_its_nodes_tables_one_comment_per_parameter():
     texts = param_files.file_texts()
     assert sorted(texts) == ["agent.yaml", "coordinator.yaml", "world.yaml"]
     stale = [name for name, text in texts.items() if (CONFIG / name).read_text() != text]
-    assert not stale, f"{stale} differ from the node tables: run python -m spectral_allocator.param_files"
+    assert not stale, f"{stale} differ from the node tables: run python -m ppo_explorer.param_files"
     assert param_files.main(["--check"]) == 0
     for stem in NODES:
         path = CONFIG / f"{stem}.yaml"

@@ -1,4 +1,4 @@
-"""``python -m ppo_explorer.bench_discovery`` at tiny scale: every participant finds every
+"""``python -m ppo_explorer.benchmarks.discovery`` at tiny scale: every participant finds every
 other one, and what it measures is there; its endpoints are the agent's."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import sys
 import pytest
 from rclpy.parameter import Parameter
 
-from ppo_explorer import bench_discovery
+from ppo_explorer.benchmarks import discovery as bench_discovery
 from ppo_explorer.nodes.agent import ExplorerAgent
 
 RUN_TIMEOUT_S = 150
@@ -20,7 +20,7 @@ INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 def run_bench(tmp_path, domain: int, *extra) -> tuple[subprocess.CompletedProcess, dict, int]:
     """Run the benchmark; (its result, its JSON, its pid)."""
-    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.bench_discovery", "--out", str(tmp_path),
+    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.benchmarks.discovery", "--out", str(tmp_path),
                              "--domain-id", str(domain), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

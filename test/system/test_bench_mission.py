@@ -1,4 +1,4 @@
-"""``python -m ppo_explorer.bench_mission --quick``: a measured mission over DDS, and its pieces."""
+"""``python -m ppo_explorer.benchmarks.mission_load --quick``: a measured mission over DDS, and its pieces."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-from ppo_explorer import bench_mission
+from ppo_explorer.benchmarks import mission_load as bench_mission
 from ppo_explorer.launch.mission_plan import map_graph
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 
@@ -17,7 +17,7 @@ RUN_TIMEOUT_S = 170
 def test_quick_benchmark_completes_and_measures(tmp_path, domain_id):
     domain = domain_id
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-m", "ppo_explorer.bench_mission", "--quick",
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.benchmarks.mission_load", "--quick",
                              "--out", str(tmp_path), "--domain-id", str(domain)],
                             env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"

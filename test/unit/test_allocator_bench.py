@@ -1,6 +1,6 @@
 """The allocator benchmark's smoke mode runs end to end and reports real figures."""
 
-from spectral_allocator.bench import main
+from spectral_allocator.benchmarks.allocators import main
 
 
 def test_quick_benchmark_writes_a_table_with_every_method(tmp_path, capsys):

@@ -1,11 +1,11 @@
-"""python -m ppo_explorer.bench_explorers: the shipped policy, the planner and greedy on one floor."""
+"""python -m ppo_explorer.benchmarks.explorers: the shipped policy, the planner and greedy on one floor."""
 
 import math
 
 import pytest
 
-from ppo_explorer.bench_explorers import disturbed_summary, instance_row, main, summary
-from ppo_explorer.bench_regions import SEED_BASE
+from ppo_explorer.benchmarks.explorers import disturbed_summary, instance_row, main, summary
+from ppo_explorer.benchmarks.regions import SEED_BASE
 from ppo_explorer.core.choosers import make_chooser
 
 
@@ -35,7 +35,7 @@ def test_the_command_refuses_greedy_as_the_policy():
 def test_the_planner_s_own_routes_given_as_tours_are_followed_to_the_same_makespan():
     # What the "same tours" column rests on: the online planner handed the offline
     # planner's routes explores exactly as follow_routes does.
-    from ppo_explorer.bench_regions import QUICK_SIZES, floor, team
+    from ppo_explorer.benchmarks.regions import QUICK_SIZES, floor, team
     from ppo_explorer.core.baselines import TourFollower, run_mission
     from ppo_explorer.core.engine import ExplorationEngine
     from ppo_explorer.core.graph_tables import GraphTables

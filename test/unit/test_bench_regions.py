@@ -1,11 +1,11 @@
-"""The region-balance benchmark CLI: ``python -m ppo_explorer.bench_regions --quick``."""
+"""The region-balance benchmark CLI: ``python -m ppo_explorer.benchmarks.regions --quick``."""
 
 import json
 import math
 
 import pytest
 
-from ppo_explorer import bench_regions
+from ppo_explorer.benchmarks import regions as bench_regions
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from ppo_explorer import bench
+from ppo_explorer.benchmarks import team as bench
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 
 

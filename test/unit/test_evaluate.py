@@ -6,7 +6,8 @@ import statistics
 import numpy as np
 import pytest
 
-from ppo_explorer import bench_policy, evaluate
+from ppo_explorer import evaluate
+from ppo_explorer.benchmarks import policy as bench_policy
 from ppo_explorer.core.instances import region_labels
 from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy

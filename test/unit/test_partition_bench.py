@@ -1,6 +1,6 @@
 """The whole-command benchmark's smoke mode runs end to end and reports real figures."""
 
-from spectral_allocator.bench_partition import main
+from spectral_allocator.benchmarks.partition_command import main
 
 
 def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Regions balanced by node count vs by time: ``python -m ppo_explorer.bench_regions``.
+"""Regions balanced by node count vs by time: ``python -m ppo_explorer.benchmarks.regions``.
 
 On held-out floors, generated 0.5 m office graphs
 (:func:`~spectral_allocator.core.office_plans.office_plan` at map_server resolution, turned
@@ -294,7 +294,7 @@ def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench_regions",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.regions",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=2, help="floors per family (default 2)")
     parser.add_argument("--quick", action="store_true",

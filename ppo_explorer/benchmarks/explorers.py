@@ -1,6 +1,6 @@
-"""The learned explorer against the offline planner and greedy: ``python -m ppo_explorer.bench_explorers``.
+"""The learned explorer against the offline planner and greedy: ``python -m ppo_explorer.benchmarks.explorers``.
 
-Issue 14's targets, on held-out floors (:func:`ppo_explorer.bench_regions.floor`: generated
+Issue 14's targets, on held-out floors (:func:`ppo_explorer.benchmarks.regions.floor`: generated
 0.5 m office graphs of about 1,800 nodes and building graphs of about 1,000), SG mode,
 k = 3 and 4, starts uniform over the floor, regions balanced by node count
 (:func:`~ppo_explorer.core.instances.region_labels`). Each instance is explored by
@@ -26,7 +26,7 @@ Then the same floors with the world not as planned: robot 0 runs at
 :data:`SLOW_FACTOR` times the speed the regions and the routes were made for (a
 slipping wheel, debris; nobody knows in advance). The offline planner follows its
 routes regardless (``planner``); the online methods run as a mission does, with the
-coordinator's default reallocation (``donor``, :func:`ppo_explorer.bench.reallocation_hook`:
+coordinator's default reallocation (``donor``, :func:`ppo_explorer.benchmarks.team.reallocation_hook`:
 a robot done with its region takes half of the most loaded one's remainder): the
 online planner (:class:`~ppo_explorer.core.baselines.TourFollower`) and the policy,
 each also without it. Prints the medians of each over the offline planner's makespan,
@@ -51,8 +51,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ppo_explorer.bench import reallocation_hook
-from ppo_explorer.bench_regions import FAMILIES, QUICK_SIZES, ROBOTS, SEED_BASE, explore, floor, team
+from ppo_explorer.benchmarks.team import reallocation_hook
+from ppo_explorer.benchmarks.regions import FAMILIES, QUICK_SIZES, ROBOTS, SEED_BASE, explore, floor, team
 from ppo_explorer.core.baselines import TourFollower, run_mission
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.engine import ExplorationEngine

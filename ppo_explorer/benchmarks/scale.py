@@ -2,15 +2,15 @@
 
 .. code-block:: sh
 
-    python -m ppo_explorer.bench_mission --scale 64 --nodes 100000
-    python -m ppo_explorer.bench_mission --scale 16 --nodes 10000 --out out/scale16
+    python -m ppo_explorer.benchmarks.scale --robots 64 --nodes 100000
+    python -m ppo_explorer.benchmarks.scale --robots 16 --nodes 10000 --out out/scale16
 
 Two processes on one host, so that 2 cores measure something honest:
 
 * the **coordinator** (``python -m spectral_allocator.nodes.coordinator``, its params
   file, the team's names and starts, ``cell_size`` 0.2 m), alone in its process, as
   a user runs it;
-* this process: **N emulated robots** (:class:`~ppo_explorer.core.fleet_emulator.Fleet`)
+* this process: **N emulated robots** (:class:`~ppo_explorer.benchmarks.fleet_emulator.Fleet`)
   that send the real messages at the agents' rates (``/progress`` every 0.25 s with
   the agents' delta/snapshot sender, ``/heartbeat`` every 0.5 s) from real routes
   (each step one edge of the graph, into and through their regions), follow every
@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.mission_plan import adopt_dds_environment, local_dds_env
-from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
+from spectral_allocator.benchmarks.common import cpu_seconds, machine, peak_rss_mb
 
 #: Graph nodes per square metre of a generated office at 0.2 m cells (measured: 110,203
 #: nodes on 90 x 56 m), and the plan's aspect ratio.
@@ -152,7 +152,7 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from ppo_explorer.core.fleet_emulator import Fleet, spread_starts
+    from ppo_explorer.benchmarks.fleet_emulator import Fleet, spread_starts
     from spectral_allocator.core.occupancy_graph import GraphRecipe
     from spectral_allocator.core.office_plans import office_plan
     from spectral_allocator.core.progress_stream import decode_nodes

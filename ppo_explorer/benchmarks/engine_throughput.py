@@ -1,4 +1,4 @@
-"""Throughput of the exploration engine: ``python -m ppo_explorer.bench_engine``.
+"""Throughput of the exploration engine: ``python -m ppo_explorer.benchmarks.engine_throughput``.
 
 Measures, on one CPU core's worth of Python:
 

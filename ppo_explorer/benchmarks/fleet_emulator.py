@@ -2,7 +2,7 @@
 
 :class:`Fleet` moves N robots along routes a robot can drive (each step one graph edge:
 a shortest path into its region, then a depth-first coverage walk of what is open in
-it, :func:`~ppo_explorer.core.walks.coverage_walk`), marks the nodes it passes
+it, :func:`~ppo_explorer.benchmarks.walks.coverage_walk`), marks the nodes it passes
 explored, and says, per robot, what its next ``/progress`` and ``/heartbeat`` carry
 (the agent's :class:`~spectral_allocator.core.progress_stream.ProgressSender`, so the
 bytes on the wire are what real agents send). It follows allocations (the regions
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ppo_explorer.core.walks import coverage_walk
+from ppo_explorer.benchmarks.walks import coverage_walk
 from spectral_allocator.core.progress_stream import ProgressSender
 
 

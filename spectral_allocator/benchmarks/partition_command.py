@@ -1,6 +1,6 @@
 """Benchmark the whole partition command next to the partition calls alone.
 
-    python -m spectral_allocator.bench_partition [--side 1000] [--resolution 0.05]
+    python -m spectral_allocator.benchmarks.partition_command [--side 1000] [--resolution 0.05]
         [--k 8] [--repeat 1] [--quick] [--out DIR]
 
 On a free ``side`` x ``side`` map (map_server YAML + PGM written to a temporary
@@ -23,7 +23,7 @@ it times, in the same run:
   alone; ``metis``: METIS k-way with contiguous parts alone; ``metis-recursive``:
   METIS recursive bisection alone (which ignores the contiguity option; all from
   :mod:`spectral_allocator.core.peers`), each call in a forked child as in
-  ``python -m spectral_allocator.bench``.
+  ``python -m spectral_allocator.benchmarks.allocators``.
 
 Figures are medians over ``--repeat`` rounds; each round runs the command, then each
 call once, so that a machine whose speed drifts biases no ratio. The ratio of the
@@ -35,9 +35,7 @@ largest of the rounds beside it. Needs the ``bench`` extra (scikit-learn, pymeti
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -48,7 +46,15 @@ from pathlib import Path
 
 import numpy as np
 
-from spectral_allocator.bench import run_one
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    PARTITIONERS,
+    machine_line,
+    row_line,
+    run_forked,
+    table_lines,
+    write_output,
+)
 from spectral_allocator.core.allocation import make_robots, quality_report
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.map_sources import load_team_graph
@@ -94,7 +100,7 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
     for _ in range(repeat):
         commands.append(run_command(argv))
         for call in CALLS:
-            calls[call].append(run_one(call, graph, k, 0))
+            calls[call].append(run_forked(PARTITIONERS[call], graph, k, 0))
     row = {"graph": kind, "nodes": graph.num_nodes, "edges": graph.num_edges, "how": how,
            "command": {name: statistics.median(run[name] for run in commands)
                        for name in ("wall", "cpu", "rss_mib")},
@@ -117,29 +123,28 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
 
 
 def format_rows(rows) -> str:
-    lines = ["| graph | nodes | what | wall s | command / this | rounds (min - max) | CPU s | "
-             "peak RSS MiB | cut edges | imbalance | max pieces |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = table_lines(("graph", "nodes", "what", "wall s", "command / this", "rounds (min - max)", "CPU s",
+                         "peak RSS MiB", "cut edges", "imbalance", "max pieces"), align="lrlrrrrrrrr")
     for row in rows:
         command = row["command"]
-        lines.append(f"| {row['graph']} | {row['nodes']} | whole command | {command['wall']:.3g} | "
-                     f"1.00 | | {command['cpu']:.2f} | {command['rss_mib']:.0f} | | | |")
+        lines.append(row_line((row["graph"], row["nodes"], "whole command", f"{command['wall']:.3g}", "1.00",
+                               "", f"{command['cpu']:.2f}", f"{command['rss_mib']:.0f}", "", "", "")))
         for call in CALLS:
             figures = row[call]
             if "error" in figures:
-                lines.append(f"| {row['graph']} | {row['nodes']} | {CALL_NAMES[call]} | "
-                             f"{figures['error']} | | | | | | | |")
+                lines.append(row_line((row["graph"], row["nodes"], CALL_NAMES[call], figures["error"],
+                                       *[""] * 7)))
                 continue
             low, high = figures["ratios"]
-            lines.append(f"| {row['graph']} | {row['nodes']} | {CALL_NAMES[call]} alone | "
-                         f"{figures['wall']:.3g} | {figures['ratio']:.3g} | {low:.3g} - {high:.3g} | "
-                         f"| +{figures['peak_mib']:.0f} | "
-                         f"{figures['cut']} | {figures['imbalance']:.3f} | {figures['pieces']} |")
+            lines.append(row_line((row["graph"], row["nodes"], f"{CALL_NAMES[call]} alone",
+                                   f"{figures['wall']:.3g}", f"{figures['ratio']:.3g}",
+                                   f"{low:.3g} - {high:.3g}", "", f"+{figures['peak_mib']:.0f}",
+                                   figures["cut"], f"{figures['imbalance']:.3f}", figures["pieces"])))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.bench_partition",
+    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.benchmarks.partition_command",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--side", type=int, default=1000, help="map side in cells (default 1000)")
     parser.add_argument("--resolution", type=float, default=0.05, help="m per cell (default 0.05)")
@@ -147,7 +152,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs of each figure (median)")
     parser.add_argument("--graphs", nargs="+", choices=("fine", "default"), default=["fine", "default"])
     parser.add_argument("--quick", action="store_true", help="a 60 x 60 map (smoke test)")
-    parser.add_argument("--out", default="out/bench_partition")
+    parser.add_argument("--out", default=str(OUTPUT_ROOT / "bench_partition"))
     args = parser.parse_args(argv)
     side = 60 if args.quick else args.side
 
@@ -161,17 +166,14 @@ def main(argv=None) -> int:
 
     header = (f"Whole partition command vs the calls alone: free {side} x {side} map at "
               f"{args.resolution:g} m, k = {args.k}, median of {args.repeat}, "
-              f"{date.today().isoformat()}, {platform.processor() or platform.machine()}, "
-              f"{multiprocessing.cpu_count()} CPUs, Python {platform.python_version()}\n"
-              f"command: python -m spectral_allocator.bench_partition {' '.join(argv or sys.argv[1:])}")
+              f"{date.today().isoformat()}, {machine_line()}\n"
+              "command: python -m spectral_allocator.benchmarks.partition_command "
+              f"{' '.join(argv or sys.argv[1:])}")
     notes = "\n".join(f"- {row['graph']}: {row['how']}; {row['edges']} edges; allocation.json "
                       f"{row['json_mib']:.1f} MiB" for row in rows)
     text = f"{header.rstrip()}\n\n{format_rows(rows)}\n\n{notes}\n"
     print(text)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "partition_bench.md").write_text(text)
-    print(f"wrote {out / 'partition_bench.md'}")
+    print(f"wrote {write_output(args.out, 'partition_bench.md', text)}")
     return 0
 
 

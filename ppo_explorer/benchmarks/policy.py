@@ -1,4 +1,4 @@
-"""Held-out benchmark of an exported explorer policy: ``python -m ppo_explorer.bench_policy``.
+"""Held-out benchmark of an exported explorer policy: ``python -m ppo_explorer.benchmarks.policy``.
 
 Checks the policy targets of docs/BENCHMARKS.md on instances from the held-out seed
 range (:data:`ppo_explorer.core.instances.SEED_RANGES`), which training and validation never
@@ -169,7 +169,7 @@ def plot(table: list[dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench_policy",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.policy",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", type=Path, default=None,
                         help="exported policy (default: the shipped one)")

@@ -1,4 +1,4 @@
-"""``python -m spectral_allocator.param_files``: write (or ``--check``) ``config/*.yaml``,
+"""``python -m ppo_explorer.param_files``: write (or ``--check``) ``config/*.yaml``,
 the nodes' params files, from the nodes' parameter tables.
 
 One file per node, in the standard ROS 2 params-file format, holding every parameter's
@@ -23,7 +23,7 @@ from spectral_allocator.ros.parameters import params_file_text
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 HEADER = """\
 Parameters of the {node} node ({executable}), every one at its default.
-Made by `python -m spectral_allocator.param_files` from the node's parameter table
+Made by `python -m ppo_explorer.param_files` from the node's parameter table
 ({table}); edit a copy, or change the table and run that command again.
 Use: ros2 run {executable} --ros-args --params-file {node}.yaml [-p NAME:=VALUE ...]"""
 
@@ -69,7 +69,7 @@ def file_texts() -> dict[str, str]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.param_files",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.param_files",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=CONFIG, help=f"folder of the files (default {CONFIG})")
     parser.add_argument("--check", action="store_true",
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
             print(f"wrote {path}")
     if args.check and stale:
         print(f"out of date with the parameter tables: {', '.join(stale)} (run python -m "
-              "spectral_allocator.param_files)", file=sys.stderr)
+              "ppo_explorer.param_files)", file=sys.stderr)
         return 1
     return 0
 

@@ -1,6 +1,6 @@
 """Benchmark: occupancy grid -> graph, speed and topology, against the rules it replaced.
 
-    python -m spectral_allocator.bench_graph [--quick] [--repeat 3]
+    python -m spectral_allocator.benchmarks.graph_build [--quick] [--repeat 3]
 
 On generated offices at 0.05 m (doors 0.9-1.2 m at random offsets; the 2,000 x 2,000
 cell case is 100 m x 100 m of them) it times, in the same run:
@@ -27,6 +27,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
+from spectral_allocator.benchmarks.common import row_line, table_lines
 from spectral_allocator.core.occupancy_graph import graph_from_occupancy, traversable_cells
 from spectral_allocator.core.office_plans import office_plan
 
@@ -89,7 +90,7 @@ def measure(grid, resolution, cell_size, repeat):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.bench_graph",
+    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.benchmarks.graph_build",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one office only (smoke test)")
     parser.add_argument("--repeat", type=int, default=3)
@@ -98,15 +99,15 @@ def main(argv=None) -> int:
     cases = [(500, 800, 0.5), (500, 800, 1.0)]
     if not args.quick:
         cases += [(2000, 2000, 0.5), (2000, 2000, 1.0)]
-    print("| map (cells at 0.05 m) | cell | method | CPU s | x ours | nodes | components |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n".join(table_lines(("map (cells at 0.05 m)", "cell", "method", "CPU s", "x ours", "nodes",
+                                 "components"))))
     for rows, cols, cell_size in cases:
         grid, resolution = _tile_offices(rows, cols, args.seed)
         results = measure(grid, resolution, cell_size, args.repeat)
         base = results["ours"][0]
         for name, (seconds, nodes, components) in results.items():
-            print(f"| {cols} x {rows} | {cell_size:g} m | {name} | {seconds:.3f} | "
-                  f"{seconds / base:.2f} | {nodes} | {components} |", flush=True)
+            print(row_line((f"{cols} x {rows}", f"{cell_size:g} m", name, f"{seconds:.3f}",
+                            f"{seconds / base:.2f}", nodes, components)), flush=True)
     return 0
 
 

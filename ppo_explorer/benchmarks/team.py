@@ -1,7 +1,7 @@
 """Team exploration benchmark: the paper's Table I, then peers and the lower bound.
 
-    python -m ppo_explorer.bench table1  [--quick] [--policy FILE] [--out DIR]
-    python -m ppo_explorer.bench compare [--quick] [--policy FILE] [--out DIR]
+    python -m ppo_explorer.benchmarks.team table1  [--quick] [--policy FILE] [--out DIR]
+    python -m ppo_explorer.benchmarks.team compare [--quick] [--policy FILE] [--out DIR]
                                          [--families F ...] [--methods M ...]
 
 ``table1`` reruns the paper's Table I as the paper ran it: paper-style random connected
@@ -323,7 +323,7 @@ def table1(args) -> int:
                     rows.append(run_method(METHODS[name], inst, ppo))
                     bar.update()
     write_rows(rows, out / "table1_rows")
-    command = "python -m ppo_explorer.bench table1" + (" --quick" if args.quick else "") \
+    command = "python -m ppo_explorer.benchmarks.team table1" + (" --quick" if args.quick else "") \
         + f" --policy {args.policy}"
     text = _header(command, info, f"{trials} trials per size, k = 3, paper-style random graphs, 1 m/s, "
                    "mean +- sample std") + "\n\n" + format_table1(rows, sizes)
@@ -427,7 +427,7 @@ def compare(args) -> int:
             del inst
     wall = time.perf_counter() - begin
     write_rows(rows, out / "compare_rows")
-    command = "python -m ppo_explorer.bench compare" + (" --quick" if args.quick else "") \
+    command = "python -m ppo_explorer.benchmarks.team compare" + (" --quick" if args.quick else "") \
         + (f" --policy {args.policy}" if needs_ppo else "") \
         + (f" --sizes {' '.join(map(str, args.sizes))} --ks {' '.join(map(str, args.ks))} "
            f"--seeds {args.seeds}" if args.sizes else "") \
@@ -616,7 +616,7 @@ def plot_compare(rows: list[Row], out: Path) -> None:
 # --------------------------------------------------------------------------- CLI
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.team",
                                      description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     for name, text in (("table1", "the paper's Table I (OG vs SG with the PPO policy)"),

@@ -1,6 +1,6 @@
 """Benchmark the allocator against its peers, side by side, on the same graphs.
 
-    python -m spectral_allocator.bench [--quick] [--k 8] [--family all|floors] [--out DIR]
+    python -m spectral_allocator.benchmarks.allocators [--quick] [--k 8] [--family all|floors] [--out DIR]
 
 Methods (all given the same graph and k):
 
@@ -37,19 +37,23 @@ Needs the ``bench`` extra (scikit-learn, pymetis).
 from __future__ import annotations
 
 import argparse
-import multiprocessing
-import platform
-import time
 from datetime import date
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from spectral_allocator.core.allocation import allocate, make_robots, quality_report
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    PARTITIONERS,
+    machine_line,
+    row_line,
+    run_forked,
+    table_lines,
+    write_output,
+)
+from spectral_allocator.core.allocation import make_robots, quality_report
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.occupancy_graph import graph_from_occupancy
-from spectral_allocator.core.peers import metis_labels, sklearn_labels
 
 SLOW_SOLVER_LIMIT = 200_000
 
@@ -109,63 +113,21 @@ def benchmark_graphs(quick: bool, family: str = "all"):
     ]
 
 
-def _labels_ours(graph, k, seed, solver, refine=True):
-    return allocate(graph, k, seed=seed, solver=solver, refine=refine).labels
-
-
-METHODS = {
-    "ours": lambda g, k, s: _labels_ours(g, k, s, "auto"),
-    "ours-unrefined": lambda g, k, s: _labels_ours(g, k, s, "auto", refine=False),
-    "ours-arpack": lambda g, k, s: _labels_ours(g, k, s, "arpack"),
-    "ours-lobpcg": lambda g, k, s: _labels_ours(g, k, s, "lobpcg"),
-    "ours-multilevel": lambda g, k, s: _labels_ours(g, k, s, "multilevel"),
-    "sklearn-amg": sklearn_labels,
-    "metis": metis_labels,
-    "metis-recursive": lambda g, k, s: metis_labels(g, k, s, recursive=True),
-}
-
-
-def _status_kib(field: str) -> int:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    return 0
-
-
-def _child(method, graph, k, seed, queue):
-    try:
-        Path("/proc/self/clear_refs").write_text("5")  # reset VmHWM to the current RSS
-        baseline = _status_kib("VmRSS")
-        started = time.perf_counter()
-        labels = METHODS[method](graph, k, seed)
-        seconds = time.perf_counter() - started
-        peak_mib = (_status_kib("VmHWM") - baseline) / 1024
-        queue.put(("ok", labels, seconds, peak_mib))
-    except Exception as error:  # reported as a row, not a crash of the whole run
-        queue.put(("error", f"{type(error).__name__}: {error}", 0.0, 0.0))
-
-
 def run_one(method, graph, k, seed):
     """Run one method in a forked child: (labels or error text, seconds, peak MiB)."""
-    context = multiprocessing.get_context("fork")
-    queue = context.Queue()
-    process = context.Process(target=_child, args=(method, graph, k, seed, queue))
-    process.start()
-    status, payload, seconds, peak = queue.get()
-    process.join()
-    return status, payload, seconds, peak
+    return run_forked(PARTITIONERS[method], graph, k, seed)
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.bench",
+    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.benchmarks.allocators",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small graphs only (smoke test)")
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--methods", nargs="+", default=list(PARTITIONERS), choices=list(PARTITIONERS))
     parser.add_argument("--family", choices=("all", "floors"), default="all",
                         help="floors: only the generated office floors, with a summary")
-    parser.add_argument("--out", default="out/bench_allocator")
+    parser.add_argument("--out", default=str(OUTPUT_ROOT / "bench_allocator"))
     args = parser.parse_args(argv)
 
     rows = []
@@ -192,15 +154,12 @@ def main(argv=None) -> int:
 
     table = format_table(rows, args.k) + floor_summary(rows)
     header = (f"Allocator benchmark, k = {args.k}, seed {args.seed}, {date.today().isoformat()}, "
-              f"{platform.processor() or platform.machine()}, "
-              f"{multiprocessing.cpu_count()} CPUs, Python {platform.python_version()}\n"
-              f"command: python -m spectral_allocator.bench {' '.join(argv or [])}".rstrip())
+              f"{machine_line()}\n"
+              f"command: python -m spectral_allocator.benchmarks.allocators {' '.join(argv or [])}".rstrip())
     print(header)
     print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "allocator_bench.md").write_text(header + "\n\n" + table + "\n")
-    print(f"wrote {out / 'allocator_bench.md'}")
+    path = write_output(args.out, "allocator_bench.md", header + "\n\n" + table + "\n")
+    print(f"wrote {path}")
     return 0
 
 
@@ -224,32 +183,31 @@ def floor_summary(rows) -> str:
                                                       quality.cut_length_m / metres))
         if not ratios:
             continue
-        lines += ["", "", f"| method (0.2 m floors) | floors | cut / {peer} median | worst | "
-                  f"cut m / {peer} median | worst |", "|---|---:|---:|---:|---:|---:|"]
+        lines += ["", "", *table_lines(("method (0.2 m floors)", "floors", f"cut / {peer} median", "worst",
+                                        f"cut m / {peer} median", "worst"), align="lrrrrr")]
         for method, values in ratios.items():
             edges, metres = np.array(values).T
-            lines.append(f"| {method} | {edges.size} | {np.median(edges):.2f} | {edges.max():.2f} | "
-                         f"{np.median(metres):.2f} | {metres.max():.2f} |")
+            lines.append(row_line((method, edges.size, f"{np.median(edges):.2f}", f"{edges.max():.2f}",
+                                   f"{np.median(metres):.2f}", f"{metres.max():.2f}")))
     return "\n".join(lines)
 
 
 def format_table(rows, k) -> str:
-    lines = ["| graph | nodes | method | seconds | imbalance | max pieces | cut edges | "
-             "cut / METIS | peak MiB | cut m | cut m / METIS |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = table_lines(("graph", "nodes", "method", "seconds", "imbalance", "max pieces", "cut edges",
+                         "cut / METIS", "peak MiB", "cut m", "cut m / METIS"), align="lrlrrrrrrrr")
     metis = _metis_cuts(rows)
     for name, nodes, method, quality, error, seconds, peak in rows:
         if quality is None:
-            lines.append(f"| {name} | {nodes} | {method} | {error} | | | | | | | |")
+            lines.append(row_line((name, nodes, method, error, *[""] * 7)))
             continue
         edges, metres = metis.get(name, (0, 0.0))
         ratio = quality.cut_edges / edges if edges else float("nan")
         length_ratio = quality.cut_length_m / metres if metres else float("nan")
         # Sub-0.1 s runs (METIS on small graphs: about 2 ms) keep 4 decimals, not "0.00".
         shown = f"{seconds:.2f}" if seconds >= 0.1 else f"{seconds:.4f}"
-        lines.append(f"| {name} | {nodes} | {method} | {shown} | {quality.imbalance:.3f} | "
-                     f"{max(quality.pieces)} | {quality.cut_edges} | {ratio:.2f} | {peak:.0f} | "
-                     f"{quality.cut_length_m:.1f} | {length_ratio:.2f} |")
+        lines.append(row_line((name, nodes, method, shown, f"{quality.imbalance:.3f}", max(quality.pieces),
+                               quality.cut_edges, f"{ratio:.2f}", f"{peak:.0f}",
+                               f"{quality.cut_length_m:.1f}", f"{length_ratio:.2f}")))
     return "\n".join(lines)
 
 

@@ -2,10 +2,10 @@
 
 .. code-block:: sh
 
-    python -m ppo_explorer.bench_discovery        # N = 1 4 16 32 64; P = 1 and P = N (N <= 16)
-    python -m ppo_explorer.bench_discovery --participants 2 4 --processes 1 --out /tmp/disc
-    python -m ppo_explorer.bench_discovery --shared-participant --discovery-range SUBNET --repeat 2
-    python -m ppo_explorer.bench_discovery --discovery-server --transport udp
+    python -m ppo_explorer.benchmarks.discovery        # N = 1 4 16 32 64; P = 1 and P = N (N <= 16)
+    python -m ppo_explorer.benchmarks.discovery --participants 2 4 --processes 1 --out /tmp/disc
+    python -m ppo_explorer.benchmarks.discovery --shared-participant --discovery-range SUBNET --repeat 2
+    python -m ppo_explorer.benchmarks.discovery --discovery-server --transport udp
 
 A point is N robot participants (one ``rclpy`` Context, so one Fast DDS
 DomainParticipant, per robot) over P worker processes (``--processes``: ``1`` puts them
@@ -73,7 +73,7 @@ from nav_msgs.msg import OccupancyGrid
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import String
 
-from ppo_explorer.bench_mission import cpu_seconds
+from ppo_explorer.benchmarks.mission_load import cpu_seconds
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.mission_plan import local_dds_env
 from ppo_explorer.netns_mission import DISCOVERY_SERVER_PORT, discovery_server_argv
@@ -344,7 +344,7 @@ def run_point(team: int, processes: int, shared: bool, settings, base_env: dict)
             env["ROS_DISCOVERY_SERVER"] = f"127.0.0.1:{DISCOVERY_SERVER_PORT}"
         deadline_s = settings.timeout + settings.settle + WORKER_SLACK_S
         for robots in split_team(team, 1 if shared else processes):
-            argv = [sys.executable, "-m", "ppo_explorer.bench_discovery", "--worker",
+            argv = [sys.executable, "-m", "ppo_explorer.benchmarks.discovery", "--worker",
                     ",".join(map(str, robots)), "--team", str(team), "--worker-deadline", str(deadline_s),
                     *(["--shared-participant"] if shared else [])]
             workers.append(Worker(subprocess.Popen(prefix + argv, stdin=subprocess.PIPE, text=True, env=env,
@@ -585,7 +585,7 @@ def benchmark_env(domain_id: int, discovery_range: str, transport: str, out: Pat
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench_discovery",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.discovery",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--participants", type=int, nargs="+", default=list(DEFAULT_PARTICIPANTS),
                         help="team sizes N (robots)")
@@ -654,7 +654,7 @@ def main(argv=None) -> int:
     # the shared machine then hits one repetition of a point rather than both.
     points = plan_points(args.participants, args.processes, args.max_processes,
                          args.shared_participant) * args.repeat
-    result = {"command": " ".join(["python -m ppo_explorer.bench_discovery", *argv]),
+    result = {"command": " ".join(["python -m ppo_explorer.benchmarks.discovery", *argv]),
               "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
               "machine": {"host": platform.node(), "cpus": os.cpu_count(), "platform": platform.platform(),
                           "python": platform.python_version(), "load_average_at_start": os.getloadavg()},

@@ -2,9 +2,9 @@
 
 .. code-block:: sh
 
-    python -m ppo_explorer.bench_mission            # 16 robots, ~10,000 nodes
-    python -m ppo_explorer.bench_mission --quick    # 4 robots, ~1,000 nodes
-    python -m ppo_explorer.bench_mission --costs    # an agent's per-message costs, no DDS
+    python -m ppo_explorer.benchmarks.mission_load            # 16 robots, ~10,000 nodes
+    python -m ppo_explorer.benchmarks.mission_load --quick    # 4 robots, ~1,000 nodes
+    python -m ppo_explorer.benchmarks.mission_load --costs    # an agent's per-message costs, no DDS
 
 Runs the mission launcher's mission (:class:`ppo_explorer.launch.runner.MissionRunner`:
 world, coordinator, one agent per robot, the same completion rule and drills) on a generated floor plan
@@ -31,7 +31,7 @@ world starts once every robot has sent its first goal; rates and CPU are taken o
 that window (``mission_wall_s``). Agents use the greedy baseline by default: 16
 processes importing torch would spend the 2 cores of the reference machine on
 start-up, and the policy's cost per decision is benchmarked apart
-(``python -m ppo_explorer.bench_policy``).
+(``python -m ppo_explorer.benchmarks.policy``).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from pathlib import Path
 
 from ppo_explorer.launch.arguments import parse_mission_args
 from ppo_explorer.launch.mission_plan import local_dds_env, map_graph, plan_mission
-from ppo_explorer.launch.process_stats import cpu_seconds, machine, peak_rss_mb
+from spectral_allocator.benchmarks.common import cpu_seconds, machine, peak_rss_mb
 from ppo_explorer.launch.runner import Drills, MissionRunner, ProgressPrinter, RunHooks
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 
@@ -401,7 +401,7 @@ def markdown(result: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.bench_mission",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.mission_load",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="4 robots, ~1,000 nodes")
     parser.add_argument("--out", default="out/bench_mission", help="output directory")
@@ -411,7 +411,7 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=None, help="override the scale's timeout (wall s)")
     parser.add_argument("--domain-id", type=int, default=None)
     parser.add_argument("--scale", type=int, default=None, metavar="ROBOTS",
-                        help="the scale harness instead (ppo_explorer.bench_scale): ROBOTS emulated "
+                        help="the scale harness instead (ppo_explorer.benchmarks.scale): ROBOTS emulated "
                              "robots against the real coordinator on a --nodes office")
     parser.add_argument("--nodes", type=int, default=100_000, help="graph nodes of the --scale office")
     parser.add_argument("--costs", action="store_true",
