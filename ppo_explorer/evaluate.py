@@ -59,10 +59,9 @@ from ppo_explorer.core.offline_planner import (
 from ppo_explorer.core.policy import PolicyError
 from spectral_allocator.core.generators import largest_component, random_starts, random_victims
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
-from spectral_allocator.core.graph_arguments import add_graph_arguments, recipe_from_arguments
+from spectral_allocator.core.graph_arguments import add_graph_arguments, parse_start, recipe_from_arguments
 from spectral_allocator.core.map_sources import load_team_graph
 from spectral_allocator.core.occupancy_graph import DEFAULT_SENSOR_RADIUS
-from spectral_allocator.partition import parse_start
 
 METHODS = ("ppo", "greedy", "coordinated", "random", "planner")
 #: What ``report["policy"]`` says about ``--method planner`` (``max_exact``: the option's value).
@@ -114,35 +113,9 @@ def choose_policy(method: str, policy_path: Path | None, sha256: str | None, see
 
 def evaluate(args: argparse.Namespace) -> dict:
     """Run the mission described by parsed ``args``; raises ValueError / PolicyError."""
-    if args.robots < 1:
-        raise ValueError(f"--robots: {args.robots} must be >= 1")
-    if not args.speed > 0:
-        raise ValueError(f"--speed: {args.speed} must be > 0")
-    if args.mode == "SG" and args.method == "coordinated":
-        raise ValueError("--method coordinated: coordinated greedy shares the whole graph; use --mode OG")
-    if args.mode == "OG" and args.method == "planner":
-        # OG has no regions to route over; partitioning anyway would make it SG in disguise.
-        raise ValueError("--method planner: the offline planner routes one region per robot; use --mode SG")
-    if args.planner_max_exact < 4:
-        raise ValueError(f"--planner-max-exact: {args.planner_max_exact} must be >= 4")
-    recipe = recipe_from_arguments(args, sensor_radius=args.sensor_radius or DEFAULT_SENSOR_RADIUS)
-    graph, how = load_team_graph(args.map, recipe, max_nodes=args.max_nodes)
-    print(f"map: {args.map}: {how}", file=sys.stderr)
-    count, _ = graph.components()
-    if count > 1:
-        kept = largest_component(graph)
-        print(f"note: {args.map}: {count} connected pieces; keeping the largest "
-              f"({kept.num_nodes} of {graph.num_nodes} nodes)", file=sys.stderr)
-        graph = kept
-    k = args.robots
-    if k > graph.num_nodes:
-        raise ValueError(f"--robots: {k} robots on a graph of {graph.num_nodes} nodes")
-    if args.starts is not None:
-        if len(args.starts) != k:
-            raise ValueError(f"--starts: {len(args.starts)} positions for {k} robots")
-        starts = np.array([graph.nearest_node(*xy) for xy in args.starts], dtype=np.int64)
-    else:
-        starts = random_starts(graph, k, args.seed)
+    check_arguments(args)
+    graph = mission_graph(args)
+    starts = team_starts(args, graph)
     victims = random_victims(graph, args.victims, args.seed + 1)
     labels = region_labels(graph, starts, args.seed) if args.mode == "SG" else None
     if args.method == "planner":
@@ -158,6 +131,54 @@ def evaluate(args: argparse.Namespace) -> dict:
         result = run_mission(engine, policy)
         wall = time.perf_counter() - began
         planning = None
+    return report(args, graph, starts, victims, result, wall, planning, policy_info)
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """ValueError for options that cannot make a mission, before anything is loaded."""
+    if args.robots < 1:
+        raise ValueError(f"--robots: {args.robots} must be >= 1")
+    if not args.speed > 0:
+        raise ValueError(f"--speed: {args.speed} must be > 0")
+    if args.mode == "SG" and args.method == "coordinated":
+        raise ValueError("--method coordinated: coordinated greedy shares the whole graph; use --mode OG")
+    if args.mode == "OG" and args.method == "planner":
+        # OG has no regions to route over; partitioning anyway would make it SG in disguise.
+        raise ValueError("--method planner: the offline planner routes one region per robot; use --mode SG")
+    if args.planner_max_exact < 4:
+        raise ValueError(f"--planner-max-exact: {args.planner_max_exact} must be >= 4")
+
+
+def mission_graph(args: argparse.Namespace):
+    """The map's team graph (the largest connected piece when it has several)."""
+    recipe = recipe_from_arguments(args, sensor_radius=args.sensor_radius or DEFAULT_SENSOR_RADIUS)
+    graph, how = load_team_graph(args.map, recipe, max_nodes=args.max_nodes)
+    print(f"map: {args.map}: {how}", file=sys.stderr)
+    count, _ = graph.components()
+    if count > 1:
+        kept = largest_component(graph)
+        print(f"note: {args.map}: {count} connected pieces; keeping the largest "
+              f"({kept.num_nodes} of {graph.num_nodes} nodes)", file=sys.stderr)
+        graph = kept
+    if args.robots > graph.num_nodes:
+        raise ValueError(f"--robots: {args.robots} robots on a graph of {graph.num_nodes} nodes")
+    return graph
+
+
+def team_starts(args: argparse.Namespace, graph) -> np.ndarray:
+    """Start nodes: the nearest to ``--starts``, else random nodes from ``--seed``."""
+    k = args.robots
+    if args.starts is None:
+        return random_starts(graph, k, args.seed)
+    if len(args.starts) != k:
+        raise ValueError(f"--starts: {len(args.starts)} positions for {k} robots")
+    return np.array([graph.nearest_node(*xy) for xy in args.starts], dtype=np.int64)
+
+
+def report(args: argparse.Namespace, graph, starts, victims, result, wall: float, planning,
+           policy_info) -> dict:
+    """The mission's report (the ``--json`` object)."""
+    k = args.robots
     bound = lower_bound(graph, starts, np.full(k, args.speed))
     names = [f"robot{r + 1}" for r in range(k)]
     ids = graph.node_ids

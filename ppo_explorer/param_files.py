@@ -10,6 +10,8 @@ default after a one-line comment (what it is, unit, range)::
 ``colcon build`` installs them into ``share/spectral_allocator/config/``; the mission
 launcher passes them before its own ``-p`` overrides. Change a table, then run this
 command: ``test/node/test_parameter_files.py`` fails while a file and its table differ.
+The command stands in ``ppo_explorer``, whose modules may import both packages' nodes
+(``spectral_allocator`` imports nothing of ``ppo_explorer``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ppo_explorer.nodes import agent, world
+from spectral_allocator.nodes import coordinator_parameters as coordinator
 from spectral_allocator.ros.parameters import params_file_text
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -31,9 +35,6 @@ Use: ros2 run {executable} --ros-args --params-file {node}.yaml [-p NAME:=VALUE 
 def node_files() -> dict[str, dict]:
     """File stem -> what its file is made of: the key (which nodes it applies to), the rows
     (name, default, description), the ranges and the header."""
-    from ppo_explorer.nodes import agent, world
-    from spectral_allocator.nodes import coordinator_parameters as coordinator
-
     def typed(rows, empty):
         # Typed empty arrays (Parameter.Type.DOUBLE_ARRAY, ...) are [] in the file.
         return [(name, empty.get(name, default), text) for name, default, text in rows]
@@ -55,7 +56,7 @@ def node_files() -> dict[str, dict]:
             extra_comments=["robot_id is not set here: its default is the namespace's last part "
                             "(else 'robot1'), one per robot; set it with -p robot_id:=NAME"]),
         "world": dict(
-            key="/**/world", ranges=world.RANGES, rows=typed(world.PARAMETERS, world._EMPTY_DEFAULT),
+            key="/**/world", ranges=world.RANGES, rows=typed(world.PARAMETERS, world.EMPTY_DEFAULT),
             header=HEADER.format(node="world", executable="ppo_explorer world",
                                  table="ppo_explorer/nodes/world.py")),
     }

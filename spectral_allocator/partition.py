@@ -34,17 +34,9 @@ from spectral_allocator.core.allocation_file import (
 )
 from spectral_allocator.core.files import check_output_dir
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES
-from spectral_allocator.core.graph_arguments import add_graph_arguments, recipe_from_arguments
+from spectral_allocator.core.graph_arguments import add_graph_arguments, parse_start, recipe_from_arguments
 from spectral_allocator.core.map_sources import default_map_path, load_team_graph
 from spectral_allocator.core.plotting import BackgroundPicture
-
-
-def parse_start(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"start {text!r} must be x,y in metres") from None
-    return x, y
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -54,7 +54,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import queue
 import random
 import secrets
@@ -73,10 +72,17 @@ from nav_msgs.msg import OccupancyGrid
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import String
 
-from ppo_explorer.benchmarks.mission_load import cpu_seconds
 from ppo_explorer.launch import netns
 from ppo_explorer.launch.mission_plan import local_dds_env
 from ppo_explorer.netns_mission import DISCOVERY_SERVER_PORT, discovery_server_argv
+from spectral_allocator.benchmarks.common import (
+    cpu_seconds,
+    machine,
+    output_folder,
+    row_line,
+    rss_kb,
+    table_lines,
+)
 from spectral_allocator.ros import qos
 
 #: What ``ExplorerAgent`` creates with its default parameters ("publisher"/"subscription",
@@ -124,18 +130,6 @@ LOCALHOST_PARTICIPANT_LIMIT = 32
 def emit(event: str, **fields) -> None:
     """One line of JSON on stdout: a worker's report to the parent."""
     print(json.dumps({"event": event, "t": time.monotonic(), **fields}), flush=True)
-
-
-def rss_kb(pid: int | str = "self") -> int | None:
-    """``VmRSS`` of ``pid`` in kB (None once it is gone)."""
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-    except OSError:
-        pass
-    return None
 
 
 # --- worker: one process holding some of the participants --------------------------------
@@ -546,27 +540,27 @@ def _fmt(value, spec: str = "") -> str:
 
 
 def markdown(result: dict) -> str:
-    lines = ["| layout | discovery | robots | processes | discovered everyone | startup s | discovery s | "
-             "total s | CPU s | steady CPU % | RSS MB | MB/robot | marginal MB/robot | discovery MB on lo | "
-             "steady kB/s on lo |", "|---" * 15 + "|"]
+    lines = table_lines(("layout", "discovery", "robots", "processes", "discovered everyone", "startup s",
+                         "discovery s", "total s", "CPU s", "steady CPU %", "RSS MB", "MB/robot",
+                         "marginal MB/robot", "discovery MB on lo", "steady kB/s on lo"))
     for p in result["points"]:
         traffic, steady = p["discovery_traffic"], p["steady_traffic_per_s"]
-        lines.append(" | ".join([
-            f"| {p['layout']}", p["discovery"], str(p["robots"]), str(p["processes"]),
+        lines.append(row_line((
+            p["layout"], p["discovery"], p["robots"], p["processes"],
             f"{p['discovered_everyone']}/{p['robots']}"
             + ("" if p["outcome"] == "complete" else f" ({p['outcome']})"),
             _fmt(p["startup_s"], ".1f"), _fmt(p["discovery_s"], ".2f"), _fmt(p["total_s"], ".1f"),
             f"{p['discovery_cpu_s']:.1f}", _fmt(p["steady_cpu_pct_of_one_core"]), f"{p['rss_total_mb']:.0f}",
             f"{p['rss_per_robot_mb']:.1f}", f"{p['marginal_rss_per_robot_mb']:.1f}",
             _fmt(traffic and traffic["bytes"] / 1e6, ".2f"),
-            _fmt(steady and steady["bytes"] / 1e3, ".1f")]) + " |")
+            _fmt(steady and steady["bytes"] / 1e3, ".1f"))))
     if result["fits"]:
         at = result["extrapolate_to"]
-        lines += ["", f"| layout | discovery | metric | fit | fitted on N | at N = {at} |", "|---" * 6 + "|"]
-        lines += [f"| {f['layout']} | {f['discovery']} | {f['metric']} | "
-                  + f"{f['formula']} | {f['fitted_on']} | {f[f'at_{at}']}"
-                  + (" (past the LOCALHOST limit: discovery would not complete)"
-                     if f["past_localhost_limit"] else "") + " |" for f in result["fits"]]
+        lines += ["", *table_lines(("layout", "discovery", "metric", "fit", "fitted on N", f"at N = {at}"),
+                                   [(f["layout"], f["discovery"], f["metric"], f["formula"], f["fitted_on"],
+                                     f"{f[f'at_{at}']}" + (" (past the LOCALHOST limit: discovery would not "
+                                                           "complete)" if f["past_localhost_limit"] else ""))
+                                    for f in result["fits"]])]
     return "\n".join(lines)
 
 
@@ -647,7 +641,7 @@ def main(argv=None) -> int:
         print(f"bench_discovery: no fresh network namespaces ({why_not})", file=sys.stderr)
         return 2
     args.netns = why_not is None
-    args.out.mkdir(parents=True, exist_ok=True)
+    output_folder(args.out)
     domain_id = args.domain_id if args.domain_id is not None else random.choice(DOMAIN_IDS)
     env = benchmark_env(domain_id, args.discovery_range, args.transport, args.out)
     # The whole plan once per repetition, not each point twice in a row: a load spike of
@@ -656,8 +650,7 @@ def main(argv=None) -> int:
                          args.shared_participant) * args.repeat
     result = {"command": " ".join(["python -m ppo_explorer.benchmarks.discovery", *argv]),
               "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
-              "machine": {"host": platform.node(), "cpus": os.cpu_count(), "platform": platform.platform(),
-                          "python": platform.python_version(), "load_average_at_start": os.getloadavg()},
+              "machine": machine(),
               "settings": {"domain_id": domain_id, "rmw": env["RMW_IMPLEMENTATION"],
                            "discovery_range": args.discovery_range, "discovery_server": args.discovery_server,
                            "transport": args.transport, "timeout_s": args.timeout, "settle_s": args.settle,

@@ -32,6 +32,7 @@ from ppo_explorer.core.features import (
 )
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import region_labels
+from spectral_allocator.benchmarks.common import row_line, table_lines
 from spectral_allocator.core.generators import building, random_geometric_graph, random_starts, random_victims
 
 
@@ -102,8 +103,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     k, seed = args.robots, args.seed
 
-    rows = ["| graph | nodes | mode | tables (s) | decisions/mission | makespan (s) | decisions/s |",
-            "|---|---|---|---|---|---|---|"]
+    rows = table_lines(("graph", "nodes", "mode", "tables (s)", "decisions/mission", "makespan (s)",
+                        "decisions/s"))
     made = building(args.nodes, seed)
     graphs = {"random geometric": (random_geometric_graph(args.nodes, seed), None),
               "building": (made.graph, made.plan.entrance_xy)}
@@ -118,8 +119,8 @@ def main(argv=None) -> None:
             engine = ExplorationEngine(graph, starts, 1.0, victims, 1.0, mode=mode,
                                        labels=labels if mode == "SG" else None, tables=tables)
             rate, per_mission, makespan = decisions_per_second(engine, args.seconds)
-            rows.append(f"| {name} | {graph.num_nodes} | {mode} | {build_s:.2f} | {per_mission} | "
-                        f"{makespan:.1f} | {rate:,.0f} |")
+            rows.append(row_line((name, graph.num_nodes, mode, f"{build_s:.2f}", per_mission,
+                                  f"{makespan:.1f}", f"{rate:,.0f}")))
 
     big = building(args.big_nodes, seed)
     tables = GraphTables(big.graph)
@@ -134,11 +135,10 @@ def main(argv=None) -> None:
     print(f"\nOne decision on a {big.graph.num_nodes}-node building (OG, k = {k}, dense tables: "
           f"{tables.dense}), {features_s.size} decisions sampled over a {engine.decisions}-decision "
           "greedy mission:\n")
-    print("| work per decision | median (ms) | p90 (ms) |")
-    print("|---|---|---|")
-    print(f"| candidates + features | {ms(features_s, 50)} | {ms(features_s, 90)} |")
+    timing = [("candidates + features", ms(features_s, 50), ms(features_s, 90))]
     if policy is not None:
-        print(f"| + 2x64 MLP forward (torch, 1 thread) | {ms(total_s, 50)} | {ms(total_s, 90)} |")
+        timing.append(("+ 2x64 MLP forward (torch, 1 thread)", ms(total_s, 50), ms(total_s, 90)))
+    print("\n".join(table_lines(("work per decision", "median (ms)", "p90 (ms)"), timing)))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""The learned explorer against the offline planner and greedy: ``python -m ppo_explorer.benchmarks.explorers``.
+"""The learned explorer against the offline planner and greedy.
 
-Issue 14's targets, on held-out floors (:func:`ppo_explorer.benchmarks.regions.floor`: generated
+    python -m ppo_explorer.benchmarks.explorers [--quick] [--policy FILE] [--seeds N] [--out DIR]
+
+On held-out floors (:func:`spectral_allocator.benchmarks.common.held_out_floor`: generated
 0.5 m office graphs of about 1,800 nodes and building graphs of about 1,000), SG mode,
 k = 3 and 4, starts uniform over the floor, regions balanced by node count
 (:func:`~ppo_explorer.core.instances.region_labels`). Each instance is explored by
@@ -26,7 +28,7 @@ Then the same floors with the world not as planned: robot 0 runs at
 :data:`SLOW_FACTOR` times the speed the regions and the routes were made for (a
 slipping wheel, debris; nobody knows in advance). The offline planner follows its
 routes regardless (``planner``); the online methods run as a mission does, with the
-coordinator's default reallocation (``donor``, :func:`ppo_explorer.benchmarks.team.reallocation_hook`:
+coordinator's default reallocation (``donor``, :func:`ppo_explorer.core.reallocation_hook.reallocation_hook`:
 a robot done with its region takes half of the most loaded one's remainder): the
 online planner (:class:`~ppo_explorer.core.baselines.TourFollower`) and the policy,
 each also without it. Prints the medians of each over the offline planner's makespan,
@@ -51,19 +53,32 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ppo_explorer.benchmarks.team import reallocation_hook
-from ppo_explorer.benchmarks.regions import FAMILIES, QUICK_SIZES, ROBOTS, SEED_BASE, explore, floor, team
-from ppo_explorer.core.baselines import TourFollower, run_mission
+from ppo_explorer.core.baselines import TourFollower, greedy, run_mission
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
-from ppo_explorer.core.instances import region_labels
+from ppo_explorer.core.instances import SPEED_M_S, region_labels
 from ppo_explorer.core.lower_bound import lower_bound
 from ppo_explorer.core.offline_planner import follow_routes, planner_variant, timed_tsp_routes
+from ppo_explorer.core.reallocation_hook import reallocation_hook
 from ppo_explorer.core.tours import plan_tour, tours_from_routes
+from spectral_allocator.benchmarks.common import (
+    FULL_SIZES,
+    HELD_OUT_FAMILIES,
+    HELD_OUT_FLOOR_SEED,
+    HELD_OUT_TEAMS,
+    QUICK_SIZES,
+    held_out_floor,
+    output_folder,
+    row_line,
+    table_lines,
+    team_starts,
+)
 from spectral_allocator.core.generators import building
 
 EXPLORERS = ("greedy", "planner", "policy", "policy_shared")
+#: Held-out seeds of this benchmark: floor ``s`` has seed ``SEED_BASE + s``.
+SEED_BASE = HELD_OUT_FLOOR_SEED
 #: Speed of robot 0 over the speed it was planned for, in the disturbed missions.
 SLOW_FACTOR = 0.5
 #: The disturbed missions: (column, explorer, with reallocation).
@@ -75,13 +90,14 @@ DISTURBED = (("slow_planner", None, False), ("slow_planner_online", "planner", F
 def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -> dict:
     """Makespans (s) of every explorer on one held-out instance, its bound and the
     planner's planning seconds per robot."""
-    graph, entrance = floor(family, seed, QUICK_SIZES) if quick else floor(family, seed)
+    graph, entrance = held_out_floor(family, seed, QUICK_SIZES if quick else FULL_SIZES)
     tables = GraphTables(graph)
-    starts, speeds = team(graph, entrance, k, "uniform", seed)
+    starts, speeds = team_starts(graph, entrance, k, seed), np.full(k, SPEED_M_S)
     labels = region_labels(graph, starts, seed, balance="nodes", speeds=speeds)
     row = {"family": family, "nodes": graph.num_nodes, "k": k, "seed": seed,
            "lower_bound_s": lower_bound(graph, starts, speeds)}
-    row["greedy"] = explore("greedy", graph, tables, labels, starts, speeds, seed).makespan_s
+    engine = ExplorationEngine(graph, starts, speeds, mode="SG", labels=labels, tables=tables, seed=seed)
+    row["greedy"] = run_mission(engine, greedy).makespan_s
     # Planned once: the time reported is that of the routes measured.
     routes, planning = timed_tsp_routes(graph, labels, starts, seed=seed)
     row["planner"] = follow_routes(graph, starts, speeds, routes, tables=tables).makespan_s
@@ -109,18 +125,18 @@ def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -
 
 def disturbed_summary(rows: list[dict]) -> str:
     """The disturbed missions' table (module docstring)."""
-    lines = ["| family | k | online planner / offline | online planner + realloc / offline "
-             "| policy / offline | policy + realloc / offline | reallocations per mission (policy) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+    lines = table_lines(("family", "k", "online planner / offline", "online planner + realloc / offline",
+                         "policy / offline", "policy + realloc / offline",
+                         "reallocations per mission (policy)"), align="llrrrrr")
     cells = sorted({(r["family"], r["k"]) for r in rows})
     for family, k in [*cells, ("all", "all")]:
         cell = [r for r in rows if family == "all" or (r["family"] == family and r["k"] == k)]
         ratio = {column: statistics.median(r[column] / r["slow_planner"] for r in cell)
                  for column, _, _ in DISTURBED}
-        lines.append(f"| {family} | {k} | {ratio['slow_planner_online']:.3f} "
-                     f"| {ratio['slow_planner_realloc']:.3f} "
-                     f"| {ratio['slow_policy']:.3f} | {ratio['slow_policy_realloc']:.3f} "
-                     f"| {statistics.mean(r['slow_policy_realloc_reallocations'] for r in cell):.1f} |")
+        reallocations = statistics.mean(r["slow_policy_realloc_reallocations"] for r in cell)
+        lines.append(row_line((family, k, f"{ratio['slow_planner_online']:.3f}",
+                               f"{ratio['slow_planner_realloc']:.3f}", f"{ratio['slow_policy']:.3f}",
+                               f"{ratio['slow_policy_realloc']:.3f}", f"{reallocations:.1f}")))
     return "\n".join(lines)
 
 
@@ -131,7 +147,7 @@ def planning_rows(n_target: int = 10_000, robots=(8, 4, 2), repeats: int = 3) ->
     tables = GraphTables(graph)
     rows = []
     for k in robots:
-        starts, _ = team(graph, made.plan.entrance_xy, k, "uniform", SEED_BASE + 99)
+        starts = team_starts(graph, made.plan.entrance_xy, k, SEED_BASE + 99)
         labels = region_labels(graph, starts, SEED_BASE + 99)
         nodes = np.flatnonzero(labels == 0)
         seconds, length = [], 0.0
@@ -158,19 +174,17 @@ def _route_length(graph, tables: GraphTables, order: np.ndarray) -> float:
 
 
 def planning_summary(rows: list[dict]) -> str:
-    lines = ["| k | region nodes | variant | tour planning s (median over plans) | route m |",
-             "|---:|---:|---|---:|---:|"]
-    lines += [f"| {r['k']} | {r['region_nodes']} | {r['variant']} | {r['planning_s']:.3f} "
-              f"| {r['route_m']:.0f} |" for r in rows]
-    return "\n".join(lines)
+    header = ("k", "region nodes", "variant", "tour planning s (median over plans)", "route m")
+    return "\n".join(table_lines(header, [(r["k"], r["region_nodes"], r["variant"], f"{r['planning_s']:.3f}",
+                                           f"{r['route_m']:.0f}") for r in rows], align="rrlrr"))
 
 
 def summary(rows: list[dict]) -> str:
     """The markdown table of the module docstring."""
-    lines = ["| family | k | instances | nodes (median) | policy / planner "
-             "| same tours: policy / planner | policy / greedy | policy / bound | planner / greedy "
-             "| planner / bound | planning s per robot (max) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = table_lines(("family", "k", "instances", "nodes (median)", "policy / planner",
+                         "same tours: policy / planner", "policy / greedy", "policy / bound",
+                         "planner / greedy", "planner / bound", "planning s per robot (max)"),
+                        align="ll" + "r" * 9)
     cells = sorted({(r["family"], r["k"]) for r in rows})
     for family, k in [*cells, ("all", "all")]:
         cell = [r for r in rows if family == "all" or (r["family"] == family and r["k"] == k)]
@@ -178,20 +192,21 @@ def summary(rows: list[dict]) -> str:
         def med(values):
             return statistics.median(values)
 
-        lines.append(
-            f"| {family} | {k} | {len(cell)} | {med([r['nodes'] for r in cell]):.0f} "
-            f"| {med([r['policy'] / r['planner'] for r in cell]):.3f} "
-            f"| {med([r['policy_shared'] / r['planner'] for r in cell]):.3f} "
-            f"| {med([r['policy'] / r['greedy'] for r in cell]):.3f} "
-            f"| {med([r['policy'] / r['lower_bound_s'] for r in cell]):.3f} "
-            f"| {med([r['planner'] / r['greedy'] for r in cell]):.3f} "
-            f"| {med([r['planner'] / r['lower_bound_s'] for r in cell]):.3f} "
-            f"| {max(r['planner_planning_s'] for r in cell):.2f} |")
+        lines.append(row_line((
+            family, k, len(cell), f"{med([r['nodes'] for r in cell]):.0f}",
+            f"{med([r['policy'] / r['planner'] for r in cell]):.3f}",
+            f"{med([r['policy_shared'] / r['planner'] for r in cell]):.3f}",
+            f"{med([r['policy'] / r['greedy'] for r in cell]):.3f}",
+            f"{med([r['policy'] / r['lower_bound_s'] for r in cell]):.3f}",
+            f"{med([r['planner'] / r['greedy'] for r in cell]):.3f}",
+            f"{med([r['planner'] / r['lower_bound_s'] for r in cell]):.3f}",
+            f"{max(r['planner_planning_s'] for r in cell):.2f}")))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.explorers",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
     parser.add_argument("--seeds", type=int, default=6, help="floors per (family, k)")
     parser.add_argument("--quick", action="store_true", help="1 small floor per cell")
@@ -200,7 +215,8 @@ def main(argv=None) -> int:
     chooser, description = make_chooser(args.policy, allow_greedy=False)
     print(f"policy: {description}", file=sys.stderr)
     seeds = 1 if args.quick else args.seeds
-    jobs = [(family, k, SEED_BASE + s) for family in FAMILIES for k in ROBOTS for s in range(seeds)]
+    jobs = [(family, k, SEED_BASE + s) for family in HELD_OUT_FAMILIES for k in HELD_OUT_TEAMS
+            for s in range(seeds)]
     rows = [instance_row(family, k, seed, chooser, args.quick)
             for family, k, seed in tqdm(jobs, desc="instances", unit="floor", file=sys.stderr)]
     print(summary(rows))
@@ -210,8 +226,7 @@ def main(argv=None) -> int:
     print()
     print(planning_summary(planning))
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "explorer_rows.json").write_text(
+        (output_folder(args.out) / "explorer_rows.json").write_text(
             json.dumps({"missions": rows, "planning": planning}, indent=1))
     return 0
 

@@ -81,12 +81,10 @@ class Fleet:
         newer = self.epoch is None or document["epoch"] > self.epoch
         if document.get("map_id") != self.map_id or not newer:
             return False
-        index = self.graph._index
         names = [robot["name"] for robot in document["robots"]]
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
         for r, name in enumerate(names):
-            region = document["regions"].get(name, ())
-            labels[np.fromiter(map(index.__getitem__, region), dtype=np.int64, count=len(region))] = r
+            labels[self.graph.indices_of(document["regions"].get(name, ()))] = r
         # Only robots whose region changed re-plan (a donor reallocation moves two):
         # a shortest-path search per robot per epoch would be the harness's own load.
         changed = labels != self.labels

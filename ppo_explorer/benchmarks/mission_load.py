@@ -47,8 +47,14 @@ from pathlib import Path
 
 from ppo_explorer.launch.arguments import parse_mission_args
 from ppo_explorer.launch.mission_plan import local_dds_env, map_graph, plan_mission
-from spectral_allocator.benchmarks.common import cpu_seconds, machine, peak_rss_mb
 from ppo_explorer.launch.runner import Drills, MissionRunner, ProgressPrinter, RunHooks
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    cpu_seconds,
+    machine,
+    peak_rss_mb,
+    table_lines,
+)
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 
 #: (robots, floor plan, victims, time scale, speed m/s, timeout wall s, agent killed
@@ -235,6 +241,30 @@ class BenchProbe:
         self.cpu_end = {name: cpu_seconds(pid) for name, pid in self.pids.items()}
         self.rss = {name: peak_rss_mb(pid) for name, pid in self.pids.items()}
 
+    def cpu_use(self, window: float) -> dict:
+        """Per child: % of one core over the mission window, CPU s in all, peak RSS."""
+        cpu = {}
+        for name in self.pids:
+            if self.cpu_end.get(name) is not None and window > 0:
+                used = self.cpu_end[name] - self.cpu_start.get(name, 0.0)
+                cpu[name] = {"cpu_pct_of_one_core": round(100 * used / window, 1),
+                             "cpu_s_total": round(self.cpu_end[name], 2), "peak_rss_mb": self.rss.get(name)}
+        return cpu
+
+
+def kill_outcome(kill: dict, meter: RateMeter, heartbeat_timeout: float) -> dict:
+    """What followed a killed agent: ``lost`` in the status after the kill, and from the
+    heartbeat timeout after its last heartbeat seen here to the next epoch's arrival."""
+    last = meter.heartbeat_at.get(kill["robot"])
+    after = [e for e in meter.allocation_at if e > kill["epoch_at_kill"]]
+    deadline = None if last is None else last + heartbeat_timeout
+    return {"heartbeat_timeout_s": heartbeat_timeout,
+            "lost_status_after_kill_s": (round(kill["lost_seen_at"] - kill["killed_at"], 3)
+                                         if "lost_seen_at" in kill else None),
+            "new_epoch": min(after) if after else None,
+            "timeout_to_arrival_s": (round(meter.allocation_at[min(after)] - deadline, 4)
+                                     if after and deadline is not None else None)}
+
 
 def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> dict:
     """Run one mission at ``scale``; the measurements as a dict (also in ``out/bench.json``)."""
@@ -259,22 +289,9 @@ def run(scale: dict, *, out: Path, seed: int, policy: str, domain_id: int) -> di
                         hooks=probe.hooks(), drills=drills).run()
     meter, kills, end = probe.meter, probe.kills, probe.end
     window = end - probe.timeline.get("mission_start", end)
-    for kill in kills:  # lost: the heartbeat timeout after the last heartbeat seen here
-        last = meter.heartbeat_at.get(kill["robot"])
-        after = [e for e in meter.allocation_at if e > kill["epoch_at_kill"]]
-        deadline = None if last is None else last + args.heartbeat_timeout
-        kill["heartbeat_timeout_s"] = args.heartbeat_timeout
-        kill["lost_status_after_kill_s"] = (round(kill["lost_seen_at"] - kill["killed_at"], 3)
-                                            if "lost_seen_at" in kill else None)
-        kill["new_epoch"] = min(after) if after else None
-        kill["timeout_to_arrival_s"] = (round(meter.allocation_at[min(after)] - deadline, 4)
-                                        if after and deadline is not None else None)
-    cpu = {}
-    for name in probe.pids:
-        if probe.cpu_end.get(name) is not None and window > 0:
-            used = probe.cpu_end[name] - probe.cpu_start.get(name, 0.0)
-            cpu[name] = {"cpu_pct_of_one_core": round(100 * used / window, 1),
-                         "cpu_s_total": round(probe.cpu_end[name], 2), "peak_rss_mb": probe.rss.get(name)}
+    for kill in kills:
+        kill.update(kill_outcome(kill, meter, args.heartbeat_timeout))
+    cpu = probe.cpu_use(window)
     agents = [cpu[n]["cpu_pct_of_one_core"] for n in cpu if n.startswith("robot")]
     first_published, logged = coordinator_log_times(log_dir / "coordinator.log")
     map_at = world_map_time(log_dir / "world.log")
@@ -359,8 +376,7 @@ def markdown(result: dict) -> str:
         f"speeds {result['speeds_m_s']} m/s; {result['machine']['nproc']} cores "
         f"({result['machine']['cpu']}), {result['date']}.",
         "",
-        "| measure | value |",
-        "|---|---|",
+        *table_lines(("measure", "value")),
         f"| completed | {'yes' if result['success'] else 'NO: ' + result['reason'].splitlines()[0]} |",
         f"| coverage, victims | {100 * result['coverage']:.1f} %, "
         f"{result['victims_found']}/{result['victims']} |",
@@ -393,10 +409,9 @@ def markdown(result: dict) -> str:
             lines.append(f"| trigger to the coordinator's log line (after the allocation and its markers): "
                          f"median / max | "
                          f"{statistics.median(pub):.3f} / {pub[-1]:.3f} s |")
-    lines += ["", "| topic | msgs/s | kB/s | mean bytes | max bytes |", "|---|---|---|---|---|"]
-    for topic, r in result["rates"].items():
-        lines.append(f"| `{topic}` | {r['msgs_per_s']} | {r['kbytes_per_s']} | {r['mean_bytes']} | "
-                     f"{r['max_bytes']} |")
+    rates = [(f"`{topic}`", r["msgs_per_s"], r["kbytes_per_s"], r["mean_bytes"], r["max_bytes"])
+             for topic, r in result["rates"].items()]
+    lines += ["", *table_lines(("topic", "msgs/s", "kB/s", "mean bytes", "max bytes"), rates)]
     return "\n".join(lines)
 
 
@@ -404,25 +419,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.mission_load",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="4 robots, ~1,000 nodes")
-    parser.add_argument("--out", default="out/bench_mission", help="output directory")
+    parser.add_argument("--out", default=str(OUTPUT_ROOT / "bench_mission"), help="output directory")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default="greedy", help="agents' policy file, or 'greedy'")
     parser.add_argument("--time-scale", type=float, default=None, help="override the scale's time scale")
     parser.add_argument("--timeout", type=float, default=None, help="override the scale's timeout (wall s)")
     parser.add_argument("--domain-id", type=int, default=None)
-    parser.add_argument("--scale", type=int, default=None, metavar="ROBOTS",
-                        help="the scale harness instead (ppo_explorer.benchmarks.scale): ROBOTS emulated "
-                             "robots against the real coordinator on a --nodes office")
-    parser.add_argument("--nodes", type=int, default=100_000, help="graph nodes of the --scale office")
     parser.add_argument("--costs", action="store_true",
                         help="only time an agent's per-message work on the 10,078-node map (no DDS)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if args.scale is not None:
-        from ppo_explorer import bench_scale
-
-        out = args.out if args.out != parser.get_default("out") else f"out/bench_scale_{args.scale}"
-        return bench_scale.main(args.scale, args.nodes, out=out, seed=args.seed, time_scale=args.time_scale,
-                                timeout=args.timeout, domain_id=args.domain_id)
     if args.costs:
         costs = per_message_costs()
         print(f"{costs['nodes']} nodes, a robot with {costs['progress_ids']} explored nodes: "

@@ -40,6 +40,7 @@ from ppo_explorer.core.features import (
 )
 from ppo_explorer.core.instances import SEED_RANGES, make_instance
 from ppo_explorer.core.policy import PolicyExplorer
+from spectral_allocator.benchmarks.common import output_folder, table_lines
 
 CELLS = (("random", 50), ("building", 200), ("building", 1000))
 ROBOTS = (1, 3, 4)
@@ -130,13 +131,12 @@ def decision_latency(policy, n_target: int = 10_000, samples: int = 400) -> dict
 
 
 def markdown(table: list[dict], latency: dict | None) -> str:
-    lines = ["| family | n (median) | k | mode | missions | policy / greedy (median) | "
-             "policy / bound | greedy / bound | decisions/s |", "|---|---|---|---|---|---|---|---|---|"]
-    for row in table:
-        lines.append(f"| {row['family']} | {row['median_nodes']:.0f} | {row['k']} | {row['mode']} | "
-                     f"{row['missions']} | {row['policy_over_greedy']:.3f} | "
-                     f"{row['policy_over_bound']:.3f} | {row['greedy_over_bound']:.3f} | "
-                     f"{row['decisions_per_s']:.0f} |")
+    lines = table_lines(("family", "n (median)", "k", "mode", "missions", "policy / greedy (median)",
+                         "policy / bound", "greedy / bound", "decisions/s"),
+                        [(row["family"], f"{row['median_nodes']:.0f}", row["k"], row["mode"], row["missions"],
+                          f"{row['policy_over_greedy']:.3f}", f"{row['policy_over_bound']:.3f}",
+                          f"{row['greedy_over_bound']:.3f}", f"{row['decisions_per_s']:.0f}")
+                         for row in table])
     if latency:
         lines += ["", f"one decision on a {latency['nodes']}-node building (features + forward): median "
                       f"{latency['decision_median_ms']:.3f} ms, p90 {latency['decision_p90_ms']:.3f} ms "
@@ -188,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     table = summarise(rows)
     print(markdown(table, latency))
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "policy_rows.json").write_text(json.dumps({"rows": rows, "table": table,
+        (output_folder(args.out) / "policy_rows.json").write_text(json.dumps({"rows": rows, "table": table,
                                                                "latency": latency}, indent=1))
         plot(table, args.out / "policy_vs_greedy.png")
     return 0

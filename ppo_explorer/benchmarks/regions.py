@@ -1,8 +1,8 @@
 """Regions balanced by node count vs by time: ``python -m ppo_explorer.benchmarks.regions``.
 
-On held-out floors, generated 0.5 m office graphs
-(:func:`~spectral_allocator.core.office_plans.office_plan` at map_server resolution, turned
-into a graph by :class:`~spectral_allocator.core.occupancy_graph.GraphRecipe` with 0.5 m
+On held-out floors (:func:`spectral_allocator.benchmarks.common.held_out_floor`), generated
+0.5 m office graphs (:func:`~spectral_allocator.core.office_plans.office_plan` at map_server
+resolution, turned into a graph by :class:`~spectral_allocator.core.occupancy_graph.GraphRecipe` with 0.5 m
 cells) and building graphs (:func:`~spectral_allocator.core.generators.building`), SG mode
 with k = 3 and 4 and three kinds of team (:data:`VARIANTS`): starts uniform over the
 floor, all starts near the entrance (a team arriving together), and uniform starts with
@@ -46,17 +46,26 @@ from tqdm import tqdm
 from ppo_explorer.core.baselines import greedy, run_mission
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.graph_tables import GraphTables
-from ppo_explorer.core.instances import SEED_RANGES, SPEED_M_S, region_labels
+from ppo_explorer.core.instances import SPEED_M_S, region_labels
 from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
+from spectral_allocator.benchmarks.common import (
+    FULL_SIZES,
+    HELD_OUT_FAMILIES,
+    HELD_OUT_FLOOR_SEED,
+    HELD_OUT_TEAMS,
+    QUICK_SIZES,
+    held_out_floor,
+    output_folder,
+    row_line,
+    table_lines,
+    team_starts,
+)
 from spectral_allocator.core.allocation import TIME_PARTITION_TOLERANCE, Robot, allocate
-from spectral_allocator.core.generators import building, random_starts
 from spectral_allocator.core.graph import MapGraph
-from spectral_allocator.core.occupancy_graph import GraphRecipe
-from spectral_allocator.core.office_plans import office_plan
 from spectral_allocator.core.time_balance import TOUR_PER_SPANNING_TREE, region_times
 
-FAMILIES = ("office", "building")
-ROBOTS = (3, 4)
+FAMILIES = HELD_OUT_FAMILIES
+ROBOTS = HELD_OUT_TEAMS
 #: Teams: starts uniform; all near the entrance; uniform with robot 1 at FAST_SPEED_M_S.
 VARIANTS = ("uniform", "entrance", "fast robot")
 FAST_SPEED_M_S = 2.0 * SPEED_M_S
@@ -66,32 +75,15 @@ BALANCES = ("nodes", "time")
 CONTROL = "nodes, fine"
 DEFAULT_TOLERANCE = 0.03
 EXPLORERS = ("greedy", "planner")
-#: (office width and height in m, building nodes): about 1,800 and 1,000 graph nodes.
-FULL_SIZES = ((28.0, 18.0), 1000)
-QUICK_SIZES = ((14.0, 10.0), 250)
-OFFICE_CELL_M = 0.5
 #: Held-out seeds of this benchmark: floor ``s`` has seed ``SEED_BASE + s``.
-SEED_BASE = SEED_RANGES["heldout"] + 14_000
-
-
-def floor(family: str, seed: int, sizes=FULL_SIZES) -> tuple[MapGraph, tuple[float, float]]:
-    """The graph of a held-out floor of ``family`` and its entrance (m)."""
-    if family == "office":
-        plan = office_plan(*sizes[0], seed)
-        graph, _ = GraphRecipe(cell_size=OFFICE_CELL_M).build(plan.grid, resolution=plan.resolution,
-                                                              origin=plan.origin)
-        return graph, plan.entrance_xy
-    if family == "building":
-        made = building(sizes[1], seed)
-        return made.graph, made.plan.entrance_xy
-    raise ValueError(f"family: {family!r} is not one of {FAMILIES}")
+SEED_BASE = HELD_OUT_FLOOR_SEED
 
 
 def team(graph: MapGraph, entrance, k: int, variant: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(start nodes, speeds in m/s) of a ``variant`` team of ``k``."""
     if variant not in VARIANTS:
         raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
-    starts = random_starts(graph, k, seed + 1, near=entrance if variant == "entrance" else None)
+    starts = team_starts(graph, entrance, k, seed, at_entrance=variant == "entrance")
     speeds = np.full(k, SPEED_M_S)
     if variant == "fast robot":
         speeds[0] = FAST_SPEED_M_S
@@ -156,7 +148,7 @@ def run(seeds: int, *, families=FAMILIES, robots=ROBOTS, variants=VARIANTS, size
                disable=not progress)
     for family, s in jobs:
         seed = SEED_BASE + 1000 * FAMILIES.index(family) + 31 * s
-        graph, entrance = floor(family, seed, sizes)
+        graph, entrance = held_out_floor(family, seed, sizes)
         tables = GraphTables(graph)
         for k in robots:
             for variant in variants:
@@ -248,32 +240,28 @@ def estimated_spreads(rows: list[dict], balance: str = "time") -> dict:
 
 
 def outcome_lines(found: list[dict]) -> list[str]:
-    lines = ["| explorer | instances | shorter | same | longer | best | worst | mean ratio |",
-             "|---|---|---|---|---|---|---|---|"]
-    for row in found:
-        lines.append(f"| {row['explorer']} | {row['instances']} | {row['shorter']} | {row['same']} | "
-                     f"{row['longer']} | {row['best_ratio']:.3f} | {row['worst_ratio']:.3f} | "
-                     f"{row['mean_ratio']:.3f} |")
-    return lines
+    return table_lines(("explorer", "instances", "shorter", "same", "longer", "best", "worst", "mean ratio"),
+                       [(row["explorer"], row["instances"], row["shorter"], row["same"], row["longer"],
+                         f"{row['best_ratio']:.3f}", f"{row['worst_ratio']:.3f}", f"{row['mean_ratio']:.3f}")
+                        for row in found])
 
 
 def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
              found: list[dict] = (), spreads: dict | None = None) -> str:
     name = "time" if balance == "time" else "ctl"
-    lines = [f"| floor | k | team | instances | nodes (median) | greedy makespan {name}/nodes | "
-             f"greedy finish spread nodes -> {name} | planner makespan {name}/nodes | "
-             f"planner finish spread nodes -> {name} | estimated max {name}/nodes | "
-             f"allocation s nodes, {name} |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = table_lines(("floor", "k", "team", "instances", "nodes (median)", f"greedy makespan {name}/nodes",
+                         f"greedy finish spread nodes -> {name}", f"planner makespan {name}/nodes",
+                         f"planner finish spread nodes -> {name}", f"estimated max {name}/nodes",
+                         f"allocation s nodes, {name}"))
     for row in table:
-        lines.append(
-            f"| {row['family']} | {row['k']} | {row['variant']} | {row['instances']} | "
-            f"{row['median_nodes']:.0f} | {row['greedy_makespan_ratio']:.3f} | "
-            f"{row['greedy_spread_nodes']:.3f} -> {row['greedy_spread_time']:.3f} | "
-            f"{row['planner_makespan_ratio']:.3f} | "
-            f"{row['planner_spread_nodes']:.3f} -> {row['planner_spread_time']:.3f} | "
-            f"{row['estimated_max_ratio']:.3f} | "
-            f"{row['allocation_s_nodes']:.2f}, {row['allocation_s_time']:.2f} |")
+        lines.append(row_line((
+            row["family"], row["k"], row["variant"], row["instances"], f"{row['median_nodes']:.0f}",
+            f"{row['greedy_makespan_ratio']:.3f}",
+            f"{row['greedy_spread_nodes']:.3f} -> {row['greedy_spread_time']:.3f}",
+            f"{row['planner_makespan_ratio']:.3f}",
+            f"{row['planner_spread_nodes']:.3f} -> {row['planner_spread_time']:.3f}",
+            f"{row['estimated_max_ratio']:.3f}",
+            f"{row['allocation_s_nodes']:.2f}, {row['allocation_s_time']:.2f}")))
     if found:
         lines += ["", "makespans against the node balance's, instance by instance:", "",
                   *outcome_lines(found)]
@@ -285,11 +273,11 @@ def markdown(table: list[dict], fits: list[dict] = (), balance: str = "time",
         return "\n".join(lines)
     lines += ["", f"estimate (reach + {TOUR_PER_SPANNING_TREE:g} x spanning tree) / speed against a "
                   "robot's finish, node-balanced missions:", "",
-              "| explorer | robots | Pearson r | median relative error | fitted tour factor |",
-              "|---|---|---|---|---|"]
+              *table_lines(("explorer", "robots", "Pearson r", "median relative error",
+                            "fitted tour factor"))]
     for fit in fits:
-        lines.append(f"| {fit['explorer']} | {fit['robots']} | {fit['pearson_r']:.3f} | "
-                     f"{fit['median_relative_error']:.3f} | {fit['fitted_tour_factor']:.3f} |")
+        lines.append(row_line((fit["explorer"], fit["robots"], f"{fit['pearson_r']:.3f}",
+                               f"{fit['median_relative_error']:.3f}", f"{fit['fitted_tour_factor']:.3f}")))
     return "\n".join(lines)
 
 
@@ -323,8 +311,7 @@ def main(argv: list[str] | None = None) -> int:
                          spreads=estimated_spreads(rows, CONTROL)))
     print(f"\n{len(rows)} missions in {time.perf_counter() - began:.0f} s")
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "regions_rows.json").write_text(
+        (output_folder(args.out) / "regions_rows.json").write_text(
             json.dumps({"rows": rows, "table": table, "estimate": fits, "outcomes": found,
                         "estimated_spreads": spreads,
                         "control": control, "control_outcomes": control_found}, indent=1))

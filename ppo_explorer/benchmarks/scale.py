@@ -36,6 +36,7 @@ prints Markdown.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -48,7 +49,14 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.mission_plan import adopt_dds_environment, local_dds_env
-from spectral_allocator.benchmarks.common import cpu_seconds, machine, peak_rss_mb
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    cpu_seconds,
+    machine,
+    output_folder,
+    peak_rss_mb,
+    table_lines,
+)
 
 #: Graph nodes per square metre of a generated office at 0.2 m cells (measured: 110,203
 #: nodes on 90 x 56 m), and the plan's aspect ratio.
@@ -143,62 +151,33 @@ def _handling(array, totals: dict) -> None:
                 entry[2] = max(entry[2], values[f"{kind}_max_us"])
 
 
-def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, timeout_s: float,
-        kill: bool = True, domain_id: int) -> dict:
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from nav_msgs.msg import OccupancyGrid
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from std_msgs.msg import String
+class Harness:
+    """This process's ROS side: the fleet's publishers, its subscriptions (allocations,
+    the coverage digest, the mission status, diagnostics), the :class:`Monitor` and what
+    they saw (``state``), all spun by one executor."""
 
-    from ppo_explorer.benchmarks.fleet_emulator import Fleet, spread_starts
-    from spectral_allocator.core.occupancy_graph import GraphRecipe
-    from spectral_allocator.core.office_plans import office_plan
-    from spectral_allocator.core.progress_stream import decode_nodes
-    from spectral_allocator.ros import qos
-    from spectral_allocator.ros.conversions import (
-        occupancy_msg_from_grid,
-        team_graph_from_msg,
-    )
-    from spectral_allocator.ros.mission_messages import (
-        heartbeat_msg,
-        parse_coverage,
-        parse_mission_status,
-        progress_msg,
-    )
+    def __init__(self, node, fleet, graph):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import OccupancyGrid
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
 
-    out.mkdir(parents=True, exist_ok=True)
-    width, height = office_size(nodes)
-    plan = office_plan(width, height, seed)
-    map_msg = occupancy_msg_from_grid(plan.grid, plan.resolution, plan.origin, frame_id="map")
-    graph, _ = team_graph_from_msg(map_msg, GraphRecipe(cell_size=CELL_SIZE_M))
-    names = [f"robot{i + 1}" for i in range(robots)]
-    starts = spread_starts(graph, robots, seed)
-    fleet = Fleet(graph, names, starts)
-    killed = names[1] if kill and robots > 1 else None
-    print(f"bench_scale: {robots} robots, office {width} x {height} m, {graph.num_nodes} nodes "
-          f"at {CELL_SIZE_M} m cells, time scale {time_scale:g}", flush=True)
+        from spectral_allocator.ros import qos
 
-    env = local_dds_env(domain_id, None)
-    adopt_dds_environment(env)
-    starts_xy = [round(float(c), 3) for i in starts for c in graph.positions[i]]
-    log_path = out / "coordinator.log"
-    command = [sys.executable, "-m", "spectral_allocator.nodes.coordinator", "--ros-args",
-               "-p", f"robots:=[{', '.join(names)}]", "-p", f"starts:=[{', '.join(map(str, starts_xy))}]",
-               "-p", f"cell_size:={CELL_SIZE_M}", "-p", f"heartbeat_timeout:={HEARTBEAT_TIMEOUT_S}",
-               "-p", f"max_time_scale:={max(100.0, 2 * time_scale)}"]
-    with open(log_path, "w") as log:
-        coordinator = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
-    rclpy.init(domain_id=domain_id)
-    node = Node("fleet_emulator")
-    monitor = Monitor(node)
-    pubs = {"map": node.create_publisher(OccupancyGrid, "/map", qos.MAP_QOS),
-            "progress": node.create_publisher(String, "/progress", qos.STATUS_QOS),
-            "heartbeat": node.create_publisher(String, "/heartbeat", qos.HEARTBEAT_QOS)}
-    state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
+        self.fleet, self.graph = fleet, graph
+        self.monitor = Monitor(node)
+        self.pubs = {"map": node.create_publisher(OccupancyGrid, "/map", qos.MAP_QOS),
+                     "progress": node.create_publisher(String, "/progress", qos.STATUS_QOS),
+                     "heartbeat": node.create_publisher(String, "/heartbeat", qos.HEARTBEAT_QOS)}
+        self.state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
+        node.create_subscription(String, "/allocation", self._on_allocation, qos.ALLOCATION_QOS)
+        node.create_subscription(String, "/coverage", self._on_coverage, qos.COVERAGE_QOS)
+        node.create_subscription(String, "/mission_status", self._on_status, qos.MISSION_STATUS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS_QOS)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
 
-    def on_allocation(msg):
+    def _on_allocation(self, msg) -> None:
         arrived = time.monotonic()
         # The coordinator's own document, read without the agents' validation: this
         # process must spend its core on sending the fleet's messages at their rates.
@@ -206,78 +185,89 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
         # Timed before the fleet plans its routes (seconds for 64 robots): when the
         # executor runs this callback before the monitor's, the monitor's clock would
         # count that planning as the coordinator's latency.
-        monitor.allocation_at.setdefault(int(document["epoch"]), arrived)
-        fleet.on_allocation(document)
+        self.monitor.allocation_at.setdefault(int(document["epoch"]), arrived)
+        self.fleet.on_allocation(document)
         trigger = (document.get("quality") or {}).get("reallocation", {}).get("trigger")
         if trigger:
-            state["triggers"].setdefault(int(document["epoch"]), trigger.split(","))
+            self.state["triggers"].setdefault(int(document["epoch"]), trigger.split(","))
 
-    def on_coverage(msg):
+    def _on_diagnostics(self, array) -> None:
+        if self.monitor.counting:
+            _handling(array, self.state["handling"])
+
+    def _on_coverage(self, msg) -> None:
+        from spectral_allocator.core.progress_stream import decode_nodes
+        from spectral_allocator.ros.mission_messages import parse_coverage
+
         digest = parse_coverage(msg)
-        if digest["map_id"] == fleet.map_id:
-            fleet.on_digest(decode_nodes(digest["explored"], graph.num_nodes))
+        if digest["map_id"] == self.fleet.map_id:
+            self.fleet.on_digest(decode_nodes(digest["explored"], self.graph.num_nodes))
 
-    def on_status(msg):
+    def _on_status(self, msg) -> None:
+        from spectral_allocator.ros.mission_messages import parse_mission_status
+
         status = parse_mission_status(msg)
-        state["status"] = status
-        monitor.set_coverage(status["coverage"], time.monotonic())
+        self.state["status"] = status
+        self.monitor.set_coverage(status["coverage"], time.monotonic())
         for name, robot in status["robots"].items():
             if robot["state"] == "lost":
-                state["lost_seen"].setdefault(name, time.monotonic())
+                self.state["lost_seen"].setdefault(name, time.monotonic())
 
-    node.create_subscription(String, "/allocation", on_allocation, qos.ALLOCATION_QOS)
-    node.create_subscription(String, "/coverage", on_coverage, qos.COVERAGE_QOS)
-    node.create_subscription(String, "/mission_status", on_status, qos.MISSION_STATUS_QOS)
-    node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda a: _handling(a, state["handling"]) if monitor.counting else None,
-                             qos.DIAGNOSTICS_QOS)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    started = time.monotonic()
-    result = {"robots": robots, "nodes": graph.num_nodes, "office_m": [width, height], "seed": seed,
-              "time_scale": time_scale, "machine": machine(), "killed": killed, "completed": False}
-    try:
-        while pubs["map"].get_subscription_count() == 0 and time.monotonic() - started < 60:
-            executor.spin_once(timeout_sec=0.1)
+    def first_allocation(self, map_msg, result: dict, log_path: Path) -> None:
+        """Publish the map once the coordinator listens; wait for epoch 1 and the fleet to take it."""
+        started = time.monotonic()
+        while self.pubs["map"].get_subscription_count() == 0 and time.monotonic() - started < 60:
+            self.executor.spin_once(timeout_sec=0.1)
         result["discovery_s"] = round(time.monotonic() - started, 2)
         map_at = time.monotonic()
-        pubs["map"].publish(map_msg)
-        while 1 not in monitor.allocation_at and time.monotonic() - map_at < 120:
-            executor.spin_once(timeout_sec=0.05)
-        if 1 not in monitor.allocation_at:
+        self.pubs["map"].publish(map_msg)
+        while 1 not in self.monitor.allocation_at and time.monotonic() - map_at < 120:
+            self.executor.spin_once(timeout_sec=0.05)
+        if 1 not in self.monitor.allocation_at:
             raise RuntimeError(f"no allocation 120 s after the map (log: {log_path})")
-        result["first_allocation_s"] = round(monitor.allocation_at[1] - map_at, 3)
-        while fleet.epoch is None:
-            executor.spin_once(timeout_sec=0.05)
-        cpu0, mission_at, own0 = cpu_seconds(coordinator.pid), time.monotonic(), time.process_time()
+        result["first_allocation_s"] = round(self.monitor.allocation_at[1] - map_at, 3)
+        while self.fleet.epoch is None:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def send_due(self, now: float, sim_time: float, due: dict, killed: str | None) -> None:
+        """Each living robot's ``/progress`` and ``/heartbeat`` whose time has come."""
+        from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg
+
+        for robot in self.fleet.robots:
+            if not robot.alive:
+                continue
+            if now >= due["progress"][robot.name]:
+                due["progress"][robot.name] += PROGRESS_PERIOD_S
+                fields = self.fleet.progress_fields(robot, now, sim_time)
+                if fields["done"]:
+                    self.state["done_sent"].setdefault((robot.name, fields["epoch"]), now)
+                self.pubs["progress"].publish(progress_msg(**fields))
+            if now >= due["heartbeat"][robot.name]:
+                due["heartbeat"][robot.name] += HEARTBEAT_PERIOD_S
+                self.pubs["heartbeat"].publish(heartbeat_msg(**self.fleet.heartbeat_fields(robot)))
+                if robot.name == killed:
+                    self.state["last_heartbeat"] = now
+
+    def fly(self, result: dict, killed: str | None, time_scale: float, timeout_s: float) -> tuple:
+        """The mission: the fleet moves and sends at the agents' rates until the coordinator
+        reports every node explored or unreachable (or ``timeout_s``); ``killed`` falls
+        silent at half coverage. (mission start, end, silent since or None)."""
+        monitor, fleet = self.monitor, self.fleet
+        mission_at = time.monotonic()
         monitor.counting = True
         monitor.set_coverage(0.0, mission_at)
         next_tick, silent_at, last_line = mission_at, None, mission_at
         # Staggered like independent robots: not every message in one burst.
-        due_progress = {r.name: mission_at + PROGRESS_PERIOD_S * i / robots
+        due_progress = {r.name: mission_at + PROGRESS_PERIOD_S * i / len(fleet.robots)
                         for i, r in enumerate(fleet.robots)}
-        due_heartbeat = dict(due_progress)
+        due = {"progress": due_progress, "heartbeat": dict(due_progress)}
         while time.monotonic() - mission_at < timeout_s:
             now = time.monotonic()
             if now >= next_tick:
                 fleet.advance(TICK_S * time_scale)
                 next_tick += TICK_S
-            sim_time = (now - mission_at) * time_scale
-            for robot in fleet.robots:
-                if not robot.alive:
-                    continue
-                if now >= due_progress[robot.name]:
-                    due_progress[robot.name] += PROGRESS_PERIOD_S
-                    fields = fleet.progress_fields(robot, now, sim_time)
-                    if fields["done"]:
-                        state["done_sent"].setdefault((robot.name, fields["epoch"]), now)
-                    pubs["progress"].publish(progress_msg(**fields))
-                if now >= due_heartbeat[robot.name]:
-                    due_heartbeat[robot.name] += HEARTBEAT_PERIOD_S
-                    pubs["heartbeat"].publish(heartbeat_msg(**fleet.heartbeat_fields(robot)))
-                    if robot.name == killed:
-                        state["last_heartbeat"] = now
-            status = state["status"]
+            self.send_due(now, (now - mission_at) * time_scale, due, killed)
+            status = self.state["status"]
             coverage = status["coverage"] if status else 0.0
             if killed and silent_at is None and coverage >= 0.5:
                 fleet.by_name[killed].alive, silent_at = False, now
@@ -289,17 +279,76 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
                 last_line = now
                 print(f"bench_scale: {now - mission_at:5.0f} s, coverage {100 * coverage:5.1f} %, "
                       f"epoch {fleet.epoch}", flush=True)
-            wake = min(next_tick, min(due_progress.values()))
-            executor.spin_once(timeout_sec=max(0.0, wake - time.monotonic()))
+            wake = min(next_tick, min(due["progress"].values()))
+            self.executor.spin_once(timeout_sec=max(0.0, wake - time.monotonic()))
         end = time.monotonic()
         monitor.set_coverage(monitor.coverage, end)
+        return mission_at, end, silent_at
+
+
+def start_coordinator(graph, names: list[str], starts, env: dict, log_path: Path,
+                      time_scale: float) -> subprocess.Popen:
+    """The coordinator, alone in its process as a user runs it, logging to ``log_path``."""
+    starts_xy = [round(float(c), 3) for i in starts for c in graph.positions[i]]
+    command = [sys.executable, "-m", "spectral_allocator.nodes.coordinator", "--ros-args",
+               "-p", f"robots:=[{', '.join(names)}]", "-p", f"starts:=[{', '.join(map(str, starts_xy))}]",
+               "-p", f"cell_size:={CELL_SIZE_M}", "-p", f"heartbeat_timeout:={HEARTBEAT_TIMEOUT_S}",
+               "-p", f"max_time_scale:={max(100.0, 2 * time_scale)}"]
+    with open(log_path, "w") as log:
+        return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def office_map(nodes: int, seed: int):
+    """(the map message, its team graph, (width, height) m) of a generated office of about ``nodes`` nodes."""
+    from spectral_allocator.core.occupancy_graph import GraphRecipe
+    from spectral_allocator.core.office_plans import office_plan
+    from spectral_allocator.ros.conversions import occupancy_msg_from_grid, team_graph_from_msg
+
+    width, height = office_size(nodes)
+    plan = office_plan(width, height, seed)
+    map_msg = occupancy_msg_from_grid(plan.grid, plan.resolution, plan.origin, frame_id="map")
+    graph, _ = team_graph_from_msg(map_msg, GraphRecipe(cell_size=CELL_SIZE_M))
+    return map_msg, graph, (width, height)
+
+
+def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, timeout_s: float,
+        kill: bool = True, domain_id: int) -> dict:
+    """One measured mission of ``robots`` emulated robots on an office of about ``nodes``
+    nodes; the measurements as a dict (also in ``out/scale.json``)."""
+    import rclpy
+    from rclpy.node import Node
+
+    from ppo_explorer.benchmarks.fleet_emulator import Fleet, spread_starts
+
+    out = output_folder(out)
+    map_msg, graph, (width, height) = office_map(nodes, seed)
+    names = [f"robot{i + 1}" for i in range(robots)]
+    starts = spread_starts(graph, robots, seed)
+    fleet = Fleet(graph, names, starts)
+    killed = names[1] if kill and robots > 1 else None
+    print(f"bench_scale: {robots} robots, office {width} x {height} m, {graph.num_nodes} nodes "
+          f"at {CELL_SIZE_M} m cells, time scale {time_scale:g}", flush=True)
+
+    env = local_dds_env(domain_id, None)
+    adopt_dds_environment(env)
+    log_path = out / "coordinator.log"
+    coordinator = start_coordinator(graph, names, starts, env, log_path, time_scale)
+    rclpy.init(domain_id=domain_id)
+    node = Node("fleet_emulator")
+    harness = Harness(node, fleet, graph)
+    result = {"robots": robots, "nodes": graph.num_nodes, "office_m": [width, height], "seed": seed,
+              "time_scale": time_scale, "machine": machine(), "killed": killed, "completed": False}
+    try:
+        harness.first_allocation(map_msg, result, log_path)
+        cpu0, own0 = cpu_seconds(coordinator.pid), time.process_time()
+        mission_at, end, silent_at = harness.fly(result, killed, time_scale, timeout_s)
         window = end - mission_at
         cpu1 = cpu_seconds(coordinator.pid)
         result["emulator_cpu_percent"] = round(100 * (time.process_time() - own0) / window, 1)
         for _ in range(30):     # the last diagnostics
-            executor.spin_once(timeout_sec=0.05)
-        result.update(_summary(monitor, state, fleet, window, cpu0, cpu1, peak_rss_mb(coordinator.pid),
-                               silent_at, robots))
+            harness.executor.spin_once(timeout_sec=0.05)
+        result.update(_summary(harness.monitor, harness.state, fleet, window, cpu0, cpu1,
+                               peak_rss_mb(coordinator.pid), silent_at, robots))
         costs = fan_in_costs(graph, robots)
         result["fan_in"] = {key: round(value, 6) for key, value in costs.items()}
     finally:
@@ -421,7 +470,7 @@ def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
 def markdown(result: dict) -> str:
     lines = [f"### {result['robots']} robots, {result['nodes']} nodes (office {result['office_m'][0]} x "
              f"{result['office_m'][1]} m), time scale {result['time_scale']:g}", "",
-             "| measure | value |", "|---|---|",
+             *table_lines(("measure", "value")),
              f"| completed (coverage) | {result['completed']} ({result.get('coverage')}) |",
              f"| mission wall s | {result.get('mission_wall_s')} |",
              f"| /progress sent, fraction of the agents' nominal rate (4 Hz each) | "
@@ -452,21 +501,32 @@ def markdown(result: dict) -> str:
                      f"{100 * fan_in['progress_cpu_per_s']:.2f} / {100 * fan_in['coverage_cpu_per_s']:.2f} "
                      f"(a delta {1e6 * fan_in['delta_s']:.0f} us, a digest "
                      f"{1e3 * fan_in['digest_s']:.1f} ms, {fan_in['digest_bytes']} B) |")
-    lines += ["", "| topic | msgs/s | kB/s | mean B | max B |", "|---|---:|---:|---:|---:|"]
-    for topic, r in result.get("rates", {}).items():
-        lines.append(f"| `{topic}` | {r['msgs_per_s']} | {r['kbytes_per_s']} | {r['mean_bytes']} | "
-                     f"{r['max_bytes']} |")
+    rates = [(f"`{topic}`", r["msgs_per_s"], r["kbytes_per_s"], r["mean_bytes"], r["max_bytes"])
+             for topic, r in result.get("rates", {}).items()]
+    lines += ["", *table_lines(("topic", "msgs/s", "kB/s", "mean B", "max B"), rates, align="lrrrr")]
     return "\n".join(lines)
 
 
-def main(robots: int, nodes: int, *, out: str, seed: int, time_scale: float | None, timeout: float | None,
-         domain_id: int | None) -> int:
-    domain_id = domain_id if domain_id is not None else 101 + os.getpid() % 100
-    result = run(robots, nodes, out=Path(out), seed=seed, time_scale=time_scale or 5.0,
-                 timeout_s=timeout or 600.0, domain_id=domain_id)
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.scale",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robots", type=int, default=64, help="emulated robots (default 64)")
+    parser.add_argument("--nodes", type=int, default=100_000,
+                        help="graph nodes of the office (default 100,000)")
+    parser.add_argument("--out", default=None, help="output directory (default out/bench_scale_ROBOTS)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--time-scale", type=float, default=5.0, help="simulated s per wall s (default 5)")
+    parser.add_argument("--timeout", type=float, default=600.0, help="mission wall s at most (default 600)")
+    parser.add_argument("--domain-id", type=int, default=None)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    out = Path(args.out) if args.out else OUTPUT_ROOT / f"bench_scale_{args.robots}"
+    domain_id = args.domain_id if args.domain_id is not None else 101 + os.getpid() % 100
+    result = run(args.robots, args.nodes, out=out, seed=args.seed, time_scale=args.time_scale,
+                 timeout_s=args.timeout, domain_id=domain_id)
     print(markdown(result))
-    print(f"bench_scale: wrote {Path(out) / 'scale.json'}")
+    print(f"bench_scale: wrote {out / 'scale.json'}")
     return 0 if result["completed"] else 1
 
 
-__all__ = ["Monitor", "fan_in_costs", "main", "markdown", "office_size", "run"]
+if __name__ == "__main__":
+    sys.exit(main())

@@ -42,8 +42,6 @@ import argparse
 import csv
 import json
 import math
-import platform
-import subprocess
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -59,11 +57,16 @@ from ppo_explorer.core.choosers import default_policy_path, make_chooser
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.instances import FAMILIES, SEED_RANGES, SPEED_M_S, Instance, make_instance
 from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
+from ppo_explorer.core.reallocation_hook import reallocation_hook
 from ppo_explorer.core.results import MissionResult
-from spectral_allocator.core.reallocation import REALLOCATION_MODES, reallocate_for
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    machine_line,
+    output_folder,
+    row_line,
+    table_lines,
+)
 
-#: The coordinator's ``reallocate_min_nodes`` default: no reallocation below this.
-REALLOCATE_MIN_NODES = 20
 FAMILY_TITLES = {"random": "paper-style random graphs", "geometric": "random geometric graphs",
                  "grid": "grids with obstacles", "building": "building floor plans"}
 
@@ -203,39 +206,6 @@ def run_method(method: Method, inst: Instance, ppo=None) -> Row:
     return _row(method.name, inst, result, partition_s, route_s, mission_s, calls[0])
 
 
-def reallocation_hook(mode: str, seed: int, calls: list) -> Callable:
-    """The engine's ``on_idle`` hook for SG + reallocation, with the mission's rules.
-
-    The rules of :meth:`spectral_allocator.core.mission_tracker.MissionTracker.reallocate`
-    and the coordinator's defaults, applied when a robot finishes its region (reason
-    "done"): nothing when fewer than :data:`REALLOCATE_MIN_NODES` nodes are unexplored;
-    ``"donor"`` (the coordinator's default) splits the region of the robot with the
-    most unexplored nodes (at least :data:`REALLOCATE_MIN_NODES`) between it and the
-    finished robot, only when the finished robot's path to it is shorter than half the
-    donor's nodes times the median edge length; ``"remainder"`` re-partitions every
-    unexplored node among all working robots. The rule is
-    :func:`~spectral_allocator.core.reallocation.reallocate_for`; robots stand where
-    they decide next (:meth:`~ppo_explorer.core.engine.ExplorationEngine.robot_node`).
-    ``calls[0]`` counts the reassignments made.
-    """
-    if mode not in REALLOCATION_MODES:
-        raise ValueError(f"reallocation mode: {mode!r} is not one of {REALLOCATION_MODES}")
-
-    def on_idle(engine: ExplorationEngine, robot: int, reason: str) -> None:
-        if reason != "done":
-            return
-        k = engine.num_robots
-        working = np.array([status != "failed" for status in engine.robot_status])
-        labels = reallocate_for(robot, engine.graph, ~engine.explored, engine.labels,
-                                [engine.robot_node(r) for r in range(k)], working, mode=mode,
-                                min_nodes=REALLOCATE_MIN_NODES, seed=seed)
-        if labels is not None:
-            calls[0] += 1
-            engine.reassign(labels)
-
-    return on_idle
-
-
 def _row(name: str, inst: Instance, result: MissionResult, partition_s: float, route_s: float,
          mission_s: float, reallocations: int) -> Row:
     found = result.victim_found_at_s
@@ -266,18 +236,6 @@ def load_ppo(path: str | Path):
     return ppo, {"path": str(path), "sha256": ppo.policy.sha256}
 
 
-def machine() -> str:
-    cores = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or "?"
-    model = platform.processor() or platform.machine()
-    try:
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
-            if line.startswith("Model name:"):
-                model = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return f"{model}, {cores} cores (nproc), Python {platform.python_version()}"
-
-
 def write_rows(rows: list[Row], stem: Path) -> None:
     records = [asdict(r) for r in rows]
     stem.with_suffix(".json").write_text(json.dumps(records, indent=1, allow_nan=True) + "\n")
@@ -290,7 +248,7 @@ def write_rows(rows: list[Row], stem: Path) -> None:
 def _header(command: str, policy_info: dict, extra: str = "") -> str:
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     policy = f"policy `{policy_info['path']}` (SHA-256 `{policy_info['sha256']}`)" if policy_info else ""
-    return "\n".join(x for x in (f"command: `{command}`", f"date: {now}", f"machine: {machine()}",
+    return "\n".join(x for x in (f"command: `{command}`", f"date: {now}", f"machine: {machine_line()}",
                                  policy, extra) if x)
 
 
@@ -310,8 +268,7 @@ def _fmt(value: float, digits: int = 3) -> str:
 def table1(args) -> int:
     sizes, trials = ((10, 20), 2) if args.quick else ((10, 20, 30, 40, 50), 5)
     ppo, info = load_ppo(args.policy)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
     rows = []
     names = TABLE1_METHODS + TABLE1_CONTEXT
     with tqdm(total=len(sizes) * trials * len(names), desc="table1", unit="mission") as bar:
@@ -338,9 +295,9 @@ def format_table1(rows: list[Row], sizes) -> str:
     by = defaultdict(list)
     for r in rows:
         by[r.n_target, r.method].append(r)
-    lines = ["| nodes | OG+PPO makespan (s) | SG+PPO makespan (s) | SG / OG | lower bound (s) | "
-             "OG+PPO compute (s) | SG+PPO compute (s) | paper OG (s) | paper SG (s) | paper SG / OG |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = table_lines(("nodes", "OG+PPO makespan (s)", "SG+PPO makespan (s)", "SG / OG", "lower bound (s)",
+                         "OG+PPO compute (s)", "SG+PPO compute (s)", "paper OG (s)", "paper SG (s)",
+                         "paper SG / OG"), align="r" * 10)
     for n in sizes:
         og, sg = by[n, "OG+PPO"], by[n, "SG+PPO"]
         og_m, og_s = _mean_std([r.makespan_s for r in og])
@@ -349,20 +306,19 @@ def format_table1(rows: list[Row], sizes) -> str:
         ogc = _mean_std([r.compute_wall_s for r in og])
         sgc = _mean_std([r.compute_wall_s for r in sg])
         paper = PAPER_TABLE1.get(n)
-        paper_cells = (f"{paper[0][0]:.3f} ± {paper[0][1]:.3f} | {paper[1][0]:.3f} ± {paper[1][1]:.3f} | "
-                       f"{paper[1][0] / paper[0][0]:.3f}") if paper else "— | — | —"
-        lines.append(f"| {n} | {og_m:.2f} ± {og_s:.2f} | {sg_m:.2f} ± {sg_s:.2f} | {sg_m / og_m:.3f} | "
-                     f"{lb_m:.2f} ± {lb_s:.2f} | {ogc[0]:.4f} ± {ogc[1]:.4f} | {sgc[0]:.4f} ± {sgc[1]:.4f} | "
-                     f"{paper_cells} |")
+        paper_cells = ((f"{paper[0][0]:.3f} ± {paper[0][1]:.3f}", f"{paper[1][0]:.3f} ± {paper[1][1]:.3f}",
+                        f"{paper[1][0] / paper[0][0]:.3f}") if paper else ("—", "—", "—"))
+        lines.append(row_line((n, f"{og_m:.2f} ± {og_s:.2f}", f"{sg_m:.2f} ± {sg_s:.2f}",
+                               f"{sg_m / og_m:.3f}", f"{lb_m:.2f} ± {lb_s:.2f}",
+                               f"{ogc[0]:.4f} ± {ogc[1]:.4f}", f"{sgc[0]:.4f} ± {sgc[1]:.4f}", *paper_cells)))
     lines += ["", "Context, on the same instances (makespan, s; mean ± std; / OG+PPO: ratio of the means):",
-              "", "| nodes | " + " | ".join(TABLE1_CONTEXT) + " | " + " | ".join(
-                  f"{m} / OG+PPO" for m in TABLE1_CONTEXT) + " |",
-              "|---:|" + "---:|" * (2 * len(TABLE1_CONTEXT))]
+              "", *table_lines(("nodes", *TABLE1_CONTEXT, *(f"{m} / OG+PPO" for m in TABLE1_CONTEXT)),
+                               align="r" * (1 + 2 * len(TABLE1_CONTEXT)))]
     for n in sizes:
         og = _mean_std([r.makespan_s for r in by[n, "OG+PPO"]])[0]
         stats = [_mean_std([r.makespan_s for r in by[n, m]]) for m in TABLE1_CONTEXT]
-        lines.append(f"| {n} | " + " | ".join(f"{a:.2f} ± {b:.2f}" for a, b in stats) + " | "
-                     + " | ".join(f"{a / og:.3f}" for a, _ in stats) + " |")
+        lines.append(row_line((n, *(f"{a:.2f} ± {b:.2f}" for a, b in stats),
+                               *(f"{a / og:.3f}" for a, _ in stats))))
     return "\n".join(lines)
 
 
@@ -412,8 +368,7 @@ def compare(args) -> int:
     methods = [METHODS[m] for m in args.methods]
     needs_ppo = any(m.policy == "ppo" for m in methods)
     ppo, info = load_ppo(args.policy) if needs_ppo else (None, {})
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
     cells = grid_cells(grid, args.families)
     rows = []
     begin = time.perf_counter()
@@ -465,31 +420,52 @@ def format_compare(rows: list[Row]) -> str:
     methods = [m for m in METHODS if any(r.method == m for r in rows)]
     families = [f for f in FAMILIES if any(r.family == f for r in rows)]
     parts = ["Methods: " + "; ".join(f"**{m}** {METHODS[m].description}" for m in methods) + "."]
-
     incomplete = [r for r in rows if not r.complete]
     parts.append(f"Missions: {len(rows)}, incomplete: {len(incomplete)}.")
+    parts += _cell_tables(rows, methods, families)
+    if any(r.n_target >= 200 for r in rows):
+        parts.append(_per_method_table(rows, methods, families))
+    pairs = [("SG+PPO", "OG+PPO"), ("SG+PPO+realloc", "OG+PPO"), ("SG+greedy", "OG+greedy")]
+    pairs = [p for p in pairs if p[0] in methods and p[1] in methods]
+    if pairs:
+        parts.append(_sg_og_table(rows, pairs, families))
+    parts.append(format_targets(rows))
+    return "\n\n".join(parts)
 
-    header = "| family | n | instances | " + " | ".join(methods) + " |"
-    rule = "|---|---:|---:|" + "---:|" * len(methods)
+
+def _cells(rows: list[Row], families):
+    """(family, n, that cell's rows) of every (family, size) that ran."""
+    for family in families:
+        for n in sorted({r.n_target for r in rows if r.family == family}):
+            yield family, n, [r for r in rows if r.family == family and r.n_target == n]
+
+
+def _cell_tables(rows: list[Row], methods, families) -> list[str]:
+    """Per (family, size): the median of makespan / bound and of makespan, per method (the
+    best online method's in bold)."""
+    tables = []
     for title, attr, digits in (("Median makespan / lower bound (pooled over k and seeds)",
                                  "ratio_to_bound", 3),
                                 ("Median makespan (s of robot time at 1 m/s)", "makespan_s", 1)):
-        lines = [f"### {title}", "", header, rule]
-        for family in families:
-            for n in sorted({r.n_target for r in rows if r.family == family}):
-                cell = [r for r in rows if r.family == family and r.n_target == n]
-                count = len({(r.k, r.seed) for r in cell})
-                values = [_median([getattr(r, attr) for r in cell if r.method == m]) for m in methods]
-                best = min((v for m, v in zip(methods, values) if METHODS[m].mode != "offline"
-                            and np.isfinite(v)), default=math.nan)
-                shown = [f"**{_fmt(v, digits)}**" if v == best else _fmt(v, digits) for v in values]
-                lines.append(f"| {family} | {n} | {count} | " + " | ".join(shown) + " |")
-        parts.append("\n".join(lines))
+        lines = [f"### {title}", "", *table_lines(("family", "n", "instances", *methods),
+                                                  align="lrr" + "r" * len(methods))]
+        for family, n, cell in _cells(rows, families):
+            count = len({(r.k, r.seed) for r in cell})
+            values = [_median([getattr(r, attr) for r in cell if r.method == m]) for m in methods]
+            best = min((v for m, v in zip(methods, values) if METHODS[m].mode != "offline"
+                        and np.isfinite(v)), default=math.nan)
+            shown = [f"**{_fmt(v, digits)}**" if v == best else _fmt(v, digits) for v in values]
+            lines.append(row_line((family, n, count, *shown)))
+        tables.append("\n".join(lines))
+    return tables
 
+
+def _per_method_table(rows: list[Row], methods, families) -> str:
+    """Per (family, method), over the instances of n >= 200: the medians of each measure."""
     lines = ["### Per method, n >= 200 (medians over instances)", "",
-             "| family | method | makespan / bound | makespan / SG+greedy | all victims / bound | "
-             "mean victim / bound | path / MST | balance | decisions/s | compute (s) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             *table_lines(("family", "method", "makespan / bound", "makespan / SG+greedy",
+                           "all victims / bound", "mean victim / bound", "path / MST", "balance",
+                           "decisions/s", "compute (s)"), align="llrrrrrrrr")]
     big = [r for r in rows if r.n_target >= 200]
     for family in families:
         fam = [r for r in big if r.family == family]
@@ -499,32 +475,24 @@ def format_compare(rows: list[Row]) -> str:
                 continue
             vs_greedy = _median(_paired(fam, m, "SG+greedy")) if any(r.method == "SG+greedy" for r in fam) \
                 else math.nan
-            lines.append(
-                f"| {family} | {m} | {_fmt(_median([r.ratio_to_bound for r in sel]))} | {_fmt(vs_greedy)} | "
-                f"{_fmt(_median([r.all_victims_s / r.lower_bound_s for r in sel]))} | "
-                f"{_fmt(_median([r.mean_victim_s / r.lower_bound_s for r in sel]))} | "
-                f"{_fmt(_median([r.path_to_mst for r in sel]))} | "
-                f"{_fmt(_median([r.balance for r in sel]))} | "
-                f"{_fmt(_median([r.decisions_per_s for r in sel]), 0)} | "
-                f"{_fmt(_median([r.compute_wall_s for r in sel]), 2)} |")
-    if big:
-        parts.append("\n".join(lines))
+            lines.append(row_line((
+                family, m, _fmt(_median([r.ratio_to_bound for r in sel])), _fmt(vs_greedy),
+                _fmt(_median([r.all_victims_s / r.lower_bound_s for r in sel])),
+                _fmt(_median([r.mean_victim_s / r.lower_bound_s for r in sel])),
+                _fmt(_median([r.path_to_mst for r in sel])), _fmt(_median([r.balance for r in sel])),
+                _fmt(_median([r.decisions_per_s for r in sel]), 0),
+                _fmt(_median([r.compute_wall_s for r in sel]), 2))))
+    return "\n".join(lines)
 
-    pairs = [("SG+PPO", "OG+PPO"), ("SG+PPO+realloc", "OG+PPO"), ("SG+greedy", "OG+greedy")]
-    pairs = [p for p in pairs if p[0] in methods and p[1] in methods]
-    if pairs:
-        lines = ["### SG / OG makespan ratio (median of per-instance ratios; < 1: the decomposition wins)",
-                 "", "| family | n | " + " | ".join(f"{a} / {b}" for a, b in pairs) + " |",
-                 "|---|---:|" + "---:|" * len(pairs)]
-        for family in families:
-            for n in sorted({r.n_target for r in rows if r.family == family}):
-                cell = [r for r in rows if r.family == family and r.n_target == n]
-                lines.append(f"| {family} | {n} | " + " | ".join(
-                    _fmt(_median(_paired(cell, a, b))) for a, b in pairs) + " |")
-        parts.append("\n".join(lines))
 
-    parts.append(format_targets(rows))
-    return "\n\n".join(parts)
+def _sg_og_table(rows: list[Row], pairs, families) -> str:
+    """Per (family, size): the median per-instance makespan ratio of each (SG, OG) pair."""
+    lines = ["### SG / OG makespan ratio (median of per-instance ratios; < 1: the decomposition wins)",
+             "", *table_lines(("family", "n", *(f"{a} / {b}" for a, b in pairs)),
+                              align="lr" + "r" * len(pairs))]
+    for family, n, cell in _cells(rows, families):
+        lines.append(row_line((family, n, *(_fmt(_median(_paired(cell, a, b))) for a, b in pairs))))
+    return "\n".join(lines)
 
 
 def format_targets(rows: list[Row]) -> str:
@@ -625,7 +593,7 @@ def main(argv=None) -> int:
         sub.add_argument("--quick", action="store_true", help="small smoke run (seconds)")
         sub.add_argument("--policy", default=str(default_policy_path()),
                          help="exported PPO policy (.pt or .pt2); default: the shipped one")
-        sub.add_argument("--out", default="out/bench", help="output directory")
+        sub.add_argument("--out", default=str(OUTPUT_ROOT / "bench"), help="output directory")
         if name == "compare":
             sub.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
             sub.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))

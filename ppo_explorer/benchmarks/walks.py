@@ -1,6 +1,6 @@
 """A depth-first coverage walk of a region: every step to a neighbour (pure).
 
-The scale harness (``python -m ppo_explorer.benchmarks.scale --robots``) moves emulated
+The scale harness (:mod:`ppo_explorer.benchmarks.scale`) moves emulated
 robots along such walks, so their progress messages come from routes a robot can
 drive (each step one edge) rather than from jumps; tests use them for the same
 reason. It is not a good tour (up to twice the spanning tree's length: the planner of

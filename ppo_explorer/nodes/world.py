@@ -109,7 +109,7 @@ RANGES = {
     "rate_hz": positive(),
     "goal_wait_timeout": at_least(0.0),
 }
-_EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
+EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
 MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5
@@ -131,7 +131,7 @@ class World(Node):
             # Numbers out of their range (RANGES) are refused by rclpy here.
             declared = declare(self, name, default, description, RANGES, read_only=True)
             if declared.type_ == Parameter.Type.NOT_SET:
-                declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, _EMPTY_DEFAULT[name])
+                declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, EMPTY_DEFAULT[name])
             values[name] = declared.value
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
@@ -286,7 +286,7 @@ exploration engine's rules)."""
 def main(args=None):
     """Entry point; ``args`` is a full argv (program name first), ``sys.argv`` if None."""
     run_node(World, args, name="world",
-             parser=help_parser("world", HELP, PARAMETERS, defaults=_EMPTY_DEFAULT, ranges=RANGES))
+             parser=help_parser("world", HELP, PARAMETERS, defaults=EMPTY_DEFAULT, ranges=RANGES))
 
 
 if __name__ == "__main__":

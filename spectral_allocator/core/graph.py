@@ -126,6 +126,12 @@ class MapGraph:
         """Internal index of an external node id; ``KeyError`` if unknown."""
         return self._index[node_id]
 
+    def indices_of(self, node_ids) -> np.ndarray:
+        """Internal indices (int64) of a sequence of external node ids, in its order;
+        ``KeyError`` if one is unknown."""
+        index = self._index
+        return np.fromiter(map(index.__getitem__, node_ids), dtype=np.int64, count=len(node_ids))
+
     def edge_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u, v, weight) arrays of the undirected edges, u < v, internal indices.
 

@@ -2,7 +2,8 @@
 
 ``partition``, ``evaluate`` and the mission launchers take the same options with the
 same defaults as the ROS nodes' parameters (``cell_size``, ``robot_radius``,
-``sensor_radius``), so a map gives the same graph wherever it is loaded.
+``sensor_radius``), so a map gives the same graph wherever it is loaded; and they read
+the robots' start positions the same way (:func:`parse_start`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,15 @@ from spectral_allocator.core.occupancy_graph import (
     DEFAULT_SENSOR_RADIUS,
     GraphRecipe,
 )
+
+
+def parse_start(text: str) -> tuple[float, float]:
+    """A ``--starts`` value: ``x,y`` in metres (argparse's ``type``)."""
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"start {text!r} must be x,y in metres") from None
+    return x, y
 
 
 def add_graph_arguments(parser: argparse.ArgumentParser, *, sensor_option: bool = True) -> None:

@@ -20,12 +20,12 @@ import yaml
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 
+from ppo_explorer import param_files
 from ppo_explorer.mission import parse_args
 from ppo_explorer.nodes import agent as agent_module
 from ppo_explorer.nodes import world as world_module
 from ppo_explorer.nodes.agent import ExplorerAgent
 from ppo_explorer.nodes.world import World
-from spectral_allocator import param_files
 from spectral_allocator.nodes import coordinator_parameters
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.parameters import FLOAT_NO_LIMIT, POSITIVE_MIN, config_dir

@@ -20,8 +20,8 @@ INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 def run_bench(tmp_path, domain: int, *extra) -> tuple[subprocess.CompletedProcess, dict, int]:
     """Run the benchmark; (its result, its JSON, its pid)."""
-    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.benchmarks.discovery", "--out", str(tmp_path),
-                             "--domain-id", str(domain), *extra],
+    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.benchmarks.discovery", "--out",
+                             str(tmp_path), "--domain-id", str(domain), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)

@@ -10,8 +10,8 @@ import sys
 
 import numpy as np
 
-from ppo_explorer.benchmarks.scale import office_size
 from ppo_explorer.benchmarks.fleet_emulator import Fleet, spread_starts
+from ppo_explorer.benchmarks.scale import office_size
 from spectral_allocator.core.generators import building
 
 RUN_TIMEOUT_S = 240
@@ -19,7 +19,7 @@ RUN_TIMEOUT_S = 240
 
 def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_id):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-m", "ppo_explorer.benchmarks.mission_load", "--scale", "4",
+    result = subprocess.run([sys.executable, "-m", "ppo_explorer.benchmarks.scale", "--robots", "4",
                              "--nodes", "1500", "--time-scale", "20", "--timeout", "150", "--out",
                              str(tmp_path), "--domain-id", str(domain_id)],
                             env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)

@@ -2,10 +2,10 @@
 
 import math
 
+import numpy as np
 import pytest
 
-from ppo_explorer.benchmarks.explorers import disturbed_summary, instance_row, main, summary
-from ppo_explorer.benchmarks.regions import SEED_BASE
+from ppo_explorer.benchmarks.explorers import SEED_BASE, disturbed_summary, instance_row, main, summary
 from ppo_explorer.core.choosers import make_chooser
 
 
@@ -35,17 +35,17 @@ def test_the_command_refuses_greedy_as_the_policy():
 def test_the_planner_s_own_routes_given_as_tours_are_followed_to_the_same_makespan():
     # What the "same tours" column rests on: the online planner handed the offline
     # planner's routes explores exactly as follow_routes does.
-    from ppo_explorer.benchmarks.regions import QUICK_SIZES, floor, team
     from ppo_explorer.core.baselines import TourFollower, run_mission
     from ppo_explorer.core.engine import ExplorationEngine
     from ppo_explorer.core.graph_tables import GraphTables
-    from ppo_explorer.core.instances import region_labels
+    from ppo_explorer.core.instances import SPEED_M_S, region_labels
     from ppo_explorer.core.offline_planner import follow_routes, tsp_routes
     from ppo_explorer.core.tours import tours_from_routes
+    from spectral_allocator.benchmarks.common import QUICK_SIZES, held_out_floor, team_starts
 
-    graph, entrance = floor("office", SEED_BASE + 1, QUICK_SIZES)
+    graph, entrance = held_out_floor("office", SEED_BASE + 1, QUICK_SIZES)
     tables = GraphTables(graph)
-    starts, speeds = team(graph, entrance, 3, "uniform", SEED_BASE + 1)
+    starts, speeds = team_starts(graph, entrance, 3, SEED_BASE + 1), np.full(3, SPEED_M_S)
     labels = region_labels(graph, starts, SEED_BASE + 1, speeds=speeds)
     routes = tsp_routes(graph, labels, starts, seed=1)
     engine = ExplorationEngine(graph, starts, speeds, mode="SG", labels=labels, tables=tables)

@@ -6,6 +6,8 @@ import math
 import pytest
 
 from ppo_explorer.benchmarks import regions as bench_regions
+from ppo_explorer.core.instances import SEED_RANGES
+from spectral_allocator.benchmarks.common import HELD_OUT_FAMILIES, HELD_OUT_FLOOR_SEED, held_out_floor
 
 
 @pytest.fixture(scope="module")
@@ -86,4 +88,10 @@ def test_bad_arguments_exit_with_the_reason(capsys):
     with pytest.raises(ValueError, match="variant: 'solo'"):
         bench_regions.team(None, None, 3, "solo", 0)
     with pytest.raises(ValueError, match="family: 'cave'"):
-        bench_regions.floor("cave", 0)
+        held_out_floor("cave", 0)
+
+
+def test_the_held_out_floors_are_in_the_held_out_seed_range():
+    # The floors' seeds must be none that training or validation draws from.
+    assert SEED_RANGES["heldout"] < HELD_OUT_FLOOR_SEED == bench_regions.SEED_BASE
+    assert bench_regions.FAMILIES == HELD_OUT_FAMILIES

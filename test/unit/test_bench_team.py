@@ -11,6 +11,7 @@ import torch
 
 from ppo_explorer.benchmarks import team as bench
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
+from ppo_explorer.core.reallocation_hook import reallocation_hook
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +158,7 @@ def test_reallocation_hook_gives_a_finished_robot_part_of_the_big_region(mode):
     plain = run_mission(ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels), greedy)
     calls = [0]
     engine = ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels,
-                               on_idle=bench.reallocation_hook(mode, 0, calls))
+                               on_idle=reallocation_hook(mode, 0, calls))
     helped = run_mission(engine, greedy, reset=False)
     assert calls[0] >= 1
     assert np.count_nonzero((helped.node_explored_by == 0) & (labels == 1)) > 10  # robot 0 helped
@@ -176,6 +177,6 @@ def test_reallocation_hook_leaves_small_remainders_alone():
     starts = np.array([graph.nearest_node(0.5, 0.5), graph.nearest_node(11.5, 1.5)])
     calls = [0]
     engine = ExplorationEngine(graph, starts, 1.0, mode="SG", labels=labels,
-                               on_idle=bench.reallocation_hook("donor", 0, calls))
+                               on_idle=reallocation_hook("donor", 0, calls))
     run_mission(engine, greedy, reset=False)
     assert calls[0] == 0

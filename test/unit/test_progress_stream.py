@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ppo_explorer.core.peer_progress import PeerMotion
 from ppo_explorer.benchmarks.walks import coverage_walk
+from ppo_explorer.core.peer_progress import PeerMotion
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.core.progress_checks import MotionLimits
