@@ -29,7 +29,7 @@ Imitation sees only the planner's own decisions, never a state after leaving the
 so a policy that left it once had no example of coming back: on 0.5 m office floors
 of 1,800 nodes (k = 4) policies trained without more made the same first deviations
 as the planner's tour would not, then went on greedily, up to 14 to 19 % slower than
-the planner on one floor in six (``bench_explorers``' "same tours" column). PPO's loss
+the planner on one floor in six (``benchmarks.explorers``' "same tours" column). PPO's loss
 therefore has a tour-keeping term, ``tour_coef`` times the cross-entropy of the tour's
 next node on the policy's *own* SG decisions: the DAgger idea (Ross, Gordon and
 Bagnell, 2011: label the states the learner visits with the expert's action) with the

@@ -62,23 +62,13 @@ from ppo_explorer.core.lower_bound import lower_bound
 from ppo_explorer.core.offline_planner import follow_routes, planner_variant, timed_tsp_routes
 from ppo_explorer.core.reallocation_hook import reallocation_hook
 from ppo_explorer.core.tours import plan_tour, tours_from_routes
-from spectral_allocator.benchmarks.common import (
-    FULL_SIZES,
-    HELD_OUT_FAMILIES,
-    HELD_OUT_FLOOR_SEED,
-    HELD_OUT_TEAMS,
-    QUICK_SIZES,
-    held_out_floor,
-    output_folder,
-    row_line,
-    table_lines,
-    team_starts,
-)
+from spectral_allocator.benchmarks import common
+from spectral_allocator.benchmarks.common import output_folder, row_line, table_lines
 from spectral_allocator.core.generators import building
 
 EXPLORERS = ("greedy", "planner", "policy", "policy_shared")
 #: Held-out seeds of this benchmark: floor ``s`` has seed ``SEED_BASE + s``.
-SEED_BASE = HELD_OUT_FLOOR_SEED
+SEED_BASE = common.HELD_OUT_FLOOR_SEED
 #: Speed of robot 0 over the speed it was planned for, in the disturbed missions.
 SLOW_FACTOR = 0.5
 #: The disturbed missions: (column, explorer, with reallocation).
@@ -90,9 +80,9 @@ DISTURBED = (("slow_planner", None, False), ("slow_planner_online", "planner", F
 def instance_row(family: str, k: int, seed: int, chooser, quick: bool = False) -> dict:
     """Makespans (s) of every explorer on one held-out instance, its bound and the
     planner's planning seconds per robot."""
-    graph, entrance = held_out_floor(family, seed, QUICK_SIZES if quick else FULL_SIZES)
+    graph, entrance = common.held_out_floor(family, seed, common.QUICK_SIZES if quick else common.FULL_SIZES)
     tables = GraphTables(graph)
-    starts, speeds = team_starts(graph, entrance, k, seed), np.full(k, SPEED_M_S)
+    starts, speeds = common.team_starts(graph, entrance, k, seed), np.full(k, SPEED_M_S)
     labels = region_labels(graph, starts, seed, balance="nodes", speeds=speeds)
     row = {"family": family, "nodes": graph.num_nodes, "k": k, "seed": seed,
            "lower_bound_s": lower_bound(graph, starts, speeds)}
@@ -147,7 +137,7 @@ def planning_rows(n_target: int = 10_000, robots=(8, 4, 2), repeats: int = 3) ->
     tables = GraphTables(graph)
     rows = []
     for k in robots:
-        starts = team_starts(graph, made.plan.entrance_xy, k, SEED_BASE + 99)
+        starts = common.team_starts(graph, made.plan.entrance_xy, k, SEED_BASE + 99)
         labels = region_labels(graph, starts, SEED_BASE + 99)
         nodes = np.flatnonzero(labels == 0)
         seconds, length = [], 0.0
@@ -215,7 +205,7 @@ def main(argv=None) -> int:
     chooser, description = make_chooser(args.policy, allow_greedy=False)
     print(f"policy: {description}", file=sys.stderr)
     seeds = 1 if args.quick else args.seeds
-    jobs = [(family, k, SEED_BASE + s) for family in HELD_OUT_FAMILIES for k in HELD_OUT_TEAMS
+    jobs = [(family, k, SEED_BASE + s) for family in common.HELD_OUT_FAMILIES for k in common.HELD_OUT_TEAMS
             for s in range(seeds)]
     rows = [instance_row(family, k, seed, chooser, args.quick)
             for family, k, seed in tqdm(jobs, desc="instances", unit="floor", file=sys.stderr)]

@@ -2,7 +2,7 @@
 
     python -m spectral_allocator.benchmarks.allocators [--quick] [--k 8] [--family all|floors] [--out DIR]
 
-Methods (all given the same graph and k):
+Methods (:data:`~spectral_allocator.benchmarks.common.PARTITIONERS`, all given the same graph and k):
 
 * ``ours`` — :func:`spectral_allocator.core.allocation.allocate` (``auto`` solver);
 * ``ours-unrefined`` — the same with ``refine=False`` (no cut-aware refinement: the

@@ -46,15 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spectral_allocator.benchmarks.common import (
-    OUTPUT_ROOT,
-    PARTITIONERS,
-    machine_line,
-    row_line,
-    run_forked,
-    table_lines,
-    write_output,
-)
+from spectral_allocator.benchmarks import common
+from spectral_allocator.benchmarks.common import row_line, table_lines
 from spectral_allocator.core.allocation import make_robots, quality_report
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.map_sources import load_team_graph
@@ -100,7 +93,7 @@ def measure(map_yaml: Path, kind: str, resolution: float, k: int, repeat: int, w
     for _ in range(repeat):
         commands.append(run_command(argv))
         for call in CALLS:
-            calls[call].append(run_forked(PARTITIONERS[call], graph, k, 0))
+            calls[call].append(common.run_forked(common.PARTITIONERS[call], graph, k, 0))
     row = {"graph": kind, "nodes": graph.num_nodes, "edges": graph.num_edges, "how": how,
            "command": {name: statistics.median(run[name] for run in commands)
                        for name in ("wall", "cpu", "rss_mib")},
@@ -152,7 +145,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs of each figure (median)")
     parser.add_argument("--graphs", nargs="+", choices=("fine", "default"), default=["fine", "default"])
     parser.add_argument("--quick", action="store_true", help="a 60 x 60 map (smoke test)")
-    parser.add_argument("--out", default=str(OUTPUT_ROOT / "bench_partition"))
+    parser.add_argument("--out", default=str(common.OUTPUT_ROOT / "bench_partition"))
     args = parser.parse_args(argv)
     side = 60 if args.quick else args.side
 
@@ -166,14 +159,14 @@ def main(argv=None) -> int:
 
     header = (f"Whole partition command vs the calls alone: free {side} x {side} map at "
               f"{args.resolution:g} m, k = {args.k}, median of {args.repeat}, "
-              f"{date.today().isoformat()}, {machine_line()}\n"
+              f"{date.today().isoformat()}, {common.machine_line()}\n"
               "command: python -m spectral_allocator.benchmarks.partition_command "
               f"{' '.join(argv or sys.argv[1:])}")
     notes = "\n".join(f"- {row['graph']}: {row['how']}; {row['edges']} edges; allocation.json "
                       f"{row['json_mib']:.1f} MiB" for row in rows)
     text = f"{header.rstrip()}\n\n{format_rows(rows)}\n\n{notes}\n"
     print(text)
-    print(f"wrote {write_output(args.out, 'partition_bench.md', text)}")
+    print(f"wrote {common.write_output(args.out, 'partition_bench.md', text)}")
     return 0
 
 

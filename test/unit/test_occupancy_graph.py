@@ -207,7 +207,7 @@ def test_bad_cell_size_inputs_are_named(kwargs, field):
 
 
 def test_the_graph_benchmark_keeps_the_doors_the_old_rule_closed(capsys):
-    from spectral_allocator import bench_graph
+    from spectral_allocator.benchmarks import graph_build as bench_graph
 
     assert bench_graph.main(["--quick", "--repeat", "1"]) == 0
     rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines()[2:]]
