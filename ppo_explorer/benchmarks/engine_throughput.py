@@ -93,7 +93,8 @@ def feature_times(engine: ExplorationEngine, every: int, policy) -> tuple[np.nda
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.engine_throughput",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--nodes", type=int, default=1000, help="graph size for throughput")
     parser.add_argument("--big-nodes", type=int, default=10_000, help="graph size for feature timing")
     parser.add_argument("--robots", type=int, default=4)
