@@ -71,8 +71,10 @@ def test_two_and_four_robots_discover_each_other_in_both_layouts(tmp_path, domai
 
 
 def test_a_point_that_cannot_finish_times_out_and_cleans_up(tmp_path, domain_id):
+    # 0.1 s: less than a worker takes to import rclpy, so no participant can have
+    # discovered everyone by the time the point's workers are stopped.
     result, bench, pid = run_bench(tmp_path, domain_id, "--participants", "3", "--processes", "each",
-                                   "--settle", "1", "--timeout", "0.5")
+                                   "--settle", "1", "--timeout", "0.1")
     assert result.returncode == 1, result.stderr[-3000:]
     (point,) = bench["points"]
     assert point["outcome"] == "timeout" and point["discovered_everyone"] < 3
