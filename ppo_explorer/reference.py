@@ -5,7 +5,7 @@ made from the tables the code runs on.
 - the topics: :data:`spectral_allocator.ros.topics.TOPICS` and the QoS profiles of
   :mod:`spectral_allocator.ros.qos`;
 - the parameters of each node: the tables its params file (``config/NODE.yaml``) is made
-  from (:func:`spectral_allocator.param_files.node_files`: the coordinator's, the
+  from (:func:`ppo_explorer.param_files.node_files`: the coordinator's, the
   agent's and the world's ``PARAMETERS`` and ``RANGES``);
 - the report: :data:`ppo_explorer.launch.report.REPORT_KEYS`.
 
@@ -75,12 +75,12 @@ def topics_section() -> list[str]:
 
 
 def parameters_section() -> list[str]:
-    from spectral_allocator.param_files import node_files
+    from ppo_explorer.param_files import node_files
     from spectral_allocator.ros.parameters import yaml_value
 
     lines = ["## Parameters", "",
              "Every parameter of each node, at its default, as in its params file `config/NODE.yaml` "
-             "(`python -m spectral_allocator.param_files` writes both from the same tables).", ""]
+             "(`python -m ppo_explorer.param_files` writes both from the same tables).", ""]
     for stem, spec in node_files().items():
         ranges = spec["ranges"]
         lines += [f"### {stem}", "", f"Params-file key `{spec['key']}`.", ""]

@@ -114,7 +114,6 @@ RANGES = {
 }
 #: The typed empty arrays' value: [] (rclpy declares an empty array without a type as NOT_SET).
 EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
-_EMPTY_DEFAULT = EMPTY_DEFAULT   # spectral_allocator.param_files reads this name
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
 MAX_WALL_STEP_S = 0.2
 TRUTH_PERIOD_S = 0.5

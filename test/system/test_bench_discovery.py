@@ -1,4 +1,4 @@
-"""``python -m ppo_explorer.bench_discovery`` at tiny scale: every participant finds every
+"""``python -m ppo_explorer.benchmarks.discovery`` at tiny scale: every participant finds every
 other one, and what it measures is there; its endpoints are the agent's."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import sys
 import pytest
 from rclpy.parameter import Parameter
 
-from ppo_explorer import bench_discovery
+from ppo_explorer.benchmarks import discovery as bench_discovery
 from ppo_explorer.nodes.agent import ExplorerAgent
 
 RUN_TIMEOUT_S = 150
@@ -20,8 +20,8 @@ INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 def run_bench(tmp_path, domain: int, *extra) -> tuple[subprocess.CompletedProcess, dict, int]:
     """Run the benchmark; (its result, its JSON, its pid)."""
-    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.bench_discovery", "--out", str(tmp_path),
-                             "--domain-id", str(domain), *extra],
+    proc = subprocess.Popen([sys.executable, "-m", "ppo_explorer.benchmarks.discovery", "--out",
+                             str(tmp_path), "--domain-id", str(domain), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
@@ -71,8 +71,10 @@ def test_two_and_four_robots_discover_each_other_in_both_layouts(tmp_path, domai
 
 
 def test_a_point_that_cannot_finish_times_out_and_cleans_up(tmp_path, domain_id):
+    # 0.1 s: less than a worker takes to import rclpy, so no participant can have
+    # discovered everyone by the time the point's workers are stopped.
     result, bench, pid = run_bench(tmp_path, domain_id, "--participants", "3", "--processes", "each",
-                                   "--settle", "1", "--timeout", "0.5")
+                                   "--settle", "1", "--timeout", "0.1")
     assert result.returncode == 1, result.stderr[-3000:]
     (point,) = bench["points"]
     assert point["outcome"] == "timeout" and point["discovered_everyone"] < 3

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 from ppo_explorer import reference
 from ppo_explorer.launch.report import OPTIONAL_REPORT_KEYS, REPORT_KEYS, make_report
 from ppo_explorer.launch.runner import MissionRun
-from spectral_allocator.param_files import node_files
+from ppo_explorer.param_files import node_files
 from spectral_allocator.ros import topics
 
 

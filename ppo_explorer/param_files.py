@@ -1,4 +1,4 @@
-"""``python -m spectral_allocator.param_files``: write (or ``--check``) ``config/*.yaml``,
+"""``python -m ppo_explorer.param_files``: write (or ``--check``) ``config/*.yaml``,
 the nodes' params files, from the nodes' parameter tables.
 
 One file per node, in the standard ROS 2 params-file format, holding every parameter's
@@ -10,6 +10,8 @@ default after a one-line comment (what it is, unit, range)::
 ``colcon build`` installs them into ``share/spectral_allocator/config/``; the mission
 launcher passes them before its own ``-p`` overrides. Change a table, then run this
 command: ``test/node/test_parameter_files.py`` fails while a file and its table differ.
+The command stands in ``ppo_explorer``, whose modules may import both packages' nodes
+(``spectral_allocator`` imports nothing of ``ppo_explorer``).
 """
 
 from __future__ import annotations
@@ -18,12 +20,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from ppo_explorer.nodes import agent, world
+from spectral_allocator.nodes import coordinator_parameters as coordinator
 from spectral_allocator.ros.parameters import params_file_text
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 HEADER = """\
 Parameters of the {node} node ({executable}), every one at its default.
-Made by `python -m spectral_allocator.param_files` from the node's parameter table
+Made by `python -m ppo_explorer.param_files` from the node's parameter table
 ({table}); edit a copy, or change the table and run that command again.
 Use: ros2 run {executable} --ros-args --params-file {node}.yaml [-p NAME:=VALUE ...]"""
 
@@ -31,9 +35,6 @@ Use: ros2 run {executable} --ros-args --params-file {node}.yaml [-p NAME:=VALUE 
 def node_files() -> dict[str, dict]:
     """File stem -> what its file is made of: the key (which nodes it applies to), the rows
     (name, default, description), the ranges and the header."""
-    from ppo_explorer.nodes import agent, world
-    from spectral_allocator.nodes import coordinator_parameters as coordinator
-
     def typed(rows, empty):
         # Typed empty arrays (Parameter.Type.DOUBLE_ARRAY, ...) are [] in the file.
         return [(name, empty.get(name, default), text) for name, default, text in rows]
@@ -55,7 +56,7 @@ def node_files() -> dict[str, dict]:
             extra_comments=["robot_id is not set here: its default is the namespace's last part "
                             "(else 'robot1'), one per robot; set it with -p robot_id:=NAME"]),
         "world": dict(
-            key="/**/world", ranges=world.RANGES, rows=typed(world.PARAMETERS, world._EMPTY_DEFAULT),
+            key="/**/world", ranges=world.RANGES, rows=typed(world.PARAMETERS, world.EMPTY_DEFAULT),
             header=HEADER.format(node="world", executable="ppo_explorer world",
                                  table="ppo_explorer/nodes/world.py")),
     }
@@ -69,7 +70,7 @@ def file_texts() -> dict[str, str]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m spectral_allocator.param_files",
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.param_files",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=CONFIG, help=f"folder of the files (default {CONFIG})")
     parser.add_argument("--check", action="store_true",
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
             print(f"wrote {path}")
     if args.check and stale:
         print(f"out of date with the parameter tables: {', '.join(stale)} (run python -m "
-              "spectral_allocator.param_files)", file=sys.stderr)
+              "ppo_explorer.param_files)", file=sys.stderr)
         return 1
     return 0
 

@@ -2,7 +2,7 @@
 
 :class:`Fleet` moves N robots along routes a robot can drive (each step one graph edge:
 a shortest path into its region, then a depth-first coverage walk of what is open in
-it, :func:`~ppo_explorer.core.walks.coverage_walk`), marks the nodes it passes
+it, :func:`~ppo_explorer.benchmarks.walks.coverage_walk`), marks the nodes it passes
 explored, and says, per robot, what its next ``/progress`` and ``/heartbeat`` carry
 (the agent's :class:`~spectral_allocator.core.progress_stream.ProgressSender`, so the
 bytes on the wire are what real agents send). It follows allocations (the regions
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ppo_explorer.core.walks import coverage_walk
+from ppo_explorer.benchmarks.walks import coverage_walk
 from spectral_allocator.core.progress_stream import ProgressSender
 
 
@@ -81,12 +81,10 @@ class Fleet:
         newer = self.epoch is None or document["epoch"] > self.epoch
         if document.get("map_id") != self.map_id or not newer:
             return False
-        index = self.graph._index
         names = [robot["name"] for robot in document["robots"]]
         labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
         for r, name in enumerate(names):
-            region = document["regions"].get(name, ())
-            labels[np.fromiter(map(index.__getitem__, region), dtype=np.int64, count=len(region))] = r
+            labels[self.graph.indices_of(document["regions"].get(name, ()))] = r
         # Only robots whose region changed re-plan (a donor reallocation moves two):
         # a shortest-path search per robot per epoch would be the harness's own load.
         changed = labels != self.labels

@@ -1,4 +1,4 @@
-"""Throughput of the exploration engine: ``python -m ppo_explorer.bench_engine``.
+"""Throughput of the exploration engine: ``python -m ppo_explorer.benchmarks.engine_throughput``.
 
 Measures, on one CPU core's worth of Python:
 
@@ -32,6 +32,7 @@ from ppo_explorer.core.features import (
 )
 from ppo_explorer.core.graph_tables import GraphTables
 from ppo_explorer.core.instances import region_labels
+from spectral_allocator.benchmarks.common import row_line, table_lines
 from spectral_allocator.core.generators import building, random_geometric_graph, random_starts, random_victims
 
 
@@ -92,7 +93,8 @@ def feature_times(engine: ExplorationEngine, every: int, policy) -> tuple[np.nda
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.benchmarks.engine_throughput",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--nodes", type=int, default=1000, help="graph size for throughput")
     parser.add_argument("--big-nodes", type=int, default=10_000, help="graph size for feature timing")
     parser.add_argument("--robots", type=int, default=4)
@@ -102,8 +104,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     k, seed = args.robots, args.seed
 
-    rows = ["| graph | nodes | mode | tables (s) | decisions/mission | makespan (s) | decisions/s |",
-            "|---|---|---|---|---|---|---|"]
+    rows = table_lines(("graph", "nodes", "mode", "tables (s)", "decisions/mission", "makespan (s)",
+                        "decisions/s"))
     made = building(args.nodes, seed)
     graphs = {"random geometric": (random_geometric_graph(args.nodes, seed), None),
               "building": (made.graph, made.plan.entrance_xy)}
@@ -118,8 +120,8 @@ def main(argv=None) -> None:
             engine = ExplorationEngine(graph, starts, 1.0, victims, 1.0, mode=mode,
                                        labels=labels if mode == "SG" else None, tables=tables)
             rate, per_mission, makespan = decisions_per_second(engine, args.seconds)
-            rows.append(f"| {name} | {graph.num_nodes} | {mode} | {build_s:.2f} | {per_mission} | "
-                        f"{makespan:.1f} | {rate:,.0f} |")
+            rows.append(row_line((name, graph.num_nodes, mode, f"{build_s:.2f}", per_mission,
+                                  f"{makespan:.1f}", f"{rate:,.0f}")))
 
     big = building(args.big_nodes, seed)
     tables = GraphTables(big.graph)
@@ -134,11 +136,10 @@ def main(argv=None) -> None:
     print(f"\nOne decision on a {big.graph.num_nodes}-node building (OG, k = {k}, dense tables: "
           f"{tables.dense}), {features_s.size} decisions sampled over a {engine.decisions}-decision "
           "greedy mission:\n")
-    print("| work per decision | median (ms) | p90 (ms) |")
-    print("|---|---|---|")
-    print(f"| candidates + features | {ms(features_s, 50)} | {ms(features_s, 90)} |")
+    timing = [("candidates + features", ms(features_s, 50), ms(features_s, 90))]
     if policy is not None:
-        print(f"| + 2x64 MLP forward (torch, 1 thread) | {ms(total_s, 50)} | {ms(total_s, 90)} |")
+        timing.append(("+ 2x64 MLP forward (torch, 1 thread)", ms(total_s, 50), ms(total_s, 90)))
+    print("\n".join(table_lines(("work per decision", "median (ms)", "p90 (ms)"), timing)))
 
 
 if __name__ == "__main__":
