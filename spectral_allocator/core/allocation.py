@@ -274,6 +274,27 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     (True, [100, 100])
     """
     robots = make_robots(robots)
+    _check_options(balance=balance, time_rounds=time_rounds, solver=solver, tolerance=tolerance,
+                   refine_budget_s=refine_budget_s, refine_until=refine_until)
+    start_nodes = _start_nodes(graph, robots, start_in_region=start_in_region, balance=balance)
+    options = dict(seed=seed, start_in_region=start_in_region, tolerance=tolerance, solver=solver,
+                   coarse_nodes=coarse_nodes, refine_budget_s=refine_budget_s,
+                   refine_until=refine_until, refine=refine)
+    if balance == "nodes":
+        labels, unreached, used_solver = _partition(graph, robots, start_nodes, **options)
+        quality = quality_report(graph, labels, robots, tolerance=tolerance, unreached=unreached)
+    else:
+        labels, quality, used_solver = _time_balanced(graph, robots, start_nodes, options,
+                                                      rounds=time_rounds)
+    quality.balance = balance
+    quality.solver = used_solver
+    return Allocation(graph=graph, robots=robots, labels=labels, start_nodes=start_nodes,
+                      quality=quality)
+
+
+def _check_options(*, balance, time_rounds, solver, tolerance, refine_budget_s,
+                   refine_until) -> None:
+    """Refuse an option of :func:`allocate` out of its range, naming it, before any work."""
     if balance not in BALANCE_CHOICES:
         raise ValueError(f"balance: {balance!r} is not one of {BALANCE_CHOICES}")
     if isinstance(time_rounds, bool) or not isinstance(time_rounds, (int, np.integer)) or time_rounds < 1:
@@ -286,6 +307,12 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
         raise ValueError(f"refine_budget_s: {refine_budget_s} must be None or finite and >= 0")
     if refine_until is not None and not math.isfinite(refine_until):
         raise ValueError(f"refine_until: {refine_until} must be None or a finite monotonic time")
+
+
+def _start_nodes(graph: MapGraph, robots, *, start_in_region: bool, balance: str) -> tuple:
+    """Each robot's start node (None without a start position), once the team is known
+    to fit the graph and to have the starts that ``start_in_region`` and
+    ``balance='time'`` need."""
     k = len(robots)
     n = graph.num_nodes
     if k > n:
@@ -300,40 +327,38 @@ def allocate(graph: MapGraph, robots, *, seed: int = 0, start_in_region: bool = 
     if balance == "time" and any(node is None for node in start_nodes):
         raise ValueError("balance: 'time' needs a start position for every robot "
                          "(its time includes the travel from its start)")
+    return start_nodes
 
-    options = dict(seed=seed, start_in_region=start_in_region, tolerance=tolerance, solver=solver,
-                   coarse_nodes=coarse_nodes, refine_budget_s=refine_budget_s,
-                   refine_until=refine_until)
-    if balance == "nodes":
-        labels, unreached, used_solver = _partition(graph, robots, start_nodes, refine=refine,
-                                                    **options)
-        quality = quality_report(graph, labels, robots, tolerance=tolerance, unreached=unreached)
-    else:
-        speeds = np.array([robot.capacity for robot in robots])
 
-        def with_shares(shares):
-            return tuple(replace(robot, capacity=float(share)) for robot, share in zip(robots, shares))
+def _time_balanced(graph: MapGraph, robots, start_nodes, options: dict, *, rounds: int):
+    """(labels, quality report, solver names) of ``balance='time'``: the partition whose
+    estimated times are most even of those :func:`~spectral_allocator.core.time_balance.balance_times`
+    tries, each a node balance of the robots re-weighted by the shares it chose.
 
-        solvers, unreached = set(), []
-        finer = dict(options, tolerance=tolerance * TIME_PARTITION_TOLERANCE)
+    The report's targets are the chosen shares' workloads, and it carries each
+    robot's estimated time."""
+    tolerance = options["tolerance"]
+    speeds = np.array([robot.capacity for robot in robots])
 
-        def partition(shares, round_):
-            # Round 0 is the node balance as balance='nodes' gives it: never worse than it.
-            labels, unreached[:], name = _partition(graph, with_shares(shares), start_nodes,
-                                                    refine=refine, **(finer if round_ else options))
-            solvers.add(name)  # the same for every shares: clustering precedes targets
-            return labels
+    def with_shares(shares):
+        return tuple(replace(robot, capacity=float(share)) for robot, share in zip(robots, shares))
 
-        found = balance_times(partition, graph, start_nodes, speeds, rounds=time_rounds,
-                              tolerance=tolerance)
-        shares, labels, used_solver = found.shares, found.labels, "+".join(sorted(solvers))
-        quality = quality_report(graph, labels, with_shares(shares), tolerance=tolerance,
-                                 unreached=unreached)
-        quality.region_times_s = found.times.time_s.tolist()
-    quality.balance = balance
-    quality.solver = used_solver
-    return Allocation(graph=graph, robots=robots, labels=labels, start_nodes=start_nodes,
-                      quality=quality)
+    solvers, unreached = set(), []
+    finer = dict(options, tolerance=tolerance * TIME_PARTITION_TOLERANCE)
+
+    def partition(shares, round_):
+        # Round 0 is the node balance as balance='nodes' gives it: never worse than it.
+        labels, unreached[:], name = _partition(graph, with_shares(shares), start_nodes,
+                                                **(finer if round_ else options))
+        solvers.add(name)  # the same for every shares: clustering precedes targets
+        return labels
+
+    found = balance_times(partition, graph, start_nodes, speeds, rounds=rounds,
+                          tolerance=tolerance)
+    quality = quality_report(graph, found.labels, with_shares(found.shares), tolerance=tolerance,
+                             unreached=unreached)
+    quality.region_times_s = found.times.time_s.tolist()
+    return found.labels, quality, "+".join(sorted(solvers))
 
 
 def preload() -> None:

@@ -207,10 +207,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
     members = np.flatnonzero(labels == giver)
     if members.size <= 1:
         return 0
-    rows = adjacency[members]  # one row slice serves the subgraph and the border
-    row_of = np.repeat(np.arange(members.size), np.diff(rows.indptr))
-    sub = _induced(rows, row_of, members, labels.size)
-    sources = np.unique(row_of[labels[rows.indices] == receiver])
+    sub, sources = _giver_side(adjacency, labels, members, receiver)
     if sources.size == 0:
         return 0
     to_border = csgraph.dijkstra(sub, directed=True, indices=sources, min_only=True)
@@ -219,43 +216,69 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
         local_anchor = int(np.argmax(np.where(reachable, to_border, -1.0)))
     else:
         local_anchor = int(np.searchsorted(members, anchor))
-    if potential_kind == "harmonic":
-        reachable = np.isfinite(to_border)
-        far = np.flatnonzero(reachable & (to_border >= np.max(to_border[reachable])))
-        potential = _harmonic(sub, sources, np.union1d(far, [local_anchor]), reachable)
-    else:
-        to_anchor = csgraph.dijkstra(sub, directed=True, indices=local_anchor)
-        # Rounded so that float noise does not reorder nodes whose potentials are equal;
-        # nodes reaching neither (inf - inf) are NaN and dropped below.
-        with np.errstate(invalid="ignore"):
-            potential = np.round(to_border - to_anchor, 9)
+    potential = _potential(sub, sources, to_border, local_anchor, potential_kind)
     order = np.lexsort((to_border, potential))
     order = order[np.isfinite(potential[order])]
     order = order[order != local_anchor]
     if order.size == 0:
         return 0
-    weights = node_weights[members]
-    cumulative = np.cumsum(weights[order])
+    lost = _loss_closest_to(sub, order, local_anchor, node_weights[members], amount)
+    labels[members[lost]] = receiver
+    return int(lost.size)
 
-    sub_rows = np.repeat(np.arange(members.size), np.diff(sub.indptr))
+
+def _giver_side(adjacency, labels, members, receiver) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The giver's subgraph on ``members`` (renumbered 0..m-1) and its local nodes on the
+    border with ``receiver``: one slice of the members' rows serves both."""
+    rows = adjacency[members]
+    row_of = np.repeat(np.arange(members.size), np.diff(rows.indptr))
+    sub = _induced(rows, row_of, members, labels.size)
+    sources = np.unique(row_of[labels[rows.indices] == receiver])
+    return sub, sources
+
+
+def _potential(sub, sources, to_border, local_anchor, kind: str) -> np.ndarray:
+    """The order key of :func:`_move_towards` on the giver's subgraph: ``d_r - d_g``
+    (``kind="distance"``) or the harmonic function (``kind="harmonic"``); NaN or inf
+    where a node reaches neither end."""
+    if kind == "harmonic":
+        reachable = np.isfinite(to_border)
+        far = np.flatnonzero(reachable & (to_border >= np.max(to_border[reachable])))
+        return _harmonic(sub, sources, np.union1d(far, [local_anchor]), reachable)
+    to_anchor = csgraph.dijkstra(sub, directed=True, indices=local_anchor)
+    # Rounded so that float noise does not reorder nodes whose potentials are equal;
+    # nodes reaching neither (inf - inf) are NaN and dropped by the caller.
+    with np.errstate(invalid="ignore"):
+        return np.round(to_border - to_anchor, 9)
+
+
+def _loss_closest_to(sub, order, local_anchor, weights, amount) -> np.ndarray:
+    """Local nodes the giver loses by moving the prefix of ``order`` whose loss weighs
+    closest to ``amount``.
+
+    Moving a prefix also loses every piece of the rest that no longer reaches the
+    anchor (large tie classes of the potential, two reference nodes close together,
+    make such pieces), so when the plain prefix closest to ``amount`` loses more than
+    itself, the prefix is searched whose total loss is closest to it.
+    """
+    size = sub.shape[0]
+    sub_rows = np.repeat(np.arange(size), np.diff(sub.indptr))
 
     def lost_nodes(count):
         """Nodes the giver loses when the first ``count`` move: those, plus every
-        piece of the rest that no longer reaches the anchor. Large tie classes of
-        the potential (two reference nodes close together) make such pieces."""
-        keep = np.ones(members.size, dtype=bool)
+        piece of the rest that no longer reaches the anchor."""
+        keep = np.ones(size, dtype=bool)
         keep[order[:count]] = False
         # The moved nodes lose their edges and so become pieces of their own.
         kept_edge = keep[sub_rows] & keep[sub.indices]
         rest = _csr_from_rows(sub.data[kept_edge], sub_rows[kept_edge], sub.indices[kept_edge],
-                              members.size)
+                              size)
         _, piece = _components(rest)
         return np.flatnonzero(piece != piece[local_anchor])
 
-    count = _closest_prefix(cumulative, amount)
+    count = _closest_prefix(np.cumsum(weights[order]), amount)
     lost = lost_nodes(count)
     if lost.size > count:
-        # Search the prefix whose total loss is closest to the amount.
         low, high = 0, count
         while low < high:
             middle = (low + high + 1) // 2
@@ -265,8 +288,7 @@ def _move_towards(adjacency, labels, node_weights, giver, receiver, amount, anch
                 high = middle - 1
         candidates = [lost_nodes(low)] + ([lost_nodes(low + 1)] if low + 1 <= order.size else [])
         lost = min(candidates, key=lambda nodes: abs(weights[nodes].sum() - amount))
-    labels[members[lost]] = receiver
-    return int(lost.size)
+    return lost
 
 
 def _csr_from_rows(data, row_of, columns, size) -> sp.csr_matrix:

@@ -22,7 +22,7 @@ import functools
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import InitVar, dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -98,6 +98,11 @@ class MapGraph:
         TF frame of the positions.
     layout : GridLayout or None
         Grid placement when the graph came from an occupancy grid (for plotting).
+
+    A builder that has found the connected components of ``adjacency`` already passes
+    them as ``known_components=(count, label per node)`` (a constructor argument, not
+    an attribute): :meth:`components` then returns them instead of searching again
+    (0.04 s on 10^6 nodes). The labels are made read-only.
     """
 
     positions: np.ndarray
@@ -106,6 +111,15 @@ class MapGraph:
     node_weights: np.ndarray
     frame_id: str = "map"
     layout: GridLayout | None = None
+    known_components: InitVar[tuple[int, np.ndarray] | None] = None
+
+    def __post_init__(self, known_components):
+        if known_components is not None:
+            count, labels = known_components
+            if labels.shape != (self.num_nodes,):
+                raise ValueError(f"known_components: {labels.shape} labels for {self.num_nodes} nodes")
+            labels.setflags(write=False)
+            object.__setattr__(self, "_components", (int(count), labels))   # the cache's slot
 
     @functools.cached_property
     def _index(self) -> dict:
@@ -169,12 +183,6 @@ class MapGraph:
     def components(self) -> tuple[int, np.ndarray]:
         """Connected components: (count, label per node), computed once, read-only."""
         return self._components
-
-    def _found_components(self, count: int, labels: np.ndarray) -> None:
-        """What :meth:`components` computes, handed over by a builder that computed it
-        on this very adjacency already (0.04 s on 10^6 nodes)."""
-        labels.setflags(write=False)
-        object.__setattr__(self, "_components", (int(count), labels))   # the cache's slot
 
     @functools.cached_property
     def _components(self) -> tuple[int, np.ndarray]:
@@ -381,7 +389,20 @@ def parse_json_text(text, what: str, *, max_chars: int = DEFAULT_MAX_JSON_CHARS)
 
 
 def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapGraph:
-    """Validate an already parsed node-link document; see :func:`graph_from_json`."""
+    """Validate an already parsed node-link document; see :func:`graph_from_json`.
+
+    The top-level fields and sizes are checked before any node is read, and the nodes
+    before any edge, so a refused document is named by its first bad field."""
+    frame_id, nodes, edges = _document_parts(document, max_nodes)
+    ids, positions, node_weights = _document_nodes(nodes)
+    u, v, w = _document_edges(edges, _id_index(ids), positions)
+    return graph_from_edges(positions, u, v, w, node_ids=ids, node_weights=node_weights,
+                            frame_id=frame_id, max_nodes=max_nodes)
+
+
+def _document_parts(document, max_nodes: int) -> tuple[str, list, list]:
+    """(frame_id, nodes, edges) of a node-link document, its schema, version and
+    sizes checked: a document refused here costs nothing per node."""
     if not isinstance(document, dict):
         raise ValueError(f"map graph: top level must be an object, got {type(document).__name__}")
     schema = document.get("schema", MAP_GRAPH_SCHEMA)
@@ -400,10 +421,16 @@ def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapG
         raise ValueError("nodes: the graph is empty (0 nodes)")
     if len(nodes) > max_nodes:
         raise ValueError(f"nodes: {len(nodes)} nodes exceed the limit max_nodes={max_nodes}")
+    # networkx's node_link_data calls them links.
     edges = document.get("edges", document.get("links", []))
     if not isinstance(edges, list):
         raise ValueError(f"edges: expected a list, got {type(edges).__name__}")
+    return frame_id, nodes, edges
 
+
+def _document_nodes(nodes: list) -> tuple[list, np.ndarray, np.ndarray]:
+    """(ids, positions, workloads) of the document's nodes, each field checked and
+    named by its place in the list (``nodes[3].x``) when refused."""
     ids, positions, node_weights = [], np.empty((len(nodes), 2)), np.ones(len(nodes))
     for i, node in enumerate(nodes):
         if not isinstance(node, dict):
@@ -418,23 +445,27 @@ def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapG
             node_weights[i] = _finite_number(node["weight"], f"nodes[{i}].weight")
             if node_weights[i] < 0:
                 raise ValueError(f"nodes[{i}].weight: {node_weights[i]} must be >= 0")
+    return ids, positions, node_weights
+
+
+def _id_index(ids: list) -> dict:
+    """Node id -> index; a duplicate is refused with the place of its second use."""
     index = {}
     for i, node_id in enumerate(ids):
         if node_id in index:
             raise ValueError(f"nodes[{i}].id: duplicate id {node_id!r}")
         index[node_id] = i
+    return index
 
+
+def _document_edges(edges: list, index: dict, positions: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(u, v, length) arrays of the document's edges in node indices; an edge without
+    a weight is as long as the straight line between its ends."""
     u = np.empty(len(edges), dtype=np.int64)
     v = np.empty(len(edges), dtype=np.int64)
     w = np.full(len(edges), np.nan)
     for j, edge in enumerate(edges):
-        if isinstance(edge, dict):
-            source, target, weight = edge.get("source"), edge.get("target"), edge.get("weight")
-        elif isinstance(edge, list) and len(edge) in (2, 3):
-            source, target = edge[0], edge[1]
-            weight = edge[2] if len(edge) == 3 else None
-        else:
-            raise ValueError(f"edges[{j}]: expected an object or [source, target(, weight)]")
+        source, target, weight = _edge_fields(j, edge)
         for key, end in (("source", source), ("target", target)):
             if isinstance(end, bool) or not isinstance(end, (int, str)) or end not in index:
                 raise ValueError(f"edges[{j}].{key}: {end!r} is not a node id")
@@ -447,8 +478,17 @@ def graph_from_document(document, *, max_nodes: int = DEFAULT_MAX_NODES) -> MapG
                 raise ValueError(f"edges[{j}].weight: {w[j]} must be > 0")
     missing = np.isnan(w)
     w[missing] = np.maximum(np.linalg.norm(positions[u[missing]] - positions[v[missing]], axis=1), 1e-9)
-    return graph_from_edges(positions, u, v, w, node_ids=ids, node_weights=node_weights,
-                            frame_id=frame_id, max_nodes=max_nodes)
+    return u, v, w
+
+
+def _edge_fields(j: int, edge) -> tuple:
+    """(source, target, weight or None) of edge ``j`` in either spelling the schema
+    allows: an object, or a ``[source, target(, weight)]`` list."""
+    if isinstance(edge, dict):
+        return edge.get("source"), edge.get("target"), edge.get("weight")
+    if isinstance(edge, list) and len(edge) in (2, 3):
+        return edge[0], edge[1], edge[2] if len(edge) == 3 else None
+    raise ValueError(f"edges[{j}]: expected an object or [source, target(, weight)]")
 
 
 def _finite_number(value, field_name: str) -> float:

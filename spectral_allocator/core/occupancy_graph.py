@@ -391,9 +391,8 @@ def _coarse_graph(traversable, resolution, factor, origin, connectivity, frame_i
                         origin=origin, cell_nodes=labels[:height, :width] - 1,
                         resolution=float(resolution))
     graph = MapGraph(positions=positions, adjacency=adjacency, node_ids=tuple(range(n)),
-                     node_weights=np.ones(n), frame_id=frame_id, layout=layout)
-    if largest_only and not dropped:
-        graph._found_components(parts, component)
+                     node_weights=np.ones(n), frame_id=frame_id, layout=layout,
+                     known_components=(parts, component) if largest_only and not dropped else None)
     return graph, dropped
 
 

@@ -420,11 +420,7 @@ def refine_cut(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nd
             if not (weight_g - weight >= targets[giver] and weight_r + weight <= targets[receiver]):
                 continue
         regions.move(nodes, giver, receiver)
-        for u in nodes:
-            for x in regions.neighbours(u)[0]:
-                if labels_list[x] >= 0:
-                    heapq.heappush(heap, _entry(regions, x, counter))
-                    counter += 1
+        counter = _push_neighbours(heap, regions, nodes, counter)
     return np.asarray(labels_list, dtype=np.int64)
 
 
@@ -448,63 +444,98 @@ def fm_passes(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     regions = _Regions(cut_weights, labels, node_weights, k, anchors)
     low = np.maximum(targets * (1 - tolerance), 0.0)
     high = targets * (1 + tolerance)
-    labels_list = regions.labels
     coo = sp.triu(cut_weights, k=1).tocoo()
-    out_of_time = False
     for _ in range(passes):
-        current = np.asarray(labels_list)
+        current = np.asarray(regions.labels)
         cross = current[coo.row] != current[coo.col]
         boundary = np.unique(np.concatenate([coo.row[cross], coo.col[cross]])).tolist()
-        heap = [_entry(regions, v, i) for i, v in enumerate(boundary)]
-        counter = len(heap)
-        heapq.heapify(heap)
-        locked: set[int] = set()
-        history: list[tuple[list[int], int, int]] = []
-        total, best_total, best_length = 0.0, 0.0, 0
-        pops = 0
-        while heap and len(history) - best_length < patience:
-            pops += 1
-            if pops % DEADLINE_CHECK_MOVES == 0 and deadline_passed(deadline):
-                out_of_time = True
-                break
-            key, _, v, receiver = heapq.heappop(heap)
-            if v in locked or v in regions.anchored or key == np.inf:
-                continue
-            giver = labels_list[v]
-            if giver < 0:  # outside the problem: never moves
-                continue
-            fresh = _entry(regions, v, counter)
-            if fresh[0] != key or fresh[3] != receiver:
-                heapq.heappush(heap, fresh)
-                counter += 1
-                continue
-            room = min(regions.region_weight[giver] - low[giver],
-                       high[receiver] - regions.region_weight[receiver])
-            if room <= 0:
-                continue
-            pocket = regions.pockets(v, room)
-            if pocket is None or any(node in locked for node in pocket):
-                continue
-            nodes = [v, *pocket]
-            if sum(regions.weights[u] for u in nodes) > room:
-                continue
-            gain = regions.gain(nodes, giver, receiver) if pocket else -key
-            regions.move(nodes, giver, receiver)
-            locked.update(nodes)
-            history.append((nodes, giver, receiver))
-            total += gain
-            if total > best_total + EPS:
-                best_total, best_length = total, len(history)
-            for u in nodes:
-                for x in regions.neighbours(u)[0]:
-                    if x not in locked and labels_list[x] >= 0:
-                        heapq.heappush(heap, _entry(regions, x, counter))
-                        counter += 1
-        for nodes, giver, receiver in reversed(history[best_length:]):
-            regions.move(nodes, receiver, giver)
-        if best_total <= EPS or out_of_time or deadline_passed(deadline):
+        gained, out_of_time = _fm_pass(regions, boundary, low, high, patience, deadline)
+        if gained <= EPS or out_of_time or deadline_passed(deadline):
             break
-    return np.asarray(labels_list, dtype=np.int64)
+    return np.asarray(regions.labels, dtype=np.int64)
+
+
+def _fm_pass(regions: _Regions, boundary: list[int], low: np.ndarray, high: np.ndarray,
+             patience: int, deadline: float | None) -> tuple[float, bool]:
+    """One pass of :func:`fm_passes` from the ``boundary`` nodes, rolled back to its best
+    state: (the cut it saved, whether the deadline stopped it).
+
+    The heap holds each node's best move as it was when pushed; a popped entry that
+    is stale (the node's links changed since) is pushed again as it is now rather than
+    taken, so a move is only ever made on its current gain.
+    """
+    labels_list = regions.labels
+    heap = [_entry(regions, v, i) for i, v in enumerate(boundary)]
+    counter = len(heap)
+    heapq.heapify(heap)
+    locked: set[int] = set()
+    history: list[tuple[list[int], int, int]] = []
+    total, best_total, best_length = 0.0, 0.0, 0
+    pops = 0
+    out_of_time = False
+    while heap and len(history) - best_length < patience:
+        pops += 1
+        if pops % DEADLINE_CHECK_MOVES == 0 and deadline_passed(deadline):
+            out_of_time = True
+            break
+        key, _, v, receiver = heapq.heappop(heap)
+        if v in locked or v in regions.anchored or key == np.inf:
+            continue
+        giver = labels_list[v]
+        if giver < 0:  # outside the problem: never moves
+            continue
+        fresh = _entry(regions, v, counter)
+        if fresh[0] != key or fresh[3] != receiver:
+            heapq.heappush(heap, fresh)
+            counter += 1
+            continue
+        move = _fm_move(regions, v, key, giver, receiver, locked, low, high)
+        if move is None:
+            continue
+        nodes, gain = move
+        regions.move(nodes, giver, receiver)
+        locked.update(nodes)
+        history.append((nodes, giver, receiver))
+        total += gain
+        if total > best_total + EPS:
+            best_total, best_length = total, len(history)
+        counter = _push_neighbours(heap, regions, nodes, counter, locked)
+    for nodes, giver, receiver in reversed(history[best_length:]):
+        regions.move(nodes, receiver, giver)
+    return best_total, out_of_time
+
+
+def _fm_move(regions: _Regions, v: int, key: float, giver: int, receiver: int, locked: set,
+             low: np.ndarray, high: np.ndarray) -> tuple[list[int], float] | None:
+    """(nodes, gain) of the pass's move of ``v`` with its pockets from ``giver`` to
+    ``receiver``; None when it would take either region out of [``low``, ``high``],
+    disconnect the giver, or carry a node already locked in this pass. ``key`` is the
+    heap's (fresh) key of ``v``: minus the gain of ``v`` moving alone."""
+    room = min(regions.region_weight[giver] - low[giver],
+               high[receiver] - regions.region_weight[receiver])
+    if room <= 0:
+        return None
+    pocket = regions.pockets(v, room)
+    if pocket is None or any(node in locked for node in pocket):
+        return None
+    nodes = [v, *pocket]
+    if sum(regions.weights[u] for u in nodes) > room:
+        return None
+    return nodes, regions.gain(nodes, giver, receiver) if pocket else -key
+
+
+def _push_neighbours(heap: list, regions: _Regions, nodes: list[int], counter: int,
+                     locked=frozenset()) -> int:
+    """Push the fresh best move of every neighbour of the moved ``nodes`` (their links
+    changed) that may still move, not locked nor outside the problem; returns the
+    next tie-breaking counter."""
+    labels_list = regions.labels
+    for u in nodes:
+        for x in regions.neighbours(u)[0]:
+            if x not in locked and labels_list[x] >= 0:
+                heapq.heappush(heap, _entry(regions, x, counter))
+                counter += 1
+    return counter
 
 
 def polish(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.ndarray,
