@@ -307,6 +307,26 @@ def test_shipped_office_map_is_one_component():
     assert 3000 < g.num_nodes < 6000
 
 
+
+def test_components_known_at_construction_are_kept_read_only_and_checked():
+    """A builder that found the components passes them to the constructor; a graph
+    rebuilt from it (``dataclasses.replace``) searches its own again."""
+    import dataclasses
+
+    from spectral_allocator.core.graph import MapGraph
+
+    g = graph_from_edges([[0, 0], [1, 0], [5, 5]], [0], [1])
+    labels = np.array([0, 0, 1])
+    known = MapGraph(positions=g.positions, adjacency=g.adjacency, node_ids=g.node_ids,
+                     node_weights=g.node_weights, known_components=(2, labels))
+    count, found = known.components()
+    assert count == 2 and found is labels and not labels.flags.writeable
+    joined = dataclasses.replace(known, adjacency=graph_from_edges(g.positions, [0, 1], [1, 2]).adjacency)
+    assert joined.components()[0] == 1
+    with pytest.raises(ValueError, match="known_components"):
+        MapGraph(positions=g.positions, adjacency=g.adjacency, node_ids=g.node_ids,
+                 node_weights=g.node_weights, known_components=(1, np.zeros(2, dtype=np.int32)))
+
 @settings(max_examples=200, deadline=None)
 @given(st.integers(1, 40).flatmap(lambda n: st.tuples(
     st.just(n), st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1),
