@@ -331,9 +331,10 @@ def _start_nodes(graph: MapGraph, robots, *, start_in_region: bool, balance: str
 
 
 def _time_balanced(graph: MapGraph, robots, start_nodes, options: dict, *, rounds: int):
-    """(labels, quality report, solver names) of ``balance='time'``: the partition whose
-    estimated times are most even of those :func:`~spectral_allocator.core.time_balance.balance_times`
-    tries, each a node balance of the robots re-weighted by the shares it chose.
+    """(labels, quality report, solver names) of ``balance='time'``: of the partitions
+    :func:`~spectral_allocator.core.time_balance.balance_times` tries, each a node
+    balance of the robots re-weighted by the shares it chose, the one with the lowest
+    maximum estimated time.
 
     The report's targets are the chosen shares' workloads, and it carries each
     robot's estimated time."""
