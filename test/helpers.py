@@ -236,3 +236,14 @@ class LaunchedMission:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait(timeout=60)
+
+
+def run_tool(module: str, *argv: str, timeout: float = 400.0) -> int:
+    """``python -m module argv...`` as a user runs it, in its own process; its exit status.
+
+    A tool that forks measuring children is run this way rather than in the test process:
+    a fork copies the locks the test runner's threads hold at that moment (pytest-xdist's
+    channel, tqdm's monitor), and a child that needs one of them waits for ever."""
+    import sys
+
+    return subprocess.run([sys.executable, "-m", module, *argv], timeout=timeout).returncode

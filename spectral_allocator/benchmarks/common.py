@@ -111,9 +111,27 @@ def run_forked(function: Callable, *args) -> tuple[str, object, float, float]:
     queue = context.Queue()
     process = context.Process(target=_measured_child, args=(function, args, queue))
     process.start()
-    outcome = queue.get()
-    process.join()
-    return outcome
+    try:
+        return _outcome_of(process, queue)
+    finally:
+        process.join()
+
+
+def _outcome_of(process, queue) -> tuple[str, object, float, float]:
+    """The child's outcome, or an error row once the child has ended without one (killed,
+    out of memory): a bare ``queue.get()`` would wait for it for ever."""
+    import queue as queues
+
+    while True:
+        try:
+            return queue.get(timeout=1.0)
+        except queues.Empty:
+            if not process.is_alive():
+                try:  # it may have put its outcome just before it ended
+                    return queue.get(timeout=1.0)
+                except queues.Empty:
+                    return ("error", f"the measuring child ended with exit code {process.exitcode} "
+                                     "and no result", 0.0, 0.0)
 
 
 # --------------------------------------------------------------------------- markdown tables

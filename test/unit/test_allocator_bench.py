@@ -1,9 +1,13 @@
 """The allocator benchmark's smoke mode runs end to end and reports real figures."""
 
-from spectral_allocator.benchmarks.allocators import main
+from helpers import run_tool
 
 
-def test_quick_benchmark_writes_a_table_with_every_method(tmp_path, capsys):
+def main(argv):
+    return run_tool("spectral_allocator.benchmarks.allocators", *argv)
+
+
+def test_quick_benchmark_writes_a_table_with_every_method(tmp_path):
     assert main(["--quick", "--k", "3", "--methods", "ours", "ours-multilevel", "metis",
                  "metis-recursive", "--out", str(tmp_path)]) == 0
     table = (tmp_path / "allocator_bench.md").read_text()

@@ -1,9 +1,13 @@
 """The whole-command benchmark's smoke mode runs end to end and reports real figures."""
 
-from spectral_allocator.benchmarks.partition_command import main
+from helpers import run_tool
 
 
-def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path, capsys):
+def main(argv):
+    return run_tool("spectral_allocator.benchmarks.partition_command", *argv)
+
+
+def test_quick_partition_benchmark_times_the_command_and_each_call(tmp_path):
     assert main(["--quick", "--k", "2", "--graphs", "fine", "--out", str(tmp_path)]) == 0
     table = (tmp_path / "partition_bench.md").read_text()
     rows = [[cell.strip() for cell in line.strip("|").split("|")]
