@@ -22,6 +22,7 @@ builders import the cores when called.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import platform
@@ -110,7 +111,13 @@ def run_forked(function: Callable, *args) -> tuple[str, object, float, float]:
     context = multiprocessing.get_context("fork")
     queue = context.Queue()
     process = context.Process(target=_measured_child, args=(function, args, queue))
-    process.start()
+    # As ForkedWorker does: the parent's objects frozen across the fork, so that a
+    # collection in the child never walks an object another parent thread was changing.
+    gc.freeze()
+    try:
+        process.start()
+    finally:
+        gc.unfreeze()
     try:
         return _outcome_of(process, queue)
     finally:
