@@ -148,12 +148,24 @@ def deviation(labels, node_weights, targets) -> float:
                         / targets))
 
 
-def border_pairs(adjacency, labels) -> np.ndarray:
+def upper_edges(adjacency) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the adjacency's upper triangle: each undirected edge once."""
     coo = sp.triu(adjacency, k=1).tocoo()
-    a, b = labels[coo.row], labels[coo.col]
+    return coo.row, coo.col
+
+
+def border_pairs(adjacency, labels, *, edges: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """The pairs (a, b), a < b, of assigned regions that share an edge, in lexicographic
+    order, one row each. ``edges``: :func:`upper_edges` of ``adjacency``, for a caller
+    that asks again and again as its labels change (the triangle costs more than the rest)."""
+    rows, cols = upper_edges(adjacency) if edges is None else edges
+    a, b = labels[rows], labels[cols]
     cross = (a != b) & (a >= 0) & (b >= 0)
-    pairs = np.unique(np.sort(np.column_stack([a[cross], b[cross]]), axis=1), axis=0)
-    return pairs
+    low, high = np.minimum(a[cross], b[cross]).astype(np.int64), np.maximum(a[cross], b[cross])
+    # One integer per pair: a sort of integers, not numpy's row-wise unique.
+    span = int(high.max()) + 1 if high.size else 1
+    codes = np.unique(low * span + high)
+    return np.column_stack([codes // span, codes % span])
 
 
 def transfer_plan(pairs: np.ndarray, excess: np.ndarray,
@@ -357,6 +369,7 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
     # cannot lose without losing its anchor); the plan routes around them.
     blocked: set[tuple[int, int]] = set()
     lightest = float(node_weights[labels >= 0].min(initial=np.inf))
+    edges = upper_edges(adjacency)
     for _ in range(max_rounds):
         weights = region_weights(labels, node_weights, k)
         error = np.max(np.abs(weights - targets) / targets)
@@ -364,7 +377,7 @@ def rebalance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: np.nda
             best, best_error = labels.copy(), error
         if error <= tolerance:
             break
-        pairs = border_pairs(adjacency, labels)
+        pairs = border_pairs(adjacency, labels, edges=edges)
         plan = transfer_plan(pairs, weights - targets, blocked)
         if not plan:
             break

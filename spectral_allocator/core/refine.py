@@ -52,7 +52,13 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from spectral_allocator.core.balance import border_pairs, deviation, region_weights, transfer_plan
+from spectral_allocator.core.balance import (
+    border_pairs,
+    deviation,
+    region_weights,
+    transfer_plan,
+    upper_edges,
+)
 
 #: Fiduccia-Mattheyses passes at most, and moves without a new best before a pass ends.
 #: Patience 500 and 2,000 give the same cuts on the benchmark's 0.2 m floors (k = 4
@@ -304,12 +310,13 @@ def balance_cut_aware(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights
     cut_weights = _unit(adjacency) if cut_weights is None else cut_weights
     regions = _Regions(cut_weights, labels, node_weights, k, anchors)
     slack = 0.5 * tolerance * float(np.min(targets))
+    edges = upper_edges(adjacency)
     for _ in range(rounds):
         current = np.asarray(regions.labels)
         weights = np.asarray(regions.region_weight)
         if np.max(np.abs(weights - targets) / targets) <= tolerance:
             break
-        plan = transfer_plan(border_pairs(adjacency, current), weights - targets)
+        plan = transfer_plan(border_pairs(adjacency, current, edges=edges), weights - targets)
         moved = 0.0
         for giver, receiver, amount in plan:
             moved += _grow(regions, cut_weights, giver, receiver, amount, slack)
@@ -341,12 +348,13 @@ def diffuse_balance(adjacency: sp.csr_matrix, labels: np.ndarray, node_weights: 
     max_transfers = 40 * k if max_transfers is None else max_transfers
     smallest = float(np.min(node_weights[node_weights > 0])) if np.any(node_weights > 0) else 1.0
     blocked: set[tuple[int, int]] = set()
+    edges = upper_edges(adjacency)
     for _ in range(max_transfers):
         weights = np.asarray(regions.region_weight)
         excess = weights - targets
         if np.max(np.abs(excess) / targets) <= tolerance:
             break
-        pairs = border_pairs(adjacency, np.asarray(regions.labels))
+        pairs = border_pairs(adjacency, np.asarray(regions.labels), edges=edges)
         best = None
         for a, b in pairs.tolist():
             giver, receiver = (a, b) if excess[a] / targets[a] > excess[b] / targets[b] else (b, a)
