@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ppo_explorer.core.engine import FAILED, NO_NODES, NO_TIMES, ExplorationEngine
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.motion import FAILED, SteeredMotion
 
 
 class DrivenEngine(ExplorationEngine):
@@ -25,6 +26,8 @@ class DrivenEngine(ExplorationEngine):
     :meth:`result`); it never calls :meth:`step`.
     """
 
+    _motion_type = SteeredMotion
+
     def drive_to(self, robot: int, goal: int) -> float:
         """Send ``robot`` along the shortest path to node ``goal`` from now (world side).
 
@@ -34,50 +37,13 @@ class DrivenEngine(ExplorationEngine):
         """
         if self.done:
             raise RuntimeError("drive_to: the mission is over")
-        if not 0 <= robot < self.num_robots or self._status[robot] == FAILED:
+        if not 0 <= robot < self.num_robots or self.motion.status(robot) == FAILED:
             raise ValueError(f"robot: {robot} is not a working robot of 0..{self.num_robots - 1}")
         if not 0 <= goal < self.num_nodes:
             raise ValueError(f"goal: {goal} is not a node index (0..{self.num_nodes - 1})")
-        nodes, times, cum = self._leg_nodes[robot], self._leg_times[robot], self._leg_cum[robot]
-        ptr = self._leg_ptr[robot]
-        if ptr < nodes.size:
-            # Keep the edge in progress, drop the rest of the old leg.
-            source, start = int(nodes[ptr]), float(times[ptr])
-            first_len = float(cum[ptr] - (cum[ptr - 1] if ptr else 0.0))
-            left = float(times[ptr - 1]) if ptr else self._leg_start[robot]
-            self._planned[nodes[ptr + 1:]] -= 1
-            self._leg_nodes[robot] = nodes[:ptr + 1]
-            self._leg_times[robot] = times[:ptr + 1]
-            self._leg_cum[robot] = cum[:ptr + 1]
-            # The reached part goes to the path record; the edge in progress starts the new leg.
-            self._leg_ptr[robot] = ptr
-            self._planned[nodes[ptr]] -= 1
-            self._close_leg(robot)
-            head_nodes = np.array([source], dtype=np.int64)
-            head_cum = np.array([first_len])
-        else:
-            source, start, left = self._last_node[robot], self.time_s, self.time_s
-            head_nodes, head_cum = NO_NODES, NO_TIMES
-        if goal == source:
-            path, cum_tail = NO_NODES, NO_TIMES
-        else:
-            _, pred = self.tables.from_source(source)
-            path = self.tables.path(pred, source, goal)
-            cum_tail = np.cumsum(self.tables.edge_lengths(source, path))
-        offset = float(head_cum[-1]) if head_cum.size else 0.0
-        leg_nodes = np.concatenate([head_nodes, path]) if head_nodes.size else path
-        leg_cum = np.concatenate([head_cum, offset + cum_tail]) if head_cum.size else cum_tail
-        self._prev_node[robot] = self._last_node[robot]
-        self._node[robot] = self._goal[robot] = goal
-        self._cache = None
-        if leg_nodes.size == 0:
-            self._busy_until[robot] = self.time_s
-            return 0.0
-        # The edge in progress ends at ``start``; the rest follows at the robot's speed.
-        shift = float(head_cum[0]) if head_cum.size else 0.0
-        times_new = start + (leg_cum - shift) / self.speeds[robot]
-        self._begin_leg(robot, leg_nodes, times_new, leg_cum, left)
-        return float(leg_cum[-1])
+        length = self.motion.redirect(robot, goal, self.time_s)
+        self._search.forget()
+        return length
 
     def advance_to(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Move every robot along its leg until ``time_s`` (world side).
@@ -92,8 +58,8 @@ class DrivenEngine(ExplorationEngine):
         self._new = []
         self._process_until(max(float(time_s), self.time_s))
         explored = self._take_explored()
-        self._cache = None
-        if self._n_unexplored == 0:
+        self._search.forget()
+        if self.coverage.n_unexplored == 0:
             self._finish(True)
         return explored
 
@@ -106,37 +72,28 @@ class DrivenEngine(ExplorationEngine):
         if self.done:
             return empty, empty, empty
         nodes = np.unique(np.asarray(nodes, dtype=np.int64))
-        nodes = nodes[self._unexplored[nodes]]
+        nodes = nodes[self.coverage.unexplored[nodes]]
         if nodes.size == 0:
             return empty, empty, empty
         self._new = []
         self._explore(nodes, np.full(nodes.size, self.time_s), np.full(nodes.size, robot, dtype=np.int64))
         explored = self._take_explored()
-        self._cache = None
-        if self._n_unexplored == 0:
+        self._search.forget()
+        if self.coverage.n_unexplored == 0:
             self._finish(True)
         return explored
 
     def robot_position(self, robot: int) -> tuple[float, float]:
         """Position (m) of ``robot`` at :attr:`time_s`, interpolated along its current edge."""
-        pos = self._positions
-        last = self._last_node[robot]
-        ptr = self._leg_ptr[robot]
-        nodes, times = self._leg_nodes[robot], self._leg_times[robot]
-        if ptr >= nodes.size:
-            return float(pos[last, 0]), float(pos[last, 1])
-        left = times[ptr - 1] if ptr else self._leg_start[robot]
-        share = (self.time_s - left) / (times[ptr] - left)
-        point = pos[last] + min(max(share, 0.0), 1.0) * (pos[nodes[ptr]] - pos[last])
-        return float(point[0]), float(point[1])
+        return self.motion.position(robot, self.time_s)
 
     def is_moving(self, robot: int) -> bool:
         """Whether ``robot`` still has nodes ahead on its current leg."""
-        return self._leg_ptr[robot] < self._leg_nodes[robot].size
+        return self.motion.is_moving(robot)
 
     def last_node(self, robot: int) -> int:
         """Last node ``robot`` reached."""
-        return self._last_node[robot]
+        return self.motion.last_node(robot)
 
     def victim_finders(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of (found-at time (s, inf if not found), finding robot (-1)) per victim."""

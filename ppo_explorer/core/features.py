@@ -10,8 +10,10 @@ sees the same features as training). Bump :data:`FEATURE_SET_VERSION` on any cha
 to a definition below.
 
 The two functions read the engine's incremental bookkeeping (explored-neighbour
-counts, local gains, planned passages, region sizes) in place rather than through
-copies: they run once per decision, the hot path of training.
+counts, local gains, planned passages, region sizes) through its read-only views
+(:attr:`ExplorationEngine.coverage <ppo_explorer.core.engine.ExplorationEngine.coverage>`,
+:attr:`~ppo_explorer.core.engine.ExplorationEngine.motion`), not through copies: they run
+once per decision, the hot path of training.
 
 Features (``FEATURE_SET_VERSION = 2``)
 --------------------------------------
@@ -92,7 +94,7 @@ import math
 
 import numpy as np
 
-from ppo_explorer.core.engine import ACTIVE, ExplorationEngine
+from ppo_explorer.core.engine import ExplorationEngine
 
 #: Version of the feature definitions above; bump on any change so that trained
 #: policies refuse observations they were not trained on.
@@ -155,26 +157,26 @@ def candidate_features(engine: ExplorationEngine, robot: int) -> tuple[np.ndarra
         return out, mask
     mask[:c] = True
     f = out[:c]
-    tables = engine.tables
-    pos = engine._positions
-    here = pos[engine._node[robot]]
+    tables, coverage, motion = engine.tables, engine.coverage, engine.motion
+    pos = engine.graph.positions
+    here = pos[motion.node(robot)]
     cand_pos = pos[nodes]
     dmax = dist[-1]
     if dmax > 0:
         f[:, 0] = dist / dmax
     f[:, 1] = dist / tables.length_scale
-    gain = engine._gain_left[nodes]
-    f[:, 2] = gain / engine._gain_total[nodes]
-    f[:, 3] = gain / engine._gain_max
-    explored_nb = engine._explored_neighbours[nodes]
+    gain = coverage.gain_left[nodes]
+    f[:, 2] = gain / coverage.gain_total[nodes]
+    f[:, 3] = gain / coverage.gain_max
+    explored_nb = coverage.explored_neighbours[nodes]
     f[:, 4] = explored_nb > 0
     f[:, 5] = 1.0 - explored_nb / np.maximum(tables.degree[nodes], 1)
-    others = engine.other_active_robots(robot)
+    others = motion.other_active(robot)
     if others:
-        goals = np.array([engine._goal[j] for j in others])
+        goals = np.array([motion.goal(j) for j in others])
         f[:, 6] = (nodes[:, None] == goals[None, :]).any(axis=1)
-        planned = engine._planned[nodes]
-        own = engine._leg_nodes[robot][engine._leg_ptr[robot]:]
+        planned = motion.planned[nodes]
+        own = motion.leg_ahead(robot)
         if own.size:
             # Passages still ahead of the deciding robot itself are not an other's claim.
             planned = planned - np.isin(nodes, own)
@@ -182,13 +184,13 @@ def candidate_features(engine: ExplorationEngine, robot: int) -> tuple[np.ndarra
         radius = engine.gain_radius
         gap = np.sqrt(((cand_pos[:, None, :] - pos[goals][None, :, :]) ** 2).sum(axis=2)).min(axis=1)
         f[:, 8] = np.exp(-gap / radius)
-        at = np.array([engine._last_node[j] for j in others])
+        at = np.array([motion.last_node(j) for j in others])
         gap = np.sqrt(((cand_pos[:, None, :] - pos[at][None, :, :]) ** 2).sum(axis=2)).min(axis=1)
         f[:, 9] = np.exp(-gap / radius)
     centroid = _allowed_centroid(engine, robot)
     if centroid is not None:
         f[:, 10] = np.sqrt(((cand_pos - centroid) ** 2).sum(axis=1)) / tables.length_scale
-    heading = here - pos[engine._prev_node[robot]]
+    heading = here - pos[motion.previous_node(robot)]
     norm = math.hypot(heading[0], heading[1])
     if norm > 0:
         towards = cand_pos - here
@@ -219,21 +221,23 @@ def global_features(engine: ExplorationEngine, robot: int) -> np.ndarray:
     """
     nodes, _ = engine.candidates(robot)
     n = engine.num_nodes
+    coverage = engine.coverage
+    sg = engine.mode == "SG"
     out = np.zeros(NUM_GLOBAL_FEATURES, dtype=np.float32)
-    out[0] = engine._n_unexplored / n
-    if engine._sg:
-        out[1] = engine._region_left[robot] / max(int(engine._region_size[robot]), 1)
+    out[0] = coverage.n_unexplored / n
+    if sg:
+        out[1] = coverage.region_left[robot] / max(int(coverage.region_size[robot]), 1)
     else:
         out[1] = out[0]
-    out[2] = engine.time_s / engine._time_scale
+    out[2] = engine.time_s / engine.time_scale
     out[3] = nodes.size / engine.candidate_k
-    out[4] = sum(s == ACTIVE for s in engine._status) / engine.num_robots
+    out[4] = engine.motion.num_active / engine.num_robots
     centroid = _allowed_centroid(engine, robot)
     if centroid is not None:
-        gap = engine._positions[engine._node[robot]] - centroid
+        gap = engine.graph.positions[engine.motion.node(robot)] - centroid
         out[5] = math.hypot(gap[0], gap[1]) / engine.tables.length_scale
     out[6] = engine.speeds[robot] / engine.speeds.max()
-    out[7] = 1.0 if engine._sg else 0.0
+    out[7] = 1.0 if sg else 0.0
     tours = engine.tours
     route = None if tours is None else tours.routes[robot]
     if route:
@@ -243,7 +247,9 @@ def global_features(engine: ExplorationEngine, robot: int) -> np.ndarray:
 
 def _allowed_centroid(engine: ExplorationEngine, robot: int) -> np.ndarray | None:
     """Centroid (m) of the unexplored nodes ``robot`` may target; None when there are none."""
-    if engine._sg:
-        left = engine._region_left[robot]
-        return engine._region_sum[robot] / left if left else None
-    return engine._unexplored_sum / engine._n_unexplored if engine._n_unexplored else None
+    coverage = engine.coverage
+    if engine.mode == "SG":
+        left = coverage.region_left[robot]
+        return coverage.region_sum[robot] / left if left else None
+    left = coverage.n_unexplored
+    return coverage.unexplored_sum / left if left else None

@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from ppo_explorer.core.engine import ACTIVE, FAILED, IDLE, NO_NODES, NO_TIMES, ExplorationEngine
+from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.motion import SteeredMotion
 
 
 class ObservedEngine(ExplorationEngine):
@@ -27,24 +28,26 @@ class ObservedEngine(ExplorationEngine):
     :meth:`candidates` and the features of :mod:`ppo_explorer.core.features`.
     """
 
+    _motion_type = SteeredMotion
+
     def observe_time(self, time_s: float) -> None:
         """Set the clock to ``time_s`` if that is later (agent side: time as observed)."""
         if math.isfinite(time_s) and time_s > self.time_s:
             self.time_s = float(time_s)
-            self._cache = None
+            self._search.forget()
 
     def observe_explored(self, nodes, robot: int) -> int:
         """Mark ``nodes`` explored now, by ``robot`` (agent side); returns how many were new."""
         nodes = np.unique(np.asarray(nodes, dtype=np.int64))
         if nodes.size and (nodes[0] < 0 or nodes[-1] >= self.num_nodes):
             raise ValueError(f"nodes: not all in 0..{self.num_nodes - 1}")
-        nodes = nodes[self._unexplored[nodes]]
+        nodes = nodes[self.coverage.unexplored[nodes]]
         if nodes.size:
             self._new = []
             self._explore(nodes, np.full(nodes.size, self.time_s),
                           np.full(nodes.size, robot, dtype=np.int64))
             self._new = []
-            self._cache = None
+            self._search.forget()
         return int(nodes.size)
 
     def observe_unreachable(self, nodes, robot: int) -> int:
@@ -68,33 +71,13 @@ class ObservedEngine(ExplorationEngine):
         for value, name in ((node, "node"), (goal, "goal"), (previous, "previous")):
             if value is not None and not 0 <= value < self.num_nodes:
                 raise ValueError(f"{name}: {value} is not a node index (0..{self.num_nodes - 1})")
-        ptr, nodes = self._leg_ptr[robot], self._leg_nodes[robot]
-        if ptr < nodes.size:
-            self._planned[nodes[ptr:]] -= 1
-        self._leg_nodes[robot] = NO_NODES
-        self._leg_times[robot] = self._leg_cum[robot] = NO_TIMES
-        self._leg_ptr[robot] = 0
-        goal = node if goal is None else goal
-        if goal != node:
-            _, pred = self.tables.from_source(node)
-            path = self.tables.path(pred, node, goal)
-            self._leg_nodes[robot] = path
-            self._leg_times[robot] = np.full(path.size, math.inf)
-            self._leg_cum[robot] = np.cumsum(self.tables.edge_lengths(node, path))
-            self._planned[path] += 1
-        self._last_node[robot] = node
-        self._node[robot] = node if goal == node else goal
-        self._goal[robot] = goal
-        if previous is not None:
-            self._prev_node[robot] = previous
-        if active is not None and self._status[robot] != FAILED:
-            self._status[robot] = ACTIVE if active else IDLE
-        self._cache = None
+        self.motion.place(robot, node, goal, previous, active)
+        self._search.forget()
 
     def route(self, robot: int) -> np.ndarray:
         """Nodes ``robot`` still has to pass on its current leg, the goal last (empty
         when it stands at its goal): what an agent publishes as its plan."""
-        return self._leg_nodes[robot][self._leg_ptr[robot]:].copy()
+        return self.motion.leg_ahead(robot).copy()
 
     def observe_labels(self, labels) -> None:
         """New region owners (agent side, SG): entries < 0 keep the node's owner."""
@@ -103,17 +86,13 @@ class ObservedEngine(ExplorationEngine):
         labels = np.asarray(labels, dtype=np.int64)
         if labels.shape != (self.num_nodes,) or labels.max(initial=-1) >= self.num_robots:
             raise ValueError(f"labels: expected {self.num_nodes} robot indices < {self.num_robots}")
-        self._owner = np.where(labels >= 0, labels, self._owner)
-        self._rebuild_regions()
-        if self.tours is not None:
-            self.tours.invalidate()
-        self._cache = None
+        self._set_owners(np.where(labels >= 0, labels, self.coverage.owner))
 
     def region_left(self, robot: int) -> int:
         """Unexplored nodes ``robot`` may target (SG: of its region; OG: all)."""
-        return self._allowed_left(robot)
+        return self.coverage.allowed_left(robot)
 
     def region_todo(self, robot: int) -> np.ndarray:
         """Mask (n,) of the nodes ``robot`` may still target (SG: its region's unexplored
         ones; OG: every unexplored node); a copy."""
-        return (self._todo[robot] if self._sg else self._unexplored).copy()
+        return self.coverage.allowed(robot).copy()

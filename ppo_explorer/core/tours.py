@@ -61,24 +61,9 @@ def plan_tour(graph: MapGraph, tables: GraphTables, nodes: np.ndarray, source: i
 def tours_from_routes(routes) -> list[list[np.ndarray]]:
     """The offline planner's routes (:func:`~ppo_explorer.core.offline_planner.tsp_routes`,
     each starting with its start's own segment) as the tours :func:`plan_tour` returns
-    (that segment dropped), e.g. for :func:`attach_tours`' ``initial_routes``."""
+    (that segment dropped), e.g. for the ``initial_routes`` of
+    :meth:`~ppo_explorer.core.engine.ExplorationEngine.enable_tours`."""
     return [[segment for segment in route[1:] if segment.size] for route in routes]
-
-
-def attach_tours(engine, initial_routes=None, background=None) -> bool:
-    """Plan each robot's coverage tour in ``engine`` and put its next node into the
-    robot's candidates (SG only); ``initial_routes``: the tours of an earlier episode's
-    first decisions (:attr:`TourBook.first_routes`), kept at every reset;
-    ``background``: an executor to plan in (:class:`TourBook`). Returns whether tours
-    are on (False in OG mode)."""
-    if engine.mode != "SG":
-        return False
-    if engine.tours is None:
-        engine.tours = TourBook(engine.graph, engine.tables, engine.num_robots, seed=engine.seed,
-                                background=background)
-        engine.tours.reset(initial_routes)
-        engine._initial_tours, engine._cache = initial_routes, None
-    return True
 
 
 class TourBook:

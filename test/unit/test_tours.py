@@ -128,16 +128,18 @@ def test_a_tour_planned_in_the_background_is_used_once_ready_and_dropped_when_st
         robot = engine.next_decision()
         assert follow(engine, robot) == 0 and engine.tours.target[robot] is None   # planning
         pool.submit(lambda: None).result()        # the pool's one worker is done with the plan
-        engine._cache = None
+        engine.forget_candidates()
         assert follow(engine, robot) >= 0 and engine.tours.target[robot] is not None
         assert engine.tours.routes[robot] is not None
         other = 1 - robot
-        engine.tours.next_node(other, engine.robot_node(other), engine._todo[other],
+        engine.tours.next_node(other, engine.robot_node(other), engine.coverage.todo[other],
                                np.full(inst.num_nodes, np.inf))   # planning starts for it
         engine.tours.invalidate([other])            # its region changes meanwhile
         pool.submit(lambda: None).result()
         row = np.full(inst.num_nodes, np.inf)
-        assert engine.tours.next_node(other, engine.robot_node(other), engine._todo[other], row) is None
+        assert engine.tours.next_node(other, engine.robot_node(other),
+                                       engine.coverage.todo[other], row) is None
         assert engine.tours.routes[other] is None   # the stale tour was dropped, a new one planned
         pool.submit(lambda: None).result()
-        assert engine.tours.next_node(other, engine.robot_node(other), engine._todo[other], row) is not None
+        assert engine.tours.next_node(other, engine.robot_node(other),
+                                       engine.coverage.todo[other], row) is not None
