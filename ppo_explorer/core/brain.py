@@ -161,13 +161,10 @@ class AgentBrain:
             self._pending = (document, now)  # maybe for a map not received yet
             return False, f"map_id {map_id} is not the map held ({self.map_id})"
         names = [robot["name"] for robot in document["robots"]]
-        index = {node_id: i for i, node_id in enumerate(self.graph.node_ids)}
-        labels = np.full(self.graph.num_nodes, -1, dtype=np.int64)
-        for r, robot in enumerate(names):
-            for node_id in document["regions"][robot]:
-                if node_id not in index:
-                    return False, f"regions[{robot!r}]: node {node_id!r} is not in the map"
-                labels[index[node_id]] = r
+        try:
+            labels = allocation_labels(self.graph, names, document["regions"])
+        except ValueError as exc:
+            return False, str(exc)
         self.epoch = epoch
         self.gate.accept(document, now)
         if self.engine is not None and names == self.robots:
@@ -182,7 +179,7 @@ class AgentBrain:
         """Nodes explored (by ``robot``, default this one); returns how many were new here."""
         if self.graph is None:
             return 0
-        nodes = [self.graph.index_of(i) for i in node_ids if self._known(i)]
+        nodes = [self.graph.index_of(i) for i in node_ids if is_node(self.graph, i)]
         if robot is None or robot == self.name:
             for i in nodes:
                 self.own_explored.setdefault(self.graph.node_ids[i], None)
@@ -203,7 +200,7 @@ class AgentBrain:
         """
         if self.graph is None:
             return 0
-        nodes = np.array([self.graph.index_of(i) for i in node_ids if self._known(i)], dtype=np.int64)
+        nodes = np.array([self.graph.index_of(i) for i in node_ids if is_node(self.graph, i)], dtype=np.int64)
         nodes = nodes[~self._explored[nodes]] if nodes.size else nodes
         if robot is None or robot == self.name:
             for i in nodes.tolist():
@@ -224,8 +221,8 @@ class AgentBrain:
                 or progress["map_id"] != self.map_id):
             return
         self.on_explored(progress["explored"], name)
-        node = self._index(progress["node"])
-        goal = self._index(progress["goal"])
+        node = node_index(self.graph, progress["node"])
+        goal = node_index(self.graph, progress["goal"])
         self._peers[name] = (node, goal, progress["done"])
         self._place_peer(name)
 
@@ -247,7 +244,8 @@ class AgentBrain:
                 new += observe([ids[i] for i in nodes[owners == owner].tolist()], robot or "team")
         for name, entry in robots.items():
             if name != self.name and name in self.robots:
-                self._peers[name] = (self._index(entry["node"]), self._index(entry["goal"]), entry["done"])
+                self._peers[name] = (node_index(self.graph, entry["node"]),
+                                     node_index(self.graph, entry["goal"]), entry["done"])
                 self._place_peer(name)
         return new
 
@@ -274,12 +272,7 @@ class AgentBrain:
     def _give_up(self, goal: int, node: int) -> None:
         """``goal`` not reached in time, from ``node``: it is unreachable here, and so is
         what only it (and earlier give-ups) leads to (:func:`.goal_timeout.cut_off`)."""
-        mine = np.zeros(self.graph.num_nodes, dtype=bool)
-        mine[[self.graph.index_of(i) for i in self.own_unreachable]] = True
-        mine[goal] = True
-        behind = np.flatnonzero(cut_off(self.graph.adjacency, mine, node) & ~self._explored)
-        ids = self.graph.node_ids
-        self.on_unreachable([ids[goal]] + [ids[i] for i in behind.tolist()])
+        self.on_unreachable(given_up_ids(self.graph, goal, node, self.own_unreachable, self._explored))
 
     # ------------------------------------------------------------------ decisions
 
@@ -350,27 +343,60 @@ class AgentBrain:
     def _me(self) -> int:
         return self.robots.index(self.name)
 
-    def _known(self, node_id) -> bool:
-        try:
-            self.graph.index_of(node_id)
-        except (KeyError, TypeError):
-            return False
-        return True
-
-    def _index(self, node_id) -> int | None:
-        if node_id is None or not self._known(node_id):
-            return None
-        return self.graph.index_of(node_id)
-
     @property
     def pending(self) -> dict | None:
         """The allocation kept until its map arrives (None if none)."""
         return None if self._pending is None else self._pending[0]
 
     @property
+    def labels(self):
+        return self._labels
+
+    @property
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())
+
+
+def allocation_labels(graph: MapGraph, names: list[str], regions: dict) -> np.ndarray:
+    """Robot index (into ``names``) per node of ``graph`` from an allocation's ``regions``
+    (robot name -> node ids); -1 for a node in no region. Raises ValueError for a node id
+    that is not in ``graph``."""
+    index = {node_id: i for i, node_id in enumerate(graph.node_ids)}
+    labels = np.full(graph.num_nodes, -1, dtype=np.int64)
+    for r, robot in enumerate(names):
+        for node_id in regions[robot]:
+            if node_id not in index:
+                raise ValueError(f"regions[{robot!r}]: node {node_id!r} is not in the map")
+            labels[index[node_id]] = r
+    return labels
+
+
+def given_up_ids(graph: MapGraph, goal: int, node: int, given_up, explored: np.ndarray) -> list:
+    """Node ids unreachable once ``goal`` is given up from ``node``: ``goal`` and the
+    unexplored nodes that only it and the earlier give-ups (node ids ``given_up``) lead to."""
+    mine = np.zeros(graph.num_nodes, dtype=bool)
+    mine[[graph.index_of(i) for i in given_up]] = True
+    mine[goal] = True
+    behind = np.flatnonzero(cut_off(graph.adjacency, mine, node) & ~explored)
+    ids = graph.node_ids
+    return [ids[goal]] + [ids[i] for i in behind.tolist()]
+
+
+def is_node(graph: MapGraph, node_id) -> bool:
+    """Whether ``node_id`` (from a message: any value) is a node id of ``graph``."""
+    try:
+        graph.index_of(node_id)
+    except (KeyError, TypeError):
+        return False
+    return True
+
+
+def node_index(graph: MapGraph, node_id) -> int | None:
+    """The index of ``node_id`` in ``graph``; None for None or an id not in it."""
+    if node_id is None or not is_node(graph, node_id):
+        return None
+    return graph.index_of(node_id)
 
 
 class VictimOutbox:

@@ -439,72 +439,115 @@ def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(), sensor
     """
     tables = GraphTables(graph) if tables is None else tables
     ledger = VictimLedger(tables, victims, sensor_radius)  # checks them before the mission
-    n = graph.num_nodes
     starts = np.asarray(starts, dtype=np.int64)
     k = starts.size
     speeds = np.broadcast_to(np.asarray(speeds, dtype=np.float64), (k,))
     if len(routes) != k:
         raise ValueError(f"routes: {len(routes)} routes for {k} robots")
     routes = [[np.atleast_1d(np.asarray(seg, dtype=np.int64)) for seg in route] for route in routes]
-    explored_at = np.full(n, np.inf)
-    explored_by = np.full(n, -1, dtype=np.int64)
-    for r in range(k - 1, -1, -1):  # a shared start goes to the lowest index
-        explored_at[starts[r]] = 0.0
-        explored_by[starts[r]] = r
-    legs: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(k)]
-    ptr = [0] * k
-    node = starts.tolist()
-    idle = [False] * k
-    heap = [(0.0, r) for r in range(k)]
-    heapq.heapify(heap)
-    makespan = math.inf
-    left = int(np.isinf(explored_at).sum())
-    spacing = tables.spacing
-    decisions = 0
-    while heap:
-        t, r = heapq.heappop(heap)
-        if t >= makespan:
-            break
-        route = routes[r]
-        while ptr[r] < len(route) and not (explored_at[route[ptr[r]]] > t).any():
-            ptr[r] += 1
-        if ptr[r] == len(route):
-            idle[r] = True
-            continue
-        segment = route[ptr[r]]
-        targets = segment[explored_at[segment] > t]
-        source = node[r]
-        if tables.dense:
-            dist, pred = tables.from_source(source)
-        else:
-            gap = np.hypot(*(graph.positions[targets] - graph.positions[source]).T).min()
-            limit = 2.0 * float(gap) + 2.0 * spacing
-            while True:
-                dist, pred = tables.from_source(source, limit)
-                if np.isfinite(dist[targets]).any():
-                    break
-                limit *= 4.0
+    run = _RouteRun(graph, tables, starts, speeds)
+    run.follow(routes)
+    complete = bool(np.isfinite(run.explored_at).all())
+    end = run.makespan if complete else math.inf
+    paths, path_times, lengths = _reached_paths(starts, run.legs, end)
+    ledger.replay(run.explored_at, run.explored_by)
+    return MissionResult(
+        makespan_s=end,
+        complete=complete,
+        decisions=run.decisions,
+        victim_found_at_s=ledger.found_at_s,
+        victim_found_by=ledger.found_by,
+        robot_paths=tuple(paths),
+        robot_path_times_s=tuple(path_times),
+        path_length_m=np.array(lengths),
+        node_explored_at_s=run.explored_at,
+        node_explored_by=run.explored_by,
+        robot_status=tuple("idle" if idle else "active" for idle in run.idle),
+    )
+
+
+class _RouteRun:
+    """The event loop of :func:`follow_routes`: robots leave their node in time order, each
+    for the nearest unexplored node of its current segment; a node is explored at its
+    earliest passage (simultaneous: the lower robot index)."""
+
+    def __init__(self, graph: MapGraph, tables: GraphTables, starts: np.ndarray, speeds: np.ndarray):
+        self.graph, self.tables, self.speeds = graph, tables, speeds
+        n, k = graph.num_nodes, starts.size
+        self.explored_at = np.full(n, np.inf)
+        self.explored_by = np.full(n, -1, dtype=np.int64)
+        for r in range(k - 1, -1, -1):  # a shared start goes to the lowest index
+            self.explored_at[starts[r]] = 0.0
+            self.explored_by[starts[r]] = r
+        #: Per robot, its legs: (path, times (s), cumulative lengths (m)).
+        self.legs: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(k)]
+        self.node = starts.tolist()
+        self.idle = [False] * k
+        self.makespan = math.inf
+        self.decisions = 0
+        self.left = int(np.isinf(self.explored_at).sum())
+
+    def follow(self, routes: list) -> None:
+        """Run the robots along ``routes`` until every node is explored or the routes end."""
+        k = len(routes)
+        ptr = [0] * k
+        explored_at = self.explored_at
+        heap = [(0.0, r) for r in range(k)]
+        heapq.heapify(heap)
+        while heap:
+            t, r = heapq.heappop(heap)
+            if t >= self.makespan:
+                break
+            route = routes[r]
+            while ptr[r] < len(route) and not (explored_at[route[ptr[r]]] > t).any():
+                ptr[r] += 1
+            if ptr[r] == len(route):
+                self.idle[r] = True
+                continue
+            segment = route[ptr[r]]
+            heapq.heappush(heap, (self._leg(r, t, segment[explored_at[segment] > t]), r))
+
+    def _leg(self, r: int, t: float, targets: np.ndarray) -> float:
+        """Robot ``r`` leaves at ``t`` (s) for the nearest of ``targets``; returns its arrival (s)."""
+        tables = self.tables
+        source = self.node[r]
+        dist, pred = self._search(source, targets)
         # Nearest first, ties to the lower index: the engine's candidate order.
         goal = int(targets[np.lexsort((targets, dist[targets]))[0]])
         path = tables.path(pred, source, goal)
         cum = np.cumsum(tables.edge_lengths(source, path))
-        times = t + cum / speeds[r]
-        before = explored_at[path]
-        earlier = (times < before) | ((times == before) & (r < explored_by[path]))
-        left -= int(np.isinf(before[earlier]).sum())
-        explored_at[path[earlier]] = times[earlier]
-        explored_by[path[earlier]] = r
-        legs[r].append((path, times, cum))
-        node[r] = goal
-        decisions += 1
-        if left == 0:  # later legs may still explore some nodes earlier: keep the max current
-            makespan = float(explored_at.max())
-        heapq.heappush(heap, (float(times[-1]), r))
+        times = t + cum / self.speeds[r]
+        before = self.explored_at[path]
+        earlier = (times < before) | ((times == before) & (r < self.explored_by[path]))
+        self.left -= int(np.isinf(before[earlier]).sum())
+        self.explored_at[path[earlier]] = times[earlier]
+        self.explored_by[path[earlier]] = r
+        self.legs[r].append((path, times, cum))
+        self.node[r] = goal
+        self.decisions += 1
+        if self.left == 0:  # later legs may still explore some nodes earlier: keep the max current
+            self.makespan = float(self.explored_at.max())
+        return float(times[-1])
 
-    complete = bool(np.isfinite(explored_at).all())
-    end = makespan if complete else math.inf
+    def _search(self, source: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances and predecessors from ``source`` reaching at least one of ``targets``."""
+        tables = self.tables
+        if tables.dense:
+            return tables.from_source(source)
+        positions = self.graph.positions
+        gap = np.hypot(*(positions[targets] - positions[source]).T).min()
+        limit = 2.0 * float(gap) + 2.0 * tables.spacing
+        while True:
+            dist, pred = tables.from_source(source, limit)
+            if np.isfinite(dist[targets]).any():
+                return dist, pred
+            limit *= 4.0
+
+
+def _reached_paths(starts: np.ndarray, legs: list, end: float) -> tuple[list, list, list]:
+    """Per robot: the nodes its ``legs`` reach by ``end`` (s), their times, the length (m)."""
     paths, path_times, lengths = [], [], []
-    for r in range(k):
+    for r in range(starts.size):
         nodes, stamps, length = [np.array([starts[r]])], [np.array([0.0])], 0.0
         for path, times, cum in legs[r]:
             reached = int(np.searchsorted(times, end, side="right"))
@@ -517,17 +560,4 @@ def follow_routes(graph: MapGraph, starts, speeds, routes, *, victims=(), sensor
         paths.append(np.concatenate(nodes))
         path_times.append(np.concatenate(stamps))
         lengths.append(length)
-    ledger.replay(explored_at, explored_by)
-    return MissionResult(
-        makespan_s=end,
-        complete=complete,
-        decisions=decisions,
-        victim_found_at_s=ledger.found_at_s,
-        victim_found_by=ledger.found_by,
-        robot_paths=tuple(paths),
-        robot_path_times_s=tuple(path_times),
-        path_length_m=np.array(lengths),
-        node_explored_at_s=explored_at,
-        node_explored_by=explored_by,
-        robot_status=tuple("idle" if idle[r] else "active" for r in range(k)),
-    )
+    return paths, path_times, lengths
