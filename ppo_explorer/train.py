@@ -46,7 +46,8 @@ graphs, grids with obstacles, building floor plans), 1 to 4 robots, OG and SG.
 Outputs (in ``--out``)
 ----------------------
 ``log.csv`` (one row per update: returns, makespan ratios, losses, approx_kl,
-clip fraction, explained variance, steps/s, validation ratio), ``learning_curve.png``,
+clip fraction, explained variance, steps/s, validation ratio;
+:mod:`ppo_explorer.train_log`), ``learning_curve.png``,
 with ``--tensorboard DIR`` TensorBoard event files of the same columns in ``DIR``
 (:mod:`ppo_explorer.train_board`), ``checkpoint.pt`` (model, optimiser, RNG states,
 counters; ``--resume`` continues from it), ``best.pt`` / ``final.pt`` (exported
@@ -62,7 +63,6 @@ in docs/TRAINING.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
@@ -82,26 +82,17 @@ from ppo_explorer.core.baselines import TourFollower
 from ppo_explorer.core.engine import DEFAULT_CANDIDATE_K, ExplorationEngine
 from ppo_explorer.core.features import (
     CANDIDATE_FEATURES,
-    NUM_CANDIDATE_FEATURES,
-    NUM_GLOBAL_FEATURES,
     candidate_features,
     global_features,
 )
 from ppo_explorer.core.instances import ALL_FAMILIES, FAMILIES, SEED_RANGES, Instance, make_instance
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
-from ppo_explorer.train_board import BoardWriter
+from ppo_explorer.train_log import TrainingLog
 from ppo_explorer.train_plots import plot_learning_curve
+from ppo_explorer.train_rollout import Rollout, compute_gae
 
 #: Column of the ``tour_next`` feature: the tour-keeping term's target.
 TOUR_NEXT_COLUMN = CANDIDATE_FEATURES.index("tour_next")
-
-LOG_FIELDS = (
-    "update", "global_step", "wall_s", "steps_per_s", "stage", "learning_rate",
-    "episodes", "episode_return", "makespan_over_bound", "makespan_over_greedy",
-    "policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance",
-    "epochs_run", "val_makespan_over_planner",
-)
-
 
 @dataclass
 class Stage:
@@ -199,35 +190,6 @@ class TrainConfig:
 
 
 # --------------------------------------------------------------------------- GAE
-
-def compute_gae(rewards: np.ndarray, values: np.ndarray, terminals: np.ndarray,
-                last_values: np.ndarray, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """Generalised advantage estimation (Schulman et al., 2016).
-
-    Parameters
-    ----------
-    rewards, values, terminals : ndarray, shape (T, N)
-        Reward of step t, value of its observation, and whether the episode ended
-        with that step (then nothing after it is bootstrapped).
-    last_values : ndarray, shape (N,)
-        Value of the observation after the last step (used unless it ended an episode).
-
-    Returns
-    -------
-    advantages, returns : ndarray, shape (T, N)
-        ``returns = advantages + values`` (the value targets).
-    """
-    steps = rewards.shape[0]
-    advantages = np.zeros_like(rewards, dtype=np.float64)
-    running = np.zeros(rewards.shape[1:], dtype=np.float64)
-    for t in reversed(range(steps)):
-        next_values = last_values if t == steps - 1 else values[t + 1]
-        alive = 1.0 - terminals[t]
-        delta = rewards[t] + gamma * next_values * alive - values[t]
-        running = delta + gamma * lam * alive * running
-        advantages[t] = running
-    return advantages, advantages + values
-
 
 def explained_variance(predicted: np.ndarray, target: np.ndarray) -> float:
     """1 - Var(target - predicted) / Var(target); nan when the target is constant."""
@@ -435,6 +397,35 @@ class Trainer:
     # ------------------------------------------------------------ PPO
 
     def run(self) -> dict:
+        """Train (behaviour cloning first, then PPO updates) and write the outputs; returns
+        the last update's log row."""
+        cfg = self.config
+        validation, begin = self._prepare()
+        envs = [TeamEnv(self.pool, cfg.candidate_k) for _ in range(cfg.num_envs)]
+        obs = [env.reset() for env in envs]
+        rollout = Rollout(cfg.rollout_steps, cfg.num_envs, cfg.candidate_k)
+        log_path = self.out / "log.csv"
+        log = TrainingLog(log_path, append=cfg.resume and log_path.exists(), tensorboard=cfg.tensorboard,
+                          total=cfg.num_updates, initial=self.update, quiet=cfg.quiet)
+        row: dict = {}
+        try:
+            while self.update < cfg.num_updates:
+                obs, row = self._update(envs, obs, rollout, validation, begin)
+                log.write(row, self.best_val)
+                if self.update % cfg.checkpoint_every == 0:
+                    self.save_checkpoint()
+        finally:
+            log.close()
+        self.save_checkpoint()
+        self.export("final.pt")
+        if not (self.out / "best.pt").exists():
+            self.export("best.pt")
+        plot_learning_curve(log_path, self.out / "learning_curve.png")
+        return row
+
+    def _prepare(self) -> tuple[list[Instance], float]:
+        """Resume if asked, write ``config.json``, clone the planner if not done yet; returns
+        the validation instances and the run's start on the ``perf_counter`` clock."""
         cfg = self.config
         if cfg.resume:
             self.load_checkpoint()
@@ -446,105 +437,88 @@ class Trainer:
         if cfg.bc_decisions and not self.bc_done:
             accuracy = self.behaviour_cloning()
             self._say(f"behaviour cloning: {cfg.bc_decisions} planner decisions, accuracy {accuracy:.3f}")
+        return validation, begin
 
-        envs = [TeamEnv(self.pool, cfg.candidate_k) for _ in range(cfg.num_envs)]
-        obs = [env.reset() for env in envs]
-        T, N, K = cfg.rollout_steps, cfg.num_envs, cfg.candidate_k
-        buf_cand = np.zeros((T, N, K, NUM_CANDIDATE_FEATURES), dtype=np.float32)
-        buf_mask = np.zeros((T, N, K), dtype=bool)
-        buf_glob = np.zeros((T, N, NUM_GLOBAL_FEATURES), dtype=np.float32)
-        buf_act = np.zeros((T, N), dtype=np.int64)
-        buf_logp = np.zeros((T, N), dtype=np.float32)
-        buf_val = np.zeros((T, N), dtype=np.float32)
-        buf_rew = np.zeros((T, N), dtype=np.float64)
-        buf_term = np.zeros((T, N), dtype=np.float64)
+    def _update(self, envs: list[TeamEnv], obs: list, rollout: Rollout, validation: list[Instance],
+                begin: float) -> tuple[list, dict]:
+        """One PPO update: the curriculum's stage and the learning rate, a rollout, the
+        update itself, validation when due; returns the observations to go on from and the
+        update's log row."""
+        cfg = self.config
+        self.update += 1
+        stage = cfg.stage_at(self.update)
+        if stage != self.pool.stage:
+            self.pool.set_stage(stage)
+            obs = [env.reset() for env in envs]
+        lr = cfg.learning_rate * (1.0 - (self.update - 1) / cfg.num_updates if cfg.anneal_lr else 1.0)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        tick = time.perf_counter()
+        episodes = self._collect(envs, obs, rollout)
+        advantages, returns = self._advantages(obs, rollout)
+        self.global_step += rollout.steps
+        stats = self._ppo_update(advantages, returns, rollout.cand, rollout.mask, rollout.glob,
+                                 rollout.act, rollout.logp, rollout.val)
+        self.pool.refresh()
+        elapsed = time.perf_counter() - tick
+        self.wall_s = time.perf_counter() - begin
+        val = self._validate(validation)
+        row = {
+            "update": self.update, "global_step": self.global_step,
+            "wall_s": round(self.wall_s, 2), "steps_per_s": round(rollout.steps / elapsed, 1),
+            "stage": stage, "learning_rate": lr, "episodes": len(episodes),
+            "episode_return": _mean(e["return"] for e in episodes),
+            "makespan_over_bound": _mean(e["over_bound"] for e in episodes),
+            "makespan_over_greedy": _mean(e["over_greedy"] for e in episodes),
+            **stats, "val_makespan_over_planner": val,
+        }
+        return obs, row
 
-        log_path = self.out / "log.csv"
-        log_file = log_path.open("a" if cfg.resume and log_path.exists() else "w", newline="")
-        writer = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
-        if log_file.tell() == 0:
-            writer.writeheader()
-        board = BoardWriter(cfg.tensorboard) if cfg.tensorboard else None
-        bar = tqdm(total=cfg.num_updates, initial=self.update, desc="ppo", unit="update",
-                   disable=cfg.quiet, dynamic_ncols=True)
-        row: dict = {}
-        try:
-            while self.update < cfg.num_updates:
-                self.update += 1
-                stage = cfg.stage_at(self.update)
-                if stage != self.pool.stage:
-                    self.pool.set_stage(stage)
-                    obs = [env.reset() for env in envs]
-                lr = cfg.learning_rate * (1.0 - (self.update - 1) / cfg.num_updates if cfg.anneal_lr else 1.0)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = lr
-                tick = time.perf_counter()
-                episodes = []
-                for t in range(T):
-                    for i, (cand, mask, glob) in enumerate(obs):
-                        buf_cand[t, i], buf_mask[t, i], buf_glob[t, i] = cand, mask, glob
-                    with torch.no_grad():
-                        action, logp, _, value = self.policy.get_action_and_value(
-                            torch.from_numpy(buf_cand[t]), torch.from_numpy(buf_mask[t]),
-                            torch.from_numpy(buf_glob[t]))
-                    buf_act[t], buf_logp[t], buf_val[t] = action.numpy(), logp.numpy(), value.numpy()
-                    for i, env in enumerate(envs):
-                        reward, done, summary = env.step(int(buf_act[t, i]))
-                        buf_rew[t, i], buf_term[t, i] = reward, float(done)
-                        if done:
-                            episodes.append(summary)
-                            obs[i] = env.reset()
-                        else:
-                            obs[i] = env.observe()
-                with torch.no_grad():
-                    last_values = self.policy.get_value(
-                        torch.from_numpy(np.stack([o[0] for o in obs])),
-                        torch.from_numpy(np.stack([o[1] for o in obs])),
-                        torch.from_numpy(np.stack([o[2] for o in obs]))).numpy()
-                advantages, returns = compute_gae(buf_rew, buf_val.astype(np.float64), buf_term,
-                                                  last_values.astype(np.float64), cfg.gamma, cfg.gae_lambda)
-                self.global_step += T * N
-                stats = self._ppo_update(advantages, returns, buf_cand, buf_mask, buf_glob,
-                                         buf_act, buf_logp, buf_val)
-                self.pool.refresh()
-                elapsed = time.perf_counter() - tick
-                self.wall_s = time.perf_counter() - begin
+    def _collect(self, envs: list[TeamEnv], obs: list, rollout: Rollout) -> list[dict]:
+        """Fill ``rollout`` with the policy's steps in ``envs`` from ``obs`` (updated in place:
+        an environment whose mission ended starts the next); returns the ended missions'
+        summaries."""
+        episodes = []
+        for t in range(rollout.cand.shape[0]):
+            for i, (cand, mask, glob) in enumerate(obs):
+                rollout.cand[t, i], rollout.mask[t, i], rollout.glob[t, i] = cand, mask, glob
+            with torch.no_grad():
+                action, logp, _, value = self.policy.get_action_and_value(
+                    torch.from_numpy(rollout.cand[t]), torch.from_numpy(rollout.mask[t]),
+                    torch.from_numpy(rollout.glob[t]))
+            rollout.act[t], rollout.logp[t], rollout.val[t] = action.numpy(), logp.numpy(), value.numpy()
+            for i, env in enumerate(envs):
+                reward, done, summary = env.step(int(rollout.act[t, i]))
+                rollout.rew[t, i], rollout.term[t, i] = reward, float(done)
+                if done:
+                    episodes.append(summary)
+                    obs[i] = env.reset()
+                else:
+                    obs[i] = env.observe()
+        return episodes
 
-                val = float("nan")
-                if cfg.eval_every and (self.update % cfg.eval_every == 0 or self.update == cfg.num_updates):
-                    val = float(np.mean(evaluate_policy(self.policy, validation, cfg.candidate_k)))
-                    if val < self.best_val:
-                        self.best_val = val
-                        self.export("best.pt", {"validation_makespan_over_planner": val})
-                row = {
-                    "update": self.update, "global_step": self.global_step,
-                    "wall_s": round(self.wall_s, 2), "steps_per_s": round(T * N / elapsed, 1),
-                    "stage": stage, "learning_rate": lr, "episodes": len(episodes),
-                    "episode_return": _mean(e["return"] for e in episodes),
-                    "makespan_over_bound": _mean(e["over_bound"] for e in episodes),
-                    "makespan_over_greedy": _mean(e["over_greedy"] for e in episodes),
-                    **stats, "val_makespan_over_planner": val,
-                }
-                writer.writerow(row)
-                log_file.flush()
-                if board is not None:
-                    board.write(row)
-                bar.update(1)
-                bar.set_postfix(stage=stage, over_greedy=f"{row['makespan_over_greedy']:.3f}",
-                                val=f"{self.best_val:.3f}", kl=f"{stats['approx_kl']:.4f}")
-                if self.update % cfg.checkpoint_every == 0:
-                    self.save_checkpoint()
-        finally:
-            bar.close()
-            log_file.close()
-            if board is not None:
-                board.close()
-        self.save_checkpoint()
-        self.export("final.pt")
-        if not (self.out / "best.pt").exists():
-            self.export("best.pt")
-        plot_learning_curve(log_path, self.out / "learning_curve.png")
-        return row
+    def _advantages(self, obs: list, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        """GAE advantages and returns of ``rollout``, bootstrapped from the values of ``obs``."""
+        cfg = self.config
+        with torch.no_grad():
+            last_values = self.policy.get_value(
+                torch.from_numpy(np.stack([o[0] for o in obs])),
+                torch.from_numpy(np.stack([o[1] for o in obs])),
+                torch.from_numpy(np.stack([o[2] for o in obs]))).numpy()
+        return compute_gae(rollout.rew, rollout.val.astype(np.float64), rollout.term,
+                           last_values.astype(np.float64), cfg.gamma, cfg.gae_lambda)
+
+    def _validate(self, validation: list[Instance]) -> float:
+        """The validation ratio when due (every ``eval_every`` updates and at the last; NaN
+        otherwise); a new best is exported as ``best.pt``."""
+        cfg = self.config
+        val = float("nan")
+        if cfg.eval_every and (self.update % cfg.eval_every == 0 or self.update == cfg.num_updates):
+            val = float(np.mean(evaluate_policy(self.policy, validation, cfg.candidate_k)))
+            if val < self.best_val:
+                self.best_val = val
+                self.export("best.pt", {"validation_makespan_over_planner": val})
+        return val
 
     def _ppo_update(self, advantages, returns, cand, mask, glob, actions, logps, values) -> dict:
         cfg = self.config

@@ -6,8 +6,9 @@ import math
 import numpy as np
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from ppo_explorer.train import LOG_FIELDS, main
+from ppo_explorer.train import main
 from ppo_explorer.train_board import scalars
+from ppo_explorer.train_log import LOG_FIELDS
 
 TINY = ["--total-steps", "256", "--num-envs", "2", "--rollout-steps", "32", "--bc-decisions", "100",
         "--pool-size", "3", "--pool-refresh", "1", "--eval-every", "2", "--eval-instances", "2",
