@@ -33,7 +33,7 @@ DEFAULT_CANDIDATE_K = 16
 #: Default local-gain radius in node spacings.
 GAIN_RADIUS_SPACINGS = 2.5
 
-OnIdle = Callable[["EngineState", int, str], None]
+OnIdle = Callable[["ExplorationEngine", int, str], None]
 
 
 class EngineState:
