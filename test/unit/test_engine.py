@@ -456,3 +456,29 @@ def test_bad_input_is_refused_with_the_field_named():
     run_mission(engine, greedy)
     with pytest.raises(RuntimeError, match="mission is over"):
         engine.step(0)
+
+
+def test_the_state_views_are_read_only_and_follow_the_mission():
+    """The features read the engine through ``coverage`` and ``motion``: views that cannot
+    be written through, yet show every change the engine makes (no copies)."""
+    g = y_graph()
+    engine = ExplorationEngine(g, starts=[0, 0], speeds=[1.0, 0.3], mode="SG",
+                               labels=[0, 0, 0, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0])
+    coverage, motion = engine.coverage, engine.motion
+    views = (coverage.explored, coverage.unexplored, coverage.explored_at, coverage.gain_left,
+             coverage.explored_neighbours, coverage.region_left, coverage.region_sum, coverage.todo,
+             coverage.owner, coverage.unexplored_sum, coverage.gain_total, motion.planned)
+    for view in views:
+        with pytest.raises(ValueError):
+            view[...] = 0
+    gain_left, planned = coverage.gain_left, motion.planned
+    before, left = gain_left.copy(), coverage.n_unexplored
+    engine.step(0)
+    while coverage.n_unexplored == left:   # the other robot decides at t = 0 too
+        engine.step(0)
+    assert gain_left is coverage.gain_left and (gain_left <= before).all() and (gain_left < before).any()
+    aheads = [motion.leg_ahead(r) for r in range(2)]
+    assert planned.sum() == sum(ahead.size for ahead in aheads) > 0
+    assert not any(ahead.flags.writeable for ahead in aheads)
+    assert coverage.n_unexplored == int(coverage.unexplored.sum())
+    assert coverage.region_left.tolist() == [int(coverage.todo[r].sum()) for r in range(2)]
