@@ -33,7 +33,8 @@ DEFAULT_CANDIDATE_K = 16
 #: Default local-gain radius in node spacings.
 GAIN_RADIUS_SPACINGS = 2.5
 
-OnIdle = Callable[["ExplorationEngine", int, str], None]
+#: ``on_idle(engine, robot, reason)``; the engine is an ExplorationEngine (or one of its faces).
+OnIdle = Callable[["EngineState", int, str], None]
 
 
 class EngineState:

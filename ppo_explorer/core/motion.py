@@ -110,7 +110,7 @@ class TeamMotion:
 
     def leg_ahead(self, robot: int) -> np.ndarray:
         """Nodes ``robot`` still has to pass on its current leg, the goal last (read-only)."""
-        return read_only(self._leg_nodes[robot][self._leg_ptr[robot]:])
+        return self._leg_nodes[robot][self._leg_ptr[robot]:]
 
     def is_moving(self, robot: int) -> bool:
         """Whether ``robot`` still has nodes ahead on its current leg."""
@@ -206,7 +206,9 @@ class TeamMotion:
 
     def begin_leg(self, robot: int, nodes: np.ndarray, times: np.ndarray, cum: np.ndarray,
                   start_s: float) -> None:
-        """``robot`` travels ``nodes``, reaching them at ``times`` (s), ``cum`` (m) along."""
+        """``robot`` travels ``nodes``, reaching them at ``times`` (s), ``cum`` (m) along;
+        ``nodes`` becomes read-only (:meth:`leg_ahead` hands out slices of it)."""
+        nodes.flags.writeable = False
         self._leg_nodes[robot], self._leg_times[robot], self._leg_cum[robot] = nodes, times, cum
         self._leg_ptr[robot] = 0
         self._leg_start[robot] = start_s
@@ -357,6 +359,7 @@ class SteeredMotion(TeamMotion):
         if goal != node:
             _, pred = self._tables.from_source(node)
             path = self._tables.path(pred, node, goal)
+            path.flags.writeable = False
             self._leg_nodes[robot] = path
             self._leg_times[robot] = np.full(path.size, math.inf)
             self._leg_cum[robot] = np.cumsum(self._tables.edge_lengths(node, path))
