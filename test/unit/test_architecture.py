@@ -288,8 +288,9 @@ def _parsed(**sources: str) -> dict[str, ast.AST]:
 
 
 def test_each_rule_fails_on_a_planted_breach():
-    upward = import_graph(_parsed(spectral_allocator__core__graph="import spectral_allocator.nodes.coordinator\n",
-                                  spectral_allocator__nodes__coordinator=""))
+    upward = import_graph(_parsed(
+        spectral_allocator__core__graph="import spectral_allocator.nodes.coordinator\n",
+        spectral_allocator__nodes__coordinator=""))
     assert upward_imports(upward) == [
         "spectral_allocator.core.graph (spectral_allocator.core) imports "
         "spectral_allocator.nodes.coordinator (nodes)"]
@@ -332,7 +333,8 @@ def test_the_private_rule_fails_on_planted_breaches():
     own = ("class T(Base):\n    def __init__(self):\n        self._ids = {}\n"
            "    def carry(self, old):\n        return old._ids, self._base, super()._x, other._x\n")
     assert private_reads(_parsed(m=own)) == ["m:5 reads other._x"]
-    assert private_reads(_parsed(m="class C:\n    __slots__ = ()\n    def f(self):\n        return self.__class__\n")) == []
+    dunder = "class C:\n    __slots__ = ()\n    def f(self):\n        return self.__class__\n"
+    assert private_reads(_parsed(m=dunder)) == []
 
 
 def test_the_copy_rule_fails_on_a_planted_breach():
