@@ -352,16 +352,19 @@ class AgentBrain:
     def labels(self) -> np.ndarray | None:
         """Each node's region in the allocation held (an index into :attr:`robots`),
         read-only; None before an allocation of this map."""
-        if self._labels is None:
-            return None
-        view = self._labels.view()
-        view.flags.writeable = False
-        return view
+        return None if self._labels is None else read_only(self._labels)
 
     @property
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())
+
+
+def read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that refuses writes (the array itself stays writeable)."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
 
 
 def allocation_labels(graph: MapGraph, names: list[str], regions: dict) -> np.ndarray:
