@@ -23,15 +23,21 @@ lint: venv
 	$(PY) -m ppo_explorer.reference --check
 
 # Lint and tests both run, so one run reports every failure; either failing fails.
+# The suite runs on TEST_WORKERS processes (pytest-xdist; "auto": one per core): the
+# process tests in one group on one worker, the in-process tests on all (test/conftest.py).
+# The slowest tests' durations end the report.
+TEST_WORKERS ?= auto
+PYTEST_PARALLEL := -n $(TEST_WORKERS) --dist loadgroup --durations=25
+
 test: venv
 	@status=0; \
 	echo "+ $(RUFF) check ."; $(RUFF) check . || status=1; \
-	echo "+ $(PY) -m pytest -q"; $(PY) -m pytest -q || status=1; \
+	echo "+ $(PY) -m pytest -q $(PYTEST_PARALLEL)"; $(PY) -m pytest -q $(PYTEST_PARALLEL) || status=1; \
 	exit $$status
 
 # One group of the suite (docs/ARCHITECTURE.md): pure units, in-process nodes, processes.
 test-unit test-node test-system: venv
-	$(PY) -m pytest -q test/$(@:test-%=%)
+	$(PY) -m pytest -q $(PYTEST_PARALLEL) test/$(@:test-%=%)
 
 # The full mission over DDS: world, coordinator and 4 agents as separate processes on
 # the shipped office map; writes out/demo/report.json and out/demo/mission.png.

@@ -47,6 +47,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- The tests run the benchmarks' smoke mode, which compares with these peers. -->
   <test_depend>python3-sklearn</test_depend>

@@ -62,6 +62,8 @@ TEST_REQUIRES = [
     "pytest",
     # A per-test ceiling (setup.cfg's timeout): a hung test fails by name, the run goes on.
     "pytest-timeout",
+    # make test runs the suite on one worker per core (test/conftest.py groups the process tests).
+    "pytest-xdist>=3.2",
     "hypothesis",
     "ruff",
     "colcon-core",

@@ -187,3 +187,20 @@ def ros(monkeypatch, domain_id):
         yield harness
     finally:
         harness.close()
+
+
+#: Tests under this folder start processes (missions of six nodes, namespaces, colcon):
+#: run in parallel (pytest-xdist, ``make test``) they share one worker, in the order they
+#: were collected, so that two whole missions never compete for the machine's cores
+#: while the in-process tests run beside them on the other workers.
+PROCESS_TESTS = Path(__file__).resolve().parent / "system"
+
+
+def pytest_collection_modifyitems(config, items):
+    # The process tests first: the worker that takes their group starts on its long
+    # queue at once, and the short in-process tests fill the other workers meanwhile.
+    # A stable sort: within each part the collection order stays.
+    items.sort(key=lambda item: PROCESS_TESTS not in Path(str(item.path)).parents)
+    for item in items:
+        if PROCESS_TESTS in Path(str(item.path)).parents:
+            item.add_marker(pytest.mark.xdist_group("processes"))
