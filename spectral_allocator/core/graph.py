@@ -126,6 +126,18 @@ class MapGraph:
         """Internal index of an external node id; ``KeyError`` if unknown."""
         return self._index[node_id]
 
+    def has_node(self, node_id) -> bool:
+        """Whether ``node_id`` is an external node id of this graph (any hashable; never raises)."""
+        try:
+            return node_id in self._index
+        except TypeError:   # unhashable: no node's id
+            return False
+
+    def nearest_nodes(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, index) of the node closest to each of the points ((k, 2) array, metres)."""
+        distance, index = self._position_tree.query(np.asarray(points, dtype=float).reshape(-1, 2))
+        return np.asarray(distance), np.asarray(index, dtype=np.int64)
+
     def edge_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u, v, weight) arrays of the undirected edges, u < v, internal indices.
 

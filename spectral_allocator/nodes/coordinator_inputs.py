@@ -32,6 +32,7 @@ import traceback
 
 from std_msgs.msg import String
 
+from spectral_allocator.core.mission_errors import Implausible, Stale
 from spectral_allocator.ros.batched import (
     AGENT_HEARTBEAT_HZ,
     AGENT_PROGRESS_HZ,
@@ -185,12 +186,13 @@ class RobotInputs:
             before = self.tracker.robots.get(progress["robot"])
             state = before.state if before is not None else None
             self.tracker.on_progress(progress, self._now_s() - waited_s)
+        except Implausible as error:
+            self._refused_log("progress", progress["robot"], str(error))
+            return
+        except Stale:
+            return
         except ValueError as error:
-            text = str(error)
-            if "physically impossible" in text:
-                self._refused_log("progress", progress["robot"], text)
-            elif "old or duplicate" not in text:
-                self._mission_refused("progress", error)
+            self._mission_refused("progress", error)
             return
         # Per message only what can trigger one (a region done, a state change): the
         # liveness timer checks the rest every half second, so a message costs O(delta).
@@ -250,21 +252,20 @@ class RobotInputs:
                 return
             if self.tracker is None:
                 raise ValueError("no allocation yet (the report will be resent)")
-            ack, new = self.tracker.on_victim_report(report)
+            outcome = self.tracker.on_victim_report(report)
         except ValueError as error:
             return self._mission_refused("victim report", error)
-        self._ack_pub.publish(victim_ack_msg(**ack))
-        record = self.tracker.victims[self.tracker._victim_ids[ack["victim_id"]]]
-        effect = self.tracker.last_effect
-        if effect["conflict"]:
+        self._ack_pub.publish(victim_ack_msg(**outcome.ack))
+        record = outcome.record
+        if outcome.conflict:
             self.get_logger().warning(
                 f"victim {record['victim_id']}: report {report['report_id']} by {report['robot']} at "
                 f"({report['x']:.1f}, {report['y']:.1f}) conflicts with the record at "
                 f"({record['x']:.1f}, {record['y']:.1f}) (beyond victim_merge_radius "
                 f"{self._merge_radius:g} m): kept as a conflict")
-        if new or effect["moved"]:
+        if outcome.new or outcome.moved:
             self.get_logger().info(
-                f"victim {record['victim_id']} {'found' if new else 'moved to agreeing reports'} by "
+                f"victim {record['victim_id']} {'found' if outcome.new else 'moved to agreeing reports'} by "
                 f"{record['robot']} at ({record['x']:.1f}, {record['y']:.1f}), t = {record['time_s']:.1f} s")
             self._victim_marker_pub.publish(victim_markers(self.tracker.victims, self._graph.frame_id))
             self._publish_status()

@@ -243,7 +243,7 @@ def test_an_updated_map_keeps_the_mission_and_only_new_mission_clears_it(ros, tm
     tracker = coordinator.tracker
     assert second["epoch"] == 2 and second["map_id"] == team_graph(updated).map_id()
     assert [v["victim_id"] for v in tracker.victims] == [0, 1, 2, 3]
-    assert set(tracker.report_ids) == {f"robot1/{v}" for v in range(4)}
+    assert set(tracker.record.report_ids) == {f"robot1/{v}" for v in range(4)}
     assert int(tracker.explored.sum()) == explored
     stored = MissionStore(tmp_path / "state" / STORE_FILE).load()
     assert stored["epoch"] == 2 and len(stored["victims"]) == 4 and len(stored["explored"]) == explored

@@ -51,18 +51,19 @@ def _corner_and_neighbour(graph):
 def test_progress_forging_a_listed_robot_with_every_node_is_refused_and_does_not_poison_its_seq(graph):
     tracker = MissionTracker(graph, allocation_document(graph), limits=_limits())
     start, neighbour = _corner_and_neighbour(graph)
-    assert tracker.on_progress(_progress(graph, "robot1", 1, [start], 1.0), now_s=100.0) == 1
+    assert tracker.on_progress(_progress(graph, "robot1", 1, [start], 1.0), now_s=100.0).new_nodes == 1
     # Every node, a huge seq, a forged time: 0.5 s of wall time later, x10 at most.
     forged = _progress(graph, "robot1", 10**15, list(range(graph.num_nodes)), 10**6)
     with pytest.raises(ValueError, match="physically impossible"):
         tracker.on_progress(forged, now_s=100.5)
     assert int(tracker.explored.sum()) == 1 and tracker.robots["robot1"].seq == 1
     # robot1's next real message is taken, not dropped as old.
-    assert tracker.on_progress(_progress(graph, "robot1", 2, [start, neighbour], 2.0), now_s=101.0) == 1
+    assert tracker.on_progress(_progress(graph, "robot1", 2, [start, neighbour], 2.0),
+                               now_s=101.0).new_nodes == 1
     # A robot that really travels is never refused: 4 s wall x 10 x 0.5 m/s = 20 m.
     far = int(np.argmax(graph.positions.sum(axis=1)))
     assert tracker.on_progress(_progress(graph, "robot1", 3, [start, neighbour, far], 40.0),
-                               now_s=105.0) == 1
+                               now_s=105.0).new_nodes == 1
 
 
 def test_a_robot_that_heartbeats_but_does_not_progress_is_stalled_and_its_region_handed_out(graph):
@@ -97,12 +98,14 @@ def test_a_victims_position_comes_from_reports_that_agree_and_conflicts_are_kept
     store = MissionStore(tmp_path / STORE_FILE)
     tracker = MissionTracker(graph, allocation_document(graph), store=store, merge_radius=1.0)
     # A forged first report: (0, 0) at t = 0.
-    ack, new = tracker.on_victim_report(_report("robot1", 3, 0.0, 0.0, key="forged", time_s=0.0))
+    outcome = tracker.on_victim_report(_report("robot1", 3, 0.0, 0.0, key="forged", time_s=0.0))
+    ack, new = outcome.ack, outcome.new
     assert new
     tracker.on_victim_report(_report("robot1", 3, 5.0, 5.0))            # one against one: kept
     assert (tracker.victims[0]["x"], tracker.victims[0]["y"]) == (0.0, 0.0)
     assert [c["report_id"] for c in tracker.victims[0]["conflicts"]] == ["robot1/3"]
-    ack, new = tracker.on_victim_report(_report("robot2", 3, 5.2, 5.0))  # a second robot agrees
+    outcome = tracker.on_victim_report(_report("robot2", 3, 5.2, 5.0))  # a second robot agrees
+    ack, new = outcome.ack, outcome.new
     assert not new and ack["duplicate"] and ack["victim_id"] == 3
     record = tracker.victims[0]
     assert (record["x"], record["y"]) == pytest.approx((5.1, 5.0))
@@ -110,19 +113,20 @@ def test_a_victims_position_comes_from_reports_that_agree_and_conflicts_are_kept
     assert record["reports"] == 3 and tracker.reports_received == 3
     # The same report again (a resend) is counted, not a new sighting.
     tracker.on_victim_report(_report("robot2", 3, 5.2, 5.0))
-    assert len(tracker.sightings[3]) == 3 and tracker.victims[0]["reports"] == 4
+    assert len(tracker.record.sightings[3]) == 3 and tracker.victims[0]["reports"] == 4
     # Persisted: a restarted coordinator has the same position, conflicts and report ids.
     store.close()
     restored = MissionTracker.restore(graph, MissionStore(tmp_path / STORE_FILE).load())
     assert restored.victims[0]["x"] == pytest.approx(5.1)
     assert [c["report_id"] for c in restored.victims[0]["conflicts"]] == ["robot1/forged"]
-    assert set(restored.report_ids) == {"robot1/forged", "robot1/3", "robot2/3"}
+    assert set(restored.record.report_ids) == {"robot1/forged", "robot1/3", "robot2/3"}
 
 
 @pytest.mark.parametrize("report_id", ["robot1/4", "robot1/0123456789abcdef", "robot1/1.25,2.50"])
 def test_old_and_unguessable_report_ids_are_accepted(graph, report_id):
     tracker = MissionTracker(graph, allocation_document(graph))
-    ack, new = tracker.on_victim_report(dict(_report("robot1", 4, 1.0, 1.0), report_id=report_id))
+    outcome = tracker.on_victim_report(dict(_report("robot1", 4, 1.0, 1.0), report_id=report_id))
+    ack, new = outcome.ack, outcome.new
     assert new and ack["report_id"] == report_id
 
 
@@ -159,7 +163,7 @@ def test_a_changed_map_keeps_the_mission_explored_nodes_mapped_by_position():
     new_graph = team_graph(updated)
     assert new_graph.map_id() != old_graph.map_id() and new_graph.num_nodes == old_graph.num_nodes - 1
     new = MissionTracker(new_graph, allocation_document(new_graph, epoch=2), carry=old)
-    assert new.victims[:1] == [dict(old.victims[0])] and new.report_ids == {"robot1/7": 7}
+    assert new.victims[:1] == [dict(old.victims[0])] and new.record.report_ids == {"robot1/7": 7}
     assert int(new.explored.sum()) == len(some) - 1
     explored_xy = {tuple(p) for p in np.round(new_graph.positions[new.explored], 6)}
     assert explored_xy <= {tuple(p) for p in np.round(old_graph.positions[some], 6)}
@@ -245,7 +249,7 @@ def test_a_stored_mission_of_another_map_hands_its_victim_record_to_the_new_one(
     stored = store.load()
     new = MissionTracker(new_graph, allocation_document(new_graph, epoch=2), store=store, record=stored)
     assert [v["victim_id"] for v in new.victims] == [7] and new.reports_received == 2
-    assert set(new.report_ids) == {"robot1/7", "robot2/7"}
+    assert set(new.record.report_ids) == {"robot1/7", "robot2/7"}
     again = store.load()
     assert again["map_id"] == new_graph.map_id() and [v["victim_id"] for v in again["victims"]] == [7]
     assert len(again["sightings"]) == 2

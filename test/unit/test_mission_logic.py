@@ -119,11 +119,11 @@ def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
     ids = graph.node_ids
     progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
                                            ids[:10]))
-    assert tracker.on_progress(progress) == 10
+    assert tracker.on_progress(progress).new_nodes == 10
     with pytest.raises(ValueError, match="old or duplicate"):
         tracker.on_progress(progress)
     again = dict(progress, seq=2, explored=list(ids[:12]))
-    assert tracker.on_progress(again) == 2
+    assert tracker.on_progress(again).new_nodes == 2
     assert tracker.status(0.0)["coverage"] == pytest.approx(12 / graph.num_nodes)
     with pytest.raises(ValueError, match="not in the team"):
         tracker.on_progress(dict(progress, robot="intruder", seq=9))
@@ -133,16 +133,18 @@ def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
         tracker.on_progress(dict(progress, seq=9, explored=[10**9]))
 
     report = parse_victim_report(victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))
-    ack, new = tracker.on_victim_report(report)
+    outcome = tracker.on_victim_report(report)
+    ack, new = outcome.ack, outcome.new
     assert new and ack == {"robot": "robot1", "report_id": "robot1/3", "victim_id": 3, "duplicate": False}
-    ack, new = tracker.on_victim_report(report)          # the agent resent it
+    outcome = tracker.on_victim_report(report)          # the agent resent it
+    ack, new = outcome.ack, outcome.new
     assert not new and ack["duplicate"]
     other = parse_victim_report(victim_report_msg("robot2", "robot2/3", 3, 1.0, 1.0, 9.0))
-    assert tracker.on_victim_report(other)[1] is False   # another robot saw the same victim
+    assert tracker.on_victim_report(other).new is False   # another robot saw the same victim
     anonymous = parse_victim_report(victim_report_msg("robot3", "robot3/a", None, 1.3, 1.0, 9.0))
-    assert tracker.on_victim_report(anonymous)[1] is False  # within merge_radius
+    assert tracker.on_victim_report(anonymous).new is False  # within merge_radius
     far = parse_victim_report(victim_report_msg("robot3", "robot3/b", None, 9.0, 9.0, 9.0))
-    assert tracker.on_victim_report(far)[1] is True
+    assert tracker.on_victim_report(far).new is True
     status = parse_mission_status(to_msg("mission_status", tracker.status(1.0)))
     assert status["victims_found"] == 2 and status["reports_received"] == 5
     assert [v["robot"] for v in status["victims"]] == ["robot1", "robot3"]
@@ -163,14 +165,22 @@ def _plain(value):
     if isinstance(value, set):
         return ("set", sorted(map(repr, value)))
     if type(value).__module__.startswith("spectral_allocator."):    # e.g. the tracker's GiveUps
-        return (type(value).__name__, _plain(vars(value)))
+        return (type(value).__name__, _plain(_held(value)))
     return copy.deepcopy(value)
 
 
+#: Attributes that are handles, not state: the graph, the store, a piece's tracker.
+_HANDLES = ("graph", "store", "_store", "tracker")
+
+
+def _held(value) -> dict:
+    return {name: item for name, item in vars(value).items() if name not in _HANDLES}
+
+
 def _tracker_state(tracker):
-    """Everything a tracker holds (every attribute but the graph and the store handle),
-    what it reports, and what its store holds."""
-    state = {name: _plain(value) for name, value in vars(tracker).items() if name not in ("graph", "store")}
+    """Everything a tracker and its pieces hold (every attribute but the handles of the
+    graph, the store and the tracker itself), what it reports, and what its store holds."""
+    state = {name: _plain(value) for name, value in _held(tracker).items()}
     return state | {"status": tracker.status(50.0), "stored": tracker.store.load()}
 
 
@@ -181,12 +191,13 @@ def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
     tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot2", 1, "waiting")), now_s=1.0)
     progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
                                            ids[:10], ids[10:12]))
-    assert tracker.on_progress(progress, now_s=2.0) == 10
+    assert tracker.on_progress(progress, now_s=2.0).new_nodes == 10
     assert tracker.on_victim_report(parse_victim_report(
-        victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0)))[1]
+        victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))).new
     tracker.lost_robots(now_s=30.0, timeout_s=10.0)          # robot1 and robot2: lost
     before = _tracker_state(tracker)
-    assert before["robots"]["robot1"][1]["state"] == "lost" and before["explored"][2].count(True) == 10
+    roster, coverage = before["roster"][1], before["coverage"][1]
+    assert roster["robots"]["robot1"][1]["state"] == "lost" and coverage["explored"][2].count(True) == 10
 
     refused = re.escape("robot: 'intruder' is not in the team ['robot1', 'robot2', 'robot3']")
     intruder_messages = [
@@ -207,7 +218,7 @@ def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
         assert _tracker_state(tracker) == before, (handler.__name__, message)
     # The team's own messages still count: the refusals did not poison the tracker.
     assert tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot1", 2, "exploring")), now_s=32.0)
-    assert tracker.on_progress(dict(progress, seq=2, explored=list(ids[:14])), now_s=33.0) == 4
+    assert tracker.on_progress(dict(progress, seq=2, explored=list(ids[:14])), now_s=33.0).new_nodes == 4
 
 
 def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):

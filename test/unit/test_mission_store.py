@@ -64,7 +64,8 @@ def test_store_is_wal_with_a_schema_version_and_reopens_with_the_same_state(tmp_
     assert restored.victims == tracker.victims
     np.testing.assert_array_equal(restored.labels, tracker.labels)
     # The restored tracker de-duplicates against the stored record.
-    ack, new = restored.on_victim_report(_report("robot3", 7))
+    outcome = restored.on_victim_report(_report("robot3", 7))
+    ack, new = outcome.ack, outcome.new
     assert not new and ack["duplicate"] and restored.victims[0]["reports"] == 3
     assert MissionStore(path).load()["victims"][0]["reports"] == 3
 
@@ -107,7 +108,7 @@ def test_a_failed_write_rolls_back_and_leaves_the_tracker_unchanged(tmp_path, gr
         tracker.on_progress(_progress(graph, tracker, "robot1", 1, [3, 4]))
     assert [v["victim_id"] for v in tracker.victims] == [1] and not tracker.explored.any()
     other.execute("ROLLBACK")
-    ack, new = tracker.on_victim_report(_report("robot1", 2))    # the resent report
+    new = tracker.on_victim_report(_report("robot1", 2)).new    # the resent report
     assert new and [v["victim_id"] for v in MissionStore(tmp_path / STORE_FILE).load()["victims"]] == [1, 2]
 
 
