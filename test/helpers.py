@@ -131,11 +131,11 @@ class System:
 
     def _publish(self, publisher, msg):
         # MAP_QOS keeps one map: wait until the coordinator took this one before the next.
-        before = self.coordinator._newest_epoch
+        before = self.coordinator.epoch
         publisher.publish(msg)
-        assert self.ros.wait_for(lambda: self.coordinator._newest_epoch > before), \
+        assert self.ros.wait_for(lambda: self.coordinator.epoch > before), \
             "the coordinator did not receive the map"
-        return self.coordinator._newest_epoch
+        return self.coordinator.epoch
 
     def next_allocation(self, count):
         """Wait for the ``count``-th allocation message and return it parsed."""

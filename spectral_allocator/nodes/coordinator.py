@@ -35,47 +35,48 @@ mission (map id, epoch, allocation, coverage, victim record) is kept in SQLite
 A lifecycle node (:mod:`~spectral_allocator.nodes.coordinator_lifecycle`): configure
 reads the parameters and opens the store, activate starts publishing, deactivate stops
 it, cleanup frees; ``autostart`` (default true) does configure and activate at start.
+
+The node holds wiring only. The decisions (epochs, the role, resume, when to
+reallocate) are the pure :class:`~spectral_allocator.core.coordinator_core.CoordinatorCore`'s,
+which takes typed inputs and returns effects; configure makes it and the node's
+collaborators, each owning its entities: :class:`~.coordinator_maps.MapJobs` (the map
+worker), :class:`~.coordinator_inputs.RobotInputs` (the team's messages),
+:class:`~.coordinator_peers.PeerListener` (other coordinators),
+:class:`~.coordinator_outputs.Outputs` (the core's effects as messages) and
+:class:`~.coordinator_views.Views` (coverage digest, RViz views).
+
 While active it publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz: a
 status per robot, the allocation, the coverage; :mod:`spectral_allocator.ros.diagnostics`).
 
-A map is converted and allocated on a worker thread, so the executor keeps serving
-callbacks (parameters, new maps) while a big map is partitioned. The newest map
-wins: a result for a map that has since been superseded is dropped. A map that
-cannot be converted or allocated is logged with the reason; the last good
-allocation stays published.
+A map is converted and allocated on a worker thread (:mod:`~.coordinator_maps`), so the
+executor keeps serving callbacks (parameters, new maps) while a big map is
+partitioned. The newest map wins: a result for a map that has since been superseded
+is dropped. A map that cannot be converted or allocated is logged with the reason;
+the last good allocation stays published.
 """
 
 from __future__ import annotations
 
-import math
-import os
-import queue
-import threading
+import contextlib
 import time
 import traceback
-from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
-from types import SimpleNamespace
 
-from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.lifecycle import LifecycleNode
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 
-from spectral_allocator.core.allocation import allocate, preload
-from spectral_allocator.core.graph import graph_from_json
-from spectral_allocator.core.map_acceptance import check_team_graph
-from spectral_allocator.core.mission_store import STORE_FILE, MissionStore, StateDirError, StoreError
-from spectral_allocator.core.mission_tracker import OUT_OF_TEAM, REALLOCATION_MODES, MissionTracker
+from spectral_allocator.core.coordinator_core import CoordinatorCore, CoreConfig
+from spectral_allocator.core.coordinator_mission import MissionKeeper
+from spectral_allocator.core.coordinator_roles import Roles, new_coordinator_id
+from spectral_allocator.core.mission_tracker import REALLOCATION_MODES
 from spectral_allocator.core.progress_checks import MotionLimits
-from spectral_allocator.core.stopwatch import Stopwatch
-from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, HandlingTimes, RobotInputs, clip
-from spectral_allocator.nodes.coordinator_lifecycle import CoordinatorLifecycle
+from spectral_allocator.nodes.coordinator_inputs import REFUSAL_LOG_PERIOD_S, RefusalLog, RobotInputs
+from spectral_allocator.nodes.coordinator_lifecycle import ConfiguredEntities, guarded_change_state
+from spectral_allocator.nodes.coordinator_maps import MapJobs
+from spectral_allocator.nodes.coordinator_outputs import Outputs, log_to
 from spectral_allocator.nodes.coordinator_parameters import (
     ALLOCATION_PARAMETERS,
     BALANCE_PARAMETERS,
@@ -88,62 +89,22 @@ from spectral_allocator.nodes.coordinator_parameters import (
     ROBOT_NAME,
     SETTINGS_PARAMETERS,
     TOPIC_PARAMETERS,
-    Settings,
     settings_from_values,
 )
-from spectral_allocator.nodes.coordinator_peers import CoordinatorPeers, new_coordinator_id
-from spectral_allocator.nodes.coordinator_views import CoordinatorViews
-from spectral_allocator.ros.conversions import (
-    allocation_msg,
-    preload_markers,
-    region_markers,
-    team_graph_from_msg,
-)
-from spectral_allocator.ros.diagnostics import (
-    DIAGNOSTICS_PERIOD_S,
-    coordinator_statuses,
-    diagnostic_array,
-    handling_status,
-    waiting_status,
-)
-from spectral_allocator.ros.mission_messages import progress_max_chars, to_msg
+from spectral_allocator.nodes.coordinator_peers import PeerListener
+from spectral_allocator.nodes.coordinator_views import Views
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import declare
-from spectral_allocator.ros.qos import (
-    ALLOCATION_QOS,
-    DIAGNOSTICS_QOS,
-    MAP_QOS,
-    MARKER_QOS,
-    MISSION_STATUS_QOS,
-    REPORT_QOS,
-)
+from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MISSION_STATUS_QOS
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
-#: Wall seconds of donor splits one epoch may take for robots done at once; the ones
-#: left are served by the next epoch.
-REALLOCATION_BATCH_S = 0.5
 
-
-@dataclass(frozen=True)
-class _Job:
-    """One map to allocate: ``epoch`` numbers the maps in the order they arrived.
-
-    ``source`` is ``"map"`` (an OccupancyGrid) or ``"map_graph"`` (JSON text).
-    """
-
-    epoch: int
-    source: str
-    msg: OccupancyGrid | String
-    settings: Settings
-    received: float = field(default_factory=time.monotonic)   # when the map arrived
-
-
-class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLifecycle, LifecycleNode):
+class Coordinator(LifecycleNode):
     """Allocates each new map to the robot team; see the module docstring.
 
-    A lifecycle node (:mod:`~spectral_allocator.nodes.coordinator_lifecycle`): the
-    parameters are declared here, read and checked by configure (:meth:`_configure`).
+    The parameters are declared here, read and checked by configure (:meth:`_configure`),
+    which makes the core and the collaborators; cleanup drops them.
     """
 
     def __init__(self, **kwargs):
@@ -157,100 +118,140 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
                                            + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS):
             # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
             declare(self, name, default, description, RANGES, read_only=True)
-        self._init_lifecycle()
+        #: The decisions (None while unconfigured): :class:`CoordinatorCore`.
+        self.core: CoordinatorCore | None = None
+        self._role = "unconfigured"    # the role while there is no core
+        # Epochs never go back in this process, through a cleanup and configure: agents
+        # ignore an epoch not newer than theirs.
+        self._epoch_floor = 0
+        self._last_id = None
+        self._maps = self._inputs = self._outputs = None
+        self._entities = ConfiguredEntities(self)
+        self.configure_error: Exception | None = None   # why the last configure failed
+        service = self._service_change_state
+        service.callback = guarded_change_state(self, service.callback)
         self._start_lifecycle(bool(self.get_parameter("autostart").value))
 
-    def _configure(self) -> None:
-        """The lifecycle's configure: parameters checked, store opened, entities made."""
+    # ------------------------------------------------------------------ read-only views
+
+    @property
+    def role(self) -> str:
+        """``unconfigured``, ``inactive``, ``listening``, ``active``, ``standby`` or ``finalized``."""
+        return self.core.roles.role if self.core is not None else self._role
+
+    @property
+    def coordinator_id(self) -> str | None:
+        return self.core.coordinator_id if self.core is not None else self._last_id
+
+    @property
+    def tracker(self):
+        """Mission bookkeeping of the current map (None before the first allocation)."""
+        return self.core.tracker if self.core is not None else None
+
+    @property
+    def last_allocation(self) -> dict | None:
+        """The last published allocation document (None before the first one)."""
+        return self.core.last_allocation if self.core is not None else None
+
+    @property
+    def epoch(self) -> int:
+        """The newest epoch this coordinator has given (a map or a reallocation)."""
+        return self.core.newest_epoch if self.core is not None else self._epoch_floor
+
+    @property
+    def store(self):
+        return self.core.mission.store if self.core is not None else None
+
+    @property
+    def graph(self):
+        return self.core.mission.graph if self.core is not None else None
+
+    @property
+    def handling(self):
+        return self._inputs.handling if self._inputs is not None else None
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ configure
+
+    def _config(self):
+        """(core config, motion limits) of the parameters; a ``ValueError`` names a bad one."""
+        value = self.get_parameter
         # Numbers are in range (RANGES, checked by rclpy at declaration); the rest is checked here.
-        self._heartbeat_timeout = float(self.get_parameter("heartbeat_timeout").value)
-        self._join_timeout = float(self.get_parameter("join_timeout").value)
-        self._heard_at: dict[str, float] = {}   # robot -> wall s of its last heartbeat, any role
+        mode = value("reallocation_mode").value
+        if mode not in REALLOCATION_MODES:
+            raise ValueError(f"reallocation_mode: {mode!r} is not one of {REALLOCATION_MODES}")
+        config = CoreConfig(
+            heartbeat_timeout=float(value("heartbeat_timeout").value),
+            join_timeout=float(value("join_timeout").value),
+            stall_timeout=float(value("stall_timeout").value),
+            min_interval=float(value("reallocation_min_interval").value),
+            min_nodes=int(value("reallocate_min_nodes").value),
+            reallocate=bool(value("reallocate").value), mode=mode)
+        limits = MotionLimits(float(value("max_robot_speed").value), float(value("max_time_scale").value),
+                              float(value("progress_tolerance").value))
+        return config, limits
+
+    def _allowed(self) -> frozenset:
         allowed = self.get_parameter_or("allowed_robots").value or []
         for name in allowed:
             if not ROBOT_NAME.fullmatch(name):
                 raise ValueError(f"allowed_robots: {name!r} is not a ROS name token")
-        self._allowed = frozenset(allowed)
-        self._store, self._stored = self._open_store(self.get_parameter("state_dir").value)
-        self._held: list = []    # allocation results computed while not active
-        self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
-        self.handling = HandlingTimes()
+        return frozenset(allowed)
+
+    def _make_core(self) -> CoordinatorCore:
+        """The store opened (its mission loaded), this coordinator's id, the core."""
         value = self.get_parameter
-        self._limits = MotionLimits(float(value("max_robot_speed").value),
-                                    float(value("max_time_scale").value),
-                                    float(value("progress_tolerance").value))
-        self._stall_timeout = float(value("stall_timeout").value)
-        self._min_interval = float(value("reallocation_min_interval").value)
-        takeover_timeout = float(value("takeover_timeout").value)
-        stored_id = self._store.get_meta("coordinator_id") if self._store is not None else None
-        self.coordinator_id = value("coordinator_id").value or stored_id or new_coordinator_id()
-        if self._store is not None and stored_id is None:
-            self._store.set_meta("coordinator_id", self.coordinator_id)
-        self._last_reallocation = -math.inf   # monotonic s
-        self._reallocation_deferred = False   # a due reallocation waits for the interval
-        self._progress_cap = 0
-        self._fresh_mission = False    # the next allocation starts a new mission (~/new_mission)
-        self._carry_stored = None      # a stored mission of another map: its record carries over
-        self._standby_graph = None     # (graph, document) of the newest map, while standing by
-        self._good_map = None          # (source, msg) of the allocation in force
-        self._merge_radius = float(self.get_parameter("victim_merge_radius").value)
-        self._min_nodes = int(self.get_parameter("reallocate_min_nodes").value)
-        self._reallocate = bool(self.get_parameter("reallocate").value)
-        self._reallocation_mode = self.get_parameter("reallocation_mode").value
-        if self._reallocation_mode not in REALLOCATION_MODES:
-            raise ValueError(f"reallocation_mode: {self._reallocation_mode!r} is not one of "
-                             f"{REALLOCATION_MODES}")
-        status_period = float(self.get_parameter("status_period").value)
+        config, limits = self._config()
+        mission = MissionKeeper(value("state_dir").value, limits=limits,
+                                merge_radius=float(value("victim_merge_radius").value))
+        for log in mission.open(None):
+            log_to(self.get_logger(), log.level, log.text)
+        stored_id = mission.store.get_meta("coordinator_id") if mission.store is not None else None
+        coordinator_id = value("coordinator_id").value or stored_id or new_coordinator_id()
+        if mission.store is not None and stored_id is None:
+            mission.store.set_meta("coordinator_id", coordinator_id)
+        roles = Roles(coordinator_id, float(value("takeover_timeout").value),
+                      listen_s=float(value("listen_period").value))
         # Bad start-up values fail here, with the same message a later set would get.
-        self._settings = settings_from_values(self._parameter_values())
+        settings = settings_from_values(self._parameter_values())
+        return CoordinatorCore(config, mission, roles, settings, epoch=self._epoch_floor, wall=self.now_s)
+
+    def _configure(self) -> None:
+        """The lifecycle's configure: parameters checked, store opened, collaborators made."""
+        allowed = self._allowed()
+        self.core = core = self._make_core()
         for callback, _ in self._parameter_callbacks():
             (self.add_on_set_parameters_callback if callback == self._on_set_parameters
              else self.add_post_set_parameters_callback)(callback)
-
-        self._lock = threading.Lock()  # guards _newest_epoch, _last_map and _queued
-        # Epochs continue from the stored one (and never go back in this process, through
-        # a cleanup and configure): agents ignore an epoch not newer than theirs.
-        self._newest_epoch = max(self._newest_epoch, self._stored["epoch"] if self._stored else 0)
-        self._last_map: tuple[str, OccupancyGrid | String] | None = None
-        self._queued: Future | None = None
-        # One worker: maps are allocated one at a time, in arrival order.
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="allocate")
-        # Imported before maps are subscribed to: the first map's allocation waits for none.
-        preload()
-        preload_markers()
-        # Finished jobs come back to the executor thread through this queue + guard.
-        self._finished: queue.SimpleQueue[tuple[_Job, Future]] = queue.SimpleQueue()
-        self._finished_guard = self.create_guard_condition(self._publish_finished)
-
-        topic = self.get_parameter
-        self._allocation_pub = self.create_publisher(
-            String, topic("allocation_topic").value, ALLOCATION_QOS)
-        self._init_views(topic, float(value("coverage_period").value))
-        self.create_subscription(OccupancyGrid, topic("map_topic").value, self._on_map, MAP_QOS)
-        self.create_subscription(String, topic("map_graph_topic").value, self._on_map, MAP_QOS)
-
-        self._graph = None
-        self._ack_pub = self.create_publisher(String, topic("acks_topic").value, REPORT_QOS)
-        self._status_pub = self.create_publisher(String, topic("status_topic").value,
-                                                 MISSION_STATUS_QOS)
-        self._victim_marker_pub = self.create_publisher(
-            MarkerArray, topic("victim_markers_topic").value, MARKER_QOS)
-        self._subscribe_team_streams(topic("progress_topic").value, topic("heartbeat_topic").value,
-                                     len(self._settings.robots))
-        self.create_subscription(String, topic("reports_topic").value, self._on_victim_report,
-                                 REPORT_QOS)
-        self.create_timer(status_period, self._publish_status)
-        self.create_timer(min(0.5, self._heartbeat_timeout / 4), self._check_liveness)
-        self._init_peers(topic("allocation_topic").value, topic("status_topic").value, ALLOCATION_QOS,
-                         MISSION_STATUS_QOS, takeover_timeout,
-                         listen_s=float(value("listen_period").value))
-        self.create_timer(0.1, self._check_role)
+        topic = self._topic
+        refusals = RefusalLog(self.get_logger())
+        self._outputs = outputs = Outputs(self, core, topic, refusals=refusals,
+                                          status_period_s=float(self.get_parameter("status_period").value))
+        self._maps = outputs.maps = MapJobs(self, core, outputs.apply)
+        core.map_busy = self._maps.busy
+        outputs.views = Views(self, core, topic, float(self.get_parameter("coverage_period").value))
+        self.create_subscription(OccupancyGrid, topic("map_topic"), self._maps.on_map, MAP_QOS)
+        self.create_subscription(String, topic("map_graph_topic"), self._maps.on_map, MAP_QOS)
+        self._inputs = outputs.inputs = RobotInputs(self, core, allowed=allowed, apply=outputs.apply,
+                                                    now_s=self.now_s, refusals=refusals)
+        self._inputs.subscribe(topic, len(core.settings.robots))
+        heartbeat_timeout = core.config.heartbeat_timeout
+        self.create_timer(min(0.5, heartbeat_timeout / 4), self._check_liveness)
+        PeerListener(self, core, topic("allocation_topic"), topic("status_topic"), ALLOCATION_QOS,
+                     MISSION_STATUS_QOS)
+        self.create_timer(0.1, lambda: outputs.apply(core.tick_role()))
         self.create_service(Trigger, "~/new_mission", self._on_new_mission)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.get_logger().info(
-            f"allocating maps on '{topic('map_topic').value}' and "
-            f"'{topic('map_graph_topic').value}' to {[r.name for r in self._settings.robots]}")
+            f"allocating maps on '{topic('map_topic')}' and "
+            f"'{topic('map_graph_topic')}' to {[r.name for r in core.settings.robots]}")
+
+    def _topic(self, name: str) -> str:
+        return self.get_parameter(name).value
+
+    def _check_liveness(self) -> None:
+        self._outputs.apply(self.core.robots.check_liveness(self.now_s()))
 
     # ------------------------------------------------------------------ parameters
 
@@ -274,414 +275,103 @@ class Coordinator(RobotInputs, CoordinatorPeers, CoordinatorViews, CoordinatorLi
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, parameters: list[Parameter]) -> None:
-        with self._lock:
-            self._settings = settings_from_values(self._parameter_values())
-            last_map = self._last_map
+        self.core.settings = settings_from_values(self._parameter_values())
+        last_map = self._maps.last_map
         if last_map is not None and any(p.name in ALLOCATION_PARAMETERS for p in parameters):
             self.get_logger().info(
                 f"parameters {[p.name for p in parameters]} changed: re-allocating the last map")
-            self._submit(*last_map)
+            self._maps.submit(*last_map)
 
-    # ------------------------------------------------------------------ maps
-
-    def _on_map(self, msg: OccupancyGrid | String) -> None:
-        self._submit("map" if isinstance(msg, OccupancyGrid) else "map_graph", msg)
-
-    def _submit(self, source: str, msg: OccupancyGrid | String) -> None:
-        with self._lock:
-            self._newest_epoch += 1
-            job = _Job(self._newest_epoch, source, msg, self._settings)
-            self._last_map = (source, msg)
-            if self._queued is not None:
-                # Superseded before it started: skip it (a running job cannot be
-                # cancelled; its result is dropped when it lands).
-                self._queued.cancel()
-            future = self._pool.submit(self._compute, job)
-            self._queued = future
-        future.add_done_callback(lambda done: self._on_job_done(job, done))
-
-    def _compute(self, job: _Job):
-        """Worker thread: message -> graph -> allocation -> messages (no ROS calls)."""
-        if job.epoch != self._newest_epoch:
-            return None  # superseded while queued
-        settings = job.settings
-        took = Stopwatch(job.received)
-        if job.source == "map":
-            graph, how = team_graph_from_msg(job.msg, settings.recipe, max_nodes=settings.max_nodes,
-                                             max_cells=settings.max_cells)
-        else:
-            graph = graph_from_json(job.msg.data, max_nodes=settings.max_nodes)
-            how = f"{graph.num_nodes} nodes as given"
-        check_team_graph(graph, settings.robots)   # the rule the agents apply too
-        took.lap("map to graph")
-        allocation = allocate(graph, settings.robots, seed=settings.seed,
-                              start_in_region=settings.start_in_region,
-                              tolerance=settings.tolerance, balance=settings.balance,
-                              refine=settings.refine_budget > 0, refine_budget_s=settings.refine_budget,
-                              refine_until=settings.refine_until(job.received, graph.num_nodes))
-        took.lap("partition")
-        document = allocation.to_document(graph.map_id(), job.epoch)
-        # Stamp 0: RViz draws the markers with the latest transform of their frame,
-        # whatever its fixed frame, instead of looking up the map's load time.
-        markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
-        took.lap("messages")
-        return document, markers, graph, how, took
-
-    def _on_job_done(self, job: _Job, future: Future) -> None:
-        """Worker thread (or the submitting thread, for a cancelled job)."""
-        self._finished.put((job, future))
-        self._finished_guard.trigger()
-
-    def _publish_finished(self) -> None:
-        """Executor thread: publish the newest finished allocation, log failures."""
-        while True:
-            try:
-                job, future = self._finished.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                result = future.result()
-            except CancelledError:
-                continue
-            except ValueError as error:
-                self._log_refused(job, str(error))
-                continue
-            except Exception:  # a bug must not take the coordinator down
-                self._log_refused(job, "internal error\n" + traceback.format_exc())
-                continue
-            if result is None or job.epoch != self._newest_epoch:
-                self.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
-                                       f"{self._newest_epoch}: result dropped")
-                continue
-            document, markers, graph, how, took = result
-            took.lap("to the executor")
-            if self.role in ("listening", "inactive"):
-                self._held.append((job, future))   # published once active and alone
-                continue
-            if self.role == "standby":
-                self._standby_graph = (graph, document)
-                continue
-            document["coordinator_id"] = self.coordinator_id
-            self._good_map = (job.source, job.msg)
-            stored, self._stored = self._stored, None
-            resumed = stored is not None and self.tracker is None and self._resume(graph, document, stored)
-            if resumed:
-                # The stored mission goes on: its newest allocation (latched again, same
-                # epoch: agents that hold it ignore it, restarted ones take it).
-                document = self.tracker.allocation
-                markers = region_markers(graph, SimpleNamespace(
-                    labels=self.tracker.labels, robots=job.settings.robots), graph.frame_id, stamp=None)
-            else:
-                self._start_tracking(graph, document)
-            took.lap("tracking")
-            self._allocation_pub.publish(allocation_msg(document))
-            took.lap("publishing")
-            self._schedule_views(graph, self.tracker.labels, job.settings.robots, markers)
-            self.last_allocation = document
-            quality = document["quality"]
-            if resumed:
-                continue   # _resume logged it
-            self.get_logger().info(
-                f"allocation epoch {job.epoch} for map {document['map_id']} ({job.source}): "
-                f"{how}; regions {quality['region_nodes']}, "
-                f"max deviation {100 * quality['max_deviation']:.2f} %, "
-                f"connected {quality['connected']}; {took.summary()} after the map")
-
-    def _log_refused(self, job: _Job, reason: str) -> None:
-        kept = (f"keeping allocation epoch {self.last_allocation['epoch']}"
-                if self.last_allocation else "no allocation published yet")
-        self.get_logger().error(f"map epoch {job.epoch} from {job.source} refused: {clip(reason, 4000)}; "
-                                f"{kept}")
-
-    # ------------------------------------------------------------------ mission
-
-    def _open_store(self, state_dir: str):
-        """(store, stored mission) of ``state_dir``; (None, None) without one.
-
-        A ``state_dir`` that cannot hold a store (a file, not writable) is a
-        ``ValueError`` naming it (the node does not start). A state file that cannot be
-        used is moved aside (``.corrupt-<time>``, kept for inspection) and a new one
-        started, so that the coordinator keeps serving.
-        """
-        if not state_dir:
-            return None, None
-        try:
-            store = MissionStore.in_dir(state_dir)
-            stored = store.load()
-        except StateDirError:
-            raise
-        except StoreError as error:
-            store, stored = self._move_store_aside(state_dir, "corrupt", error), None
-        if stored is not None:
-            self.get_logger().info(
-                f"mission store {store.path}: map {stored['map_id']} at epoch {stored['epoch']}, "
-                f"{len(stored['explored'])} nodes explored, {len(stored['victims'])} victims; "
-                "resuming when that map arrives")
-        return store, stored
-
-    def _move_store_aside(self, state_dir: str, why: str, error: Exception) -> MissionStore:
-        """Move the store file of ``state_dir`` to ``<file>.<why>-<time>`` and open a new one."""
-        path = Path(state_dir) / STORE_FILE
-        if self.__dict__.get("_store") is not None:
-            self._store.close()
-        aside = path.with_name(f"{path.name}.{why}-{time.time_ns()}")
-        for suffix in ("", "-wal", "-shm"):
-            if Path(str(path) + suffix).exists():
-                os.replace(str(path) + suffix, str(aside) + suffix)
-        self.get_logger().error(f"state_dir: {error}; the store was moved to {aside} (kept for "
-                                "inspection), starting a new mission store")
-        store = MissionStore.in_dir(state_dir)
-        store.set_meta("coordinator_id", getattr(self, "coordinator_id", None) or new_coordinator_id())
-        return store
-
-    def _resume(self, graph, document: dict, stored: dict) -> bool:
-        """Continue the stored mission if ``document`` is for its map and team.
-
-        Another map or team: a new allocation, the stored victim record carried over.
-        A stored mission that does not fit its map is moved aside (never overwritten).
-        """
-        names = [r["name"] for r in document["robots"]]
-        stored_names = [r.get("name") for r in stored["allocation"].get("robots", [])]
-        if stored["map_id"] != document["map_id"] or stored_names != names:
-            self.get_logger().warning(
-                f"stored mission is for map {stored['map_id']} and robots {stored_names}, not map "
-                f"{document['map_id']} and {names}: a new allocation; the victim record "
-                f"({len(stored['victims'])} victims) carries over")
-            self._carry_stored = stored
-            return False
-        try:
-            tracker = MissionTracker.restore(graph, stored, merge_radius=self._merge_radius,
-                                             store=self._store, limits=self._limits)
-        except (ValueError, KeyError, TypeError) as error:
-            self._store = self._move_store_aside(
-                self.get_parameter("state_dir").value, "invalid",
-                f"{self._store.path}: stored mission refused: {error}")
-            return False
-        self._set_tracker(graph, tracker)
-        # Robots were running before the crash: one that stays silent from now on
-        # (it died while the coordinator was down) is lost after heartbeat_timeout.
-        self._refresh_liveness()
-        self.get_logger().warning(
-            f"resumed the stored mission: map {tracker.map_id}, allocation epoch {tracker.epoch} "
-            f"published again, coverage "
-            f"{100 * (1 - tracker.unexplored / graph.num_nodes):.1f} %, {len(tracker.victims)} victims")
-        return True
-
-    def _refresh_liveness(self) -> None:
-        """Every robot's heartbeat and progress clocks from now: after a time this node did
-        not listen (a restart, a takeover, an activation), silence counts from here."""
-        if self.tracker is not None:
-            now = self._now_s()
-            for track in self.tracker.robots.values():
-                track.heartbeat_at = track.advanced_at = now
-
-    def _set_tracker(self, graph, tracker: MissionTracker) -> None:
-        for name, track in tracker.robots.items():
-            if track.heartbeat_at is None and name in self._heard_at:
-                track.heartbeat_at = self._heard_at[name]   # heard before this tracker existed
-        self._graph, self.tracker = graph, tracker
-        self._progress_cap = progress_max_chars(graph.node_ids)
-
-    def _start_tracking(self, graph, document: dict, record: dict | None = None) -> None:
-        """A new allocation's tracker: the mission goes on (what was explored, mapped to this
-        graph, and the victim record), unless ``~/new_mission`` asked for a new one."""
-        carry = None if self._fresh_mission else self.tracker
-        record = None if self._fresh_mission else (record or self._carry_stored)
-        self._fresh_mission, self._carry_stored = False, None
-        starts = {r.name: r.start for r in self._settings.robots if r.start is not None}
-        kwargs = dict(merge_radius=self._merge_radius, carry=carry, limits=self._limits,
-                      starts=starts, record=record)
-        try:
-            tracker = MissionTracker(graph, document, store=self._store, **kwargs)
-        except StoreError as error:
-            self.get_logger().error(f"mission store: {error}; this mission is not persisted")
-            tracker = MissionTracker(graph, document, **kwargs)
-        self._set_tracker(graph, tracker)
+    # ------------------------------------------------------------------ services
 
     def _on_new_mission(self, request, response):
         """``~/new_mission`` (std_srvs/Trigger): the last map allocated again as a new mission:
         no explored node, an empty victim record."""
-        last_map = self._good_map    # the map of the allocation in force, not a refused one
-        if not self._active() or last_map is None:
-            response.success = False
-            response.message = (f"coordinator {self.coordinator_id} is {self.role}" if not self._active()
-                                else "no map received yet")
+        why = self.core.new_mission()
+        if why is not None:
+            response.success, response.message = False, why
             return response
-        self._fresh_mission = True
-        self._submit(*last_map)
+        self._maps.submit(*self.core.good_map)   # the map of the allocation in force
         response.success = True
-        response.message = f"new mission: allocation epoch {self._newest_epoch}, empty record"
+        response.message = f"new mission: allocation epoch {self.core.newest_epoch}, empty record"
         self.get_logger().warning(f"~/new_mission: {response.message}")
         return response
 
-    def _adopt(self, peer) -> None:
-        """Take over from a silent ``peer``: the shared store's mission, else its last
-        allocation and status, as epoch peer's + 1 (see coordinator_peers)."""
-        stored, self._stored = self._shared_store_mission(), None
-        epoch = max(peer.epoch, stored["epoch"] if stored else 0) + 1
-        with self._lock:
-            self._newest_epoch = max(self._newest_epoch, epoch)
-        if self._standby_graph is None:
-            self.get_logger().warning("no map yet: allocating when one arrives")
-            return
-        graph, own = self._standby_graph
-        self._standby_graph = None
-        status = peer.status or {}
-        if stored is not None and stored["map_id"] == graph.map_id():
-            base, record = stored["allocation"], None
-            try:
-                tracker = MissionTracker.restore(graph, stored, merge_radius=self._merge_radius,
-                                                 store=self._store, limits=self._limits)
-                self._set_tracker(graph, tracker)
-                self._refresh_liveness()
-            except (ValueError, KeyError, TypeError) as error:
-                self._store = self._move_store_aside(self.get_parameter("state_dir").value, "invalid",
-                                                     f"stored mission refused: {error}")
-                self.tracker, base = None, own
-        else:
-            base = peer.allocation if peer.allocation and peer.allocation["map_id"] == graph.map_id() else own
-            record = {"victims": status.get("victims", []), "sightings": [],
-                      "reports_received": status.get("reports_received", 0)}
-            self.tracker = None
-        document = dict(base, epoch=epoch, coordinator_id=self.coordinator_id)
-        if self.tracker is None:
-            self._start_tracking(graph, document, record)
-        else:
-            self.tracker.set_allocation(document)
-        self._publish_allocation(document)
-        self._publish_status()
+    # ------------------------------------------------------------------ lifecycle
 
-    def _mission_refused(self, what: str, error: Exception) -> None:
-        self.get_logger().error(f"{what} refused: {clip(str(error))}")
-
-    def _next_epoch(self) -> int | None:
-        """The epoch of a reallocation now; None while a new map is being allocated
-        (its allocation supersedes any remainder)."""
-        with self._lock:
-            if self._queued is not None and not self._queued.done():
-                return None
-            return self._newest_epoch + 1
-
-    def _run_reallocation(self) -> None:
-        """At most one reallocation per ``reallocation_min_interval``: lost or stalled robots'
-        regions first (all of them in one epoch), else a robot done with its region."""
-        tracker = self.tracker
-        if tracker is None or not self._active():
+    def _start_lifecycle(self, autostart: bool) -> None:
+        """``autostart``: configure and activate now; a failed configure raises its error."""
+        if not autostart:
+            self.get_logger().info("autostart is false: unconfigured, waiting for a lifecycle "
+                                   f"manager (/{self.get_name()}/change_state)")
             return
-        if time.monotonic() - self._last_reallocation < self._min_interval:
-            self._reallocation_deferred = True   # coalesced: asked again after a batch
-            return
-        out = [name for r, name in enumerate(tracker.names)
-               if tracker.robots[name].state in OUT_OF_TEAM and (tracker.open & (tracker.labels == r)).any()]
-        if out:
-            self._reallocate_lost(out)
-        elif self._reallocate:
-            self._maybe_reallocate()
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            # Nothing holds the half-made node: destroyed now, not whenever it is collected
+            # (its /rosout logger name would stay taken for the next node of that name).
+            self.destroy_node()
+            raise self.configure_error
+        self.trigger_activate()
 
-    def _reallocate_lost(self, names: list[str]) -> None:
-        tracker = self.tracker
-        epoch = self._next_epoch()
-        if epoch is None:
-            return
-        took = Stopwatch(time.monotonic())
-        settings = self._settings
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        self._entities.mark()
+        self.configure_error = None
         try:
-            document = tracker.reallocate_lost(names, epoch, seed=settings.seed,
-                                               capacities=[r.capacity for r in settings.robots])
-        except ValueError as error:
-            return self._mission_refused(f"reallocation of {names}'s regions", error)
-        finally:
-            # The interval runs from the end of this one: a long one does not let the
-            # next start at once (reallocations back to back starve the executor).
-            self._last_reallocation = time.monotonic()
-        if document is None:
-            return
-        took.lap("partition")
-        states = ", ".join(f"{name} {tracker.robots[name].state}" for name in names)
-        self._publish_reallocation(document, epoch, states, took)
+            self._configure()
+        except Exception as error:    # the transition fails; the node stays unconfigured
+            self.configure_error = error
+            detail = str(error) if isinstance(error, ValueError) else traceback.format_exc()
+            self.get_logger().error(f"configure failed: {detail}")
+            self._entities.collect()
+            self._free()
+            return TransitionCallbackReturn.FAILURE
+        self._entities.collect()
+        return super().on_configure(state)
 
-    def _maybe_reallocate(self) -> None:
-        tracker = self.tracker
-        triggers = tracker.reallocations_due(self._min_nodes)
-        if not triggers:
-            return
-        epoch = self._next_epoch()
-        if epoch is None:
-            return
-        settings = self._settings
-        took = Stopwatch(time.monotonic())
-        try:
-            # Robots done at once share one epoch (each its own donor), so none waits an
-            # interval per robot ahead of it.
-            document = tracker.reallocate(triggers, epoch, mode=self._reallocation_mode,
-                                          min_nodes=self._min_nodes, seed=settings.seed,
-                                          capacities=[r.capacity for r in settings.robots],
-                                          budget_s=REALLOCATION_BATCH_S)
-        except ValueError as error:
-            return self._mission_refused("reallocation", error)
-        if document is None:
-            self.get_logger().info(f"{','.join(triggers)} finished its region; no reallocation of "
-                                   f"the {tracker.unexplored} unexplored nodes: it would get "
-                                   "nothing, or arrive too late to help")
-            return
-        self._last_reallocation = time.monotonic()
-        took.lap("partition")
-        served = document["quality"]["reallocation"]["trigger"]
-        self._publish_reallocation(document, epoch, f"{served} finished its region", took)
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.core.mission.restart_clocks(self.now_s())
+        self.core.roles.start_listening(time.monotonic())
+        self.get_logger().info(f"coordinator {self.coordinator_id}: activated, listening for "
+                               "another coordinator")
+        return super().on_activate(state)
 
-    def _publish_reallocation(self, document: dict, epoch: int, why: str, took: Stopwatch) -> None:
-        tracker = self.tracker
-        with self._lock:
-            if self._newest_epoch + 1 != epoch:
-                return  # a map arrived meanwhile
-            self._newest_epoch = epoch
-        document["coordinator_id"] = self.coordinator_id
-        try:
-            tracker.set_allocation(document)   # committed before it is published
-        except ValueError as error:
-            return self._mission_refused(f"allocation epoch {epoch}", error)
-        self._publish_allocation(document)
-        took.lap("publishing")
-        re = document["quality"]["reallocation"]
-        self.get_logger().info(
-            f"{why}: {re['unexplored_nodes']} unexplored nodes, re-allocated as epoch "
-            f"{document['epoch']}, regions {re['region_nodes']}; {took.summary()} after the trigger")
-        self._publish_status()
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.core.roles.role = "inactive"
+        self.get_logger().info(f"coordinator {self.coordinator_id}: deactivated (publishing "
+                               "nothing, mission state kept)")
+        return super().on_deactivate(state)
 
-    def _publish_allocation(self, document: dict) -> None:
-        self._allocation_pub.publish(allocation_msg(document))
-        self.last_allocation = document
-        self._schedule_views(self._graph, self.tracker.labels, self._settings.robots)
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._free()
+        self.get_logger().info("cleaned up: store closed, graph and mission dropped")
+        return super().on_cleanup(state)
 
-    def _release_held(self) -> None:
-        """Allocations computed while listening: published now (this coordinator is active)."""
-        held, self._held = self._held, []
-        for item in held:
-            self._finished.put(item)
-        if held:
-            self._finished_guard.trigger()
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._free()
+        self._role = "finalized"
+        return super().on_shutdown(state)
 
-    def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+    def _free(self) -> None:
+        """Undo configure: what it made destroyed, the store closed, the mission dropped."""
+        if self._maps is not None:
+            self._maps.shutdown()   # a running allocation finishes before its guard goes
+        self._entities.destroy()
+        for callback, remove in self._parameter_callbacks():
+            with contextlib.suppress(ValueError):   # not added: configure failed before
+                remove(callback)
+        if self.core is not None:
+            self._epoch_floor, self._last_id = self.core.newest_epoch, self.core.coordinator_id
+            self.core.mission.close()
+        self.core = self._maps = self._inputs = self._outputs = None
+        self._role = "unconfigured"
 
-    def _publish_status(self) -> None:
-        if self.tracker is not None and self._active():
-            self._status_pub.publish(to_msg("mission_status", dict(
-                self.tracker.status(self._now_s()), coordinator_id=self.coordinator_id)))
-
-    def _publish_diagnostics(self) -> None:
-        """Timer: ``/diagnostics`` while active (a standby's would contradict the active's)."""
-        if not self._active():
-            return
-        node, stamp = self.get_name(), self.get_clock().now().to_msg()
-        if self.tracker is None:
-            statuses = [waiting_status(node, "allocation", "no map allocated yet")]
-        else:
-            statuses = coordinator_statuses(node, self.tracker.status(self._now_s()),
-                                            self.tracker.allocation.get("quality") or {},
-                                            coordinator_id=self.coordinator_id)
-        statuses.append(handling_status(node, self.handling.take()))
-        self._diagnostics_pub.publish(diagnostic_array(statuses, stamp))
+    def destroy_node(self):
+        self._free()
+        destroyed = super().destroy_node()
+        # rclpy's LifecycleNode leaves its state machine, which holds the rcl node: until it
+        # is collected, the node's /rosout logger name stays taken, and the next node of
+        # that name in this process logs to a dead publisher.
+        self._state_machine.destroy_when_not_in_use()
+        return destroyed
 
 
 def main(args=None):

@@ -1,8 +1,10 @@
 """The coordinator's inbound robot messages: progress, heartbeats, victim reports.
 
-A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`, kept apart so
-that the node module stays short. What is checked, in this order, before a message
-touches the mission (docs/SECURITY.md):
+A collaborator of :class:`~spectral_allocator.nodes.coordinator.Coordinator`: it owns
+the team's subscriptions, screens and parses each message, and hands it to the core
+(:class:`~spectral_allocator.core.coordinator_inputs.RobotEvents`) as a typed input;
+the core's effects go back to the node. What is checked, in this order, before a
+message touches the mission (docs/SECURITY.md):
 
 1. the team: the ``robot`` name in the message's head (the wire rule of
    :mod:`spectral_allocator.ros.mission_messages`) must be on the allow-list, before
@@ -12,12 +14,13 @@ touches the mission (docs/SECURITY.md):
    or victim report longer than its cap, is refused unparsed;
 3. the parse, and the parsed ``robot`` must be the head's;
 4. the mission's own checks (:class:`~spectral_allocator.core.mission_tracker.MissionTracker`:
-   the map, the seq, physically possible progress, report ids ``ROBOT/<key>``).
+   the map, the seq, physically possible progress, report ids ``ROBOT/<key>``), whose
+   refusals are typed (:mod:`spectral_allocator.core.mission_errors`).
 
 Refusals are logged at most once per ``REFUSAL_LOG_PERIOD_S`` per kind and name, with
 the count refused meanwhile. This is not rclpy's ``throttle_duration_sec``, which
 throttles per call site: every refusal goes through the one call in
-:meth:`RobotInputs._refused_log`, so a flood of forged heartbeats from one name would
+:meth:`RefusalLog.refuse`, so a flood of forged heartbeats from one name would
 silence the refusal of another robot's oversize progress for the period, and rclpy
 keeps no count of what it dropped. (The agent's refusals, one kind per call site and
 no per-name split, use rclpy's throttle.)
@@ -28,18 +31,16 @@ from __future__ import annotations
 import functools
 import math
 import time
-import traceback
 
 from std_msgs.msg import String
 
-from spectral_allocator.core.mission_errors import Implausible, Stale
+from spectral_allocator.core.coordinator_effects import HeartbeatIn, ProgressIn, VictimReportIn, clip, refused
 from spectral_allocator.ros.batched import (
     AGENT_HEARTBEAT_HZ,
     AGENT_PROGRESS_HZ,
     BatchedSubscriptions,
     batch_depth,
 )
-from spectral_allocator.ros.conversions import victim_markers
 from spectral_allocator.ros.mission_messages import (
     HEADLESS_MAX_CHARS,
     HEARTBEAT_MAX_CHARS,
@@ -49,24 +50,18 @@ from spectral_allocator.ros.mission_messages import (
     parse_heartbeat,
     parse_progress,
     parse_victim_report,
-    victim_ack_msg,
 )
-from spectral_allocator.ros.qos import HEARTBEAT_QOS, STATUS_QOS
+from spectral_allocator.ros.qos import HEARTBEAT_QOS, REPORT_QOS, STATUS_QOS
 
 #: Refusals of messages are logged at most this often per kind and robot name (wall s),
 #: with a count of what was refused meanwhile.
 REFUSAL_LOG_PERIOD_S = 5.0
 #: Distinct (kind, name) pairs remembered for rate limiting; beyond it, one shared entry per kind.
-_MAX_REFUSED_NAMES = 256
+MAX_REFUSED_NAMES = 256
 
 #: Seconds between two takes of the team's ``/progress`` and ``/heartbeat``
 #: (:class:`~spectral_allocator.ros.batched.BatchedSubscriptions`): what a message may wait.
 BATCH_PERIOD_S = 0.05
-
-
-def clip(text: str, limit: int = 500) -> str:
-    """``text`` cut to ``limit`` characters: an error may quote a value of megabytes."""
-    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 class HandlingTimes:
@@ -101,33 +96,63 @@ def timed(kind: str):
     return wrap
 
 
-class RobotInputs:
-    """Mixin: the subscriptions' callbacks of robot messages (see the module docstring)."""
+class RefusalLog:
+    """Refusals logged at most once per ``REFUSAL_LOG_PERIOD_S`` per (kind, name), counted."""
 
-    handling = None     # a HandlingTimes, made by the node's configure
+    def __init__(self, logger):
+        self.logger = logger
+        self._refused: dict[tuple, list] = {}   # (what, name) -> [last log time, refused since]
 
-    def _refused_log(self, what: str, name, reason: str) -> None:
+    def refuse(self, what: str, name, reason: str) -> None:
         """Log a refusal of ``what`` from ``name``, rate-limited per (what, name)."""
         key = (what, name)
-        if key not in self._refused and len(self._refused) >= _MAX_REFUSED_NAMES:
+        if key not in self._refused and len(self._refused) >= MAX_REFUSED_NAMES:
             key = (what, None)    # garbage names must not grow this table without bound
         entry = self._refused.setdefault(key, [-math.inf, 0])
         entry[1] += 1
         now = time.monotonic()
         if now - entry[0] >= REFUSAL_LOG_PERIOD_S:
             who = "a robot unnamed in the message head" if name is None else clip(repr(name), 80)
-            self.get_logger().warning(
+            self.logger.warning(
                 f"{what} from {who} refused: {reason} ({entry[1]} such message(s) "
                 f"from {'this name' if key[1] == name else 'unlisted names'} refused since the "
                 "last such warning)")
             entry[:] = [now, 0]
 
+
+class RobotInputs:
+    """The team's subscriptions of ``node`` for ``core`` (see the module docstring).
+
+    ``allowed``: the allow-list (empty: the team); ``apply(effects)`` carries the core's
+    answers out; ``now_s()``: the node's clock (s).
+    """
+
+    def __init__(self, node, core, *, allowed: frozenset, apply, now_s, refusals: RefusalLog):
+        self.core, self.allowed, self.apply, self.now_s = core, allowed, apply, now_s
+        self.refusals = refusals
+        self.handling = HandlingTimes()
+        #: Longest progress a team on the tracked graph can send (0: no graph yet).
+        self.progress_cap = 0
+        self._node = node
+
+    def subscribe(self, topic, robots: int) -> None:
+        """The team's streams grow with its size: taken in batches
+        (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates;
+        ``topic(name)`` gives a topic parameter."""
+        batched = BatchedSubscriptions(self._node, BATCH_PERIOD_S, after=self._after_batch)
+        # Heartbeats first in each turn: liveness must not wait behind a reallocation.
+        batched.subscribe(String, topic("heartbeat_topic"), self.on_heartbeat,
+                          batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
+        batched.subscribe(String, topic("progress_topic"), self.on_progress,
+                          batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots), with_wait=True)
+        self._node.create_subscription(String, topic("reports_topic"), self.on_victim_report, REPORT_QOS)
+
     def _admitted(self, what: str, robot) -> bool:
         """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""
-        allowed = self._allowed or {r.name for r in self._settings.robots}
+        allowed = self.allowed or self.core.team()
         if robot in allowed:
             return True
-        self._refused_log(what, robot, f"not on the allow-list {sorted(allowed)}")
+        self.refusals.refuse(what, robot, f"not on the allow-list {sorted(allowed)}")
         return False
 
     def _screen(self, what: str, msg: String, max_chars: int) -> bool:
@@ -136,20 +161,21 @@ class RobotInputs:
         robot = head_robot(text)
         if robot is None:
             if len(text) > HEADLESS_MAX_CHARS:
-                self._refused_log(what, None, f"{len(text)} characters without a robot name in "
-                                  "the message head (wire rule): not parsed")
+                self.refusals.refuse(what, None, f"{len(text)} characters without a robot name in "
+                                     "the message head (wire rule): not parsed")
                 return False
             return True    # short: parsed, then the allow-list applies to the parsed name
         if not self._admitted(what, robot):
             return False
         if len(text) > max_chars:
-            self._refused_log(what, robot, f"{len(text)} characters, more than the {max_chars} a "
-                              "robot of this team can send: not parsed")
+            self.refusals.refuse(what, robot, f"{len(text)} characters, more than the {max_chars} a "
+                                 "robot of this team can send: not parsed")
             return False
         return True
 
     def _parsed(self, what: str, msg: String, parse, max_chars: int) -> dict | None:
-        """Steps 1 to 3: the parsed message, or None (refused; logged)."""
+        """Steps 1 to 3: the parsed message, or None (refused; logged). A message that
+        does not parse is a ``ValueError``."""
         if not self._screen(what, msg, max_chars):
             return None
         document = parse(msg)
@@ -160,129 +186,42 @@ class RobotInputs:
             return None
         return document
 
-    def _progress_max_chars(self) -> int:
-        return self._progress_cap if self._progress_cap else MAX_MESSAGE_CHARS
-
-    def _subscribe_team_streams(self, progress_topic: str, heartbeat_topic: str, robots: int) -> None:
-        """The team's streams grow with its size: taken in batches
-        (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates."""
-        self._batched = BatchedSubscriptions(self, BATCH_PERIOD_S, after=self._after_batch)
-        # Heartbeats first in each turn: liveness must not wait behind a reallocation.
-        self._batched.subscribe(String, heartbeat_topic, self._on_heartbeat,
-                                batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
-        self._batched.subscribe(String, progress_topic, self._on_progress,
-                                batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots), with_wait=True)
+    def _take(self, what: str, msg: String, parse, max_chars: int, handle) -> None:
+        """Parse ``msg`` (refusals logged) and apply what ``handle(parsed)`` says."""
+        try:
+            parsed = self._parsed(what, msg, parse, max_chars)
+        except ValueError as error:
+            self.apply([refused(what, error)])
+            return
+        if parsed is not None:
+            self.apply(handle(parsed))
 
     @timed("progress")
-    def _on_progress(self, msg: String, waited_s: float = 0.0) -> None:
+    def on_progress(self, msg: String, waited_s: float = 0.0) -> None:
         """A robot's progress; ``waited_s``: how long it waited in the batched reader
         (its arrival, not its handling, is what the motion check times)."""
-        if not self._active():
+        if not self.core.active:
             return
-        try:
-            progress = self._parsed("progress", msg, parse_progress, self._progress_max_chars())
-            if progress is None or self.tracker is None:
-                return   # no tracker: normal while the first map is allocated (progress is cumulative)
-            before = self.tracker.robots.get(progress["robot"])
-            state = before.state if before is not None else None
-            self.tracker.on_progress(progress, self._now_s() - waited_s)
-        except Implausible as error:
-            self._refused_log("progress", progress["robot"], str(error))
-            return
-        except Stale:
-            return
-        except ValueError as error:
-            self._mission_refused("progress", error)
-            return
-        # Per message only what can trigger one (a region done, a state change): the
-        # liveness timer checks the rest every half second, so a message costs O(delta).
-        if progress["done"] or self.tracker.robots[progress["robot"]].state != state:
-            self._reallocate_when_due()
+        cap = self.progress_cap if self.progress_cap else MAX_MESSAGE_CHARS
+        self._take("progress", msg, parse_progress, cap, lambda parsed: self.core.robots.progress(
+            ProgressIn.of(parsed, self.now_s() - waited_s)))
 
     @timed("heartbeat")
-    def _on_heartbeat(self, msg: String, waited_s: float = 0.0) -> None:
-        try:
-            heartbeat = self._parsed("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS)
-            if heartbeat is None:
-                return
-            # Remembered in every role and before the first allocation: a robot that dies
-            # before the mission's tracker exists has been heard, and is lost after
-            # heartbeat_timeout (seeded into the tracker by _set_tracker).
-            heard = self._now_s() - waited_s   # when it arrived, not when it was handled
-            self._heard_at[heartbeat["robot"]] = heard
-            if not self._active() or self.tracker is None:
-                return
-            back = self.tracker.on_heartbeat(heartbeat, heard)
-        except ValueError as error:
-            return self._mission_refused("heartbeat", error)
-        if back:
-            self.get_logger().warning(
-                f"{heartbeat['robot']}: heartbeat again, re-admitted (state "
-                f"{self.tracker.robots[heartbeat['robot']].state}); it gets work at the next "
-                "reallocation (when it reports its region done)")
-            self._publish_status()
-
-    def _check_liveness(self) -> None:
-        """Timer: robots silent for ``heartbeat_timeout`` are lost, robots that heartbeat but
-        do not advance for ``stall_timeout`` are stalled; their nodes go to the others."""
-        tracker = self.tracker
-        if tracker is None or not self._active():
-            return
-        now = self._now_s()
-        never_heard = {name for name, track in tracker.robots.items() if track.heartbeat_at is None}
-        for name in tracker.lost_robots(now, self._heartbeat_timeout, self._join_timeout):
-            silence = (f"never heard in the {self._join_timeout:g} s join timeout" if name in never_heard
-                       else f"no heartbeat for {self._heartbeat_timeout:g} s")
-            self.get_logger().warning(f"{name}: {silence}: lost; alive: {tracker.alive}")
-            self._publish_status()
-        for name in tracker.stalled_robots(now, self._stall_timeout):
-            self.get_logger().warning(
-                f"{name}: heartbeats but no progress for {self._stall_timeout:g} s: stalled; its "
-                f"region goes to the others; alive: {tracker.alive}")
-            self._publish_status()
-        self._reallocate_when_due()
+    def on_heartbeat(self, msg: String, waited_s: float = 0.0) -> None:
+        # Heard in every role: the arrival, not the handling, is when it was heard.
+        self._take("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS,
+                   lambda parsed: self.core.robots.heartbeat(HeartbeatIn.of(parsed, self.now_s() - waited_s)))
 
     @timed("victim_report")
-    def _on_victim_report(self, msg: String) -> None:
-        if not self._active():
+    def on_victim_report(self, msg: String) -> None:
+        if not self.core.active:
             return
-        try:
-            report = self._parsed("victim report", msg, parse_victim_report, VICTIM_REPORT_MAX_CHARS)
-            if report is None:
-                return
-            if self.tracker is None:
-                raise ValueError("no allocation yet (the report will be resent)")
-            outcome = self.tracker.on_victim_report(report)
-        except ValueError as error:
-            return self._mission_refused("victim report", error)
-        self._ack_pub.publish(victim_ack_msg(**outcome.ack))
-        record = outcome.record
-        if outcome.conflict:
-            self.get_logger().warning(
-                f"victim {record['victim_id']}: report {report['report_id']} by {report['robot']} at "
-                f"({report['x']:.1f}, {report['y']:.1f}) conflicts with the record at "
-                f"({record['x']:.1f}, {record['y']:.1f}) (beyond victim_merge_radius "
-                f"{self._merge_radius:g} m): kept as a conflict")
-        if outcome.new or outcome.moved:
-            self.get_logger().info(
-                f"victim {record['victim_id']} {'found' if outcome.new else 'moved to agreeing reports'} by "
-                f"{record['robot']} at ({record['x']:.1f}, {record['y']:.1f}), t = {record['time_s']:.1f} s")
-            self._victim_marker_pub.publish(victim_markers(self.tracker.victims, self._graph.frame_id))
-            self._publish_status()
+        self._take("victim report", msg, parse_victim_report, VICTIM_REPORT_MAX_CHARS,
+                   lambda parsed: self.core.robots.victim_report(VictimReportIn.of(parsed)))
 
     def _after_batch(self) -> None:
-        """After each batch of the team's messages: a reallocation the interval deferred
-        runs as soon as the interval has passed (not at the next liveness tick)."""
-        if (self._reallocation_deferred
-                and time.monotonic() - self._last_reallocation >= self._min_interval):
-            self._reallocation_deferred = False
-            self._reallocate_when_due()
-
-    def _reallocate_when_due(self) -> None:
-        try:
-            self._run_reallocation()
-        except Exception:  # a bug must not take the coordinator down; the epoch stays
-            self._mission_refused("reallocation", RuntimeError(traceback.format_exc()))
+        self.apply(self.core.after_batch())
 
 
-__all__ = ["BATCH_PERIOD_S", "REFUSAL_LOG_PERIOD_S", "HandlingTimes", "RobotInputs", "clip", "timed"]
+__all__ = ["BATCH_PERIOD_S", "REFUSAL_LOG_PERIOD_S", "HandlingTimes", "RefusalLog", "RobotInputs", "clip",
+           "timed"]

@@ -1,7 +1,8 @@
 """The coordinator's managed-node life (``rclpy.lifecycle``, the ROS 2 node lifecycle).
 
-A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`, which is a
-:class:`rclpy.lifecycle.LifecycleNode`: ``/<node>/change_state``, ``/<node>/get_state``
+The helpers of :class:`~spectral_allocator.nodes.coordinator.Coordinator`, a
+:class:`rclpy.lifecycle.LifecycleNode` whose ``on_configure`` ... ``on_shutdown`` are
+the transitions below: ``/<node>/change_state``, ``/<node>/get_state``
 and the other ``lifecycle_msgs`` services are rclpy's own, so nav2_lifecycle_manager
 (``node_names: [coordinator]``) or ``ros2 lifecycle set`` drive it. The transitions:
 
@@ -11,7 +12,7 @@ and the other ``lifecycle_msgs`` services are rclpy's own, so nav2_lifecycle_man
   the reason): the node stays unconfigured, and what was made is undone. Maps that
   arrive while inactive are allocated but held, as while ``listening``;
 * activate: the coordinator listens for a peer (``listening``, see
-  :mod:`~spectral_allocator.nodes.coordinator_peers`), then becomes ``active`` or
+  :mod:`~spectral_allocator.core.coordinator_roles`), then becomes ``active`` or
   ``standby``; the allocations held are published then. Every publication (allocation,
   markers, status, acknowledgements, victim markers, ``/diagnostics``) and every robot
   input is gated on the role ``active``;
@@ -36,136 +37,55 @@ epoch not newer than theirs.
 
 from __future__ import annotations
 
-import contextlib
-import time
-import traceback
-
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.lifecycle import TransitionCallbackReturn
 
 RCLError = _rclpy.RCLError
 
 #: Node entity collections and how to destroy one of each: what configure made.
-_ENTITY_KINDS = (("publishers", "destroy_publisher"), ("subscriptions", "destroy_subscription"),
-                 ("services", "destroy_service"), ("clients", "destroy_client"),
-                 ("timers", "destroy_timer"), ("guards", "destroy_guard_condition"))
+ENTITY_KINDS = (("publishers", "destroy_publisher"), ("subscriptions", "destroy_subscription"),
+                ("services", "destroy_service"), ("clients", "destroy_client"),
+                ("timers", "destroy_timer"), ("guards", "destroy_guard_condition"))
 
 
-class CoordinatorLifecycle:
-    """Mixin: the lifecycle transitions (see the module docstring); ``_configure`` and
-    ``_parameter_callbacks`` are the node's."""
+def guarded_change_state(node, change_state):
+    """rclpy's ``change_state`` callback, answering a transition the current state does
+    not have (configure when finalized) with ``success: false``, as rclcpp does: rclpy
+    (7.1) raises it out of the executor, which would stop the node."""
+    def guarded(request, response):
+        try:
+            return change_state(request, response)
+        except RCLError as error:
+            node.get_logger().warning(f"change_state: transition {request.transition.id} "
+                                      f"{request.transition.label!r} refused: {error}")
+            response.success = False
+            return response
+    return guarded
 
-    def _init_lifecycle(self) -> None:
-        self.role = "unconfigured"
-        #: Mission bookkeeping of the current map (None before the first allocation).
-        self.tracker = None
-        #: The last published allocation document (None before the first one).
-        self.last_allocation: dict | None = None
-        self.coordinator_id = None
-        self._store = self._pool = None
-        self._newest_epoch = 0
-        self._configured: list = []     # (destroy method name, entity) made by configure
-        self.configure_error: Exception | None = None   # why the last configure failed
-        service = self._service_change_state
-        service.callback = self._guarded_change_state(service.callback)
 
-    def _guarded_change_state(self, change_state):
-        """rclpy's ``change_state`` callback, answering a transition the current state does
-        not have (configure when finalized) with ``success: false``, as rclcpp does: rclpy
-        (7.1) raises it out of the executor, which would stop the node."""
-        def guarded(request, response):
-            try:
-                return change_state(request, response)
-            except RCLError as error:
-                self.get_logger().warning(f"change_state: transition {request.transition.id} "
-                                          f"{request.transition.label!r} refused: {error}")
-                response.success = False
-                return response
-        return guarded
+class ConfiguredEntities:
+    """What a configure made on ``node`` (publishers, subscriptions, timers, ...), to undo."""
 
-    def _start_lifecycle(self, autostart: bool) -> None:
-        """``autostart``: configure and activate now; a failed configure raises its error."""
-        if not autostart:
-            self.get_logger().info("autostart is false: unconfigured, waiting for a lifecycle "
-                                   f"manager (/{self.get_name()}/change_state)")
-            return
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            # Nothing holds the half-made node: destroyed now, not whenever it is collected
-            # (its /rosout logger name would stay taken for the next node of that name).
-            self.destroy_node()
-            raise self.configure_error
-        self.trigger_activate()
+    def __init__(self, node):
+        self.node = node
+        self._before: set = set()
+        self._made: list = []     # (destroy method name, entity)
 
     def _entities(self) -> list:
-        return [(destroy, entity) for kind, destroy in _ENTITY_KINDS for entity in getattr(self, kind)]
+        node = self.node
+        return [(destroy, entity) for kind, destroy in ENTITY_KINDS for entity in getattr(node, kind)]
 
-    def on_configure(self, state) -> TransitionCallbackReturn:
-        before = {id(entity) for _, entity in self._entities()}
-        self.configure_error = None
-        try:
-            self._configure()
-        except Exception as error:    # the transition fails; the node stays unconfigured
-            self.configure_error = error
-            detail = str(error) if isinstance(error, ValueError) else traceback.format_exc()
-            self.get_logger().error(f"configure failed: {detail}")
-            self._configured = [(d, e) for d, e in self._entities() if id(e) not in before]
-            self._free()
-            return TransitionCallbackReturn.FAILURE
-        self._configured = [(d, e) for d, e in self._entities() if id(e) not in before]
-        self.role = "inactive"
-        return super().on_configure(state)
+    def mark(self) -> None:
+        """Before configure: what exists now is not configure's."""
+        self._before = {id(entity) for _, entity in self._entities()}
 
-    def on_activate(self, state) -> TransitionCallbackReturn:
-        self._refresh_liveness()
-        self._start_listening(time.monotonic())
-        self.get_logger().info(f"coordinator {self.coordinator_id}: activated, listening for "
-                               "another coordinator")
-        return super().on_activate(state)
+    def collect(self) -> None:
+        """After configure (or its failure): what it made, to destroy at cleanup."""
+        self._made = [(d, e) for d, e in self._entities() if id(e) not in self._before]
 
-    def on_deactivate(self, state) -> TransitionCallbackReturn:
-        self.role = "inactive"
-        self.get_logger().info(f"coordinator {self.coordinator_id}: deactivated (publishing "
-                               "nothing, mission state kept)")
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state) -> TransitionCallbackReturn:
-        self._free()
-        self.get_logger().info("cleaned up: store closed, graph and mission dropped")
-        return super().on_cleanup(state)
-
-    def on_shutdown(self, state) -> TransitionCallbackReturn:
-        self._free()
-        self.role = "finalized"
-        return super().on_shutdown(state)
-
-    def _free(self) -> None:
-        """Undo configure: what it made destroyed, the store closed, the mission dropped."""
-        if self._pool is not None:
-            # Let a running allocation finish before the guard condition goes away.
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-        for destroy, entity in self._configured:
-            getattr(self, destroy)(entity)
-        self._configured = []
-        for callback, remove in self._parameter_callbacks():
-            with contextlib.suppress(ValueError):   # not added: configure failed before
-                remove(callback)
-        if self._store is not None:
-            self._store.close()
-            self._store = None
-        self.tracker = self._graph = self.last_allocation = None
-        self._standby_graph = self._good_map = self._last_map = self._stored = None
-        self._held = []
-        self.role = "unconfigured"
-
-    def destroy_node(self):
-        self._free()
-        destroyed = super().destroy_node()
-        # rclpy's LifecycleNode leaves its state machine, which holds the rcl node: until it
-        # is collected, the node's /rosout logger name stays taken, and the next node of
-        # that name in this process logs to a dead publisher.
-        self._state_machine.destroy_when_not_in_use()
-        return destroyed
+    def destroy(self) -> None:
+        for destroy, entity in self._made:
+            getattr(self.node, destroy)(entity)
+        self._made = []
 
 
-__all__ = ["CoordinatorLifecycle"]
+__all__ = ["ENTITY_KINDS", "RCLError", "ConfiguredEntities", "guarded_change_state"]

@@ -1,6 +1,7 @@
 """The coordinator's views of the mission for agents and RViz, published off the critical path.
 
-A mixin of :class:`~spectral_allocator.nodes.coordinator.Coordinator`:
+A collaborator of :class:`~spectral_allocator.nodes.coordinator.Coordinator` that owns
+its publishers and timers and reads the mission from the core:
 
 * ``coverage`` (std_msgs/String JSON, ``COVERAGE_QOS``, every ``coverage_period`` s): the
   team coverage digest (:func:`~spectral_allocator.ros.mission_messages.coverage_msg`):
@@ -48,33 +49,36 @@ COVERAGE_GRID_EVERY = 5
 OVERLAY_CELLS_PER_NODE = 4
 
 
-class CoordinatorViews:
-    """Mixin: the coverage digest and the RViz views (see the module docstring)."""
+class Views:
+    """The coverage digest and the RViz views (see the module docstring) of ``core``'s mission.
 
-    def _init_views(self, topic, coverage_period_s: float) -> None:
-        self._marker_pub = self.create_publisher(MarkerArray, topic("markers_topic").value, MARKER_QOS)
-        self._coverage_pub = self.create_publisher(String, topic("coverage_topic").value, COVERAGE_QOS)
-        self._region_grid_pub = self.create_publisher(
-            OccupancyGrid, topic("region_grid_topic").value, OVERLAY_QOS)
-        self._coverage_grid_pub = self.create_publisher(
-            OccupancyGrid, topic("coverage_grid_topic").value, OVERLAY_QOS)
+    ``node`` makes the publishers and timers; ``topic(name)`` gives a topic parameter.
+    """
+
+    def __init__(self, node, core, topic, coverage_period_s: float):
+        self.core = core
+        self._marker_pub = node.create_publisher(MarkerArray, topic("markers_topic"), MARKER_QOS)
+        self._coverage_pub = node.create_publisher(String, topic("coverage_topic"), COVERAGE_QOS)
+        self._region_grid_pub = node.create_publisher(OccupancyGrid, topic("region_grid_topic"), OVERLAY_QOS)
+        self._coverage_grid_pub = node.create_publisher(
+            OccupancyGrid, topic("coverage_grid_topic"), OVERLAY_QOS)
         self._coverage_seq = 0
-        self._views_due: tuple | None = None       # (graph, labels, robots, markers or None)
-        self._views_at = -math.inf                  # monotonic s of the last publication
-        self.create_timer(coverage_period_s, self._publish_coverage)
-        self.create_timer(VIEWS_DELAY_S, self._publish_views)
+        self._due: tuple | None = None       # (graph, labels, robots, markers or None)
+        self._at = -math.inf                  # monotonic s of the last publication
+        node.create_timer(coverage_period_s, self.publish_coverage)
+        node.create_timer(VIEWS_DELAY_S, self.publish_views)
 
-    def _schedule_views(self, graph, labels, robots, markers=None) -> None:
+    def schedule(self, graph, labels, robots, markers=None) -> None:
         """Markers and region grid of this allocation, at the views timer's next tick."""
-        self._views_due = (graph, labels.copy(), robots, markers)
+        self._due = (graph, labels.copy(), robots, markers)
 
-    def _publish_views(self) -> None:
-        if self._views_due is None or not self._active():
+    def publish_views(self) -> None:
+        if self._due is None or not self.core.active:
             return
-        if time.monotonic() - self._views_at < VIEWS_MIN_INTERVAL_S:
+        if time.monotonic() - self._at < VIEWS_MIN_INTERVAL_S:
             return      # coalesced: the newest allocation's views go out at the next tick after
-        due, self._views_due = self._views_due, None
-        self._views_at = time.monotonic()
+        due, self._due = self._due, None
+        self._at = time.monotonic()
         graph, labels, robots, markers = due
         if markers is None:
             # Stamp 0: RViz draws the markers with the latest transform of their frame.
@@ -85,23 +89,22 @@ class CoordinatorViews:
             self._region_grid_pub.publish(region_grid_msg(
                 graph, labels, max_cells=OVERLAY_CELLS_PER_NODE * graph.num_nodes))
 
-    def _publish_coverage(self) -> None:
-        tracker = self.tracker
-        if tracker is None or not self._active():
+    def publish_coverage(self) -> None:
+        tracker = self.core.tracker
+        if tracker is None or not self.core.active:
             return
         self._coverage_seq += 1
         robots = {name: {"node": track.node, "goal": track.goal, "done": track.done_epoch == tracker.epoch,
                          "state": track.state} for name, track in tracker.robots.items()}
         self._coverage_pub.publish(coverage_msg(
-            self.coordinator_id, self._coverage_seq, tracker.epoch, tracker.map_id, tracker.time_s,
+            self.core.coordinator_id, self._coverage_seq, tracker.epoch, tracker.map_id, tracker.time_s,
             encode_nodes(tracker.explored), encode_nodes(tracker.given_up & ~tracker.explored), robots))
-        graph = self._graph
-        if (graph is not None and graph.layout is not None and self._coverage_seq % COVERAGE_GRID_EVERY == 1
+        graph = tracker.graph
+        if (graph.layout is not None and self._coverage_seq % COVERAGE_GRID_EVERY == 1
                 and self._coverage_grid_pub.get_subscription_count()):
             self._coverage_grid_pub.publish(coverage_grid_msg(
                 graph, tracker.explored, tracker.unreachable,
                 max_cells=OVERLAY_CELLS_PER_NODE * graph.num_nodes))
 
 
-__all__ = ["COVERAGE_GRID_EVERY", "OVERLAY_CELLS_PER_NODE", "VIEWS_DELAY_S", "VIEWS_MIN_INTERVAL_S",
-           "CoordinatorViews"]
+__all__ = ["COVERAGE_GRID_EVERY", "OVERLAY_CELLS_PER_NODE", "VIEWS_DELAY_S", "VIEWS_MIN_INTERVAL_S", "Views"]

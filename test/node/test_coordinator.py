@@ -27,7 +27,7 @@ from scipy.sparse import csgraph
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
-import spectral_allocator.nodes.coordinator as coordinator_module
+import spectral_allocator.nodes.coordinator_maps as coordinator_module
 from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.graph import graph_from_document
 from spectral_allocator.nodes.coordinator import Coordinator
@@ -311,7 +311,7 @@ def test_only_robots_on_the_allow_list_are_heard(ros):
     assert ros.wait_for(lambda: any(parse_victim_ack(a)["robot"] == "robot1" for a in acks)), \
         system.log_lines()
     assert ros.wait_for(lambda: tracker.robots["robot1"].heartbeat_at is not None), system.log_lines()
-    graph = system.coordinator._graph
+    graph = system.coordinator.graph
     assert ros.wait_for(lambda: tracker.explored[graph.index_of(marker_node)]), system.log_lines()
 
     def warnings(text):

@@ -116,7 +116,7 @@ def test_a_flood_of_big_progress_from_an_unlisted_name_loses_no_live_robot(ros):
         assert ros.wait_for(lambda: _warned(system, "progress from 'robot9' refused: not on the allow-list"))
         tracker = system.coordinator.tracker
         assert sent >= 20
-        assert tracker.alive == ["robot1", "robot2"], tracker.status(system.coordinator._now_s())
+        assert tracker.alive == ["robot1", "robot2"], tracker.status(system.coordinator.now_s())
     finally:
         stop.set()
         beats.join()
@@ -354,7 +354,7 @@ def test_a_forged_allocation_with_a_huge_epoch_or_a_ghost_team_does_not_park_the
     try:
         # The forgeries arrive and are heard as a peer (the huge epoch; the ghost team is
         # not a peer of this team) before the role is judged.
-        peers = system.coordinator._peers
+        peers = system.coordinator.core.roles.peers
         assert ros.wait_for(lambda: peers.peer is not None and peers.peer.coordinator_id == "0" * 16
                             and peers.peer.epoch == 2**53 and peers.peer.allocation is not None)
         assert {r["name"] for r in peers.peer.allocation["robots"]} == set(NAMES)

@@ -203,7 +203,7 @@ def test_a_corrupt_state_file_is_moved_aside_and_the_coordinator_starts(ros, tmp
     state.mkdir()
     (state / STORE_FILE).write_bytes(b"garbage" * 100)
     coordinator = ros.node(Coordinator, parameter_overrides=[Parameter("state_dir", value=str(state))])
-    assert coordinator._store is not None and coordinator._store.load() is None
+    assert coordinator.store is not None and coordinator.store.load() is None
     aside = [p.name for p in state.iterdir() if ".corrupt-" in p.name]
     assert len(aside) == 1 and (state / aside[0]).read_bytes() == b"garbage" * 100
 
@@ -272,7 +272,7 @@ def test_a_robot_heard_before_the_first_allocation_that_dies_then_is_lost(ros):
     assert ros.wait_for(lambda: beats.get_subscription_count())
     seq = iter(range(1, 10**6))
     beats.publish(heartbeat_msg("robot2", next(seq), "waiting"))
-    assert ros.wait_for(lambda: "robot2" in system.coordinator._heard_at)
+    assert ros.wait_for(lambda: "robot2" in system.coordinator.core.mission.heard_at)
     stop = threading.Event()
 
     def robot1_beats():
@@ -325,7 +325,7 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
         Parameter("status_period", value=0.1)])
     statuses = ros.collect(system.probe, String, "mission_status", MISSION_STATUS_QOS)
     beats = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
-    assert system.coordinator._newest_epoch == 5
+    assert system.coordinator.epoch == 5
     stop = threading.Event()
 
     def robot1_beats():   # only robot1 survived the coordinator's downtime

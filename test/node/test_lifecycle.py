@@ -59,7 +59,7 @@ def computed_or_published(system, count, published):
     """Until the coordinator holds ``count`` computed allocations, or published more than
     ``published``: the map's allocation is done, so that the next map cannot supersede it."""
     coordinator = system.coordinator
-    assert system.ros.wait_for(lambda: len(coordinator._held) >= count
+    assert system.ros.wait_for(lambda: len(coordinator.core.held) >= count
                                or len(system.allocations) > published), system.log_lines()
 
 
@@ -105,7 +105,7 @@ def test_transitions_gate_publishing_and_get_state_reports_each_state(ros, tmp_p
     assert manager.change(Transition.TRANSITION_DEACTIVATE)
     assert manager.change(Transition.TRANSITION_CLEANUP)
     assert manager.state() == "unconfigured"
-    assert coordinator.tracker is None and coordinator._graph is None and coordinator._store is None
+    assert coordinator.tracker is None and coordinator.graph is None and coordinator.store is None
     assert ros.wait_for(lambda: allocation_publishers(system) == 0)
     store = MissionStore.in_dir(tmp_path / "state")    # the mission stays on disk
     assert store.load()["epoch"] == 4
@@ -119,7 +119,7 @@ def test_transitions_gate_publishing_and_get_state_reports_each_state(ros, tmp_p
     assert again["map_id"] == team_graph(fourth).map_id() and again["epoch"] == 4   # resumed
     assert manager.change(Transition.TRANSITION_ACTIVE_SHUTDOWN)
     assert manager.state() == "finalized"
-    assert coordinator._store is None and allocation_publishers(system) == 0
+    assert coordinator.store is None and allocation_publishers(system) == 0
 
 
 @pytest.mark.parametrize("state", ["unconfigured", "inactive", "active"])

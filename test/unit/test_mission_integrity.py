@@ -223,7 +223,7 @@ def test_state_rows_survive_in_a_store_made_before_the_sightings_table(tmp_path,
 
 
 def test_a_standby_follows_the_active_peer_and_a_forged_huge_epoch_does_not_park_the_active_one():
-    from spectral_allocator.nodes.coordinator_peers import MAX_EPOCH_STEP, PeerWatch
+    from spectral_allocator.core.coordinator_roles import MAX_EPOCH_STEP, PeerWatch
 
     watch = PeerWatch("b" * 16, timeout_s=3.0)
     assert not watch.fresh(0.0)
