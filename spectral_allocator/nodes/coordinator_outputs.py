@@ -82,7 +82,8 @@ class Outputs:
             if isinstance(effect, Log):
                 log_to(self._logger, effect.level, effect.text)
             elif isinstance(effect, TimedLog):
-                log_to(self._logger, effect.level, f"{effect.text}; {effect.took.summary()} after {effect.after}")
+                log_to(self._logger, effect.level,
+                       f"{effect.text}; {effect.took.summary()} after {effect.after}")
             elif isinstance(effect, Refuse):
                 self.refusals.refuse(effect.what, effect.robot, effect.reason)
             elif isinstance(effect, PublishAllocation):
