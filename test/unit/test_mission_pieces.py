@@ -1,0 +1,273 @@
+"""The tracker's pieces alone, without ROS: roster, coverage, victim record, progress intake."""
+
+import numpy as np
+import pytest
+
+from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.core.coverage import Coverage
+from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.core.mission_errors import Implausible, MissionRefusal, NotInTeam, OffMap, Stale
+from spectral_allocator.core.mission_tracker import MissionTracker, ProgressOutcome
+from spectral_allocator.core.progress_checks import MotionLimits, MotionRef
+from spectral_allocator.core.progress_intake import read_progress
+from spectral_allocator.core.roster import OUT_OF_TEAM, RobotTrack, Roster
+from spectral_allocator.core.victim_record import MAX_REPORT_ID_CHARS, ReportOutcome, VictimRecord
+
+NAMES = ["robot1", "robot2"]
+
+
+def line(n=12, offset=0.0):
+    """Nodes 0..n-1 on a row, 1 m apart (x = i + offset)."""
+    positions = np.column_stack([np.arange(n, dtype=float) + offset, np.zeros(n)])
+    return graph_from_edges(positions, np.arange(n - 1), np.arange(1, n))
+
+
+def progress(robot, seq, map_id, explored=(), *, node=None, goal=None, done=False, epoch=1, time_s=1.0,
+             unreachable=()):
+    """A parsed progress message (what ``parse_progress`` returns)."""
+    return {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id, "time_s": time_s, "node": node,
+            "goal": goal, "done": done, "explored": list(explored), "unreachable": list(unreachable),
+            "explored_count": len(explored), "unreachable_count": len(unreachable), "snapshot": None}
+
+
+def report(robot, key, victim_id, x, y, time_s=1.0):
+    return {"robot": robot, "report_id": f"{robot}/{key}", "victim_id": victim_id, "x": x, "y": y,
+            "time_s": time_s}
+
+
+class Recorder:
+    """A store that records its writes, or refuses them (``fail``) as a full disk would."""
+
+    def __init__(self, fail=False):
+        self.calls, self.fail = [], fail
+
+    def __getattr__(self, name):
+        def write(*args, **kwargs):
+            if self.fail:
+                raise MissionRefusal(f"{name}: disk full")
+            self.calls.append(name)
+        return write
+
+
+# --------------------------------------------------------------------------- errors
+
+@pytest.mark.parametrize("kind", [NotInTeam, Stale, Implausible, OffMap])
+def test_every_refusal_is_a_mission_refusal_and_a_value_error(kind):
+    assert issubclass(kind, MissionRefusal) and issubclass(kind, ValueError)
+
+
+# --------------------------------------------------------------------------- roster
+
+def test_the_roster_refuses_a_robot_off_the_team():
+    roster = Roster(NAMES)
+    with pytest.raises(NotInTeam, match=r"robot: 'intruder' is not in the team \['robot1', 'robot2'\]"):
+        roster.track("intruder")
+    with pytest.raises(NotInTeam):
+        roster.on_heartbeat("intruder", "exploring", 1.0, epoch=1)
+
+
+def test_a_silent_robot_is_lost_and_its_next_heartbeat_readmits_it():
+    roster = Roster(NAMES)
+    assert roster.on_heartbeat("robot1", "exploring", 0.0, epoch=1) is False
+    assert roster.mark_lost(4.0, timeout_s=5.0) == []
+    assert roster.mark_lost(6.0, timeout_s=5.0) == ["robot1"]       # robot2 never heard: no join timeout
+    assert roster.alive == ["robot2"] and roster.working().tolist() == [False, True]
+    assert roster.mark_lost(7.0, timeout_s=5.0) == []               # newly lost only
+    assert roster.on_heartbeat("robot1", "waiting", 8.0, epoch=1) is True
+    assert roster.robots["robot1"].state == "waiting"
+    roster.robots["robot1"].done_epoch = 1
+    roster.robots["robot1"].state = "lost"
+    assert roster.on_heartbeat("robot1", "exploring", 9.0, epoch=1) and roster.robots["robot1"].state == "done"
+
+
+def test_a_robot_never_heard_is_lost_only_after_the_join_timeout():
+    roster = Roster(NAMES)
+    assert roster.mark_lost(0.0, timeout_s=1.0, join_timeout_s=10.0) == []   # the clock starts
+    assert roster.started_s == 0.0
+    assert roster.mark_lost(9.0, timeout_s=1.0, join_timeout_s=10.0) == []
+    assert roster.mark_lost(11.0, timeout_s=1.0, join_timeout_s=10.0) == NAMES
+
+
+def test_a_robot_that_only_heartbeats_is_stalled_but_a_done_one_is_not():
+    roster = Roster(NAMES)
+    for name in NAMES:
+        roster.on_heartbeat(name, "exploring", 0.0, epoch=1)
+    roster.robots["robot2"].state = "done"
+    assert roster.mark_stalled(5.0, timeout_s=10.0) == []
+    assert roster.mark_stalled(11.0, timeout_s=10.0) == ["robot1"]
+    assert roster.mark_stalled(11.0, timeout_s=0.0) == []               # <= 0: never
+    assert "stalled" in OUT_OF_TEAM and roster.alive == ["robot2"]
+
+
+def test_a_carried_roster_keeps_liveness_and_only_the_same_map_keeps_places():
+    old = Roster(NAMES + ["robot3"])
+    ref = MotionRef(1.0, 2.0, 3.0, 4.0)
+    old.robots["robot1"] = RobotTrack(state="exploring", node=5, goal=6, explored=3, seq=9,
+                                      heartbeat_at=7.0, advanced_at=8.0, ref=ref)
+    old.robots["robot2"].state = "lost"
+    old.started_s = 1.5
+    moved, same = Roster(NAMES), Roster(NAMES)
+    moved.carry(old, same_map=False)
+    same.carry(old, same_map=True)
+    one = moved.robots["robot1"]
+    assert (one.seq, one.heartbeat_at, one.advanced_at, one.ref, one.state) == (9, 7.0, 8.0, ref, "waiting")
+    assert one.node is None and moved.robots["robot2"].state == "lost" and moved.started_s == 1.5
+    assert (same.robots["robot1"].node, same.robots["robot1"].goal, same.robots["robot1"].explored) == (5, 6, 3)
+
+
+def test_the_roster_status_has_each_robots_fields():
+    roster = Roster(NAMES)
+    roster.on_heartbeat("robot1", "exploring", 1.0, epoch=1)
+    status = roster.status(3.5, epoch=1)
+    assert status["robot1"] == {"state": "waiting", "node": None, "goal": None, "explored": 0, "done": False,
+                                "heartbeat_age_s": 2.5, "behind": False}
+    assert status["robot2"]["heartbeat_age_s"] is None
+
+
+# --------------------------------------------------------------------------- coverage
+
+def test_a_node_one_robot_gave_up_is_the_teams_only_once_every_working_group_did():
+    coverage = Coverage(line(), NAMES)
+    coverage.add("robot1", np.array([0, 1]), np.array([11]), time_s=2.0)
+    coverage.settle(np.array([True, True]))
+    assert coverage.explored[:2].all() and not coverage.unreachable.any() and coverage.unexplored == 10
+    assert coverage.time_s == 2.0
+    coverage.settle(np.array([True, False]))                     # robot2 out of the team
+    assert np.flatnonzero(coverage.unreachable).tolist() == [11] and coverage.unexplored == 9
+    assert not coverage.open[11] and coverage.given_up[11]
+    status = coverage.status()
+    assert (status["nodes_explored"], status["nodes_unreachable"], status["unreachable"]) == (2, 1, [11])
+
+
+def test_coverage_commits_before_it_changes_and_a_failed_commit_changes_nothing():
+    coverage = Coverage(line(), NAMES)
+    coverage.store = Recorder()
+    coverage.add("robot1", np.array([3]), np.array([4]), time_s=1.0)
+    coverage.give_up("robot2", [4])
+    coverage.give_up("robot2", [4])                              # already given up: no write
+    coverage.settle(np.array([True, True]))
+    assert coverage.store.calls == ["add_explored", "add_given_up", "add_given_up", "add_unreachable"]
+    coverage.store = Recorder(fail=True)
+    with pytest.raises(MissionRefusal):
+        coverage.add("robot1", np.array([5]), np.empty(0, dtype=np.int64), time_s=9.0)
+    assert not coverage.explored[5] and coverage.time_s == 1.0
+
+
+def test_carried_coverage_maps_nodes_by_position_within_one_cell():
+    old = Coverage(line(), NAMES)
+    old.add("robot1", np.array([0, 1, 2]), np.array([7]), time_s=5.0)
+    shifted = Coverage(line(6, offset=0.4), NAMES)               # nodes at 0.4 .. 5.4
+    shifted.carry(old, same_map=False, team={"robot1": None})
+    assert np.flatnonzero(shifted.explored).tolist() == [0, 1, 2]
+    assert not shifted.give_ups.by_robot["robot1"].any()        # node 7 (x = 7) is 1.6 m from the last
+    assert shifted.time_s == 5.0
+
+
+# --------------------------------------------------------------------------- victim record
+
+def test_a_report_is_recorded_once_and_every_copy_is_acknowledged():
+    record = VictimRecord(merge_radius=1.0)
+    first = record.on_report(report("robot1", 3, 3, 1.0, 1.0), NAMES)
+    assert isinstance(first, ReportOutcome) and first.new and not first.moved and not first.conflict
+    assert first.ack == {"robot": "robot1", "report_id": "robot1/3", "victim_id": 3, "duplicate": False}
+    again = record.on_report(report("robot1", 3, 3, 1.0, 1.0), NAMES)
+    assert not again.new and again.ack["duplicate"] and again.record is record.entry(3)
+    assert record.entry(3)["reports"] == 2 and record.reports_received == 2 and len(record) == 1
+    anonymous = record.on_report(report("robot2", "a", None, 1.5, 1.0), NAMES)   # within the radius
+    assert not anonymous.new and anonymous.ack["victim_id"] == 3
+    elsewhere = record.on_report(report("robot2", "b", None, 9.0, 9.0), NAMES)
+    assert elsewhere.new and elsewhere.ack["victim_id"] == "v1" and len(record) == 2
+
+
+def test_agreeing_reports_move_the_record_and_a_disagreeing_one_is_a_conflict():
+    record = VictimRecord(merge_radius=1.0)
+    record.on_report(report("robot1", "forged", 3, 0.0, 0.0), NAMES)
+    conflict = record.on_report(report("robot1", 3, 3, 5.0, 5.0), NAMES)     # one against one: kept
+    assert conflict.conflict and not conflict.moved
+    moved = record.on_report(report("robot2", 3, 3, 5.2, 5.0), NAMES)
+    assert moved.moved and (moved.record["x"], moved.record["y"]) == pytest.approx((5.1, 5.0))
+    assert [c["report_id"] for c in moved.record["conflicts"]] == ["robot1/forged"]
+
+
+def test_a_report_off_the_team_or_with_a_foreign_id_is_refused_and_changes_nothing():
+    record = VictimRecord()
+    with pytest.raises(NotInTeam):
+        record.on_report(report("intruder", 1, 1, 0.0, 0.0), NAMES)
+    with pytest.raises(MissionRefusal, match="is not 'robot1/<key>'"):
+        record.on_report(dict(report("robot1", 1, 1, 0.0, 0.0), report_id="robot2/1"), NAMES)
+    with pytest.raises(MissionRefusal):
+        record.on_report(dict(report("robot1", 1, 1, 0.0, 0.0),
+                              report_id="robot1/" + "x" * MAX_REPORT_ID_CHARS), NAMES)
+    assert len(record) == 0 and record.reports_received == 0 and not record.report_ids
+
+
+def test_a_carried_record_skips_entries_that_do_not_parse():
+    record = VictimRecord()
+    record.carry_entries({"victims": [{"victim_id": 1, "robot": "robot1", "time_s": 1, "x": 1, "y": 2,
+                                       "reports": 2},
+                                      {"victim_id": [2], "robot": "r", "time_s": 1, "x": 0, "y": 0,
+                                       "reports": 1},
+                                      {"victim_id": 3}],
+                          "sightings": [{"victim_id": 1, "robot": "robot1", "report_id": "robot1/1",
+                                         "x": 1.0, "y": 2.0, "time_s": 1.0}],
+                          "reports_received": 1})
+    assert [v["victim_id"] for v in record.victims] == [1] and record.reports_received == 2
+    assert record.report_ids == {"robot1/1": 1}
+
+
+# --------------------------------------------------------------------------- progress intake
+
+def _mission():
+    graph = line()
+    document = allocate(graph, make_robots(2), seed=0).to_document(graph.map_id(), 1)
+    return graph, MissionTracker(graph, document, limits=MotionLimits(0.5, 10.0, 1.0))
+
+
+def test_read_progress_refuses_by_type_and_changes_nothing():
+    graph, tracker = _mission()
+    track = tracker.robots["robot1"]
+    with pytest.raises(OffMap, match="is not the mission's map"):
+        read_progress(progress("robot1", 1, "other"), track, tracker.coverage, map_id=tracker.map_id,
+                      limits=None, now_s=None)
+    with pytest.raises(OffMap, match="node"):
+        read_progress(progress("robot1", 1, tracker.map_id, [99]), track, tracker.coverage,
+                      map_id=tracker.map_id, limits=None, now_s=None)
+    with pytest.raises(OffMap, match="goal"):
+        read_progress(progress("robot1", 1, tracker.map_id, goal=[1]), track, tracker.coverage,
+                      map_id=tracker.map_id, limits=None, now_s=None)
+    track.seq, track.ref = 4, MotionRef(0.0, 0.0, 1.0, 100.0)
+    with pytest.raises(Stale, match="old or duplicate"):
+        read_progress(progress("robot1", 4, tracker.map_id), track, tracker.coverage, map_id=tracker.map_id,
+                      limits=None, now_s=None)
+    with pytest.raises(Implausible, match="physically impossible"):
+        read_progress(progress("robot1", 5, tracker.map_id, [11], time_s=1.5), track, tracker.coverage,
+                      map_id=tracker.map_id, limits=tracker.limits, now_s=100.5)
+    assert track.seq == 4 and not tracker.explored.any()
+
+
+def test_a_claim_is_what_a_progress_newly_adds():
+    graph, tracker = _mission()
+    track = tracker.robots["robot1"]
+    claim = read_progress(progress("robot1", 3, tracker.map_id, [0, 1, 1], node=1, unreachable=[5]), track,
+                          tracker.coverage, map_id=tracker.map_id, limits=None, now_s=None)
+    assert claim.fresh.tolist() == [0, 1] and claim.fresh_given_up.tolist() == [5] and claim.here == 1
+    assert claim.listed == 3 and claim.behind and claim.gap_ref is None     # seq 1 and 2 were lost
+
+
+def test_the_tracker_returns_one_outcome_per_progress():
+    graph, tracker = _mission()
+    outcome = tracker.on_progress(progress("robot1", 1, tracker.map_id, [0, 1], node=1))
+    assert outcome == ProgressOutcome("robot1", 2, "waiting", "exploring")
+    done = tracker.on_progress(progress("robot1", 2, tracker.map_id, [0, 1], node=1, done=True))
+    assert done == ProgressOutcome("robot1", 0, "exploring", "done")
+    with pytest.raises(NotInTeam):
+        tracker.on_progress(progress("intruder", 1, tracker.map_id))
+
+
+def test_the_robots_out_of_the_team_with_open_nodes_are_found():
+    graph, tracker = _mission()
+    assert tracker.out_of_team_with_work() == []
+    tracker.robots["robot2"].state = "lost"
+    assert tracker.out_of_team_with_work() == ["robot2"]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, list(np.flatnonzero(tracker.labels == 1))))
+    assert tracker.out_of_team_with_work() == []                 # its region is explored
