@@ -176,7 +176,8 @@ def test_a_victim_report_is_acknowledged_and_a_new_victim_published():
 def test_a_peer_of_the_team_makes_a_listener_stand_by_and_its_silence_a_takeover():
     core, clock, _ = make_core()
     graph = line()
-    peer_document = dict(allocate(graph, ROBOTS, seed=0).to_document(graph.map_id(), 7), coordinator_id="a" * 16)
+    peer_document = dict(allocate(graph, ROBOTS, seed=0).to_document(graph.map_id(), 7),
+                         coordinator_id="a" * 16)
     core.roles.start_listening(clock())
     ghost = dict(peer_document, robots=[{"name": "ghost"}], coordinator_id="c" * 16)
     core.roles.heard(PeerIn.of_allocation(ghost), core.team(), clock())       # another team: no peer

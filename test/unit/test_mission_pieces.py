@@ -77,7 +77,8 @@ def test_a_silent_robot_is_lost_and_its_next_heartbeat_readmits_it():
     assert roster.robots["robot1"].state == "waiting"
     roster.robots["robot1"].done_epoch = 1
     roster.robots["robot1"].state = "lost"
-    assert roster.on_heartbeat("robot1", "exploring", 9.0, epoch=1) and roster.robots["robot1"].state == "done"
+    assert roster.on_heartbeat("robot1", "exploring", 9.0, epoch=1)
+    assert roster.robots["robot1"].state == "done"
 
 
 def test_a_robot_never_heard_is_lost_only_after_the_join_timeout():
@@ -110,7 +111,8 @@ def test_a_carried_roster_keeps_liveness_and_only_the_same_map_keeps_places():
     moved.carry(old, same_map=False)
     same.carry(old, same_map=True)
     one = moved.robots["robot1"]
-    assert (one.seq, one.heartbeat_at, one.advanced_at, one.ref, one.state) == (9, 7.0, 8.0, ref, "waiting")
+    assert (one.seq, one.heartbeat_at, one.advanced_at, one.ref) == (9, 7.0, 8.0, ref)
+    assert one.state == "waiting"
     assert one.node is None and moved.robots["robot2"].state == "lost" and moved.started_s == 1.5
     assert (same.robots["robot1"].node, same.robots["robot1"].goal, same.robots["robot1"].explored) == (5, 6, 3)
 
