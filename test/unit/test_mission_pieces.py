@@ -114,7 +114,8 @@ def test_a_carried_roster_keeps_liveness_and_only_the_same_map_keeps_places():
     assert (one.seq, one.heartbeat_at, one.advanced_at, one.ref) == (9, 7.0, 8.0, ref)
     assert one.state == "waiting"
     assert one.node is None and moved.robots["robot2"].state == "lost" and moved.started_s == 1.5
-    assert (same.robots["robot1"].node, same.robots["robot1"].goal, same.robots["robot1"].explored) == (5, 6, 3)
+    kept = same.robots["robot1"]
+    assert (kept.node, kept.goal, kept.explored) == (5, 6, 3)
 
 
 def test_the_roster_status_has_each_robots_fields():
