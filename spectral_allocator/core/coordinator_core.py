@@ -36,7 +36,7 @@ from spectral_allocator.core.coordinator_effects import (
     TimedLog,
     refused,
 )
-from spectral_allocator.core.coordinator_inputs import RobotEvents
+from spectral_allocator.core.robot_events import RobotEvents
 from spectral_allocator.core.coordinator_mission import MissionKeeper
 from spectral_allocator.core.coordinator_roles import Roles
 from spectral_allocator.core.stopwatch import Stopwatch

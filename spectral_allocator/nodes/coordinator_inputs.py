@@ -2,7 +2,7 @@
 
 A collaborator of :class:`~spectral_allocator.nodes.coordinator.Coordinator`: it owns
 the team's subscriptions, screens and parses each message, and hands it to the core
-(:class:`~spectral_allocator.core.coordinator_inputs.RobotEvents`) as a typed input;
+(:class:`~spectral_allocator.core.robot_events.RobotEvents`) as a typed input;
 the core's effects go back to the node. What is checked, in this order, before a
 message touches the mission (docs/SECURITY.md):
 
