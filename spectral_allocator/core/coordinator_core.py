@@ -36,9 +36,9 @@ from spectral_allocator.core.coordinator_effects import (
     TimedLog,
     refused,
 )
-from spectral_allocator.core.robot_events import RobotEvents
 from spectral_allocator.core.coordinator_mission import MissionKeeper
 from spectral_allocator.core.coordinator_roles import Roles
+from spectral_allocator.core.robot_events import RobotEvents
 from spectral_allocator.core.stopwatch import Stopwatch
 
 #: Wall seconds of donor splits one epoch may take for robots done at once; the ones
