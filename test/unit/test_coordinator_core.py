@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from test_mission_pieces import line, progress, report
+from pure_helpers import line, progress, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coordinator_core import CoordinatorCore, CoreConfig

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from pure_helpers import line, progress, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coverage import Coverage
-from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.mission_errors import Implausible, MissionRefusal, NotInTeam, OffMap, Stale
 from spectral_allocator.core.mission_tracker import MissionTracker, ProgressOutcome
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef
@@ -14,25 +14,6 @@ from spectral_allocator.core.roster import OUT_OF_TEAM, RobotTrack, Roster
 from spectral_allocator.core.victim_record import MAX_REPORT_ID_CHARS, ReportOutcome, VictimRecord
 
 NAMES = ["robot1", "robot2"]
-
-
-def line(n=12, offset=0.0):
-    """Nodes 0..n-1 on a row, 1 m apart (x = i + offset)."""
-    positions = np.column_stack([np.arange(n, dtype=float) + offset, np.zeros(n)])
-    return graph_from_edges(positions, np.arange(n - 1), np.arange(1, n))
-
-
-def progress(robot, seq, map_id, explored=(), *, node=None, goal=None, done=False, epoch=1, time_s=1.0,
-             unreachable=()):
-    """A parsed progress message (what ``parse_progress`` returns)."""
-    return {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id, "time_s": time_s, "node": node,
-            "goal": goal, "done": done, "explored": list(explored), "unreachable": list(unreachable),
-            "explored_count": len(explored), "unreachable_count": len(unreachable), "snapshot": None}
-
-
-def report(robot, key, victim_id, x, y, time_s=1.0):
-    return {"robot": robot, "report_id": f"{robot}/{key}", "victim_id": victim_id, "x": x, "y": y,
-            "time_s": time_s}
 
 
 class Recorder:
