@@ -27,7 +27,6 @@ import time
 import traceback
 from dataclasses import dataclass
 
-from spectral_allocator.core import coordinator_roles as roles_
 from spectral_allocator.core.coordinator_effects import (
     Log,
     PublishAllocation,
@@ -37,7 +36,7 @@ from spectral_allocator.core.coordinator_effects import (
     refused,
 )
 from spectral_allocator.core.coordinator_mission import MissionKeeper
-from spectral_allocator.core.coordinator_roles import Roles
+from spectral_allocator.core.coordinator_roles import BECAME_ACTIVE, STAND_BY, Roles
 from spectral_allocator.core.robot_events import RobotEvents
 from spectral_allocator.core.stopwatch import Stopwatch
 
@@ -171,9 +170,9 @@ class CoordinatorCore:
         if change is None:
             return []
         what, why = change
-        if what == roles_.BECAME_ACTIVE:
+        if what == BECAME_ACTIVE:
             return [Log("info", f"coordinator {self.coordinator_id}: active ({why})"), self._release()]
-        if what == roles_.STAND_BY:
+        if what == STAND_BY:
             self.mission.tracker = None
             return [Log("warning", (
                 f"coordinator {self.coordinator_id} ({why}): coordinator {peer.coordinator_id} is active at "
