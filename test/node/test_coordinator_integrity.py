@@ -116,7 +116,7 @@ def test_a_flood_of_big_progress_from_an_unlisted_name_loses_no_live_robot(ros):
         assert ros.wait_for(lambda: _warned(system, "progress from 'robot9' refused: not on the allow-list"))
         tracker = system.coordinator.tracker
         assert sent >= 20
-        assert tracker.alive == ["robot1", "robot2"], tracker.status(system.coordinator._now_s())
+        assert tracker.alive == ["robot1", "robot2"], tracker.status(system.coordinator.now_s())
     finally:
         stop.set()
         beats.join()
@@ -243,7 +243,7 @@ def test_an_updated_map_keeps_the_mission_and_only_new_mission_clears_it(ros, tm
     tracker = coordinator.tracker
     assert second["epoch"] == 2 and second["map_id"] == team_graph(updated).map_id()
     assert [v["victim_id"] for v in tracker.victims] == [0, 1, 2, 3]
-    assert set(tracker.report_ids) == {f"robot1/{v}" for v in range(4)}
+    assert set(tracker.record.report_ids) == {f"robot1/{v}" for v in range(4)}
     assert int(tracker.explored.sum()) == explored
     stored = MissionStore(tmp_path / "state" / STORE_FILE).load()
     assert stored["epoch"] == 2 and len(stored["victims"]) == 4 and len(stored["explored"]) == explored
@@ -354,7 +354,7 @@ def test_a_forged_allocation_with_a_huge_epoch_or_a_ghost_team_does_not_park_the
     try:
         # The forgeries arrive and are heard as a peer (the huge epoch; the ghost team is
         # not a peer of this team) before the role is judged.
-        peers = system.coordinator._peers
+        peers = system.coordinator.core.roles.peers
         assert ros.wait_for(lambda: peers.peer is not None and peers.peer.coordinator_id == "0" * 16
                             and peers.peer.epoch == 2**53 and peers.peer.allocation is not None)
         assert {r["name"] for r in peers.peer.allocation["robots"]} == set(NAMES)
