@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-OWN = {"spectral_allocator", "ppo_explorer", "helpers"}
+OWN = {"spectral_allocator", "ppo_explorer", "helpers", "pure_helpers"}
 
 #: Module imported -> rosdep key. ROS packages are their own key; a module missing
 #: here fails the test below, so a new import cannot slip past package.xml.
