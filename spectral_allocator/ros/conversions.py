@@ -20,20 +20,22 @@ from __future__ import annotations
 import array
 import json
 import math
+from itertools import chain
+from typing import Any, Literal
 
+import msgspec
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
+from msgspec import UNSET, UnsetType
 from nav_msgs.msg import OccupancyGrid, Path
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from spectral_allocator.core.allocation import ALLOCATION_SCHEMA, ALLOCATION_VERSION
 from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
     MapGraph,
-    parse_json_text,
 )
 from spectral_allocator.core.occupancy_graph import (
     GraphRecipe,
@@ -46,6 +48,7 @@ from spectral_allocator.core.overlays import (
     coverage_overlay,
     region_overlay,
 )
+from spectral_allocator.ros.wire import Codec, Document, Finite, Name, NodeId, OptionalNodeId, plain, rule
 
 #: Allocation messages longer than this many characters are refused before parsing
 #: (2e6 node ids of 7 digits is about 16 MB).
@@ -259,6 +262,64 @@ def _json_default(value):
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
+class AllocationRobot(msgspec.Struct, frozen=True, kw_only=True):
+    """A robot of an allocation: its unique ``name`` and, as the coordinator writes them,
+    its ``capacity``, ``start`` ((x, y), m) and ``start_node`` (unset: not written)."""
+
+    name: Name
+    capacity: Finite | UnsetType = UNSET
+    start: list[float] | None | UnsetType = UNSET
+    start_node: OptionalNodeId | UnsetType = UNSET
+
+
+#: A region's nodes; a refused id is named by its region (``regions['robot2']``).
+RegionNodes = rule(list[rule(NodeId, "{value!r} is not a node id (integer or string)",
+                             at_container=True)], "expected a list of node ids, got {kind}")
+
+
+class AllocationDocument(Document, frozen=True, kw_only=True):
+    """The allocation (:meth:`Allocation.to_document`, docs/ALLOCATION_SCHEMA.md):
+    ``regions`` maps each robot's name to its nodes, no node in two regions;
+    ``coordinator_id``: the coordinator that published it (unset in a file)."""
+
+    schema: Literal["spectral_allocator/allocation"]
+    version: Literal[1]
+    map_id: Name
+    epoch: rule(int, "{value!r} must be an integer >= 0", missing="missing", ge=0)
+    frame_id: Name
+    robots: rule(list[AllocationRobot], "expected a non-empty list, got {value!r:.80}",
+                 min_length=1)
+    regions: rule(dict[str, RegionNodes],
+                  "expected an object (robot name -> node ids), got {kind}")
+    quality: rule(dict[str, Any], "expected an object, got {kind}") | UnsetType = UNSET
+    coordinator_id: str | UnsetType = UNSET
+
+    def __post_init__(self):
+        names = [robot.name for robot in self.robots]
+        if len(set(names)) != len(names):
+            i = next(i for i, name in enumerate(names) if name in names[:i])
+            raise ValueError(f"robots[{i}].name: duplicate name {names[i]!r}")
+        if set(self.regions) != set(names):
+            raise ValueError(f"regions: keys {sorted(self.regions)} are not the robots {names}")
+        if sum(map(len, self.regions.values())) != len(set(chain.from_iterable(self.regions.values()))):
+            owner = {}
+            for name, nodes in self.regions.items():
+                for node in nodes:
+                    if node in owner:
+                        raise ValueError(f"regions[{name!r}]: node {node!r} is also in the region "
+                                         f"of {owner[node]!r}")
+                    owner[node] = name
+
+
+_ALLOCATION = Codec(AllocationDocument, "allocation", max_chars=DEFAULT_MAX_ALLOCATION_CHARS,
+                    version_error="version: {value!r} is not supported (expected {version})")
+
+
+def decode_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) -> AllocationDocument:
+    """The :class:`AllocationDocument` of an allocation message; ``ValueError`` naming the field."""
+    return _ALLOCATION.decode(msg, max_chars=max_chars)
+
+
 def parse_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) -> dict:
     """Validate an allocation message and return its document.
 
@@ -270,74 +331,18 @@ def parse_allocation_msg(msg, *, max_chars: int = DEFAULT_MAX_ALLOCATION_CHARS) 
     Returns
     -------
     dict
-        The document: ``schema``, ``version``, ``map_id`` (str), ``epoch`` (int >= 0),
-        ``frame_id``, ``robots`` (list of objects with a unique ``name``), ``regions``
-        (robot name -> list of node ids, one entry per robot, no node in two
-        regions) and ``quality``.
+        The document (:class:`AllocationDocument`): ``schema``, ``version``, ``map_id``
+        (str), ``epoch`` (int >= 0), ``frame_id``, ``robots`` (list of objects with a
+        unique ``name``), ``regions`` (robot name -> list of node ids, one entry per
+        robot, no node in two regions), ``quality`` and ``coordinator_id`` where they
+        were written.
 
     Raises
     ------
     ValueError
         Naming the field that is missing or wrong.
     """
-    text = msg.data if isinstance(msg, String) else msg
-    if not isinstance(text, str):
-        raise ValueError(f"allocation: expected JSON text, got {type(text).__name__}")
-    document = parse_json_text(text, "allocation", max_chars=max_chars)
-    if not isinstance(document, dict):
-        raise ValueError(f"allocation: top level must be an object, got {type(document).__name__}")
-
-    if document.get("schema") != ALLOCATION_SCHEMA:
-        raise ValueError(f"schema: {document.get('schema')!r} is not {ALLOCATION_SCHEMA!r}")
-    if document.get("version") != ALLOCATION_VERSION:
-        raise ValueError(f"version: {document.get('version')!r} is not supported "
-                         f"(expected {ALLOCATION_VERSION})")
-    map_id = document.get("map_id")
-    if not isinstance(map_id, str) or not map_id:
-        raise ValueError(f"map_id: {map_id!r} must be a non-empty string")
-    if "epoch" not in document:
-        raise ValueError("epoch: missing")
-    epoch = document["epoch"]
-    if isinstance(epoch, bool) or not isinstance(epoch, int) or epoch < 0:
-        raise ValueError(f"epoch: {epoch!r} must be an integer >= 0")
-    frame_id = document.get("frame_id")
-    if not isinstance(frame_id, str) or not frame_id:
-        raise ValueError(f"frame_id: {frame_id!r} must be a non-empty string")
-
-    robots = document.get("robots")
-    if not isinstance(robots, list) or not robots:
-        raise ValueError(f"robots: expected a non-empty list, got {robots!r:.80}")
-    names = []
-    for i, robot in enumerate(robots):
-        name = robot.get("name") if isinstance(robot, dict) else None
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"robots[{i}].name: {name!r} must be a non-empty string")
-        if name in names:
-            raise ValueError(f"robots[{i}].name: duplicate name {name!r}")
-        names.append(name)
-
-    regions = document.get("regions")
-    if not isinstance(regions, dict):
-        raise ValueError(f"regions: expected an object (robot name -> node ids), "
-                         f"got {type(regions).__name__}")
-    if set(regions) != set(names):
-        raise ValueError(f"regions: keys {sorted(regions)} are not the robots {names}")
-    owner = {}
-    for name, nodes in regions.items():
-        if not isinstance(nodes, list):
-            raise ValueError(f"regions[{name!r}]: expected a list of node ids, "
-                             f"got {type(nodes).__name__}")
-        for node in nodes:
-            if isinstance(node, bool) or not isinstance(node, (int, str)):
-                raise ValueError(f"regions[{name!r}]: {node!r} is not a node id (integer or string)")
-            if node in owner:
-                raise ValueError(f"regions[{name!r}]: node {node!r} is also in the region "
-                                 f"of {owner[node]!r}")
-            owner[node] = name
-    quality = document.get("quality", {})
-    if not isinstance(quality, dict):
-        raise ValueError(f"quality: expected an object, got {type(quality).__name__}")
-    return document
+    return plain(_ALLOCATION.decode(msg, max_chars=max_chars))
 
 
 # --------------------------------------------------------------------------- markers
@@ -509,8 +514,11 @@ def victim_markers(victims, frame_id: str, stamp=None) -> MarkerArray:
 __all__ = [
     "DEFAULT_MAX_CELLS",
     "MAX_MARKER_POINTS",
+    "AllocationDocument",
+    "AllocationRobot",
     "allocation_msg",
     "coverage_grid_msg",
+    "decode_allocation_msg",
     "graph_from_occupancy_msg",
     "occupancy_from_msg",
     "team_graph_from_msg",

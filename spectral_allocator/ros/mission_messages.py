@@ -47,16 +47,31 @@ field must be the name of the head. :func:`to_msg` and the ``*_msg`` builders he
 write that order.
 """
 
-from __future__ import annotations
-
 import json
 import math
 import re
+from typing import Any, Literal
 
+import msgspec
+from msgspec import UNSET, UnsetType
 from std_msgs.msg import String
 
-from spectral_allocator.core.graph import parse_json_text
 from spectral_allocator.core.progress_stream import snapshot_max_chars
+from spectral_allocator.ros.wire import (
+    Codec,
+    Count,
+    Document,
+    Finite,
+    Flag,
+    Fraction,
+    Name,
+    NodeId,
+    NodeIds,
+    OptionalNodeId,
+    Seconds,
+    plain,
+    rule,
+)
 
 SCHEMA_PREFIX = "spectral_allocator/"
 VERSION = 1
@@ -77,6 +92,11 @@ HEADLESS_MAX_CHARS = 4096
 HEARTBEAT_MAX_CHARS = 1024
 VICTIM_REPORT_MAX_CHARS = 4096
 _HEAD_ROBOT = re.compile(r'"robot"\s*:\s*"([A-Za-z_][A-Za-z0-9_]*)"')
+
+State = rule(Literal[ROBOT_STATES], f"{{value!r}} is not one of {ROBOT_STATES}")
+BitsetText = rule(str, "expected bitset text, got {kind}")
+#: A list of anything / an object of anything (the open documents' free parts).
+AnyList = rule(list[Any], "expected a list")
 
 
 def head_robot(text: str) -> str | None:
@@ -102,72 +122,211 @@ def progress_max_chars(node_ids) -> int:
 
 
 def to_msg(schema: str, fields: dict, version: int = VERSION) -> String:
-    """A versioned document of ``schema`` as compact JSON in a ``std_msgs/String``."""
+    """A versioned document of ``schema`` as compact JSON in a ``std_msgs/String``: for
+    the open documents (``mission_status``, ``world_truth``), whose writers add fields."""
     document = {"schema": SCHEMA_PREFIX + schema, "version": version, **fields}
     return String(data=json.dumps(document, separators=(",", ":"), allow_nan=False))
 
 
-def _document(msg, schema: str, version: int = VERSION) -> dict:
-    text = msg.data if isinstance(msg, String) else msg
-    if not isinstance(text, str):
-        raise ValueError(f"{schema}: expected JSON text, got {type(text).__name__}")
-    document = parse_json_text(text, schema, max_chars=MAX_MESSAGE_CHARS)
-    if not isinstance(document, dict):
-        raise ValueError(f"{schema}: top level must be an object, got {type(document).__name__}")
-    if document.get("schema") != SCHEMA_PREFIX + schema:
-        raise ValueError(f"schema: {document.get('schema')!r} is not {SCHEMA_PREFIX + schema!r}")
-    if document.get("version") != version:
-        raise ValueError(f"version: {document.get('version')!r} of {schema} is not supported "
-                         f"(expected {version})")
-    return document
+def _finite(document, *fields: str) -> None:
+    """A writer's check (a decoder refuses them already): JSON has no NaN or infinity,
+    and msgspec would write them as null."""
+    for field in fields:
+        value = getattr(document, field)
+        if value is not UNSET and not math.isfinite(value):
+            raise ValueError(f"{field}: {value!r} must be a finite number")
 
 
-def _name(document, field: str) -> str:
-    value = document.get(field)
-    if not isinstance(value, str) or not value:
-        raise ValueError(f"{field}: {value!r} must be a non-empty string")
-    return value
+# --------------------------------------------------------------------------- documents
+
+class Snapshot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Both cumulative sets of a robot as bitsets
+    (:func:`~spectral_allocator.core.progress_stream.encode_nodes`)."""
+
+    explored: str
+    unreachable: str
 
 
-def _int(document, field: str, *, minimum: int = 0) -> int:
-    value = document.get(field)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{field}: {value!r} must be an integer >= {minimum}")
-    return value
+class Progress(Document, frozen=True, kw_only=True):
+    """``/progress`` (agent -> coordinator, other agents): what a robot explored and gave
+    up since its previous message (``explored``, ``unreachable``), the sizes of its
+    cumulative sets after it, where it is (``node``) and goes (``goal``; both null before
+    a pose / a goal); ``done``: its region of allocation ``epoch`` is explored as far as
+    it knows; ``snapshot``: both cumulative sets, now and then."""
+
+    schema: Literal["spectral_allocator/progress"]
+    version: Literal[2]
+    robot: Name
+    seq: Count
+    epoch: Count
+    map_id: Name
+    time_s: Seconds
+    node: OptionalNodeId = None
+    goal: OptionalNodeId = None
+    done: Flag
+    explored: NodeIds
+    unreachable: NodeIds
+    explored_count: Count
+    unreachable_count: Count
+    snapshot: rule(Snapshot | None, 'expected {{"explored": text, "unreachable": text}}') = None
+
+    def __post_init__(self):
+        _finite(self, "time_s")
+        for field in ("explored", "unreachable"):
+            count, least = getattr(self, f"{field}_count"), len(getattr(self, field))
+            if count < least:
+                raise ValueError(f"{field}_count: {count!r} must be an integer >= {least}")
 
 
-def _number(document, field: str, *, minimum: float | None = None) -> float:
-    value = document.get(field)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{field}: {value!r} must be a finite number")
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{field}: {value!r} must be >= {minimum}")
-    return float(value)
+class Heartbeat(Document, frozen=True, kw_only=True):
+    """``/heartbeat`` (agent -> coordinator): the robot is alive, in ``state``."""
+
+    schema: Literal["spectral_allocator/heartbeat"]
+    version: Literal[1]
+    robot: Name
+    seq: Count
+    state: State
 
 
-def _bool(document, field: str) -> bool:
-    value = document.get(field)
-    if not isinstance(value, bool):
-        raise ValueError(f"{field}: {value!r} must be true or false")
-    return value
+class VictimReport(Document, frozen=True, kw_only=True):
+    """``/victim_reports`` (agent -> coordinator): a victim seen by ``robot`` at (x, y) (m)
+    at ``time_s``; ``victim_id`` may be null (then the position decides)."""
+
+    schema: Literal["spectral_allocator/victim_report"]
+    version: Literal[1]
+    robot: Name
+    report_id: Name
+    victim_id: OptionalNodeId = None
+    x: Finite
+    y: Finite
+    time_s: Seconds
+
+    def __post_init__(self):
+        _finite(self, "x", "y", "time_s")
 
 
-def _node_id(value, field: str):
-    if isinstance(value, bool) or not isinstance(value, (int, str)):
-        raise ValueError(f"{field}: {value!r} is not a node id (integer or string)")
-    return value
+class VictimAck(Document, frozen=True, kw_only=True):
+    """``/victim_acks`` (coordinator -> agent): report ``report_id`` is recorded."""
+
+    schema: Literal["spectral_allocator/victim_ack"]
+    version: Literal[1]
+    robot: Name
+    report_id: Name
+    victim_id: OptionalNodeId = None
+    duplicate: Flag
 
 
-def _node_ids(document, field: str) -> list:
-    value = document.get(field)
-    if not isinstance(value, list):
-        raise ValueError(f"{field}: expected a list of node ids, got {type(value).__name__}")
-    return [_node_id(v, f"{field}[{i}]") for i, v in enumerate(value)]
+class CoverageRobot(msgspec.Struct, frozen=True, kw_only=True):
+    """A robot in the coverage digest, as the coordinator last heard it."""
+
+    node: OptionalNodeId = None
+    goal: OptionalNodeId = None
+    done: Flag
+    state: State
 
 
-def _optional_node(document, field: str):
-    value = document.get(field)
-    return None if value is None else _node_id(value, field)
+class Coverage(Document, frozen=True, kw_only=True):
+    """``/coverage`` (coordinator -> agents): the team's explored and unreachable nodes
+    as bitsets (not decoded here: the receiver knows the graph) and each robot."""
+
+    schema: Literal["spectral_allocator/coverage"]
+    version: Literal[1]
+    coordinator_id: Name
+    seq: Count
+    epoch: Count
+    map_id: Name
+    time_s: Seconds
+    explored: BitsetText
+    unreachable: BitsetText
+    robots: rule(dict[str, rule(CoverageRobot, "expected an object")],
+                 "expected an object (name -> {{node, goal, done, state}})")
+
+    def __post_init__(self):
+        _finite(self, "time_s")
+
+
+class DetectedVictim(msgspec.Struct, frozen=True, kw_only=True):
+    """A victim a robot's sensor saw: at (x, y) (m), first at ``time_s`` (unset: the
+    message's time)."""
+
+    victim_id: NodeId
+    x: Finite
+    y: Finite
+    time_s: Seconds | UnsetType = UNSET
+
+    def __post_init__(self):
+        _finite(self, "x", "y", "time_s")
+
+
+class Detections(Document, frozen=True, kw_only=True):
+    """``<ns>/detections`` (world -> agent): the nodes a robot passed since the last
+    message, every victim its sensor has seen so far, and where the nodes are."""
+
+    schema: Literal["spectral_allocator/detections"]
+    version: Literal[1]
+    robot: Name
+    time_s: Seconds
+    nodes: NodeIds
+    victims: rule(list[rule(DetectedVictim, "expected an object, got {kind}")],
+                  "expected a list, got {kind}")
+    map_id: rule(str | None, "expected a string, got {kind}") = None
+    nodes_xy: rule(list[rule(list[float], "{value!r} is not a finite [x, y]",
+                                   min_length=2, max_length=2)] | None,
+                   "expected a list of [x, y] pairs, one per node, got {kind}") = None
+
+    def __post_init__(self):
+        _finite(self, "time_s")
+        if self.nodes_xy is not None and len(self.nodes_xy) != len(self.nodes):
+            raise ValueError(f"nodes_xy: expected {len(self.nodes)} [x, y] pairs, one per node")
+
+
+class MissionStatus(Document, frozen=True, kw_only=True):
+    """``/mission_status`` (coordinator), an open document: the fields checked here and
+    whatever else the coordinator reports (see :func:`parse_mission_status`)."""
+
+    schema: Literal["spectral_allocator/mission_status"]
+    version: Literal[1]
+    epoch: Count
+    time_s: Seconds
+    nodes_total: Count
+    nodes_explored: Count
+    coverage: Fraction
+    nodes_unreachable: Count = 0
+    unreachable: NodeIds = []
+    victims_found: Count
+    victims: AnyList
+    reallocations: Count
+    robots: rule(dict[str, Any], "expected an object (name -> state)")
+
+
+class WorldTruth(Document, frozen=True, kw_only=True):
+    """``/world_truth`` (world -> launcher), an open document (see :func:`parse_world_truth`)."""
+
+    schema: Literal["spectral_allocator/world_truth"]
+    version: Literal[1]
+    time_s: Seconds
+    complete: Flag
+    nodes_total: Count
+    nodes_explored: Count
+    victims: AnyList
+    robots: AnyList
+
+
+_PROGRESS = Codec(Progress, "progress", max_chars=MAX_MESSAGE_CHARS)
+_HEARTBEAT = Codec(Heartbeat, "heartbeat", max_chars=MAX_MESSAGE_CHARS)
+_VICTIM_REPORT = Codec(VictimReport, "victim_report", max_chars=MAX_MESSAGE_CHARS)
+_VICTIM_ACK = Codec(VictimAck, "victim_ack", max_chars=MAX_MESSAGE_CHARS)
+_COVERAGE = Codec(Coverage, "coverage", max_chars=MAX_MESSAGE_CHARS)
+_DETECTIONS = Codec(Detections, "detections", max_chars=MAX_MESSAGE_CHARS)
+_MISSION_STATUS = Codec(MissionStatus, "mission_status", max_chars=MAX_MESSAGE_CHARS)
+_WORLD_TRUTH = Codec(WorldTruth, "world_truth", max_chars=MAX_MESSAGE_CHARS)
+
+
+def _fields(document) -> dict:
+    """The fields of a decoded document as the parsers return them (no schema, version)."""
+    fields = plain(document)
+    del fields["schema"], fields["version"]
+    return fields
 
 
 # --------------------------------------------------------------------------- agent -> coordinator
@@ -179,79 +338,67 @@ def progress_msg(robot: str, seq: int, epoch: int, map_id: str, time_s: float, n
     cumulative sets' sizes) default to the lists' lengths; ``snapshot``: the
     :class:`~spectral_allocator.core.progress_stream.Outgoing` snapshot, or None."""
     explored, unreachable = list(explored), list(unreachable)
-    fields = {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id, "time_s": time_s,
-              "node": node, "goal": goal, "done": done, "explored": explored,
-              "unreachable": unreachable,
-              "explored_count": len(explored) if explored_count is None else explored_count,
-              "unreachable_count": len(unreachable) if unreachable_count is None else unreachable_count}
-    if snapshot is not None:
-        fields["snapshot"] = snapshot
-    return to_msg("progress", fields, PROGRESS_VERSION)
+    return Progress.new(
+        robot=robot, seq=seq, epoch=epoch, map_id=map_id, time_s=time_s, node=node, goal=goal,
+        done=done, explored=explored, unreachable=unreachable,
+        explored_count=len(explored) if explored_count is None else explored_count,
+        unreachable_count=len(unreachable) if unreachable_count is None else unreachable_count,
+        snapshot=None if snapshot is None else Snapshot(**snapshot)).to_msg()
+
+
+def decode_progress(msg) -> Progress:
+    """The :class:`Progress` of a message (version 2); ``ValueError`` naming the field."""
+    return _PROGRESS.decode(msg)
 
 
 def parse_progress(msg) -> dict:
-    """Progress of one agent (version 2): the nodes it explored and gave up since its
-    previous message, the sizes of its cumulative sets, where it is and goes.
+    """Progress of one agent (version 2), as a dict of the fields of :class:`Progress`.
 
-    ``done``: its region (of allocation ``epoch``) is explored as far as it knows.
-    ``node``/``goal`` may be null before it has a pose / a goal. ``snapshot``: None, or
-    ``{"explored": text, "unreachable": text}`` (bitsets, not decoded here: the
-    receiver knows the graph, :func:`~spectral_allocator.core.progress_stream.decode_nodes`).
+    ``snapshot``: None, or ``{"explored": text, "unreachable": text}`` (bitsets, not
+    decoded here: the receiver knows the graph,
+    :func:`~spectral_allocator.core.progress_stream.decode_nodes`).
     """
-    d = _document(msg, "progress", PROGRESS_VERSION)
-    progress = {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "epoch": _int(d, "epoch"),
-                "map_id": _name(d, "map_id"), "time_s": _number(d, "time_s", minimum=0.0),
-                "node": _optional_node(d, "node"), "goal": _optional_node(d, "goal"),
-                "done": _bool(d, "done"), "explored": _node_ids(d, "explored"),
-                "unreachable": _node_ids(d, "unreachable")}
-    for field in ("explored", "unreachable"):
-        progress[f"{field}_count"] = _int(d, f"{field}_count", minimum=len(progress[field]))
-    snapshot = d.get("snapshot")
-    if snapshot is not None:
-        if not (isinstance(snapshot, dict) and set(snapshot) == {"explored", "unreachable"}
-                and all(isinstance(v, str) for v in snapshot.values())):
-            raise ValueError("snapshot: expected {\"explored\": text, \"unreachable\": text}")
-    progress["snapshot"] = snapshot
-    return progress
+    return _fields(_PROGRESS.decode(msg))
 
 
 def heartbeat_msg(robot: str, seq: int, state: str) -> String:
-    return to_msg("heartbeat", {"robot": robot, "seq": seq, "state": state})
+    return Heartbeat.new(robot=robot, seq=seq, state=state).to_msg()
+
+
+def decode_heartbeat(msg) -> Heartbeat:
+    return _HEARTBEAT.decode(msg)
 
 
 def parse_heartbeat(msg) -> dict:
-    d = _document(msg, "heartbeat")
-    state = d.get("state")
-    if state not in ROBOT_STATES:
-        raise ValueError(f"state: {state!r} is not one of {ROBOT_STATES}")
-    return {"robot": _name(d, "robot"), "seq": _int(d, "seq"), "state": state}
+    return _fields(_HEARTBEAT.decode(msg))
 
 
 def victim_report_msg(robot: str, report_id: str, victim_id, x: float, y: float,
                       time_s: float) -> String:
-    return to_msg("victim_report", {"robot": robot, "report_id": report_id, "victim_id": victim_id,
-                                    "x": x, "y": y, "time_s": time_s})
+    return VictimReport.new(robot=robot, report_id=report_id, victim_id=victim_id, x=x, y=y,
+                            time_s=time_s).to_msg()
+
+
+def decode_victim_report(msg) -> VictimReport:
+    return _VICTIM_REPORT.decode(msg)
 
 
 def parse_victim_report(msg) -> dict:
     """A victim seen by ``robot``; ``victim_id`` may be null (then position decides)."""
-    d = _document(msg, "victim_report")
-    victim_id = d.get("victim_id")
-    if victim_id is not None:
-        victim_id = _node_id(victim_id, "victim_id")
-    return {"robot": _name(d, "robot"), "report_id": _name(d, "report_id"), "victim_id": victim_id,
-            "x": _number(d, "x"), "y": _number(d, "y"), "time_s": _number(d, "time_s", minimum=0.0)}
+    return _fields(_VICTIM_REPORT.decode(msg))
 
 
 def victim_ack_msg(robot: str, report_id: str, victim_id, duplicate: bool) -> String:
-    return to_msg("victim_ack", {"robot": robot, "report_id": report_id, "victim_id": victim_id,
-                                 "duplicate": duplicate})
+    return VictimAck.new(robot=robot, report_id=report_id, victim_id=victim_id,
+                         duplicate=duplicate).to_msg()
+
+
+def decode_victim_ack(msg) -> VictimAck:
+    return _VICTIM_ACK.decode(msg)
 
 
 def parse_victim_ack(msg) -> dict:
-    d = _document(msg, "victim_ack")
-    return {"robot": _name(d, "robot"), "report_id": _name(d, "report_id"),
-            "victim_id": d.get("victim_id"), "duplicate": _bool(d, "duplicate")}
+    return _fields(_VICTIM_ACK.decode(msg))
 
 
 # --------------------------------------------------------------------------- coordinator -> agents
@@ -261,35 +408,20 @@ def coverage_msg(coordinator_id: str, seq: int, epoch: int, map_id: str, time_s:
     """The team coverage digest: explored and unreachable nodes of the whole team as
     bitsets (:func:`~spectral_allocator.core.progress_stream.encode_nodes`) and, per
     robot, ``{"node", "goal", "done", "state"}`` as the coordinator last heard them."""
-    return to_msg("coverage", {"coordinator_id": coordinator_id, "seq": seq, "epoch": epoch,
-                               "map_id": map_id, "time_s": time_s, "explored": explored,
-                               "unreachable": unreachable, "robots": robots})
+    robots = {name: CoverageRobot(node=entry["node"], goal=entry["goal"], done=entry["done"],
+                                  state=entry["state"]) for name, entry in robots.items()}
+    return Coverage.new(coordinator_id=coordinator_id, seq=seq, epoch=epoch, map_id=map_id,
+                        time_s=time_s, explored=explored, unreachable=unreachable,
+                        robots=robots).to_msg()
+
+
+def decode_coverage(msg) -> Coverage:
+    return _COVERAGE.decode(msg)
 
 
 def parse_coverage(msg) -> dict:
     """The digest of :func:`coverage_msg` (bitsets not decoded: the receiver knows the graph)."""
-    d = _document(msg, "coverage")
-    parsed = {"coordinator_id": _name(d, "coordinator_id"), "seq": _int(d, "seq"),
-              "epoch": _int(d, "epoch"), "map_id": _name(d, "map_id"),
-              "time_s": _number(d, "time_s", minimum=0.0)}
-    for field in ("explored", "unreachable"):
-        if not isinstance(d.get(field), str):
-            raise ValueError(f"{field}: expected bitset text, got {type(d.get(field)).__name__}")
-        parsed[field] = d[field]
-    robots = d.get("robots")
-    if not isinstance(robots, dict):
-        raise ValueError("robots: expected an object (name -> {node, goal, done, state})")
-    parsed["robots"] = {}
-    for name, entry in robots.items():
-        if not isinstance(entry, dict):
-            raise ValueError(f"robots[{name!r:.40}]: expected an object")
-        state = entry.get("state")
-        if state not in ROBOT_STATES:
-            raise ValueError(f"robots[{name!r:.40}].state: {state!r} is not one of {ROBOT_STATES}")
-        parsed["robots"][name] = {"node": _optional_node(entry, "node"),
-                                  "goal": _optional_node(entry, "goal"),
-                                  "done": _bool(entry, "done"), "state": state}
-    return parsed
+    return _fields(_COVERAGE.decode(msg))
 
 
 # --------------------------------------------------------------------------- world -> agent
@@ -304,117 +436,109 @@ def detections_msg(robot: str, time_s: float, nodes, victims, *, map_id: str | N
     ``map_id`` names the graph the ids are of and ``positions`` ((x, y) per node, m)
     where they are: a receiver holding another map (an update) places them by position.
     """
-    entries = []
-    for victim_id, x, y, *seen in victims:
-        entries.append({"victim_id": victim_id, "x": x, "y": y, **({"time_s": seen[0]} if seen else {})})
-    body = {"robot": robot, "time_s": time_s, "nodes": list(nodes), "victims": entries}
-    if map_id is not None:
-        body["map_id"] = map_id
+    entries = [DetectedVictim(victim_id=victim_id, x=x, y=y, time_s=seen[0] if seen else UNSET)
+               for victim_id, x, y, *seen in victims]
+    places = None
     if positions is not None:
-        body["nodes_xy"] = [[float(x), float(y)] for x, y in positions]
-    return to_msg("detections", body)
+        places = [[float(x), float(y)] for x, y in positions]
+        for i, pair in enumerate(places):
+            if not all(map(math.isfinite, pair)):
+                raise ValueError(f"nodes_xy[{i}]: {pair!r} is not a finite [x, y]")
+    return Detections.new(robot=robot, time_s=time_s, nodes=list(nodes), victims=entries,
+                          map_id=map_id, nodes_xy=places).to_msg()
+
+
+def decode_detections(msg) -> Detections:
+    return _DETECTIONS.decode(msg)
 
 
 def parse_detections(msg) -> dict:
     """Each victim's ``time_s`` (when the sensor first saw it) defaults to the message's."""
-    d = _document(msg, "detections")
-    time_s = _number(d, "time_s", minimum=0.0)
-    victims = d.get("victims")
-    if not isinstance(victims, list):
-        raise ValueError(f"victims: expected a list, got {type(victims).__name__}")
-    parsed = []
-    for i, v in enumerate(victims):
-        if not isinstance(v, dict):
-            raise ValueError(f"victims[{i}]: expected an object, got {type(v).__name__}")
-        parsed.append({"victim_id": _node_id(v.get("victim_id"), f"victims[{i}].victim_id"),
-                       "x": _number(v, "x"), "y": _number(v, "y"),
-                       "time_s": _number(v, "time_s", minimum=0.0) if "time_s" in v else time_s})
-    nodes = _node_ids(d, "nodes")
-    map_id = d.get("map_id")
-    if map_id is not None and not isinstance(map_id, str):
-        raise ValueError(f"map_id: expected a string, got {type(map_id).__name__}")
-    places = d.get("nodes_xy")
-    if places is not None:
-        if not (isinstance(places, list) and len(places) == len(nodes)):
-            raise ValueError(f"nodes_xy: expected {len(nodes)} [x, y] pairs, one per node")
-        for i, pair in enumerate(places):
-            if not (isinstance(pair, list) and len(pair) == 2 and all(
-                    isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
-                    for c in pair)):
-                raise ValueError(f"nodes_xy[{i}]: {pair!r} is not a finite [x, y]")
-    return {"robot": _name(d, "robot"), "time_s": time_s, "nodes": nodes, "victims": parsed,
-            "map_id": map_id, "nodes_xy": places}
+    detections = _DETECTIONS.decode(msg)
+    fields = _fields(detections)
+    for victim in fields["victims"]:
+        victim.setdefault("time_s", detections.time_s)
+    return fields
 
 
 # --------------------------------------------------------------------------- status documents
 
-def parse_mission_status(msg) -> dict:
-    """The coordinator's mission status.
+def decode_mission_status(msg) -> MissionStatus:
+    return _MISSION_STATUS.decode_open(msg)[0]
 
-    Fields: ``epoch``, ``map_id`` (null before a map), ``time_s`` (latest simulated
-    time seen), ``nodes_total``, ``nodes_explored``, ``coverage`` (explored / total,
-    0..1), ``nodes_unreachable`` and ``unreachable`` (node ids given up by the agents
-    and not explored; optional, absent = 0 and []),
-    ``victims_found``, ``victims`` (list of {victim_id, robot, time_s, x, y, reports}),
-    ``reallocations``, ``robots`` (name -> {state, node, goal, explored, done,
-    heartbeat_age_s}).
+
+def parse_mission_status(msg) -> dict:
+    """The coordinator's mission status: every field of the document.
+
+    Checked (:class:`MissionStatus`): ``epoch``, ``time_s`` (latest simulated time
+    seen), ``nodes_total``, ``nodes_explored``, ``coverage`` (explored / total, 0..1),
+    ``nodes_unreachable`` and ``unreachable`` (node ids given up by the agents and not
+    explored; optional, absent = 0 and []), ``victims_found``, ``victims`` (list of
+    {victim_id, robot, time_s, x, y, reports}), ``reallocations``, ``robots`` (name ->
+    {state, node, goal, explored, done, heartbeat_age_s}). Also: ``map_id`` (null
+    before a map) and what else the coordinator reports.
     """
-    d = _document(msg, "mission_status")
-    for field in ("epoch", "nodes_total", "nodes_explored", "victims_found", "reallocations"):
-        _int(d, field)
-    coverage = _number(d, "coverage", minimum=0.0)
-    if coverage > 1.0:
-        raise ValueError(f"coverage: {coverage} must be in [0, 1]")
-    _number(d, "time_s", minimum=0.0)
-    if not isinstance(d.get("victims"), list):
-        raise ValueError("victims: expected a list")
-    if not isinstance(d.get("robots"), dict):
-        raise ValueError("robots: expected an object (name -> state)")
-    d.setdefault("nodes_unreachable", 0)
-    _int(d, "nodes_unreachable")
-    d["unreachable"] = _node_ids(d, "unreachable") if "unreachable" in d else []
-    return d
+    status, document = _MISSION_STATUS.decode_open(msg)
+    document["nodes_unreachable"] = status.nodes_unreachable
+    document["unreachable"] = status.unreachable
+    return document
+
+
+def decode_world_truth(msg) -> WorldTruth:
+    return _WORLD_TRUTH.decode_open(msg)[0]
 
 
 def parse_world_truth(msg) -> dict:
-    """The simulated world's ground truth.
+    """The simulated world's ground truth: every field of the document.
 
-    Fields: ``time_s``, ``complete``, ``makespan_s`` (null until complete),
-    ``nodes_total``, ``nodes_explored``, ``victims`` (list of {victim_id, x, y,
-    found_at_s (null), robot (null)}), ``robots`` (list of {name, x, y,
-    path_length_m, path: [[x, y], ...] (nodes reached)}).
+    Checked (:class:`WorldTruth`): ``time_s``, ``complete``, ``nodes_total``,
+    ``nodes_explored``, ``victims`` (list of {victim_id, x, y, found_at_s (null), robot
+    (null)}), ``robots`` (list of {name, x, y, path_length_m, path: [[x, y], ...]
+    (nodes reached)}). Also ``makespan_s`` (null until complete).
     """
-    d = _document(msg, "world_truth")
-    _number(d, "time_s", minimum=0.0)
-    _bool(d, "complete")
-    for field in ("nodes_total", "nodes_explored"):
-        _int(d, field)
-    for field in ("victims", "robots"):
-        if not isinstance(d.get(field), list):
-            raise ValueError(f"{field}: expected a list")
-    return d
+    return _WORLD_TRUTH.decode_open(msg)[1]
 
 
 __all__ = [
     "HEAD_CHARS",
     "HEADLESS_MAX_CHARS",
     "HEARTBEAT_MAX_CHARS",
+    "MAX_MESSAGE_CHARS",
     "PROGRESS_VERSION",
     "ROBOT_STATES",
     "VICTIM_REPORT_MAX_CHARS",
-    "head_robot",
-    "progress_max_chars",
+    "Coverage",
+    "CoverageRobot",
+    "DetectedVictim",
+    "Detections",
+    "Heartbeat",
+    "MissionStatus",
+    "Progress",
+    "Snapshot",
+    "VictimAck",
+    "VictimReport",
+    "WorldTruth",
+    "coverage_msg",
+    "decode_coverage",
+    "decode_detections",
+    "decode_heartbeat",
+    "decode_mission_status",
+    "decode_progress",
+    "decode_victim_ack",
+    "decode_victim_report",
+    "decode_world_truth",
     "detections_msg",
+    "head_robot",
     "heartbeat_msg",
+    "parse_coverage",
     "parse_detections",
     "parse_heartbeat",
     "parse_mission_status",
     "parse_progress",
-    "parse_coverage",
-    "coverage_msg",
     "parse_victim_ack",
     "parse_victim_report",
     "parse_world_truth",
+    "progress_max_chars",
     "progress_msg",
     "to_msg",
     "victim_ack_msg",
