@@ -40,6 +40,9 @@
        from setup.py. -->
   <exec_depend>python3-pyamg</exec_depend>
   <exec_depend>python3-orjson</exec_depend>
+  <!-- the mission messages' typed JSON: each declared once, decoded and validated in one
+       pass (pip: msgspec). -->
+  <exec_depend>python3-msgspec</exec_depend>
   <!-- mission.py with the record option: rosbag2 bags written without rosbag2 (pip: rosbags). -->
   <exec_depend>python3-rosbags</exec_depend>
   <!-- the offline planner's large-region paths (pip: fast-tsp). -->

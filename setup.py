@@ -47,6 +47,8 @@ INSTALL_REQUIRES = [
     "pillow",
     # allocation.json is written straight from numpy arrays (OPT_SERIALIZE_NUMPY).
     "orjson>=3.10",
+    # Each JSON mission message is a msgspec Struct, decoded and validated in one pass.
+    "msgspec>=0.18",
     # python -m ppo_explorer.mission --record writes a rosbag2 (MCAP) with it: pure Python,
     # no rosbag2 install needed (0.11: Writer(version=9, storage_plugin=MCAP), the Jazzy store).
     "rosbags>=0.11",

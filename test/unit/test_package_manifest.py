@@ -23,7 +23,8 @@ ROSDEP_KEY = {
     "numpy": "python3-numpy", "scipy": "python3-scipy", "networkx": "python3-networkx",
     "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "yaml": "python3-yaml",
     "PIL": "python3-pil", "torch": "python3-torch", "pyamg": "python3-pyamg",
-    "orjson": "python3-orjson", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis",
+    "orjson": "python3-orjson", "msgspec": "python3-msgspec", "pytest": "python3-pytest",
+    "hypothesis": "python3-hypothesis",
     "sklearn": "python3-sklearn", "pymetis": "python3-pymetis",
     "rosbags": "python3-rosbags", "tensorboard": "python3-tensorboard", "fast_tsp": "python3-fast-tsp",
 }
