@@ -17,6 +17,7 @@ to say why in the words of the field: the error names the field (``explored[1]``
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import types
@@ -107,16 +108,34 @@ class Document(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
         return String(data=ENCODER.encode(self).decode())
 
 
-def plain(value):
-    """Structs (nested in lists and dicts too) as dicts, without unset fields."""
-    if isinstance(value, msgspec.Struct):
-        return {name: plain(item) for name in value.__struct_fields__
-                if (item := getattr(value, name)) is not msgspec.UNSET}
-    if isinstance(value, list) and value and isinstance(value[0], msgspec.Struct):
-        return [plain(item) for item in value]
-    if isinstance(value, dict) and value and isinstance(next(iter(value.values())), msgspec.Struct):
-        return {key: plain(item) for key, item in value.items()}
-    return value
+def plain(document: msgspec.Struct) -> dict:
+    """A struct as a dict, nested structs (in lists and dicts too) as dicts, without the
+    unset fields. The values are the struct's own (no copy of a list)."""
+    fields = msgspec.structs.asdict(document)
+    for name in _composite_fields(type(document)):
+        value = fields[name]
+        if value is msgspec.UNSET:
+            del fields[name]
+        elif isinstance(value, msgspec.Struct):
+            fields[name] = plain(value)
+        elif isinstance(value, list) and value and isinstance(value[0], msgspec.Struct):
+            fields[name] = [plain(item) for item in value]
+        elif isinstance(value, dict) and value and isinstance(next(iter(value.values())), msgspec.Struct):
+            fields[name] = {key: plain(item) for key, item in value.items()}
+    return fields
+
+
+@functools.cache
+def _composite_fields(struct: type) -> tuple[str, ...]:
+    """The fields of ``struct`` whose type holds a struct or may be unset (the rest are
+    plain values already: the cost of :func:`plain` stays that of a copy of the fields)."""
+    def composite(tp) -> bool:
+        if tp is msgspec.UnsetType or (isinstance(tp, type) and issubclass(tp, msgspec.Struct)):
+            return True
+        return any(composite(arg) for arg in typing.get_args(tp) if not isinstance(arg, msgspec.Meta))
+
+    hints = typing.get_type_hints(struct, include_extras=True)
+    return tuple(name for name in struct.__struct_fields__ if composite(hints[name]))
 
 
 class Codec:
