@@ -3,7 +3,9 @@
 * ``nav_msgs/OccupancyGrid`` <-> :class:`~spectral_allocator.core.graph.MapGraph`
   (:func:`graph_from_occupancy_msg`, :func:`occupancy_msg_from_grid`);
 * an allocation document (:meth:`Allocation.to_document`) <-> ``std_msgs/String``
-  carrying compact JSON (:func:`allocation_msg`, :func:`parse_allocation_msg`);
+  carrying compact JSON (:func:`allocation_msg`; :class:`AllocationDocument`, read
+  and validated in one pass by :func:`decode_allocation_msg` and
+  :func:`parse_allocation_msg`);
 * an :class:`~spectral_allocator.core.allocation.Allocation` -> ``visualization_msgs/MarkerArray``
   for RViz (:func:`region_markers`);
 * per-node labels or exploration masks -> ``nav_msgs/OccupancyGrid`` overlays on the
@@ -32,6 +34,7 @@ from nav_msgs.msg import OccupancyGrid, Path
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from spectral_allocator.core.allocation import ALLOCATION_SCHEMA, ALLOCATION_VERSION
 from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
@@ -282,8 +285,8 @@ class AllocationDocument(Document, frozen=True, kw_only=True):
     ``regions`` maps each robot's name to its nodes, no node in two regions;
     ``coordinator_id``: the coordinator that published it (unset in a file)."""
 
-    schema: Literal["spectral_allocator/allocation"]
-    version: Literal[1]
+    schema: Literal[ALLOCATION_SCHEMA]
+    version: Literal[ALLOCATION_VERSION]
     map_id: Name
     epoch: rule(int, "{value!r} must be an integer >= 0", missing="missing", ge=0)
     frame_id: Name

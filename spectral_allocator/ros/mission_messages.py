@@ -1,10 +1,15 @@
-"""JSON messages of the mission topics (``std_msgs/String``), built and validated here.
+"""JSON messages of the mission topics (``std_msgs/String``), each declared once here.
 
 Only common_interfaces exist, so structured mission data travels as JSON text in a
-``std_msgs/String``. Every document carries ``schema`` (its name) and ``version``;
-a receiver refuses another schema or version. Parsers are pure functions that raise
-``ValueError`` naming the field and the value, so a node logs the problem, drops the
-message and keeps its last good state (it never crashes on a message).
+``std_msgs/String``. Each document is a frozen ``msgspec.Struct`` below
+(:class:`Progress`, :class:`Heartbeat`, ...; :mod:`spectral_allocator.ros.wire`)
+that carries ``schema`` (its name) and ``version`` and states its rules in its field
+types; one decoder per document reads and validates a message in one pass, and
+refuses another schema or version. ``decode_<schema>`` returns the struct,
+``parse_<schema>`` the dict of its fields, and the ``*_msg`` builders write it. A
+refusal is a ``ValueError`` naming the field and the value, so a node logs the
+problem, drops the message and keeps its last good state (it never crashes on a
+message).
 
 =================  ======================================  ===========================
 schema             topic (direction)                       fields
@@ -43,8 +48,8 @@ string (no escapes), so that :func:`head_robot` finds it in the first
 :data:`HEAD_CHARS` characters. A receiver applies its team (allow-list) to that name
 before it parses anything large: a message without the name in its head, longer
 than :data:`HEADLESS_MAX_CHARS`, is refused unparsed; after parsing, the ``robot``
-field must be the name of the head. :func:`to_msg` and the ``*_msg`` builders here
-write that order.
+field must be the name of the head. The ``*_msg`` builders write that order (the
+structs declare ``robot`` first).
 """
 
 import json

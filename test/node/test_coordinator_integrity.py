@@ -19,7 +19,6 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-import spectral_allocator.ros.mission_messages as mission_messages
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.nodes.coordinator import Coordinator
@@ -31,6 +30,7 @@ from spectral_allocator.ros.mission_messages import (
     victim_report_msg,
 )
 from spectral_allocator.ros.qos import HEARTBEAT_QOS, MISSION_STATUS_QOS, REPORT_QOS, STATUS_QOS
+from spectral_allocator.ros.wire import Codec
 
 
 def _publishers(ros, system):
@@ -48,13 +48,13 @@ def _warned(system, text, name="coordinator"):
 
 def test_a_large_progress_from_an_unlisted_robot_is_refused_before_it_is_parsed(ros, monkeypatch):
     parsed = []
-    parse_json_text = mission_messages.parse_json_text
+    decode = Codec.decode   # every mission message is read by its document's Codec
 
-    def counting(text, what, **kwargs):
-        parsed.append((what, len(text)))
-        return parse_json_text(text, what, **kwargs)
+    def counting(codec, msg, **kwargs):
+        parsed.append((codec.what, len(msg.data if isinstance(msg, String) else msg)))
+        return decode(codec, msg, **kwargs)
 
-    monkeypatch.setattr(mission_messages, "parse_json_text", counting)
+    monkeypatch.setattr(Codec, "decode", counting)
     system = System(ros)
     system.publish_map(three_rooms())
     document = system.next_allocation(1)
