@@ -195,7 +195,8 @@ def test_each_rule_is_refused_naming_the_field_and_the_value(schema, fields, err
 
 
 def test_size_caps_apply_before_parsing():
-    huge = String(data='{"schema": "spectral_allocator/heartbeat", "x": "' + "y" * mm.MAX_MESSAGE_CHARS + '"}')
+    padding = "y" * mm.MAX_MESSAGE_CHARS
+    huge = String(data='{"schema": "spectral_allocator/heartbeat", "x": "' + padding + '"}')
     with pytest.raises(ValueError, match="heartbeat: .* characters exceed the limit"):
         mm.parse_heartbeat(huge)
     with pytest.raises(ValueError, match="allocation: .* exceed the limit 100"):
@@ -204,9 +205,11 @@ def test_size_caps_apply_before_parsing():
         mm.parse_progress(5)
 
 
-@pytest.mark.parametrize("text", ["", "[1]", '{"a": NaN}', "[" * 100_000, "\ud800",
-                                  '{"schema": "spectral_allocator/heartbeat", "version": 1, "robot": '
-                                  '"r", "seq": 1, "state": "done", "x": ' + "[" * 50_000 + "]" * 50_000 + "}"])
+DEEP = ('{"schema": "spectral_allocator/heartbeat", "version": 1, "robot": "r", "seq": 1, '
+        '"state": "done", "x": ' + "[" * 50_000 + "]" * 50_000 + "}")
+
+
+@pytest.mark.parametrize("text", ["", "[1]", '{"a": NaN}', "[" * 100_000, "\ud800", DEEP])
 def test_text_that_is_not_a_document_is_refused_with_the_reason(text):
     with pytest.raises(ValueError, match="^heartbeat: "):
         mm.parse_heartbeat(String(data=text))
