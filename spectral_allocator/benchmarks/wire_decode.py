@@ -12,14 +12,16 @@ nodes: its region's 1,563 nodes, half of them explored). One message per robot a
 kind, built with the module's own ``progress_msg``; the time is the median over
 ``rounds`` rounds of the mean per message over ``repeat`` passes of the 64 messages.
 
-The module under test is the one ``spectral_allocator`` resolves to (``PYTHONPATH``),
-so the same file times another checkout: ``PYTHONPATH=/other/checkout python
-path/to/wire_decode.py``. Run both interleaved on a loaded machine.
+``--baseline FILE`` times the ``parse_progress`` of another ``mission_messages.py`` (an
+older checkout's) in the same rounds, on the same messages, so that the ratio holds
+on a loaded machine: ``python -m spectral_allocator.benchmarks.wire_decode --baseline
+/old/checkout/spectral_allocator/ros/mission_messages.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import statistics
 import time
 
@@ -64,10 +66,21 @@ def per_message_s(decode, batch: list, repeat: int) -> float:
     return (time.perf_counter() - start) / (repeat * len(batch))
 
 
-def measure(repeat: int = 50, rounds: int = 15) -> dict[str, dict[str, float]]:
+def load_baseline(path: str):
+    """The module of another ``mission_messages.py`` (it imports this checkout's core)."""
+    spec = importlib.util.spec_from_file_location("baseline_mission_messages", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def measure(repeat: int = 50, rounds: int = 15, baseline=None) -> dict[str, dict[str, float]]:
     """Median microseconds per message: decoder name -> message kind -> us."""
     batches = messages()
-    decoders = {"parse_progress": mission_messages.parse_progress}
+    decoders = {}
+    if baseline is not None:
+        decoders["baseline parse_progress"] = baseline.parse_progress
+    decoders["parse_progress"] = mission_messages.parse_progress
     if hasattr(mission_messages, "decode_progress"):
         decoders["decode_progress"] = mission_messages.decode_progress
     samples = {(d, k): [] for d in decoders for k in batches}
@@ -83,14 +96,24 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=50, help="passes of the 64 messages per round")
     parser.add_argument("--rounds", type=int, default=15, help="rounds (the median is reported)")
+    parser.add_argument("--baseline", metavar="FILE",
+                        help="another mission_messages.py to time in the same rounds")
     args = parser.parse_args(argv)
+    baseline = load_baseline(args.baseline) if args.baseline else None
     batches = messages()
     sizes = {kind: statistics.median(len(m.data) for m in batch) for kind, batch in batches.items()}
     print(f"module: {mission_messages.__file__}")
     print(f"{ROBOTS} robots, {NODES} nodes; median message: delta {sizes['delta']:.0f} chars, "
           f"snapshot {sizes['snapshot']:.0f} chars")
-    for decoder, kinds in measure(args.repeat, args.rounds).items():
-        print(f"{decoder:>16}: " + ", ".join(f"{kind} {us:.1f} us" for kind, us in kinds.items()))
+    figures = measure(args.repeat, args.rounds, baseline)
+    for decoder, kinds in figures.items():
+        print(f"{decoder:>24}: " + ", ".join(f"{kind} {us:.1f} us" for kind, us in kinds.items()))
+    if baseline is not None:
+        for decoder in ("parse_progress", "decode_progress"):
+            if decoder in figures:
+                print(f"{decoder + ' / baseline':>24}: " + ", ".join(
+                    f"{kind} {figures[decoder][kind] / figures['baseline parse_progress'][kind]:.2f}"
+                    for kind in batches))
 
 
 if __name__ == "__main__":
