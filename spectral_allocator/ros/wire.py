@@ -26,13 +26,25 @@ from collections.abc import Callable
 from typing import Annotated, Any, Union
 
 import msgspec
+import numpy as np
 from std_msgs.msg import String
 
 from spectral_allocator.core.graph import parse_json_text
 
+
+def _numpy_scalar(value):
+    # Positions and times taken from arrays are numpy scalars (json.dumps writes its
+    # float64 as a float); JSON knows plain numbers.
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise NotImplementedError(f"{type(value).__name__} is not JSON serialisable")
+
+
 #: The one encoder of every document (compact JSON; a struct's fields in declaration
 #: order, so ``schema``, ``version`` and a robot's ``robot`` come first).
-ENCODER = msgspec.json.Encoder()
+ENCODER = msgspec.json.Encoder(enc_hook=_numpy_scalar)
 
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>.*)`)?$", re.DOTALL)
 _MISSING = re.compile(r"^Object missing required field `(?P<field>[^`]*)`$")
@@ -56,10 +68,19 @@ def rule(tp, error: str | Callable[[Any], str], *, missing: str | None = None,
     return Annotated[tp, msgspec.Meta(**constraints, extra=extra)]
 
 
+def _finite_number(value) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:   # an integer past the range of a float
+        return False
+
+
 def _number_error(minimum=None, maximum=None):
     def error(value) -> str:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            return f"{value!r} must be a finite number"
+        if not _finite_number(value):
+            return f"{value!r:.80} must be a finite number"
         if maximum is not None and value > maximum:
             return f"{value} must be in [{minimum:g}, {maximum:g}]"
         return f"{value!r} must be >= {minimum}"
@@ -204,7 +225,11 @@ class Codec:
                                                         what=self.what, version=self.document.VERSION))
         if isinstance(error.__cause__, ValueError):   # a cross-field rule of __post_init__
             return ValueError(str(error.__cause__))
-        return ValueError(explain(self.document, document, str(error)) or f"{self.what}: {error}")
+        try:
+            because = explain(self.document, document, str(error))
+        except Exception:   # the reason of a refusal must never be a new failure
+            because = None
+        return ValueError(because or f"{self.what}: {error}")
 
 
 def explain(document_type, document: dict, message: str) -> str | None:

@@ -232,3 +232,20 @@ def test_a_decoded_allocation_is_typed():
     assert [robot.name for robot in allocation.robots] == ["robot1", "robot2"]
     assert allocation.robots[0].start == [0.5, 1.5] and allocation.robots[1].start is None
     assert msgspec.json.decode(allocation_msg(ALLOCATION).data) == ALLOCATION
+
+
+def test_writers_take_numpy_scalars_as_numbers():
+    np = pytest.importorskip("numpy")
+    msg = mm.victim_report_msg("robot1", "robot1/1", np.int64(3), np.float64(1.5), np.float32(2.0),
+                               np.float64(3.0))
+    assert mm.parse_victim_report(msg) == {"robot": "robot1", "report_id": "robot1/1", "victim_id": 3,
+                                           "x": 1.5, "y": 2.0, "time_s": 3.0}
+
+
+def test_a_number_past_the_range_of_a_float_is_refused_naming_the_field():
+    text = mm.heartbeat_msg("robot1", 1, "done").data
+    document = text.replace('"seq":1', '"seq":1').replace("}", ',"extra":1}')
+    assert mm.parse_heartbeat(String(data=document))["seq"] == 1
+    huge = MESSAGES["victim_report"][0].data.replace('"x":1.0', '"x":1' + "0" * 400)
+    with pytest.raises(ValueError, match="^x: 1000.* must be a finite number"):
+        mm.parse_victim_report(String(data=huge))
