@@ -90,6 +90,11 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         to check); ``"greedy"`` without ``allow_greedy``.
     ~ppo_explorer.core.policy.PolicyError
         The file cannot be used (:func:`~ppo_explorer.core.policy.load_policy`).
+
+    Notes
+    -----
+    Sets ``torch.set_num_threads(1)`` when it loads a file: one decision is a tiny
+    forward, and a thread pool only adds overhead (and contention between robots).
     """
     pin = _pin(expected_sha256)
     spec = resolve_policy_spec(spec)
@@ -106,7 +111,7 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
 
     from ppo_explorer.core.policy import PolicyExplorer, load_policy
 
-    torch.set_num_threads(1)  # one decision is a tiny forward: a thread pool only adds overhead
+    torch.set_num_threads(1)
     loaded = load_policy(spec, expected_sha256=pin or None)
     return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
 
