@@ -405,7 +405,10 @@ def discovery_label(settings) -> str:
 
 def point_result(team, shared, outcome, workers, spawned, lo_start, done, settled, settings) -> dict:
     created = [t for w in workers for t in w.created.values()]
-    found = [t for w in workers for t in w.found.values()]
+    # Who had discovered everyone when the point ended (its outcome): the workers go on
+    # until they are stopped, and a loaded machine may let one finish after a timeout.
+    # The workers' and this process's times are one clock (CLOCK_MONOTONIC).
+    found = [t for w in workers for t in w.found.values() if t <= done["t"]]
     last_created = max(created) if len(created) == team else None
     seen = {int(k): v for w in workers if w.final for k, v in w.final["seen"].items()}
     after_imports_kb = sum(w.ready["rss_kb"] for w in workers if w.ready)
