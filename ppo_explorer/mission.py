@@ -65,12 +65,12 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
                   interpolation="nearest", zorder=0,
                   extent=(ox, ox + width * layout.resolution, oy, oy + height * layout.resolution))
     if monitor.allocations:
-        first = min(monitor.allocations, key=lambda d: d["epoch"])
-        names = [r["name"] for r in first["robots"]]
+        first = min(monitor.allocations, key=lambda d: d.epoch)
+        names = [r.name for r in first.robots]
         for r, name in enumerate(names):
-            nodes = [graph.index_of(i) for i in first["regions"][name]]
+            nodes = [graph.index_of(i) for i in first.regions[name]]
             ax.scatter(pos[nodes, 0], pos[nodes, 1], s=18, marker="s", color=cmap(r % 10), alpha=0.25,
-                       linewidths=0, label=f"region {name} (epoch {first['epoch']})")
+                       linewidths=0, label=f"region {name} (epoch {first.epoch})")
     else:
         ax.scatter(pos[:, 0], pos[:, 1], s=18, marker="s", color="0.8", linewidths=0)
     for r, robot in enumerate((monitor.truth or {}).get("robots", [])):

@@ -189,7 +189,7 @@ def run_inside(args) -> int:
                               "nodes": placement.get(host, [])} for host in topo.hosts}
     report["domain_id"] = plan.domain_id
     report["discovery"] = f"server {server}" if server else "multicast (SPDP)"
-    report["epochs"] = sorted({a["epoch"] for a in run.monitor.allocations})
+    report["epochs"] = sorted({a.epoch for a in run.monitor.allocations})
     report["final_status"] = run.monitor.status
     report["link_counters"] = {}
     for host in topo.hosts:

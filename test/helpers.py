@@ -20,16 +20,21 @@ from visualization_msgs.msg import MarkerArray
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.nodes.coordinator import Coordinator
-from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, parse_allocation_msg
+from spectral_allocator.ros.conversions import (
+    allocation_msg,
+    decode_allocation_msg,
+    occupancy_msg_from_grid,
+    parse_allocation_msg,
+)
 from spectral_allocator.ros.mission_messages import (
+    decode_detections,
+    decode_heartbeat,
+    decode_progress,
+    decode_victim_ack,
+    decode_victim_report,
     detections_msg,
     heartbeat_msg,
-    parse_detections,
-    parse_heartbeat,
     parse_mission_status,
-    parse_progress,
-    parse_victim_ack,
-    parse_victim_report,
     parse_world_truth,
     progress_msg,
     to_msg,
@@ -150,11 +155,11 @@ class System:
 
 #: One valid message per parser: the seeds of the property tests.
 VALID = {
-    "progress": (parse_progress, progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])),
-    "heartbeat": (parse_heartbeat, heartbeat_msg("robot1", 1, "exploring")),
-    "victim_report": (parse_victim_report, victim_report_msg("robot1", "robot1/4", 4, 1.0, 2.0, 3.0)),
-    "victim_ack": (parse_victim_ack, victim_ack_msg("robot1", "robot1/4", 4, False)),
-    "detections": (parse_detections, detections_msg("robot1", 2.0, [1, 2], [(0, 1.0, 2.0)])),
+    "progress": (decode_progress, progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])),
+    "heartbeat": (decode_heartbeat, heartbeat_msg("robot1", 1, "exploring")),
+    "victim_report": (decode_victim_report, victim_report_msg("robot1", "robot1/4", 4, 1.0, 2.0, 3.0)),
+    "victim_ack": (decode_victim_ack, victim_ack_msg("robot1", "robot1/4", 4, False)),
+    "detections": (decode_detections, detections_msg("robot1", 2.0, [1, 2], [(0, 1.0, 2.0)])),
     "mission_status": (parse_mission_status, to_msg("mission_status", {
         "epoch": 1, "map_id": "abc", "time_s": 0.0, "nodes_total": 3, "nodes_explored": 1,
         "coverage": 1 / 3, "victims_found": 0, "victims": [], "reports_received": 0,
@@ -177,7 +182,7 @@ def greedy_brain(graph, robot="robot1"):
     document = allocation_document(graph)
     brain = AgentBrain(robot, greedy)
     brain.set_graph(graph)
-    brain.on_allocation(document)
+    brain.on_allocation(decode_allocation_msg(allocation_msg(document)))
     return document, brain
 
 

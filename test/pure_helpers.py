@@ -1,8 +1,16 @@
-"""Helpers of the tests that run without ROS: a small graph and parsed robot messages."""
+"""Helpers of the tests that run without ROS: a small graph and decoded robot messages.
+
+The messages are built as the structs the decoders return, without the decoder's
+checks (a struct's constructor does not check types): a test can hand the cores
+values the wire refuses, to show that a core refuses them too.
+"""
 
 import numpy as np
+from msgspec.structs import replace
 
 from spectral_allocator.core.graph import graph_from_edges
+from spectral_allocator.ros.conversions import AllocationDocument, AllocationRobot
+from spectral_allocator.ros.mission_messages import Heartbeat, Progress, VictimReport
 
 
 def line(n=12, offset=0.0):
@@ -13,12 +21,31 @@ def line(n=12, offset=0.0):
 
 def progress(robot, seq, map_id, explored=(), *, node=None, goal=None, done=False, epoch=1, time_s=1.0,
              unreachable=()):
-    """A parsed progress message (what ``parse_progress`` returns)."""
-    return {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id, "time_s": time_s, "node": node,
-            "goal": goal, "done": done, "explored": list(explored), "unreachable": list(unreachable),
-            "explored_count": len(explored), "unreachable_count": len(unreachable), "snapshot": None}
+    """A decoded progress message (what ``decode_progress`` returns)."""
+    return Progress.new(robot=robot, seq=seq, epoch=epoch, map_id=map_id, time_s=time_s, node=node,
+                        goal=goal, done=done, explored=list(explored), unreachable=list(unreachable),
+                        explored_count=len(explored), unreachable_count=len(unreachable), snapshot=None)
 
 
 def report(robot, key, victim_id, x, y, time_s=1.0):
-    return {"robot": robot, "report_id": f"{robot}/{key}", "victim_id": victim_id, "x": x, "y": y,
-            "time_s": time_s}
+    """A decoded victim report (what ``decode_victim_report`` returns)."""
+    return VictimReport.new(robot=robot, report_id=f"{robot}/{key}", victim_id=victim_id, x=x, y=y,
+                            time_s=time_s)
+
+
+def heartbeat(robot, state="exploring", seq=1):
+    """A decoded heartbeat (what ``decode_heartbeat`` returns)."""
+    return Heartbeat.new(robot=robot, seq=seq, state=state)
+
+
+def allocation(document: dict):
+    """The allocation ``document`` (a dict as ``Allocation.to_document`` writes it; ``frame_id``
+    ``map`` where it has none) as ``decode_allocation_msg`` returns it."""
+    fields = {"frame_id": "map", **document}
+    fields.pop("schema", None)
+    fields.pop("version", None)
+    fields["robots"] = [AllocationRobot(**robot) for robot in fields["robots"]]
+    return AllocationDocument.new(**fields)
+
+
+__all__ = ["allocation", "heartbeat", "line", "progress", "replace", "report"]

@@ -328,7 +328,7 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
     import numpy as np
 
     from spectral_allocator.core.progress_stream import decode_nodes, encode_nodes
-    from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
+    from spectral_allocator.ros.mission_messages import decode_progress, progress_msg
 
     graph, _ = map_graph(spec, GraphRecipe())   # the mission's graph: the default recipe
     share = [graph.node_ids[i] for i in range(graph.num_nodes // robots // 2)]
@@ -344,9 +344,9 @@ def per_message_costs(spec: str = FULL["map"], robots: int = FULL["robots"], rep
         "cumulative_v1": progress_msg("robot1", 1, 1, "map", 0.0, share[0], share[1], False, share)}
 
     def handle(msg):
-        progress = parse_progress(msg)
-        if progress["snapshot"] is not None:
-            decode_nodes(progress["snapshot"]["explored"], graph.num_nodes)
+        progress = decode_progress(msg)
+        if progress.snapshot is not None:
+            decode_nodes(progress.snapshot.explored, graph.num_nodes)
 
     x, y = graph.positions[graph.num_nodes // 2]
     costs = {"nodes": graph.num_nodes, "progress_ids": len(share),

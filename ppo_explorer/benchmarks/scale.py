@@ -196,11 +196,11 @@ class Harness:
 
     def _on_coverage(self, msg) -> None:
         from spectral_allocator.core.progress_stream import decode_nodes
-        from spectral_allocator.ros.mission_messages import parse_coverage
+        from spectral_allocator.ros.mission_messages import decode_coverage
 
-        digest = parse_coverage(msg)
-        if digest["map_id"] == self.fleet.map_id:
-            self.fleet.on_digest(decode_nodes(digest["explored"], self.graph.num_nodes))
+        digest = decode_coverage(msg)
+        if digest.map_id == self.fleet.map_id:
+            self.fleet.on_digest(decode_nodes(digest.explored, self.graph.num_nodes))
 
     def _on_status(self, msg) -> None:
         from spectral_allocator.ros.mission_messages import parse_mission_status
@@ -404,6 +404,17 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
             "handling": handling}
 
 
+def _labels_document(graph, names: list[str], labels) -> dict:
+    """The allocation document (epoch 1) of ``labels`` (a region per robot of ``names``)."""
+    from spectral_allocator.core.allocation import ALLOCATION_SCHEMA, ALLOCATION_VERSION
+
+    ids = graph.node_ids
+    return {"schema": ALLOCATION_SCHEMA, "version": ALLOCATION_VERSION, "map_id": graph.map_id(),
+            "epoch": 1, "frame_id": "map", "robots": [{"name": n} for n in names],
+            "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)},
+            "quality": {}}
+
+
 def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
     """What one agent spends per second on its teammates, either way (seconds of CPU
     per wall second, on ``graph`` with a team of ``robots``): ``peer_source: progress``
@@ -417,22 +428,21 @@ def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
     from ppo_explorer.core.peer_progress import PeerMotion
     from spectral_allocator.core.allocation import allocate, make_robots
     from spectral_allocator.core.progress_stream import decode_nodes, encode_nodes
+    from spectral_allocator.ros.conversions import allocation_msg, decode_allocation_msg
     from spectral_allocator.ros.mission_messages import (
         coverage_msg,
-        parse_coverage,
-        parse_progress,
+        decode_coverage,
+        decode_progress,
         progress_msg,
     )
 
     names = [f"robot{i + 1}" for i in range(robots)]
     labels = np.asarray(allocate(graph, make_robots(robots), seed=0, refine=False).labels)
     ids = graph.node_ids
-    document = {"map_id": graph.map_id(), "epoch": 1, "robots": [{"name": n} for n in names],
-                "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)},
-                "quality": {}}
+    document = _labels_document(graph, names, labels)
     brain = AgentBrain("robot1", greedy)
     brain.set_graph(graph)
-    brain.on_allocation(document)
+    brain.on_allocation(decode_allocation_msg(allocation_msg(document)))
     motion = PeerMotion(graph, 2.0, 2.0)
     theirs = np.flatnonzero(labels == 1)
     state = {"seq": 0}
@@ -443,7 +453,7 @@ def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
         new = [ids[i] for i in theirs[k:k + 3].tolist()]
         msg = progress_msg("robot2", state["seq"], 1, document["map_id"], 1e6, new[0], None, False, new,
                            explored_count=k + 3)
-        progress = parse_progress(msg)
+        progress = decode_progress(msg)
         motion.check(progress, 1e6)
         brain.on_peer(progress)
 
@@ -455,9 +465,9 @@ def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
                           encode_nodes(np.zeros(graph.num_nodes, dtype=bool)), peers)
 
     def one_digest():
-        parsed = parse_coverage(digest)
-        brain.on_coverage(decode_nodes(parsed["explored"], graph.num_nodes),
-                          decode_nodes(parsed["unreachable"], graph.num_nodes), parsed["robots"])
+        decoded = decode_coverage(digest)
+        brain.on_coverage(decode_nodes(decoded.explored, graph.num_nodes),
+                          decode_nodes(decoded.unreachable, graph.num_nodes), decoded.robots)
 
     per_delta = timeit.timeit(one_delta, number=repeat) / repeat
     per_digest = timeit.timeit(one_digest, number=max(3, repeat // 10)) / max(3, repeat // 10)

@@ -21,10 +21,18 @@ from __future__ import annotations
 
 import math
 
+import msgspec
+
 #: The largest step from the held epoch to a new one (reallocations add one each).
 MAX_EPOCH_STEP = 1000
 #: The largest epoch a first allocation may have.
 MAX_FIRST_EPOCH = 2**31
+
+
+def sender(document):
+    """The ``coordinator_id`` of an allocation document, None where it is not written."""
+    coordinator = document.coordinator_id
+    return None if coordinator is msgspec.UNSET else coordinator
 
 
 class AllocationGate:
@@ -46,14 +54,15 @@ class AllocationGate:
         if coordinator_id is not None and coordinator_id == self.coordinator:
             self.heard_at = max(self.heard_at, now)
 
-    def refusal(self, document: dict, now: float) -> str | None:
-        """Why ``document`` (a parsed allocation) is refused at ``now``; None if it may be taken."""
-        epoch = document["epoch"]
-        names = [robot["name"] for robot in document["robots"]]
+    def refusal(self, document, now: float) -> str | None:
+        """Why ``document`` (a decoded ``conversions.AllocationDocument``) is refused at
+        ``now``; None if it may be taken."""
+        epoch = document.epoch
+        names = [robot.name for robot in document.robots]
         if self.name not in names:
             shown = names if len(names) <= 8 else [*names[:8], f"... {len(names)} in all"]
             return f"{self.name} is not in allocation epoch {epoch} (robots {shown})"
-        coordinator = document.get("coordinator_id")
+        coordinator = sender(document)
         if coordinator is not None and (not isinstance(coordinator, str) or not coordinator):
             return f"coordinator_id: {coordinator!r:.80} must be a non-empty string"
         if self.epoch is None:
@@ -73,8 +82,8 @@ class AllocationGate:
                         f"after {self.timeout_s:g} s of silence)")
         return None
 
-    def accept(self, document: dict, now: float) -> None:
+    def accept(self, document, now: float) -> None:
         """``document`` was taken at ``now``: its epoch is held, its coordinator followed."""
-        self.epoch = document["epoch"]
-        self.coordinator = document.get("coordinator_id")
+        self.epoch = document.epoch
+        self.coordinator = sender(document)
         self.heard_at = now

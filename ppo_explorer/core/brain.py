@@ -144,13 +144,13 @@ class AgentBrain:
             self.on_allocation(*pending)
         return True
 
-    def on_allocation(self, document: dict, now: float = 0.0) -> tuple[bool, str]:
-        """Take a parsed allocation document at ``now`` (monotonic s); returns (accepted, why).
+    def on_allocation(self, document, now: float = 0.0) -> tuple[bool, str]:
+        """Take a decoded ``AllocationDocument`` at ``now`` (monotonic s); returns (accepted, why).
 
         A refused one is not kept, except one for a map not received yet (taken when it
         comes, if the gate still lets it in).
         """
-        epoch, map_id = document["epoch"], document["map_id"]
+        epoch, map_id = document.epoch, document.map_id
         refusal = self.gate.refusal(document, now)
         if refusal is not None:
             return False, refusal
@@ -160,9 +160,9 @@ class AgentBrain:
         if map_id != self.map_id:
             self._pending = (document, now)  # maybe for a map not received yet
             return False, f"map_id {map_id} is not the map held ({self.map_id})"
-        names = [robot["name"] for robot in document["robots"]]
+        names = [robot.name for robot in document.robots]
         try:
-            labels = allocation_labels(self.graph, names, document["regions"])
+            labels = allocation_labels(self.graph, names, document.regions)
         except ValueError as exc:
             return False, str(exc)
         self.epoch = epoch
@@ -212,23 +212,23 @@ class AgentBrain:
             self.engine.observe_unreachable(nodes, who)
         return int(nodes.size)
 
-    def on_peer(self, progress: dict) -> None:
-        """A teammate's parsed progress: its explored nodes, node, goal, done flag (its
-        give-ups are its own: module docstring). Taken only from a robot of the
-        allocation held, other than this one."""
-        name = progress["robot"]
+    def on_peer(self, progress, recovered=()) -> None:
+        """A teammate's decoded ``Progress``: its explored nodes (with ``recovered``, those its
+        snapshot adds), node, goal, done flag (its give-ups are its own: module docstring).
+        Taken only from a robot of the allocation held, other than this one."""
+        name = progress.robot
         if (name == self.name or name not in self.robots or self.graph is None
-                or progress["map_id"] != self.map_id):
+                or progress.map_id != self.map_id):
             return
-        self.on_explored(progress["explored"], name)
-        node = node_index(self.graph, progress["node"])
-        goal = node_index(self.graph, progress["goal"])
-        self._peers[name] = (node, goal, progress["done"])
+        self.on_explored([*progress.explored, *recovered] if recovered else progress.explored, name)
+        node = node_index(self.graph, progress.node)
+        goal = node_index(self.graph, progress.goal)
+        self._peers[name] = (node, goal, progress.done)
         self._place_peer(name)
 
     def on_coverage(self, explored, unreachable, robots: dict) -> int:
         """The coordinator's team coverage digest: ``explored`` / ``unreachable`` node masks
-        of this graph and each robot's ``{node, goal, done}``; returns how many nodes were
+        of this graph and each robot's ``CoverageRobot``; returns how many nodes were
         new here. Only who explored a node is unknown: the region's robot is taken."""
         if self.graph is None or self._labels is None:
             return 0
@@ -244,8 +244,8 @@ class AgentBrain:
                 new += observe([ids[i] for i in nodes[owners == owner].tolist()], robot or "team")
         for name, entry in robots.items():
             if name != self.name and name in self.robots:
-                self._peers[name] = (node_index(self.graph, entry["node"]),
-                                     node_index(self.graph, entry["goal"]), entry["done"])
+                self._peers[name] = (node_index(self.graph, entry.node),
+                                     node_index(self.graph, entry.goal), entry.done)
                 self._place_peer(name)
         return new
 

@@ -68,44 +68,45 @@ class PeerMotion:
         self._seq: dict[str, int] = {}                      # name -> last accepted seq
         self._gap_origin: dict[str, tuple[float, int]] = {}  # name -> (time_s, node) before a loss
 
-    def refusal(self, progress: dict, own_time_s: float) -> str | None:
+    def refusal(self, progress, own_time_s: float) -> str | None:
         """Why ``progress`` is impossible, or None (:meth:`check` without its snapshot's news)."""
         return self.check(progress, own_time_s)[0]
 
-    def check(self, progress: dict, own_time_s: float) -> tuple[str | None, dict]:
-        """Why ``progress`` (parsed, of this graph) is impossible (None if possible), and
-        what its snapshot adds to what was heard of the teammate: ``{"explored": [ids],
-        "unreachable": [ids]}`` (empty without a snapshot).
+    def check(self, progress, own_time_s: float) -> tuple[str | None, dict]:
+        """Why ``progress`` (a decoded ``mission_messages.Progress`` of this graph) is
+        impossible (None if possible), and what its snapshot adds to what was heard of the
+        teammate: ``{"explored": [ids], "unreachable": [ids]}`` (empty without a snapshot).
 
         A possible one becomes the teammate's last position (call only once per message).
         Nodes claimed in the message's delta are bounded from the teammate's last
         message; nodes only its snapshot holds (sent in messages lost here) from its last
         message before the loss.
         """
-        name, time_s, graph = progress["robot"], progress["time_s"], self.graph
+        name, time_s, graph = progress.robot, progress.time_s, self.graph
         nothing = {"explored": [], "unreachable": []}
         if time_s > own_time_s + self.clock_slack_s:
             return (f"{name}'s time {time_s:.1f} s is ahead of this robot's {own_time_s:.1f} s "
                     f"by more than {self.clock_slack_s:g} s"), nothing
-        node = _index(graph, progress["node"])
+        node = _index(graph, progress.node)
         claimed = self._claimed.get(name)
         if claimed is None:
             claimed = np.zeros(graph.num_nodes, dtype=bool)
-        explored = np.array([i for i in map(lambda v: _index(graph, v), progress["explored"])
+        explored = np.array([i for i in map(lambda v: _index(graph, v), progress.explored)
                              if i is not None], dtype=np.int64)
         new = explored[~claimed[explored]] if explored.size else explored
         if node is not None:
             new = np.append(new, node)
         last_seq = self._seq.get(name)
-        seq = progress.get("seq", 0)
+        seq = progress.seq
         gap = last_seq is not None and seq > last_seq + 1
         gap_origin = self._gap_origin.get(name, self._last.get(name)) if gap or name in self._gap_origin \
             else None
         reason = self._reach_refusal(name, new, self._last.get(name), node, time_s)
         recovered, added = np.empty(0, dtype=np.int64), nothing
-        if reason is None and progress.get("snapshot") is not None:
+        if reason is None and progress.snapshot is not None:
             try:
-                seen = {field: decode_nodes(progress["snapshot"][field], graph.num_nodes, f"snapshot.{field}")
+                snapshot = progress.snapshot
+                seen = {field: decode_nodes(getattr(snapshot, field), graph.num_nodes, f"snapshot.{field}")
                         for field in ("explored", "unreachable")}
             except ValueError as error:
                 return str(error), nothing
@@ -119,7 +120,7 @@ class PeerMotion:
         claimed[explored] = True
         claimed[recovered] = True
         self._claimed[name] = claimed
-        if progress.get("snapshot") is not None:
+        if progress.snapshot is not None:
             self._gap_origin.pop(name, None)
         elif gap and name not in self._gap_origin and name in self._last:
             self._gap_origin[name] = self._last[name]

@@ -14,7 +14,9 @@ SETTLE_S = 30.0
 
 class Monitor:
     """The runner's node: keeps the newest status, truth and every allocation (the
-    topic table's ``launcher`` subscriptions)."""
+    topic table's ``launcher`` subscriptions). The status and the truth are open
+    documents kept whole, as dicts (the report holds every field they carry); an
+    allocation is its decoded ``conversions.AllocationDocument``."""
 
     def __init__(self, context):
         from rclpy.node import Node
@@ -25,7 +27,7 @@ class Monitor:
         self.node = Node("mission_monitor", context=context)
         self.status: dict | None = None
         self.truth: dict | None = None
-        self.allocations: list[dict] = []
+        self.allocations: list = []
         for topic, callback in ((MISSION_STATUS, self._on_status), (WORLD_TRUTH, self._on_truth),
                                 (ALLOCATION, self._on_allocation)):
             self.node.create_subscription(String, topic.absolute, callback, topic.profile)
@@ -33,7 +35,7 @@ class Monitor:
     @property
     def newest_epoch(self) -> int:
         """The highest allocation epoch received (0 before the first)."""
-        return max((a["epoch"] for a in self.allocations), default=0)
+        return max((a.epoch for a in self.allocations), default=0)
 
     def _on_status(self, msg) -> None:
         from spectral_allocator.ros.mission_messages import parse_mission_status
@@ -52,10 +54,10 @@ class Monitor:
             print(f"monitor: bad world truth ignored: {error}", file=sys.stderr)
 
     def _on_allocation(self, msg) -> None:
-        from spectral_allocator.ros.conversions import parse_allocation_msg
+        from spectral_allocator.ros.conversions import decode_allocation_msg
 
         try:
-            self.allocations.append(parse_allocation_msg(msg))
+            self.allocations.append(decode_allocation_msg(msg))
         except ValueError as error:
             print(f"monitor: bad allocation ignored: {error}", file=sys.stderr)
 

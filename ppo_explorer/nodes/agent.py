@@ -70,7 +70,7 @@ from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
-    parse_allocation_msg,
+    decode_allocation_msg,
     parse_pose_stamped,
     parse_pose_with_covariance_stamped,
     path_msg,
@@ -86,12 +86,12 @@ from spectral_allocator.ros.graph_parameters import (
 from spectral_allocator.ros.mission_messages import (
     MAX_MESSAGE_CHARS,
     SCHEMA_PREFIX,
+    decode_coverage,
+    decode_detections,
+    decode_progress,
+    decode_victim_ack,
     head_robot,
     heartbeat_msg,
-    parse_coverage,
-    parse_detections,
-    parse_progress,
-    parse_victim_ack,
     progress_msg,
     victim_report_msg,
 )
@@ -229,11 +229,11 @@ class Refusals:
                             f"({self.counts['progress']} refused in all)",
                             throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
 
-    def allocation(self, document: dict, why: str) -> None:
-        """An allocation the gate refused."""
+    def allocation(self, document, why: str) -> None:
+        """An allocation (``conversions.AllocationDocument``) the gate refused."""
         self._count("allocation", why)
-        self.logger.warning(f"{self.robot_id}: ignoring allocation epoch {document['epoch']} "
-                            f"for map {document['map_id']}: {why} "
+        self.logger.warning(f"{self.robot_id}: ignoring allocation epoch {document.epoch} "
+                            f"for map {document.map_id}: {why} "
                             f"({self.counts['allocation']} refused in all)",
                             throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
 
@@ -281,23 +281,21 @@ class Teammates:
             return self.refusals.progress(f"{len(msg.data)} characters, more than the "
                                           f"{self._progress_limit} a teammate can send on this map")
         try:
-            progress = parse_progress(msg)
+            progress = decode_progress(msg)
         except ValueError as error:
             return self.refusals.error("progress", error)
-        robot = progress["robot"]
+        robot = progress.robot
         if robot == self.robot_id:
             return
         if robot not in team:
             return self.refusals.progress(self._not_in_team(robot))
-        if progress["map_id"] != self.brain.map_id or self._motion is None:
+        if progress.map_id != self.brain.map_id or self._motion is None:
             return    # another map's: nothing to apply here
         why, recovered = self._motion.check(progress, self.brain.time_s)
         if why is not None:
             return self.refusals.progress(why)
-        if recovered["explored"] or recovered["unreachable"]:
-            progress = dict(progress, explored=progress["explored"] + recovered["explored"],
-                            unreachable=progress["unreachable"] + recovered["unreachable"])
-        self.brain.on_peer(progress)
+        # A teammate's give-ups are its own (the brain takes none): only its explored nodes.
+        self.brain.on_peer(progress, recovered["explored"])
 
     def on_coverage(self, msg: String) -> None:
         """The coordinator's digest (``peer_source: coverage``): from the coordinator this
@@ -309,23 +307,23 @@ class Teammates:
             return self.refusals.progress(f"coverage digest of {len(msg.data)} characters, more than "
                                           f"the {self._progress_limit} of this map")
         try:
-            digest = parse_coverage(msg)
-            if digest["map_id"] != brain.map_id:
+            digest = decode_coverage(msg)
+            if digest.map_id != brain.map_id:
                 return    # another map's
             followed = brain.gate.coordinator
-            if followed is not None and digest["coordinator_id"] != followed:
+            if followed is not None and digest.coordinator_id != followed:
                 return self.refusals.progress(f"coverage digest from coordinator "
-                                              f"{digest['coordinator_id']!r:.40}, not the followed "
+                                              f"{digest.coordinator_id!r:.40}, not the followed "
                                               f"{followed!r}")
-            if digest["coordinator_id"] == self._coverage_seq[0] and digest["seq"] <= self._coverage_seq[1]:
+            if digest.coordinator_id == self._coverage_seq[0] and digest.seq <= self._coverage_seq[1]:
                 return    # old or repeated
             n = brain.graph.num_nodes
-            explored = decode_nodes(digest["explored"], n, "coverage.explored")
-            unreachable = decode_nodes(digest["unreachable"], n, "coverage.unreachable")
+            explored = decode_nodes(digest.explored, n, "coverage.explored")
+            unreachable = decode_nodes(digest.unreachable, n, "coverage.unreachable")
         except ValueError as error:
             return self.refusals.error("coverage", error)
-        self._coverage_seq = (digest["coordinator_id"], digest["seq"])
-        brain.on_coverage(explored, unreachable, digest["robots"])
+        self._coverage_seq = (digest.coordinator_id, digest.seq)
+        brain.on_coverage(explored, unreachable, digest.robots)
 
     def _not_in_team(self, robot: str) -> str:
         if self.brain.epoch is None:
@@ -538,19 +536,19 @@ class ExplorerAgent(Node):
 
     def _on_allocation(self, msg: String) -> None:
         try:
-            document = parse_allocation_msg(msg)
+            document = decode_allocation_msg(msg)
         except ValueError as error:
             return self._refusals.error("allocation", error)
         try:
             accepted, why = self.brain.on_allocation(document, time.monotonic())
         except Exception:
-            self.get_logger().error(f"{self.robot_id}: allocation epoch {document['epoch']} could not "
+            self.get_logger().error(f"{self.robot_id}: allocation epoch {document.epoch} could not "
                                     "be applied:\n" + traceback.format_exc())
             return
         if accepted:
-            self.get_logger().info(f"{self.robot_id}: allocation epoch {document['epoch']}: {why}")
+            self.get_logger().info(f"{self.robot_id}: allocation epoch {document.epoch}: {why}")
         elif self.brain.pending is document:
-            self.get_logger().warning(f"{self.robot_id}: keeping allocation epoch {document['epoch']} "
+            self.get_logger().warning(f"{self.robot_id}: keeping allocation epoch {document.epoch} "
                                       f"for later: {why}", throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
         else:
             self._refusals.allocation(document, why)
@@ -588,31 +586,30 @@ class ExplorerAgent(Node):
 
     def _on_detections(self, msg: String) -> None:
         try:
-            detection = parse_detections(msg)
+            detection = decode_detections(msg)
         except ValueError as error:
             return self._refusals.error("detections", error)
-        if detection["robot"] != self.robot_id:
+        if detection.robot != self.robot_id:
             return
-        graph = self.brain.graph
-        if graph is not None and detection["map_id"] not in (None, self.brain.map_id):
+        graph, nodes = self.brain.graph, detection.nodes
+        if graph is not None and detection.map_id not in (None, self.brain.map_id):
             # The sensor's ids are of another map (this agent took an update): by place.
-            places = detection["nodes_xy"] or []
-            detection["nodes"] = [graph.node_ids[i] for i in nodes_at(graph, places)]
-        self.brain.on_explored(detection["nodes"])
-        for victim in detection["victims"]:
+            nodes = [graph.node_ids[i] for i in nodes_at(graph, detection.nodes_xy or [])]
+        self.brain.on_explored(nodes)
+        for victim in detection.victims:
             # The list is cumulative: the outbox reports each victim once per life.
-            if self.outbox.add(victim["victim_id"], victim["x"], victim["y"], victim["time_s"]):
-                self.get_logger().info(f"{self.robot_id}: victim {victim['victim_id']} at "
-                                       f"({victim['x']:.1f}, {victim['y']:.1f})")
+            if self.outbox.add(victim.victim_id, victim.x, victim.y, detection.seen_at(victim)):
+                self.get_logger().info(f"{self.robot_id}: victim {victim.victim_id} at "
+                                       f"({victim.x:.1f}, {victim.y:.1f})")
         self._reports.victim_reports()
 
     def _on_ack(self, msg: String) -> None:
         try:
-            ack = parse_victim_ack(msg)
+            ack = decode_victim_ack(msg)
         except ValueError as error:
             return self._refusals.error("victim ack", error)
-        report_id = ack["report_id"]
-        if ack["robot"] != self.robot_id or self.outbox.ack(report_id):
+        report_id = ack.report_id
+        if ack.robot != self.robot_id or self.outbox.ack(report_id):
             return
         if report_id not in self.outbox.acknowledged:   # not an ack of a resent report
             self._refusals.ack(f"report id {report_id!r:.80} is not pending here")

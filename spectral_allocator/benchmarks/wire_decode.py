@@ -2,9 +2,10 @@
 
 ``python -m spectral_allocator.benchmarks.wire_decode [--repeat N] [--rounds R]``
 
-What a coordinator does per message: :func:`~spectral_allocator.ros.mission_messages.parse_progress`
-(text -> validated dict) and, where the module has it, the typed decode
-(``decode_progress``: text -> ``Progress``). Two kinds of message, as the agents send
+What a coordinator does per message: the typed decode
+(:func:`~spectral_allocator.ros.mission_messages.decode_progress`: text -> ``Progress``)
+and, where the module has it, the dict parser ``parse_progress`` (text -> validated
+dict, what an older module has only). Two kinds of message, as the agents send
 them (:mod:`spectral_allocator.core.progress_stream`): a delta (the 1 to 24 nodes a
 robot explored since its previous message, integer ids below 10^5) and a snapshot
 message (a delta and both cumulative sets of the robot as bitsets over the 10^5
@@ -80,9 +81,9 @@ def measure(repeat: int = 50, rounds: int = 15, baseline=None) -> dict[str, dict
     decoders = {}
     if baseline is not None:
         decoders["baseline parse_progress"] = baseline.parse_progress
-    decoders["parse_progress"] = mission_messages.parse_progress
-    if hasattr(mission_messages, "decode_progress"):
-        decoders["decode_progress"] = mission_messages.decode_progress
+    if hasattr(mission_messages, "parse_progress"):
+        decoders["parse_progress"] = mission_messages.parse_progress
+    decoders["decode_progress"] = mission_messages.decode_progress
     samples = {(d, k): [] for d in decoders for k in batches}
     for _ in range(rounds):   # interleaved: a load change hits every figure alike
         for d, decode in decoders.items():

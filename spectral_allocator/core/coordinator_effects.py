@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
+
 
 def clip(text: str, limit: int = 500) -> str:
     """``text`` cut to ``limit`` characters: an error may quote a value of megabytes."""
@@ -93,50 +95,55 @@ class ReleaseHeld:
 
 @dataclass(frozen=True)
 class ProgressIn:
-    """A robot's progress (``parsed``: the parsed message) heard at wall ``heard_s``."""
+    """A robot's progress (``message``: the decoded ``mission_messages.Progress``) heard at
+    wall ``heard_s``."""
 
     robot: str
     done: bool
     heard_s: float
-    parsed: dict
+    message: object
 
     @classmethod
-    def of(cls, parsed: dict, heard_s: float) -> ProgressIn:
-        return cls(parsed["robot"], bool(parsed["done"]), heard_s, parsed)
+    def of(cls, progress, heard_s: float) -> ProgressIn:
+        return cls(progress.robot, progress.done, heard_s, progress)
 
 
 @dataclass(frozen=True)
 class HeartbeatIn:
-    """A robot's heartbeat heard at wall ``heard_s``."""
+    """A robot's heartbeat (``message``: the decoded ``mission_messages.Heartbeat``) heard
+    at wall ``heard_s``."""
 
     robot: str
     state: str
     heard_s: float
-    parsed: dict
+    message: object
 
     @classmethod
-    def of(cls, parsed: dict, heard_s: float) -> HeartbeatIn:
-        return cls(parsed["robot"], parsed["state"], heard_s, parsed)
+    def of(cls, heartbeat, heard_s: float) -> HeartbeatIn:
+        return cls(heartbeat.robot, heartbeat.state, heard_s, heartbeat)
 
 
 @dataclass(frozen=True)
 class VictimReportIn:
-    """A robot's victim report."""
+    """A robot's victim report (``message``: the decoded ``mission_messages.VictimReport``)."""
 
     robot: str
     report_id: str
     x: float
     y: float
-    parsed: dict
+    message: object
 
     @classmethod
-    def of(cls, parsed: dict) -> VictimReportIn:
-        return cls(parsed["robot"], parsed["report_id"], float(parsed["x"]), float(parsed["y"]), parsed)
+    def of(cls, report) -> VictimReportIn:
+        return cls(report.robot, report.report_id, float(report.x), float(report.y), report)
 
 
 @dataclass(frozen=True)
 class PeerIn:
-    """An allocation (``allocation``) or a mission status (``status``) of a coordinator."""
+    """An allocation (``allocation``, its document as a dict: the coordinator takes it as
+    its own documents) or a mission status (``status``: every field of the open
+    document, as ``parse_mission_status`` reads it: an adopted mission takes its victims)
+    of a coordinator."""
 
     coordinator_id: object
     epoch: int
@@ -145,9 +152,10 @@ class PeerIn:
     status: dict | None = None
 
     @classmethod
-    def of_allocation(cls, document: dict) -> PeerIn:
-        return cls(document.get("coordinator_id"), int(document["epoch"]),
-                   tuple(r.get("name") for r in document["robots"]), allocation=document)
+    def of_allocation(cls, document) -> PeerIn:
+        """Of a decoded ``conversions.AllocationDocument``."""
+        return cls(document.coordinator_id or None, document.epoch,
+                   tuple(robot.name for robot in document.robots), allocation=msgspec.to_builtins(document))
 
     @classmethod
     def of_status(cls, status: dict) -> PeerIn:

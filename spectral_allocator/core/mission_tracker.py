@@ -219,15 +219,15 @@ class MissionTracker:
 
     # ------------------------------------------------------------------ inputs
 
-    def on_progress(self, progress: dict, now_s: float | None = None) -> ProgressOutcome:
-        """A parsed progress message heard at wall time ``now_s``.
+    def on_progress(self, progress, now_s: float | None = None) -> ProgressOutcome:
+        """A decoded progress message (``mission_messages.Progress``) heard at wall time ``now_s``.
 
         Raises a :class:`~.mission_errors.MissionRefusal` (a ``ValueError``) for an unknown
         robot, another map, an unknown node, an old seq, or newly claimed nodes the robot
         cannot have reached (:mod:`.progress_intake`). A refused message changes nothing
         (its seq included).
         """
-        name = progress["robot"]
+        name = progress.robot
         track = self.roster.track(name)
         claim = read_progress(progress, track, self.coverage, map_id=self.map_id,
                               limits=self.limits, now_s=now_s)
@@ -235,42 +235,43 @@ class MissionTracker:
         self._apply(track, progress, claim, now_s)
         return ProgressOutcome(name, int(claim.fresh.size), previous, track.state)
 
-    def _apply(self, track: RobotTrack, progress: dict, claim: ProgressClaim, now_s) -> None:
+    def _apply(self, track: RobotTrack, progress, claim: ProgressClaim, now_s) -> None:
         """An accepted ``claim``: committed, then the coverage and the robot's track updated."""
-        name = progress["robot"]
+        name = progress.robot
         track.behind, track.gap_ref = claim.behind, claim.gap_ref
-        self.coverage.add(name, claim.fresh, claim.fresh_given_up, progress["time_s"])
-        track.seq = progress["seq"]
+        self.coverage.add(name, claim.fresh, claim.fresh_given_up, progress.time_s)
+        track.seq = progress.seq
         if claim.here is not None:
             self.give_ups.met(name, claim.here)
         self.coverage.settle(self.working())
-        count = progress.get("explored_count", claim.listed)
+        count = progress.explored_count
         # A goal given up is work done too (a robot trying the nodes behind a closed door).
-        advanced = (count > track.explored or progress["node"] != track.node
-                    or claim.fresh_given_up.size > 0 or (progress["done"] and track.done_epoch != self.epoch))
+        advanced = (count > track.explored or progress.node != track.node
+                    or claim.fresh_given_up.size > 0 or (progress.done and track.done_epoch != self.epoch))
         track.explored = int(count)
-        track.node, track.goal = progress["node"], progress["goal"]
+        track.node, track.goal = progress.node, progress.goal
         if now_s is not None and claim.here is not None:
             x, y = self.graph.positions[claim.here]
-            track.ref = MotionRef(float(x), float(y), progress["time_s"], now_s)
+            track.ref = MotionRef(float(x), float(y), progress.time_s, now_s)
         previous = track.state
         if track.state == "stalled" and advanced:
             track.state = "waiting"    # moving again: re-admitted below
-        if progress["done"] and progress["epoch"] == self.epoch:
+        if progress.done and progress.epoch == self.epoch:
             track.done_epoch = self.epoch
             if track.state not in OUT_OF_TEAM:   # only a heartbeat re-admits a lost robot
                 track.state = "done"
-        elif not progress["done"] and track.state not in OUT_OF_TEAM:
+        elif not progress.done and track.state not in OUT_OF_TEAM:
             track.state = "exploring"
         if now_s is not None and (advanced or track.state != previous or track.advanced_at is None):
             track.advanced_at = now_s
 
-    def on_heartbeat(self, heartbeat: dict, now_s: float) -> bool:
-        """A parsed heartbeat at ``now_s`` (s); whether it re-admits a lost robot.
+    def on_heartbeat(self, heartbeat, now_s: float) -> bool:
+        """A decoded heartbeat (``mission_messages.Heartbeat``) at ``now_s`` (s); whether it
+        re-admits a lost robot.
 
         A stalled robot is not re-admitted by heartbeats: only by progress.
         """
-        return self.roster.on_heartbeat(heartbeat["robot"], heartbeat["state"], now_s, self.epoch)
+        return self.roster.on_heartbeat(heartbeat.robot, heartbeat.state, now_s, self.epoch)
 
     def lost_robots(self, now_s: float, timeout_s: float, join_timeout_s: float = 0.0) -> list[str]:
         """Robots newly marked ``lost`` (:meth:`.Roster.mark_lost`): heard once and silent for
@@ -298,8 +299,8 @@ class MissionTracker:
             self.coverage.settle(self.working())
         return found
 
-    def on_victim_report(self, report: dict) -> ReportOutcome:
-        """A parsed victim report (:meth:`.VictimRecord.on_report`)."""
+    def on_victim_report(self, report) -> ReportOutcome:
+        """A decoded victim report (``mission_messages.VictimReport``, :meth:`.VictimRecord.on_report`)."""
         return self.record.on_report(report, self.names)
 
     # ------------------------------------------------------------------ reallocation

@@ -33,27 +33,28 @@ class ProgressClaim:
     gap_ref: MotionRef | None    # where it was before the loss, while behind
 
 
-def _indices(graph, progress: dict) -> tuple[np.ndarray, np.ndarray]:
+def _indices(graph, progress) -> tuple[np.ndarray, np.ndarray]:
     """(explored, unreachable) node lists of ``progress`` as indices; ``OffMap`` for unknown ids."""
     lists = {}
     for field in ("explored", "unreachable"):
         try:
-            lists[field] = np.array([graph.index_of(i) for i in progress.get(field, ())], dtype=np.int64)
+            lists[field] = np.array([graph.index_of(i) for i in getattr(progress, field)], dtype=np.int64)
         except (KeyError, TypeError) as error:
             raise OffMap(f"{field}: node {error} is not in the map") from None
     for field in ("node", "goal"):
-        if progress[field] is not None and not graph.has_node(progress[field]):
-            raise OffMap(f"{field}: {progress[field]!r} is not in the map")
+        node = getattr(progress, field)
+        if node is not None and not graph.has_node(node):
+            raise OffMap(f"{field}: {node!r} is not in the map")
     return lists["explored"], lists["unreachable"]
 
 
-def _snapshot(progress: dict, coverage: Coverage, fresh, given_up) -> tuple[np.ndarray, np.ndarray]:
+def _snapshot(progress, coverage: Coverage, fresh, given_up) -> tuple[np.ndarray, np.ndarray]:
     """(recovered explored nodes, given-up nodes with the snapshot's) of a message's snapshot."""
-    snapshot = progress.get("snapshot")
+    snapshot = progress.snapshot
     if snapshot is None:
         return np.empty(0, dtype=np.int64), given_up
     try:
-        seen = {field: decode_nodes(snapshot[field], coverage.graph.num_nodes, f"snapshot.{field}")
+        seen = {field: decode_nodes(getattr(snapshot, field), coverage.graph.num_nodes, f"snapshot.{field}")
                 for field in ("explored", "unreachable")}
     except ValueError as error:
         raise MissionRefusal(str(error)) from None
@@ -61,7 +62,7 @@ def _snapshot(progress: dict, coverage: Coverage, fresh, given_up) -> tuple[np.n
     return recovered, np.union1d(given_up, np.flatnonzero(seen["unreachable"]))
 
 
-def read_progress(progress: dict, track: RobotTrack, coverage: Coverage, *, map_id: str,
+def read_progress(progress, track: RobotTrack, coverage: Coverage, *, map_id: str,
                   limits: MotionLimits | None, now_s: float | None) -> ProgressClaim:
     """What ``progress`` of the robot of ``track``, heard at wall ``now_s``, newly claims.
 
@@ -70,32 +71,32 @@ def read_progress(progress: dict, track: RobotTrack, coverage: Coverage, *, map_
     :class:`~.mission_errors.Implausible` for newly claimed nodes the robot cannot have
     reached (checked only with ``limits`` and ``now_s``).
     """
-    name, graph = progress["robot"], coverage.graph
-    if progress["map_id"] != map_id:
-        raise OffMap(f"map_id: {progress['map_id']} is not the mission's map {map_id}")
-    if progress["seq"] <= track.seq:
-        raise Stale(f"seq: {progress['seq']} not newer than {track.seq} (old or duplicate)")
+    name, graph = progress.robot, coverage.graph
+    if progress.map_id != map_id:
+        raise OffMap(f"map_id: {progress.map_id} is not the mission's map {map_id}")
+    if progress.seq <= track.seq:
+        raise Stale(f"seq: {progress.seq} not newer than {track.seq} (old or duplicate)")
     nodes, given_up = _indices(graph, progress)
     fresh = np.unique(nodes[~coverage.explored[nodes]]) if nodes.size else nodes
-    here = None if progress["node"] is None else graph.index_of(progress["node"])
+    here = None if progress.node is None else graph.index_of(progress.node)
     # A skipped seq, or a first message heard after others were sent (a restarted
     # coordinator): what came before arrives with the next snapshot.
-    gap = progress["seq"] > track.seq + 1 and (track.seq >= 0 or progress["seq"] > 1)
+    gap = progress.seq > track.seq + 1 and (track.seq >= 0 or progress.seq > 1)
     behind, gap_ref = track.behind or gap, track.gap_ref if track.behind else track.ref
     recovered, given_up = _snapshot(progress, coverage, fresh, given_up)
     fresh_given_up = coverage.give_ups.fresh(name, given_up)
     if limits is not None and now_s is not None:
         claimed = fresh if here is None else np.append(fresh, here)
-        reason = motion_refusal(graph.positions[claimed], track.ref, progress["time_s"], now_s, limits)
+        reason = motion_refusal(graph.positions[claimed], track.ref, progress.time_s, now_s, limits)
         if reason is None and recovered.size:
             # What the lost messages held was explored after the last message before
             # the loss: bounded from there, not from the newest message.
             reason = motion_refusal(graph.positions[recovered], gap_ref if behind else track.ref,
-                                    progress["time_s"], now_s, limits)
+                                    progress.time_s, now_s, limits)
         if reason is not None:
             raise Implausible(f"progress of {name}: {reason}")
     fresh = np.union1d(fresh, recovered) if recovered.size else fresh
-    if progress.get("snapshot") is not None:
+    if progress.snapshot is not None:
         behind, gap_ref = False, None
     return ProgressClaim(fresh, fresh_given_up, here, int(nodes.size), behind,
                          gap_ref if behind else None)

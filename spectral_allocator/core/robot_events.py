@@ -1,7 +1,7 @@
 """The robots' messages as the coordinator's core takes them, without ROS.
 
 :class:`RobotEvents` applies a robot's progress, heartbeat or victim report (typed
-inputs of :mod:`.coordinator_effects`, already screened and parsed by the node) to the
+inputs of :mod:`.coordinator_effects`, already screened and decoded by the node) to the
 mission, and the liveness timer's checks, and returns the effects: acknowledgements,
 status publications, log lines, and a reallocation when one is due. The refusals are
 typed (:mod:`.mission_errors`): an implausible progress is logged rate-limited per
@@ -33,7 +33,7 @@ class RobotEvents:
         if not core.active or core.tracker is None:
             return []   # no tracker: normal while the first map is allocated (progress is cumulative)
         try:
-            outcome = core.tracker.on_progress(progress.parsed, progress.heard_s)
+            outcome = core.tracker.on_progress(progress.message, progress.heard_s)
         except Implausible as error:
             return [Refuse("progress", progress.robot, str(error))]
         except Stale:
@@ -56,7 +56,7 @@ class RobotEvents:
         if not core.active or core.tracker is None:
             return []
         try:
-            back = core.tracker.on_heartbeat(heartbeat.parsed, heartbeat.heard_s)
+            back = core.tracker.on_heartbeat(heartbeat.message, heartbeat.heard_s)
         except ValueError as error:
             return [refused("heartbeat", error)]
         if not back:
@@ -74,7 +74,7 @@ class RobotEvents:
         try:
             if core.tracker is None:
                 raise ValueError("no allocation yet (the report will be resent)")
-            outcome = core.tracker.on_victim_report(report.parsed)
+            outcome = core.tracker.on_victim_report(report.message)
         except ValueError as error:
             return [refused("victim report", error)]
         effects, record = [Acknowledge(outcome.ack)], outcome.record

@@ -39,10 +39,10 @@ MAX_REPORT_IDS = 65536
 MAX_REPORT_ID_CHARS = 128
 
 
-def sighting(report: dict) -> dict:
-    """The sighting of a parsed victim report."""
-    return {"robot": report["robot"], "report_id": report["report_id"], "x": float(report["x"]),
-            "y": float(report["y"]), "time_s": float(report["time_s"])}
+def sighting(report) -> dict:
+    """The sighting (a stored record) of a decoded victim report."""
+    return {"robot": report.robot, "report_id": report.report_id, "x": float(report.x),
+            "y": float(report.y), "time_s": float(report.time_s)}
 
 
 def _median(values: list[float]) -> float:
@@ -157,15 +157,15 @@ class VictimRecord:
 
     # ------------------------------------------------------------------ reports
 
-    def on_report(self, report: dict, team) -> ReportOutcome:
-        """A parsed victim report of a robot of ``team``.
+    def on_report(self, report, team) -> ReportOutcome:
+        """A decoded victim report (``mission_messages.VictimReport``) of a robot of ``team``.
 
         The record's position is the consensus of its sightings; a report that disagrees
         is kept in the record's ``conflicts``. Raises :class:`~.mission_errors.NotInTeam`
         for a robot off the team, :class:`~.mission_errors.MissionRefusal` for a report id
         not ``ROBOT/<key>``.
         """
-        robot, report_id = report["robot"], report["report_id"]
+        robot, report_id = report.robot, report.report_id
         if robot not in team:
             raise not_in_team(robot, team)
         if not report_id.startswith(f"{robot}/") or len(report_id) > MAX_REPORT_ID_CHARS:
@@ -176,19 +176,19 @@ class VictimRecord:
             return self._duplicate(self.victims[known], report)
         return self._new(report)
 
-    def _known(self, report: dict) -> int | None:
+    def _known(self, report) -> int | None:
         """Index of the entry ``report`` is of: by report id, victim id, else position."""
-        known = self._ids.get(self.report_ids.get(report["report_id"]))
-        if known is None and report["victim_id"] is not None:
-            return self._ids.get(report["victim_id"])
+        known = self._ids.get(self.report_ids.get(report.report_id))
+        if known is None and report.victim_id is not None:
+            return self._ids.get(report.victim_id)
         if known is None:
             for i, victim in enumerate(self.victims):
-                if math.hypot(victim["x"] - report["x"], victim["y"] - report["y"]) <= self.merge_radius:
+                if math.hypot(victim["x"] - report.x, victim["y"] - report.y) <= self.merge_radius:
                     return i
         return known
 
-    def _duplicate(self, record: dict, report: dict) -> ReportOutcome:
-        report_id = report["report_id"]
+    def _duplicate(self, record: dict, report) -> ReportOutcome:
+        report_id = report.report_id
         seen = sighting(report) if report_id not in self.report_ids else None
         before = (record["x"], record["y"], len(record["conflicts"]))
         trial = self._trial(record["victim_id"], seen)
@@ -200,25 +200,25 @@ class VictimRecord:
         if seen is not None:
             self._add_sighting(record["victim_id"], seen)
             self._settle(record["victim_id"])
-        ack = {"robot": report["robot"], "report_id": report_id, "victim_id": record["victim_id"],
+        ack = {"robot": report.robot, "report_id": report_id, "victim_id": record["victim_id"],
                "duplicate": True}
         return ReportOutcome(ack, record, new=False, moved=(record["x"], record["y"]) != before[:2],
                              conflict=len(record["conflicts"]) > before[2])
 
-    def _new(self, report: dict) -> ReportOutcome:
-        victim_id = report["victim_id"]
+    def _new(self, report) -> ReportOutcome:
+        victim_id = report.victim_id
         record_id = victim_id if victim_id is not None else f"v{len(self.victims)}"
         if record_id in self._ids:   # a position-merged id that a real id also uses
             record_id = f"v{len(self.victims)}:{record_id}"
-        record = {"victim_id": record_id, "robot": report["robot"], "time_s": report["time_s"],
-                  "x": report["x"], "y": report["y"], "reports": 1, "conflicts": []}
+        record = {"victim_id": record_id, "robot": report.robot, "time_s": report.time_s,
+                  "x": report.x, "y": report.y, "reports": 1, "conflicts": []}
         if self.store is not None:
             self.store.add_victim(record, self.reports_received + 1, sighting=sighting(report))
         self.reports_received += 1
         self._ids[record_id] = len(self.victims)
         self.victims.append(record)
         self._add_sighting(record_id, sighting(report))
-        ack = {"robot": report["robot"], "report_id": report["report_id"], "victim_id": record_id,
+        ack = {"robot": report.robot, "report_id": report.report_id, "victim_id": record_id,
                "duplicate": False}
         return ReportOutcome(ack, record, new=True)
 

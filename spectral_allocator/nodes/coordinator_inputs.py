@@ -46,10 +46,10 @@ from spectral_allocator.ros.mission_messages import (
     HEARTBEAT_MAX_CHARS,
     MAX_MESSAGE_CHARS,
     VICTIM_REPORT_MAX_CHARS,
+    decode_heartbeat,
+    decode_progress,
+    decode_victim_report,
     head_robot,
-    parse_heartbeat,
-    parse_progress,
-    parse_victim_report,
 )
 from spectral_allocator.ros.qos import HEARTBEAT_QOS, REPORT_QOS, STATUS_QOS
 
@@ -173,23 +173,23 @@ class RobotInputs:
             return False
         return True
 
-    def _parsed(self, what: str, msg: String, parse, max_chars: int) -> dict | None:
-        """Steps 1 to 3: the parsed message, or None (refused; logged). A message that
-        does not parse is a ``ValueError``."""
+    def _parsed(self, what: str, msg: String, decode, max_chars: int):
+        """Steps 1 to 3: the decoded message (a ``mission_messages`` struct), or None
+        (refused; logged). A message that does not decode is a ``ValueError``."""
         if not self._screen(what, msg, max_chars):
             return None
-        document = parse(msg)
+        document = decode(msg)
         head = head_robot(msg.data)
-        if head is not None and document["robot"] != head:
-            raise ValueError(f"robot: {document['robot']!r} is not the head's {head!r}")
-        if head is None and not self._admitted(what, document["robot"]):
+        if head is not None and document.robot != head:
+            raise ValueError(f"robot: {document.robot!r} is not the head's {head!r}")
+        if head is None and not self._admitted(what, document.robot):
             return None
         return document
 
-    def _take(self, what: str, msg: String, parse, max_chars: int, handle) -> None:
-        """Parse ``msg`` (refusals logged) and apply what ``handle(parsed)`` says."""
+    def _take(self, what: str, msg: String, decode, max_chars: int, handle) -> None:
+        """Decode ``msg`` (refusals logged) and apply what ``handle(decoded)`` says."""
         try:
-            parsed = self._parsed(what, msg, parse, max_chars)
+            parsed = self._parsed(what, msg, decode, max_chars)
         except ValueError as error:
             self.apply([refused(what, error)])
             return
@@ -203,20 +203,20 @@ class RobotInputs:
         if not self.core.active:
             return
         cap = self.progress_cap if self.progress_cap else MAX_MESSAGE_CHARS
-        self._take("progress", msg, parse_progress, cap, lambda parsed: self.core.robots.progress(
+        self._take("progress", msg, decode_progress, cap, lambda parsed: self.core.robots.progress(
             ProgressIn.of(parsed, self.now_s() - waited_s)))
 
     @timed("heartbeat")
     def on_heartbeat(self, msg: String, waited_s: float = 0.0) -> None:
         # Heard in every role: the arrival, not the handling, is when it was heard.
-        self._take("heartbeat", msg, parse_heartbeat, HEARTBEAT_MAX_CHARS,
+        self._take("heartbeat", msg, decode_heartbeat, HEARTBEAT_MAX_CHARS,
                    lambda parsed: self.core.robots.heartbeat(HeartbeatIn.of(parsed, self.now_s() - waited_s)))
 
     @timed("victim_report")
     def on_victim_report(self, msg: String) -> None:
         if not self.core.active:
             return
-        self._take("victim report", msg, parse_victim_report, VICTIM_REPORT_MAX_CHARS,
+        self._take("victim report", msg, decode_victim_report, VICTIM_REPORT_MAX_CHARS,
                    lambda parsed: self.core.robots.victim_report(VictimReportIn.of(parsed)))
 
     def _after_batch(self) -> None:

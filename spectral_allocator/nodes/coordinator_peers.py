@@ -14,7 +14,7 @@ import time
 from std_msgs.msg import String
 
 from spectral_allocator.core.coordinator_effects import PeerIn
-from spectral_allocator.ros.conversions import parse_allocation_msg
+from spectral_allocator.ros.conversions import decode_allocation_msg
 from spectral_allocator.ros.mission_messages import parse_mission_status
 
 
@@ -28,7 +28,7 @@ class PeerListener:
 
     def on_allocation(self, msg: String) -> None:
         try:
-            peer = PeerIn.of_allocation(parse_allocation_msg(msg))
+            peer = PeerIn.of_allocation(decode_allocation_msg(msg))
         except ValueError:
             return
         self.core.roles.heard(peer, self.core.team(), time.monotonic())

@@ -5,8 +5,10 @@ Only common_interfaces exist, so structured mission data travels as JSON text in
 (:class:`Progress`, :class:`Heartbeat`, ...; :mod:`spectral_allocator.ros.wire`)
 that carries ``schema`` (its name) and ``version`` and states its rules in its field
 types; one decoder per document reads and validates a message in one pass, and
-refuses another schema or version. ``decode_<schema>`` returns the struct,
-``parse_<schema>`` the dict of its fields, and the ``*_msg`` builders write it. A
+refuses another schema or version. ``decode_<schema>`` returns the struct and the
+``*_msg`` builders write it; the two open documents (``mission_status``,
+``world_truth``: the report keeps every field they carry) are also read whole, as a
+dict, by ``parse_<schema>``. A
 refusal is a ``ValueError`` naming the field and the value, so a node logs the
 problem, drops the message and keeps its last good state (it never crashes on a
 message).
@@ -74,7 +76,6 @@ from spectral_allocator.ros.wire import (
     NodeIds,
     OptionalNodeId,
     Seconds,
-    plain,
     rule,
 )
 
@@ -284,6 +285,10 @@ class Detections(Document, frozen=True, kw_only=True):
         if self.nodes_xy is not None and len(self.nodes_xy) != len(self.nodes):
             raise ValueError(f"nodes_xy: expected {len(self.nodes)} [x, y] pairs, one per node")
 
+    def seen_at(self, victim: DetectedVictim) -> float:
+        """When the sensor first saw ``victim`` (s): its ``time_s``, else the message's."""
+        return self.time_s if victim.time_s is UNSET else victim.time_s
+
 
 class MissionStatus(Document, frozen=True, kw_only=True):
     """``/mission_status`` (coordinator), an open document: the fields checked here and
@@ -327,13 +332,6 @@ _MISSION_STATUS = Codec(MissionStatus, "mission_status", max_chars=MAX_MESSAGE_C
 _WORLD_TRUTH = Codec(WorldTruth, "world_truth", max_chars=MAX_MESSAGE_CHARS)
 
 
-def _fields(document) -> dict:
-    """The fields of a decoded document as the parsers return them (no schema, version)."""
-    fields = plain(document)
-    del fields["schema"], fields["version"]
-    return fields
-
-
 # --------------------------------------------------------------------------- agent -> coordinator
 
 def progress_msg(robot: str, seq: int, epoch: int, map_id: str, time_s: float, node, goal,
@@ -356,15 +354,6 @@ def decode_progress(msg) -> Progress:
     return _PROGRESS.decode(msg)
 
 
-def parse_progress(msg) -> dict:
-    """Progress of one agent (version 2), as a dict of the fields of :class:`Progress`.
-
-    ``snapshot``: None, or ``{"explored": text, "unreachable": text}`` (bitsets, not
-    decoded here: the receiver knows the graph,
-    :func:`~spectral_allocator.core.progress_stream.decode_nodes`).
-    """
-    return _fields(_PROGRESS.decode(msg))
-
 
 def heartbeat_msg(robot: str, seq: int, state: str) -> String:
     return Heartbeat.new(robot=robot, seq=seq, state=state).to_msg()
@@ -373,9 +362,6 @@ def heartbeat_msg(robot: str, seq: int, state: str) -> String:
 def decode_heartbeat(msg) -> Heartbeat:
     return _HEARTBEAT.decode(msg)
 
-
-def parse_heartbeat(msg) -> dict:
-    return _fields(_HEARTBEAT.decode(msg))
 
 
 def victim_report_msg(robot: str, report_id: str, victim_id, x: float, y: float,
@@ -388,10 +374,6 @@ def decode_victim_report(msg) -> VictimReport:
     return _VICTIM_REPORT.decode(msg)
 
 
-def parse_victim_report(msg) -> dict:
-    """A victim seen by ``robot``; ``victim_id`` may be null (then position decides)."""
-    return _fields(_VICTIM_REPORT.decode(msg))
-
 
 def victim_ack_msg(robot: str, report_id: str, victim_id, duplicate: bool) -> String:
     return VictimAck.new(robot=robot, report_id=report_id, victim_id=victim_id,
@@ -401,9 +383,6 @@ def victim_ack_msg(robot: str, report_id: str, victim_id, duplicate: bool) -> St
 def decode_victim_ack(msg) -> VictimAck:
     return _VICTIM_ACK.decode(msg)
 
-
-def parse_victim_ack(msg) -> dict:
-    return _fields(_VICTIM_ACK.decode(msg))
 
 
 # --------------------------------------------------------------------------- coordinator -> agents
@@ -423,10 +402,6 @@ def coverage_msg(coordinator_id: str, seq: int, epoch: int, map_id: str, time_s:
 def decode_coverage(msg) -> Coverage:
     return _COVERAGE.decode(msg)
 
-
-def parse_coverage(msg) -> dict:
-    """The digest of :func:`coverage_msg` (bitsets not decoded: the receiver knows the graph)."""
-    return _fields(_COVERAGE.decode(msg))
 
 
 # --------------------------------------------------------------------------- world -> agent
@@ -456,14 +431,6 @@ def detections_msg(robot: str, time_s: float, nodes, victims, *, map_id: str | N
 def decode_detections(msg) -> Detections:
     return _DETECTIONS.decode(msg)
 
-
-def parse_detections(msg) -> dict:
-    """Each victim's ``time_s`` (when the sensor first saw it) defaults to the message's."""
-    detections = _DETECTIONS.decode(msg)
-    fields = _fields(detections)
-    for victim in fields["victims"]:
-        victim.setdefault("time_s", detections.time_s)
-    return fields
 
 
 # --------------------------------------------------------------------------- status documents
@@ -535,13 +502,7 @@ __all__ = [
     "detections_msg",
     "head_robot",
     "heartbeat_msg",
-    "parse_coverage",
-    "parse_detections",
-    "parse_heartbeat",
     "parse_mission_status",
-    "parse_progress",
-    "parse_victim_ack",
-    "parse_victim_report",
     "parse_world_truth",
     "progress_max_chars",
     "progress_msg",

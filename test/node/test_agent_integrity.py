@@ -21,8 +21,8 @@ from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, team_graph_from_msg
 from spectral_allocator.ros.mission_messages import (
+    decode_victim_report,
     detections_msg,
-    parse_victim_report,
     progress_msg,
     to_msg,
     victim_ack_msg,
@@ -114,7 +114,7 @@ def test_forged_acknowledgements_do_not_drop_a_real_report(ros):
     reports = ros.collect(probe, String, "/victim_reports", REPORT_QOS)
     pubs["detections"].publish(detections_msg("robot1", 1.0, [], [(0, 1.0, 2.0, 0.5)]))
     assert ros.wait_for(lambda: reports), "no report"
-    real = parse_victim_report(reports[0])["report_id"]
+    real = decode_victim_report(reports[0]).report_id
     assert real.startswith("robot1/") and len(real.split("/")[1]) == 16
     int(real.split("/")[1], 16)
     # Five made-up acks, the old guessable id among them.

@@ -274,9 +274,9 @@ def test_help_exits_without_ros(module):
 
 def test_only_robots_on_the_allow_list_are_heard(ros):
     from spectral_allocator.ros.mission_messages import (
+        decode_victim_ack,
         heartbeat_msg,
         parse_mission_status,
-        parse_victim_ack,
         progress_msg,
         victim_report_msg,
     )
@@ -308,7 +308,7 @@ def test_only_robots_on_the_allow_list_are_heard(ros):
     progress.publish(progress_msg("robot1", 1, 1, document["map_id"], 2.0, marker_node, None, False,
                                   [marker_node]))
     tracker = system.coordinator.tracker
-    assert ros.wait_for(lambda: any(parse_victim_ack(a)["robot"] == "robot1" for a in acks)), \
+    assert ros.wait_for(lambda: any(decode_victim_ack(a).robot == "robot1" for a in acks)), \
         system.log_lines()
     assert ros.wait_for(lambda: tracker.robots["robot1"].heartbeat_at is not None), system.log_lines()
     graph = system.coordinator.graph
@@ -324,7 +324,7 @@ def test_only_robots_on_the_allow_list_are_heard(ros):
     # Rate-limited: one warning per name and kind although 'intruder' sent twice.
     assert len(warnings("victim report from 'intruder' refused")) == 1
     # Nothing refused changed the state: one acknowledged victim (robot1's), no coverage.
-    assert [parse_victim_ack(a)["robot"] for a in acks] == ["robot1"]
+    assert [decode_victim_ack(a).robot for a in acks] == ["robot1"]
     assert [v["victim_id"] for v in tracker.victims] == [3]
     # Only the marker's node is explored (robot2's and intruder's claim of `node` was refused).
     assert list(np.flatnonzero(tracker.explored)) == [graph.index_of(marker_node)]

@@ -15,6 +15,7 @@ from helpers import (
     team_graph,
     three_rooms,
 )
+from pure_helpers import report
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -382,8 +383,7 @@ def test_a_stored_mission_with_a_bad_row_is_moved_aside_not_overwritten(ros, tmp
     store = MissionStore.in_dir(tmp_path / "state")
     tracker = MissionTracker(graph, allocation_document(graph, epoch=3), store=store)
     for victim in range(5):
-        tracker.on_victim_report({"robot": "robot1", "report_id": f"robot1/{victim}", "victim_id": victim,
-                                  "x": 1.0, "y": 1.0 + victim, "time_s": 2.0})
+        tracker.on_victim_report(report("robot1", victim, victim, 1.0, 1.0 + victim, time_s=2.0))
     store.close()
     db = sqlite3.connect(tmp_path / "state" / STORE_FILE)
     db.execute("INSERT INTO explored VALUES (99999)")   # a node id not in the map

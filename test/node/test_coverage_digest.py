@@ -13,7 +13,7 @@ from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.core.progress_stream import ProgressSender, decode_nodes, encode_nodes
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, team_graph_from_msg
-from spectral_allocator.ros.mission_messages import coverage_msg, parse_coverage, progress_msg
+from spectral_allocator.ros.mission_messages import coverage_msg, decode_coverage, progress_msg
 from spectral_allocator.ros.qos import ALLOCATION_QOS, COVERAGE_QOS, MAP_QOS, OVERLAY_QOS, STATUS_QOS
 
 
@@ -50,13 +50,13 @@ def test_the_coordinator_digests_incremental_progress_with_a_loss_and_draws_the_
     def digest_matches():
         if not digests:
             return False
-        digest = parse_coverage(digests[-1])
-        return np.array_equal(decode_nodes(digest["explored"], graph.num_nodes), want)
+        digest = decode_coverage(digests[-1])
+        return np.array_equal(decode_nodes(digest.explored, graph.num_nodes), want)
     assert ros.wait_for(digest_matches)
-    digest = parse_coverage(digests[-1])
-    assert digest["coordinator_id"] == system.coordinator.coordinator_id
-    assert set(digest["robots"]) == set(NAMES)
-    assert digest["robots"]["robot1"]["node"] == graph.node_ids[int(walk[-1])]
+    digest = decode_coverage(digests[-1])
+    assert digest.coordinator_id == system.coordinator.coordinator_id
+    assert set(digest.robots) == set(NAMES)
+    assert digest.robots["robot1"].node == graph.node_ids[int(walk[-1])]
     # The overlays: the map's grid, one value per region, explored cells at 100.
     assert ros.wait_for(lambda: region_grids and coverage_grids)
     grid = region_grids[-1]

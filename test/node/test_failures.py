@@ -21,6 +21,8 @@ from helpers import (
     team_graph,
     three_rooms,
 )
+from pure_helpers import heartbeat, progress
+from pure_helpers import report as victim_report
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
@@ -42,7 +44,7 @@ def graph():
 
 
 def _heartbeat(name, state="exploring"):
-    return {"robot": name, "seq": 1, "state": state}
+    return heartbeat(name, state)
 
 
 def test_a_silent_robot_is_lost_after_the_timeout_and_never_before_it_was_heard(graph):
@@ -111,9 +113,8 @@ def test_a_lost_robot_is_readmitted_by_its_heartbeat_and_then_gets_work_when_don
     tracker.set_allocation(tracker.reallocate_lost("robot2", epoch=2))
     # While lost, its progress still counts as coverage, but only a heartbeat re-admits it.
     ids = graph.node_ids
-    progress = {"robot": "robot2", "seq": 5, "epoch": 2, "map_id": tracker.map_id, "time_s": 9.0,
-                "node": ids[0], "goal": None, "done": True, "explored": [ids[0]]}
-    tracker.on_progress(progress)
+    tracker.on_progress(progress("robot2", 5, tracker.map_id, [ids[0]], node=ids[0], done=True, epoch=2,
+                                 time_s=9.0))
     assert tracker.explored[0] and tracker.robots["robot2"].state == "lost"
     assert tracker.reallocation_due(min_nodes=1) is None
     assert tracker.on_heartbeat(_heartbeat("robot2", "done"), now_s=5.0) is True
@@ -312,8 +313,7 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
     document = allocate(graph, make_robots(3), seed=0).to_document(graph.map_id(), 5)
     store = MissionStore.in_dir(tmp_path / "state")
     tracker = MissionTracker(graph, document, store=store)
-    tracker.on_victim_report({"robot": "robot2", "report_id": "robot2/4", "victim_id": 4, "x": 1.0,
-                              "y": 1.0, "time_s": 3.0})
+    tracker.on_victim_report(victim_report("robot2", 4, 4, 1.0, 1.0, time_s=3.0))
     tracker.explored[:10] = True
     store.add_explored(range(10), time_s=3.0)
     store.close()

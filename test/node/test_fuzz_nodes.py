@@ -25,7 +25,7 @@ from ppo_explorer.nodes.agent import ExplorerAgent
 from ppo_explorer.nodes.world import World
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid
-from spectral_allocator.ros.mission_messages import parse_victim_ack, victim_report_msg
+from spectral_allocator.ros.mission_messages import decode_victim_ack, victim_report_msg
 from spectral_allocator.ros.qos import (
     ALLOCATION_QOS,
     DETECTION_QOS,
@@ -141,7 +141,7 @@ def test_coordinator_refuses_garbage_on_every_topic_and_keeps_its_mission(ros):
     assert not tracker.explored.any() and tracker.victims == [] and acks == []
     # Still working: a good report is recorded and acknowledged.
     pubs["victim_report"].publish(victim_report_msg("robot1", "robot1/5", 5, 1.0, 1.0, 2.0))
-    assert ros.wait_for(lambda: acks and parse_victim_ack(acks[-1])["report_id"] == "robot1/5")
+    assert ros.wait_for(lambda: acks and decode_victim_ack(acks[-1]).report_id == "robot1/5")
     assert [v["victim_id"] for v in tracker.victims] == [5]
 
 

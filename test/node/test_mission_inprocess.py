@@ -23,10 +23,10 @@ from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import allocation_msg, parse_allocation_msg, pose_stamped
 from spectral_allocator.ros.mission_messages import (
+    decode_progress,
+    decode_victim_ack,
+    decode_victim_report,
     parse_mission_status,
-    parse_progress,
-    parse_victim_ack,
-    parse_victim_report,
     parse_world_truth,
 )
 from spectral_allocator.ros.qos import ALLOCATION_QOS, GOAL_QOS, MISSION_STATUS_QOS, POSE_QOS, REPORT_QOS
@@ -62,12 +62,12 @@ def decisions(progress, robot):
     progress until reached, so a decision is where the goal changes."""
     out, last = [], None
     for msg in progress:
-        document = parse_progress(msg)
-        if document["robot"] != robot:
+        document = decode_progress(msg)
+        if document.robot != robot:
             continue
-        if document["goal"] is not None and document["goal"] != last:
-            out.append((document["epoch"], document["goal"]))
-        last = document["goal"]
+        if document.goal is not None and document.goal != last:
+            out.append((document.epoch, document.goal))
+        last = document.goal
     return out
 
 
@@ -90,8 +90,8 @@ def check_goals_in_regions(ros, agents, progress, goals, regions, done=False):
         name, graph = agent.robot_id, agent.brain.graph
 
         def last_done(name=name):
-            mine = [p for p in map(parse_progress, progress) if p["robot"] == name]
-            return mine and mine[-1]["done"]
+            mine = [p for p in map(decode_progress, progress) if p.robot == name]
+            return mine and mine[-1].done
 
         if done:
             assert ros.wait_for(last_done), f"{name}: no progress after its last goal"
@@ -136,10 +136,10 @@ def test_mission_completes_reallocates_and_records_each_victim_once(ros, small_m
     dropped = {}   # report id -> (robot, victim id): report ids are random
 
     def relay(msg):
-        ack = parse_victim_ack(msg)
-        if ack["report_id"] in dropped:
+        ack = decode_victim_ack(msg)
+        if ack.report_id in dropped:
             acks.publish(msg)
-        dropped[ack["report_id"]] = (ack["robot"], ack["victim_id"])
+        dropped[ack.report_id] = (ack.robot, ack.victim_id)
 
     probe.create_subscription(String, "/victim_acks_lossy", relay, REPORT_QOS)
     statuses = ros.collect(probe, String, "/mission_status", MISSION_STATUS_QOS)
@@ -301,5 +301,5 @@ def test_an_agent_restarted_mid_mission_reports_the_victim_seen_from_its_start(r
     ros.add_to_spin(ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("report_period", value=0.05)]))
     assert ros.wait_for(lambda: reports), "the late agent reported nothing"
-    report = parse_victim_report(reports[0])
-    assert (report["victim_id"], report["time_s"]) == (0, 0.0)
+    report = decode_victim_report(reports[0])
+    assert (report.victim_id, report.time_s) == (0, 0.0)

@@ -45,11 +45,12 @@ from spectral_allocator.ros.conversions import (
     team_graph_from_msg,
 )
 from spectral_allocator.ros.mission_messages import (
+    VictimAck,
+    decode_heartbeat,
+    decode_progress,
+    decode_victim_ack,
+    decode_victim_report,
     detections_msg,
-    parse_heartbeat,
-    parse_progress,
-    parse_victim_ack,
-    parse_victim_report,
     victim_ack_msg,
     victim_report_msg,
 )
@@ -79,7 +80,7 @@ def _reports(ros, system):
 
 
 def _acked(acks, report_id):
-    return [a for a in map(parse_victim_ack, acks) if a["report_id"] == report_id]
+    return [a for a in map(decode_victim_ack, acks) if a.report_id == report_id]
 
 
 def test_victim_markers_show_each_reported_victim_at_its_place(ros):
@@ -157,10 +158,10 @@ def test_reports_closer_than_victim_merge_radius_are_one_victim(ros):
     reports.publish(victim_report_msg("robot3", "robot3/c", None, 3.5, 2.5, 3.0))
     assert ros.wait_for(lambda: len(acks) == 3), system.log_lines()
     a, b, c = (_acked(acks, report_id)[0] for report_id in ("robot1/a", "robot2/b", "robot3/c"))
-    assert not a["duplicate"] and b["duplicate"] and b["victim_id"] == a["victim_id"]
-    assert not c["duplicate"] and c["victim_id"] != a["victim_id"]
+    assert not a.duplicate and b.duplicate and b.victim_id == a.victim_id
+    assert not c.duplicate and c.victim_id != a.victim_id
     victims = system.coordinator.tracker.victims
-    assert [v["victim_id"] for v in victims] == [a["victim_id"], c["victim_id"]]
+    assert [v["victim_id"] for v in victims] == [a.victim_id, c.victim_id]
     assert [v["reports"] for v in victims] == [2, 1]
 
 
@@ -191,8 +192,8 @@ def test_no_ack_while_the_store_cannot_commit_and_an_ack_once_it_can(ros, tmp_pa
     reports.publish(victim_report_msg("robot1", "robot1/c", 3, 3.0, 1.0, 3.0))   # the marker
     assert ros.wait_for(lambda: _acked(acks, "robot1/c")), system.log_lines()
     # Acks come in the order of the reports: every ack of robot1/b is in by now.
-    assert _acked(acks, "robot1/b") == [{"robot": "robot1", "report_id": "robot1/b", "victim_id": 2,
-                                         "duplicate": False}]
+    assert _acked(acks, "robot1/b") == [VictimAck.new(robot="robot1", report_id="robot1/b", victim_id=2,
+                                                      duplicate=False)]
     assert [v["victim_id"] for v in system.coordinator.tracker.victims] == [1, 2, 3]
     stored = MissionStore(state / STORE_FILE).load()
     assert [v["victim_id"] for v in stored["victims"]] == [1, 2, 3]
@@ -205,12 +206,12 @@ def _decisions(progress, robot):
     """(node, goal) of every decision of ``robot``: the agent publishes its progress right
     after each goal; the goal stays in later progress until reached."""
     out, last = [], None
-    for document in map(parse_progress, progress):
-        if document["robot"] != robot:
+    for document in map(decode_progress, progress):
+        if document.robot != robot:
             continue
-        if document["goal"] is not None and document["goal"] != last:
-            out.append((document["node"], document["goal"]))
-        last = document["goal"]
+        if document.goal is not None and document.goal != last:
+            out.append((document.node, document.goal))
+        last = document.goal
     return out
 
 
@@ -305,8 +306,8 @@ def test_robot_id_names_what_the_agent_publishes_and_what_it_takes(ros):
     poses.publish(pose_stamped(*graph.positions[graph.index_of(mine[0])], 0.0, "map", Time(sec=1)))
     assert ros.wait_for(lambda: goals), "no goal on /team_a/goal_pose"
     assert ros.wait_for(lambda: beats and progress)
-    assert {parse_heartbeat(b)["robot"] for b in beats} == {"robot2"}
-    assert {parse_progress(p)["robot"] for p in progress} == {"robot2"}
+    assert {decode_heartbeat(b).robot for b in beats} == {"robot2"}
+    assert {decode_progress(p).robot for p in progress} == {"robot2"}
 
     # Detections of another robot are ignored; robot2's own, sent after them, are taken.
     others, own = mine[-3:], mine[-6:-3]
@@ -315,9 +316,9 @@ def test_robot_id_names_what_the_agent_publishes_and_what_it_takes(ros):
     assert ros.wait_for(lambda: set(own) <= set(agent.brain.own_explored))
     assert not set(others) & set(agent.brain.own_explored)
     assert ros.wait_for(lambda: reports)
-    sent = {(r["robot"], r["victim_id"]) for r in map(parse_victim_report, reports)}
+    sent = {(r.robot, r.victim_id) for r in map(decode_victim_report, reports)}
     assert sent == {("robot2", 6)} and agent.outbox.pending == 1
-    report_id = parse_victim_report(reports[0])["report_id"]
+    report_id = decode_victim_report(reports[0]).report_id
     assert report_id.startswith("robot2/")
 
     # An ack naming another robot does not drop robot2's report; a refused ack after it

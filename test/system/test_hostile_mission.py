@@ -30,8 +30,8 @@ from std_msgs.msg import String
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.ros.conversions import occupancy_msg_from_grid
 from spectral_allocator.ros.mission_messages import (
+    decode_progress,
     parse_mission_status,
-    parse_progress,
     progress_msg,
 )
 from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MISSION_STATUS_QOS, STATUS_QOS
@@ -65,12 +65,12 @@ def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path
                                  lambda m: statuses.append(parse_mission_status(m)), MISSION_STATUS_QOS)
 
         def on_progress(msg):
-            progress = parse_progress(msg)
-            if progress["robot"] == "robot1":
+            progress = decode_progress(msg)
+            if progress.robot == "robot1":
                 # Version 2 progress carries what is new since the last message: gathered here.
                 seen = explored_by_robot1[0] if explored_by_robot1 else []
-                seen += [i for i in progress["explored"] if i not in seen]
-                explored_by_robot1[:] = [seen, progress["node"], progress["map_id"]]
+                seen += [i for i in progress.explored if i not in seen]
+                explored_by_robot1[:] = [seen, progress.node, progress.map_id]
 
         node.create_subscription(String, "/progress", on_progress, STATUS_QOS)
         map_pub = node.create_publisher(OccupancyGrid, "/map", MAP_QOS)

@@ -6,6 +6,8 @@ import json
 import numpy as np
 import pytest
 from helpers import allocation_document, small_floor, team_graph
+from pure_helpers import allocation
+from pure_helpers import progress as teammate
 from std_msgs.msg import String
 
 from ppo_explorer.core.allocation_gate import MAX_EPOCH_STEP, AllocationGate
@@ -24,22 +26,27 @@ def graph():
 def test_gate_team_epoch_step_and_coordinator(graph):
     gate = AllocationGate("robot1", coordinator_timeout_s=10.0)
     doc = allocation_document(graph)
-    assert "not in allocation" in gate.refusal(dict(doc, robots=[{"name": "ghost"}]), 0.0)
-    assert "of a first allocation" in gate.refusal(dict(doc, epoch=2**53), 0.0)
-    assert gate.refusal(dict(doc, coordinator_id="A"), 0.0) is None
-    gate.accept(dict(doc, coordinator_id="A"), 0.0)
-    assert "stale epoch 1" in gate.refusal(dict(doc, coordinator_id="A"), 1.0)
-    assert "jumps more than" in gate.refusal(dict(doc, epoch=2 + MAX_EPOCH_STEP, coordinator_id="A"), 1.0)
-    assert gate.refusal(dict(doc, epoch=1 + MAX_EPOCH_STEP, coordinator_id="A"), 1.0) is None
-    assert "not the coordinator followed" in gate.refusal(dict(doc, epoch=2, coordinator_id="B"), 9.0)
+
+    def of(**fields):   # the document with ``fields`` changed, as an agent decodes it
+        return allocation(dict(doc, **fields))
+
+    ghost = dict(doc, robots=[{"name": "ghost"}], regions={"ghost": list(graph.node_ids)})
+    assert "not in allocation" in gate.refusal(allocation(ghost), 0.0)
+    assert "of a first allocation" in gate.refusal(of(epoch=2**53), 0.0)
+    assert gate.refusal(of(coordinator_id="A"), 0.0) is None
+    gate.accept(of(coordinator_id="A"), 0.0)
+    assert "stale epoch 1" in gate.refusal(of(coordinator_id="A"), 1.0)
+    assert "jumps more than" in gate.refusal(of(epoch=2 + MAX_EPOCH_STEP, coordinator_id="A"), 1.0)
+    assert gate.refusal(of(epoch=1 + MAX_EPOCH_STEP, coordinator_id="A"), 1.0) is None
+    assert "not the coordinator followed" in gate.refusal(of(epoch=2, coordinator_id="B"), 9.0)
     gate.heard("A", 9.0)
-    assert "not the coordinator followed" in gate.refusal(dict(doc, epoch=2, coordinator_id="B"), 18.0)
-    assert gate.refusal(dict(doc, epoch=2, coordinator_id="B"), 19.5) is None
-    assert "non-empty string" in gate.refusal(dict(doc, epoch=2, coordinator_id=7), 30.0)
+    assert "not the coordinator followed" in gate.refusal(of(epoch=2, coordinator_id="B"), 18.0)
+    assert gate.refusal(of(epoch=2, coordinator_id="B"), 19.5) is None
+    assert "non-empty string" in gate.refusal(of(epoch=2, coordinator_id=7), 30.0)
     legacy = AllocationGate("robot1")                 # no coordinator_id: as before
-    legacy.accept(doc, 0.0)
-    assert legacy.refusal(dict(doc, epoch=2), 0.0) is None
-    assert legacy.refusal(dict(doc, epoch=2, coordinator_id="A"), 0.0) is None
+    legacy.accept(of(), 0.0)
+    assert legacy.refusal(of(epoch=2), 0.0) is None
+    assert legacy.refusal(of(epoch=2, coordinator_id="A"), 0.0) is None
 
 
 def test_peer_motion_and_the_size_cap(graph):
@@ -48,7 +55,7 @@ def test_peer_motion_and_the_size_cap(graph):
     far = max(ids, key=lambda i: np.hypot(*(graph.positions[graph.index_of(i)] - graph.positions[0])))
 
     def progress(time_s, node, explored):
-        return {"robot": "robot2", "time_s": time_s, "node": node, "explored": explored}
+        return teammate("robot2", 1, graph.map_id(), explored, node=node, time_s=time_s)
 
     assert motion.refusal(progress(0.5, ids[0], [ids[0]]), 0.0) is None
     assert "claims node" in motion.refusal(progress(1.0, ids[0], [ids[0], far]), 1.0)
@@ -94,17 +101,17 @@ def test_head_robot_reads_the_head_only():
 
 
 def test_detections_carry_their_map_and_places_and_bad_places_are_refused():
-    from spectral_allocator.ros.mission_messages import detections_msg, parse_detections
+    from spectral_allocator.ros.mission_messages import decode_detections, detections_msg
 
-    d = parse_detections(detections_msg("r", 1.0, [3, 4], [], map_id="abc",
+    d = decode_detections(detections_msg("r", 1.0, [3, 4], [], map_id="abc",
                                         positions=[(0.5, 1.0), (2.0, 3.0)]))
-    assert d["map_id"] == "abc" and d["nodes_xy"] == [[0.5, 1.0], [2.0, 3.0]]
-    old = parse_detections(detections_msg("r", 1.0, [3], []))
-    assert old["map_id"] is None and old["nodes_xy"] is None
+    assert d.map_id == "abc" and d.nodes_xy == [[0.5, 1.0], [2.0, 3.0]]
+    old = decode_detections(detections_msg("r", 1.0, [3], []))
+    assert old.map_id is None and old.nodes_xy is None
     bad = json.loads(detections_msg("r", 1.0, [3, 4], [], positions=[(0, 0), (1, 1)]).data)
     bad["nodes_xy"] = [[0, 0]]
     with pytest.raises(ValueError, match="nodes_xy: expected 2"):
-        parse_detections(String(data=json.dumps(bad)))
+        decode_detections(String(data=json.dumps(bad)))
     bad["nodes_xy"] = [[0, 0], [1, "north"]]
     with pytest.raises(ValueError, match=r"nodes_xy\[1\]"):
-        parse_detections(String(data=json.dumps(bad)))
+        decode_detections(String(data=json.dumps(bad)))

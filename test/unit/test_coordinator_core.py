@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from pure_helpers import line, progress, report
+from pure_helpers import allocation, heartbeat, line, progress, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coordinator_core import CoordinatorCore, CoreConfig
@@ -147,15 +147,15 @@ def test_a_lost_robot_is_logged_and_its_region_handed_out_and_a_heartbeat_readmi
     graph = line()
     new_map(core, graph)
     for name in ("robot1", "robot2"):
-        assert core.robots.heartbeat(HeartbeatIn.of({"robot": name, "state": "exploring"}, 0.0)) == []
-    core.robots.heartbeat(HeartbeatIn.of({"robot": "robot1", "state": "exploring"}, 6.0))
+        assert core.robots.heartbeat(HeartbeatIn.of(heartbeat(name), 0.0)) == []
+    core.robots.heartbeat(HeartbeatIn.of(heartbeat("robot1"), 6.0))
     effects = core.robots.check_liveness(6.0)
     assert effects[:2] == [Log("warning", "robot2: no heartbeat for 5 s: lost; alive: ['robot1']"),
                            PublishStatus()]
     handed = [e for e in effects if isinstance(e, PublishAllocation)]
     assert handed and handed[0].document["quality"]["reallocation"]["reason"] == "lost"
     assert handed[0].document["regions"]["robot2"] == []
-    back = core.robots.heartbeat(HeartbeatIn.of({"robot": "robot2", "state": "exploring"}, 7.0))
+    back = core.robots.heartbeat(HeartbeatIn.of(heartbeat("robot2"), 7.0))
     assert kinds(back) == ["Log", "PublishStatus"] and "re-admitted" in back[0].text
 
 
@@ -179,10 +179,11 @@ def test_a_peer_of_the_team_makes_a_listener_stand_by_and_its_silence_a_takeover
     peer_document = dict(allocate(graph, ROBOTS, seed=0).to_document(graph.map_id(), 7),
                          coordinator_id="a" * 16)
     core.roles.start_listening(clock())
-    ghost = dict(peer_document, robots=[{"name": "ghost"}], coordinator_id="c" * 16)
-    core.roles.heard(PeerIn.of_allocation(ghost), core.team(), clock())       # another team: no peer
+    ghost = dict(peer_document, robots=[{"name": "ghost"}], regions={"ghost": list(graph.node_ids)},
+                 coordinator_id="c" * 16)
+    core.roles.heard(PeerIn.of_allocation(allocation(ghost)), core.team(), clock())   # another team: no peer
     assert core.roles.peers.peer is None
-    core.roles.heard(PeerIn.of_allocation(peer_document), core.team(), clock())
+    core.roles.heard(PeerIn.of_allocation(allocation(peer_document)), core.team(), clock())
     clock.now += 1.5
     effects = core.tick_role()
     assert core.roles.role == "standby" and kinds(effects) == ["Log", "ReleaseHeld"]
@@ -200,9 +201,10 @@ def test_an_active_coordinator_yields_to_a_newer_peer_but_not_to_a_huge_epoch():
     core, clock, _ = active_core()
     graph = line()
     peer = dict(allocate(graph, ROBOTS, seed=0).to_document(graph.map_id(), 2**53), coordinator_id="a" * 16)
-    core.roles.heard(PeerIn.of_allocation(peer), core.team(), clock())
+    core.roles.heard(PeerIn.of_allocation(allocation(peer)), core.team(), clock())
     assert core.tick_role() == [] and core.roles.role == "active"
-    core.roles.heard(PeerIn.of_allocation(dict(peer, epoch=3, coordinator_id="d" * 16)), core.team(), clock())
+    newer = allocation(dict(peer, epoch=3, coordinator_id="d" * 16))
+    core.roles.heard(PeerIn.of_allocation(newer), core.team(), clock())
     assert kinds(core.tick_role()) == ["Log", "ReleaseHeld"] and core.roles.role == "standby"
 
 

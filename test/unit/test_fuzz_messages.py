@@ -14,19 +14,21 @@ import copy
 import json
 import math
 
+import msgspec
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from helpers import NAMES, VALID, allocation_document
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pure_helpers import heartbeat, progress, report
 from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import AgentBrain
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_tracker import MissionTracker
-from spectral_allocator.ros.conversions import allocation_msg, parse_allocation_msg, parse_pose_stamped
+from spectral_allocator.ros.conversions import allocation_msg, decode_allocation_msg, parse_pose_stamped
 
 #: Examples per property (also in docs/ROBUSTNESS.md).
 TEXT_EXAMPLES = 200
@@ -56,8 +58,9 @@ def assert_refused_or_parsed(parser, text):
         message = str(error)
         assert message and ":" in message, f"unhelpful error {message!r}"
         return None
-    assert isinstance(parsed, dict)
-    return parsed
+    assert isinstance(parsed, (dict, msgspec.Struct))
+    # A decoder's struct, as its top-level fields (what a parser's dict held).
+    return parsed if isinstance(parsed, dict) else msgspec.structs.asdict(parsed)
 
 
 @pytest.mark.parametrize("schema", sorted(VALID))
@@ -174,35 +177,32 @@ def _same(a, b):
 def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
         graph, allocation, robot, seq, epoch, same_map, nodes, node, victim):
     tracker = MissionTracker(graph, copy.deepcopy(allocation))
-    tracker.on_progress({"robot": "robot1", "seq": 2, "epoch": 1, "map_id": tracker.map_id,
-                         "time_s": 1.0, "node": graph.node_ids[0], "goal": None, "done": False,
-                         "explored": [graph.node_ids[0]]})
-    progress = {"robot": robot, "seq": seq, "epoch": epoch,
-                "map_id": tracker.map_id if same_map else "0" * 16, "time_s": 2.0, "node": node,
-                "goal": None, "done": False, "explored": nodes}
+    # Built without the decoder's checks: the tracker refuses what the wire would let through.
+    tracker.on_progress(progress("robot1", 2, tracker.map_id, [graph.node_ids[0]], node=graph.node_ids[0]))
+    message = progress(robot, seq, tracker.map_id if same_map else "0" * 16, nodes, node=node, epoch=epoch,
+                       time_s=2.0)
     before = _tracker_state(tracker)
     try:
-        tracker.on_progress(progress)
+        tracker.on_progress(message)
     except ValueError as error:
         assert str(error).split(":")[0] in {"robot", "map_id", "seq", "explored", "node", "goal"}
         assert _same(before, _tracker_state(tracker))
     else:
         assert robot in NAMES and same_map and (robot != "robot1" or seq > 2)
-    report = {"robot": robot, "report_id": f"{robot}/x", "victim_id": victim, "x": 1.0, "y": 1.0,
-              "time_s": 1.0}
+    sighted = report(robot, "x", victim, 1.0, 1.0, time_s=1.0)
     # An intruder's report and heartbeat must be refused and change nothing (a tracker
     # that took them would pass a test that only checks what a refusal looks like).
-    heartbeat = {"robot": robot, "seq": seq, "state": "exploring"}
+    beat = heartbeat(robot, seq=seq)
     before = _tracker_state(tracker)
     if robot in NAMES:
-        tracker.on_victim_report(report)
-        assert tracker.on_heartbeat(heartbeat, now_s=1.0) is False
+        tracker.on_victim_report(sighted)
+        assert tracker.on_heartbeat(beat, now_s=1.0) is False
         assert tracker.robots[robot].heartbeat_at == 1.0
     else:
         with pytest.raises(ValueError, match="robot:"):
-            tracker.on_victim_report(report)
+            tracker.on_victim_report(sighted)
         with pytest.raises(ValueError, match="robot:"):
-            tracker.on_heartbeat(heartbeat, now_s=1.0)
+            tracker.on_heartbeat(beat, now_s=1.0)
         assert _same(before, _tracker_state(tracker))
         assert robot not in tracker.robots
 
@@ -216,7 +216,7 @@ def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region
         graph, allocation, epoch, same_map, names, extra):
     brain = AgentBrain("robot1", greedy)
     brain.set_graph(graph)
-    accepted, _ = brain.on_allocation(copy.deepcopy(allocation))
+    accepted, _ = brain.on_allocation(decode_allocation_msg(allocation_msg(allocation)))
     assert accepted
     labels = brain._labels.copy()
     ids = list(graph.node_ids)
@@ -228,7 +228,7 @@ def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region
                 "map_id": brain.map_id if same_map else "f" * 16, "epoch": epoch, "frame_id": "map",
                 "robots": [{"name": n} for n in names], "regions": regions, "quality": {}}
     try:
-        document = parse_allocation_msg(allocation_msg(document))
+        document = decode_allocation_msg(allocation_msg(document))
     except ValueError:
         return   # refused at the boundary already
     accepted, why = brain.on_allocation(document)

@@ -10,6 +10,7 @@ import pytest
 from helpers import allocation_document, team_graph, three_rooms
 from hypothesis import given
 from hypothesis import strategies as st
+from pure_helpers import heartbeat, progress, replace, report
 
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import STORE_FILE, MissionStore
@@ -32,14 +33,12 @@ def graph():
 
 def _progress(graph, robot, seq, nodes, time_s, done=False, epoch=1, map_id=None):
     ids = graph.node_ids
-    return {"robot": robot, "seq": seq, "epoch": epoch, "map_id": map_id or graph.map_id(),
-            "time_s": time_s, "node": ids[nodes[-1]], "goal": None, "done": done,
-            "explored": [ids[i] for i in nodes], "unreachable": []}
+    return progress(robot, seq, map_id or graph.map_id(), [ids[i] for i in nodes], node=ids[nodes[-1]],
+                    done=done, epoch=epoch, time_s=time_s)
 
 
 def _report(robot, victim_id, x, y, key=None, time_s=3.0):
-    return {"robot": robot, "report_id": f"{robot}/{key if key is not None else victim_id}",
-            "victim_id": victim_id, "x": x, "y": y, "time_s": time_s}
+    return report(robot, key if key is not None else victim_id, victim_id, x, y, time_s)
 
 
 def _corner_and_neighbour(graph):
@@ -70,11 +69,11 @@ def test_a_robot_that_heartbeats_but_does_not_progress_is_stalled_and_its_region
     tracker = MissionTracker(graph, allocation_document(graph))
     ids = graph.node_ids
     for name in ("robot1", "robot2", "robot3"):
-        tracker.on_heartbeat({"robot": name, "seq": 1, "state": "exploring"}, now_s=0.0)
+        tracker.on_heartbeat(heartbeat(name), now_s=0.0)
     node = {name: int(np.flatnonzero(tracker.labels == r)[0]) for r, name in enumerate(tracker.names)}
     for t in range(1, 40):
         for name in ("robot1", "robot2", "robot3"):
-            tracker.on_heartbeat({"robot": name, "seq": t + 1, "state": "exploring"}, now_s=float(t))
+            tracker.on_heartbeat(heartbeat(name, seq=t + 1), now_s=float(t))
         for name in ("robot1", "robot3"):   # these two move; robot2 only heartbeats (forged, dead)
             region = np.flatnonzero(tracker.labels == tracker.names.index(name))
             tracker.on_progress(_progress(graph, name, t, [node[name], int(region[t % len(region)])],
@@ -83,7 +82,7 @@ def test_a_robot_that_heartbeats_but_does_not_progress_is_stalled_and_its_region
                                                           (["robot2"] if t == 31 else []))
     assert tracker.robots["robot2"].state == "stalled" and tracker.alive == ["robot1", "robot3"]
     # Heartbeats do not re-admit it: still stalled.
-    assert not tracker.on_heartbeat({"robot": "robot2", "seq": 99, "state": "exploring"}, now_s=40.0)
+    assert not tracker.on_heartbeat(heartbeat("robot2", seq=99), now_s=40.0)
     assert tracker.robots["robot2"].state == "stalled"
     document = tracker.reallocate_lost(["robot2"], epoch=2)
     assert document["regions"]["robot2"] == [] and document["quality"]["reallocation"]["reason"] == "lost"
@@ -125,7 +124,7 @@ def test_a_victims_position_comes_from_reports_that_agree_and_conflicts_are_kept
 @pytest.mark.parametrize("report_id", ["robot1/4", "robot1/0123456789abcdef", "robot1/1.25,2.50"])
 def test_old_and_unguessable_report_ids_are_accepted(graph, report_id):
     tracker = MissionTracker(graph, allocation_document(graph))
-    outcome = tracker.on_victim_report(dict(_report("robot1", 4, 1.0, 1.0), report_id=report_id))
+    outcome = tracker.on_victim_report(replace(_report("robot1", 4, 1.0, 1.0), report_id=report_id))
     ack, new = outcome.ack, outcome.new
     assert new and ack["report_id"] == report_id
 
@@ -133,7 +132,7 @@ def test_old_and_unguessable_report_ids_are_accepted(graph, report_id):
 def test_a_report_id_of_another_robot_is_refused(graph):
     tracker = MissionTracker(graph, allocation_document(graph))
     with pytest.raises(ValueError, match="report_id: 'robot2/4' is not 'robot1/<key>'"):
-        tracker.on_victim_report(dict(_report("robot1", 4, 1.0, 1.0), report_id="robot2/4"))
+        tracker.on_victim_report(replace(_report("robot1", 4, 1.0, 1.0), report_id="robot2/4"))
 
 
 def test_the_team_map_rule_one_component_and_a_node_per_robot():

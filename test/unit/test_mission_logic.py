@@ -1,4 +1,4 @@
-"""Pure mission logic without ROS: message parsers, the coordinator's tracker, the agent's brain."""
+"""Pure mission logic without ROS: message decoders, the coordinator's tracker, the agent's brain."""
 
 import copy
 import dataclasses
@@ -10,6 +10,7 @@ import pytest
 from helpers import NAMES, allocation_document, greedy_brain
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pure_helpers import allocation, replace
 from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
@@ -19,14 +20,17 @@ from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import (
+    Progress,
+    decode_detections,
+    decode_heartbeat,
+    decode_mission_status,
+    decode_progress,
+    decode_victim_ack,
+    decode_victim_report,
+    decode_world_truth,
     detections_msg,
     heartbeat_msg,
-    parse_detections,
-    parse_heartbeat,
     parse_mission_status,
-    parse_progress,
-    parse_victim_ack,
-    parse_victim_report,
     parse_world_truth,
     progress_msg,
     to_msg,
@@ -34,8 +38,8 @@ from spectral_allocator.ros.mission_messages import (
     victim_report_msg,
 )
 
-PARSERS = [parse_progress, parse_heartbeat, parse_victim_report, parse_victim_ack, parse_detections,
-           parse_mission_status, parse_world_truth]
+PARSERS = [decode_progress, decode_heartbeat, decode_victim_report, decode_victim_ack, decode_detections,
+           decode_mission_status, decode_world_truth, parse_mission_status, parse_world_truth]
 
 
 @pytest.fixture(scope="module")
@@ -47,21 +51,21 @@ def graph():
 
 def test_messages_round_trip():
     msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7])
-    assert parse_progress(msg) == {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
-                                   "time_s": 1.5, "node": 7, "goal": None, "done": False,
-                                   "explored": [1, 2, 7], "unreachable": [], "explored_count": 3,
-                                   "unreachable_count": 0, "snapshot": None}
-    assert parse_heartbeat(heartbeat_msg("r", 1, "done"))["state"] == "done"
-    report = parse_victim_report(victim_report_msg("r", "r/4", 4, 1.0, 2.0, 3.0))
-    assert report["victim_id"] == 4 and report["report_id"] == "r/4"
-    assert parse_victim_ack(victim_ack_msg("r", "r/4", 4, True))["duplicate"] is True
-    detection = parse_detections(detections_msg("r", 2.0, [1, 2], [(0, 1.0, 2.0)]))
-    assert detection["victims"] == [{"victim_id": 0, "x": 1.0, "y": 2.0, "time_s": 2.0}]
+    assert decode_progress(msg) == Progress.new(robot="robot1", seq=3, epoch=2, map_id="abc", time_s=1.5,
+                                                node=7, goal=None, done=False, explored=[1, 2, 7],
+                                                unreachable=[], explored_count=3, unreachable_count=0,
+                                                snapshot=None)
+    assert decode_heartbeat(heartbeat_msg("r", 1, "done")).state == "done"
+    report = decode_victim_report(victim_report_msg("r", "r/4", 4, 1.0, 2.0, 3.0))
+    assert report.victim_id == 4 and report.report_id == "r/4"
+    assert decode_victim_ack(victim_ack_msg("r", "r/4", 4, True)).duplicate is True
+    detection = decode_detections(detections_msg("r", 2.0, [1, 2], [(0, 1.0, 2.0)]))
+    assert [(v.victim_id, v.x, v.y, detection.seen_at(v)) for v in detection.victims] == [(0, 1.0, 2.0, 2.0)]
     # The cumulative victim list carries when each was first seen (t = 0: from the start).
-    detection = parse_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, 0.0), (3, 4.0, 5.0, 7.5)]))
-    assert [(v["victim_id"], v["time_s"]) for v in detection["victims"]] == [(0, 0.0), (3, 7.5)]
+    detection = decode_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, 0.0), (3, 4.0, 5.0, 7.5)]))
+    assert [(v.victim_id, detection.seen_at(v)) for v in detection.victims] == [(0, 0.0), (3, 7.5)]
     with pytest.raises(ValueError, match="time_s: -1.0 must be >= 0.0"):
-        parse_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, -1.0)]))
+        decode_detections(detections_msg("r", 9.0, [], [(0, 1.0, 2.0, -1.0)]))
 
 
 @pytest.mark.parametrize(("fields", "error"), [
@@ -84,18 +88,18 @@ def test_bad_progress_is_refused_naming_the_field(fields, error):
         return
     bad = String(data=json.dumps({**good, **fields}))
     with pytest.raises(ValueError, match=error):
-        parse_progress(bad)
+        decode_progress(bad)
 
 
 def test_wrong_schema_and_version_are_refused():
     msg = heartbeat_msg("r", 1, "exploring")
     with pytest.raises(ValueError, match="schema: 'spectral_allocator/heartbeat' is not"):
-        parse_progress(msg)
+        decode_progress(msg)
     document = json.loads(msg.data) | {"version": 2}
     with pytest.raises(ValueError, match="version: 2 of heartbeat is not supported"):
-        parse_heartbeat(String(data=json.dumps(document)))
+        decode_heartbeat(String(data=json.dumps(document)))
     with pytest.raises(ValueError, match="state: 'asleep'"):
-        parse_heartbeat(String(data=json.dumps(json.loads(msg.data) | {"state": "asleep"})))
+        decode_heartbeat(String(data=json.dumps(json.loads(msg.data) | {"state": "asleep"})))
 
 
 @settings(max_examples=60, deadline=None)
@@ -117,33 +121,33 @@ def test_parsers_raise_only_value_errors_on_garbage(payload):
 def test_tracker_counts_coverage_and_keeps_one_record_per_victim(graph):
     tracker = MissionTracker(graph, allocation_document(graph))
     ids = graph.node_ids
-    progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
+    progress = decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
                                            ids[:10]))
     assert tracker.on_progress(progress).new_nodes == 10
     with pytest.raises(ValueError, match="old or duplicate"):
         tracker.on_progress(progress)
-    again = dict(progress, seq=2, explored=list(ids[:12]))
+    again = replace(progress, seq=2, explored=list(ids[:12]), explored_count=12)
     assert tracker.on_progress(again).new_nodes == 2
     assert tracker.status(0.0)["coverage"] == pytest.approx(12 / graph.num_nodes)
     with pytest.raises(ValueError, match="not in the team"):
-        tracker.on_progress(dict(progress, robot="intruder", seq=9))
+        tracker.on_progress(replace(progress, robot="intruder", seq=9))
     with pytest.raises(ValueError, match="map_id"):
-        tracker.on_progress(dict(progress, map_id="other", seq=9))
+        tracker.on_progress(replace(progress, map_id="other", seq=9))
     with pytest.raises(ValueError, match="is not in the map"):
-        tracker.on_progress(dict(progress, seq=9, explored=[10**9]))
+        tracker.on_progress(replace(progress, seq=9, explored=[10**9]))
 
-    report = parse_victim_report(victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))
+    report = decode_victim_report(victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))
     outcome = tracker.on_victim_report(report)
     ack, new = outcome.ack, outcome.new
     assert new and ack == {"robot": "robot1", "report_id": "robot1/3", "victim_id": 3, "duplicate": False}
     outcome = tracker.on_victim_report(report)          # the agent resent it
     ack, new = outcome.ack, outcome.new
     assert not new and ack["duplicate"]
-    other = parse_victim_report(victim_report_msg("robot2", "robot2/3", 3, 1.0, 1.0, 9.0))
+    other = decode_victim_report(victim_report_msg("robot2", "robot2/3", 3, 1.0, 1.0, 9.0))
     assert tracker.on_victim_report(other).new is False   # another robot saw the same victim
-    anonymous = parse_victim_report(victim_report_msg("robot3", "robot3/a", None, 1.3, 1.0, 9.0))
+    anonymous = decode_victim_report(victim_report_msg("robot3", "robot3/a", None, 1.3, 1.0, 9.0))
     assert tracker.on_victim_report(anonymous).new is False  # within merge_radius
-    far = parse_victim_report(victim_report_msg("robot3", "robot3/b", None, 9.0, 9.0, 9.0))
+    far = decode_victim_report(victim_report_msg("robot3", "robot3/b", None, 9.0, 9.0, 9.0))
     assert tracker.on_victim_report(far).new is True
     status = parse_mission_status(to_msg("mission_status", tracker.status(1.0)))
     assert status["victims_found"] == 2 and status["reports_received"] == 5
@@ -187,12 +191,12 @@ def _tracker_state(tracker):
 def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
     tracker = MissionTracker(graph, allocation_document(graph), store=MissionStore(None))
     ids = graph.node_ids
-    tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot1", 1, "exploring")), now_s=1.0)
-    tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot2", 1, "waiting")), now_s=1.0)
-    progress = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
+    tracker.on_heartbeat(decode_heartbeat(heartbeat_msg("robot1", 1, "exploring")), now_s=1.0)
+    tracker.on_heartbeat(decode_heartbeat(heartbeat_msg("robot2", 1, "waiting")), now_s=1.0)
+    progress = decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 2.0, ids[0], ids[1], False,
                                            ids[:10], ids[10:12]))
     assert tracker.on_progress(progress, now_s=2.0).new_nodes == 10
-    assert tracker.on_victim_report(parse_victim_report(
+    assert tracker.on_victim_report(decode_victim_report(
         victim_report_msg("robot1", "robot1/3", 3, 1.0, 1.0, 5.0))).new
     tracker.lost_robots(now_s=30.0, timeout_s=10.0)          # robot1 and robot2: lost
     before = _tracker_state(tracker)
@@ -202,14 +206,14 @@ def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
     refused = re.escape("robot: 'intruder' is not in the team ['robot1', 'robot2', 'robot3']")
     intruder_messages = [
         # New nodes, done in the current epoch, a later time: all of it would count.
-        (tracker.on_progress, parse_progress(progress_msg(
+        (tracker.on_progress, decode_progress(progress_msg(
             "intruder", 7, 1, graph.map_id(), 40.0, ids[20], None, True, ids[12:40], ids[40:45])), 31.0),
-        (tracker.on_heartbeat, parse_heartbeat(heartbeat_msg("intruder", 7, "exploring")), 31.0),
-        (tracker.on_victim_report, parse_victim_report(
+        (tracker.on_heartbeat, decode_heartbeat(heartbeat_msg("intruder", 7, "exploring")), 31.0),
+        (tracker.on_victim_report, decode_victim_report(
             victim_report_msg("intruder", "intruder/3", 3, 1.0, 1.0, 6.0)), None),     # a known victim
-        (tracker.on_victim_report, parse_victim_report(
+        (tracker.on_victim_report, decode_victim_report(
             victim_report_msg("intruder", "intruder/9", None, 9.0, 9.0, 6.0)), None),  # a new one
-        (tracker.on_victim_report, parse_victim_report(
+        (tracker.on_victim_report, decode_victim_report(
             victim_report_msg("intruder", "robot1/3", 3, 1.0, 1.0, 6.0)), None),       # a member's id
     ]
     for handler, message, now_s in intruder_messages:
@@ -217,8 +221,9 @@ def test_tracker_refuses_unknown_robots_and_an_intruder_changes_nothing(graph):
             handler(message) if now_s is None else handler(message, now_s)
         assert _tracker_state(tracker) == before, (handler.__name__, message)
     # The team's own messages still count: the refusals did not poison the tracker.
-    assert tracker.on_heartbeat(parse_heartbeat(heartbeat_msg("robot1", 2, "exploring")), now_s=32.0)
-    assert tracker.on_progress(dict(progress, seq=2, explored=list(ids[:14])), now_s=33.0).new_nodes == 4
+    assert tracker.on_heartbeat(decode_heartbeat(heartbeat_msg("robot1", 2, "exploring")), now_s=32.0)
+    again = replace(progress, seq=2, explored=list(ids[:14]), explored_count=14)
+    assert tracker.on_progress(again, now_s=33.0).new_nodes == 4
 
 
 def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
@@ -226,7 +231,7 @@ def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
     tracker = MissionTracker(graph, document)
     ids = graph.node_ids
     region = document["regions"]["robot1"]
-    done = parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 30.0, region[-1], None, True,
+    done = decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 30.0, region[-1], None, True,
                                        region))
     tracker.on_progress(done)
     assert tracker.robots["robot1"].state == "done"
@@ -240,7 +245,7 @@ def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
     tracker.set_allocation(new)
     assert tracker.reallocation_due(min_nodes=4) is None            # done in epoch 1, not 2
     # A robot done with the old epoch does not count in the new one.
-    tracker.on_progress(dict(done, seq=2))
+    tracker.on_progress(replace(done, seq=2))
     assert tracker.reallocation_due(min_nodes=4) is None
     assert tracker.reallocation_due(min_nodes=10**6) is None
 
@@ -250,7 +255,7 @@ def test_a_finished_robot_triggers_one_reallocation_of_the_remainder(graph):
 def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
     document = allocation_document(graph)
     brain = AgentBrain("robot2", greedy, tolerance=0.1)
-    assert brain.on_allocation(document) == (False, "epoch 1 kept until the map arrives")
+    assert brain.on_allocation(allocation(document)) == (False, "epoch 1 kept until the map arrives")
     brain.set_graph(graph)
     assert brain.epoch == 1                          # the pending one was taken with the map
     region = {graph.index_of(i) for i in document["regions"]["robot2"]}
@@ -267,9 +272,9 @@ def test_brain_explores_its_region_and_ignores_stale_allocations(graph):
         goal = brain.on_pose(x, y, len(goals))
     assert brain.done and brain.region_left == 0
     assert set(goals) | {start} == region
-    accepted, why = brain.on_allocation(dict(document, epoch=1))
+    accepted, why = brain.on_allocation(allocation(dict(document, epoch=1)))
     assert not accepted and "stale epoch 1" in why
-    accepted, why = brain.on_allocation(dict(document, epoch=2, map_id="f" * 16))
+    accepted, why = brain.on_allocation(allocation(dict(document, epoch=2, map_id="f" * 16)))
     assert not accepted and "is not the map held" in why
 
 
@@ -278,7 +283,7 @@ def test_brain_publishes_the_tour_it_follows_from_its_goal_on(graph):
 
     document = allocation_document(graph)
     brain = AgentBrain("robot2", TourFollower(), tolerance=0.1)
-    brain.on_allocation(document)
+    brain.on_allocation(allocation(document))
     brain.set_graph(graph)
     region = {graph.index_of(i) for i in document["regions"]["robot2"]}
     start = min(region)
@@ -300,7 +305,7 @@ def test_brain_takes_peers_progress_into_account(graph):
     document, brain = greedy_brain(graph)
     own = document["regions"]["robot1"]
     # robot3 passed through all of robot1's region but two nodes.
-    brain.on_peer(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
+    brain.on_peer(decode_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
                                               own[2:])))
     x, y = graph.positions[graph.index_of(own[0])]
     goal = brain.on_pose(x, y, 5.0)
@@ -333,9 +338,9 @@ def test_no_new_epoch_when_the_finished_robot_would_get_nothing(graph):
     far = max(document["regions"]["robot1"],
               key=lambda i: np.linalg.norm(graph.positions[graph.index_of(i)]
                                            - graph.positions[graph.index_of(left[0])]))
-    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, far, None,
+    tracker.on_progress(decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, far, None,
                                                     True, explored)))
-    tracker.on_progress(parse_progress(progress_msg("robot2", 1, 1, graph.map_id(), 9.0, left[0], None,
+    tracker.on_progress(decode_progress(progress_msg("robot2", 1, 1, graph.map_id(), 9.0, left[0], None,
                                                     False, [left[0]])))
     assert tracker.reallocation_due(min_nodes=1) == "robot1"
     assert tracker.reallocate("robot1", 2) is None            # the nearest robot keeps them
@@ -348,10 +353,10 @@ def test_donor_mode_splits_only_the_most_loaded_region(graph):
     tracker = MissionTracker(graph, document)
     regions = document["regions"]
     # robot1 is done; robot3 explored half of its region, robot2 nothing: robot2 donates.
-    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0, regions["robot1"][0],
-                                                    None, True, regions["robot1"])))
+    tracker.on_progress(decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 9.0,
+                                                     regions["robot1"][0], None, True, regions["robot1"])))
     half = regions["robot3"][: len(regions["robot3"]) // 2]
-    tracker.on_progress(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 9.0, half[0], None,
+    tracker.on_progress(decode_progress(progress_msg("robot3", 1, 1, graph.map_id(), 9.0, half[0], None,
                                                     False, half)))
     new = tracker.reallocate("robot1", 2, mode="donor", min_nodes=4)
     assert new is not None and new["epoch"] == 2
@@ -376,7 +381,7 @@ def test_robots_done_at_once_share_one_epoch_each_with_its_own_donor():
     tracker = MissionTracker(graph, document)
     for seq, name in enumerate(("robot1", "robot2"), start=1):
         region = document["regions"][name]
-        tracker.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
+        tracker.on_progress(decode_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
                                                         None, True, region)))
     assert tracker.reallocations_due(min_nodes=1) == ["robot1", "robot2"]
     before = {name: set(document["regions"][name]) for name in names}
@@ -397,7 +402,7 @@ def test_robots_done_at_once_share_one_epoch_each_with_its_own_donor():
     tracker2 = MissionTracker(graph, document)
     for seq, name in enumerate(("robot1", "robot2"), start=1):
         region = document["regions"][name]
-        tracker2.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
+        tracker2.on_progress(decode_progress(progress_msg(name, seq, 1, graph.map_id(), 30.0, region[-1],
                                                          None, True, region)))
     first_only = tracker2.reallocate(["robot1", "robot2"], 2, mode="donor", budget_s=0.0)
     assert first_only["quality"]["reallocation"]["trigger"] == "robot1"

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pure_helpers import line, progress, report
+from pure_helpers import line, progress, replace, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coverage import Coverage
@@ -178,9 +178,9 @@ def test_a_report_off_the_team_or_with_a_foreign_id_is_refused_and_changes_nothi
     with pytest.raises(NotInTeam):
         record.on_report(report("intruder", 1, 1, 0.0, 0.0), NAMES)
     with pytest.raises(MissionRefusal, match="is not 'robot1/<key>'"):
-        record.on_report(dict(report("robot1", 1, 1, 0.0, 0.0), report_id="robot2/1"), NAMES)
+        record.on_report(replace(report("robot1", 1, 1, 0.0, 0.0), report_id="robot2/1"), NAMES)
     with pytest.raises(MissionRefusal):
-        record.on_report(dict(report("robot1", 1, 1, 0.0, 0.0),
+        record.on_report(replace(report("robot1", 1, 1, 0.0, 0.0),
                               report_id="robot1/" + "x" * MAX_REPORT_ID_CHARS), NAMES)
     assert len(record) == 0 and record.reports_received == 0 and not record.report_ids
 

@@ -12,6 +12,7 @@ import pytest
 from helpers import allocation_document
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pure_helpers import progress, report
 
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import SCHEMA_VERSION, STORE_FILE, MissionStore, StoreError
@@ -24,15 +25,13 @@ def graph():
 
 
 def _report(robot, victim_id, x=1.0, y=2.0, time_s=3.0):
-    return {"robot": robot, "report_id": f"{robot}/{victim_id}", "victim_id": victim_id,
-            "x": x, "y": y, "time_s": time_s}
+    return report(robot, victim_id, victim_id, x, y, time_s)
 
 
 def _progress(graph, tracker, robot, seq, nodes, time_s=1.0):
     ids = graph.node_ids
-    return {"robot": robot, "seq": seq, "epoch": tracker.epoch, "map_id": tracker.map_id,
-            "time_s": time_s, "node": ids[nodes[-1]], "goal": None, "done": False,
-            "explored": [ids[i] for i in nodes]}
+    return progress(robot, seq, tracker.map_id, [ids[i] for i in nodes], node=ids[nodes[-1]],
+                    epoch=tracker.epoch, time_s=time_s)
 
 
 def test_store_is_wal_with_a_schema_version_and_reopens_with_the_same_state(tmp_path, graph):

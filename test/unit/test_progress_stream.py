@@ -21,7 +21,7 @@ from spectral_allocator.core.progress_stream import (
     encode_nodes,
     snapshot_max_chars,
 )
-from spectral_allocator.ros.mission_messages import parse_progress, progress_msg
+from spectral_allocator.ros.mission_messages import decode_progress, progress_msg
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +102,7 @@ def test_the_coordinator_recovers_lost_messages_from_the_next_snapshot(graph):
     for k, msg in enumerate(msgs):
         if k in lost:
             continue
-        tracker.on_progress(parse_progress(msg), now_s=0.25 * k)
+        tracker.on_progress(decode_progress(msg), now_s=0.25 * k)
         if k == 17:
             assert tracker.robots["robot1"].behind
             missing = {graph.index_of(i) for i in list(explored)[10:17]}
@@ -116,7 +116,7 @@ def test_a_snapshot_claiming_far_nodes_is_refused_and_changes_nothing(graph):
     msgs, _ = _stream(graph, steps=6)
     tracker = _tracker(graph)
     for k, msg in enumerate(msgs):
-        tracker.on_progress(parse_progress(msg), now_s=0.25 * k)
+        tracker.on_progress(decode_progress(msg), now_s=0.25 * k)
     before = tracker.explored.copy()
     far = np.argsort(-np.hypot(*(graph.positions - graph.positions[0]).T))[:3]
     forged = np.zeros(graph.num_nodes, dtype=bool)
@@ -125,7 +125,7 @@ def test_a_snapshot_claiming_far_nodes_is_refused_and_changes_nothing(graph):
                         explored_count=3, snapshot={"explored": encode_nodes(forged),
                                                     "unreachable": encode_nodes(forged & False)})
     with pytest.raises(ValueError, match="physically impossible"):
-        tracker.on_progress(parse_progress(text), now_s=1.6)
+        tracker.on_progress(decode_progress(text), now_s=1.6)
     assert np.array_equal(tracker.explored, before) and tracker.robots["robot1"].seq == 6
 
 
@@ -133,7 +133,7 @@ def test_a_coordinator_that_starts_late_catches_up_from_one_snapshot(graph):
     msgs, explored = _stream(graph, steps=40)
     tracker = _tracker(graph)
     for k in range(30, 40):                            # heard from seq 31 on; snapshot at 33 (8 s)
-        tracker.on_progress(parse_progress(msgs[k]), now_s=0.25 * k)
+        tracker.on_progress(decode_progress(msgs[k]), now_s=0.25 * k)
     assert tracker.explored.sum() == len(explored) and not tracker.robots["robot1"].behind
 
 
@@ -163,10 +163,10 @@ def test_a_teammate_recovers_lost_messages_and_a_forged_snapshot_is_refused(grap
     for k, msg in enumerate(msgs):
         if 10 <= k < 17:
             continue
-        progress = parse_progress(msg)
+        progress = decode_progress(msg)
         why, added = motion.check(progress, own_time_s=0.25 * k)
         assert why is None
-        heard.update(progress["explored"], added["explored"])
+        heard.update(progress.explored, added["explored"])
     assert heard == set(explored)
     far = np.argsort(-np.hypot(*(graph.positions - graph.positions[0]).T))[:3]
     forged = np.zeros(graph.num_nodes, dtype=bool)
@@ -175,5 +175,5 @@ def test_a_teammate_recovers_lost_messages_and_a_forged_snapshot_is_refused(grap
     text = progress_msg("robot1", 62, 1, graph.map_id(), 15.1, list(explored)[-1], None, False, [],
                         explored_count=60,
                         snapshot={"explored": encode_nodes(forged), "unreachable": nothing})
-    why, added = motion.check(parse_progress(text), own_time_s=15.1)
+    why, added = motion.check(decode_progress(text), own_time_s=15.1)
     assert "claims node" in why and added == {"explored": [], "unreachable": []}

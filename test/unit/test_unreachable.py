@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from helpers import allocation_document, greedy_brain
+from pure_helpers import allocation, heartbeat
 from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
@@ -21,8 +22,8 @@ from spectral_allocator.core.mission_store import MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import (
     PROGRESS_VERSION,
+    decode_progress,
     parse_mission_status,
-    parse_progress,
     progress_msg,
     to_msg,
 )
@@ -122,7 +123,7 @@ def _brain_on_line(**kwargs):
     brain = AgentBrain("r", greedy, tolerance=0.1, speed=1.0,
                        goal_watch=GoalWatch(slack=2.0, minimum_s=5.0), **kwargs)
     brain.set_graph(line)
-    brain.on_allocation(document)
+    brain.on_allocation(allocation(document))
     return line, brain
 
 
@@ -139,9 +140,9 @@ def test_a_goal_not_reached_in_time_is_given_up_and_never_chosen_again():
         brain.on_explored([node])
     assert brain.on_pose(2.0, 0.0, 6.0) is None and brain.done   # only node 1 is left: done
     # A fresh local model (another team) knows it too.
-    accepted, _ = brain.on_allocation({"map_id": line.map_id(), "epoch": 2,
-                                       "robots": [{"name": "r"}, {"name": "s"}],
-                                       "regions": {"r": list(line.node_ids), "s": []}})
+    accepted, _ = brain.on_allocation(allocation({"map_id": line.map_id(), "epoch": 2,
+                                                  "robots": [{"name": "r"}, {"name": "s"}],
+                                                  "regions": {"r": list(line.node_ids), "s": []}}))
     assert accepted and brain.engine is None
     assert brain.on_pose(2.0, 0.0, 7.0) is None and brain.done and brain.region_left == 0
     assert list(brain.own_unreachable) == [1]
@@ -172,7 +173,7 @@ def test_a_peers_give_ups_stay_to_explore_here_and_the_teams_are_done(graph):
     document, brain = greedy_brain(graph)
     own = document["regions"]["robot1"]
     # robot3 explored all of robot1's region but three nodes, and gave two of them up.
-    brain.on_peer(parse_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
+    brain.on_peer(decode_progress(progress_msg("robot3", 1, 1, graph.map_id(), 5.0, own[0], None, False,
                                               own[3:], own[1:3])))
     x, y = graph.positions[graph.index_of(own[0])]
     goal = brain.on_pose(x, y, 5.0)
@@ -204,14 +205,14 @@ def test_observed_engine_drops_unreachable_nodes_from_the_candidates():
 
 def test_progress_round_trip_with_unreachable_and_without_it():
     msg = progress_msg("robot1", 3, 2, "abc", 1.5, 7, None, False, [1, 2, 7], [9, "x"])
-    parsed = parse_progress(msg)
-    assert parsed["unreachable"] == [9, "x"] and parsed["unreachable_count"] == 2
+    decoded = decode_progress(msg)
+    assert decoded.unreachable == [9, "x"] and decoded.unreachable_count == 2
     # Version 1 (cumulative lists, "unreachable" optional) is refused with the reason.
     older = to_msg("progress", {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc",
                                 "time_s": 1.5, "node": 7, "goal": None, "done": False,
                                 "explored": [1]})
     with pytest.raises(ValueError, match="version: 1 of progress is not supported"):
-        parse_progress(older)
+        decode_progress(older)
 
 
 @pytest.mark.parametrize("value, error", [
@@ -223,7 +224,7 @@ def test_malformed_unreachable_fields_are_refused(value, error):
               "goal": None, "done": False, "explored": [1], "unreachable": value,
               "explored_count": 1, "unreachable_count": 9}
     with pytest.raises(ValueError, match=error):
-        parse_progress(to_msg("progress", fields, PROGRESS_VERSION))
+        decode_progress(to_msg("progress", fields, PROGRESS_VERSION))
 
 
 def test_mission_status_unreachable_fields_are_optional_and_checked():
@@ -241,7 +242,7 @@ def test_mission_status_unreachable_fields_are_optional_and_checked():
 # --------------------------------------------------------------------------- the coordinator
 
 def _progress(graph, robot, seq, explored, unreachable=(), done=False):
-    return parse_progress(progress_msg(robot, seq, 1, graph.map_id(), float(seq), None, None, done,
+    return decode_progress(progress_msg(robot, seq, 1, graph.map_id(), float(seq), None, None, done,
                                        explored, unreachable))
 
 
@@ -282,7 +283,7 @@ def test_robots_seen_at_the_same_node_give_up_as_one_group_and_lost_robots_do_no
     tracker = MissionTracker(graph, allocation_document(graph))
     meeting = ids[0]
     for seq, robot in enumerate(("robot1", "robot2"), start=1):
-        tracker.on_progress(parse_progress(progress_msg(robot, seq, 1, graph.map_id(), 1.0, meeting, None,
+        tracker.on_progress(decode_progress(progress_msg(robot, seq, 1, graph.map_id(), 1.0, meeting, None,
                                                         False, [meeting], [])))
     assert tracker.give_ups.groups() == [["robot1", "robot2"], ["robot3"]]
     tracker.on_progress(_progress(graph, "robot1", 3, [], [ids[7]]))
@@ -293,8 +294,8 @@ def test_robots_seen_at_the_same_node_give_up_as_one_group_and_lost_robots_do_no
     tracker.on_progress(_progress(graph, "robot3", 5, [], [ids[9]]))
     assert not tracker.unreachable[9]
     for name in ("robot1", "robot2", "robot3"):
-        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 0.0)
-    tracker.on_heartbeat({"robot": "robot3", "state": "exploring"}, 10.0)
+        tracker.on_heartbeat(heartbeat(name), 0.0)
+    tracker.on_heartbeat(heartbeat("robot3"), 10.0)
     assert tracker.lost_robots(10.0, 5.0) == ["robot1", "robot2"]
     assert tracker.unreachable[9]
 
@@ -424,15 +425,15 @@ def test_a_stalled_robots_goal_counts_as_given_up_by_it_so_it_is_not_handed_back
     r1 = document["regions"]["robot1"]
     tracker = MissionTracker(graph, document)
     for name in ("robot1", "robot2", "robot3"):
-        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 0.0)
-    tracker.on_progress(parse_progress(progress_msg("robot1", 1, 1, graph.map_id(), 1.0, r1[0], r1[5],
+        tracker.on_heartbeat(heartbeat(name), 0.0)
+    tracker.on_progress(decode_progress(progress_msg("robot1", 1, 1, graph.map_id(), 1.0, r1[0], r1[5],
                                                     False, r1[:5], [])), now_s=0.0)
     for seq, name in enumerate(("robot2", "robot3"), start=2):    # these two explore on
         node = document["regions"][name][0]
-        tracker.on_progress(parse_progress(progress_msg(name, seq, 1, graph.map_id(), 39.0, node, None,
+        tracker.on_progress(decode_progress(progress_msg(name, seq, 1, graph.map_id(), 39.0, node, None,
                                                         False, [node], [])), now_s=39.0)
     for name in ("robot1", "robot2", "robot3"):
-        tracker.on_heartbeat({"robot": name, "state": "exploring"}, 40.0)
+        tracker.on_heartbeat(heartbeat(name), 40.0)
     assert tracker.stalled_robots(40.0, 30.0) == ["robot1"]
     assert tracker.give_ups.by_robot["robot1"][graph.index_of(r1[5])]
     assert not tracker.unreachable.any()                      # the others may still get there
@@ -441,7 +442,7 @@ def test_a_stalled_robots_goal_counts_as_given_up_by_it_so_it_is_not_handed_back
     assert r1[5] in new["regions"]["robot2"] + new["regions"]["robot3"]
     # Back at work, robot1 is not handed its stuck goal again.
     tracker.set_allocation(new)
-    tracker.on_progress(parse_progress(progress_msg("robot1", 2, 2, graph.map_id(), 41.0, r1[0], None,
+    tracker.on_progress(decode_progress(progress_msg("robot1", 2, 2, graph.map_id(), 41.0, r1[0], None,
                                                     True, [], [])), now_s=41.0)
     assert np.flatnonzero(tracker.give_ups.stranded(tracker.labels, tracker.open)).size == 0
     assert ids[graph.index_of(r1[5])] == r1[5]

@@ -32,32 +32,32 @@ STATUS = {"epoch": 1, "map_id": "abc", "time_s": 2.0, "nodes_total": 3, "nodes_e
 TRUTH = {"time_s": 0.0, "complete": False, "makespan_s": None, "nodes_total": 3,
          "nodes_explored": 1, "victims": [], "robots": []}
 
-#: schema -> (builder's message, typed decoder, dict parser, what the decoded struct holds).
+#: schema -> (builder's message, typed decoder, dict parser of an open document or of the
+#: allocation (None: none), what the decoded struct holds).
 MESSAGES = {
     "progress": (mm.progress_msg("robot1", 3, 2, "abc", 1.5, 7, "g", False, [1, "a"], [9],
                                  explored_count=5, unreachable_count=1, snapshot=SNAPSHOT),
-                 mm.decode_progress, mm.parse_progress,
+                 mm.decode_progress, None,
                  {"robot": "robot1", "seq": 3, "epoch": 2, "map_id": "abc", "time_s": 1.5, "node": 7,
                   "goal": "g", "done": False, "explored": [1, "a"], "unreachable": [9],
                   "explored_count": 5, "unreachable_count": 1, "snapshot": mm.Snapshot(**SNAPSHOT)}),
-    "heartbeat": (mm.heartbeat_msg("robot1", 4, "stalled"), mm.decode_heartbeat, mm.parse_heartbeat,
+    "heartbeat": (mm.heartbeat_msg("robot1", 4, "stalled"), mm.decode_heartbeat, None,
                   {"robot": "robot1", "seq": 4, "state": "stalled"}),
     "victim_report": (mm.victim_report_msg("robot1", "robot1/4", None, 1.0, -2.0, 3.0),
-                      mm.decode_victim_report, mm.parse_victim_report,
+                      mm.decode_victim_report, None,
                       {"robot": "robot1", "report_id": "robot1/4", "victim_id": None, "x": 1.0,
                        "y": -2.0, "time_s": 3.0}),
-    "victim_ack": (mm.victim_ack_msg("robot1", "robot1/4", "v", True), mm.decode_victim_ack,
-                   mm.parse_victim_ack,
+    "victim_ack": (mm.victim_ack_msg("robot1", "robot1/4", "v", True), mm.decode_victim_ack, None,
                    {"robot": "robot1", "report_id": "robot1/4", "victim_id": "v", "duplicate": True}),
     "coverage": (mm.coverage_msg("c1", 5, 2, "abc", 4.0, "eJw=", "eJx=", {
         "robot1": {"node": 3, "goal": None, "done": True, "state": "done"}}),
-                 mm.decode_coverage, mm.parse_coverage,
+                 mm.decode_coverage, None,
                  {"coordinator_id": "c1", "seq": 5, "epoch": 2, "map_id": "abc", "time_s": 4.0,
                   "explored": "eJw=", "unreachable": "eJx=",
                   "robots": {"robot1": mm.CoverageRobot(node=3, goal=None, done=True, state="done")}}),
     "detections": (mm.detections_msg("robot1", 2.0, [1, 2], [(0, 1.0, 2.0), ("v", 3.0, 4.0, 0.5)],
                                      map_id="abc", positions=[(0, 1), (2.5, 3)]),
-                   mm.decode_detections, mm.parse_detections,
+                   mm.decode_detections, None,
                    {"robot": "robot1", "time_s": 2.0, "nodes": [1, 2],
                     "victims": [mm.DetectedVictim(victim_id=0, x=1.0, y=2.0),
                                 mm.DetectedVictim(victim_id="v", x=3.0, y=4.0, time_s=0.5)],
@@ -85,21 +85,16 @@ def test_every_document_round_trips_builder_to_typed_decode(schema):
     with pytest.raises(AttributeError):   # frozen: a decoded message is a value
         document.schema = "other"
     assert decode(msg.data) == document   # a str decodes as its String does
-    parsed = parse(msg)
-    assert isinstance(parsed, dict) and parsed["schema" if schema in (
-        "mission_status", "world_truth", "allocation") else next(iter(expected))] is not None
+    if parse is not None:
+        parsed = parse(msg)
+        assert isinstance(parsed, dict) and parsed["schema"] == document.schema
 
 
-def test_the_dict_parsers_return_the_fields_of_the_struct():
-    for schema in ("progress", "heartbeat", "victim_report", "victim_ack", "coverage"):
-        msg, decode, parse, _ = MESSAGES[schema]
-        fields = plain(decode(msg))
-        del fields["schema"], fields["version"]
-        assert parse(msg) == fields
-    assert mm.parse_progress(MESSAGES["progress"][0])["snapshot"] == SNAPSHOT
-    victims = mm.parse_detections(MESSAGES["detections"][0])["victims"]
-    assert victims == [{"victim_id": 0, "x": 1.0, "y": 2.0, "time_s": 2.0},
-                       {"victim_id": "v", "x": 3.0, "y": 4.0, "time_s": 0.5}]
+def test_decoded_fields_hold_what_was_written_and_a_victim_its_time():
+    assert plain(mm.decode_progress(MESSAGES["progress"][0]).snapshot) == SNAPSHOT
+    detections = mm.decode_detections(MESSAGES["detections"][0])
+    victims = [(v.victim_id, v.x, v.y, detections.seen_at(v)) for v in detections.victims]
+    assert victims == [(0, 1.0, 2.0, 2.0), ("v", 3.0, 4.0, 0.5)]   # unwritten: the message's time
     assert parse_allocation_msg(MESSAGES["allocation"][0]) == ALLOCATION
 
 
@@ -189,7 +184,7 @@ def _bad(kind, /, **fields):
 ])
 def test_each_rule_is_refused_naming_the_field_and_the_value(schema, fields, error):
     _, decode, parse, _ = MESSAGES[schema]
-    for reader in (decode, parse):
+    for reader in (decode, parse) if parse is not None else (decode,):
         with pytest.raises(ValueError, match=error):
             reader(_bad(schema, **fields))
 
@@ -198,11 +193,11 @@ def test_size_caps_apply_before_parsing():
     padding = "y" * mm.MAX_MESSAGE_CHARS
     huge = String(data='{"schema": "spectral_allocator/heartbeat", "x": "' + padding + '"}')
     with pytest.raises(ValueError, match="heartbeat: .* characters exceed the limit"):
-        mm.parse_heartbeat(huge)
+        mm.decode_heartbeat(huge)
     with pytest.raises(ValueError, match="allocation: .* exceed the limit 100"):
         decode_allocation_msg(MESSAGES["allocation"][0], max_chars=100)
     with pytest.raises(ValueError, match="progress: expected JSON text, got int"):
-        mm.parse_progress(5)
+        mm.decode_progress(5)
 
 
 DEEP = ('{"schema": "spectral_allocator/heartbeat", "version": 1, "robot": "r", "seq": 1, '
@@ -212,7 +207,7 @@ DEEP = ('{"schema": "spectral_allocator/heartbeat", "version": 1, "robot": "r", 
 @pytest.mark.parametrize("text", ["", "[1]", '{"a": NaN}', "[" * 100_000, "\ud800", DEEP])
 def test_text_that_is_not_a_document_is_refused_with_the_reason(text):
     with pytest.raises(ValueError, match="^heartbeat: "):
-        mm.parse_heartbeat(String(data=text))
+        mm.decode_heartbeat(String(data=text))
 
 
 def test_writers_refuse_what_json_cannot_carry():
@@ -238,14 +233,14 @@ def test_writers_take_numpy_scalars_as_numbers():
     np = pytest.importorskip("numpy")
     msg = mm.victim_report_msg("robot1", "robot1/1", np.int64(3), np.float64(1.5), np.float32(2.0),
                                np.float64(3.0))
-    assert mm.parse_victim_report(msg) == {"robot": "robot1", "report_id": "robot1/1", "victim_id": 3,
-                                           "x": 1.5, "y": 2.0, "time_s": 3.0}
+    assert mm.decode_victim_report(msg) == mm.VictimReport.new(robot="robot1", report_id="robot1/1",
+                                                               victim_id=3, x=1.5, y=2.0, time_s=3.0)
 
 
 def test_a_number_past_the_range_of_a_float_is_refused_naming_the_field():
     text = mm.heartbeat_msg("robot1", 1, "done").data
     document = text.replace('"seq":1', '"seq":1').replace("}", ',"extra":1}')
-    assert mm.parse_heartbeat(String(data=document))["seq"] == 1
+    assert mm.decode_heartbeat(String(data=document)).seq == 1
     huge = MESSAGES["victim_report"][0].data.replace('"x":1.0', '"x":1' + "0" * 400)
     with pytest.raises(ValueError, match="^x: 1000.* must be a finite number"):
-        mm.parse_victim_report(String(data=huge))
+        mm.decode_victim_report(String(data=huge))
