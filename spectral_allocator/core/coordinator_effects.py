@@ -2,8 +2,9 @@
 
 The core (:class:`~spectral_allocator.core.coordinator_core.CoordinatorCore`) returns a
 list of *effects*, frozen dataclasses the node turns into messages and log lines, in
-order. The robot messages reach the core as typed inputs, each built from its parsed
-message (:mod:`spectral_allocator.ros.mission_messages`) in one place here.
+order. The robot messages reach the core as typed inputs, each built from its decoded
+message (a struct of :mod:`spectral_allocator.ros.mission_messages`, which the input
+carries) in one place here.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """The coordinator's mission bookkeeping of one map, without ROS.
 
-:class:`MissionTracker` takes parsed messages (:mod:`spectral_allocator.ros.mission_messages`)
-and hands each concern to its own piece:
+:class:`MissionTracker` takes decoded messages (the structs of
+:mod:`spectral_allocator.ros.mission_messages`, read by their fields) and hands each
+concern to its own piece:
 
 * :class:`~.coverage.Coverage`: the nodes explored, the nodes given up by each robot
   and by the team (:mod:`.give_ups`); unreachable nodes are in no region of a

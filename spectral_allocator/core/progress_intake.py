@@ -1,11 +1,11 @@
 """A robot's progress message read against the mission, without ROS: what it claims.
 
-:func:`read_progress` checks a parsed progress message (:mod:`spectral_allocator.ros.mission_messages`)
-against the mission's map, the robot's last accepted message and what the robot can
-have reached (:mod:`.progress_checks`), and returns what it newly claims as a
-:class:`ProgressClaim`. It changes nothing: the tracker applies a claim, so a refused
-message changes nothing (its seq included). Refusals are typed
-(:mod:`.mission_errors`).
+:func:`read_progress` checks a decoded progress message (a ``Progress`` of
+:mod:`spectral_allocator.ros.mission_messages`) against the mission's map, the robot's
+last accepted message and what the robot can have reached (:mod:`.progress_checks`),
+and returns what it newly claims as a :class:`ProgressClaim`. It changes nothing: the
+tracker applies a claim, so a refused message changes nothing (its seq included).
+Refusals are typed (:mod:`.mission_errors`).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ message touches the mission (docs/SECURITY.md):
 2. the size: a progress longer than a team on this graph can send
    (:func:`~spectral_allocator.ros.mission_messages.progress_max_chars`), a heartbeat
    or victim report longer than its cap, is refused unparsed;
-3. the parse, and the parsed ``robot`` must be the head's;
+3. the decode (one pass: the message's struct), and its ``robot`` must be the head's;
 4. the mission's own checks (:class:`~spectral_allocator.core.mission_tracker.MissionTracker`:
    the map, the seq, physically possible progress, report ids ``ROBOT/<key>``), whose
    refusals are typed (:mod:`spectral_allocator.core.mission_errors`).
@@ -173,7 +173,7 @@ class RobotInputs:
             return False
         return True
 
-    def _parsed(self, what: str, msg: String, decode, max_chars: int):
+    def _decoded(self, what: str, msg: String, decode, max_chars: int):
         """Steps 1 to 3: the decoded message (a ``mission_messages`` struct), or None
         (refused; logged). A message that does not decode is a ``ValueError``."""
         if not self._screen(what, msg, max_chars):
@@ -189,12 +189,12 @@ class RobotInputs:
     def _take(self, what: str, msg: String, decode, max_chars: int, handle) -> None:
         """Decode ``msg`` (refusals logged) and apply what ``handle(decoded)`` says."""
         try:
-            parsed = self._parsed(what, msg, decode, max_chars)
+            decoded = self._decoded(what, msg, decode, max_chars)
         except ValueError as error:
             self.apply([refused(what, error)])
             return
-        if parsed is not None:
-            self.apply(handle(parsed))
+        if decoded is not None:
+            self.apply(handle(decoded))
 
     @timed("progress")
     def on_progress(self, msg: String, waited_s: float = 0.0) -> None:
@@ -203,21 +203,21 @@ class RobotInputs:
         if not self.core.active:
             return
         cap = self.progress_cap if self.progress_cap else MAX_MESSAGE_CHARS
-        self._take("progress", msg, decode_progress, cap, lambda parsed: self.core.robots.progress(
-            ProgressIn.of(parsed, self.now_s() - waited_s)))
+        self._take("progress", msg, decode_progress, cap, lambda progress: self.core.robots.progress(
+            ProgressIn.of(progress, self.now_s() - waited_s)))
 
     @timed("heartbeat")
     def on_heartbeat(self, msg: String, waited_s: float = 0.0) -> None:
         # Heard in every role: the arrival, not the handling, is when it was heard.
         self._take("heartbeat", msg, decode_heartbeat, HEARTBEAT_MAX_CHARS,
-                   lambda parsed: self.core.robots.heartbeat(HeartbeatIn.of(parsed, self.now_s() - waited_s)))
+                   lambda beat: self.core.robots.heartbeat(HeartbeatIn.of(beat, self.now_s() - waited_s)))
 
     @timed("victim_report")
     def on_victim_report(self, msg: String) -> None:
         if not self.core.active:
             return
         self._take("victim report", msg, decode_victim_report, VICTIM_REPORT_MAX_CHARS,
-                   lambda parsed: self.core.robots.victim_report(VictimReportIn.of(parsed)))
+                   lambda report: self.core.robots.victim_report(VictimReportIn.of(report)))
 
     def _after_batch(self) -> None:
         self.apply(self.core.after_batch())
