@@ -57,7 +57,9 @@ def test_two_and_four_robots_discover_each_other_in_both_layouts(tmp_path, domai
         # discovery then ran while the others were created, and its tail rounds to 0.000 s.
         assert 0 <= point["discovery_s"] <= point["total_s"] < 60, point
         assert point["total_s"] > 0, point
-        assert 0 < point["startup_s"] < point["total_s"]
+        # A discovery tail that rounds to 0.000 s (above) makes the two equal.
+        assert 0 < point["startup_s"] <= point["total_s"]
+        assert point["total_s"] - point["startup_s"] == pytest.approx(point["discovery_s"], abs=0.002)
         assert point["endpoints_per_node"] > len(bench_discovery.AGENT_ENDPOINTS)  # + rclpy's services
         assert point["discovery_cpu_s"] > 0 and point["steady_cpu_pct_of_one_core"] is not None
         # Each worker is a Python interpreter with rclpy: tens of MB, and participants add to it.
