@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from ppo_explorer.launch.monitor import SETTLE_S
 from ppo_explorer.launch.supervision import DEFAULT_RESPAWN_DELAY_S, DEFAULT_RESPAWN_LIMIT
 from spectral_allocator.core.graph_arguments import add_graph_arguments
 
@@ -105,6 +106,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                              "an upper estimate of the makespan, twice a spanning-tree tour per "
                              "robot plus the map's span, over the speed and --time-scale, plus "
                              "45 s of start-up; printed)")
+    parser.add_argument("--settle", type=float, default=SETTLE_S,
+                        help="seconds the coordinator has, once the world reports every reachable "
+                             f"node explored, to confirm the coverage and record every victim "
+                             f"(default {SETTLE_S:g}); also how long an idle team may leave "
+                             "reachable nodes unexplored before the mission fails")
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one derived from the pid)")
     parser.add_argument("--discovery", default=None, choices=["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"],
@@ -122,6 +128,8 @@ def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Name
         parser.error(f"--speeds: {args.speeds} must be {args.robots} numbers > 0")
     if args.victims < 0:
         parser.error(f"--victims: {args.victims} must be >= 0")
+    if not (math.isfinite(args.settle) and args.settle > 0):
+        parser.error(f"--settle: {args.settle} must be a number of seconds > 0")
     kills = []
     for spec in args.kill_agent:
         name, _, fraction = spec.partition("@")

@@ -101,15 +101,17 @@ class CompletionCheck:
     """When a mission is over, the same way for every runner (launcher, netns, load bench).
 
     Once the world says every node a robot can reach is explored, the coordinator has
-    :data:`SETTLE_S` to confirm every node explored or unreachable (:func:`settled`:
-    the nodes the agents gave up are accepted, and listed in the report) and to record
+    ``settle_s`` (default :data:`SETTLE_S`; the runners' ``--settle``) to confirm every
+    node explored or unreachable (:func:`settled`: the nodes the agents gave up are
+    accepted, and listed in the report) and to record
     every true victim by id (:func:`victim_ids`); :meth:`step` returns True (success),
     False (:attr:`reason` says why) or None (not over yet). A recorded id that is no
     true victim makes the mission fail (:meth:`verdict`), whatever else was found.
     """
 
-    def __init__(self, victims: int) -> None:
+    def __init__(self, victims: int, settle_s: float = SETTLE_S) -> None:
         self.victims = victims
+        self.settle_s = settle_s
         self.reason = ""
         self._deadline: float | None = None
         self._stuck_deadline: float | None = None
@@ -121,7 +123,7 @@ class CompletionCheck:
         if status and settled(status) and not missing:
             ok, self.reason = self.verdict(status, truth)
             return ok
-        self._deadline = self._deadline or time.monotonic() + SETTLE_S
+        self._deadline = self._deadline or time.monotonic() + self.settle_s
         if time.monotonic() <= self._deadline:
             return None
         self.reason = ("every reachable node explored, but the coordinator has coverage "
@@ -135,7 +137,7 @@ class CompletionCheck:
 
     def _stuck(self, status: dict | None, truth: dict | None) -> bool | None:
         """False once the coordinator has had every node explored or given up, and
-        every robot done or lost, for :data:`SETTLE_S` while the world still has
+        every robot done or lost, for ``settle_s`` while the world still has
         reachable nodes unexplored: nothing is left to send anyone to, so the mission
         cannot end. (Robots gave up nodes that others could reach: README, "Goals Nav2
         cannot reach".) None otherwise."""
@@ -144,7 +146,7 @@ class CompletionCheck:
         if not idle:
             self._stuck_deadline = None
             return None
-        self._stuck_deadline = self._stuck_deadline or time.monotonic() + SETTLE_S
+        self._stuck_deadline = self._stuck_deadline or time.monotonic() + self.settle_s
         if time.monotonic() <= self._stuck_deadline:
             return None
         left = (truth["nodes_total"] - truth["nodes_explored"]

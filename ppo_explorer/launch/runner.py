@@ -256,7 +256,7 @@ class MissionRunner:
         executor = SingleThreadedExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
-        completion = CompletionCheck(self.args.victims)
+        completion = CompletionCheck(self.args.victims, self.args.settle)
         reason, success = "", False
         try:
             for name, argv in hooks.first_children:

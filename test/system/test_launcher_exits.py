@@ -169,8 +169,10 @@ def test_coverage_the_coordinator_never_confirms_fails_the_mission_and_the_right
     (the world says so), the coordinator never confirms it. The agents run the pinned
     fresh policy; the launcher's stop escalates to SIGKILL for the frozen coordinator."""
     policy, digest = fresh_policy
+    # --settle 10: the coordinator is frozen, so no settle is long enough for it to confirm;
+    # the default 30 s would only make the test wait longer for the same verdict.
     argv, env = launcher(tmp_path, small_map, "--policy", str(policy), "--policy-sha256", digest,
-                         "--timeout", "240", domain=domain_id)
+                         "--timeout", "240", "--settle", "10", domain=domain_id)
     launch = Launch(argv, env)
     out = tmp_path / "out"
     frozen = None

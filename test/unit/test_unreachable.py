@@ -2,6 +2,7 @@
 unreachable nodes, the coordinator's coverage and store, the progress message, the
 world's blocked nodes and the launcher's choice of them."""
 
+import argparse
 import math
 
 import numpy as np
@@ -362,6 +363,33 @@ def test_a_mission_whose_robots_gave_up_reachable_nodes_fails_after_the_settle_t
     assert "(4 given up)" in check.reason
     unsettled = dict(status, nodes_unreachable=3)             # a node still to explore
     assert check.step(unsettled, truth) is None and check.step(status, truth) is None
+
+
+def test_the_settle_time_is_the_runners_option(monkeypatch):
+    """``--settle``: a coordinator that never confirms fails the mission after that many
+    seconds, not after the default; a settle that is no positive number is a usage error."""
+    import ppo_explorer.launch.monitor as monitor
+    from ppo_explorer.launch.arguments import add_mission_arguments, check_mission_arguments
+
+    clock = [1000.0]
+    monkeypatch.setattr(monitor.time, "monotonic", lambda: clock[0])
+    status = {"coverage": 0.5, "nodes_total": 10, "nodes_explored": 5, "nodes_unreachable": 0,
+              "victims_found": 0, "robots": {"robot1": {"state": "exploring"}}}
+    truth = {"complete": True, "nodes_total": 10, "nodes_explored": 10, "victims": []}
+    check = CompletionCheck(0, settle_s=5.0)
+    assert check.step(status, truth) is None
+    clock[0] += 4.0
+    assert check.step(status, truth) is None
+    clock[0] += 2.0
+    assert check.step(status, truth) is False
+    assert check.reason.startswith("every reachable node explored, but the coordinator has coverage 50.0 %")
+
+    parser = add_mission_arguments(argparse.ArgumentParser())
+    assert check_mission_arguments(parser, parser.parse_args(["--settle", "2.5"])).settle == 2.5
+    assert parser.parse_args([]).settle == monitor.SETTLE_S
+    for bad in ("0", "-1", "nan"):
+        with pytest.raises(SystemExit):
+            check_mission_arguments(parser, parser.parse_args(["--settle", bad]))
 
 
 def test_a_tracker_refuses_unreachable_nodes_not_in_the_map(graph):
