@@ -23,10 +23,12 @@ lint: venv
 	$(PY) -m ppo_explorer.reference --check
 
 # Lint and tests both run, so one run reports every failure; either failing fails.
-# The suite runs on TEST_WORKERS processes (pytest-xdist; "auto": one per core): the
-# process tests in one group on one worker, the in-process tests on all (test/conftest.py).
+# The suite runs on TEST_WORKERS processes (pytest-xdist): the process tests in one group
+# on one worker, the in-process tests on all (test/conftest.py). One worker more than the
+# cores: the missions' processes spend much of their time waiting, and on 2 cores a third
+# worker takes the suite from about 9 to under 8 minutes. TEST_WORKERS=0: one process.
 # The slowest tests' durations end the report.
-TEST_WORKERS ?= auto
+TEST_WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
 PYTEST_PARALLEL := -n $(TEST_WORKERS) --dist loadgroup --durations=25
 
 test: venv
