@@ -93,9 +93,9 @@ from spectral_allocator.nodes.coordinator_parameters import (
 )
 from spectral_allocator.nodes.coordinator_peers import PeerListener
 from spectral_allocator.nodes.coordinator_views import Views
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import declare
-from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MISSION_STATUS_QOS
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
@@ -232,15 +232,16 @@ class Coordinator(LifecycleNode):
         self._maps = outputs.maps = MapJobs(self, core, outputs.apply)
         core.map_busy = self._maps.busy
         outputs.views = Views(self, core, topic, float(self.get_parameter("coverage_period").value))
-        self.create_subscription(OccupancyGrid, topic("map_topic"), self._maps.on_map, MAP_QOS)
-        self.create_subscription(String, topic("map_graph_topic"), self._maps.on_map, MAP_QOS)
+        self.create_subscription(OccupancyGrid, topic("map_topic"), self._maps.on_map, topics.MAP.profile)
+        self.create_subscription(String, topic("map_graph_topic"), self._maps.on_map,
+                                 topics.MAP_GRAPH.profile)
         self._inputs = outputs.inputs = RobotInputs(self, core, allowed=allowed, apply=outputs.apply,
                                                     now_s=self.now_s, refusals=refusals)
         self._inputs.subscribe(topic, len(core.settings.robots))
         heartbeat_timeout = core.config.heartbeat_timeout
         self.create_timer(min(0.5, heartbeat_timeout / 4), self._check_liveness)
-        PeerListener(self, core, topic("allocation_topic"), topic("status_topic"), ALLOCATION_QOS,
-                     MISSION_STATUS_QOS)
+        PeerListener(self, core, topic("allocation_topic"), topic("status_topic"),
+                     topics.ALLOCATION.profile, topics.MISSION_STATUS.profile)
         self.create_timer(0.1, lambda: outputs.apply(core.tick_role()))
         self.create_service(Trigger, "~/new_mission", self._on_new_mission)
         self.get_logger().info(

@@ -35,6 +35,7 @@ import time
 from std_msgs.msg import String
 
 from spectral_allocator.core.coordinator_effects import HeartbeatIn, ProgressIn, VictimReportIn, clip, refused
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.batched import (
     AGENT_HEARTBEAT_HZ,
     AGENT_PROGRESS_HZ,
@@ -51,7 +52,6 @@ from spectral_allocator.ros.mission_messages import (
     decode_victim_report,
     head_robot,
 )
-from spectral_allocator.ros.qos import HEARTBEAT_QOS, REPORT_QOS, STATUS_QOS
 
 #: Refusals of messages are logged at most this often per kind and robot name (wall s),
 #: with a count of what was refused meanwhile.
@@ -142,10 +142,11 @@ class RobotInputs:
         batched = BatchedSubscriptions(self._node, BATCH_PERIOD_S, after=self._after_batch)
         # Heartbeats first in each turn: liveness must not wait behind a reallocation.
         batched.subscribe(String, topic("heartbeat_topic"), self.on_heartbeat,
-                          batch_depth(HEARTBEAT_QOS, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
+                          batch_depth(topics.HEARTBEAT.profile, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
         batched.subscribe(String, topic("progress_topic"), self.on_progress,
-                          batch_depth(STATUS_QOS, AGENT_PROGRESS_HZ * robots), with_wait=True)
-        self._node.create_subscription(String, topic("reports_topic"), self.on_victim_report, REPORT_QOS)
+                          batch_depth(topics.PROGRESS.profile, AGENT_PROGRESS_HZ * robots), with_wait=True)
+        self._node.create_subscription(String, topic("reports_topic"), self.on_victim_report,
+                                       topics.VICTIM_REPORTS.profile)
 
     def _admitted(self, what: str, robot) -> bool:
         """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""

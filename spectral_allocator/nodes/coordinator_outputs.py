@@ -24,6 +24,7 @@ from spectral_allocator.core.coordinator_effects import (
     ReleaseHeld,
     TimedLog,
 )
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.conversions import allocation_msg, victim_markers
 from spectral_allocator.ros.diagnostics import (
     DIAGNOSTICS_PERIOD_S,
@@ -33,13 +34,6 @@ from spectral_allocator.ros.diagnostics import (
     waiting_status,
 )
 from spectral_allocator.ros.mission_messages import progress_max_chars, to_msg, victim_ack_msg
-from spectral_allocator.ros.qos import (
-    ALLOCATION_QOS,
-    DIAGNOSTICS_QOS,
-    MARKER_QOS,
-    MISSION_STATUS_QOS,
-    REPORT_QOS,
-)
 
 
 def log_to(logger, level: str, text: str) -> None:
@@ -66,12 +60,15 @@ class Outputs:
         self.node, self.core, self.refusals = node, core, refusals
         self.views = self.maps = self.inputs = None
         self._logger = node.get_logger()
-        self._allocation_pub = node.create_publisher(String, topic("allocation_topic"), ALLOCATION_QOS)
-        self._ack_pub = node.create_publisher(String, topic("acks_topic"), REPORT_QOS)
-        self._status_pub = node.create_publisher(String, topic("status_topic"), MISSION_STATUS_QOS)
+        self._allocation_pub = node.create_publisher(String, topic("allocation_topic"),
+                                                     topics.ALLOCATION.profile)
+        self._ack_pub = node.create_publisher(String, topic("acks_topic"), topics.VICTIM_ACKS.profile)
+        self._status_pub = node.create_publisher(String, topic("status_topic"),
+                                                 topics.MISSION_STATUS.profile)
         self._victim_marker_pub = node.create_publisher(
-            MarkerArray, topic("victim_markers_topic"), MARKER_QOS)
-        self._diagnostics_pub = node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+            MarkerArray, topic("victim_markers_topic"), topics.VICTIM_MARKERS.profile)
+        self._diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.absolute,
+                                                      topics.DIAGNOSTICS.profile)
         self._cap_graph = None
         node.create_timer(status_period_s, self.publish_status)
         node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)

@@ -21,6 +21,7 @@ from spectral_allocator.core.graph import (
     UNKNOWN_AS_CHOICES,
 )
 from spectral_allocator.core.occupancy_graph import GraphRecipe, OccupancyThresholds
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.graph_parameters import (
     GRAPH_PARAMETERS,
     GRAPH_RANGES,
@@ -111,19 +112,23 @@ MISSION_PARAMETERS = (
 
 #: Topic names are read once at start-up (read-only parameters).
 TOPIC_PARAMETERS = (
-    ("map_topic", "map", "nav_msgs/OccupancyGrid to allocate"),
-    ("map_graph_topic", "map_graph", "std_msgs/String JSON map graph to allocate"),
-    ("allocation_topic", "allocation", "std_msgs/String JSON allocation (published, latched)"),
-    ("markers_topic", "allocation_markers", "visualization_msgs/MarkerArray (published, latched)"),
-    ("progress_topic", "progress", "std_msgs/String JSON agent progress (subscribed)"),
-    ("heartbeat_topic", "heartbeat", "std_msgs/String JSON agent heartbeats (subscribed)"),
-    ("reports_topic", "victim_reports", "std_msgs/String JSON victim reports (subscribed)"),
-    ("acks_topic", "victim_acks", "std_msgs/String JSON acknowledgements (published)"),
-    ("status_topic", "mission_status", "std_msgs/String JSON mission status (published, latched)"),
-    ("victim_markers_topic", "victim_markers", "visualization_msgs/MarkerArray victims (published)"),
-    ("coverage_topic", "coverage", "std_msgs/String JSON team coverage digest (published, latched)"),
-    ("region_grid_topic", "allocation_grid", "nav_msgs/OccupancyGrid regions overlay (published, latched)"),
-    ("coverage_grid_topic", "coverage_grid", "nav_msgs/OccupancyGrid coverage overlay (published, latched)"),
+    ("map_topic", topics.MAP.name, "nav_msgs/OccupancyGrid to allocate"),
+    ("map_graph_topic", topics.MAP_GRAPH.name, "std_msgs/String JSON map graph to allocate"),
+    ("allocation_topic", topics.ALLOCATION.name, "std_msgs/String JSON allocation (published, latched)"),
+    ("markers_topic", topics.ALLOCATION_MARKERS.name, "visualization_msgs/MarkerArray (published, latched)"),
+    ("progress_topic", topics.PROGRESS.name, "std_msgs/String JSON agent progress (subscribed)"),
+    ("heartbeat_topic", topics.HEARTBEAT.name, "std_msgs/String JSON agent heartbeats (subscribed)"),
+    ("reports_topic", topics.VICTIM_REPORTS.name, "std_msgs/String JSON victim reports (subscribed)"),
+    ("acks_topic", topics.VICTIM_ACKS.name, "std_msgs/String JSON acknowledgements (published)"),
+    ("status_topic", topics.MISSION_STATUS.name, "std_msgs/String JSON mission status (published, latched)"),
+    ("victim_markers_topic", topics.VICTIM_MARKERS.name,
+     "visualization_msgs/MarkerArray victims (published)"),
+    ("coverage_topic", topics.COVERAGE.name,
+     "std_msgs/String JSON team coverage digest (published, latched)"),
+    ("region_grid_topic", topics.ALLOCATION_GRID.name,
+     "nav_msgs/OccupancyGrid regions overlay (published, latched)"),
+    ("coverage_grid_topic", topics.COVERAGE_GRID.name,
+     "nav_msgs/OccupancyGrid coverage overlay (published, latched)"),
 )
 
 #: The range of every numeric parameter above: rclpy refuses a value outside it (at

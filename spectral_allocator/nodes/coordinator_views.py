@@ -31,9 +31,9 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.progress_stream import encode_nodes
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.conversions import coverage_grid_msg, region_grid_msg, region_markers
 from spectral_allocator.ros.mission_messages import coverage_msg
-from spectral_allocator.ros.qos import COVERAGE_QOS, MARKER_QOS, OVERLAY_QOS
 
 #: Wall seconds between a new allocation and its markers and region grid at least, and
 #: between two publications of them at least (reallocations in between are coalesced:
@@ -57,11 +57,13 @@ class Views:
 
     def __init__(self, node, core, topic, coverage_period_s: float):
         self.core = core
-        self._marker_pub = node.create_publisher(MarkerArray, topic("markers_topic"), MARKER_QOS)
-        self._coverage_pub = node.create_publisher(String, topic("coverage_topic"), COVERAGE_QOS)
-        self._region_grid_pub = node.create_publisher(OccupancyGrid, topic("region_grid_topic"), OVERLAY_QOS)
+        self._marker_pub = node.create_publisher(MarkerArray, topic("markers_topic"),
+                                                 topics.ALLOCATION_MARKERS.profile)
+        self._coverage_pub = node.create_publisher(String, topic("coverage_topic"), topics.COVERAGE.profile)
+        self._region_grid_pub = node.create_publisher(OccupancyGrid, topic("region_grid_topic"),
+                                                      topics.ALLOCATION_GRID.profile)
         self._coverage_grid_pub = node.create_publisher(
-            OccupancyGrid, topic("coverage_grid_topic"), OVERLAY_QOS)
+            OccupancyGrid, topic("coverage_grid_topic"), topics.COVERAGE_GRID.profile)
         self._coverage_seq = 0
         self._due: tuple | None = None       # (graph, labels, robots, markers or None)
         self._at = -math.inf                  # monotonic s of the last publication
