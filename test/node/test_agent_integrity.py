@@ -1,4 +1,4 @@
-"""The agent against stray and forged messages (issue 12, parts 2 and 3), real nodes in process.
+"""The agent against stray and forged messages, real nodes in process.
 
 Each negative check waits for positive evidence that the message arrived and was
 handled (the agent's refusal count, or its log line) before it asserts that nothing

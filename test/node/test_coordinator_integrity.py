@@ -1,4 +1,4 @@
-"""Issue 12, coordinator side, in-process over DDS: stray and forged robot messages, storms,
+"""The coordinator, in process over DDS: stray and forged robot messages, storms,
 an updated map mid-mission, one coordinator at a time, a store that never destroys a record."""
 
 import sqlite3
@@ -82,7 +82,7 @@ def test_a_large_progress_from_an_unlisted_robot_is_refused_before_it_is_parsed(
 
 
 def test_a_flood_of_big_progress_from_an_unlisted_name_loses_no_live_robot(ros):
-    """The reproduction of issue 12: several seconds of multi-megabyte progress from a name
+    """The reproduction of a reported attack: several seconds of multi-megabyte progress from a name
     off the allow-list while robot1 and robot2 heartbeat: both stay alive (none lost, no
     new epoch) because the flood is refused unparsed (before, each took 0.19 s to parse and
     live robots were marked lost)."""

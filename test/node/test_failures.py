@@ -1,4 +1,4 @@
-"""Robot failure (issue 6, item 1): heartbeat loss, reallocation of the lost region, re-admission.
+"""Robot failure: heartbeat loss, reallocation of the lost region, re-admission.
 
 Pure tracker tests, then the whole mission as processes with one agent killed (kill -9)
 mid-mission: the coordinator must mark it lost, hand its nodes to the others, and the

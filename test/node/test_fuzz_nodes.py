@@ -1,4 +1,4 @@
-"""Garbage through real topics (issue 6, item 3): the nodes log it, stay up, keep their state.
+"""Garbage through real topics: the nodes log it, stay up, keep their state.
 
 The coordinator, an agent and the world each get a stream of bad messages on every
 topic they subscribe (OccupancyGrids with wrong sizes, NaN or huge dimensions, JSON

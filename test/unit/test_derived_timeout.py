@@ -1,4 +1,4 @@
-"""The launcher's default ``--timeout`` (issue 11 item 7): derived from the map, above what
+"""The launcher's default ``--timeout``: derived from the map, above what
 a healthy mission takes, and growing with the building."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Files a command reads and writes (issue 12, part 6): 16-bit map images at full depth,
+"""Files a command reads and writes: 16-bit map images at full depth,
 inputs that are not regular files, output folders checked before the work, YAML numbers
 without a dot, one text rule for every map loader; the allocator on a star graph."""
 

@@ -1,4 +1,4 @@
-"""Property-based tests of every inbound map and file (issue 6, item 3: bad input).
+"""Property-based tests of every inbound map and file (bad input).
 
 OccupancyGrid messages with wrong sizes, NaN or huge dimensions; JSON graphs that are
 malformed, deeply nested, huge, with duplicate or missing ids; map_server YAML + image

@@ -1,4 +1,4 @@
-"""Property-based tests of every inbound mission message (issue 6, item 3: bad input).
+"""Property-based tests of every inbound mission message (bad input).
 
 Each parser gets garbage text, valid documents with fields deleted, replaced by any
 JSON value or added, and documents nested deeply; it must return a document or raise

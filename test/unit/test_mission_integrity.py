@@ -1,4 +1,4 @@
-"""Issue 12, coordinator side, without ROS: forged and impossible progress, stalls, victim
+"""The coordinator's bookkeeping, without ROS: forged and impossible progress, stalls, victim
 positions from agreeing reports, the map acceptance rule, a changed map keeping the
 mission, and a store that never destroys a record."""
 
@@ -17,7 +17,7 @@ from spectral_allocator.core.mission_store import STORE_FILE, MissionStore
 from spectral_allocator.core.mission_tracker import MissionTracker
 from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg, to_msg, victim_report_msg
 
-# The names issue 12 adds are imported in the tests that use them, so that each test
+# The names of these checks are imported in the tests that use them, so that each test
 # fails on its own against the code before it.
 
 

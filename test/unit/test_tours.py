@@ -1,4 +1,4 @@
-"""Coverage tours in the engine (issue 14): planned per region, always a candidate,
+"""Coverage tours in the engine: planned per region, always a candidate,
 followed exactly like the offline planner's routes, re-planned on a new region."""
 
 import numpy as np

@@ -64,7 +64,7 @@ def test_generated_world_maps_stay_connected_at_the_mission_cell_size(spec):
 
 
 def test_a_victim_is_seen_again_by_another_robot_and_goals_run_on_after_completion():
-    """What a lost robot found or explored can be confirmed by the others (issue 6)."""
+    """What a lost robot found or explored can be confirmed by the others."""
     line = graph_from_edges([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], [0, 1, 2, 3], [1, 2, 3, 4])
     sim = WorldSim(line, ["a", "b"], [0, 4], [1.0, 1.0], [[2.0, 0.0]], 0.5)
     sim.advance(0.0)
