@@ -160,7 +160,8 @@ class Harness:
         self.pubs = {"map": self._publisher(node, OccupancyGrid, topics.MAP),
                      "progress": self._publisher(node, String, topics.PROGRESS),
                      "heartbeat": self._publisher(node, String, topics.HEARTBEAT)}
-        self.state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {}}
+        self.state = {"status": None, "lost_seen": {}, "handling": {}, "done_sent": {}, "triggers": {},
+                      "reasons": {}}
         node.create_subscription(String, topics.ALLOCATION.absolute, self._on_allocation,
                                  topics.ALLOCATION.profile)
         node.create_subscription(String, topics.COVERAGE.absolute, self._on_coverage,
@@ -186,9 +187,10 @@ class Harness:
         # count that planning as the coordinator's latency.
         self.monitor.allocation_at.setdefault(int(document["epoch"]), arrived)
         self.fleet.on_allocation(document)
-        trigger = (document.get("quality") or {}).get("reallocation", {}).get("trigger")
-        if trigger:
-            self.state["triggers"].setdefault(int(document["epoch"]), trigger.split(","))
+        reallocation = (document.get("quality") or {}).get("reallocation", {})
+        if reallocation.get("trigger"):
+            self.state["triggers"].setdefault(int(document["epoch"]), reallocation["trigger"].split(","))
+            self.state["reasons"].setdefault(int(document["epoch"]), reallocation.get("reason"))
 
     def _on_diagnostics(self, array) -> None:
         if self.monitor.counting:
@@ -376,11 +378,14 @@ def _summary(monitor, state, fleet, window, cpu0, cpu1, rss_mb, silent_at, robot
         entry = {"epoch": epoch, "trigger": "done",
                  "latency_s": round(arrived - min(done), 3) if done else None}
         killed = fleet.robots[1].name if silent_at is not None and len(fleet.robots) > 1 else None
-        if killed and killed in state["lost_seen"] and arrived >= state["lost_seen"][killed] and not any(
-                e.get("trigger") == "lost" for e in latencies):
+        # The document says why it was made: the allocation and the status that shows the
+        # robot lost travel on two topics, and either may arrive first.
+        if killed and state["reasons"].get(epoch) == "lost" and killed in served:
             timeout_at = state.get("last_heartbeat", silent_at) + HEARTBEAT_TIMEOUT_S
+            seen = state["lost_seen"].get(killed)
             entry = {"epoch": epoch, "trigger": "lost", "latency_s": round(arrived - timeout_at, 3),
-                     "after_lost_status_s": round(arrived - state["lost_seen"][killed], 3)}
+                     # 0 when the allocation arrived before the status.
+                     "after_lost_status_s": None if seen is None else round(max(0.0, arrived - seen), 3)}
         latencies.append(entry)
     per_tenth = [round(float(b / s / robots / 1e3), 3) if s > 0.5 else None for b, s, _ in monitor.tenths]
     message_bytes = [round(float(b / m)) if m else None for b, _, m in monitor.tenths]
