@@ -40,8 +40,9 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of starts, victims and allocation")
     parser.add_argument("--out", default="out/mission", help="output directory")
     parser.add_argument("--policy", default=None,
-                        help="agents' policy file, or 'greedy' (default: the shipped policy, "
-                             "greedy if none is shipped yet)")
+                        help="agents' policy file, or 'greedy' (nearest unexplored node) or "
+                             "'planner' (each region's coverage tour); default: the shipped "
+                             "policy, ppo_explorer/policies/explorer.pt")
     parser.add_argument("--policy-sha256", default="",
                         help="agents refuse a policy file whose SHA-256 is not this (hex)")
     parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE,
