@@ -1,0 +1,145 @@
+"""Regions of a growing map that balance frontier work, and stay where they were (pure).
+
+On a partly known map the work left is not the known nodes but what lies behind the
+frontier (:mod:`spectral_allocator.core.frontiers`). :func:`allocate_frontier_work`
+partitions the graph of the known free space with the spectral allocator
+(:func:`~spectral_allocator.core.allocation.allocate`: connected regions) on node
+weights that count each frontier node's gain and give the rest of the known space a
+small weight, so that each robot gets a fair share of what is left to discover and a
+compact region around it.
+
+The map grows every second; regions that were redrawn from nothing each time would
+send robots back and forth. So the new regions are matched to the robots by what each
+robot held before (the previous regions, carried to the new graph by position): the
+assignment maximises the nodes that keep their robot, and robots with nothing before
+(the first allocation) are matched by travel, as :func:`match_to_starts
+<spectral_allocator.core.matching.match_to_starts>` does. :class:`FrontierAllocation`
+reports how many nodes changed hands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from spectral_allocator.core.allocation import Robot, allocate
+from spectral_allocator.core.frontiers import FrontierMarks
+from spectral_allocator.core.graph import MapGraph
+from spectral_allocator.core.matching import assign, match_to_starts
+
+#: Weight of a known node without a frontier, relative to a frontier node of mean gain.
+KNOWN_NODE_WEIGHT = 0.05
+#: Relative deviation of a region's frontier work from its share that is accepted.
+FRONTIER_TOLERANCE = 0.15
+
+
+@dataclass(frozen=True)
+class PreviousRegions:
+    """The regions in force, as places: node positions (m) and each one's robot index."""
+
+    positions: np.ndarray
+    labels: np.ndarray
+
+    @classmethod
+    def of(cls, graph: MapGraph, labels) -> PreviousRegions:
+        labels = np.asarray(labels, dtype=np.int64)
+        keep = labels >= 0
+        return cls(np.asarray(graph.positions)[keep].copy(), labels[keep].copy())
+
+
+@dataclass(frozen=True)
+class FrontierAllocation:
+    """Robot index per node of the graph (``labels``), and how much changed.
+
+    ``changed``: nodes within one cell of a node of the previous regions whose robot is
+    not the one that held that place; ``compared``: how many such nodes there were.
+    """
+
+    labels: np.ndarray
+    changed: int
+    compared: int
+
+
+def frontier_weights(marks: FrontierMarks, *, known_weight: float = KNOWN_NODE_WEIGHT) -> np.ndarray:
+    """Node weights: each frontier node's gain over the mean gain; ``known_weight`` elsewhere."""
+    weights = np.full(marks.nodes.shape, float(known_weight))
+    if marks.count:
+        gain = marks.gain[marks.nodes]
+        mean = float(gain.mean())
+        weights[marks.nodes] = 1.0 if mean <= 0 else np.maximum(gain / mean, known_weight)
+    return weights
+
+
+def allocate_frontier_work(graph: MapGraph, marks: FrontierMarks, robot_nodes, *,
+                           previous: PreviousRegions | None = None, seed: int = 0,
+                           tolerance: float = FRONTIER_TOLERANCE,
+                           refine_budget_s: float | None = 0.2) -> FrontierAllocation:
+    """One connected region per robot of ``graph`` (module docstring).
+
+    ``robot_nodes``: each robot's current node (robot index order). Each connected part
+    of the known graph is shared among the robots standing in it; a part without a robot
+    (seen through a gap, not yet reachable over known space) is nobody's (-1) until the
+    map joins it to the rest.
+    """
+    robot_nodes = np.asarray(robot_nodes, dtype=np.int64)
+    if robot_nodes.size == 0:
+        raise ValueError("robot_nodes: no robot")
+    weights = frontier_weights(marks)
+    held, near = _previous_owner(graph, previous)
+    labels = np.full(graph.num_nodes, -1, dtype=np.int64)
+    _, component = graph.components()
+    for part in np.unique(component[robot_nodes]):
+        members = np.flatnonzero(component[robot_nodes] == part)
+        nodes = np.flatnonzero(component == part)
+        local = _part_regions(graph, nodes, weights[nodes], robot_nodes[members], seed, tolerance,
+                              refine_budget_s)
+        labels[nodes] = members[_match(local, held[nodes], near[nodes], members)]
+    compared = near & (labels >= 0)
+    changed = int(np.count_nonzero(labels[compared] != held[compared]))
+    return FrontierAllocation(labels, changed, int(np.count_nonzero(compared)))
+
+
+def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_budget_s) -> np.ndarray:
+    """Local region (0..m-1, matched to the m robots by travel) of each node of one
+    connected part of the known graph, the ``m`` robots standing in it sharing it."""
+    m = robot_nodes.size
+    if m == 1:
+        return np.zeros(nodes.size, dtype=np.int64)
+    local_starts = np.searchsorted(nodes, robot_nodes)
+    part = dataclasses.replace(graph.subgraph(nodes), node_weights=weights)
+    if nodes.size <= m:
+        # Fewer places than robots: each node to a robot, the rest share.
+        return np.arange(nodes.size, dtype=np.int64) % m
+    robots = [Robot(f"r{i}", start=tuple(graph.positions[node])) for i, node in enumerate(robot_nodes)]
+    result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s)
+    return match_to_starts(part, np.asarray(result.labels, dtype=np.int64), local_starts)
+
+
+def _match(local, held, near, members) -> np.ndarray:
+    """Local region -> local robot: where previous regions are known, the assignment that
+    keeps the most nodes with the robot that held them; else as matched by travel."""
+    m = members.size
+    compared = near & np.isin(held, members)
+    if m == 1 or not compared.any():
+        return local
+    robot_index = np.searchsorted(members, held[compared])
+    overlap = np.zeros((m, m))
+    np.add.at(overlap, (robot_index, local[compared]), 1.0)
+    # Ties (no overlap at all) keep the travel matching: a tiny bonus on the diagonal.
+    robot_of_region = assign(-(overlap + 1e-6 * np.eye(m)))
+    return robot_of_region[local]
+
+
+def _previous_owner(graph: MapGraph, previous: PreviousRegions | None) -> tuple[np.ndarray, np.ndarray]:
+    """Robot that held each node's place before, and whether a previous node lies within
+    one graph cell of it (all False without previous regions)."""
+    n = graph.num_nodes
+    if previous is None or previous.labels.size == 0:
+        return np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool)
+    distance, index = cKDTree(previous.positions).query(graph.positions)
+    cell = graph.layout.cell_size if graph.layout is not None else np.inf
+    near = distance <= cell + 1e-9
+    return previous.labels[index].astype(np.int64), near
