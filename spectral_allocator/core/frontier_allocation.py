@@ -114,7 +114,8 @@ def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_bu
         # Fewer places than robots: each node to a robot, the rest share.
         return np.arange(nodes.size, dtype=np.int64) % m
     robots = [Robot(f"r{i}", start=tuple(graph.positions[node])) for i, node in enumerate(robot_nodes)]
-    result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s)
+    result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s,
+                      start_in_region=True)
     return match_to_starts(part, np.asarray(result.labels, dtype=np.int64), local_starts)
 
 

@@ -1,0 +1,89 @@
+"""Regions of a growing map: frontier work balanced, connected, and kept where they were."""
+
+import numpy as np
+from scipy.sparse import csgraph
+
+from ppo_explorer.core.range_sensor import RangeSensor, TeamMap
+from spectral_allocator.core.frontier_allocation import (
+    PreviousRegions,
+    allocate_frontier_work,
+    frontier_weights,
+)
+from spectral_allocator.core.frontiers import frontier_marks, node_cells
+from spectral_allocator.core.occupancy_graph import GraphRecipe
+from spectral_allocator.core.office_plans import office_plan
+
+RECIPE = GraphRecipe(cell_size=1.0)
+
+
+def seen_office(seed, looks):
+    """A generated office and the team map after ``looks`` scans from every third node
+    of a breadth-first walk of the true graph (a team that has seen one connected area)."""
+    plan = office_plan(36, 24, seed=seed)
+    truth, _ = RECIPE.build(plan.grid, resolution=plan.resolution, origin=plan.origin)
+    team = TeamMap(plan.grid, truth.layout.cell_nodes >= 0)
+    sensor = RangeSensor(plan.grid, plan.resolution, 4.0)
+    rows, cols = node_cells(truth)
+    walk = csgraph.breadth_first_order(truth.adjacency, 0, directed=False, return_predecessors=False)
+    for i in walk[:3 * looks:3]:
+        team.add(sensor.observe(rows[i], cols[i]))
+    return plan, team
+
+
+def known_graph(plan, team):
+    grid = team.grid()
+    graph, _ = RECIPE.build(grid, resolution=plan.resolution, origin=plan.origin)
+    return graph, frontier_marks(graph, grid)
+
+
+def spread_nodes(graph, k):
+    _, component = graph.components()
+    largest = np.flatnonzero(component == np.argmax(np.bincount(component)))
+    return largest[np.linspace(0, largest.size - 1, k).astype(int)]
+
+
+def test_each_robot_gets_a_connected_region_with_a_share_of_the_frontier_work():
+    plan, team = seen_office(3, 40)
+    graph, marks = known_graph(plan, team)
+    robots = spread_nodes(graph, 4)
+    result = allocate_frontier_work(graph, marks, robots)
+    labels = result.labels
+    assert np.all(labels[robots] == np.arange(4))          # each robot stands in its region
+    weights = frontier_weights(marks)
+    _, component = graph.components()
+    team_part = np.isin(component, component[robots])
+    assert np.all(labels[team_part] >= 0) and np.all(labels[~team_part] == -1)
+    work = np.bincount(labels[labels >= 0], weights=weights[labels >= 0], minlength=4)
+    assert work.min() > 0.5 * work.mean()
+    for r in range(4):
+        nodes = np.flatnonzero(labels == r)
+        sub = graph.adjacency[nodes][:, nodes]
+        assert csgraph.connected_components(sub, directed=False)[0] == 1
+
+
+def test_when_the_map_grows_a_little_most_places_keep_their_robot():
+    plan, before = seen_office(5, 30)
+    graph, marks = known_graph(plan, before)
+    robots = spread_nodes(graph, 4)
+    first = allocate_frontier_work(graph, marks, robots)
+    _, after = seen_office(5, 33)
+    grown, grown_marks = known_graph(plan, after)
+    places = graph.positions[robots]
+    now = np.array([grown.nearest_node(*p) for p in places])
+    kept = allocate_frontier_work(grown, grown_marks, now, previous=PreviousRegions.of(graph, first.labels))
+    assert kept.compared > 0.8 * graph.num_nodes
+    assert kept.changed < 0.25 * kept.compared
+    # The robots' order is the regions' order: reversed robots keep the places they held.
+    swapped = allocate_frontier_work(grown, grown_marks, now[::-1],
+                                     previous=PreviousRegions.of(graph, first.labels))
+    assert swapped.changed < 0.25 * swapped.compared
+
+
+def test_a_part_no_robot_stands_in_is_nobodys():
+    plan, team = seen_office(7, 40)
+    graph, marks = known_graph(plan, team)
+    count, component = graph.components()
+    robots = np.flatnonzero(component == component[0])[:2]
+    labels = allocate_frontier_work(graph, marks, robots).labels
+    assert np.all(labels[component != component[0]] == -1)
+    assert set(labels[component == component[0]]) == {0, 1}
