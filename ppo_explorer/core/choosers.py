@@ -2,8 +2,10 @@
 
 A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), ``"planner"``
 (:class:`~ppo_explorer.core.baselines.TourFollower`: the online planner, each robot
-following its coverage tour), the path of an exported policy file, or empty for the
-policy shipped with the package. torch is imported only when a file is loaded, so
+following its coverage tour), ``"frontier"``
+(:class:`~ppo_explorer.core.growing_maps.FrontierChooser`: on a growing map, the
+frontier node of the best gain per cost), the path of an exported policy file, or
+empty for the policy shipped with the package. torch is imported only when a file is loaded, so
 that greedy and planner agents start without it.
 """
 
@@ -16,6 +18,7 @@ from pathlib import Path
 
 from ppo_explorer.core.baselines import TourFollower, greedy
 from ppo_explorer.core.engine import ExplorationEngine
+from ppo_explorer.core.growing_maps import FrontierChooser
 from spectral_allocator.core.files import sha256_of_file
 
 #: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
@@ -32,8 +35,10 @@ def default_policy_path() -> Path:
 GREEDY = "greedy"
 #: Policy spec of the online planner (:class:`~ppo_explorer.core.baselines.TourFollower`).
 PLANNER = "planner"
+#: Policy spec of the frontier rule (:class:`~ppo_explorer.core.growing_maps.FrontierChooser`).
+FRONTIER = "frontier"
 #: The specs that name a built-in method, not a file.
-BUILT_IN = (GREEDY, PLANNER)
+BUILT_IN = (GREEDY, PLANNER, FRONTIER)
 
 
 def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False) -> str:
@@ -104,6 +109,8 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         _refuse_pin_on_greedy(pin, spec)
         if spec == PLANNER:
             return TourFollower(), "planner (each robot follows its coverage tour)"
+        if spec == FRONTIER:
+            return FrontierChooser(), "frontier (best gain per cost among the region's frontier nodes)"
         return greedy, "greedy (nearest unexplored node)"
     # torch only for a policy file: greedy agents start without it (about 1.3 s and
     # 150 MB less each, which counts with a dozen agents on a small computer).

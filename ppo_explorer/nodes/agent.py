@@ -63,6 +63,7 @@ from ppo_explorer.core.allocation_gate import AllocationGate
 from ppo_explorer.core.brain import AgentBrain, VictimOutbox
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
+from ppo_explorer.core.growing_maps import MapHistory, switch_map
 from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
@@ -71,6 +72,7 @@ from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, P
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     decode_allocation_msg,
+    occupancy_from_msg,
     parse_pose_stamped,
     parse_pose_with_covariance_stamped,
     path_msg,
@@ -127,7 +129,8 @@ POSE_TYPES = {"pose_stamped": (PoseStamped, parse_pose_stamped),
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
                         "'greedy' = nearest unexplored node, 'planner' = follow the region's "
-                        "coverage tour (no policy file)"),
+                        "coverage tour, 'frontier' = the region's frontier node of best gain per "
+                        "cost (no policy file)"),
     ("policy_sha256", "", "hex SHA-256 the policy file must have; '' = no pin"),
     ("speed", 0.5, "robot speed in m/s (the local model's features)"),
     ("goal_tolerance", 0.25, "a goal is reached within this distance (m)"),
@@ -151,6 +154,10 @@ PARAMETERS = (
                                   "is taken only after this long without word from it (wall s)"),
     ("max_peer_speed", 0.0, "the fastest a teammate moves (m/s): its progress claiming nodes farther "
                             f"is refused; 0 = {PEER_SPEED_FACTOR:g} x speed"),
+    ("unknown_map", False, "the building is not known beforehand: /map is the team map growing as "
+                           "the robots see (-1 unknown); the agent keeps the last maps and works on "
+                           "its allocation's, its candidates that map's frontier nodes (needs "
+                           "cell_size > 0)"),
     ("peer_source", "progress", "where the teammates' explored nodes and positions come from: "
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
@@ -398,6 +405,63 @@ class TeamReports:
             self._report_pub.publish(victim_report_msg(**report))
 
 
+class GrowingMapInput:
+    """``unknown_map``: the agent's growing maps (:mod:`ppo_explorer.core.growing_maps`).
+
+    Each map's graph is kept by ``map_id`` (the last few); the agent switches to a map
+    when the allocation for it comes (or when the map comes after its allocation), not
+    when a newer map comes: the coordinator re-partitions at most once per
+    ``repartition_min_interval``, and the agent keeps working on its allocation's map.
+    """
+
+    def __init__(self, agent: ExplorerAgent):
+        self.agent = agent
+        self.maps = MapHistory()
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        """A growing map: kept; taken now if an allocation waits for it. ``ValueError``
+        if it cannot be used."""
+        agent = self.agent
+        grid, resolution, origin = occupancy_from_msg(msg, max_cells=agent.params["max_cells"])
+        graph, _ = agent.recipe.build(grid, resolution=resolution, origin=origin,
+                                      frame_id=msg.header.frame_id, max_nodes=agent.params["max_nodes"])
+        if graph.num_nodes == 0:
+            raise ValueError("map: the graph has no node (no known free cell)")
+        held = agent.brain.graph
+        if held is not None and held.layout.cell_nodes.shape != grid.shape:
+            raise ValueError(f"map: {grid.shape[1]} x {grid.shape[0]} cells is not the mission's map "
+                             f"({held.layout.cell_nodes.shape[1]} x {held.layout.cell_nodes.shape[0]}): "
+                             "the team map only grows")
+        map_id = self.maps.add(graph, grid)
+        pending = agent.brain.pending
+        if pending is not None and pending.map_id == map_id:
+            self.take_pending(pending)
+
+    def take_pending(self, document) -> tuple[bool, str]:
+        """The brain's pending allocation ``document``: its map, if kept, taken (and with it
+        the allocation); returns (accepted, why) as the brain's ``on_allocation``."""
+        agent, brain = self.agent, self.agent.brain
+        kept = self.maps.get(document.map_id)
+        if kept is None:
+            return False, f"map_id {document.map_id} is not a map received ({len(self.maps)} kept)"
+        graph, grid = kept
+        switched = {}
+
+        def take(new_graph) -> bool:
+            switched["marks"] = switch_map(brain, new_graph, grid, thresholds=agent.recipe.thresholds)
+            return switched["marks"] is not None
+
+        agent._set_graph(graph, take=take)
+        marks = switched.get("marks")
+        if marks is not None and hasattr(brain.choose, "set_marks"):
+            brain.choose.set_marks(graph, marks)
+        if brain.map_id == document.map_id and brain.epoch == document.epoch:
+            left = 0 if marks is None else marks.count
+            return True, (f"map {document.map_id} taken ({left} frontier nodes); region of "
+                          f"{len(agent.region)} nodes")
+        return False, f"map {document.map_id} taken, allocation epoch {document.epoch} not applied"
+
+
 def read_parameters(node: Node) -> dict:
     """Every parameter of :data:`PARAMETERS` and :data:`TOPIC_PARAMETERS`, declared
     read-only on ``node``, by name; ``pose_type`` and ``peer_source`` checked."""
@@ -409,6 +473,9 @@ def read_parameters(node: Node) -> dict:
         raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
     if p["peer_source"] not in PEER_SOURCES:
         raise ValueError(f"peer_source: {p['peer_source']!r} must be one of {PEER_SOURCES}")
+    if p["unknown_map"] and not p["cell_size"] > 0:
+        raise ValueError(f"cell_size: {p['cell_size']:g} must be > 0 with unknown_map (the graph of "
+                         "a growing map keeps one cell size; e.g. 1.0)")
     return p
 
 
@@ -459,6 +526,8 @@ class ExplorerAgent(Node):
         self._goals = GoalOutput(self, p)
         self._reports = TeamReports(self, self.robot_id, self.brain, self.outbox, p)
         self._said_done = False
+        #: ``unknown_map``: the growing maps kept and the switch to the allocation's.
+        self._growing = GrowingMapInput(self) if p["unknown_map"] else None
 
         self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP.profile)
         self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_GRAPH.profile)
@@ -508,6 +577,8 @@ class ExplorerAgent(Node):
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:
+            if self._growing is not None:
+                return self._growing.on_map(msg)
             graph, _ = team_graph_from_msg(msg, self.recipe, max_nodes=self.params["max_nodes"],
                                            max_cells=self.params["max_cells"])
         except ValueError as error:
@@ -515,19 +586,25 @@ class ExplorerAgent(Node):
         self._set_graph(graph)
 
     def _on_map_graph(self, msg: String) -> None:
+        if self._growing is not None:
+            return self._refusals.error("map graph", ValueError(
+                "unknown_map: the team map is an OccupancyGrid on map_topic, not a map graph"))
         try:
             graph = graph_from_json(msg.data, max_nodes=self.params["max_nodes"])
         except ValueError as error:
             return self._refusals.error("map graph", error)
         self._set_graph(graph)
 
-    def _set_graph(self, graph) -> None:
-        try:   # the coordinator's rule for a new map
-            check_team_graph(graph, self.brain.robots or [self.robot_id])
-        except ValueError as error:
-            return self._refusals.error("map", error)
+    def _set_graph(self, graph, take=None) -> None:
+        """A new map graph: checked by the coordinator's rule (a growing map's by the
+        unknown-map rules instead, before), then ``take(graph)`` (default: the brain's)."""
+        if take is None:
+            try:   # the coordinator's rule for a new map
+                check_team_graph(graph, self.brain.robots or [self.robot_id])
+            except ValueError as error:
+                return self._refusals.error("map", error)
         carried = len(self.brain.own_explored)
-        if self.brain.set_graph(graph):
+        if (take or self.brain.set_graph)(graph):
             self._teammates.set_graph(graph)
             self._reports.map_changed()
             kept = f", {len(self.brain.own_explored)} of its {carried} explored nodes kept" if carried else ""
@@ -545,6 +622,9 @@ class ExplorerAgent(Node):
             self.get_logger().error(f"{self.robot_id}: allocation epoch {document.epoch} could not "
                                     "be applied:\n" + traceback.format_exc())
             return
+        if not accepted and self._growing is not None and self.brain.pending is document:
+            # A growing map: the allocation is for a map kept here, not the newest.
+            accepted, why = self._growing.take_pending(document)
         if accepted:
             self.get_logger().info(f"{self.robot_id}: allocation epoch {document.epoch}: {why}")
         elif self.brain.pending is document:

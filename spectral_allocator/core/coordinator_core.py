@@ -115,9 +115,12 @@ class CoordinatorCore:
             return self.newest_epoch
 
     def allocation_ready(self, item, map_key, graph, document: dict, markers, robots, *,
-                         source: str, how: str, took: Stopwatch) -> list:
+                         source: str, how: str, took: Stopwatch, known=None) -> list:
         """A map's allocation, newest, computed: published, held (``item`` is handed back
-        by a :class:`~.coordinator_effects.ReleaseHeld`) or kept by a standby."""
+        by a :class:`~.coordinator_effects.ReleaseHeld`) or kept by a standby.
+
+        ``known``: a growing map's nodes with nothing left to see (a mask), explored in the
+        mission from this allocation on (:mod:`.frontier_epoch`)."""
         if self.roles.role in ("listening", "inactive"):
             self.held.append(item)   # published once active and alone
             return []
@@ -137,7 +140,7 @@ class CoordinatorCore:
             # epoch: agents that hold it ignore it, restarted ones take it).
             document, markers = mission.tracker.allocation, None
         else:
-            effects += mission.start(graph, document, self.starts())
+            effects += mission.start(graph, document, self.starts(), known=known)
         took.lap("tracking")
         effects.append(PublishAllocation(document, markers, robots, took))
         if not resumed:

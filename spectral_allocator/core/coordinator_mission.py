@@ -119,9 +119,13 @@ class MissionKeeper:
         self.set_tracker(graph, tracker)
         return True, []
 
-    def start(self, graph, document: dict, starts: dict, record: dict | None = None) -> list[Log]:
+    def start(self, graph, document: dict, starts: dict, record: dict | None = None, *,
+              known=None) -> list[Log]:
         """A new allocation's tracker: the mission goes on (what was explored, mapped to this
-        graph, and the victim record), unless ``~/new_mission`` asked for a new one."""
+        graph, and the victim record), unless ``~/new_mission`` asked for a new one.
+
+        ``known``: nodes explored from now on besides (a growing map's nodes with nothing
+        left to see)."""
         carry = None if self.fresh_mission else self.tracker
         record = None if self.fresh_mission else (record or self.carry_stored)
         self.fresh_mission, self.carry_stored = False, None
@@ -133,6 +137,14 @@ class MissionKeeper:
         except StoreError as error:
             logs.append(Log("error", f"mission store: {error}; this mission is not persisted"))
             tracker = MissionTracker(graph, document, **kwargs)
+        if known is not None:
+            try:
+                tracker.coverage.add_known(known)
+            except StoreError as error:
+                logs.append(Log("error", f"mission store: {error}; the known nodes of map "
+                                         f"{tracker.map_id} are not persisted"))
+                tracker.store = None
+                tracker.coverage.add_known(known)
         self.set_tracker(graph, tracker)
         return logs
 

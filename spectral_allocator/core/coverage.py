@@ -81,6 +81,14 @@ class Coverage:
         self.give_ups.add(robot, fresh_given_up)
         self.time_s = max(self.time_s, time_s)
 
+    def add_known(self, known: np.ndarray) -> None:
+        """Nodes of mask ``known`` explored by nobody in particular: a growing map's nodes
+        with nothing left to see (:mod:`.frontier_epoch`)."""
+        fresh = np.flatnonzero(np.asarray(known, dtype=bool) & ~self.explored)
+        if self.store is not None and fresh.size:
+            self.store.add_explored(fresh.tolist(), self.time_s)
+        self.explored[fresh] = True
+
     def give_up(self, robot: str, nodes) -> None:
         """``robot`` gave up ``nodes`` (indices; those it had already are skipped)."""
         fresh = self.give_ups.fresh(robot, nodes)

@@ -89,6 +89,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
     ROBOT_NAME,
     SETTINGS_PARAMETERS,
     TOPIC_PARAMETERS,
+    UNKNOWN_PARAMETERS,
     settings_from_values,
 )
 from spectral_allocator.nodes.coordinator_peers import PeerListener
@@ -114,7 +115,7 @@ class Coordinator(LifecycleNode):
             if declared.type_ == Parameter.Type.NOT_SET:
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                EMPTY_DEFAULT[name])])
-        for name, default, description in (BALANCE_PARAMETERS + MISSION_PARAMETERS
+        for name, default, description in (BALANCE_PARAMETERS + UNKNOWN_PARAMETERS + MISSION_PARAMETERS
                                            + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS):
             # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
             declare(self, name, default, description, RANGES, read_only=True)

@@ -6,7 +6,9 @@ converted and allocated on one worker thread, so the executor keeps serving call
 time, in arrival order, each numbered by the core's next epoch. The newest map wins: a
 map superseded before it started is skipped, a result for a map that has since been
 superseded is dropped. A map that cannot be converted or allocated is logged with the
-reason; the last good allocation stays published. A finished job comes back to the
+reason; the last good allocation stays published. With ``unknown_map`` the maps are a
+growing team map, paced and re-partitioned by frontier work
+(:mod:`~spectral_allocator.nodes.coordinator_growing`). A finished job comes back to the
 executor thread (a queue and a guard condition) and goes to the core
 (:meth:`~spectral_allocator.core.coordinator_core.CoordinatorCore.allocation_ready`).
 """
@@ -25,9 +27,11 @@ from std_msgs.msg import String
 
 from spectral_allocator.core.allocation import allocate, preload
 from spectral_allocator.core.coordinator_effects import clip
+from spectral_allocator.core.frontier_epoch import MapFrame, TeamPlaces
 from spectral_allocator.core.graph import graph_from_json
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.stopwatch import Stopwatch
+from spectral_allocator.nodes.coordinator_growing import GrowingMaps, compute_growing
 from spectral_allocator.ros.conversions import preload_markers, region_markers, team_graph_from_msg
 
 
@@ -43,6 +47,9 @@ class Job:
     msg: OccupancyGrid | String
     settings: object
     received: float = field(default_factory=time.monotonic)   # when the map arrived
+    #: ``unknown_map``: the mission in force as places, and the grid of its maps.
+    places: TeamPlaces | None = None
+    frame: MapFrame | None = None
 
 
 def compute(job: Job, newest_epoch):
@@ -50,6 +57,8 @@ def compute(job: Job, newest_epoch):
     if job.epoch != newest_epoch():
         return None  # superseded while queued
     settings = job.settings
+    if settings.unknown_map:
+        return compute_growing(job)
     took = Stopwatch(job.received)
     if job.source == "map":
         graph, how = team_graph_from_msg(job.msg, settings.recipe, max_nodes=settings.max_nodes,
@@ -70,7 +79,7 @@ def compute(job: Job, newest_epoch):
     # whatever its fixed frame, instead of looking up the map's load time.
     markers = region_markers(graph, allocation, graph.frame_id, stamp=None)
     took.lap("messages")
-    return document, markers, graph, how, took
+    return document, markers, graph, how, took, None
 
 
 class MapJobs:
@@ -89,6 +98,10 @@ class MapJobs:
         # Finished jobs come back to the executor thread through this queue + guard.
         self._finished: queue.SimpleQueue[tuple[Job, Future]] = queue.SimpleQueue()
         self._guard = node.create_guard_condition(self._publish_finished)
+        settings = core.settings
+        #: ``unknown_map``: growing maps, paced (None for known maps).
+        self.growing = (GrowingMaps(node, self, settings.repartition_min_interval)
+                        if settings.unknown_map else None)
 
     def busy(self) -> bool:
         """Whether a map is being allocated (its allocation supersedes any remainder)."""
@@ -96,11 +109,21 @@ class MapJobs:
             return self._queued is not None and not self._queued.done()
 
     def on_map(self, msg: OccupancyGrid | String) -> None:
-        self.submit("map" if isinstance(msg, OccupancyGrid) else "map_graph", msg)
+        source = "map" if isinstance(msg, OccupancyGrid) else "map_graph"
+        if self.growing is not None:
+            self.growing.offer(source, msg)   # taken when due (repartition_min_interval)
+        else:
+            self.submit(source, msg)
 
     def submit(self, source: str, msg: OccupancyGrid | String, settings=None) -> None:
+        growing = self.growing
+        extra = {}
+        if growing is not None:   # read here, on the executor thread: the tracker changes here
+            if self.core.mission.fresh_mission:
+                growing.new_mission()
+            extra = {"places": growing.places(self.core), "frame": growing.frame}
         with self._lock:
-            job = Job(self.core.next_map_epoch(), source, msg, settings or self.core.settings)
+            job = Job(self.core.next_map_epoch(), source, msg, settings or self.core.settings, **extra)
             self.last_map = (source, msg)
             if self._queued is not None:
                 # Superseded before it started: skip it (a running job cannot be
@@ -143,11 +166,14 @@ class MapJobs:
                 self.node.get_logger().info(f"map epoch {job.epoch} superseded by epoch "
                                             f"{self.core.newest_epoch}: result dropped")
                 continue
-            document, markers, graph, how, took = result
+            document, markers, graph, how, took, plan = result
             took.lap("to the executor")
+            if self.growing is not None:
+                self.growing.accepted(job.msg)
             self.apply(self.core.allocation_ready((job, future), (job.source, job.msg), graph, document,
                                                   markers, job.settings.robots, source=job.source,
-                                                  how=how, took=took))
+                                                  how=how, took=took,
+                                                  known=None if plan is None else plan.known))
 
     def _log_refused(self, job: Job, reason: str) -> None:
         last = self.core.last_allocation

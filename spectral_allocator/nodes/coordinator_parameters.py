@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from rclpy.parameter import Parameter
 
 from spectral_allocator.core.allocation import BALANCE_CHOICES, Robot
+from spectral_allocator.core.frontier_epoch import DEFAULT_REPARTITION_MIN_INTERVAL_S
 from spectral_allocator.core.graph import (
     DEFAULT_MAX_CELLS,
     DEFAULT_MAX_NODES,
@@ -72,6 +73,17 @@ BALANCE_PARAMETERS = (
     ("balance_by", "nodes", "what regions balance: nodes (workload proportional to capacities) or "
                             "time (each robot's travel from its start into its region plus its tour, "
                             "over its capacity taken as its relative speed; needs starts)"),
+)
+
+#: The unknown-map mode (read-only): the map grows as the robots see
+#: (:mod:`spectral_allocator.core.frontier_epoch`); read with the allocation parameters.
+UNKNOWN_PARAMETERS = (
+    ("unknown_map", False, "the building is not known beforehand: /map is the team map growing as "
+                           "the robots see (-1 unknown); each map taken is re-partitioned by its "
+                           "frontier work (needs cell_size > 0 and starts)"),
+    ("repartition_min_interval", DEFAULT_REPARTITION_MIN_INTERVAL_S,
+     "unknown_map: at most one growing map re-partitioned per this many wall s; the newest map "
+     "waiting is taken when due"),
 )
 
 #: Mission tracking (read-only).
@@ -155,6 +167,7 @@ RANGES = {
     "progress_tolerance": at_least(0.0),
     "stall_timeout": at_least(0.0),
     "reallocation_min_interval": at_least(0.0),
+    "repartition_min_interval": at_least(0.0),
     "takeover_timeout": positive(),
     "listen_period": at_least(0.0),
 }
@@ -170,7 +183,7 @@ ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 ALLOCATION_PARAMETERS = frozenset(name for name, _, _ in PARAMETERS)
 #: Every parameter :func:`settings_from_values` reads.
-SETTINGS_PARAMETERS = PARAMETERS + BALANCE_PARAMETERS
+SETTINGS_PARAMETERS = PARAMETERS + BALANCE_PARAMETERS + UNKNOWN_PARAMETERS
 
 #: Parameters typed as double arrays default to [] (an untyped [] would be a byte array).
 EMPTY_DEFAULT = {"capacities": [], "starts": [], "allowed_robots": []}
@@ -188,6 +201,8 @@ class Settings:
     balance: str = "nodes"
     refine_budget: float = 2.0
     allocation_deadline: float = 2.5
+    unknown_map: bool = False
+    repartition_min_interval: float = DEFAULT_REPARTITION_MIN_INTERVAL_S
 
     def refine_until(self, received: float, nodes: int) -> float | None:
         """The monotonic time the refinement of a map of ``nodes`` graph nodes, received at
@@ -236,16 +251,11 @@ def settings_from_values(values: dict) -> Settings:
     if balance == "time" and not flat:
         raise ValueError("balance_by: 'time' needs starts for every robot (a robot's time "
                          "includes its travel from its start)")
-    occupied, free = values["occupied_thresh"], values["free_thresh"]
-    if not 0 <= free < occupied <= 100:
-        raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
-                         f"occupied_thresh ({occupied}) <= 100")
-    if values["unknown_as"] not in UNKNOWN_AS_CHOICES:
-        raise ValueError(f"unknown_as: {values['unknown_as']!r} is not one of {UNKNOWN_AS_CHOICES}")
-    thresholds = OccupancyThresholds(occupied=occupied, free=free, unknown_as=values["unknown_as"])
-    recipe = recipe_from_values(values, connectivity=int(values["connectivity"]),
-                                thresholds=thresholds)
+    recipe = _recipe(values)
     tolerance = float(values["balance_tolerance"])
+    unknown_map = bool(values.get("unknown_map", False))
+    if unknown_map:
+        _check_unknown_map(recipe, flat)
     return Settings(
         robots=tuple(Robot(n, c, s) for n, c, s in zip(names, capacities, starts)),
         start_in_region=bool(values["start_in_region"]),
@@ -257,7 +267,33 @@ def settings_from_values(values: dict) -> Settings:
         balance=balance,
         refine_budget=float(values.get("refine_budget", 2.0)),
         allocation_deadline=float(values.get("allocation_deadline", 2.5)),
+        unknown_map=unknown_map,
+        repartition_min_interval=float(values.get("repartition_min_interval",
+                                                  DEFAULT_REPARTITION_MIN_INTERVAL_S)),
     )
+
+
+def _recipe(values: dict) -> GraphRecipe:
+    """The graph recipe of the parameter values (thresholds checked)."""
+    occupied, free = values["occupied_thresh"], values["free_thresh"]
+    if not 0 <= free < occupied <= 100:
+        raise ValueError(f"free_thresh, occupied_thresh: need 0 <= free_thresh ({free}) < "
+                         f"occupied_thresh ({occupied}) <= 100")
+    if values["unknown_as"] not in UNKNOWN_AS_CHOICES:
+        raise ValueError(f"unknown_as: {values['unknown_as']!r} is not one of {UNKNOWN_AS_CHOICES}")
+    thresholds = OccupancyThresholds(occupied=occupied, free=free, unknown_as=values["unknown_as"])
+    return recipe_from_values(values, connectivity=int(values["connectivity"]), thresholds=thresholds)
+
+
+def _check_unknown_map(recipe: GraphRecipe, starts: list) -> None:
+    """What the unknown-map mode needs: a fixed cell size (a size chosen from each growing
+    map would move every node at every update) and each robot's start (the robots' places
+    decide which parts of a growing map they share)."""
+    if recipe.cell_size <= 0:
+        raise ValueError(f"cell_size: {recipe.cell_size:g} must be > 0 with unknown_map (the graph "
+                         "of a growing map keeps one cell size; e.g. 1.0)")
+    if not starts:
+        raise ValueError("starts: unknown_map needs a start (x, y) per robot")
 
 
 HELP = """\

@@ -68,7 +68,9 @@ def allocation_status(node: str, epoch: int, quality: Mapping, *, coordinator_id
                       reallocations: int = 0) -> DiagnosticStatus:
     """The allocation in force: ``quality`` is its document's ``quality`` (an initial
     allocation's report: region sizes, ``max_deviation``, ``connected``; or a
-    reallocation's, a ``reallocation`` entry alone). WARN when a region is not connected."""
+    reallocation's, a ``reallocation`` entry alone; a growing map's has a ``frontier``
+    entry: the work left and how many nodes changed hands). WARN when a region is not
+    connected."""
     re = quality.get("reallocation") or {}
     regions = re.get("region_nodes", quality.get("region_nodes"))
     connected = quality.get("connected")
@@ -78,6 +80,10 @@ def allocation_status(node: str, epoch: int, quality: Mapping, *, coordinator_id
     if re:   # a reallocation's report: balance and connectivity are the first epoch's
         pairs += [("reallocation", f"{re.get('reason', '')} {re.get('trigger', '')}".strip()),
                   ("of_epoch", re.get("of_epoch")), ("unexplored_nodes", re.get("unexplored_nodes"))]
+    frontier = quality.get("frontier") or {}
+    if frontier:   # a growing map's epoch: frontier work left and region stability
+        pairs += [(f"frontier_{key}", frontier.get(key))
+                  for key in ("nodes", "open_nodes", "nobody_nodes", "changed", "compared")]
     if connected is False:
         return diagnostic_status(f"{node}: allocation", DiagnosticStatus.WARN,
                                  f"epoch {epoch}: a region is not connected", pairs)
