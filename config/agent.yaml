@@ -6,7 +6,7 @@
 /**/explorer_agent:
   ros__parameters:
     # robot_id is not set here: its default is the namespace's last part (else 'robot1'), one per robot; set it with -p robot_id:=NAME
-    # exported policy (.pt/.pt2); '' = the shipped policy; 'greedy' = nearest unexplored node, 'planner' = follow the region's coverage tour (no policy file)
+    # exported policy (.pt/.pt2); '' = the shipped policy; 'greedy' = nearest unexplored node, 'planner' = follow the region's coverage tour, 'frontier' = the region's frontier node of best gain per cost (no policy file)
     policy_path: ""
     # hex SHA-256 the policy file must have; '' = no pin
     policy_sha256: ""
@@ -42,6 +42,8 @@
     coordinator_timeout: 10.0
     # the fastest a teammate moves (m/s): its progress claiming nodes farther is refused; 0 = 4 x speed; range 0 .. 1e+09 (no upper limit)
     max_peer_speed: 0.0
+    # the building is not known beforehand: /map is the team map growing as the robots see (-1 unknown); the agent keeps the last maps and works on its allocation's, its candidates that map's frontier nodes (needs cell_size > 0)
+    unknown_map: false
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
     # std_msgs/String JSON allocation (subscribed, latched)

@@ -40,6 +40,10 @@
     allocation_deadline: 2.5
     # what regions balance: nodes (workload proportional to capacities) or time (each robot's travel from its start into its region plus its tour, over its capacity taken as its relative speed; needs starts)
     balance_by: "nodes"
+    # the building is not known beforehand: /map is the team map growing as the robots see (-1 unknown); each map taken is re-partitioned by its frontier work (needs cell_size > 0 and starts)
+    unknown_map: false
+    # unknown_map: at most one growing map re-partitioned per this many wall s; the newest map waiting is taken when due; range 0 .. 1e+09 (no upper limit)
+    repartition_min_interval: 3.0
     # re-partition the unexplored remainder when a robot finishes early
     reallocate: true
     # remainder: re-partition every unexplored node among the robots; donor: split the most loaded robot's remainder with the finished one
