@@ -43,6 +43,10 @@ coordinator followed (:class:`~ppo_explorer.core.allocation_gate.AllocationGate`
 :func:`~spectral_allocator.core.map_acceptance.check_team_graph`, the coordinator's
 rule. These refusals are counted (:attr:`ExplorerAgent.refusals`) and logged at most
 every ``REFUSAL_LOG_PERIOD_S`` s per topic.
+
+With ``unknown_map`` (:class:`GrowingMapInput`, :mod:`ppo_explorer.core.growing_maps`)
+``/map`` is the team map growing as the robots see: the agent keeps the last maps and
+switches to a map when the allocation for it comes, not when a newer map comes.
 """
 
 from __future__ import annotations
@@ -711,7 +715,11 @@ Allocations with another map_id, without this robot, with an epoch not newer tha
 one held (or more than 1000 newer), or from another coordinator_id than the one
 followed while it is heard (coordinator_timeout) are ignored. Progress is taken only
 from the allocation's robots, and only when physically possible (max_peer_speed).
-A missing or invalid policy file is refused at start-up with the reason."""
+A missing or invalid policy file is refused at start-up with the reason.
+
+With unknown_map, /map is the team map growing as the robots see: the agent keeps the
+last maps and works on its allocation's map, its candidates that map's frontier nodes
+(policy_path frontier: the one of the best gain per cost)."""
 
 
 def main(args=None):

@@ -53,6 +53,10 @@ executor keeps serving callbacks (parameters, new maps) while a big map is
 partitioned. The newest map wins: a result for a map that has since been superseded
 is dropped. A map that cannot be converted or allocated is logged with the reason;
 the last good allocation stays published.
+
+With ``unknown_map`` the map is the team map growing as the robots see: it is paced
+(``repartition_min_interval``) and re-partitioned by its frontier work
+(:mod:`~.coordinator_growing`, :mod:`spectral_allocator.core.frontier_epoch`).
 """
 
 from __future__ import annotations

@@ -327,4 +327,9 @@ Each map is allocated on a worker thread; the newest map wins. A bad map is logg
 and the last good allocation stays published. Changing an allocation parameter
 re-allocates the last map. A robot silent for heartbeat_timeout s is lost and its
 unexplored nodes are handed to the others; with state_dir, a restarted coordinator
-resumes the stored mission."""
+resumes the stored mission.
+
+With unknown_map, map is the team map growing as the robots see (-1 unknown): at most
+one map per repartition_min_interval is taken (the newest waiting), its frontier nodes
+marked, every other node explored, and the regions drawn to balance the frontier work
+left (quality.frontier: the work left and how many nodes changed hands)."""
