@@ -162,3 +162,20 @@ def test_diagnostics_show_a_growing_maps_frontier_work_and_stability():
     values = {v.key: v.value for v in status.values}
     assert values["frontier_changed"] == "4" and values["frontier_compared"] == "30"
     assert values["frontier_open_nodes"] == "7"
+
+
+def test_a_map_in_parts_is_taken_and_a_part_without_a_robot_is_nobodys():
+    grid = np.full((82, 162), 100, dtype=np.int8)
+    grid[1:-1, 1:80] = 0                     # the robots' room
+    grid[1:-1, 82:-1] = 0                    # a room seen through a gap no robot fits
+    grid[1:-1, 60:80] = -1                   # both partly unseen
+    grid[1:-1, 140:-1] = -1
+    graph = RECIPE.build(grid, resolution=0.05)[0]
+    count, component = graph.components()
+    assert count == 2
+    xy = [[0.5, 0.5], [1.5, 2.5], [2.5, 1.5]]
+    result = plan_frontier_epoch(graph, grid, places(xy))
+    theirs = component == component[graph.nearest_node(0.5, 0.5)]
+    assert np.all(result.labels[theirs] >= 0) and np.all(result.labels[~theirs] == -1)
+    assert result.marks.nodes[~theirs].any() and not result.reachable_open()[~theirs].any()
+    assert result.summary()["nobody_nodes"] == int(np.count_nonzero(~theirs))
