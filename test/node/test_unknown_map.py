@@ -259,3 +259,30 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
     # Polled from this thread: the switch is one callback of the agent's executor.
     assert ros.wait_for(lambda: agent.epoch == 2 and agent.map_id == graph1.map_id()
                         and np.array_equal(agent.brain._explored, expected)), [log.msg for log in logs]
+
+
+def test_an_agent_follows_the_coordinators_growing_map_epochs_and_agrees_on_the_work_left(ros, growth):
+    plan, maps = growth
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+        Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
+        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
+    system = unknown_system(ros, maps[0].robots_xy, 4.0, Parameter("listen_period", value=0.0))
+    ros.add_to_spin(agent, system.executor)
+    graph0 = graph_of(plan, maps[0].grid)
+    system.map_pub.publish(map_msg(plan, maps[0].grid))
+    allocation_for(system, 1, graph0.map_id())
+    assert ros.wait_for(lambda: agent.epoch == 1 and agent.map_id == graph0.map_id())
+    tracker = system.coordinator.tracker
+    assert ros.wait_for(lambda: np.array_equal(agent.brain._explored, tracker.explored))
+    # Newer maps come while the coordinator waits out its interval: the agent keeps them
+    # and stays on the allocation's map.
+    newest = graph_of(plan, maps[2].grid).map_id()
+    for grown in maps[1:3]:
+        system.map_pub.publish(map_msg(plan, grown.grid))
+    assert ros.wait_for(lambda: agent._growing.maps.newest == newest)
+    assert len(system.allocations) == 1 and agent.map_id == graph0.map_id() and agent.epoch == 1
+    allocation_for(system, 2, newest)
+    tracker = system.coordinator.tracker
+    assert ros.wait_for(lambda: agent.epoch == 2 and agent.map_id == newest
+                        and np.array_equal(agent.brain._explored, tracker.explored)), \
+        (agent.map_id, int(agent.brain._explored.sum()), int(tracker.explored.sum()))
