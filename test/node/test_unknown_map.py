@@ -28,8 +28,8 @@ from spectral_allocator.core.frontiers import frontier_marks
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid
-from spectral_allocator.ros.mission_messages import progress_msg, victim_report_msg
-from spectral_allocator.ros.qos import ALLOCATION_QOS, GOAL_QOS, MAP_QOS, POSE_QOS, REPORT_QOS
+from spectral_allocator.ros.mission_messages import detections_msg, progress_msg, victim_report_msg
+from spectral_allocator.ros.qos import ALLOCATION_QOS, DETECTION_QOS, GOAL_QOS, MAP_QOS, POSE_QOS, REPORT_QOS
 
 NAMES = ["robot1", "robot2", "robot3"]
 CELL = 1.0
@@ -144,7 +144,7 @@ def test_a_growing_map_is_repartitioned_by_its_frontier_work_keeping_the_mission
 
 def test_growing_maps_are_paced_and_the_newest_waiting_one_is_taken(ros, growth):
     plan, maps = growth
-    system = unknown_system(ros, maps[0].robots_xy, 2.0)
+    system = unknown_system(ros, maps[0].robots_xy, 3.0)
     first_at = time.monotonic()     # the first map is taken when it arrives, after this
     system.map_pub.publish(map_msg(plan, maps[0].grid))
     allocation_for(system, 1, graph_of(plan, maps[0].grid).map_id())
@@ -157,7 +157,7 @@ def test_growing_maps_are_paced_and_the_newest_waiting_one_is_taken(ros, growth)
     assert len(system.allocations) == 1   # within the interval: none taken yet
     newest = graph_of(plan, maps[2].grid).map_id()
     allocation_for(system, 2, newest)     # the newest, the one between skipped
-    assert time.monotonic() - first_at >= 2.0
+    assert time.monotonic() - first_at >= 3.0
     time.sleep(1.0)
     assert len(system.allocations) == 2 and pacer.waiting is None
 
@@ -286,3 +286,30 @@ def test_an_agent_follows_the_coordinators_growing_map_epochs_and_agrees_on_the_
     assert ros.wait_for(lambda: agent.epoch == 2 and agent.map_id == newest
                         and np.array_equal(agent.brain._explored, tracker.explored)), \
         (agent.map_id, int(agent.brain._explored.sum()), int(tracker.explored.sum()))
+
+
+def test_detections_of_the_worlds_true_map_are_taken_by_place(ros, growth):
+    """The world senses on the true map: its detections name that graph's nodes."""
+    plan, maps = growth
+    truth = graph_of(plan, plan.grid)
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+        Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
+        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
+    probe = ros.node(Node, "probe")
+    maps_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
+    allocations = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
+    detections = probe.create_publisher(String, "/robot1/detections", DETECTION_QOS)
+    ros.spin(agent, probe)
+    maps_pub.publish(map_msg(plan, maps[0].grid))
+    graph0, result0 = coordinator_plan(plan, maps[0])
+    allocations.publish(allocation_msg(document_of(result0, 1, maps[0].robots_xy)))
+    assert ros.wait_for(lambda: agent.epoch == 1 and agent.map_id == graph0.map_id())
+    # The true graph's nodes nearest two frontier nodes of the agent's map, by the world's ids.
+    targets = np.flatnonzero(result0.open)[:2]
+    _, true_nodes = truth.nearest_nodes(graph0.positions[targets])
+    assert truth.map_id() != graph0.map_id()
+    assert ros.wait_for(lambda: detections.get_subscription_count())
+    detections.publish(detections_msg("robot1", 2.0, [truth.node_ids[i] for i in true_nodes], [],
+                                      map_id=truth.map_id(), positions=truth.positions[true_nodes].tolist()))
+    expected = {graph0.node_ids[i] for i in targets}
+    assert ros.wait_for(lambda: expected <= set(agent.brain.own_explored)), list(agent.brain.own_explored)
