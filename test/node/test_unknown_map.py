@@ -313,3 +313,26 @@ def test_detections_of_the_worlds_true_map_are_taken_by_place(ros, growth):
                                       map_id=truth.map_id(), positions=truth.positions[true_nodes].tolist()))
     expected = {graph0.node_ids[i] for i in targets}
     assert ros.wait_for(lambda: expected <= set(agent.brain.own_explored)), list(agent.brain.own_explored)
+
+
+def test_the_agent_refuses_a_growing_map_of_another_grid_and_a_bad_header(ros, growth):
+    plan, maps = growth
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+        Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
+        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
+    probe = ros.node(Node, "probe")
+    maps_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
+    allocations = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
+    ros.spin(agent, probe)
+    maps_pub.publish(map_msg(plan, maps[0].grid))
+    graph0, result0 = coordinator_plan(plan, maps[0])
+    allocations.publish(allocation_msg(document_of(result0, 1, maps[0].robots_xy)))
+    assert ros.wait_for(lambda: agent.epoch == 1 and agent.map_id == graph0.map_id())
+    maps_pub.publish(occupancy_msg_from_grid(maps[1].grid[:-20], plan.resolution, origin=plan.origin,
+                                             frame_id="map"))
+    assert ros.wait_for(lambda: "the team map only grows" in agent.last_refusal.get("map", ""))
+    bad = map_msg(plan, maps[1].grid)
+    bad.info.origin.position.y = float("inf")
+    maps_pub.publish(bad)
+    assert ros.wait_for(lambda: "info.origin.position" in agent.last_refusal.get("map", ""))
+    assert len(agent._growing.maps) == 1 and agent.map_id == graph0.map_id() and agent.epoch == 1
