@@ -53,6 +53,10 @@ executor keeps serving callbacks (parameters, new maps) while a big map is
 partitioned. The newest map wins: a result for a map that has since been superseded
 is dropped. A map that cannot be converted or allocated is logged with the reason;
 the last good allocation stays published.
+
+With ``unknown_map`` the map is the team map growing as the robots see: it is paced
+(``repartition_min_interval``) and re-partitioned by its frontier work
+(:mod:`~.coordinator_growing`, :mod:`spectral_allocator.core.frontier_epoch`).
 """
 
 from __future__ import annotations
@@ -89,6 +93,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
     ROBOT_NAME,
     SETTINGS_PARAMETERS,
     TOPIC_PARAMETERS,
+    UNKNOWN_PARAMETERS,
     settings_from_values,
 )
 from spectral_allocator.nodes.coordinator_peers import PeerListener
@@ -114,7 +119,7 @@ class Coordinator(LifecycleNode):
             if declared.type_ == Parameter.Type.NOT_SET:
                 self.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                                EMPTY_DEFAULT[name])])
-        for name, default, description in (BALANCE_PARAMETERS + MISSION_PARAMETERS
+        for name, default, description in (BALANCE_PARAMETERS + UNKNOWN_PARAMETERS + MISSION_PARAMETERS
                                            + TOPIC_PARAMETERS + LIFECYCLE_PARAMETERS):
             # allowed_robots is declared typed (STRING_ARRAY) with no value: [] then.
             declare(self, name, default, description, RANGES, read_only=True)
