@@ -28,12 +28,13 @@ class DrivenEngine(ExplorationEngine):
 
     _motion_type = SteeredMotion
 
-    def drive_to(self, robot: int, goal: int) -> float:
+    def drive_to(self, robot: int, goal: int, route=None) -> float:
         """Send ``robot`` along the shortest path to node ``goal`` from now (world side).
 
         A robot between two nodes first finishes its current edge (it cannot turn in a
         corridor of the graph). Returns the length (m) of the new leg, 0 when the robot
-        already stands at ``goal``.
+        already stands at ``goal``. ``route(source, goal)`` may choose the path
+        (:meth:`~ppo_explorer.core.motion.SteeredMotion.redirect`).
         """
         if self.done:
             raise RuntimeError("drive_to: the mission is over")
@@ -41,7 +42,7 @@ class DrivenEngine(ExplorationEngine):
             raise ValueError(f"robot: {robot} is not a working robot of 0..{self.num_robots - 1}")
         if not 0 <= goal < self.num_nodes:
             raise ValueError(f"goal: {goal} is not a node index (0..{self.num_nodes - 1})")
-        length = self.motion.redirect(robot, goal, self.time_s)
+        length = self.motion.redirect(robot, goal, self.time_s, route)
         self._search.forget()
         return length
 

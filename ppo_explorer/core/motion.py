@@ -300,9 +300,13 @@ class SteeredMotion(TeamMotion):
     to goals chosen elsewhere (:meth:`redirect`), or by an agent's observations of the team
     (:meth:`place`). Takes :class:`TeamMotion`'s parameters."""
 
-    def redirect(self, robot: int, goal: int, time_s: float) -> float:
+    def redirect(self, robot: int, goal: int, time_s: float, route=None) -> float:
         """Send ``robot`` along the shortest path to ``goal`` from ``time_s``; a robot between
-        two nodes first finishes its current edge. Returns the new leg's length (m)."""
+        two nodes first finishes its current edge. Returns the new leg's length (m).
+
+        ``route(source, goal)``, if given, chooses the path instead (the nodes after
+        ``source`` up to ``goal``, along edges of the graph), or returns None for the
+        shortest one."""
         head = self._cut_after_edge(robot)
         if head is None:
             source, start, left = self._last_node[robot], time_s, time_s
@@ -312,8 +316,10 @@ class SteeredMotion(TeamMotion):
         if goal == source:
             path, cum_tail = NO_NODES, NO_TIMES
         else:
-            _, pred = self._tables.from_source(source)
-            path = self._tables.path(pred, source, goal)
+            path = route(source, goal) if route is not None else None
+            if path is None:
+                _, pred = self._tables.from_source(source)
+                path = self._tables.path(pred, source, goal)
             cum_tail = np.cumsum(self._tables.edge_lengths(source, path))
         offset = float(head_cum[-1]) if head_cum.size else 0.0
         leg_nodes = np.concatenate([head_nodes, path]) if head_nodes.size else path

@@ -187,6 +187,9 @@ class WorldSim:
         self._extra_s = 0.0       # simulated time after the engine's mission ended
         self._glide: dict[int, tuple] = {}   # robot -> (x0, y0, goal node, t0, t1)
         self._rest: dict[int, int] = {}      # robot -> node it glided to
+        #: ``route(source, goal)`` of the robots' legs (None: the shortest path; see
+        #: :meth:`~ppo_explorer.core.motion.SteeredMotion.redirect`).
+        self._route = None
 
     def _initial_detections(self) -> list[Detection]:
         """Start nodes are explored at t = 0 (and victims seen from them)."""
@@ -237,7 +240,7 @@ class WorldSim:
             raise ValueError(f"goal: ({x}, {y}) must be finite")
         node = self.graph.nearest_node(x, y)
         if not self.engine.done:
-            self.engine.drive_to(robot, self._reachable_goal(robot, node))
+            self.engine.drive_to(robot, self._reachable_goal(robot, node), self._route)
             return node
         x0, y0, _ = self.pose(robot)
         start = self.graph.nearest_node(x0, y0)
@@ -362,15 +365,18 @@ class WorldSim:
         x, y = self.engine.robot_position(robot)
         return x, y, self._yaw[robot]
 
+    def victims_truth(self, found_at: np.ndarray, found_by: np.ndarray) -> list[dict]:
+        """The truth's victims: each with where it is, when and by whom it was found."""
+        return [{"victim_id": i, "x": float(x), "y": float(y),
+                 "found_at_s": float(found_at[i]) if found_by[i] >= 0 else None,
+                 "robot": self.names[int(found_by[i])] if found_by[i] >= 0 else None}
+                for i, (x, y) in enumerate(self.victim_positions.tolist())]
+
     def truth(self) -> dict:
         """Ground truth for the mission report (see ``parse_world_truth``)."""
         result = self.engine.result()
         positions = self.graph.positions
-        found_at, found_by = result.victim_found_at_s, result.victim_found_by
-        victims = [{"victim_id": i, "x": float(x), "y": float(y),
-                    "found_at_s": float(found_at[i]) if found_by[i] >= 0 else None,
-                    "robot": self.names[int(found_by[i])] if found_by[i] >= 0 else None}
-                   for i, (x, y) in enumerate(self.victim_positions.tolist())]
+        victims = self.victims_truth(result.victim_found_at_s, result.victim_found_by)
         robots = []
         for r, name in enumerate(self.names):
             x, y, _ = self.pose(r)

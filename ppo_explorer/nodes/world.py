@@ -10,7 +10,20 @@ victims (seeded), and per robot ``R``:
 * publishes ``/R/pose`` (geometry_msgs/PoseStamped, stamp = simulated time) and
   ``/R/detections`` (std_msgs/String JSON: the nodes it passed and every victim its
   sensor has seen so far, see :mod:`spectral_allocator.ros.mission_messages`; kept
-  for agents that start or restart late, see ``DETECTION_QOS``).
+  for agents that start or restart late, see ``DETECTION_QOS``);
+* publishes ``/R/scan`` (sensor_msgs/LaserScan, 360 beams of ``sensor_range``, cast on
+  the true map; :mod:`ppo_explorer.nodes.world_sensing`) at ``scan_rate_hz``.
+
+With ``unknown_map`` the building is one nobody has mapped
+(:mod:`ppo_explorer.core.sensed_world`): the world keeps the true map, each robot's
+range sensor observes the cells around it as it drives, and ``/map`` is the team map,
+the union of the observations (-1 where nobody has looked, the true map's size, origin
+and resolution), published at once with the start scans and then at most once per
+``map_period``, only when it changed; the true map is never published. Victims are
+seen within ``sensor_range`` in line of sight, robots drive through observed nodes
+where they can, and ``/world_truth`` has ``mode`` ``unknown``, ``coverage`` (the
+observed share of the true reachable free area), the times it reached 90, 95 and
+99 %, its curve and ``map_updates``.
 
 Motion, exploration and detection are :class:`~ppo_explorer.core.simulation.WorldSim`,
 i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
@@ -45,7 +58,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
+from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
+from ppo_explorer.core.sensed_world import SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
+from ppo_explorer.nodes.world_sensing import SensorOutputs
 from spectral_allocator.core.map_sources import load_occupancy_map
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
@@ -63,6 +79,7 @@ from spectral_allocator.ros.topics import (
     GOAL_POSE,
     MAP,
     POSE,
+    SCAN,
     WORLD_TRUTH,
     help_lines,
 )
@@ -81,7 +98,18 @@ PARAMETERS = (
     ("victim_positions", Parameter.Type.DOUBLE_ARRAY, "flattened x, y victim positions (m); "
                                                       "[] = hide victims at random nodes (seeded)"),
     ("seed", 0, "seed of the victims and of the default starts"),
-    ("sensor_radius", 1.0, "victim detection radius around an explored node (m)"),
+    ("sensor_radius", 1.0, "victim detection radius around an explored node (m; not with "
+                           "unknown_map: victims are seen by the range sensor)"),
+    ("unknown_map", False, "a building nobody has mapped: /map is the team map the robots' "
+                           "range sensors fill (the true map is never published), a victim is "
+                           "seen within sensor_range in line of sight, robots drive through "
+                           "observed space, /world_truth's coverage is the observed share of "
+                           "the reachable free area"),
+    ("sensor_range", DEFAULT_SENSOR_RANGE_M, "range of each robot's 360-degree range sensor (m): "
+                                             "its scans and, with unknown_map, what it observes"),
+    ("map_period", 1.0, "unknown_map: the team map is published at most once per this "
+                        "(wall s), and only when it changed"),
+    ("scan_rate_hz", 5.0, "each robot's scan rate (wall Hz)"),
     ("explore_radius", 0.25, "a node within this of a robot's pose is explored (m): the agents' "
                              "goal_tolerance, so the world never counts less than they do"),
     ("blocked_nodes", Parameter.Type.INTEGER_ARRAY, "graph node ids no robot can enter (a fault: "
@@ -97,6 +125,7 @@ PARAMETERS = (
     ("goal_topic", GOAL_POSE.name, "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
     ("pose_topic", POSE.name, "per-robot geometry_msgs/PoseStamped pose (published)"),
     ("detections_topic", DETECTIONS.name, "per-robot std_msgs/String JSON detections (published)"),
+    ("scan_topic", SCAN.name, "per-robot sensor_msgs/LaserScan range scan (published)"),
     ("truth_topic", WORLD_TRUTH.absolute, "std_msgs/String JSON ground truth (published, latched)"),
 )
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
@@ -107,6 +136,9 @@ RANGES = {
     "victims": count(0),
     "seed": count(0),
     "sensor_radius": positive(),
+    "sensor_range": positive(),
+    "map_period": at_least(0.0),
+    "scan_rate_hz": positive(),
     "explore_radius": at_least(0.0),
     "time_scale": positive(),
     "rate_hz": positive(),
@@ -179,6 +211,24 @@ def place(graph, names: list, values: dict) -> Placement:
     return Placement(starts, speeds, blocked, unreachable, victims)
 
 
+def make_sim(graph, names: list, placement: Placement, values: dict, occupancy):
+    """(the world's simulation, its sensing) for ``values``: a :class:`WorldSim`, or
+    with ``unknown_map`` a :class:`SensedWorldSim` whose range sensors fill the team map;
+    the sensing (:class:`TeamSensing` on the true map) casts the scans in both modes."""
+    sensing = TeamSensing(occupancy.grid, occupancy.resolution, occupancy.origin,
+                          graph.layout.cell_nodes >= 0,
+                          placement.victims if values["unknown_map"] else np.empty((0, 2)),
+                          values["sensor_range"])
+    if values["unknown_map"]:
+        sim = SensedWorldSim(graph, names, placement.starts, placement.speeds, sensing,
+                             blocked=placement.blocked, explore_radius=values["explore_radius"])
+    else:
+        sim = WorldSim(graph, names, placement.starts, placement.speeds, placement.victims,
+                       values["sensor_radius"], blocked=placement.blocked,
+                       explore_radius=values["explore_radius"])
+    return sim, sensing
+
+
 class World(Node):
     """Simulated world; see the module docstring."""
 
@@ -187,6 +237,7 @@ class World(Node):
         values = read_parameters(self)
         self.names = list(values["robots"])
         self.frame_id = values["frame_id"]
+        self.unknown_map = bool(values["unknown_map"])
         recipe = recipe_from_values(values)
         occupancy = load_occupancy_map(values["map_file"], frame_id=self.frame_id,
                                        max_cells=values["max_cells"])
@@ -202,14 +253,27 @@ class World(Node):
         placement = place(self.graph, self.names, values)
         self.time_scale = float(values["time_scale"])
         self._map_id = self.graph.map_id()
-        self.sim = WorldSim(self.graph, self.names, placement.starts, placement.speeds, placement.victims,
-                            values["sensor_radius"], blocked=placement.blocked,
-                            explore_radius=values["explore_radius"])
+        self.sim, self.sensing = make_sim(self.graph, self.names, placement, values, occupancy)
         self._waiting = set(self.names) if values["wait_for_goals"] else set()
         self._goal_wait_s = float(values["goal_wait_timeout"])
         self._first_goal_at: float | None = None    # monotonic s of the first robot's goal
+        self._make_endpoints(values)
+        self._last_wall = time.monotonic()
+        self._last_truth = -math.inf
+        self._announced_done = False
+        self.create_timer(1.0 / values["rate_hz"], self._tick)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        blocked, unreachable = placement.blocked, placement.unreachable
+        self.get_logger().info(
+            f"world: {how}, {len(placement.victims)} victims, "
+            f"robots {self.names} at nodes {placement.starts}, time scale {self.time_scale}"
+            + (f", {len(blocked)} blocked nodes ({int(unreachable.sum())} unreachable)" if blocked else "")
+            + (f"; unknown map: sensor range {values['sensor_range']:g} m, coverage at the start "
+               f"{100 * self.sensing.coverage:.1f} %" if self.unknown_map else ""))
 
-        self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
+    def _make_endpoints(self, values: dict) -> None:
+        """The publishers and goal subscriptions; the first map (the true one, or with
+        ``unknown_map`` the team map of the start scans) published at once."""
         self._truth_pub = self.create_publisher(String, values["truth_topic"], WORLD_TRUTH.profile)
         self._pose_pubs, self._detection_pubs = [], []
         for r, name in enumerate(self.names):
@@ -220,19 +284,17 @@ class World(Node):
                 String, f"/{name}/{values['detections_topic']}", DETECTIONS.profile))
             self.create_subscription(PoseStamped, f"/{name}/{values['goal_topic']}",
                                      lambda msg, r=r: self._on_goal(r, msg), GOAL_POSE.profile)
-        self._map_pub.publish(self.map_msg)
-        self._last_wall = time.monotonic()
-        self._last_truth = -math.inf
-        self._announced_done = False
-        self.create_timer(1.0 / values["rate_hz"], self._tick)
+        self.sensors = SensorOutputs(self, self.names, self.sensing, scan_topic=values["scan_topic"],
+                                     scan_rate_hz=values["scan_rate_hz"], map_topic=values["map_topic"],
+                                     map_period=values["map_period"], team_map=self.unknown_map,
+                                     frame_id=self.frame_id)
+        if self.unknown_map:
+            self.sensors.publish_map(time.monotonic(), stamp_of(0.0), force=True)
+        else:
+            self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
+            self._map_pub.publish(self.map_msg)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.absolute,
                                                       DIAGNOSTICS.profile)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        blocked, unreachable = placement.blocked, placement.unreachable
-        self.get_logger().info(
-            f"world: {how}, {len(placement.victims)} victims, "
-            f"robots {self.names} at nodes {placement.starts}, time scale {self.time_scale}"
-            + (f", {len(blocked)} blocked nodes ({int(unreachable.sum())} unreachable)" if blocked else ""))
 
     def _on_goal(self, robot: int, msg: PoseStamped) -> None:
         name = self.names[robot]
@@ -275,6 +337,7 @@ class World(Node):
         running = not self._waiting
         detections = self.sim.advance(wall * self.time_scale if running else 0.0)
         stamp = stamp_of(self.sim.time_s)
+        poses = []
         for r, detection in enumerate(detections):
             if detection.nodes or detection.victims or detection.seen_again:
                 # The new nodes, and every victim this robot has seen so far: an agent
@@ -287,20 +350,30 @@ class World(Node):
                     self.names[r], self.sim.time_s, detection.nodes, self.sim.sensed(r),
                     map_id=self._map_id, positions=places))
             x, y, yaw = self.sim.pose(r)
+            poses.append((x, y, yaw))
             pose = PoseStamped()
             pose.header.frame_id = self.frame_id
             pose.header.stamp = stamp
             pose.pose.position.x, pose.pose.position.y = x, y
             pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
             self._pose_pubs[r].publish(pose)
+        self.sensors.tick(now, stamp, poses)
         finished = self.sim.done and not self._announced_done
         if finished or now - self._last_truth >= TRUTH_PERIOD_S:
             self._last_truth = now
-            self._truth_pub.publish(to_msg("world_truth", self.sim.truth()))
+            self._truth_pub.publish(to_msg("world_truth", self.truth()))
         if finished:
             self._announced_done = True
-            self.get_logger().info(f"every reachable node explored at t = {self.sim.time_s:.1f} s "
-                                   "(simulated)")
+            what = ("the whole reachable area observed" if self.unknown_map
+                    else "every reachable node explored")
+            self.get_logger().info(f"{what} at t = {self.sim.time_s:.1f} s (simulated)")
+
+    def truth(self) -> dict:
+        """The ground truth ``/world_truth`` carries (with unknown_map, the team maps published)."""
+        truth = self.sim.truth()
+        if self.unknown_map:
+            truth["map_updates"] = self.sensors.map_updates
+        return truth
 
 
 HELP = """\
@@ -312,7 +385,9 @@ robots parameter):
 
 Robots move on the shortest path of the map graph at their speed; nodes passed are
 explored; victims within sensor_radius of an explored node are found (the
-exploration engine's rules)."""
+exploration engine's rules). With unknown_map, /map is the team map the robots'
+range sensors fill (sensor_range, at most once per map_period), victims are seen
+within sensor_range in line of sight, and robots drive through observed space."""
 
 
 def main(args=None):

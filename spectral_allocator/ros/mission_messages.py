@@ -320,6 +320,15 @@ class WorldTruth(Document, frozen=True, kw_only=True):
     nodes_explored: Count
     victims: AnyList
     robots: AnyList
+    #: ``known`` (the map given) or ``unknown`` (a building nobody has mapped, the
+    #: world's ``unknown_map``); absent: known.
+    mode: rule(Literal["known", "unknown"], "{value!r} is not 'known' or 'unknown'") = "known"
+    #: ``unknown``: the share of the true reachable free area some sensor has observed.
+    coverage: Fraction | UnsetType = UNSET
+
+    def __post_init__(self):
+        if self.mode == "unknown" and self.coverage is UNSET:
+            raise ValueError("coverage: missing; an unknown-map world truth must carry it")
 
 
 _PROGRESS = Codec(Progress, "progress", max_chars=MAX_MESSAGE_CHARS)
@@ -466,7 +475,11 @@ def parse_world_truth(msg) -> dict:
     Checked (:class:`WorldTruth`): ``time_s``, ``complete``, ``nodes_total``,
     ``nodes_explored``, ``victims`` (list of {victim_id, x, y, found_at_s (null), robot
     (null)}), ``robots`` (list of {name, x, y, path_length_m, path: [[x, y], ...]
-    (nodes reached)}). Also ``makespan_s`` (null until complete).
+    (nodes reached)}), ``mode`` (``known`` when absent) and, when ``unknown``,
+    ``coverage`` (0..1). Also ``makespan_s`` (null until complete) and, in unknown
+    mode, ``coverage_times_s`` ({"0.9", "0.95", "0.99": simulated s or null}),
+    ``coverage_curve`` ([[s, coverage], ...]), ``scans``, ``team_map_version`` and
+    ``map_updates`` (team maps published).
     """
     return _WORLD_TRUTH.decode_open(msg)[1]
 

@@ -112,6 +112,7 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 PATH = "nav_msgs/msg/Path"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
 
 MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server"),
             ("coordinator", "agent", "RViz"),
@@ -173,12 +174,15 @@ POSE = Topic("pose", POSE_STAMPED, "POSE_QOS", "robot", ("world", "localisation"
 DETECTIONS = Topic("detections", STRING, "DETECTION_QOS", "robot", ("world", "a sensor node"), ("agent",),
                    "the nodes passed since the last sample and every victim seen so far (latched, "
                    "deep: late joiners get the whole victim set)", "detections")
+SCAN = Topic("scan", LASER_SCAN, "POSE_QOS", "robot", ("world", "a lidar driver"), ("RViz",),
+             "the robot's 360-degree range scan (one beam a degree, inf: no hit within range; "
+             "frame ROBOT/base_link, stamped with simulated time) at the world's scan_rate_hz")
 
 #: Every mission topic: the team's, then each robot's.
 TOPICS: tuple[Topic, ...] = (
     MAP, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS, COVERAGE,
     HEARTBEAT, VICTIM_REPORTS, VICTIM_ACKS, MISSION_STATUS, VICTIM_MARKERS, WORLD_TRUTH, DIAGNOSTICS,
-    GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS,
+    GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS, SCAN,
 )
 TEAM_TOPICS = tuple(t for t in TOPICS if t.scope == "team")
 ROBOT_TOPICS = tuple(t for t in TOPICS if t.scope == "robot")
