@@ -26,8 +26,16 @@
     victim_positions: []
     # seed of the victims and of the default starts; range 0 .. 2147483647 (no upper limit)
     seed: 0
-    # victim detection radius around an explored node (m); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    # victim detection radius around an explored node (m; not with unknown_map: victims are seen by the range sensor); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     sensor_radius: 1.0
+    # a building nobody has mapped: /map is the team map the robots' range sensors fill (the true map is never published), a victim is seen within sensor_range in line of sight, robots drive through observed space, /world_truth's coverage is the observed share of the reachable free area
+    unknown_map: false
+    # range of each robot's 360-degree range sensor (m): its scans and, with unknown_map, what it observes; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    sensor_range: 4.0
+    # unknown_map: the team map is published at most once per this (wall s), and only when it changed; range 0 .. 1e+09 (no upper limit)
+    map_period: 1.0
+    # each robot's scan rate (wall Hz); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    scan_rate_hz: 5.0
     # a node within this of a robot's pose is explored (m): the agents' goal_tolerance, so the world never counts less than they do; range 0 .. 1e+09 (no upper limit)
     explore_radius: 0.25
     # graph node ids no robot can enter (a fault: goals there are never reached); never a start
@@ -50,5 +58,7 @@
     pose_topic: "pose"
     # per-robot std_msgs/String JSON detections (published)
     detections_topic: "detections"
+    # per-robot sensor_msgs/LaserScan range scan (published)
+    scan_topic: "scan"
     # std_msgs/String JSON ground truth (published, latched)
     truth_topic: "/world_truth"

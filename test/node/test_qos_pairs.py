@@ -82,6 +82,7 @@ def test_the_table_names_the_pairs_and_the_one_sided_topics_written_out_here():
         "/map_graph": "subscriptions",         # an external graph source
         **{f"/{robot}/plan": "publishers" for robot in ROBOTS},   # drawn by RViz
         **{f"/{robot}/tour": "publishers" for robot in ROBOTS},   # drawn by RViz
+        **{f"/{robot}/scan": "publishers" for robot in ROBOTS},   # drawn by RViz
         "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
         "/allocation_grid": "publishers",      # drawn by RViz
         "/coverage_grid": "publishers",        # drawn by RViz
@@ -250,7 +251,8 @@ RVIZ_CONFIG = Path(__file__).resolve().parents[2] / "rviz" / "mission.rviz"
 RVIZ_MESSAGE = {"rviz_default_plugins/Map": "OccupancyGrid",
                 "rviz_default_plugins/MarkerArray": "MarkerArray",
                 "rviz_default_plugins/Pose": "PoseStamped",
-                "rviz_default_plugins/Path": "Path"}
+                "rviz_default_plugins/Path": "Path",
+                "rviz_default_plugins/LaserScan": "LaserScan"}
 
 RVIZ_POLICIES = {
     "Reliability Policy": ("reliability", {"Reliable": ReliabilityPolicy.RELIABLE,
@@ -302,7 +304,7 @@ def test_the_rviz_config_draws_what_the_nodes_publish(project_nodes):
     assert problems == []
     # The config draws what the topic table gives RViz, every robot's included, each
     # display with the table's QoS: the markers, the overlays, the map, every robot's
-    # pose, goal, plan and tour.
+    # pose, goal, plan, tour and scan.
     for_rviz = {name for name, topic in topics.mission_topics(ROBOTS) if topic.subscribed_by("RViz")}
     assert {topic for _, topic, _ in drawn} == for_rviz
     by_name = dict(topics.mission_topics(ROBOTS))
