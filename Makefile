@@ -8,7 +8,7 @@ RUFF   := $(VENV)/bin/ruff
 # Written after a successful install; (re)install when the packaging files change.
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test test-unit test-node test-system lint demo clean distclean
+.PHONY: venv test test-unit test-node test-system lint demo demo-unknown clean distclean
 
 venv: $(STAMP)
 
@@ -45,6 +45,12 @@ test-unit test-node test-system: venv
 # the shipped office map; writes out/demo/report.json and out/demo/mission.png.
 demo: venv
 	$(PY) -m ppo_explorer.mission --out out/demo
+
+# A building nobody has mapped: 4 robots explore a generated office with range sensors,
+# the team map growing on /map; writes out/demo-unknown/report.json and mission.png.
+demo-unknown: venv
+	$(PY) -m ppo_explorer.mission --unknown-map --map office:24:16:1 --robots 4 \
+	    --policy greedy --time-scale 15 --out out/demo-unknown
 
 clean:
 	rm -rf build install log out .pytest_cache .ruff_cache .hypothesis *.egg-info

@@ -19,6 +19,16 @@ in ``DIR/pids.json``. Exit status: 0 when all nodes are covered and the coordina
 recorded exactly the world's victims (by id), 1 otherwise (the reason is printed and
 in the report), 2 for bad arguments, 130 when interrupted.
 
+With ``--unknown-map`` the building is one nobody has mapped: the world keeps ``--map``
+as the truth and publishes on ``/map`` the team map its robots' range sensors fill
+(``--sensor-range``, at most once per ``--map-period``), the coordinator and the agents
+run with ``unknown_map`` at a fixed cell size (``--cell-size``, default 1 m), and the
+mission succeeds once the world has ``--coverage-goal`` (0.99) of the true reachable
+free area observed and the coordinator has recorded every true victim
+(:class:`~ppo_explorer.launch.monitor.UnknownMapCompletion`); the drills' coverage is
+the world's. ``report.json`` gets ``unknown_map`` (coverage over time, time to 90, 95
+and 99 %, map updates) and ``mission.png`` shows the final team map.
+
 The processes, the loop that watches them and the failure drills are
 :mod:`ppo_explorer.launch` (:class:`~ppo_explorer.launch.runner.MissionRunner`); this
 module adds the launcher's arguments, its progress line and ``mission.png``.
@@ -47,18 +57,27 @@ from ppo_explorer.launch.runner import MissionRunner, ProgressPrinter, RunHooks
 PROGRESS_WIDTH = 150
 
 
-def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
-    import matplotlib
+def draw_team_map(ax, monitor: Monitor) -> bool:
+    """The newest ``/map`` (the team map of an unknown-map mission): unknown light grey,
+    free white, occupied black; False when there is none to draw."""
+    team = monitor.team_map()
+    if team is None or abs(team[2][2]) > 1e-9:
+        return False
+    grid, resolution, (ox, oy, _) = team
+    shade = np.where(grid < 0, 0.8, np.where(grid >= 65, 0.0, 1.0))
+    height, width = grid.shape
+    ax.imshow(shade, origin="lower", cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest",
+              zorder=0, extent=(ox, ox + width * resolution, oy, oy + height * resolution))
+    ax.plot([], [], "s", color="0.8", label="not observed (team map)")
+    return True
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 6.5), dpi=110)
+def draw_known_map(ax, graph, monitor: Monitor, cmap) -> None:
+    """The map as the robots see it (walls, and cells too close to a wall, grey) and the
+    first allocation's regions."""
     pos = graph.positions
-    cmap = plt.get_cmap("tab10")
     layout = graph.layout
     if layout is not None and layout.cell_nodes is not None and abs(layout.origin[2]) < 1e-9:
-        # The map as the robots see it: walls, and cells too close to a wall, grey.
         ox, oy, _ = layout.origin
         height, width = layout.cell_nodes.shape
         ax.imshow(layout.cell_nodes < 0, origin="lower", cmap="Greys", vmin=0, vmax=2.5,
@@ -73,12 +92,28 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
                        linewidths=0, label=f"region {name} (epoch {first.epoch})")
     else:
         ax.scatter(pos[:, 0], pos[:, 1], s=18, marker="s", color="0.8", linewidths=0)
+
+
+def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
+    """``mission.png``: the map (with ``--unknown-map`` the final team map; else the
+    first regions), each robot's path, the nodes given up and the victims."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 6.5), dpi=110)
+    pos = graph.positions
+    cmap = plt.get_cmap("tab10")
+    unknown = report.get("unknown_map")
+    if not (unknown and draw_team_map(ax, monitor)):
+        draw_known_map(ax, graph, monitor, cmap)
     for r, robot in enumerate((monitor.truth or {}).get("robots", [])):
         path_xy = np.asarray(robot["path"], dtype=float).reshape(-1, 2)
         ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color=cmap(r % 10), linewidth=1.2,
                 label=f"{robot['name']} path {robot['path_length_m']:.0f} m")
         ax.plot(path_xy[0, 0], path_xy[0, 1], "o", color=cmap(r % 10), markeredgecolor="k")
-    if report.get("unreachable_nodes"):
+    if report.get("unreachable_nodes") and not unknown:   # ids of the known map's graph
         given_up = [graph.index_of(i) for i in report["unreachable_nodes"]]
         ax.plot(pos[given_up, 0], pos[given_up, 1], "x", color="k", markersize=7,
                 label=f"unreachable ({len(given_up)} nodes)")
@@ -87,10 +122,17 @@ def plot_report(path: Path, graph, monitor: Monitor, report: dict) -> None:
         ax.plot(victim["x"], victim["y"], "*", markersize=14, color="red" if found else "none",
                 markeredgecolor="darkred")
     makespan = report["makespan_s"]
-    ax.set_title(f"coverage {100 * report['coverage']:.1f} %, victims {report['victims_found']}/"
-                 f"{report['victims_total']}, makespan "
-                 f"{'-' if makespan is None else f'{makespan:.0f} s'}, "
-                 f"reallocations {report['reallocations']}")
+    if unknown:
+        goal_s = unknown["goal_s"]
+        ax.set_title(f"area seen {100 * (unknown['coverage'] or 0):.1f} %, victims "
+                     f"{report['victims_found']}/{report['victims_total']}, goal at "
+                     f"{'-' if goal_s is None else f'{goal_s:.0f} s'}, "
+                     f"{unknown['map_updates']} map updates, epoch {report['epoch']}")
+    else:
+        ax.set_title(f"coverage {100 * report['coverage']:.1f} %, victims {report['victims_found']}/"
+                     f"{report['victims_total']}, makespan "
+                     f"{'-' if makespan is None else f'{makespan:.0f} s'}, "
+                     f"reallocations {report['reallocations']}")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -122,8 +164,10 @@ def main(argv=None) -> int:
         print(f"mission: warning: {crowded}", file=sys.stderr, flush=True)
     print(f"mission: {args.robots} robots, {args.victims} victims, map "
           f"{args.map or 'office (shipped)'} ({plan.graph_note}), policy "
-          f"{policy}, {plan.timeout_note}, ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}",
-          flush=True)
+          f"{policy}, {plan.timeout_note}, ROS_DOMAIN_ID={plan.domain_id}, logs in {plan.log_dir}"
+          + (f"; unknown map: the team map grows from sensors of range {args.sensor_range:g} m, "
+             f"success at {100 * args.coverage_goal:g} % of the reachable area observed"
+             if args.unknown_map else ""), flush=True)
     hooks = RunHooks(progress=ProgressPrinter(args.victims, tty_width=PROGRESS_WIDTH))
     recorder = None
     if args.record:

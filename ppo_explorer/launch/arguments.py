@@ -20,11 +20,18 @@ DEFAULT_ROBOTS = 4
 DEFAULT_VICTIMS = 5
 DEFAULT_TIME_SCALE = 15.0
 DEFAULT_SPEED = 0.5
+#: ``--unknown-map``: the graph cell (m) when ``--cell-size`` is not given (a growing map's
+#: cell size is fixed, never chosen from the map).
+DEFAULT_UNKNOWN_CELL_SIZE = 1.0
+#: ``--unknown-map``: the share of the true reachable free area observed that, with
+#: every victim recorded, is success.
+DEFAULT_COVERAGE_GOAL = 0.99
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the mission options to ``parser`` (or one of its argument groups); returns it."""
     add_team_arguments(parser)
+    add_unknown_map_arguments(parser)
     add_allocation_arguments(parser)
     add_drill_arguments(parser)
     add_run_arguments(parser)
@@ -57,6 +64,39 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
                              "no robot can enter; the agents give goals there up as unreachable")
 
 
+def add_unknown_map_arguments(parser: argparse.ArgumentParser) -> None:
+    """A building nobody has mapped: the world's range sensors fill the team map."""
+    from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
+
+    parser.add_argument("--unknown-map", action="store_true",
+                        help="a building nobody has mapped: the world keeps --map as the truth and "
+                             "publishes the team map its robots' range sensors fill; coordinator and "
+                             "agents work on it (cell size fixed: --cell-size, default "
+                             f"{DEFAULT_UNKNOWN_CELL_SIZE:g} m); success is --coverage-goal of the "
+                             "reachable area observed and every victim recorded")
+    parser.add_argument("--sensor-range", type=float, default=DEFAULT_SENSOR_RANGE_M, metavar="M",
+                        help="range of each robot's 360-degree range sensor (m; the world's "
+                             "sensor_range)")
+    parser.add_argument("--map-period", type=float, default=1.0, metavar="S",
+                        help="--unknown-map: the team map is published at most once per this "
+                             "(wall s), when it changed")
+    parser.add_argument("--coverage-goal", type=float, default=DEFAULT_COVERAGE_GOAL, metavar="F",
+                        help="--unknown-map: the share (0..1] of the true reachable free area that "
+                             "must be observed (the world's coverage)")
+
+
+def check_unknown_map_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The ``--unknown-map`` options; the fixed cell size set when not given."""
+    if not (math.isfinite(args.sensor_range) and args.sensor_range > 0):
+        parser.error(f"--sensor-range: {args.sensor_range} must be > 0 (m)")
+    if not (math.isfinite(args.map_period) and args.map_period >= 0):
+        parser.error(f"--map-period: {args.map_period} must be >= 0 (s)")
+    if not (math.isfinite(args.coverage_goal) and 0 < args.coverage_goal <= 1):
+        parser.error(f"--coverage-goal: {args.coverage_goal} must be in (0, 1]")
+    if args.unknown_map and args.cell_size is None:
+        args.cell_size = DEFAULT_UNKNOWN_CELL_SIZE
+
+
 def add_allocation_arguments(parser: argparse.ArgumentParser) -> None:
     """How the coordinator reallocates and balances, how agents hear each other, liveness."""
     parser.add_argument("--no-reallocate", dest="reallocate", action="store_false",
@@ -79,12 +119,14 @@ def add_allocation_arguments(parser: argparse.ArgumentParser) -> None:
 def add_drill_arguments(parser: argparse.ArgumentParser) -> None:
     """The drills (kills, coordinator restarts), respawns and the coordinator's store."""
     parser.add_argument("--kill-agent", action="append", default=[], metavar="ROBOT@COVERAGE",
-                        help="kill -9 ROBOT's agent once the coordinator's coverage reaches "
-                             "COVERAGE (0..1), e.g. robot2@0.3; repeatable. Its robot stands "
+                        help="kill -9 ROBOT's agent once the coordinator's coverage (with "
+                             "--unknown-map: the world's) reaches COVERAGE (0..1), e.g. "
+                             "robot2@0.3; repeatable. Its robot stands "
                              "where it is; the coordinator must notice and hand its nodes out")
     parser.add_argument("--restart-coordinator-at", type=float, action="append", default=[],
                         metavar="COVERAGE",
-                        help="kill -9 the coordinator once its coverage reaches COVERAGE (0..1) "
+                        help="kill -9 the coordinator once its coverage (with --unknown-map: the "
+                             "world's) reaches COVERAGE (0..1) "
                              "and start it again at once (it resumes from --state-dir); repeatable")
     parser.add_argument("--respawn-delay", type=float, default=DEFAULT_RESPAWN_DELAY_S, metavar="S",
                         help="wall seconds from a node's death to its respawn (the coordinator "
@@ -162,6 +204,7 @@ def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Name
             parser.error(f"--{name.replace('_', '-')}: {value} must be > 0")
     if not (math.isfinite(args.robot_radius) and args.robot_radius >= 0):
         parser.error(f"--robot-radius: {args.robot_radius} must be >= 0")
+    check_unknown_map_arguments(parser, args)
     return args
 
 

@@ -193,13 +193,18 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     names = [f"robot{i + 1}" for i in range(args.robots)]
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
     common = ["-p", f"cell_size:={args.cell_size}", "-p", f"robot_radius:={args.robot_radius}"]
+    unknown = getattr(args, "unknown_map", False)
+    team_unknown = ["-p", "unknown_map:=true"] if unknown else []
+    # The world's range sensor casts every robot's scan; with unknown_map it fills the team map.
+    sensing = ["-p", f"sensor_range:={args.sensor_range}",
+               *(["-p", f"map_period:={args.map_period}", *team_unknown] if unknown else [])]
     world = py + ["ppo_explorer.nodes.world", "--ros-args", *params_file_args("world"),
                   "-p", f"robots:={_ros_list(names)}",
                   *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
                   "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
                   "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
                   *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
-                  "-p", f"sensor_radius:={args.sensor_radius}", *common,
+                  "-p", f"sensor_radius:={args.sensor_radius}", *common, *sensing,
                   *(["-p", f"blocked_nodes:={_ros_list(args.blocked_nodes)}"]
                     if getattr(args, "blocked_nodes", None) else [])]
     coordinator = py + ["spectral_allocator.nodes.coordinator", "--ros-args",
@@ -216,7 +221,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.
                         *(["-p", f"state_dir:={args.state_dir}"] if args.state_dir else []),
-                        *common]
+                        *common, *team_unknown]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
     for name, speed in zip(names, speeds):
@@ -227,7 +232,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      # Quoted: an all-digit pin is a string, not an integer.
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
-                                     *common]))
+                                     *common, *team_unknown]))
     return commands
 
 

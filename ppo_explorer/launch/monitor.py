@@ -13,24 +13,45 @@ SETTLE_S = 30.0
 
 
 class Monitor:
-    """The runner's node: keeps the newest status, truth and every allocation (the
+    """The runner's node: keeps the newest status, truth, map and every allocation (the
     topic table's ``launcher`` subscriptions). The status and the truth are open
     documents kept whole, as dicts (the report holds every field they carry); an
-    allocation is its decoded ``conversions.AllocationDocument``."""
+    allocation is its decoded ``conversions.AllocationDocument``; the map is the newest
+    ``OccupancyGrid`` (with the world's ``unknown_map``, the team map the picture shows)."""
 
     def __init__(self, context):
+        from nav_msgs.msg import OccupancyGrid
         from rclpy.node import Node
         from std_msgs.msg import String
 
-        from spectral_allocator.ros.topics import ALLOCATION, MISSION_STATUS, WORLD_TRUTH
+        from spectral_allocator.ros.topics import ALLOCATION, MAP, MISSION_STATUS, WORLD_TRUTH
 
         self.node = Node("mission_monitor", context=context)
         self.status: dict | None = None
         self.truth: dict | None = None
         self.allocations: list = []
+        self.map = None
+        self.maps_received = 0
         for topic, callback in ((MISSION_STATUS, self._on_status), (WORLD_TRUTH, self._on_truth),
                                 (ALLOCATION, self._on_allocation)):
             self.node.create_subscription(String, topic.absolute, callback, topic.profile)
+        self.node.create_subscription(OccupancyGrid, MAP.absolute, self._on_map, MAP.profile)
+
+    def _on_map(self, msg) -> None:
+        self.map = msg
+        self.maps_received += 1
+
+    def team_map(self):
+        """(grid (height, width) int8, resolution, (x, y, yaw)) of the newest map, or None."""
+        from spectral_allocator.ros.conversions import occupancy_from_msg
+
+        if self.map is None:
+            return None
+        try:
+            return occupancy_from_msg(self.map)
+        except ValueError as error:
+            print(f"monitor: bad map ignored: {error}", file=sys.stderr)
+            return None
 
     @property
     def newest_epoch(self) -> int:
@@ -62,15 +83,24 @@ class Monitor:
             print(f"monitor: bad allocation ignored: {error}", file=sys.stderr)
 
 
+def world_coverage(truth: dict | None) -> float | None:
+    """The world's coverage (unknown map: the observed share of the reachable area), or None."""
+    if not truth or truth.get("mode") != "unknown":
+        return None
+    return float(truth["coverage"])
+
+
 def progress_line(monitor: Monitor, wall_s: float, victims_total: int) -> str:
-    """One line of progress at ``wall_s`` (s since the start): sim time, coverage, victims,
-    epoch and each robot's state."""
+    """One line of progress at ``wall_s`` (s since the start): sim time, coverage (and on
+    an unknown map the area observed), victims, epoch and each robot's state."""
     status, truth = monitor.status, monitor.truth
     sim = truth["time_s"] if truth else 0.0
     if status is None:
         return f"[{wall_s:5.1f} s] waiting for the coordinator (sim t = {sim:6.1f} s)"
     states = " ".join(f"{name}:{r['state']}" for name, r in sorted(status["robots"].items()))
-    return (f"[{wall_s:5.1f} s] sim t = {sim:6.1f} s | coverage {100 * status['coverage']:5.1f} % | "
+    area = world_coverage(truth)
+    seen = "" if area is None else f" | area seen {100 * area:5.1f} %"
+    return (f"[{wall_s:5.1f} s] sim t = {sim:6.1f} s | coverage {100 * status['coverage']:5.1f} %{seen} | "
             f"victims {status['victims_found']}/{victims_total} | epoch {status['epoch']} | {states}")
 
 
@@ -185,3 +215,52 @@ class CompletionCheck:
         if not truth or truth.get("victims") is None:
             return True
         return sum(1 for v in truth["victims"] if v["found_at_s"] is not None) == self.victims
+
+
+class UnknownMapCompletion(CompletionCheck):
+    """When a mission in a building nobody has mapped is over (the world's
+    ``unknown_map``), from the world's truth: success once its coverage (the observed
+    share of the true reachable free area) reaches ``coverage_goal`` and the coordinator
+    has recorded every true victim by id (:func:`victim_ids`).
+
+    Not over while either is short, unless the team has stopped: the coordinator has no
+    frontier left (:func:`settled`: every node of its known graph explored or given up)
+    for ``settle_s`` while the world says otherwise, or the goal is reached and a victim
+    still unrecorded after ``settle_s``; then False with the reason.
+    """
+
+    def __init__(self, victims: int, settle_s: float = SETTLE_S, coverage_goal: float = 0.99) -> None:
+        super().__init__(victims, settle_s)
+        self.coverage_goal = coverage_goal
+
+    def step(self, status: dict | None, truth: dict | None) -> bool | None:
+        coverage = world_coverage(truth)
+        if coverage is None:
+            return None
+        missing, unconfirmed = victim_ids(status, truth)
+        if coverage >= self.coverage_goal - 1e-9 and status and not missing:
+            ok, self.reason = self.verdict(status, truth)
+            return ok
+        stopped = bool(status) and settled(status)
+        if coverage < self.coverage_goal - 1e-9 and not stopped:
+            self._deadline = None
+            return None
+        self._deadline = self._deadline or time.monotonic() + self.settle_s
+        if time.monotonic() <= self._deadline:
+            return None
+        self.reason = (f"the world has {100 * coverage:.1f} % of the reachable area observed (goal "
+                       f"{100 * self.coverage_goal:g} %) and the coordinator "
+                       + ("no frontier left" if stopped else "frontiers left")
+                       + f" and {(status or {}).get('victims_found', 0)}/{self.victims} victims"
+                       + (f" (true victims not recorded: {missing})" if missing else "")
+                       + (f" (recorded ids that are no true victim: {unconfirmed})"
+                          if unconfirmed else ""))
+        return False
+
+
+def completion_check(args) -> CompletionCheck:
+    """The runner's :class:`CompletionCheck` for ``args`` (:class:`UnknownMapCompletion`
+    with ``--unknown-map``)."""
+    if getattr(args, "unknown_map", False):
+        return UnknownMapCompletion(args.victims, args.settle, args.coverage_goal)
+    return CompletionCheck(args.victims, args.settle)

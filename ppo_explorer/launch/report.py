@@ -47,9 +47,15 @@ REPORT_KEYS = (
     ("coordinator_lifecycle", "the coordinator's lifecycle transitions the launcher requested"),
     ("recording", "with --record: path, storage, messages and bytes, per topic counts, span_s, "
                   "messages_per_s, write_us_per_message"),
+    ("unknown_map", "with --unknown-map, the world's figures: coverage (observed share of the true "
+                    "reachable free area), coverage_goal, time_to_s (simulated s to 90, 95 and 99 % "
+                    "coverage, null if never), goal_s (when the coverage goal and every victim "
+                    "found were both reached, null if never), coverage_curve ([[s, coverage], ...]), "
+                    "map_updates (team maps the world published), maps_received (by the launcher), "
+                    "scans, sensor_range"),
 )
 #: The keys only some runs have.
-OPTIONAL_REPORT_KEYS = ("recording",)
+OPTIONAL_REPORT_KEYS = ("recording", "unknown_map")
 
 
 def make_report(args, monitor: Monitor, outcome: dict) -> dict:
@@ -83,7 +89,30 @@ def make_report(args, monitor: Monitor, outcome: dict) -> dict:
         "robot_states": {name: r.get("state") for name, r in status.get("robots", {}).items()},
         "epoch": status.get("epoch"),
         **outcome,
+        **({"unknown_map": unknown_map_figures(args, monitor)}
+           if getattr(args, "unknown_map", False) else {}),
     }
+
+
+def unknown_map_figures(args, monitor: Monitor) -> dict:
+    """The report's ``unknown_map`` (see :data:`REPORT_KEYS`) from the world's truth."""
+    truth = monitor.truth or {}
+    curve = truth.get("coverage_curve") or []
+    goal = float(args.coverage_goal)
+    times = truth.get("coverage_times_s") or {}
+    # The world keeps the exact first time of 90, 95 and 99 %; another goal is read
+    # off its curve (a point at least every 0.5 % of coverage gained).
+    goal_at = times.get(f"{goal:g}")
+    if goal_at is None:
+        goal_at = next((t for t, c in curve if c >= goal - 1e-9), None)
+    found = [v["found_at_s"] for v in truth.get("victims", [])]
+    goal_s = (None if goal_at is None or any(t is None for t in found)
+              else max([goal_at, *found]))
+    return {"coverage": truth.get("coverage"), "coverage_goal": goal,
+            "time_to_s": {mark: times.get(mark) for mark in ("0.9", "0.95", "0.99")},
+            "goal_s": goal_s, "coverage_curve": curve, "map_updates": truth.get("map_updates"),
+            "maps_received": monitor.maps_received, "scans": truth.get("scans"),
+            "sensor_range": args.sensor_range}
 
 
 def summary_table(report: dict) -> str:
@@ -92,6 +121,13 @@ def summary_table(report: dict) -> str:
         count = sum(1 for v in report["victims"] if v["robot"] == robot["name"])
         lines.append(f"{robot['name']:<10} {robot['path_length_m']:9.1f} {count:8d}")
     makespan = report["makespan_s"]
+    unknown = report.get("unknown_map")
+    if unknown:
+        to = unknown["time_to_s"]
+        lines.append(f"area seen     {100 * (unknown['coverage'] or 0):.1f} % (goal "
+                     f"{100 * unknown['coverage_goal']:g} %; 90/95/99 % at "
+                     + "/".join("-" if to[m] is None else f"{to[m]:.0f}" for m in ("0.9", "0.95", "0.99"))
+                     + f" s; {unknown['map_updates']} map updates)")
     lines += [
         f"coverage      {100 * report['coverage']:.1f} %",
         *([f"unreachable   {len(report['unreachable_nodes'])} nodes"] if report["unreachable_nodes"] else []),

@@ -33,12 +33,20 @@ from dataclasses import dataclass, field
 from ppo_explorer.launch.children import Child, stop_all
 from ppo_explorer.launch.lifecycle import LifecycleBringUp
 from ppo_explorer.launch.mission_plan import MissionPlan, adopt_dds_environment, build_commands
-from ppo_explorer.launch.monitor import CompletionCheck, Monitor, progress_line
+from ppo_explorer.launch.monitor import (
+    CompletionCheck,
+    Monitor,
+    completion_check,
+    progress_line,
+    world_coverage,
+)
 from ppo_explorer.launch.supervision import RespawnPolicy, Supervisor, write_pid_file
 
 
 class Drills:
-    """The failure drills, due by the coordinator's coverage (0..1).
+    """The failure drills, due by the coordinator's coverage (0..1); on an unknown map
+    (``unknown_map``) by the world's, the observed share of the reachable area (the
+    coordinator's is of a graph that grows).
 
     ``kill_agent``: ``(robot, coverage)`` pairs: kill -9 the robot's agent;
     ``restart_coordinator_at``: coverages at which the coordinator is killed -9 and
@@ -47,8 +55,10 @@ class Drills:
     """
 
     def __init__(self, kill_agent: Sequence[tuple[str, float]] = (),
-                 restart_coordinator_at: Sequence[float] = (), prog: str = "mission"):
+                 restart_coordinator_at: Sequence[float] = (), prog: str = "mission",
+                 unknown_map: bool = False):
         self.prog = prog
+        self.unknown_map = unknown_map
         self._kills = sorted(kill_agent, key=lambda kill: kill[1])
         self._restarts = sorted(restart_coordinator_at)
         self.killed: list[dict] = []     # every process killed on purpose
@@ -56,7 +66,8 @@ class Drills:
 
     @classmethod
     def from_args(cls, args, prog: str) -> Drills:
-        return cls(args.kill_agent, args.restart_coordinator_at, prog)
+        return cls(args.kill_agent, args.restart_coordinator_at, prog,
+                   unknown_map=getattr(args, "unknown_map", False))
 
     def killed_on_purpose(self, name: str) -> bool:
         return any(k["name"] == name for k in self.killed)
@@ -65,6 +76,8 @@ class Drills:
              spawn: Callable[[str, list[str], str], Child]) -> None:
         """Carry out the drills now due; ``spawn(name, argv, log_name)`` starts a child."""
         coverage = (monitor.status or {}).get("coverage", 0.0)
+        if self.unknown_map:
+            coverage = world_coverage(monitor.truth) or 0.0
         while self._kills and monitor.status is not None and coverage >= self._kills[0][1]:
             name, _ = self._kills.pop(0)
             next(c for c in children if c.name == name).signal(signal.SIGKILL)
@@ -256,7 +269,7 @@ class MissionRunner:
         executor = SingleThreadedExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
-        completion = CompletionCheck(self.args.victims, self.args.settle)
+        completion = completion_check(self.args)
         reason, success = "", False
         try:
             for name, argv in hooks.first_children:

@@ -114,9 +114,11 @@ PATH = "nav_msgs/msg/Path"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 
-MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server"),
-            ("coordinator", "agent", "RViz"),
-            "the occupancy grid the graph is built from (latched, map_server's QoS)")
+MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server", "a SLAM map merger"),
+            ("coordinator", "agent", "launcher", "RViz"),
+            "the occupancy grid the graph is built from (latched, map_server's QoS); with the "
+            "world's unknown_map the team map its robots' sensors fill, -1 unknown, at most once "
+            "a map_period, only when it changed")
 MAP_GRAPH = Topic("map_graph", STRING, "MAP_QOS", "team", ("a graph source",), ("coordinator", "agent"),
                   "a map graph given directly instead of a grid (latched)", "map_graph")
 ALLOCATION = Topic("allocation", STRING, "ALLOCATION_QOS", "team", ("coordinator",),
