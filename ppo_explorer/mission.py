@@ -26,7 +26,8 @@ run with ``unknown_map`` at a fixed cell size (``--cell-size``, default 1 m), an
 mission succeeds once the world has ``--coverage-goal`` (0.99) of the true reachable
 free area observed and the coordinator has recorded every true victim
 (:class:`~ppo_explorer.launch.monitor.UnknownMapCompletion`); the drills' coverage is
-the world's. ``report.json`` gets ``unknown_map`` (coverage over time, time to 90, 95
+the world's; the robots enter the building together (the seeded start and the nodes
+nearest it). ``report.json`` gets ``unknown_map`` (coverage over time, time to 90, 95
 and 99 %, map updates) and ``mission.png`` shows the final team map.
 
 The processes, the loop that watches them and the failure drills are
@@ -68,7 +69,7 @@ def draw_team_map(ax, monitor: Monitor) -> bool:
     height, width = grid.shape
     ax.imshow(shade, origin="lower", cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest",
               zorder=0, extent=(ox, ox + width * resolution, oy, oy + height * resolution))
-    ax.plot([], [], "s", color="0.8", label="not observed (team map)")
+    ax.plot([], [], "s", color="0.8", label="not observed")
     return True
 
 

@@ -3,7 +3,8 @@ a fresh state directory and the DDS environment of its ROS domain.
 
 :func:`plan_mission` loads the map (``--map``), builds the graph exactly as the
 coordinator will (occupancy message -> :func:`graph_from_occupancy_msg`), refuses a
-disconnected graph or more victims than it can hold, spreads the robots' starts and
+disconnected graph or more victims than it can hold, spreads the robots' starts (with
+``--unknown-map`` the team enters together: :func:`entry_starts`) and
 picks the blocked nodes of ``--blocked-fraction`` (:func:`blocked_nodes`, passed to the
 world as ``blocked_nodes``).
 """
@@ -107,7 +108,10 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
     else:
         slowest = min(args.speeds) if args.speeds else args.speed
         args.timeout, timeout_note = derived_timeout(graph, args.robots, slowest, args.time_scale)
-    starts = spread_starts(graph, args.robots, args.seed)
+    if getattr(args, "unknown_map", False):
+        starts = entry_starts(graph, args.robots, args.seed)
+    else:
+        starts = spread_starts(graph, args.robots, args.seed)
     blocked = blocked_nodes(graph, starts, getattr(args, "blocked_fraction", 0.0), args.seed)
     free = int(np.count_nonzero(reachable_nodes(graph, starts, blocked)))
     if args.victims > free - args.robots:   # victims hide on nodes where no robot starts
@@ -124,6 +128,19 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
     return MissionPlan(graph=graph, starts_xy=graph.positions[starts].ravel().tolist(), out=out,
                        log_dir=log_dir, domain_id=mission_domain_id(args.domain_id),
                        graph_note=graph_note, timeout_note=timeout_note)
+
+
+def entry_starts(graph, count: int, seed: int) -> np.ndarray:
+    """The starts of a team entering a building nobody has mapped together: the seeded
+    first node of :func:`~ppo_explorer.core.simulation.spread_starts` and the
+    ``count - 1`` nodes nearest to it over the graph (sorted by distance)."""
+    from scipy.sparse import csgraph
+
+    from ppo_explorer.core.simulation import spread_starts
+
+    first = int(spread_starts(graph, 1, seed)[0])
+    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=first)
+    return np.argsort(distance, kind="stable")[:count].astype(np.int64)
 
 
 def blocked_nodes(graph, starts, fraction: float, seed: int):

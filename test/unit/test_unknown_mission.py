@@ -160,3 +160,20 @@ def test_the_report_carries_the_unknown_map_figures(tmp_path, small_map):
     assert "area seen     99.2 %" in summary_table(report)
     known = make_report(args_of(tmp_path, small_map), watched, outcome)
     assert "unknown_map" not in known
+
+
+def test_the_team_enters_an_unknown_building_together(tmp_path, small_map):
+    from scipy.sparse import csgraph
+
+    from ppo_explorer.core.simulation import spread_starts
+
+    args = args_of(tmp_path, small_map, "--unknown-map", "--robots", "4")
+    plan = plan_mission(args)
+    graph = plan.graph
+    starts = [graph.nearest_node(*plan.starts_xy[i:i + 2]) for i in range(0, 8, 2)]
+    first = int(spread_starts(graph, 1, args.seed)[0])
+    assert starts[0] == first and len(set(starts)) == 4
+    distance = csgraph.dijkstra(graph.adjacency, directed=False, indices=first)
+    assert max(distance[starts]) <= sorted(distance)[3] + 1e-9, "the nearest nodes to the first"
+    known = plan_mission(args_of(tmp_path, small_map, "--robots", "4"))
+    assert known.starts_xy == known.graph.positions[spread_starts(known.graph, 4, args.seed)].ravel().tolist()
