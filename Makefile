@@ -46,11 +46,11 @@ test-unit test-node test-system: venv
 demo: venv
 	$(PY) -m ppo_explorer.mission --out out/demo
 
-# A building nobody has mapped: 4 robots explore a generated office with range sensors,
+# A building nobody has mapped: 4 frontier agents explore a generated office with range sensors,
 # the team map growing on /map; writes out/demo-unknown/report.json and mission.png.
 demo-unknown: venv
 	$(PY) -m ppo_explorer.mission --unknown-map --map office:24:16:1 --robots 4 \
-	    --policy greedy --time-scale 15 --out out/demo-unknown
+	    --policy frontier --time-scale 15 --out out/demo-unknown
 
 clean:
 	rm -rf build install log out .pytest_cache .ruff_cache .hypothesis *.egg-info

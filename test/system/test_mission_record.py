@@ -32,7 +32,7 @@ PUBLISHED = {
     **{f"/{robot}/{name}": kind for robot in ROBOTS for name, kind in (
         ("goal_pose", "geometry_msgs/msg/PoseStamped"), ("pose", "geometry_msgs/msg/PoseStamped"),
         ("plan", "nav_msgs/msg/Path"), ("tour", "nav_msgs/msg/Path"),
-        ("detections", "std_msgs/msg/String"))},
+        ("detections", "std_msgs/msg/String"), ("scan", "sensor_msgs/msg/LaserScan"))},
 }
 #: In the table, published by no node of a mission: an external map graph source.
 UNPUBLISHED = {"/map_graph"}
