@@ -30,7 +30,7 @@
     sensor_radius: 1.0
     # a building nobody has mapped: /map is the team map the robots' range sensors fill (the true map is never published), a victim is seen within sensor_range in line of sight, robots drive through observed space, /world_truth's coverage is the observed share of the reachable free area
     unknown_map: false
-    # range of each robot's 360-degree range sensor (m): its scans and, with unknown_map, what it observes; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    # range of each robot's 360-degree range sensor (m): its scans and, with unknown_map, what it observes; range 0.1 .. 30
     sensor_range: 4.0
     # unknown_map: the team map is published at most once per this (wall s), and only when it changed; range 0 .. 1e+09 (no upper limit)
     map_period: 1.0

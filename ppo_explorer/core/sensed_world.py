@@ -36,6 +36,9 @@ from ppo_explorer.core.simulation import WorldSim
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.occupancy_graph import OccupancyThresholds
 
+#: The longest sensor range (m) a world takes: the sensor's ray table grows with the
+#: range squared over the resolution squared (30 m at 0.05 m: 4.5 million cells, 70 MB).
+MAX_SENSOR_RANGE_M = 30.0
 #: Between graph nodes, a robot scans again once it has moved this far (m).
 SCAN_SPACING_M = 0.5
 #: Coverage shares whose first time the world records (the report's time to 90/95/99 %).

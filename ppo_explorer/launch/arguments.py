@@ -87,8 +87,10 @@ def add_unknown_map_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_unknown_map_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """The ``--unknown-map`` options; the fixed cell size set when not given."""
-    if not (math.isfinite(args.sensor_range) and args.sensor_range > 0):
-        parser.error(f"--sensor-range: {args.sensor_range} must be > 0 (m)")
+    from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M
+
+    if not (math.isfinite(args.sensor_range) and 0.1 <= args.sensor_range <= MAX_SENSOR_RANGE_M):
+        parser.error(f"--sensor-range: {args.sensor_range} must be in 0.1 .. {MAX_SENSOR_RANGE_M:g} (m)")
     if not (math.isfinite(args.map_period) and args.map_period >= 0):
         parser.error(f"--map-period: {args.map_period} must be >= 0 (s)")
     if not (math.isfinite(args.coverage_goal) and 0 < args.coverage_goal <= 1):

@@ -59,7 +59,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
-from ppo_explorer.core.sensed_world import SensedWorldSim, TeamSensing
+from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
 from ppo_explorer.nodes.world_sensing import SensorOutputs
 from spectral_allocator.core.map_sources import load_occupancy_map
@@ -72,7 +72,7 @@ from spectral_allocator.ros.diagnostics import DIAGNOSTICS_PERIOD_S, clock_statu
 from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANGES, recipe_from_values
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
-from spectral_allocator.ros.parameters import at_least, count, declare, positive
+from spectral_allocator.ros.parameters import at_least, between, count, declare, positive
 from spectral_allocator.ros.topics import (
     DETECTIONS,
     DIAGNOSTICS,
@@ -136,7 +136,7 @@ RANGES = {
     "victims": count(0),
     "seed": count(0),
     "sensor_radius": positive(),
-    "sensor_range": positive(),
+    "sensor_range": between(0.1, MAX_SENSOR_RANGE_M),
     "map_period": at_least(0.0),
     "scan_rate_hz": positive(),
     "explore_radius": at_least(0.0),

@@ -189,3 +189,10 @@ def test_the_known_map_world_still_publishes_the_true_map(ros, world_map):
     assert np.array_equal(probe.grid(0), two_rooms())
     truth = probe.truth()
     assert "mode" not in truth and "coverage" not in truth
+
+
+@pytest.mark.parametrize(("name", "value"), [("sensor_range", 0.0), ("sensor_range", 31.0),
+                                             ("map_period", -1.0), ("scan_rate_hz", 0.0)])
+def test_a_bad_sensing_parameter_is_refused_naming_it(ros, world_map, name, value):
+    with pytest.raises(ValueError, match=f"^{name}: outside its range"):
+        unknown_world(ros, world_map, **{name: value})

@@ -62,7 +62,7 @@ def test_the_known_map_mission_runs_no_node_in_unknown_mode(tmp_path, small_map)
 
 @pytest.mark.parametrize("bad", [["--coverage-goal", "0"], ["--coverage-goal", "1.2"],
                                  ["--sensor-range", "0"], ["--map-period", "-1"],
-                                 ["--sensor-range", "nan"]])
+                                 ["--sensor-range", "nan"], ["--sensor-range", "31"]])
 def test_bad_unknown_map_options_are_usage_errors(tmp_path, small_map, bad):
     with pytest.raises(SystemExit) as exit_info:
         args_of(tmp_path, small_map, "--unknown-map", *bad)
