@@ -44,6 +44,7 @@ import numpy as np
 from ppo_explorer.core.allocation_gate import AllocationGate
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.goal_timeout import GoalWatch, cut_off
+from ppo_explorer.core.growing_maps import bridged
 from ppo_explorer.core.map_change import carry_nodes
 from ppo_explorer.core.observed_engine import ObservedEngine
 from spectral_allocator.core.graph import MapGraph
@@ -325,7 +326,8 @@ class AgentBrain:
         if self.engine is None:
             k = len(self.robots)
             labels = np.where(self._labels >= 0, self._labels, self._me())
-            self.engine = ObservedEngine(self.graph, np.full(k, node, dtype=np.int64), self.speed,
+            # A growing map may be in parts: the engine gets them joined (bridged).
+            self.engine = ObservedEngine(bridged(self.graph), np.full(k, node, dtype=np.int64), self.speed,
                                          mode="SG", labels=labels, dense_max_nodes=AGENT_DENSE_MAX_NODES)
             self.engine.observe_explored(np.flatnonzero(self._explored), self._me())
             self.engine.observe_unreachable(np.flatnonzero(self._unreachable), self._me())

@@ -21,6 +21,8 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
 
 from spectral_allocator.core.frontiers import FrontierMarks, frontier_marks
 from spectral_allocator.core.graph import MapGraph
@@ -108,3 +110,41 @@ class FrontierChooser:
 
 
 __all__ = ["DEFAULT_MAPS_KEPT", "FrontierChooser", "MapHistory", "switch_map"]
+
+
+#: Length (m) of the edges :func:`bridged` lays between the parts of a growing map.
+BRIDGE_LENGTH_M = 1.0e6
+
+
+def bridged(graph: MapGraph) -> MapGraph:
+    """``graph`` with its connected parts joined by edges of :data:`BRIDGE_LENGTH_M`.
+
+    A growing map may be in parts (robots that started apart, a room seen through a gap
+    no robot fits); the engine an agent decides with needs one connected graph. Each part
+    is joined to the largest at its pair of nearest nodes by an edge so long that no
+    shortest path between nodes of one part uses it: a robot's candidates lie in its own
+    region, which the coordinator draws inside the part the robot stands in. The node
+    ids, positions and weights stay, and so does the map id the team compares (that of
+    ``graph``, not of the engine's copy). A connected graph is returned as it is.
+    """
+    count, component = graph.components()
+    if count <= 1:
+        return graph
+    largest = int(np.argmax(np.bincount(component)))
+    anchor = np.flatnonzero(component == largest)
+    tree = cKDTree(graph.positions[anchor])
+    rows, cols = [], []
+    for part in range(count):
+        if part == largest:
+            continue
+        members = np.flatnonzero(component == part)
+        distance, nearest = tree.query(graph.positions[members])
+        best = int(np.argmin(distance))
+        rows.append(members[best])
+        cols.append(anchor[nearest[best]])
+    n = graph.num_nodes
+    links = sparse.csr_matrix((np.full(len(rows), BRIDGE_LENGTH_M), (rows, cols)), shape=(n, n))
+    adjacency = (graph.adjacency + links + links.T).tocsr()
+    adjacency.sort_indices()
+    return MapGraph(positions=graph.positions, adjacency=adjacency, node_ids=graph.node_ids,
+                    node_weights=graph.node_weights, frame_id=graph.frame_id, layout=graph.layout)

@@ -179,3 +179,38 @@ def test_a_map_in_parts_is_taken_and_a_part_without_a_robot_is_nobodys():
     assert np.all(result.labels[theirs] >= 0) and np.all(result.labels[~theirs] == -1)
     assert result.marks.nodes[~theirs].any() and not result.reachable_open()[~theirs].any()
     assert result.summary()["nobody_nodes"] == int(np.count_nonzero(~theirs))
+
+
+def test_an_agent_decides_on_a_map_in_parts_over_its_own_part():
+    """Robots that started apart see separate parts: the engine gets them joined by edges
+    no path within a part takes, and the team's map id stays the graph's."""
+    from scipy.sparse import csgraph
+
+    from ppo_explorer.core.growing_maps import BRIDGE_LENGTH_M, bridged
+    from spectral_allocator.core.graph import graph_from_edges
+
+    # Two corridors of four nodes, 10 m apart.
+    positions = [[x, 0.0] for x in range(4)] + [[x, 10.0] for x in range(4)]
+    graph = graph_from_edges(positions, [0, 1, 2, 4, 5, 6], [1, 2, 3, 5, 6, 7])
+    joined = bridged(graph)
+    assert joined.components()[0] == 1 and graph.components()[0] == 2
+    assert joined.node_ids == graph.node_ids and joined.num_edges == graph.num_edges + 1
+    assert joined.map_id() != graph.map_id()       # the team compares the graph's, not this
+    within = csgraph.dijkstra(joined.adjacency, indices=[0, 4])
+    assert within[0, 3] == 3.0 and within[1, 7] == 3.0
+    assert within[0, 4] >= BRIDGE_LENGTH_M
+    assert bridged(joined) is joined
+    from spectral_allocator.core.allocation import Allocation
+    from spectral_allocator.core.quality import quality_report
+
+    labels = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    robots = (Robot("robot1"), Robot("robot2"))
+    allocation = Allocation(graph, robots, labels, (1, 5),
+                            quality_report(graph, labels, robots, tolerance=0.15))
+    brain = AgentBrain("robot1", greedy)
+    assert brain.set_graph(graph)
+    accepted, why = brain.on_allocation(decode_allocation_msg(allocation_msg(
+        allocation.to_document(graph.map_id(), 1))))
+    assert accepted, why
+    goal = brain.on_pose(1.0, 0.0, 1.0)
+    assert goal in (0, 2)                                # the nearest of its own part
