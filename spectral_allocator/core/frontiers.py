@@ -25,6 +25,7 @@ graph, so they agree on what is left to explore without sending it.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +39,6 @@ DEFAULT_MIN_FRONTIER_M = 0.75
 #: Default radius (m) of the window a frontier node's gain is counted in.
 DEFAULT_GAIN_RADIUS_M = 2.0
 
-_FOUR = ndimage.generate_binary_structure(2, 1)
 _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
@@ -68,8 +68,7 @@ def frontier_cells(grid: np.ndarray, *, resolution: float,
     if not (np.isfinite(min_frontier_m) and min_frontier_m >= 0):
         raise ValueError(f"min_frontier_m: {min_frontier_m!r} must be a number >= 0 (m)")
     grid = np.asarray(grid)
-    unknown = unknown_cells(grid, thresholds)
-    frontier = free_cells(grid, thresholds) & ndimage.binary_dilation(unknown, _FOUR)
+    frontier = free_cells(grid, thresholds) & _next_to(unknown_cells(grid, thresholds))
     min_cells = int(np.ceil(min_frontier_m / resolution - 1e-9))
     if min_cells > 1 and frontier.any():
         labels, count = ndimage.label(frontier, _EIGHT)
@@ -134,41 +133,72 @@ def frontier_marks(graph: MapGraph, grid: np.ndarray, *,
     cells = int(np.count_nonzero(frontier))
     if cells == 0 or n == 0:
         return FrontierMarks(nodes, gain, cells)
-    node_of = _nearest_node_cells(layout.cell_nodes, frontier, reach / resolution)
-    taken = node_of[node_of >= 0]
+    near_distance, near_node = _nearest_table(graph)
+    rows, cols = np.nonzero(frontier)
+    node_of = near_node[rows, cols]
+    taken = node_of[(near_distance[rows, cols] <= reach / resolution + 1e-6) & (node_of >= 0)]
     nodes[taken] = True
-    gain[nodes] = _unknown_area_near(grid, thresholds, graph, gain_radius_m)[nodes]
+    gain[nodes] = _unknown_area_near(grid, thresholds, graph, gain_radius_m, np.flatnonzero(nodes))
     return FrontierMarks(nodes, gain, cells)
 
 
-def _nearest_node_cells(cell_nodes: np.ndarray, frontier: np.ndarray, reach_cells: float) -> np.ndarray:
-    """Node of the traversable cell nearest each frontier cell (-1 beyond ``reach_cells``).
-
-    The distance transform runs on the frontier cells' bounding box grown by the reach
-    only: a growing map's frontier is a thin band, and the whole grid would cost the most.
-    """
-    rows, cols = np.nonzero(frontier)
-    pad = int(np.ceil(reach_cells)) + 1
-    r0, c0 = max(rows.min() - pad, 0), max(cols.min() - pad, 0)
-    r1, c1 = min(rows.max() + pad + 1, frontier.shape[0]), min(cols.max() + pad + 1, frontier.shape[1])
-    window = cell_nodes[r0:r1, c0:c1]
-    if not (window >= 0).any():
-        return np.full(rows.size, -1, dtype=np.int64)
-    distance, (near_r, near_c) = ndimage.distance_transform_edt(window < 0, return_indices=True)
-    lr, lc = rows - r0, cols - c0
-    node = window[near_r[lr, lc], near_c[lr, lc]].astype(np.int64)
-    node[distance[lr, lc] > reach_cells] = -1
-    return node
+def _next_to(mask: np.ndarray) -> np.ndarray:
+    """Cells 4-adjacent to a cell of ``mask`` (the mask's own cells too): a dilation by
+    array shifts, several times quicker than ``ndimage.binary_dilation`` on a map."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    out[:, 1:] |= mask[:, :-1]
+    out[:, :-1] |= mask[:, 1:]
+    return out
 
 
-def _unknown_area_near(grid, thresholds, graph: MapGraph, radius_m: float) -> np.ndarray:
-    """Unknown area (m^2) in the square of side ``2 * radius_m`` around every node."""
+#: Per graph: (distance in cells, node) of the traversable cell nearest each map cell.
+_NEAREST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _nearest_table(graph: MapGraph) -> tuple[np.ndarray, np.ndarray]:
+    """(distance in map cells, node) of the traversable cell nearest each map cell of
+    ``graph``'s layout: one distance transform per graph, kept while the graph lives (a
+    mission computes the marks of one graph many times, on a map that grows)."""
+    table = _NEAREST.get(graph)
+    if table is None:
+        cell_nodes = graph.layout.cell_nodes
+        if not (cell_nodes >= 0).any():
+            table = (np.full(cell_nodes.shape, np.inf, dtype=np.float32), np.full(cell_nodes.shape, -1))
+        else:
+            distance, (near_r, near_c) = ndimage.distance_transform_edt(cell_nodes < 0, return_indices=True)
+            table = (distance.astype(np.float32), cell_nodes[near_r, near_c].astype(np.int64))
+        for array in table:
+            array.setflags(write=False)
+        _NEAREST[graph] = table
+    return table
+
+
+def nearest_node_table(graph: MapGraph) -> np.ndarray:
+    """Node of the traversable cell nearest each map cell within one graph cell (-1:
+    none): the node a frontier cell there belongs to (read-only, shape of the map)."""
+    layout = graph.layout
+    distance, node = _nearest_table(graph)
+    return np.where(distance <= layout.cell_size / layout.resolution + 1e-6, node, -1)
+
+
+def _unknown_area_near(grid, thresholds, graph: MapGraph, radius_m: float, nodes: np.ndarray) -> np.ndarray:
+    """Unknown area (m^2) in the square of side ``2 * radius_m`` around each of ``nodes``
+    (clipped at the map's edge), from an integral image of their bounding box."""
     resolution = float(graph.layout.resolution)
-    side = 2 * int(round(radius_m / resolution)) + 1
-    share = ndimage.uniform_filter(unknown_cells(grid, thresholds).astype(np.float32), size=side,
-                                   mode="constant", cval=0.0)
+    half = int(round(radius_m / resolution))
     rows, cols = node_cells(graph)
-    return share[rows, cols].astype(np.float64) * (side * resolution) ** 2
+    rows, cols = rows[nodes], cols[nodes]
+    height, width = grid.shape
+    r0, c0 = max(int(rows.min()) - half, 0), max(int(cols.min()) - half, 0)
+    r1, c1 = min(int(rows.max()) + half + 1, height), min(int(cols.max()) + half + 1, width)
+    integral = np.zeros((r1 - r0 + 1, c1 - c0 + 1), dtype=np.int64)
+    integral[1:, 1:] = unknown_cells(grid[r0:r1, c0:c1], thresholds).cumsum(axis=0).cumsum(axis=1)
+    top, bottom = np.maximum(rows - half, r0) - r0, np.minimum(rows + half + 1, r1) - r0
+    left, right = np.maximum(cols - half, c0) - c0, np.minimum(cols + half + 1, c1) - c0
+    count = integral[bottom, right] - integral[top, right] - integral[bottom, left] + integral[top, left]
+    return count.astype(np.float64) * resolution ** 2
 
 
 def node_cells(graph: MapGraph) -> tuple[np.ndarray, np.ndarray]:

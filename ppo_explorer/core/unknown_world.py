@@ -1,0 +1,140 @@
+"""The truth of a building nobody has mapped: its grid, its graph, what a sensor sees where.
+
+:class:`UnknownWorld` is built once per building and shared by every mission on it
+(every method, every team): the true occupancy grid, its graph at a fixed cell size
+(:class:`~spectral_allocator.core.occupancy_graph.GraphRecipe`, pockets no robot can
+reach left out), the true reachable free area coverage is counted on (the graph's
+traversable cells), the range sensor, and each node's view (the cells the sensor
+observes from the node's cell), computed at the first look and kept: a robot passes
+the same places many times, and every method looks from the same nodes.
+
+It also keeps, for every map cell, the node of the traversable cell nearest to it
+within one graph cell (:func:`~spectral_allocator.core.frontiers.nearest_node_table`:
+the rule :func:`~spectral_allocator.core.frontiers.frontier_marks` maps frontier cells
+to nodes by), so that a method that reads frontier segments cell by cell
+(explore_lite's) finds their nodes with a lookup.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M, RangeSensor
+from spectral_allocator.core.frontiers import nearest_node_table, node_cells
+from spectral_allocator.core.occupancy_graph import DEFAULT_ROBOT_RADIUS, GraphRecipe, OccupancyThresholds
+
+#: Graph cell side (m) of an unknown building: fixed, never chosen from a growing map.
+DEFAULT_CELL_SIZE_M = 1.0
+
+
+class UnknownWorld:
+    """The true map of one building and what a sensor sees from each of its nodes.
+
+    Parameters
+    ----------
+    grid : ndarray of int8, shape (rows, cols)
+        The true occupancy grid (0..100, -1 unknown); row ``i`` = y index ``i``.
+    resolution : float
+        Metres per cell.
+    origin : (x, y, yaw)
+        Cell (0, 0)'s corner in the map frame (m, m, rad).
+    cell_size : float
+        Graph cell side (m), > 0.
+    sensor_range_m : float
+        Range of the 360-degree sensor every robot carries (m).
+    robot_radius : float
+        Clearance from walls a traversable cell needs (m).
+
+    Attributes
+    ----------
+    graph : MapGraph
+        The true graph (positions in the map frame, edge lengths in m).
+    reachable : ndarray of bool, shape of ``grid``
+        The traversable cells of ``graph``: the area coverage is counted on.
+    node_rows, node_cols : ndarray of int
+        The map cell each node's sensor looks from.
+    nearest_node : ndarray of int, shape of ``grid``
+        Node of the nearest traversable cell within one graph cell (-1: none).
+    """
+
+    def __init__(self, grid, resolution: float, origin=(0.0, 0.0, 0.0), *,
+                 cell_size: float = DEFAULT_CELL_SIZE_M, sensor_range_m: float = DEFAULT_SENSOR_RANGE_M,
+                 robot_radius: float = DEFAULT_ROBOT_RADIUS,
+                 thresholds: OccupancyThresholds = OccupancyThresholds()):
+        if not (isinstance(cell_size, (int, float)) and math.isfinite(cell_size) and cell_size > 0):
+            raise ValueError(f"cell_size: {cell_size!r} must be a number > 0 (m): an unknown "
+                             "building's graph cell is fixed")
+        self.grid = np.asarray(grid, dtype=np.int8)
+        self.resolution = float(resolution)
+        self.origin = tuple(float(v) for v in origin)
+        self.thresholds = thresholds
+        self.recipe = GraphRecipe(cell_size=float(cell_size), robot_radius=robot_radius, thresholds=thresholds)
+        self.graph, self.graph_line = self.recipe.build(self.grid, resolution=self.resolution, origin=self.origin)
+        if self.graph.num_nodes == 0:
+            raise ValueError("grid: no traversable cell for a robot of this radius")
+        self.sensor = RangeSensor(self.grid, self.resolution, sensor_range_m, thresholds=thresholds)
+        cell_nodes = self.graph.layout.cell_nodes
+        self.reachable = cell_nodes >= 0
+        self.node_rows, self.node_cols = node_cells(self.graph)
+        self.nearest_node = nearest_node_table(self.graph)
+        self._views: dict[int, np.ndarray] = {}
+
+    @property
+    def num_nodes(self) -> int:
+        return self.graph.num_nodes
+
+    @property
+    def sensor_range_m(self) -> float:
+        return self.sensor.range_m
+
+    @property
+    def reachable_area_m2(self) -> float:
+        """The true reachable free area (m^2)."""
+        return float(np.count_nonzero(self.reachable)) * self.resolution ** 2
+
+    def view(self, node: int) -> np.ndarray:
+        """Flat indices (row-major, each once, ascending) of the cells seen from ``node``."""
+        node = int(node)
+        cells = self._views.get(node)
+        if cells is None:
+            cells = np.unique(self.sensor.observe(self.node_rows[node], self.node_cols[node]))
+            cells.setflags(write=False)
+            self._views[node] = cells
+        return cells
+
+    def sees(self, node: int, rows, cols) -> np.ndarray:
+        """Whether each target cell is in range and in line of sight of ``node``'s cell:
+        :meth:`RangeSensor.sees <ppo_explorer.core.range_sensor.RangeSensor.sees>` on the
+        node's kept view (the same rays, not cast again)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        height, width = self.grid.shape
+        inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+        near = (np.hypot(rows - self.node_rows[node], cols - self.node_cols[node]) * self.resolution
+                <= self.sensor.range_m)
+        flat = np.clip(rows, 0, height - 1) * width + np.clip(cols, 0, width - 1)
+        view = self.view(node)
+        at = np.minimum(np.searchsorted(view, flat), view.size - 1)
+        return inside & near & (view[at] == flat)
+
+    def place_victims(self, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` victims (rows, cols) on distinct reachable free cells, drawn from ``seed``."""
+        if not (isinstance(count, (int, np.integer)) and count >= 0):
+            raise ValueError(f"count: {count!r} must be an integer >= 0")
+        cells = np.flatnonzero(self.reachable.ravel())
+        picked = np.random.default_rng(seed).choice(cells, size=min(int(count), cells.size), replace=False)
+        return np.divmod(np.sort(picked), self.grid.shape[1])
+
+    def start_nodes(self, k: int, seed: int, near_xy=None) -> np.ndarray:
+        """Start nodes of a team of ``k`` arriving together: the ``k`` nodes nearest to
+        ``near_xy`` (m), or, without it, to a node drawn from ``seed``."""
+        if not (isinstance(k, (int, np.integer)) and k >= 1):
+            raise ValueError(f"k: {k!r} must be an integer >= 1")
+        positions = self.graph.positions
+        if near_xy is None:
+            near_xy = positions[np.random.default_rng(seed).integers(self.num_nodes)]
+        gap = np.linalg.norm(positions - np.asarray(near_xy, dtype=np.float64), axis=1)
+        order = np.lexsort((np.arange(self.num_nodes), gap))
+        return np.sort(order[:k]) if k <= self.num_nodes else order[np.arange(k) % self.num_nodes]
