@@ -68,9 +68,9 @@ def discounted_utility(positions: np.ndarray, nodes: np.ndarray, goals: np.ndarr
 
 
 def best_by_utility(engine, robot: int, candidates: np.ndarray, dist: np.ndarray, beta: float,
-                    reach_m: float) -> int | None:
-    """The candidate node of largest ``utility - beta * cost`` (:class:`Coordinated`);
-    ties go to the nearer node, then the lower index."""
+                    reach_m: float, penalty: np.ndarray | None = None) -> int | None:
+    """The candidate node of largest ``utility - beta * cost - penalty`` (:class:`Coordinated`;
+    ``penalty`` per node, none by default); ties go to the nearer node, then the lower index."""
     nodes = np.flatnonzero(candidates)
     if nodes.size == 0:
         return None
@@ -78,7 +78,7 @@ def best_by_utility(engine, robot: int, candidates: np.ndarray, dist: np.ndarray
     utility = discounted_utility(engine.graph.positions, nodes, others[others >= 0], reach_m)
     far = float(dist[nodes].max())
     cost = dist[nodes] / far if far > 0 else np.zeros(nodes.size)
-    score = utility - beta * cost
+    score = utility - beta * cost - (0.0 if penalty is None else penalty[nodes])
     order = np.lexsort((nodes, dist[nodes], -score))
     return int(nodes[order[0]])
 
@@ -101,11 +101,19 @@ class FrontierSegments:
 def frontier_segments(engine, min_frontier_m: float = DEFAULT_MIN_FRONTIER_M) -> FrontierSegments:
     """The :class:`FrontierSegments` of ``engine``'s team map."""
     world = engine.world
+    # One labelling: the cells of every segment, then the short ones dropped, as
+    # frontier_cells drops them.
     mask = frontier_cells(engine.team_grid(), resolution=world.resolution, thresholds=world.thresholds,
-                          min_frontier_m=min_frontier_m)
+                          min_frontier_m=0.0)
     labels, count = ndimage.label(mask, _EIGHT)
     rows, cols = np.nonzero(mask)
-    return FrontierSegments(rows, cols, labels[rows, cols] - 1, world.nearest_node[rows, cols], int(count))
+    segment = labels[rows, cols] - 1
+    keep = np.bincount(segment, minlength=count) >= int(np.ceil(min_frontier_m / world.resolution - 1e-9))
+    renumber = np.cumsum(keep) - 1
+    picked = keep[segment]
+    rows, cols = rows[picked], cols[picked]
+    return FrontierSegments(rows, cols, renumber[segment[picked]], world.nearest_node[rows, cols],
+                            int(np.count_nonzero(keep)))
 
 
 class ExploreLite:
@@ -149,9 +157,11 @@ class ExploreLite:
         size = np.bincount(seg.segment, minlength=seg.count).astype(np.float64)
         centroid = np.stack([np.bincount(seg.segment, x, seg.count), np.bincount(seg.segment, y, seg.count)], 1)
         centroid /= size[:, None]
-        targets, dist = engine.targets(), engine.distances(robot)
+        # The segments' nodes are the frontier nodes (the same nearest-node rule as the
+        # frontier marks): open ones are known, reachable and not yet stood on.
+        dist = engine.distances(robot)
         ok = seg.nodes >= 0
-        ok[ok] = targets[seg.nodes[ok]] & np.isfinite(dist[seg.nodes[ok]])
+        ok[ok] = engine.known[seg.nodes[ok]] & ~engine.visited[seg.nodes[ok]] & np.isfinite(dist[seg.nodes[ok]])
         if not ok.any():
             return None
         cells_seg, cells_node = seg.segment[ok], seg.nodes[ok]
@@ -213,9 +223,10 @@ class SpectralFrontier(Coordinated):
 
     name = "spectral"
 
-    def __init__(self, period_s: float = 8.0, beta: float = 1.0, influence_radius_m: float | None = None,
-                 seed: int = 0):
+    def __init__(self, period_s: float = 15.0, beta: float = 1.0, influence_radius_m: float | None = None,
+                 seed: int = 0, outside_penalty: float | None = None):
         super().__init__(beta, influence_radius_m)
+        self.outside_penalty = outside_penalty
         if not (np.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s: {period_s!r} must be a number > 0 (s)")
         self.period_s = float(period_s)
@@ -241,9 +252,12 @@ class SpectralFrontier(Coordinated):
         if not (reachable & region).any() and self._drawn_map != engine.team.version:
             self.partition(engine)
             region = self.region(engine, robot)
-        mine = reachable & region
-        return best_by_utility(engine, robot, mine if mine.any() else reachable, dist, self.beta,
-                               self.reach(engine))
+        if self.outside_penalty is None:
+            mine = reachable & region
+            return best_by_utility(engine, robot, mine if mine.any() else reachable, dist, self.beta,
+                                   self.reach(engine))
+        return best_by_utility(engine, robot, reachable, dist, self.beta, self.reach(engine),
+                               np.where(region, 0.0, self.outside_penalty))
 
     def region(self, engine, robot: int) -> np.ndarray:
         """Robot ``robot``'s region; nodes known since the last partition join the

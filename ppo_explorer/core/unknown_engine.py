@@ -116,6 +116,7 @@ class UnknownEngine:
         self._step = np.zeros(k, dtype=np.int64)
         self._next_t = np.full(k, np.inf)
         self._decided_t = np.zeros(k)
+        self._decided_map = np.zeros(k, dtype=np.int64)
         self._waited_at = np.full(k, -1, dtype=np.int64)
         self._marks: FrontierMarks | None = None
         self._marks_version = -1
@@ -205,10 +206,16 @@ class UnknownEngine:
             self._decide(method, robot)
         elif period is not None and self.time_s - self._decided_t[robot] >= period:
             self._decide(method, robot)
-        elif not getattr(method, "knows_map", False) and not self.targets(fresh=False)[goal]:
+        elif not getattr(method, "knows_map", False) and self._goal_closed(robot, goal):
             self._decide(method, robot)
         else:
             self._next_t[robot] = self.time_s + (legs[step + 1] - legs[step]) / self.speed
+
+    def _goal_closed(self, robot: int, goal: int) -> bool:
+        """Whether ``goal`` is no target any more, by marks no older than the map the
+        robot chose it on (older ones may not show it yet)."""
+        targets = self.targets(fresh=False)
+        return self._marks_version >= self._decided_map[robot] and not targets[goal]
 
     def _arrive(self, robot: int) -> None:
         """Robot ``robot`` is on its node: it is visited, and the sensor looks."""
@@ -227,6 +234,7 @@ class UnknownEngine:
         """Ask ``method`` for ``robot``'s goal and set its path; without one it waits."""
         self.decisions += 1
         self._decided_t[robot] = self.time_s
+        self._decided_map[robot] = self.team.version
         goal = method.choose(self, robot)
         node = int(self.nodes[robot])
         path, dist = (np.zeros(0, dtype=np.int64), np.zeros(0)) if goal is None else \

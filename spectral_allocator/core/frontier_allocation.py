@@ -9,12 +9,16 @@ small weight, so that each robot gets a fair share of what is left to discover a
 compact region around it.
 
 The map grows every second; regions that were redrawn from nothing each time would
-send robots back and forth. So the new regions are matched to the robots by what each
-robot held before (the previous regions, carried to the new graph by position): the
-assignment maximises the nodes that keep their robot, and robots with nothing before
-(the first allocation) are matched by travel, as :func:`match_to_starts
-<spectral_allocator.core.matching.match_to_starts>` does. :class:`FrontierAllocation`
-reports how many nodes changed hands.
+send robots back and forth. So with previous regions (carried to the new graph by
+position) the regions are first **kept and grown**: every node takes the region of
+the nearest carried node (by path distance), and that is the answer while it is still
+fair: each robot's region holds a frontier node where its part of the map has one, and
+each region's frontier work is within :data:`KEEP_TOLERANCE` of its share. Only when
+that fails are the regions drawn anew by the spectral allocator, and matched to the
+robots by what each held before (the assignment that keeps the most nodes with their
+robot); robots with nothing before (the first allocation) are matched by travel, as
+:func:`match_to_starts <spectral_allocator.core.matching.match_to_starts>` does.
+:class:`FrontierAllocation` reports how many nodes changed hands.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from spectral_allocator.core.allocation import Robot, allocate
@@ -31,9 +36,12 @@ from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.matching import assign, match_to_starts
 
 #: Weight of a known node without a frontier, relative to a frontier node of mean gain.
-KNOWN_NODE_WEIGHT = 0.05
+KNOWN_NODE_WEIGHT = 0.3
 #: Relative deviation of a region's frontier work from its share that is accepted.
 FRONTIER_TOLERANCE = 0.15
+#: Relative deviation from its share up to which a kept (grown) region's frontier work
+#: is still fair: looser than a new partition's, since redrawing moves robots.
+KEEP_TOLERANCE = 0.6
 
 
 @dataclass(frozen=True)
@@ -89,8 +97,13 @@ def allocate_frontier_work(graph: MapGraph, marks: FrontierMarks, robot_nodes, *
         raise ValueError("robot_nodes: no robot")
     weights = frontier_weights(marks)
     held, near = _previous_owner(graph, previous)
-    labels = np.full(graph.num_nodes, -1, dtype=np.int64)
     _, component = graph.components()
+    kept = _kept_regions(graph, held, near, robot_nodes)
+    if kept is not None and _fair(kept, weights, marks.nodes, component, robot_nodes):
+        compared = near & (kept >= 0)
+        changed = int(np.count_nonzero(kept[compared] != held[compared]))
+        return FrontierAllocation(kept, changed, int(np.count_nonzero(compared)))
+    labels = np.full(graph.num_nodes, -1, dtype=np.int64)
     for part in np.unique(component[robot_nodes]):
         members = np.flatnonzero(component[robot_nodes] == part)
         nodes = np.flatnonzero(component == part)
@@ -100,6 +113,40 @@ def allocate_frontier_work(graph: MapGraph, marks: FrontierMarks, robot_nodes, *
     compared = near & (labels >= 0)
     changed = int(np.count_nonzero(labels[compared] != held[compared]))
     return FrontierAllocation(labels, changed, int(np.count_nonzero(compared)))
+
+
+def _kept_regions(graph: MapGraph, held, near, robot_nodes) -> np.ndarray | None:
+    """The previous regions grown over the new graph: each node takes the robot of the
+    nearest carried node by path distance (None without previous regions, or when a
+    robot's part of the map holds none of its own region's carried nodes)."""
+    carried = np.flatnonzero(near & (held >= 0) & (held < robot_nodes.size))
+    if carried.size == 0:
+        return None
+    _, _, source = csgraph.dijkstra(graph.adjacency, directed=True, indices=carried, min_only=True,
+                                    return_predecessors=True)
+    labels = np.where(source >= 0, held[np.maximum(source, 0)], -1).astype(np.int64)
+    _, component = graph.components()
+    for robot, node in enumerate(robot_nodes):
+        if not np.any((labels == robot) & (component == component[node])):
+            return None
+    return labels
+
+
+def _fair(labels, weights, frontier, component, robot_nodes) -> bool:
+    """Whether each robot's region holds a frontier node where its part of the map has
+    one, and its frontier work is within :data:`KEEP_TOLERANCE` of its share of the part."""
+    for part in np.unique(component[robot_nodes]):
+        members = np.flatnonzero(component[robot_nodes] == part)
+        inside = component == part
+        if not np.any(frontier & inside):
+            continue
+        work = np.array([weights[inside & (labels == r)].sum() for r in members])
+        share = weights[inside].sum() / members.size
+        if np.any(work < (1 - KEEP_TOLERANCE) * share) or np.any(work > (1 + KEEP_TOLERANCE) * share):
+            return False
+        if not all(np.any(frontier & inside & (labels == r)) for r in members):
+            return False
+    return True
 
 
 def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_budget_s) -> np.ndarray:
