@@ -57,7 +57,8 @@ from spectral_allocator.core.frontiers import DEFAULT_MIN_FRONTIER_M, FrontierMa
 _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
-def discounted_utility(positions: np.ndarray, nodes: np.ndarray, goals: np.ndarray, reach_m: float) -> np.ndarray:
+def discounted_utility(positions: np.ndarray, nodes: np.ndarray, goals: np.ndarray,
+                       reach_m: float) -> np.ndarray:
     """Burgard's utility of each of ``nodes``: 1 less ``1 - e / reach_m`` for each goal at
     Euclidean distance ``e < reach_m`` (m)."""
     utility = np.ones(nodes.size)
@@ -127,7 +128,8 @@ class ExploreLite:
                              ("min_frontier_m", min_frontier_m)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{label}: {value!r} must be a finite number >= 0")
-        if planner_frequency_hz is not None and not (np.isfinite(planner_frequency_hz) and planner_frequency_hz > 0):
+        if planner_frequency_hz is not None and not (np.isfinite(planner_frequency_hz)
+                                                     and planner_frequency_hz > 0):
             raise ValueError(f"planner_frequency_hz: {planner_frequency_hz!r} must be > 0 (Hz) or None")
         self.potential_scale, self.gain_scale = float(potential_scale), float(gain_scale)
         self.min_frontier_m = float(min_frontier_m)
@@ -155,13 +157,15 @@ class ExploreLite:
         nearest = np.full(seg.count, np.inf)
         np.minimum.at(nearest, seg.segment, np.hypot(x - here[0], y - here[1]))
         size = np.bincount(seg.segment, minlength=seg.count).astype(np.float64)
-        centroid = np.stack([np.bincount(seg.segment, x, seg.count), np.bincount(seg.segment, y, seg.count)], 1)
+        centroid = np.stack([np.bincount(seg.segment, x, seg.count),
+                             np.bincount(seg.segment, y, seg.count)], 1)
         centroid /= size[:, None]
         # The segments' nodes are the frontier nodes (the same nearest-node rule as the
         # frontier marks): open ones are known, reachable and not yet stood on.
         dist = engine.distances(robot)
         ok = seg.nodes >= 0
-        ok[ok] = engine.known[seg.nodes[ok]] & ~engine.visited[seg.nodes[ok]] & np.isfinite(dist[seg.nodes[ok]])
+        open_nodes = seg.nodes[ok]
+        ok[ok] = engine.known[open_nodes] & ~engine.visited[open_nodes] & np.isfinite(dist[open_nodes])
         if not ok.any():
             return None
         cells_seg, cells_node = seg.segment[ok], seg.nodes[ok]
@@ -184,7 +188,8 @@ class Coordinated:
     def __init__(self, beta: float = 1.0, influence_radius_m: float | None = None):
         if not (np.isfinite(beta) and beta >= 0):
             raise ValueError(f"beta: {beta!r} must be a finite number >= 0")
-        if influence_radius_m is not None and not (np.isfinite(influence_radius_m) and influence_radius_m > 0):
+        if influence_radius_m is not None and not (np.isfinite(influence_radius_m)
+                                                   and influence_radius_m > 0):
             raise ValueError(f"influence_radius_m: {influence_radius_m!r} must be a number > 0 (m)")
         self.beta = float(beta)
         self.influence_radius_m = influence_radius_m
@@ -208,7 +213,8 @@ class SpectralFrontier(Coordinated):
     ----------
     period_s : float
         Simulated seconds between two re-partitions (one is also drawn when a robot's
-        region has no target left and the map changed since the last).
+        region has no target left and the map changed since the last, at least
+        ``min_gap_s`` after it; meanwhile the robot takes the best target anywhere).
     beta, influence_radius_m :
         As :class:`Coordinated`, within a region.
     seed : int
@@ -224,9 +230,10 @@ class SpectralFrontier(Coordinated):
     name = "spectral"
 
     def __init__(self, period_s: float = 15.0, beta: float = 1.0, influence_radius_m: float | None = None,
-                 seed: int = 0, outside_penalty: float | None = None):
+                 seed: int = 0, outside_penalty: float | None = None, min_gap_s: float = 2.0):
         super().__init__(beta, influence_radius_m)
         self.outside_penalty = outside_penalty
+        self.min_gap_s = float(min_gap_s)
         if not (np.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s: {period_s!r} must be a number > 0 (s)")
         self.period_s = float(period_s)
@@ -249,7 +256,8 @@ class SpectralFrontier(Coordinated):
         if self.labels is None or engine.time_s - self._drawn_t >= self.period_s:
             self.partition(engine)
         region = self.region(engine, robot)
-        if not (reachable & region).any() and self._drawn_map != engine.team.version:
+        if not (reachable & region).any() and self._drawn_map != engine.team.version \
+                and engine.time_s - self._drawn_t >= self.min_gap_s:
             self.partition(engine)
             region = self.region(engine, robot)
         if self.outside_penalty is None:

@@ -184,7 +184,8 @@ class UnknownEngine:
                 self._advance(method, robot)
             elif self._waited_at[robot] != self.team.version:
                 self._decide(method, robot)
-            elif any(self.moving(r) or self._waited_at[r] != self.team.version for r in range(self.num_robots)):
+            elif any(self.moving(r) or self._waited_at[r] != self.team.version
+                     for r in range(self.num_robots)):
                 self._next_t[robot] = self.time_s + WAIT_S
             else:
                 break                     # everyone waits on a map nobody changes

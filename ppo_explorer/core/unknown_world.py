@@ -70,8 +70,10 @@ class UnknownWorld:
         self.resolution = float(resolution)
         self.origin = tuple(float(v) for v in origin)
         self.thresholds = thresholds
-        self.recipe = GraphRecipe(cell_size=float(cell_size), robot_radius=robot_radius, thresholds=thresholds)
-        self.graph, self.graph_line = self.recipe.build(self.grid, resolution=self.resolution, origin=self.origin)
+        self.recipe = GraphRecipe(cell_size=float(cell_size), robot_radius=robot_radius,
+                                  thresholds=thresholds)
+        self.graph, self.graph_line = self.recipe.build(self.grid, resolution=self.resolution,
+                                                        origin=self.origin)
         if self.graph.num_nodes == 0:
             raise ValueError("grid: no traversable cell for a robot of this radius")
         self.sensor = RangeSensor(self.grid, self.resolution, sensor_range_m, thresholds=thresholds)
@@ -99,10 +101,25 @@ class UnknownWorld:
         node = int(node)
         cells = self._views.get(node)
         if cells is None:
-            cells = np.unique(self.sensor.observe(self.node_rows[node], self.node_cols[node]))
+            cells = self._unique_view(node)
             cells.setflags(write=False)
             self._views[node] = cells
         return cells
+
+    def _unique_view(self, node: int) -> np.ndarray:
+        """The sensor's cells from ``node``, each once, ascending: marked on a window of
+        the sensor's reach around the node (a sort of the rays' many repeats costs more)."""
+        row, col = int(self.node_rows[node]), int(self.node_cols[node])
+        cells = self.sensor.observe(row, col)
+        width = self.grid.shape[1]
+        reach = int(np.ceil(self.sensor.range_m / self.resolution)) + 2
+        r0, c0 = max(row - reach, 0), max(col - reach, 0)
+        side = 2 * reach + 1
+        rows, cols = np.divmod(cells, width)
+        window = np.zeros(side * side, dtype=bool)
+        window[(rows - r0) * side + (cols - c0)] = True
+        local_r, local_c = np.divmod(np.flatnonzero(window), side)
+        return (local_r + r0) * width + (local_c + c0)
 
     def sees(self, node: int, rows, cols) -> np.ndarray:
         """Whether each target cell is in range and in line of sight of ``node``'s cell:
