@@ -99,3 +99,30 @@ def test_the_team_map_counts_coverage_on_the_reachable_area_only():
     assert team.add(sensor.observe(20, 20)) == 0      # seen twice counts once
     shown = team.grid()
     assert shown[20, 20] == 0 and shown[0, 0] == -1
+
+
+def test_frontier_gain_counts_the_unknown_area_around_each_node_and_nodes_are_the_nearest():
+    rng = np.random.default_rng(4)
+    grid = walled(80, 120)
+    grid[1:-1, 70:-1] = -1
+    grid[rng.random(grid.shape) < 0.02] = -1           # unseen specks everywhere
+    grid[1:-1, 1:20][rng.random((80, 19)) < 0.05] = 100
+    graph, _ = GraphRecipe(cell_size=0.5).build(grid, resolution=RES)
+    marks = frontier_marks(graph, grid, gain_radius_m=0.5, min_frontier_m=0.0)
+    rows, cols = node_cells(graph)
+    unknown = grid == -1
+    for node in np.flatnonzero(marks.nodes)[::7]:
+        r, c = rows[node], cols[node]
+        count = unknown[max(r - 10, 0):r + 11, max(c - 10, 0):c + 11].sum()
+        assert marks.gain[node] == pytest.approx(count * RES ** 2)
+    # Each frontier cell belongs to the node of its nearest traversable cell within a cell.
+    frontier = frontier_cells(grid, resolution=RES, min_frontier_m=0.0)
+    cell_nodes = graph.layout.cell_nodes
+    tr, tc = np.nonzero(cell_nodes >= 0)
+    expected = set()
+    for fr, fc in zip(*np.nonzero(frontier)):
+        gap = np.hypot(tr - fr, tc - fc)
+        if gap.min() <= 0.5 / RES:
+            expected.add(int(cell_nodes[tr[gap.argmin()], tc[gap.argmin()]]))
+    got = set(np.flatnonzero(marks.nodes).tolist())
+    assert len(got ^ expected) <= max(2, 0.05 * len(expected))   # equidistant cells go either way
