@@ -4,9 +4,13 @@ On a partly known map the work left is not the known nodes but what lies behind 
 frontier (:mod:`spectral_allocator.core.frontiers`). :func:`allocate_frontier_work`
 partitions the graph of the known free space with the spectral allocator
 (:func:`~spectral_allocator.core.allocation.allocate`: connected regions) on node
-weights that count each frontier node's gain and give the rest of the known space a
-small weight, so that each robot gets a fair share of what is left to discover and a
-compact region around it.
+weights that count each frontier node's gain and give the rest of the known space
+:data:`KNOWN_NODE_WEIGHT` of a mean frontier node, so that each robot gets a fair share
+of what is left to discover and a compact region around it. (Measured in the engine's
+unknown-building missions, ``python -m ppo_explorer.benchmarks.unknown``: with known
+nodes at 0.05 regions stretch along the frontier, far from their robots, and the time
+to 99 % coverage was about 10 % longer than at 0.3; a robot whose region then holds no
+frontier takes the best one anywhere.)
 
 The map grows every second; regions that were redrawn from nothing each time would
 send robots back and forth. So with previous regions (carried to the new graph by
@@ -35,7 +39,8 @@ from spectral_allocator.core.frontiers import FrontierMarks
 from spectral_allocator.core.graph import MapGraph
 from spectral_allocator.core.matching import assign, match_to_starts
 
-#: Weight of a known node without a frontier, relative to a frontier node of mean gain.
+#: Weight of a known node without a frontier, relative to a frontier node of mean gain
+#: (module docstring).
 KNOWN_NODE_WEIGHT = 0.3
 #: Relative deviation of a region's frontier work from its share that is accepted.
 FRONTIER_TOLERANCE = 0.15
