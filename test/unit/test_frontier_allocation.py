@@ -46,11 +46,14 @@ def test_regions_are_kept_when_the_map_grows_a_little_and_redrawn_when_unfair():
     second = allocate_frontier_work(grown, grown_marks, starts, seed=1,
                                     previous=PreviousRegions.of(graph, first.labels))
     assert second.compared > 0.9 * graph.num_nodes
-    assert second.changed <= 0.1 * second.compared
-    # Everything seen but one robot's pocket: regions without frontier work are redrawn.
-    done, done_marks = hall(601)
-    starts = done.nearest_nodes(graph.positions[starts])[1]
-    third = allocate_frontier_work(done, done_marks, starts, seed=1,
-                                   previous=PreviousRegions.of(grown, second.labels))
+    assert second.changed <= 0.02 * second.compared
+    # Regions far from their share of the work are drawn anew, fairly.
+    lopsided = np.zeros(grown.num_nodes, dtype=np.int64)
+    lopsided[:2], lopsided[2:4] = 1, 2
+    third = allocate_frontier_work(grown, grown_marks, starts, seed=1,
+                                   previous=PreviousRegions.of(grown, lopsided))
+    weights = frontier_weights(grown_marks)
+    share = weights.sum() / 3
+    assert third.changed > 0.3 * third.compared
     for robot in range(3):
-        assert np.any(done_marks.nodes & (third.labels == robot))
+        assert abs(weights[third.labels == robot].sum() / share - 1) < 0.2
