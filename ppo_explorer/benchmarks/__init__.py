@@ -9,7 +9,9 @@
 * :mod:`.mission_load`: a whole mission of many robots over DDS, measured;
 * :mod:`.scale`: a fleet of emulated robots (:mod:`.fleet_emulator`, on :mod:`.walks`)
   against the real coordinator;
-* :mod:`.discovery`: DDS discovery of growing teams.
+* :mod:`.discovery`: DDS discovery of growing teams;
+* :mod:`.unknown`: buildings nobody has mapped: the frontier-work regions against
+  explore_lite, coordinated frontier assignment and the known-map bound.
 
 What two of them share is in :mod:`spectral_allocator.benchmarks.common` (or in a core
 module when it is library code); none imports another's internals.
