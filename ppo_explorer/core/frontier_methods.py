@@ -4,28 +4,26 @@ Every method answers ``choose(engine, robot) -> goal node or None`` from what th
 knows (:mod:`ppo_explorer.core.unknown_engine`): the targets (known frontier nodes
 nobody has stood on), path distances over the known graph, the teammates' goals.
 
-===================  ===========================================================================
-method               rule
-===================  ===========================================================================
-:class:`ExploreLite` m-explore-ros2's explore_lite, one per robot, no coordination: frontier
-                     segments (8-connected frontier cells of at least ``min_frontier_size``),
-                     cost ``potential_scale * d * resolution - gain_scale * size * resolution``
-                     (``d``: Euclidean distance in m from the robot to the segment's nearest
-                     cell, ``size``: its cells), the least-cost segment whose goal is not
-                     blacklisted; goal: the segment's centroid, here the segment's target
-                     node nearest to it; re-planned every ``1 / planner_frequency`` s
-:class:`Coordinated` Burgard et al. (2005): utility 1 per target, less ``P(e) = 1 - e / range``
-                     (``e < range``) per teammate's goal at distance ``e``; the target of
-                     largest ``utility - beta * cost``, cost = path distance over the known
-                     graph / the largest among the targets
-:class:`SpectralFrontier` this project's method (the coordinator's over DDS): regions of the known
-                     graph that balance frontier work
-                     (:func:`~spectral_allocator.core.frontier_allocation.allocate_frontier_work`),
-                     re-drawn every ``period_s`` s and when a robot's region has no target left,
-                     kept stable by the previous regions; each robot chooses as
-                     :class:`Coordinated` among its region's targets (any target when its
-                     region has none)
-===================  ===========================================================================
+:class:`ExploreLite`
+    m-explore-ros2's explore_lite, one per robot, no coordination: frontier segments
+    (8-connected frontier cells of at least ``min_frontier_size``), cost
+    ``potential_scale * d * resolution - gain_scale * size * resolution`` (``d``:
+    Euclidean distance in m from the robot to the segment's nearest cell, ``size``: its
+    cells), the least-cost segment whose goal is not blacklisted; goal: the segment's
+    centroid, here the segment's open node nearest to it; re-planned every
+    ``1 / planner_frequency`` s.
+:class:`Coordinated`
+    Burgard et al. (2005): utility 1 per target, less ``P(e) = 1 - e / range``
+    (``e < range``) per teammate's goal at distance ``e``; the target of largest
+    ``utility - beta * cost``, cost = path distance over the known graph / the largest
+    among the targets.
+:class:`SpectralFrontier`
+    this project's method (the coordinator's over DDS): regions of the known graph that
+    balance frontier work
+    (:func:`~spectral_allocator.core.frontier_allocation.allocate_frontier_work`),
+    re-drawn every ``period_s`` s and when a robot's region has no target left, kept
+    stable by the previous regions; each robot chooses as :class:`Coordinated` among its
+    region's targets (any target when its region has none).
 
 The known-map bound is :class:`~ppo_explorer.core.known_map_method.KnownMapPlanner`.
 
