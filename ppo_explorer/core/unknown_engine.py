@@ -88,6 +88,8 @@ class UnknownEngine:
             raise ValueError(f"speed_m_s: {speed_m_s!r} must be a number > 0 (m/s)")
         if time_limit_s is not None and not (time_limit_s > 0):
             raise ValueError(f"time_limit_s: {time_limit_s!r} must be > 0 (s)")
+        if not (math.isfinite(map_period_s) and map_period_s >= 0):
+            raise ValueError(f"map_period_s: {map_period_s!r} must be a number >= 0 (s)")
         self.world = world
         self.graph = world.graph
         self.starts = starts

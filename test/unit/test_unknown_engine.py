@@ -207,6 +207,10 @@ def test_bad_arguments_are_refused_by_name(office):
         UnknownEngine(world, [world.num_nodes])
     with pytest.raises(ValueError, match="speed_m_s"):
         UnknownEngine(world, [0], speed_m_s=0.0)
+    with pytest.raises(ValueError, match="map_period_s"):
+        UnknownEngine(world, [0], map_period_s=float("nan"))
+    with pytest.raises(ValueError, match="count"):
+        world.place_victims(-1, 0)
     with pytest.raises(ValueError, match="cell_size"):
         UnknownWorld(world.grid, RES, cell_size=0.0)
     with pytest.raises(ValueError, match="potential_scale"):
