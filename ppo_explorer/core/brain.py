@@ -326,9 +326,7 @@ class AgentBrain:
         if self.engine is None:
             k = len(self.robots)
             labels = np.where(self._labels >= 0, self._labels, self._me())
-            # A growing map may be in parts: the engine gets them joined (bridged).
-            self.engine = ObservedEngine(bridged(self.graph), np.full(k, node, dtype=np.int64), self.speed,
-                                         mode="SG", labels=labels, dense_max_nodes=AGENT_DENSE_MAX_NODES)
+            self.engine = team_engine(self.graph, np.full(k, node, dtype=np.int64), self.speed, labels)
             self.engine.observe_explored(np.flatnonzero(self._explored), self._me())
             self.engine.observe_unreachable(np.flatnonzero(self._unreachable), self._me())
             for name in self._peers:
@@ -464,3 +462,14 @@ class VictimOutbox:
     @property
     def pending(self) -> int:
         return len(self._pending)
+
+
+def team_engine(graph: MapGraph, nodes: np.ndarray, speed: float, labels: np.ndarray) -> ObservedEngine:
+    """The agent's model of its team on ``graph`` (SG: each robot its region).
+
+    A growing map may be in parts (robots that started apart): the engine needs one
+    connected graph, so it gets the parts joined by :func:`bridged`'s edges, which no
+    path within a part takes.
+    """
+    return ObservedEngine(bridged(graph), nodes, speed, mode="SG", labels=labels,
+                          dense_max_nodes=AGENT_DENSE_MAX_NODES)

@@ -215,22 +215,26 @@ def document_of(result, epoch, starts):
 def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, growth, method):
     plan, maps = growth
     starts = maps[0].robots_xy
-    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+    graph0, result0 = coordinator_plan(plan, maps[0])
+    # The agent is a robot whose region holds open frontier work (a region may hold none
+    # for a while: its robot is then done, and the coordinator gives it work).
+    me = next(r for r in range(len(NAMES)) if result0.open[result0.labels == r].any())
+    name = NAMES[me]
+    agent = ros.node(ExplorerAgent, namespace=name, parameter_overrides=[
         Parameter("policy_path", value=method), Parameter("unknown_map", value=True),
         Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
     probe = ros.node(Node, "probe")
     logs = ros.collect(probe, Log, "/rosout", ROSOUT_QOS)
-    goals = ros.collect(probe, PoseStamped, "/robot1/goal_pose", GOAL_QOS)
+    goals = ros.collect(probe, PoseStamped, f"/{name}/goal_pose", GOAL_QOS)
     maps_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
     allocations = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
-    poses = probe.create_publisher(PoseStamped, "/robot1/pose", POSE_QOS)
+    poses = probe.create_publisher(PoseStamped, f"/{name}/pose", POSE_QOS)
     ros.spin(agent, probe)
     growing = agent._growing
     for grown in maps[:2]:            # two maps arrive before any allocation
         count = len(growing.maps)
         maps_pub.publish(map_msg(plan, grown.grid))
         assert ros.wait_for(lambda count=count: len(growing.maps) == count + 1), [log.msg for log in logs]
-    graph0, result0 = coordinator_plan(plan, maps[0])
     assert growing.maps.newest != graph0.map_id()
     allocations.publish(allocation_msg(document_of(result0, 1, starts)))
     # The allocation's map, older than the newest held, is the one worked on.
@@ -238,7 +242,7 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
         "agent and coordinator disagree on the frontier"
     assert agent.map_id == graph0.map_id()
 
-    x, y = starts[0]
+    x, y = starts[me]
     pose = PoseStamped()
     pose.header.frame_id = "map"
     pose.header.stamp.sec = 1
@@ -247,7 +251,8 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
     poses.publish(pose)
     assert ros.wait_for(lambda: goals), [log.msg for log in logs]
     goal = graph0.nearest_node(goals[0].pose.position.x, goals[0].pose.position.y)
-    assert result0.open[goal] and result0.labels[goal] == 0, "the goal is no open frontier node of its region"
+    assert result0.open[goal] and result0.labels[goal] == me, \
+        "the goal is no open frontier node of its region"
 
     # The next allocation, for the newer map held: switched to it, the frontier agreed on.
     places = TeamPlaces(tuple(NAMES), np.asarray(starts), np.ones(3, dtype=bool), None,
