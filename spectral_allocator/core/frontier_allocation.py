@@ -102,21 +102,67 @@ def allocate_frontier_work(graph: MapGraph, marks: FrontierMarks, robot_nodes, *
     weights = frontier_weights(marks)
     held, near = _previous_owner(graph, previous)
     _, component = graph.components()
-    kept = _kept_regions(graph, held, near, robot_nodes)
-    if kept is not None and _fair(kept, weights, marks.nodes, component, robot_nodes):
-        compared = near & (kept >= 0)
-        changed = int(np.count_nonzero(kept[compared] != held[compared]))
-        return FrontierAllocation(kept, changed, int(np.count_nonzero(compared)))
-    labels = np.full(graph.num_nodes, -1, dtype=np.int64)
-    for part in np.unique(component[robot_nodes]):
-        members = np.flatnonzero(component[robot_nodes] == part)
-        nodes = np.flatnonzero(component == part)
-        local = _part_regions(graph, nodes, weights[nodes], robot_nodes[members], seed, tolerance,
-                              refine_budget_s)
-        labels[nodes] = members[_match(local, held[nodes], near[nodes], members)]
+    labels = _kept_regions(graph, held, near, robot_nodes)
+    if labels is None or not _fair(labels, weights, marks.nodes, component, robot_nodes):
+        labels = np.full(graph.num_nodes, -1, dtype=np.int64)
+        for part in np.unique(component[robot_nodes]):
+            members = np.flatnonzero(component[robot_nodes] == part)
+            nodes = np.flatnonzero(component == part)
+            local = _part_regions(graph, nodes, weights[nodes], robot_nodes[members], seed, tolerance,
+                                  refine_budget_s)
+            labels[nodes] = members[_match(local, held[nodes], near[nodes], members)]
+    labels = share_frontier_work(graph, labels, marks.nodes, robot_nodes)
     compared = near & (labels >= 0)
     changed = int(np.count_nonzero(labels[compared] != held[compared]))
     return FrontierAllocation(labels, changed, int(np.count_nonzero(compared)))
+
+
+def share_frontier_work(graph: MapGraph, labels, frontier, robot_nodes) -> np.ndarray:
+    """``labels`` with every robot given frontier work where its part of the map has some.
+
+    Regions balance weights, and a region of known space can weigh its share without a
+    single frontier node: its robot would stand idle while others have frontiers to
+    spare. Each such robot takes, from the nearest region (by path) holding two frontier
+    nodes or more, the frontier nodes nearer to it than to that region's robot (half of
+    them, the nearest to it, when none or all are): a Voronoi split of that region's
+    frontier. The region may then be in pieces: in a growing map a region says which
+    frontiers are whose, not which corridors a robot may drive.
+    """
+    labels = np.asarray(labels, dtype=np.int64).copy()
+    frontier = np.asarray(frontier, dtype=bool)
+    robot_nodes = np.asarray(robot_nodes, dtype=np.int64)
+    k = robot_nodes.size
+    for robot in range(k):
+        if np.any(frontier & (labels == robot)):
+            continue
+        from_robot = csgraph.dijkstra(graph.adjacency, directed=True, indices=robot_nodes[robot])
+        donor = _nearest_donor(labels, frontier, from_robot, k, robot)
+        if donor is None:
+            continue
+        work = np.flatnonzero(frontier & (labels == donor))
+        from_donor = csgraph.dijkstra(graph.adjacency, directed=True, indices=robot_nodes[donor])[work]
+        margin = from_robot[work] - from_donor
+        taken = work[margin < 0]
+        if taken.size in (0, work.size):
+            taken = work[np.argsort(margin, kind="stable")[:work.size // 2]]
+        labels[taken] = robot
+    return labels
+
+
+def _nearest_donor(labels, frontier, from_robot, k: int, robot: int) -> int | None:
+    """The region (not ``robot``'s) with two frontier nodes or more whose nearest one is
+    nearest ``robot`` by path (None when no such region is reachable)."""
+    best, best_distance = None, np.inf
+    for other in range(k):
+        if other == robot:
+            continue
+        work = frontier & (labels == other)
+        if np.count_nonzero(work) < 2:
+            continue
+        distance = float(from_robot[work].min())
+        if distance < best_distance:
+            best, best_distance = other, distance
+    return best
 
 
 def _kept_regions(graph: MapGraph, held, near, robot_nodes) -> np.ndarray | None:

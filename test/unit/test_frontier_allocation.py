@@ -138,3 +138,26 @@ def test_a_part_no_robot_stands_in_is_nobodys():
     labels = allocate_frontier_work(graph, marks, robots).labels
     assert np.all(labels[component != component[0]] == -1)
     assert set(labels[component == component[0]]) == {0, 1}
+
+
+def test_a_robot_whose_region_holds_no_frontier_takes_the_nearer_part_of_the_nearest_one():
+    from spectral_allocator.core.frontier_allocation import share_frontier_work
+    from spectral_allocator.core.graph import graph_from_edges
+
+    # A corridor of 10 nodes; robot 0 holds 0..7 with the frontier at 4..7, robot 1
+    # holds 8..9 (known space only) and stands at node 9.
+    graph = graph_from_edges([[x, 0.0] for x in range(10)], list(range(9)), list(range(1, 10)))
+    labels = np.array([0] * 8 + [1] * 2)
+    frontier = np.zeros(10, dtype=bool)
+    frontier[4:8] = True
+    shared = share_frontier_work(graph, labels, frontier, [0, 9])
+    assert shared[frontier].tolist() == [0, 1, 1, 1]         # nearer node 9 than node 0
+    assert shared[~frontier].tolist() == labels[~frontier].tolist()
+    # Nothing to spare (one frontier node): nothing moves; a robot with work keeps it.
+    lone = np.zeros(10, dtype=bool)
+    lone[5] = True
+    assert share_frontier_work(graph, labels, lone, [0, 9]).tolist() == labels.tolist()
+    # All nearer the donor's robot: the half nearest the idle robot moves.
+    near_donor = np.zeros(10, dtype=bool)
+    near_donor[0:4] = True
+    assert share_frontier_work(graph, labels, near_donor, [2, 9])[0:4].tolist() == [0, 0, 1, 1]
