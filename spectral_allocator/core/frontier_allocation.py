@@ -144,7 +144,8 @@ def share_frontier_work(graph: MapGraph, labels, frontier, robot_nodes) -> np.nd
         margin = from_robot[work] - from_donor
         taken = work[margin < 0]
         if taken.size in (0, work.size):
-            taken = work[np.argsort(margin, kind="stable")[:work.size // 2]]
+            # Nearest to it relative to the donor first, then nearest to it.
+            taken = work[np.lexsort((from_robot[work], margin))[:work.size // 2]]
         labels[taken] = robot
     return labels
 
