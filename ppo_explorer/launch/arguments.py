@@ -80,6 +80,11 @@ def add_unknown_map_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map-period", type=float, default=1.0, metavar="S",
                         help="--unknown-map: the team map is published at most once per this "
                              "(wall s), when it changed")
+    parser.add_argument("--entry", choices=("together", "spread"), default="together",
+                        help="--unknown-map: where the robots start: together, as a team enters a "
+                             "building (the seeded node and the nodes nearest it), or spread over "
+                             "the building (teams dropped at several doors; each sees its own part "
+                             "of the map first)")
     parser.add_argument("--coverage-goal", type=float, default=DEFAULT_COVERAGE_GOAL, metavar="F",
                         help="--unknown-map: the share (0..1] of the true reachable free area that "
                              "must be observed (the world's coverage)")

@@ -4,7 +4,7 @@ a fresh state directory and the DDS environment of its ROS domain.
 :func:`plan_mission` loads the map (``--map``), builds the graph exactly as the
 coordinator will (occupancy message -> :func:`graph_from_occupancy_msg`), refuses a
 disconnected graph or more victims than it can hold, spreads the robots' starts (with
-``--unknown-map`` the team enters together: :func:`entry_starts`) and
+``--unknown-map`` the team enters together, :func:`entry_starts`, unless ``--entry spread``) and
 picks the blocked nodes of ``--blocked-fraction`` (:func:`blocked_nodes`, passed to the
 world as ``blocked_nodes``).
 """
@@ -108,7 +108,7 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
     else:
         slowest = min(args.speeds) if args.speeds else args.speed
         args.timeout, timeout_note = derived_timeout(graph, args.robots, slowest, args.time_scale)
-    if getattr(args, "unknown_map", False):
+    if getattr(args, "unknown_map", False) and getattr(args, "entry", "together") == "together":
         starts = entry_starts(graph, args.robots, args.seed)
     else:
         starts = spread_starts(graph, args.robots, args.seed)

@@ -86,8 +86,19 @@ def assert_searched(report, launch):
     assert (launch.out / "mission.png").stat().st_size > 0
 
 
-def test_an_unknown_office_is_searched_with_an_agent_killed_from_outside(tmp_path, launches, domain_id):
-    launch = UnknownLaunch(tmp_path, OFFICE, domain=domain_id)
+#: Three generated offices (size, seed: rooms, doors at random offsets and widths,
+#: furniture), each with a way in and a rule of its own.
+OFFICES = [
+    pytest.param(OFFICE, (), id="together-greedy"),
+    pytest.param("office:22:15:8", ("--entry", "spread"), id="spread-greedy"),
+    pytest.param("office:18:16:21", ("--policy", "frontier"), id="together-frontier"),
+]
+
+
+@pytest.mark.parametrize(("office", "extra"), OFFICES)
+def test_an_unknown_office_is_searched_with_an_agent_killed_from_outside(tmp_path, launches, domain_id,
+                                                                        office, extra):
+    launch = UnknownLaunch(tmp_path, office, *extra, domain=domain_id)
     launches.append(launch)
     launch.wait_for(lambda: launch.area_at_least(0.4), "40 % of the area observed")
     pid = launch.pid_of("robot2")

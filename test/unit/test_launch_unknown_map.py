@@ -177,3 +177,6 @@ def test_the_team_enters_an_unknown_building_together(tmp_path, small_map):
     assert max(distance[starts]) <= sorted(distance)[3] + 1e-9, "the nearest nodes to the first"
     known = plan_mission(args_of(tmp_path, small_map, "--robots", "4"))
     assert known.starts_xy == known.graph.positions[spread_starts(known.graph, 4, args.seed)].ravel().tolist()
+    spread = plan_mission(args_of(tmp_path, small_map, "--unknown-map", "--robots", "4",
+                                  "--entry", "spread"))
+    assert spread.starts_xy == known.starts_xy, "--entry spread: the known-map mission's spread starts"
