@@ -216,8 +216,11 @@ def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_bu
         # Fewer places than robots: each node to a robot, the rest share.
         return np.arange(nodes.size, dtype=np.int64) % m
     robots = [Robot(f"r{i}", start=tuple(graph.positions[node])) for i, node in enumerate(robot_nodes)]
+    # Two robots on one node (they met, or entered together) cannot both have it in their
+    # regions: then the regions are drawn without that rule and matched by travel.
+    apart = np.unique(robot_nodes).size == m
     result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s,
-                      start_in_region=True)
+                      start_in_region=apart)
     return match_to_starts(part, np.asarray(result.labels, dtype=np.int64), local_starts)
 
 

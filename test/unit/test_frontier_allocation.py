@@ -161,3 +161,11 @@ def test_a_robot_whose_region_holds_no_frontier_takes_the_nearer_part_of_the_nea
     near_donor = np.zeros(10, dtype=bool)
     near_donor[0:4] = True
     assert share_frontier_work(graph, labels, near_donor, [2, 9])[0:4].tolist() == [0, 0, 1, 1]
+
+
+def test_two_robots_on_one_node_still_get_a_region_each():
+    plan, team = seen_office(3, 40)
+    graph, marks = known_graph(plan, team)
+    node = spread_nodes(graph, 1)[0]
+    labels = allocate_frontier_work(graph, marks, [node, node, spread_nodes(graph, 3)[2]]).labels
+    assert set(labels[labels >= 0]) == {0, 1, 2}
