@@ -123,10 +123,11 @@ def share_frontier_work(graph: MapGraph, labels, frontier, robot_nodes) -> np.nd
     Regions balance weights, and a region of known space can weigh its share without a
     single frontier node: its robot would stand idle while others have frontiers to
     spare. Each such robot takes, from the nearest region (by path) holding two frontier
-    nodes or more, the frontier nodes nearer to it than to that region's robot (half of
-    them, the nearest to it, when none or all are): a Voronoi split of that region's
-    frontier. The region may then be in pieces: in a growing map a region says which
-    frontiers are whose, not which corridors a robot may drive.
+    nodes or more, the nodes of that region nearer to it than to that region's robot (a
+    Voronoi split by path distance), when that gives it some of the frontier and leaves
+    some; else the half of that frontier nearest to it. A region may then be in pieces:
+    in a growing map a region says which frontiers are whose, not which corridors a
+    robot may drive.
     """
     labels = np.asarray(labels, dtype=np.int64).copy()
     frontier = np.asarray(frontier, dtype=bool)
@@ -139,14 +140,20 @@ def share_frontier_work(graph: MapGraph, labels, frontier, robot_nodes) -> np.nd
         donor = _nearest_donor(labels, frontier, from_robot, k, robot)
         if donor is None:
             continue
+        region = np.flatnonzero(labels == donor)
+        from_donor = csgraph.dijkstra(graph.adjacency, directed=True, indices=robot_nodes[donor])
+        nearer = region[from_robot[region] < from_donor[region]]
         work = np.flatnonzero(frontier & (labels == donor))
-        from_donor = csgraph.dijkstra(graph.adjacency, directed=True, indices=robot_nodes[donor])[work]
-        margin = from_robot[work] - from_donor
-        taken = work[margin < 0]
-        if taken.size in (0, work.size):
-            # Nearest to it relative to the donor first, then nearest to it.
-            taken = work[np.lexsort((from_robot[work], margin))[:work.size // 2]]
-        labels[taken] = robot
+        taken_work = np.count_nonzero(frontier[nearer])
+        if 0 < taken_work < work.size:
+            # The donor's nodes nearer to it, frontier or not: a shortest path to a node
+            # nearer to it runs over nodes nearer to it, so the part taken holds together.
+            labels[nearer] = robot
+            continue
+        # None or all of the frontier is nearer to it: the half nearest to it relative to
+        # the donor's robot, then nearest to it.
+        margin = from_robot[work] - from_donor[work]
+        labels[work[np.lexsort((from_robot[work], margin))[:work.size // 2]]] = robot
     return labels
 
 
@@ -216,11 +223,13 @@ def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_bu
         # Fewer places than robots: each node to a robot, the rest share.
         return np.arange(nodes.size, dtype=np.int64) % m
     robots = [Robot(f"r{i}", start=tuple(graph.positions[node])) for i, node in enumerate(robot_nodes)]
-    # Two robots on one node (they met, or entered together) cannot both have it in their
-    # regions: then the regions are drawn without that rule and matched by travel.
-    apart = np.unique(robot_nodes).size == m
-    result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s,
-                      start_in_region=apart)
+    # Without the start-in-region rule: with it, balancing these heavy-tailed weights cost
+    # up to 4.5 s at 8 robots on 4,000 nodes (python -m ppo_explorer.benchmarks.repartition),
+    # against 1 s without, for no shorter mission (python -m ppo_explorer.benchmarks.unknown:
+    # time to 99 % 1.04x against 1.05x coordinated assignment's, within the spread); and two
+    # robots on one node (they met, or entered together) could not both hold it. The regions
+    # are matched to the robots by travel, and a robot crosses other regions to its own.
+    result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s)
     return match_to_starts(part, np.asarray(result.labels, dtype=np.int64), local_starts)
 
 

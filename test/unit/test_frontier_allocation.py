@@ -27,17 +27,33 @@ def hall(known_to: int):
     return graph, frontier_marks(graph, grid)
 
 
-def test_each_robot_gets_a_connected_region_and_a_fair_share_of_the_work():
+def test_each_robot_gets_frontier_work_and_a_fair_share_of_it():
+    """Three robots together at the west end of a hall whose frontier is far east: every
+    one gets frontier nodes (a region drawn without any gets part of its neighbour's)."""
     graph, marks = hall(400)
     starts = graph.nearest_nodes(np.array([[2.0, 2.0], [3.0, 2.0], [4.0, 2.0]]))[1]
     allocation = allocate_frontier_work(graph, marks, starts, seed=1)
     labels = allocation.labels
     assert set(labels.tolist()) == {0, 1, 2}
+    for robot in range(3):
+        assert np.any(marks.nodes & (labels == robot)), f"robot {robot} has no frontier"
+    assert allocation.changed == 0 and allocation.compared == 0
+
+
+def test_where_the_frontier_runs_along_the_whole_hall_the_regions_are_connected_and_fair():
+    """A hall seen along its south side only: the frontier runs its whole length, every
+    region drawn holds some, and the spectral regions stand as drawn."""
+    grid = np.zeros((82, 602), dtype=np.int8)
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 100
+    grid[41:-1, 1:-1] = -1
+    graph, _ = GraphRecipe(cell_size=1.0).build(grid, resolution=RES)
+    marks = frontier_marks(graph, grid)
+    starts = graph.nearest_nodes(np.array([[2.0, 1.0], [3.0, 1.0], [4.0, 1.0]]))[1]
+    labels = allocate_frontier_work(graph, marks, starts, seed=1).labels
     weights = frontier_weights(marks)
     for robot in range(3):
         assert graph.subgraph(np.flatnonzero(labels == robot)).components()[0] == 1
         assert abs(weights[labels == robot].sum() / (weights.sum() / 3) - 1) < 0.2
-    assert allocation.changed == 0 and allocation.compared == 0
 
 
 def test_regions_are_kept_when_the_map_grows_a_little_and_redrawn_when_unfair():
@@ -93,13 +109,12 @@ def spread_nodes(graph, k):
     return largest[np.linspace(0, largest.size - 1, k).astype(int)]
 
 
-def test_each_robot_gets_a_connected_region_with_a_share_of_the_frontier_work():
+def test_in_an_office_every_robot_gets_frontier_work_a_share_of_it_and_the_region_nearest():
     plan, team = seen_office(3, 40)
     graph, marks = known_graph(plan, team)
     robots = spread_nodes(graph, 4)
     result = allocate_frontier_work(graph, marks, robots)
     labels = result.labels
-    assert np.all(labels[robots] == np.arange(4))          # each robot stands in its region
     weights = frontier_weights(marks)
     _, component = graph.components()
     team_part = np.isin(component, component[robots])
@@ -107,9 +122,13 @@ def test_each_robot_gets_a_connected_region_with_a_share_of_the_frontier_work():
     work = np.bincount(labels[labels >= 0], weights=weights[labels >= 0], minlength=4)
     assert work.min() > 0.5 * work.mean()
     for r in range(4):
-        nodes = np.flatnonzero(labels == r)
-        sub = graph.adjacency[nodes][:, nodes]
-        assert csgraph.connected_components(sub, directed=False)[0] == 1
+        assert np.any(marks.nodes & (labels == r)), f"robot {r} has no frontier"
+    # Regions go to robots by travel: the matching is no worse than any swap of two.
+    distance = csgraph.dijkstra(graph.adjacency, directed=True, indices=robots)
+    cost = np.array([[distance[r][labels == q].mean() for q in range(4)] for r in range(4)])
+    for a in range(4):
+        for b in range(a + 1, 4):
+            assert cost[a, a] + cost[b, b] <= cost[a, b] + cost[b, a] + 1e-6
 
 
 def test_when_the_map_grows_a_little_most_places_keep_their_robot():
