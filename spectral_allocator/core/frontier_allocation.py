@@ -225,8 +225,8 @@ def _part_regions(graph, nodes, weights, robot_nodes, seed, tolerance, refine_bu
     robots = [Robot(f"r{i}", start=tuple(graph.positions[node])) for i, node in enumerate(robot_nodes)]
     # Without the start-in-region rule: with it, balancing these heavy-tailed weights cost
     # up to 4.5 s at 8 robots on 4,000 nodes (python -m ppo_explorer.benchmarks.repartition),
-    # against 1 s without, for no shorter mission (python -m ppo_explorer.benchmarks.unknown:
-    # time to 99 % 1.04x against 1.05x coordinated assignment's, within the spread); and two
+    # against 1 s without, for no shorter mission (python -m ppo_explorer.benchmarks.unknown,
+    # 4 robots: time to 99 % 1.04x coordinated assignment's with it and without); and two
     # robots on one node (they met, or entered together) could not both hold it. The regions
     # are matched to the robots by travel, and a robot crosses other regions to its own.
     result = allocate(part, robots, seed=seed, tolerance=tolerance, refine_budget_s=refine_budget_s)
