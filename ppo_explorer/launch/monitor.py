@@ -238,7 +238,10 @@ class UnknownMapCompletion(CompletionCheck):
         if coverage is None:
             return None
         missing, unconfirmed = victim_ids(status, truth)
-        if coverage >= self.coverage_goal - 1e-9 and status and not missing:
+        # The truth comes about once a second, the status more often: a victim the
+        # coordinator recorded since the last truth is waited for, not judged unseen.
+        if (coverage >= self.coverage_goal - 1e-9 and status and not missing
+                and (self.every_victim_found(truth) or unconfirmed)):
             ok, self.reason = self.verdict(status, truth)
             return ok
         stopped = bool(status) and settled(status)
@@ -254,7 +257,9 @@ class UnknownMapCompletion(CompletionCheck):
                        + f" and {(status or {}).get('victims_found', 0)}/{self.victims} victims"
                        + (f" (true victims not recorded: {missing})" if missing else "")
                        + (f" (recorded ids that are no true victim: {unconfirmed})"
-                          if unconfirmed else ""))
+                          if unconfirmed else "")
+                       + ("" if self.every_victim_found(truth)
+                          else " (not every victim was seen by a robot: world truth)"))
         return False
 
 

@@ -99,6 +99,20 @@ def test_success_is_the_coverage_goal_with_every_victim_recorded(clock):
     assert check.step(forged, truth(0.995)) is False and "no true victim" in check.reason
 
 
+def test_a_victim_recorded_before_the_truth_says_it_was_seen_is_waited_for(clock):
+    """The world's truth comes about once a second, the coordinator's status more often."""
+    check = UnknownMapCompletion(2, settle_s=5.0, coverage_goal=0.99)
+    stale = truth(0.995, found=(0.0, None))
+    assert check.step(status(), stale) is None
+    clock[0] += 1.0
+    assert check.step(status(), truth(0.995)) is True
+    never = UnknownMapCompletion(2, settle_s=5.0, coverage_goal=0.99)
+    assert never.step(status(), stale) is None
+    clock[0] += 6.0
+    assert never.step(status(), stale) is False
+    assert "not every victim was seen by a robot" in never.reason
+
+
 def test_a_team_with_no_frontier_left_short_of_the_goal_fails_after_the_settle_time(clock):
     check = UnknownMapCompletion(2, settle_s=5.0, coverage_goal=0.99)
     assert check.step(status(settled=True), truth(0.95)) is None
