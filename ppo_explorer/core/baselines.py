@@ -40,6 +40,17 @@ def greedy(engine: ExplorationEngine, robot: int) -> int:
     return 0
 
 
+def cost_utility_weights(beta: float, influence_radius_m: float | None) -> tuple[float, float | None]:
+    """``(beta, influence_radius_m)`` of a Burgard-style cost-utility rule, checked:
+    ``ValueError`` naming the one out of range (beta >= 0; the radius > 0 m or None)."""
+    if not (np.isfinite(beta) and beta >= 0):
+        raise ValueError(f"beta: {beta!r} must be a finite number >= 0")
+    if influence_radius_m is not None and not (np.isfinite(influence_radius_m)
+                                               and influence_radius_m > 0):
+        raise ValueError(f"influence_radius_m: {influence_radius_m!r} must be a finite number > 0 (m)")
+    return float(beta), influence_radius_m
+
+
 class CoordinatedGreedy:
     """Cost-utility target assignment of Burgard et al. (2005) for a shared graph.
 
@@ -56,13 +67,7 @@ class CoordinatedGreedy:
     """
 
     def __init__(self, beta: float = 1.0, influence_radius_m: float | None = None):
-        if not (np.isfinite(beta) and beta >= 0):
-            raise ValueError(f"beta: {beta!r} must be a finite number >= 0")
-        if influence_radius_m is not None and not (np.isfinite(influence_radius_m)
-                                                   and influence_radius_m > 0):
-            raise ValueError(f"influence_radius_m: {influence_radius_m!r} must be a finite number > 0")
-        self.beta = float(beta)
-        self.influence_radius_m = influence_radius_m
+        self.beta, self.influence_radius_m = cost_utility_weights(beta, influence_radius_m)
 
     def __call__(self, engine: ExplorationEngine, robot: int) -> int:
         nodes, dist = engine.candidates(robot)

@@ -49,6 +49,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from ppo_explorer.core.baselines import cost_utility_weights
 from spectral_allocator.core.frontier_allocation import PreviousRegions, allocate_frontier_work
 from spectral_allocator.core.frontiers import DEFAULT_MIN_FRONTIER_M, FrontierMarks, frontier_cells
 
@@ -184,13 +185,7 @@ class Coordinated:
     name = "coordinated"
 
     def __init__(self, beta: float = 1.0, influence_radius_m: float | None = None):
-        if not (np.isfinite(beta) and beta >= 0):
-            raise ValueError(f"beta: {beta!r} must be a finite number >= 0")
-        if influence_radius_m is not None and not (np.isfinite(influence_radius_m)
-                                                   and influence_radius_m > 0):
-            raise ValueError(f"influence_radius_m: {influence_radius_m!r} must be a number > 0 (m)")
-        self.beta = float(beta)
-        self.influence_radius_m = influence_radius_m
+        self.beta, self.influence_radius_m = cost_utility_weights(beta, influence_radius_m)
 
     def reach(self, engine) -> float:
         return float(self.influence_radius_m or engine.world.sensor_range_m)

@@ -268,9 +268,7 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
 
 def test_an_agent_follows_the_coordinators_growing_map_epochs_and_agrees_on_the_work_left(ros, growth):
     plan, maps = growth
-    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
-        Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
-        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
+    agent = greedy_unknown_agent(ros)
     system = unknown_system(ros, maps[0].robots_xy, 4.0, Parameter("listen_period", value=0.0))
     ros.add_to_spin(agent, system.executor)
     graph0 = graph_of(plan, maps[0].grid)
@@ -293,22 +291,34 @@ def test_an_agent_follows_the_coordinators_growing_map_epochs_and_agrees_on_the_
         (agent.map_id, int(agent.brain._explored.sum()), int(tracker.explored.sum()))
 
 
-def test_detections_of_the_worlds_true_map_are_taken_by_place(ros, growth):
-    """The world senses on the true map: its detections name that graph's nodes."""
-    plan, maps = growth
-    truth = graph_of(plan, plan.grid)
-    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+def greedy_unknown_agent(ros):
+    """robot1's agent in unknown-map mode with the greedy rule."""
+    return ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
         Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
-    probe = ros.node(Node, "probe")
+
+
+def agent_on_first_map(ros, probe, plan, maps):
+    """robot1's agent working on the first growing map with the coordinator's epoch 1
+    (published by ``probe``): (agent, the map publisher, graph, plan of that map)."""
+    agent = greedy_unknown_agent(ros)
     maps_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
     allocations = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
-    detections = probe.create_publisher(String, "/robot1/detections", DETECTION_QOS)
     ros.spin(agent, probe)
     maps_pub.publish(map_msg(plan, maps[0].grid))
     graph0, result0 = coordinator_plan(plan, maps[0])
     allocations.publish(allocation_msg(document_of(result0, 1, maps[0].robots_xy)))
     assert ros.wait_for(lambda: agent.epoch == 1 and agent.map_id == graph0.map_id())
+    return agent, maps_pub, graph0, result0
+
+
+def test_detections_of_the_worlds_true_map_are_taken_by_place(ros, growth):
+    """The world senses on the true map: its detections name that graph's nodes."""
+    plan, maps = growth
+    truth = graph_of(plan, plan.grid)
+    probe = ros.node(Node, "probe")
+    detections = probe.create_publisher(String, "/robot1/detections", DETECTION_QOS)
+    agent, maps_pub, graph0, result0 = agent_on_first_map(ros, probe, plan, maps)
     # The true graph's nodes nearest two frontier nodes of the agent's map, by the world's ids.
     targets = np.flatnonzero(result0.open)[:2]
     _, true_nodes = truth.nearest_nodes(graph0.positions[targets])
@@ -322,17 +332,8 @@ def test_detections_of_the_worlds_true_map_are_taken_by_place(ros, growth):
 
 def test_the_agent_refuses_a_growing_map_of_another_grid_and_a_bad_header(ros, growth):
     plan, maps = growth
-    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
-        Parameter("policy_path", value="greedy"), Parameter("unknown_map", value=True),
-        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
     probe = ros.node(Node, "probe")
-    maps_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
-    allocations = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
-    ros.spin(agent, probe)
-    maps_pub.publish(map_msg(plan, maps[0].grid))
-    graph0, result0 = coordinator_plan(plan, maps[0])
-    allocations.publish(allocation_msg(document_of(result0, 1, maps[0].robots_xy)))
-    assert ros.wait_for(lambda: agent.epoch == 1 and agent.map_id == graph0.map_id())
+    agent, maps_pub, graph0, result0 = agent_on_first_map(ros, probe, plan, maps)
     maps_pub.publish(occupancy_msg_from_grid(maps[1].grid[:-20], plan.resolution, origin=plan.origin,
                                              frame_id="map"))
     assert ros.wait_for(lambda: "the team map only grows" in agent.last_refusal.get("map", ""))
