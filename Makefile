@@ -8,7 +8,7 @@ RUFF   := $(VENV)/bin/ruff
 # Written after a successful install; (re)install when the packaging files change.
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test test-unit test-node test-system lint demo clean distclean
+.PHONY: venv test test-unit test-node test-system mutation lint demo clean distclean
 
 venv: $(STAMP)
 
@@ -40,6 +40,13 @@ test: venv
 # One group of the suite (docs/ARCHITECTURE.md): pure units, in-process nodes, processes.
 test-unit test-node test-system: venv
 	$(PY) -m pytest -q $(PYTEST_PARALLEL) test/$(@:test-%=%)
+
+# Mutation score of the pure cores, one module at a time with its own unit tests (mutmut;
+# about an hour on 2 cores, so not part of make test or CI). MODULES=... picks some;
+# the table goes to stdout and build/mutation/scores.md (docs/TESTING.md).
+MODULES ?=
+mutation: venv
+	$(PY) .ci/mutation.py $(MODULES)
 
 # The full mission over DDS: world, coordinator and 4 agents as separate processes on
 # the shipped office map; writes out/demo/report.json and out/demo/mission.png.

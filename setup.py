@@ -72,6 +72,8 @@ TEST_REQUIRES = [
     "colcon-ros",
     "colcon-python-setup-py",
     "ros-jazzy-ament-package",
+    # make mutation (.ci/mutation.py): the pure cores' mutation score; not part of make test.
+    "mutmut==3.10.0",
     # The tests run the benchmarks' smoke mode.
     *BENCH_REQUIRES,
     # test_train_tensorboard reads the event files back with tensorboard's EventAccumulator.

@@ -1,0 +1,179 @@
+#!/usr/bin/env python3
+"""Mutation score of the pure cores, one module at a time, with that module's own unit tests.
+
+    .venv/bin/python .ci/mutation.py                  # every module of MODULES
+    .venv/bin/python .ci/mutation.py quality balance  # some of them
+    make mutation                                     # the same as the first line
+
+Not part of ``make test`` or ``.ci/run``: a pass over every module takes an hour or more
+on two cores. Each module runs mutmut (``mutmut run``) in a scratch copy of its own,
+``build/mutation/<module>/``: the two packages, ``test/pure_helpers.py`` and ``test/helpers.py``, the module's
+test files and a ``setup.cfg`` whose ``[mutmut]`` section mutates only that module and
+selects only those tests. The tests run without ``test/conftest.py`` (its fixtures are
+rclpy's; the pure tests need none of them) under a derandomized Hypothesis profile, so
+a mutant's verdict does not depend on the draw. The score table (killed / all mutants,
+and the surviving mutants' names) goes to stdout and to ``build/mutation/scores.md``;
+``mutmut show NAME`` in a module's scratch folder prints a survivor's diff. The exit
+status is 1 when a module scores under ``--target`` percent (default 80).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCRATCH = REPO / "build" / "mutation"
+
+SA = "spectral_allocator/core"
+PPO = "ppo_explorer/core"
+
+#: module name -> (its source file, the unit tests that test it).
+MODULES = {
+    "victim_record": (f"{SA}/victim_record.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+    "progress_checks": (f"{SA}/progress_checks.py",
+                        ["test_mission_pieces.py", "test_mission_integrity.py", "test_coordinator_core.py"]),
+    "mission_tracker": (f"{SA}/mission_tracker.py",
+                        ["test_mission_pieces.py", "test_mission_integrity.py", "test_mission_logic.py",
+                         "test_unreachable.py"]),
+    "coverage": (f"{SA}/coverage.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+    "roster": (f"{SA}/roster.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+    "progress_intake": (f"{SA}/progress_intake.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+    "mission_reallocation": (f"{SA}/mission_reallocation.py", ["test_mission_logic.py", "test_mission_pieces.py"]),
+    "quality": (f"{SA}/quality.py", ["test_allocation.py"]),
+    "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
+    "allocation": (f"{SA}/allocation.py", ["test_allocation.py"]),
+    "matching": (f"{SA}/matching.py", ["test_matching.py"]),
+    "give_ups": (f"{SA}/give_ups.py", ["test_give_ups.py"]),
+    "goal_timeout": (f"{PPO}/goal_timeout.py", ["test_unreachable.py"]),
+    "features": (f"{PPO}/features.py", ["test_features.py"]),
+    "allocation_gate": (f"{PPO}/allocation_gate.py", ["test_agent_integrity_logic.py"]),
+}
+
+#: The scratch copy's test/conftest.py: the Hypothesis profile of CI, nothing of ROS.
+CONFTEST = '''"""Mutation runs: the same draws for every mutant (see .ci/mutation.py)."""
+from hypothesis import settings
+
+settings.register_profile("mutation", derandomize=True, database=None, deadline=None)
+settings.load_profile("mutation")
+'''
+
+SETUP_CFG = """[tool:pytest]
+testpaths = test
+filterwarnings =
+    ignore:`torch\\.jit\\.\\w+` is deprecated:DeprecationWarning
+
+[mutmut]
+source_paths =
+    spectral_allocator
+    ppo_explorer
+only_mutate = {source}
+pytest_add_cli_args =
+    -q
+    -p
+    no:cacheprovider
+    -x
+pytest_add_cli_args_test_selection =
+{tests}
+use_git_change_detection = false
+"""
+
+
+def prepare(name: str) -> Path:
+    """A fresh scratch copy for mutating module ``name``; returns its folder."""
+    source, tests = MODULES[name]
+    folder = SCRATCH / name
+    shutil.rmtree(folder, ignore_errors=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for package in ("spectral_allocator", "ppo_explorer"):
+        shutil.copytree(REPO / package, folder / package, ignore=ignore)
+    (folder / "test" / "unit").mkdir(parents=True)
+    for helper in ("pure_helpers.py", "helpers.py"):
+        shutil.copy2(REPO / "test" / helper, folder / "test" / helper)
+    for test in tests:
+        shutil.copy2(REPO / "test" / "unit" / test, folder / "test" / "unit" / test)
+    (folder / "test" / "conftest.py").write_text(CONFTEST)
+    selection = "\n".join(f"    test/unit/{test}" for test in tests)
+    (folder / "setup.cfg").write_text(SETUP_CFG.format(source=source, tests=selection))
+    return folder
+
+
+def mutmut(folder: Path, *argv: str, log=None) -> subprocess.CompletedProcess:
+    # mutmut puts its mutants/ folder first on sys.path itself; a PYTHONPATH (the
+    # checkout's) would put the unmutated packages before it. The tests import their
+    # helpers (pure_helpers) from test/, which holds the scratch conftest.py.
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    command = [sys.executable, "-m", "mutmut", *argv]
+    return subprocess.run(command, cwd=folder, env=env, text=True,
+                          stdout=log or subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def survivors(folder: Path) -> list[str]:
+    listing = mutmut(folder, "results").stdout
+    return [line.split(":")[0].strip() for line in listing.splitlines() if line.strip().endswith("survived")]
+
+
+def score(name: str, jobs: int) -> dict:
+    """Mutate module ``name``: counts of its mutants by verdict, and the survivors' names."""
+    folder = prepare(name)
+    started = time.monotonic()
+    with open(folder / "mutmut.log", "w") as log:
+        run = mutmut(folder, "run", "--max-children", str(jobs), log=log)
+    if run.returncode != 0:
+        tail = (folder / "mutmut.log").read_text()[-3000:]
+        raise SystemExit(f"mutmut failed on {name} (exit {run.returncode}):\n{tail}")
+    mutmut(folder, "export-cicd-stats")
+    stats = json.loads((folder / "mutants" / "mutmut-cicd-stats.json").read_text())
+    stats["survivors"] = survivors(folder)
+    stats["seconds"] = round(time.monotonic() - started)
+    return stats
+
+
+def row(name: str, stats: dict) -> str:
+    # A mutant the tests time out on is caught (it loops or slows by an order of magnitude).
+    caught = stats["killed"] + stats["timeout"]
+    total = stats["total"]
+    percent = 100.0 * caught / total if total else 100.0
+    return (f"| `{name}` | {caught} / {total} | {percent:.1f} % | {stats['survived']} | {stats['no_tests']} "
+            f"| {stats['seconds']} s |")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("modules", nargs="*", choices=[[], *MODULES], default=[], metavar="MODULE",
+                        help=f"modules to mutate (default: all of {', '.join(MODULES)})")
+    parser.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
+    parser.add_argument("--target", type=float, default=80.0, help="least percent caught per module")
+    args = parser.parse_args(argv)
+    names = args.modules or list(MODULES)
+    lines = ["| module | caught / mutants | score | survived | no test | time |",
+             "|---|---|---|---|---|---|"]
+    results = {}
+    print("\n".join(lines), flush=True)
+    for name in names:
+        results[name] = score(name, args.jobs)
+        lines.append(row(name, results[name]))
+        print(lines[-1], flush=True)
+    for name, stats in results.items():
+        if stats["survivors"]:
+            lines += ["", f"{name} survivors: " + ", ".join(stats["survivors"])]
+    SCRATCH.mkdir(parents=True, exist_ok=True)
+    (SCRATCH / "scores.md").write_text("\n".join(lines) + "\n")
+    (SCRATCH / "scores.json").write_text(json.dumps(results, indent=2) + "\n")
+    print("\n".join(lines[len(names) + 2:]))
+    low = [name for name, stats in results.items()
+           if stats["total"] and 100.0 * (stats["killed"] + stats["timeout"]) / stats["total"] < args.target]
+    if low:
+        print(f"under {args.target:g} %: {', '.join(low)}")
+    return 1 if low else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
