@@ -14,6 +14,7 @@ from spectral_allocator.core.balance import pieces_per_region, rebalance, repair
 from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.occupancy_graph import GraphRecipe, graph_from_occupancy
 from spectral_allocator.core.office_plans import office_plan
+from spectral_allocator.core.quality import quality_report
 from spectral_allocator.core.spectral import (
     deterministic_sign_flip,
     smallest_eigenvectors,
@@ -186,6 +187,57 @@ def test_repair_gives_stray_pieces_to_neighbours():
     repaired = repair_connectivity(path.adjacency, labels, np.ones(6), 2)
     assert_connected_regions(path, repaired, 2)
     assert repaired[:2].tolist() == [0, 0] and repaired[3] == 1
+
+
+def test_a_stray_piece_between_two_regions_joins_the_emptier_one():
+    path = graph_from_nx(nx.path_graph(10), {i: (float(i), 0.0) for i in range(10)})
+    # Region 2's lone node 5 is cut off from its piece 7..9; it touches region 0 (five
+    # nodes) and region 1 (one node): balance asks for region 1.
+    labels = np.array([0, 0, 0, 0, 0, 2, 1, 2, 2, 2])
+    repaired = repair_connectivity(path.adjacency, labels, np.ones(10), 3)
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 1, 1, 2, 2, 2]
+    # With targets, "emptiest" is measured against them: region 0 far below its target.
+    repaired = repair_connectivity(path.adjacency, labels, np.ones(10), 3, targets=np.array([20.0, 1.0, 3.0]))
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 0, 1, 2, 2, 2]
+
+
+def test_the_cut_counts_only_edges_between_two_regions():
+    # Nodes of no region (unreachable) border the regions without being a cut.
+    path = graph_from_nx(nx.path_graph(8), {i: (float(i), 0.0) for i in range(8)})
+    report = quality_report(path, np.array([0, 0, 0, 1, 1, 1, -1, -1]), make_robots(2))
+    assert report.cut_edges == 1 and report.unassigned_nodes == 2
+    assert report.cut_length_m == pytest.approx(1.0)      # graph_from_nx: unit edge lengths
+    assert report.region_nodes == [3, 3]
+
+
+#: A connected graph of 33 nodes whose unit workload splits exactly in three (11 each):
+#: every refined start of allocate is out of tolerance on it, so only the diffusion
+#: fallback balances it. (A random tree plus extra edges; positions and weights rounded.)
+EXACT_SPLIT_EDGES = [
+    (0, 1), (0, 31), (0, 29), (1, 13), (1, 15), (2, 23), (2, 29), (2, 12), (2, 5), (3, 14), (3, 20), (3, 30),
+    (4, 5), (5, 28), (5, 12), (5, 30), (5, 19), (5, 6), (6, 7), (6, 21), (6, 11), (7, 11), (8, 14), (8, 19),
+    (9, 29), (10, 24), (10, 21), (11, 25), (12, 26), (14, 20), (14, 23), (16, 31), (16, 19), (17, 24),
+    (18, 31), (19, 22), (19, 20), (20, 27), (21, 32), (23, 26), (24, 27), (27, 30), (28, 32)]
+EXACT_SPLIT_POSITIONS = [
+    [1.09, 5.06], [8.04, 1.03], [2.43, 1.1], [3.46, 3.51], [1.91, 1.23], [8.93, 7.84],
+    [6.56, 2.37], [0.62, 6.42], [9.46, 9.56], [7.83, 9.9], [0.2, 2.95], [9.71, 1.53],
+    [5.21, 9.12], [6.32, 4.09], [1.89, 3.03], [2.37, 0.04], [2.34, 6.2], [7.22, 7.61],
+    [4.35, 0.97], [3.27, 2.2], [5.52, 3.65], [4.2, 5.27], [7.46, 2.86], [0.6, 4.71],
+    [7.77, 0.88], [5.08, 9.46], [1.49, 0.05], [5.33, 6.47], [6.25, 4.01], [7.64, 7.14],
+    [2.64, 5.07], [3.85, 8.98], [4.28, 0.11]]
+EXACT_SPLIT_LENGTHS = [
+    1.38, 2.13, 1.23, 2.9, 1.9, 0.68, 0.78, 0.67, 0.72, 2.99, 0.54, 2.63, 1.78, 2.97, 1.52, 1.48, 2.66, 1.4,
+    0.54, 0.66, 1.79, 1.83, 1.66, 2.05, 2.9, 1.64, 2.99, 1.29, 1.04, 2.78, 1.38, 3.0, 2.52, 2.46, 2.35, 1.6,
+    0.97, 2.1, 0.62, 1.63, 1.75, 2.8, 1.21]
+
+
+def test_an_exact_split_that_exists_is_found():
+    u, v = np.array(EXACT_SPLIT_EDGES).T
+    graph = graph_from_edges(EXACT_SPLIT_POSITIONS, u, v, EXACT_SPLIT_LENGTHS)
+    for seed in (0, 59):
+        allocation = allocate(graph, make_robots(3), seed=seed)
+        assert np.bincount(allocation.labels).tolist() == [11, 11, 11]
+        assert allocation.quality.balanced and allocation.quality.connected
 
 
 def test_rebalance_fixes_a_lopsided_split_and_keeps_anchors():

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pure_helpers import line, progress, replace, report
+from pure_helpers import heartbeat, line, progress, replace, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coverage import Coverage
@@ -255,3 +255,86 @@ def test_the_robots_out_of_the_team_with_open_nodes_are_found():
     assert tracker.out_of_team_with_work() == ["robot2"]
     tracker.on_progress(progress("robot1", 1, tracker.map_id, list(np.flatnonzero(tracker.labels == 1))))
     assert tracker.out_of_team_with_work() == []                 # its region is explored
+
+
+# --------------------------------------------------------------------------- promises a one-line slip breaks
+
+def test_a_lone_robots_agreeing_reports_lose_to_two_other_robots_sightings():
+    # Support counts robots, not reports: robot1 repeating itself three times (a forger
+    # resending one name) is one voice against robot2's and robot3's two.
+    team = ["robot1", "robot2", "robot3"]
+    record = VictimRecord(merge_radius=1.0)
+    for key in ("a", "b", "c"):
+        record.on_report(report("robot1", key, 7, 0.0, 0.0), team)
+    assert (record.entry(7)["x"], record.entry(7)["y"]) == (0.0, 0.0)
+    record.on_report(report("robot2", "a", 7, 6.0, 4.0), team)
+    moved = record.on_report(report("robot3", "a", 7, 6.2, 4.0), team)
+    assert moved.moved and (moved.record["x"], moved.record["y"]) == pytest.approx((6.1, 4.0))
+    assert moved.record["robot"] == "robot2"
+    assert sorted(c["report_id"] for c in moved.record["conflicts"]) == ["robot1/a", "robot1/b", "robot1/c"]
+
+
+def _far_mission(limits=MotionLimits(max_speed=1.0, max_time_scale=10.0, tolerance=0.5)):
+    graph = line(60)
+    document = allocate(graph, make_robots(2), seed=0).to_document(graph.map_id(), 1)
+    return graph, MissionTracker(graph, document, limits=limits)
+
+
+def test_a_claimed_time_going_backwards_buys_no_distance():
+    graph, tracker = _far_mission()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0, time_s=100.0), now_s=1000.0)
+    # 40 m away, claimed 50 s *before* the last message, heard 60 wall s later: any
+    # elapsed time but a negative one would reach it.
+    with pytest.raises(Implausible, match="physically impossible"):
+        tracker.on_progress(progress("robot1", 2, tracker.map_id, [40], node=40, time_s=50.0), now_s=1060.0)
+    # The same claim forwards in time is possible: the refusal was the time's direction.
+    outcome = tracker.on_progress(progress("robot1", 2, tracker.map_id, [40], node=40, time_s=150.0),
+                                  now_s=1060.0)
+    assert outcome.new_nodes == 1
+
+
+def _tracker_state(tracker, now_s):
+    robots = {name: (t.state, t.node, t.goal, t.explored, t.seq, t.heartbeat_at, t.advanced_at, t.ref,
+                     t.behind, t.gap_ref, t.done_epoch) for name, t in tracker.robots.items()}
+    give_ups = {name: mask.tolist() for name, mask in tracker.give_ups.by_robot.items()}
+    return (tracker.status(now_s), robots, tracker.time_s, tracker.explored.tolist(), give_ups,
+            tracker.labels.tolist(), tracker.epoch, tracker.reallocations)
+
+
+@pytest.mark.parametrize("forged", [
+    dict(seq=2, explored=[40], node=40, time_s=500.0),            # implausibly far (time pushed on)
+    dict(seq=1, explored=[2], node=2, time_s=900.0),              # stale seq, later time
+    dict(seq=2, explored=[99], node=2, time_s=900.0),             # a node off the map
+    dict(seq=2, explored=[2], node=2, time_s=900.0, map_id="x"),  # another map
+])
+def test_after_any_refused_progress_the_trackers_whole_state_is_unchanged(forged):
+    graph, tracker = _far_mission()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0, 1], node=1, time_s=10.0,
+                                 unreachable=[59]), now_s=100.0)
+    tracker.on_heartbeat(heartbeat("robot1"), 100.5)
+    before = _tracker_state(tracker, 101.0)
+    fields = dict(forged)
+    map_id = fields.pop("map_id", tracker.map_id)
+    seq, explored = fields.pop("seq"), fields.pop("explored")
+    with pytest.raises(MissionRefusal):
+        tracker.on_progress(progress("robot1", seq, map_id, explored, unreachable=[58], **fields),
+                            now_s=101.0)
+    assert _tracker_state(tracker, 101.0) == before
+
+
+def test_a_robot_that_only_gives_goals_up_is_not_stalled():
+    # Behind a closed door: the robot explores nothing new and stays on its node, but
+    # each goal it gives up is work done; the stall clock counts it.
+    graph, tracker = _far_mission(limits=None)
+    tracker.on_heartbeat(heartbeat("robot1"), 0.0)
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0), now_s=0.0)
+    for seq, now in ((2, 8.0), (3, 16.0), (4, 24.0)):
+        tracker.on_heartbeat(heartbeat("robot1", seq=seq), now)
+        tracker.on_progress(progress("robot1", seq, tracker.map_id, [0], node=0,
+                                     unreachable=list(range(50, 50 + seq))), now_s=now)
+        assert tracker.stalled_robots(now + 9.0, timeout_s=10.0) == []
+    # Without a give-up it is stalled after the timeout (the check can fail).
+    tracker.on_progress(progress("robot1", 5, tracker.map_id, [0], node=0, unreachable=list(range(50, 54))),
+                        now_s=30.0)
+    tracker.on_heartbeat(heartbeat("robot1", seq=5), 40.0)
+    assert tracker.stalled_robots(41.0, timeout_s=10.0) == ["robot1"]

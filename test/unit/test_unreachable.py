@@ -78,6 +78,25 @@ def test_a_robot_that_drives_on_keeps_its_goal_up_to_the_detour_limit_and_one_th
     assert not watch.expired(106.0) and watch.expired(106.1)             # stopped there
 
 
+def test_a_goals_deadline_never_moves_earlier():
+    # A long way (100 m: 200 s) then, early, nearly there or driving on: what the rest
+    # of the way or the drive alone would allow (5 s from now) is sooner than the first
+    # deadline, which stands.
+    watch = GoalWatch(slack=2.0, minimum_s=5.0)
+    assert watch.start(4, 100.0, 1.0, now_s=0.0) == pytest.approx(200.0)
+    assert watch.progress(0.5, 10.0) == pytest.approx(200.0)
+    assert watch.progress(0.2, 11.0, (0.0, 0.0)) == pytest.approx(200.0)
+    assert watch.progress(0.2, 12.0, (3.0, 0.0)) == pytest.approx(200.0)     # drove 3 m
+    assert not watch.expired(199.0)
+    rng = np.random.default_rng(7)
+    deadline = watch.deadline_s
+    for step in range(200):
+        now = 12.0 + step
+        position = tuple(rng.uniform(-5, 5, 2))
+        assert watch.progress(float(rng.uniform(0, 50)), now, position) >= deadline
+        deadline = watch.deadline_s
+
+
 def _loop_around_a_door():
     """0 -(1)- 2 in a line, 1 the blocked door; the other way from 0 to 2 is 12 m long
     and first leads away from 2 (straight-line distance 2 m, then up to 4.2 m)."""
