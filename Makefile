@@ -8,7 +8,7 @@ RUFF   := $(VENV)/bin/ruff
 # Written after a successful install; (re)install when the packaging files change.
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test test-unit test-node test-system mutation lint demo clean distclean
+.PHONY: venv test test-unit test-node test-system mutation planted-bugs lint demo clean distclean
 
 venv: $(STAMP)
 
@@ -47,6 +47,11 @@ test-unit test-node test-system: venv
 MODULES ?=
 mutation: venv
 	$(PY) .ci/mutation.py $(MODULES)
+
+# The ten one-line bugs that once passed every unit test, each planted in a scratch copy:
+# each must fail the tests named for it (docs/TESTING.md).
+planted-bugs: venv
+	$(PY) .ci/planted_bugs.py
 
 # The full mission over DDS: world, coordinator and 4 agents as separate processes on
 # the shipped office map; writes out/demo/report.json and out/demo/mission.png.
