@@ -189,6 +189,15 @@ def ros(monkeypatch, domain_id):
         harness.close()
 
 
+@pytest.fixture
+def small_map(tmp_path):
+    """The small floor (``helpers.small_floor``, 12 x 8 m at 0.2 m cells) as a map file:
+    what the mission tests run on."""
+    from helpers import small_map_file
+
+    return small_map_file(tmp_path)
+
+
 #: Tests under this folder start processes (missions of six nodes, namespaces, colcon):
 #: run in parallel (pytest-xdist, ``make test``) they share one worker, in the order they
 #: were collected, so that two whole missions never compete for the machine's cores

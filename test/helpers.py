@@ -6,6 +6,7 @@ import signal
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,6 +88,15 @@ def small_floor(width=60, height=40):
         grid[28:36, wall:wall + 2] = 0
     return grid
 
+
+
+def small_map_file(directory, resolution=0.2):
+    """:func:`small_floor` saved as ``directory/small.yaml`` (and its image) at ``resolution``
+    m per cell; the path of the YAML file (the ``small_map`` fixture's, at 0.2 m)."""
+    from spectral_allocator.core.map_file import OccupancyMap, save_map_file
+
+    return save_map_file(OccupancyMap(grid=small_floor(), resolution=resolution, origin=(0.0, 0.0, 0.0)),
+                         Path(directory) / "small.yaml")
 
 
 def three_rooms(width=40, height=30, door_row=12):
@@ -188,15 +198,23 @@ def greedy_brain(graph, robot="robot1"):
 
 class LaunchedMission:
     """``python -m ppo_explorer.mission`` (or another runner) as a process, its output
-    read line by line on a thread (:attr:`lines`), for tests that act on it while it runs."""
+    read line by line on a thread (:attr:`lines`), for tests that act on it while it runs.
+
+    Ceilings, innermost first, each failing with the launcher's output: one event
+    (:meth:`wait_for`, ``WAIT_S``), the whole run from its start (``MISSION_S``, which
+    every wait and :meth:`wait_exit` share), the stop (``STOP_S`` after Ctrl-C, then
+    as long after SIGKILL); pytest-timeout's per-test ceiling (setup.cfg) lies above
+    their sum, so it never cuts one short."""
 
     #: Wall seconds a test waits for one event of the mission, and for the whole mission.
     WAIT_S = 150
     MISSION_S = 300
+    STOP_S = 30
 
-    def __init__(self, argv, env):
-        self.process = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+    def __init__(self, argv, env, cwd=None):
+        self.process = subprocess.Popen(argv, env=env, cwd=cwd, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
+        self.deadline = time.monotonic() + self.MISSION_S
         self.lines: list[str] = []
         self._reader = threading.Thread(target=lambda: self.lines.extend(self.process.stdout),
                                         daemon=True)
@@ -207,8 +225,9 @@ class LaunchedMission:
 
     def wait_for(self, predicate, what: str, timeout: float | None = None):
         """Poll ``predicate()`` until it returns something true and return that; fail, with
-        the output, when the launcher exits first or ``timeout`` s pass."""
-        timeout = self.WAIT_S if timeout is None else timeout
+        the output, when the launcher exits first or ``timeout`` s (at most what is left
+        of ``MISSION_S``) pass."""
+        timeout = min(self.WAIT_S if timeout is None else timeout, self.deadline - time.monotonic())
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             value = predicate()
@@ -223,9 +242,10 @@ class LaunchedMission:
         pytest.fail(f"no {what} within {timeout:.0f} s:\n{self.output()}")
 
     def wait_exit(self) -> int:
-        """The launcher's exit status, once it has ended by itself (fails after MISSION_S)."""
+        """The launcher's exit status, once it has ended by itself (fails once ``MISSION_S``
+        from its start have passed)."""
         try:
-            self.process.wait(timeout=self.MISSION_S)
+            self.process.wait(timeout=max(0.0, self.deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             self.stop()
             pytest.fail(f"the launcher did not finish in {self.MISSION_S} s:\n{self.output()}")
@@ -233,14 +253,27 @@ class LaunchedMission:
         return self.process.returncode
 
     def stop(self):
-        """Ctrl-C if still running, then SIGKILL after 60 s."""
+        """Ctrl-C if still running, then SIGKILL after ``STOP_S``."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
             try:
-                self.process.wait(timeout=60)
+                self.process.wait(timeout=self.STOP_S)
             except subprocess.TimeoutExpired:
                 self.process.kill()
-                self.process.wait(timeout=60)
+                self.process.wait(timeout=self.STOP_S)
+        self._reader.join(timeout=10)
+
+
+def run_process(argv, *, timeout: float, **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run(argv)`` with its output captured as text; past ``timeout`` s the
+    test fails with what the process wrote so far (not a bare ``TimeoutExpired``)."""
+    try:
+        return subprocess.run(argv, capture_output=True, text=True, timeout=timeout, **kwargs)
+    except subprocess.TimeoutExpired as expired:
+        def text(data):
+            return data.decode(errors="replace") if isinstance(data, bytes) else (data or "")
+        pytest.fail(f"{' '.join(map(str, argv))} did not finish in {timeout:.0f} s:\n"
+                    f"{text(expired.stdout)[-6000:]}\n{text(expired.stderr)[-6000:]}")
 
 
 def run_tool(module: str, *argv: str, timeout: float = 400.0) -> int:

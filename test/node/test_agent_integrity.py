@@ -7,7 +7,7 @@ changed.
 
 import json
 import secrets
-import threading
+import time
 
 import numpy as np
 from helpers import LOG_WARN, ROSOUT_QOS, allocation_document, small_floor
@@ -168,8 +168,10 @@ def test_allocation_without_this_robot_absurd_epoch_or_other_coordinator_is_refu
     pubs["status"].publish(to_msg("mission_status", {"epoch": 1, "coordinator_id": "coordA"}))
     assert ros.wait_for(lambda: agent.brain.gate.heard_at > heard)
     assert agent.epoch == 1 and agent.region == region
-    # After coordinator_timeout of silence, coordB is followed.
-    threading.Event().wait(2.2)
+    # After coordinator_timeout of silence (the gate's own age of what it heard, on the
+    # agent's monotonic clock), coordB is followed.
+    gate = agent.brain.gate
+    assert ros.wait_for(lambda: time.monotonic() - gate.heard_at > gate.timeout_s)
     send(3, coordinator_id="coordB")
     assert ros.wait_for(lambda: agent.epoch == 3), agent.last_refusal
     assert agent.brain.gate.coordinator == "coordB"

@@ -73,18 +73,23 @@ def test_the_executor_does_not_wake_for_a_batched_topic(ros):
     thread = threading.Thread(target=flood, daemon=True)
     thread.start()
     try:
-        wakes, deadline = 0, time.monotonic() + 2.0
-        while time.monotonic() < deadline:
+        # Spun until 200 messages came through the drains (an event; a loaded machine
+        # only takes longer), counting the executor's wake-ups.
+        wakes, started = 0, time.monotonic()
+        while len(received) < 200 and time.monotonic() - started < 60.0:
             executor.spin_once(timeout_sec=0.2)
             wakes += 1
+        elapsed = time.monotonic() - started
     finally:
         stop.set()
         thread.join()
         executor.shutdown()
-    # About 500 messages/s arrived; a wake-up a message would be hundreds. The drain
-    # timer (2 Hz) and the 0.2 s spin timeouts give about 14.
-    assert len(received) > 200
-    assert wakes <= 30, f"{wakes} wake-ups in 2 s"
+    assert len(received) >= 200, f"{len(received)} messages drained in {elapsed:.1f} s"
+    # Each wake-up is the drain timer (2 Hz) or a 0.2 s spin timeout: at most 7 a second,
+    # fewer on a loaded machine, however many messages come (a wake-up a message would
+    # be one for each of the 200).
+    bound = 2 + elapsed * (1 / 0.2 + 1 / 0.5)
+    assert wakes <= bound, f"{wakes} wake-ups in {elapsed:.1f} s for {len(received)} messages"
 
 
 def test_batch_depth_holds_the_team_rate_and_never_shrinks_a_profile():

@@ -4,6 +4,7 @@ an updated map mid-mission, one coordinator at a time, a store that never destro
 import sqlite3
 import threading
 
+import numpy as np
 import pytest
 from helpers import (
     LOG_ERROR,
@@ -162,7 +163,6 @@ def test_done_robots_that_are_done_again_at_once_cause_no_reallocation_storm(ros
     start = {name: nodes[0] for name, nodes in document["regions"].items()}
     seq = 0
     stop = threading.Event()
-    window = threading.Event()
 
     def done_again():   # what agents that took a forged "everything explored" do
         nonlocal seq
@@ -175,18 +175,27 @@ def test_done_robots_that_are_done_again_at_once_cause_no_reallocation_storm(ros
 
     thread = threading.Thread(target=done_again, daemon=True)
     thread.start()
+    core = coordinator.core
+    times = []     # the coordinator's own clock (monotonic s) at each reallocation seen
+
+    def three_more():
+        if not times or core.last_reallocation != times[-1]:
+            times.append(core.last_reallocation)
+        return len(system.allocations) >= first + 3
+
     try:
-        # The first reallocation is an event to wait for (however loaded the machine);
-        # after it, 3 s of storm may cause at most 3 more at one per second, plus one
-        # for the edges of the window: the rate limit, not the machine, sets the bound.
+        # Events, however loaded the machine: the first reallocation, then three more
+        # while the storm goes on. Each reallocation is a new value of the coordinator's
+        # last_reallocation, which holds for at least the interval: polled every 10 ms,
+        # none is missed, and the rate limit (not the machine's speed) sets their gaps.
         assert ros.wait_for(lambda: len(system.allocations) >= 2), "no reallocation at all"
         first = len(system.allocations)
-        window.wait(3.0)
+        assert ros.wait_for(three_more, timeout=30.0), "the storm's reallocations stopped"
     finally:
         stop.set()
         thread.join()
-    more = len(system.allocations) - first
-    assert more <= 4, f"{more} reallocations in 3 s after the first"
+    gaps = np.diff(times)
+    assert len(times) >= 4 and gaps.min() >= 1.0, f"reallocations {gaps} s apart, the interval is 1 s"
 
 
 def test_a_robot_that_only_heartbeats_is_stalled_and_its_region_handed_out(ros):
@@ -305,7 +314,11 @@ def test_a_second_coordinator_stands_by_and_takes_over_when_the_first_goes_silen
     assert second.coordinator_id != first.coordinator_id
     assert ros.wait_for(lambda: _warned(system, f"coordinator {first.coordinator_id} is active",
                                         "coordinator_b"))
-    threading.Event().wait(5.0)           # longer than takeover_timeout: the first is alive
+    # The second goes on hearing the first for longer than takeover_timeout (4 s): the
+    # first is alive, and the second, ticking all along, stays on standby.
+    peers = second.core.roles.peers
+    heard = peers.peer.heard_at
+    assert ros.wait_for(lambda: peers.peer.heard_at - heard > 5.0, timeout=30.0)
     assert second.role == "standby" and first.role == "active"
     assert {parse_allocation_msg(m)["coordinator_id"] for m in system.allocations} == {first.coordinator_id}
     count = len(system.allocations)
@@ -359,7 +372,9 @@ def test_a_forged_allocation_with_a_huge_epoch_or_a_ghost_team_does_not_park_the
         assert ros.wait_for(lambda: peers.peer is not None and peers.peer.coordinator_id == "0" * 16
                             and peers.peer.epoch == 2**53 and peers.peer.allocation is not None)
         assert {r["name"] for r in peers.peer.allocation["robots"]} == set(NAMES)
-        threading.Event().wait(2.0)
+        # Forgeries heard for twice the takeover timeout: the role judged on them all along.
+        heard = peers.peer.heard_at
+        assert ros.wait_for(lambda: peers.peer.heard_at - heard > 2.0)
         assert system.coordinator.role == "active"
     finally:
         stop.set()

@@ -17,7 +17,6 @@ from helpers import (
     NAMES,
     System,
     allocation_document,
-    small_floor,
     team_graph,
     three_rooms,
 )
@@ -28,7 +27,6 @@ from std_msgs.msg import String
 
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 from spectral_allocator.core.generators import building
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.mission_tracker import MissionTracker
 
 RUN_TIMEOUT_S = 180
@@ -136,12 +134,6 @@ def test_every_robot_lost_is_a_clear_error(graph):
 
 
 # --------------------------------------------------------------------------- processes
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
-
 
 def run_mission(tmp_path, small_map, *extra, domain):
     policy = export_policy(ExplorerPolicy(), tmp_path / "fresh.pt")

@@ -9,7 +9,7 @@ import json
 
 import pytest
 from geometry_msgs.msg import PoseStamped
-from helpers import ROSOUT_QOS, small_floor
+from helpers import ROSOUT_QOS
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -19,7 +19,6 @@ from std_msgs.msg import String
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 from ppo_explorer.nodes.agent import ExplorerAgent
 from ppo_explorer.nodes.world import World
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import allocation_msg, parse_allocation_msg, pose_stamped
 from spectral_allocator.ros.mission_messages import (
@@ -35,13 +34,6 @@ ROBOTS = ["robot1", "robot2", "robot3"]
 VICTIMS = 4
 MISSION_WAIT_S = 60.0
 LOG_WARN = 30
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    path = save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
-    return path
 
 
 @pytest.fixture

@@ -19,7 +19,6 @@ import sys
 import time
 
 import numpy as np
-import pytest
 import rclpy
 from helpers import small_floor
 from nav_msgs.msg import OccupancyGrid
@@ -27,7 +26,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.ros.conversions import occupancy_msg_from_grid
 from spectral_allocator.ros.mission_messages import (
     decode_progress,
@@ -38,12 +36,6 @@ from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MISSION_STATUS_Q
 
 RESOLUTION = 0.2
 RUN_TIMEOUT_S = 240
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=RESOLUTION,
-                                      origin=(0.0, 0.0, 0.0)), tmp_path / "small.yaml")
 
 
 def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path, small_map, domain_id):

@@ -16,27 +16,19 @@ import json
 import os
 import re
 import signal
-import subprocess
 import sys
 import time
 
 import pytest
-from helpers import LaunchedMission, small_floor
+from helpers import LaunchedMission, run_process
 
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 
 #: Wall seconds: a whole mission, a wait inside one, and a command that starts none.
 MISSION_S = LaunchedMission.MISSION_S
 QUICK_S = 120
 ROBOTS = ("robot1", "robot2", "robot3")
 WRONG_PIN = "0" * 64    # all digits: must reach the agents as a string, not a number
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
 
 
 @pytest.fixture
@@ -56,7 +48,7 @@ def launcher(tmp_path, small_map, *extra, domain, robots=3):
 def run_mission(tmp_path, small_map, *extra, domain, robots=3):
     """Run a mission to its end: (exit status, report, stdout + stderr)."""
     argv, env = launcher(tmp_path, small_map, *extra, domain=domain, robots=robots)
-    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=MISSION_S)
+    result = run_process(argv, env=env, timeout=MISSION_S)
     output = f"{result.stdout}\n{result.stderr}"
     report_path = tmp_path / "out" / "report.json"
     assert report_path.exists(), output
@@ -104,7 +96,7 @@ def parent_of(pid: int) -> int | None:
 def test_a_malformed_kill_agent_is_a_usage_error(tmp_path, small_map, domain_id, spec):
     # A short --timeout: were the option taken, the mission would end quickly with exit 1.
     argv, env = launcher(tmp_path, small_map, "--kill-agent", spec, "--timeout", "3", domain=domain_id)
-    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=QUICK_S)
+    result = run_process(argv, env=env, timeout=QUICK_S)
     assert result.returncode == 2, f"{result.stdout}\n{result.stderr}"
     assert f"--kill-agent: {spec!r} must be ROBOT@COVERAGE with ROBOT one of robot1..robot3" in result.stderr
     assert result.stderr.startswith("usage: python -m ppo_explorer.mission")
@@ -155,7 +147,7 @@ def test_a_wrong_policy_pin_is_refused_before_any_node_starts(tmp_path, small_ma
     policy, digest = fresh_policy
     argv, env = launcher(tmp_path, small_map, "--policy", str(policy), "--policy-sha256", pin,
                          domain=domain_id)
-    result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=QUICK_S)
+    result = run_process(argv, env=env, timeout=QUICK_S)
     assert result.returncode == 2, f"{result.stdout}\n{result.stderr}"
     expected = (f"mission: {policy}: SHA-256 mismatch: expected {WRONG_PIN}, file has {digest}"
                 if pin == WRONG_PIN else "mission: policy_sha256: 'abc' is not a hex SHA-256")
@@ -272,9 +264,9 @@ def test_a_launcher_killed_outright_takes_every_node_process_with_it(tmp_path, s
 
 
 def evaluate(small_map, policy, pin):
-    return subprocess.run([sys.executable, "-m", "ppo_explorer.evaluate", str(small_map), "--robots", "2",
-                           "--policy", str(policy), "--policy-sha256", pin, "--victims", "1", "--json"],
-                          capture_output=True, text=True, timeout=QUICK_S)
+    return run_process([sys.executable, "-m", "ppo_explorer.evaluate", str(small_map), "--robots", "2",
+                        "--policy", str(policy), "--policy-sha256", pin, "--victims", "1", "--json"],
+                       timeout=QUICK_S)
 
 
 def test_evaluate_refuses_a_wrong_policy_pin_and_takes_the_right_one(small_map, fresh_policy):

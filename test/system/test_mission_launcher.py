@@ -8,20 +8,12 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import small_floor
 
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 
 REPORT_KEYS = {"coverage", "victims_total", "victims_found", "makespan_s", "reallocations", "robots",
                "victims"}
 RUN_TIMEOUT_S = 180
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
 
 
 def mission(tmp_path, small_map, *extra, domain):

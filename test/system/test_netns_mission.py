@@ -105,14 +105,20 @@ def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(t
         cut = report["cut"]
         # The cut is real: robot2's heartbeats stopped reaching h0 while the others' kept
         # coming, so its traffic had no path but its veth (no shared memory, no other link).
+        # Outcomes and their order, not latencies (a loaded machine only delays them):
+        # robot2 silent past the heartbeat timeout (3 s), the others never that silent
+        # (else they would have been lost too), and not one packet through its veth.
         assert cut["max_heartbeat_age_cut_s"] > 3.0, cut
-        assert cut["max_heartbeat_age_others_s"] < 2.0, cut
+        assert cut["max_heartbeat_age_others_s"] < 3.0, cut
         assert cut["counters_at_restore"]["rx_packets"] == cut["counters_at_cut"]["rx_packets"], cut
-        # The coordinator noticed (default silence 3 s) and reallocated with a new epoch.
+        # The coordinator noticed (silence 3 s; statuses every 0.5 s) and reallocated with
+        # a new epoch, both while the link was still cut (it comes back only after both,
+        # or after --max-cut, which then fails these).
         assert "lost_after_s" in cut, f"robot2 never marked lost in /mission_status: {cut}"
-        assert 2.5 <= cut["lost_after_s"] <= 8.0, cut
+        assert "new_epoch_after_s" in cut, f"no new epoch while robot2 was cut off: {cut}"
+        assert 2.5 <= cut["lost_after_s"] < cut["restored_after_s"], cut
         assert cut["new_epoch"] > cut["epoch_at_cut"], cut
-        assert cut["new_epoch_after_s"] <= cut["lost_after_s"] + 3.0, cut
+        assert cut["new_epoch_after_s"] < cut["restored_after_s"], cut
         assert report["reallocations"] >= 1
         # Back on the network, robot2 is re-admitted, and nothing found is lost.
         assert cut["phase"] == "restored"

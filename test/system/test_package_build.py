@@ -5,8 +5,8 @@
 ``source install/setup.sh`` leaves. This test builds the repository with the
 virtual environment's colcon into a temporary workspace, sources the generated setup
 script, resolves ``spectral_allocator coordinator``, ``ppo_explorer agent`` and
-``ppo_explorer world`` that way
-and runs each with ``--help``. The nodes' params files are installed into
+``ppo_explorer world`` that way and starts each until it logs that it is up, then
+stops it with Ctrl-C. The nodes' params files are installed into
 ``share/spectral_allocator/config/`` and an installed node reads its file: started with
 it and one value out of its range, it exits with ``node: parameter: ...`` (no
 traceback), which it can only do after the file parsed.
@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
+from helpers import LaunchedMission
 
 REPO = Path(__file__).resolve().parents[2]
 # colcon is installed next to the interpreter running the tests (the project's venv).
@@ -27,10 +28,15 @@ AMENT_PACKAGE = "spectral_allocator"
 EXECUTABLES = [("spectral_allocator", "coordinator"), ("ppo_explorer", "agent"),
                ("ppo_explorer", "world")]
 
-BUILD_TIMEOUT_S = 600
+BUILD_TIMEOUT_S = 420
 # Every venv interpreter start may re-exec once (the ROS wheels' LD_LIBRARY_PATH hook)
 # and the nodes import rclpy and torch.
 RUN_TIMEOUT_S = 120
+# Ceilings, innermost first: each command's (RUN_TIMEOUT_S), the build's, then this
+# module's pytest-timeout, above the worst a test can add up (the build and the sourcing
+# in the first test, and three commands), so that a slow build fails with colcon's output
+# and never as pytest-timeout's stack dump.
+pytestmark = pytest.mark.timeout(BUILD_TIMEOUT_S + 5 * RUN_TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")
@@ -105,8 +111,15 @@ def test_sourced_workspace_imports_the_installed_copy(workspace):
         assert Path(path).is_relative_to(install), f"{path} is not from the colcon install"
 
 
+#: What each node logs once it is up and working (its first wait or its world built).
+STARTED = {"coordinator": "active (no other coordinator heard)",
+           "agent": "waiting for the map and an allocation", "world": " nodes at cell_size "}
+
+
 @pytest.mark.parametrize(("package", "executable"), EXECUTABLES)
-def test_ros2_run_finds_and_starts_the_node(workspace, monkeypatch, package, executable):
+def test_ros2_run_finds_and_starts_the_node(workspace, monkeypatch, domain_id, package, executable):
+    """The executable ``ros2 run`` resolves starts the node: it logs that it is up, and
+    Ctrl-C ends it with exit status 0."""
     install, env = workspace
     # get_package_prefix reads AMENT_PREFIX_PATH from os.environ when called.
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
@@ -114,16 +127,16 @@ def test_ros2_run_finds_and_starts_the_node(workspace, monkeypatch, package, exe
     assert path.is_file(), f"ros2 run {package} {executable}: no {path}"
     assert os.access(path, os.X_OK), f"{path} is not executable"
 
-    result = subprocess.run(
-        [str(path), "--help"],
-        env=env,
-        cwd=install.parent,
-        capture_output=True,
-        text=True,
-        timeout=RUN_TIMEOUT_S,
-    )
-    assert result.returncode == 0, f"{path} --help exited {result.returncode}:\n{result.stderr}"
-    assert executable in result.stdout, f"{path} --help does not name the node:\n{result.stdout}"
+    node_env = dict(env, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    launched = LaunchedMission([str(path)], node_env, cwd=install.parent)
+    try:
+        launched.wait_for(lambda: STARTED[executable] in launched.output(), f"{executable} started",
+                          timeout=RUN_TIMEOUT_S)
+    finally:
+        launched.stop()
+    assert launched.process.returncode == 0, f"{path} exited {launched.process.returncode} on Ctrl-C:\n" \
+                                             f"{launched.output()}"
+    assert "Traceback" not in launched.output(), launched.output()
 
 
 CONFIG_FILES = ("coordinator.yaml", "agent.yaml", "world.yaml")

@@ -16,21 +16,13 @@ import signal
 import sys
 
 import pytest
-from helpers import LaunchedMission, small_floor
-
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
+from helpers import LaunchedMission
 
 VICTIMS = 4
 ROBOTS = ("robot1", "robot2", "robot3")
 #: Heartbeat timeout of the launched teams: 6 heartbeat periods, so that a loaded
 #: machine (five processes importing torch on 2 cores) does not lose a live robot.
 HEARTBEAT_TIMEOUT = "3"
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
 
 
 class Launch(LaunchedMission):

@@ -161,7 +161,7 @@ def test_a_missing_image_is_still_named(tmp_path):
 # --------------------------------------------------------------------------- --out, before the work
 
 @pytest.fixture()
-def small_map(tmp_path):
+def pgm_map(tmp_path):
     Image.fromarray(np.full((12, 16), 254, dtype=np.uint8)).save(tmp_path / "m.pgm")
     return _write_yaml(tmp_path, "m.pgm")
 
@@ -174,13 +174,13 @@ def _bad_outs(tmp_path):
             (Path("/sys/spectral_out"), "/sys")]
 
 
-def test_partition_refuses_a_bad_out_before_loading_the_map(tmp_path, small_map, monkeypatch, capsys):
+def test_partition_refuses_a_bad_out_before_loading_the_map(tmp_path, pgm_map, monkeypatch, capsys):
     def no_work(*args, **kwargs):
         raise AssertionError("the map was loaded before --out was checked")
 
     monkeypatch.setattr(partition, "load_team_graph", no_work)
     for out, message in _bad_outs(tmp_path):
-        assert partition.main([str(small_map), "--robots", "2", "--out", str(out)]) == 2
+        assert partition.main([str(pgm_map), "--robots", "2", "--out", str(out)]) == 2
         err = capsys.readouterr().err
         assert "--out" in err and str(out) in err
         assert __import__("re").search(message, err), err
@@ -216,7 +216,7 @@ def _as_nobody(function):
     return tuple(__import__("json").loads(data))
 
 
-def test_partition_refuses_an_out_it_cannot_write(small_map, capsys):
+def test_partition_refuses_an_out_it_cannot_write(pgm_map, capsys):
     import shutil
     import tempfile
 
@@ -225,7 +225,7 @@ def test_partition_refuses_an_out_it_cannot_write(small_map, capsys):
     try:
         base.chmod(0o755)
         for name in ("m.yaml", "m.pgm"):
-            shutil.copy(small_map.parent / name, base / name)
+            shutil.copy(pgm_map.parent / name, base / name)
         (base / "locked").mkdir(mode=0o555)
         code, err = _as_nobody(lambda: partition.main([str(base / "m.yaml"), "--robots", "2",
                                                        "--cell-size", "0.5",
@@ -236,8 +236,8 @@ def test_partition_refuses_an_out_it_cannot_write(small_map, capsys):
     assert code == 2 and f"--out: {base}/locked/out: {base}/locked is not writable" in err, err
 
 
-def test_partition_writes_into_a_good_out(tmp_path, small_map, capsys):
-    assert partition.main([str(small_map), "--robots", "2", "--cell-size", "0.5",
+def test_partition_writes_into_a_good_out(tmp_path, pgm_map, capsys):
+    assert partition.main([str(pgm_map), "--robots", "2", "--cell-size", "0.5",
                            "--out", str(tmp_path / "new" / "out")]) == 0
     assert (tmp_path / "new" / "out" / "allocation.json").is_file()
 
@@ -259,45 +259,45 @@ def test_the_mission_plan_refuses_a_bad_out_before_loading_the_map(tmp_path, mon
 
 # --------------------------------------------------------------------------- YAML text and numbers
 
-def test_yaml_numbers_with_an_exponent_and_no_dot_are_numbers(tmp_path, small_map):
-    text = small_map.read_text().replace("resolution: 0.5", "resolution: 5e-1")
+def test_yaml_numbers_with_an_exponent_and_no_dot_are_numbers(tmp_path, pgm_map):
+    text = pgm_map.read_text().replace("resolution: 0.5", "resolution: 5e-1")
     text = text.replace("occupied_thresh: 0.65", "occupied_thresh: 65E-2")
     text = text.replace("origin: [0.0, 0.0, 0.0]", "origin: [1e1, -2e+0, 0]")
-    small_map.write_text(text)
-    occupancy = load_map_file(small_map)
+    pgm_map.write_text(text)
+    occupancy = load_map_file(pgm_map)
     assert occupancy.resolution == 0.5 and occupancy.origin == (10.0, -2.0, 0.0)
-    assert thresholds_from_map_file(small_map).occupied == 65
+    assert thresholds_from_map_file(pgm_map).occupied == 65
 
 
-def test_a_resolution_too_small_to_use_is_refused_for_what_it_is(tmp_path, small_map):
-    small_map.write_text(small_map.read_text().replace("resolution: 0.5", "resolution: 1e-09"))
+def test_a_resolution_too_small_to_use_is_refused_for_what_it_is(tmp_path, pgm_map):
+    pgm_map.write_text(pgm_map.read_text().replace("resolution: 0.5", "resolution: 1e-09"))
     for load in (load_map_file, lambda p: load_team_graph(p, GraphRecipe())):
         with pytest.raises(ValueError) as caught:
-            load(small_map)
+            load(pgm_map)
         message = str(caught.value)
         assert "resolution" in message and "1e-09" in message and "not a number" not in message
         assert "must be a finite number" not in message
 
 
 @pytest.mark.parametrize("encoding", ["utf-16", "utf-8-sig", "utf-32"])
-def test_every_loader_reads_a_yaml_with_a_byte_order_mark(tmp_path, small_map, encoding, capsys):
-    text = small_map.read_text()
+def test_every_loader_reads_a_yaml_with_a_byte_order_mark(tmp_path, pgm_map, encoding, capsys):
+    text = pgm_map.read_text()
     path = tmp_path / "bom.yaml"
     path.write_text(text, encoding=encoding)
-    reference = load_map_file(small_map).grid
+    reference = load_map_file(pgm_map).grid
     np.testing.assert_array_equal(load_map_file(path).grid, reference)
     np.testing.assert_array_equal(load_occupancy_map(str(path)).grid, reference)
-    assert thresholds_from_map_file(path) == thresholds_from_map_file(small_map)
+    assert thresholds_from_map_file(path) == thresholds_from_map_file(pgm_map)
     graph, _ = load_team_graph(path, GraphRecipe(cell_size=0.5))
-    assert graph.num_nodes == load_team_graph(small_map, GraphRecipe(cell_size=0.5))[0].num_nodes
+    assert graph.num_nodes == load_team_graph(pgm_map, GraphRecipe(cell_size=0.5))[0].num_nodes
     assert partition.main([str(path), "--robots", "2", "--cell-size", "0.5",
                            "--out", str(tmp_path / "out")]) == 0
 
 
 @pytest.mark.parametrize("encoding", ["utf-16-le", "latin-1"])
-def test_every_loader_refuses_text_that_is_not_utf8_and_has_no_mark(tmp_path, small_map, encoding):
+def test_every_loader_refuses_text_that_is_not_utf8_and_has_no_mark(tmp_path, pgm_map, encoding):
     path = tmp_path / "bad.yaml"
-    path.write_text(small_map.read_text() + "# caf\u00e9\n", encoding=encoding)
+    path.write_text(pgm_map.read_text() + "# caf\u00e9\n", encoding=encoding)
     for load in (load_map_file, lambda p: load_occupancy_map(str(p)), thresholds_from_map_file,
                  lambda p: load_team_graph(p, GraphRecipe())):
         with pytest.raises(ValueError, match="bad.yaml.*UTF-8"):
@@ -337,15 +337,15 @@ def test_coarsening_a_star_keeps_a_graph_to_embed():
 
 # --------------------------------------------------------------------------- the team's size
 
-def test_the_mission_plan_says_a_team_too_big_for_the_map_is_about_robots(tmp_path, small_map):
+def test_the_mission_plan_says_a_team_too_big_for_the_map_is_about_robots(tmp_path, pgm_map):
     from ppo_explorer.launch import mission_plan
     from ppo_explorer.launch.arguments import parse_mission_args
     from spectral_allocator.core.graph_arguments import recipe_from_arguments
 
-    options = ["--map", str(small_map), "--cell-size", "0.5", "--robot-radius", "0",
+    options = ["--map", str(pgm_map), "--cell-size", "0.5", "--robot-radius", "0",
                "--victims", "5", "--out", str(tmp_path / "out")]
     recipe = recipe_from_arguments(parse_mission_args(options))
-    nodes = mission_plan.map_graph(str(small_map), recipe)[0].num_nodes
+    nodes = mission_plan.map_graph(str(pgm_map), recipe)[0].num_nodes
     # Room for the robots but not for them and the victims: the team is what is too big.
     with pytest.raises(ValueError, match=rf"--robots {nodes - 2}: .*{nodes} reachable nodes") as caught:
         mission_plan.plan_mission(parse_mission_args(options + ["--robots", str(nodes - 2)]))

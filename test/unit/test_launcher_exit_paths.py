@@ -14,12 +14,10 @@ import textwrap
 import time
 
 import pytest
-from helpers import small_floor
 
 from ppo_explorer.launch.children import Child, stop_all
 from ppo_explorer.launch.mission_plan import build_commands, plan_mission
 from ppo_explorer.mission import parse_args
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.core.mission_store import STORE_FILE
 
 #: Wall seconds: the most any wait here takes on a loaded machine.
@@ -111,12 +109,6 @@ def _alive(pid):
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
 
 
 def mission_args(tmp_path, small_map, *extra):
