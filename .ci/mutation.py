@@ -12,7 +12,8 @@ test files and a ``setup.cfg`` whose ``[mutmut]`` section mutates only that modu
 selects only those tests. The tests run without ``test/conftest.py`` (its fixtures are
 rclpy's; the pure tests need none of them) under a derandomized Hypothesis profile, so
 a mutant's verdict does not depend on the draw. The score table (killed / all mutants,
-and the surviving mutants' names) goes to stdout and to ``build/mutation/scores.md``;
+and the surviving mutants' names) of every module scored so far (``build/mutation/<module>.json``)
+goes to stdout and to ``build/mutation/scores.md``;
 ``mutmut show NAME`` in a module's scratch folder prints a survivor's diff. The exit
 status is 1 when a module scores under ``--target`` percent (default 80).
 """
@@ -37,8 +38,7 @@ PPO = "ppo_explorer/core"
 #: module name -> (its source file, the unit tests that test it).
 MODULES = {
     "victim_record": (f"{SA}/victim_record.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
-    "progress_checks": (f"{SA}/progress_checks.py",
-                        ["test_mission_pieces.py", "test_mission_integrity.py", "test_coordinator_core.py"]),
+    "progress_checks": (f"{SA}/progress_checks.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
     "mission_tracker": (f"{SA}/mission_tracker.py",
                         ["test_mission_pieces.py", "test_mission_integrity.py", "test_mission_logic.py",
                          "test_unreachable.py"]),
@@ -129,7 +129,9 @@ def score(name: str, jobs: int) -> dict:
         run = mutmut(folder, "run", "--max-children", str(jobs), log=log)
     if run.returncode != 0:
         tail = (folder / "mutmut.log").read_text()[-3000:]
-        raise SystemExit(f"mutmut failed on {name} (exit {run.returncode}):\n{tail}")
+        print(f"mutmut failed on {name} (exit {run.returncode}), {folder / 'mutmut.log'}:\n{tail}",
+              file=sys.stderr)
+        return None
     mutmut(folder, "export-cicd-stats")
     stats = json.loads((folder / "mutants" / "mutmut-cicd-stats.json").read_text())
     stats["survivors"] = survivors(folder)
@@ -146,6 +148,19 @@ def row(name: str, stats: dict) -> str:
             f"| {stats['seconds']} s |")
 
 
+def table(results: dict) -> list[str]:
+    lines = ["| module | caught / mutants | score | survived | no test | time |", "|---|---|---|---|---|---|"]
+    lines += [row(name, stats) for name, stats in results.items()]
+    for name, stats in results.items():
+        if stats["survivors"]:
+            lines += ["", f"{name} survivors: " + ", ".join(stats["survivors"])]
+    return lines
+
+
+def caught_percent(stats: dict) -> float:
+    return 100.0 * (stats["killed"] + stats["timeout"]) / stats["total"] if stats["total"] else 100.0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("modules", nargs="*", choices=[[], *MODULES], default=[], metavar="MODULE",
@@ -154,26 +169,28 @@ def main(argv=None) -> int:
     parser.add_argument("--target", type=float, default=80.0, help="least percent caught per module")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
-    lines = ["| module | caught / mutants | score | survived | no test | time |",
-             "|---|---|---|---|---|---|"]
-    results = {}
-    print("\n".join(lines), flush=True)
-    for name in names:
-        results[name] = score(name, args.jobs)
-        lines.append(row(name, results[name]))
-        print(lines[-1], flush=True)
-    for name, stats in results.items():
-        if stats["survivors"]:
-            lines += ["", f"{name} survivors: " + ", ".join(stats["survivors"])]
     SCRATCH.mkdir(parents=True, exist_ok=True)
+    failed, low = [], []
+    for name in names:
+        stats = score(name, args.jobs)
+        if stats is None:
+            failed.append(name)
+            continue
+        # Kept beside the scratch copies: the table gathers every module scored so far.
+        (SCRATCH / f"{name}.json").write_text(json.dumps(stats, indent=2) + "\n")
+        print(row(name, stats), flush=True)
+        if caught_percent(stats) < args.target:
+            low.append(name)
+    scored = {name: json.loads((SCRATCH / f"{name}.json").read_text())
+              for name in MODULES if (SCRATCH / f"{name}.json").exists()}
+    lines = table(scored)
     (SCRATCH / "scores.md").write_text("\n".join(lines) + "\n")
-    (SCRATCH / "scores.json").write_text(json.dumps(results, indent=2) + "\n")
-    print("\n".join(lines[len(names) + 2:]))
-    low = [name for name, stats in results.items()
-           if stats["total"] and 100.0 * (stats["killed"] + stats["timeout"]) / stats["total"] < args.target]
+    print("\n".join(lines))
+    if failed:
+        print(f"mutmut failed on: {', '.join(failed)}")
     if low:
         print(f"under {args.target:g} %: {', '.join(low)}")
-    return 1 if low else 0
+    return 1 if low or failed else 0
 
 
 if __name__ == "__main__":

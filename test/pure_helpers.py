@@ -5,7 +5,12 @@ checks (a struct's constructor does not check types): a test can hand the cores
 values the wire refuses, to show that a core refuses them too.
 """
 
+import contextvars
+import functools
+import inspect
+
 import numpy as np
+from hypothesis import event
 from msgspec.structs import replace
 
 from spectral_allocator.core.graph import graph_from_edges
@@ -48,4 +53,42 @@ def allocation(document: dict):
     return AllocationDocument.new(**fields)
 
 
-__all__ = ["allocation", "heartbeat", "line", "progress", "replace", "report"]
+#: The tally of the property test running now (see :func:`reaches_acceptance`).
+_TALLY = contextvars.ContextVar("acceptance_tally", default=None)
+
+
+def outcome(accepted: bool, label: str) -> None:
+    """Which path a property test's draw took: ``accepted`` (the code under test took the
+    input and did its work) or refused, with ``label`` saying which branch; labelled for
+    ``pytest --hypothesis-show-statistics`` with :func:`hypothesis.event` and counted for
+    :func:`reaches_acceptance`."""
+    event(f"{'accepted' if accepted else 'refused'}: {label}")
+    tally = _TALLY.get()
+    if tally is not None:
+        tally[bool(accepted)] += 1
+
+
+def reaches_acceptance(minimum: float = 1 / 3):
+    """Decorator (above ``@given``) of a property test whose draws call :func:`outcome`:
+    the test fails unless at least ``minimum`` of its draws reached the accepting path,
+    so that strategies that break every input into a refusal cannot pass unnoticed."""
+    def decorate(test):
+        @functools.wraps(test)
+        def run(*args, **kwargs):
+            tally = {True: 0, False: 0}
+            token = _TALLY.set(tally)
+            try:
+                test(*args, **kwargs)
+            finally:
+                _TALLY.reset(token)
+            total = tally[True] + tally[False]
+            assert total, "no draw reported its outcome()"
+            share = tally[True] / total
+            assert share >= minimum, (f"{tally[True]} of {total} draws ({share:.0%}) reached the accepting "
+                                      f"path, under {minimum:.0%}: the strategy breaks too much")
+        run.__signature__ = inspect.signature(test)
+        return run
+    return decorate
+
+
+__all__ = ["allocation", "heartbeat", "line", "outcome", "progress", "reaches_acceptance", "replace", "report"]

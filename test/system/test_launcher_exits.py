@@ -18,6 +18,7 @@ import re
 import signal
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from helpers import LaunchedMission, run_process
@@ -269,14 +270,20 @@ def evaluate(small_map, policy, pin):
                        timeout=QUICK_S)
 
 
-def test_evaluate_refuses_a_wrong_policy_pin_and_takes_the_right_one(small_map, fresh_policy):
-    policy, digest = fresh_policy
+#: The shipped policy: it completes the small map (test_shipped_policy.py), so the run
+#: it pins must end with exit status 0 and a complete report.
+SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "ppo_explorer" / "policies" / "explorer.pt"
+
+
+def test_evaluate_refuses_a_wrong_policy_pin_and_takes_the_right_one(small_map):
+    policy, digest = SHIPPED_POLICY, hashlib.sha256(SHIPPED_POLICY.read_bytes()).hexdigest()
     wrong = evaluate(small_map, policy, WRONG_PIN)
     assert wrong.returncode == 2, wrong.stderr
     assert f"error: {policy}: SHA-256 mismatch: expected {WRONG_PIN}, file has {digest}" in wrong.stderr
     assert wrong.stdout == ""
     right = evaluate(small_map, policy, digest.upper())
-    assert right.returncode in (0, 1), right.stderr   # 1: the mission did not complete
+    assert right.returncode == 0, right.stderr
     report = json.loads(right.stdout)
     assert report["policy"] == {"path": str(policy), "sha256": digest}
-    assert report["complete"] is (right.returncode == 0)
+    assert report["complete"] is True and report["method"] == "ppo"
+    assert report["robots_count"] == 2 and len(report["victims"]) == 1 and report["victims"][0]["robot"]

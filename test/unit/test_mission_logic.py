@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 from helpers import NAMES, allocation_document, greedy_brain
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from pure_helpers import allocation, replace
 from std_msgs.msg import String
@@ -107,13 +107,16 @@ def test_wrong_schema_and_version_are_refused():
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children,
                                                                        max_size=6), max_leaves=20)))
-def test_parsers_raise_only_value_errors_on_garbage(payload):
+def test_parsers_refuse_garbage_with_a_value_error_that_says_why(payload):
+    """No garbage is a message: every parser refuses it, with a ``ValueError`` (never
+    another exception) whose message is the reason."""
     text = payload if isinstance(payload, str) else json.dumps(payload)
     for parser in PARSERS:
-        try:
+        with pytest.raises(ValueError) as refused:
             parser(String(data=text))
-        except ValueError:
-            pass
+        reason = str(refused.value)
+        assert reason.strip() and "Traceback" not in reason, f"{parser.__name__}: {reason!r}"
+    event(f"garbage: {type(payload).__name__}")
 
 
 # --------------------------------------------------------------------------- tracker

@@ -1,5 +1,7 @@
 """The tracker's pieces alone, without ROS: roster, coverage, victim record, progress intake."""
 
+import copy
+
 import numpy as np
 import pytest
 from pure_helpers import heartbeat, line, progress, replace, report
@@ -11,7 +13,7 @@ from spectral_allocator.core.mission_tracker import MissionTracker, ProgressOutc
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef
 from spectral_allocator.core.progress_intake import read_progress
 from spectral_allocator.core.roster import OUT_OF_TEAM, RobotTrack, Roster
-from spectral_allocator.core.victim_record import MAX_REPORT_ID_CHARS, ReportOutcome, VictimRecord
+from spectral_allocator.core.victim_record import MAX_REPORT_ID_CHARS, ReportOutcome, VictimRecord, consensus
 
 NAMES = ["robot1", "robot2"]
 
@@ -338,3 +340,156 @@ def test_a_robot_that_only_gives_goals_up_is_not_stalled():
                         now_s=30.0)
     tracker.on_heartbeat(heartbeat("robot1", seq=5), 40.0)
     assert tracker.stalled_robots(41.0, timeout_s=10.0) == ["robot1"]
+
+
+# --------------------------------------------------------------------------- the victim record in detail
+
+class Writes:
+    """A store that records each write with its arguments."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __getattr__(self, name):
+        return lambda *args, **kwargs: self.calls.append((name, copy.deepcopy(args), copy.deepcopy(kwargs)))
+
+
+def test_the_store_gets_each_report_with_the_counts_and_position_it_makes():
+    record = VictimRecord(merge_radius=1.0)
+    record.store = Writes()
+    record.on_report(report("robot1", 1, 4, 0.0, 0.0, time_s=2.0), NAMES)
+    record.on_report(report("robot2", 1, 4, 0.4, 0.2, time_s=3.0), NAMES)
+    record.on_report(report("robot2", 1, 4, 0.4, 0.2, time_s=3.0), NAMES)       # a resend: no sighting
+    (new, first), (count, second), (resend, third) = [(c[0], c) for c in record.store.calls]
+    assert new == "add_victim" and first[1] == ({"victim_id": 4, "robot": "robot1", "time_s": 2.0, "x": 0.0,
+                                                 "y": 0.0, "reports": 1, "conflicts": []}, 1)
+    assert first[2] == {"sighting": {"robot": "robot1", "report_id": "robot1/1", "x": 0.0, "y": 0.0,
+                                     "time_s": 2.0}}
+    assert count == "count_report" and second[1] == (4, 2, 2)
+    assert second[2]["position"] == (pytest.approx(0.2), pytest.approx(0.1), "robot1", 2.0)
+    assert second[2]["sighting"]["report_id"] == "robot2/1"
+    assert resend == "count_report" and third[1] == (4, 3, 3)
+    assert third[2] == {"sighting": None, "position": None}
+    assert record.entry(4)["reports"] == 3 and record.reports_received == 3
+
+
+def test_a_duplicates_acknowledgement_names_the_victim_and_what_changed():
+    record = VictimRecord(merge_radius=1.0)
+    record.on_report(report("robot1", 1, 4, 0.0, 0.0), NAMES)
+    again = record.on_report(report("robot2", 9, None, 0.6, 0.0), NAMES)          # by position
+    assert again.ack == {"robot": "robot2", "report_id": "robot2/9", "victim_id": 4, "duplicate": True}
+    assert again.new is False and again.moved and not again.conflict
+    assert (again.record["x"], again.record["y"]) == (pytest.approx(0.3), 0.0)
+    far = record.on_report(report("robot2", 10, 4, 9.0, 0.0), NAMES)              # by id, far away
+    assert far.conflict and not far.moved and far.new is False
+    same = record.on_report(report("robot2", 10, 4, 9.0, 0.0), NAMES)             # the same report again
+    assert not same.conflict and not same.moved
+
+
+def test_agreement_is_measured_in_the_plane_at_most_the_radius_apart():
+    team = ["robot1", "robot2", "robot3"]
+    for dx, dy in ((3.0, 0.0), (0.0, 3.0)):           # far apart along one axis only
+        best, x, y, conflicts = consensus([
+            {"robot": "robot1", "x": 0.0, "y": 0.0}, {"robot": "robot2", "x": dx, "y": dy},
+            {"robot": "robot3", "x": dx, "y": dy + 0.5 if dx else dy}], radius=1.0)
+        assert best == 1 and (x, y) != (0.0, 0.0) and [c["robot"] for c in conflicts] == ["robot1"]
+    # Exactly the radius apart agrees; the median of two is their mean.
+    best, x, y, conflicts = consensus([{"robot": "robot1", "x": 0.0, "y": 0.0},
+                                       {"robot": "robot2", "x": 0.6, "y": 0.8}], radius=1.0)
+    assert (best, x, y, conflicts) == (0, pytest.approx(0.3), pytest.approx(0.4), [])
+    # Medians of three and of four agreeing sightings; a zero radius still merges equal places.
+    three = [{"robot": r, "x": x, "y": 0.0} for r, x in zip(team, (0.0, 0.2, 0.9))]
+    assert consensus(three, radius=1.0)[1:3] == (0.2, 0.0)
+    four = three + [{"robot": "robot4", "x": 0.3, "y": 0.0}]
+    assert consensus(four, radius=1.0)[1] == pytest.approx(0.25)
+    assert consensus([{"robot": "robot1", "x": 1.0, "y": 1.0}, {"robot": "robot2", "x": 1.0, "y": 1.0},
+                      {"robot": "robot3", "x": 1.5, "y": 1.0}], radius=0.0)[1:] == (1.0, 1.0, [
+                          {"robot": "robot3", "x": 1.5, "y": 1.0}])
+    # A conflict lies beyond the radius from the position, not at it.
+    _, x, y, conflicts = consensus([{"robot": "robot1", "x": 0.0, "y": 0.0},
+                                    {"robot": "robot2", "x": 0.0, "y": 0.0},
+                                    {"robot": "robot3", "x": 0.0, "y": 1.0}], radius=1.0)
+    assert (x, y) == (0.0, 0.0) and conflicts == []
+
+
+def test_a_merge_by_position_is_in_the_plane_and_at_most_the_radius():
+    record = VictimRecord(merge_radius=1.0)
+    record.on_report(report("robot1", 1, None, 0.0, 0.0), NAMES)
+    assert record.on_report(report("robot1", 2, None, 0.6, 0.8), NAMES).new is False    # 1.0 m away
+    assert record.on_report(report("robot1", 3, None, 0.0, 1.5), NAMES).new is True     # along y only
+    assert record.on_report(report("robot1", 4, None, 3.0, 0.0), NAMES).new is True     # along x only
+    # A report id heard before names its victim, wherever the copy claims to be.
+    assert record.on_report(report("robot1", 3, None, 50.0, 50.0), NAMES).ack["victim_id"] == "v1"
+    assert [v["victim_id"] for v in record.victims] == ["v0", "v1", "v2"]
+    # A position-merged id that a real id also uses gets an id of its own.
+    record.on_report(report("robot2", 5, "v4", 90.0, 90.0), NAMES)               # the fourth entry
+    merged = record.on_report(report("robot2", 6, None, -40.0, 0.0), NAMES)      # would be v4
+    assert merged.new and merged.ack["victim_id"] == "v4:v4" and merged.record is record.entry("v4:v4")
+    assert merged.record["robot"] == "robot2" and record.entry("v4")["x"] == 90.0
+    assert record.reports_received == 7
+
+
+def test_report_ids_up_to_the_limit_are_taken_and_the_refusal_names_the_robot():
+    record = VictimRecord()
+    longest = "robot1/" + "x" * (MAX_REPORT_ID_CHARS - len("robot1/"))
+    assert record.on_report(replace(report("robot1", 1, 1, 0.0, 0.0), report_id=longest), NAMES).new
+    with pytest.raises(NotInTeam, match="'intruder'"):
+        record.on_report(report("intruder", 1, 1, 0.0, 0.0), NAMES)
+
+
+def test_sightings_are_kept_up_to_the_cap_and_later_reports_still_counted():
+    from spectral_allocator.core.victim_record import MAX_SIGHTINGS
+
+    team = [f"robot{i}" for i in range(MAX_SIGHTINGS + 2)]
+    record = VictimRecord(merge_radius=1.0)
+    for i, robot in enumerate(team):
+        record.on_report(report(robot, 1, 7, 0.01 * i, 0.0), team)
+    assert len(record.sightings[7]) == MAX_SIGHTINGS and record.entry(7)["reports"] == len(team)
+    assert len(record.all_sightings()) == MAX_SIGHTINGS
+    assert {s["victim_id"] for s in record.all_sightings()} == {7}
+    # The position is the consensus of the sightings kept; a report past the cap moves nothing.
+    before = (record.entry(7)["x"], record.entry(7)["y"])
+    outcome = record.on_report(report("robot0", 2, 7, 0.9, 0.0), team)
+    assert not outcome.moved and (record.entry(7)["x"], record.entry(7)["y"]) == before
+
+
+def test_a_carried_record_is_a_copy_and_a_restored_one_settles_its_sightings():
+    old = VictimRecord(merge_radius=1.0)
+    old.on_report(report("robot1", 1, 3, 0.0, 0.0, time_s=1.0), NAMES)
+    old.on_report(report("robot2", 1, 3, 0.4, 0.0, time_s=2.0), NAMES)
+    new = VictimRecord(merge_radius=1.0)
+    new.carry(old)
+    old.entry(3)["x"] = 99.0
+    old.sightings[3].append({"robot": "x"})
+    old.on_report(report("robot1", 2, 8, 5.0, 5.0), NAMES)
+    assert new.entry(3)["x"] == pytest.approx(0.2) and len(new.sightings[3]) == 2 and len(new) == 1
+    assert new.reports_received == 2 and set(new.report_ids) == {"robot1/1", "robot2/1"}
+    assert new.on_report(report("robot1", 1, 3, 0.0, 0.0), NAMES).ack["duplicate"]
+    victim = {"victim_id": 3, "robot": "robot1", "time_s": 1.0, "x": 0.0, "y": 0.0, "reports": 2}
+    state = {"victims": [victim],
+             "sightings": [dict(s, victim_id=3) for s in new.sightings[3]], "reports_received": 5}
+    restored = VictimRecord(merge_radius=1.0)
+    restored.restore(state)
+    assert restored.entry(3)["x"] == pytest.approx(0.2) and restored.entry(3)["conflicts"] == []
+    assert restored.reports_received == 5 and restored.report_ids == {"robot1/1": 3, "robot2/1": 3}
+    with pytest.raises(ValueError, match=r"row report_id = 'robot2/1' of table sightings is of victim 9"):
+        VictimRecord().restore(dict(state, sightings=[dict(state["sightings"][1], victim_id=9)]))
+
+
+def test_carried_entries_take_what_parses_and_count_at_least_the_reports():
+    record = VictimRecord()
+    record.carry_entries({"victims": [
+        {"victim_id": 1, "robot": 5, "time_s": "2", "x": 1, "y": 2, "reports": 3},
+        {"victim_id": 1, "robot": "again", "time_s": 1, "x": 0, "y": 0, "reports": 1},
+        {"victim_id": 2, "robot": "robot2", "time_s": 1, "x": "nan?", "y": 0, "reports": 1},
+        {"victim_id": 4, "robot": "robot2", "time_s": 1, "x": 3, "y": 4, "reports": 2}]})
+    assert record.victims == [
+        {"victim_id": 1, "robot": "5", "time_s": 2.0, "x": 1.0, "y": 2.0, "reports": 3, "conflicts": []},
+        {"victim_id": 4, "robot": "robot2", "time_s": 1.0, "x": 3.0, "y": 4.0, "reports": 2, "conflicts": []}]
+    assert record.entry(4) is record.victims[1] and record.reports_received == 5 and record.sightings == {}
+    more = VictimRecord()
+    more.carry_entries({"reports_received": 9, "victims": []})
+    assert more.reports_received == 9
+    none = VictimRecord()
+    none.carry_entries({"reports_received": None})
+    assert none.reports_received == 0 and none.victims == []
