@@ -91,4 +91,5 @@ def reaches_acceptance(minimum: float = 1 / 3):
     return decorate
 
 
-__all__ = ["allocation", "heartbeat", "line", "outcome", "progress", "reaches_acceptance", "replace", "report"]
+__all__ = ["allocation", "heartbeat", "line", "outcome", "progress", "reaches_acceptance", "replace",
+           "report"]
