@@ -99,6 +99,7 @@ def prepare(name: str) -> Path:
         shutil.copy2(REPO / "test" / helper, folder / "test" / helper)
     for test in tests:
         shutil.copy2(REPO / "test" / "unit" / test, folder / "test" / "unit" / test)
+    shutil.copytree(REPO / "test" / "data", folder / "test" / "data")      # golden values, maps
     (folder / "test" / "conftest.py").write_text(CONFTEST)
     selection = "\n".join(f"    test/unit/{test}" for test in tests)
     (folder / "setup.cfg").write_text(SETUP_CFG.format(source=source, tests=selection))

@@ -21,9 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import OccupancyGrid
+from pure_helpers import outcome, reaches_acceptance
 
 from ppo_explorer.core.policy import ExplorerPolicy, PolicyError, export_policy, load_policy
 from spectral_allocator.core.graph import MAP_GRAPH_SCHEMA, MAP_GRAPH_VERSION, graph_from_json
@@ -55,10 +56,11 @@ def uniform_choice(options):
     return st.integers(0, 2**32 - 1).map(lambda seed: random.Random(seed).choice(options))
 
 
-#: Valid in 9 of 20 draws; the rest get one mutation.
-KEEP_VALID = uniform_choice([True] * 9 + [False] * 11)
+#: Valid in half the draws; the rest get one mutation (a few of which are harmless):
+#: @reaches_acceptance holds each property test to at least a third accepted.
+KEEP_VALID = uniform_choice([True, False])
 
-#: Measured with --hypothesis-show-statistics (300 examples, two runs): "valid" 51-54 %,
+#: Measured with --hypothesis-show-statistics (300 examples): "valid" about 55 %,
 #: each refusal kind 0.3-10 %; a rare kind may go undrawn in a run, so
 #: test_every_mutation_kind_is_refused_or_harmless forces each one.
 GRID_VALUES = [-1, 0, 0, 0, 10, 50, 100]   # 0 and 10 are free at the default thresholds
@@ -181,6 +183,7 @@ def assert_graph_matches_msg(graph, msg, cell_size):
         assert 1 <= graph.num_nodes <= int(free.sum())
 
 
+@reaches_acceptance()
 @settings(max_examples=GRID_EXAMPLES, deadline=DEADLINE_MS)
 @given(case=occupancy_msgs())
 def test_occupancy_grids_are_converted_or_refused_naming_the_field(case):
@@ -193,12 +196,12 @@ def check_occupancy_case(case):
         graph = graph_from_occupancy_msg(msg, cell_size=cell_size, max_cells=MAX_CELLS,
                                          max_nodes=MAX_NODES * 20)
     except ValueError as error:
-        event(f"refused: {kind}")
+        outcome(False, kind)
         assert message is not None, f"{kind}: a valid grid was refused: {error}"
         assert_named_error(error)
         assert message in str(error), f"{kind}: {error} does not name {message!r}"
         return
-    event(kind if kind == "valid" else "accepted: " + kind)
+    outcome(True, kind)
     assert message is None, f"{kind}: accepted, expected a refusal naming {message!r}"
     assert_graph_matches_msg(graph, msg, cell_size)
 
@@ -220,7 +223,7 @@ def test_a_grid_over_the_cell_limit_is_refused_before_any_array_is_made(width, h
 
 # --------------------------------------------------------------------------- JSON graphs
 
-#: Measured with --hypothesis-show-statistics (500 examples, two runs): "valid" 37-43 %,
+#: Measured with --hypothesis-show-statistics (500 examples): "valid" about 42 %,
 #: harmless mutations 3-5 %, each refusal kind 0.2-16 % (25 or 26 of 26 kinds reached).
 COORDS = st.floats(-50, 50, allow_nan=False)
 EDGE_WEIGHTS = st.floats(0.01, 20, allow_nan=False)
@@ -406,6 +409,7 @@ def assert_graph_matches_document(graph, document):
     assert np.all(np.isfinite(graph.positions)) and np.all(graph.adjacency.data > 0)
 
 
+@reaches_acceptance()
 @settings(max_examples=JSON_GRAPH_EXAMPLES, deadline=DEADLINE_MS)
 @given(case=graph_documents())
 def test_json_graphs_are_built_or_refused_naming_the_field(case):
@@ -418,12 +422,12 @@ def check_graph_case(case):
     try:
         graph = graph_from_json(text, max_nodes=MAX_NODES)
     except ValueError as error:
-        event(f"refused: {kind}")
+        outcome(False, kind)
         assert message is not None, f"{kind}: a valid document was refused: {error}"
         assert_named_error(error)
         assert message in str(error), f"{kind}: {error} does not name {message!r}"
         return
-    event(kind if kind == "valid" else "accepted: " + kind)
+    outcome(True, kind)
     assert message is None, f"{kind}: accepted, expected a refusal naming {message!r}"
     assert_graph_matches_document(graph, document)
 
@@ -461,7 +465,7 @@ def good_map_dir(tmp_path_factory):
     return directory
 
 
-#: Measured (400 examples, 2 runs): "valid" 48 %, harmless 3-4 %, each refusal 0.2-9 %.
+#: Measured (400 examples): "valid" about 52 %, harmless 3-4 %, each refusal 0.2-9 %.
 MAP_MUTATIONS = ["harmless: YAML 1.2 exponent", "not YAML", "thresholds", "missing key",
                  "resolution", "resolution too fine", "origin", "negate", "mode", "image name",
                  "image missing", "image corrupt", "image over the pixel limit", "not a mapping",
@@ -555,6 +559,7 @@ def _write_map_case(directory, grid, meta, image, raw):
     return path
 
 
+@reaches_acceptance()
 @settings(max_examples=MAP_FILE_EXAMPLES, deadline=DEADLINE_MS)
 @given(case=map_file_cases())
 def test_map_files_are_loaded_or_refused_naming_the_file(case):
@@ -569,13 +574,13 @@ def check_map_file_case(case):
         try:
             occupancy = load_map_file(path, max_pixels=MAX_CELLS)
         except ValueError as error:
-            event(f"refused: {kind}")
+            outcome(False, kind)
             assert message is not None, f"{kind}: a valid map file was refused: {error}"
             assert_named_error(error)
             assert str(path) in str(error) or str(directory) in str(error)
             assert message in str(error), f"{kind}: {error} does not name {message!r}"
             return
-    event(kind if kind == "valid" else "accepted: " + kind)
+    outcome(True, kind)
     assert message is None, f"{kind}: accepted, expected a refusal naming {message!r}"
     np.testing.assert_array_equal(occupancy.grid, grid)
     assert occupancy.resolution == meta["resolution"]
