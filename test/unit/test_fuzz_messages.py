@@ -21,7 +21,7 @@ from geometry_msgs.msg import PoseStamped
 from helpers import NAMES, VALID, allocation_document
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from pure_helpers import heartbeat, progress, report
+from pure_helpers import heartbeat, outcome, progress, reaches_acceptance, report
 from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
@@ -167,29 +167,66 @@ def _same(a, b):
     return np.array_equal(a[0], b[0]) and a[1:] == b[1:]
 
 
+#: What a drawn progress may break (in about half the draws: 7 of 10 values of a drawn
+#: digit, which leans low to the 3 that keep it valid) and the field its refusal names.
+PROGRESS_BREAKS = {"robot": "robot", "seq": "seq", "map": "map_id", "node": "node", "explored": "explored",
+                   "goal": "goal"}
+
+
+@st.composite
+def tracker_progress(draw, ids):
+    """(what is broken or None, keyword arguments of a progress message): a progress a robot
+    of the team could send (a newer seq, known nodes, the mission's map), in half the draws
+    with one thing broken."""
+    n = len(ids)
+    robot = draw(st.sampled_from(NAMES))
+    fields = dict(robot=robot, seq=draw(st.integers(3, 6)), same_map=True, epoch=draw(st.integers(0, 3)),
+                  explored=draw(st.lists(st.sampled_from(ids), max_size=8)),
+                  node=draw(st.one_of(st.none(), st.sampled_from(ids))),
+                  goal=draw(st.one_of(st.none(), st.sampled_from(ids))))
+    unknown = st.one_of(st.integers(-5, -1), st.integers(n, n + 50), st.text(max_size=3))
+    broken = None if draw(st.integers(0, 9)) < 3 else draw(st.sampled_from(sorted(PROGRESS_BREAKS)))
+    if broken == "robot":
+        fields["robot"] = draw(st.sampled_from(["intruder", "", "robot1 "]))
+    elif broken == "seq":
+        fields.update(robot="robot1", seq=draw(st.integers(0, 2)))     # robot1's last seq is 2
+    elif broken == "map":
+        fields["same_map"] = False
+    elif broken == "explored":
+        fields["explored"] = fields["explored"] + [draw(unknown)]
+    elif broken in ("node", "goal"):
+        fields[broken] = draw(unknown)
+    return broken, fields
+
+
+@reaches_acceptance()
 @settings(max_examples=TRACKER_EXAMPLES, deadline=DEADLINE_MS,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(robot=st.sampled_from(NAMES + ["intruder", ""]), seq=st.integers(0, 5),
-       epoch=st.integers(0, 3), same_map=st.booleans(),
-       nodes=st.lists(st.one_of(st.integers(-5, 200), st.text(max_size=3)), max_size=8),
-       node=st.one_of(st.none(), st.integers(-5, 200), st.text(max_size=3)),
-       victim=st.one_of(st.none(), st.integers(0, 3), st.text(max_size=3)))
-def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
-        graph, allocation, robot, seq, epoch, same_map, nodes, node, victim):
+@given(data=st.data())
+def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(graph, allocation, data):
     tracker = MissionTracker(graph, copy.deepcopy(allocation))
+    ids = list(graph.node_ids)
+    broken, fields = data.draw(tracker_progress(ids))
     # Built without the decoder's checks: the tracker refuses what the wire would let through.
-    tracker.on_progress(progress("robot1", 2, tracker.map_id, [graph.node_ids[0]], node=graph.node_ids[0]))
-    message = progress(robot, seq, tracker.map_id if same_map else "0" * 16, nodes, node=node, epoch=epoch,
-                       time_s=2.0)
+    tracker.on_progress(progress("robot1", 2, tracker.map_id, [ids[0]], node=ids[0]))
+    robot, seq = fields["robot"], fields["seq"]
+    message = progress(robot, seq, tracker.map_id if fields["same_map"] else "0" * 16, fields["explored"],
+                       node=fields["node"], goal=fields["goal"], epoch=fields["epoch"], time_s=2.0)
     before = _tracker_state(tracker)
     try:
         tracker.on_progress(message)
     except ValueError as error:
-        assert str(error).split(":")[0] in {"robot", "map_id", "seq", "explored", "node", "goal"}
+        outcome(False, broken)
+        assert broken is not None, f"a valid progress was refused: {error}"
+        assert str(error).split(":")[0] == PROGRESS_BREAKS[broken], error
         assert _same(before, _tracker_state(tracker))
     else:
-        assert robot in NAMES and same_map and (robot != "robot1" or seq > 2)
-    sighted = report(robot, "x", victim, 1.0, 1.0, time_s=1.0)
+        outcome(True, "valid")
+        assert broken is None, f"a progress with a broken {broken} was taken"
+        indices = [graph.index_of(i) for i in fields["explored"]]
+        assert tracker.explored[indices].all() and tracker.robots[robot].seq == seq
+        assert tracker.robots[robot].node == fields["node"] and tracker.robots[robot].goal == fields["goal"]
+    sighted = report(robot, "x", data.draw(st.one_of(st.none(), st.integers(0, 3))), 1.0, 1.0, time_s=1.0)
     # An intruder's report and heartbeat must be refused and change nothing (a tracker
     # that took them would pass a test that only checks what a refusal looks like).
     beat = heartbeat(robot, seq=seq)
@@ -207,35 +244,54 @@ def test_tracker_refuses_unknown_robots_nodes_and_maps_and_keeps_its_state(
         assert robot not in tracker.robots
 
 
+#: What a drawn allocation may break (in about half the draws, as PROGRESS_BREAKS).
+ALLOCATION_BREAKS = ["stale epoch", "other map", "not in the team", "unknown node"]
+
+
+@reaches_acceptance()
 @settings(max_examples=BRAIN_EXAMPLES, deadline=DEADLINE_MS,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(epoch=st.integers(0, 4), same_map=st.booleans(),
-       names=st.lists(st.sampled_from(NAMES + ["ghost"]), min_size=1, max_size=4, unique=True),
-       extra=st.lists(st.one_of(st.integers(-3, 400), st.text(max_size=3)), max_size=3))
-def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region(
-        graph, allocation, epoch, same_map, names, extra):
+@given(data=st.data())
+def test_brain_refuses_stale_foreign_or_unknown_allocations_and_keeps_its_region(graph, allocation, data):
     brain = AgentBrain("robot1", greedy)
     brain.set_graph(graph)
     accepted, _ = brain.on_allocation(decode_allocation_msg(allocation_msg(allocation)))
     assert accepted
     labels = brain._labels.copy()
     ids = list(graph.node_ids)
+    # A newer allocation of this map to a team with robot1, then (half the draws) one thing broken.
+    others = data.draw(st.lists(st.sampled_from(NAMES[1:] + ["ghost"]), max_size=3, unique=True))
+    names = data.draw(st.permutations(["robot1", *others]))
+    epoch, same_map, extra = data.draw(st.integers(3, 6)), True, []
+    broken = None if data.draw(st.integers(0, 9)) < 6 else data.draw(st.sampled_from(ALLOCATION_BREAKS))
+    if broken == "stale epoch":
+        epoch = data.draw(st.integers(0, 2))
+    elif broken == "other map":
+        same_map = False
+    elif broken == "not in the team":
+        names = [name for name in names if name != "robot1"] or ["ghost"]
+    elif broken == "unknown node":
+        extra = data.draw(st.lists(st.integers(len(ids), len(ids) + 400), min_size=1, max_size=3))
     regions = {name: [] for name in names}
     for i, node_id in enumerate(ids):
         regions[names[i % len(names)]].append(node_id)
-    regions[names[0]] = regions[names[0]] + [e for e in extra if e not in ids]
+    regions[names[0]] = regions[names[0]] + extra
     document = {"schema": "spectral_allocator/allocation", "version": 1,
                 "map_id": brain.map_id if same_map else "f" * 16, "epoch": epoch, "frame_id": "map",
                 "robots": [{"name": n} for n in names], "regions": regions, "quality": {}}
     try:
         document = decode_allocation_msg(allocation_msg(document))
-    except ValueError:
-        return   # refused at the boundary already
+    except ValueError as error:
+        outcome(False, f"{broken} (at the boundary)")
+        assert broken is not None, f"a valid allocation was refused at the boundary: {error}"
+        return
     accepted, why = brain.on_allocation(document)
     assert isinstance(why, str) and why
-    good = (epoch > 2 and same_map and "robot1" in names
-            and not [e for e in extra if e not in ids])
-    assert accepted == good, why
-    if not accepted:
-        if "robot1" in names or epoch <= 2 or not same_map:
-            assert brain.epoch == 2 and np.array_equal(brain._labels, labels)
+    outcome(accepted, broken or "valid")
+    assert accepted == (broken is None), why
+    if accepted:
+        assert brain.epoch == epoch
+        mine = {graph.index_of(i) for i in regions["robot1"]}
+        assert set(np.flatnonzero(brain._labels == names.index("robot1")).tolist()) >= mine
+    else:
+        assert brain.epoch == 2 and np.array_equal(brain._labels, labels)
