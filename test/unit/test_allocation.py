@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from pure_helpers import outcome, reaches_acceptance
 
 from spectral_allocator.core.allocation import Robot, allocate, make_robots
 from spectral_allocator.core.balance import pieces_per_region, rebalance, repair_connectivity
@@ -351,6 +352,7 @@ def independent_quality(graph, labels, capacities):
 #: not balanced 30-50 % (small graphs whose workload cannot be split within 3 %: 8 unit
 #: nodes for 3 robots, one heavy node); pinned 17-28 %, starts not pinned 5-16 %,
 #: office plans ~10 %.
+@reaches_acceptance()
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problem=allocation_problems())
 def test_random_connected_graphs_get_what_allocate_promises(problem):
@@ -379,7 +381,7 @@ def test_random_connected_graphs_get_what_allocate_promises(problem):
         assert quality.balanced and quality.max_deviation == pytest.approx(0.0, abs=1e-12)
     if quality.balanced:
         assert np.all(np.abs(workload - targets) <= (tolerance + 1e-9) * targets)
-    event(f"balanced: {quality.balanced}")
+    outcome(quality.balanced, "balanced")
     event(f"pinned: {pinned}" if starts else "no starts")
     if starts:
         assert list(allocation.start_nodes) == starts

@@ -73,9 +73,13 @@ def test_garbage_text_is_refused_with_a_value_error(schema, text):
 
 @st.composite
 def mutated(draw, schema):
-    """A valid document of ``schema`` with 1..4 fields deleted, replaced or added (any depth 1-2)."""
+    """A valid document of ``schema``, its keys in a drawn order; in about half the draws one
+    field deleted, replaced or added (at depth 1 or 2), then, in some, up to three more."""
     document = json.loads(VALID[schema][1].data)
-    for _ in range(draw(st.integers(1, 4))):
+    document = {key: document[key] for key in draw(st.permutations(sorted(document)))}
+    if draw(st.integers(0, 9)) < 6:
+        return document
+    for _ in range(1 if draw(st.booleans()) else draw(st.integers(2, 4))):
         target = document
         # Sometimes reach into a nested object or list element (regions, victims, robots).
         nested = [k for k, v in target.items() if isinstance(v, (dict, list)) and v]
@@ -99,6 +103,7 @@ def mutated(draw, schema):
     return document
 
 
+@reaches_acceptance()
 @pytest.mark.parametrize("schema", sorted(VALID))
 @settings(max_examples=MUTATION_EXAMPLES, deadline=DEADLINE_MS,
           suppress_health_check=[HealthCheck.too_slow])
@@ -107,6 +112,7 @@ def test_mutated_documents_are_parsed_or_refused_naming_the_field(schema, data):
     parser, _ = VALID[schema]
     document = data.draw(mutated(schema))
     parsed = assert_refused_or_parsed(parser, _dumps(document))
+    outcome(parsed is not None, "parsed")
     if parsed is not None:
         # What a parser lets through is what its consumers rely on.
         for value in parsed.values():
@@ -128,6 +134,7 @@ def test_deep_huge_and_odd_documents_are_refused(schema, text):
         parser(String(data=text))
 
 
+@reaches_acceptance()
 @settings(max_examples=POSE_EXAMPLES, deadline=DEADLINE_MS)
 @given(x=st.floats(), y=st.floats(), frame=st.sampled_from(["map", "", "odom", "map "]),
        sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1))
@@ -139,9 +146,11 @@ def test_poses_are_parsed_or_refused(x, y, frame, sec, nanosec):
     try:
         px, py, stamp = parse_pose_stamped(msg, "map")
     except ValueError as error:
+        outcome(False, "frame" if "header.frame_id" in str(error) else "position")
         assert "header.frame_id" in str(error) or "pose.position" in str(error)
         assert frame not in ("map", "") or not (math.isfinite(x) and math.isfinite(y))
         return
+    outcome(True, "pose")
     assert frame in ("map", "") and math.isfinite(px) and math.isfinite(py) and math.isfinite(stamp)
 
 
