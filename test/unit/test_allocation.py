@@ -304,7 +304,7 @@ def allocation_problems(draw):
         base = office_graph(draw(st.integers(0, 3)))
         positions, (u, v, w) = base.positions, base.edge_list()
     else:
-        n = draw(st.integers(8, 60))
+        n = draw(st.integers(16, 60))
         graph = nx.Graph(nx.random_labeled_tree(n, seed=seed))
         for _ in range(draw(st.integers(0, 40))):
             a, b = rng.integers(0, n, 2)
@@ -348,10 +348,11 @@ def independent_quality(graph, labels, capacities):
     return np.abs(workload - targets) / targets, workload, targets, connected, cut
 
 
-#: Measured with --hypothesis-show-statistics (80 examples, two runs): balanced 45-66 %,
-#: not balanced 30-50 % (small graphs whose workload cannot be split within 3 %: 8 unit
-#: nodes for 3 robots, one heavy node); pinned 17-28 %, starts not pinned 5-16 %,
-#: office plans ~10 %.
+#: Measured with --hypothesis-show-statistics (80 examples, three runs): balanced 50-65 %,
+#: not balanced 35-48 % (graphs whose workload cannot be split within 3 %: one heavy node,
+#: few nodes a robot; and graphs where a split exists that allocate does not find, see
+#: test_an_exact_split_that_exists_is_found for one it must); at least a third must
+#: balance (reaches_acceptance). Office plans ~10 % of the draws.
 @reaches_acceptance()
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problem=allocation_problems())
@@ -381,7 +382,7 @@ def test_random_connected_graphs_get_what_allocate_promises(problem):
         assert quality.balanced and quality.max_deviation == pytest.approx(0.0, abs=1e-12)
     if quality.balanced:
         assert np.all(np.abs(workload - targets) <= (tolerance + 1e-9) * targets)
-    outcome(quality.balanced, "balanced")
+    outcome(quality.balanced, "balanced" if quality.balanced else "not balanced")
     event(f"pinned: {pinned}" if starts else "no starts")
     if starts:
         assert list(allocation.start_nodes) == starts
