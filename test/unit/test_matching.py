@@ -93,3 +93,44 @@ def test_allocate_and_reallocate_use_it_regions_go_to_the_robots_in_them():
     owners = reallocate_remaining(graph, np.ones(graph.num_nodes, dtype=bool), [right, left, left],
                                   [True, True, False], seed=0)
     assert owners[right] == 0 and owners[left] == 1 and not np.any(owners == 2)
+
+
+# --------------------------------------------------------------------------- inputs as callers pass them
+
+def test_costs_of_integer_lists_are_floats_and_an_unreachable_region_costs_more_than_any_travel():
+    # Lists of ints, as a caller may pass them: the costs are floats all the same.
+    assert unreachable_cost([1, 2, 5], 3) == 18.0 and isinstance(unreachable_cost([3], 2), float)
+    cost = region_costs([[0, 1, 2], [2, 1, 0]], [0, 0, 1])
+    assert cost.dtype == float and cost.tolist() == [[0.0, 2.0], [1.0, 0.0]]
+    # An unreachable pair of a 3 x 3 matrix costs (largest finite + 1) x rows, not columns.
+    with_inf = region_costs([[0, np.inf, 1, np.inf], [np.inf, 0, np.inf, 2], [4, 4, 4, 4]], [0, 1, 2, 2])
+    assert with_inf[0, 1] == with_inf[1, 0] == (4.0 + 1.0) * 3
+    wide = region_costs(np.full((2, 3), np.inf), [0, 1, -1])          # a node of no region ignored
+    assert wide.tolist() == [[1.0, 1.0], [1.0, 1.0]]
+    with pytest.raises(ValueError, match=r"labels: -2\.\.1 not all in -1\.\.1"):
+        region_costs(np.zeros((2, 3)), [0, 1, -2])
+
+
+def test_match_to_starts_takes_lists_and_refuses_negative_labels():
+    path = _path(5)
+    assert match_to_starts(path, [0, 0, 0, 1, 1], [4, 0]).tolist() == [1, 1, 1, 0, 0]
+    with pytest.raises(ValueError, match="region indices"):
+        match_to_starts(path, [0, -1, 0, 1, 1], [4, 0])
+
+
+def test_large_teams_match_on_the_block_graph_as_small_ones_do(monkeypatch):
+    import spectral_allocator.core.matching as matching
+
+    grid = graph_from_occupancy(np.zeros((30, 30)), resolution=1.0)
+    labels = (grid.positions[:, 0] > 15).astype(np.int64) + 2 * (grid.positions[:, 1] > 15)
+    corners = ((25, 25), (5, 5), (25, 5), (5, 25))
+    starts = [int(np.argmin(np.hypot(*(grid.positions - xy).T))) for xy in corners]
+    exact = match_to_starts(grid, labels, starts)
+    monkeypatch.setattr(matching, "EXACT_WORK_MAX", grid.num_nodes * 4 - 1)     # just over: blocks
+    blocks = match_to_starts(grid, labels, starts)
+    assert blocks.tolist() == exact.tolist()
+    assert [int(blocks[s]) for s in starts] == [0, 1, 2, 3]
+    monkeypatch.setattr(matching, "EXACT_WORK_MAX", grid.num_nodes * 4)         # exactly: exact
+    calls = []
+    monkeypatch.setattr(matching, "region_costs_by_blocks", lambda *a: calls.append(a))
+    assert match_to_starts(grid, labels, starts).tolist() == exact.tolist() and calls == []
