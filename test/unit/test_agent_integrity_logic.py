@@ -115,3 +115,41 @@ def test_detections_carry_their_map_and_places_and_bad_places_are_refused():
     bad["nodes_xy"] = [[0, 0], [1, "north"]]
     with pytest.raises(ValueError, match=r"nodes_xy\[1\]"):
         decode_detections(String(data=json.dumps(bad)))
+
+
+def test_the_gate_in_detail_timeout_names_first_epoch_and_who_it_hears(graph):
+    from ppo_explorer.core.allocation_gate import MAX_FIRST_EPOCH
+
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match=rf"coordinator_timeout: {bad} must be > 0 \(s\)"):
+            AllocationGate("robot1", coordinator_timeout_s=bad)
+    assert AllocationGate("robot1", coordinator_timeout_s=0.5).timeout_s == 0.5
+    doc = allocation_document(graph)
+
+    def of(**fields):
+        return allocation(dict(doc, **fields))
+
+    gate = AllocationGate("robot1", coordinator_timeout_s=2.0)
+    assert gate.coordinator is None and gate.heard_at == -np.inf and gate.epoch is None
+    assert gate.refusal(of(epoch=MAX_FIRST_EPOCH), 0.0) is None
+    assert "of a first allocation" in gate.refusal(of(epoch=MAX_FIRST_EPOCH + 1), 0.0)
+    # Up to eight names are listed; more are cut with the count.
+    crowd = [f"r{i}" for i in range(9)]
+    for team, shown in ((crowd[:8], str(crowd[:8])), (crowd, str([*crowd[:8], "... 9 in all"]))):
+        ghosts = dict(doc, robots=[{"name": n} for n in team], regions={n: [] for n in team})
+        assert gate.refusal(allocation(ghosts), 0.0) == \
+            f"robot1 is not in allocation epoch 1 (robots {shown})"
+    gate.accept(of(coordinator_id="A"), 10.0)
+    # Only the followed coordinator's voice counts as heard; a legacy (None) one never does.
+    gate.heard("B", 11.0)
+    gate.heard(None, 11.0)
+    assert gate.heard_at == 10.0
+    gate.heard("A", 11.0)
+    gate.heard("A", 10.5)                      # an older status moves nothing back
+    assert gate.heard_at == 11.0
+    # Another coordinator is followed after exactly the timeout of silence, not before.
+    assert "is not the coordinator followed" in gate.refusal(of(epoch=2, coordinator_id="B"), 12.9)
+    assert gate.refusal(of(epoch=2, coordinator_id="B"), 13.0) is None
+    legacy = AllocationGate("robot1", coordinator_timeout_s=2.0)
+    legacy.accept(of(), 0.0)                   # no coordinator_id: nobody in particular followed
+    assert legacy.coordinator is None and legacy.refusal(of(epoch=2, coordinator_id="B"), 0.0) is None
