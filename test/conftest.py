@@ -198,6 +198,17 @@ def small_map(tmp_path):
     return small_map_file(tmp_path)
 
 
+@pytest.fixture
+def office_yaml(tmp_path):
+    """A generated office map file as users bring them: two corridors, 0.05 m cells, doors
+    0.9-1.2 m wide at random offsets, furniture."""
+    from spectral_allocator import make_map
+
+    assert make_map.main(["office", "--width", "32", "--height", "22", "--seed", "13",
+                          "--corridors", "2", "--out", str(tmp_path / "map")]) == 0
+    return tmp_path / "map" / "office.yaml"
+
+
 #: Tests under this folder start processes (missions of six nodes, namespaces, colcon):
 #: run in parallel (pytest-xdist, ``make test``) they share one worker, in the order they
 #: were collected, so that two whole missions never compete for the machine's cores

@@ -1,5 +1,5 @@
 """``python -m ppo_explorer.benchmarks.discovery`` at tiny scale: every participant finds every
-other one, and what it measures is there; its endpoints are the agent's."""
+other one, and what it measures is there (its endpoints: test/node/test_bench_discovery_endpoints.py)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,10 @@ import subprocess
 import sys
 
 import pytest
-from rclpy.parameter import Parameter
 
 from ppo_explorer.benchmarks import discovery as bench_discovery
-from ppo_explorer.nodes.agent import ExplorerAgent
 
 RUN_TIMEOUT_S = 150
-#: rclpy's own topics on every node, which the benchmark gets from rclpy as the agent does.
-INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 
 def run_bench(tmp_path, domain: int, *extra) -> tuple[subprocess.CompletedProcess, dict, int]:
@@ -85,37 +81,6 @@ def test_a_point_that_cannot_finish_times_out_and_cleans_up(tmp_path, domain_id)
     assert namespaces_of(pid) == []
 
 
-def test_the_endpoints_are_those_of_a_real_agent(ros):
-    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[Parameter("policy_path",
-                                                                                       value="greedy")])
-    # (side, topic) -> (type, QoS); QoSProfile compares by value but does not hash.
-    real = {(side, endpoint.topic_name): (endpoint.msg_type, endpoint.qos_profile)
-            for side, endpoints in (("publisher", agent.publishers), ("subscription", agent.subscriptions))
-            for endpoint in endpoints if not endpoint.topic_name.startswith(INFRASTRUCTURE)}
-    mirrored = {(side, topic if topic.startswith("/") else f"/robot1/{topic}"): (msg_type, qos)
-                for side, topic, msg_type, qos in bench_discovery.AGENT_ENDPOINTS}
-    assert len(mirrored) == len(bench_discovery.AGENT_ENDPOINTS) == 14
-    assert mirrored == real
-
-
-def test_team_split_fits_and_completion_rule():
-    assert bench_discovery.split_team(5, 2) == [[1, 3, 5], [2, 4]]
-    assert bench_discovery.split_team(3, 8) == [[1], [2], [3]]
-    a, b = bench_discovery.power_fit([4, 16, 64], [2 * 4 ** 1.5, 2 * 16 ** 1.5, 2 * 64 ** 1.5])
-    assert a == pytest.approx(2.0) and b == pytest.approx(1.5)
-    assert bench_discovery.power_fit([16], [3.0]) is None
-    assert bench_discovery.quadratic_fit([4, 16, 64], [50 + 2 * n + 0.5 * n * n for n in (4, 16, 64)]
-                                         ) == pytest.approx((50, 2, 0.5))
-    assert bench_discovery.quadratic_fit([4, 16, 4], [1.0, 2.0, 1.0]) is None
-    assert bench_discovery.formula("quadratic", (-66.5, 98.0, 0.33)) == "-66.5 + 98 N + 0.33 N^2"
-    seen = {"nodes": 4, "progress_publishers": 4, "progress_subscribers": 4}
-    assert bench_discovery.has_everyone(seen, 4)
-    assert not bench_discovery.has_everyone(dict(seen, nodes=3), 4)
-    assert not bench_discovery.has_everyone(dict(seen, progress_subscribers=3), 4)
-    assert bench_discovery.plan_points([4, 32], ["1", "each"], 16, True) == [
-        (4, 1, False), (32, 1, False), (4, 4, False), (4, 1, True), (32, 1, True)]
-
-
 def test_loopback_counters_of_a_fresh_namespace_start_at_zero():
     # Needs root (ip netns), as the netns mission tests do: without it this fails with the
     # reason, it is not skipped (.ci/run runs as root).
@@ -126,23 +91,3 @@ def test_loopback_counters_of_a_fresh_namespace_start_at_zero():
         bench_discovery.delete_namespace(name)
 
 
-def test_report_fits_the_points_of_earlier_runs(tmp_path, capsys):
-    def point(robots):
-        # total_s = 0.5 N^2; RSS = 50 + 2 N + 0.5 N^2 MB.
-        return {"layout": "one process", "discovery": "simple, SUBNET", "robots": robots, "processes": 1,
-                "outcome": "complete", "discovered_everyone": robots, "startup_s": 1.0, "discovery_s": 0.5,
-                "total_s": 0.5 * robots ** 2, "discovery_cpu_s": 1.0, "steady_cpu_pct_of_one_core": 1.0,
-                "rss_total_mb": 50 + 2 * robots + 0.5 * robots ** 2, "rss_per_robot_mb": 1.0,
-                "marginal_rss_per_robot_mb": 1.0, "discovery_traffic": {"bytes": 1000, "packets": 2},
-                "steady_traffic_per_s": None}
-
-    # Three runs' files, one point each, fitted together.
-    files = []
-    for robots in (4, 16, 64):
-        files.append(tmp_path / f"{robots}.json")
-        files[-1].write_text(json.dumps({"points": [point(robots)]}))
-    assert bench_discovery.main(["--report", *map(str, files)]) == 0
-    table = capsys.readouterr().out
-    assert "| one process | simple, SUBNET | 16 | 1 | 16/16 |" in table
-    assert "| one process | simple, SUBNET | total_s | 0.5 N^2 | [4, 16, 64] | 20000.0 |" in table
-    assert "| rss_total_mb | 50 + 2 N + 0.5 N^2 | [4, 16, 64] | 20450.0 |" in table

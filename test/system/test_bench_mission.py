@@ -7,10 +7,6 @@ import os
 import subprocess
 import sys
 
-from ppo_explorer.benchmarks import mission_load as bench_mission
-from ppo_explorer.launch.mission_plan import map_graph
-from spectral_allocator.core.occupancy_graph import GraphRecipe
-
 RUN_TIMEOUT_S = 170
 
 
@@ -62,34 +58,3 @@ def test_quick_benchmark_completes_and_measures(tmp_path, domain_id):
     assert "| `/progress` |" in result.stdout
 
 
-def test_reallocation_latency_pairs_the_trigger_with_the_next_epoch(tmp_path):
-    log = tmp_path / "coordinator.log"
-    log.write_text(
-        "[INFO] [100.000000000] [coordinator]: allocation epoch 1 for map ab (map): 10 nodes\n"
-        "[INFO] [105.250000000] [coordinator]: robot2 finished its region: 40 unexplored nodes "
-        "re-allocated as epoch 2, regions [20, 20]\n")
-    first, logged = bench_mission.coordinator_log_times(log)
-    assert first == 100.0 and logged == {2: ("robot2", 105.25)}
-    # robot1's done (epoch 1) came earlier but did not trigger; robot2's did.
-    done_seen = {("robot1", 1): 104.0, ("robot2", 1): 105.2, ("robot2", 2): 109.0}
-    (entry,) = bench_mission.reallocation_latencies(done_seen, {1: 100.1, 2: 105.3}, logged)
-    assert entry["epoch"] == 2 and entry["trigger_robot"] == "robot2"
-    assert abs(entry["trigger_to_arrival_s"] - 0.1) < 1e-9
-    assert abs(entry["trigger_to_log_s"] - 0.05) < 1e-9
-
-
-def test_team_speeds_make_every_fourth_robot_fast():
-    assert bench_mission.team_speeds(5, 1.0) == [2.0, 1.0, 1.0, 1.0, 2.0]
-
-
-def test_per_message_costs_on_the_quick_map():
-    costs = bench_mission.per_message_costs(bench_mission.QUICK["map"], 4, repeat=5)
-    # The mission's own graph: what plan_mission builds for the quick run (the defaults).
-    graph, _ = map_graph(bench_mission.QUICK["map"], GraphRecipe())
-    assert costs["nodes"] == graph.num_nodes > 500
-    assert costs["progress_ids"] == graph.num_nodes // 4 // 2
-    # Version 1 listed every explored node in every message; version 2's delta does not.
-    assert costs["cumulative_v1_bytes"] > 2 * costs["progress_ids"] > costs["delta_bytes"]
-    assert costs["snapshot_bytes"] < costs["cumulative_v1_bytes"]
-    assert all(0 < costs[f"{kind}_parse_s"] < 0.1 for kind in ("delta", "snapshot", "cumulative_v1"))
-    assert 0 < costs["nearest_node_s"] < 0.1

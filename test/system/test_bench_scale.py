@@ -8,12 +8,6 @@ import os
 import subprocess
 import sys
 
-import numpy as np
-
-from ppo_explorer.benchmarks.fleet_emulator import Fleet, spread_starts
-from ppo_explorer.benchmarks.scale import office_size
-from spectral_allocator.core.generators import building
-
 RUN_TIMEOUT_S = 240
 
 
@@ -43,28 +37,3 @@ def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_
     assert 0 < scale["handling"]["progress"]["mean_us"] <= scale["handling"]["progress"]["max_us"]
 
 
-def test_emulated_robots_drive_edge_by_edge_and_cover_their_regions():
-    graph = building(400, seed=2).graph
-    names = ["robot1", "robot2"]
-    fleet = Fleet(graph, names, spread_starts(graph, 2, seed=1))
-    labels = (graph.positions[:, 0] > np.median(graph.positions[:, 0])).astype(int)
-    ids = graph.node_ids
-    document = {"map_id": graph.map_id(), "epoch": 1, "robots": [{"name": n} for n in names],
-                "regions": {n: [ids[i] for i in np.flatnonzero(labels == r)] for r, n in enumerate(names)}}
-    assert fleet.on_allocation(document) and not fleet.on_allocation(document)   # same epoch: ignored
-    for robot in fleet.robots:
-        assert all(graph.adjacency[a, b] > 0 for a, b in zip(robot.route[:-1], robot.route[1:]))
-    for _ in range(20_000):
-        fleet.advance(1.0)
-        if all(robot.done_epoch == 1 for robot in fleet.robots):
-            break
-    explored = {i for robot in fleet.robots for i in robot.explored}
-    assert explored >= set(ids[i] for i in range(graph.num_nodes) if labels[i] >= 0)
-    fields = fleet.progress_fields(fleet.robots[0], now_s=0.0, time_s=10.0)
-    assert fields["done"] is True and fields["explored_count"] == len(fleet.robots[0].explored)
-    assert fields["snapshot"] is not None
-
-
-def test_office_size_is_about_the_nodes_asked_for():
-    width, height = office_size(100_000)
-    assert abs(width / height - 1.6) < 0.01 and 4000 < width * height < 5200
