@@ -1,4 +1,4 @@
-"""The partition command, run as a user runs it (its main() in process: test/unit/test_partition_command.py)."""
+"""The partition command, run as a user runs it (main() in process: test/unit/test_partition_command.py)."""
 
 import subprocess
 import sys
