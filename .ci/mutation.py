@@ -136,6 +136,10 @@ def score(name: str, jobs: int) -> dict:
     mutmut(folder, "export-cicd-stats")
     stats = json.loads((folder / "mutants" / "mutmut-cicd-stats.json").read_text())
     stats["survivors"] = survivors(folder)
+    # Each survivor's changed lines, for the list of survivors in docs/TESTING.md.
+    stats["diffs"] = {mutant: [line for line in mutmut(folder, "show", mutant).stdout.splitlines()
+                               if line[:1] in "+-" and line[:3] not in ("+++", "---")]
+                      for mutant in stats["survivors"]}
     stats["seconds"] = round(time.monotonic() - started)
     return stats
 
