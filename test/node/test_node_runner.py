@@ -57,7 +57,7 @@ def test_a_node_stopped_with_work_that_never_ends_still_exits_with_its_stacks(
     thread's stack in its log. Without such work it exits 0 at once."""
     script, ready = tmp_path / "node.py", tmp_path / "ready"
     script.write_text(HANGING_NODE)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     process = subprocess.Popen([sys.executable, str(script), str(ready), work], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
