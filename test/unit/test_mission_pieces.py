@@ -493,3 +493,140 @@ def test_carried_entries_take_what_parses_and_count_at_least_the_reports():
     none = VictimRecord()
     none.carry_entries({"reports_received": None})
     assert none.reports_received == 0 and none.victims == []
+
+
+# --------------------------------------------------------------------------- the tracker's own bookkeeping
+
+def _two_robot_line(n=12, **kwargs):
+    graph = line(n)
+    document = allocate(graph, make_robots(2), seed=0).to_document(graph.map_id(), 1)
+    return graph, document, MissionTracker(graph, document, **kwargs)
+
+
+def test_starts_give_the_team_its_first_motion_references():
+    graph, document, tracker = _two_robot_line(starts={"robot1": (3, 0), "ghost": (9, 9)})
+    assert tracker.robots["robot1"].ref == MotionRef(3.0, 0.0, 0.0, None)
+    assert isinstance(tracker.robots["robot1"].ref.x, float) and tracker.robots["robot2"].ref is None
+    assert "ghost" not in tracker.robots
+
+
+def test_labels_follow_the_allocation_and_a_newer_one_keeps_the_nodes_it_leaves_out():
+    graph, document, tracker = _two_robot_line()
+    assert tracker.labels.dtype == np.int64 and set(tracker.labels.tolist()) == {0, 1}
+    partial = dict(document, epoch=2, regions={"robot1": [0, 1]})         # robot2 not listed
+    fresh = MissionTracker(graph, partial)
+    assert fresh.labels[:2].tolist() == [0, 0] and (fresh.labels[2:] == -1).all()
+    before = tracker.labels.copy()
+    tracker.store = Writes()
+    tracker.set_allocation(dict(document, epoch=2, regions={"robot1": [], "robot2": [0]}))
+    assert tracker.labels[0] == 1 and (tracker.labels[1:] == before[1:]).all() and tracker.epoch == 2
+    (name, args, _), = tracker.store.calls
+    assert name == "set_allocation" and args[0]["epoch"] == 2 and args[1] == tracker.labels.tolist()
+    assert args[2] == tracker.reallocations == 0
+    tracker.store = None
+    # Region 0 of a newer allocation counts as assigned (not as "keep the old label").
+    tracker.set_allocation(dict(document, epoch=3, regions={"robot1": [11], "robot2": []}))
+    assert tracker.labels[11] == 0
+    for other in (dict(document, map_id="other"), dict(document, robots=[{"name": "robot1"}])):
+        with pytest.raises(ValueError, match="^set_allocation: another map or team needs a new tracker$"):
+            tracker.set_allocation(other)
+
+
+def test_a_carried_tracker_keeps_the_mission_and_only_the_same_map_keeps_places():
+    graph, document, old = _two_robot_line()
+    old.on_progress(progress("robot1", 4, old.map_id, [0, 1], node=1, goal=2))
+    old.reallocations = 3
+    same = MissionTracker(graph, dict(document, epoch=2), carry=old)
+    assert same.reallocations == 3 and same.explored[:2].all() and same.robots["robot1"].node == 1
+    assert same.robots["robot1"].seq == 4
+    moved_graph = line(12, offset=0.3)
+    moved_doc = allocate(moved_graph, make_robots(2), seed=0).to_document(moved_graph.map_id(), 2)
+    moved = MissionTracker(moved_graph, moved_doc, carry=old)
+    assert moved.robots["robot1"].node is None and moved.robots["robot1"].seq == 4
+    assert moved.explored[:2].all() and moved.reallocations == 3
+
+
+def test_a_restored_tracker_names_a_map_mismatch_and_keeps_its_limits_store_and_radius():
+    from spectral_allocator.core.mission_store import MissionStore
+
+    graph, document, _ = _two_robot_line()
+    limits = MotionLimits(1.0, 10.0, 0.5)
+    store = MissionStore(":memory:")
+    tracker = MissionTracker(graph, document, store=store, merge_radius=3.0)
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0))
+    state = store.load()
+    restored = MissionTracker.restore(graph, state, merge_radius=3.0, store=store, limits=limits)
+    assert restored.limits == limits and restored.store is store and restored.record.merge_radius == 3.0
+    assert restored.explored[0]
+    with pytest.raises(ValueError, match=rf"^stored map_id {graph.map_id()} is not the map's "
+                                         rf"{line(5).map_id()}$"):
+        MissionTracker.restore(line(5), state)
+
+
+def test_what_counts_as_advancing_and_how_states_follow_progress():
+    graph, document, tracker = _two_robot_line()
+    t = tracker.robots["robot1"]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0, 1], node=1), now_s=10.0)
+    assert (t.state, t.advanced_at) == ("exploring", 10.0)
+    # The same count, node and no give-up: not an advance, the stall clock stands.
+    tracker.on_progress(progress("robot1", 2, tracker.map_id, [0, 1], node=1), now_s=20.0)
+    assert t.advanced_at == 10.0
+    # A stalled robot that moves is back (exploring); one that does not stays stalled.
+    t.state = "stalled"
+    tracker.on_progress(progress("robot1", 3, tracker.map_id, [0, 1], node=1), now_s=25.0)
+    assert t.state == "stalled" and t.advanced_at == 10.0
+    tracker.on_progress(progress("robot1", 4, tracker.map_id, [0, 1], node=2), now_s=30.0)
+    assert (t.state, t.advanced_at) == ("exploring", 30.0)
+    # Done with this epoch: an advance once; done again is not.
+    tracker.on_progress(progress("robot1", 5, tracker.map_id, [0, 1], node=2, done=True), now_s=40.0)
+    assert (t.state, t.done_epoch, t.advanced_at) == ("done", 1, 40.0)
+    tracker.on_progress(progress("robot1", 6, tracker.map_id, [0, 1], node=2, done=True), now_s=50.0)
+    assert t.advanced_at == 40.0
+    # Done with another epoch: not this one's done, and not an advance by itself.
+    tracker.on_progress(progress("robot1", 7, tracker.map_id, [0, 1], node=2, done=True, epoch=0), now_s=60.0)
+    assert t.state == "done" and t.advanced_at == 40.0
+    # A lost robot's progress does not re-admit it (only a heartbeat does), done or not.
+    t.state = "lost"
+    tracker.on_progress(progress("robot1", 8, tracker.map_id, [0, 1, 3], node=3), now_s=70.0)
+    assert t.state == "lost" and t.advanced_at == 70.0
+    # Without a wall time nothing is timed and no motion reference is kept.
+    other = tracker.robots["robot2"]
+    tracker.on_progress(progress("robot2", 1, tracker.map_id, [11], node=11))
+    assert other.advanced_at is None and other.ref is None and other.node == 11
+    tracker.on_progress(progress("robot2", 2, tracker.map_id, [11], node=None), now_s=80.0)
+    assert other.ref is None and other.advanced_at == 80.0
+
+
+def test_heartbeats_losses_and_stalls_reach_the_roster_with_the_trackers_epoch():
+    graph, document, tracker = _two_robot_line()
+    tracker.robots["robot1"].done_epoch = 1
+    tracker.robots["robot1"].state = "lost"
+    assert tracker.on_heartbeat(heartbeat("robot1", state="waiting"), 5.0) is True
+    assert tracker.robots["robot1"].state == "done"           # done with the tracker's epoch
+    tracker.robots["robot2"].state = "lost"
+    assert tracker.on_heartbeat(heartbeat("robot2", state="waiting"), 5.0) is True
+    assert tracker.robots["robot2"].state == "waiting"        # the heartbeat's own state
+    assert tracker.lost_robots(6.0, timeout_s=0.5) == ["robot1", "robot2"]
+    assert tracker.coverage.unexplored == graph.num_nodes
+    fresh = _two_robot_line()[2]
+    assert fresh.lost_robots(0.0, timeout_s=1.0, join_timeout_s=5.0) == []
+    assert fresh.lost_robots(4.0, timeout_s=1.0, join_timeout_s=5.0) == []
+    assert fresh.lost_robots(6.0, timeout_s=1.0, join_timeout_s=5.0) == ["robot1", "robot2"]
+    stuck = _two_robot_line()[2]
+    for name in ("robot1", "robot2"):
+        stuck.on_heartbeat(heartbeat(name), 0.0)
+    stuck.on_progress(progress("robot1", 1, stuck.map_id, [0], node=0, goal=5), now_s=0.0)
+    stuck.on_progress(progress("robot2", 1, stuck.map_id, [11], node=11, goal=10), now_s=0.0)
+    assert stuck.stalled_robots(20.0, timeout_s=5.0) == ["robot1", "robot2"]
+    # The goal each was stuck on counts as given up by it.
+    assert stuck.give_ups.by_robot["robot1"][5] and stuck.give_ups.by_robot["robot2"][10]
+    assert not stuck.give_ups.by_robot["robot1"][10]
+
+
+def test_status_names_the_map_epoch_and_each_robots_done_for_this_epoch():
+    graph, document, tracker = _two_robot_line()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0, done=True))
+    status = tracker.status(0.0)
+    assert status["map_id"] == graph.map_id() and status["epoch"] == 1
+    assert status["robots"]["robot1"]["done"] is True and status["robots"]["robot2"]["done"] is False
+    assert status["reallocations"] == 0 and status["victims_found"] == 0 and status["nodes_explored"] == 1
