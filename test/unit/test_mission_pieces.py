@@ -8,6 +8,7 @@ from pure_helpers import heartbeat, line, progress, replace, report
 
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.coverage import Coverage
+from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.mission_errors import Implausible, MissionRefusal, NotInTeam, OffMap, Stale
 from spectral_allocator.core.mission_tracker import MissionTracker, ProgressOutcome
 from spectral_allocator.core.progress_checks import MotionLimits, MotionRef
@@ -630,3 +631,59 @@ def test_status_names_the_map_epoch_and_each_robots_done_for_this_epoch():
     assert status["map_id"] == graph.map_id() and status["epoch"] == 1
     assert status["robots"]["robot1"]["done"] is True and status["robots"]["robot2"]["done"] is False
     assert status["reallocations"] == 0 and status["victims_found"] == 0 and status["nodes_explored"] == 1
+
+
+# --------------------------------------------------------------------------- coverage in detail
+
+def test_coverage_writes_what_it_takes_with_the_robot_nodes_and_time():
+    coverage = Coverage(line(), NAMES)
+    assert coverage.time_s == 0.0
+    coverage.store = Writes()
+    coverage.add("robot1", np.array([3, 4]), np.array([7]), time_s=5.0)
+    coverage.add("robot2", np.array([5]), np.empty(0, dtype=np.int64), time_s=2.0)   # an older time
+    coverage.give_up("robot2", [8, 8])
+    coverage.add_known(np.isin(np.arange(12), [4, 6]))                                 # 4 explored already
+    assert coverage.store.calls == [
+        ("add_explored", ([3, 4], 5.0), {}), ("add_given_up", ("robot1", [7]), {}),
+        ("add_explored", ([5], 5.0), {}), ("add_given_up", ("robot2", [8]), {}),
+        ("add_explored", ([6], 5.0), {})]
+    assert np.flatnonzero(coverage.explored).tolist() == [3, 4, 5, 6] and coverage.time_s == 5.0
+    coverage.add_known(np.zeros(12, dtype=bool))
+    coverage.store = None
+    coverage.add_known([False] * 11 + [True])                                          # a list, no store
+    assert coverage.explored[11] and len(coverage.store.calls if coverage.store else []) == 0
+
+
+def test_carried_coverage_on_the_same_map_is_a_copy_and_a_moved_one_maps_within_a_cell():
+    old = Coverage(line(), NAMES)
+    old.add("robot1", np.array([0, 1]), np.array([9]), time_s=4.0)
+    old.give_up("robot2", [10])
+    old.settle(np.array([True, False]))                                # robot1's 9 is the team's
+    same = Coverage(line(), NAMES)
+    same.carry(old, same_map=True, team={"robot1": None, "robot2": None})
+    assert np.flatnonzero(same.explored).tolist() == [0, 1] and same.given_up[9] and same.time_s == 4.0
+    assert same.give_ups.by_robot["robot2"][10] and same.give_ups.by_robot["robot1"].dtype == bool
+    old.explored[5] = True
+    assert not same.explored[5]                                        # a copy, not a view
+    # Moved by exactly one cell (1 m, the median edge): still the same place.
+    moved = Coverage(line(12, offset=1.0), NAMES)
+    moved.carry(old, same_map=False, team={"robot2": None})
+    assert np.flatnonzero(moved.explored).tolist() == [0, 4]           # x = 0 (1 m) and 5 (1 m)
+    assert np.flatnonzero(moved.give_ups.by_robot["robot2"]).tolist() == [9] and "robot1" not in {
+        n for n, m in moved.give_ups.by_robot.items() if m.any()}
+    single = Coverage(graph_from_edges(np.array([[-1.5, 0.0]]), [], []), NAMES)
+    assert single.spacing == 1.0                                       # no edge: one metre
+    single.carry(old, same_map=False, team={})
+    assert not single.explored.any()                                   # 1.5 m from node 0
+    near = Coverage(graph_from_edges(np.array([[-0.9, 0.0]]), [], []), NAMES)
+    near.carry(old, same_map=False, team={})
+    assert near.explored.all()
+
+
+def test_the_status_lists_the_unreachable_by_node_id():
+    coverage = Coverage(line(), NAMES)
+    coverage.add("robot1", np.array([0]), np.array([11]), time_s=1.5)
+    coverage.settle(np.array([True, False]))
+    status = coverage.status()
+    assert status == {"time_s": 1.5, "nodes_total": 12, "nodes_explored": 1, "coverage": 1 / 12,
+                      "nodes_unreachable": 1, "unreachable": [11]}
