@@ -388,3 +388,41 @@ def test_random_connected_graphs_get_what_allocate_promises(problem):
         assert list(allocation.start_nodes) == starts
     if pinned:
         assert [int(labels[s]) for s in starts] == list(range(k))
+
+
+def test_the_quality_report_by_hand():
+    # Two components: a path of 6 (robots 0 and 1, capacities 1 and 2) and a path of 3
+    # (robot 2); node weights 1 but node 0's 3; edge lengths 1.5.
+    u = [0, 1, 2, 3, 4, 6, 7]
+    v = [1, 2, 3, 4, 5, 7, 8]
+    positions = [[float(i), 0.0] for i in range(9)]
+    weights = np.array([3.0, 1, 1, 1, 1, 1, 1, 1, 1])
+    graph = graph_from_edges(positions, u, v, np.full(7, 1.5), node_weights=weights)
+    robots = make_robots(3, capacities=[1.0, 2.0, 1.0])
+    labels = np.array([0, 0, 1, 1, 1, 1, 2, 2, 2])
+    report = quality_report(graph, labels, robots, tolerance=0.2, unreached=[{"nodes": 0}])
+    # Component 0 weighs 8: targets 8/3 and 16/3; component 1 weighs 3: target 3.
+    assert report.targets == pytest.approx([8 / 3, 16 / 3, 3.0])
+    assert report.region_weights == pytest.approx([4.0, 4.0, 3.0]) and report.region_nodes == [2, 4, 3]
+    assert report.imbalance == pytest.approx(4.0 / (8 / 3))
+    assert report.max_deviation == pytest.approx((4.0 - 8 / 3) / (8 / 3))
+    assert not report.balanced and report.connected and report.pieces == [1, 1, 1]
+    assert (report.cut_edges, report.cut_length_m, report.unassigned_nodes) == (1, 1.5, 0)
+    assert report.unreached_components == [{"nodes": 0}] and report.to_dict()["cut_edges"] == 1
+    exact = quality_report(graph, np.array([0, 1, 1, 1, 1, 1, 2, 2, 2]), robots,
+                           tolerance=(5 - 8 / 3) / (8 / 3))        # deviation exactly the tolerance
+    assert exact.balanced and exact.pieces == [1, 1, 1]
+    split = quality_report(graph, np.array([0, 1, 0, 1, 1, 1, 2, 2, 2]), robots)
+    assert split.pieces == [2, 2, 1] and not split.connected and split.cut_edges == 3
+    text = report.format(["a", "b", "c"])
+    assert "cut edges: 1 (1.5 m)" in text and "imbalance (max workload/target): 1.5000" in text
+    assert "max deviation: 50.00 %" in text and "connected: True" in text and "balance: nodes" in text
+    assert text.splitlines()[2].split() == ["a", "2", "4.0", "2.7", "1"]
+    assert "unassigned" not in text and "time (s)" not in text
+    # Zero workloads: regions measured in nodes, targets in the component's node count.
+    flat = graph_from_edges(positions, u, v, np.full(7, 1.5), node_weights=np.zeros(9))
+    zero = quality_report(flat, labels, make_robots(3))
+    assert zero.targets == pytest.approx([3.0, 3.0, 3.0]) and zero.region_weights == [2.0, 4.0, 3.0]
+    unassigned = quality_report(graph, np.array([0, 0, 1, 1, 1, 1, 2, 2, -1]), robots)
+    assert unassigned.unassigned_nodes == 1 and "unassigned nodes: 1 in 0 component(s)" in unassigned.format(
+        ["a", "b", "c"])
