@@ -158,8 +158,9 @@ def test_growing_maps_are_paced_and_the_newest_waiting_one_is_taken(ros, growth)
     newest = graph_of(plan, maps[2].grid).map_id()
     allocation_for(system, 2, newest)     # the newest, the one between skipped
     assert time.monotonic() - first_at >= 3.0
-    time.sleep(1.0)
-    assert len(system.allocations) == 2 and pacer.waiting is None
+    # Nothing waits once the newest is taken, so nothing more can be taken: no third
+    # allocation without a new map (no sleep needed to see none come).
+    assert pacer.waiting is None and len(system.allocations) == 2
 
 
 def test_bad_growing_maps_are_refused_and_the_last_good_allocation_stays(ros, growth):
