@@ -36,17 +36,17 @@ SA = "spectral_allocator/core"
 PPO = "ppo_explorer/core"
 
 #: module name -> (its source file, the unit tests that test it).
+PIECES = ["test_mission_pieces.py", "test_mission_integrity.py", "test_progress_stream.py"]
 MODULES = {
     "victim_record": (f"{SA}/victim_record.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
-    "progress_checks": (f"{SA}/progress_checks.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+    "progress_checks": (f"{SA}/progress_checks.py", PIECES),
     "mission_tracker": (f"{SA}/mission_tracker.py",
-                        ["test_mission_pieces.py", "test_mission_integrity.py", "test_mission_logic.py",
-                         "test_unreachable.py"]),
-    "coverage": (f"{SA}/coverage.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
-    "roster": (f"{SA}/roster.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
-    "progress_intake": (f"{SA}/progress_intake.py", ["test_mission_pieces.py", "test_mission_integrity.py"]),
+                        [*PIECES, "test_mission_logic.py", "test_unreachable.py"]),
+    "coverage": (f"{SA}/coverage.py", PIECES),
+    "roster": (f"{SA}/roster.py", PIECES),
+    "progress_intake": (f"{SA}/progress_intake.py", PIECES),
     "mission_reallocation": (f"{SA}/mission_reallocation.py",
-                             ["test_mission_logic.py", "test_mission_pieces.py"]),
+                             ["test_mission_logic.py", "test_mission_pieces.py", "test_reallocation.py"]),
     "quality": (f"{SA}/quality.py", ["test_allocation.py"]),
     "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
     "allocation": (f"{SA}/allocation.py", ["test_allocation.py"]),

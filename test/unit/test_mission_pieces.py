@@ -687,3 +687,88 @@ def test_the_status_lists_the_unreachable_by_node_id():
     status = coverage.status()
     assert status == {"time_s": 1.5, "nodes_total": 12, "nodes_explored": 1, "coverage": 1 / 12,
                       "nodes_unreachable": 1, "unreachable": [11]}
+
+
+# --------------------------------------------------------------------------- snapshots and gaps
+
+def _snapshot(n, explored=(), unreachable=()):
+    from spectral_allocator.core.progress_stream import encode_nodes
+    from spectral_allocator.ros.mission_messages import Snapshot
+
+    def mask(nodes):
+        out = np.zeros(n, dtype=bool)
+        out[list(nodes)] = True
+        return encode_nodes(out)
+
+    return Snapshot(explored=mask(explored), unreachable=mask(unreachable))
+
+
+def _read(tracker, message, now_s=None):
+    track = tracker.robots[message.robot]
+    return read_progress(message, track, tracker.coverage, map_id=tracker.map_id, limits=tracker.limits,
+                         now_s=now_s)
+
+
+def test_a_skipped_seq_puts_a_robot_behind_until_a_snapshot_recovers_what_was_lost():
+    graph, tracker = _far_mission()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0, time_s=1.0), now_s=10.0)
+    assert not tracker.robots["robot1"].behind
+    ref_before_gap = tracker.robots["robot1"].ref
+    # seq 2 lost: seq 3 is a gap; the robot is behind, bounded from where it was at seq 1.
+    claim = _read(tracker, progress("robot1", 3, tracker.map_id, [2], node=2, time_s=3.0), now_s=12.0)
+    assert claim.behind and claim.gap_ref == ref_before_gap and claim.fresh.tolist() == [2]
+    tracker.on_progress(progress("robot1", 3, tracker.map_id, [2], node=2, time_s=3.0), now_s=12.0)
+    assert tracker.robots["robot1"].behind and tracker.robots["robot1"].gap_ref == ref_before_gap
+    # The next message (no gap) keeps it behind, with the same reference.
+    claim = _read(tracker, progress("robot1", 4, tracker.map_id, [3], node=3, time_s=4.0), now_s=13.0)
+    assert claim.behind and claim.gap_ref == ref_before_gap
+    # Its snapshot: node 1 (in the lost seq 2) recovered, node 20 given up, no longer behind.
+    snap = replace(progress("robot1", 4, tracker.map_id, [3], node=3, time_s=4.0),
+                   snapshot=_snapshot(graph.num_nodes, explored=[0, 1, 2, 3], unreachable=[20]))
+    claim = _read(tracker, snap, now_s=13.0)
+    assert claim.fresh.tolist() == [1, 3] and claim.fresh_given_up.tolist() == [20]
+    assert not claim.behind and claim.gap_ref is None and claim.listed == 1
+    tracker.on_progress(snap, now_s=13.0)
+    assert tracker.explored[:4].all() and tracker.give_ups.by_robot["robot1"][20]
+    assert not tracker.robots["robot1"].behind and tracker.robots["robot1"].gap_ref is None
+
+
+def test_recovered_nodes_are_bounded_from_before_the_loss_not_from_the_newest_message():
+    graph, tracker = _far_mission()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0, time_s=0.0), now_s=0.0)
+    tracker.on_progress(progress("robot1", 3, tracker.map_id, [1], node=1, time_s=1.0), now_s=1.0)   # gap
+    # At t = 30 the robot may be 30 m from node 0: node 25 in its snapshot is possible; a
+    # node 35 m away is not, though it lies within reach of where the newest message was.
+    tracker.robots["robot1"].ref = MotionRef(30.0, 0.0, 29.0, 29.0)    # as if it had said so
+    far = replace(progress("robot1", 4, tracker.map_id, [30], node=30, time_s=30.0),
+                  snapshot=_snapshot(graph.num_nodes, explored=[0, 1, 30, 35]))
+    with pytest.raises(Implausible, match="35.0 m from \\(0.0, 0.0\\)"):
+        _read(tracker, far, now_s=30.0)
+    near = replace(far, snapshot=_snapshot(graph.num_nodes, explored=[0, 1, 25, 30]))
+    assert _read(tracker, near, now_s=30.0).fresh.tolist() == [25, 30]
+
+
+def test_a_first_message_after_others_were_sent_is_a_gap_and_a_first_seq_is_not():
+    graph, tracker = _far_mission(limits=None)
+    assert not _read(tracker, progress("robot1", 1, tracker.map_id, [0])).behind
+    assert _read(tracker, progress("robot1", 2, tracker.map_id, [0])).behind        # a late coordinator
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0]))
+    assert not _read(tracker, progress("robot1", 2, tracker.map_id, [0])).behind    # the next one
+    assert _read(tracker, progress("robot1", 3, tracker.map_id, [0])).behind        # one lost
+    from spectral_allocator.ros.mission_messages import Snapshot
+
+    broken = replace(progress("robot1", 2, tracker.map_id, [0]),
+                     snapshot=Snapshot(explored="%%", unreachable=""))
+    with pytest.raises(MissionRefusal, match="^snapshot.explored"):
+        _read(tracker, broken)
+
+
+def test_a_claim_lists_nodes_as_indices_and_the_robots_own_give_ups():
+    graph, tracker = _far_mission(limits=None)
+    tracker.on_progress(progress("robot2", 1, tracker.map_id, [5], unreachable=[9]))
+    claim = _read(tracker, progress("robot1", 1, tracker.map_id, [5, 6], unreachable=[9, 10], node=6))
+    assert claim.fresh.dtype == np.int64 and claim.fresh.tolist() == [6]        # 5 is explored
+    assert claim.fresh_given_up.tolist() == [9, 10]                               # robot2's 9 is not robot1's
+    assert claim.here == 6 and claim.listed == 2
+    empty = _read(tracker, progress("robot1", 1, tracker.map_id, []))
+    assert empty.fresh.dtype == np.int64 and empty.fresh.size == 0 and empty.here is None
