@@ -46,7 +46,7 @@ MODULES = {
     "roster": (f"{SA}/roster.py", PIECES),
     "progress_intake": (f"{SA}/progress_intake.py", PIECES),
     "mission_reallocation": (f"{SA}/mission_reallocation.py",
-                             ["test_mission_logic.py", "test_mission_pieces.py", "test_reallocation.py"]),
+                             [*PIECES, "test_mission_logic.py", "test_unreachable.py"]),
     "quality": (f"{SA}/quality.py", ["test_allocation.py"]),
     "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
     "allocation": (f"{SA}/allocation.py", ["test_allocation.py"]),
