@@ -426,3 +426,66 @@ def test_the_quality_report_by_hand():
     unassigned = quality_report(graph, np.array([0, 0, 1, 1, 1, 1, 2, 2, -1]), robots)
     assert unassigned.unassigned_nodes == 1 and "unassigned nodes: 1 in 0 component(s)" in unassigned.format(
         ["a", "b", "c"])
+
+
+def test_the_balance_helpers_by_hand():
+    from spectral_allocator.core.balance import (
+        border_pairs,
+        compact_labels,
+        deviation,
+        region_pieces,
+        region_weights,
+        transfer_plan,
+        upper_edges,
+    )
+
+    assert compact_labels(np.array([0, 3, -1])).dtype == np.int16
+    assert compact_labels(np.array([0, 40_000])).dtype == np.int64
+    assert compact_labels(np.array([], int)).size == 0
+    path = graph_from_nx(nx.path_graph(7), {i: (float(i), 0.0) for i in range(7)})
+    labels = np.array([0, 0, -1, 1, 1, 0, -1])
+    count, piece = region_pieces(path.adjacency, labels)
+    # Pieces: {0, 1}, {2}, {3, 4}, {5}, {6}: nodes of no region each a piece of their own.
+    assert count == 5 and piece[0] == piece[1] and piece[3] == piece[4]
+    assert len(set(piece[[0, 2, 3, 5, 6]])) == 5
+    assert pieces_per_region(path.adjacency, labels, 3).tolist() == [2, 1, 0]
+    assert region_weights(labels, np.arange(7.0), 3).tolist() == [6.0, 7.0, 0.0]
+    lopsided = np.array([0, 0, 1, 1, 1, 1, 1])
+    assert deviation(lopsided, np.ones(7), np.array([3.5, 3.5])) == pytest.approx(1.5 / 3.5)
+    rows, cols = upper_edges(path.adjacency)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(i, i + 1) for i in range(6)]
+    ring = graph_from_nx(nx.cycle_graph(6), {i: (np.cos(i), np.sin(i)) for i in range(6)})
+    pairs = border_pairs(ring.adjacency, np.array([0, 0, 2, 2, 1, -1]))
+    assert pairs.tolist() == [[0, 2], [1, 2]]            # 1 -- -1 -- 0 is no border
+    assert border_pairs(ring.adjacency, np.zeros(6, dtype=int)).shape == (0, 2)
+    assert border_pairs(ring.adjacency, np.array([0, 0, 2, 2, 1, -1]), edges=upper_edges(ring.adjacency)
+                        ).tolist() == pairs.tolist()
+    # Region 0 has 2 too many, region 2 two too few; the only way is through region 1.
+    plan = transfer_plan(np.array([[0, 1], [1, 2]]), np.array([2.0, 0.0, -2.0]))
+    assert plan == [(0, 1, pytest.approx(2.0)), (1, 2, pytest.approx(2.0))]
+    bigger_first = transfer_plan(np.array([[0, 1], [0, 2]]), np.array([3.0, -1.0, -2.0]))
+    assert [(a, b) for a, b, _ in bigger_first] == [(0, 2), (0, 1)]
+    assert transfer_plan(np.array([[0, 1]]), np.array([1.0, -1.0]), blocked={(0, 1)}) == []
+    assert transfer_plan(np.array([[0, 1]]), np.array([1.0, -1.0]), blocked={(0, 1), (1, 0)}) == []
+    assert transfer_plan(np.empty((0, 2), dtype=np.int64), np.array([1.0, -1.0])) == []
+    assert transfer_plan(np.array([[0, 1]]), np.array([-1.0, 1.0])) == [(1, 0, pytest.approx(1.0))]
+
+
+def test_repair_keeps_anchored_pieces_and_refuses_a_piece_that_touches_no_region():
+    path = graph_from_nx(nx.path_graph(6), {i: (float(i), 0.0) for i in range(6)})
+    # Region 0's pieces {0} and {3, 4}: unanchored, the larger stays; anchored at 0, {0} stays.
+    labels = np.array([0, 1, 1, 0, 0, 1])
+    assert repair_connectivity(path.adjacency, labels, np.ones(6), 2).tolist() == [1, 1, 1, 0, 0, 0]
+    anchored = repair_connectivity(path.adjacency, labels, np.ones(6), 2, anchors=[0, None])
+    assert anchored[0] == 0 and anchored.tolist() == [0, 1, 1, 1, 1, 1]
+    # An anchor puts its node in its region before anything else.
+    assert repair_connectivity(path.adjacency, np.array([0, 0, 0, 1, 1, 1]), np.ones(6), 2,
+                               anchors=[None, 2]).tolist() == [0, 0, 1, 1, 1, 1]
+    assert repair_connectivity(path.adjacency, np.array([0, 0, 0, 1, 1, 1]), np.ones(6), 2).tolist() == [
+        0, 0, 0, 1, 1, 1]
+    apart = graph_from_edges([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0], [6.0, 0.0]], [0, 2], [1, 3])
+    with pytest.raises(RuntimeError, match="touch no region"):
+        repair_connectivity(apart.adjacency, np.array([0, 1, 0, 0]), np.ones(4), 2, anchors=[0, 1])
+    # Nodes of no region stay out; an empty region is no trouble.
+    assert repair_connectivity(path.adjacency, np.array([0, 0, -1, 2, 2, 2]), np.ones(6), 3).tolist() == [
+        0, 0, -1, 2, 2, 2]
