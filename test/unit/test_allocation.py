@@ -489,3 +489,69 @@ def test_repair_keeps_anchored_pieces_and_refuses_a_piece_that_touches_no_region
     # Nodes of no region stay out; an empty region is no trouble.
     assert repair_connectivity(path.adjacency, np.array([0, 0, -1, 2, 2, 2]), np.ones(6), 3).tolist() == [
         0, 0, -1, 2, 2, 2]
+
+
+@pytest.mark.parametrize("robots, kwargs, message", [
+    (2, {"balance": "speed"}, r"^balance: 'speed' is not one of"),
+    (2, {"time_rounds": 0}, r"^time_rounds: 0 must be an integer >= 1$"),
+    (2, {"time_rounds": True}, r"^time_rounds: True must be an integer >= 1$"),
+    (2, {"time_rounds": 2.0}, r"^time_rounds: 2.0 must be an integer >= 1$"),
+    (2, {"tolerance": 1.0}, r"^tolerance: 1.0 must be in \(0, 1\)$"),
+    (2, {"refine_budget_s": -1.0}, r"^refine_budget_s: -1.0 must be None or finite and >= 0$"),
+    (2, {"refine_budget_s": float("inf")}, r"^refine_budget_s: inf must be None"),
+    (2, {"refine_until": float("nan")}, r"^refine_until: nan must be None or a finite monotonic time$"),
+    (2, {"balance": "time"}, r"^balance: 'time' needs a start position for every robot"),
+    ([Robot("a", start=(0.0, 0.0)), Robot("b", start=(0.1, 0.0))], {"start_in_region": True},
+     r"^starts: two robots start on the same graph node"),
+    ([Robot("")], {}, r"^robots: name '' must be a non-empty string$"),
+    ([Robot("a", start=(0.0, float("inf")))], {}, r"^starts: \(0.0, inf\) of a must be two finite numbers$"),
+    ([Robot("a", start=(0.0,))], {}, r"^starts: \(0.0,\) of a must be two finite numbers$"),
+    ([], {}, r"^robots: the team is empty$"),
+    ([Robot("a", capacity=-1.0)], {}, r"^capacities: -1.0 of a must be finite and > 0$"),
+])
+def test_every_option_out_of_range_is_named(robots, kwargs, message):
+    g = graph_from_occupancy(np.zeros((2, 2)), resolution=1.0)
+    with pytest.raises(ValueError, match=message):
+        allocate(g, robots, **kwargs)
+
+
+def test_make_robots_names_counts_capacities_and_starts():
+    robots = make_robots(2, capacities=[1, 2.5], starts=[[1, 2], None])
+    assert robots == (Robot("robot1", 1.0, (1, 2)), Robot("robot2", 2.5, None))
+    assert isinstance(robots[0].capacity, float) and isinstance(robots[0].start, tuple)
+    assert make_robots(1) == (Robot("robot1"),)
+    with pytest.raises(ValueError, match=r"^capacities: 1 values for 2 robots$"):
+        make_robots(2, capacities=[1.0])
+    with pytest.raises(ValueError, match=r"^starts: 3 positions for 2 robots$"):
+        make_robots(2, starts=[None, None, None])
+    with pytest.raises(ValueError, match=r"^robots: duplicate name in \['a', 'a'\]$"):
+        make_robots([Robot("a"), Robot("a")])
+    given = (Robot("x", 2.0), Robot("y"))
+    assert make_robots(list(given)) == given
+
+
+def test_the_allocation_document_has_every_robot_field_and_the_map_it_was_made_for():
+    g = graph_from_occupancy(np.zeros((4, 6)), resolution=1.0)
+    robots = [Robot("a", 1.0, (0.5, 0.5)), Robot("b", 2.0)]
+    allocation = allocate(g, robots, seed=3)
+    document = allocation.to_document(epoch=4.0)
+    assert document["schema"] == "spectral_allocator/allocation" and isinstance(document["epoch"], int)
+    assert document["map_id"] == g.map_id() and document["frame_id"] == g.frame_id
+    assert allocation.to_document("abc")["map_id"] == "abc" and allocation.to_document()["epoch"] == 0
+    start = g.node_ids[g.nearest_node(0.5, 0.5)]
+    assert document["robots"] == [
+        {"name": "a", "capacity": 1.0, "start": [0.5, 0.5], "start_node": start},
+        {"name": "b", "capacity": 2.0, "start": None, "start_node": None}]
+    assert sorted(len(nodes) for nodes in document["regions"].values()) == [8, 16]
+    assert len(document["regions"]["b"]) == 16                 # capacity 2 of 3
+    assert document["quality"]["balance"] == "nodes" and document["quality"]["solver"]
+    assert allocation.start_nodes == (g.nearest_node(0.5, 0.5), None)
+    assert sorted(sum(allocation.regions().values(), [])) == sorted(g.node_ids)
+
+
+def test_a_single_robot_gets_every_node_and_k_robots_of_k_nodes_one_each():
+    g = graph_from_occupancy(np.zeros((3, 3)), resolution=1.0)
+    one = allocate(g, 1)
+    assert one.labels.tolist() == [0] * 9 and one.quality.balanced and one.quality.imbalance == 1.0
+    nine = allocate(g, 9)
+    assert sorted(nine.labels.tolist()) == list(range(9)) and nine.quality.balanced
