@@ -772,3 +772,83 @@ def test_a_claim_lists_nodes_as_indices_and_the_robots_own_give_ups():
     assert claim.here == 6 and claim.listed == 2
     empty = _read(tracker, progress("robot1", 1, tracker.map_id, []))
     assert empty.fresh.dtype == np.int64 and empty.fresh.size == 0 and empty.here is None
+
+
+# --------------------------------------------------------------------------- reallocations
+
+def _three_on_a_line(n=30):
+    graph = line(n)
+    document = allocate(graph, make_robots(3), seed=0).to_document(graph.map_id(), 1)
+    return graph, MissionTracker(graph, document)
+
+
+def test_a_done_robot_is_due_once_per_epoch_while_enough_is_left():
+    graph, tracker = _three_on_a_line()
+    assert tracker.reallocations_due(1) == [] and tracker.reallocation_due(1) is None
+    own = [graph.node_ids[i] for i in np.flatnonzero(tracker.labels == 0)]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, own, node=own[-1], done=True))
+    assert tracker.reallocations_due(1) == ["robot1"] and tracker.reallocation_due(1) == "robot1"
+    assert tracker.reallocations_due(graph.num_nodes - len(own)) == ["robot1"]      # exactly enough left
+    assert tracker.reallocations_due(graph.num_nodes - len(own) + 1) == []          # too little
+    tracker.robots["robot1"].state = "lost"
+    assert tracker.reallocations_due(1) == []                                        # out of the team
+    tracker.robots["robot1"].state = "done"
+    document = tracker.reallocate("robot1", 2)
+    assert document is not None and tracker.reallocations_due(1) == []                # served this epoch
+    with pytest.raises(ValueError, match=r"^reallocation_mode: 'magic' is not one of"):
+        tracker.reallocate("robot1", 2, mode="magic")
+
+
+def test_a_reallocation_document_gives_the_done_robot_open_work_and_says_why():
+    graph, tracker = _three_on_a_line()
+    own = [graph.node_ids[i] for i in np.flatnonzero(tracker.labels == 0)]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, own, node=own[-1], done=True))
+    ids = graph.node_ids
+    tracker.on_progress(progress("robot2", 1, tracker.map_id, [], node=ids[15], goal=ids[16]))
+    document = tracker.reallocate(["robot1"], 5, seed=1)
+    regions = document["regions"]
+    assert document["epoch"] == 5 and regions["robot1"] and not set(regions["robot1"]) & set(own)
+    assert sorted(sum(regions.values(), [])) == sorted(i for i in graph.node_ids if i not in own)
+    info = document["quality"]["reallocation"]
+    assert info == {"of_epoch": 1, "trigger": "robot1", "reason": "done",
+                    "unexplored_nodes": graph.num_nodes - len(own),
+                    "region_nodes": [len(regions[name]) for name in ("robot1", "robot2", "robot3")]}
+    assert tracker.reallocations == 1 and document["map_id"] == tracker.map_id
+    document["robots"][0]["name"] = "changed"
+    assert tracker.allocation["robots"][0]["name"] == "robot1"                      # a copy
+    assert "regions" in tracker.allocation and tracker.epoch == 1                   # not committed
+
+
+def test_a_lost_robots_open_nodes_go_to_the_nearest_working_ones():
+    graph, tracker = _three_on_a_line()
+    mine = np.flatnonzero(tracker.labels == 2)
+    tracker.robots["robot3"].state = "lost"
+    tracker.on_progress(progress("robot3", 1, tracker.map_id, [graph.node_ids[mine[0]]]))
+    document = tracker.reallocate_lost(["robot3"], 2)
+    regions = {name: set(nodes) for name, nodes in document["regions"].items()}
+    assert regions["robot3"] == set() and document["quality"]["reallocation"]["reason"] == "lost"
+    assert document["quality"]["reallocation"]["trigger"] == "robot3"
+    handed = {graph.node_ids[i] for i in mine[1:]}
+    assert handed <= regions["robot1"] | regions["robot2"] and graph.node_ids[mine[0]] not in (
+        regions["robot1"] | regions["robot2"])
+    # Others keep what they had (their open nodes).
+    assert {graph.node_ids[i] for i in np.flatnonzero(tracker.labels == 0)} <= regions["robot1"]
+    explored_all = [graph.node_ids[i] for i in mine]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, explored_all))
+    assert tracker.reallocate_lost("robot3", 3) is None                             # nothing of it left
+    for name in ("robot1", "robot2"):
+        tracker.robots[name].state = "lost"
+    tracker.robots["robot2"].state = "stalled"
+    with pytest.raises(ValueError, match=r"^reallocate: \d+ nodes of \['robot1'\] remain but every robot"):
+        tracker.reallocate_lost("robot1", 3)
+
+
+def test_robots_are_placed_at_their_goal_else_their_node_else_their_regions_first_node():
+    graph, tracker = _three_on_a_line()
+    ids = graph.node_ids
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [], node=ids[3], goal=ids[7]))
+    tracker.on_progress(progress("robot2", 1, tracker.map_id, [], node=graph.node_ids[12]))
+    first = int(np.flatnonzero(tracker.labels == 2)[0])
+    assert tracker.reallocator.robot_nodes() == [7, 12, first]
+    tracker.labels[tracker.labels == 2] = 1                                         # robot3 has no region
+    assert tracker.reallocator.robot_nodes()[2] == 0
