@@ -852,3 +852,79 @@ def test_robots_are_placed_at_their_goal_else_their_node_else_their_regions_firs
     assert tracker.reallocator.robot_nodes() == [7, 12, first]
     tracker.labels[tracker.labels == 2] = 1                                         # robot3 has no region
     assert tracker.reallocator.robot_nodes()[2] == 0
+
+
+# --------------------------------------------------------------------------- boundaries the mutants found
+
+def test_motion_limits_refuse_zero_speeds_and_take_a_zero_tolerance():
+    from spectral_allocator.core.progress_checks import reach_m, stalled
+
+    for field, name in (("max_speed", "max_robot_speed"), ("max_time_scale", "max_time_scale")):
+        for bad in (0.0, -1.0, float("inf"), float("nan")):
+            with pytest.raises(ValueError, match=rf"^{name}: {bad} must be finite and > 0$"):
+                MotionLimits(**{field: bad})
+    for bad in (-0.1, float("inf")):
+        with pytest.raises(ValueError, match=rf"^progress_tolerance: {bad} must be finite and >= 0 \(m\)$"):
+            MotionLimits(tolerance=bad)
+    limits = MotionLimits(max_speed=2.0, max_time_scale=10.0, tolerance=0.0)
+    # No time passed (claimed or wall): no distance but the tolerance.
+    assert reach_m(limits, MotionRef(0.0, 0.0, 5.0, 100.0), 5.0, 200.0) == 0.0
+    assert reach_m(limits, MotionRef(0.0, 0.0, 5.0, 100.0), 50.0, 100.0) == 0.0
+    assert reach_m(limits, MotionRef(0.0, 0.0, 5.0, 100.0), 5.5, 100.5) == pytest.approx(1.0)
+    from spectral_allocator.core.progress_checks import motion_refusal
+
+    ref = MotionRef(0.0, 0.0, 0.0, None)
+    assert motion_refusal(np.array([[2.0, 0.0]]), ref, 1.0, 0.0, limits) is None          # exactly the reach
+    assert "physically impossible" in motion_refusal(np.array([[2.01, 0.0]]), ref, 1.0, 0.0, limits)
+    # Stall: a timeout of half a second works; <= 0 never stalls; the first heartbeat starts the clock.
+    assert stalled(0.0, 0.0, 1.0, 0.5) and not stalled(0.0, 0.0, 1.0, 0.0)
+    assert not stalled(None, 10.0, 12.0, 5.0) and stalled(None, 10.0, 16.0, 5.0)
+
+
+def test_tracker_defaults_a_merge_radius_of_a_metre_and_no_join_timeout():
+    graph, document, tracker = _two_robot_line()
+    tracker.on_victim_report(report("robot1", 1, None, 0.0, 0.0))
+    assert tracker.on_victim_report(report("robot1", 2, None, 1.0, 0.0)).new is False
+    assert tracker.on_victim_report(report("robot1", 3, None, 2.5, 0.0)).new is True    # 1.5 m from both
+    assert tracker.lost_robots(0.0, timeout_s=1.0) == [] and tracker.lost_robots(50.0, timeout_s=1.0) == []
+
+
+def test_a_carried_tracker_keeps_each_robots_give_ups_and_a_newer_allocation_can_give_region_0():
+    graph, document, old = _two_robot_line()
+    old.on_progress(progress("robot1", 1, old.map_id, [0], unreachable=[5]))
+    new = MissionTracker(graph, dict(document, epoch=2), carry=old)
+    assert new.give_ups.by_robot["robot1"][5] and not new.give_ups.by_robot.get("robot2", np.zeros(12))[5]
+    theirs = int(np.flatnonzero(new.labels == 1)[0])
+    new.set_allocation(dict(document, epoch=3, regions={"robot1": [graph.node_ids[theirs]], "robot2": []}))
+    assert new.labels[theirs] == 0
+
+
+def test_a_stalled_robot_that_moves_waits_for_work_until_it_is_told_its_state():
+    graph, document, tracker = _two_robot_line()
+    t = tracker.robots["robot1"]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0), now_s=1.0)
+    t.state = "stalled"
+    # Moving on, but "done" with an old epoch: neither done now nor exploring: waiting.
+    tracker.on_progress(progress("robot1", 2, tracker.map_id, [0], node=1, done=True, epoch=0), now_s=2.0)
+    assert t.state == "waiting"
+    # Done now, then exploring again without moving: the state change restarts the stall clock.
+    tracker.on_progress(progress("robot1", 3, tracker.map_id, [0], node=1, done=True), now_s=3.0)
+    assert (t.state, t.advanced_at) == ("done", 3.0)
+    tracker.on_progress(progress("robot1", 4, tracker.map_id, [0], node=1), now_s=9.0)
+    assert (t.state, t.advanced_at) == ("exploring", 9.0)
+
+
+def test_carried_coverage_takes_a_node_exactly_one_cell_away_and_not_a_hair_farther():
+    old = Coverage(line(), NAMES)
+    old.add("robot1", np.array([0]), np.empty(0, dtype=np.int64), time_s=1.0)
+    for offset, taken in ((1.0, True), (1.00001, False)):
+        moved = Coverage(line(12, offset=offset), NAMES)
+        moved.carry(old, same_map=False, team={})
+        assert bool(moved.explored[0]) is taken and moved.explored.sum() == int(taken)
+    wide = Coverage(graph_from_edges(np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]]), [0, 1], [1, 2]), NAMES)
+    assert wide.spacing == 2.0
+    coverage = Coverage(line(), NAMES)
+    coverage.store = Writes()
+    coverage.add("robot1", np.empty(0, dtype=np.int64), np.array([4]), time_s=1.0)
+    coverage.settle(np.array([True, False]))
+    assert coverage.store.calls[-1] == ("add_unreachable", ([4],), {})
