@@ -126,8 +126,8 @@ def ladder():
 def scenarios():
     """name -> (engine, candidate index chosen at each decision): shared graph with three
     robots of two speeds, one failing; regions with coverage tours."""
-    shared = ExplorationEngine(ladder(), starts=[0, 9, 2], speeds=[1.0, 0.5, 1.0], candidate_k=8,
-                               failure_times=[math.inf, math.inf, 1.5])
+    shared = ExplorationEngine(ladder(), starts=[0, 9, 2], speeds=[2.0, 1.0, 2.0], candidate_k=8,
+                               failure_times=[math.inf, math.inf, 0.75])
     regions = ExplorationEngine(ladder(), starts=[0, 9], mode="SG", labels=[0, 0, 0, 1, 1, 0, 0, 1, 1, 1],
                                 candidate_k=8)
     assert regions.enable_tours()
