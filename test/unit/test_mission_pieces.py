@@ -928,3 +928,39 @@ def test_carried_coverage_takes_a_node_exactly_one_cell_away_and_not_a_hair_fart
     coverage.add("robot1", np.empty(0, dtype=np.int64), np.array([4]), time_s=1.0)
     coverage.settle(np.array([True, False]))
     assert coverage.store.calls[-1] == ("add_unreachable", ([4],), {})
+
+
+def test_the_roster_readmits_in_the_heartbeats_state_and_times_silence_strictly():
+    roster = Roster(NAMES)
+    roster.robots["robot1"].state = "lost"
+    assert roster.on_heartbeat("robot1", "exploring", 1.0, epoch=1)
+    assert roster.robots["robot1"].state == "exploring"
+    later = Roster(NAMES)
+    later.started_s = 100.0
+    later.robots["robot1"].state = "lost"                    # the first one is lost already
+    assert later.mark_lost(105.0, timeout_s=1.0, join_timeout_s=5.0) == []          # exactly the join timeout
+    assert later.mark_lost(105.5, timeout_s=1.0, join_timeout_s=0.5) == ["robot2"]  # a half-second one
+    heard = Roster(NAMES)
+    heard.on_heartbeat("robot1", "exploring", 10.0, epoch=1)
+    heard.on_heartbeat("robot2", "exploring", 10.0, epoch=1)
+    assert heard.mark_lost(12.0, timeout_s=2.0) == []                                # exactly the timeout
+    assert heard.mark_lost(12.001, timeout_s=2.0) == NAMES
+    assert heard.status(12.00049, epoch=1)["robot1"]["heartbeat_age_s"] == 2.0        # rounded to ms
+
+
+def test_the_robots_own_node_is_checked_for_motion_and_a_good_snapshot_does_not_excuse_a_bad_claim():
+    graph, tracker = _far_mission()
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, [0], node=0, time_s=1.0), now_s=10.0)
+    with pytest.raises(Implausible):          # no node claimed explored, but it says it stands 40 m away
+        tracker.on_progress(progress("robot1", 2, tracker.map_id, [], node=40, time_s=2.0), now_s=11.0)
+    tracker.on_progress(progress("robot1", 3, tracker.map_id, [1], node=1, time_s=2.0), now_s=11.0)   # a gap
+    bad = replace(progress("robot1", 4, tracker.map_id, [45], node=1, time_s=3.0),
+                  snapshot=_snapshot(graph.num_nodes, explored=[0, 1, 2]))
+    with pytest.raises(Implausible):
+        _read(tracker, bad, now_s=12.0)
+    again = _read(tracker, progress("robot1", 4, tracker.map_id, [1], node=1, unreachable=[20]), now_s=12.0)
+    tracker.on_progress(progress("robot1", 4, tracker.map_id, [1], node=1, unreachable=[20], time_s=3.0),
+                        now_s=12.0)
+    assert again.fresh_given_up.tolist() == [20]
+    assert _read(tracker, progress("robot1", 5, tracker.map_id, [1], node=1, unreachable=[20], time_s=3.0),
+                 now_s=12.0).fresh_given_up.tolist() == []                                # given up before
