@@ -51,7 +51,7 @@ MODULES = {
     "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
     "allocation": (f"{SA}/allocation.py", ["test_allocation.py"]),
     "matching": (f"{SA}/matching.py", ["test_matching.py"]),
-    "give_ups": (f"{SA}/give_ups.py", ["test_give_ups.py"]),
+    "give_ups": (f"{SA}/give_ups.py", ["test_give_ups.py", *PIECES]),
     "goal_timeout": (f"{PPO}/goal_timeout.py", ["test_unreachable.py"]),
     "features": (f"{PPO}/features.py", ["test_features.py"]),
     "allocation_gate": (f"{PPO}/allocation_gate.py", ["test_agent_integrity_logic.py"]),

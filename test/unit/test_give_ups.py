@@ -45,3 +45,20 @@ def test_stranded_nodes_go_to_the_nearest_robot_whose_group_did_not_give_them_up
     # c out of the team: nobody can take node 2, it keeps its owner.
     rerouted = give_ups.reroute(line.adjacency, labels, open_mask, robots, [True, True, False])
     assert rerouted.tolist() == [0, 0, 0, 1, 1, 1, 2, 2]
+
+
+def test_robots_met_at_one_node_are_one_group_and_a_robot_met_alone_is_not():
+    alone = GiveUps(["robot1", "robot2"], 10)
+    alone.met("robot1", 3)                        # robot2 was never there
+    alone.add("robot1", np.array([7]))
+    assert alone.newly_unreachable([True, True]).tolist() == []
+    together = GiveUps(["robot1", "robot2"], 10)
+    together.met("robot1", 3)                     # robot1 (index 0) first, then robot2
+    together.met("robot2", 3)
+    together.add("robot1", np.array([7]))
+    assert together.newly_unreachable([True, True]).tolist() == [7]
+    # What a robot newly gives up: sorted, without repeats or what it had.
+    assert together.fresh("robot1", [9, 7, 9, 2]).tolist() == [2, 9]
+    assert together.fresh("robot2", [9, 7]).tolist() == [7, 9]
+    assert together.fresh("robot3", [5, 5]).tolist() == [5]          # no mask yet: all of it
+    assert together.fresh("robot1", []).dtype == np.int64
