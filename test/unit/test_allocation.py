@@ -555,3 +555,20 @@ def test_a_single_robot_gets_every_node_and_k_robots_of_k_nodes_one_each():
     assert one.labels.tolist() == [0] * 9 and one.quality.balanced and one.quality.imbalance == 1.0
     nine = allocate(g, 9)
     assert sorted(nine.labels.tolist()) == list(range(9)) and nine.quality.balanced
+
+
+def test_the_quality_tables_header_and_the_time_column():
+    path = graph_from_nx(nx.path_graph(4), {i: (float(i), 0.0) for i in range(4)})
+    report = quality_report(path, np.array([0, 0, 1, 1]), make_robots(2))
+    assert report.balanced                                              # the default 3 % holds 0 %
+    lines = report.format(["a", "b"]).splitlines()
+    assert lines[1] == f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}"
+    assert lines[2] == f"{'a':<16}{2:>10}{2.0:>12.1f}{2.0:>12.1f}{1:>8}" and len(lines) == 4
+    report.region_times_s = [12.34, 5.0]
+    timed = report.format(["a", "b"]).splitlines()
+    assert timed[1].endswith(f"{'time (s)':>10}") and timed[2].endswith(f"{12.34:>10.1f}")
+    lopsided = quality_report(path, np.array([0, 0, 0, 1]), make_robots(2))
+    assert not lopsided.balanced and lopsided.max_deviation == pytest.approx(0.5)
+    near = quality_report(graph_from_nx(nx.path_graph(100), {i: (float(i), 0.0) for i in range(100)}),
+                          np.r_[np.zeros(53, int), np.ones(47, int)], make_robots(2))
+    assert near.max_deviation == pytest.approx(0.06) and not near.balanced          # over the default 3 %
