@@ -127,7 +127,11 @@ def test_large_teams_match_on_the_block_graph_as_small_ones_do(monkeypatch):
     starts = [int(np.argmin(np.hypot(*(grid.positions - xy).T))) for xy in corners]
     exact = match_to_starts(grid, labels, starts)
     monkeypatch.setattr(matching, "EXACT_WORK_MAX", grid.num_nodes * 4 - 1)     # just over: blocks
+    used = []
+    real = matching.region_costs_by_blocks
+    monkeypatch.setattr(matching, "region_costs_by_blocks", lambda *a: used.append(1) or real(*a))
     blocks = match_to_starts(grid, labels, starts)
+    assert used == [1]
     assert blocks.tolist() == exact.tolist()
     assert [int(blocks[s]) for s in starts] == [0, 1, 2, 3]
     monkeypatch.setattr(matching, "EXACT_WORK_MAX", grid.num_nodes * 4)         # exactly: exact
