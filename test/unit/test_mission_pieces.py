@@ -964,3 +964,22 @@ def test_the_robots_own_node_is_checked_for_motion_and_a_good_snapshot_does_not_
     assert again.fresh_given_up.tolist() == [20]
     assert _read(tracker, progress("robot1", 5, tracker.map_id, [1], node=1, unreachable=[20], time_s=3.0),
                  now_s=12.0).fresh_given_up.tolist() == []                                # given up before
+
+
+def test_robots_done_at_once_get_one_repartition_and_each_reallocation_is_counted():
+    graph, tracker = _three_on_a_line()
+    own = [graph.node_ids[i] for i in np.flatnonzero(tracker.labels == 0)]
+    tracker.on_progress(progress("robot1", 1, tracker.map_id, own, node=own[-1], done=True))
+    # robot2 says done with its region half explored (what it reached of it).
+    half = [graph.node_ids[i] for i in np.flatnonzero(tracker.labels == 1)][:5]
+    tracker.on_progress(progress("robot2", 1, tracker.map_id, half, node=half[-1], done=True))
+    assert tracker.reallocations_due(1) == ["robot1", "robot2"]
+    document = tracker.reallocate(["robot1", "robot2"], 2)
+    # One re-partition of the remainder, triggered by the first; it serves both this epoch.
+    assert document["quality"]["reallocation"]["trigger"] == "robot1" and tracker.reallocations == 1
+    assert tracker.reallocations_due(1) == []
+    tracker.set_allocation(document)
+    tracker.robots["robot1"].state = "lost"                  # it just got work: open nodes left
+    lost = tracker.reallocate_lost("robot1", 7)
+    assert lost["epoch"] == 7 and tracker.reallocations == 2
+    assert lost["quality"]["reallocation"]["of_epoch"] == 2
