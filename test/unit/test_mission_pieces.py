@@ -983,3 +983,28 @@ def test_robots_done_at_once_get_one_repartition_and_each_reallocation_is_counte
     lost = tracker.reallocate_lost("robot1", 7)
     assert lost["epoch"] == 7 and tracker.reallocations == 2
     assert lost["quality"]["reallocation"]["of_epoch"] == 2
+
+
+def test_entries_carried_without_sightings_take_reports_and_restore_with_no_conflicts():
+    empty = VictimRecord()
+    empty.carry_entries({})
+    assert empty.reports_received == 0 and empty.victims == []
+    record = VictimRecord(merge_radius=1.0)
+    record.carry_entries({"victims": [{"victim_id": 2, "robot": "robot1", "time_s": 1.0, "x": 0.0, "y": 0.0,
+                                       "reports": 1}]})
+    again = record.on_report(report("robot2", 1, 2, 0.5, 0.0, time_s=4.0), NAMES)    # its first sighting
+    assert not again.new and record.entry(2)["reports"] == 2 and len(record.sightings[2]) == 1
+    assert record.entry(2)["time_s"] == 4.0 and record.entry(2)["robot"] == "robot2"
+    restored = VictimRecord()
+    restored.restore({"victims": [{"victim_id": 5, "robot": "robot1", "time_s": 1.0, "x": 0.0, "y": 0.0,
+                                   "reports": 1}], "reports_received": 1})          # no sightings table
+    assert restored.entry(5)["conflicts"] == [] and restored.sightings == {}
+
+
+def test_the_consensus_names_the_finder_and_time_of_the_best_supported_sighting():
+    team = ["robot1", "robot2", "robot3"]
+    record = VictimRecord(merge_radius=1.0)
+    record.on_report(report("robot1", "a", 7, 0.0, 0.0, time_s=1.0), team)
+    record.on_report(report("robot2", "a", 7, 6.0, 4.0, time_s=5.0), team)
+    record.on_report(report("robot3", "a", 7, 6.2, 4.0, time_s=6.0), team)
+    assert (record.entry(7)["robot"], record.entry(7)["time_s"]) == ("robot2", 5.0)
