@@ -190,3 +190,11 @@ if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
     recorded[str(FEATURE_SET_VERSION)] = current_values()
     GOLDEN.write_text(json.dumps(recorded, indent=1) + "\n")
     print(f"recorded FEATURE_SET_VERSION {FEATURE_SET_VERSION} in {GOLDEN}")
+
+
+def test_a_lone_candidate_a_metre_away_is_the_farthest_and_a_leaf_by_explored_has_none_unexplored():
+    engine = ExplorationEngine(path_graph(2), starts=[0])
+    names = {name: i for i, name in enumerate(CANDIDATE_FEATURES)}
+    features, mask = candidate_features(engine, 0)
+    assert mask.sum() == 1 and features[0, names["dist_rel"]] == 1.0
+    assert features[0, names["unexplored_neighbour_frac"]] == 0.0        # node 1's one neighbour explored

@@ -493,3 +493,14 @@ def test_a_stalled_robots_goal_counts_as_given_up_by_it_so_it_is_not_handed_back
                                                     True, [], [])), now_s=41.0)
     assert np.flatnonzero(tracker.give_ups.stranded(tracker.labels, tracker.open)).size == 0
     assert ids[graph.index_of(r1[5])] == r1[5]
+
+
+def test_goal_timeout_bounds_and_each_drive_on_extends_the_deadline():
+    assert goal_timeout_s(0.0, 1.0, 3.0, 20.0) == 20.0                  # standing on the goal: the minimum
+    assert GoalWatch(slack=1.0, minimum_s=0.5).slack == 1.0
+    assert GoalWatch(slack=1.5, minimum_s=0.5).minimum_s == 0.5
+    watch = GoalWatch(slack=2.0, minimum_s=5.0)
+    watch.start(1, 10.0, 1.0, now_s=0.0)                # first timeout 20 s, detour limit 80 s
+    assert watch.progress(1.0, 0.0, (0.0, 0.0)) == pytest.approx(20.0)  # the first mark
+    assert watch.progress(1.0, 18.0, (1.0, 0.0)) == pytest.approx(23.0)
+    assert watch.progress(1.0, 22.0, (2.0, 0.0)) == pytest.approx(27.0)  # moved on from the new mark
