@@ -133,6 +133,12 @@ def score(name: str, jobs: int) -> dict:
         print(f"mutmut failed on {name} (exit {run.returncode}), {folder / 'mutmut.log'}:\n{tail}",
               file=sys.stderr)
         return None
+    return collect(name, round(time.monotonic() - started))
+
+
+def collect(name: str, seconds: int | None = None) -> dict:
+    """The verdicts of the last run in module ``name``'s scratch copy."""
+    folder = SCRATCH / name
     mutmut(folder, "export-cicd-stats")
     stats = json.loads((folder / "mutants" / "mutmut-cicd-stats.json").read_text())
     stats["survivors"] = survivors(folder)
@@ -140,7 +146,7 @@ def score(name: str, jobs: int) -> dict:
     stats["diffs"] = {mutant: [line for line in mutmut(folder, "show", mutant).stdout.splitlines()
                                if line[:1] in "+-" and line[:3] not in ("+++", "---")]
                       for mutant in stats["survivors"]}
-    stats["seconds"] = round(time.monotonic() - started)
+    stats["seconds"] = seconds
     return stats
 
 
@@ -149,8 +155,9 @@ def row(name: str, stats: dict) -> str:
     caught = stats["killed"] + stats["timeout"]
     total = stats["total"]
     percent = 100.0 * caught / total if total else 100.0
+    seconds = "" if stats["seconds"] is None else f"{stats['seconds']} s"
     return (f"| `{name}` | {caught} / {total} | {percent:.1f} % | {stats['survived']} | {stats['no_tests']} "
-            f"| {stats['seconds']} s |")
+            f"| {seconds} |")
 
 
 def table(results: dict) -> list[str]:
@@ -172,12 +179,14 @@ def main(argv=None) -> int:
                         help=f"modules to mutate (default: all of {', '.join(MODULES)})")
     parser.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
     parser.add_argument("--target", type=float, default=80.0, help="least percent caught per module")
+    parser.add_argument("--collect", action="store_true",
+                        help="read the modules' last runs from their scratch copies instead of running")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
     SCRATCH.mkdir(parents=True, exist_ok=True)
     failed, low = [], []
     for name in names:
-        stats = score(name, args.jobs)
+        stats = collect(name) if args.collect else score(name, args.jobs)
         if stats is None:
             failed.append(name)
             continue
