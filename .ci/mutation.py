@@ -3,19 +3,22 @@
 
     .venv/bin/python .ci/mutation.py                  # every module of MODULES
     .venv/bin/python .ci/mutation.py quality balance  # some of them
-    make mutation                                     # the same as the first line
+    .venv/bin/python .ci/mutation.py --jobs 2 ...     # two mutants at once
+    .venv/bin/python .ci/mutation.py --collect NAME   # the table again from NAME's last run
+    make mutation                                     # the first line (MODULES=... for some)
 
-Not part of ``make test`` or ``.ci/run``: a pass over every module takes an hour or more
+Not part of ``make test`` or ``.ci/run``: a pass over every module takes about 40 minutes
 on two cores. Each module runs mutmut (``mutmut run``) in a scratch copy of its own,
-``build/mutation/<module>/``: the two packages, ``test/pure_helpers.py`` and ``test/helpers.py``, the module's
-test files and a ``setup.cfg`` whose ``[mutmut]`` section mutates only that module and
-selects only those tests. The tests run without ``test/conftest.py`` (its fixtures are
-rclpy's; the pure tests need none of them) under a derandomized Hypothesis profile, so
-a mutant's verdict does not depend on the draw. The score table (killed / all mutants,
-and the surviving mutants' names) of every module scored so far (``build/mutation/<module>.json``)
-goes to stdout and to ``build/mutation/scores.md``;
-``mutmut show NAME`` in a module's scratch folder prints a survivor's diff. The exit
-status is 1 when a module scores under ``--target`` percent (default 80).
+``build/mutation/<module>/``: the two packages, ``test/pure_helpers.py``,
+``test/helpers.py``, ``test/data/``, the module's test files and a ``setup.cfg`` whose
+``[mutmut]`` section mutates only that module and selects only those tests. The tests
+run without ``test/conftest.py`` (its fixtures are rclpy's; the pure tests need none of
+them) under a derandomized Hypothesis profile, so a mutant's verdict does not depend on
+the draw. Each module's counts, survivors and their diffs go to
+``build/mutation/<module>.json``; the table of every module scored so far to stdout and
+``build/mutation/scores.md``. ``mutmut show NAME`` in a module's scratch folder prints a
+survivor's diff. The exit status is 1 when a module scores under ``--target`` percent
+(default 80) or mutmut fails.
 """
 
 from __future__ import annotations
