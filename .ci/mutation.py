@@ -52,7 +52,9 @@ MODULES = {
                              [*PIECES, "test_mission_logic.py", "test_unreachable.py"]),
     "quality": (f"{SA}/quality.py", ["test_allocation.py"]),
     "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
-    "allocation": (f"{SA}/allocation.py", ["test_allocation.py"]),
+    # The multilevel and time-balance paths of allocate are tested in their own files.
+    "allocation": (f"{SA}/allocation.py",
+                   ["test_allocation.py", "test_multilevel.py", "test_time_balance.py"]),
     "matching": (f"{SA}/matching.py", ["test_matching.py"]),
     "give_ups": (f"{SA}/give_ups.py", ["test_give_ups.py", *PIECES]),
     "goal_timeout": (f"{PPO}/goal_timeout.py", ["test_unreachable.py"]),
