@@ -42,7 +42,7 @@ test-unit test-node test-system: venv
 	$(PY) -m pytest -q $(PYTEST_PARALLEL) test/$(@:test-%=%)
 
 # Mutation score of the pure cores, one module at a time with its own unit tests (mutmut;
-# about an hour on 2 cores, so not part of make test or CI). MODULES=... picks some;
+# hours on 2 cores for all of them, so not part of make test or CI). MODULES=... picks some;
 # the table goes to stdout and build/mutation/scores.md (docs/TESTING.md).
 MODULES ?=
 mutation: venv

@@ -7,18 +7,18 @@
     .venv/bin/python .ci/mutation.py --collect NAME   # the table again from NAME's last run
     make mutation                                     # the first line (MODULES=... for some)
 
-Not part of ``make test`` or ``.ci/run``: a pass over every module takes about 40 minutes
-on two cores. Each module runs mutmut (``mutmut run``) in a scratch copy of its own,
-``build/mutation/<module>/``: the two packages, ``test/pure_helpers.py``,
-``test/helpers.py``, ``test/data/``, the module's test files and a ``setup.cfg`` whose
-``[mutmut]`` section mutates only that module and selects only those tests. The tests
-run without ``test/conftest.py`` (its fixtures are rclpy's; the pure tests need none of
-them) under a derandomized Hypothesis profile, so a mutant's verdict does not depend on
-the draw. Each module's counts, survivors and their diffs go to
-``build/mutation/<module>.json``; the table of every module scored so far to stdout and
-``build/mutation/scores.md``. ``mutmut show NAME`` in a module's scratch folder prints a
-survivor's diff. The exit status is 1 when a module scores under ``--target`` percent
-(default 80) or mutmut fails.
+Not part of ``make test`` or ``.ci/run``: the small modules take minutes each, balance
+and allocation well over an hour each on two cores. Each module runs mutmut (``mutmut
+run``) in a scratch copy of its own, ``build/mutation/<module>/``: the two packages,
+``test/pure_helpers.py``, ``test/helpers.py``, ``test/data/``, the module's test files
+and a ``setup.cfg`` whose ``[mutmut]`` section mutates only that module and selects only
+those tests. The tests run without ``test/conftest.py`` (its fixtures are rclpy's; the
+pure tests need none of them) under a derandomized Hypothesis profile, so a mutant's
+verdict does not depend on the draw. Each module's counts, survivors and their diffs go
+to ``build/mutation/<module>.json``; the table of every module scored so far to stdout
+and ``build/mutation/scores.md``. ``mutmut show NAME`` in a module's scratch folder
+prints a survivor's diff. The exit status is 1 when a module scores under ``--target``
+percent (default 80) or mutmut fails.
 """
 
 from __future__ import annotations
