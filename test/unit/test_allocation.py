@@ -200,6 +200,10 @@ def test_a_stray_piece_between_two_regions_joins_the_emptier_one():
     # With targets, "emptiest" is measured against them: region 0 far below its target.
     repaired = repair_connectivity(path.adjacency, labels, np.ones(10), 3, targets=np.array([20.0, 1.0, 3.0]))
     assert repaired.tolist() == [0, 0, 0, 0, 0, 0, 1, 2, 2, 2]
+    # "Emptiest" is by workload, not node count: five light nodes weigh less than one heavy.
+    weights = np.array([0.1] * 5 + [1.0, 5.0, 1.0, 1.0, 1.0])
+    repaired = repair_connectivity(path.adjacency, labels, weights, 3)
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 0, 1, 2, 2, 2]
 
 
 def test_the_cut_counts_only_edges_between_two_regions():
