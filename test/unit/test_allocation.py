@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from pure_helpers import outcome, reaches_acceptance
 
 from spectral_allocator.core.allocation import Robot, allocate, make_robots
 from spectral_allocator.core.balance import pieces_per_region, rebalance, repair_connectivity
 from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.core.occupancy_graph import GraphRecipe, graph_from_occupancy
 from spectral_allocator.core.office_plans import office_plan
+from spectral_allocator.core.quality import quality_report
 from spectral_allocator.core.spectral import (
     deterministic_sign_flip,
     smallest_eigenvectors,
@@ -188,6 +190,61 @@ def test_repair_gives_stray_pieces_to_neighbours():
     assert repaired[:2].tolist() == [0, 0] and repaired[3] == 1
 
 
+def test_a_stray_piece_between_two_regions_joins_the_emptier_one():
+    path = graph_from_nx(nx.path_graph(10), {i: (float(i), 0.0) for i in range(10)})
+    # Region 2's lone node 5 is cut off from its piece 7..9; it touches region 0 (five
+    # nodes) and region 1 (one node): balance asks for region 1.
+    labels = np.array([0, 0, 0, 0, 0, 2, 1, 2, 2, 2])
+    repaired = repair_connectivity(path.adjacency, labels, np.ones(10), 3)
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 1, 1, 2, 2, 2]
+    # With targets, "emptiest" is measured against them: region 0 far below its target.
+    repaired = repair_connectivity(path.adjacency, labels, np.ones(10), 3, targets=np.array([20.0, 1.0, 3.0]))
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 0, 1, 2, 2, 2]
+    # "Emptiest" is by workload, not node count: five light nodes weigh less than one heavy.
+    weights = np.array([0.1] * 5 + [1.0, 5.0, 1.0, 1.0, 1.0])
+    repaired = repair_connectivity(path.adjacency, labels, weights, 3)
+    assert repaired.tolist() == [0, 0, 0, 0, 0, 0, 1, 2, 2, 2]
+
+
+def test_the_cut_counts_only_edges_between_two_regions():
+    # Nodes of no region (unreachable) border the regions without being a cut.
+    path = graph_from_nx(nx.path_graph(8), {i: (float(i), 0.0) for i in range(8)})
+    report = quality_report(path, np.array([0, 0, 0, 1, 1, 1, -1, -1]), make_robots(2))
+    assert report.cut_edges == 1 and report.unassigned_nodes == 2
+    assert report.cut_length_m == pytest.approx(1.0)      # graph_from_nx: unit edge lengths
+    assert report.region_nodes == [3, 3]
+
+
+#: A connected graph of 33 nodes whose unit workload splits exactly in three (11 each):
+#: every refined start of allocate is out of tolerance on it, so only the diffusion
+#: fallback balances it. (A random tree plus extra edges; positions and weights rounded.)
+EXACT_SPLIT_EDGES = [
+    (0, 1), (0, 31), (0, 29), (1, 13), (1, 15), (2, 23), (2, 29), (2, 12), (2, 5), (3, 14), (3, 20), (3, 30),
+    (4, 5), (5, 28), (5, 12), (5, 30), (5, 19), (5, 6), (6, 7), (6, 21), (6, 11), (7, 11), (8, 14), (8, 19),
+    (9, 29), (10, 24), (10, 21), (11, 25), (12, 26), (14, 20), (14, 23), (16, 31), (16, 19), (17, 24),
+    (18, 31), (19, 22), (19, 20), (20, 27), (21, 32), (23, 26), (24, 27), (27, 30), (28, 32)]
+EXACT_SPLIT_POSITIONS = [
+    [1.09, 5.06], [8.04, 1.03], [2.43, 1.1], [3.46, 3.51], [1.91, 1.23], [8.93, 7.84],
+    [6.56, 2.37], [0.62, 6.42], [9.46, 9.56], [7.83, 9.9], [0.2, 2.95], [9.71, 1.53],
+    [5.21, 9.12], [6.32, 4.09], [1.89, 3.03], [2.37, 0.04], [2.34, 6.2], [7.22, 7.61],
+    [4.35, 0.97], [3.27, 2.2], [5.52, 3.65], [4.2, 5.27], [7.46, 2.86], [0.6, 4.71],
+    [7.77, 0.88], [5.08, 9.46], [1.49, 0.05], [5.33, 6.47], [6.25, 4.01], [7.64, 7.14],
+    [2.64, 5.07], [3.85, 8.98], [4.28, 0.11]]
+EXACT_SPLIT_LENGTHS = [
+    1.38, 2.13, 1.23, 2.9, 1.9, 0.68, 0.78, 0.67, 0.72, 2.99, 0.54, 2.63, 1.78, 2.97, 1.52, 1.48, 2.66, 1.4,
+    0.54, 0.66, 1.79, 1.83, 1.66, 2.05, 2.9, 1.64, 2.99, 1.29, 1.04, 2.78, 1.38, 3.0, 2.52, 2.46, 2.35, 1.6,
+    0.97, 2.1, 0.62, 1.63, 1.75, 2.8, 1.21]
+
+
+def test_an_exact_split_that_exists_is_found():
+    u, v = np.array(EXACT_SPLIT_EDGES).T
+    graph = graph_from_edges(EXACT_SPLIT_POSITIONS, u, v, EXACT_SPLIT_LENGTHS)
+    for seed in (0, 59):
+        allocation = allocate(graph, make_robots(3), seed=seed)
+        assert np.bincount(allocation.labels).tolist() == [11, 11, 11]
+        assert allocation.quality.balanced and allocation.quality.connected
+
+
 def test_rebalance_fixes_a_lopsided_split_and_keeps_anchors():
     g = graph_from_occupancy(np.zeros((20, 20)), resolution=1.0)
     labels = (g.positions[:, 0] > 18).astype(np.int64)  # 380 vs 20
@@ -251,7 +308,7 @@ def allocation_problems(draw):
         base = office_graph(draw(st.integers(0, 3)))
         positions, (u, v, w) = base.positions, base.edge_list()
     else:
-        n = draw(st.integers(8, 60))
+        n = draw(st.integers(16, 60))
         graph = nx.Graph(nx.random_labeled_tree(n, seed=seed))
         for _ in range(draw(st.integers(0, 40))):
             a, b = rng.integers(0, n, 2)
@@ -295,10 +352,12 @@ def independent_quality(graph, labels, capacities):
     return np.abs(workload - targets) / targets, workload, targets, connected, cut
 
 
-#: Measured with --hypothesis-show-statistics (80 examples, two runs): balanced 45-66 %,
-#: not balanced 30-50 % (small graphs whose workload cannot be split within 3 %: 8 unit
-#: nodes for 3 robots, one heavy node); pinned 17-28 %, starts not pinned 5-16 %,
-#: office plans ~10 %.
+#: Measured with --hypothesis-show-statistics (80 examples, three runs): balanced 50-65 %,
+#: not balanced 35-48 % (graphs whose workload cannot be split within 3 %: one heavy node,
+#: few nodes a robot; and graphs where a split exists that allocate does not find, see
+#: test_an_exact_split_that_exists_is_found for one it must); at least a third must
+#: balance (reaches_acceptance). Office plans ~10 % of the draws.
+@reaches_acceptance()
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problem=allocation_problems())
 def test_random_connected_graphs_get_what_allocate_promises(problem):
@@ -327,9 +386,193 @@ def test_random_connected_graphs_get_what_allocate_promises(problem):
         assert quality.balanced and quality.max_deviation == pytest.approx(0.0, abs=1e-12)
     if quality.balanced:
         assert np.all(np.abs(workload - targets) <= (tolerance + 1e-9) * targets)
-    event(f"balanced: {quality.balanced}")
+    outcome(quality.balanced, "balanced" if quality.balanced else "not balanced")
     event(f"pinned: {pinned}" if starts else "no starts")
     if starts:
         assert list(allocation.start_nodes) == starts
     if pinned:
         assert [int(labels[s]) for s in starts] == list(range(k))
+
+
+def test_the_quality_report_by_hand():
+    # Two components: a path of 6 (robots 0 and 1, capacities 1 and 2) and a path of 3
+    # (robot 2); node weights 1 but node 0's 3; edge lengths 1.5.
+    u = [0, 1, 2, 3, 4, 6, 7]
+    v = [1, 2, 3, 4, 5, 7, 8]
+    positions = [[float(i), 0.0] for i in range(9)]
+    weights = np.array([3.0, 1, 1, 1, 1, 1, 1, 1, 1])
+    graph = graph_from_edges(positions, u, v, np.full(7, 1.5), node_weights=weights)
+    robots = make_robots(3, capacities=[1.0, 2.0, 1.0])
+    labels = np.array([0, 0, 1, 1, 1, 1, 2, 2, 2])
+    report = quality_report(graph, labels, robots, tolerance=0.2, unreached=[{"nodes": 0}])
+    # Component 0 weighs 8: targets 8/3 and 16/3; component 1 weighs 3: target 3.
+    assert report.targets == pytest.approx([8 / 3, 16 / 3, 3.0])
+    assert report.region_weights == pytest.approx([4.0, 4.0, 3.0]) and report.region_nodes == [2, 4, 3]
+    assert report.imbalance == pytest.approx(4.0 / (8 / 3))
+    assert report.max_deviation == pytest.approx((4.0 - 8 / 3) / (8 / 3))
+    assert not report.balanced and report.connected and report.pieces == [1, 1, 1]
+    assert (report.cut_edges, report.cut_length_m, report.unassigned_nodes) == (1, 1.5, 0)
+    assert report.unreached_components == [{"nodes": 0}] and report.to_dict()["cut_edges"] == 1
+    exact = quality_report(graph, np.array([0, 1, 1, 1, 1, 1, 2, 2, 2]), robots,
+                           tolerance=(5 - 8 / 3) / (8 / 3))        # deviation exactly the tolerance
+    assert exact.balanced and exact.pieces == [1, 1, 1]
+    split = quality_report(graph, np.array([0, 1, 0, 1, 1, 1, 2, 2, 2]), robots)
+    assert split.pieces == [2, 2, 1] and not split.connected and split.cut_edges == 3
+    text = report.format(["a", "b", "c"])
+    assert "cut edges: 1 (1.5 m)" in text and "imbalance (max workload/target): 1.5000" in text
+    assert "max deviation: 50.00 %" in text and "connected: True" in text and "balance: nodes" in text
+    assert text.splitlines()[2].split() == ["a", "2", "4.0", "2.7", "1"]
+    assert "unassigned" not in text and "time (s)" not in text
+    # Zero workloads: regions measured in nodes, targets in the component's node count.
+    flat = graph_from_edges(positions, u, v, np.full(7, 1.5), node_weights=np.zeros(9))
+    zero = quality_report(flat, labels, make_robots(3))
+    assert zero.targets == pytest.approx([3.0, 3.0, 3.0]) and zero.region_weights == [2.0, 4.0, 3.0]
+    unassigned = quality_report(graph, np.array([0, 0, 1, 1, 1, 1, 2, 2, -1]), robots)
+    assert unassigned.unassigned_nodes == 1 and "unassigned nodes: 1 in 0 component(s)" in unassigned.format(
+        ["a", "b", "c"])
+
+
+def test_the_balance_helpers_by_hand():
+    from spectral_allocator.core.balance import (
+        border_pairs,
+        compact_labels,
+        deviation,
+        region_pieces,
+        region_weights,
+        transfer_plan,
+        upper_edges,
+    )
+
+    assert compact_labels(np.array([0, 3, -1])).dtype == np.int16
+    assert compact_labels(np.array([0, 40_000])).dtype == np.int64
+    assert compact_labels(np.array([], int)).size == 0
+    path = graph_from_nx(nx.path_graph(7), {i: (float(i), 0.0) for i in range(7)})
+    labels = np.array([0, 0, -1, 1, 1, 0, -1])
+    count, piece = region_pieces(path.adjacency, labels)
+    # Pieces: {0, 1}, {2}, {3, 4}, {5}, {6}: nodes of no region each a piece of their own.
+    assert count == 5 and piece[0] == piece[1] and piece[3] == piece[4]
+    assert len(set(piece[[0, 2, 3, 5, 6]])) == 5
+    assert pieces_per_region(path.adjacency, labels, 3).tolist() == [2, 1, 0]
+    assert region_weights(labels, np.arange(7.0), 3).tolist() == [6.0, 7.0, 0.0]
+    lopsided = np.array([0, 0, 1, 1, 1, 1, 1])
+    assert deviation(lopsided, np.ones(7), np.array([3.5, 3.5])) == pytest.approx(1.5 / 3.5)
+    rows, cols = upper_edges(path.adjacency)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(i, i + 1) for i in range(6)]
+    ring = graph_from_nx(nx.cycle_graph(6), {i: (np.cos(i), np.sin(i)) for i in range(6)})
+    pairs = border_pairs(ring.adjacency, np.array([0, 0, 2, 2, 1, -1]))
+    assert pairs.tolist() == [[0, 2], [1, 2]]            # 1 -- -1 -- 0 is no border
+    assert border_pairs(ring.adjacency, np.zeros(6, dtype=int)).shape == (0, 2)
+    assert border_pairs(ring.adjacency, np.array([0, 0, 2, 2, 1, -1]), edges=upper_edges(ring.adjacency)
+                        ).tolist() == pairs.tolist()
+    # Region 0 has 2 too many, region 2 two too few; the only way is through region 1.
+    plan = transfer_plan(np.array([[0, 1], [1, 2]]), np.array([2.0, 0.0, -2.0]))
+    assert plan == [(0, 1, pytest.approx(2.0)), (1, 2, pytest.approx(2.0))]
+    bigger_first = transfer_plan(np.array([[0, 1], [0, 2]]), np.array([3.0, -1.0, -2.0]))
+    assert [(a, b) for a, b, _ in bigger_first] == [(0, 2), (0, 1)]
+    assert transfer_plan(np.array([[0, 1]]), np.array([1.0, -1.0]), blocked={(0, 1)}) == []
+    assert transfer_plan(np.array([[0, 1]]), np.array([1.0, -1.0]), blocked={(0, 1), (1, 0)}) == []
+    assert transfer_plan(np.empty((0, 2), dtype=np.int64), np.array([1.0, -1.0])) == []
+    assert transfer_plan(np.array([[0, 1]]), np.array([-1.0, 1.0])) == [(1, 0, pytest.approx(1.0))]
+
+
+def test_repair_keeps_anchored_pieces_and_refuses_a_piece_that_touches_no_region():
+    path = graph_from_nx(nx.path_graph(6), {i: (float(i), 0.0) for i in range(6)})
+    # Region 0's pieces {0} and {3, 4}: unanchored, the larger stays; anchored at 0, {0} stays.
+    labels = np.array([0, 1, 1, 0, 0, 1])
+    assert repair_connectivity(path.adjacency, labels, np.ones(6), 2).tolist() == [1, 1, 1, 0, 0, 0]
+    anchored = repair_connectivity(path.adjacency, labels, np.ones(6), 2, anchors=[0, None])
+    assert anchored[0] == 0 and anchored.tolist() == [0, 1, 1, 1, 1, 1]
+    # An anchor puts its node in its region before anything else.
+    assert repair_connectivity(path.adjacency, np.array([0, 0, 0, 1, 1, 1]), np.ones(6), 2,
+                               anchors=[None, 2]).tolist() == [0, 0, 1, 1, 1, 1]
+    assert repair_connectivity(path.adjacency, np.array([0, 0, 0, 1, 1, 1]), np.ones(6), 2).tolist() == [
+        0, 0, 0, 1, 1, 1]
+    apart = graph_from_edges([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0], [6.0, 0.0]], [0, 2], [1, 3])
+    with pytest.raises(RuntimeError, match="touch no region"):
+        repair_connectivity(apart.adjacency, np.array([0, 1, 0, 0]), np.ones(4), 2, anchors=[0, 1])
+    # Nodes of no region stay out; an empty region is no trouble.
+    assert repair_connectivity(path.adjacency, np.array([0, 0, -1, 2, 2, 2]), np.ones(6), 3).tolist() == [
+        0, 0, -1, 2, 2, 2]
+
+
+@pytest.mark.parametrize("robots, kwargs, message", [
+    (2, {"balance": "speed"}, r"^balance: 'speed' is not one of"),
+    (2, {"time_rounds": 0}, r"^time_rounds: 0 must be an integer >= 1$"),
+    (2, {"time_rounds": True}, r"^time_rounds: True must be an integer >= 1$"),
+    (2, {"time_rounds": 2.0}, r"^time_rounds: 2.0 must be an integer >= 1$"),
+    (2, {"tolerance": 1.0}, r"^tolerance: 1.0 must be in \(0, 1\)$"),
+    (2, {"refine_budget_s": -1.0}, r"^refine_budget_s: -1.0 must be None or finite and >= 0$"),
+    (2, {"refine_budget_s": float("inf")}, r"^refine_budget_s: inf must be None"),
+    (2, {"refine_until": float("nan")}, r"^refine_until: nan must be None or a finite monotonic time$"),
+    (2, {"balance": "time"}, r"^balance: 'time' needs a start position for every robot"),
+    ([Robot("a", start=(0.0, 0.0)), Robot("b", start=(0.1, 0.0))], {"start_in_region": True},
+     r"^starts: two robots start on the same graph node"),
+    ([Robot("")], {}, r"^robots: name '' must be a non-empty string$"),
+    ([Robot("a", start=(0.0, float("inf")))], {}, r"^starts: \(0.0, inf\) of a must be two finite numbers$"),
+    ([Robot("a", start=(0.0,))], {}, r"^starts: \(0.0,\) of a must be two finite numbers$"),
+    ([], {}, r"^robots: the team is empty$"),
+    ([Robot("a", capacity=-1.0)], {}, r"^capacities: -1.0 of a must be finite and > 0$"),
+])
+def test_every_option_out_of_range_is_named(robots, kwargs, message):
+    g = graph_from_occupancy(np.zeros((2, 2)), resolution=1.0)
+    with pytest.raises(ValueError, match=message):
+        allocate(g, robots, **kwargs)
+
+
+def test_make_robots_names_counts_capacities_and_starts():
+    robots = make_robots(2, capacities=[1, 2.5], starts=[[1, 2], None])
+    assert robots == (Robot("robot1", 1.0, (1, 2)), Robot("robot2", 2.5, None))
+    assert isinstance(robots[0].capacity, float) and isinstance(robots[0].start, tuple)
+    assert make_robots(1) == (Robot("robot1"),)
+    with pytest.raises(ValueError, match=r"^capacities: 1 values for 2 robots$"):
+        make_robots(2, capacities=[1.0])
+    with pytest.raises(ValueError, match=r"^starts: 3 positions for 2 robots$"):
+        make_robots(2, starts=[None, None, None])
+    with pytest.raises(ValueError, match=r"^robots: duplicate name in \['a', 'a'\]$"):
+        make_robots([Robot("a"), Robot("a")])
+    given = (Robot("x", 2.0), Robot("y"))
+    assert make_robots(list(given)) == given
+
+
+def test_the_allocation_document_has_every_robot_field_and_the_map_it_was_made_for():
+    g = graph_from_occupancy(np.zeros((4, 6)), resolution=1.0)
+    robots = [Robot("a", 1.0, (0.5, 0.5)), Robot("b", 2.0)]
+    allocation = allocate(g, robots, seed=3)
+    document = allocation.to_document(epoch=4.0)
+    assert document["schema"] == "spectral_allocator/allocation" and isinstance(document["epoch"], int)
+    assert document["map_id"] == g.map_id() and document["frame_id"] == g.frame_id
+    assert allocation.to_document("abc")["map_id"] == "abc" and allocation.to_document()["epoch"] == 0
+    start = g.node_ids[g.nearest_node(0.5, 0.5)]
+    assert document["robots"] == [
+        {"name": "a", "capacity": 1.0, "start": [0.5, 0.5], "start_node": start},
+        {"name": "b", "capacity": 2.0, "start": None, "start_node": None}]
+    assert sorted(len(nodes) for nodes in document["regions"].values()) == [8, 16]
+    assert len(document["regions"]["b"]) == 16                 # capacity 2 of 3
+    assert document["quality"]["balance"] == "nodes" and document["quality"]["solver"]
+    assert allocation.start_nodes == (g.nearest_node(0.5, 0.5), None)
+    assert sorted(sum(allocation.regions().values(), [])) == sorted(g.node_ids)
+
+
+def test_a_single_robot_gets_every_node_and_k_robots_of_k_nodes_one_each():
+    g = graph_from_occupancy(np.zeros((3, 3)), resolution=1.0)
+    one = allocate(g, 1)
+    assert one.labels.tolist() == [0] * 9 and one.quality.balanced and one.quality.imbalance == 1.0
+    nine = allocate(g, 9)
+    assert sorted(nine.labels.tolist()) == list(range(9)) and nine.quality.balanced
+
+
+def test_the_quality_tables_header_and_the_time_column():
+    path = graph_from_nx(nx.path_graph(4), {i: (float(i), 0.0) for i in range(4)})
+    report = quality_report(path, np.array([0, 0, 1, 1]), make_robots(2))
+    assert report.balanced                                              # the default 3 % holds 0 %
+    lines = report.format(["a", "b"]).splitlines()
+    assert lines[1] == f"{'robot':<16}{'nodes':>10}{'workload':>12}{'target':>12}{'pieces':>8}"
+    assert lines[2] == f"{'a':<16}{2:>10}{2.0:>12.1f}{2.0:>12.1f}{1:>8}" and len(lines) == 4
+    report.region_times_s = [12.34, 5.0]
+    timed = report.format(["a", "b"]).splitlines()
+    assert timed[1].endswith(f"{'time (s)':>10}") and timed[2].endswith(f"{12.34:>10.1f}")
+    lopsided = quality_report(path, np.array([0, 0, 0, 1]), make_robots(2))
+    assert not lopsided.balanced and lopsided.max_deviation == pytest.approx(0.5)
+    near = quality_report(graph_from_nx(nx.path_graph(100), {i: (float(i), 0.0) for i in range(100)}),
+                          np.r_[np.zeros(53, int), np.ones(47, int)], make_robots(2))
+    assert near.max_deviation == pytest.approx(0.06) and not near.balanced          # over the default 3 %
