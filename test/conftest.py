@@ -199,6 +199,21 @@ def small_map(tmp_path):
 
 
 @pytest.fixture
+def launches():
+    """The test's launched missions (``helpers.LaunchedMission`` with an ``out`` folder),
+    stopped at the end; their output and report printed (pytest shows them for a test
+    that failed)."""
+    started = []
+    yield started
+    for launch in started:
+        launch.stop()
+        launch._reader.join(timeout=10)
+        print(launch.output())
+        report = launch.out / "report.json"
+        print(report.read_text() if report.exists() else "no report.json")
+
+
+@pytest.fixture
 def office_yaml(tmp_path):
     """A generated office map file as users bring them: two corridors, 0.05 m cells, doors
     0.9-1.2 m wide at random offsets, furniture."""

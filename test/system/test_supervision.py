@@ -15,7 +15,6 @@ import re
 import signal
 import sys
 
-import pytest
 from helpers import LaunchedMission
 
 VICTIMS = 4
@@ -76,20 +75,6 @@ class Launch(LaunchedMission):
             except OSError:
                 pass
         assert not alive, f"node processes left running: {alive}"
-
-
-@pytest.fixture
-def launches():
-    """The test's launches, stopped at the end; their output and report printed (pytest
-    shows them for a test that failed)."""
-    started = []
-    yield started
-    for launch in started:
-        launch.stop()
-        launch._reader.join(timeout=10)
-        print(launch.output())
-        report = launch.out / "report.json"
-        print(report.read_text() if report.exists() else "no report.json")
 
 
 def assert_every_true_victim_recorded(report):

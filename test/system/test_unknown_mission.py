@@ -59,19 +59,6 @@ class UnknownLaunch(LaunchedMission):
         return self.wait_exit(), json.loads((self.out / "report.json").read_text())
 
 
-@pytest.fixture
-def launches():
-    """The test's launches, stopped at the end, their output and report printed."""
-    started = []
-    yield started
-    for launch in started:
-        launch.stop()
-        launch._reader.join(timeout=10)
-        print(launch.output())
-        report = launch.out / "report.json"
-        print(report.read_text() if report.exists() else "no report.json")
-
-
 def assert_searched(report, launch):
     assert report["success"] is True, report["reason"]
     figures = report["unknown_map"]

@@ -7,7 +7,6 @@ import signal
 from types import SimpleNamespace
 
 import pytest
-from helpers import small_floor
 
 import ppo_explorer.launch.monitor as monitor
 from ppo_explorer.launch.mission_plan import build_commands, plan_mission
@@ -15,13 +14,6 @@ from ppo_explorer.launch.monitor import CompletionCheck, UnknownMapCompletion, c
 from ppo_explorer.launch.report import make_report, summary_table, unknown_map_figures
 from ppo_explorer.launch.runner import Drills
 from ppo_explorer.mission import parse_args
-from spectral_allocator.core.map_file import OccupancyMap, save_map_file
-
-
-@pytest.fixture
-def small_map(tmp_path):
-    return save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
-                         tmp_path / "small.yaml")
 
 
 def args_of(tmp_path, small_map, *extra):
