@@ -246,8 +246,7 @@ class SpectralFrontier(Coordinated):
         reachable = engine.targets() & np.isfinite(dist)
         if not reachable.any():
             return None
-        if self.labels is None or engine.time_s - self._drawn_t >= self.period_s:
-            self.partition(engine)
+        self.refresh(engine)
         region = self.region(engine, robot)
         if not (reachable & region).any() and self._drawn_map != engine.team.version \
                 and engine.time_s - self._drawn_t >= self.min_gap_s:
@@ -259,6 +258,11 @@ class SpectralFrontier(Coordinated):
                                    self.reach(engine))
         return best_by_utility(engine, robot, reachable, dist, self.beta, self.reach(engine),
                                np.where(region, 0.0, self.outside_penalty))
+
+    def refresh(self, engine) -> None:
+        """Draw the regions if there are none yet or ``period_s`` has passed since the last."""
+        if self.labels is None or engine.time_s - self._drawn_t >= self.period_s:
+            self.partition(engine)
 
     def region(self, engine, robot: int) -> np.ndarray:
         """Robot ``robot``'s region; nodes known since the last partition join the

@@ -38,6 +38,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,13 @@ from ppo_explorer.core.features import (
     GLOBAL_FEATURES,
     NUM_CANDIDATE_FEATURES,
     NUM_GLOBAL_FEATURES,
+)
+from ppo_explorer.core.frontier_features import (
+    FRONTIER_CANDIDATE_FEATURES,
+    FRONTIER_CANDIDATE_K,
+    FRONTIER_FEATURE_SET,
+    FRONTIER_FEATURE_SET_VERSION,
+    FRONTIER_GLOBAL_FEATURES,
 )
 from spectral_allocator.core.files import sha256_of_file
 
@@ -72,12 +80,42 @@ MASK_LOGIT = -1e9
 MAX_EXPORT_K = 4096
 
 ACTION_SPACE = "index into the K nearest unexplored allowed candidates"
+FRONTIER_ACTION_SPACE = "index into the K nearest frontier nodes nobody stood on, by path"
 NORMALISATION = (
     "none inside the policy: features are already normalised by the engine "
     f"(FEATURE_SET_VERSION {FEATURE_SET_VERSION}, see ppo_explorer.core.features)"
 )
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+@dataclass(frozen=True)
+class FeatureSet:
+    """The observations a policy is trained on: a name, a version, the feature names.
+
+    ``how_to_train``: the command that trains a policy for it (named when a file of
+    another set is refused).
+    """
+
+    name: str
+    version: int
+    candidate: tuple[str, ...]
+    global_: tuple[str, ...]
+    default_k: int
+    how_to_train: str
+
+    @property
+    def sizes(self) -> tuple[int, int]:
+        return len(self.candidate), len(self.global_)
+
+
+#: The known-map features (:mod:`ppo_explorer.core.features`).
+KNOWN_MAP_FEATURES = FeatureSet("known_map", FEATURE_SET_VERSION, CANDIDATE_FEATURES, GLOBAL_FEATURES,
+                                DEFAULT_CANDIDATE_K, "python -m ppo_explorer.train")
+#: The frontier features of unknown buildings (:mod:`ppo_explorer.core.frontier_features`).
+FRONTIER_FEATURES = FeatureSet(FRONTIER_FEATURE_SET, FRONTIER_FEATURE_SET_VERSION, FRONTIER_CANDIDATE_FEATURES,
+                               FRONTIER_GLOBAL_FEATURES, FRONTIER_CANDIDATE_K,
+                               "python -m ppo_explorer.train_frontier")
 
 
 class PolicyError(ValueError):
@@ -322,7 +360,8 @@ class InferencePolicy(nn.Module):
         return torch.argmax(logits[0], dim=0)
 
 
-def policy_metadata(policy: ExplorerPolicy, metadata: dict[str, Any] | None = None) -> dict[str, Any]:
+def policy_metadata(policy: ExplorerPolicy, metadata: dict[str, Any] | None = None,
+                    feature_set: FeatureSet = KNOWN_MAP_FEATURES) -> dict[str, Any]:
     """Metadata stored with an exported policy.
 
     Parameters
@@ -332,6 +371,8 @@ def policy_metadata(policy: ExplorerPolicy, metadata: dict[str, Any] | None = No
     metadata : dict, optional
         Caller fields (training command, commit, ...), JSON-serialisable. They may not
         override the format fields.
+    feature_set : FeatureSet
+        The observations it was trained on (default the known-map set).
 
     Returns
     -------
@@ -340,13 +381,14 @@ def policy_metadata(policy: ExplorerPolicy, metadata: dict[str, Any] | None = No
     base = {
         "format": POLICY_FORMAT,
         "format_version": POLICY_FORMAT_VERSION,
-        "feature_set_version": FEATURE_SET_VERSION,
-        "candidate_features": list(CANDIDATE_FEATURES),
-        "global_features": list(GLOBAL_FEATURES),
-        "num_candidate_features": NUM_CANDIDATE_FEATURES,
-        "num_global_features": NUM_GLOBAL_FEATURES,
-        "default_candidate_k": DEFAULT_CANDIDATE_K,
-        "action_space": ACTION_SPACE,
+        "feature_set": feature_set.name,
+        "feature_set_version": feature_set.version,
+        "candidate_features": list(feature_set.candidate),
+        "global_features": list(feature_set.global_),
+        "num_candidate_features": feature_set.sizes[0],
+        "num_global_features": feature_set.sizes[1],
+        "default_candidate_k": feature_set.default_k,
+        "action_space": ACTION_SPACE if feature_set is KNOWN_MAP_FEATURES else FRONTIER_ACTION_SPACE,
         "normalisation": NORMALISATION,
         "hidden_size": policy.hidden_size,
         "activation": policy.activation,
@@ -357,16 +399,17 @@ def policy_metadata(policy: ExplorerPolicy, metadata: dict[str, Any] | None = No
     if clash:
         raise ValueError(f"metadata may not override {clash}")
     sizes = (policy.num_candidate_features, policy.num_global_features)
-    if sizes != (NUM_CANDIDATE_FEATURES, NUM_GLOBAL_FEATURES):
+    if sizes != feature_set.sizes:
         raise ValueError(
-            f"policy has {policy.num_candidate_features}/{policy.num_global_features} features, the engine "
-            f"{NUM_CANDIDATE_FEATURES}/{NUM_GLOBAL_FEATURES}"
+            f"policy has {policy.num_candidate_features}/{policy.num_global_features} features, the "
+            f"{feature_set.name} feature set {feature_set.sizes[0]}/{feature_set.sizes[1]}"
         )
     return {**base, **extra}
 
 
 def export_policy(
-    policy: ExplorerPolicy, path: str | os.PathLike, *, metadata: dict[str, Any] | None = None
+    policy: ExplorerPolicy, path: str | os.PathLike, *, metadata: dict[str, Any] | None = None,
+    feature_set: FeatureSet = KNOWN_MAP_FEATURES,
 ) -> Path:
     """Save ``torch.jit.script(InferencePolicy(policy))`` with its metadata.
 
@@ -378,6 +421,8 @@ def export_policy(
         Output file, conventionally ``.pt``.
     metadata : dict, optional
         Extra JSON-serialisable fields (training command, commit, ...).
+    feature_set : FeatureSet
+        The observations it was trained on.
 
     Returns
     -------
@@ -385,10 +430,16 @@ def export_policy(
         ``path``.
     """
     path = Path(path)
-    meta = json.dumps(policy_metadata(policy, metadata), sort_keys=True)
+    meta = json.dumps(policy_metadata(policy, metadata, feature_set), sort_keys=True)
     scripted = torch.jit.script(InferencePolicy(policy).eval())
     torch.jit.save(scripted, str(path), _extra_files={METADATA_FILE: meta})
     return path
+
+
+def export_frontier_policy(policy: ExplorerPolicy, path: str | os.PathLike, *,
+                           metadata: dict[str, Any] | None = None) -> Path:
+    """:func:`export_policy` of a policy trained on the frontier features."""
+    return export_policy(policy, path, metadata=metadata, feature_set=FRONTIER_FEATURES)
 
 
 def export_policy_program(
@@ -445,11 +496,13 @@ class LoadedPolicy:
         The TorchScript module or the ``torch.export`` program's module.
     """
 
-    def __init__(self, path: Path, metadata: dict[str, Any], sha256: str, module: Any) -> None:
+    def __init__(self, path: Path, metadata: dict[str, Any], sha256: str, module: Any,
+                 feature_set: FeatureSet = None) -> None:
         self.path = path
         self.metadata = metadata
         self.sha256 = sha256
         self.module = module
+        self.feature_set = KNOWN_MAP_FEATURES if feature_set is None else feature_set
 
     def __repr__(self) -> str:
         return f"LoadedPolicy({str(self.path)!r}, sha256={self.sha256[:12]}...)"
@@ -478,18 +531,20 @@ class LoadedPolicy:
         mask_t = torch.from_numpy(np.ascontiguousarray(mask, dtype=bool))
         glob_t = torch.from_numpy(np.ascontiguousarray(glob, dtype=np.float32))
         k = cand_t.shape[0] if cand_t.ndim else -1
-        if cand_t.ndim != 2 or cand_t.shape[1] != NUM_CANDIDATE_FEATURES or mask_t.shape != (k,):
-            raise ValueError(f"expected cand (K, {NUM_CANDIDATE_FEATURES}) and mask (K,), got "
+        f, g = self.feature_set.sizes
+        if cand_t.ndim != 2 or cand_t.shape[1] != f or mask_t.shape != (k,):
+            raise ValueError(f"expected cand (K, {f}) and mask (K,), got "
                              f"{tuple(cand_t.shape)} and {tuple(mask_t.shape)}")
-        if glob_t.shape != (NUM_GLOBAL_FEATURES,):
-            raise ValueError(f"expected glob ({NUM_GLOBAL_FEATURES},), got {tuple(glob_t.shape)}")
+        if glob_t.shape != (g,):
+            raise ValueError(f"expected glob ({g},), got {tuple(glob_t.shape)}")
         if not bool(mask_t.any()):
             raise ValueError("no valid candidate to choose from")
         with torch.inference_mode():
             return int(self.module(cand_t, mask_t, glob_t))
 
 
-def load_policy(path: str | os.PathLike, *, expected_sha256: str | None = None) -> LoadedPolicy:
+def load_policy(path: str | os.PathLike, *, expected_sha256: str | None = None,
+                feature_set: FeatureSet = KNOWN_MAP_FEATURES) -> LoadedPolicy:
     """Load an exported policy and check that it fits this package's engine.
 
     Parameters
@@ -499,6 +554,9 @@ def load_policy(path: str | os.PathLike, *, expected_sha256: str | None = None) 
         :func:`export_policy_program`) file.
     expected_sha256 : str, optional
         Hex SHA-256 the file must have (pins a reviewed policy).
+    feature_set : FeatureSet
+        The observations the caller will give it (default the known-map set); a file
+        trained on another set is refused with the command that trains one for it.
 
     Returns
     -------
@@ -548,12 +606,12 @@ def load_policy(path: str | os.PathLike, *, expected_sha256: str | None = None) 
         raise PolicyError(f"{path}: unreadable {METADATA_FILE} ({exc})") from exc
     if not isinstance(metadata, dict):
         raise PolicyError(f"{path}: {METADATA_FILE} is not a JSON object")
-    _check_metadata(path, metadata)
-    _check_signature(path, module)
-    return LoadedPolicy(path, metadata, sha, module)
+    _check_metadata(path, metadata, feature_set)
+    _check_signature(path, module, feature_set)
+    return LoadedPolicy(path, metadata, sha, module, feature_set)
 
 
-def _check_metadata(path: Path, metadata: dict[str, Any]) -> None:
+def _check_metadata(path: Path, metadata: dict[str, Any], feature_set: FeatureSet) -> None:
     def expect(key: str, want: Any) -> None:
         got = metadata.get(key, "<missing>")
         if got != want:
@@ -561,24 +619,31 @@ def _check_metadata(path: Path, metadata: dict[str, Any]) -> None:
 
     expect("format", POLICY_FORMAT)
     expect("format_version", POLICY_FORMAT_VERSION)
-    expect("feature_set_version", FEATURE_SET_VERSION)
-    expect("candidate_features", list(CANDIDATE_FEATURES))
-    expect("global_features", list(GLOBAL_FEATURES))
+    # Files exported before feature sets had names are known-map policies.
+    trained_on = metadata.get("feature_set", KNOWN_MAP_FEATURES.name)
+    if trained_on != feature_set.name or metadata.get("feature_set_version") != feature_set.version:
+        raise PolicyError(
+            f"{path}: trained on the {trained_on!r} feature set, version "
+            f"{metadata.get('feature_set_version', '<missing>')!r}; this mode needs the {feature_set.name!r} "
+            f"feature set, version {feature_set.version} (train one with {feature_set.how_to_train})")
+    expect("candidate_features", list(feature_set.candidate))
+    expect("global_features", list(feature_set.global_))
 
 
-def _check_signature(path: Path, module: Any) -> None:
+def _check_signature(path: Path, module: Any, feature_set: FeatureSet) -> None:
     # One forward on zeros of the right shapes catches a file whose forward takes other
     # arguments or returns something other than an index; K=3 with only the second
     # candidate valid also catches a module that ignores the mask.
-    cand = torch.zeros(3, NUM_CANDIDATE_FEATURES)
+    f, g = feature_set.sizes
+    cand = torch.zeros(3, f)
     mask = torch.tensor([False, True, False])
-    glob = torch.zeros(NUM_GLOBAL_FEATURES)
+    glob = torch.zeros(g)
     try:
         with torch.inference_mode():
             out = module(cand, mask, glob)
     except Exception as exc:
         raise PolicyError(
-            f"{path}: forward(cand (K, {NUM_CANDIDATE_FEATURES}), mask (K,), glob ({NUM_GLOBAL_FEATURES},)) "
+            f"{path}: forward(cand (K, {f}), mask (K,), glob ({g},)) "
             f"failed ({type(exc).__name__}: {exc})"
         ) from exc
     if not isinstance(out, Tensor) or out.ndim != 0 or out.dtype != torch.int64:

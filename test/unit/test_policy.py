@@ -213,7 +213,8 @@ def test_loader_refuses_missing_random_and_metadata_less_files(tmp_path):
     [
         ("format", "someone/else", "format is 'someone/else'"),
         ("format_version", 2, "format_version is 2"),
-        ("feature_set_version", FEATURE_SET_VERSION + 1, f"feature_set_version is {FEATURE_SET_VERSION + 1}"),
+        ("feature_set_version", FEATURE_SET_VERSION + 1,
+         f"trained on the 'known_map' feature set, version {FEATURE_SET_VERSION + 1}; this mode needs"),
         ("candidate_features", ["dist_rel"] * F, "candidate_features is"),
         ("global_features", None, "global_features is None"),
     ],
