@@ -24,6 +24,7 @@ import numpy as np
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M, RangeSensor
 from spectral_allocator.core.frontiers import nearest_node_table, node_cells
 from spectral_allocator.core.occupancy_graph import DEFAULT_ROBOT_RADIUS, GraphRecipe, OccupancyThresholds
+from spectral_allocator.core.victim_prior import UNIFORM, VictimPrior, room_cells
 
 #: Graph cell side (m) of an unknown building: fixed, never chosen from a growing map.
 DEFAULT_CELL_SIZE_M = 1.0
@@ -82,6 +83,7 @@ class UnknownWorld:
         self.node_rows, self.node_cols = node_cells(self.graph)
         self.nearest_node = nearest_node_table(self.graph)
         self._views: dict[int, np.ndarray] = {}
+        self._room_masks: dict = {}
 
     @property
     def num_nodes(self) -> int:
@@ -136,13 +138,33 @@ class UnknownWorld:
         at = np.minimum(np.searchsorted(view, flat), view.size - 1)
         return inside & near & (view[at] == flat)
 
-    def place_victims(self, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """``count`` victims (rows, cols) on distinct reachable free cells, drawn from ``seed``."""
-        if not (isinstance(count, (int, np.integer)) and count >= 0):
-            raise ValueError(f"count: {count!r} must be an integer >= 0")
-        cells = np.flatnonzero(self.reachable.ravel())
-        picked = np.random.default_rng(seed).choice(cells, size=min(int(count), cells.size), replace=False)
-        return np.divmod(np.sort(picked), self.grid.shape[1])
+    def room_mask(self, room_boxes=None) -> np.ndarray:
+        """The reachable cells that are room-like
+        (:func:`~spectral_allocator.core.victim_prior.room_cells` on the true grid:
+        exact with ``room_boxes``, (x0, y0, x1, y1) m in the map frame, else the shape
+        rule), computed once per ``room_boxes`` and kept (read-only)."""
+        key = None if room_boxes is None else tuple(tuple(float(v) for v in box) for box in room_boxes)
+        mask = self._room_masks.get(key)
+        if mask is None:
+            mask = self.reachable & room_cells(self.grid, self.resolution, thresholds=self.thresholds,
+                                               room_boxes=key, origin=self.origin)
+            mask.setflags(write=False)
+            self._room_masks[key] = mask
+        return mask
+
+    def place_victims(self, count: int, seed: int, prior: VictimPrior | None = None,
+                      room_mask=None) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` victims (rows, cols) on distinct reachable free cells, drawn from ``seed``.
+
+        Without ``prior`` (or with a uniform one) every reachable cell is alike; with a
+        room prior a room cell (``room_mask``, default :meth:`room_mask` by the shape
+        rule) is ``prior.room_weight`` times as likely as another
+        (:meth:`VictimPrior.draw <spectral_allocator.core.victim_prior.VictimPrior.draw>`).
+        """
+        prior = UNIFORM if prior is None else prior
+        if room_mask is None:
+            room_mask = np.zeros_like(self.reachable) if prior.uniform else self.room_mask()
+        return prior.draw(self.reachable, room_mask, count, seed)
 
     def start_nodes(self, k: int, seed: int, near_xy=None) -> np.ndarray:
         """Start nodes of a team of ``k`` arriving together: the ``k`` nodes nearest to
