@@ -26,6 +26,10 @@
     victim_positions: []
     # seed of the victims and of the default starts; range 0 .. 2147483647 (no upper limit)
     seed: 0
+    # where hidden victims are likely: 'uniform' (every reachable node alike) or 'rooms' (a node in a room-like place, by the shape of the map, victim_room_weight times as likely as one in a corridor)
+    victim_prior: "uniform"
+    # victim_prior 'rooms': how many times as likely a victim is at a room node as at a corridor node; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    victim_room_weight: 5.0
     # victim detection radius around an explored node (m; not with unknown_map: victims are seen by the range sensor); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     sensor_radius: 1.0
     # a building nobody has mapped: /map is the team map the robots' range sensors fill (the true map is never published), a victim is seen within sensor_range in line of sight, robots drive through observed space, /world_truth's coverage is the observed share of the reachable free area

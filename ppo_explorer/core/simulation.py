@@ -49,12 +49,17 @@ from ppo_explorer.core.driven_engine import DrivenEngine
 from spectral_allocator.core.graph import MapGraph
 
 
-def hide_victims(graph: MapGraph, count: int, seed: int, *, exclude=(), forbid=()) -> np.ndarray:
+def hide_victims(graph: MapGraph, count: int, seed: int, *, exclude=(), forbid=(),
+                 weights=None) -> np.ndarray:
     """Positions (m, shape (count, 2)) of ``count`` victims on distinct random nodes.
 
     Nodes in ``exclude`` (e.g. the start nodes) are not used while others remain, so
     that no victim is found at t = 0; nodes in ``forbid`` (those no robot can reach)
-    are never used, so that every victim can be found. Same seed, same victims.
+    are never used, so that every victim can be found. ``weights`` (one per node,
+    finite, >= 0; e.g. :meth:`VictimPrior.cell_weights
+    <spectral_allocator.core.victim_prior.VictimPrior.cell_weights>` of the nodes' room
+    flags) makes a node that many times as likely as one of weight 1; None: every node
+    alike. Same seed, same victims.
     """
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
         raise ValueError(f"victims: {count!r} must be an integer >= 0")
@@ -66,8 +71,23 @@ def hide_victims(graph: MapGraph, count: int, seed: int, *, exclude=(), forbid=(
     if pool.size < count:
         pool = allowed
     rng = np.random.default_rng(seed)
-    nodes = np.sort(rng.choice(pool, size=count, replace=False))
+    odds = None if weights is None else _node_odds(weights, graph, pool, count)
+    nodes = np.sort(rng.choice(pool, size=count, replace=False, p=odds))
     return graph.positions[nodes].astype(np.float64)
+
+
+def _node_odds(weights, graph: MapGraph, pool: np.ndarray, count: int) -> np.ndarray:
+    """``weights`` of the ``pool`` nodes, summing to 1; ValueError naming ``weights``
+    when they are not one finite number >= 0 per node, or fewer than ``count`` of the
+    pool's are > 0."""
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (graph.num_nodes,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        raise ValueError(f"weights: shape {weights.shape} must be one finite number >= 0 per node "
+                         f"({graph.num_nodes})")
+    odds = weights[pool]
+    if np.count_nonzero(odds) < count:
+        raise ValueError(f"weights: {np.count_nonzero(odds)} nodes of weight > 0 to hide {count} victims on")
+    return odds / odds.sum()
 
 
 def open_components(graph: MapGraph, blocked=()) -> np.ndarray:

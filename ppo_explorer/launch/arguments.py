@@ -14,6 +14,7 @@ import math
 from ppo_explorer.launch.monitor import SETTLE_S
 from ppo_explorer.launch.supervision import DEFAULT_RESPAWN_DELAY_S, DEFAULT_RESPAWN_LIMIT
 from spectral_allocator.core.graph_arguments import add_graph_arguments
+from spectral_allocator.core.victim_prior import DEFAULT_ROOM_WEIGHT, PRIOR_NAMES
 
 #: Defaults of ``make demo``: measured to finish in well under 2 minutes on 2 cores.
 DEFAULT_ROBOTS = 4
@@ -45,6 +46,13 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
                                                   "'floor_plan:W:H:SEED' = generated)")
     parser.add_argument("--victims", type=int, default=DEFAULT_VICTIMS, help="hidden victims")
     parser.add_argument("--seed", type=int, default=0, help="seed of starts, victims and allocation")
+    parser.add_argument("--victim-prior", choices=PRIOR_NAMES, default="uniform",
+                        help="where the world hides victims: uniform over the reachable nodes, or "
+                             "rooms (a room node --victim-room-weight times as likely as a corridor "
+                             "node; the world's victim_prior)")
+    parser.add_argument("--victim-room-weight", type=float, default=DEFAULT_ROOM_WEIGHT, metavar="W",
+                        help="--victim-prior rooms: how many times as likely a victim is at a room "
+                             "node as at a corridor node (> 0)")
     parser.add_argument("--out", default="out/mission", help="output directory")
     parser.add_argument("--policy", default=None,
                         help="agents' policy file, or 'greedy' (nearest unexplored node) or "
@@ -178,6 +186,8 @@ def check_mission_arguments(parser: argparse.ArgumentParser, args: argparse.Name
         parser.error(f"--speeds: {args.speeds} must be {args.robots} numbers > 0")
     if args.victims < 0:
         parser.error(f"--victims: {args.victims} must be >= 0")
+    if not (math.isfinite(args.victim_room_weight) and args.victim_room_weight > 0):
+        parser.error(f"--victim-room-weight: {args.victim_room_weight} must be a number > 0")
     if not (math.isfinite(args.settle) and args.settle > 0):
         parser.error(f"--settle: {args.settle} must be a number of seconds > 0")
     kills = []

@@ -62,7 +62,9 @@ from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
 from ppo_explorer.nodes.world_sensing import SensorOutputs
+from spectral_allocator.core.frontiers import node_cells
 from spectral_allocator.core.map_sources import load_occupancy_map
+from spectral_allocator.core.victim_prior import DEFAULT_ROOM_WEIGHT, PRIOR_NAMES, VictimPrior, room_cells
 from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     occupancy_msg_from_grid,
@@ -98,6 +100,11 @@ PARAMETERS = (
     ("victim_positions", Parameter.Type.DOUBLE_ARRAY, "flattened x, y victim positions (m); "
                                                       "[] = hide victims at random nodes (seeded)"),
     ("seed", 0, "seed of the victims and of the default starts"),
+    ("victim_prior", "uniform", "where hidden victims are likely: 'uniform' (every reachable node "
+                                "alike) or 'rooms' (a node in a room-like place, by the shape of "
+                                "the map, victim_room_weight times as likely as one in a corridor)"),
+    ("victim_room_weight", DEFAULT_ROOM_WEIGHT, "victim_prior 'rooms': how many times as likely a "
+                                                "victim is at a room node as at a corridor node"),
     ("sensor_radius", 1.0, "victim detection radius around an explored node (m; not with "
                            "unknown_map: victims are seen by the range sensor)"),
     ("unknown_map", False, "a building nobody has mapped: /map is the team map the robots' "
@@ -135,6 +142,7 @@ RANGES = {
     "speed": positive(),
     "victims": count(0),
     "seed": count(0),
+    "victim_room_weight": positive(),
     "sensor_radius": positive(),
     "sensor_range": between(0.1, MAX_SENSOR_RANGE_M),
     "map_period": at_least(0.0),
@@ -182,10 +190,11 @@ class Placement:
     victims: list
 
 
-def place(graph, names: list, values: dict) -> Placement:
+def place(graph, names: list, values: dict, grid=None) -> Placement:
     """The starts (``starts``, else spread, seeded), speeds, blocked nodes and victims
-    (``victim_positions``, else hidden on reachable nodes, seeded) of ``values``;
-    ValueError naming the parameter when one does not fit the team or the map."""
+    (``victim_positions``, else hidden on reachable nodes, seeded, by ``victim_prior``
+    on the map ``grid`` the graph was built from) of ``values``; ValueError naming the
+    parameter when one does not fit the team or the map."""
     k = len(names)
     flat = list(values["starts"])
     if flat:
@@ -207,8 +216,32 @@ def place(graph, names: list, values: dict) -> Placement:
         raise ValueError(f"victim_positions: {placed} must be finite x, y pairs (m)")
     victims = ([placed[i:i + 2] for i in range(0, len(placed), 2)] if placed else
                hide_victims(graph, values["victims"], values["seed"], exclude=starts,
-                            forbid=unreachable.nonzero()[0]))
+                            forbid=unreachable.nonzero()[0], weights=victim_weights(graph, values, grid)))
     return Placement(starts, speeds, blocked, unreachable, victims)
+
+
+def victim_prior(values: dict) -> VictimPrior:
+    """The prior of ``victim_prior`` and ``victim_room_weight``; ValueError naming
+    ``victim_prior`` when it is not one of :data:`PRIOR_NAMES`."""
+    name = values["victim_prior"]
+    if name not in PRIOR_NAMES:
+        raise ValueError(f"victim_prior: {name!r} is not one of {PRIOR_NAMES}")
+    return VictimPrior.from_name(name, values["victim_room_weight"])
+
+
+def victim_weights(graph, values: dict, grid):
+    """One weight per node of ``graph`` for :func:`hide_victims` (None: uniform): the
+    prior's room weight at a node whose cell of the map ``grid`` (the occupancy grid the
+    graph was built from) is room-like by the shape rule
+    (:func:`~spectral_allocator.core.victim_prior.room_cells`), 1 elsewhere."""
+    prior = victim_prior(values)
+    if prior.uniform or graph.num_nodes == 0:
+        return None
+    if grid is None:
+        raise ValueError("victim_prior: 'rooms' needs the map's grid to tell rooms from corridors")
+    rows, cols = node_cells(graph)
+    rooms = room_cells(grid, float(graph.layout.resolution))[rows, cols]
+    return prior.cell_weights(np.ones(graph.num_nodes, dtype=bool), rooms)
 
 
 def make_sim(graph, names: list, placement: Placement, values: dict, occupancy):
@@ -250,7 +283,7 @@ class World(Node):
             raise ValueError(f"map_file: the robots' free space falls into {count} separate parts "
                              f"({how}); every part must be reachable (a smaller robot_radius "
                              "or a map whose doors are open)")
-        placement = place(self.graph, self.names, values)
+        placement = place(self.graph, self.names, values, occupancy.grid)
         self.time_scale = float(values["time_scale"])
         self._map_id = self.graph.map_id()
         self.sim, self.sensing = make_sim(self.graph, self.names, placement, values, occupancy)

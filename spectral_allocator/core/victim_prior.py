@@ -153,11 +153,9 @@ class VictimPrior:
 
     @classmethod
     def from_name(cls, name: str, room_weight: float | None = None) -> VictimPrior:
-        """``"uniform"`` (room_weight 1; a ``room_weight`` other than 1 is refused) or
-        ``"rooms"`` (``room_weight``, default :data:`DEFAULT_ROOM_WEIGHT`)."""
+        """``"uniform"`` (:data:`UNIFORM`; ``room_weight`` is the room prior's and is
+        not used) or ``"rooms"`` (``room_weight``, default :data:`DEFAULT_ROOM_WEIGHT`)."""
         if name == "uniform":
-            if room_weight is not None and float(room_weight) != 1.0:
-                raise ValueError(f"room_weight: {room_weight!r} with the uniform prior (only 1)")
             return UNIFORM
         if name == "rooms":
             return cls(DEFAULT_ROOM_WEIGHT if room_weight is None else room_weight)
