@@ -1,6 +1,7 @@
 """Exploring buildings nobody has mapped: this project's regions against frontier explorers.
 
     python -m ppo_explorer.benchmarks.unknown [--quick] [--seeds N] [--robots 2 4 8] [--jobs J] [--out DIR]
+        [--victim-prior {rooms,uniform}] [--victim-room-weight W]
 
 Every mission runs in :class:`~ppo_explorer.core.unknown_engine.UnknownEngine`: the
 true map hidden, each robot's 360-degree range sensor (4 m) filling the team map at
@@ -8,7 +9,12 @@ every node it reaches, robots planning over the known graph only, every robot at
 1 m/s. On each building, for each team size, the same starts (the team arrives
 together: an office's entrance, or a node drawn from the seed on Nav2's maps) and the
 same 10 victims (drawn on reachable free cells) are given to each method
-(:mod:`ppo_explorer.core.frontier_methods`, :mod:`ppo_explorer.core.known_map_method`):
+(:mod:`ppo_explorer.core.frontier_methods`, :mod:`ppo_explorer.core.known_map_method`).
+The victims follow ``--victim-prior`` (:mod:`spectral_allocator.core.victim_prior`):
+``rooms`` (the default) makes a room cell ``--victim-room-weight`` (5) times as likely
+as a corridor cell, rooms being an office's own room boxes and, on Nav2's maps, the
+cells the shape rule finds room-like; ``uniform`` draws every reachable cell alike.
+The methods:
 
 * ``explore_lite``: m-explore-ros2's rule, one per robot, no coordination;
 * ``coordinated``: Burgard et al. (2005), utility discounted near teammates' goals;
@@ -53,6 +59,7 @@ from ppo_explorer.core.unknown_engine import UnknownEngine
 from ppo_explorer.core.unknown_world import UnknownWorld
 from spectral_allocator.benchmarks import common
 from spectral_allocator.benchmarks.common import output_folder, row_line, table_lines
+from spectral_allocator.core.victim_prior import DEFAULT_ROOM_WEIGHT, PRIOR_NAMES, ROOMS, VictimPrior
 
 METHODS = ("explore_lite", "coordinated", "spectral", "known_map")
 #: Held-out seeds: office ``s`` has seed ``SEED_BASE + s`` (a block of its own in the
@@ -88,10 +95,18 @@ class Building:
     family: str
     seed: int
     quick: bool = False
+    #: Where the victims hide (the same for every method).
+    prior: VictimPrior = ROOMS
 
     @property
     def name(self) -> str:
         return f"office-{self.seed - SEED_BASE}" if self.family == "office" else f"{self.family}-{self.seed}"
+
+    def victims(self, world: UnknownWorld) -> tuple[np.ndarray, np.ndarray]:
+        """The building's :data:`VICTIMS` victims (rows, cols) on ``world`` by its prior
+        (rooms: the office's room boxes, else the shape rule; see :meth:`UnknownWorld.room_mask
+        <ppo_explorer.core.unknown_world.UnknownWorld.room_mask>`)."""
+        return world.place_victims(VICTIMS, self.seed + 7, self.prior)
 
     def world(self) -> tuple[UnknownWorld, tuple[float, float] | None, str]:
         """(the world, where the team arrives or None, a line about the map)."""
@@ -102,7 +117,7 @@ class Building:
             width = 25.0 if self.quick else float(rng.uniform(*OFFICE_WIDTH_M))
             height = 18.0 if self.quick else float(rng.uniform(*OFFICE_HEIGHT_M))
             plan = office_plan(width, height, self.seed)
-            world = UnknownWorld(plan.grid, plan.resolution, plan.origin)
+            world = UnknownWorld(plan.grid, plan.resolution, plan.origin, room_boxes=plan.room_boxes)
             return world, plan.entrance_xy, f"{width:.1f} x {height:.1f} m, {plan.rooms} rooms"
         from spectral_allocator.core.map_file import load_map_file
 
@@ -116,7 +131,7 @@ def mission_row(building: Building, world: UnknownWorld, entrance, k: int, metho
                 snapshots: bool = False) -> tuple[dict, object]:
     """One mission's measures (and its result, for the pictures)."""
     starts = world.start_nodes(k, building.seed, entrance)
-    victims = world.place_victims(VICTIMS, building.seed + 7)
+    victims = building.victims(world)
     engine = UnknownEngine(world, starts, speed_m_s=SPEED_M_S, victims=victims, time_limit_s=TIME_LIMIT_S,
                            snapshot_shares=SNAPSHOT_SHARES if snapshots else ())
     result = engine.run(make_method(method, building.seed))
@@ -157,18 +172,20 @@ def building_rows(job) -> tuple[list[dict], dict]:
     return rows, {"building": building.name, "curves": curves, "growth": growth}
 
 
-def buildings(quick: bool, seeds: int) -> list[Building]:
-    """The benchmark's buildings (module docstring)."""
+def buildings(quick: bool, seeds: int, prior: VictimPrior = ROOMS) -> list[Building]:
+    """The benchmark's buildings (module docstring), their victims by ``prior``."""
     if quick:
-        return [Building("office", SEED_BASE, quick=True), Building("depot", SEED_BASE)]
-    offices = [Building("office", SEED_BASE + s) for s in range(seeds)]
-    depots = [Building("depot", SEED_BASE + s) for s in range(max(1, seeds // 3))]
-    return offices + depots + [Building("warehouse", SEED_BASE)]
+        return [Building("office", SEED_BASE, quick=True, prior=prior),
+                Building("depot", SEED_BASE, prior=prior)]
+    offices = [Building("office", SEED_BASE + s, prior=prior) for s in range(seeds)]
+    depots = [Building("depot", SEED_BASE + s, prior=prior) for s in range(max(1, seeds // 3))]
+    return offices + depots + [Building("warehouse", SEED_BASE, prior=prior)]
 
 
-def run_all(quick: bool, seeds: int, robots, jobs: int) -> tuple[list[dict], list[dict]]:
+def run_all(quick: bool, seeds: int, robots, jobs: int,
+            prior: VictimPrior = ROOMS) -> tuple[list[dict], list[dict]]:
     """Every building's rows and pictures, over ``jobs`` processes."""
-    work = [(b, tuple(robots), i == 0) for i, b in enumerate(buildings(quick, seeds))]
+    work = [(b, tuple(robots), i == 0) for i, b in enumerate(buildings(quick, seeds, prior))]
     rows, pictures = [], []
     if jobs <= 1:
         outcomes = (building_rows(job) for job in work)
@@ -373,16 +390,26 @@ def main(argv=None) -> int:
     parser.add_argument("--robots", type=int, nargs="+", default=None, help="team sizes (default 2 4 8)")
     parser.add_argument("--jobs", type=int, default=1, help="buildings run at once, each in its own process")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--victim-prior", choices=PRIOR_NAMES, default="rooms",
+                        help="where victims hide: rooms (a room cell --victim-room-weight times as "
+                             "likely as a corridor cell) or uniform")
+    parser.add_argument("--victim-room-weight", type=float, default=DEFAULT_ROOM_WEIGHT, metavar="W",
+                        help="--victim-prior rooms: a room cell's weight against a corridor cell's (> 0)")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.jobs < 1:
         parser.error("--seeds and --jobs must be >= 1")
+    try:
+        prior = VictimPrior.from_name(args.victim_prior, args.victim_room_weight)
+    except ValueError as error:
+        parser.error(f"--victim-room-weight: {error}")
     robots = args.robots or ([2, 4] if args.quick else [2, 4, 8])
     if min(robots) < 1:
         parser.error("--robots: team sizes must be >= 1")
     began = time.perf_counter()
-    rows, pictures = run_all(args.quick, args.seeds, robots, args.jobs)
+    rows, pictures = run_all(args.quick, args.seeds, robots, args.jobs, prior)
     speed = speed_rows()
-    print(f"{common.machine_line()}; {len(rows)} missions in {time.perf_counter() - began:.0f} s\n")
+    print(f"{common.machine_line()}; {len(rows)} missions in {time.perf_counter() - began:.0f} s; "
+          f"victims: {prior.name} (room weight {prior.room_weight:g})\n")
     print(report(rows, speed))
     if args.out is not None:
         folder = output_folder(args.out)

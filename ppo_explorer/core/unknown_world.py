@@ -47,6 +47,10 @@ class UnknownWorld:
         Range of the 360-degree sensor every robot carries (m).
     robot_radius : float
         Clearance from walls a traversable cell needs (m).
+    room_boxes : sequence of (x0, y0, x1, y1), optional
+        The rooms' free rectangles (m, map frame) when they are known (a generated
+        office's :attr:`~spectral_allocator.core.office_plans.OfficePlan.room_boxes`):
+        :meth:`room_mask` is then exact, else the shape rule.
 
     Attributes
     ----------
@@ -63,7 +67,7 @@ class UnknownWorld:
     def __init__(self, grid, resolution: float, origin=(0.0, 0.0, 0.0), *,
                  cell_size: float = DEFAULT_CELL_SIZE_M, sensor_range_m: float = DEFAULT_SENSOR_RANGE_M,
                  robot_radius: float = DEFAULT_ROBOT_RADIUS,
-                 thresholds: OccupancyThresholds = OccupancyThresholds()):
+                 thresholds: OccupancyThresholds = OccupancyThresholds(), room_boxes=None):
         if not (isinstance(cell_size, (int, float)) and math.isfinite(cell_size) and cell_size > 0):
             raise ValueError(f"cell_size: {cell_size!r} must be a number > 0 (m): an unknown "
                              "building's graph cell is fixed")
@@ -83,6 +87,8 @@ class UnknownWorld:
         self.node_rows, self.node_cols = node_cells(self.graph)
         self.nearest_node = nearest_node_table(self.graph)
         self._views: dict[int, np.ndarray] = {}
+        self.room_boxes = None if room_boxes is None else tuple(
+            tuple(float(v) for v in box) for box in room_boxes)
         self._room_masks: dict = {}
 
     @property
@@ -141,9 +147,11 @@ class UnknownWorld:
     def room_mask(self, room_boxes=None) -> np.ndarray:
         """The reachable cells that are room-like
         (:func:`~spectral_allocator.core.victim_prior.room_cells` on the true grid:
-        exact with ``room_boxes``, (x0, y0, x1, y1) m in the map frame, else the shape
-        rule), computed once per ``room_boxes`` and kept (read-only)."""
-        key = None if room_boxes is None else tuple(tuple(float(v) for v in box) for box in room_boxes)
+        exact with ``room_boxes``, (x0, y0, x1, y1) m in the map frame, by default the
+        world's own :attr:`room_boxes`, else the shape rule), computed once per boxes
+        and kept (read-only)."""
+        boxes = self.room_boxes if room_boxes is None else room_boxes
+        key = None if boxes is None else tuple(tuple(float(v) for v in box) for box in boxes)
         mask = self._room_masks.get(key)
         if mask is None:
             mask = self.reachable & room_cells(self.grid, self.resolution, thresholds=self.thresholds,
@@ -157,8 +165,8 @@ class UnknownWorld:
         """``count`` victims (rows, cols) on distinct reachable free cells, drawn from ``seed``.
 
         Without ``prior`` (or with a uniform one) every reachable cell is alike; with a
-        room prior a room cell (``room_mask``, default :meth:`room_mask` by the shape
-        rule) is ``prior.room_weight`` times as likely as another
+        room prior a room cell (``room_mask``, default :meth:`room_mask`) is
+        ``prior.room_weight`` times as likely as another
         (:meth:`VictimPrior.draw <spectral_allocator.core.victim_prior.VictimPrior.draw>`).
         """
         prior = UNIFORM if prior is None else prior
