@@ -4,6 +4,7 @@ Coordinator: ``victim_markers_topic`` (the victim record for RViz), ``max_nodes`
 ``victim_merge_radius``, ``state_dir`` (no acknowledgement without a committed record).
 ``reallocation_mode`` (who gives work to a robot that finished early).
 Agent: ``goal_tolerance`` and ``robot_id``.
+World: ``victim_prior`` (victims hidden in rooms; a bad name refused).
 
 Negative checks wait for positive evidence first: a message acted on after the one that
 must be ignored, from the same writer (DDS keeps each writer's order), or a log line or
@@ -380,3 +381,29 @@ def test_reallocation_mode_decides_who_gives_work_to_a_finished_robot(ros, mode)
         sizes = [len(nodes) for nodes in new.values()]
         assert max(sizes) <= 1.1 * min(sizes), sizes
         assert sorted(new[other]) != sorted(regions[other])
+
+
+def test_world_victim_prior_hides_victims_in_rooms_and_a_bad_one_is_refused(ros):
+    from ppo_explorer.nodes.world import World
+    from spectral_allocator.core.frontiers import node_cells
+    from spectral_allocator.core.victim_prior import room_cells
+
+    with pytest.raises(ValueError, match="victim_prior: 'kitchen' is not one of"):
+        ros.node(World, parameter_overrides=[Parameter("victim_prior", value="kitchen")])
+    with pytest.raises(ValueError, match="victim_room_weight: outside"):
+        ros.node(World, parameter_overrides=[Parameter("victim_room_weight", value=-1.0)])
+    many = [Parameter("victims", value=30), Parameter("seed", value=3)]
+    uniform = ros.node(World, parameter_overrides=many)
+    rooms = ros.node(World, parameter_overrides=[*many, Parameter("victim_prior", value="rooms"),
+                                                 Parameter("victim_room_weight", value=50.0)])
+    info = uniform.map_msg.info
+    grid = np.asarray(uniform.map_msg.data, dtype=np.int8).reshape(info.height, info.width)
+    rows, cols = node_cells(uniform.graph)
+    room_node = room_cells(grid, info.resolution)[rows, cols]
+    assert room_node.any() and (~room_node).any()
+
+    def room_share(world):
+        return np.mean([room_node[world.graph.nearest_node(x, y)] for x, y in world.sim.victim_positions])
+
+    assert room_share(rooms) > room_share(uniform)
+    assert room_share(rooms) >= 0.9, room_share(rooms)

@@ -165,6 +165,7 @@ REFUSED = [
     ("world", "victims", -1),
     ("world", "rate_hz", -5.0),
     ("world", "max_cells", 0),
+    ("world", "victim_room_weight", 0.0),
 ]
 
 
