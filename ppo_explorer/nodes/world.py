@@ -2,7 +2,9 @@
 
 It publishes the map (``/map``, nav_msgs/OccupancyGrid, latched) from a map file (the
 shipped office floor plan by default) or a generated floor plan, hides ``victims``
-victims (seeded), and per robot ``R``:
+victims (seeded; ``victim_prior`` ``rooms`` makes a node in a room-like place of the map,
+:func:`~spectral_allocator.core.victim_prior.room_cells`, ``victim_room_weight`` times
+as likely as one in a corridor), and per robot ``R``:
 
 * subscribes ``/R/goal_pose`` (geometry_msgs/PoseStamped, what Nav2's bt_navigator
   takes) and drives the robot along the shortest path of the map graph towards the
