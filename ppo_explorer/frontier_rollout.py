@@ -33,7 +33,7 @@ from ppo_explorer.core.frontier_methods import Coordinated
 from ppo_explorer.core.learned_frontier import LearnedFrontier
 from ppo_explorer.core.unknown_engine import UnknownEngine
 from ppo_explorer.core.unknown_world import UnknownWorld
-from spectral_allocator.core.victim_prior import VictimPrior, room_cells
+from spectral_allocator.core.victim_prior import VictimPrior
 
 #: Training seeds: building ``i`` of a family has seed ``TRAINING_SEED_BASE + i``, far
 #: below the benchmarks' held-out seeds.
@@ -59,9 +59,8 @@ class TrainingBuilding:
         rng = np.random.default_rng(self.seed)
         if self.family == "office":
             plan = office_plan(float(rng.uniform(20, 45)), float(rng.uniform(12, 30)), self.seed)
-            world = UnknownWorld(plan.grid, plan.resolution, plan.origin)
-            return world, plan.entrance_xy, room_cells(plan.grid, plan.resolution, room_boxes=plan.room_boxes,
-                                                       origin=plan.origin) & world.reachable
+            world = UnknownWorld(plan.grid, plan.resolution, plan.origin, room_boxes=plan.room_boxes)
+            return world, plan.entrance_xy, world.room_mask()
         if self.family == "floor_plan":
             plan = generators.floor_plan(float(rng.uniform(20, 40)), float(rng.uniform(14, 26)), 0.05, self.seed)
             grid, entrance = plan.grid, plan.entrance_xy
@@ -73,7 +72,7 @@ class TrainingBuilding:
         else:
             raise ValueError(f"family: {self.family!r} is not one of {FAMILIES}")
         world = UnknownWorld(grid, 0.05)
-        return world, entrance, room_cells(grid, 0.05) & world.reachable
+        return world, entrance, world.room_mask()
 
 
 class Remaining:

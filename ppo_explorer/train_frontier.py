@@ -61,10 +61,11 @@ class FrontierTrainConfig:
     buildings: int = 36
     missions_per_update: int = 12
     teacher_missions: int = 48
-    teacher_epochs: int = 8
+    teacher_epochs: int = 30
+    teacher_learning_rate: float = 1e-3
     learning_rate: float = 3e-4
     update_epochs: int = 4
-    num_minibatches: int = 4
+    num_minibatches: int = 8
     clip_coef: float = 0.2
     ent_coef: float = 0.01
     vf_coef: float = 0.5
@@ -159,6 +160,8 @@ class FrontierTrainer:
         labels = [r["labels"] for r in results if r["labels"]]
         batch = {key: torch.from_numpy(np.concatenate([lab[key] for lab in labels])) for key in labels[0]}
         size = batch["action"].numel()
+        for group in self.optimizer.param_groups:
+            group["lr"] = cfg.teacher_learning_rate
         for _ in tqdm(range(cfg.teacher_epochs), desc="imitation", unit="epoch", file=sys.stderr):
             order = torch.randperm(size)
             for start in range(0, size, 256):
