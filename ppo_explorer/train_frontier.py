@@ -126,6 +126,10 @@ class FrontierTrainer:
 
     def __init__(self, config: FrontierTrainConfig, out: Path, command: str = ""):
         self.config, self.out, self.command = config, out, command
+        # One thread and deterministic kernels: the same seed gives the same run (the
+        # updates are small; the missions run in the worker processes).
+        torch.set_num_threads(1)
+        torch.use_deterministic_algorithms(True)
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.policy = ExplorerPolicy(NUM_FRONTIER_CANDIDATE_FEATURES, NUM_FRONTIER_GLOBAL_FEATURES,
@@ -265,7 +269,8 @@ class FrontierTrainer:
         while update < cfg.updates and time.perf_counter() - began < budget:
             update += 1
             results = pool.map(run_job, self.jobs("learn", cfg.missions_per_update, self.policy.state_dict()))
-            stats = self.ppo_update(self.ppo_batch(results), (time.perf_counter() - began) / budget)
+            # Annealed by updates, not by the clock: the same seed gives the same run.
+            stats = self.ppo_update(self.ppo_batch(results), (update - 1) / cfg.updates)
             val = self.validate(pool, teacher) if update % cfg.validate_every == 0 else (np.nan, np.nan)
             self._record(log, handle, update, began, stats, results, val)
             bar.update(1)

@@ -1,7 +1,7 @@
 """Exploring buildings nobody has mapped: this project's regions against frontier explorers.
 
     python -m ppo_explorer.benchmarks.unknown [--quick] [--seeds N] [--robots 2 4 8] [--jobs J] [--out DIR]
-        [--victim-prior {rooms,uniform}] [--victim-room-weight W]
+        [--victim-prior {rooms,uniform}] [--victim-room-weight W] [--policy FILE]
 
 Every mission runs in :class:`~ppo_explorer.core.unknown_engine.UnknownEngine`: the
 true map hidden, each robot's 360-degree range sensor (4 m) filling the team map at
@@ -19,6 +19,9 @@ The methods:
 * ``explore_lite``: m-explore-ros2's rule, one per robot, no coordination;
 * ``coordinated``: Burgard et al. (2005), utility discounted near teammates' goals;
 * ``spectral``: this project's frontier-work regions, the coordinator's method;
+* ``learned``: the learned explorer
+  (:class:`~ppo_explorer.core.learned_frontier.LearnedFrontier`, the frontier policy
+  of ``--policy``, by default the shipped ``ppo_explorer/policies/frontier.pt``);
 * ``known_map``: the bound, the whole map known from the start (viewpoint cover,
   spectral regions, a tour per region).
 
@@ -31,8 +34,8 @@ time to find every victim and the mean time to find one, distance driven, the ov
 ratio (area seen by two robots or more over the area seen), the makespan (when the
 last robot stopped) and, for ``spectral``, the nodes that changed hands per
 re-partition. Prints the medians per (building family, team size, method), the
-medians of the per-mission ratios of ``spectral`` to each peer and the issue's
-targets (4 robots, held-out offices and depot: median over buildings and seeds).
+medians of the per-mission ratios between methods and the targets (median over
+buildings and seeds; :mod:`ppo_explorer.benchmarks.unknown_report`).
 ``--out DIR`` writes ``unknown_rows.json``, one PNG of coverage over time per method
 (``coverage_<method>.png``, every 4-robot mission), ``coverage_methods.png`` (the
 methods on one office) and ``team_map_growth.png`` (one ``spectral`` mission's team
@@ -44,7 +47,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import statistics
 import sys
 import time
 from dataclasses import dataclass
@@ -58,10 +60,17 @@ from ppo_explorer.core.known_map_method import KnownMapPlanner
 from ppo_explorer.core.unknown_engine import UnknownEngine
 from ppo_explorer.core.unknown_world import UnknownWorld
 from spectral_allocator.benchmarks import common
+from ppo_explorer.benchmarks.unknown_report import (
+    METHODS,
+    learned_target_summary,
+    ratio_summary,
+    stability_summary,
+    summary,
+    target_summary,
+)
 from spectral_allocator.benchmarks.common import output_folder, row_line, table_lines
 from spectral_allocator.core.victim_prior import DEFAULT_ROOM_WEIGHT, PRIOR_NAMES, ROOMS, VictimPrior
 
-METHODS = ("explore_lite", "coordinated", "spectral", "known_map")
 #: Held-out seeds: office ``s`` has seed ``SEED_BASE + s`` (a block of its own in the
 #: held-out range of :data:`spectral_allocator.benchmarks.common.HELD_OUT_FLOOR_SEED`).
 SEED_BASE = common.HELD_OUT_FLOOR_SEED + 3_200
@@ -75,7 +84,11 @@ SHARES = (0.90, 0.95, 0.99)
 SNAPSHOT_SHARES = (0.1, 0.3, 0.6, 0.9, 0.99)
 
 
-def make_method(name: str, seed: int):
+#: The learned explorer's policy file (``--policy``; default the shipped frontier policy).
+LEARNED_POLICY = Path(__file__).resolve().parents[1] / "policies" / "frontier.pt"
+
+
+def make_method(name: str, seed: int, policy_path: Path | None = None):
     """A fresh method object of ``name`` (:data:`METHODS`)."""
     if name == "explore_lite":
         return ExploreLite()
@@ -83,6 +96,15 @@ def make_method(name: str, seed: int):
         return Coordinated()
     if name == "spectral":
         return SpectralFrontier(seed=seed)
+    if name == "learned":
+        from ppo_explorer.core.learned_frontier import LearnedFrontier, PolicyChooser
+        from ppo_explorer.core.policy import FRONTIER_FEATURES, load_policy
+
+        import torch
+
+        torch.set_num_threads(1)     # one tiny forward per decision; processes run side by side
+        policy = load_policy(policy_path or LEARNED_POLICY, feature_set=FRONTIER_FEATURES)
+        return LearnedFrontier(PolicyChooser(policy), seed=seed)
     if name == "known_map":
         return KnownMapPlanner(seed=seed)
     raise ValueError(f"method: {name!r} is not one of {METHODS}")
@@ -97,6 +119,8 @@ class Building:
     quick: bool = False
     #: Where the victims hide (the same for every method).
     prior: VictimPrior = ROOMS
+    #: The learned explorer's policy file (None: the shipped one).
+    policy: Path | None = None
 
     @property
     def name(self) -> str:
@@ -134,7 +158,7 @@ def mission_row(building: Building, world: UnknownWorld, entrance, k: int, metho
     victims = building.victims(world)
     engine = UnknownEngine(world, starts, speed_m_s=SPEED_M_S, victims=victims, time_limit_s=TIME_LIMIT_S,
                            snapshot_shares=SNAPSHOT_SHARES if snapshots else ())
-    result = engine.run(make_method(method, building.seed))
+    result = engine.run(make_method(method, building.seed, building.policy))
     row = {"building": building.name, "family": building.family, "seed": building.seed, "k": k,
            "method": method, "nodes": world.num_nodes, "area_m2": world.reachable_area_m2,
            "area_rate_95": result.area_rate(0.95), "all_victims_s": result.all_victims_s,
@@ -172,20 +196,20 @@ def building_rows(job) -> tuple[list[dict], dict]:
     return rows, {"building": building.name, "curves": curves, "growth": growth}
 
 
-def buildings(quick: bool, seeds: int, prior: VictimPrior = ROOMS) -> list[Building]:
+def buildings(quick: bool, seeds: int, prior: VictimPrior = ROOMS, policy: Path | None = None) -> list[Building]:
     """The benchmark's buildings (module docstring), their victims by ``prior``."""
     if quick:
-        return [Building("office", SEED_BASE, quick=True, prior=prior),
-                Building("depot", SEED_BASE, prior=prior)]
-    offices = [Building("office", SEED_BASE + s, prior=prior) for s in range(seeds)]
-    depots = [Building("depot", SEED_BASE + s, prior=prior) for s in range(max(1, seeds // 3))]
-    return offices + depots + [Building("warehouse", SEED_BASE, prior=prior)]
+        return [Building("office", SEED_BASE, quick=True, prior=prior, policy=policy),
+                Building("depot", SEED_BASE, prior=prior, policy=policy)]
+    offices = [Building("office", SEED_BASE + s, prior=prior, policy=policy) for s in range(seeds)]
+    depots = [Building("depot", SEED_BASE + s, prior=prior, policy=policy) for s in range(max(1, seeds // 3))]
+    return offices + depots + [Building("warehouse", SEED_BASE, prior=prior, policy=policy)]
 
 
-def run_all(quick: bool, seeds: int, robots, jobs: int,
-            prior: VictimPrior = ROOMS) -> tuple[list[dict], list[dict]]:
+def run_all(quick: bool, seeds: int, robots, jobs: int, prior: VictimPrior = ROOMS,
+            policy: Path | None = None) -> tuple[list[dict], list[dict]]:
     """Every building's rows and pictures, over ``jobs`` processes."""
-    work = [(b, tuple(robots), i == 0) for i, b in enumerate(buildings(quick, seeds, prior))]
+    work = [(b, tuple(robots), i == 0) for i, b in enumerate(buildings(quick, seeds, prior, policy))]
     rows, pictures = [], []
     if jobs <= 1:
         outcomes = (building_rows(job) for job in work)
@@ -203,89 +227,6 @@ def run_all(quick: bool, seeds: int, robots, jobs: int,
             pool.close()
             pool.join()
     return rows, pictures
-
-
-def _median(values) -> float:
-    values = [v for v in values if v is not None]
-    return statistics.median(values) if values else float("nan")
-
-
-def _cell(value: float, digits: int = 1) -> str:
-    return "never" if value == float("inf") else f"{value:.{digits}f}"
-
-
-def summary(rows: list[dict]) -> str:
-    """Medians per (family, team size, method)."""
-    lines = table_lines(("family", "k", "method", "missions", "t90 s", "t95 s", "t99 s", "m^2/s to 95 %",
-                         "all victims s", "mean victim s", "distance m", "overlap", "makespan s",
-                         "coverage", "wall s"), align="lrl" + "r" * 12)
-    cells = sorted({(r["family"], r["k"]) for r in rows})
-    for family, k in cells:
-        for method in METHODS:
-            cell = [r for r in rows if (r["family"], r["k"], r["method"]) == (family, k, method)]
-            if not cell:
-                continue
-            med = {key: _median([r[key] for r in cell]) for key in
-                   ("t90_s", "t95_s", "t99_s", "area_rate_95", "all_victims_s", "mean_victim_s", "distance_m",
-                    "overlap", "end_s", "coverage", "wall_s")}
-            lines.append(row_line((family, k, method, len(cell), _cell(med["t90_s"]), _cell(med["t95_s"]),
-                                   _cell(med["t99_s"]), f"{med['area_rate_95']:.2f}",
-                                   _cell(med["all_victims_s"]), _cell(med["mean_victim_s"]),
-                                   f"{med['distance_m']:.0f}", f"{med['overlap']:.2f}",
-                                   _cell(med["end_s"]), f"{med['coverage']:.4f}", f"{med['wall_s']:.2f}")))
-    return "\n".join(lines)
-
-
-def ratios(rows: list[dict], method: str, peer: str, key: str, where=lambda r: True) -> list[float]:
-    """``method``'s ``key`` over ``peer``'s on each (building, k) both ran."""
-    mine = {(r["building"], r["k"]): r[key] for r in rows if r["method"] == method and where(r)}
-    theirs = {(r["building"], r["k"]): r[key] for r in rows if r["method"] == peer and where(r)}
-    return [mine[c] / theirs[c] for c in sorted(mine) if c in theirs and theirs[c] > 0
-            and np.isfinite(mine[c]) and np.isfinite(theirs[c])]
-
-
-def ratio_summary(rows: list[dict]) -> str:
-    """Medians of spectral's (and coordinated's) per-mission ratios to each peer, per k."""
-    lines = table_lines(("k", "ratio", "t99", "t95", "mean victim", "all victims", "makespan", "distance"),
-                        align="rl" + "r" * 6)
-    pairs = (("spectral", "explore_lite"), ("spectral", "coordinated"), ("spectral", "known_map"),
-             ("coordinated", "explore_lite"), ("coordinated", "known_map"))
-    for k in sorted({r["k"] for r in rows}):
-        for method, peer in pairs:
-            cells = [_median(ratios(rows, method, peer, key, lambda r, k=k: r["k"] == k))
-                     for key in ("t99_s", "t95_s", "mean_victim_s", "all_victims_s", "end_s", "distance_m")]
-            lines.append(row_line((k, f"{method} / {peer}", *(f"{c:.3f}" for c in cells))))
-    return "\n".join(lines)
-
-
-#: (what, method, peer, measure, bound): the issue's targets, 4 robots.
-TARGETS = (("time to 99 % vs explore_lite", "spectral", "explore_lite", "t99_s", 0.85),
-           ("time to 99 % vs coordinated", "spectral", "coordinated", "t99_s", 0.95),
-           ("mean time to a victim vs explore_lite", "spectral", "explore_lite", "mean_victim_s", 0.85),
-           ("makespan vs known map", "spectral", "known_map", "end_s", 1.5),
-           ("time to 99 % vs known map", "spectral", "known_map", "t99_s", 1.5))
-
-
-def target_summary(rows: list[dict]) -> str:
-    """The targets: medians over buildings and seeds of the 4-robot ratios."""
-    lines = table_lines(("target (4 robots)", "buildings", "median ratio", "at most", "met"), align="llrrl")
-    for label, where in (("all", lambda r: r["k"] == 4),
-                         ("offices", lambda r: r["k"] == 4 and r["family"] == "office")):
-        for what, method, peer, key, bound in TARGETS:
-            values = ratios(rows, method, peer, key, where)
-            value = _median(values)
-            lines.append(row_line((what, f"{label} ({len(values)})", f"{value:.3f}", f"{bound:.2f}",
-                                   "yes" if value <= bound else f"no, by {value / bound - 1:.1%}")))
-    return "\n".join(lines)
-
-
-def stability_summary(rows: list[dict]) -> str:
-    cell = [r for r in rows if r["method"] == "spectral" and "epochs" in r]
-    if not cell:
-        return "no spectral mission"
-    return (f"spectral re-partitions per mission (median): {_median([r['epochs'] for r in cell]):.0f}; "
-            f"nodes that changed hands per re-partition, of those compared (median over missions of "
-            f"the per-mission median): {_median([r['changed_share'] for r in cell]):.1%}")
 
 
 def speed_rows(seed: int = SEED_BASE) -> list[dict]:
@@ -378,7 +319,8 @@ def report(rows: list[dict], speed: list[dict]) -> str:
         (r["method"], f"{r['wall_s']:.2f}", f"{r['world_s']:.2f}", r["nodes"], f"{r['end_s']:.0f}",
          r["decisions"])
         for r in speed], align="lrrrrr"))
-    return "\n\n".join((summary(rows), ratio_summary(rows), target_summary(rows), stability_summary(rows),
+    return "\n\n".join((summary(rows), ratio_summary(rows), target_summary(rows), learned_target_summary(rows),
+                        stability_summary(rows),
                         "4 robots on a 40 x 25 m office:\n\n" + speed_table))
 
 
@@ -390,6 +332,8 @@ def main(argv=None) -> int:
     parser.add_argument("--robots", type=int, nargs="+", default=None, help="team sizes (default 2 4 8)")
     parser.add_argument("--jobs", type=int, default=1, help="buildings run at once, each in its own process")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--policy", type=Path, default=None,
+                        help="the learned explorer's frontier policy (default the shipped frontier.pt)")
     parser.add_argument("--victim-prior", choices=PRIOR_NAMES, default="rooms",
                         help="where victims hide: rooms (a room cell --victim-room-weight times as "
                              "likely as a corridor cell) or uniform")
@@ -406,7 +350,7 @@ def main(argv=None) -> int:
     if min(robots) < 1:
         parser.error("--robots: team sizes must be >= 1")
     began = time.perf_counter()
-    rows, pictures = run_all(args.quick, args.seeds, robots, args.jobs, prior)
+    rows, pictures = run_all(args.quick, args.seeds, robots, args.jobs, prior, args.policy)
     speed = speed_rows()
     print(f"{common.machine_line()}; {len(rows)} missions in {time.perf_counter() - began:.0f} s; "
           f"victims: {prior.name} (room weight {prior.room_weight:g})\n")
