@@ -32,6 +32,7 @@ class KnownSpace:
         self.version = 0
         self._cell_nodes = graph.layout.cell_nodes.ravel()
         self._built = -1
+        self._indexed = -1
         self._index = np.zeros(0, dtype=np.int64)
         self._local = np.full(graph.num_nodes, -1, dtype=np.int64)
         self._sub = None
@@ -51,12 +52,20 @@ class KnownSpace:
     def _build(self) -> None:
         if self._built == self.version:
             return
-        self._index = np.flatnonzero(self.known)
-        self._local.fill(-1)
-        self._local[self._index] = np.arange(self._index.size)
+        self._local_index()
         self._sub = self.adjacency[self._index][:, self._index]
         self._searches.clear()
         self._built = self.version
+
+    def _local_index(self) -> None:
+        """The known nodes (``_index``) and each node's index among them (``_local``, -1:
+        unknown) at this version."""
+        if self._indexed == self.version:
+            return
+        self._index = np.flatnonzero(self.known)
+        self._local.fill(-1)
+        self._local[self._index] = np.arange(self._index.size)
+        self._indexed = self.version
 
     def _search(self, source: int) -> tuple[np.ndarray, np.ndarray]:
         self._build()
@@ -95,13 +104,25 @@ class KnownSpace:
         return self._index[chain], local_dist[chain]
 
     def known_graph(self) -> tuple[MapGraph, np.ndarray]:
-        """(the known graph with the true graph's layout cell size, its nodes' indices in
-        the true graph). Kept while no node becomes known."""
+        """(the known graph, its nodes' indices in the true graph). Kept while no node
+        becomes known.
+
+        Its layout is the true graph's restricted to the known nodes: the cell size, and
+        the map cell of every known node (``cell_nodes`` in the known graph's indices, -1
+        on the cells of nodes nobody has seen), so that
+        :func:`~spectral_allocator.core.frontiers.frontier_marks` reads it as it reads an
+        agent's graph of the growing map.
+        """
         if self._known_graph is None or self._known_graph[0] != self.version:
             index = np.flatnonzero(self.known)
             layout = self.graph.layout
+            self._local_index()
+            cell_nodes = None
+            if layout.cell_nodes is not None:
+                cell_nodes = np.where(layout.cell_nodes >= 0, self._local[np.maximum(layout.cell_nodes, 0)], -1)
             sub_layout = GridLayout(rows=layout.rows[index], cols=layout.cols[index], shape=layout.shape,
-                                    cell_size=layout.cell_size, origin=layout.origin)
+                                    cell_size=layout.cell_size, origin=layout.origin,
+                                    cell_nodes=cell_nodes, resolution=layout.resolution)
             graph = dataclasses.replace(self.graph.subgraph(index), layout=sub_layout)
             self._known_graph = (self.version, graph, index)
         return self._known_graph[1], self._known_graph[2]

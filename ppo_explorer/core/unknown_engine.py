@@ -15,8 +15,10 @@ What a method may use is what the team knows:
   only (a method that is given the whole map, the known-map bound, plans over the
   true graph);
 * the **frontier marks** of the team map,
-  :func:`~spectral_allocator.core.frontiers.frontier_marks` of the true graph on the
-  team map's grid: frontier cells map onto the true graph's traversable nodes;
+  :func:`~spectral_allocator.core.frontiers.frontier_marks` of the known graph on the
+  team map's grid: each frontier cell goes to the nearest known node within a graph
+  cell, as on an agent's graph of the growing map (so the learned explorer's features
+  are the agent's: :mod:`ppo_explorer.core.agent_frontier`);
 * the **targets**: frontier nodes that are known and that no robot has stood on. A
   robot that stood on a frontier node and could not resolve it (a gap behind furniture
   its sensor cannot see into) never chooses it again: explore_lite's blacklist.
@@ -145,9 +147,20 @@ class UnknownEngine:
         """The frontier marks of the team map on the true graph (module docstring)."""
         stale = self._marks_version != self.team.version
         if self._marks is None or (stale and (fresh or self.time_s - self._marks_t >= self.map_period_s)):
-            self._marks = frontier_marks(self.graph, self.team_grid(), thresholds=self.world.thresholds)
+            self._marks = self._known_marks()
             self._marks_version, self._marks_t = self.team.version, self.time_s
         return self._marks
+
+    def _known_marks(self) -> FrontierMarks:
+        """:func:`frontier_marks` of the known graph on the team map, in true-graph indices:
+        a frontier cell goes to the nearest *known* node, as on an agent's graph of the
+        growing map (the true graph would give some to a node nobody has seen)."""
+        graph, index = self.space.known_graph()
+        local = frontier_marks(graph, self.team_grid(), thresholds=self.world.thresholds)
+        nodes = np.zeros(self.graph.num_nodes, dtype=bool)
+        gain = np.zeros(self.graph.num_nodes)
+        nodes[index], gain[index] = local.nodes, local.gain
+        return FrontierMarks(nodes, gain, local.cells)
 
     def targets(self, fresh: bool = True) -> np.ndarray:
         """Frontier nodes that are known and that no robot has stood on (bool per node)."""
