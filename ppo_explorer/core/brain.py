@@ -284,19 +284,34 @@ class AgentBrain:
         me = self._me()
         engine.observe_time(self.time_s)
         engine.observe_robot(me, node, None, previous=self._decided_at, active=True)
-        if engine.region_left(me) == 0:
+        picked = self._pick(engine, me)
+        if picked is None:
             self.done = True
             return None
         self.done = False
+        self.goal, distance = picked
+        self.watch.start(self.goal, distance, self.speed, self.time_s)
+        self._decided_at = node
+        engine.observe_robot(me, node, self.goal, active=True)
+        return self.goal
+
+    def _pick(self, engine: ObservedEngine, me: int) -> tuple[int, float] | None:
+        """(goal node, path distance) of this decision; None when nothing is left.
+
+        A chooser with a ``goal(engine, robot, region)`` method (the frontier policy,
+        :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`) picks the
+        goal itself, anywhere in the robot's part of the map; the others pick an index
+        into the engine's candidates of the region."""
+        own_goal = getattr(self.choose, "goal", None)
+        if own_goal is not None:
+            return own_goal(engine, me, self._labels == me)
+        if engine.region_left(me) == 0:
+            return None
         nodes, distances = engine.candidates(me)
         index = int(self.choose(engine, me))
         if not 0 <= index < nodes.size:
             raise RuntimeError(f"policy chose candidate {index} of {nodes.size}")
-        self.goal = int(nodes[index])
-        self.watch.start(self.goal, float(distances[index]), self.speed, self.time_s)
-        self._decided_at = node
-        engine.observe_robot(me, node, self.goal, active=True)
-        return self.goal
+        return int(nodes[index]), float(distances[index])
 
     def route(self) -> np.ndarray:
         """The positions (m, one row per node) of the route to the current goal: the

@@ -5,8 +5,12 @@ A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), ``"planner
 following its coverage tour), ``"frontier"``
 (:class:`~ppo_explorer.core.growing_maps.FrontierChooser`: on a growing map, the
 frontier node of the best gain per cost), the path of an exported policy file, or
-empty for the policy shipped with the package. torch is imported only when a file is loaded, so
-that greedy and planner agents start without it.
+empty for the policy shipped with the package. With ``unknown_map`` a policy file must
+be of the frontier feature set (the agent runs it as a
+:class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`; the shipped one is
+``policies/frontier.pt``), on a known map of the known-map set: the other kind is
+refused at start-up, with :func:`~ppo_explorer.core.policy.load_policy`'s message. torch
+is imported only when a file is loaded, so that greedy and planner agents start without it.
 """
 
 from __future__ import annotations
@@ -16,19 +20,25 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
+from ppo_explorer.core.agent_frontier import FrontierPolicyExplorer
 from ppo_explorer.core.baselines import TourFollower, greedy
 from ppo_explorer.core.engine import ExplorationEngine
 from ppo_explorer.core.growing_maps import FrontierChooser
+from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from spectral_allocator.core.files import sha256_of_file
 
 #: File name of the policy shipped inside the package (``ppo_explorer/policies/``).
 DEFAULT_POLICY_NAME = "explorer.pt"
+#: File name of the shipped frontier policy (unknown buildings), beside it.
+DEFAULT_FRONTIER_POLICY_NAME = "frontier.pt"
 
 
-def default_policy_path() -> Path:
-    """Path of the policy shipped with the package (it may not exist in a fresh checkout
-    before ``python -m ppo_explorer.train`` has written it)."""
-    return Path(__file__).resolve().parents[1] / "policies" / DEFAULT_POLICY_NAME
+def default_policy_path(unknown_map: bool = False) -> Path:
+    """Path of the policy shipped with the package for a known map, or with
+    ``unknown_map`` for a building being discovered (it may not exist in a fresh
+    checkout before ``python -m ppo_explorer.train`` or ``train_frontier`` wrote it)."""
+    name = DEFAULT_FRONTIER_POLICY_NAME if unknown_map else DEFAULT_POLICY_NAME
+    return Path(__file__).resolve().parents[1] / "policies" / name
 
 
 #: Policy spec of the nearest-unexplored baseline (:func:`~ppo_explorer.core.baselines.greedy`).
@@ -41,7 +51,8 @@ FRONTIER = "frontier"
 BUILT_IN = (GREEDY, PLANNER, FRONTIER)
 
 
-def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False) -> str:
+def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False,
+                        unknown_map: bool = False) -> str:
     """What a policy spec names: :data:`GREEDY`, or the path of a policy file.
 
     Parameters
@@ -53,6 +64,8 @@ def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shippe
         With no ``spec`` and no shipped policy (a fresh checkout before training):
         :data:`GREEDY` instead of the shipped path (which
         :func:`~ppo_explorer.core.policy.load_policy` refuses).
+    unknown_map : bool
+        Whether the shipped policy meant is the frontier one (:func:`default_policy_path`).
 
     Returns
     -------
@@ -61,12 +74,14 @@ def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shippe
     """
     if spec:
         return str(spec)
-    path = default_policy_path()
+    path = default_policy_path(unknown_map)
     return GREEDY if greedy_if_none_shipped and not path.is_file() else str(path)
 
 
 def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None = None,
-                 allow_greedy: bool = True) -> tuple[Callable[[ExplorationEngine, int], int], str]:
+                 allow_greedy: bool = True, unknown_map: bool = False,
+                 sensor_range_m: float = DEFAULT_SENSOR_RANGE_M,
+                 ) -> tuple[Callable[[ExplorationEngine, int], int], str]:
     """The engine policy ``chooser(engine, robot) -> candidate index`` a spec names.
 
     Parameters
@@ -79,12 +94,21 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         have (:func:`~ppo_explorer.core.policy.load_policy`).
     allow_greedy : bool
         Whether ``"greedy"`` is accepted (tools that measure a policy file refuse it).
+    unknown_map : bool
+        The agent explores a growing map: a policy file must be of the frontier
+        feature set (None / ``""``: the shipped ``frontier.pt``), and it is returned as
+        a :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`; without it a
+        file must be of the known-map set.
+    sensor_range_m : float
+        The robots' sensor range (m), a frontier feature (``unknown_map`` only).
 
     Returns
     -------
     chooser : callable
         :func:`~ppo_explorer.core.baselines.greedy`, or a :class:`~ppo_explorer.core.policy.PolicyExplorer`
-        (its ``policy`` is the :class:`~ppo_explorer.core.policy.LoadedPolicy`: path, SHA-256, metadata).
+        (with ``unknown_map``, a :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`);
+        its ``policy`` is the :class:`~ppo_explorer.core.policy.LoadedPolicy` (path,
+        SHA-256, metadata).
     description : str
         For logs: ``"greedy (nearest unexplored node)"`` or the loaded policy's repr.
 
@@ -94,7 +118,8 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         ``expected_sha256`` is not 64 hex digits, or is set with ``"greedy"`` (no file
         to check); ``"greedy"`` without ``allow_greedy``.
     ~ppo_explorer.core.policy.PolicyError
-        The file cannot be used (:func:`~ppo_explorer.core.policy.load_policy`).
+        The file cannot be used (:func:`~ppo_explorer.core.policy.load_policy`), or is
+        of the other feature set than the map's mode.
 
     Notes
     -----
@@ -102,7 +127,7 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
     forward, and a thread pool only adds overhead (and contention between robots).
     """
     pin = _pin(expected_sha256)
-    spec = resolve_policy_spec(spec)
+    spec = resolve_policy_spec(spec, unknown_map=unknown_map)
     if spec in BUILT_IN:
         if not allow_greedy:
             raise ValueError(f"policy: {spec!r} is a built-in method, not a policy file")
@@ -116,11 +141,16 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
     # 150 MB less each, which counts with a dozen agents on a small computer).
     import torch
 
-    from ppo_explorer.core.policy import PolicyExplorer, load_policy
+    from ppo_explorer.core.policy import FRONTIER_FEATURES, PolicyExplorer, load_policy
 
     torch.set_num_threads(1)
+    pinned = " (SHA-256 pinned)" if pin else ""
+    if unknown_map:
+        loaded = load_policy(spec, expected_sha256=pin or None, feature_set=FRONTIER_FEATURES)
+        chooser = FrontierPolicyExplorer(loaded, sensor_range_m)
+        return chooser, repr(chooser) + pinned
     loaded = load_policy(spec, expected_sha256=pin or None)
-    return PolicyExplorer(loaded), repr(loaded) + (" (SHA-256 pinned)" if pin else "")
+    return PolicyExplorer(loaded), repr(loaded) + pinned
 
 
 def _pin(expected_sha256: str | None) -> str:
@@ -136,15 +166,15 @@ def _refuse_pin_on_greedy(pin: str, spec: str = GREEDY) -> None:
         raise ValueError(f"policy_sha256: a pin is set but policy_path is {spec!r} (no file to check)")
 
 
-def check_policy_pin(spec: str, expected_sha256: str | None) -> None:
+def check_policy_pin(spec: str, expected_sha256: str | None, *, unknown_map: bool = False) -> None:
     """What the agents will check of their policy file, checked without torch (a
     launcher refuses a wrong pin before it starts a team whose every agent would
     refuse it): ValueError with the agents' message when the pin is malformed, set
-    with ``greedy``, or not the file's SHA-256."""
+    with ``greedy``, or not the file's SHA-256 (``unknown_map``: as :func:`make_chooser`)."""
     pin = _pin(expected_sha256)
     if not pin:
         return
-    spec = resolve_policy_spec(spec)
+    spec = resolve_policy_spec(spec, unknown_map=unknown_map)
     if spec in BUILT_IN:
         _refuse_pin_on_greedy(pin, spec)
     sha = sha256_of_file(spec, "policy file")

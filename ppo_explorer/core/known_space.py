@@ -119,7 +119,8 @@ class KnownSpace:
             self._local_index()
             cell_nodes = None
             if layout.cell_nodes is not None:
-                cell_nodes = np.where(layout.cell_nodes >= 0, self._local[np.maximum(layout.cell_nodes, 0)], -1)
+                local = self._local[np.maximum(layout.cell_nodes, 0)]
+                cell_nodes = np.where(layout.cell_nodes >= 0, local, -1)
             sub_layout = GridLayout(rows=layout.rows[index], cols=layout.cols[index], shape=layout.shape,
                                     cell_size=layout.cell_size, origin=layout.origin,
                                     cell_nodes=cell_nodes, resolution=layout.resolution)
