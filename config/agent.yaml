@@ -44,6 +44,8 @@
     max_peer_speed: 0.0
     # the building is not known beforehand: /map is the team map growing as the robots see (-1 unknown); the agent keeps the last maps and works on its allocation's, its candidates that map's frontier nodes (needs cell_size > 0)
     unknown_map: false
+    # the robots' range sensor range (m): a feature of a frontier policy (unknown_map), as the world's sensor_range; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    sensor_range: 4.0
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
     # std_msgs/String JSON allocation (subscribed, latched)

@@ -251,19 +251,22 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      # Quoted: an all-digit pin is a string, not an integer.
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
-                                     *common, *team_unknown]))
+                                     *common, *team_unknown,
+                                     # A frontier policy's feature: the world's sensor range.
+                                     *(["-p", f"sensor_range:={args.sensor_range}"] if unknown else [])]))
     return commands
 
 
-def agents_policy(policy: str | None, prog: str) -> str:
-    """The agents' ``policy_path``: as given, else the shipped policy, else ``greedy``
-    (with a warning: a fresh checkout has no trained policy before training)."""
+def agents_policy(policy: str | None, prog: str, unknown_map: bool = False) -> str:
+    """The agents' ``policy_path``: as given, else the shipped policy (``unknown_map``:
+    the shipped frontier policy), else ``greedy`` (with a warning: a fresh checkout has
+    no trained policy before training)."""
     from ppo_explorer.core.choosers import GREEDY, default_policy_path, resolve_policy_spec
 
-    spec = resolve_policy_spec(policy, greedy_if_none_shipped=True)
+    spec = resolve_policy_spec(policy, greedy_if_none_shipped=True, unknown_map=unknown_map)
     if not policy and spec == GREEDY:
-        print(f"{prog}: no shipped policy at {default_policy_path()} yet; the agents use the greedy "
-              "baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
+        print(f"{prog}: no shipped policy at {default_policy_path(unknown_map)} yet; the agents use "
+              "the greedy baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
     return spec
 
 
@@ -275,9 +278,10 @@ def plan_and_policy(args, prog: str) -> tuple[MissionPlan, str] | None:
     try:
         # The agents' own pin check, before anything starts: a wrong pin is a usage
         # error here, not a team whose every agent dies refusing its policy.
-        check_policy_pin(args.policy, args.policy_sha256)
+        check_policy_pin(args.policy, args.policy_sha256,
+                         unknown_map=bool(getattr(args, "unknown_map", False)))
         plan = plan_mission(args)
     except (ValueError, OSError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return None
-    return plan, agents_policy(args.policy, prog)
+    return plan, agents_policy(args.policy, prog, bool(getattr(args, "unknown_map", False)))

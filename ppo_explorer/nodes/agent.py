@@ -70,6 +70,7 @@ from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_G
 from ppo_explorer.core.growing_maps import MapHistory, switch_map
 from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
+from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
@@ -162,6 +163,8 @@ PARAMETERS = (
                            "the robots see (-1 unknown); the agent keeps the last maps and works on "
                            "its allocation's, its candidates that map's frontier nodes (needs "
                            "cell_size > 0)"),
+    ("sensor_range", DEFAULT_SENSOR_RANGE_M, "the robots' range sensor range (m): a feature of a "
+                                             "frontier policy (unknown_map), as the world's sensor_range"),
     ("peer_source", "progress", "where the teammates' explored nodes and positions come from: "
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
@@ -183,6 +186,7 @@ RANGES = {
     "report_period": positive(),
     "coordinator_timeout": positive(),
     "max_peer_speed": at_least(0.0),
+    "sensor_range": positive(),
 }
 TOPIC_PARAMETERS = (
     ("allocation_topic", ALLOCATION.absolute, "std_msgs/String JSON allocation (subscribed, latched)"),
@@ -511,7 +515,9 @@ class ExplorerAgent(Node):
         self.recipe = recipe_from_values(p)
         pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
-        choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"])
+        # unknown_map: a frontier policy file (a known-map one is refused, and the reverse).
+        choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"],
+                                         unknown_map=p["unknown_map"], sensor_range_m=p["sensor_range"])
         self._planning_pool = None
         if hasattr(choose, "background"):   # TourFollower, PolicyExplorer: they plan tours
             # A big region's tour takes seconds to plan: not on the executor, whose

@@ -70,7 +70,8 @@ def agent_decision(world, d):
     for r in range(robots):
         if r != me:
             goal = int(d["goals"][r])
-            engine.observe_robot(r, int(local[d["at"][r]]), None if goal < 0 else int(local[goal]), active=True)
+            engine.observe_robot(r, int(local[d["at"][r]]), None if goal < 0 else int(local[goal]),
+                                 active=True)
     engine.observe_robot(me, int(local[d["at"][me]]), None, previous=int(local[d["previous"]]), active=True)
     chooser = FrontierPolicyExplorer(policy=None, sensor_range_m=world.sensor_range_m)
     chooser.set_marks(graph, marks)
