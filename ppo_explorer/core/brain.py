@@ -284,7 +284,7 @@ class AgentBrain:
         me = self._me()
         engine.observe_time(self.time_s)
         engine.observe_robot(me, node, None, previous=self._decided_at, active=True)
-        picked = self._pick(engine, me)
+        picked = pick_goal(self.choose, engine, me, self._labels == me)
         if picked is None:
             self.done = True
             return None
@@ -294,24 +294,6 @@ class AgentBrain:
         self._decided_at = node
         engine.observe_robot(me, node, self.goal, active=True)
         return self.goal
-
-    def _pick(self, engine: ObservedEngine, me: int) -> tuple[int, float] | None:
-        """(goal node, path distance) of this decision; None when nothing is left.
-
-        A chooser with a ``goal(engine, robot, region)`` method (the frontier policy,
-        :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`) picks the
-        goal itself, anywhere in the robot's part of the map; the others pick an index
-        into the engine's candidates of the region."""
-        own_goal = getattr(self.choose, "goal", None)
-        if own_goal is not None:
-            return own_goal(engine, me, self._labels == me)
-        if engine.region_left(me) == 0:
-            return None
-        nodes, distances = engine.candidates(me)
-        index = int(self.choose(engine, me))
-        if not 0 <= index < nodes.size:
-            raise RuntimeError(f"policy chose candidate {index} of {nodes.size}")
-        return int(nodes[index]), float(distances[index])
 
     def route(self) -> np.ndarray:
         """The positions (m, one row per node) of the route to the current goal: the
@@ -373,6 +355,27 @@ class AgentBrain:
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())
+
+
+def pick_goal(choose: Chooser, engine: ObservedEngine, me: int,
+              region: np.ndarray) -> tuple[int, float] | None:
+    """(goal node, path distance) of robot ``me``'s decision by ``choose``; None when
+    nothing is left.
+
+    A chooser with a ``goal(engine, robot, region)`` method (the frontier policy,
+    :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`) picks the goal
+    itself, anywhere in the robot's part of the map; the others pick an index into the
+    engine's candidates of the region (none left: the region is done)."""
+    own_goal = getattr(choose, "goal", None)
+    if own_goal is not None:
+        return own_goal(engine, me, region)
+    if engine.region_left(me) == 0:
+        return None
+    nodes, distances = engine.candidates(me)
+    index = int(choose(engine, me))
+    if not 0 <= index < nodes.size:
+        raise RuntimeError(f"policy chose candidate {index} of {nodes.size}")
+    return int(nodes[index]), float(distances[index])
 
 
 def read_only(array: np.ndarray) -> np.ndarray:
