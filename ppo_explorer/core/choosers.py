@@ -74,7 +74,7 @@ def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shippe
     """
     if spec:
         return str(spec)
-    path = default_policy_path(unknown_map)
+    path = default_policy_path(True) if unknown_map else default_policy_path()
     return GREEDY if greedy_if_none_shipped and not path.is_file() else str(path)
 
 

@@ -265,7 +265,8 @@ def agents_policy(policy: str | None, prog: str, unknown_map: bool = False) -> s
 
     spec = resolve_policy_spec(policy, greedy_if_none_shipped=True, unknown_map=unknown_map)
     if not policy and spec == GREEDY:
-        print(f"{prog}: no shipped policy at {default_policy_path(unknown_map)} yet; the agents use "
+        shipped = default_policy_path(True) if unknown_map else default_policy_path()
+        print(f"{prog}: no shipped policy at {shipped} yet; the agents use "
               "the greedy baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
     return spec
 
