@@ -62,7 +62,8 @@ class TrainingBuilding:
             world = UnknownWorld(plan.grid, plan.resolution, plan.origin, room_boxes=plan.room_boxes)
             return world, plan.entrance_xy, world.room_mask()
         if self.family == "floor_plan":
-            plan = generators.floor_plan(float(rng.uniform(20, 40)), float(rng.uniform(14, 26)), 0.05, self.seed)
+            plan = generators.floor_plan(float(rng.uniform(20, 40)), float(rng.uniform(14, 26)), 0.05,
+                                         self.seed)
             grid, entrance = plan.grid, plan.entrance_xy
         elif self.family == "obstacles":
             grid, _ = generators.obstacle_grid(float(rng.uniform(15, 30)), float(rng.uniform(12, 22)), 0.05,
@@ -119,7 +120,8 @@ class SampledChooser:
             if self.greedy:
                 return int(torch.argmax(self.policy(c, m, g)[0]))
             action, logp, _, value = self.policy.get_action_and_value(c, m, g)
-        self.rows.append((robot, float(engine.time_s), cand, mask, glob, int(action), float(logp), float(value)))
+        self.rows.append((robot, float(engine.time_s), cand, mask, glob, int(action), float(logp),
+                          float(value)))
         return int(action)
 
 
@@ -155,8 +157,8 @@ def greedy_mission(policy, building: TrainingBuilding, built, k: int, seed: int,
     """One mission of the arg-max ``policy`` (validation): its measures."""
     world, _, rooms = built
     engine = team_setup(building, built, k, seed, prior)
-    result = engine.run(LearnedFrontier(SampledChooser(policy, Remaining(world, rooms, prior, 0.0), greedy=True),
-                                        seed=seed))
+    chooser = SampledChooser(policy, Remaining(world, rooms, prior, 0.0), greedy=True)
+    result = engine.run(LearnedFrontier(chooser, seed=seed))
     return {"transitions": {}, "mean_victim_s": result.mean_victim_s, "t99_s": result.time_to(0.99),
             "end_s": result.end_s, "k": k, "building": f"{building.family}-{building.seed}"}
 
@@ -209,6 +211,7 @@ def teacher_mission(building: TrainingBuilding, built, k: int, seed: int, prior:
     result = engine.run(method)
     rows = method.rows
     labels = {"cand": np.stack([r[0] for r in rows]), "mask": np.stack([r[1] for r in rows]),
-              "glob": np.stack([r[2] for r in rows]), "action": np.array([r[3] for r in rows])} if rows else {}
+              "glob": np.stack([r[2] for r in rows]),
+              "action": np.array([r[3] for r in rows])} if rows else {}
     return {"labels": labels, "mean_victim_s": result.mean_victim_s, "t99_s": result.time_to(0.99),
             "end_s": result.end_s, "k": k, "building": f"{building.family}-{building.seed}"}

@@ -55,26 +55,26 @@ LOG_FIELDS = ("update", "wall_s", "decisions", "missions", "return", "mean_victi
 @dataclass(frozen=True)
 class FrontierTrainConfig:
     seed: int = 0
-    minutes: float = 18.0
-    updates: int = 10_000
+    minutes: float = 19.0
+    updates: int = 56
     jobs: int = 2
     buildings: int = 36
     missions_per_update: int = 12
     teacher_missions: int = 48
     teacher_epochs: int = 30
     teacher_learning_rate: float = 1e-3
-    learning_rate: float = 3e-4
+    learning_rate: float = 2e-4
     update_epochs: int = 4
     num_minibatches: int = 8
     clip_coef: float = 0.2
-    ent_coef: float = 0.01
+    ent_coef: float = 0.005
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     gae_lambda: float = 0.95
     area_weight: float = 0.5
     room_weight: float = 5.0
     hidden_size: int = 64
-    validate_every: int = 8
+    validate_every: int = 7
     validation_missions: int = 9
 
 
@@ -148,7 +148,8 @@ class FrontierTrainer:
         out = []
         for _ in range(count):
             building = self.pool[int(self.rng.integers(len(self.pool)))]
-            out.append((kind, state, building, int(self.rng.choice((2, 4, 8))), int(self.rng.integers(1 << 30)),
+            k, seed = int(self.rng.choice((2, 4, 8))), int(self.rng.integers(1 << 30))
+            out.append((kind, state, building, k, seed,
                         cfg.room_weight, cfg.area_weight, cfg.hidden_size))
         return out
 
@@ -210,13 +211,14 @@ class FrontierTrainer:
         for _ in range(cfg.update_epochs):
             order = torch.randperm(size)
             for start in range(0, size, step):
-                stats.update(self._minibatch({key: value[order[start:start + step]] for key, value in t.items()},
-                                             stats))
+                minibatch = {key: value[order[start:start + step]] for key, value in t.items()}
+                stats.update(self._minibatch(minibatch, stats))
         return {key: float(np.mean(v)) if isinstance(v, list) else v for key, v in stats.items()}
 
     def _minibatch(self, mb: dict, stats: dict) -> dict:
         cfg = self.config
-        _, logp, entropy, value = self.policy.get_action_and_value(mb["cand"], mb["mask"], mb["glob"], mb["action"])
+        _, logp, entropy, value = self.policy.get_action_and_value(mb["cand"], mb["mask"], mb["glob"],
+                                                                   mb["action"])
         log_ratio = logp - mb["logp"]
         ratio = log_ratio.exp()
         adv = mb["advantage"]
@@ -283,9 +285,11 @@ class FrontierTrainer:
             self.best = (val[0], val[1])
             self.export("best.pt", {"update": update, "val_victim_ratio": val[0], "val_t99_ratio": val[1]})
         decisions = sum(r["transitions"]["action"].size for r in results if r["transitions"])
-        log.writerow({"update": update, "wall_s": round(time.perf_counter() - began, 1), "decisions": decisions,
+        log.writerow({"update": update, "wall_s": round(time.perf_counter() - began, 1),
+                      "decisions": decisions,
                       "missions": len(results), "return": _mean_return(results),
-                      "mean_victim_s": float(np.mean([r["mean_victim_s"] for r in results])) if results else np.nan,
+                      "mean_victim_s": (float(np.mean([r["mean_victim_s"] for r in results])) if results
+                                        else np.nan),
                       **{key: stats.get(key, np.nan) for key in ("policy_loss", "value_loss", "entropy",
                                                                  "approx_kl", "clipfrac")},
                       "val_victim_ratio": val[0], "val_t99_ratio": val[1]})
@@ -298,7 +302,8 @@ def _mean_return(results: list[dict]) -> float:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.train_frontier", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m ppo_explorer.train_frontier",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
     for field, default in asdict(FrontierTrainConfig()).items():
         parser.add_argument("--" + field.replace("_", "-"), type=type(default), default=default)
@@ -307,8 +312,10 @@ def main(argv=None) -> int:
     config = FrontierTrainConfig(**values)
     if config.jobs < 1 or config.minutes <= 0 or config.missions_per_update < 1:
         parser.error("--jobs, --minutes and --missions-per-update must be > 0")
-    summary = FrontierTrainer(config, args.out, " ".join(["python -m ppo_explorer.train_frontier", *(argv or sys.argv[1:])])).run()
-    print(json.dumps({k: v for k, v in summary.items()}, indent=1, default=float))
+    given = argv if argv is not None else sys.argv[1:]
+    command = " ".join(["python -m ppo_explorer.train_frontier", *given])
+    summary = FrontierTrainer(config, args.out, command).run()
+    print(json.dumps(summary, indent=1, default=float))
     return 0
 
 

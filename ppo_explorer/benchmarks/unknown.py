@@ -55,11 +55,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ppo_explorer.core.frontier_methods import Coordinated, ExploreLite, SpectralFrontier
-from ppo_explorer.core.known_map_method import KnownMapPlanner
-from ppo_explorer.core.unknown_engine import UnknownEngine
-from ppo_explorer.core.unknown_world import UnknownWorld
-from spectral_allocator.benchmarks import common
 from ppo_explorer.benchmarks.unknown_report import (
     METHODS,
     learned_target_summary,
@@ -68,7 +63,12 @@ from ppo_explorer.benchmarks.unknown_report import (
     summary,
     target_summary,
 )
-from spectral_allocator.benchmarks.common import output_folder, row_line, table_lines
+from ppo_explorer.core.frontier_methods import Coordinated, ExploreLite, SpectralFrontier
+from ppo_explorer.core.known_map_method import KnownMapPlanner
+from ppo_explorer.core.unknown_engine import UnknownEngine
+from ppo_explorer.core.unknown_world import UnknownWorld
+from spectral_allocator.benchmarks import common
+from spectral_allocator.benchmarks.common import output_folder, table_lines
 from spectral_allocator.core.victim_prior import DEFAULT_ROOM_WEIGHT, PRIOR_NAMES, ROOMS, VictimPrior
 
 #: Held-out seeds: office ``s`` has seed ``SEED_BASE + s`` (a block of its own in the
@@ -97,10 +97,10 @@ def make_method(name: str, seed: int, policy_path: Path | None = None):
     if name == "spectral":
         return SpectralFrontier(seed=seed)
     if name == "learned":
+        import torch
+
         from ppo_explorer.core.learned_frontier import LearnedFrontier, PolicyChooser
         from ppo_explorer.core.policy import FRONTIER_FEATURES, load_policy
-
-        import torch
 
         torch.set_num_threads(1)     # one tiny forward per decision; processes run side by side
         policy = load_policy(policy_path or LEARNED_POLICY, feature_set=FRONTIER_FEATURES)
@@ -196,7 +196,8 @@ def building_rows(job) -> tuple[list[dict], dict]:
     return rows, {"building": building.name, "curves": curves, "growth": growth}
 
 
-def buildings(quick: bool, seeds: int, prior: VictimPrior = ROOMS, policy: Path | None = None) -> list[Building]:
+def buildings(quick: bool, seeds: int, prior: VictimPrior = ROOMS,
+              policy: Path | None = None) -> list[Building]:
     """The benchmark's buildings (module docstring), their victims by ``prior``."""
     if quick:
         return [Building("office", SEED_BASE, quick=True, prior=prior, policy=policy),
@@ -319,7 +320,8 @@ def report(rows: list[dict], speed: list[dict]) -> str:
         (r["method"], f"{r['wall_s']:.2f}", f"{r['world_s']:.2f}", r["nodes"], f"{r['end_s']:.0f}",
          r["decisions"])
         for r in speed], align="lrrrrr"))
-    return "\n\n".join((summary(rows), ratio_summary(rows), target_summary(rows), learned_target_summary(rows),
+    return "\n\n".join((summary(rows), ratio_summary(rows), target_summary(rows),
+                        learned_target_summary(rows),
                         stability_summary(rows),
                         "4 robots on a 40 x 25 m office:\n\n" + speed_table))
 

@@ -213,7 +213,8 @@ def _candidate_rows(view: FrontierView, nodes: np.ndarray, dist: np.ndarray) -> 
     return rows
 
 
-def two_hop_known(indptr: np.ndarray, indices: np.ndarray, known: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+def two_hop_known(indptr: np.ndarray, indices: np.ndarray, known: np.ndarray,
+                  nodes: np.ndarray) -> np.ndarray:
     """Known nodes within two hops of each of ``nodes`` (the node itself left out)."""
     first = csr_rows(indptr, indices, nodes)
     owner = np.repeat(np.arange(nodes.size), indptr[nodes + 1] - indptr[nodes])

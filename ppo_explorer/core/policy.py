@@ -113,8 +113,8 @@ class FeatureSet:
 KNOWN_MAP_FEATURES = FeatureSet("known_map", FEATURE_SET_VERSION, CANDIDATE_FEATURES, GLOBAL_FEATURES,
                                 DEFAULT_CANDIDATE_K, "python -m ppo_explorer.train")
 #: The frontier features of unknown buildings (:mod:`ppo_explorer.core.frontier_features`).
-FRONTIER_FEATURES = FeatureSet(FRONTIER_FEATURE_SET, FRONTIER_FEATURE_SET_VERSION, FRONTIER_CANDIDATE_FEATURES,
-                               FRONTIER_GLOBAL_FEATURES, FRONTIER_CANDIDATE_K,
+FRONTIER_FEATURES = FeatureSet(FRONTIER_FEATURE_SET, FRONTIER_FEATURE_SET_VERSION,
+                               FRONTIER_CANDIDATE_FEATURES, FRONTIER_GLOBAL_FEATURES, FRONTIER_CANDIDATE_K,
                                "python -m ppo_explorer.train_frontier")
 
 

@@ -18,8 +18,6 @@ known graph at the border of the known space; that difference is not tested here
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -115,8 +113,10 @@ def test_sensor_range_must_be_positive():
             FrontierPolicyExplorer(policy=None, sensor_range_m=bad)
 
 
-def test_decision_latency_at_ten_thousand_nodes():
-    """A 100 x 100 grid graph (10,000 known nodes), targets on its rim: well under 2 ms."""
+def test_the_nearest_target_is_found_through_a_growing_radius_on_ten_thousand_nodes():
+    """A 100 x 100 grid graph (10,000 known nodes), targets on its rim only: the bounded
+    search widens until it reaches them, every time from the same place (its speed is
+    measured by ``python -m ppo_explorer.benchmarks.frontier_latency``, not here)."""
     from scipy import sparse
 
     from spectral_allocator.core.graph import GridLayout, MapGraph
@@ -144,10 +144,8 @@ def test_decision_latency_at_ten_thousand_nodes():
 
     chooser = FrontierPolicyExplorer(First())
     chooser.set_marks(graph, None)
-    chooser.goal(engine, 0, labels == 0)
-    began = time.perf_counter()
-    for _ in range(20):
+    first = chooser.goal(engine, 0, labels == 0)
+    for _ in range(3):
         goal, distance = chooser.goal(engine, 0, labels == 0)
-    per_decision = (time.perf_counter() - began) / 20
+        assert (goal, distance) == first
     assert rim[goal] and distance == pytest.approx(side - 1 - side // 2)
-    assert per_decision < 0.002, f"{per_decision * 1e3:.2f} ms per decision"

@@ -59,7 +59,7 @@ def test_every_feature_lies_in_its_documented_range(recorded):
     assert np.isin(cand[:, C["in_region"]], (0.0, 1.0)).all()
     assert (glob >= 0).all() and (glob <= 1).all()
     # Padding rows past the candidates are zero.
-    for view, nodes, _, c, mask, _, _ in rows:
+    for _, nodes, _, c, mask, _, _ in rows:
         assert mask.sum() == nodes.size and not c[~mask].any()
 
 
@@ -133,8 +133,9 @@ def _line_view(n: int = 5, **changes) -> FrontierView:
     adjacency = sparse.diags([np.ones(n - 1), np.ones(n - 1)], [1, -1], shape=(n, n)).tocsr()
     values = dict(positions=positions, indptr=adjacency.indptr, indices=adjacency.indices,
                   known=np.ones(n, dtype=bool), targets=np.array([False] * (n - 2) + [True, True]),
-                  gain=np.array([0.0] * (n - 2) + [2.0, 4.0]), region=np.zeros(n, dtype=bool), here=0, previous=0,
-                  others_at=np.zeros(0, dtype=np.int64), others_goal=np.zeros(0, dtype=np.int64), active=1, team=1,
+                  gain=np.array([0.0] * (n - 2) + [2.0, 4.0]), region=np.zeros(n, dtype=bool), here=0,
+                  previous=0, others_at=np.zeros(0, dtype=np.int64), others_goal=np.zeros(0, dtype=np.int64),
+                  active=1, team=1,
                   sensor_range_m=4.0, cell_m=1.0)
     values.update(changes)
     return FrontierView(**values)
@@ -156,7 +157,8 @@ def test_features_of_a_hand_made_corridor():
 
 
 def test_a_teammate_heading_to_a_candidate_discounts_it_and_raises_proximity():
-    view = _line_view(active=2, team=2, others_at=np.array([2]), others_goal=np.array([4]), here=1, previous=0)
+    view = _line_view(active=2, team=2, others_at=np.array([2]), others_goal=np.array([4]), here=1,
+                      previous=0)
     cand, _, _ = frontier_features(view, np.array([3, 4]), np.array([2.0, 3.0]), k=2)
     np.testing.assert_allclose(cand[:, C["utility"]], [1 - (1 - 1 / 4), 0.0])
     np.testing.assert_allclose(cand[:, C["other_goal_proximity"]], [np.exp(-1 / 4), 1.0])

@@ -43,7 +43,8 @@ def test_each_robots_rewards_sum_to_minus_the_whole_remaining():
     remaining = rollout.Remaining.__new__(rollout.Remaining)
     remaining.times, remaining.values = [0.0, 0.0, 3.0, 4.0], [1.0, 1.0, 0.6, 0.2]
     zeros = np.zeros((2, NUM_FRONTIER_CANDIDATE_FEATURES), dtype=np.float32)
-    rows = [(robot, t, zeros, np.ones(2, bool), np.zeros(NUM_FRONTIER_GLOBAL_FEATURES, np.float32), 0, 0.0, 0.0)
+    glob = np.zeros(NUM_FRONTIER_GLOBAL_FEATURES, np.float32)
+    rows = [(robot, t, zeros, np.ones(2, bool), glob, 0, 0.0, 0.0)
             for robot, t in ((0, 0.0), (1, 0.0), (0, 3.0), (1, 4.0))]
     out = rollout._transitions(rows, remaining, end_s=10.0, scale=2.0)
     whole = remaining.integral(np.array([10.0]))[0] / 2.0
@@ -75,9 +76,9 @@ def test_a_frontier_policy_file_runs_a_mission_and_the_other_set_is_refused(tmp_
                                           "the 'known_map' feature set"):
         load_policy(path)
     known = export_policy(ExplorerPolicy(), tmp_path / "known.pt")
-    with pytest.raises(PolicyError, match=r"trained on the 'known_map' feature set, version 2; this mode needs "
-                                          r"the 'frontier' feature set, version 3 \(train one with "
-                                          r"python -m ppo_explorer.train_frontier\)"):
+    refused = (r"trained on the 'known_map' feature set, version 2; this mode needs the 'frontier' feature "
+               r"set, version 3 \(train one with python -m ppo_explorer.train_frontier\)")
+    with pytest.raises(PolicyError, match=refused):
         load_policy(known, feature_set=FRONTIER_FEATURES)
 
 
@@ -101,9 +102,9 @@ def test_training_buildings_of_every_family_hold_rooms_and_corridors(family):
 
 
 def _tiny(tmp_path, name):
-    config = train_frontier.FrontierTrainConfig(minutes=10.0, updates=2, jobs=1, buildings=2, missions_per_update=2,
-                                                teacher_missions=2, teacher_epochs=2, validate_every=2,
-                                                validation_missions=1)
+    config = train_frontier.FrontierTrainConfig(minutes=10.0, updates=2, jobs=1, buildings=2,
+                                                missions_per_update=2, teacher_missions=2, teacher_epochs=2,
+                                                validate_every=2, validation_missions=1)
     summary = train_frontier.FrontierTrainer(config, tmp_path / name).run()
     with (tmp_path / name / "log.csv").open() as handle:
         rows = [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
