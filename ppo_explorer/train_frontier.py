@@ -56,7 +56,7 @@ LOG_FIELDS = ("update", "wall_s", "decisions", "missions", "return", "mean_victi
 class FrontierTrainConfig:
     seed: int = 0
     minutes: float = 19.0
-    updates: int = 56
+    updates: int = 40
     jobs: int = 2
     buildings: int = 36
     missions_per_update: int = 12
@@ -74,7 +74,7 @@ class FrontierTrainConfig:
     area_weight: float = 0.5
     room_weight: float = 5.0
     hidden_size: int = 64
-    validate_every: int = 7
+    validate_every: int = 5
     validation_missions: int = 9
 
 

@@ -6,7 +6,7 @@
     python -m ppo_explorer.benchmarks.frontier_latency --sizes 40 25 --repeat 3
 
 A generated office is revealed as a team reveals it
-(:func:`~ppo_explorer.benchmarks.repartition.growing_maps`: the range sensor's views from
+(:func:`~ppo_explorer.benchmarks.team_maps.growing_maps`: the range sensor's views from
 the true graph's nodes in breadth-first order from the entrance, stage by stage). At
 each stage the agent's state is built as the agent builds it: the graph of the team
 map by the recipe (1 m cells), its frontier marks
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ppo_explorer.benchmarks.repartition import growing_maps
+from ppo_explorer.benchmarks.team_maps import growing_maps
 from ppo_explorer.core.agent_frontier import FrontierPolicyExplorer
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import team_engine

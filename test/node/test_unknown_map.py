@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from ppo_explorer.benchmarks.repartition import growing_maps
+from ppo_explorer.benchmarks.team_maps import growing_maps
 from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.allocation import Robot
 from spectral_allocator.core.frontier_epoch import (
@@ -186,6 +186,22 @@ def test_bad_growing_maps_are_refused_and_the_last_good_allocation_stays(ros, gr
     allocation_for(system, 2, graph_of(plan, maps[1].grid).map_id())
 
 
+def test_policies_of_the_other_feature_set_are_refused_at_start_up(ros, frontier_policy):
+    from ppo_explorer.core.choosers import default_policy_path
+    from ppo_explorer.core.policy import PolicyError
+
+    known = str(default_policy_path())
+    refused = "trained on the 'known_map' feature set.*needs the 'frontier' feature set"
+    with pytest.raises(PolicyError, match=refused):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value=known), Parameter("unknown_map", value=True),
+            Parameter("cell_size", value=CELL)])
+    refused = "trained on the 'frontier' feature set.*needs the 'known_map' feature set"
+    with pytest.raises(PolicyError, match=refused):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value=frontier_policy)])
+
+
 def test_unknown_map_needs_a_fixed_cell_size_and_starts(ros):
     with pytest.raises(ValueError, match="cell_size: 0 must be > 0 with unknown_map"):
         ros.node(Coordinator, parameter_overrides=[
@@ -212,8 +228,27 @@ def document_of(result, epoch, starts):
     return plan_allocation(result, robots, tolerance=0.15).to_document(result.graph.map_id(), epoch)
 
 
-@pytest.mark.parametrize("method", ["greedy", "frontier"])
-def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, growth, method):
+@pytest.fixture(scope="module")
+def frontier_policy(tmp_path_factory):
+    """A frontier-feature policy file (freshly initialised: what it chooses is not the point)."""
+    import torch
+
+    from ppo_explorer.core.frontier_features import (
+        NUM_FRONTIER_CANDIDATE_FEATURES,
+        NUM_FRONTIER_GLOBAL_FEATURES,
+    )
+    from ppo_explorer.core.policy import ExplorerPolicy, export_frontier_policy
+
+    torch.manual_seed(0)
+    policy = ExplorerPolicy(NUM_FRONTIER_CANDIDATE_FEATURES, NUM_FRONTIER_GLOBAL_FEATURES)
+    return str(export_frontier_policy(policy, tmp_path_factory.mktemp("policy") / "frontier.pt"))
+
+
+@pytest.mark.parametrize("method", ["greedy", "frontier", "learned"])
+def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, growth, method,
+                                                                           frontier_policy):
+    """``learned``: a frontier policy file, whose goal may lie outside the region (the
+    region is one of its features): any open frontier node of the robot's part."""
     plan, maps = growth
     starts = maps[0].robots_xy
     graph0, result0 = coordinator_plan(plan, maps[0])
@@ -222,8 +257,9 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
     me = next(r for r in range(len(NAMES)) if result0.open[result0.labels == r].any())
     name = NAMES[me]
     agent = ros.node(ExplorerAgent, namespace=name, parameter_overrides=[
-        Parameter("policy_path", value=method), Parameter("unknown_map", value=True),
-        Parameter("cell_size", value=CELL), Parameter("robot_radius", value=0.2)])
+        Parameter("policy_path", value=frontier_policy if method == "learned" else method),
+        Parameter("unknown_map", value=True), Parameter("cell_size", value=CELL),
+        Parameter("robot_radius", value=0.2)])
     probe = ros.node(Node, "probe")
     logs = ros.collect(probe, Log, "/rosout", ROSOUT_QOS)
     goals = ros.collect(probe, PoseStamped, f"/{name}/goal_pose", GOAL_QOS)
@@ -252,8 +288,8 @@ def test_the_agent_works_on_its_allocations_map_and_agrees_on_the_frontier(ros, 
     poses.publish(pose)
     assert ros.wait_for(lambda: goals), [log.msg for log in logs]
     goal = graph0.nearest_node(goals[0].pose.position.x, goals[0].pose.position.y)
-    assert result0.open[goal] and result0.labels[goal] == me, \
-        "the goal is no open frontier node of its region"
+    assert result0.open[goal], "the goal is no open frontier node"
+    assert method == "learned" or result0.labels[goal] == me, "the goal is not in the robot's region"
 
     # The next allocation, for the newer map held: switched to it, the frontier agreed on.
     places = TeamPlaces(tuple(NAMES), np.asarray(starts), np.ones(3, dtype=bool), None,

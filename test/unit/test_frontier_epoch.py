@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ppo_explorer.benchmarks.repartition import growing_maps
+from ppo_explorer.benchmarks.team_maps import growing_maps
 from ppo_explorer.core.baselines import greedy
 from ppo_explorer.core.brain import AgentBrain
 from ppo_explorer.core.choosers import make_chooser
