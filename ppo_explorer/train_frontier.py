@@ -46,10 +46,12 @@ from tqdm import tqdm
 from ppo_explorer import frontier_rollout as rollout
 from ppo_explorer.core.frontier_features import NUM_FRONTIER_CANDIDATE_FEATURES, NUM_FRONTIER_GLOBAL_FEATURES
 from ppo_explorer.core.policy import ExplorerPolicy, export_frontier_policy
+from ppo_explorer.train import explained_variance
 from spectral_allocator.core.victim_prior import VictimPrior
 
 LOG_FIELDS = ("update", "wall_s", "decisions", "missions", "return", "mean_victim_s", "policy_loss",
-              "value_loss", "entropy", "approx_kl", "clipfrac", "val_victim_ratio", "val_t99_ratio")
+              "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance", "val_victim_ratio",
+              "val_t99_ratio")
 
 
 @dataclass(frozen=True)
@@ -63,13 +65,14 @@ class FrontierTrainConfig:
     teacher_missions: int = 48
     teacher_epochs: int = 30
     teacher_learning_rate: float = 1e-3
-    learning_rate: float = 2e-4
+    learning_rate: float = 1e-4
     update_epochs: int = 4
     num_minibatches: int = 8
     clip_coef: float = 0.2
-    ent_coef: float = 0.005
+    ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
+    gamma: float = 0.95
     gae_lambda: float = 0.95
     area_weight: float = 0.5
     room_weight: float = 5.0
@@ -110,13 +113,14 @@ def run_job(job) -> dict:
 
 # ---------------------------------------------------------------------- the trainer
 
-def advantages(reward: np.ndarray, value: np.ndarray, last: np.ndarray, lam: float) -> np.ndarray:
-    """GAE (gamma 1) along each robot's decisions; ``last`` ends a trajectory."""
+def advantages(reward: np.ndarray, value: np.ndarray, last: np.ndarray, gamma: float, lam: float) -> np.ndarray:
+    """GAE along each robot's decisions (discount ``gamma`` per decision); ``last`` ends a
+    trajectory."""
     adv = np.zeros_like(reward, dtype=np.float64)
     running = 0.0
     for t in range(reward.size - 1, -1, -1):
-        after = 0.0 if last[t] else value[t + 1]
-        running = reward[t] + after - value[t] + (0.0 if last[t] else lam * running)
+        after = 0.0 if last[t] else gamma * value[t + 1]
+        running = reward[t] + after - value[t] + (0.0 if last[t] else gamma * lam * running)
         adv[t] = running
     return adv
 
@@ -193,8 +197,8 @@ class FrontierTrainer:
         """Transitions of the missions, with advantages and returns."""
         parts = [r["transitions"] for r in results if r["transitions"]]
         batch = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-        adv = np.concatenate([advantages(p["reward"], p["value"], p["last"], self.config.gae_lambda)
-                              for p in parts])
+        adv = np.concatenate([advantages(p["reward"], p["value"], p["last"], self.config.gamma,
+                                         self.config.gae_lambda) for p in parts])
         batch["advantage"] = adv.astype(np.float32)
         batch["return"] = (adv + batch["value"]).astype(np.float32)
         return batch
@@ -213,6 +217,7 @@ class FrontierTrainer:
             for start in range(0, size, step):
                 minibatch = {key: value[order[start:start + step]] for key, value in t.items()}
                 stats.update(self._minibatch(minibatch, stats))
+        stats["explained_variance"] = explained_variance(batch["value"], batch["return"])
         return {key: float(np.mean(v)) if isinstance(v, list) else v for key, v in stats.items()}
 
     def _minibatch(self, mb: dict, stats: dict) -> dict:
@@ -291,7 +296,7 @@ class FrontierTrainer:
                       "mean_victim_s": (float(np.mean([r["mean_victim_s"] for r in results])) if results
                                         else np.nan),
                       **{key: stats.get(key, np.nan) for key in ("policy_loss", "value_loss", "entropy",
-                                                                 "approx_kl", "clipfrac")},
+                                                                 "approx_kl", "clipfrac", "explained_variance")},
                       "val_victim_ratio": val[0], "val_t99_ratio": val[1]})
         handle.flush()
 

@@ -57,10 +57,10 @@ def test_advantages_are_gae_along_each_trajectory():
     reward = np.array([-1.0, -2.0, -0.5])
     value = np.array([-2.5, -2.0, -1.0])
     last = np.array([False, True, True])
-    adv = train_frontier.advantages(reward, value, last, lam=0.5)
+    adv = train_frontier.advantages(reward, value, last, gamma=0.9, lam=0.5)
     delta1 = -2.0 - (-2.0)
-    delta0 = -1.0 + value[1] - value[0]
-    np.testing.assert_allclose(adv, [delta0 + 0.5 * delta1, delta1, -0.5 - (-1.0)])
+    delta0 = -1.0 + 0.9 * value[1] - value[0]
+    np.testing.assert_allclose(adv, [delta0 + 0.9 * 0.5 * delta1, delta1, -0.5 - (-1.0)])
 
 
 def test_a_frontier_policy_file_runs_a_mission_and_the_other_set_is_refused(tmp_path):
