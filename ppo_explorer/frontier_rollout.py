@@ -42,6 +42,10 @@ FAMILIES = ("office", "floor_plan", "obstacles")
 SPEED_M_S = 1.0
 TIME_LIMIT_S = 1800.0
 VICTIMS = 10
+#: How a decision's reward is counted (:func:`learner_mission`).
+CREDITS = ("team", "own")
+#: The horizon of :class:`Discoveries`, in mission time scales: a cell seen then is worth nothing.
+HORIZON_SCALES = 4.0
 
 
 @dataclass(frozen=True)
@@ -105,16 +109,61 @@ class Remaining:
         return np.interp(times, np.append(t, end), cum)
 
 
+class Discoveries:
+    """Who first saw what, when: each robot's credit for the team's remaining (module
+    docstring, ``credit="own"``).
+
+    The remaining's integral over a mission is ``T - sum over robots of sum over the
+    cells c it saw first of value(c) * (T - t_c)`` for any horizon ``T``: each robot's
+    share is the value it saw first, the earlier the more. A cell seen first by several
+    robots at one sample is shared among them.
+    """
+
+    def __init__(self, remaining: Remaining, num_robots: int, horizon_s: float):
+        area = remaining.reachable / remaining.reachable.sum()
+        self.value = remaining.weights + remaining.area_weight * area
+        self.horizon_s = float(horizon_s)
+        self.known = np.zeros(self.value.size, dtype=bool)
+        self.events: list[tuple[int, float, float]] = []       # (robot, time s, value)
+        self.num_robots = int(num_robots)
+
+    def sample(self, engine) -> None:
+        fresh = np.flatnonzero(engine.team.observed.ravel() & ~self.known)
+        if fresh.size == 0:
+            return
+        self.known[fresh] = True
+        seen = engine.record.seen[:, fresh]
+        share = seen / np.maximum(seen.sum(axis=0), 1)
+        gained = share @ self.value[fresh]
+        t = float(engine.time_s)
+        self.events.extend((r, t, float(gained[r])) for r in np.flatnonzero(gained > 0))
+
+    def rewards(self, robots: np.ndarray, times: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """Each decision's reward: the value its robot saw first after it and up to its
+        next decision (the mission's end after its last), times ``1 - t / horizon``."""
+        reward = np.zeros(robots.size)
+        for robot, t, value in self.events:
+            mine = np.flatnonzero(robots == robot)
+            at = np.searchsorted(times[mine], t, side="left") - 1
+            if at >= 0:
+                reward[mine[at]] += value * (1.0 - t / self.horizon_s)
+        return reward
+
+
 class SampledChooser:
     """A :data:`~ppo_explorer.core.learned_frontier.Chooser` that samples the training
     policy and records each decision (observation, action, its log-probability, value)."""
 
-    def __init__(self, policy, remaining: Remaining, greedy: bool = False):
+    def __init__(self, policy, remaining: Remaining, greedy: bool = False,
+                 discoveries: Discoveries | None = None):
         self.policy, self.remaining, self.greedy = policy, remaining, greedy
+        self.discoveries = discoveries
         self.rows: list[tuple] = []
 
     def __call__(self, cand, mask, glob, nodes, engine, robot: int) -> int:
         self.remaining.sample(engine)
+        if self.discoveries is not None:
+            self.discoveries.sample(engine)
         with torch.no_grad():
             c, m, g = (torch.from_numpy(a)[None] for a in (cand, mask, glob))
             if self.greedy:
@@ -140,15 +189,23 @@ def team_setup(building: TrainingBuilding, built, k: int, seed: int, prior: Vict
 
 
 def learner_mission(policy, building: TrainingBuilding, built, k: int, seed: int, prior: VictimPrior,
-                    area_weight: float) -> dict:
-    """One training mission sampled from ``policy``: its transitions and measures."""
+                    area_weight: float, credit: str = "team") -> dict:
+    """One training mission sampled from ``policy``: its transitions and measures.
+    ``credit``: ``"team"`` (every robot's reward the team's remaining) or ``"own"``
+    (each robot's the value it saw first, :class:`Discoveries`)."""
+    if credit not in CREDITS:
+        raise ValueError(f"credit: {credit!r} is not one of {CREDITS}")
     world, _, rooms = built
     engine = team_setup(building, built, k, seed, prior)
     remaining = Remaining(world, rooms, prior, area_weight)
-    chooser = SampledChooser(policy, remaining)
+    scale = time_scale(world, k)
+    discoveries = Discoveries(remaining, k, HORIZON_SCALES * scale) if credit == "own" else None
+    chooser = SampledChooser(policy, remaining, discoveries=discoveries)
     result = engine.run(LearnedFrontier(chooser, seed=seed))
     remaining.sample(engine)
-    return {"transitions": _transitions(chooser.rows, remaining, result.end_s, time_scale(world, k)),
+    if discoveries is not None:
+        discoveries.sample(engine)
+    return {"transitions": _transitions(chooser.rows, remaining, result.end_s, scale, discoveries),
             "mean_victim_s": result.mean_victim_s, "t99_s": result.time_to(0.99), "end_s": result.end_s,
             "k": k, "building": f"{building.family}-{building.seed}"}
 
@@ -163,9 +220,11 @@ def greedy_mission(policy, building: TrainingBuilding, built, k: int, seed: int,
             "end_s": result.end_s, "k": k, "building": f"{building.family}-{building.seed}"}
 
 
-def _transitions(rows: list[tuple], remaining: Remaining, end_s: float, scale: float) -> dict:
-    """Per robot, its decisions in order; rewards as in the module docstring; ``last``
-    marks each robot's final decision (its trajectory's end)."""
+def _transitions(rows: list[tuple], remaining: Remaining, end_s: float, scale: float,
+                 discoveries: Discoveries | None = None) -> dict:
+    """Per robot, its decisions in order; rewards as in the module docstring (with
+    ``discoveries``: each robot's own, :meth:`Discoveries.rewards`); ``last`` marks each
+    robot's final decision (its trajectory's end)."""
     if not rows:
         return {}
     robots = np.array([r[0] for r in rows])
@@ -174,7 +233,10 @@ def _transitions(rows: list[tuple], remaining: Remaining, end_s: float, scale: f
     robots, times = robots[order], times[order]
     last = np.append(robots[1:] != robots[:-1], True)
     following = np.where(last, max(end_s, times.max()), np.roll(times, -1))
-    reward = -(remaining.integral(following) - remaining.integral(times)) / scale
+    if discoveries is None:
+        reward = -(remaining.integral(following) - remaining.integral(times)) / scale
+    else:
+        reward = discoveries.rewards(robots, times, last)
     pick = [rows[i] for i in order]
     return {"cand": np.stack([r[2] for r in pick]), "mask": np.stack([r[3] for r in pick]),
             "glob": np.stack([r[4] for r in pick]), "action": np.array([r[5] for r in pick]),

@@ -65,7 +65,7 @@ class FrontierTrainConfig:
     teacher_missions: int = 48
     teacher_epochs: int = 30
     teacher_learning_rate: float = 1e-3
-    learning_rate: float = 1e-4
+    learning_rate: float = 2e-4
     update_epochs: int = 4
     num_minibatches: int = 8
     clip_coef: float = 0.2
@@ -75,10 +75,11 @@ class FrontierTrainConfig:
     gamma: float = 0.95
     gae_lambda: float = 0.95
     area_weight: float = 0.5
+    credit: str = "own"
     room_weight: float = 5.0
     hidden_size: int = 64
     validate_every: int = 5
-    validation_missions: int = 9
+    validation_missions: int = 12
 
 
 # ---------------------------------------------------------------------- worker processes
@@ -98,7 +99,7 @@ def _worker_init() -> None:
 
 def run_job(job) -> dict:
     """One mission (in a worker): ``(kind, state_dict or None, building, k, seed, prior, area_weight)``."""
-    kind, state, building, k, seed, room_weight, area_weight, hidden = job
+    kind, state, building, k, seed, room_weight, area_weight, hidden, credit = job
     prior = VictimPrior(room_weight=room_weight)
     built = _built(building)
     if kind == "teacher":
@@ -108,12 +109,13 @@ def run_job(job) -> dict:
     torch.manual_seed(seed)
     if kind == "greedy":
         return rollout.greedy_mission(policy, building, built, k, seed, prior)
-    return rollout.learner_mission(policy, building, built, k, seed, prior, area_weight)
+    return rollout.learner_mission(policy, building, built, k, seed, prior, area_weight, credit)
 
 
 # ---------------------------------------------------------------------- the trainer
 
-def advantages(reward: np.ndarray, value: np.ndarray, last: np.ndarray, gamma: float, lam: float) -> np.ndarray:
+def advantages(reward: np.ndarray, value: np.ndarray, last: np.ndarray, gamma: float,
+               lam: float) -> np.ndarray:
     """GAE along each robot's decisions (discount ``gamma`` per decision); ``last`` ends a
     trajectory."""
     adv = np.zeros_like(reward, dtype=np.float64)
@@ -154,12 +156,13 @@ class FrontierTrainer:
             building = self.pool[int(self.rng.integers(len(self.pool)))]
             k, seed = int(self.rng.choice((2, 4, 8))), int(self.rng.integers(1 << 30))
             out.append((kind, state, building, k, seed,
-                        cfg.room_weight, cfg.area_weight, cfg.hidden_size))
+                        cfg.room_weight, cfg.area_weight, cfg.hidden_size, cfg.credit))
         return out
 
     def validation_jobs(self, kind: str, state=None) -> list[tuple]:
         cfg = self.config
-        return [(kind, state, b, k, 11 + i, cfg.room_weight, cfg.area_weight, cfg.hidden_size)
+        return [(kind, state, b, k, 11 + i, cfg.room_weight, cfg.area_weight, cfg.hidden_size,
+                 cfg.credit)
                 for i, (b, k) in enumerate(self.validation)]
 
     def imitate(self, pool) -> dict:
@@ -295,8 +298,9 @@ class FrontierTrainer:
                       "missions": len(results), "return": _mean_return(results),
                       "mean_victim_s": (float(np.mean([r["mean_victim_s"] for r in results])) if results
                                         else np.nan),
-                      **{key: stats.get(key, np.nan) for key in ("policy_loss", "value_loss", "entropy",
-                                                                 "approx_kl", "clipfrac", "explained_variance")},
+                      **{key: stats.get(key, np.nan) for key in (
+                          "policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac",
+                          "explained_variance")},
                       "val_victim_ratio": val[0], "val_t99_ratio": val[1]})
         handle.flush()
 
@@ -315,6 +319,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     values = {f: getattr(args, f) for f in asdict(FrontierTrainConfig())}
     config = FrontierTrainConfig(**values)
+    if config.credit not in rollout.CREDITS:
+        parser.error(f"--credit: {config.credit!r} is not one of {rollout.CREDITS}")
     if config.jobs < 1 or config.minutes <= 0 or config.missions_per_update < 1:
         parser.error("--jobs, --minutes and --missions-per-update must be > 0")
     given = argv if argv is not None else sys.argv[1:]

@@ -122,3 +122,17 @@ def test_a_tiny_run_writes_its_outputs_and_repeats_itself(tmp_path):
     assert float(rows[1]["decisions"]) > 0 and np.isfinite(float(rows[1]["return"]))
     _, again = _tiny(tmp_path, "b")
     assert again == rows
+
+
+def test_own_credit_splits_the_first_sightings_among_the_robots():
+    building = rollout.TrainingBuilding("office", rollout.TRAINING_SEED_BASE + 1)
+    built = building.build()
+    out = rollout.learner_mission(_frontier_policy(), building, built, 3, 4, ROOMS, 0.5, credit="own")
+    t = out["transitions"]
+    # Every robot's rewards together are at most what there was to see (prior mass 1 and
+    # half the area), each sighting once, discounted by its time (negative only after the
+    # horizon, which an untrained policy's slow mission may pass).
+    assert 0 < t["reward"].sum() <= 1.5 + 1e-6
+    assert np.count_nonzero(t["reward"] > 0) > np.count_nonzero(t["reward"] < 0)
+    with pytest.raises(ValueError, match="credit: 'both' is not one of"):
+        rollout.learner_mission(_frontier_policy(), building, built, 2, 4, ROOMS, 0.5, credit="both")
