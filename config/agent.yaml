@@ -6,7 +6,7 @@
 /**/explorer_agent:
   ros__parameters:
     # robot_id is not set here: its default is the namespace's last part (else 'robot1'), one per robot; set it with -p robot_id:=NAME
-    # exported policy (.pt/.pt2); '' = the shipped policy; 'greedy' = nearest unexplored node, 'planner' = follow the region's coverage tour, 'frontier' = the region's frontier node of best gain per cost (no policy file)
+    # exported policy (.pt/.pt2); '' = the shipped policy (unknown_map: 'frontier'); 'greedy' = nearest unexplored node, 'planner' = follow the region's coverage tour, 'frontier' = the region's frontier node of best gain per cost (no policy file)
     policy_path: ""
     # hex SHA-256 the policy file must have; '' = no pin
     policy_sha256: ""

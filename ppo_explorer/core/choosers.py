@@ -5,9 +5,11 @@ A spec is ``"greedy"`` (:func:`~ppo_explorer.core.baselines.greedy`), ``"planner
 following its coverage tour), ``"frontier"``
 (:class:`~ppo_explorer.core.growing_maps.FrontierChooser`: on a growing map, the
 frontier node of the best gain per cost), the path of an exported policy file, or
-empty for the policy shipped with the package. With ``unknown_map`` a policy file must
-be of the frontier feature set (the agent runs it as a
-:class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`; the shipped one is
+empty for the default: on a known map the policy shipped with the package, with
+``unknown_map`` the frontier rule (:data:`UNKNOWN_MAP_DEFAULT`: over DDS it finds
+victims sooner than the shipped frontier policy, docs/BENCHMARKS.md). With
+``unknown_map`` a policy file must be of the frontier feature set (the agent runs it as
+a :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`; the shipped one is
 ``policies/frontier.pt``), on a known map of the known-map set: the other kind is
 refused at start-up, with :func:`~ppo_explorer.core.policy.load_policy`'s message. torch
 is imported only when a file is loaded, so that greedy and planner agents start without it.
@@ -49,32 +51,39 @@ PLANNER = "planner"
 FRONTIER = "frontier"
 #: The specs that name a built-in method, not a file.
 BUILT_IN = (GREEDY, PLANNER, FRONTIER)
+#: What an empty spec means with ``unknown_map``: the best method measured on agents
+#: over DDS (the learned frontier policy is better in the engine, not over DDS).
+UNKNOWN_MAP_DEFAULT = FRONTIER
 
 
 def resolve_policy_spec(spec: str | os.PathLike | None, *, greedy_if_none_shipped: bool = False,
                         unknown_map: bool = False) -> str:
-    """What a policy spec names: :data:`GREEDY`, or the path of a policy file.
+    """What a policy spec names: a built-in method (:data:`BUILT_IN`), or the path of a
+    policy file.
 
     Parameters
     ----------
     spec : str, path-like or None
-        ``"greedy"``, a policy file, or None / ``""`` for the shipped policy
-        (:func:`default_policy_path`).
+        A built-in method, a policy file, or None / ``""`` for the default: the shipped
+        policy (:func:`default_policy_path`), with ``unknown_map`` :data:`UNKNOWN_MAP_DEFAULT`.
     greedy_if_none_shipped : bool
         With no ``spec`` and no shipped policy (a fresh checkout before training):
         :data:`GREEDY` instead of the shipped path (which
         :func:`~ppo_explorer.core.policy.load_policy` refuses).
     unknown_map : bool
-        Whether the shipped policy meant is the frontier one (:func:`default_policy_path`).
+        The map is being discovered: the default is :data:`UNKNOWN_MAP_DEFAULT`.
 
     Returns
     -------
     str
-        ``"greedy"`` or a path, as :func:`make_chooser` and the agents' ``policy_path`` take it.
+        A built-in method or a path, as :func:`make_chooser` and the agents'
+        ``policy_path`` take it.
     """
     if spec:
         return str(spec)
-    path = default_policy_path(True) if unknown_map else default_policy_path()
+    if unknown_map:
+        return UNKNOWN_MAP_DEFAULT
+    path = default_policy_path()
     return GREEDY if greedy_if_none_shipped and not path.is_file() else str(path)
 
 
@@ -96,7 +105,7 @@ def make_chooser(spec: str | os.PathLike | None, *, expected_sha256: str | None 
         Whether ``"greedy"`` is accepted (tools that measure a policy file refuse it).
     unknown_map : bool
         The agent explores a growing map: a policy file must be of the frontier
-        feature set (None / ``""``: the shipped ``frontier.pt``), and it is returned as
+        feature set (None / ``""``: :data:`UNKNOWN_MAP_DEFAULT`), and it is returned as
         a :class:`~ppo_explorer.core.agent_frontier.FrontierPolicyExplorer`; without it a
         file must be of the known-map set.
     sensor_range_m : float

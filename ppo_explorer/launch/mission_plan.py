@@ -258,14 +258,14 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
 
 
 def agents_policy(policy: str | None, prog: str, unknown_map: bool = False) -> str:
-    """The agents' ``policy_path``: as given, else the shipped policy (``unknown_map``:
-    the shipped frontier policy), else ``greedy`` (with a warning: a fresh checkout has
-    no trained policy before training)."""
+    """The agents' ``policy_path``: as given, else the default (``unknown_map``: the
+    frontier rule; on a known map the shipped policy, else ``greedy``, with a warning: a
+    fresh checkout has no trained policy before training)."""
     from ppo_explorer.core.choosers import GREEDY, default_policy_path, resolve_policy_spec
 
     spec = resolve_policy_spec(policy, greedy_if_none_shipped=True, unknown_map=unknown_map)
     if not policy and spec == GREEDY:
-        shipped = default_policy_path(True) if unknown_map else default_policy_path()
+        shipped = default_policy_path()
         print(f"{prog}: no shipped policy at {shipped} yet; the agents use "
               "the greedy baseline (pass --policy FILE to use a trained one)", file=sys.stderr)
     return spec

@@ -132,7 +132,8 @@ POSE_TYPES = {"pose_stamped": (PoseStamped, parse_pose_stamped),
               "pose_with_covariance": (PoseWithCovarianceStamped, parse_pose_with_covariance_stamped)}
 
 PARAMETERS = (
-    ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy; "
+    ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy (unknown_map: "
+                        "'frontier'); "
                         "'greedy' = nearest unexplored node, 'planner' = follow the region's "
                         "coverage tour, 'frontier' = the region's frontier node of best gain per "
                         "cost (no policy file)"),

@@ -101,8 +101,10 @@ def test_the_team_map_starts_with_the_start_scan_and_never_shows_the_unseen(ros,
     assert not known[:45, 82:].any(), "the east room below the door is behind the wall"
     assert 0 < np.count_nonzero(known) < truth_grid.size
     # The robot does not move (no goal, the clock waits): the map does not change, so no
-    # second map is published, and the truth's coverage is that of the start scan.
-    time.sleep(2.0)
+    # second map is published, and the truth's coverage is that of the start scan. Ten
+    # more scans (2 s at 5 Hz) span four map periods: a changed map would have come.
+    scans = len(probe.scans)
+    assert ros.wait_for(lambda: len(probe.scans) >= scans + 10)
     assert len(probe.maps) == 1
     truth = probe.truth()
     assert truth["mode"] == "unknown" and truth["map_updates"] == 1
@@ -170,7 +172,8 @@ def test_a_victim_is_seen_in_range_and_in_sight_only(ros, world_map):
     assert ros.wait_for(lambda: probe.detections and probe.truths)
     seen = {v.victim_id for m in probe.detections for v in decode_detections(m).victims}
     assert seen == {0}, "only the victim in sight and in range is seen from the start"
-    time.sleep(1.0)
+    truths = len(probe.truths)
+    assert ros.wait_for(lambda: len(probe.truths) > truths), "a truth after the first detections"
     found = {v["victim_id"]: v["found_at_s"] for v in probe.truth()["victims"]}
     assert found == {0: 0.0, 1: None, 2: None}
     # Through the door, the robot sees the one behind the wall.

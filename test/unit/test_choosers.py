@@ -9,7 +9,9 @@ import pytest
 import torch
 
 from ppo_explorer.core import choosers
+from ppo_explorer.core.agent_frontier import FrontierPolicyExplorer
 from ppo_explorer.core.baselines import TourFollower, greedy
+from ppo_explorer.core.growing_maps import FrontierChooser
 from ppo_explorer.core.policy import ExplorerPolicy, PolicyError, PolicyExplorer, export_policy
 
 pytestmark = pytest.mark.filterwarnings(r"ignore:`torch\.jit\.\w+` is deprecated:DeprecationWarning")
@@ -56,6 +58,16 @@ def test_resolve_policy_spec_falls_back_to_greedy_only_when_asked(tmp_path, monk
     assert choosers.resolve_policy_spec("", greedy_if_none_shipped=True) == "greedy"
     missing.write_bytes(b"")
     assert choosers.resolve_policy_spec(None, greedy_if_none_shipped=True) == str(missing)
+
+
+def test_in_a_building_nobody_mapped_the_default_is_the_frontier_rule_and_a_file_stays_a_file():
+    assert choosers.resolve_policy_spec(None, unknown_map=True) == choosers.FRONTIER
+    assert choosers.resolve_policy_spec("", greedy_if_none_shipped=True, unknown_map=True) == "frontier"
+    chooser, described = choosers.make_chooser("", unknown_map=True)
+    assert isinstance(chooser, FrontierChooser) and described.startswith("frontier")
+    shipped = choosers.default_policy_path(True)
+    assert choosers.resolve_policy_spec(shipped, unknown_map=True) == str(shipped)
+    assert isinstance(choosers.make_chooser(shipped, unknown_map=True)[0], FrontierPolicyExplorer)
 
 
 def test_greedy_agents_start_without_torch():
