@@ -51,7 +51,8 @@ MODULES = {
     "mission_reallocation": (f"{SA}/mission_reallocation.py",
                              [*PIECES, "test_mission_logic.py", "test_unreachable.py"]),
     "quality": (f"{SA}/quality.py", ["test_allocation.py"]),
-    "balance": (f"{SA}/balance.py", ["test_allocation.py", "test_border_smoothing.py"]),
+    "balance": (f"{SA}/balance.py",
+                ["test_balance_moves.py", "test_allocation.py", "test_border_smoothing.py"]),
     # The multilevel and time-balance paths of allocate are tested in their own files.
     "allocation": (f"{SA}/allocation.py",
                    ["test_allocation.py", "test_multilevel.py", "test_time_balance.py"]),

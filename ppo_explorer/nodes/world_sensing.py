@@ -75,6 +75,12 @@ class SensorOutputs:
                     self.sensing.ranges(x, y, SCAN_BEAMS), yaw, self.sensing.range_m,
                     self.sensing.resolution, f"{name}/{SCAN_FRAME}", stamp, self.scan_period))
 
+    @property
+    def map_pending(self) -> bool:
+        """Whether the team map changed since the last one published (it waits for
+        ``map_period``)."""
+        return self._map_pub is not None and self.sensing.version != self._published_version
+
     def publish_map(self, wall_s: float, stamp, *, force: bool = False) -> bool:
         """The team map, if it changed since the last one and ``map_period`` has passed
         (or ``force``: the start scans' map, at once); whether it was published."""

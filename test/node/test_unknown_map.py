@@ -2,6 +2,7 @@
 frontier work (paced, keeping the mission record), the agent works on its allocation's
 map while newer ones arrive, both agree on the frontier set, bad maps are refused."""
 
+import itertools
 import math
 import time
 
@@ -106,11 +107,19 @@ def test_a_growing_map_is_repartitioned_by_its_frontier_work_keeping_the_mission
     progress = system.probe.create_publisher(String, "/progress", REPORT_QOS)
     assert ros.wait_for(lambda: pub.get_subscription_count() and progress.get_subscription_count())
     pub.publish(victim_report_msg("robot1", "robot1/7", 7, float(x), float(y), 1.0))
-    time.sleep(1.0)    # the motion check bounds what a robot may claim by the time passed
-    progress.publish(progress_msg("robot1", 1, first["epoch"], first["map_id"], 3.0,
-                                  graph0.node_ids[target], None, False, [graph0.node_ids[target]]))
-    assert ros.wait_for(lambda: len(tracker.victims) == 1 and tracker.explored[target]), \
-        system.log_lines()
+    # The motion check bounds what a robot may claim by the time passed since the
+    # allocation: the claim is sent again, with the next sequence number, until it is
+    # plausible and taken (no fixed wait).
+    sequence = itertools.count(1)
+
+    def claim_taken() -> bool:
+        if len(tracker.victims) == 1 and tracker.explored[target]:
+            return True
+        progress.publish(progress_msg("robot1", next(sequence), first["epoch"], first["map_id"], 3.0,
+                                      graph0.node_ids[target], None, False, [graph0.node_ids[target]]))
+        return False
+
+    assert ros.wait_for(claim_taken, interval=0.25), system.log_lines()
 
     seen = []
     for count, grown in enumerate(maps[1:], start=2):

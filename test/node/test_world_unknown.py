@@ -122,8 +122,12 @@ def test_the_team_map_grows_at_most_once_a_map_period_while_the_robot_drives(ros
     arrived = lambda: math.dist(EAST_GOAL, (probe.truth()["robots"][0]["x"],  # noqa: E731
                                             probe.truth()["robots"][0]["y"])) < 0.3
     assert ros.wait_for(arrived, timeout=60.0), probe.truth()["robots"]
-    ros.wait_for(lambda: False, timeout=1.0)        # the last change's map
-    times = [t for t, _ in probe.maps]
+    # The last change's map: published (nothing pending) and received.
+    assert ros.wait_for(lambda: not world.sensors.map_pending
+                        and len(probe.maps) == world.sensors.map_updates)
+    # The first map is latched: it arrives when the probe is matched, not when it was
+    # published, so the pace is measured from the second on.
+    times = [t for t, _ in probe.maps[1:]]
     assert len(times) >= 3
     assert min(np.diff(times)) >= 0.5 - 0.1, np.diff(times)
     grids = [probe.grid(i) for i in range(len(probe.maps))]

@@ -696,7 +696,8 @@ def test_a_policy_with_another_feature_set_or_pin_is_refused(tmp_path, policy_by
                 meta["feature_set_version"] = -1
                 content = json.dumps(meta).encode()
             dst.writestr(item, content)
-    with pytest.raises(PolicyError, match="feature_set_version is -1"):
+    with pytest.raises(PolicyError, match="trained on the 'known_map' feature set, version -1; "
+                                          "this mode needs the 'known_map' feature set, version"):
         load_policy(other)
     wrong_suffix = tmp_path / "p.onnx"
     wrong_suffix.write_bytes(policy_bytes)
