@@ -29,12 +29,14 @@ lint: venv
 # worker takes the suite from about 9 to under 8 minutes. TEST_WORKERS=0: one process.
 # The slowest tests' durations end the report.
 TEST_WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
-PYTEST_PARALLEL := -n $(TEST_WORKERS) --dist loadgroup --durations=25
+# The JUnit XML gives the tests and time per layer (.ci/layer_times.py, docs/TESTING.md).
+PYTEST_PARALLEL := -n $(TEST_WORKERS) --dist loadgroup --durations=25 --junitxml=build/test-results.xml
 
 test: venv
 	@status=0; \
 	echo "+ $(RUFF) check ."; $(RUFF) check . || status=1; \
 	echo "+ $(PY) -m pytest -q $(PYTEST_PARALLEL)"; $(PY) -m pytest -q $(PYTEST_PARALLEL) || status=1; \
+	$(PY) .ci/layer_times.py build/test-results.xml || status=1; \
 	exit $$status
 
 # One group of the suite (docs/ARCHITECTURE.md): pure units, in-process nodes, processes.

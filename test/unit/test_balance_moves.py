@@ -125,3 +125,46 @@ def test_the_harmonic_potential_is_a_resistor_networks_voltage():
     values = _harmonic(ladder, np.flatnonzero(xy[:, 0] == 0), np.flatnonzero(xy[:, 0] == 2),
                        np.ones(6, dtype=bool))
     assert values.tolist() == [0.0, 0.5, 1.0, 0.0, 0.5, 1.0]
+
+
+@pytest.mark.parametrize("potential, amount, moved", [
+    ("distance", 4, [(2, 3), (3, 1), (3, 2), (3, 3)]),
+    ("harmonic", 4, [(3, 0), (3, 1), (3, 2), (3, 3)]),
+    ("distance", 6, [(2, 2), (2, 3), (3, 0), (3, 1), (3, 2), (3, 3)]),
+    ("harmonic", 6, [(2, 0), (2, 1), (3, 0), (3, 1), (3, 2), (3, 3)]),
+])
+def test_the_distance_potential_cuts_diagonally_and_the_harmonic_one_straight(potential, amount, moved):
+    """A 6 x 4 grid, the giver on x 0..3, the receiver on x 4..5, no anchors: the giver's
+    reference is its first node farthest from the border, (0, 0). ``d_r - d_g`` falls
+    towards the border and away from (0, 0), so its level sets run diagonally: of the
+    border column the three nodes farthest from (0, 0) go first, then (2, 3). The harmonic
+    potential is held at 1 on the whole far column, so it is linear in x: the border
+    column goes whole, then column 2 (all at 1/3) in node order."""
+    adjacency, xy = grid_graph(6, 4)
+    labels = (xy[:, 0] >= 4).astype(np.int64)
+    targets = np.array([16.0 - amount, 8.0 + amount])
+    result = rebalance(adjacency, labels, np.ones(24), targets, tolerance=0.0, potential=potential)
+    assert sorted(map(tuple, xy[(result == 1) & (labels == 0)].tolist())) == moved
+
+
+def test_an_anchor_next_to_the_border_stays_and_the_moved_nodes_go_around_it():
+    """The ladder again, the giver's anchor (its robot's start) at (6, 0), on the border:
+    without the anchor the two rungs next to the border move; with it the giver keeps
+    its anchor and the row below, and hands over the four nodes above them."""
+    adjacency, xy = grid_graph(10, 2)
+    labels = (xy[:, 0] >= 7).astype(np.int64)
+    anchor = int(np.flatnonzero((xy[:, 0] == 6) & (xy[:, 1] == 0))[0])
+    result = rebalance(adjacency, labels, np.ones(20), np.array([10.0, 10.0]), anchors=[anchor, None],
+                       tolerance=0.0)
+    assert result[anchor] == 0
+    assert sorted(map(tuple, xy[(result == 1) & (labels == 0)].tolist())) == [(x, 1) for x in range(3, 7)]
+    assert connected(adjacency, result, 0) and connected(adjacency, result, 1)
+
+
+@pytest.mark.parametrize("tolerance, counts", [(0.1, [11, 9]), (0.15, [11, 9]), (0.05, [10, 10])])
+def test_labels_within_the_tolerance_are_kept_as_they_are(tolerance, counts):
+    """11 against 9 for targets of 10 is 10 % off: within a tolerance of 0.1 (the bound
+    included) nothing moves; under 0.05 one node does."""
+    labels = np.array([0] * 11 + [1] * 9)
+    result = rebalance(path_graph(20), labels, np.ones(20), np.array([10.0, 10.0]), tolerance=tolerance)
+    assert np.bincount(result).tolist() == counts
