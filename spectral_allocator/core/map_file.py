@@ -37,7 +37,11 @@ from spectral_allocator.core.graph import (
 from spectral_allocator.core.occupancy_graph import OccupancyThresholds, graph_from_occupancy
 
 MODES = ("trinary", "scale", "raw")
-REQUIRED_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
+#: The fields map_server requires (``negate`` too: nav2_map_server refuses a map without it).
+REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+#: Every field a map_server YAML may have: another (a typo such as ``free_thres``) is refused
+#: by name, not ignored with its value.
+KNOWN_KEYS = (*REQUIRED_KEYS, "mode")
 
 #: Images above this many pixels are refused before being decoded.
 DEFAULT_MAX_PIXELS = 100_000_000
@@ -87,6 +91,10 @@ def load_map_file(path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> OccupancyMap
     missing = [key for key in REQUIRED_KEYS if key not in meta]
     if missing:
         raise ValueError(f"{path}: missing field(s) {', '.join(missing)}")
+    unknown = [str(key) for key in meta if key not in KNOWN_KEYS]
+    if unknown:
+        raise ValueError(f"{path}: unknown field(s) {', '.join(unknown)} (a map_server YAML has "
+                         f"{', '.join(KNOWN_KEYS)})")
 
     resolution = _number(meta["resolution"], path, "resolution")
     if resolution <= 0:
@@ -100,7 +108,7 @@ def load_map_file(path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> OccupancyMap
         raise ValueError(f"{path}: origin {origin!r} must be [x, y, yaw]")
     origin = tuple(_number(c, path, "origin") for c in origin)
     occupied, free = _thresholds(meta, path)
-    negate = meta.get("negate", 0)
+    negate = meta["negate"]
     if negate not in (0, 1, True, False):
         raise ValueError(f"{path}: negate {negate!r} must be 0 or 1")
     mode = meta.get("mode", "trinary")

@@ -469,7 +469,7 @@ def good_map_dir(tmp_path_factory):
 MAP_MUTATIONS = ["harmless: YAML 1.2 exponent", "not YAML", "thresholds", "missing key",
                  "resolution", "resolution too fine", "origin", "negate", "mode", "image name",
                  "image missing", "image corrupt", "image over the pixel limit", "not a mapping",
-                 "harmless: extra key"]
+                 "unknown key"]
 
 
 @st.composite
@@ -486,7 +486,8 @@ def map_file_cases(draw, kind=None):
     kind = kind or draw(uniform_choice(MAP_MUTATIONS))
     image, raw = None, None
     if kind == "missing key":
-        key = draw(st.sampled_from(["image", "resolution", "origin", "occupied_thresh", "free_thresh"]))
+        key = draw(st.sampled_from(["image", "resolution", "origin", "negate", "occupied_thresh",
+                                    "free_thresh"]))
         meta[key] = None          # deleted when written
         message = f"missing field(s) {key}"
     elif kind == "resolution":
@@ -530,9 +531,9 @@ def map_file_cases(draw, kind=None):
     elif kind == "not YAML":
         raw = draw(st.sampled_from(["{{{{", ": : :\n  - [", "a: [1, 2\n"]))
         message = "not valid YAML"
-    elif kind == "harmless: extra key":
-        meta["comment"] = draw(st.text(max_size=10))
-        message = None
+    elif kind == "unknown key":
+        meta[draw(st.sampled_from(["comment", "free_thres", "Negate"]))] = draw(st.text(max_size=10))
+        message = "unknown field"
     else:
         meta["resolution_text"] = draw(st.sampled_from(["5e-2", "1E-1", "5e-1"]))
         message = None

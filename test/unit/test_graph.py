@@ -260,23 +260,29 @@ def test_map_file_negate_and_scale_modes(tmp_path):
     # One row, top of the image: black, mid grey, white.
     Image.fromarray(np.array([[0, 128, 255]], dtype=np.uint8), mode="L").save(tmp_path / "m.png")
     base = "image: m.png\nresolution: 1.0\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.25\n"
-    (tmp_path / "a.yaml").write_text(base)
+    (tmp_path / "a.yaml").write_text(base + "negate: 0\n")
     assert load_map_file(tmp_path / "a.yaml").grid.tolist() == [[100, -1, 0]]
     (tmp_path / "b.yaml").write_text(base + "negate: 1\n")
     assert load_map_file(tmp_path / "b.yaml").grid.tolist() == [[0, -1, 100]]
-    (tmp_path / "c.yaml").write_text(base + "mode: scale\n")
+    (tmp_path / "c.yaml").write_text(base + "negate: 0\nmode: scale\n")
     middle = load_map_file(tmp_path / "c.yaml").grid[0, 1]
     assert 1 <= middle <= 99
 
 
-HEAD = "image: m.png\nresolution: 1\norigin: [0,0,0]\n"
+HEAD = "image: m.png\nresolution: 1\norigin: [0,0,0]\nnegate: 0\n"
 
 
 @pytest.mark.parametrize("content, message", [
     ("image: m.png\nresolution: 1.0\n", "missing field"),
-    ("image: m.png\nresolution: -1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n",
+    ("image: m.png\nresolution: -1\norigin: [0,0,0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.2\n",
      "resolution"),
-    ("image: m.png\nresolution: 1\norigin: [0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", "origin"),
+    ("image: m.png\nresolution: 1\norigin: [0,0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.2\n",
+     "origin"),
+    # map_server requires negate; a field it does not know (a typo) is named, not ignored.
+    ("image: m.png\nresolution: 1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n",
+     r"missing field\(s\) negate"),
+    (HEAD + "occupied_thresh: 0.65\nfree_thresh: 0.2\nfree_thres: 0.3\n",
+     r"unknown field\(s\) free_thres \(a map_server YAML has image, resolution, origin, negate"),
     (HEAD + "occupied_thresh: 0.1\nfree_thresh: 0.2\n", "free_thresh"),
     (HEAD + "occupied_thresh: 0.65\nfree_thresh: 0.2\nmode: fuzzy\n", "mode"),
     (HEAD.replace("m.png", "missing.png") + "occupied_thresh: 0.65\nfree_thresh: 0.2\n",
@@ -292,7 +298,7 @@ def test_bad_map_files_name_the_problem(tmp_path, content, message):
 
 def test_corrupt_image_is_refused(tmp_path):
     (tmp_path / "m.pgm").write_bytes(b"P5\n999999 999999\n255\n\x00\x01")
-    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 1\norigin: [0,0,0]\n"
+    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 1\norigin: [0,0,0]\nnegate: 0\n"
                                      "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
     with pytest.raises(ValueError, match="m.pgm"):
         load_map_file(tmp_path / "m.yaml")
