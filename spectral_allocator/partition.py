@@ -84,6 +84,14 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    parts = graph.components()[0]
+    if parts > 1:
+        # Legitimate here (a map of several buildings, a partial map), not for a mission:
+        # the mission launcher and the world refuse it.
+        print(f"warning: the free space falls into {parts} separate parts ({how}); each part gets "
+              "robots in proportion to its size, and no robot crosses from one to another: a "
+              "mission needs one part (a smaller --robot-radius, or a map whose doors are open)",
+              file=sys.stderr)
     picture = BackgroundPicture(graph)   # imports matplotlib while the graph is partitioned
     try:
         started = time.perf_counter()

@@ -56,6 +56,23 @@ def test_partition_of_a_json_graph(tmp_path):
 
 
 
+def test_free_space_in_separate_parts_is_partitioned_with_a_warning(tmp_path, capsys):
+    """Two equal halves no robot can cross between: each gets a robot, and the command
+    says the mission launcher would refuse such a map."""
+    nodes = [{"id": f"n{i}", "x": float(i % 4 + 10 * (i >= 8)), "y": float(i % 8 // 4)} for i in range(16)]
+
+    def apart(i, j):
+        return abs(nodes[i]["x"] - nodes[j]["x"]) + abs(nodes[i]["y"] - nodes[j]["y"])
+
+    edges = [[f"n{i}", f"n{j}"] for i in range(16) for j in range(i + 1, 16) if apart(i, j) == 1]
+    (tmp_path / "g.json").write_text(json.dumps({"nodes": nodes, "edges": edges}))
+    assert main([str(tmp_path / "g.json"), "--robots", "2", "--out", str(tmp_path / "out")]) == 0
+    assert "warning: the free space falls into 2 separate parts" in capsys.readouterr().err
+    read = read_allocation_file(tmp_path / "out" / "allocation.json")
+    assert sorted(np.bincount(read.regions).tolist()) == [8, 8]
+    assert len(set(read.regions[:8].tolist())) == 1 and len(set(read.regions[8:].tolist())) == 1
+
+
 def test_bad_map_exits_2_with_the_reason(tmp_path, capsys):
     (tmp_path / "g.json").write_text('{"nodes": [{"id": 1, "x": 0, "y": 0}], "edges": [[1, 9]]}')
     assert main([str(tmp_path / "g.json"), "--robots", "1", "--out", str(tmp_path)]) == 2
