@@ -199,6 +199,11 @@ def _ros_list(values) -> str:
     return "[" + ", ".join(str(v) for v in values) + "]"
 
 
+#: The coordinator's ``max_time_scale`` is this many times the mission's ``--time-scale``:
+#: two messages' arrival times may be closer than their sending (delivery jitter).
+MOTION_CLOCK_MARGIN = 2.0
+
+
 def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str, list[str]]]:
     """(name, argv) of every node process: world, coordinator, then one agent per robot.
 
@@ -236,6 +241,10 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         *(["-p", f"capacities:={_ros_list(args.speeds)}"]
                           if args.speeds and getattr(args, "balance_by", "nodes") == "time" else []),
                         "-p", f"heartbeat_timeout:={args.heartbeat_timeout}",
+                        # The motion check's clock is the mission's: a claimed time bounded
+                        # by the world's time scale (with a margin for delivery jitter), not
+                        # by the parameter's default for any mission.
+                        "-p", f"max_time_scale:={MOTION_CLOCK_MARGIN * args.time_scale:g}",
                         # A lifecycle node the runner brings up (launch.lifecycle).
                         "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.

@@ -42,6 +42,16 @@ def test_unknown_map_fixes_the_cell_size_and_every_node_runs_in_unknown_mode(tmp
     assert given.cell_size == 0.8
 
 
+@pytest.mark.parametrize("time_scale, bound", [(None, None), ("15", "30"), ("2.5", "5")])
+def test_the_coordinators_motion_check_runs_on_the_missions_clock(tmp_path, small_map, time_scale, bound):
+    args = args_of(tmp_path, small_map, *(["--time-scale", time_scale] if time_scale else []))
+    commands = {name: params(argv) for name, argv in build_commands(args, [1.0, 1.0] * 3, "greedy")}
+    assert commands["world"]["time_scale"] == str(args.time_scale)
+    expected = bound or f"{2 * args.time_scale:g}"
+    assert commands["coordinator"]["max_time_scale"] == expected
+    assert float(expected) < 100.0, "tighter than the parameter's default"
+
+
 def test_the_known_map_mission_runs_no_node_in_unknown_mode(tmp_path, small_map):
     args = args_of(tmp_path, small_map)
     assert args.cell_size is None     # chosen from the map, as before
