@@ -244,7 +244,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         # The motion check's clock is the mission's: a claimed time bounded
                         # by the world's time scale (with a margin for delivery jitter), not
                         # by the parameter's default for any mission.
-                        "-p", f"max_time_scale:={MOTION_CLOCK_MARGIN * args.time_scale:g}",
+                        "-p", f"max_time_scale:={float(MOTION_CLOCK_MARGIN * args.time_scale)!r}",
                         # A lifecycle node the runner brings up (launch.lifecycle).
                         "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.

@@ -88,14 +88,7 @@ def load_map_file(path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> OccupancyMap
 
     path = Path(path)
     meta = read_map_yaml(path)
-    missing = [key for key in REQUIRED_KEYS if key not in meta]
-    if missing:
-        raise ValueError(f"{path}: missing field(s) {', '.join(missing)}")
-    unknown = [str(key) for key in meta if key not in KNOWN_KEYS]
-    if unknown:
-        raise ValueError(f"{path}: unknown field(s) {', '.join(unknown)} (a map_server YAML has "
-                         f"{', '.join(KNOWN_KEYS)})")
-
+    _check_fields(meta, path)
     resolution = _number(meta["resolution"], path, "resolution")
     if resolution <= 0:
         raise ValueError(f"{path}: resolution {resolution} must be > 0")
@@ -159,6 +152,17 @@ def _grey_levels(image, image_path):
         raise ValueError(f"{image_path}: a floating-point image; map_server reads 8- and 16-bit images")
     pixels = np.asarray(image.convert("LA"))
     return pixels[..., 0].astype(np.float64), pixels[..., 1], 255.0
+
+
+def _check_fields(meta: dict, path: Path) -> None:
+    """Every field map_server requires is there, and none it does not know."""
+    missing = [key for key in REQUIRED_KEYS if key not in meta]
+    if missing:
+        raise ValueError(f"{path}: missing field(s) {', '.join(missing)}")
+    unknown = [str(key) for key in meta if key not in KNOWN_KEYS]
+    if unknown:
+        raise ValueError(f"{path}: unknown field(s) {', '.join(unknown)} (a map_server YAML has "
+                         f"{', '.join(KNOWN_KEYS)})")
 
 
 def read_map_yaml(path) -> dict:

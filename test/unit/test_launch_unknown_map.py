@@ -42,13 +42,15 @@ def test_unknown_map_fixes_the_cell_size_and_every_node_runs_in_unknown_mode(tmp
     assert given.cell_size == 0.8
 
 
-@pytest.mark.parametrize("time_scale, bound", [(None, None), ("15", "30"), ("2.5", "5")])
+@pytest.mark.parametrize("time_scale, bound", [(None, None), ("15", "30.0"), ("2.5", "5.0")])
 def test_the_coordinators_motion_check_runs_on_the_missions_clock(tmp_path, small_map, time_scale, bound):
     args = args_of(tmp_path, small_map, *(["--time-scale", time_scale] if time_scale else []))
     commands = {name: params(argv) for name, argv in build_commands(args, [1.0, 1.0] * 3, "greedy")}
     assert commands["world"]["time_scale"] == str(args.time_scale)
-    expected = bound or f"{2 * args.time_scale:g}"
-    assert commands["coordinator"]["max_time_scale"] == expected
+    # A float's text ("30.0", not "30"): ROS reads "30" as an integer, which the
+    # coordinator's double parameter refuses at start-up.
+    expected = bound or repr(2.0 * args.time_scale)
+    assert commands["coordinator"]["max_time_scale"] == expected and "." in expected
     assert float(expected) < 100.0, "tighter than the parameter's default"
 
 
