@@ -182,8 +182,9 @@ def test_coordinator_marks_a_silent_robot_lost_in_mission_status_and_readmits_it
         assert state("robot1") != "lost"
         alive.add("robot2")
         assert ros.wait_for(lambda: state("robot2") not in (None, "lost")), statuses[-1].data
-        assert any("robot2: heartbeat again, re-admitted" in line
-                   for line in system.log_lines(LOG_WARN_LEVEL))
+        # The log comes on its own topic: waited for, not expected with the status.
+        assert ros.wait_for(lambda: any("robot2: heartbeat again, re-admitted" in line
+                                        for line in system.log_lines(LOG_WARN_LEVEL)))
     finally:
         ticker.set()
         thread.join()
@@ -224,8 +225,8 @@ def test_a_robot_heard_before_the_first_allocation_that_dies_then_is_lost(ros):
     assert second["regions"]["robot2"] == []
     assert sorted(second["regions"]["robot1"]) == sorted(first["regions"]["robot1"]
                                                         + first["regions"]["robot2"])
-    assert any("robot2: no heartbeat for 2.5 s: lost" in line
-               for line in system.log_lines(LOG_WARN_LEVEL))
+    assert ros.wait_for(lambda: any("robot2: no heartbeat for 2.5 s: lost" in line
+                                    for line in system.log_lines(LOG_WARN_LEVEL)))
 
 
 def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_stay_silent(ros, tmp_path):
@@ -285,4 +286,4 @@ def test_a_restarted_coordinator_resumes_the_stored_epoch_and_loses_robots_that_
     assert [status["robots"][n]["state"] for n in ("robot1", "robot2", "robot3")] == \
         ["waiting", "lost", "lost"]
     assert [v["victim_id"] for v in status["victims"]] == [4] and status["nodes_explored"] == 10
-    assert any("resumed the stored mission" in line for line in system.log_lines())
+    assert ros.wait_for(lambda: any("resumed the stored mission" in line for line in system.log_lines()))
