@@ -285,3 +285,18 @@ def run_tool(module: str, *argv: str, timeout: float = 400.0) -> int:
     import sys
 
     return subprocess.run([sys.executable, "-m", module, *argv], timeout=timeout).returncode
+
+
+def assert_exit_codes(report: dict, expected: dict, logs: Path, *, tail: int = 4000) -> None:
+    """The mission's ``exit_codes`` are ``expected``; else the failure shows the log tail of
+    every node whose code differs (a node that exits 1 at shutdown says why only there)."""
+    codes = report["exit_codes"]
+    if codes == expected:
+        return
+    wrong = sorted(set(codes) ^ set(expected) | {n for n in codes if codes[n] != expected.get(n)})
+    tails = []
+    for name in wrong:
+        log = logs / f"{name}.log"
+        text = log.read_text(errors="replace")[-tail:] if log.is_file() else "(no log)"
+        tails.append(f"--- {name}: exit {codes.get(name)}, expected {expected.get(name)}\n{text}")
+    pytest.fail(f"exit codes {codes} != {expected}\n" + "\n".join(tails))

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 #: Wall seconds a child has after SIGINT before SIGTERM, and after SIGTERM before SIGKILL.
-STOP_GRACE_S = 5.0
+STOP_GRACE_S = 10.0
 KILL_GRACE_S = 2.0
 _PR_SET_PDEATHSIG = 1
 

@@ -23,7 +23,7 @@ def spin_node(make_node, argv, *, name: str) -> None:
     double) ends the process with ``name: reason`` instead of a traceback.
     """
     rclpy.init(args=argv)
-    # The launcher follows a SIGINT a node did not stop on with SIGTERM 5 s later
+    # The launcher follows a SIGINT a node did not stop on with SIGTERM 10 s later
     # (ppo_explorer/launch/children.py): every thread's stack goes to the node's log
     # first, so that a hang at shutdown (once in CI, an agent across namespaces) names
     # its place; the signal then goes on to rclpy's handler.
@@ -56,8 +56,10 @@ def spin_node(make_node, argv, *, name: str) -> None:
 
 
 #: Wall seconds from the end of spinning to the process's exit before it is forced (under
-#: the launcher's 5 s between SIGINT and SIGTERM, ppo_explorer/launch/children.py).
-EXIT_GRACE_S = 4.0
+#: the launcher's 10 s between SIGINT and SIGTERM, ppo_explorer/launch/children.py).
+#: Generous, because a clean exit (the node destroyed, its threads joined, torch unloaded) takes
+#: seconds on two cores busy with a whole test run, and a forced one reads as a failure.
+EXIT_GRACE_S = 8.0
 
 #: How long a failed take may precede the context's shutdown (s) and still count as one.
 CONTEXT_SHUTDOWN_WAIT_S = 2.0

@@ -9,6 +9,8 @@ import os
 import subprocess
 import sys
 
+from helpers import assert_exit_codes
+
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 
 RUN_TIMEOUT_S = 180
@@ -63,8 +65,8 @@ def test_killing_and_restarting_the_coordinator_loses_no_victim_and_counts_none_
     assert_every_victim_recorded_once(report)
     # Epochs went on from the stored one (never back to 1).
     assert report["epoch"] >= restart["epoch"]
-    assert report["exit_codes"] == {"world": 0, "coordinator-killed-1": -9, "robot1": 0, "robot2": 0,
-                                    "robot3": 0, "coordinator": 0}
+    assert_exit_codes(report, {"world": 0, "coordinator-killed-1": -9, "robot1": 0, "robot2": 0,
+                               "robot3": 0, "coordinator": 0}, tmp_path / "out" / "logs")
     log = (tmp_path / "out" / "logs" / "coordinator-2.log").read_text()
     assert f"at epoch {restart['epoch']}" in log and "resumed the stored mission" in log
     assert "allocation epoch 1 for map" not in log

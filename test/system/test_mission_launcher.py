@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import assert_exit_codes
 
 from ppo_explorer.core.policy import ExplorerPolicy, export_policy
 
@@ -63,8 +64,8 @@ def test_mission_launcher_completes_and_writes_the_report(tmp_path, small_map, d
     assert len(report["victims"]) == 3
     assert all(v["found_at_s"] is not None and v["robot"] in {"robot1", "robot2", "robot3"}
                for v in report["victims"])
-    assert report["exit_codes"] == {name: 0 for name in ("world", "coordinator", "robot1", "robot2",
-                                                         "robot3")}
+    assert_exit_codes(report, dict.fromkeys(("world", "coordinator", "robot1", "robot2", "robot3"), 0),
+                      tmp_path / "out" / "logs")
     assert (tmp_path / "out" / "mission.png").stat().st_size > 10_000
     assert "coverage      100.0 %" in result.stdout
     # The coordinator started unconfigured; the launcher configured and activated it

@@ -18,7 +18,7 @@ import subprocess
 import sys
 
 import pytest
-from helpers import small_floor
+from helpers import assert_exit_codes, small_floor
 
 from ppo_explorer.launch import netns
 from ppo_explorer.netns_mission import COORDINATOR_HOST, hosts_for
@@ -63,13 +63,13 @@ def run_mission(topo, tmp_path, *extra, domain: int) -> tuple[dict, subprocess.C
     return json.loads(report_path.read_text()), result
 
 
-def assert_complete(report: dict, result, nodes=("world", "coordinator")) -> None:
+def assert_complete(report: dict, result, tmp_path, nodes=("world", "coordinator")) -> None:
     assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
     assert report["success"] is True and report["reason"] == ""
     assert report["coverage"] == 1.0
     assert report["victims_total"] == report["victims_found"] == 3
     assert all(v["found_at_s"] is not None and v["robot"] in ROBOTS for v in report["victims"])
-    assert report["exit_codes"] == dict.fromkeys((*nodes, *ROBOTS), 0)
+    assert_exit_codes(report, dict.fromkeys((*nodes, *ROBOTS), 0), tmp_path / "out" / "logs")
 
 
 def test_mission_completes_across_namespaces(tmp_path, domain_id):
@@ -77,7 +77,7 @@ def test_mission_completes_across_namespaces(tmp_path, domain_id):
         # The bridge carries SPDP's multicast group from a robot host to h0.
         assert netns.multicast_reaches(topo, "r1", COORDINATOR_HOST)
         report, result = run_mission(topo, tmp_path, "--time-scale", "20", domain=domain_id)
-        assert_complete(report, result)
+        assert_complete(report, result, tmp_path)
         assert report["discovery"] == "multicast (SPDP)"
         assert report["hosts"][COORDINATOR_HOST]["nodes"] == ["world", "coordinator", "monitor"]
         for i, robot in enumerate(ROBOTS, start=1):
@@ -123,7 +123,7 @@ def test_cut_link_robot_is_lost_its_work_reallocated_and_the_mission_completes(t
         # Back on the network, robot2 is re-admitted, and nothing found is lost.
         assert cut["phase"] == "restored"
         assert cut.get("readmitted_after_restore_s") is not None, cut
-        assert_complete(report, result)
+        assert_complete(report, result, tmp_path)
 
 
 def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path, domain_id):
@@ -132,7 +132,7 @@ def test_mission_with_a_discovery_server_where_multicast_is_blocked(tmp_path, do
         report, result = run_mission(topo, tmp_path, "--time-scale", "20", "--discovery-server",
                                      domain=domain_id)
         assert report["discovery"] == f"server {topo.address(COORDINATOR_HOST)}:11811"
-        assert_complete(report, result, nodes=("discovery_server", "world", "coordinator"))
+        assert_complete(report, result, tmp_path, nodes=("discovery_server", "world", "coordinator"))
         assert "discovery_server" in report["hosts"][COORDINATOR_HOST]["nodes"]
 
 
@@ -154,8 +154,8 @@ def test_killing_an_agent_on_its_host_still_completes_the_mission(tmp_path, doma
         assert 0.25 <= report["killed"][0]["at_coverage"] < 1.0
         assert report["coverage"] == 1.0 and report["victims_found"] == 3
         assert report["robot_states"]["robot2"] == "lost"
-        assert report["exit_codes"] == {"world": 0, "coordinator": 0, "robot1": 0, "robot2": -9,
-                                        "robot3": 0}
+        assert_exit_codes(report, {"world": 0, "coordinator": 0, "robot1": 0, "robot2": -9,
+                                   "robot3": 0}, tmp_path / "out" / "logs")
         # A new launch is a new mission: the stale store was removed before the coordinator
         # started (else it would have moved it aside as corrupt), and a fresh one written.
         assert not [p.name for p in stale.parent.iterdir() if ".corrupt-" in p.name]
