@@ -48,6 +48,8 @@
   <exec_depend>python3-rosbags</exec_depend>
   <!-- the offline planner's large-region paths (pip: fast-tsp). -->
   <exec_depend>python3-fast-tsp</exec_depend>
+  <!-- the mission keyring: Ed25519 signatures of the team's messages (pip: cryptography). -->
+  <exec_depend>python3-cryptography</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

@@ -55,6 +55,8 @@ INSTALL_REQUIRES = [
     # The offline planner's paths over regions of 500 to 3,000 nodes (Rust local search,
     # abi3 wheels): ppo_explorer/core/offline_planner.py.
     "fast-tsp>=0.2.2",
+    # The mission keyring: Ed25519 signatures of every team message (OpenSSL underneath).
+    "cryptography>=41",
 ]
 BENCH_REQUIRES = ["scikit-learn", "pymetis"]
 # python -m ppo_explorer.train --tensorboard DIR (torch.utils.tensorboard.SummaryWriter): an

@@ -63,6 +63,10 @@ MODULES = {
     "allocation_gate": (f"{PPO}/allocation_gate.py", ["test_agent_integrity_logic.py"]),
 }
 
+# timeout_multiplier: mutmut limits a mutant's CPU seconds to 2 x multiplier x (its tests'
+# time + 1 s); its default 15 lets a mutant that loops in allocate's refinement run 30x
+# the 20 s selection. At 5 a mutant is timed out (caught) when its tests run 10x slower.
+
 #: The scratch copy's test/conftest.py: the Hypothesis profile of CI, nothing of ROS.
 CONFTEST = '''"""Mutation runs: the same draws for every mutant (see .ci/mutation.py)."""
 from hypothesis import settings
@@ -89,6 +93,7 @@ pytest_add_cli_args =
 pytest_add_cli_args_test_selection =
 {tests}
 use_git_change_detection = false
+timeout_multiplier = 5.0
 """
 
 

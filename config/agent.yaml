@@ -48,6 +48,10 @@
     sensor_range: 4.0
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
+    # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
+    keyring: ""
+    # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
+    key_name: ""
     # std_msgs/String JSON allocation (subscribed, latched)
     allocation_topic: "/allocation"
     # nav_msgs/OccupancyGrid (subscribed, latched)

@@ -80,6 +80,10 @@
     listen_period: 1.0
     # this coordinator's id in allocations and mission_status; '' = the one in the store, else a random one (kept in the store)
     coordinator_id: ""
+    # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
+    keyring: ""
+    # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
+    key_name: ""
     # nav_msgs/OccupancyGrid to allocate
     map_topic: "map"
     # std_msgs/String JSON map graph to allocate

@@ -66,3 +66,7 @@
     scan_topic: "scan"
     # std_msgs/String JSON ground truth (published, latched)
     truth_topic: "/world_truth"
+    # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
+    keyring: ""
+    # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
+    key_name: ""

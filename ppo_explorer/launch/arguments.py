@@ -171,6 +171,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                              "reachable nodes unexplored before the mission fails")
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else one derived from the pid)")
+    parser.add_argument("--keyring", default=None, metavar="DIR",
+                        help="the mission keyring every node signs with and verifies by (default: a "
+                             "new one in OUT/keyring for each launch; python -m "
+                             "spectral_allocator.keyring makes one)")
+    parser.add_argument("--unsigned", action="store_true",
+                        help="no keyring: team messages unsigned, anyone on the ROS domain can forge them")
     parser.add_argument("--discovery", default=None, choices=["LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT"],
                         help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE, "
                              "else LOCALHOST)")

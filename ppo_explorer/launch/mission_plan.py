@@ -12,6 +12,7 @@ world as ``blocked_nodes``).
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,6 +126,7 @@ def plan_mission(args, *, new_state: bool = True) -> MissionPlan:
         if args.state_dir is None:
             args.state_dir = str(out / "state")
         clear_state_dir(args.state_dir)
+    args.keyring = mission_keyring(args, out)
     return MissionPlan(graph=graph, starts_xy=graph.positions[starts].ravel().tolist(), out=out,
                        log_dir=log_dir, domain_id=mission_domain_id(args.domain_id),
                        graph_note=graph_note, timeout_note=timeout_note)
@@ -150,6 +152,23 @@ def blocked_nodes(graph, starts, fraction: float, seed: int):
     count = min(int(round(fraction * graph.num_nodes)), pool.size)
     rng = np.random.default_rng([seed, 0xB10C])
     return np.sort(rng.choice(pool, size=count, replace=False)) if count else pool[:0]
+
+
+def mission_keyring(args, out: Path) -> str | None:
+    """The keyring folder of the mission: ``--keyring`` as given, None with ``--unsigned``,
+    else a new one in ``OUT/keyring`` (the last launch's removed: every launch is a new
+    mission, whose messages do not verify in the next one)."""
+    from spectral_allocator.core.keyring import create_keyring, members
+
+    if getattr(args, "unsigned", False):
+        return None
+    if getattr(args, "keyring", None):
+        return str(args.keyring)
+    folder = out / "keyring"
+    shutil.rmtree(folder, ignore_errors=True)
+    names = [f"robot{i + 1}" for i in range(args.robots)]
+    create_keyring(folder, members(names, coordinators=["coordinator"], world=True, launcher=True))
+    return str(folder)
 
 
 def clear_state_dir(state_dir) -> None:
@@ -215,6 +234,8 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     names = [f"robot{i + 1}" for i in range(args.robots)]
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
     common = ["-p", f"cell_size:={args.cell_size}", "-p", f"robot_radius:={args.robot_radius}"]
+    if getattr(args, "keyring", None):
+        common += ["-p", f"keyring:={args.keyring}"]
     unknown = getattr(args, "unknown_map", False)
     team_unknown = ["-p", "unknown_map:=true"] if unknown else []
     # The world's range sensor casts every robot's scan; with unknown_map it fills the team map.

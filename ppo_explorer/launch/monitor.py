@@ -19,14 +19,17 @@ class Monitor:
     allocation is its decoded ``conversions.AllocationDocument``; the map is the newest
     ``OccupancyGrid`` (with the world's ``unknown_map``, the team map the picture shows)."""
 
-    def __init__(self, context):
+    def __init__(self, context, keyring: str | None = None):
         from nav_msgs.msg import OccupancyGrid
         from rclpy.node import Node
-        from std_msgs.msg import String
 
+        from spectral_allocator.ros.signing import TeamSigning
         from spectral_allocator.ros.topics import ALLOCATION, MAP, MISSION_STATUS, WORLD_TRUTH
 
         self.node = Node("mission_monitor", context=context)
+        # With the mission's keyring the verdict rests on what the team signed: a forged
+        # status or truth (anyone on the domain can publish one) is refused and counted.
+        self.signing = TeamSigning(self.node.get_logger(), keyring or "", "launcher", role="launcher")
         self.status: dict | None = None
         self.truth: dict | None = None
         self.allocations: list = []
@@ -34,7 +37,7 @@ class Monitor:
         self.maps_received = 0
         for topic, callback in ((MISSION_STATUS, self._on_status), (WORLD_TRUTH, self._on_truth),
                                 (ALLOCATION, self._on_allocation)):
-            self.node.create_subscription(String, topic.absolute, callback, topic.profile)
+            self.signing.subscribe(self.node, topic, topic.absolute, callback)
         self.node.create_subscription(OccupancyGrid, MAP.absolute, self._on_map, MAP.profile)
 
     def _on_map(self, msg) -> None:

@@ -26,7 +26,8 @@ REPORT_KEYS = (
     ("robots", "per robot: name, path_length_m (the world's)"),
     ("victims", "per true victim: victim_id, x, y, found_at_s and robot of the coordinator's record "
                 "(null when not recorded)"),
-    ("victim_record", "the coordinator's record: victim_id, robot, reports (copies received)"),
+    ("victim_record", "the coordinator's record: victim_id, robot, x, y (its recorded position), "
+                      "reports (copies received)"),
     ("robot_states", "the coordinator's last state of each robot (waiting, exploring, done, stalled, lost)"),
     ("epoch", "the last allocation epoch"),
     ("success", "every node explored or unreachable and every true victim recorded, no unconfirmed one"),
@@ -45,6 +46,8 @@ REPORT_KEYS = (
     ("respawns", "each respawn: name, attempt, wall_s, died_wall_s, log"),
     ("unconfirmed_victims", "recorded victim ids that are no true victim (a forged or stray report)"),
     ("coordinator_lifecycle", "the coordinator's lifecycle transitions the launcher requested"),
+    ("signing", "keyring: the mission keyring's folder (null: --unsigned); refused_by_launcher: "
+                "'topic reason' -> messages the launcher's monitor refused (forged or unsigned)"),
     ("recording", "with --record: path, storage, messages and bytes, per topic counts, span_s, "
                   "messages_per_s, write_us_per_message"),
     ("unknown_map", "with --unknown-map, the world's figures: coverage (observed share of the true "
@@ -84,8 +87,8 @@ def make_report(args, monitor: Monitor, outcome: dict) -> dict:
         "victims": victims,
         # The coordinator's own record (one entry per victim, with how many reports
         # it took) and its last view of each robot (state "lost" after a kill).
-        "victim_record": [{"victim_id": v["victim_id"], "robot": v["robot"],
-                           "reports": v.get("reports")} for v in status.get("victims", [])],
+        "victim_record": [{"victim_id": v["victim_id"], "robot": v["robot"], "x": v.get("x"),
+                           "y": v.get("y"), "reports": v.get("reports")} for v in status.get("victims", [])],
         "robot_states": {name: r.get("state") for name, r in status.get("robots", {}).items()},
         "epoch": status.get("epoch"),
         **outcome,

@@ -189,7 +189,10 @@ class MissionRun:
                 "killed": self.killed, "coordinator_restarts": self.restarts,
                 "deaths": self.deaths, "respawns": self.respawns,
                 "unconfirmed_victims": self.unconfirmed_victims,
-                "coordinator_lifecycle": self.lifecycle}
+                "coordinator_lifecycle": self.lifecycle,
+                "signing": {"keyring": getattr(args, "keyring", None),
+                            "refused_by_launcher": {f"{topic} {reason}": count for (topic, reason), count
+                                                    in sorted(self.monitor.signing.refused.items())}}}
 
     def unclean(self) -> dict:
         """Children that did not exit 0, other than those killed on purpose or whose death
@@ -263,7 +266,7 @@ class MissionRunner:
         context = Context()
         rclpy.init(context=context, domain_id=self.plan.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
-        monitor = Monitor(context)
+        monitor = Monitor(context, getattr(self.args, "keyring", None))
         self.lifecycle = LifecycleBringUp(monitor.node, "coordinator", self.prog)
         nodes = [*hooks.extra_nodes(context), monitor.node]
         executor = SingleThreadedExecutor(context=context)

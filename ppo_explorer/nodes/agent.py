@@ -104,6 +104,8 @@ from spectral_allocator.ros.mission_messages import (
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
+from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
+from spectral_allocator.ros.signing import TeamSigning
 from spectral_allocator.ros.topics import (
     ALLOCATION,
     COVERAGE,
@@ -170,6 +172,7 @@ PARAMETERS = (
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
                                 "instead of N-1 streams; docs/SCALING.md)"),
+    *SIGNING_PARAMETERS,
 )
 PEER_SOURCES = ("progress", "coverage")
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
@@ -382,9 +385,10 @@ class TeamReports:
         self.robot_id, self.brain, self.outbox = robot_id, brain, outbox
         self._sender = ProgressSender(params["snapshot_period"])
         self._seq = self._heartbeat_seq = time.time_ns() // 1_000_000
-        self._progress_pub = node.create_publisher(String, params["progress_topic"], PROGRESS.profile)
-        self._heartbeat_pub = node.create_publisher(String, params["heartbeat_topic"], HEARTBEAT.profile)
-        self._report_pub = node.create_publisher(String, params["reports_topic"], VICTIM_REPORTS.profile)
+        signing = node.signing
+        self._progress_pub = signing.publisher(node, PROGRESS, params["progress_topic"])
+        self._heartbeat_pub = signing.publisher(node, HEARTBEAT, params["heartbeat_topic"])
+        self._report_pub = signing.publisher(node, VICTIM_REPORTS, params["reports_topic"])
 
     def map_changed(self) -> None:
         """Node indices changed: the next progress message is a snapshot."""
@@ -525,6 +529,8 @@ class ExplorerAgent(Node):
             # heartbeats would stop meanwhile (the coordinator would call the robot lost).
             self._planning_pool = choose.background = ThreadPoolExecutor(1, thread_name_prefix="tour")
         self.frame_id = p["frame_id"]
+        self.signing = TeamSigning(self.get_logger(), p["keyring"], p["key_name"] or self.robot_id,
+                                   role="agent")
         self.brain = AgentBrain(self.robot_id, choose, p["goal_tolerance"], p["speed"],
                                 GoalWatch(p["goal_timeout_slack"], p["goal_timeout_min"]),
                                 AllocationGate(self.robot_id, p["coordinator_timeout"]))
@@ -542,17 +548,17 @@ class ExplorerAgent(Node):
 
         self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP.profile)
         self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_GRAPH.profile)
-        self.create_subscription(String, p["allocation_topic"], self._on_allocation, ALLOCATION.profile)
+        signing = self.signing
+        signing.subscribe(self, ALLOCATION, p["allocation_topic"], self._on_allocation)
         self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE.profile)
-        self.create_subscription(String, p["detections_topic"], self._on_detections, DETECTIONS.profile)
+        signing.subscribe(self, DETECTIONS, p["detections_topic"], self._on_detections)
         if p["peer_source"] == "progress":
-            self.create_subscription(String, p["progress_topic"], self._teammates.on_progress,
-                                     PROGRESS.profile)
+            signing.subscribe(self, PROGRESS, p["progress_topic"], self._teammates.on_progress,
+                              own_robot=True)
         else:
-            self.create_subscription(String, p["coverage_topic"], self._teammates.on_coverage,
-                                     COVERAGE.profile)
-        self.create_subscription(String, p["acks_topic"], self._on_ack, VICTIM_ACKS.profile)
-        self.create_subscription(String, p["status_topic"], self._on_status, MISSION_STATUS.profile)
+            signing.subscribe(self, COVERAGE, p["coverage_topic"], self._teammates.on_coverage)
+        signing.subscribe(self, VICTIM_ACKS, p["acks_topic"], self._on_ack)
+        signing.subscribe(self, MISSION_STATUS, p["status_topic"], self._on_status)
         self.create_timer(p["progress_period"], self._reports.progress)
         self.create_timer(p["heartbeat_period"], self._reports.heartbeat)
         self.create_timer(min(0.2, p["report_period"]), self._reports.victim_reports)

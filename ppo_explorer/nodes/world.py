@@ -58,7 +58,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
 
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
@@ -77,6 +76,8 @@ from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANG
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, between, count, declare, positive
+from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
+from spectral_allocator.ros.signing import TeamSigning
 from spectral_allocator.ros.topics import (
     DETECTIONS,
     DIAGNOSTICS,
@@ -136,6 +137,7 @@ PARAMETERS = (
     ("detections_topic", DETECTIONS.name, "per-robot std_msgs/String JSON detections (published)"),
     ("scan_topic", SCAN.name, "per-robot sensor_msgs/LaserScan range scan (published)"),
     ("truth_topic", WORLD_TRUTH.absolute, "std_msgs/String JSON ground truth (published, latched)"),
+    *SIGNING_PARAMETERS,
 )
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
 RANGES = {
@@ -309,14 +311,16 @@ class World(Node):
     def _make_endpoints(self, values: dict) -> None:
         """The publishers and goal subscriptions; the first map (the true one, or with
         ``unknown_map`` the team map of the start scans) published at once."""
-        self._truth_pub = self.create_publisher(String, values["truth_topic"], WORLD_TRUTH.profile)
+        self.signing = signing = TeamSigning(self.get_logger(), values["keyring"],
+                                             values["key_name"] or "world", role="world")
+        self._truth_pub = signing.publisher(self, WORLD_TRUTH, values["truth_topic"])
         self._pose_pubs, self._detection_pubs = [], []
         for r, name in enumerate(self.names):
             # The robot topics are the robot's, whatever this node's namespace.
             self._pose_pubs.append(self.create_publisher(
                 PoseStamped, f"/{name}/{values['pose_topic']}", POSE.profile))
-            self._detection_pubs.append(self.create_publisher(
-                String, f"/{name}/{values['detections_topic']}", DETECTIONS.profile))
+            self._detection_pubs.append(signing.publisher(self, DETECTIONS,
+                                                          f"/{name}/{values['detections_topic']}"))
             self.create_subscription(PoseStamped, f"/{name}/{values['goal_topic']}",
                                      lambda msg, r=r: self._on_goal(r, msg), GOAL_POSE.profile)
         self.sensors = SensorOutputs(self, self.names, self.sensing, scan_topic=values["scan_topic"],

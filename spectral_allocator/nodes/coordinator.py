@@ -101,6 +101,7 @@ from spectral_allocator.nodes.coordinator_views import Views
 from spectral_allocator.ros import topics
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import declare
+from spectral_allocator.ros.signing import TeamSigning
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
@@ -226,6 +227,8 @@ class Coordinator(LifecycleNode):
     def _configure(self) -> None:
         """The lifecycle's configure: parameters checked, store opened, collaborators made."""
         allowed = self._allowed()
+        self.signing = TeamSigning(self.get_logger(), self.get_parameter("keyring").value,
+                                   self.get_parameter("key_name").value or "coordinator", role="coordinator")
         self.core = core = self._make_core()
         for callback, _ in self._parameter_callbacks():
             (self.add_on_set_parameters_callback if callback == self._on_set_parameters
@@ -245,8 +248,7 @@ class Coordinator(LifecycleNode):
         self._inputs.subscribe(topic, len(core.settings.robots))
         heartbeat_timeout = core.config.heartbeat_timeout
         self.create_timer(min(0.5, heartbeat_timeout / 4), self._check_liveness)
-        PeerListener(self, core, topic("allocation_topic"), topic("status_topic"),
-                     topics.ALLOCATION.profile, topics.MISSION_STATUS.profile)
+        PeerListener(self, core, topic("allocation_topic"), topic("status_topic"))
         self.create_timer(0.1, lambda: outputs.apply(core.tick_role()))
         self.create_service(Trigger, "~/new_mission", self._on_new_mission)
         self.get_logger().info(

@@ -140,13 +140,16 @@ class RobotInputs:
         (:mod:`spectral_allocator.ros.batched`), histories sized for the team's rates;
         ``topic(name)`` gives a topic parameter."""
         batched = BatchedSubscriptions(self._node, BATCH_PERIOD_S, after=self._after_batch)
+        signing = self._node.signing
         # Heartbeats first in each turn: liveness must not wait behind a reallocation.
-        batched.subscribe(String, topic("heartbeat_topic"), self.on_heartbeat,
+        batched.subscribe(String, topic("heartbeat_topic"),
+                          signing.opened(topics.HEARTBEAT, self.on_heartbeat, own_robot=True),
                           batch_depth(topics.HEARTBEAT.profile, AGENT_HEARTBEAT_HZ * robots), with_wait=True)
-        batched.subscribe(String, topic("progress_topic"), self.on_progress,
+        batched.subscribe(String, topic("progress_topic"),
+                          signing.opened(topics.PROGRESS, self.on_progress, own_robot=True),
                           batch_depth(topics.PROGRESS.profile, AGENT_PROGRESS_HZ * robots), with_wait=True)
-        self._node.create_subscription(String, topic("reports_topic"), self.on_victim_report,
-                                       topics.VICTIM_REPORTS.profile)
+        signing.subscribe(self._node, topics.VICTIM_REPORTS, topic("reports_topic"), self.on_victim_report,
+                          own_robot=True)
 
     def _admitted(self, what: str, robot) -> bool:
         """Whether ``robot`` is on the allow-list; a refusal is logged, rate-limited per name."""

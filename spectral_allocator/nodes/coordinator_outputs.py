@@ -11,7 +11,6 @@ none otherwise.
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
-from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.coordinator_effects import (
@@ -31,6 +30,7 @@ from spectral_allocator.ros.diagnostics import (
     coordinator_statuses,
     diagnostic_array,
     handling_status,
+    signing_status,
     waiting_status,
 )
 from spectral_allocator.ros.mission_messages import progress_max_chars, to_msg, victim_ack_msg
@@ -60,11 +60,10 @@ class Outputs:
         self.node, self.core, self.refusals = node, core, refusals
         self.views = self.maps = self.inputs = None
         self._logger = node.get_logger()
-        self._allocation_pub = node.create_publisher(String, topic("allocation_topic"),
-                                                     topics.ALLOCATION.profile)
-        self._ack_pub = node.create_publisher(String, topic("acks_topic"), topics.VICTIM_ACKS.profile)
-        self._status_pub = node.create_publisher(String, topic("status_topic"),
-                                                 topics.MISSION_STATUS.profile)
+        signing = node.signing
+        self._allocation_pub = signing.publisher(node, topics.ALLOCATION, topic("allocation_topic"))
+        self._ack_pub = signing.publisher(node, topics.VICTIM_ACKS, topic("acks_topic"))
+        self._status_pub = signing.publisher(node, topics.MISSION_STATUS, topic("status_topic"))
         self._victim_marker_pub = node.create_publisher(
             MarkerArray, topic("victim_markers_topic"), topics.VICTIM_MARKERS.profile)
         self._diagnostics_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.absolute,
@@ -127,6 +126,9 @@ class Outputs:
                                             core.tracker.allocation.get("quality") or {},
                                             coordinator_id=core.coordinator_id)
         statuses.append(handling_status(name, self.inputs.handling.take()))
+        signing = self.node.signing
+        statuses.append(signing_status(name, signing.signed, signing.summary(),
+                                       sum(signing.refused.values())))
         self._diagnostics_pub.publish(diagnostic_array(statuses, stamp))
 
 

@@ -30,6 +30,7 @@ from spectral_allocator.ros.graph_parameters import (
     recipe_from_values,
 )
 from spectral_allocator.ros.parameters import POSITIVE_MIN, at_least, between, count, positive
+from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
 
 #: Seconds a graph node adds to an allocation's messages and tracking after the partition
 #: (the document, the markers, the tracker: 0.25 to 0.4 s at 10^5 nodes on the 64-robot
@@ -120,6 +121,8 @@ MISSION_PARAMETERS = (
                            "takeover_timeout) while it listens for a running one"),
     ("coordinator_id", "", "this coordinator's id in allocations and mission_status; '' = the one in "
                            "the store, else a random one (kept in the store)"),
+    # '' for key_name is the member 'coordinator' (a standby needs a name of its own).
+    *SIGNING_PARAMETERS,
 )
 
 #: Topic names are read once at start-up (read-only parameters).

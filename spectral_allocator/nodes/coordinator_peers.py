@@ -14,6 +14,7 @@ import time
 from std_msgs.msg import String
 
 from spectral_allocator.core.coordinator_effects import PeerIn
+from spectral_allocator.ros import topics
 from spectral_allocator.ros.conversions import decode_allocation_msg
 from spectral_allocator.ros.mission_messages import parse_mission_status
 
@@ -21,10 +22,12 @@ from spectral_allocator.ros.mission_messages import parse_mission_status
 class PeerListener:
     """The peer subscriptions of ``node`` for ``core``."""
 
-    def __init__(self, node, core, allocation_topic: str, status_topic: str, qos_allocation, qos_status):
+    def __init__(self, node, core, allocation_topic: str, status_topic: str):
         self.core = core
-        node.create_subscription(String, allocation_topic, self.on_allocation, qos_allocation)
-        node.create_subscription(String, status_topic, self.on_status, qos_status)
+        # Behind the keyring: with one, only a coordinator of the team is a peer (a stranger
+        # claiming a smaller coordinator_id would otherwise make the real one stand by).
+        node.signing.subscribe(node, topics.ALLOCATION, allocation_topic, self.on_allocation)
+        node.signing.subscribe(node, topics.MISSION_STATUS, status_topic, self.on_status)
 
     def on_allocation(self, msg: String) -> None:
         try:

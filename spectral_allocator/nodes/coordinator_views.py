@@ -27,7 +27,6 @@ import time
 from types import SimpleNamespace
 
 from nav_msgs.msg import OccupancyGrid
-from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.progress_stream import encode_nodes
@@ -59,7 +58,7 @@ class Views:
         self.core = core
         self._marker_pub = node.create_publisher(MarkerArray, topic("markers_topic"),
                                                  topics.ALLOCATION_MARKERS.profile)
-        self._coverage_pub = node.create_publisher(String, topic("coverage_topic"), topics.COVERAGE.profile)
+        self._coverage_pub = node.signing.publisher(node, topics.COVERAGE, topic("coverage_topic"))
         self._region_grid_pub = node.create_publisher(OccupancyGrid, topic("region_grid_topic"),
                                                       topics.ALLOCATION_GRID.profile)
         self._coverage_grid_pub = node.create_publisher(

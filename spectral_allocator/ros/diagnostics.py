@@ -128,6 +128,13 @@ def handling_status(node: str, window: Mapping) -> DiagnosticStatus:
                              ", ".join(parts) or "no messages", values)
 
 
+def signing_status(node: str, signed: bool, summary: str, refused: int) -> DiagnosticStatus:
+    """``"<node>: signing"``: WARN while the node runs without a keyring (anyone on the domain
+    can forge the team's messages) or has refused messages since its start, else OK."""
+    level = DiagnosticStatus.OK if signed and not refused else DiagnosticStatus.WARN
+    return diagnostic_status(f"{node}: signing", level, summary, [("signed", signed), ("refused", refused)])
+
+
 def waiting_status(node: str, what: str, message: str) -> DiagnosticStatus:
     """WARN ``"<node>: <what>"``: nothing to report yet (e.g. no map allocated)."""
     return diagnostic_status(f"{node}: {what}", DiagnosticStatus.WARN, message)
@@ -143,4 +150,4 @@ def clock_status(node: str, sim_time_s: float, time_scale: float, *,
 
 __all__ = ["DIAGNOSTICS_PERIOD_S", "ROBOT_LEVELS", "allocation_status", "clock_status",
            "coordinator_statuses", "coverage_status", "diagnostic_array", "diagnostic_status",
-           "handling_status", "robot_status", "waiting_status"]
+           "handling_status", "robot_status", "signing_status", "waiting_status"]

@@ -71,6 +71,7 @@ from spectral_allocator.ros.wire import (
     Finite,
     Flag,
     Fraction,
+    Metres,
     Name,
     NodeId,
     NodeIds,
@@ -290,9 +291,23 @@ class Detections(Document, frozen=True, kw_only=True):
         return self.time_s if victim.time_s is UNSET else victim.time_s
 
 
+class StatusVictim(msgspec.Struct, frozen=True, kw_only=True):
+    """A victim of the coordinator's record: its id (a victim's own, or ``v<k>`` for
+    reports without one), the robot that reported it first, when, where, how many reports."""
+
+    victim_id: NodeId
+    robot: Name
+    time_s: Seconds
+    x: Finite
+    y: Finite
+    reports: Count
+    conflicts: AnyList = []
+
+
 class MissionStatus(Document, frozen=True, kw_only=True):
     """``/mission_status`` (coordinator), an open document: the fields checked here and
-    whatever else the coordinator reports (see :func:`parse_mission_status`)."""
+    whatever else the coordinator reports (see :func:`parse_mission_status`); its victims
+    typed, since the launcher's verdict and report read each of their fields."""
 
     schema: Literal["spectral_allocator/mission_status"]
     version: Literal[1]
@@ -304,13 +319,36 @@ class MissionStatus(Document, frozen=True, kw_only=True):
     nodes_unreachable: Count = 0
     unreachable: NodeIds = []
     victims_found: Count
-    victims: AnyList
+    victims: rule(list[StatusVictim], "expected a list of victims")
     reallocations: Count
     robots: rule(dict[str, Any], "expected an object (name -> state)")
 
 
+class TruthVictim(msgspec.Struct, frozen=True, kw_only=True):
+    """A victim of the world's truth: where it is, and when and by whom it was found."""
+
+    victim_id: Count
+    x: Finite
+    y: Finite
+    found_at_s: rule(Seconds | None, "{value!r} must be a number >= 0, or null",
+                     missing="missing (null until the victim is found)")
+    robot: rule(Name | None, "{value!r} must be a robot's name, or null",
+                missing="missing (null until the victim is found)")
+
+
+class TruthRobot(msgspec.Struct, frozen=True, kw_only=True):
+    """A robot of the world's truth: its pose, path length and the nodes it reached."""
+
+    name: Name
+    x: Finite
+    y: Finite
+    path_length_m: Metres
+    path: rule(list[tuple[Finite, Finite]], "expected a list of [x, y] points") = []
+
+
 class WorldTruth(Document, frozen=True, kw_only=True):
-    """``/world_truth`` (world -> launcher), an open document (see :func:`parse_world_truth`)."""
+    """``/world_truth`` (world -> launcher), an open document (see :func:`parse_world_truth`):
+    its victims and robots typed, since the launcher's verdict and report read every field."""
 
     schema: Literal["spectral_allocator/world_truth"]
     version: Literal[1]
@@ -318,8 +356,8 @@ class WorldTruth(Document, frozen=True, kw_only=True):
     complete: Flag
     nodes_total: Count
     nodes_explored: Count
-    victims: AnyList
-    robots: AnyList
+    victims: rule(list[TruthVictim], "expected a list of victims")
+    robots: rule(list[TruthRobot], "expected a list")
     #: ``known`` (the map given) or ``unknown`` (a building nobody has mapped, the
     #: world's ``unknown_map``); absent: known.
     mode: rule(Literal["known", "unknown"], "{value!r} is not 'known' or 'unknown'") = "known"

@@ -94,6 +94,7 @@ Flag = rule(bool, "{value!r} must be true or false")
 #: A finite number (JSON has no NaN or infinity; msgspec refuses what overflows a float).
 Finite = rule(float, _number_error())
 Seconds = rule(float, _number_error(0.0), ge=0.0)
+Metres = rule(float, _number_error(0.0), ge=0.0)
 Fraction = rule(float, _number_error(0.0, 1.0), ge=0.0, le=1.0)
 _NOT_A_NODE = "{value!r} is not a node id (integer or string)"
 #: A graph's node id: an integer or a string (``true`` is neither).
@@ -315,5 +316,5 @@ def _rule_of(tp) -> dict | None:
     return None
 
 
-__all__ = ["ENCODER", "Codec", "Count", "Document", "Finite", "Flag", "Fraction", "Name", "NodeId",
+__all__ = ["ENCODER", "Codec", "Count", "Document", "Finite", "Flag", "Fraction", "Metres", "Name", "NodeId",
            "NodeIds", "OptionalNodeId", "Seconds", "explain", "plain", "rule"]

@@ -9,7 +9,9 @@ domain. Once a third of the map is covered it publishes, from outside the team:
 * an ``/allocation`` with epoch 2^53 for a team ``[ghost]``.
 
 The mission must still complete with every victim found: the record carries over
-the map change, the stray progress and the bogus allocation change nothing.
+the map change, the stray progress and the bogus allocation change nothing (the team signs
+its messages: the peer reads them, its own unsigned ones are refused; a map is no team
+message, so the updated one is taken).
 """
 
 import json
@@ -26,6 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from spectral_allocator.core.keyring import split_seal
 from spectral_allocator.ros.conversions import occupancy_msg_from_grid
 from spectral_allocator.ros.mission_messages import (
     decode_progress,
@@ -36,6 +39,12 @@ from spectral_allocator.ros.qos import ALLOCATION_QOS, MAP_QOS, MISSION_STATUS_Q
 
 RESOLUTION = 0.2
 RUN_TIMEOUT_S = 240
+
+
+def _body(msg: String) -> String:
+    """What a sealed team message says (the seal signs, it does not hide)."""
+    sealed = split_seal(msg.data)
+    return msg if sealed is None else String(data=sealed[3])
 
 
 def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path, small_map, domain_id):
@@ -54,10 +63,11 @@ def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path
         executor.add_node(node)
         statuses, explored_by_robot1 = [], []
         node.create_subscription(String, "/mission_status",
-                                 lambda m: statuses.append(parse_mission_status(m)), MISSION_STATUS_QOS)
+                                 lambda m: statuses.append(parse_mission_status(_body(m))),
+                                 MISSION_STATUS_QOS)
 
         def on_progress(msg):
-            progress = decode_progress(msg)
+            progress = decode_progress(_body(msg))
             if progress.robot == "robot1":
                 # Version 2 progress carries what is new since the last message: gathered here.
                 seen = explored_by_robot1[0] if explored_by_robot1 else []

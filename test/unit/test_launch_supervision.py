@@ -166,7 +166,8 @@ def test_the_true_ids_recorded_is_success():
 
 def test_the_report_lists_unconfirmed_victims():
     status = status_with([3, 7, 9, 42])
-    monitor = SimpleNamespace(status=status, truth={**TRUTH, "robots": []})
+    monitor = SimpleNamespace(status=status, truth={**TRUTH, "robots": []},
+                              signing=SimpleNamespace(refused={}))
     run = MissionRun(success=False, reason="x", interrupted=None, wall_s=1.0, exit_codes={}, monitor=monitor,
                      unconfirmed_victims=CompletionCheck.unconfirmed(status, TRUTH))
     args = SimpleNamespace(victims=3, seed=0, map="")

@@ -28,6 +28,7 @@ ROSDEP_KEY = {
     "hypothesis": "python3-hypothesis",
     "sklearn": "python3-sklearn", "pymetis": "python3-pymetis",
     "rosbags": "python3-rosbags", "tensorboard": "python3-tensorboard", "fast_tsp": "python3-fast-tsp",
+    "cryptography": "python3-cryptography",
 }
 
 

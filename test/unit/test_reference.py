@@ -31,7 +31,8 @@ def test_it_holds_every_topic_parameter_and_report_key():
 
 def test_the_report_keys_are_what_make_report_writes():
     status = {"coverage": 1.0, "victims": [], "robots": {"robot1": {"state": "done"}}, "epoch": 1}
-    monitor = SimpleNamespace(status=status, truth={"victims": [], "robots": []})
+    monitor = SimpleNamespace(status=status, truth={"victims": [], "robots": []},
+                              signing=SimpleNamespace(refused={}))
     run = MissionRun(success=True, reason="", interrupted=None, wall_s=1.0, exit_codes={}, monitor=monitor)
     args = SimpleNamespace(victims=0, seed=0, map="")
     plan = SimpleNamespace(graph=SimpleNamespace(num_nodes=10))

@@ -174,6 +174,17 @@ def _bad(kind, /, **fields):
     ("mission_status", {"nodes_unreachable": -2}, "nodes_unreachable: -2 must be an integer >= 0"),
     ("world_truth", {"complete": None}, "complete: None must be true or false"),
     ("world_truth", {"robots": {}}, "robots: expected a list"),
+    # The launcher's verdict and report read every field of these: a truth or status
+    # victim without one is refused, not a KeyError in the launcher.
+    ("world_truth", {"victims": [{"victim_id": 0, "x": 1.0, "y": 2.0}]},
+     r"victims\[0\].found_at_s: missing \(null until the victim is found\)"),
+    ("world_truth", {"victims": [{"victim_id": 0, "x": 1.0, "y": 2.0, "found_at_s": None, "robot": ""}]},
+     r"victims\[0\].robot: '' must be a robot's name, or null"),
+    ("world_truth", {"robots": [{"name": "robot1", "x": 0.0, "y": 0.0, "path_length_m": -1.0}]},
+     r"robots\[0\].path_length_m: -1.0 must be >= 0.0"),
+    ("mission_status", {"victims": [{"victim_id": 0, "x": 1.0, "y": 2.0, "time_s": 0.0, "reports": 1}]},
+     r"victims\[0\].robot: None must be a non-empty string"),
+    ("mission_status", {"victims": {}}, "victims: expected a list of victims"),
     ("allocation", {"epoch": KeyError}, "epoch: missing"),
     ("allocation", {"version": 3}, r"version: 3 is not supported \(expected 1\)"),
     ("allocation", {"robots": [{"name": "robot1", "capacity": "fast"}, {"name": "robot2"}]},

@@ -1,0 +1,104 @@
+"""Nodes with the mission keyring, in process over DDS: only what the team signed is believed.
+
+Each negative check waits for the refusal to be counted (positive evidence that the
+message arrived and was handled) before it asserts that nothing changed.
+"""
+
+from __future__ import annotations
+
+import pytest
+from helpers import System, allocation_document, small_floor, three_rooms
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from ppo_explorer.nodes.agent import ExplorerAgent
+from spectral_allocator.core.keyring import Keyring, create_keyring
+from spectral_allocator.core.occupancy_graph import GraphRecipe
+from spectral_allocator.ros.conversions import (
+    allocation_msg,
+    occupancy_msg_from_grid,
+    parse_allocation_msg,
+    team_graph_from_msg,
+)
+from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg
+from spectral_allocator.ros.qos import ALLOCATION_QOS, HEARTBEAT_QOS, MAP_QOS, STATUS_QOS
+
+TEAM = {"coordinator": "coordinator", "world": "world", "robot1": "agent", "robot2": "agent",
+        "robot3": "agent"}
+
+
+@pytest.fixture
+def keys(tmp_path):
+    return create_keyring(tmp_path / "keys", TEAM)
+
+
+def _seal(keys, name, topic, msg):
+    return String(data=Keyring.load(keys, own=name).signer().seal(topic, msg.data))
+
+
+def test_a_signed_coordinator_takes_progress_only_from_the_robot_itself(ros, keys):
+    system = System(ros, parameter_overrides=[Parameter("keyring", value=str(keys))])
+    coordinator = system.coordinator
+    system.publish_map(three_rooms())
+    assert ros.wait_for(lambda: system.allocations)
+    # Its allocation is sealed by 'coordinator' and opens with the team's keyring.
+    allocations = Keyring.load(keys).verifier("allocation", ("coordinator",))
+    signer, body = allocations.open(system.allocations[0].data)
+    assert signer == "coordinator"
+    document = parse_allocation_msg(String(data=body))
+    progress_pub = system.probe.create_publisher(String, "progress", STATUS_QOS)
+    heartbeat_pub = system.probe.create_publisher(String, "heartbeat", HEARTBEAT_QOS)
+    assert ros.wait_for(lambda: progress_pub.get_subscription_count()
+                        and heartbeat_pub.get_subscription_count())
+    node = document["regions"]["robot1"][0]
+    claim = progress_msg("robot1", 2, document["epoch"], document["map_id"], 1.0, node, None, False, [node])
+    progress_pub.publish(claim)                                          # unsigned
+    progress_pub.publish(_seal(keys, "robot2", "progress", claim))       # a teammate speaking for robot1
+    heartbeat_pub.publish(_seal(keys, "robot1", "progress", heartbeat_msg("robot1", 1, "exploring")))
+    refused = coordinator.signing.refused
+    assert ros.wait_for(lambda: refused[("progress", "unsigned")] == 1
+                        and refused[("progress", "not its own")] == 1
+                        and refused[("heartbeat", "bad signature")] == 1), dict(refused)
+    assert not coordinator.tracker.explored.any()
+    own = _seal(keys, "robot1", "progress", claim)
+    progress_pub.publish(own)
+    assert ros.wait_for(lambda: coordinator.tracker.explored.any())
+    progress_pub.publish(own)                                            # the same message again
+    assert ros.wait_for(lambda: refused[("progress", "replay")] == 1), dict(refused)
+    assert "3 refused" not in coordinator.signing.summary() and "4 refused" in coordinator.signing.summary()
+
+
+def test_a_signed_agent_follows_only_the_teams_coordinator(ros, keys):
+    agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+        Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(keys))])
+    probe = ros.node(Node, "probe")
+    map_msg = occupancy_msg_from_grid(small_floor(), 0.2, frame_id="map")
+    graph, _ = team_graph_from_msg(map_msg, GraphRecipe())
+    map_pub = probe.create_publisher(OccupancyGrid, "/map", MAP_QOS)
+    allocation_pub = probe.create_publisher(String, "/allocation", ALLOCATION_QOS)
+    ros.spin(agent, probe)
+    map_pub.publish(map_msg)
+    assert ros.wait_for(lambda: allocation_pub.get_subscription_count() and agent.brain.graph is not None)
+    forged = allocation_msg(allocation_document(graph))
+    allocation_pub.publish(forged)                                       # a stranger's
+    assert ros.wait_for(lambda: agent.signing.refused[("allocation", "unsigned")] == 1)
+    allocation_pub.publish(_seal(keys, "robot2", "allocation", forged))  # a robot's, not a coordinator's
+    assert ros.wait_for(lambda: agent.signing.refused[("allocation", "not allowed")] == 1)
+    assert agent.epoch is None
+    allocation_pub.publish(_seal(keys, "coordinator", "allocation", forged))
+    assert ros.wait_for(lambda: agent.epoch == 1)
+
+
+def test_a_node_refuses_to_start_with_a_keyring_it_cannot_use(ros, keys, tmp_path):
+    with pytest.raises(ValueError, match="'robot9' is not a member"):
+        ros.node(ExplorerAgent, namespace="robot9", parameter_overrides=[
+            Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(keys))])
+    with pytest.raises(ValueError, match="'world' is a member of role 'world'; this node's role is 'agent'"):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(keys)),
+            Parameter("key_name", value="world")])
+    with pytest.raises(ValueError, match="no keyring here"):
+        ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
+            Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(tmp_path / "none"))])
