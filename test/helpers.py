@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lifecycle_msgs.srv import ChangeState, GetState
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
@@ -194,6 +195,30 @@ def greedy_brain(graph, robot="robot1"):
     brain.set_graph(graph)
     brain.on_allocation(decode_allocation_msg(allocation_msg(document)))
     return document, brain
+
+
+class LifecycleClient:
+    """A lifecycle manager's two calls, on ``node`` (spun by the test's executor)."""
+
+    def __init__(self, ros, node, target="coordinator"):
+        self.ros = ros
+        self._change = node.create_client(ChangeState, f"/{target}/change_state")
+        self._get = node.create_client(GetState, f"/{target}/get_state")
+        assert ros.wait_for(lambda: self._change.service_is_ready() and self._get.service_is_ready())
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        assert self.ros.wait_for(future.done), "no answer from the lifecycle service"
+        return future.result()
+
+    def change(self, transition_id: int, label: str = "") -> bool:
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        request.transition.label = label     # with a keyring: the manager's signed token
+        return self._call(self._change, request).success
+
+    def state(self) -> str:
+        return self._call(self._get, GetState.Request()).current_state.label
 
 
 class LaunchedMission:

@@ -32,6 +32,10 @@ messages and bytes per second per topic; ``/progress`` bytes per robot per secon
 each tenth of coverage; the coordinator's own per-message handling time
 (its ``/diagnostics`` "message handling" status). Writes ``OUT/scale.json`` and
 prints Markdown.
+
+With ``--signed`` the mission has a keyring (``OUT/keyring``): the coordinator verifies
+every message before it parses it, and each emulated robot seals its own with its key,
+so the coordinator's CPU of a signed and an unsigned run give the cost of the signatures.
 """
 
 from __future__ import annotations
@@ -149,7 +153,7 @@ class Harness:
     the coverage digest, the mission status, diagnostics), the :class:`Monitor` and what
     they saw (``state``), all spun by one executor."""
 
-    def __init__(self, node, fleet, graph):
+    def __init__(self, node, fleet, graph, keyring: str | None = None):
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import OccupancyGrid
         from rclpy.executors import SingleThreadedExecutor
@@ -172,6 +176,19 @@ class Harness:
                                  topics.DIAGNOSTICS.profile)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(node)
+        #: robot -> its signer (``--signed``): each robot's messages sealed with its own key.
+        self.signers = {}
+        if keyring:
+            from spectral_allocator.core.keyring import Keyring
+
+            self.signers = {robot.name: Keyring.load(keyring, own=robot.name).signer()
+                            for robot in fleet.robots}
+
+    def _sealed(self, topic, robot: str, msg):
+        signer = self.signers.get(robot)
+        if signer is not None:
+            msg.data = signer.seal(topic.name, msg.data)
+        return msg
 
     @staticmethod
     def _publisher(node, msg_type, topic):
@@ -181,7 +198,7 @@ class Harness:
         arrived = time.monotonic()
         # The coordinator's own document, read without the agents' validation: this
         # process must spend its core on sending the fleet's messages at their rates.
-        document = json.loads(msg.data)
+        document = json.loads(_unsealed(msg.data))
         # Timed before the fleet plans its routes (seconds for 64 robots): when the
         # executor runs this callback before the monitor's, the monitor's clock would
         # count that planning as the coordinator's latency.
@@ -200,14 +217,14 @@ class Harness:
         from spectral_allocator.core.progress_stream import decode_nodes
         from spectral_allocator.ros.mission_messages import decode_coverage
 
-        digest = decode_coverage(msg)
+        digest = decode_coverage(_unsealed(msg.data))
         if digest.map_id == self.fleet.map_id:
             self.fleet.on_digest(decode_nodes(digest.explored, self.graph.num_nodes))
 
     def _on_status(self, msg) -> None:
         from spectral_allocator.ros.mission_messages import parse_mission_status
 
-        status = parse_mission_status(msg)
+        status = parse_mission_status(_unsealed(msg.data))
         self.state["status"] = status
         self.monitor.set_coverage(status["coverage"], time.monotonic())
         for name, robot in status["robots"].items():
@@ -242,10 +259,12 @@ class Harness:
                 fields = self.fleet.progress_fields(robot, now, sim_time)
                 if fields["done"]:
                     self.state["done_sent"].setdefault((robot.name, fields["epoch"]), now)
-                self.pubs["progress"].publish(progress_msg(**fields))
+                self.pubs["progress"].publish(self._sealed(topics.PROGRESS, robot.name,
+                                                           progress_msg(**fields)))
             if now >= due["heartbeat"][robot.name]:
                 due["heartbeat"][robot.name] += HEARTBEAT_PERIOD_S
-                self.pubs["heartbeat"].publish(heartbeat_msg(**self.fleet.heartbeat_fields(robot)))
+                self.pubs["heartbeat"].publish(self._sealed(
+                    topics.HEARTBEAT, robot.name, heartbeat_msg(**self.fleet.heartbeat_fields(robot))))
                 if robot.name == killed:
                     self.state["last_heartbeat"] = now
 
@@ -287,14 +306,23 @@ class Harness:
         return mission_at, end, silent_at
 
 
+def _unsealed(text: str) -> str:
+    """A coordinator message's document (a signed run's seal dropped: verifying is the
+    coordinator's cost measured here, not this process's)."""
+    from spectral_allocator.core.keyring import unsealed
+
+    return unsealed(text)
+
+
 def start_coordinator(graph, names: list[str], starts, env: dict, log_path: Path,
-                      time_scale: float) -> subprocess.Popen:
+                      time_scale: float, keyring: str | None = None) -> subprocess.Popen:
     """The coordinator, alone in its process as a user runs it, logging to ``log_path``."""
     starts_xy = [round(float(c), 3) for i in starts for c in graph.positions[i]]
     command = [sys.executable, "-m", "spectral_allocator.nodes.coordinator", "--ros-args",
                "-p", f"robots:=[{', '.join(names)}]", "-p", f"starts:=[{', '.join(map(str, starts_xy))}]",
                "-p", f"cell_size:={CELL_SIZE_M}", "-p", f"heartbeat_timeout:={HEARTBEAT_TIMEOUT_S}",
-               "-p", f"max_time_scale:={max(100.0, 2 * time_scale)}"]
+               "-p", f"max_time_scale:={max(100.0, 2 * time_scale)}",
+               *(["-p", f"keyring:={keyring}"] if keyring else [])]
     with open(log_path, "w") as log:
         return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
 
@@ -313,7 +341,7 @@ def office_map(nodes: int, seed: int):
 
 
 def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, timeout_s: float,
-        kill: bool = True, domain_id: int) -> dict:
+        kill: bool = True, domain_id: int, signed: bool = False) -> dict:
     """One measured mission of ``robots`` emulated robots on an office of about ``nodes``
     nodes; the measurements as a dict (also in ``out/scale.json``)."""
     import rclpy
@@ -333,12 +361,22 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
     env = local_dds_env(domain_id, None)
     adopt_dds_environment(env)
     log_path = out / "coordinator.log"
-    coordinator = start_coordinator(graph, names, starts, env, log_path, time_scale)
+    keyring = None
+    if signed:
+        import shutil
+
+        from spectral_allocator.core.keyring import create_keyring, members
+
+        shutil.rmtree(out / "keyring", ignore_errors=True)
+        keyring = str(create_keyring(out / "keyring", members(names, coordinators=["coordinator"],
+                                                              world=False, launcher=False)))
+    coordinator = start_coordinator(graph, names, starts, env, log_path, time_scale, keyring)
     rclpy.init(domain_id=domain_id)
     node = Node("fleet_emulator")
-    harness = Harness(node, fleet, graph)
+    harness = Harness(node, fleet, graph, keyring)
     result = {"robots": robots, "nodes": graph.num_nodes, "office_m": [width, height], "seed": seed,
-              "time_scale": time_scale, "machine": machine(), "killed": killed, "completed": False}
+              "time_scale": time_scale, "machine": machine(), "killed": killed, "completed": False,
+              "signed": signed}
     try:
         harness.first_allocation(map_msg, result, log_path)
         cpu0, own0 = cpu_seconds(coordinator.pid), time.process_time()
@@ -352,6 +390,8 @@ def run(robots: int, nodes: int, *, out: Path, seed: int, time_scale: float, tim
                                peak_rss_mb(coordinator.pid), silent_at, robots))
         costs = fan_in_costs(graph, robots)
         result["fan_in"] = {key: round(value, 6) for key, value in costs.items()}
+        if keyring:
+            result["seal"] = seal_costs(keyring, names[0], harness.monitor)
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -481,9 +521,34 @@ def fan_in_costs(graph, robots: int, repeat: int = 50) -> dict:
             "coverage_cpu_per_s": per_digest * 1.0}
 
 
+def seal_costs(keyring: str, robot: str, monitor, repeat: int = 2000) -> dict:
+    """Microseconds to seal and to open (verify) one message of this mission's mean
+    ``/progress`` and ``/heartbeat`` sizes, with the mission's keyring."""
+    import functools
+    import timeit
+
+    from spectral_allocator.core.keyring import Keyring
+
+    signer = Keyring.load(keyring, own=robot).signer()
+    out = {}
+    for topic in ("progress", "heartbeat"):
+        count, size, _ = monitor.counts.get(f"/{topic}", (0, 0, 0))
+        body = "x" * max(1, int(size / count) - 140 if count else 200)   # less the seal's header
+        sealed = [signer.seal(topic, body) for _ in range(repeat)]
+        verifier = Keyring.load(keyring).verifier(topic, ("agent",))
+        texts = iter(sealed)
+        out[f"{topic}_bytes"] = len(body)
+        seal = functools.partial(signer.seal, topic, body)
+        open_next = functools.partial(lambda v, t: v.open(next(t)), verifier, texts)
+        out[f"{topic}_seal_us"] = round(1e6 * timeit.timeit(seal, number=repeat) / repeat, 1)
+        out[f"{topic}_open_us"] = round(1e6 * timeit.timeit(open_next, number=repeat) / repeat, 1)
+    return out
+
+
 def markdown(result: dict) -> str:
     lines = [f"### {result['robots']} robots, {result['nodes']} nodes (office {result['office_m'][0]} x "
-             f"{result['office_m'][1]} m), time scale {result['time_scale']:g}", "",
+             f"{result['office_m'][1]} m), time scale {result['time_scale']:g}"
+             + (", signed (mission keyring)" if result.get("signed") else ""), "",
              *table_lines(("measure", "value")),
              f"| completed (coverage) | {result['completed']} ({result.get('coverage')}) |",
              f"| mission wall s | {result.get('mission_wall_s')} |",
@@ -509,6 +574,11 @@ def markdown(result: dict) -> str:
     lines.append(f"| /progress mean message bytes by coverage tenth (max / min over 10-90 %) | "
                  f"{result.get('progress_message_bytes_by_coverage_tenth')} "
                  f"({result.get('progress_message_flatness_10_to_90')}) |")
+    seal = result.get("seal")
+    if seal:
+        lines.append(f"| a signed message: seal / open (verify) us, progress ({seal['progress_bytes']} B) "
+                     f"and heartbeat | {seal['progress_seal_us']} / {seal['progress_open_us']}, "
+                     f"{seal['heartbeat_seal_us']} / {seal['heartbeat_open_us']} |")
     fan_in = result.get("fan_in")
     if fan_in:
         lines.append(f"| an agent's CPU on its teammates, peer_source progress / coverage (% of a core) | "
@@ -532,11 +602,13 @@ def main(argv=None) -> int:
     parser.add_argument("--time-scale", type=float, default=5.0, help="simulated s per wall s (default 5)")
     parser.add_argument("--timeout", type=float, default=600.0, help="mission wall s at most (default 600)")
     parser.add_argument("--domain-id", type=int, default=None)
+    parser.add_argument("--signed", action="store_true",
+                        help="a mission keyring: every robot message signed, verified by the coordinator")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     out = Path(args.out) if args.out else OUTPUT_ROOT / f"bench_scale_{args.robots}"
     domain_id = args.domain_id if args.domain_id is not None else 101 + os.getpid() % 100
     result = run(args.robots, args.nodes, out=out, seed=args.seed, time_scale=args.time_scale,
-                 timeout_s=args.timeout, domain_id=domain_id)
+                 timeout_s=args.timeout, domain_id=domain_id, signed=args.signed)
     print(markdown(result))
     print(f"bench_scale: wrote {out / 'scale.json'}")
     return 0 if result["completed"] else 1

@@ -26,16 +26,19 @@ class LifecycleBringUp:
     """Drives the lifecycle node ``target`` to active (see the module docstring).
 
     ``node``: the runner's node that owns the service clients; ``prog``: the prefix of
-    printed lines. :attr:`active` is True once GetState said active since the last
-    :meth:`started`; :attr:`transitions` records each (``{"transition", "success",
-    "wall_s"}``).
+    printed lines; ``seal_text``: with a keyring, the launcher's signing (each request
+    carries a token it signed, :func:`~spectral_allocator.ros.signing.lifecycle_token`).
+    :attr:`active` is True once GetState said active since the last :meth:`started`;
+    :attr:`transitions` records each (``{"transition", "success", "wall_s"}``).
     """
 
-    def __init__(self, node, target: str = "coordinator", prog: str = "mission"):
+    def __init__(self, node, target: str = "coordinator", prog: str = "mission", seal_text=None):
         from lifecycle_msgs.msg import State, Transition
         from lifecycle_msgs.srv import ChangeState, GetState
 
         self.target, self.prog = target, prog
+        # With a keyring the coordinator serves only requests its manager signed.
+        self._seal_text = seal_text
         self._node = node
         self._change = node.create_client(ChangeState, f"/{target}/change_state")
         self._get = node.create_client(GetState, f"/{target}/get_state")
@@ -89,6 +92,10 @@ class LifecycleBringUp:
         if step is not None and self._change.service_is_ready():
             request = self._ChangeState.Request()
             request.transition.id = step[0]
+            if self._seal_text is not None:
+                from spectral_allocator.ros.signing import lifecycle_token
+
+                request.transition.label = lifecycle_token(self._seal_text, f"/{self.target}", step[1])
             self._send(step[1], self._change, request, wall)
         return None    # a transition in progress, or the service not matched yet: ask again
 

@@ -267,7 +267,8 @@ class MissionRunner:
         rclpy.init(context=context, domain_id=self.plan.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         monitor = Monitor(context, getattr(self.args, "keyring", None))
-        self.lifecycle = LifecycleBringUp(monitor.node, "coordinator", self.prog)
+        self.lifecycle = LifecycleBringUp(monitor.node, "coordinator", self.prog,
+                                          monitor.signing.seal_text if monitor.signing.signed else None)
         nodes = [*hooks.extra_nodes(context), monitor.node]
         executor = SingleThreadedExecutor(context=context)
         for node in nodes:

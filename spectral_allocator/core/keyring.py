@@ -255,6 +255,16 @@ def split_seal(text: str) -> tuple[str, int, bytes, str] | None:
     return parts[1], int(parts[2]), signature, text[end + 1:]
 
 
+def unsealed(text: str) -> str:
+    """What a message says, its seal (if any) dropped **unverified**: for readers that trust
+    their source (a recorded bag, a log) or only look; never for deciding anything."""
+    try:
+        sealed = split_seal(text)
+    except Refused:
+        return text
+    return text if sealed is None else sealed[3]
+
+
 class Verifier:
     """Opens the sealed messages of one subscription; remembers each signer's last counter."""
 

@@ -69,6 +69,7 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -101,7 +102,7 @@ from spectral_allocator.nodes.coordinator_views import Views
 from spectral_allocator.ros import topics
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import declare
-from spectral_allocator.ros.signing import TeamSigning
+from spectral_allocator.ros.signing import LIFECYCLE_TOPIC, TeamSigning
 
 __all__ = ["REFUSAL_LOG_PERIOD_S", "Coordinator", "main"]
 
@@ -134,8 +135,15 @@ class Coordinator(LifecycleNode):
         self._maps = self._inputs = self._outputs = None
         self._entities = ConfiguredEntities(self)
         self.configure_error: Exception | None = None   # why the last configure failed
+        # The keyring is the node's from the start: configure itself is a request to check.
+        self.signing = TeamSigning(self.get_logger(), self.get_parameter("keyring").value,
+                                   self.get_parameter("key_name").value or "coordinator", role="coordinator")
+        #: Done once the node is finalized: its process exits (node_runner), so that a
+        #: supervisor starts it again (a finalized node serves nothing).
+        self.exit_future = Future()
         service = self._service_change_state
-        service.callback = guarded_change_state(self, service.callback)
+        service.callback = guarded_change_state(self, service.callback,
+                                                self.signing.control_opener(LIFECYCLE_TOPIC))
         self._start_lifecycle(bool(self.get_parameter("autostart").value))
 
     # ------------------------------------------------------------------ read-only views
@@ -227,8 +235,6 @@ class Coordinator(LifecycleNode):
     def _configure(self) -> None:
         """The lifecycle's configure: parameters checked, store opened, collaborators made."""
         allowed = self._allowed()
-        self.signing = TeamSigning(self.get_logger(), self.get_parameter("keyring").value,
-                                   self.get_parameter("key_name").value or "coordinator", role="coordinator")
         self.core = core = self._make_core()
         for callback, _ in self._parameter_callbacks():
             (self.add_on_set_parameters_callback if callback == self._on_set_parameters
@@ -274,6 +280,12 @@ class Coordinator(LifecycleNode):
         return values
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        # With a keyring the team is what its manager configured: nobody on the domain
+        # may change it while the coordinator serves (deactivating it needs the key).
+        if self.signing.signed and self.core.roles.role != "inactive":
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(p.name for p in parameters)}: refused while {self.core.roles.role} "
+                "with a keyring; the team's manager deactivates the coordinator first"))
         # Check the whole configuration as it would be: robots and capacities may
         # change together in one atomic set, or one at a time.
         try:
@@ -294,7 +306,14 @@ class Coordinator(LifecycleNode):
 
     def _on_new_mission(self, request, response):
         """``~/new_mission`` (std_srvs/Trigger): the last map allocated again as a new mission:
-        no explored node, an empty victim record."""
+        no explored node, an empty victim record. With a keyring, only while inactive (a
+        deactivation needs the team's key): a stranger cannot wipe a mission in progress."""
+        if self.signing.signed and self.core.roles.role != "inactive":
+            response.success = False
+            response.message = (f"refused while {self.core.roles.role} with a keyring: the team's "
+                                "manager deactivates the coordinator first")
+            self.get_logger().warning(f"~/new_mission: {response.message}")
+            return response
         why = self.core.new_mission()
         if why is not None:
             response.success, response.message = False, why
@@ -356,6 +375,8 @@ class Coordinator(LifecycleNode):
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         self._free()
         self._role = "finalized"
+        self.get_logger().warning("finalized: the process exits (a supervisor starts it again)")
+        self.exit_future.set_result(True)
         return super().on_shutdown(state)
 
     def _free(self) -> None:

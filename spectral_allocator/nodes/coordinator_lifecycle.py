@@ -37,6 +37,8 @@ epoch not newer than theirs.
 
 from __future__ import annotations
 
+import json
+
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 RCLError = _rclpy.RCLError
@@ -47,11 +49,42 @@ ENTITY_KINDS = (("publishers", "destroy_publisher"), ("subscriptions", "destroy_
                 ("timers", "destroy_timer"), ("guards", "destroy_guard_condition"))
 
 
-def guarded_change_state(node, change_state):
+def _signed_transition(node, opener, label: str) -> str:
+    """The transition a signed request names for ``node``; ``Refused`` (a ValueError) else."""
+    _signer, body = opener(label)
+    try:
+        document = json.loads(body)
+        node_name, transition = document["node"], document["transition"]
+    except (ValueError, KeyError, TypeError):
+        raise ValueError(f"a lifecycle token's body is not {{node, transition}}: {body[:80]!r}") from None
+    if node_name != node.get_fully_qualified_name():
+        raise ValueError(f"the token is for {node_name!r:.80}, not {node.get_fully_qualified_name()}")
+    if not isinstance(transition, str) or not transition:
+        raise ValueError("the token names no transition")
+    return transition
+
+
+def guarded_change_state(node, change_state, opener=None):
     """rclpy's ``change_state`` callback, answering a transition the current state does
     not have (configure when finalized) with ``success: false``, as rclcpp does: rclpy
-    (7.1) raises it out of the executor, which would stop the node."""
+    (7.1) raises it out of the executor, which would stop the node.
+
+    With ``opener`` (a keyring's
+    :meth:`~spectral_allocator.ros.signing.TeamSigning.control_opener`), a request is
+    served only when its ``transition.label`` is a token the team's manager signed for this
+    node (:func:`~spectral_allocator.ros.signing.lifecycle_token`); any other
+    (nav2_lifecycle_manager, ``ros2 lifecycle set``, a stranger on the domain) is refused,
+    logged and counted."""
     def guarded(request, response):
+        if opener is not None:
+            try:
+                request.transition.label = _signed_transition(node, opener, request.transition.label)
+                request.transition.id = 0
+            except ValueError as error:
+                node.get_logger().warning(f"change_state: transition {request.transition.id} refused: "
+                                          f"not requested by the team's manager ({error})")
+                response.success = False
+                return response
         try:
             return change_state(request, response)
         except RCLError as error:

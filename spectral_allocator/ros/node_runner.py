@@ -15,7 +15,8 @@ from spectral_allocator.ros.parameters import full_description
 
 
 def spin_node(make_node, argv, *, name: str) -> None:
-    """Init rclpy with ``argv``, build the node, spin it until Ctrl-C or shutdown.
+    """Init rclpy with ``argv``, build the node, spin it until Ctrl-C or shutdown (or
+    until its ``exit_future``, if it has one, is done: a finalized lifecycle node).
 
     A ``ValueError`` while building the node (an invalid parameter value; a value
     outside its range, refused by rclpy, becomes one in ``parameters.declare``) or an
@@ -34,7 +35,11 @@ def spin_node(make_node, argv, *, name: str) -> None:
             node = make_node()
         except (ValueError, ParameterException) as error:
             raise SystemExit(f"{name}: {error}") from None
-        rclpy.spin(node)
+        exit_future = getattr(node, "exit_future", None)
+        if exit_future is None:
+            rclpy.spin(node)
+        else:   # a lifecycle node finalized: nothing left to serve, the process ends
+            rclpy.spin_until_future_complete(node, exit_future)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:

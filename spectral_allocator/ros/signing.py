@@ -16,12 +16,13 @@ signer). A refused message never reaches the node's callback: it is counted by r
 
 from __future__ import annotations
 
+import json
 import time
 from collections import Counter
 
 from std_msgs.msg import String
 
-from spectral_allocator.core.keyring import ROLES, Keyring, Refused, split_seal
+from spectral_allocator.core.keyring import ROLES, Keyring, Refused, unsealed
 from spectral_allocator.ros.mission_messages import head_robot
 
 PARAMETERS = (
@@ -38,6 +39,17 @@ LOG_PERIOD_S = 5.0
 UNSIGNED_WARNING = ("no keyring (parameter keyring is ''): team messages are neither signed nor "
                     "verified, so anyone on this ROS domain can forge them; make one with "
                     "python -m spectral_allocator.keyring")
+
+
+#: What a lifecycle request's token is signed for (:func:`lifecycle_token`).
+LIFECYCLE_TOPIC = "lifecycle"
+
+
+def lifecycle_token(seal_text, node: str, transition: str) -> str:
+    """The ``transition.label`` of a signed ``ChangeState`` request: ``{"node", "transition"}``
+    (the node's fully qualified name, the transition's label) sealed by the team's manager;
+    ``seal_text``: its :meth:`TeamSigning.seal_text`."""
+    return seal_text(LIFECYCLE_TOPIC, json.dumps({"node": node, "transition": transition}))
 
 
 def topic_roles(topic) -> tuple[str, ...]:
@@ -102,6 +114,26 @@ class TeamSigning:
             return callback(String(data=body), *rest)
         return believed
 
+    def seal_text(self, topic: str, text: str) -> str:
+        """``text`` sealed for ``topic`` (a control request's token; unchanged when unsigned)."""
+        return text if self._signer is None else self._signer.seal(topic, text)
+
+    def control_opener(self, topic: str, roles=("launcher",)):
+        """A verifier of the control requests of ``topic`` (a service's tokens): their
+        ``open(text) -> (signer, body)`` refuses with :class:`Refused`; each refusal is
+        counted and logged as a message's is. None when unsigned."""
+        if self.keyring is None:
+            return None
+        verifier = self.keyring.verifier(topic, tuple(roles))
+
+        def opened(text: str) -> tuple[str, str]:
+            try:
+                return verifier.open(text)
+            except Refused as refusal:
+                self._refuse(topic, refusal)
+                raise
+        return opened
+
     def publisher(self, node, topic, name: str, qos=None) -> SealedPublisher:
         """``node``'s String publisher on ``name`` for ``topic``, sealing what it publishes."""
         return SealedPublisher(node.create_publisher(String, name, qos or topic.profile), self, topic)
@@ -144,8 +176,5 @@ class SealedPublisher:
 
 def _unsealed(msg: String) -> String:
     """An unsigned node takes a sealed message too (a mixed team), its seal dropped unverified."""
-    try:
-        sealed = split_seal(msg.data)
-    except Refused:
-        return msg
-    return msg if sealed is None else String(data=sealed[3])
+    body = unsealed(msg.data)
+    return msg if body is msg.data else String(data=body)

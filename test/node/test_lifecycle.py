@@ -9,9 +9,8 @@ activation; it is the marker. Had the older one been published before activation
 """
 
 import pytest
-from helpers import RESOLUTION, System, team_graph, three_rooms
+from helpers import RESOLUTION, LifecycleClient, System, team_graph, three_rooms
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
@@ -20,29 +19,6 @@ from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_fro
 from spectral_allocator.ros.qos import ALLOCATION_QOS, MISSION_STATUS_QOS
 
 LOG_ERROR = 40
-
-
-class LifecycleClient:
-    """A lifecycle manager's two calls, on ``node`` (spun by the test's executor)."""
-
-    def __init__(self, ros, node, target="coordinator"):
-        self.ros = ros
-        self._change = node.create_client(ChangeState, f"/{target}/change_state")
-        self._get = node.create_client(GetState, f"/{target}/get_state")
-        assert ros.wait_for(lambda: self._change.service_is_ready() and self._get.service_is_ready())
-
-    def _call(self, client, request):
-        future = client.call_async(request)
-        assert self.ros.wait_for(future.done), "no answer from the lifecycle service"
-        return future.result()
-
-    def change(self, transition_id: int) -> bool:
-        request = ChangeState.Request()
-        request.transition.id = transition_id
-        return self._call(self._change, request).success
-
-    def state(self) -> str:
-        return self._call(self._get, GetState.Request()).current_state.label
 
 
 def managed(ros, *parameters):
@@ -133,8 +109,11 @@ def test_shutdown_from_every_primary_state(ros, state):
     shutdown = {"unconfigured": Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
                 "inactive": Transition.TRANSITION_INACTIVE_SHUTDOWN,
                 "active": Transition.TRANSITION_ACTIVE_SHUTDOWN}[state]
+    assert not system.coordinator.exit_future.done()
     assert manager.change(shutdown)
     assert manager.state() == "finalized"
+    # Finalized, its process ends (node_runner spins until this), so a supervisor respawns it.
+    assert system.coordinator.exit_future.done()
     assert ros.wait_for(lambda: allocation_publishers(system) == 0)
     assert not manager.change(Transition.TRANSITION_CONFIGURE)   # finalized is final
 

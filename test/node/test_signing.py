@@ -7,11 +7,13 @@ message arrived and was handled) before it asserts that nothing changed.
 from __future__ import annotations
 
 import pytest
-from helpers import System, allocation_document, small_floor, three_rooms
+from helpers import LifecycleClient, System, allocation_document, small_floor, three_rooms
+from lifecycle_msgs.msg import Transition
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from ppo_explorer.nodes.agent import ExplorerAgent
 from spectral_allocator.core.keyring import Keyring, create_keyring
@@ -24,6 +26,7 @@ from spectral_allocator.ros.conversions import (
 )
 from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg
 from spectral_allocator.ros.qos import ALLOCATION_QOS, HEARTBEAT_QOS, MAP_QOS, STATUS_QOS
+from spectral_allocator.ros.signing import lifecycle_token
 
 TEAM = {"coordinator": "coordinator", "world": "world", "robot1": "agent", "robot2": "agent",
         "robot3": "agent"}
@@ -102,3 +105,42 @@ def test_a_node_refuses_to_start_with_a_keyring_it_cannot_use(ros, keys, tmp_pat
     with pytest.raises(ValueError, match="no keyring here"):
         ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
             Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(tmp_path / "none"))])
+
+
+def _token(keys, name, transition, node="/coordinator"):
+    return lifecycle_token(Keyring.load(keys, own=name).signer().seal, node, transition)
+
+
+def test_a_signed_coordinator_changes_state_only_when_the_teams_manager_signed_it(ros, keys):
+    launcher_keys = create_keyring(keys.parent / "with_launcher", {**TEAM, "launcher": "launcher"})
+    system = System(ros, parameter_overrides=[Parameter("autostart", value=False),
+                                              Parameter("keyring", value=str(launcher_keys))])
+    manager, coordinator = LifecycleClient(ros, system.probe), system.coordinator
+    configure = Transition.TRANSITION_CONFIGURE
+    assert not manager.change(configure)                                          # nav2-style, unsigned
+    assert not manager.change(configure, _token(launcher_keys, "robot1", "configure"))   # not the manager
+    assert not manager.change(configure, _token(launcher_keys, "launcher", "configure", "/other"))
+    assert not manager.change(configure, _token(keys, "coordinator", "configure"))       # another keyring
+    assert manager.state() == "unconfigured"
+    refused = coordinator.signing.refused
+    assert refused[("lifecycle", "unsigned")] == 1 and refused[("lifecycle", "not allowed")] == 2
+    signed = _token(launcher_keys, "launcher", "configure")
+    assert manager.change(0, signed) and manager.state() == "inactive"
+    assert not manager.change(0, signed) and refused[("lifecycle", "replay")] == 1       # the same again
+    assert manager.change(0, _token(launcher_keys, "launcher", "activate")) and manager.state() == "active"
+    # Active with a keyring: no parameter set, no new mission, no unsigned deactivation.
+    result = coordinator.set_parameters([Parameter("robots", value=["robot1", "evil"])])[0]
+    assert not result.successful and "refused while" in result.reason
+    assert list(coordinator.get_parameter("robots").value) == ["robot1", "robot2", "robot3"]
+    trigger = system.probe.create_client(Trigger, "/coordinator/new_mission")
+    assert ros.wait_for(trigger.service_is_ready)
+    future = trigger.call_async(Trigger.Request())
+    assert ros.wait_for(future.done) and not future.result().success
+    assert "refused while" in future.result().message
+    assert not manager.change(Transition.TRANSITION_DEACTIVATE) and manager.state() == "active"
+    assert not manager.change(Transition.TRANSITION_ACTIVE_SHUTDOWN) and manager.state() == "active"
+    assert not coordinator.exit_future.done()
+    # Deactivated by the manager: the structural parameters may change again.
+    assert manager.change(0, _token(launcher_keys, "launcher", "deactivate"))
+    assert manager.state() == "inactive"
+    assert coordinator.set_parameters([Parameter("robots", value=["robot1", "robot2"])])[0].successful

@@ -8,14 +8,17 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 RUN_TIMEOUT_S = 240
 
 
-def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_id):
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_id, signed):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([sys.executable, "-m", "ppo_explorer.benchmarks.scale", "--robots", "4",
                              "--nodes", "1500", "--time-scale", "20", "--timeout", "150", "--out",
-                             str(tmp_path), "--domain-id", str(domain_id)],
+                             str(tmp_path), "--domain-id", str(domain_id), *(["--signed"] if signed else [])],
                             env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-3000:]}"
     scale = json.loads((tmp_path / "scale.json").read_text())
@@ -35,5 +38,9 @@ def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_
     # The coordinator's own handling times (its /diagnostics) came through.
     assert scale["handling"]["progress"]["messages"] > 0
     assert 0 < scale["handling"]["progress"]["mean_us"] <= scale["handling"]["progress"]["max_us"]
-
-
+    # Signed: every robot message verified (none refused: the coordinator heard them all).
+    log = (tmp_path / "coordinator.log").read_text()
+    assert scale["signed"] is signed and "refused" not in log, log[-3000:]
+    assert ("signing as 'coordinator'" in log) is signed
+    if signed:
+        assert 0 < scale["seal"]["progress_open_us"] and 0 < scale["seal"]["heartbeat_seal_us"]

@@ -31,7 +31,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from spectral_allocator.core.keyring import split_seal
+from spectral_allocator.core.keyring import unsealed
 from spectral_allocator.ros import topics
 from spectral_allocator.ros.mission_messages import (
     parse_mission_status,
@@ -46,9 +46,8 @@ VICTIMS = 4
 
 
 def _body(msg: String) -> String:
-    """What a sealed message says (an eavesdropper reads it; only the team can sign one)."""
-    sealed = split_seal(msg.data)
-    return msg if sealed is None else String(data=sealed[3])
+    """What a sealed team message says (the seal signs, it does not hide)."""
+    return String(data=unsealed(msg.data))
 
 
 class Forger:

@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from spectral_allocator.core.keyring import split_seal
+from spectral_allocator.core.keyring import unsealed
 from spectral_allocator.ros.conversions import occupancy_msg_from_grid
 from spectral_allocator.ros.mission_messages import (
     decode_progress,
@@ -43,8 +43,7 @@ RUN_TIMEOUT_S = 240
 
 def _body(msg: String) -> String:
     """What a sealed team message says (the seal signs, it does not hide)."""
-    sealed = split_seal(msg.data)
-    return msg if sealed is None else String(data=sealed[3])
+    return String(data=unsealed(msg.data))
 
 
 def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path, small_map, domain_id):

@@ -11,6 +11,7 @@ from helpers import small_floor
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from spectral_allocator.core.keyring import unsealed
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.ros import topics
 
@@ -91,7 +92,7 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
 
     (_, grid), *_ = messages["/map"]
     assert (grid.info.width, grid.info.height) == (small_floor().shape[1], small_floor().shape[0])
-    allocations = [(t, json.loads(m.data)) for t, m in messages["/allocation"]]
+    allocations = [(t, json.loads(unsealed(m.data))) for t, m in messages["/allocation"]]
     first_allocation = allocations[0][0]
     assert {r["name"] for r in allocations[0][1]["robots"]} == set(ROBOTS)
     for robot in ROBOTS:
@@ -106,11 +107,11 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
     # announced together) must have its report before it, and one pair at least is there.
     reports = defaultdict(list)
     for t, m in messages["/victim_reports"]:
-        reports[json.loads(m.data)["report_id"]].append(t)
+        reports[json.loads(unsealed(m.data))["report_id"]].append(t)
     heard = {}
     for t, m in messages["/heartbeat"]:
-        heard.setdefault(json.loads(m.data)["robot"], t)
-    acks = [(t, json.loads(m.data)) for t, m in messages["/victim_acks"]]
+        heard.setdefault(json.loads(unsealed(m.data))["robot"], t)
+    acks = [(t, json.loads(unsealed(m.data))) for t, m in messages["/victim_acks"]]
     paired = [(t, ack) for t, ack in acks if ack["report_id"] in reports]
     # Stamps are the recorder's receive times of two writers' samples, which DDS does not
     # order between writers: a report and its ack arriving together can be stamped the
@@ -120,5 +121,5 @@ def test_recorded_bag_holds_every_mission_topic_in_time_order(tmp_path, domain_i
     assert paired and all(min(reports[ack["report_id"]]) < t + slack_ns for t, ack in paired), acks
     late = [ack for t, ack in acks if t > heard[ack["robot"]] and ack["report_id"] not in reports]
     assert not late, (late, heard)
-    final = json.loads(messages["/mission_status"][-1][1].data)
+    final = json.loads(unsealed(messages["/mission_status"][-1][1].data))
     assert final["victims_found"] == 2
