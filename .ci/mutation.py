@@ -5,6 +5,7 @@
     .venv/bin/python .ci/mutation.py quality balance  # some of them
     .venv/bin/python .ci/mutation.py --jobs 2 ...     # two mutants at once
     .venv/bin/python .ci/mutation.py --collect NAME   # the table again from NAME's last run
+    .venv/bin/python .ci/mutation.py --resume NAME    # go on with NAME's interrupted run
     make mutation                                     # the first line (MODULES=... for some)
 
 Not part of ``make test`` or ``.ci/run``: the small modules take minutes each, balance
@@ -65,7 +66,7 @@ MODULES = {
 
 # timeout_multiplier: mutmut limits a mutant's CPU seconds to 2 x multiplier x (its tests'
 # time + 1 s); its default 15 lets a mutant that loops in allocate's refinement run 30x
-# the 20 s selection. At 5 a mutant is timed out (caught) when its tests run 10x slower.
+# the 20 s selection. At 3 a mutant is timed out (caught) when its tests take 6x the CPU.
 
 #: The scratch copy's test/conftest.py: the Hypothesis profile of CI, nothing of ROS.
 CONFTEST = '''"""Mutation runs: the same draws for every mutant (see .ci/mutation.py)."""
@@ -93,7 +94,7 @@ pytest_add_cli_args =
 pytest_add_cli_args_test_selection =
 {tests}
 use_git_change_detection = false
-timeout_multiplier = 5.0
+timeout_multiplier = 3.0
 """
 
 
@@ -133,11 +134,12 @@ def survivors(folder: Path) -> list[str]:
     return [line.split(":")[0].strip() for line in listing.splitlines() if line.strip().endswith("survived")]
 
 
-def score(name: str, jobs: int) -> dict:
-    """Mutate module ``name``: counts of its mutants by verdict, and the survivors' names."""
-    folder = prepare(name)
+def score(name: str, jobs: int, resume: bool = False) -> dict:
+    """Mutate module ``name``: counts of its mutants by verdict, and the survivors' names.
+    ``resume``: go on in the scratch copy of an interrupted run (mutmut keeps each verdict)."""
+    folder = SCRATCH / name if resume and (SCRATCH / name / "mutants").is_dir() else prepare(name)
     started = time.monotonic()
-    with open(folder / "mutmut.log", "w") as log:
+    with open(folder / "mutmut.log", "a" if resume else "w") as log:
         run = mutmut(folder, "run", "--max-children", str(jobs), log=log)
     if run.returncode != 0:
         tail = (folder / "mutmut.log").read_text()[-3000:]
@@ -190,6 +192,8 @@ def main(argv=None) -> int:
                         help=f"modules to mutate (default: all of {', '.join(MODULES)})")
     parser.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
     parser.add_argument("--target", type=float, default=80.0, help="least percent caught per module")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with an interrupted run in the scratch copy (its verdicts kept)")
     parser.add_argument("--collect", action="store_true",
                         help="read the modules' last runs from their scratch copies instead of running")
     args = parser.parse_args(argv)
@@ -197,7 +201,7 @@ def main(argv=None) -> int:
     SCRATCH.mkdir(parents=True, exist_ok=True)
     failed, low = [], []
     for name in names:
-        stats = collect(name) if args.collect else score(name, args.jobs)
+        stats = collect(name) if args.collect else score(name, args.jobs, args.resume)
         if stats is None:
             failed.append(name)
             continue

@@ -157,3 +157,80 @@ def test_forged_team_messages_from_a_stranger_change_nothing(tmp_path, small_map
     assert "refused" in logs["coordinator"] and "unsigned" in logs["coordinator"]
     for robot in ROBOTS:
         assert "allocation" in logs[robot] and "unsigned" in logs[robot], logs[robot][-2000:]
+
+
+def _call(executor, client, request, timeout_s=20.0):
+    assert client.wait_for_service(timeout_sec=timeout_s), f"{client.srv_name} never appeared"
+    future = client.call_async(request)
+    executor.spin_until_future_complete(future, timeout_sec=timeout_s)
+    assert future.done(), f"{client.srv_name}: no answer in {timeout_s} s"
+    return future.result()
+
+
+def test_a_strangers_lifecycle_parameter_and_service_calls_are_refused(tmp_path, small_map, domain_id):
+    """At a third of the mission a stranger deactivates the coordinator, shuts it down,
+    shrinks the team, adds a robot of its own, coarsens the graph and starts a new
+    mission: each call is answered 'no' and the mission completes as if none was made."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    out = tmp_path / "out"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    answers = {}
+    try:
+        node = Node("stranger", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        statuses = []
+        node.create_subscription(String, topics.MISSION_STATUS.absolute,
+                                 lambda m: statuses.append(parse_mission_status(_body(m))),
+                                 topics.MISSION_STATUS.profile)
+        mission = LaunchedMission([sys.executable, "-m", "ppo_explorer.mission", "--robots", "3",
+                                   "--map", str(small_map), "--victims", str(VICTIMS), "--seed", "4",
+                                   "--policy", "greedy", "--time-scale", "4", "--speed", "1.0",
+                                   "--out", str(out)], env)
+        try:
+            def a_third_covered():
+                executor.spin_once(timeout_sec=0.1)
+                return statuses and statuses[-1]["coverage"] >= 0.3
+            mission.wait_for(a_third_covered, "a third of the map covered")
+            change = node.create_client(ChangeState, "/coordinator/change_state")
+            for name, transition in (("deactivate", Transition.TRANSITION_DEACTIVATE),
+                                     ("shutdown", Transition.TRANSITION_ACTIVE_SHUTDOWN)):
+                request = ChangeState.Request()
+                request.transition.id = transition
+                answers[name] = _call(executor, change, request).success
+            atomically = node.create_client(SetParametersAtomically, "/coordinator/set_parameters_atomically")
+            shrink = SetParametersAtomically.Request(parameters=[
+                Parameter("robots", value=["robot1", "robot2"]).to_parameter_msg(),
+                Parameter("starts", value=[1.0, 1.0, 2.0, 1.0]).to_parameter_msg()])
+            answers["shrink"] = _call(executor, atomically, shrink).result.successful
+            one = node.create_client(SetParameters, "/coordinator/set_parameters")
+            evil = Parameter("robots", value=["robot1", "robot2", "robot3", "evil"])
+            for name, parameter in (("evil", evil), ("cell_size", Parameter("cell_size", value=2.0))):
+                request = SetParameters.Request(parameters=[parameter.to_parameter_msg()])
+                answers[name] = _call(executor, one, request).results[0].successful
+            new_mission = node.create_client(Trigger, "/coordinator/new_mission")
+            answers["new_mission"] = _call(executor, new_mission, Trigger.Request()).success
+            code = mission.wait_exit()
+        finally:
+            mission.stop()
+    finally:
+        rclpy.shutdown(context=context)
+    assert answers == dict.fromkeys(("deactivate", "shutdown", "shrink", "evil", "cell_size",
+                                     "new_mission"), False), answers
+    output = mission.output()
+    assert code == 0, output[-4000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["success"] and report["coverage"] == 1.0, report["reason"]
+    assert report["victims_found"] == report["victims_total"] == VICTIMS
+    assert sorted(report["robot_states"]) == list(ROBOTS)
+    # The coordinator never left active (one configure, one activate: the launcher's).
+    assert [t["transition"] for t in report["coordinator_lifecycle"]] == ["configure", "activate"]
+    log = (out / "logs" / "coordinator.log").read_text()
+    assert "not requested by the team's manager" in log and "~/new_mission: refused while active" in log
