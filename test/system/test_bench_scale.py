@@ -38,9 +38,10 @@ def test_the_scale_harness_completes_a_mission_and_measures_it(tmp_path, domain_
     # The coordinator's own handling times (its /diagnostics) came through.
     assert scale["handling"]["progress"]["messages"] > 0
     assert 0 < scale["handling"]["progress"]["mean_us"] <= scale["handling"]["progress"]["max_us"]
-    # Signed: every robot message verified (none refused: the coordinator heard them all).
+    # Signed: every robot message verified, none refused by signature (the keyring's
+    # refusals are logged as "refused (N so far of this kind)").
     log = (tmp_path / "coordinator.log").read_text()
-    assert scale["signed"] is signed and "refused" not in log, log[-3000:]
+    assert scale["signed"] is signed and "so far of this kind" not in log, log[-3000:]
     assert ("signing as 'coordinator'" in log) is signed
     if signed:
         assert 0 < scale["seal"]["progress_open_us"] and 0 < scale["seal"]["heartbeat_seal_us"]
