@@ -56,7 +56,8 @@ MODULES = {
                 ["test_balance_moves.py", "test_allocation.py", "test_border_smoothing.py"]),
     # The multilevel and time-balance paths of allocate are tested in their own files.
     "allocation": (f"{SA}/allocation.py",
-                   ["test_allocation.py", "test_multilevel.py", "test_time_balance.py"]),
+                   ["test_allocation.py", "test_allocation_outcomes.py", "test_multilevel.py",
+                    "test_time_balance.py"]),
     "matching": (f"{SA}/matching.py", ["test_matching.py"]),
     "give_ups": (f"{SA}/give_ups.py", ["test_give_ups.py", *PIECES]),
     "goal_timeout": (f"{PPO}/goal_timeout.py", ["test_unreachable.py"]),
