@@ -50,6 +50,9 @@ MAX_YAML_BYTES = 1024 * 1024
 #: Finer than this (m per pixel) the map is smaller than any robot and every clearance
 #: in metres is astronomically many pixels (``1e-09``: 10^8 pixels per 0.1 m).
 MIN_RESOLUTION_M = 1e-4
+#: The coarsest map accepted (m per pixel): a building's map, and one nav_msgs/OccupancyGrid
+#: (a float32 resolution) carries as it is; every tool refuses the same.
+MAX_RESOLUTION_M = 100.0
 #: Pillow modes of 16-bit grey images (PNG "I;16", PGM of maxval > 255 "I").
 SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L", "I;16N")
 #: A float with an exponent and no dot (YAML 1.2's ``1e-09``, ``2E5``), which PyYAML's
@@ -96,6 +99,10 @@ def load_map_file(path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> OccupancyMap
         raise ValueError(f"{path}: resolution {resolution} m per pixel is below the smallest usable "
                          f"{MIN_RESOLUTION_M} m: a robot's radius or a graph cell, in metres, would "
                          f"span {0.1 / resolution:.3g} pixels per 0.1 m")
+    if resolution > MAX_RESOLUTION_M:
+        raise ValueError(f"{path}: resolution {resolution:g} m per pixel is above the largest usable "
+                         f"{MAX_RESOLUTION_M:g} m (a building's map; nav_msgs/OccupancyGrid keeps it "
+                         "as a float32)")
     origin = meta["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
         raise ValueError(f"{path}: origin {origin!r} must be [x, y, yaw]")

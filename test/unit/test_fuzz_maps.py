@@ -467,9 +467,9 @@ def good_map_dir(tmp_path_factory):
 
 #: Measured (400 examples): "valid" about 52 %, harmless 3-4 %, each refusal 0.2-9 %.
 MAP_MUTATIONS = ["harmless: YAML 1.2 exponent", "not YAML", "thresholds", "missing key",
-                 "resolution", "resolution too fine", "origin", "negate", "mode", "image name",
-                 "image missing", "image corrupt", "image over the pixel limit", "not a mapping",
-                 "unknown key"]
+                 "resolution", "resolution too fine", "resolution too coarse", "origin", "negate", "mode",
+                 "image name", "image missing", "image corrupt", "image over the pixel limit",
+                 "not a mapping", "unknown key"]
 
 
 @st.composite
@@ -496,6 +496,9 @@ def map_file_cases(draw, kind=None):
     elif kind == "resolution too fine":
         meta["resolution"] = draw(st.floats(1e-12, 9e-5))
         message = "below the smallest usable"
+    elif kind == "resolution too coarse":
+        meta["resolution"] = draw(st.sampled_from([100.5, 1e6, 1e38, 1e300]))
+        message = "above the largest usable"
     elif kind == "origin":
         meta["origin"] = draw(st.sampled_from([[0, 0], [0, 0, 0, 0], "0 0 0", [0, math.nan, 0],
                                                [0, "x", 0], None]))
