@@ -71,7 +71,12 @@ from spectral_allocator.ros.conversions import (
     occupancy_msg_from_grid,
     team_graph_from_msg,
 )
-from spectral_allocator.ros.diagnostics import DIAGNOSTICS_PERIOD_S, clock_status, diagnostic_array
+from spectral_allocator.ros.diagnostics import (
+    DIAGNOSTICS_PERIOD_S,
+    clock_status,
+    diagnostic_array,
+    signing_status,
+)
 from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANGES, recipe_from_values
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
@@ -356,8 +361,10 @@ class World(Node):
 
     def _publish_diagnostics(self) -> None:
         """Timer: ``/diagnostics``, the simulated clock (rqt_robot_monitor shows it)."""
+        signing, name = self.signing, self.get_name()
         self._diagnostics_pub.publish(diagnostic_array(
-            [clock_status(self.get_name(), self.sim.time_s, self.time_scale, running=not self._waiting)],
+            [clock_status(name, self.sim.time_s, self.time_scale, running=not self._waiting),
+             signing_status(name, signing.signed, signing.summary(), sum(signing.refused.values()))],
             self.get_clock().now().to_msg()))
 
     def _tick(self) -> None:

@@ -74,6 +74,8 @@ def test_a_lost_robot_shows_error_and_the_allocation_and_coverage_are_reported(r
     assert coverage.level == DiagnosticStatus.OK
     assert set(values(coverage)) >= {"explored_fraction", "victims_found", "nodes_total"}
     assert 0.0 <= float(values(coverage)["explored_fraction"]) <= 1.0
+    signing = newest(diagnostics, "coordinator: signing")     # no keyring: said, as a warning
+    assert signing.level == DiagnosticStatus.WARN and values(signing)["signed"] == "False"
 
 
 def test_the_world_reports_its_clock(ros, tmp_path):
@@ -91,6 +93,10 @@ def test_the_world_reports_its_clock(ros, tmp_path):
     assert values(clock)["time_scale"] == "4" and float(values(clock)["sim_time_s"]) >= 0.0
     # No goal yet: the clock waits for every robot's first goal (wait_for_goals).
     assert values(clock)["running"] == "False" and "waiting for goals" in clock.message
+    # Without a keyring it says so: WARN, anyone on the domain can forge the team's messages.
+    signing = newest(diagnostics, "world: signing")
+    assert signing.level == DiagnosticStatus.WARN and values(signing)["signed"] == "False"
+    assert "unsigned" in signing.message
 
 
 def test_a_robot_that_never_sends_a_goal_holds_the_clock_only_until_goal_wait_timeout(ros, tmp_path):

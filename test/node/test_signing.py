@@ -7,6 +7,7 @@ message arrived and was handled) before it asserts that nothing changed.
 from __future__ import annotations
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers import LifecycleClient, System, allocation_document, small_floor, three_rooms
 from lifecycle_msgs.msg import Transition
 from nav_msgs.msg import OccupancyGrid
@@ -25,7 +26,7 @@ from spectral_allocator.ros.conversions import (
     team_graph_from_msg,
 )
 from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg
-from spectral_allocator.ros.qos import ALLOCATION_QOS, HEARTBEAT_QOS, MAP_QOS, STATUS_QOS
+from spectral_allocator.ros.qos import ALLOCATION_QOS, DIAGNOSTICS_QOS, HEARTBEAT_QOS, MAP_QOS, STATUS_QOS
 from spectral_allocator.ros.signing import lifecycle_token
 
 TEAM = {"coordinator": "coordinator", "world": "world", "robot1": "agent", "robot2": "agent",
@@ -71,6 +72,15 @@ def test_a_signed_coordinator_takes_progress_only_from_the_robot_itself(ros, key
     progress_pub.publish(own)                                            # the same message again
     assert ros.wait_for(lambda: refused[("progress", "replay")] == 1), dict(refused)
     assert "3 refused" not in coordinator.signing.summary() and "4 refused" in coordinator.signing.summary()
+    diagnostics = ros.collect(system.probe, DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+
+    def signing_status():
+        found = [s for array in diagnostics for s in array.status if s.name == "coordinator: signing"]
+        return found[-1] if found else None
+    assert ros.wait_for(signing_status)
+    # Signed, but it has refused messages since its start: WARN, the refusals in the message.
+    status = signing_status()
+    assert status.level == DiagnosticStatus.WARN and "progress replay: 1" in status.message, status.message
 
 
 def test_a_signed_agent_follows_only_the_teams_coordinator(ros, keys):
