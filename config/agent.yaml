@@ -52,6 +52,8 @@
     keyring: ""
     # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
     key_name: ""
+    # take a /map only once the team's world has vouched for it with a signed digest on /map_digest (needs keyring; a map of anyone else is refused)
+    signed_maps: false
     # std_msgs/String JSON allocation (subscribed, latched)
     allocation_topic: "/allocation"
     # nav_msgs/OccupancyGrid (subscribed, latched)

@@ -84,6 +84,8 @@
     keyring: ""
     # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
     key_name: ""
+    # take a /map only once the team's world has vouched for it with a signed digest on /map_digest (needs keyring; a map of anyone else is refused)
+    signed_maps: false
     # nav_msgs/OccupancyGrid to allocate
     map_topic: "map"
     # std_msgs/String JSON map graph to allocate

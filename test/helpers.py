@@ -20,6 +20,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from spectral_allocator.core.allocation import allocate, make_robots
+from spectral_allocator.core.keyring import unsealed
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros.conversions import (
@@ -157,7 +158,8 @@ class System:
         """Wait for the ``count``-th allocation message and return it parsed."""
         assert self.ros.wait_for(lambda: len(self.allocations) >= count), \
             f"no allocation #{count}; logs: {self.log_lines()}"
-        return parse_allocation_msg(self.allocations[count - 1])
+        # A signed coordinator's is sealed: the test reads it as any listener can.
+        return parse_allocation_msg(String(data=unsealed(self.allocations[count - 1].data)))
 
     def log_lines(self, level=None, name="coordinator"):
         return [log.msg for log in self.logs

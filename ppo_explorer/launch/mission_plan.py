@@ -223,6 +223,15 @@ def _ros_list(values) -> str:
 MOTION_CLOCK_MARGIN = 2.0
 
 
+def signing_arguments(args) -> tuple[list[str], list[str]]:
+    """(every node's, the coordinator's and agents') ``-p`` arguments of the mission keyring:
+    with one every node signs, and the maps taken are the world's (it vouches for each with
+    a signed digest, ``signed_maps``); without, none."""
+    if not getattr(args, "keyring", None):
+        return [], []
+    return ["-p", f"keyring:={args.keyring}"], ["-p", "signed_maps:=true"]
+
+
 def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str, list[str]]]:
     """(name, argv) of every node process: world, coordinator, then one agent per robot.
 
@@ -234,8 +243,8 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     names = [f"robot{i + 1}" for i in range(args.robots)]
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
     common = ["-p", f"cell_size:={args.cell_size}", "-p", f"robot_radius:={args.robot_radius}"]
-    if getattr(args, "keyring", None):
-        common += ["-p", f"keyring:={args.keyring}"]
+    keyring, signed_maps = signing_arguments(args)
+    common += keyring
     unknown = getattr(args, "unknown_map", False)
     team_unknown = ["-p", "unknown_map:=true"] if unknown else []
     # The world's range sensor casts every robot's scan; with unknown_map it fills the team map.
@@ -270,7 +279,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.
                         *(["-p", f"state_dir:={args.state_dir}"] if args.state_dir else []),
-                        *common, *team_unknown]
+                        *common, *team_unknown, *signed_maps]
     commands = [("world", world), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
     for name, speed in zip(names, speeds):
@@ -281,7 +290,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      # Quoted: an all-digit pin is a string, not an integer.
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
-                                     *common, *team_unknown,
+                                     *common, *team_unknown, *signed_maps,
                                      # A frontier policy's feature: the world's sensor range.
                                      *(["-p", f"sensor_range:={args.sensor_range}"] if unknown else [])]))
     return commands

@@ -90,6 +90,7 @@ from spectral_allocator.ros.graph_parameters import (
     SENSOR_PARAMETER,
     recipe_from_values,
 )
+from spectral_allocator.ros.map_digest import SignedMaps
 from spectral_allocator.ros.mission_messages import (
     MAX_MESSAGE_CHARS,
     SCHEMA_PREFIX,
@@ -104,8 +105,8 @@ from spectral_allocator.ros.mission_messages import (
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
+from spectral_allocator.ros.signing import MAP_PARAMETERS, TeamSigning
 from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
-from spectral_allocator.ros.signing import TeamSigning
 from spectral_allocator.ros.topics import (
     ALLOCATION,
     COVERAGE,
@@ -173,6 +174,7 @@ PARAMETERS = (
                                 "coordinator's digest only: one latched message per coverage_period "
                                 "instead of N-1 streams; docs/SCALING.md)"),
     *SIGNING_PARAMETERS,
+    *MAP_PARAMETERS,
 )
 PEER_SOURCES = ("progress", "coverage")
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
@@ -546,8 +548,13 @@ class ExplorerAgent(Node):
         #: ``unknown_map``: the growing maps kept and the switch to the allocation's.
         self._growing = GrowingMapInput(self) if p["unknown_map"] else None
 
-        self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, MAP.profile)
-        self.create_subscription(String, p["map_graph_topic"], self._on_map_graph, MAP_GRAPH.profile)
+        on_map, on_map_graph = self._on_map, self._on_map_graph
+        if p["signed_maps"]:   # only maps the team's world vouched for (ros.map_digest)
+            on_map = SignedMaps(self, on_map).on_map
+            on_map_graph = lambda msg: self._refusals.error("map graph", ValueError(  # noqa: E731
+                "signed_maps: only a /map the team's world vouched for is taken"))
+        self.create_subscription(OccupancyGrid, p["map_topic"], on_map, MAP.profile)
+        self.create_subscription(String, p["map_graph_topic"], on_map_graph, MAP_GRAPH.profile)
         signing = self.signing
         signing.subscribe(self, ALLOCATION, p["allocation_topic"], self._on_allocation)
         self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE.profile)

@@ -78,6 +78,7 @@ from spectral_allocator.ros.diagnostics import (
     signing_status,
 )
 from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANGES, recipe_from_values
+from spectral_allocator.ros.map_digest import VouchedMapPublisher
 from spectral_allocator.ros.mission_messages import detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, between, count, declare, positive
@@ -335,7 +336,9 @@ class World(Node):
         if self.unknown_map:
             self.sensors.publish_map(time.monotonic(), stamp_of(0.0), force=True)
         else:
-            self._map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
+            # With a keyring each map is followed by its signed digest (ros.map_digest).
+            map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
+            self._map_pub = VouchedMapPublisher(self, map_pub)
             self._map_pub.publish(self.map_msg)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.absolute,
                                                       DIAGNOSTICS.profile)

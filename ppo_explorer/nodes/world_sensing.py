@@ -18,6 +18,7 @@ from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import LaserScan
 
 from spectral_allocator.ros.conversions import occupancy_msg_from_grid
+from spectral_allocator.ros.map_digest import VouchedMapPublisher
 from spectral_allocator.ros.topics import MAP, SCAN
 
 #: Beams of a scan (one a degree, as a 360-degree planar lidar).
@@ -56,7 +57,9 @@ class SensorOutputs:
         self.map_period = float(map_period)
         self._scan_pubs = [node.create_publisher(LaserScan, f"/{name}/{scan_topic}", SCAN.profile)
                            for name in self.names]
-        self._map_pub = (node.create_publisher(OccupancyGrid, map_topic, MAP.profile)
+        # With a keyring each team map is followed by its signed digest (ros.map_digest).
+        self._map_pub = (VouchedMapPublisher(node, node.create_publisher(OccupancyGrid, map_topic,
+                                                                         MAP.profile))
                          if team_map else None)
         self._last_scan = -math.inf
         self._last_map = -math.inf

@@ -100,6 +100,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
 from spectral_allocator.nodes.coordinator_peers import PeerListener
 from spectral_allocator.nodes.coordinator_views import Views
 from spectral_allocator.ros import topics
+from spectral_allocator.ros.map_digest import SignedMaps
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import declare
 from spectral_allocator.ros.signing import LIFECYCLE_TOPIC, TeamSigning
@@ -246,9 +247,11 @@ class Coordinator(LifecycleNode):
         self._maps = outputs.maps = MapJobs(self, core, outputs.apply)
         core.map_busy = self._maps.busy
         outputs.views = Views(self, core, topic, float(self.get_parameter("coverage_period").value))
-        self.create_subscription(OccupancyGrid, topic("map_topic"), self._maps.on_map, topics.MAP.profile)
-        self.create_subscription(String, topic("map_graph_topic"), self._maps.on_map,
-                                 topics.MAP_GRAPH.profile)
+        on_map, on_map_graph = self._maps.on_map, self._maps.on_map
+        if self.get_parameter("signed_maps").value:   # only maps the team's world vouched for
+            on_map, on_map_graph = SignedMaps(self, on_map).on_map, self._refuse_map_graph
+        self.create_subscription(OccupancyGrid, topic("map_topic"), on_map, topics.MAP.profile)
+        self.create_subscription(String, topic("map_graph_topic"), on_map_graph, topics.MAP_GRAPH.profile)
         self._inputs = outputs.inputs = RobotInputs(self, core, allowed=allowed, apply=outputs.apply,
                                                     now_s=self.now_s, refusals=refusals)
         self._inputs.subscribe(topic, len(core.settings.robots))
@@ -260,6 +263,10 @@ class Coordinator(LifecycleNode):
         self.get_logger().info(
             f"allocating maps on '{topic('map_topic')}' and "
             f"'{topic('map_graph_topic')}' to {[r.name for r in core.settings.robots]}")
+
+    def _refuse_map_graph(self, msg: String) -> None:
+        self.get_logger().warning("map graph refused: with signed_maps only a /map the team's world "
+                                  "vouched for is taken", throttle_duration_sec=5.0)
 
     def _topic(self, name: str) -> str:
         return self.get_parameter(name).value

@@ -30,6 +30,7 @@ from spectral_allocator.ros.graph_parameters import (
     recipe_from_values,
 )
 from spectral_allocator.ros.parameters import POSITIVE_MIN, at_least, between, count, positive
+from spectral_allocator.ros.signing import MAP_PARAMETERS
 from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
 
 #: Seconds a graph node adds to an allocation's messages and tracking after the partition
@@ -123,6 +124,7 @@ MISSION_PARAMETERS = (
                            "the store, else a random one (kept in the store)"),
     # '' for key_name is the member 'coordinator' (a standby needs a name of its own).
     *SIGNING_PARAMETERS,
+    *MAP_PARAMETERS,
 )
 
 #: Topic names are read once at start-up (read-only parameters).

@@ -369,6 +369,15 @@ class WorldTruth(Document, frozen=True, kw_only=True):
             raise ValueError("coverage: missing; an unknown-map world truth must carry it")
 
 
+class MapDigest(Document, frozen=True, kw_only=True):
+    """``/map_digest`` (world -> coordinator, agents): the SHA-256 of a map the world published
+    (:func:`spectral_allocator.ros.map_digest.map_digest`), sealed with the world's key."""
+
+    schema: Literal["spectral_allocator/map_digest"]
+    version: Literal[1]
+    sha256: rule(str, "{value!r:.80} is not a hex SHA-256", pattern="^[0-9a-f]{64}$")
+
+
 _PROGRESS = Codec(Progress, "progress", max_chars=MAX_MESSAGE_CHARS)
 _HEARTBEAT = Codec(Heartbeat, "heartbeat", max_chars=MAX_MESSAGE_CHARS)
 _VICTIM_REPORT = Codec(VictimReport, "victim_report", max_chars=MAX_MESSAGE_CHARS)
@@ -377,6 +386,7 @@ _COVERAGE = Codec(Coverage, "coverage", max_chars=MAX_MESSAGE_CHARS)
 _DETECTIONS = Codec(Detections, "detections", max_chars=MAX_MESSAGE_CHARS)
 _MISSION_STATUS = Codec(MissionStatus, "mission_status", max_chars=MAX_MESSAGE_CHARS)
 _WORLD_TRUTH = Codec(WorldTruth, "world_truth", max_chars=MAX_MESSAGE_CHARS)
+_MAP_DIGEST = Codec(MapDigest, "map_digest", max_chars=1024)
 
 
 # --------------------------------------------------------------------------- agent -> coordinator
@@ -481,6 +491,14 @@ def decode_detections(msg) -> Detections:
 
 
 # --------------------------------------------------------------------------- status documents
+
+def map_digest_msg(sha256: str) -> String:
+    return MapDigest.new(sha256=sha256).to_msg()
+
+
+def decode_map_digest(msg) -> MapDigest:
+    return _MAP_DIGEST.decode(msg)
+
 
 def decode_mission_status(msg) -> MissionStatus:
     return _MISSION_STATUS.decode_open(msg)[0]

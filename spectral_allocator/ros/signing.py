@@ -32,6 +32,11 @@ PARAMETERS = (
     ("key_name", "", "this node's member name in the keyring; '' = the node's own (robot id, "
                      "coordinator, world)"),
 )
+#: The map input's parameter (coordinator and agents; ros.map_digest).
+MAP_PARAMETERS = (
+    ("signed_maps", False, "take a /map only once the team's world has vouched for it with a signed "
+                           "digest on /map_digest (needs keyring; a map of anyone else is refused)"),
+)
 
 #: Seconds between two log lines of refusals of one reason on one topic.
 LOG_PERIOD_S = 5.0

@@ -180,10 +180,15 @@ SCAN = Topic("scan", LASER_SCAN, "POSE_QOS", "robot", ("world", "a lidar driver"
              "the robot's 360-degree range scan (one beam a degree, inf: no hit within range; "
              "frame ROBOT/base_link, stamped with simulated time) at the world's scan_rate_hz")
 
+MAP_DIGEST = Topic("map_digest", STRING, "MAP_QOS", "team", ("world",), ("coordinator", "agent"),
+                   "the SHA-256 of each map the world publishes, sealed with its key: with "
+                   "signed_maps only a map it vouched for is taken (latched)", "map_digest")
+
 #: Every mission topic: the team's, then each robot's.
 TOPICS: tuple[Topic, ...] = (
-    MAP, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS, COVERAGE,
-    HEARTBEAT, VICTIM_REPORTS, VICTIM_ACKS, MISSION_STATUS, VICTIM_MARKERS, WORLD_TRUTH, DIAGNOSTICS,
+    MAP, MAP_DIGEST, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS,
+    COVERAGE, HEARTBEAT, VICTIM_REPORTS, VICTIM_ACKS, MISSION_STATUS, VICTIM_MARKERS, WORLD_TRUTH,
+    DIAGNOSTICS,
     GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS, SCAN,
 )
 TEAM_TOPICS = tuple(t for t in TOPICS if t.scope == "team")

@@ -31,6 +31,7 @@ from rclpy.qos import (
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.nodes.agent import ExplorerAgent
 from ppo_explorer.nodes.world import World
+from spectral_allocator.core.keyring import create_keyring, members
 from spectral_allocator.core.map_file import OccupancyMap, save_map_file
 from spectral_allocator.nodes.coordinator import Coordinator
 from spectral_allocator.ros import qos, topics
@@ -72,8 +73,8 @@ ONE_SIDED = {name: side for topic in topics.TOPICS for side in ("publishers", "s
 
 def test_the_table_names_the_pairs_and_the_one_sided_topics_written_out_here():
     # Written out, so that a change of the table's directions is seen here.
-    assert PAIRED == {"/map", "/allocation", "/progress", "/heartbeat", "/victim_reports", "/victim_acks",
-                      "/mission_status", "/world_truth", "/coverage",
+    assert PAIRED == {"/map", "/map_digest", "/allocation", "/progress", "/heartbeat", "/victim_reports",
+                      "/victim_acks", "/mission_status", "/world_truth", "/coverage",
                       *(f"/{robot}/{topic}" for robot in ROBOTS
                         for topic in ("goal_pose", "pose", "detections"))}
     assert ONE_SIDED == {
@@ -133,18 +134,22 @@ def test_the_rule_passes_a_profile_paired_with_itself():
 
 @pytest.fixture
 def project_nodes(ros, tmp_path):
-    """The nodes of one simulated mission, constructed in the ``ros`` context."""
+    """The nodes of one simulated mission, constructed in the ``ros`` context, as the launcher
+    makes them: with the mission's keyring (the maps' digests) and signed maps."""
     map_file = save_map_file(OccupancyMap(grid=small_floor(), resolution=0.2, origin=(0.0, 0.0, 0.0)),
                              tmp_path / "small.yaml")
-    team = Parameter("robots", value=ROBOTS)
-    nodes = [ros.node(World, parameter_overrides=[team, Parameter("map_file", value=str(map_file))]),
-             ros.node(Coordinator, parameter_overrides=[team])]
+    keyring = str(create_keyring(tmp_path / "keys", members(ROBOTS, coordinators=["coordinator"],
+                                                            world=True, launcher=True)))
+    team, signed = Parameter("robots", value=ROBOTS), Parameter("keyring", value=keyring)
+    maps = Parameter("signed_maps", value=True)
+    nodes = [ros.node(World, parameter_overrides=[team, signed, Parameter("map_file", value=str(map_file))]),
+             ros.node(Coordinator, parameter_overrides=[team, signed, maps])]
     # The last agent takes its teammates from the coordinator's digest, the others from /progress.
     nodes += [ros.node(ExplorerAgent, namespace=robot, parameter_overrides=[
-        Parameter("policy_path", value="greedy"),
+        Parameter("policy_path", value="greedy"), signed, maps,
         Parameter("peer_source", value="coverage" if robot == ROBOTS[-1] else "progress")])
         for robot in ROBOTS]
-    nodes.append(ros.node(lambda context: Monitor(context).node))
+    nodes.append(ros.node(lambda context: Monitor(context, keyring).node))
     return nodes
 
 

@@ -8,7 +8,15 @@ from __future__ import annotations
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from helpers import LifecycleClient, System, allocation_document, small_floor, three_rooms
+from helpers import (
+    LOG_WARN,
+    LifecycleClient,
+    System,
+    allocation_document,
+    small_floor,
+    team_graph,
+    three_rooms,
+)
 from lifecycle_msgs.msg import Transition
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -25,7 +33,8 @@ from spectral_allocator.ros.conversions import (
     parse_allocation_msg,
     team_graph_from_msg,
 )
-from spectral_allocator.ros.mission_messages import heartbeat_msg, progress_msg
+from spectral_allocator.ros.map_digest import map_digest
+from spectral_allocator.ros.mission_messages import heartbeat_msg, map_digest_msg, progress_msg
 from spectral_allocator.ros.qos import ALLOCATION_QOS, DIAGNOSTICS_QOS, HEARTBEAT_QOS, MAP_QOS, STATUS_QOS
 from spectral_allocator.ros.signing import lifecycle_token
 
@@ -154,3 +163,33 @@ def test_a_signed_coordinator_changes_state_only_when_the_teams_manager_signed_i
     assert manager.change(0, _token(launcher_keys, "launcher", "deactivate"))
     assert manager.state() == "inactive"
     assert coordinator.set_parameters([Parameter("robots", value=["robot1", "robot2"])])[0].successful
+
+
+def test_with_signed_maps_only_a_map_the_world_vouched_for_is_taken(ros, keys):
+    system = System(ros, parameter_overrides=[Parameter("keyring", value=str(keys)),
+                                              Parameter("signed_maps", value=True)])
+    coordinator = system.coordinator
+    digests = system.probe.create_publisher(String, "/map_digest", MAP_QOS)
+    assert ros.wait_for(digests.get_subscription_count)
+    theirs = occupancy_msg_from_grid(three_rooms(door_row=12), 0.1, frame_id="map")
+    system.map_pub.publish(theirs)                       # nobody vouches for it
+    assert ros.wait_for(lambda: [line for line in system.log_lines(LOG_WARN)
+                                 if "map refused (1 so far)" in line])
+    # A digest signed by a robot, or unsigned, does not vouch either.
+    # (one at a time: the topic keeps one message, as a map's does)
+    refused = coordinator.signing.refused
+    digests.publish(_seal(keys, "robot1", "map_digest", map_digest_msg(map_digest(theirs))))
+    assert ros.wait_for(lambda: refused[("map_digest", "not allowed")] == 1)
+    digests.publish(map_digest_msg(map_digest(theirs)))
+    assert ros.wait_for(lambda: refused[("map_digest", "unsigned")] == 1)
+    assert coordinator.tracker is None and not system.allocations
+    # The world's map and its signed digest, in either order: taken.
+    ours = occupancy_msg_from_grid(three_rooms(door_row=4), 0.1, frame_id="map")
+    digests.publish(_seal(keys, "world", "map_digest", map_digest_msg(map_digest(ours))))
+    system.map_pub.publish(ours)
+    document = system.next_allocation(1)
+    assert document["map_id"] == team_graph(three_rooms(door_row=4)).map_id()
+    later = occupancy_msg_from_grid(three_rooms(door_row=8), 0.1, frame_id="map")
+    system.map_pub.publish(later)
+    digests.publish(_seal(keys, "world", "map_digest", map_digest_msg(map_digest(later))))
+    assert system.next_allocation(2)["map_id"] == team_graph(three_rooms(door_row=8)).map_id()

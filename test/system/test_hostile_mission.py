@@ -1,4 +1,4 @@
-"""A mission that meets an updated map, a stray robot's progress and a bogus allocation.
+"""A mission that meets a stranger's updated map, a stray robot's progress and a bogus allocation.
 
 The launcher runs the team as separate processes; this test is a peer on the same DDS
 domain. Once a third of the map is covered it publishes, from outside the team:
@@ -8,10 +8,11 @@ domain. Once a third of the map is covered it publishes, from outside the team:
 * a ``/progress`` from ``robot9`` (not on the team) listing every node;
 * an ``/allocation`` with epoch 2^53 for a team ``[ghost]``.
 
-The mission must still complete with every victim found: the record carries over
-the map change, the stray progress and the bogus allocation change nothing (the team signs
-its messages: the peer reads them, its own unsigned ones are refused; a map is no team
-message, so the updated one is taken).
+The mission must still complete with every victim found, on its own map: the team signs
+its messages (the peer reads them; its own, unsigned, are refused), and with the launcher's
+``signed_maps`` a map is taken only when the team's world vouched for it with a signed
+digest (``spectral_allocator.ros.map_digest``). An update from the mission's own source
+keeps the record: test/node/test_coordinator_integrity.py.
 """
 
 import json
@@ -117,9 +118,12 @@ def test_updated_map_stray_progress_and_bogus_allocation_lose_no_victim(tmp_path
     assert code == 0, output[-4000:]
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["success"] and report["victims_found"] == report["victims_total"] == 4
-    # The updated map was taken (a newer map id and epoch), not a new mission.
+    # The stranger's map was refused by the coordinator and every agent: the mission's map.
     final = statuses[-1]
-    assert final["map_id"] != map_id and final["epoch"] > first_epoch
+    assert final["map_id"] == map_id and final["epoch"] >= first_epoch
+    logs = tmp_path / "out" / "logs"
+    for name in ("coordinator", "robot1", "robot2", "robot3"):
+        assert "map refused (1 so far)" in (logs / f"{name}.log").read_text(), name
     assert final["epoch"] < 2 ** 53 and {r for r in final["robots"]} == {"robot1", "robot2", "robot3"}
     assert sorted(v["victim_id"] for v in final["victims"]) == [0, 1, 2, 3]
     assert np.isclose(final["coverage"], 1.0)

@@ -22,7 +22,8 @@ LATCHED = {name for name, topic in topics.mission_topics(ROBOTS) if topic.latche
 #: Written out here, not taken from the table: what a mission of ROBOTS publishes, so that
 #: a topic dropped from the table (or from the recording) fails too.
 PUBLISHED = {
-    "/map": "nav_msgs/msg/OccupancyGrid", "/allocation": "std_msgs/msg/String",
+    "/map": "nav_msgs/msg/OccupancyGrid", "/map_digest": "std_msgs/msg/String",
+    "/allocation": "std_msgs/msg/String",
     "/allocation_markers": "visualization_msgs/msg/MarkerArray",
     "/victim_markers": "visualization_msgs/msg/MarkerArray",
     "/allocation_grid": "nav_msgs/msg/OccupancyGrid", "/coverage_grid": "nav_msgs/msg/OccupancyGrid",

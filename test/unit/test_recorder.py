@@ -40,7 +40,7 @@ def test_mission_topics_are_every_topic_of_the_table_the_team_then_each_robot():
     assert by_name["/diagnostics"].type_name == "diagnostic_msgs/msg/DiagnosticArray"
     assert by_name["/victim_acks"].qos == "REPORT_QOS"
     assert {t.name for t in topics if t.latched} == {
-        "/map", "/map_graph", "/allocation", "/allocation_markers", "/victim_markers",
+        "/map", "/map_digest", "/map_graph", "/allocation", "/allocation_markers", "/victim_markers",
         "/allocation_grid", "/coverage_grid", "/coverage", "/mission_status",
         "/world_truth", "/robot1/detections", "/robot2/detections"}
     assert all(isinstance(getattr(qos, t.qos), qos.QoSProfile) for t in topics)
