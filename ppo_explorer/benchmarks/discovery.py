@@ -88,7 +88,8 @@ AGENT_ENDPOINTS = tuple(
     (side, topic.absolute if topic.scope == "team" else topic.name, topic.message_class(), topic.profile)
     for side, kind in (("publisher", "publishers"), ("subscription", "subscribers"))
     for topic in topics.TOPICS
-    # /coverage only with peer_source coverage (the default is progress).
+    # /coverage only with peer_source coverage (the default is progress); /map_digest as a
+    # launched mission's agent has it (a keyring and signed_maps).
     if "agent" in getattr(topic, kind) and topic is not topics.COVERAGE)
 #: Its publisher and subscriber counts say that endpoint discovery is done.
 TEAM_TOPIC = topics.PROGRESS.absolute

@@ -281,10 +281,20 @@ def _second_coordinator(ros, name, *overrides):
 
 
 def _silence(ros, system, node):
-    """The node dies: it leaves the executor and the graph."""
-    system.executor.remove_node(node)
-    ros._nodes.remove(node)
-    node.destroy_node()
+    """The node dies: it leaves the executor and the graph. It is destroyed on the executor's
+    own thread, between two callbacks (from the test's thread, while the executor waits on
+    the node's entities, the executor raised InvalidHandle and stopped spinning every node)."""
+    gone = threading.Event()
+
+    def die():
+        system.probe.destroy_timer(timer)
+        system.executor.remove_node(node)
+        ros._nodes.remove(node)
+        node.destroy_node()
+        gone.set()
+
+    timer = system.probe.create_timer(0.01, die)
+    assert gone.wait(timeout=30), "the executor never ran the node's end"
 
 
 @pytest.mark.parametrize("shared_store", [True, False])
