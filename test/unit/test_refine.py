@@ -271,16 +271,15 @@ def test_a_refinement_deadline_already_passed_stops_the_refinement_whatever_the_
     graph, _ = GraphRecipe(cell_size=0.4, robot_radius=0.2).build(plan.grid, resolution=0.05)
     plain = allocate(graph, 8, refine=False)
     refined = allocate(graph, 8, refine_budget_s=None)
-    started = time.perf_counter()
     stopped = allocate(graph, 8, refine_budget_s=None, refine_until=time.monotonic())
-    stopped_s = time.perf_counter() - started
-    started = time.perf_counter()
-    allocate(graph, 8, refine=False)
-    plain_s = time.perf_counter() - started
     assert stopped.quality.connected and stopped.quality.balanced
     assert stopped.quality.cut_edges <= plain.quality.cut_edges
     assert stopped.quality.cut_edges > refined.quality.cut_edges  # the refinement did not run on
-    assert stopped_s < plain_s + 1.0
+    # No refinement beyond what a budget of nothing gets, whenever in the past the deadline
+    # lies (its work, not its wall time: a loaded machine only slows both).
+    zero = allocate(graph, 8, refine_budget_s=0.0)
+    assert np.array_equal(stopped.labels, zero.labels)
+    assert np.array_equal(allocate(graph, 8, refine_until=time.monotonic() - 100.0).labels, zero.labels)
     # A deadline far ahead changes nothing: the budget alone decides.
     assert np.array_equal(allocate(graph, 8, refine_until=time.monotonic() + 1e6).labels,
                           refined.labels)
