@@ -48,6 +48,8 @@
     sensor_range: 4.0
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
+    # answer the simulated world's lockstep clock: after deciding on each pose, publish its time and the goals sent on lockstep_topic (the mission launcher sets it with its lockstep clock; no use on real robots)
+    lockstep: false
     # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
     keyring: ""
     # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)
@@ -82,5 +84,7 @@
     acks_topic: "/victim_acks"
     # std_msgs/String JSON mission status (subscribed, latched)
     status_topic: "/mission_status"
+    # std_msgs/String JSON answers to the world's lockstep clock (published with lockstep)
+    lockstep_topic: "/lockstep"
     # std_msgs/String JSON team coverage digest (subscribed with peer_source 'coverage', latched)
     coverage_topic: "/coverage"

@@ -44,10 +44,14 @@
     explore_radius: 0.25
     # graph node ids no robot can enter (a fault: goals there are never reached); never a start
     blocked_nodes: []
-    # simulated seconds per wall second; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    # simulated seconds per wall second (lockstep: at most); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     time_scale: 10.0
     # simulation timer rate (wall Hz); range 1e-06 .. 1e+09 (that is > 0, no upper limit)
     rate_hz: 50.0
+    # 'lockstep': simulated time advances a step (time_scale / rate_hz s) only when every live agent has answered the newest poses on /lockstep, so results do not depend on the machine's load; 'wall': by the wall time elapsed times time_scale
+    clock: "lockstep"
+    # lockstep: a step waits at most this long (wall s) for the agents' answers, and an agent silent this long is not waited for; range 1e-06 .. 1e+09 (that is > 0, no upper limit)
+    lockstep_timeout: 2.0
     # start the clock once every robot has sent a goal
     wait_for_goals: true
     # wait_for_goals: the clock starts anyway this long (wall s) after the first robot's goal (a robot that died before its first goal must not hold the team's clock); 0 = wait for every robot; range 0 .. 1e+09 (no upper limit)
@@ -66,6 +70,8 @@
     scan_topic: "scan"
     # std_msgs/String JSON ground truth (published, latched)
     truth_topic: "/world_truth"
+    # std_msgs/String JSON agents' answers to the lockstep clock (subscribed)
+    lockstep_topic: "/lockstep"
     # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
     keyring: ""
     # this node's member name in the keyring; '' = the node's own (robot id, coordinator, world)

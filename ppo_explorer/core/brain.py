@@ -357,6 +357,13 @@ class AgentBrain:
         return None if self.engine is None else self.engine.region_left(self._me())
 
 
+def tour_planning(brain: AgentBrain) -> bool:
+    """Whether ``brain``'s robot has its tour planned in the background right now: its
+    decisions on the poses meanwhile are not yet those of the tour."""
+    engine = brain.engine
+    return engine is not None and engine.tours is not None and engine.tours.planning(brain._me())
+
+
 def pick_goal(choose: Chooser, engine: ObservedEngine, me: int,
               region: np.ndarray) -> tuple[int, float] | None:
     """(goal node, path distance) of robot ``me``'s decision by ``choose``; None when

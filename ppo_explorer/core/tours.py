@@ -185,6 +185,11 @@ class TourBook:
             self.invalidate([robot])
         return None
 
+    def planning(self, robot: int) -> bool:
+        """Whether ``robot``'s tour is being planned in the background right now."""
+        pending = self._planning[robot]
+        return pending is not None and not pending[1].done()
+
     def _planned(self, robot: int, nodes: np.ndarray, source: int) -> list[np.ndarray] | None:
         """Plan ``robot``'s tour here, or in the background (None until it is ready)."""
         if self.background is None:

@@ -62,6 +62,10 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
                         help="agents refuse a policy file whose SHA-256 is not this (hex)")
     parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE,
                         help="simulated seconds per wall second")
+    parser.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
+                        help="the world's clock: 'lockstep' (simulated time waits for every live "
+                             "agent's decision, at most --time-scale: the same result on a busy "
+                             "machine) or 'wall' (wall time x --time-scale)")
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")
     parser.add_argument("--speeds", type=float, nargs="+", default=None,
                         help="one speed per robot (m/s), instead of --speed for all; the "

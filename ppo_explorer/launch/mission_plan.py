@@ -232,6 +232,21 @@ def signing_arguments(args) -> tuple[list[str], list[str]]:
     return ["-p", f"keyring:={args.keyring}"], ["-p", "signed_maps:=true"]
 
 
+def world_arguments(args, names: list[str], starts: str, clock: str) -> list[str]:
+    """The world's mission ``-p`` overrides: its robots, map, victims, motion and clock."""
+    return ["-p", f"robots:={_ros_list(names)}",
+            *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
+            "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
+            "-p", f"victim_prior:={getattr(args, 'victim_prior', 'uniform')}",
+            "-p", f"victim_room_weight:={float(getattr(args, 'victim_room_weight', 5.0))}",
+            "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
+            "-p", f"clock:={clock}",
+            *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
+            "-p", f"sensor_radius:={args.sensor_radius}",
+            *(["-p", f"blocked_nodes:={_ros_list(args.blocked_nodes)}"]
+              if getattr(args, "blocked_nodes", None) else [])]
+
+
 def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str, list[str]]]:
     """(name, argv) of every node process: world, coordinator, then one agent per robot.
 
@@ -247,20 +262,14 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     common += keyring
     unknown = getattr(args, "unknown_map", False)
     team_unknown = ["-p", "unknown_map:=true"] if unknown else []
+    clock = getattr(args, "clock", "lockstep")
+    # With the lockstep clock the agents answer each pose (ppo_explorer.core.lockstep).
+    answers = ["-p", "lockstep:=true"] if clock == "lockstep" else []
     # The world's range sensor casts every robot's scan; with unknown_map it fills the team map.
     sensing = ["-p", f"sensor_range:={args.sensor_range}",
                *(["-p", f"map_period:={args.map_period}", *team_unknown] if unknown else [])]
     world = py + ["ppo_explorer.nodes.world", "--ros-args", *params_file_args("world"),
-                  "-p", f"robots:={_ros_list(names)}",
-                  *(["-p", f"map_file:={args.map}"] if args.map else []), "-p", f"starts:={starts}",
-                  "-p", f"victims:={args.victims}", "-p", f"seed:={args.seed}",
-                  "-p", f"victim_prior:={getattr(args, 'victim_prior', 'uniform')}",
-                  "-p", f"victim_room_weight:={float(getattr(args, 'victim_room_weight', 5.0))}",
-                  "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
-                  *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
-                  "-p", f"sensor_radius:={args.sensor_radius}", *common, *sensing,
-                  *(["-p", f"blocked_nodes:={_ros_list(args.blocked_nodes)}"]
-                    if getattr(args, "blocked_nodes", None) else [])]
+                  *world_arguments(args, names, starts, clock), *common, *sensing]
     coordinator = py + ["spectral_allocator.nodes.coordinator", "--ros-args",
                         *params_file_args("coordinator"),
                         "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
@@ -290,7 +299,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      # Quoted: an all-digit pin is a string, not an integer.
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
-                                     *common, *team_unknown, *signed_maps,
+                                     *common, *team_unknown, *signed_maps, *answers,
                                      # A frontier policy's feature: the world's sensor range.
                                      *(["-p", f"sensor_range:={args.sensor_range}"] if unknown else [])]))
     return commands

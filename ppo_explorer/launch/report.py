@@ -22,6 +22,8 @@ REPORT_KEYS = (
     ("victims_total", "victims hidden (--victims)"),
     ("victims_found", "victims the coordinator recorded"),
     ("makespan_s", "when the world had every reachable node explored (null if never)"),
+    ("clock", "the world's clock: mode 'lockstep' (with steps, and late_steps: steps taken at the "
+              "deadline without every live agent's answer) or 'wall'"),
     ("reallocations", "reallocations the coordinator published"),
     ("robots", "per robot: name, path_length_m (the world's)"),
     ("victims", "per true victim: victim_id, x, y, found_at_s and robot of the coordinator's record "
@@ -81,6 +83,7 @@ def make_report(args, monitor: Monitor, outcome: dict) -> dict:
         "victims_total": args.victims,
         "victims_found": status.get("victims_found", 0),
         "makespan_s": truth.get("makespan_s"),
+        "clock": truth.get("clock"),
         "reallocations": status.get("reallocations", 0),
         "robots": [{"name": r["name"], "path_length_m": r["path_length_m"]}
                    for r in truth.get("robots", [])],

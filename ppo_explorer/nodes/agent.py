@@ -64,7 +64,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ppo_explorer.core.allocation_gate import AllocationGate
-from ppo_explorer.core.brain import AgentBrain, VictimOutbox
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox, tour_planning
 from ppo_explorer.core.choosers import make_chooser
 from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
 from ppo_explorer.core.growing_maps import MapHistory, switch_map
@@ -100,6 +100,7 @@ from spectral_allocator.ros.mission_messages import (
     decode_victim_ack,
     head_robot,
     heartbeat_msg,
+    lockstep_answer_msg,
     progress_msg,
     victim_report_msg,
 )
@@ -113,6 +114,7 @@ from spectral_allocator.ros.topics import (
     DETECTIONS,
     GOAL_POSE,
     HEARTBEAT,
+    LOCKSTEP,
     MAP,
     MAP_GRAPH,
     MISSION_STATUS,
@@ -173,6 +175,9 @@ PARAMETERS = (
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
                                 "instead of N-1 streams; docs/SCALING.md)"),
+    ("lockstep", False, "answer the simulated world's lockstep clock: after deciding on each pose, "
+                        "publish its time and the goals sent on lockstep_topic (the mission "
+                        "launcher sets it with its lockstep clock; no use on real robots)"),
     *SIGNING_PARAMETERS,
     *MAP_PARAMETERS,
 )
@@ -212,6 +217,8 @@ TOPIC_PARAMETERS = (
     ("reports_topic", VICTIM_REPORTS.absolute, "std_msgs/String JSON victim reports (published)"),
     ("acks_topic", VICTIM_ACKS.absolute, "std_msgs/String JSON acknowledgements (subscribed)"),
     ("status_topic", MISSION_STATUS.absolute, "std_msgs/String JSON mission status (subscribed, latched)"),
+    ("lockstep_topic", LOCKSTEP.absolute, "std_msgs/String JSON answers to the world's lockstep "
+                                          "clock (published with lockstep)"),
     ("coverage_topic", COVERAGE.absolute, "std_msgs/String JSON team coverage digest (subscribed with "
                                     "peer_source 'coverage', latched)"),
 )
@@ -355,23 +362,39 @@ class Teammates:
 class GoalOutput:
     """The robot's commands and routes: ``goal_pose`` (Nav2's bt_navigator takes it),
     ``plan`` (the path to the goal) and ``tour`` (the coverage route followed), in
-    ``frame_id``."""
+    ``frame_id``; with ``lockstep`` the answers to the world's clock
+    (:meth:`answer`, :mod:`ppo_explorer.core.lockstep`)."""
 
     def __init__(self, node: Node, params: dict):
         self.frame_id = params["frame_id"]
         self._goal_pub = node.create_publisher(PoseStamped, params["goal_topic"], GOAL_POSE.profile)
         self._plan_pub = node.create_publisher(Path, params["plan_topic"], PLAN.profile)
         self._tour_pub = node.create_publisher(Path, params["tour_topic"], TOUR.profile)
+        #: Goals published in this node's life (the lockstep answers count them).
+        self.sent = 0
+        self._answer_pub = (node.signing.publisher(node, LOCKSTEP, params["lockstep_topic"])
+                            if params["lockstep"] else None)
+        self._answered: float | None = None    # the pose time answered last
 
     def send(self, brain: AgentBrain, goal: int, x: float, y: float, now) -> None:
         """Goal node ``goal`` of ``brain``'s graph, heading from the robot at (``x``, ``y``)
         (m), at ``now`` (an rclpy Time); the route and the tour with it."""
         gx, gy = brain.graph.positions[goal]
         self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id, now))
+        self.sent += 1
         self._plan_pub.publish(path_msg(brain.route(), self.frame_id, now))
         tour = brain.tour()
         if tour.size:
             self._tour_pub.publish(path_msg(tour, self.frame_id, now))
+
+    def answer(self, brain: AgentBrain, time_s: float) -> None:
+        """``brain`` decided on the pose of ``time_s``: with ``lockstep`` the world may step,
+        unless a tour is still being planned (the decisions wait for it). A pose the world
+        publishes again while it waits is answered once."""
+        if self._answer_pub is None or tour_planning(brain) or time_s == self._answered:
+            return
+        self._answered = time_s
+        self._answer_pub.publish(lockstep_answer_msg(brain.name, time_s, self.sent))
 
 
 class TeamReports:
@@ -687,6 +710,7 @@ class ExplorerAgent(Node):
         elif self.brain.done and not self._said_done:
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")
         self._said_done = self.brain.done
+        self._goals.answer(self.brain, stamp)
 
     def _on_detections(self, msg: String) -> None:
         try:

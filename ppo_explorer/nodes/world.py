@@ -28,8 +28,12 @@ observed share of the true reachable free area), the times it reached 90, 95 and
 99 %, its curve and ``map_updates``.
 
 Motion, exploration and detection are :class:`~ppo_explorer.core.simulation.WorldSim`,
-i.e. the exploration engine that training uses. A timer at ``rate_hz`` advances
-simulated time by the wall time elapsed times ``time_scale``; the clock starts once
+i.e. the exploration engine that training uses. The ``clock``: ``lockstep`` (the
+default, :mod:`ppo_explorer.core.lockstep`) advances simulated time by ``time_scale /
+rate_hz`` at a tick of the ``rate_hz`` timer only once every live agent has answered
+the newest poses on ``/lockstep`` (or ``lockstep_timeout`` wall seconds passed), so a
+mission's result does not depend on the machine's load; ``wall`` advances it by the
+wall time elapsed times ``time_scale`` at every tick. The clock starts once
 every robot has sent its first goal (``wait_for_goals``), so agent start-up does not
 count towards the makespan, or ``goal_wait_timeout`` after the first robot's goal, so a
 robot that died before its first goal does not stop the team's clock.
@@ -59,6 +63,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ppo_explorer.core.lockstep import LockstepClock
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
@@ -79,7 +84,7 @@ from spectral_allocator.ros.diagnostics import (
 )
 from spectral_allocator.ros.graph_parameters import GRAPH_PARAMETERS, GRAPH_RANGES, recipe_from_values
 from spectral_allocator.ros.map_digest import VouchedMapPublisher
-from spectral_allocator.ros.mission_messages import detections_msg, to_msg
+from spectral_allocator.ros.mission_messages import decode_lockstep_answer, detections_msg, to_msg
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, between, count, declare, positive
 from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
@@ -88,6 +93,7 @@ from spectral_allocator.ros.topics import (
     DETECTIONS,
     DIAGNOSTICS,
     GOAL_POSE,
+    LOCKSTEP,
     MAP,
     POSE,
     SCAN,
@@ -130,8 +136,14 @@ PARAMETERS = (
                              "goal_tolerance, so the world never counts less than they do"),
     ("blocked_nodes", Parameter.Type.INTEGER_ARRAY, "graph node ids no robot can enter (a fault: "
                                                     "goals there are never reached); never a start"),
-    ("time_scale", 10.0, "simulated seconds per wall second"),
+    ("time_scale", 10.0, "simulated seconds per wall second (lockstep: at most)"),
     ("rate_hz", 50.0, "simulation timer rate (wall Hz)"),
+    ("clock", "lockstep", "'lockstep': simulated time advances a step (time_scale / rate_hz s) only "
+                          "when every live agent has answered the newest poses on /lockstep, so "
+                          "results do not depend on the machine's load; 'wall': by the wall time "
+                          "elapsed times time_scale"),
+    ("lockstep_timeout", 2.0, "lockstep: a step waits at most this long (wall s) for the agents' "
+                              "answers, and an agent silent this long is not waited for"),
     ("wait_for_goals", True, "start the clock once every robot has sent a goal"),
     ("goal_wait_timeout", 20.0, "wait_for_goals: the clock starts anyway this long (wall s) after the "
                                 "first robot's goal (a robot that died before its first goal must not "
@@ -143,6 +155,8 @@ PARAMETERS = (
     ("detections_topic", DETECTIONS.name, "per-robot std_msgs/String JSON detections (published)"),
     ("scan_topic", SCAN.name, "per-robot sensor_msgs/LaserScan range scan (published)"),
     ("truth_topic", WORLD_TRUTH.absolute, "std_msgs/String JSON ground truth (published, latched)"),
+    ("lockstep_topic", LOCKSTEP.absolute, "std_msgs/String JSON agents' answers to the lockstep "
+                                          "clock (subscribed)"),
     *SIGNING_PARAMETERS,
 )
 #: The range of every numeric parameter above (rclpy refuses a value outside it).
@@ -161,7 +175,10 @@ RANGES = {
     "time_scale": positive(),
     "rate_hz": positive(),
     "goal_wait_timeout": at_least(0.0),
+    "lockstep_timeout": positive(),
 }
+#: The world's clocks (the ``clock`` parameter).
+CLOCKS = ("lockstep", "wall")
 #: The typed empty arrays' value: [] (rclpy declares an empty array without a type as NOT_SET).
 EMPTY_DEFAULT = {"starts": [], "speeds": [], "victim_positions": [], "blocked_nodes": []}
 #: Longest wall step the timer integrates (s): a stalled process must not teleport robots.
@@ -185,6 +202,8 @@ def read_parameters(node: Node) -> dict:
         if declared.type_ == Parameter.Type.NOT_SET:
             declared = Parameter(name, Parameter.Type.DOUBLE_ARRAY, EMPTY_DEFAULT[name])
         values[name] = declared.value
+    if values["clock"] not in CLOCKS:
+        raise ValueError(f"clock: {values['clock']!r} must be one of {list(CLOCKS)}")
     return values
 
 
@@ -300,8 +319,13 @@ class World(Node):
         self._waiting = set(self.names) if values["wait_for_goals"] else set()
         self._goal_wait_s = float(values["goal_wait_timeout"])
         self._first_goal_at: float | None = None    # monotonic s of the first robot's goal
+        self.lockstep = (LockstepClock(self.names, self.time_scale / values["rate_hz"],
+                                       values["lockstep_timeout"])
+                         if values["clock"] == "lockstep" else None)
         self._make_endpoints(values)
         self._last_wall = time.monotonic()
+        if not self._waiting:
+            self._start_clock(self._last_wall)
         self._last_truth = -math.inf
         self._announced_done = False
         self.create_timer(1.0 / values["rate_hz"], self._tick)
@@ -311,6 +335,7 @@ class World(Node):
             f"world: {how}, {len(placement.victims)} victims, "
             f"robots {self.names} at nodes {placement.starts}, time scale {self.time_scale}"
             + (f", {len(blocked)} blocked nodes ({int(unreachable.sum())} unreachable)" if blocked else "")
+            + f", {values['clock']} clock"
             + (f"; unknown map: sensor range {values['sensor_range']:g} m, coverage at the start "
                f"{100 * self.sensing.coverage:.1f} %" if self.unknown_map else ""))
 
@@ -333,8 +358,11 @@ class World(Node):
                                      scan_rate_hz=values["scan_rate_hz"], map_topic=values["map_topic"],
                                      map_period=values["map_period"], team_map=self.unknown_map,
                                      frame_id=self.frame_id)
+        if self.lockstep is not None:
+            # Only the team's agents answer for themselves (with a keyring).
+            signing.subscribe(self, LOCKSTEP, values["lockstep_topic"], self._on_answer, own_robot=True)
         if self.unknown_map:
-            self.sensors.publish_map(time.monotonic(), stamp_of(0.0), force=True)
+            self.sensors.publish_map(self._sensor_clock(time.monotonic()), stamp_of(0.0), force=True)
         else:
             # With a keyring each map is followed by its signed digest (ros.map_digest).
             map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
@@ -345,6 +373,8 @@ class World(Node):
 
     def _on_goal(self, robot: int, msg: PoseStamped) -> None:
         name = self.names[robot]
+        if self.lockstep is not None:
+            self.lockstep.goal_received(name)   # taken or refused, the goal was answered
         if msg.header.frame_id and msg.header.frame_id != self.frame_id:
             self.get_logger().error(f"{name}: goal refused: frame '{msg.header.frame_id}' is not "
                                     f"'{self.frame_id}'")
@@ -360,13 +390,41 @@ class World(Node):
                 self._first_goal_at = time.monotonic()
             if not self._waiting:
                 self.get_logger().info("every robot has a goal: the clock starts")
-                self._last_wall = time.monotonic()
+                self._start_clock(time.monotonic())
+
+    def _start_clock(self, now: float) -> None:
+        self._last_wall = now
+        if self.lockstep is not None:
+            self.lockstep.start(now)
+
+    def _on_answer(self, msg) -> None:
+        """``/lockstep``: an agent decided on the newest poses (ppo_explorer.core.lockstep)."""
+        try:
+            answer = decode_lockstep_answer(msg)
+            self.lockstep.answered(answer.robot, answer.time_s, answer.goals, time.monotonic())
+        except ValueError as error:
+            self.get_logger().warning(f"lockstep answer refused: {error}",
+                                      throttle_duration_sec=5.0)
+
+    def _sensor_clock(self, now: float) -> float:
+        """The seconds the scan and map periods count: wall, or with the lockstep clock
+        simulated time over time_scale (the same scans and maps whatever the load)."""
+        return now if self.lockstep is None else self.sim.time_s / self.time_scale
+
+    def _advance_s(self, now: float) -> float:
+        """Simulated seconds to advance at this tick (0 while the clock waits)."""
+        wall = min(now - self._last_wall, MAX_WALL_STEP_S)
+        self._last_wall = now
+        if self._waiting:
+            return 0.0
+        return wall * self.time_scale if self.lockstep is None else self.lockstep.step(now)
 
     def _publish_diagnostics(self) -> None:
         """Timer: ``/diagnostics``, the simulated clock (rqt_robot_monitor shows it)."""
         signing, name = self.signing, self.get_name()
         self._diagnostics_pub.publish(diagnostic_array(
-            [clock_status(name, self.sim.time_s, self.time_scale, running=not self._waiting),
+            [clock_status(name, self.sim.time_s, self.time_scale, running=not self._waiting,
+                          lockstep=self.lockstep, now=time.monotonic()),
              signing_status(name, signing.signed, signing.summary(), sum(signing.refused.values()))],
             self.get_clock().now().to_msg()))
 
@@ -378,13 +436,12 @@ class World(Node):
                 f"{sorted(self._waiting)} sent no goal within goal_wait_timeout "
                 f"{self._goal_wait_s:g} s of the first robot's: the clock starts without them")
             self._waiting.clear()
-            self._last_wall = now
-        wall = min(now - self._last_wall, MAX_WALL_STEP_S)
-        self._last_wall = now
+            self._start_clock(now)
         # The clock runs on after every node is explored: the team may still have to
         # confirm what a lost robot explored (see ppo_explorer.core.simulation).
-        running = not self._waiting
-        detections = self.sim.advance(wall * self.time_scale if running else 0.0)
+        detections = self.sim.advance(self._advance_s(now))
+        if self.lockstep is not None:
+            self.lockstep.published(self.sim.time_s)
         stamp = stamp_of(self.sim.time_s)
         poses = []
         for r, detection in enumerate(detections):
@@ -406,7 +463,7 @@ class World(Node):
             pose.pose.position.x, pose.pose.position.y = x, y
             pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
             self._pose_pubs[r].publish(pose)
-        self.sensors.tick(now, stamp, poses)
+        self.sensors.tick(self._sensor_clock(now), stamp, poses)
         finished = self.sim.done and not self._announced_done
         if finished or now - self._last_truth >= TRUTH_PERIOD_S:
             self._last_truth = now
@@ -420,6 +477,9 @@ class World(Node):
     def truth(self) -> dict:
         """The ground truth ``/world_truth`` carries (with unknown_map, the team maps published)."""
         truth = self.sim.truth()
+        lockstep = self.lockstep
+        truth["clock"] = ({"mode": "wall"} if lockstep is None else
+                          {"mode": "lockstep", "steps": lockstep.steps, "late_steps": lockstep.late_steps})
         if self.unknown_map:
             truth["map_updates"] = self.sensors.map_updates
         return truth

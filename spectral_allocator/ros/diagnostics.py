@@ -141,11 +141,23 @@ def waiting_status(node: str, what: str, message: str) -> DiagnosticStatus:
 
 
 def clock_status(node: str, sim_time_s: float, time_scale: float, *,
-                 running: bool = True) -> DiagnosticStatus:
-    """The simulated world's clock: sim time (s) and time scale (sim s per wall s)."""
+                 running: bool = True, lockstep=None, now: float = 0.0) -> DiagnosticStatus:
+    """The simulated world's clock: sim time (s) and time scale (sim s per wall s); with
+    ``lockstep`` (a :class:`~ppo_explorer.core.lockstep.LockstepClock`, at monotonic
+    ``now``) its steps, the late ones (WARN: an agent did not answer within the
+    deadline) and the agents it waits for."""
     message = f"t = {sim_time_s:.1f} s" + ("" if running else " (waiting for goals)")
-    return diagnostic_status(f"{node}: clock", DiagnosticStatus.OK, message, [
-        ("sim_time_s", float(sim_time_s)), ("time_scale", float(time_scale)), ("running", running)])
+    values = [("sim_time_s", float(sim_time_s)), ("time_scale", float(time_scale)), ("running", running),
+              ("clock", "wall" if lockstep is None else "lockstep")]
+    level = DiagnosticStatus.OK
+    if lockstep is not None:
+        waiting = lockstep.waiting_for(now)
+        values += [("steps", lockstep.steps), ("late_steps", lockstep.late_steps),
+                   ("waiting_for", ", ".join(waiting))]
+        if lockstep.late_steps:
+            level = DiagnosticStatus.WARN
+            message += f"; {lockstep.late_steps} steps taken at the deadline without every answer"
+    return diagnostic_status(f"{node}: clock", level, message, values)
 
 
 __all__ = ["DIAGNOSTICS_PERIOD_S", "ROBOT_LEVELS", "allocation_status", "clock_status",

@@ -378,6 +378,20 @@ class MapDigest(Document, frozen=True, kw_only=True):
     sha256: rule(str, "{value!r:.80} is not a hex SHA-256", pattern="^[0-9a-f]{64}$")
 
 
+class LockstepAnswer(Document, frozen=True, kw_only=True):
+    """``/lockstep`` (agent -> world): ``robot``'s agent has decided on the pose of simulated
+    ``time_s`` and has sent ``goals`` goals in its life (:mod:`ppo_explorer.core.lockstep`)."""
+
+    schema: Literal["spectral_allocator/lockstep_answer"]
+    version: Literal[1]
+    robot: Name
+    time_s: Seconds
+    goals: Count
+
+    def __post_init__(self):
+        _finite(self, "time_s")
+
+
 _PROGRESS = Codec(Progress, "progress", max_chars=MAX_MESSAGE_CHARS)
 _HEARTBEAT = Codec(Heartbeat, "heartbeat", max_chars=MAX_MESSAGE_CHARS)
 _VICTIM_REPORT = Codec(VictimReport, "victim_report", max_chars=MAX_MESSAGE_CHARS)
@@ -387,6 +401,7 @@ _DETECTIONS = Codec(Detections, "detections", max_chars=MAX_MESSAGE_CHARS)
 _MISSION_STATUS = Codec(MissionStatus, "mission_status", max_chars=MAX_MESSAGE_CHARS)
 _WORLD_TRUTH = Codec(WorldTruth, "world_truth", max_chars=MAX_MESSAGE_CHARS)
 _MAP_DIGEST = Codec(MapDigest, "map_digest", max_chars=1024)
+_LOCKSTEP_ANSWER = Codec(LockstepAnswer, "lockstep_answer", max_chars=1024)
 
 
 # --------------------------------------------------------------------------- agent -> coordinator
@@ -500,6 +515,14 @@ def decode_map_digest(msg) -> MapDigest:
     return _MAP_DIGEST.decode(msg)
 
 
+def lockstep_answer_msg(robot: str, time_s: float, goals: int) -> String:
+    return LockstepAnswer.new(robot=robot, time_s=time_s, goals=goals).to_msg()
+
+
+def decode_lockstep_answer(msg) -> LockstepAnswer:
+    return _LOCKSTEP_ANSWER.decode(msg)
+
+
 def decode_mission_status(msg) -> MissionStatus:
     return _MISSION_STATUS.decode_open(msg)[0]
 
@@ -553,6 +576,7 @@ __all__ = [
     "DetectedVictim",
     "Detections",
     "Heartbeat",
+    "LockstepAnswer",
     "MissionStatus",
     "Progress",
     "Snapshot",
@@ -563,6 +587,7 @@ __all__ = [
     "decode_coverage",
     "decode_detections",
     "decode_heartbeat",
+    "decode_lockstep_answer",
     "decode_mission_status",
     "decode_progress",
     "decode_victim_ack",
@@ -571,6 +596,7 @@ __all__ = [
     "detections_msg",
     "head_robot",
     "heartbeat_msg",
+    "lockstep_answer_msg",
     "parse_mission_status",
     "parse_world_truth",
     "progress_max_chars",

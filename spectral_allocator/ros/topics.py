@@ -183,12 +183,16 @@ SCAN = Topic("scan", LASER_SCAN, "POSE_QOS", "robot", ("world", "a lidar driver"
 MAP_DIGEST = Topic("map_digest", STRING, "MAP_QOS", "team", ("world",), ("coordinator", "agent"),
                    "the SHA-256 of each map the world publishes, sealed with its key: with "
                    "signed_maps only a map it vouched for is taken (latched)", "map_digest")
+LOCKSTEP = Topic("lockstep", STRING, "STATUS_QOS", "team", ("agent",), ("world",),
+                 "an agent's answer to the world's lockstep clock: robot, the simulated time of "
+                 "the pose it decided on, goals sent (the world steps when every live agent "
+                 "answered)", "lockstep_answer")
 
 #: Every mission topic: the team's, then each robot's.
 TOPICS: tuple[Topic, ...] = (
     MAP, MAP_DIGEST, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS,
     COVERAGE, HEARTBEAT, VICTIM_REPORTS, VICTIM_ACKS, MISSION_STATUS, VICTIM_MARKERS, WORLD_TRUTH,
-    DIAGNOSTICS,
+    DIAGNOSTICS, LOCKSTEP,
     GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS, SCAN,
 )
 TEAM_TOPICS = tuple(t for t in TOPICS if t.scope == "team")
