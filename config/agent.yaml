@@ -48,6 +48,12 @@
     sensor_range: 4.0
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
+    # victim_points_topic: a detected point within this of one already reported is the same victim (m; the detector's position noise); range 0 .. 1e+09 (no upper limit)
+    victim_merge_radius: 1.0
+    # where the robot's pose comes from: 'topic' (pose_topic, of pose_type) or 'tf' (frame_id -> base_frame looked up at 10 Hz; needs tf2_ros)
+    pose_source: "topic"
+    # pose_source 'tf': the robot's frame (in its namespace's tf tree)
+    base_frame: "base_link"
     # answer the simulated world's lockstep clock: after deciding on each pose, publish its time and the goals sent on lockstep_topic (the mission launcher sets it with its lockstep clock; no use on real robots)
     lockstep: false
     # folder of the mission keyring (keyring.json and this node's KEY_NAME.key, python -m spectral_allocator.keyring): team messages are signed and only the team's are believed; '' = unsigned, anyone on the ROS domain can forge them
@@ -64,7 +70,7 @@
     map_graph_topic: "/map_graph"
     # this robot's pose in the map frame (subscribed; type: pose_type)
     pose_topic: "pose"
-    # message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped) or 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, AMCL's amcl_pose)
+    # message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped; slam_toolbox's pose), 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, AMCL's amcl_pose) or 'odometry' (nav_msgs/Odometry in the map frame, robot_localization's odometry/filtered)
     pose_type: "pose_stamped"
     # geometry_msgs/PoseStamped next goal (published)
     goal_topic: "goal_pose"
@@ -84,6 +90,10 @@
     acks_topic: "/victim_acks"
     # std_msgs/String JSON mission status (subscribed, latched)
     status_topic: "/mission_status"
+    # action_msgs/GoalStatusArray of Nav2's NavigateToPose server (subscribed): a goal it aborted or another client canceled is given up at once, one it succeeded is reached; '' = goal timeouts only
+    nav_status_topic: "navigate_to_pose/_action/status"
+    # geometry_msgs/PointStamped victims of a detector in the map frame (subscribed), reported as the world's detections are; '' = none
+    victim_points_topic: "victim_points"
     # std_msgs/String JSON answers to the world's lockstep clock (published with lockstep)
     lockstep_topic: "/lockstep"
     # std_msgs/String JSON team coverage digest (subscribed with peer_source 'coverage', latched)

@@ -62,8 +62,14 @@
     map_topic: "/map"
     # per-robot geometry_msgs/PoseStamped goal (subscribed)
     goal_topic: "goal_pose"
-    # per-robot geometry_msgs/PoseStamped pose (published)
+    # per-robot pose (published, of pose_type)
     pose_topic: "pose"
+    # the poses as: 'pose_stamped' (geometry_msgs/PoseStamped, every tick), 'pose_with_covariance' (as AMCL's amcl_pose: at the start, then only after 0.25 m or 0.2 rad of motion) or 'odometry' (nav_msgs/Odometry in the map frame, every tick)
+    pose_type: "pose_stamped"
+    # per-robot action_msgs/GoalStatusArray of each goal taken, as Nav2's NavigateToPose server (published, latched); '' = none
+    nav_status_topic: "navigate_to_pose/_action/status"
+    # a goal the robot cannot reach is ABORTED this long (simulated s) after it was taken, as a planner that finds no path; range 0 .. 1e+09 (no upper limit)
+    nav_abort_delay: 1.0
     # per-robot std_msgs/String JSON detections (published)
     detections_topic: "detections"
     # per-robot sensor_msgs/LaserScan range scan (published)

@@ -270,6 +270,21 @@ class AgentBrain:
             self.watch.clear()
         return self._decide(node)
 
+    def on_verdict(self, goal: int, reached: bool) -> int | None:
+        """Nav2 ended goal ``goal`` (:mod:`ppo_explorer.core.nav_verdicts`): reached (its node
+        explored) or not (given up at once, as its timeout would); the next goal, decided
+        from the robot's last node, or None. A verdict on another goal than the current
+        one changes nothing."""
+        if goal != self.goal or self.node is None:
+            return None
+        if reached:
+            self.on_explored([self.graph.node_ids[goal]])
+        else:
+            self._give_up(goal, self.node)
+        self.goal = None
+        self.watch.clear()
+        return self._decide(self.node)
+
     def _give_up(self, goal: int, node: int) -> None:
         """``goal`` not reached in time, from ``node``: it is unreachable here, and so is
         what only it (and earlier give-ups) leads to (:func:`.goal_timeout.cut_off`)."""
@@ -294,30 +309,6 @@ class AgentBrain:
         self._decided_at = node
         engine.observe_robot(me, node, self.goal, active=True)
         return self.goal
-
-    def route(self) -> np.ndarray:
-        """The positions (m, one row per node) of the route to the current goal: the
-        shortest path the robot was sent along, from its decision node to the goal;
-        empty without a goal."""
-        if self.goal is None or self.engine is None or self.graph is None:
-            return np.empty((0, 2))
-        nodes = self.engine.route(self._me())
-        start = self._decided_at if self._decided_at is not None else self.node
-        return self.graph.positions[np.concatenate([[start], nodes]).astype(np.int64)]
-
-    def tour(self) -> np.ndarray:
-        """The positions (m, one row per node) of the coverage route the robot follows:
-        :meth:`route` to the current goal, then its tour's nodes still to do but those
-        that route passes, in order (:meth:`~ppo_explorer.core.tours.TourBook.ahead`);
-        empty without a goal or without a tour (greedy, OG, a tour being planned)."""
-        engine = self.engine
-        if self.goal is None or engine is None or engine.tours is None:
-            return np.empty((0, 2))
-        ahead = engine.tours.ahead(self._me(), engine.region_todo(self._me()))
-        if ahead.size == 0:
-            return np.empty((0, 2))
-        ahead = ahead[~np.isin(ahead, engine.route(self._me()))]
-        return np.concatenate([self.route(), self.graph.positions[ahead]])
 
     def _ensure_engine(self, node: int) -> ObservedEngine:
         if self.engine is None:
@@ -355,6 +346,33 @@ class AgentBrain:
     def region_left(self) -> int | None:
         """Unexplored nodes of this robot's region (None before it has an engine)."""
         return None if self.engine is None else self.engine.region_left(self._me())
+
+
+def sent_route(brain: AgentBrain) -> np.ndarray:
+    """The positions (m, one row per node) of the route to ``brain``'s current goal: the
+    shortest path the robot was sent along, from its decision node to the goal; empty
+    without a goal (the agent's ``plan``)."""
+    if brain.goal is None or brain.engine is None or brain.graph is None:
+        return np.empty((0, 2))
+    nodes = brain.engine.route(brain._me())
+    start = brain._decided_at if brain._decided_at is not None else brain.node
+    return brain.graph.positions[np.concatenate([[start], nodes]).astype(np.int64)]
+
+
+def followed_tour(brain: AgentBrain) -> np.ndarray:
+    """The positions (m, one row per node) of the coverage route ``brain``'s robot follows:
+    :func:`sent_route` to the current goal, then its tour's nodes still to do but those
+    that route passes, in order (:meth:`~ppo_explorer.core.tours.TourBook.ahead`); empty
+    without a goal or without a tour (greedy, OG, a tour being planned): the agent's ``tour``."""
+    engine = brain.engine
+    if brain.goal is None or engine is None or engine.tours is None:
+        return np.empty((0, 2))
+    me = brain._me()
+    ahead = engine.tours.ahead(me, engine.region_todo(me))
+    if ahead.size == 0:
+        return np.empty((0, 2))
+    ahead = ahead[~np.isin(ahead, engine.route(me))]
+    return np.concatenate([sent_route(brain), brain.graph.positions[ahead]])
 
 
 def tour_planning(brain: AgentBrain) -> bool:

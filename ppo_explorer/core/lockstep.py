@@ -65,6 +65,7 @@ class LockstepClock:
         self.time_s = 0.0
         self.steps = self.late_steps = 0
         self._answers: dict[str, _Answer] = {}
+        self._expected = dict.fromkeys(self.names, 0.0)   # the newest pose time sent per robot
         self._goals_received = dict.fromkeys(self.names, 0)
         self._step_began: float | None = None
 
@@ -72,9 +73,13 @@ class LockstepClock:
         """The clock starts: the first step waits from ``now``."""
         self._step_began = now
 
-    def published(self, time_s: float) -> None:
-        """The poses of simulated ``time_s`` went out: the step the agents answer next."""
+    def published(self, time_s: float, robots=None) -> None:
+        """The poses of simulated ``time_s`` went out (to ``robots``, default all: a world
+        that publishes as AMCL does sends a pose only after motion): the step those
+        robots' agents answer next."""
         self.time_s = float(time_s)
+        for robot in self.names if robots is None else robots:
+            self._expected[robot] = self.time_s
 
     def answered(self, robot: str, time_s: float, goals: int, now: float) -> None:
         """Agent ``robot`` has decided on the pose of ``time_s`` and sent ``goals`` goals in all.
@@ -95,7 +100,7 @@ class LockstepClock:
                 if now - answer.at <= self.deadline_s and not self._done(robot, answer)]
 
     def _done(self, robot: str, answer: _Answer) -> bool:
-        return (answer.time_s >= self.time_s - SAME_TIME_S
+        return (answer.time_s >= self._expected[robot] - SAME_TIME_S
                 and self._goals_received[robot] >= answer.goals)
 
     def step(self, now: float) -> float:

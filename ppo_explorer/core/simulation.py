@@ -254,6 +254,10 @@ class WorldSim:
             self._stand_in[node, component] = int(np.argmin(distance))
         return self._stand_in[node, component]
 
+    def reaches(self, robot: int, node: int) -> bool:
+        """Whether ``robot`` can reach graph node ``node`` (not blocked, nor walled in)."""
+        return self._reachable_goal(robot, node) == node
+
     def set_goal(self, robot: int, x: float, y: float) -> int:
         """Send ``robot`` to the node nearest (x, y) (m); returns that node's index."""
         if not (math.isfinite(x) and math.isfinite(y)):

@@ -58,19 +58,21 @@ from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
-from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from ppo_explorer.core.allocation_gate import AllocationGate
-from ppo_explorer.core.brain import AgentBrain, VictimOutbox, tour_planning
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox, followed_tour, sent_route, tour_planning
 from ppo_explorer.core.choosers import make_chooser
+from ppo_explorer.core.detected_points import DEFAULT_MERGE_RADIUS_M
 from ppo_explorer.core.goal_timeout import DEFAULT_GOAL_TIMEOUT_MIN_S, DEFAULT_GOAL_TIMEOUT_SLACK, GoalWatch
 from ppo_explorer.core.growing_maps import MapHistory, switch_map
 from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
+from ppo_explorer.nodes.robot_inputs import DetectionPoints, NavStatus, TfPose, parse_odometry
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
@@ -118,11 +120,13 @@ from spectral_allocator.ros.topics import (
     MAP,
     MAP_GRAPH,
     MISSION_STATUS,
+    NAV_STATUS,
     PLAN,
     POSE,
     PROGRESS,
     TOUR,
     VICTIM_ACKS,
+    VICTIM_POINTS,
     VICTIM_REPORTS,
     help_lines,
 )
@@ -134,7 +138,10 @@ REFUSAL_LOG_PERIOD_S = 5.0
 PEER_SPEED_FACTOR = 4.0
 #: ``pose_type`` -> (message type on ``pose_topic``, its parser: same frame check and refusals).
 POSE_TYPES = {"pose_stamped": (PoseStamped, parse_pose_stamped),
-              "pose_with_covariance": (PoseWithCovarianceStamped, parse_pose_with_covariance_stamped)}
+              "pose_with_covariance": (PoseWithCovarianceStamped, parse_pose_with_covariance_stamped),
+              "odometry": (Odometry, parse_odometry)}
+#: ``pose_source``: the ``pose_topic`` of ``pose_type``, or tf (``frame_id`` -> ``base_frame``).
+POSE_SOURCES = ("topic", "tf")
 
 PARAMETERS = (
     ("policy_path", "", "exported policy (.pt/.pt2); '' = the shipped policy (unknown_map: "
@@ -175,6 +182,12 @@ PARAMETERS = (
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
                                 "instead of N-1 streams; docs/SCALING.md)"),
+    ("victim_merge_radius", DEFAULT_MERGE_RADIUS_M,
+     "victim_points_topic: a detected point within this of one already reported is the same "
+     "victim (m; the detector's position noise)"),
+    ("pose_source", "topic", "where the robot's pose comes from: 'topic' (pose_topic, of pose_type) "
+                             "or 'tf' (frame_id -> base_frame looked up at 10 Hz; needs tf2_ros)"),
+    ("base_frame", "base_link", "pose_source 'tf': the robot's frame (in its namespace's tf tree)"),
     ("lockstep", False, "answer the simulated world's lockstep clock: after deciding on each pose, "
                         "publish its time and the goals sent on lockstep_topic (the mission "
                         "launcher sets it with its lockstep clock; no use on real robots)"),
@@ -198,15 +211,18 @@ RANGES = {
     "coordinator_timeout": positive(),
     "max_peer_speed": at_least(0.0),
     "sensor_range": positive(),
+    "victim_merge_radius": at_least(0.0),
 }
 TOPIC_PARAMETERS = (
     ("allocation_topic", ALLOCATION.absolute, "std_msgs/String JSON allocation (subscribed, latched)"),
     ("map_topic", MAP.absolute, "nav_msgs/OccupancyGrid (subscribed, latched)"),
     ("map_graph_topic", MAP_GRAPH.absolute, "std_msgs/String JSON map graph (subscribed, latched)"),
     ("pose_topic", POSE.name, "this robot's pose in the map frame (subscribed; type: pose_type)"),
-    ("pose_type", "pose_stamped", "message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped) "
-                                  "or 'pose_with_covariance' (geometry_msgs/PoseWithCovarianceStamped, "
-                                  "AMCL's amcl_pose)"),
+    ("pose_type", "pose_stamped", "message type on pose_topic: 'pose_stamped' (geometry_msgs/PoseStamped; "
+                                  "slam_toolbox's pose), 'pose_with_covariance' "
+                                  "(geometry_msgs/PoseWithCovarianceStamped, AMCL's amcl_pose) or "
+                                  "'odometry' (nav_msgs/Odometry in the map frame, robot_localization's "
+                                  "odometry/filtered)"),
     ("goal_topic", GOAL_POSE.name, "geometry_msgs/PoseStamped next goal (published)"),
     ("plan_topic", PLAN.name, "nav_msgs/Path route to the current goal, for RViz (published)"),
     ("tour_topic", TOUR.name, "nav_msgs/Path coverage route followed: to the goal, then the tour's "
@@ -217,6 +233,13 @@ TOPIC_PARAMETERS = (
     ("reports_topic", VICTIM_REPORTS.absolute, "std_msgs/String JSON victim reports (published)"),
     ("acks_topic", VICTIM_ACKS.absolute, "std_msgs/String JSON acknowledgements (subscribed)"),
     ("status_topic", MISSION_STATUS.absolute, "std_msgs/String JSON mission status (subscribed, latched)"),
+    ("nav_status_topic", NAV_STATUS.name, "action_msgs/GoalStatusArray of Nav2's NavigateToPose "
+                                           "server (subscribed): a goal it aborted or another client "
+                                           "canceled is given up at once, one it succeeded is reached; "
+                                           "'' = goal timeouts only"),
+    ("victim_points_topic", VICTIM_POINTS.name, "geometry_msgs/PointStamped victims of a detector in "
+                                                 "the map frame (subscribed), reported as the "
+                                                 "world's detections are; '' = none"),
     ("lockstep_topic", LOCKSTEP.absolute, "std_msgs/String JSON answers to the world's lockstep "
                                           "clock (published with lockstep)"),
     ("coverage_topic", COVERAGE.absolute, "std_msgs/String JSON team coverage digest (subscribed with "
@@ -365,8 +388,11 @@ class GoalOutput:
     ``frame_id``; with ``lockstep`` the answers to the world's clock
     (:meth:`answer`, :mod:`ppo_explorer.core.lockstep`)."""
 
-    def __init__(self, node: Node, params: dict):
+    def __init__(self, node: Node, params: dict, on_verdict=None):
         self.frame_id = params["frame_id"]
+        #: Nav2's verdicts on the goals (robot_inputs.NavStatus), with nav_status_topic.
+        self.nav = (NavStatus(node, params["nav_status_topic"], on_verdict)
+                    if params["nav_status_topic"] and on_verdict is not None else None)
         self._goal_pub = node.create_publisher(PoseStamped, params["goal_topic"], GOAL_POSE.profile)
         self._plan_pub = node.create_publisher(Path, params["plan_topic"], PLAN.profile)
         self._tour_pub = node.create_publisher(Path, params["tour_topic"], TOUR.profile)
@@ -382,8 +408,10 @@ class GoalOutput:
         gx, gy = brain.graph.positions[goal]
         self._goal_pub.publish(pose_stamped(gx, gy, math.atan2(gy - y, gx - x), self.frame_id, now))
         self.sent += 1
-        self._plan_pub.publish(path_msg(brain.route(), self.frame_id, now))
-        tour = brain.tour()
+        if self.nav is not None:
+            self.nav.sent(goal)
+        self._plan_pub.publish(path_msg(sent_route(brain), self.frame_id, now))
+        tour = followed_tour(brain)
         if tour.size:
             self._tour_pub.publish(path_msg(tour, self.frame_id, now))
 
@@ -509,6 +537,8 @@ def read_parameters(node: Node) -> dict:
         p[name] = declare(node, name, default, description, RANGES, read_only=True).value
     if p["pose_type"] not in POSE_TYPES:
         raise ValueError(f"pose_type: {p['pose_type']!r} must be one of {sorted(POSE_TYPES)}")
+    if p["pose_source"] not in POSE_SOURCES:
+        raise ValueError(f"pose_source: {p['pose_source']!r} must be one of {list(POSE_SOURCES)}")
     if p["peer_source"] not in PEER_SOURCES:
         raise ValueError(f"peer_source: {p['peer_source']!r} must be one of {PEER_SOURCES}")
     if p["unknown_map"] and not p["cell_size"] > 0:
@@ -543,7 +573,6 @@ class ExplorerAgent(Node):
             ParameterDescriptor(description="this robot's name in the allocation", read_only=True)).value
         p = self.params = read_parameters(self)
         self.recipe = recipe_from_values(p)
-        pose_msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
         # '' = the shipped policy, 'greedy' = the baseline; the pin is checked before loading.
         # unknown_map: a frontier policy file (a known-map one is refused, and the reverse).
         choose, described = make_chooser(p["policy_path"], expected_sha256=p["policy_sha256"],
@@ -565,9 +594,10 @@ class ExplorerAgent(Node):
         self._teammates = Teammates(self.robot_id, self.brain, self._refusals,
                                     p["max_peer_speed"] or PEER_SPEED_FACTOR * p["speed"],
                                     p["goal_tolerance"])
-        self._goals = GoalOutput(self, p)
+        self._goals = GoalOutput(self, p, self._on_verdict)
         self._reports = TeamReports(self, self.robot_id, self.brain, self.outbox, p)
         self._said_done = False
+        self._last_xy: tuple[float, float] | None = None   # the last pose's position (m)
         #: ``unknown_map``: the growing maps kept and the switch to the allocation's.
         self._growing = GrowingMapInput(self) if p["unknown_map"] else None
 
@@ -580,7 +610,7 @@ class ExplorerAgent(Node):
         self.create_subscription(String, p["map_graph_topic"], on_map_graph, MAP_GRAPH.profile)
         signing = self.signing
         signing.subscribe(self, ALLOCATION, p["allocation_topic"], self._on_allocation)
-        self.create_subscription(pose_msg_type, p["pose_topic"], self._on_pose, POSE.profile)
+        self._robot_inputs(p)
         signing.subscribe(self, DETECTIONS, p["detections_topic"], self._on_detections)
         if p["peer_source"] == "progress":
             signing.subscribe(self, PROGRESS, p["progress_topic"], self._teammates.on_progress,
@@ -594,6 +624,19 @@ class ExplorerAgent(Node):
         self.create_timer(min(0.2, p["report_period"]), self._reports.victim_reports)
         self.get_logger().info(f"{self.robot_id}: policy {described}; waiting for the map and "
                                f"an allocation on '{p['allocation_topic']}'")
+
+    def _robot_inputs(self, p: dict) -> None:
+        """The pose (``pose_topic`` of ``pose_type``, or tf) and, with its topic, a detector's
+        victims (:mod:`ppo_explorer.nodes.robot_inputs`)."""
+        if p["pose_source"] == "tf":
+            self._tf_pose = TfPose(self, self.frame_id, p["base_frame"], self._take_pose)
+        else:
+            msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
+            self.create_subscription(msg_type, p["pose_topic"], self._on_pose, POSE.profile)
+        if p["victim_points_topic"]:
+            self._points = DetectionPoints(self, p["victim_points_topic"], self.frame_id,
+                                           p["victim_merge_radius"], self._on_victim_point,
+                                           self._refusals.error)
 
     # ------------------------------------------------------------------ compatibility
 
@@ -689,11 +732,16 @@ class ExplorerAgent(Node):
         if isinstance(document, dict) and document.get("schema") == SCHEMA_PREFIX + "mission_status":
             self.brain.gate.heard(document.get("coordinator_id"), time.monotonic())
 
-    def _on_pose(self, msg: PoseStamped | PoseWithCovarianceStamped) -> None:
+    def _on_pose(self, msg: PoseStamped | PoseWithCovarianceStamped | Odometry) -> None:
         try:
             x, y, stamp = self._parse_pose(msg, self.frame_id)
         except ValueError as error:
             return self._refusals.error("pose", error)
+        self._take_pose(x, y, stamp)
+
+    def _take_pose(self, x: float, y: float, stamp: float) -> None:
+        """The robot at (``x``, ``y``) (m, map frame) at ``stamp`` (s): decide, send a new goal."""
+        self._last_xy = (x, y)
         given_up = len(self.brain.own_unreachable)
         try:
             goal = self.brain.on_pose(x, y, stamp)
@@ -711,6 +759,25 @@ class ExplorerAgent(Node):
             self.get_logger().info(f"{self.robot_id}: region of epoch {self.brain.epoch} done")
         self._said_done = self.brain.done
         self._goals.answer(self.brain, stamp)
+
+    def _on_verdict(self, verdict) -> None:
+        """Nav2 ended the goal (robot_inputs.NavStatus): reached, or given up at once."""
+        goal_id = self.brain.graph.node_ids[verdict.goal] if self.brain.graph is not None else verdict.goal
+        if verdict.reached:
+            self.get_logger().info(f"{self.robot_id}: Nav2 reached goal {goal_id!r}")
+        else:
+            self.get_logger().warning(f"{self.robot_id}: Nav2 {verdict.outcome} goal {goal_id!r}: "
+                                      "given up, unreachable")
+        goal = self.brain.on_verdict(verdict.goal, verdict.reached)
+        if goal is not None and self._last_xy is not None:
+            self._goals.send(self.brain, goal, *self._last_xy, self.get_clock().now())
+            self._reports.progress()
+
+    def _on_victim_point(self, x: float, y: float, time_s: float) -> None:
+        """A detector's new victim (robot_inputs.DetectionPoints): reported by position."""
+        if self.outbox.add(None, x, y, time_s):
+            self.get_logger().info(f"{self.robot_id}: victim detected at ({x:.1f}, {y:.1f})")
+        self._reports.victim_reports()
 
     def _on_detections(self, msg: String) -> None:
         try:

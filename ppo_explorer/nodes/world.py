@@ -9,7 +9,11 @@ as likely as one in a corridor), and per robot ``R``:
 * subscribes ``/R/goal_pose`` (geometry_msgs/PoseStamped, what Nav2's bt_navigator
   takes) and drives the robot along the shortest path of the map graph towards the
   node nearest the goal at the robot's speed;
-* publishes ``/R/pose`` (geometry_msgs/PoseStamped, stamp = simulated time) and
+* publishes ``/R/pose`` (geometry_msgs/PoseStamped, stamp = simulated time; or as
+  AMCL's ``amcl_pose`` or robot_localization's odometry with ``pose_type``,
+  :mod:`ppo_explorer.nodes.world_nav`), ``/R/navigate_to_pose/_action/status`` (the
+  NavigateToPose status of each goal it took, as Nav2's server lists it: SUCCEEDED on
+  arrival, ABORTED ``nav_abort_delay`` after a goal no robot can reach) and
   ``/R/detections`` (std_msgs/String JSON: the nodes it passed and every victim its
   sensor has seen so far, see :mod:`spectral_allocator.ros.mission_messages`; kept
   for agents that start or restart late, see ``DETECTION_QOS``);
@@ -64,9 +68,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ppo_explorer.core.lockstep import LockstepClock
+from ppo_explorer.core.nav_contract import DEFAULT_ABORT_DELAY_S
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
+from ppo_explorer.nodes.world_nav import NavStatusOutputs, PoseOutputs
 from ppo_explorer.nodes.world_sensing import SensorOutputs
 from spectral_allocator.core.frontiers import node_cells
 from spectral_allocator.core.map_sources import load_occupancy_map
@@ -95,6 +101,7 @@ from spectral_allocator.ros.topics import (
     GOAL_POSE,
     LOCKSTEP,
     MAP,
+    NAV_STATUS,
     POSE,
     SCAN,
     WORLD_TRUTH,
@@ -151,7 +158,17 @@ PARAMETERS = (
     ("frame_id", "map", "frame of the map and the poses"),
     ("map_topic", MAP.absolute, "nav_msgs/OccupancyGrid (published, latched)"),
     ("goal_topic", GOAL_POSE.name, "per-robot geometry_msgs/PoseStamped goal (subscribed)"),
-    ("pose_topic", POSE.name, "per-robot geometry_msgs/PoseStamped pose (published)"),
+    ("pose_topic", POSE.name, "per-robot pose (published, of pose_type)"),
+    ("pose_type", "pose_stamped", "the poses as: 'pose_stamped' (geometry_msgs/PoseStamped, every "
+                                  "tick), 'pose_with_covariance' (as AMCL's amcl_pose: at the start, "
+                                  "then only after 0.25 m or 0.2 rad of motion) or 'odometry' "
+                                  "(nav_msgs/Odometry in the map frame, every tick)"),
+    ("nav_status_topic", NAV_STATUS.name, "per-robot action_msgs/GoalStatusArray of each goal taken, "
+                                          "as Nav2's NavigateToPose server (published, latched); "
+                                          "'' = none"),
+    ("nav_abort_delay", DEFAULT_ABORT_DELAY_S, "a goal the robot cannot reach is ABORTED this long "
+                                               "(simulated s) after it was taken, as a planner that "
+                                               "finds no path"),
     ("detections_topic", DETECTIONS.name, "per-robot std_msgs/String JSON detections (published)"),
     ("scan_topic", SCAN.name, "per-robot sensor_msgs/LaserScan range scan (published)"),
     ("truth_topic", WORLD_TRUTH.absolute, "std_msgs/String JSON ground truth (published, latched)"),
@@ -176,6 +193,7 @@ RANGES = {
     "rate_hz": positive(),
     "goal_wait_timeout": at_least(0.0),
     "lockstep_timeout": positive(),
+    "nav_abort_delay": at_least(0.0),
 }
 #: The world's clocks (the ``clock`` parameter).
 CLOCKS = ("lockstep", "wall")
@@ -322,6 +340,8 @@ class World(Node):
         self.lockstep = (LockstepClock(self.names, self.time_scale / values["rate_hz"],
                                        values["lockstep_timeout"])
                          if values["clock"] == "lockstep" else None)
+        #: A robot this close to its goal (m) has reached it (the agents' goal tolerance).
+        self._arrived_m = max(float(values["explore_radius"]), 0.05)
         self._make_endpoints(values)
         self._last_wall = time.monotonic()
         if not self._waiting:
@@ -345,11 +365,12 @@ class World(Node):
         self.signing = signing = TeamSigning(self.get_logger(), values["keyring"],
                                              values["key_name"] or "world", role="world")
         self._truth_pub = signing.publisher(self, WORLD_TRUTH, values["truth_topic"])
-        self._pose_pubs, self._detection_pubs = [], []
+        # The robot topics are the robot's, whatever this node's namespace.
+        self._poses = PoseOutputs(self, self.names, values["pose_topic"], values["pose_type"], self.frame_id)
+        self._nav = (NavStatusOutputs(self, self.names, values["nav_status_topic"], values["nav_abort_delay"])
+                     if values["nav_status_topic"] else None)
+        self._detection_pubs = []
         for r, name in enumerate(self.names):
-            # The robot topics are the robot's, whatever this node's namespace.
-            self._pose_pubs.append(self.create_publisher(
-                PoseStamped, f"/{name}/{values['pose_topic']}", POSE.profile))
             self._detection_pubs.append(signing.publisher(self, DETECTIONS,
                                                           f"/{name}/{values['detections_topic']}"))
             self.create_subscription(PoseStamped, f"/{name}/{values['goal_topic']}",
@@ -380,10 +401,12 @@ class World(Node):
                                     f"'{self.frame_id}'")
             return
         try:
-            self.sim.set_goal(robot, msg.pose.position.x, msg.pose.position.y)
+            node = self.sim.set_goal(robot, msg.pose.position.x, msg.pose.position.y)
         except ValueError as error:
             self.get_logger().error(f"{name}: goal refused: {error}")
             return
+        if self._nav is not None:
+            self._nav.taken(robot, node, self.sim.reaches(robot, node), self.sim.time_s)
         if name in self._waiting:
             self._waiting.discard(name)
             if self._first_goal_at is None:
@@ -440,29 +463,8 @@ class World(Node):
         # The clock runs on after every node is explored: the team may still have to
         # confirm what a lost robot explored (see ppo_explorer.core.simulation).
         detections = self.sim.advance(self._advance_s(now))
-        if self.lockstep is not None:
-            self.lockstep.published(self.sim.time_s)
         stamp = stamp_of(self.sim.time_s)
-        poses = []
-        for r, detection in enumerate(detections):
-            if detection.nodes or detection.victims or detection.seen_again:
-                # The new nodes, and every victim this robot has seen so far: an agent
-                # that starts or restarts late gets its robot's whole victim set from
-                # the newest sample (DETECTION_QOS keeps samples for late joiners).
-                # With the ids' map and places: an agent that took an updated map
-                # places them by position.
-                places = self.graph.positions[[self.graph.index_of(i) for i in detection.nodes]]
-                self._detection_pubs[r].publish(detections_msg(
-                    self.names[r], self.sim.time_s, detection.nodes, self.sim.sensed(r),
-                    map_id=self._map_id, positions=places))
-            x, y, yaw = self.sim.pose(r)
-            poses.append((x, y, yaw))
-            pose = PoseStamped()
-            pose.header.frame_id = self.frame_id
-            pose.header.stamp = stamp
-            pose.pose.position.x, pose.pose.position.y = x, y
-            pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-            self._pose_pubs[r].publish(pose)
+        poses = self._publish_robots(detections, stamp)
         self.sensors.tick(self._sensor_clock(now), stamp, poses)
         finished = self.sim.done and not self._announced_done
         if finished or now - self._last_truth >= TRUTH_PERIOD_S:
@@ -473,6 +475,35 @@ class World(Node):
             what = ("the whole reachable area observed" if self.unknown_map
                     else "every reachable node explored")
             self.get_logger().info(f"{what} at t = {self.sim.time_s:.1f} s (simulated)")
+
+    def _publish_robots(self, detections, stamp) -> list[tuple[float, float, float]]:
+        """Each robot's detections (when new), pose (when due) and goal status at this tick;
+        the poses (x, y, yaw). The lockstep clock waits for the answers to the poses sent."""
+        poses, sent = [], []
+        now_s = self.sim.time_s
+        for r, detection in enumerate(detections):
+            if detection.nodes or detection.victims or detection.seen_again:
+                # The new nodes, and every victim this robot has seen so far: an agent
+                # that starts or restarts late gets its robot's whole victim set from
+                # the newest sample (DETECTION_QOS keeps samples for late joiners).
+                # With the ids' map and places: an agent that took an updated map
+                # places them by position.
+                places = self.graph.positions[[self.graph.index_of(i) for i in detection.nodes]]
+                self._detection_pubs[r].publish(detections_msg(
+                    self.names[r], now_s, detection.nodes, self.sim.sensed(r),
+                    map_id=self._map_id, positions=places))
+            x, y, yaw = self.sim.pose(r)
+            poses.append((x, y, yaw))
+            if self._nav is not None:
+                goal = self._nav.goals.current(r)
+                at_goal = (goal is not None
+                           and math.dist(self.graph.positions[goal], (x, y)) <= self._arrived_m)
+                self._nav.tick(r, at_goal, now_s)
+            if self._poses.publish(r, x, y, yaw, stamp):
+                sent.append(self.names[r])
+        if self.lockstep is not None:
+            self.lockstep.published(now_s, sent)
+        return poses
 
     def truth(self) -> dict:
         """The ground truth ``/world_truth`` carries (with unknown_map, the team maps published)."""

@@ -120,6 +120,16 @@ MISSION_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 #: monitor that starts late waits one period for the next array.
 DIAGNOSTICS_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 
-__all__ = ["ALLOCATION_QOS", "COVERAGE_QOS", "OVERLAY_QOS",
+#: ``<robot>/navigate_to_pose/_action/status`` (action_msgs/GoalStatusArray, Nav2's
+#: NavigateToPose server or the simulated world -> agent): what an rclpy or rclcpp
+#: action server publishes its goals' statuses with (reliable, transient local, depth 1:
+#: the newest list of every goal it holds).
+NAV_STATUS_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+
+#: ``<robot>/victim_points`` (geometry_msgs/PointStamped, a victim detector -> agent): one
+#: message per detection, each taken; reliable, volatile, depth 10.
+VICTIM_POINT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
+
+__all__ = ["ALLOCATION_QOS", "NAV_STATUS_QOS", "VICTIM_POINT_QOS", "COVERAGE_QOS", "OVERLAY_QOS",
            "DETECTION_QOS", "DIAGNOSTICS_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS",
            "MARKER_QOS", "MISSION_STATUS_QOS", "PLAN_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

@@ -113,6 +113,8 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 PATH = "nav_msgs/msg/Path"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
+GOAL_STATUS_ARRAY = "action_msgs/msg/GoalStatusArray"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 
 MAP = Topic("map", OCCUPANCY_GRID, "MAP_QOS", "team", ("world", "map_server", "a SLAM map merger"),
             ("coordinator", "agent", "launcher", "RViz"),
@@ -179,6 +181,13 @@ DETECTIONS = Topic("detections", STRING, "DETECTION_QOS", "robot", ("world", "a 
 SCAN = Topic("scan", LASER_SCAN, "POSE_QOS", "robot", ("world", "a lidar driver"), ("RViz",),
              "the robot's 360-degree range scan (one beam a degree, inf: no hit within range; "
              "frame ROBOT/base_link, stamped with simulated time) at the world's scan_rate_hz")
+NAV_STATUS = Topic("navigate_to_pose/_action/status", GOAL_STATUS_ARRAY, "NAV_STATUS_QOS", "robot",
+                   ("world", "Nav2"), ("agent",),
+                   "the status of every NavigateToPose goal the robot's Nav2 (or the world) holds: "
+                   "the agent gives a goal Nav2 aborted up at once (latched)")
+VICTIM_POINTS = Topic("victim_points", POINT_STAMPED, "VICTIM_POINT_QOS", "robot", ("a victim detector",),
+                      ("agent",), "a detected victim's position in the map frame; the agent reports "
+                                  "each victim once (within victim_merge_radius)")
 
 MAP_DIGEST = Topic("map_digest", STRING, "MAP_QOS", "team", ("world",), ("coordinator", "agent"),
                    "the SHA-256 of each map the world publishes, sealed with its key: with "
@@ -193,7 +202,7 @@ TOPICS: tuple[Topic, ...] = (
     MAP, MAP_DIGEST, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS,
     COVERAGE, HEARTBEAT, VICTIM_REPORTS, VICTIM_ACKS, MISSION_STATUS, VICTIM_MARKERS, WORLD_TRUTH,
     DIAGNOSTICS, LOCKSTEP,
-    GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS, SCAN,
+    GOAL_POSE, PLAN, TOUR, POSE, DETECTIONS, SCAN, NAV_STATUS, VICTIM_POINTS,
 )
 TEAM_TOPICS = tuple(t for t in TOPICS if t.scope == "team")
 ROBOT_TOPICS = tuple(t for t in TOPICS if t.scope == "robot")

@@ -135,9 +135,9 @@ def test_agent_process_with_a_wrong_pin_exits_with_the_reason(tmp_path, domain_i
 def test_agent_takes_amcl_pose_with_covariance_and_publishes_a_goal(ros):
     """pose_type pose_with_covariance: AMCL's amcl_pose drives the agent; a pose in
     another frame is refused as on the PoseStamped topic."""
-    with pytest.raises(ValueError, match="pose_type: 'odometry' must be one of"):
+    with pytest.raises(ValueError, match="pose_type: 'twist' must be one of"):
         ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
-            Parameter("policy_path", value="greedy"), Parameter("pose_type", value="odometry")])
+            Parameter("policy_path", value="greedy"), Parameter("pose_type", value="twist")])
     agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("pose_topic", value="amcl_pose"),
         Parameter("pose_type", value="pose_with_covariance")])

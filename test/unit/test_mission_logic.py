@@ -14,7 +14,7 @@ from pure_helpers import allocation, replace
 from std_msgs.msg import String
 
 from ppo_explorer.core.baselines import greedy
-from ppo_explorer.core.brain import AgentBrain, VictimOutbox
+from ppo_explorer.core.brain import AgentBrain, VictimOutbox, followed_tour, sent_route
 from spectral_allocator.core.allocation import allocate, make_robots
 from spectral_allocator.core.generators import building
 from spectral_allocator.core.mission_store import MissionStore
@@ -292,8 +292,8 @@ def test_brain_publishes_the_tour_it_follows_from_its_goal_on(graph):
     start = min(region)
     x, y = graph.positions[start]
     goal = brain.on_pose(x, y, 0.0)
-    tour = brain.tour()
-    route = brain.route()
+    tour = followed_tour(brain)
+    route = sent_route(brain)
     # The route to the goal first, then one point per node of the region still to do
     # that the route does not pass.
     np.testing.assert_allclose(tour[:len(route)], route)
@@ -301,7 +301,7 @@ def test_brain_publishes_the_tour_it_follows_from_its_goal_on(graph):
     rest = [graph.nearest_node(*p) for p in tour[len(route):]]
     assert goal in passed and not passed & set(rest) and set(rest) <= region
     assert len(rest) == len(set(rest)) == brain.region_left - len(passed - {start})
-    assert AgentBrain("robot2", greedy, tolerance=0.1).tour().shape == (0, 2)
+    assert followed_tour(AgentBrain("robot2", greedy, tolerance=0.1)).shape == (0, 2)
 
 
 def test_brain_takes_peers_progress_into_account(graph):
