@@ -26,15 +26,18 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-from spectral_allocator.benchmarks.common import OUTPUT_ROOT, machine_line, output_folder, table_lines
+from spectral_allocator.benchmarks.common import (
+    OUTPUT_ROOT,
+    machine_line,
+    output_folder,
+    run_mission,
+    table_lines,
+)
 
 CLOCKS = ("lockstep", "wall")
 LOADS = ("idle", "busy")
-#: A mission run gets at most this long (wall s) before it is stopped.
-RUN_TIMEOUT_S = 900
 
 
 def busy_loops(count: int) -> list[subprocess.Popen]:
@@ -42,22 +45,16 @@ def busy_loops(count: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-S", "-c", "while True: pass"]) for _ in range(count)]
 
 
-def run_mission(out: Path, clock: str, extra: list[str]) -> dict:
+def clock_run(out: Path, clock: str, extra: list[str]) -> dict:
     """One mission with ``clock``; its report's figures (``error`` if it wrote none)."""
-    command = [sys.executable, "-m", "ppo_explorer.mission", "--out", str(out), "--clock", clock, *extra]
-    began = time.monotonic()
-    with open(out.with_suffix(".log"), "w") as log:
-        done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, timeout=RUN_TIMEOUT_S)
-    report_path = out / "report.json"
-    if not report_path.is_file():
-        return {"error": f"exit {done.returncode}, no report (see {out.with_suffix('.log')})"}
-    report = json.loads(report_path.read_text())
+    report = run_mission(out, ["--clock", clock, *extra])
+    if "error" in report:
+        return report
     makespan = report.get("makespan_s")
     if makespan is None and "unknown_map" in report:   # the coverage goal and every victim
         makespan = report["unknown_map"].get("goal_s")
     return {"makespan_s": None if makespan is None else round(makespan, 2),
-            "wall_s": round(time.monotonic() - began, 1),
-            "success": report.get("success"), "exit": done.returncode,
+            "wall_s": report["run_wall_s"], "success": report.get("success"), "exit": report["exit"],
             "late_steps": (report.get("clock") or {}).get("late_steps")}
 
 
@@ -83,7 +80,7 @@ def main(argv=None) -> int:
             for load in LOADS:
                 loops = busy_loops(args.loops) if load == "busy" else []
                 try:
-                    figures = run_mission(out / f"{clock}-{load}-{repeat}", clock, extra)
+                    figures = clock_run(out / f"{clock}-{load}-{repeat}", clock, extra)
                 finally:
                     for loop in loops:
                         loop.kill()

@@ -60,12 +60,12 @@ class NavGoals:
         goals.append(_Goal(uuid.uuid4().bytes, int(node), bool(reachable), float(now_s)))
         del goals[:-self.keep]
 
-    def tick(self, robot: int, at_goal: bool, now_s: float) -> bool:
+    def tick(self, robot: int, at_goal: bool, now_s: float) -> int | None:
         """The robot's current goal moves on at simulated ``now_s`` (``at_goal``: the robot is
-        within the goal tolerance of it); whether its status changed."""
+        within the goal tolerance of it); its new status, None if it did not change."""
         goals = self._goals[robot]
         if not goals or goals[-1].status in TERMINAL:
-            return False
+            return None
         goal = goals[-1]
         if goal.reachable and at_goal:
             goal.status = STATUS_SUCCEEDED
@@ -74,8 +74,8 @@ class NavGoals:
         elif goal.status == STATUS_ACCEPTED:
             goal.status = STATUS_EXECUTING
         else:
-            return False
-        return True
+            return None
+        return goal.status
 
     def current(self, robot: int) -> int | None:
         """The node of ``robot``'s goal being executed (None: none)."""

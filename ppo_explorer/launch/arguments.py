@@ -28,6 +28,8 @@ DEFAULT_UNKNOWN_CELL_SIZE = 1.0
 #: every victim recorded, is success.
 DEFAULT_COVERAGE_GOAL = 0.99
 
+#: ``--pose-type`` -> the pose topic of the robots, as each localisation names it.
+POSE_TOPICS = {"pose_stamped": "pose", "pose_with_covariance": "amcl_pose", "odometry": "odometry/filtered"}
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the mission options to ``parser`` (or one of its argument groups); returns it."""
@@ -66,6 +68,13 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the world's clock: 'lockstep' (simulated time waits for every live "
                              "agent's decision, at most --time-scale: the same result on a busy "
                              "machine) or 'wall' (wall time x --time-scale)")
+    parser.add_argument("--pose-type", choices=tuple(POSE_TOPICS), default="pose_stamped",
+                        help="how the world publishes the robots' poses and the agents read them: "
+                             "'pose_stamped' (pose), 'pose_with_covariance' (amcl_pose, as AMCL: "
+                             "only after motion) or 'odometry' (odometry/filtered)")
+    parser.add_argument("--no-nav-status", action="store_true",
+                        help="the agents end goals by their timeout only, not on Nav2's action "
+                             "status (the world's): the baseline of a blocked-goal drill")
     parser.add_argument("--speed", type=float, default=DEFAULT_SPEED, help="robot speed (m/s)")
     parser.add_argument("--speeds", type=float, nargs="+", default=None,
                         help="one speed per robot (m/s), instead of --speed for all; the "

@@ -232,6 +232,14 @@ def signing_arguments(args) -> tuple[list[str], list[str]]:
     return ["-p", f"keyring:={args.keyring}"], ["-p", "signed_maps:=true"]
 
 
+def pose_arguments(args) -> list[str]:
+    """``pose_type`` and ``pose_topic`` of ``--pose-type``: the world's and the agents' alike."""
+    from ppo_explorer.launch.arguments import POSE_TOPICS
+
+    pose_type = getattr(args, "pose_type", "pose_stamped")
+    return ["-p", f"pose_type:={pose_type}", "-p", f"pose_topic:={POSE_TOPICS[pose_type]}"]
+
+
 def world_arguments(args, names: list[str], starts: str, clock: str) -> list[str]:
     """The world's mission ``-p`` overrides: its robots, map, victims, motion and clock."""
     return ["-p", f"robots:={_ros_list(names)}",
@@ -240,7 +248,7 @@ def world_arguments(args, names: list[str], starts: str, clock: str) -> list[str
             "-p", f"victim_prior:={getattr(args, 'victim_prior', 'uniform')}",
             "-p", f"victim_room_weight:={float(getattr(args, 'victim_room_weight', 5.0))}",
             "-p", f"speed:={args.speed}", "-p", f"time_scale:={args.time_scale}",
-            "-p", f"clock:={clock}",
+            "-p", f"clock:={clock}", *pose_arguments(args),
             *(["-p", f"speeds:={_ros_list(args.speeds)}"] if args.speeds else []),
             "-p", f"sensor_radius:={args.sensor_radius}",
             *(["-p", f"blocked_nodes:={_ros_list(args.blocked_nodes)}"]
@@ -300,6 +308,9 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      *(["-p", f"policy_sha256:='{args.policy_sha256}'"]
                                        if args.policy_sha256 else []),
                                      *common, *team_unknown, *signed_maps, *answers,
+                                     *pose_arguments(args),
+                                     *(["-p", "nav_status_topic:=''"]
+                                       if getattr(args, "no_nav_status", False) else []),
                                      # A frontier policy's feature: the world's sensor range.
                                      *(["-p", f"sensor_range:={args.sensor_range}"] if unknown else [])]))
     return commands

@@ -69,6 +69,7 @@ from rclpy.parameter import Parameter
 
 from ppo_explorer.core.lockstep import LockstepClock
 from ppo_explorer.core.nav_contract import DEFAULT_ABORT_DELAY_S
+from ppo_explorer.core.nav_verdicts import STATUS_ABORTED
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
 from ppo_explorer.core.sensed_world import MAX_SENSOR_RANGE_M, SensedWorldSim, TeamSensing
 from ppo_explorer.core.simulation import WorldSim, hide_victims, reachable_nodes, spread_starts
@@ -383,7 +384,7 @@ class World(Node):
             # Only the team's agents answer for themselves (with a keyring).
             signing.subscribe(self, LOCKSTEP, values["lockstep_topic"], self._on_answer, own_robot=True)
         if self.unknown_map:
-            self.sensors.publish_map(self._sensor_clock(time.monotonic()), stamp_of(0.0), force=True)
+            self.sensors.publish_map(self._map_clock(time.monotonic()), stamp_of(0.0), force=True)
         else:
             # With a keyring each map is followed by its signed digest (ros.map_digest).
             map_pub = self.create_publisher(OccupancyGrid, values["map_topic"], MAP.profile)
@@ -429,9 +430,10 @@ class World(Node):
             self.get_logger().warning(f"lockstep answer refused: {error}",
                                       throttle_duration_sec=5.0)
 
-    def _sensor_clock(self, now: float) -> float:
-        """The seconds the scan and map periods count: wall, or with the lockstep clock
-        simulated time over time_scale (the same scans and maps whatever the load)."""
+    def _map_clock(self, now: float) -> float:
+        """The seconds the team map's period counts: wall, or with the lockstep clock
+        simulated time over time_scale (the same maps whatever the load; the scans, only
+        drawn, keep the wall clock)."""
         return now if self.lockstep is None else self.sim.time_s / self.time_scale
 
     def _advance_s(self, now: float) -> float:
@@ -465,7 +467,7 @@ class World(Node):
         detections = self.sim.advance(self._advance_s(now))
         stamp = stamp_of(self.sim.time_s)
         poses = self._publish_robots(detections, stamp)
-        self.sensors.tick(self._sensor_clock(now), stamp, poses)
+        self.sensors.tick(now, stamp, poses, map_s=self._map_clock(now))
         finished = self.sim.done and not self._announced_done
         if finished or now - self._last_truth >= TRUTH_PERIOD_S:
             self._last_truth = now
@@ -498,7 +500,9 @@ class World(Node):
                 goal = self._nav.goals.current(r)
                 at_goal = (goal is not None
                            and math.dist(self.graph.positions[goal], (x, y)) <= self._arrived_m)
-                self._nav.tick(r, at_goal, now_s)
+                if self._nav.tick(r, at_goal, now_s) == STATUS_ABORTED:
+                    self.get_logger().info(f"{self.names[r]}: goal to node {self.graph.node_ids[goal]!r} "
+                                           f"aborted at t = {now_s:.1f} s: the robot cannot reach it")
             if self._poses.publish(r, x, y, yaw, stamp):
                 sent.append(self.names[r])
         if self.lockstep is not None:

@@ -53,9 +53,12 @@ class NavStatusOutputs:
         self.goals.take(robot, node, reachable, now_s)
         self._publish(robot)
 
-    def tick(self, robot: int, at_goal: bool, now_s: float) -> None:
-        if self.goals.tick(robot, at_goal, now_s):
+    def tick(self, robot: int, at_goal: bool, now_s: float) -> int | None:
+        """The goal's new status at simulated ``now_s`` (published), None if unchanged."""
+        status = self.goals.tick(robot, at_goal, now_s)
+        if status is not None:
             self._publish(robot)
+        return status
 
     def _publish(self, robot: int) -> None:
         self._pubs[robot].publish(GoalStatusArray(status_list=[

@@ -67,10 +67,11 @@ class SensorOutputs:
         #: Team maps published so far.
         self.map_updates = 0
 
-    def tick(self, wall_s: float, stamp, poses) -> None:
-        """Publish what is due at monotonic ``wall_s``; ``poses``: (x, y, yaw) per robot."""
+    def tick(self, wall_s: float, stamp, poses, map_s: float | None = None) -> None:
+        """Publish what is due at monotonic ``wall_s`` (the scans) and ``map_s`` (the team
+        map's period; default ``wall_s``); ``poses``: (x, y, yaw) per robot."""
         if self._map_pub is not None:
-            self.publish_map(wall_s, stamp)
+            self.publish_map(wall_s if map_s is None else map_s, stamp)
         if wall_s - self._last_scan >= self.scan_period:
             self._last_scan = wall_s
             for name, publisher, (x, y, yaw) in zip(self.names, self._scan_pubs, poses):

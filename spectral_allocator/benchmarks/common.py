@@ -160,6 +160,31 @@ def table_lines(header: Sequence[str], rows: Iterable[Iterable] = (), align: str
     return [row_line(header), rule, *(row_line(row) for row in rows)]
 
 
+# --------------------------------------------------------------------------- whole missions
+
+#: A mission run of a benchmark gets at most this long (wall s) before it is stopped.
+MISSION_TIMEOUT_S = 900
+
+
+def run_mission(out: Path, arguments: list[str], timeout: float = MISSION_TIMEOUT_S) -> dict:
+    """The mission launcher as a user runs it (``python -m ppo_explorer.mission --out OUT
+    ARGUMENTS``), its output in ``OUT.log``; its ``report.json`` (``{"error": ...}`` when it
+    wrote none) with ``run_wall_s``, the wall time of the command."""
+    import json
+    import sys
+
+    command = [sys.executable, "-m", "ppo_explorer.mission", "--out", str(out), *arguments]
+    began = time.monotonic()
+    with open(Path(out).with_suffix(".log"), "w") as log:
+        done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, timeout=timeout)
+    report_path = Path(out) / "report.json"
+    if not report_path.is_file():
+        return {"error": f"exit {done.returncode}, no report (see {Path(out).with_suffix('.log')})"}
+    report = json.loads(report_path.read_text())
+    report["run_wall_s"], report["exit"] = round(time.monotonic() - began, 1), done.returncode
+    return report
+
+
 # --------------------------------------------------------------------------- output folders
 
 #: Where the benchmarks write by default: ``out/<benchmark>`` under the working directory.

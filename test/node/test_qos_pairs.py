@@ -74,9 +74,9 @@ ONE_SIDED = {name: side for topic in topics.TOPICS for side in ("publishers", "s
 def test_the_table_names_the_pairs_and_the_one_sided_topics_written_out_here():
     # Written out, so that a change of the table's directions is seen here.
     assert PAIRED == {"/map", "/map_digest", "/allocation", "/progress", "/heartbeat", "/victim_reports",
-                      "/victim_acks", "/mission_status", "/world_truth", "/coverage",
+                      "/victim_acks", "/mission_status", "/world_truth", "/coverage", "/lockstep",
                       *(f"/{robot}/{topic}" for robot in ROBOTS
-                        for topic in ("goal_pose", "pose", "detections"))}
+                        for topic in ("goal_pose", "pose", "detections", "navigate_to_pose/_action/status"))}
     assert ONE_SIDED == {
         "/allocation_markers": "publishers",   # drawn by RViz
         "/victim_markers": "publishers",       # drawn by RViz
@@ -87,6 +87,7 @@ def test_the_table_names_the_pairs_and_the_one_sided_topics_written_out_here():
         "/diagnostics": "publishers",          # read by diagnostic_aggregator, rqt_robot_monitor
         "/allocation_grid": "publishers",      # drawn by RViz
         "/coverage_grid": "publishers",        # drawn by RViz
+        **{f"/{robot}/victim_points": "subscriptions" for robot in ROBOTS},   # a victim detector
     }
 
 
@@ -146,7 +147,7 @@ def project_nodes(ros, tmp_path):
              ros.node(Coordinator, parameter_overrides=[team, signed, maps])]
     # The last agent takes its teammates from the coordinator's digest, the others from /progress.
     nodes += [ros.node(ExplorerAgent, namespace=robot, parameter_overrides=[
-        Parameter("policy_path", value="greedy"), signed, maps,
+        Parameter("policy_path", value="greedy"), signed, maps, Parameter("lockstep", value=True),
         Parameter("peer_source", value="coverage" if robot == ROBOTS[-1] else "progress")])
         for robot in ROBOTS]
     nodes.append(ros.node(lambda context: Monitor(context, keyring).node))

@@ -31,13 +31,16 @@ PUBLISHED = {
     "/progress": "std_msgs/msg/String", "/heartbeat": "std_msgs/msg/String",
     "/coverage": "std_msgs/msg/String", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/victim_reports": "std_msgs/msg/String", "/victim_acks": "std_msgs/msg/String",
+    "/lockstep": "std_msgs/msg/String",
     **{f"/{robot}/{name}": kind for robot in ROBOTS for name, kind in (
         ("goal_pose", "geometry_msgs/msg/PoseStamped"), ("pose", "geometry_msgs/msg/PoseStamped"),
         ("plan", "nav_msgs/msg/Path"), ("tour", "nav_msgs/msg/Path"),
-        ("detections", "std_msgs/msg/String"), ("scan", "sensor_msgs/msg/LaserScan"))},
+        ("detections", "std_msgs/msg/String"), ("scan", "sensor_msgs/msg/LaserScan"),
+        ("navigate_to_pose/_action/status", "action_msgs/msg/GoalStatusArray"))},
 }
-#: In the table, published by no node of a mission: an external map graph source.
-UNPUBLISHED = {"/map_graph"}
+#: In the table, published by no node of a mission: an external map graph source, a
+#: victim detector.
+UNPUBLISHED = {"/map_graph", *(f"/{robot}/victim_points" for robot in ROBOTS)}
 RUN_TIMEOUT_S = 180
 #: A seed whose victims are out of sensor range of both starts (seen at sim 10 s and 35 s):
 #: a report sent at t = 0, while the launcher's participant may still be matching the
