@@ -3,6 +3,7 @@
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
+from ppo_explorer.core.lockstep import LockstepClock
 from spectral_allocator.ros.diagnostics import (
     allocation_status,
     clock_status,
@@ -74,8 +75,20 @@ def test_a_disconnected_region_warns_and_a_reallocation_reports_its_own_sizes():
 def test_the_clock_and_the_array():
     clock = clock_status("world", 31.25, 10.0)
     assert clock.name == "world: clock" and clock.level == DiagnosticStatus.OK
-    assert values(clock) == {"sim_time_s": "31.25", "time_scale": "10", "running": "True"}
+    assert values(clock) == {"sim_time_s": "31.25", "time_scale": "10", "running": "True", "clock": "wall"}
     assert "waiting for goals" in clock_status("world", 0.0, 10.0, running=False).message
+    # The lockstep clock: its steps, and a WARN once a step was taken without every answer.
+    lockstep = LockstepClock(["robot1", "robot2"], step_s=0.2, deadline_s=2.0)
+    lockstep.start(now=0.0)
+    lockstep.answered("robot1", 0.0, 0, now=0.0)
+    lockstep.published(0.2)
+    assert values(clock_status("world", 0.2, 10.0, lockstep=lockstep, now=0.5)) == {
+        "sim_time_s": "0.2", "time_scale": "10", "running": "True", "clock": "lockstep", "steps": "0",
+        "late_steps": "0", "waiting_for": "robot1"}
+    lockstep.answered("robot1", 0.0, 0, now=1.0)          # alive, still on the old poses
+    assert lockstep.step(now=2.1) == 0.2 and lockstep.late_steps == 1
+    late = clock_status("world", 0.4, 10.0, lockstep=lockstep, now=2.1)
+    assert late.level == DiagnosticStatus.WARN and "1 steps taken at the deadline" in late.message
     waiting = waiting_status("coordinator", "allocation", "no map allocated yet")
     array = diagnostic_array([clock, waiting])
     assert isinstance(array, DiagnosticArray) and [s.name for s in array.status] == [
