@@ -1,5 +1,6 @@
 # Developer and CI entry points. Everything runs from the project's virtual
-# environment in .venv; the requirements are pinned in setup.py only.
+# environment in .venv; the requirements are declared in setup.py (ranges) and installed at
+# the exact versions of requirements-lock.txt (made by .ci/lock.py).
 
 PYTHON ?= python3
 VENV   := .venv
@@ -12,9 +13,9 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): setup.py setup.cfg pyproject.toml package.xml
+$(STAMP): setup.py setup.cfg pyproject.toml package.xml requirements-lock.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -e '.[bench,test]'
+	$(PY) -m pip install -c requirements-lock.txt -e '.[bench,test]'
 	touch $@
 
 lint: venv

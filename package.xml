@@ -13,9 +13,11 @@
   <license>Apache-2.0</license>
 
   <!-- Every ROS package and Python module the code imports, as rosdep keys
-       (test/unit/test_package_manifest.py parses the imports of both Python packages
-       and of the tests and fails on one that is not listed here). Python versions are
-       pinned in setup.py, which is what pip installs from. -->
+       (test/unit/test_package_manifest.py parses the imports of both Python packages, of
+       the launch files and of the tests and fails on one that is not listed here). Every
+       key below is one that rosdep resolves on Jazzy: test/data/rosdep_keys.txt holds the
+       keys read from ros/rosdistro, and the test fails on a key missing from it. Python
+       version ranges are in setup.py. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -29,6 +31,9 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- launch/fleet.launch.py: ros2 launch spectral_allocator fleet.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
@@ -36,31 +41,36 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
+  <!-- The agent loads a TorchScript policy: any torch >= 2.1, the robot computer's own
+       build included (setup.py's range). -->
   <exec_depend>python3-torch</exec_depend>
-  <!-- Debian package names; where rosdistro has no key for them, pip installs them
-       from setup.py. -->
-  <exec_depend>python3-pyamg</exec_depend>
+  <!-- allocation.json written from numpy arrays (rosdep installs it with pip on Ubuntu). -->
   <exec_depend>python3-orjson</exec_depend>
-  <!-- the mission messages' typed JSON: each declared once, decoded and validated in one
-       pass (pip: msgspec). -->
-  <exec_depend>python3-msgspec</exec_depend>
-  <!-- mission.py with the record option: rosbag2 bags written without rosbag2 (pip: rosbags). -->
-  <exec_depend>python3-rosbags</exec_depend>
-  <!-- the offline planner's large-region paths (pip: fast-tsp). -->
-  <exec_depend>python3-fast-tsp</exec_depend>
-  <!-- the mission keyring: Ed25519 signatures of the team's messages (pip: cryptography). -->
+  <!-- the mission keyring: Ed25519 signatures of the team's messages. -->
   <exec_depend>python3-cryptography</exec_depend>
+  <!-- mission.py with the record option: rosbag2 bags written without rosbag2 (rosdep
+       installs it with pip). -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- No rosdep key exists for these Python distributions, so they cannot be depends here
+       (rosdep install fails on an unknown key): pip installs them, at setup.py's ranges
+       (setup.py PIP_ONLY; docs/DEPLOYMENT.md, "Installing on a Jazzy machine").
+       pip-only runtime: pyamg msgspec fast-tsp
+       pip-only test: pymetis
+  -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- The tests run the benchmarks' smoke mode, which compares with these peers. -->
+  <!-- The packaging tests: setup.py's requirements against requirements-lock.txt. -->
+  <test_depend>python3-packaging</test_depend>
+  <test_depend>python3-setuptools</test_depend>
+  <!-- The tests run the benchmarks' smoke mode, which compares with these peers (and
+       pymetis, pip-only). -->
   <test_depend>python3-sklearn</test_depend>
-  <test_depend>python3-pymetis</test_depend>
-  <!-- train.py with the tensorboard option is optional (setup.py's "tensorboard" extra); its test reads
-       the event files back with tensorboard. -->
-  <test_depend>python3-tensorboard</test_depend>
+  <!-- train.py with the tensorboard option is optional (setup.py's "tensorboard" extra); its
+       test reads the event files back with tensorboard (rosdep installs it with pip). -->
+  <test_depend>python3-tensorboard-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

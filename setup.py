@@ -11,7 +11,11 @@ into ``lib/<top-level package of its entry point>`` instead, but only when the t
 is that ament layout; a pip/wheel install into a virtual environment keeps every
 script in ``bin/``.
 
-The runtime and test requirements are pinned here and nowhere else.
+The requirements are declared here and nowhere else: ``install_requires`` as ranges (the
+APIs the code uses, so that a robot computer's own builds of torch or numpy fit), the
+extras for the benchmarks, tensorboard and the tests. ``requirements-lock.txt`` pins the
+exact versions CI installs within those ranges (``make venv``), and ``PIP_ONLY`` names
+the distributions that rosdep cannot install (package.xml cannot name them).
 """
 
 import os
@@ -33,18 +37,23 @@ CONSOLE_SCRIPTS = [
 ]
 
 INSTALL_REQUIRES = [
-    "ros-jazzy-rclpy[fastrtps]==7.1.6",
-    "ros-jazzy-common-interfaces==5.3.6",
-    "numpy",
-    "scipy",
-    "networkx",
-    # Pinned: the CPU build of this release is what the machines here provide.
-    "torch==2.13.0",
-    "pyamg",
-    "matplotlib",
-    "tqdm",
-    "pyyaml",
-    "pillow",
+    # ROS 2 Jazzy from PyPI wheels (a ROS install provides them instead: rosdep, package.xml).
+    "ros-jazzy-rclpy[fastrtps]>=7.1,<8",
+    "ros-jazzy-common-interfaces>=5.3,<6",
+    "numpy>=1.24,<3",
+    # linprog(method="highs"), csgraph, cKDTree, lobpcg with a preconditioner.
+    "scipy>=1.10",
+    # nx.approximation.christofides.
+    "networkx>=2.6",
+    # The agent loads a TorchScript (torch.jit.load) or torch.export file (torch.export.load
+    # with extra_files, .module(): 2.1); a robot computer's own build (a Jetson's) will do.
+    "torch>=2.1,<3",
+    # smoothed_aggregation_solver(...).aspreconditioner(), aggregation.standard_aggregation.
+    "pyamg>=5.0",
+    "matplotlib>=3.5",
+    "tqdm>=4.60",
+    "pyyaml>=5.4",
+    "pillow>=9.0",
     # allocation.json is written straight from numpy arrays (OPT_SERIALIZE_NUMPY).
     "orjson>=3.10",
     # Each JSON mission message is a msgspec Struct, decoded and validated in one pass.
@@ -81,6 +90,18 @@ TEST_REQUIRES = [
     # test_train_tensorboard reads the event files back with tensorboard's EventAccumulator.
     *TENSORBOARD_REQUIRES,
 ]
+
+#: Distribution -> the module it provides, for every requirement above that rosdistro has
+#: no rosdep key for (test/data/rosdep_keys.txt is the snapshot of the keys read): package.xml
+#: names them in a comment, not as depends, and on a ROS machine pip installs them
+#: (docs/DEPLOYMENT.md, "Installing on a Jazzy machine"). test/unit/test_package_manifest.py
+#: accepts an import without a rosdep key only if it is here.
+PIP_ONLY = {
+    "pyamg": "pyamg",
+    "msgspec": "msgspec",
+    "fast-tsp": "fast_tsp",
+    "pymetis": "pymetis",
+}
 
 
 def _script_package(name):
@@ -131,6 +152,8 @@ class develop(_develop):
 
 #: The nodes' params files, relative to this folder (setup.py runs from it).
 CONFIG_FILES = sorted(str(path.relative_to(HERE)) for path in (HERE / "config").glob("*.yaml"))
+#: The launch files: ros2 launch spectral_allocator fleet.launch.py.
+LAUNCH_FILES = sorted(str(path.relative_to(HERE)) for path in (HERE / "launch").glob("*.launch.py"))
 
 
 def _version():
@@ -163,6 +186,8 @@ setup(
         # The nodes' params files (made by python -m ppo_explorer.param_files):
         # ros2 run ... --ros-args --params-file <prefix>/share/spectral_allocator/config/NODE.yaml
         (f"share/{AMENT_PACKAGE}/config", CONFIG_FILES),
+        # ros2 launch spectral_allocator fleet.launch.py robots:=robot1,robot2 (docs/DEPLOYMENT.md).
+        (f"share/{AMENT_PACKAGE}/launch", LAUNCH_FILES),
     ],
     install_requires=INSTALL_REQUIRES,
     extras_require={"bench": BENCH_REQUIRES, "tensorboard": TENSORBOARD_REQUIRES,
