@@ -1,4 +1,5 @@
-"""Helpers of the tests that run without ROS: a small graph and decoded robot messages.
+"""Helpers of the tests that run without ROS: a small graph, decoded robot messages and
+what setup.py declares.
 
 The messages are built as the structs the decoders return, without the decoder's
 checks (a struct's constructor does not check types): a test can hand the cores
@@ -8,14 +9,39 @@ values the wire refuses, to show that a core refuses them too.
 import contextvars
 import functools
 import inspect
+import runpy
+import warnings
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
+import setuptools
 from hypothesis import event
 from msgspec.structs import replace
 
 from spectral_allocator.core.graph import graph_from_edges
 from spectral_allocator.ros.conversions import AllocationDocument, AllocationRobot
 from spectral_allocator.ros.mission_messages import Heartbeat, Progress, VictimReport
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@functools.cache
+def setup_script() -> SimpleNamespace:
+    """setup.py run as setuptools would, with ``setuptools.setup`` only recording its
+    arguments: ``.globals`` (``INSTALL_REQUIRES``, ``PIP_ONLY``, ``CONSOLE_SCRIPTS``, ...)
+    and ``.setup`` (the keyword arguments: ``data_files``, ``extras_require``, ...)."""
+    recorded = {}
+    original = setuptools.setup
+    setuptools.setup = lambda **kwargs: recorded.update(kwargs)
+    try:
+        with warnings.catch_warnings():
+            # setuptools.command.develop imports pkg_resources, deprecated.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            namespace = runpy.run_path(str(REPO / "setup.py"), run_name="setup_script")
+    finally:
+        setuptools.setup = original
+    return SimpleNamespace(globals=namespace, setup=recorded)
 
 
 def line(n=12, offset=0.0):
