@@ -206,3 +206,13 @@ def test_the_check_finds_a_key_rosdep_lacks():
         "python3-pyamg", "python3-rosbags"]
     assert "python3-rosbags-pip" in snapshot
 
+
+
+def test_deployment_md_pip_installs_the_pip_only_runtime_requirements_at_their_ranges():
+    # The one pip command of "Installing on a Jazzy machine" (docs/DEPLOYMENT.md).
+    text = (ROOT / "docs" / "DEPLOYMENT.md").read_text()
+    (command,) = [line for line in text.splitlines() if line.startswith("python3 -m pip install ")]
+    pip_only = {canonicalize_name(dist) for dist in setup_script().globals["PIP_ONLY"]}
+    wanted = {str(Requirement(t)) for t in setup_script().globals["INSTALL_REQUIRES"]
+              if canonicalize_name(Requirement(t).name) in pip_only}
+    assert {str(Requirement(quoted)) for quoted in re.findall(r"'([^']+)'", command)} == wanted
