@@ -76,6 +76,9 @@ def test_colcon_installs_one_prefix_for_both_package_names(workspace, monkeypatc
     # The RViz configuration, where rviz2 -d and a launch file look (share/PKG/rviz).
     shipped = install / AMENT_PACKAGE / "share" / AMENT_PACKAGE / "rviz" / "mission.rviz"
     assert shipped.read_bytes() == (REPO / "rviz" / "mission.rviz").read_bytes()
+    # The fleet launch file, where ros2 launch spectral_allocator fleet.launch.py finds it.
+    launch = install / AMENT_PACKAGE / "share" / AMENT_PACKAGE / "launch" / "fleet.launch.py"
+    assert launch.read_bytes() == (REPO / "launch" / "fleet.launch.py").read_bytes()
 
 
 def test_colcon_installs_the_package_data(workspace):
