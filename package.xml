@@ -31,6 +31,11 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- Nav2's NavigateToPose status (the agent follows it, the world publishes it) -->
+  <exec_depend>action_msgs</exec_depend>
+  <exec_depend>unique_identifier_msgs</exec_depend>
+  <!-- the agent's pose_source tf (imported only then) -->
+  <exec_depend>tf2_ros</exec_depend>
   <!-- launch/fleet.launch.py: ros2 launch spectral_allocator fleet.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -35,6 +35,7 @@ ROSDEP_KEY = {
     "std_srvs": "std_srvs", "geometry_msgs": "geometry_msgs", "nav_msgs": "nav_msgs",
     "rcl_interfaces": "rcl_interfaces", "visualization_msgs": "visualization_msgs",
     "diagnostic_msgs": "diagnostic_msgs", "lifecycle_msgs": "lifecycle_msgs",
+    "action_msgs": "action_msgs", "unique_identifier_msgs": "unique_identifier_msgs", "tf2_ros": "tf2_ros",
     "sensor_msgs": "sensor_msgs",
     "tf2_msgs": "tf2_msgs",   # not used: the undeclared import of the check's own test
     "ament_index_python": "ament_index_python",

@@ -32,7 +32,8 @@ def test_mission_topics_are_every_topic_of_the_table_the_team_then_each_robot():
             "/mission_status", "/world_truth", "/coverage", "/diagnostics", "/allocation_markers",
             "/victim_markers", "/allocation_grid", "/coverage_grid",
             *(f"/{robot}/{name}" for robot in robots
-              for name in ("goal_pose", "pose", "detections", "plan", "tour"))} <= set(names)
+              for name in ("goal_pose", "pose", "detections", "plan", "tour",
+                           "navigate_to_pose/_action/status", "victim_points"))} <= set(names)
     assert by_name["/map"].type_name == "nav_msgs/msg/OccupancyGrid"
     assert by_name["/allocation_markers"].type_name == "visualization_msgs/msg/MarkerArray"
     assert by_name["/robot2/goal_pose"].type_name == "geometry_msgs/msg/PoseStamped"
@@ -42,7 +43,8 @@ def test_mission_topics_are_every_topic_of_the_table_the_team_then_each_robot():
     assert {t.name for t in topics if t.latched} == {
         "/map", "/map_digest", "/map_graph", "/allocation", "/allocation_markers", "/victim_markers",
         "/allocation_grid", "/coverage_grid", "/coverage", "/mission_status",
-        "/world_truth", "/robot1/detections", "/robot2/detections"}
+        "/world_truth", "/robot1/detections", "/robot2/detections",
+        "/robot1/navigate_to_pose/_action/status", "/robot2/navigate_to_pose/_action/status"}
     assert all(isinstance(getattr(qos, t.qos), qos.QoSProfile) for t in topics)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     assert all(t.type_name in typestore.types for t in topics)
