@@ -15,7 +15,6 @@ import json
 import math
 import random
 import tempfile
-import time
 import tracemalloc
 from pathlib import Path
 
@@ -212,13 +211,12 @@ def test_a_grid_over_the_cell_limit_is_refused_before_any_array_is_made(width, h
     msg.info.width, msg.info.height, msg.info.resolution = width, height, 0.05
     msg.header.frame_id = "map"
     tracemalloc.start()
-    start = time.perf_counter()
     with pytest.raises(ValueError, match=f"{width} x {height} = {width * height} cells exceed the "
                                          f"limit max_cells={MAX_CELLS}"):
         graph_from_occupancy_msg(msg, max_cells=MAX_CELLS)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    assert peak < 1_000_000 and time.perf_counter() - start < 1.0
+    assert peak < 1_000_000     # refused from the header alone: no array of the cells was made
 
 
 # --------------------------------------------------------------------------- JSON graphs

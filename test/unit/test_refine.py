@@ -219,18 +219,16 @@ def test_quality_report_gives_the_cut_length_in_metres():
     assert "(5.0 m)" in allocation.quality.format(["a", "b"])
 
 
-def test_a_tiny_refinement_budget_returns_quickly_connected_and_balanced():
-    # Office floor 11 at 0.4 m, k = 8: unlimited refinement takes about ten times
-    # the unrefined allocation (three starts, Python FM passes).
+def test_a_tiny_refinement_budget_keeps_the_guarantees_and_cuts_no_more_than_none():
+    # Office floor 11 at 0.4 m, k = 8: unlimited refinement takes about ten times the
+    # unrefined allocation (three starts, Python FM passes). That the budget stops the
+    # refinement is test_allocation_outcomes.py's (a passed deadline, a zero budget: the
+    # same labels); its time is not asserted here.
     plan = office_plan(40.0, 25.0, 11)
     graph, _ = GraphRecipe(cell_size=0.4, robot_radius=0.2).build(plan.grid, resolution=0.05)
-    started = time.perf_counter()
     plain = allocate(graph, 8, refine=False)
-    unrefined_s = time.perf_counter() - started
     for budget in (0.0, 0.05):
-        started = time.perf_counter()
         quality = allocate(graph, 8, refine_budget_s=budget).quality
-        assert time.perf_counter() - started < unrefined_s + 1.0
         assert quality.connected and quality.balanced
         assert quality.cut_edges <= plain.quality.cut_edges
 
