@@ -44,6 +44,14 @@
     unknown_map: false
     # unknown_map: at most one growing map re-partitioned per this many wall s; the newest map waiting is taken when due; range 0 .. 1e+09 (no upper limit)
     repartition_min_interval: 3.0
+    # with starts []: a map that comes before every robot's first pose (/R/pose_topic) waits for them, at most start_pose_timeout, and the regions are matched to where the robots stand
+    start_from_poses: true
+    # start_from_poses: the longest a map waits for the robots' first poses (wall s); then robots without one get no start; range 0 .. 1e+09 (no upper limit)
+    start_pose_timeout: 10.0
+    # start_from_poses: what the robots' pose topics carry: 'pose_stamped', 'pose_with_covariance' (AMCL's amcl_pose) or 'odometry' (nav_msgs/Odometry in the map frame)
+    pose_type: "pose_stamped"
+    # start_from_poses: the frame the robots' poses must be in
+    frame_id: "map"
     # re-partition the unexplored remainder when a robot finishes early
     reallocate: true
     # remainder: re-partition every unexplored node among the robots; donor: split the most loaded robot's remainder with the finished one
@@ -108,6 +116,8 @@
     victim_markers_topic: "victim_markers"
     # std_msgs/String JSON team coverage digest (published, latched)
     coverage_topic: "coverage"
+    # start_from_poses: each robot's pose, /R/pose_topic (subscribed while starts is [])
+    pose_topic: "pose"
     # nav_msgs/OccupancyGrid regions overlay (published, latched)
     region_grid_topic: "allocation_grid"
     # nav_msgs/OccupancyGrid coverage overlay (published, latched)

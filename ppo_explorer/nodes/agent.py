@@ -72,7 +72,7 @@ from ppo_explorer.core.growing_maps import MapHistory, switch_map
 from ppo_explorer.core.map_change import nodes_at
 from ppo_explorer.core.peer_progress import PROGRESS_FIELDS_CHARS, PeerMotion, cell_size, progress_char_limit
 from ppo_explorer.core.range_sensor import DEFAULT_SENSOR_RANGE_M
-from ppo_explorer.nodes.robot_inputs import DetectionPoints, NavStatus, TfPose, parse_odometry
+from ppo_explorer.nodes.robot_inputs import DetectionPoints, NavStatus, TfPose
 from spectral_allocator.core.graph import DEFAULT_MAX_NODES, graph_from_json, parse_json_text
 from spectral_allocator.core.map_acceptance import check_team_graph
 from spectral_allocator.core.progress_stream import DEFAULT_SNAPSHOT_PERIOD_S, ProgressSender, decode_nodes
@@ -80,6 +80,7 @@ from spectral_allocator.ros.conversions import (
     DEFAULT_MAX_CELLS,
     decode_allocation_msg,
     occupancy_from_msg,
+    parse_odometry,
     parse_pose_stamped,
     parse_pose_with_covariance_stamped,
     path_msg,

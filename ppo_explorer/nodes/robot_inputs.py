@@ -9,9 +9,7 @@ a victim detector's positions, and the pose from an odometry topic or from tf.
   per-robot topic (a detector node's output); a point within ``merge_radius`` of one
   already taken is the same victim; the others go to the agent's victim outbox, with
   the same at-least-once reports and acknowledgements as the world's detections.
-* :func:`parse_odometry`: ``nav_msgs/Odometry`` (robot_localization's
-  ``odometry/filtered``) in the map frame, for ``pose_type: odometry``;
-  :class:`TfPose`: the pose looked up from tf (``pose_source: tf``; tf2_ros is imported
+* :class:`TfPose`: the pose looked up from tf (``pose_source: tf``; tf2_ros is imported
   only then, and a clear error says when it is not installed).
 """
 
@@ -24,7 +22,6 @@ from geometry_msgs.msg import PointStamped
 
 from ppo_explorer.core.detected_points import PointMerger
 from ppo_explorer.core.nav_verdicts import GoalEntry, NavVerdicts
-from spectral_allocator.ros.conversions import parse_pose_stamped
 from spectral_allocator.ros.topics import NAV_STATUS, VICTIM_POINTS
 
 #: How often the tf pose source looks the robot up (wall Hz).
@@ -76,20 +73,6 @@ class DetectionPoints:
             return self._refuse("victim point", ValueError(f"point: ({x}, {y}) must be finite"))
         if self.merger.new(x, y):
             self._add(x, y, max(0.0, stamp_seconds(msg.header.stamp)))
-
-
-def parse_odometry(msg, frame_id: str) -> tuple[float, float, float]:
-    """(x, y, stamp in s) of a ``nav_msgs/Odometry`` whose pose is in ``frame_id`` (its
-    ``header.frame_id``; robot_localization's map-frame ``odometry/filtered``), with the
-    rules of :func:`~spectral_allocator.ros.conversions.parse_pose_stamped`."""
-    return parse_pose_stamped(_PoseView(msg.header, msg.pose.pose), frame_id)
-
-
-class _PoseView:
-    """A header and a pose seen as a PoseStamped (what the pose parsers read)."""
-
-    def __init__(self, header, pose):
-        self.header, self.pose = header, pose
 
 
 class TfPose:

@@ -98,6 +98,7 @@ from spectral_allocator.nodes.coordinator_parameters import (
     settings_from_values,
 )
 from spectral_allocator.nodes.coordinator_peers import PeerListener
+from spectral_allocator.nodes.coordinator_starts import start_poses_for
 from spectral_allocator.nodes.coordinator_views import Views
 from spectral_allocator.ros import topics
 from spectral_allocator.ros.map_digest import SignedMaps
@@ -245,11 +246,14 @@ class Coordinator(LifecycleNode):
         self._outputs = outputs = Outputs(self, core, topic, refusals=refusals,
                                           status_period_s=float(self.get_parameter("status_period").value))
         self._maps = outputs.maps = MapJobs(self, core, outputs.apply)
+        #: ``start_from_poses`` without starts: the robots' poses a map waits for (else None).
+        self.start_poses = self._maps.starts = start_poses_for(self, core.settings, self._maps.submit)
         core.map_busy = self._maps.busy
         outputs.views = Views(self, core, topic, float(self.get_parameter("coverage_period").value))
         on_map, on_map_graph = self._maps.on_map, self._maps.on_map
         if self.get_parameter("signed_maps").value:   # only maps the team's world vouched for
-            on_map, on_map_graph = SignedMaps(self, on_map).on_map, self._refuse_map_graph
+            signed = SignedMaps(self, on_map)
+            on_map, on_map_graph = signed.on_map, signed.refuse_map_graph
         self.create_subscription(OccupancyGrid, topic("map_topic"), on_map, topics.MAP.profile)
         self.create_subscription(String, topic("map_graph_topic"), on_map_graph, topics.MAP_GRAPH.profile)
         self._inputs = outputs.inputs = RobotInputs(self, core, allowed=allowed, apply=outputs.apply,
@@ -263,10 +267,6 @@ class Coordinator(LifecycleNode):
         self.get_logger().info(
             f"allocating maps on '{topic('map_topic')}' and "
             f"'{topic('map_graph_topic')}' to {[r.name for r in core.settings.robots]}")
-
-    def _refuse_map_graph(self, msg: String) -> None:
-        self.get_logger().warning("map graph refused: with signed_maps only a /map the team's world "
-                                  "vouched for is taken", throttle_duration_sec=5.0)
 
     def _topic(self, name: str) -> str:
         return self.get_parameter(name).value

@@ -99,6 +99,10 @@ class MapJobs:
         self._finished: queue.SimpleQueue[tuple[Job, Future]] = queue.SimpleQueue()
         self._guard = node.create_guard_condition(self._publish_finished)
         settings = core.settings
+        #: ``start_from_poses``: the robots' first poses a map waits for
+        #: (:class:`~spectral_allocator.nodes.coordinator_starts.StartPoses`; None: the
+        #: configured starts, or none).
+        self.starts = None
         #: ``unknown_map``: growing maps, paced (None for known maps).
         self.growing = (GrowingMaps(node, self, settings.repartition_min_interval)
                         if settings.unknown_map else None)
@@ -116,6 +120,10 @@ class MapJobs:
             self.submit(source, msg)
 
     def submit(self, source: str, msg: OccupancyGrid | String, settings=None) -> None:
+        if self.starts is not None:
+            if self.starts.hold(source, msg, settings):
+                return   # submitted again once the robots' first poses came (or time ran out)
+            settings = self.starts.with_starts(settings or self.core.settings)
         growing = self.growing
         extra = {}
         if growing is not None:   # read here, on the executor thread: the tracker changes here

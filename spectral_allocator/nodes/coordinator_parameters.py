@@ -90,6 +90,15 @@ UNKNOWN_PARAMETERS = (
 
 #: Mission tracking (read-only).
 MISSION_PARAMETERS = (
+    ("start_from_poses", True, "with starts []: a map that comes before every robot's first pose "
+                               "(/R/pose_topic) waits for them, at most start_pose_timeout, and the "
+                               "regions are matched to where the robots stand"),
+    ("start_pose_timeout", 10.0, "start_from_poses: the longest a map waits for the robots' first "
+                                 "poses (wall s); then robots without one get no start"),
+    ("pose_type", "pose_stamped", "start_from_poses: what the robots' pose topics carry: "
+                                  "'pose_stamped', 'pose_with_covariance' (AMCL's amcl_pose) or "
+                                  "'odometry' (nav_msgs/Odometry in the map frame)"),
+    ("frame_id", "map", "start_from_poses: the frame the robots' poses must be in"),
     ("reallocate", True, "re-partition the unexplored remainder when a robot finishes early"),
     ("reallocation_mode", "donor", "remainder: re-partition every unexplored node among the robots; "
                                    "donor: split the most loaded robot's remainder with the finished one"),
@@ -142,6 +151,8 @@ TOPIC_PARAMETERS = (
      "visualization_msgs/MarkerArray victims (published)"),
     ("coverage_topic", topics.COVERAGE.name,
      "std_msgs/String JSON team coverage digest (published, latched)"),
+    ("pose_topic", topics.POSE.name, "start_from_poses: each robot's pose, /R/pose_topic (subscribed "
+                                     "while starts is [])"),
     ("region_grid_topic", topics.ALLOCATION_GRID.name,
      "nav_msgs/OccupancyGrid regions overlay (published, latched)"),
     ("coverage_grid_topic", topics.COVERAGE_GRID.name,
@@ -175,6 +186,7 @@ RANGES = {
     "repartition_min_interval": at_least(0.0),
     "takeover_timeout": positive(),
     "listen_period": at_least(0.0),
+    "start_pose_timeout": at_least(0.0),
 }
 
 #: The lifecycle (read-only; spectral_allocator.nodes.coordinator_lifecycle).

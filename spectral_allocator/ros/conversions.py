@@ -451,6 +451,33 @@ def parse_pose_with_covariance_stamped(msg, frame_id: str) -> tuple[float, float
     return _map_frame_position(msg.header, msg.pose.pose, frame_id, "pose.pose")
 
 
+def parse_odometry(msg, frame_id: str) -> tuple[float, float, float]:
+    """(x, y, stamp in s) of a ``nav_msgs/Odometry`` whose pose is in ``frame_id`` (its
+    ``header.frame_id``; robot_localization's map-frame ``odometry/filtered``), with the
+    rules of :func:`parse_pose_stamped`. Raises ``ValueError`` naming the field:
+    ``header.frame_id`` or ``pose.pose.position``."""
+    return _map_frame_position(msg.header, msg.pose.pose, frame_id, "pose.pose")
+
+
+#: ``pose_type`` -> (the rclpy message class's module and name, its parser): what a robot's
+#: localisation publishes (the agent's and the coordinator's ``pose_type``).
+POSE_PARSERS = {"pose_stamped": (("geometry_msgs.msg", "PoseStamped"), parse_pose_stamped),
+                "pose_with_covariance": (("geometry_msgs.msg", "PoseWithCovarianceStamped"),
+                                         parse_pose_with_covariance_stamped),
+                "odometry": (("nav_msgs.msg", "Odometry"), parse_odometry)}
+
+
+def pose_message(pose_type: str):
+    """The message class and parser of ``pose_type`` (:data:`POSE_PARSERS`); a ``ValueError``
+    naming the types otherwise."""
+    import importlib
+
+    if pose_type not in POSE_PARSERS:
+        raise ValueError(f"pose_type: {pose_type!r} must be one of {sorted(POSE_PARSERS)}")
+    (module, name), parse = POSE_PARSERS[pose_type]
+    return getattr(importlib.import_module(module), name), parse
+
+
 def _map_frame_position(header, pose, frame_id: str, field: str) -> tuple[float, float, float]:
     frame = header.frame_id
     if frame and frame != frame_id:

@@ -93,6 +93,12 @@ class SignedMaps:
         while len(self._pending) > KEEP_DIGESTS:
             self._unvouched(*self._pending.popitem(last=False))
 
+    def refuse_map_graph(self, msg: String) -> None:
+        """A ``/map_graph`` callback: no digest vouches for a graph, so with signed maps none
+        is taken (logged at most every 5 s)."""
+        self._node.get_logger().warning("map graph refused: with signed_maps only a /map the team's "
+                                        "world vouched for is taken", throttle_duration_sec=5.0)
+
     def on_digest(self, msg: String) -> None:
         try:
             digest = decode_map_digest(msg).sha256

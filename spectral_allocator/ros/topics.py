@@ -172,9 +172,11 @@ PLAN = Topic("plan", PATH, "PLAN_QOS", "robot", ("agent",), ("RViz",),
 TOUR = Topic("tour", PATH, "PLAN_QOS", "robot", ("agent",), ("RViz",),
              "the coverage route followed: plan, then the tour's nodes still to do (agents with a "
              "policy file or planner, once planned)")
-POSE = Topic("pose", POSE_STAMPED, "POSE_QOS", "robot", ("world", "localisation"), ("agent", "RViz"),
+POSE = Topic("pose", POSE_STAMPED, "POSE_QOS", "robot", ("world", "localisation"),
+             ("agent", "coordinator", "RViz"),
              "the robot's pose in the map frame (the world's, stamped with simulated time; or a "
-             "real robot's localisation, PoseWithCovarianceStamped with the agent's pose_type)")
+             "real robot's localisation, PoseWithCovarianceStamped with the agent's pose_type); "
+             "without starts the coordinator matches the regions to the first ones")
 DETECTIONS = Topic("detections", STRING, "DETECTION_QOS", "robot", ("world", "a sensor node"), ("agent",),
                    "the nodes passed since the last sample and every victim seen so far (latched, "
                    "deep: late joiners get the whole victim set)", "detections")
