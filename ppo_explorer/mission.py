@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ppo_explorer.launch.arguments import parse_mission_args
-from ppo_explorer.launch.mission_plan import local_dds_env, participant_warning, plan_and_policy
+from ppo_explorer.launch.mission_plan import local_dds_env, participant_warning, plan_and_policy, robot_names
 from ppo_explorer.launch.monitor import Monitor
 from ppo_explorer.launch.recorder import BAG_NAME, MissionRecorder, mission_topics, summary_line
 from ppo_explorer.launch.report import exit_status, make_report, summary_table, write_report
@@ -170,13 +170,18 @@ def main(argv=None) -> int:
              f"success at {100 * args.coverage_goal:g} % of the reachable area observed"
              if args.unknown_map else ""), flush=True)
     hooks = RunHooks(progress=ProgressPrinter(args.victims, tty_width=PROGRESS_WIDTH))
+    return run_and_report(args, plan, policy, env, "mission", hooks)
+
+
+def run_and_report(args, plan, policy: str, env: dict, prog: str, hooks: RunHooks) -> int:
+    """Run the mission (:class:`MissionRunner`, with ``--record`` its recorder), then write
+    ``OUT/report.json`` and ``OUT/mission.png`` and print the summary; the exit status."""
     recorder = None
     if args.record:
-        names = [f"robot{i + 1}" for i in range(args.robots)]
-        recorder = MissionRecorder(plan.out / BAG_NAME, mission_topics(names))
+        recorder = MissionRecorder(plan.out / BAG_NAME, mission_topics(robot_names(args)))
         hooks.extra_nodes, hooks.loop_ended = recorder.join, recorder.close
     try:
-        run = MissionRunner(args, plan, policy, env=env, prog="mission", hooks=hooks).run()
+        run = MissionRunner(args, plan, policy, env=env, prog=prog, hooks=hooks).run()
     finally:
         if recorder is not None:
             recorder.close()
@@ -188,10 +193,10 @@ def main(argv=None) -> int:
     try:
         plot_report(plan.out / "mission.png", plan.graph, run.monitor, report)
     except Exception as error:  # the report matters more than the picture
-        print(f"mission: plot failed: {error}", file=sys.stderr)
+        print(f"{prog}: plot failed: {error}", file=sys.stderr)
     print(summary_table(report))
-    print(f"mission: wrote {report_path} and {plan.out / 'mission.png'}")
-    return exit_status("mission", run)
+    print(f"{prog}: wrote {report_path} and {plan.out / 'mission.png'}")
+    return exit_status(prog, run)
 
 
 if __name__ == "__main__":

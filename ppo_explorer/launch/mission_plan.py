@@ -154,6 +154,11 @@ def blocked_nodes(graph, starts, fraction: float, seed: int):
     return np.sort(rng.choice(pool, size=count, replace=False)) if count else pool[:0]
 
 
+def robot_names(args) -> list[str]:
+    """The robots' names: ``--names`` (the fleet's), else ``robot1`` .. ``robotN``."""
+    return list(getattr(args, "names", None) or [f"robot{i + 1}" for i in range(args.robots)])
+
+
 def mission_keyring(args, out: Path) -> str | None:
     """The keyring folder of the mission: ``--keyring`` as given, None with ``--unsigned``,
     else a new one in ``OUT/keyring`` (the last launch's removed: every launch is a new
@@ -166,7 +171,7 @@ def mission_keyring(args, out: Path) -> str | None:
         return str(args.keyring)
     folder = out / "keyring"
     shutil.rmtree(folder, ignore_errors=True)
-    names = [f"robot{i + 1}" for i in range(args.robots)]
+    names = robot_names(args)
     create_keyring(folder, members(names, coordinators=["coordinator"], world=True, launcher=True))
     return str(folder)
 
@@ -226,10 +231,12 @@ MOTION_CLOCK_MARGIN = 2.0
 def signing_arguments(args) -> tuple[list[str], list[str]]:
     """(every node's, the coordinator's and agents') ``-p`` arguments of the mission keyring:
     with one every node signs, and the maps taken are the world's (it vouches for each with
-    a signed digest, ``signed_maps``); without, none."""
+    a signed digest, ``signed_maps``); without, none. A fleet (``ppo_explorer.fleet``) takes
+    the robots' map_server map unless ``--signed-maps``: no world vouches for it."""
     if not getattr(args, "keyring", None):
         return [], []
-    return ["-p", f"keyring:={args.keyring}"], ["-p", "signed_maps:=true"]
+    vouched = not getattr(args, "fleet", False) or getattr(args, "signed_maps", False)
+    return ["-p", f"keyring:={args.keyring}"], ["-p", "signed_maps:=true"] if vouched else []
 
 
 def pose_arguments(args) -> list[str]:
@@ -263,7 +270,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     from spectral_allocator.ros.parameters import params_file_args
 
     py = [sys.executable, "-m"]
-    names = [f"robot{i + 1}" for i in range(args.robots)]
+    names = robot_names(args)
     starts = _ros_list(f"{c:.4f}" for c in starts_xy)
     common = ["-p", f"cell_size:={args.cell_size}", "-p", f"robot_radius:={args.robot_radius}"]
     keyring, signed_maps = signing_arguments(args)
@@ -271,6 +278,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     unknown = getattr(args, "unknown_map", False)
     team_unknown = ["-p", "unknown_map:=true"] if unknown else []
     clock = getattr(args, "clock", "lockstep")
+    fleet = getattr(args, "fleet", False)     # robots that exist: no world (ppo_explorer.fleet)
     # With the lockstep clock the agents answer each pose (ppo_explorer.core.lockstep).
     answers = ["-p", "lockstep:=true"] if clock == "lockstep" else []
     # The world's range sensor casts every robot's scan; with unknown_map it fills the team map.
@@ -280,7 +288,9 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                   *world_arguments(args, names, starts, clock), *common, *sensing]
     coordinator = py + ["spectral_allocator.nodes.coordinator", "--ros-args",
                         *params_file_args("coordinator"),
-                        "-p", f"robots:={_ros_list(names)}", "-p", f"starts:={starts}",
+                        "-p", f"robots:={_ros_list(names)}",
+                        # A fleet's coordinator takes the starts from the robots' poses.
+                        *([] if fleet else ["-p", f"starts:={starts}"]),
                         "-p", f"seed:={args.seed}", "-p", f"reallocate:={str(args.reallocate).lower()}",
                         "-p", f"reallocation_mode:={args.reallocation_mode}",
                         "-p", f"balance_by:={getattr(args, 'balance_by', 'nodes')}",
@@ -296,8 +306,8 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                         "-p", "autostart:=false",
                         # No state_dir (no persistence) unless plan_mission() or the caller set one.
                         *(["-p", f"state_dir:={args.state_dir}"] if args.state_dir else []),
-                        *common, *team_unknown, *signed_maps]
-    commands = [("world", world), ("coordinator", coordinator)]
+                        *common, *team_unknown, *signed_maps, *pose_arguments(args)]
+    commands = [*([] if fleet else [("world", world)]), ("coordinator", coordinator)]
     speeds = args.speeds or [args.speed] * args.robots
     for name, speed in zip(names, speeds):
         commands.append((name, py + ["ppo_explorer.nodes.agent", "--ros-args", *params_file_args("agent"),

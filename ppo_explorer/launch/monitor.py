@@ -266,9 +266,28 @@ class UnknownMapCompletion(CompletionCheck):
         return False
 
 
+class FleetCompletion(CompletionCheck):
+    """When a fleet's mission is over (:mod:`ppo_explorer.fleet`: robots that exist, no
+    simulated world of its own): with a world's truth on the domain (a simulated world
+    standing in for the robots), as :class:`CompletionCheck`; without one, on the
+    coordinator's word: success once every node of its graph is explored or given up
+    (:func:`settled`), its victims as it recorded them."""
+
+    def step(self, status: dict | None, truth: dict | None) -> bool | None:
+        if truth is not None:
+            return super().step(status, truth)
+        if status and settled(status):
+            self.reason = ("every node explored or unreachable, as the coordinator records it "
+                           f"({status.get('victims_found', 0)} victims recorded; no world's truth)")
+            return True
+        return None
+
+
 def completion_check(args) -> CompletionCheck:
     """The runner's :class:`CompletionCheck` for ``args`` (:class:`UnknownMapCompletion`
-    with ``--unknown-map``)."""
+    with ``--unknown-map``, :class:`FleetCompletion` for a fleet)."""
+    if getattr(args, "fleet", False):
+        return FleetCompletion(args.victims, args.settle)
     if getattr(args, "unknown_map", False):
         return UnknownMapCompletion(args.victims, args.settle, args.coverage_goal)
     return CompletionCheck(args.victims, args.settle)

@@ -146,7 +146,8 @@ class RunHooks:
     monitor)``: every loop turn, after the drills; ``hold_completion()``: True while the
     mission must not end yet; ``loop_ended(wall_s)``: after the loop, before any child is
     stopped; ``progress``: the progress printer (default: :class:`ProgressPrinter`, 1 s);
-    ``spin_timeout_s``: how long one turn waits for a message (wall s).
+    ``spin_timeout_s``: how long one turn waits for a message (wall s); ``start_nodes``: start
+    the mission's nodes (False: watch a team already running).
     """
 
     first_children: Sequence[tuple[str, list[str]]] = ()
@@ -158,6 +159,9 @@ class RunHooks:
     loop_ended: Callable[[float], None] = _nothing
     progress: ProgressPrinter | None = None
     spin_timeout_s: float = 0.1
+    #: False: start no node of the mission, only watch the team on the domain (the fleet's
+    #: ``--attach``).
+    start_nodes: bool = True
 
 
 @dataclass
@@ -278,7 +282,8 @@ class MissionRunner:
         try:
             for name, argv in hooks.first_children:
                 self._spawn(name, argv)
-            for name, argv in build_commands(self.args, self.plan.starts_xy, self.policy):
+            commands = build_commands(self.args, self.plan.starts_xy, self.policy)
+            for name, argv in commands if hooks.start_nodes else []:
                 self._spawn(name, hooks.wrap_command(name, argv))
             hooks.started(list(self.children))
             success, reason = self._loop(executor, monitor, completion, stop)

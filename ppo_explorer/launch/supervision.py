@@ -43,8 +43,13 @@ DEFAULT_RESPAWN_DELAY_S = 1.0
 DEFAULT_RESPAWN_LIMIT = 3
 
 
+#: The children that are no robot's agent (a killed coordinator is renamed coordinator-killed-N).
+NOT_AGENTS = ("world", "coordinator", "discovery_server")
+
+
 def is_agent(name: str) -> bool:
-    return name.startswith("robot")
+    """Whether the child ``name`` is a robot's agent (the runners name agents by robot)."""
+    return not name.startswith(NOT_AGENTS)
 
 
 def exit_note(code: int) -> str:

@@ -109,6 +109,7 @@ from spectral_allocator.ros.mission_messages import (
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
+from spectral_allocator.ros.qos import pose_qos
 from spectral_allocator.ros.signing import MAP_PARAMETERS, TeamSigning
 from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
 from spectral_allocator.ros.topics import (
@@ -599,6 +600,7 @@ class ExplorerAgent(Node):
         self._reports = TeamReports(self, self.robot_id, self.brain, self.outbox, p)
         self._said_done = False
         self._last_xy: tuple[float, float] | None = None   # the last pose's position (m)
+        self._last_pose: tuple[float, float, float] | None = None   # and its time (s)
         #: ``unknown_map``: the growing maps kept and the switch to the allocation's.
         self._growing = GrowingMapInput(self) if p["unknown_map"] else None
 
@@ -633,7 +635,7 @@ class ExplorerAgent(Node):
             self._tf_pose = TfPose(self, self.frame_id, p["base_frame"], self._take_pose)
         else:
             msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
-            self.create_subscription(msg_type, p["pose_topic"], self._on_pose, POSE.profile)
+            self.create_subscription(msg_type, p["pose_topic"], self._on_pose, pose_qos(p["pose_type"]))
         if p["victim_points_topic"]:
             self._points = DetectionPoints(self, p["victim_points_topic"], self.frame_id,
                                            p["victim_merge_radius"], self._on_victim_point,
@@ -718,6 +720,10 @@ class ExplorerAgent(Node):
             accepted, why = self._growing.take_pending(document)
         if accepted:
             self.get_logger().info(f"{self.robot_id}: allocation epoch {document.epoch}: {why}")
+            if self._last_pose is not None:
+                # Decide now: a robot that stands still gets no new pose from AMCL, which
+                # publishes only after motion (and the latched one came before the allocation).
+                self._take_pose(*self._last_pose)
         elif self.brain.pending is document:
             self.get_logger().warning(f"{self.robot_id}: keeping allocation epoch {document.epoch} "
                                       f"for later: {why}", throttle_duration_sec=REFUSAL_LOG_PERIOD_S)
@@ -742,7 +748,7 @@ class ExplorerAgent(Node):
 
     def _take_pose(self, x: float, y: float, stamp: float) -> None:
         """The robot at (``x``, ``y``) (m, map frame) at ``stamp`` (s): decide, send a new goal."""
-        self._last_xy = (x, y)
+        self._last_xy, self._last_pose = (x, y), (x, y, stamp)
         given_up = len(self.brain.own_unreachable)
         try:
             goal = self.brain.on_pose(x, y, stamp)

@@ -8,7 +8,7 @@ NavigateToPose status, and the robot's pose as the chosen localisation would.
   simulated s after it was taken) and for a goal preempted by a new one.
 * :class:`PoseOutputs`: per robot ``<R>/<pose_topic>`` of ``pose_type``:
   ``pose_stamped`` (geometry_msgs/PoseStamped at every tick), ``pose_with_covariance``
-  (geometry_msgs/PoseWithCovarianceStamped as AMCL's ``amcl_pose``: at the start and
+  (geometry_msgs/PoseWithCovarianceStamped as AMCL's ``amcl_pose``, latched as AMCL's: at the start and
   then only after the robot moved ``amcl_update_min_d`` m or turned
   ``amcl_update_min_a`` rad since the last one, AMCL's defaults 0.25 m and 0.2 rad) or
   ``odometry`` (nav_msgs/Odometry in the map frame at every tick, as
@@ -25,7 +25,8 @@ from nav_msgs.msg import Odometry
 from unique_identifier_msgs.msg import UUID
 
 from ppo_explorer.core.nav_contract import NavGoals
-from spectral_allocator.ros.topics import NAV_STATUS, POSE
+from spectral_allocator.ros.qos import pose_qos
+from spectral_allocator.ros.topics import NAV_STATUS
 
 #: The world's ``pose_type`` values.
 POSE_TYPES = ("pose_stamped", "pose_with_covariance", "odometry")
@@ -79,7 +80,8 @@ class PoseOutputs:
         self.min_d, self.min_a = float(min_d), float(min_a)
         message = {"pose_stamped": PoseStamped, "pose_with_covariance": PoseWithCovarianceStamped,
                    "odometry": Odometry}[pose_type]
-        self._pubs = [node.create_publisher(message, f"/{name}/{topic}", POSE.profile) for name in names]
+        profile = pose_qos(pose_type)
+        self._pubs = [node.create_publisher(message, f"/{name}/{topic}", profile) for name in names]
         self._last: list[tuple[float, float, float] | None] = [None] * len(names)
 
     def publish(self, robot: int, x: float, y: float, yaw: float, stamp) -> bool:

@@ -17,7 +17,7 @@ import dataclasses
 import time
 
 from spectral_allocator.ros.conversions import pose_message
-from spectral_allocator.ros.topics import POSE
+from spectral_allocator.ros.qos import pose_qos
 
 #: How often a held map checks for the poses (wall s).
 CHECK_PERIOD_S = 0.2
@@ -34,7 +34,8 @@ class StartPoses:
         message, parse = pose_message(pose_type)
         for name in self.names:
             node.create_subscription(message, f"/{name}/{pose_topic}",
-                                     lambda msg, name=name: self._on_pose(name, msg, parse), POSE.profile)
+                                     lambda msg, name=name: self._on_pose(name, msg, parse),
+                                     pose_qos(pose_type))
         self._held = None             # (args of release, held since: monotonic s)
         self._waited = False          # the one bounded wait is over
         self._timer = node.create_timer(CHECK_PERIOD_S, self._check)

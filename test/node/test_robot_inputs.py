@@ -20,6 +20,7 @@ from ppo_explorer.nodes.world import World
 from spectral_allocator.core.occupancy_graph import GraphRecipe
 from spectral_allocator.ros.conversions import allocation_msg, occupancy_msg_from_grid, team_graph_from_msg
 from spectral_allocator.ros.mission_messages import decode_victim_report
+from spectral_allocator.ros.qos import AMCL_POSE_QOS
 from spectral_allocator.ros.topics import (
     ALLOCATION,
     GOAL_POSE,
@@ -212,7 +213,7 @@ def test_the_world_lists_each_goal_as_nav2_does_succeeded_or_aborted(ros, small_
 def test_the_world_publishes_poses_as_amcl_does_only_after_motion(ros, small_map):
     node = world(ros, small_map, pose_type="pose_with_covariance", pose_topic="amcl_pose")
     probe = ros.node(Node, "amcl_listener")
-    poses = ros.collect(probe, PoseWithCovarianceStamped, "/robot1/amcl_pose", POSE.profile)
+    poses = ros.collect(probe, PoseWithCovarianceStamped, "/robot1/amcl_pose", AMCL_POSE_QOS)
     arrays = ros.collect(probe, GoalStatusArray, NAV_STATUS.resolve("robot1"), NAV_STATUS.profile)
     goal_pub = probe.create_publisher(PoseStamped, GOAL_POSE.resolve("robot1"), GOAL_POSE.profile)
     ros.spin(node, probe)

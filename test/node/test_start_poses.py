@@ -16,6 +16,7 @@ from spectral_allocator.ros.conversions import (
     parse_allocation_msg,
     team_graph_from_msg,
 )
+from spectral_allocator.ros.qos import AMCL_POSE_QOS
 from spectral_allocator.ros.topics import ALLOCATION, MAP, POSE
 
 ROBOTS = ["robot1", "robot2"]
@@ -67,7 +68,8 @@ def test_a_map_waits_for_the_robots_first_poses_and_regions_follow_them(ros):
 def test_without_every_pose_the_map_is_allocated_at_the_timeout_with_the_starts_known(ros):
     coordinator, probe, allocations, graph = start(ros, start_pose_timeout=1.0,
                                                    pose_type="pose_with_covariance", pose_topic="amcl_pose")
-    amcl = probe.create_publisher(PoseWithCovarianceStamped, "/robot2/amcl_pose", POSE.profile)
+    # AMCL's amcl_pose: latched (AMCL_POSE_QOS), as the coordinator subscribes to it.
+    amcl = probe.create_publisher(PoseWithCovarianceStamped, "/robot2/amcl_pose", AMCL_POSE_QOS)
     assert ros.wait_for(lambda: (amcl.publish(pose(PoseWithCovarianceStamped, *WEST)),
                                  "robot2" in coordinator.start_poses.poses)[1])
     assert ros.wait_for(lambda: allocations, timeout=30.0), "the timeout did not release the map"

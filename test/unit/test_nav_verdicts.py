@@ -47,13 +47,34 @@ def test_a_preempted_goals_abort_is_not_the_new_goals_verdict():
     assert (verdict.goal, verdict.reached) == (2, True)
 
 
-def test_a_cancel_by_another_client_is_a_verdict_and_the_newest_new_goal_is_taken():
+def test_a_cancel_by_another_client_is_a_verdict_and_a_strangers_goal_belongs_to_nobody():
     verdicts = NavVerdicts()
     verdicts.on_status([entry(1, STATUS_SUCCEEDED)])
+    verdicts.on_status([entry(1, STATUS_SUCCEEDED), entry(2, STATUS_ABORTED)])   # RViz's goal
     verdicts.sent(goal=5)
-    verdict = verdicts.on_status([entry(1, STATUS_SUCCEEDED), entry(3, STATUS_EXECUTING, 3.0),
-                                  entry(4, STATUS_CANCELED, 4.0)])
+    assert verdicts.on_status([entry(2, STATUS_ABORTED), entry(3, STATUS_EXECUTING)]) is None
+    verdict = verdicts.on_status([entry(2, STATUS_ABORTED), entry(3, STATUS_CANCELED)])
     assert (verdict.goal, verdict.outcome) == (5, "canceled")
+
+
+def test_two_goals_sent_within_one_status_period_get_their_own_ids():
+    """Both accepted at the same stamp (one lockstep step): the first sent is the first
+    listed, so the abort of the preempted one is not the verdict on the new one."""
+    verdicts = NavVerdicts()
+    verdicts.on_status([])
+    verdicts.sent(goal=1)
+    verdicts.sent(goal=2)
+    assert verdicts.on_status([entry(1, STATUS_ABORTED, 5.0), entry(2, STATUS_ACCEPTED, 5.0)]) is None
+    assert verdicts.matched == entry(2, 0).goal_id
+    verdict = verdicts.on_status([entry(1, STATUS_ABORTED, 5.0), entry(2, STATUS_SUCCEEDED, 5.0)])
+    assert (verdict.goal, verdict.reached) == (2, True)
+    # The ids one status apart: the first array lists only the first goal.
+    verdicts.sent(goal=3)
+    verdicts.sent(goal=4)
+    assert verdicts.on_status([entry(6, STATUS_ACCEPTED, 6.0)]) is None      # goal 3's
+    assert verdicts.on_status([entry(6, STATUS_ABORTED, 6.0), entry(7, STATUS_EXECUTING, 6.0)]) is None
+    verdict = verdicts.on_status([entry(6, STATUS_ABORTED, 6.0), entry(7, STATUS_ABORTED, 6.0)])
+    assert (verdict.goal, verdict.outcome) == (4, "aborted")
 
 
 def test_goals_that_ended_before_the_first_status_arrived_are_not_the_agents():
