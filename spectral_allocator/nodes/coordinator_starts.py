@@ -38,6 +38,7 @@ class StartPoses:
                                      pose_qos(pose_type))
         self._held = None             # (args of release, held since: monotonic s)
         self._waited = False          # the one bounded wait is over
+        self._logged = False
         self._timer = node.create_timer(CHECK_PERIOD_S, self._check)
 
     def _on_pose(self, name: str, msg, parse) -> None:
@@ -81,12 +82,15 @@ class StartPoses:
         if missing:
             self.node.get_logger().warning(f"no pose from {missing} within {self.timeout_s:g} s: "
                                            "allocating without their starts")
-        self.node.get_logger().info("starts from the robots' poses: " + ", ".join(
-            f"{name} ({x:.2f}, {y:.2f})" for name, (x, y) in self.poses.items()))
         self._release(*args)
 
     def with_starts(self, settings):
-        """``settings`` with each robot's start its newest pose (where one came)."""
+        """``settings`` with each robot's start its newest pose (where one came); the first
+        time, the starts are logged."""
+        if not self._logged:
+            self._logged = True
+            self.node.get_logger().info("starts from the robots' poses: " + (", ".join(
+                f"{name} ({x:.2f}, {y:.2f})" for name, (x, y) in self.poses.items()) or "none"))
         robots = tuple(dataclasses.replace(robot, start=self.poses.get(robot.name, robot.start))
                        for robot in settings.robots)
         return dataclasses.replace(settings, robots=robots)
