@@ -92,8 +92,8 @@
     status_topic: "/mission_status"
     # action_msgs/GoalStatusArray of Nav2's NavigateToPose server (subscribed): a goal it aborted or another client canceled is given up at once, one it succeeded is reached; '' = goal timeouts only
     nav_status_topic: "navigate_to_pose/_action/status"
-    # geometry_msgs/PointStamped victims of a detector in the map frame (subscribed), reported as the world's detections are; '' = none
-    victim_points_topic: "victim_points"
+    # geometry_msgs/PointStamped victims of a detector in the map frame (subscribed; e.g. victim_points), reported as the world's detections are; '' = none (an unsigned input: on only where a detector runs)
+    victim_points_topic: ""
     # std_msgs/String JSON answers to the world's lockstep clock (published with lockstep)
     lockstep_topic: "/lockstep"
     # std_msgs/String JSON team coverage digest (subscribed with peer_source 'coverage', latched)

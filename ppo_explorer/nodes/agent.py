@@ -239,9 +239,10 @@ TOPIC_PARAMETERS = (
                                            "server (subscribed): a goal it aborted or another client "
                                            "canceled is given up at once, one it succeeded is reached; "
                                            "'' = goal timeouts only"),
-    ("victim_points_topic", VICTIM_POINTS.name, "geometry_msgs/PointStamped victims of a detector in "
-                                                 "the map frame (subscribed), reported as the "
-                                                 "world's detections are; '' = none"),
+    ("victim_points_topic", "", "geometry_msgs/PointStamped victims of a detector in the map frame "
+                                f"(subscribed; e.g. {VICTIM_POINTS.name}), reported as the world's "
+                                "detections are; '' = none (an unsigned input: on only where a "
+                                "detector runs)"),
     ("lockstep_topic", LOCKSTEP.absolute, "std_msgs/String JSON answers to the world's lockstep "
                                           "clock (published with lockstep)"),
     ("coverage_topic", COVERAGE.absolute, "std_msgs/String JSON team coverage digest (subscribed with "

@@ -14,11 +14,12 @@ INFRASTRUCTURE = ("/rosout", "/parameter_events")
 
 def test_the_endpoints_are_those_of_a_real_agent(ros, tmp_path):
     # As the mission launcher starts one: with the mission's keyring, signed maps and the
-    # lockstep clock's answers (and, on its defaults, Nav2's status and a detector's points).
+    # lockstep clock's answers, Nav2's status (its default) and a detector's points (a fleet's).
     keyring = create_keyring(tmp_path / "keys", {"robot1": "agent", "world": "world"})
     agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(keyring)),
-        Parameter("signed_maps", value=True), Parameter("lockstep", value=True)])
+        Parameter("signed_maps", value=True), Parameter("lockstep", value=True),
+        Parameter("victim_points_topic", value="victim_points")])
     # (side, topic) -> (type, QoS); QoSProfile compares by value but does not hash.
     real = {(side, endpoint.topic_name): (endpoint.msg_type, endpoint.qos_profile)
             for side, endpoints in (("publisher", agent.publishers), ("subscription", agent.subscriptions))
