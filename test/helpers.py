@@ -2,6 +2,8 @@
 the in-process coordinator harness. Imported as ``helpers`` (``test/`` is on ``sys.path``
 through ``test/conftest.py``); test files never import each other."""
 
+import json
+import re
 import signal
 import subprocess
 import threading
@@ -267,6 +269,25 @@ class LaunchedMission:
             time.sleep(0.2)
         self.stop()
         pytest.fail(f"no {what} within {timeout:.0f} s:\n{self.output()}")
+
+    def progress_at_least(self, label: str, fraction: float) -> bool:
+        """One of the last progress lines shows ``label`` at this fraction or more
+        (``coverage  42.0 %``, ``area seen  42.0 %``)."""
+        for line in reversed(self.lines[-5:]):
+            match = re.search(rf"{label}\s+([\d.]+) %", line)
+            if match and float(match.group(1)) >= 100 * fraction:
+                return True
+        return False
+
+    def pid_of(self, name: str) -> int:
+        """The PID of the launcher's child ``name``, from ``OUT/pids.json`` (a subclass sets
+        :attr:`out`), waited for."""
+        def read():
+            try:
+                return json.loads((self.out / "pids.json").read_text())["children"].get(name)
+            except (OSError, ValueError, KeyError):
+                return None
+        return self.wait_for(read, f"a PID for {name}")
 
     def wait_exit(self) -> int:
         """The launcher's exit status, once it has ended by itself (fails once ``MISSION_S``

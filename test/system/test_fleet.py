@@ -81,19 +81,7 @@ class FleetLaunch(LaunchedMission):
                           "--timeout", "360", "--out", str(out), *extra], env)
 
     def coverage_at_least(self, fraction: float) -> bool:
-        for line in reversed(self.lines[-5:]):
-            match = re.search(r"coverage\s+([\d.]+) %", line)
-            if match and float(match.group(1)) >= 100 * fraction:
-                return True
-        return False
-
-    def pid_of(self, name: str) -> int:
-        def read():
-            try:
-                return json.loads((self.out / "pids.json").read_text())["children"].get(name)
-            except (OSError, ValueError, KeyError):
-                return None
-        return self.wait_for(read, f"a PID for {name}")
+        return self.progress_at_least("coverage", fraction)
 
 
 @pytest.fixture

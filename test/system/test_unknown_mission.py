@@ -10,7 +10,6 @@ On a loaded 2-core machine every wait polls for a condition with a generous dead
 
 import json
 import os
-import re
 import signal
 import sys
 from pathlib import Path
@@ -41,19 +40,7 @@ class UnknownLaunch(LaunchedMission):
 
     def area_at_least(self, fraction: float) -> bool:
         """A progress line with at least this much of the reachable area observed."""
-        for line in reversed(self.lines[-5:]):
-            match = re.search(r"area seen\s+([\d.]+) %", line)
-            if match and float(match.group(1)) >= 100 * fraction:
-                return True
-        return False
-
-    def pid_of(self, name: str) -> int:
-        def read():
-            try:
-                return json.loads((self.out / "pids.json").read_text())["children"].get(name)
-            except (OSError, ValueError, KeyError):
-                return None
-        return self.wait_for(read, f"a PID for {name}")
+        return self.progress_at_least("area seen", fraction)
 
     def finish(self) -> tuple[int, dict]:
         return self.wait_exit(), json.loads((self.out / "report.json").read_text())
