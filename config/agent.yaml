@@ -48,7 +48,9 @@
     sensor_range: 4.0
     # where the teammates' explored nodes and positions come from: 'progress' (every teammate's /progress stream) or 'coverage' (the coordinator's digest only: one latched message per coverage_period instead of N-1 streams; docs/SCALING.md)
     peer_source: "progress"
-    # victim_points_topic: a detected point within this of one already reported is the same victim (m; the detector's position noise); range 0 .. 1e+09 (no upper limit)
+    # take a detector's victims on victim_points_topic (an unsigned input: on only where a detector runs; the fleet command turns it on)
+    victim_detector: false
+    # victim_detector: a detected point within this of one already reported is the same victim (m; the detector's position noise); range 0 .. 1e+09 (no upper limit)
     victim_merge_radius: 1.0
     # where the robot's pose comes from: 'topic' (pose_topic, of pose_type) or 'tf' (frame_id -> base_frame looked up at 10 Hz; needs tf2_ros)
     pose_source: "topic"
@@ -92,8 +94,8 @@
     status_topic: "/mission_status"
     # action_msgs/GoalStatusArray of Nav2's NavigateToPose server (subscribed): a goal it aborted or another client canceled is given up at once, one it succeeded is reached; '' = goal timeouts only
     nav_status_topic: "navigate_to_pose/_action/status"
-    # geometry_msgs/PointStamped victims of a detector in the map frame (subscribed; e.g. victim_points), reported as the world's detections are; '' = none (an unsigned input: on only where a detector runs)
-    victim_points_topic: ""
+    # geometry_msgs/PointStamped victims of a detector in the map frame (subscribed with victim_detector), reported as the world's detections are
+    victim_points_topic: "victim_points"
     # std_msgs/String JSON answers to the world's lockstep clock (published with lockstep)
     lockstep_topic: "/lockstep"
     # std_msgs/String JSON team coverage digest (subscribed with peer_source 'coverage', latched)

@@ -26,7 +26,7 @@ from pathlib import Path
 import yaml
 
 from ppo_explorer.launch.arguments import POSE_TOPICS
-from spectral_allocator.ros.qos import pose_qos
+from spectral_allocator.ros.topics import pose_qos
 
 SHIPPED = Path(__file__).resolve().parents[1] / "rviz" / "mission.rviz"
 #: matplotlib's tab10, as RViz writes colours (mission.png draws the robots in these).

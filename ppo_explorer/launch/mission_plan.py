@@ -268,7 +268,6 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
     Each gets its node's params file (``config/NODE.yaml``) first, then this mission's
     ``-p`` overrides (the later value wins)."""
     from spectral_allocator.ros.parameters import params_file_args
-    from spectral_allocator.ros.topics import VICTIM_POINTS
 
     py = [sys.executable, "-m"]
     names = robot_names(args)
@@ -321,7 +320,7 @@ def build_commands(args, starts_xy: list[float], policy: str) -> list[tuple[str,
                                      *common, *team_unknown, *signed_maps, *answers,
                                      *pose_arguments(args),
                                      # A fleet's detectors (robot_inputs.DetectionPoints).
-                                     *(["-p", f"victim_points_topic:={VICTIM_POINTS.name}"] if fleet else []),
+                                     *(["-p", "victim_detector:=true"] if fleet else []),
                                      *(["-p", "nav_status_topic:=''"]
                                        if getattr(args, "no_nav_status", False) else []),
                                      # A frontier policy's feature: the world's sensor range.

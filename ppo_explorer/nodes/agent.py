@@ -109,7 +109,6 @@ from spectral_allocator.ros.mission_messages import (
 )
 from spectral_allocator.ros.node_runner import help_parser, run_node
 from spectral_allocator.ros.parameters import at_least, count, declare, positive
-from spectral_allocator.ros.qos import pose_qos
 from spectral_allocator.ros.signing import MAP_PARAMETERS, TeamSigning
 from spectral_allocator.ros.signing import PARAMETERS as SIGNING_PARAMETERS
 from spectral_allocator.ros.topics import (
@@ -131,6 +130,7 @@ from spectral_allocator.ros.topics import (
     VICTIM_POINTS,
     VICTIM_REPORTS,
     help_lines,
+    pose_qos,
 )
 
 DEFAULT_ROBOT_ID = "robot1"
@@ -184,8 +184,10 @@ PARAMETERS = (
                                 "'progress' (every teammate's /progress stream) or 'coverage' (the "
                                 "coordinator's digest only: one latched message per coverage_period "
                                 "instead of N-1 streams; docs/SCALING.md)"),
+    ("victim_detector", False, "take a detector's victims on victim_points_topic (an unsigned input: "
+                               "on only where a detector runs; the fleet command turns it on)"),
     ("victim_merge_radius", DEFAULT_MERGE_RADIUS_M,
-     "victim_points_topic: a detected point within this of one already reported is the same "
+     "victim_detector: a detected point within this of one already reported is the same "
      "victim (m; the detector's position noise)"),
     ("pose_source", "topic", "where the robot's pose comes from: 'topic' (pose_topic, of pose_type) "
                              "or 'tf' (frame_id -> base_frame looked up at 10 Hz; needs tf2_ros)"),
@@ -239,10 +241,9 @@ TOPIC_PARAMETERS = (
                                            "server (subscribed): a goal it aborted or another client "
                                            "canceled is given up at once, one it succeeded is reached; "
                                            "'' = goal timeouts only"),
-    ("victim_points_topic", "", "geometry_msgs/PointStamped victims of a detector in the map frame "
-                                f"(subscribed; e.g. {VICTIM_POINTS.name}), reported as the world's "
-                                "detections are; '' = none (an unsigned input: on only where a "
-                                "detector runs)"),
+    ("victim_points_topic", VICTIM_POINTS.name, "geometry_msgs/PointStamped victims of a detector in "
+                                                "the map frame (subscribed with victim_detector), "
+                                                "reported as the world's detections are"),
     ("lockstep_topic", LOCKSTEP.absolute, "std_msgs/String JSON answers to the world's lockstep "
                                           "clock (published with lockstep)"),
     ("coverage_topic", COVERAGE.absolute, "std_msgs/String JSON team coverage digest (subscribed with "
@@ -637,7 +638,7 @@ class ExplorerAgent(Node):
         else:
             msg_type, self._parse_pose = POSE_TYPES[p["pose_type"]]
             self.create_subscription(msg_type, p["pose_topic"], self._on_pose, pose_qos(p["pose_type"]))
-        if p["victim_points_topic"]:
+        if p["victim_detector"]:
             self._points = DetectionPoints(self, p["victim_points_topic"], self.frame_id,
                                            p["victim_merge_radius"], self._on_victim_point,
                                            self._refusals.error)

@@ -25,8 +25,7 @@ from nav_msgs.msg import Odometry
 from unique_identifier_msgs.msg import UUID
 
 from ppo_explorer.core.nav_contract import NavGoals
-from spectral_allocator.ros.qos import pose_qos
-from spectral_allocator.ros.topics import NAV_STATUS
+from spectral_allocator.ros.topics import NAV_STATUS, pose_qos
 
 #: The world's ``pose_type`` values.
 POSE_TYPES = ("pose_stamped", "pose_with_covariance", "odometry")

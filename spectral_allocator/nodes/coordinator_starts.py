@@ -17,7 +17,7 @@ import dataclasses
 import time
 
 from spectral_allocator.ros.conversions import pose_message
-from spectral_allocator.ros.qos import pose_qos
+from spectral_allocator.ros.topics import pose_qos
 
 #: How often a held map checks for the poses (wall s).
 CHECK_PERIOD_S = 0.2

@@ -139,13 +139,7 @@ VICTIM_POINT_QOS = _reliable(DurabilityPolicy.VOLATILE, depth=10)
 AMCL_POSE_QOS = _reliable(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
 
-def pose_qos(pose_type: str) -> QoSProfile:
-    """The profile of a robot's pose topic of ``pose_type`` (both sides): AMCL's for
-    ``pose_with_covariance``, else :data:`POSE_QOS`."""
-    return AMCL_POSE_QOS if pose_type == "pose_with_covariance" else POSE_QOS
-
-
-__all__ = ["ALLOCATION_QOS", "AMCL_POSE_QOS", "NAV_STATUS_QOS", "VICTIM_POINT_QOS", "pose_qos",
+__all__ = ["ALLOCATION_QOS", "AMCL_POSE_QOS", "NAV_STATUS_QOS", "VICTIM_POINT_QOS",
            "COVERAGE_QOS", "OVERLAY_QOS",
            "DETECTION_QOS", "DIAGNOSTICS_QOS", "GOAL_QOS", "HEARTBEAT_QOS", "MAP_QOS",
            "MARKER_QOS", "MISSION_STATUS_QOS", "PLAN_QOS", "POSE_QOS", "REPORT_QOS", "STATUS_QOS"]

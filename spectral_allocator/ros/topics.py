@@ -199,6 +199,13 @@ LOCKSTEP = Topic("lockstep", STRING, "STATUS_QOS", "team", ("agent",), ("world",
                  "the pose it decided on, goals sent (the world steps when every live agent "
                  "answered)", "lockstep_answer")
 
+def pose_qos(pose_type: str) -> QoSProfile:
+    """The profile of a robot's pose topic of ``pose_type`` (both sides): AMCL's
+    (:data:`~spectral_allocator.ros.qos.AMCL_POSE_QOS`) for ``pose_with_covariance``, else
+    :data:`POSE`'s."""
+    return qos.AMCL_POSE_QOS if pose_type == "pose_with_covariance" else POSE.profile
+
+
 #: Every mission topic: the team's, then each robot's.
 TOPICS: tuple[Topic, ...] = (
     MAP, MAP_DIGEST, MAP_GRAPH, ALLOCATION, ALLOCATION_MARKERS, ALLOCATION_GRID, COVERAGE_GRID, PROGRESS,

@@ -19,7 +19,7 @@ def test_the_endpoints_are_those_of_a_real_agent(ros, tmp_path):
     agent = ros.node(ExplorerAgent, namespace="robot1", parameter_overrides=[
         Parameter("policy_path", value="greedy"), Parameter("keyring", value=str(keyring)),
         Parameter("signed_maps", value=True), Parameter("lockstep", value=True),
-        Parameter("victim_points_topic", value="victim_points")])
+        Parameter("victim_detector", value=True)])
     # (side, topic) -> (type, QoS); QoSProfile compares by value but does not hash.
     real = {(side, endpoint.topic_name): (endpoint.msg_type, endpoint.qos_profile)
             for side, endpoints in (("publisher", agent.publishers), ("subscription", agent.subscriptions))

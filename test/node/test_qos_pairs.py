@@ -148,7 +148,7 @@ def project_nodes(ros, tmp_path):
     # The last agent takes its teammates from the coordinator's digest, the others from /progress.
     nodes += [ros.node(ExplorerAgent, namespace=robot, parameter_overrides=[
         Parameter("policy_path", value="greedy"), signed, maps, Parameter("lockstep", value=True),
-        Parameter("victim_points_topic", value="victim_points"),   # as the fleet starts them
+        Parameter("victim_detector", value=True),   # as the fleet starts them
         Parameter("peer_source", value="coverage" if robot == ROBOTS[-1] else "progress")])
         for robot in ROBOTS]
     nodes.append(ros.node(lambda context: Monitor(context, keyring).node))

@@ -133,7 +133,7 @@ def test_odometry_in_the_map_frame_is_the_pose(ros):
 
 
 def test_a_detectors_noisy_points_become_one_report_per_victim(ros):
-    agent = greedy_agent(ros, Parameter("victim_points_topic", value=VICTIM_POINTS.name))
+    agent = greedy_agent(ros, Parameter("victim_detector", value=True))
     probe = ros.node(Node, "detector")
     points = probe.create_publisher(PointStamped, VICTIM_POINTS.resolve("robot1"), VICTIM_POINTS.profile)
     reports = ros.collect(probe, String, VICTIM_REPORTS.absolute, VICTIM_REPORTS.profile)
