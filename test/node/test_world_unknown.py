@@ -141,8 +141,10 @@ def test_the_team_map_grows_at_most_once_a_map_period_while_the_robot_drives(ros
     coverages = [parse_world_truth(m)["coverage"] for m in probe.truths]
     assert coverages[-1] > start_coverage + 0.3
     assert all(b >= a for a, b in zip(coverages, coverages[1:]))
+    # The truth comes every 0.5 s: one that counts every map received is waited for.
+    assert ros.wait_for(lambda: probe.truth()["map_updates"] == len(probe.maps)), \
+        (probe.truth()["map_updates"], len(probe.maps))
     truth = probe.truth()
-    assert truth["map_updates"] == len(probe.maps)
     curve = np.array(truth["coverage_curve"])
     assert np.all(np.diff(curve[:, 0]) >= 0) and np.all(np.diff(curve[:, 1]) > 0)
     assert curve[-1, 1] == pytest.approx(truth["coverage"], abs=1e-4)
