@@ -5,7 +5,7 @@
     python -m ppo_explorer.fleet --map MAP.yaml --names tb1 tb2 tb3 [--out out/fleet]
         [--pose-type pose_stamped|pose_with_covariance|odometry] [--policy FILE|greedy]
         [--keyring DIR | --unsigned] [--signed-maps] [--domain-id D] [--discovery RANGE]
-        [--respawn-agents] [--record] [--timeout S] [--victims N]
+        [--respawn-agents] [--record] [--timeout S] [--victims N] [--clock wall|lockstep]
     python -m ppo_explorer.fleet --attach --map MAP.yaml --names tb1 tb2 tb3 [--record]
 
 Each robot (``--names``, default ``robot1`` .. ``robotN`` of ``--robots``) already runs
@@ -26,6 +26,10 @@ else 0) and ``--discovery`` (default ``$ROS_AUTOMATIC_DISCOVERY_RANGE``, else SU
 Signing: a new keyring in ``OUT/keyring`` for the fleet's nodes (``--keyring DIR``: the
 fleet's own, e.g. shared with a detector; ``--unsigned``: none); the maps are taken
 from map_server unless ``--signed-maps`` (a world that vouches for its maps).
+
+``--clock lockstep`` makes the agents answer a simulated world's lockstep clock (a world
+started with ``clock: lockstep`` standing in for the robots); the default, ``wall``, is
+the robots' own time.
 
 Done when every node of the coordinator's graph is explored or given up, as the
 coordinator records it; where a simulated world stands in for the robots on the
@@ -67,8 +71,11 @@ def parse_args(argv) -> argparse.Namespace:
         args.robots = len(args.names)
     if args.out == "out/mission":
         args.out = "out/fleet"
-    # No world of its own: no lockstep clock to answer, the robots' own time.
-    args.fleet, args.clock = True, "wall"
+    # No world of its own: the robots' own time, no lockstep clock to answer, unless asked
+    # (a simulated world with clock lockstep standing in for the robots).
+    args.fleet = True
+    if not any(arg == "--clock" or arg.startswith("--clock=") for arg in argv):
+        args.clock = "wall"
     return args
 
 

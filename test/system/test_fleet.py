@@ -53,7 +53,7 @@ class StandInWorld:
             [sys.executable, "-m", "ppo_explorer.nodes.world", "--ros-args",
              "-p", f"robots:=[{', '.join(ROBOTS)}]", "-p", f"map_file:={map_yaml}",
              "-p", f"victims:={VICTIMS}",
-             "-p", "seed:=3", "-p", "time_scale:=15.0", "-p", "clock:=wall", "-p", f"keyring:={keyring}",
+             "-p", "seed:=3", "-p", "time_scale:=15.0", "-p", f"keyring:={keyring}",
              "-p", f"pose_type:={pose_type}", "-p", f"pose_topic:={POSE_TOPICS[pose_type]}"],
             env=env, stdout=self.log, stderr=subprocess.STDOUT)
 
@@ -78,6 +78,8 @@ class FleetLaunch(LaunchedMission):
         super().__init__([sys.executable, "-m", "ppo_explorer.fleet", "--map", map_yaml, "--names", *ROBOTS,
                           "--victims", str(VICTIMS), "--keyring", str(keyring), "--signed-maps",
                           "--policy", "greedy", "--pose-type", pose_type, "--time-scale", "15",
+                          # The stand-in world's lockstep clock: the same mission on a busy machine.
+                          "--clock", "lockstep",
                           "--timeout", "360", "--out", str(out), *extra], env)
 
     def coverage_at_least(self, fraction: float) -> bool:
@@ -123,17 +125,37 @@ def test_the_fleet_searches_a_building_with_an_agent_killed_from_outside(tmp_pat
     assert (launch.out / "mission.png").stat().st_size > 0
 
 
+class NodeProcess:
+    """One team node as ``ros2 run`` (or the launch file) starts it, its output in ``log``."""
+
+    def __init__(self, folder: Path, name: str, argv: list, env: dict):
+        self.log = open(folder / f"{name}.log", "w")
+        self.process = subprocess.Popen([sys.executable, "-m", *argv], env=env, stdout=self.log,
+                                        stderr=subprocess.STDOUT)
+
+    stop = StandInWorld.stop
+
+
 def test_attach_watches_a_running_team_and_starts_nothing(tmp_path, team):
+    """A team started without the fleet command (its nodes as the launch file starts
+    them), which runs on after the search: the watcher starts nothing, follows it to the
+    end and writes its report."""
     keyring, env, running = team
     map_yaml = map_file("office:20:14:4", tmp_path / "map")
     running.append(StandInWorld(tmp_path, map_yaml, "pose_stamped", keyring, env))
-    team_launch = FleetLaunch(tmp_path / "team", map_yaml, "pose_stamped", keyring, env)
-    running.append(team_launch)
-    team_launch.wait_for(lambda: team_launch.coverage_at_least(0.05), "the team exploring")
+    signed = ["-p", f"keyring:={keyring}", "-p", "signed_maps:=true"]
+    coordinator = ["spectral_allocator.nodes.coordinator", "--ros-args",
+                   "-p", f"robots:=[{', '.join(ROBOTS)}]"]
+    running.append(NodeProcess(tmp_path, "coordinator", [*coordinator, *signed], env))
+    for name in ROBOTS:
+        running.append(NodeProcess(tmp_path, name, ["ppo_explorer.nodes.agent", "--ros-args", "-r",
+                                                    f"__ns:=/{name}", "-p", "policy_path:=greedy",
+                                                    "-p", "lockstep:=true", *signed], env))
     watcher = FleetLaunch(tmp_path / "watch", map_yaml, "pose_stamped", keyring, env, "--attach")
     running.append(watcher)
-    assert team_launch.wait_exit() == 0, team_launch.output()
     assert watcher.wait_exit() == 0, watcher.output()
     report = json.loads((tmp_path / "watch" / "report.json").read_text())
     assert report["exit_codes"] == {} and report["success"] is True, report["reason"]
-    assert report["victims_found"] == VICTIMS
+    assert report["victims_found"] == VICTIMS and report["coverage"] == 1.0
+    assert "starting" not in watcher.output().split("\n", 1)[0]      # "fleet: watching [...]"
+    assert all(process.process.poll() is None for process in running[1:-1])   # the team runs on
